@@ -1,0 +1,36 @@
+"""The controller's exception tree: every error a user can cause names its input and what was expected."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+class JumboError(Exception):
+    """Root of every error this package raises on purpose."""
+
+
+class RigFileError(JumboError, ValueError):
+    """A rig description file that cannot be used; the message names the file and the field."""
+
+
+@dataclass(frozen=True)
+class Problem:
+    """One thing wrong with an input: where (``hole`` id or ``None``), which ``field``, what."""
+
+    hole: str | None
+    field: str
+    message: str
+
+    def __str__(self) -> str:
+        where = f"hole {self.hole}: " if self.hole is not None else ""
+        return f"{where}{self.field}: {self.message}"
+
+
+class PlanError(JumboError, ValueError):
+    """A drill plan that was refused as a whole; ``problems`` lists every reason at once."""
+
+    def __init__(self, source: str, problems: list[Problem]) -> None:
+        self.source = source
+        self.problems = list(problems)
+        lines = "\n".join(f"  - {p}" for p in self.problems)
+        super().__init__(f"{source}: {len(self.problems)} problem(s):\n{lines}")

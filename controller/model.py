@@ -1,0 +1,283 @@
+"""The rig model: the boom's geometry, limits and feeder, loaded once from a TOML rig file.
+
+The file is data (``controller/rigs/zeta_x.toml`` for the paper's AMV ZETA X). It is validated
+once, at the edge, into frozen pydantic models; everything downstream takes the model as an
+argument. Numbers the paper gives carry their equation number in the file; every other number must
+carry a reason under the table's ``assumptions``, or the file is refused.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import tomllib
+from pathlib import Path
+from typing import ClassVar, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from controller.errors import RigFileError
+from controller.kinematics.ik import IKSettings, StopRule
+
+DEFAULT_RIG_PATH = Path(__file__).with_name("rigs") / "zeta_x.toml"
+SCHEMA_VERSION = 1
+
+_LIMIT_FIELDS = ("min", "max", "velocity_max", "acceleration_max", "jerk_max")
+_AXIS_TOL = 1e-6
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a = np.ascontiguousarray(a, dtype=np.float64)
+    a.setflags(write=False)
+    return a
+
+
+class _Frozen(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+
+class _Assumed(_Frozen):
+    """A table whose numbers are assumptions: each named field needs a reason."""
+
+    assumptions: dict[str, str] = Field(default_factory=dict)
+    assumed_fields: ClassVar[tuple[str, ...]] = ()
+
+    @model_validator(mode="after")
+    def _every_assumption_has_a_reason(self) -> _Assumed:
+        for key in self.assumptions:
+            if key not in type(self).model_fields or key == "assumptions":
+                raise ValueError(f"assumptions.{key}: no such field to explain")
+        for name in self.assumed_fields:
+            reason = self.assumptions.get(name, "").strip()
+            if not reason:
+                raise ValueError(
+                    f"{name}: the paper does not give this number; add assumptions.{name} "
+                    "with the reasoning behind it"
+                )
+        return self
+
+
+class JointLimits(_Assumed):
+    """Position range and the trajectory limits of one joint (rad or m, per s, s², s³)."""
+
+    min: float
+    max: float
+    velocity_max: float = Field(gt=0)
+    acceleration_max: float = Field(gt=0)
+    jerk_max: float = Field(gt=0)
+    assumed_fields = _LIMIT_FIELDS
+
+    @model_validator(mode="after")
+    def _range(self) -> JointLimits:
+        if not (math.isfinite(self.min) and math.isfinite(self.max)):
+            raise ValueError("min and max must be finite numbers")
+        if not self.min < self.max:
+            raise ValueError(f"max must be greater than min (got min {self.min}, max {self.max})")
+        return self
+
+
+class ChainJoint(JointLimits):
+    """One joint of the IK chain: a screw axis in F_s at home (paper eq. 1)."""
+
+    name: str = Field(min_length=1)
+    type: Literal["revolute", "prismatic"]
+    screw: tuple[float, float, float, float, float, float]
+    origin_m: tuple[float, float, float]
+
+    @model_validator(mode="after")
+    def _screw_is_a_joint_axis(self) -> ChainJoint:
+        w = np.array(self.screw[:3])
+        v = np.array(self.screw[3:])
+        if self.type == "revolute":
+            if abs(np.linalg.norm(w) - 1.0) > _AXIS_TOL:
+                raise ValueError(
+                    f"screw: a revolute axis needs |ω| = 1 (got {np.linalg.norm(w):.6g})"
+                )
+            if abs(float(w @ v)) > _AXIS_TOL:
+                raise ValueError("screw: a revolute joint has zero pitch, so ω · v must be 0")
+            # v = −ω × q for a point q on the axis (Modern Robotics eq. 3.70).
+            miss = np.linalg.norm(v + np.cross(w, np.array(self.origin_m)))
+            if miss > _AXIS_TOL:
+                raise ValueError(f"origin_m: not on the joint axis (off by {miss:.3g} m)")
+        else:
+            if np.linalg.norm(w) > _AXIS_TOL or abs(np.linalg.norm(v) - 1.0) > _AXIS_TOL:
+                raise ValueError("screw: a prismatic axis needs ω = 0 and |v| = 1")
+        return self
+
+
+class FeederTelescope(JointLimits):
+    """Joint 7 (paper Table 1): slides the feed along the x axis of F_fs; not in the IK chain."""
+
+    name: str = "feeder_telescope"
+
+
+class Feeder(_Assumed):
+    """Feeder geometry along its axis, the x axis of F_fs (m)."""
+
+    slew_to_front_m: float = Field(gt=0)
+    """From the origin of F_fs to the feeder front (centraliser) at zero telescope."""
+    approach_clearance_m: float = Field(gt=0)
+    """Gap between the feeder front and the collar while the boom moves to a hole."""
+    rock_drill_stroke_m: float = Field(gt=0)
+    """Longest hole the rock drill can drill in one pass along the feed."""
+    assumed_fields = ("slew_to_front_m", "approach_clearance_m", "rock_drill_stroke_m")
+
+
+class IKConfig(_Assumed):
+    """Parameters of the Newton–Raphson solver (see :mod:`controller.kinematics.ik`)."""
+
+    damping: float = Field(gt=0)
+    max_iterations: int = Field(ge=1, le=10_000)
+    collar_tol_m: float = Field(gt=0)
+    axis_tol_rad: float = Field(gt=0)
+    roll_tol_rad: float = Field(gt=0)
+    eps_omega: float = Field(gt=0)
+    eps_v: float = Field(gt=0)
+    assumed_fields = (
+        "damping",
+        "max_iterations",
+        "collar_tol_m",
+        "axis_tol_rad",
+        "roll_tol_rad",
+    )
+
+
+class Home(_Frozen):
+    """M of eq. 1 (``T_rig_fs`` at home)."""
+
+    position_m: tuple[float, float, float]
+    rotation: tuple[
+        tuple[float, float, float], tuple[float, float, float], tuple[float, float, float]
+    ]
+
+    @model_validator(mode="after")
+    def _rotation(self) -> Home:
+        R = np.array(self.rotation)
+        if np.abs(R.T @ R - np.eye(3)).max() > 1e-9 or np.linalg.det(R) < 0:
+            raise ValueError("rotation: must be a rotation matrix (orthonormal, det +1)")
+        return self
+
+
+class RigModel(_Frozen):
+    """The whole rig, validated and immutable; arrays are read-only views for the kinematics."""
+
+    schema_version: Literal[1]
+    name: str = Field(min_length=1)
+    source: str = ""
+    home: Home
+    joints: tuple[ChainJoint, ...] = Field(min_length=1)
+    feeder_telescope: FeederTelescope
+    feeder: Feeder
+    ik: IKConfig
+
+    @model_validator(mode="after")
+    def _consistent(self) -> RigModel:
+        names = [j.name for j in self.joints] + [self.feeder_telescope.name]
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise ValueError(f"joints: names must be unique (repeated: {', '.join(dup)})")
+        if self.feeder.approach_clearance_m > self.feeder_telescope.max:
+            raise ValueError(
+                "feeder.approach_clearance_m: larger than feeder_telescope.max, so the feed could "
+                "never reach the face"
+            )
+        return self
+
+    @functools.cached_property
+    def screws_s(self) -> np.ndarray:
+        """``(n, 6)`` screw axes in F_s at home, paper (A.2)–(A.7)."""
+        return _readonly(np.array([j.screw for j in self.joints]))
+
+    @functools.cached_property
+    def M(self) -> np.ndarray:
+        """Home pose of F_fs, paper (A.1)."""
+        T = np.eye(4)
+        T[:3, :3] = np.array(self.home.rotation)
+        T[:3, 3] = self.home.position_m
+        return _readonly(T)
+
+    @functools.cached_property
+    def origins_s(self) -> np.ndarray:
+        """``(n, 3)`` home positions of the joint frames in F_s (for drawing and the URDF)."""
+        return _readonly(np.array([j.origin_m for j in self.joints]))
+
+    @functools.cached_property
+    def q_min(self) -> np.ndarray:
+        return _readonly(np.array([j.min for j in self.joints]))
+
+    @functools.cached_property
+    def q_max(self) -> np.ndarray:
+        return _readonly(np.array([j.max for j in self.joints]))
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        return tuple(j.name for j in self.joints)
+
+    @property
+    def standoff_m(self) -> float:
+        """Nominal distance from F_fs back from the collar: feeder front + approach clearance."""
+        return self.feeder.slew_to_front_m + self.feeder.approach_clearance_m
+
+    def ik_settings(self, stop: StopRule = StopRule.COLLAR) -> IKSettings:
+        c = self.ik
+        return IKSettings(
+            damping=c.damping,
+            max_iterations=c.max_iterations,
+            stop=stop,
+            collar_tol_m=c.collar_tol_m,
+            axis_tol_rad=c.axis_tol_rad,
+            roll_tol_rad=c.roll_tol_rad,
+            eps_omega=c.eps_omega,
+            eps_v=c.eps_v,
+        )
+
+
+def _loc(loc: tuple[int | str, ...], data: object) -> str:
+    """``joints[2] (boom_telescope).max`` from pydantic's location tuple."""
+    out = ""
+    node = data
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+            node = node[part] if isinstance(node, list) and part < len(node) else None
+            if isinstance(node, dict) and isinstance(node.get("name"), str):
+                out += f" ({node['name']})"
+        else:
+            out += f".{part}" if out else str(part)
+            node = node.get(part) if isinstance(node, dict) else None
+    return out
+
+
+def parse_rig(text: str, source: str = "<rig>") -> RigModel:
+    """Validate rig-file TOML text; :class:`RigFileError` names ``source`` and every bad field."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise RigFileError(f"{source}: not valid TOML: {exc}") from exc
+    try:
+        return RigModel.model_validate(data)
+    except ValidationError as exc:
+        msgs = []
+        for err in exc.errors():
+            msg = err["msg"].removeprefix("Value error, ")
+            where = _loc(tuple(err["loc"]), data)
+            msgs.append(f"{source}: {where}: {msg}" if where else f"{source}: {msg}")
+        raise RigFileError("\n".join(msgs)) from exc
+
+
+def load_rig(path: str | Path | None = None) -> RigModel:
+    """Load a rig file; with no path, the packaged ZETA X, parsed once per process."""
+    if path is None:
+        return _default_rig()
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise RigFileError(f"{p}: cannot read rig file: {exc}") from exc
+    return parse_rig(text, str(p))
+
+
+@functools.cache
+def _default_rig() -> RigModel:
+    return parse_rig(DEFAULT_RIG_PATH.read_text(encoding="utf-8"), str(DEFAULT_RIG_PATH.name))

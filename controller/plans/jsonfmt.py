@@ -1,0 +1,67 @@
+"""Drill plans as JSON: ``{"name", "frame", "holes": [{"id", "collar": [x, y, z], "toe": [...]}]}``."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from controller.errors import PlanError, Problem
+from controller.plans.model import MAX_FILE_BYTES, Plan, validate_plan_data
+
+
+def parse_plan_json(raw: bytes | str, source: str = "<plan>") -> Plan:
+    """Decode and validate a JSON plan; :class:`PlanError` names ``source`` and each problem."""
+    size = len(raw.encode("utf-8") if isinstance(raw, str) else raw)
+    if size > MAX_FILE_BYTES:
+        raise PlanError(
+            source,
+            [Problem(None, "(file)", f"file is {size} bytes; at most {MAX_FILE_BYTES} expected")],
+        )
+    try:
+        text = raw.decode("utf-8") if isinstance(raw, bytes) else raw
+    except UnicodeDecodeError as exc:
+        raise PlanError(
+            source, [Problem(None, "(file)", f"not UTF-8 text (byte {exc.start})")]
+        ) from None
+    try:
+        data: Any = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise PlanError(
+            source,
+            [
+                Problem(
+                    None,
+                    "(file)",
+                    f"not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}",
+                )
+            ],
+        ) from None
+    except RecursionError:
+        raise PlanError(source, [Problem(None, "(file)", "JSON nested too deeply")]) from None
+    return validate_plan_data(data, source)
+
+
+def load_plan(path: str | Path) -> Plan:
+    """Read a plan file (JSON); the error names the file."""
+    p = Path(path)
+    try:
+        size = p.stat().st_size
+        if size > MAX_FILE_BYTES:
+            raise PlanError(
+                str(p),
+                [
+                    Problem(
+                        None, "(file)", f"file is {size} bytes; at most {MAX_FILE_BYTES} expected"
+                    )
+                ],
+            )
+        raw = p.read_bytes()
+    except OSError as exc:
+        raise PlanError(str(p), [Problem(None, "(file)", f"cannot read: {exc.strerror}")]) from None
+    return parse_plan_json(raw, str(p))
+
+
+def dump_plan_json(plan: Plan) -> str:
+    """The plan as JSON text (2-space indent); :func:`parse_plan_json` reads it back unchanged."""
+    return json.dumps(plan.model_dump(mode="json", exclude_none=True), indent=2) + "\n"

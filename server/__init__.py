@@ -1,0 +1,1 @@
+"""The operator console's server side; for now its command line (:mod:`server.cli`)."""

@@ -1,0 +1,1 @@
+"""The simulated hydraulic rig (issue 4): empty until then."""

@@ -1,0 +1,128 @@
+"""The rig file: the packaged ZETA X loads, and every kind of broken file names its field."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pydantic
+import pytest
+
+from controller.errors import RigFileError
+from controller.model import DEFAULT_RIG_PATH, load_rig, parse_rig
+
+TEXT = DEFAULT_RIG_PATH.read_text(encoding="utf-8")
+
+
+def test_packaged_rig_is_the_papers_boom() -> None:
+    rig = load_rig()
+    assert rig.name == "AMV ZETA X"
+    assert rig.joint_names == (
+        "boom_slew",
+        "boom_lift",
+        "boom_telescope",
+        "feeder_rotation",
+        "feeder_lift",
+        "feeder_slew",
+    )
+    assert np.array_equal(rig.screws_s[1], [0.0, 1.0, 0.0, -2.162, 0.0, 0.281])  # (A.3)
+    assert np.array_equal(rig.M[:3, 3], [5.63, 0.82, 2.28])  # (A.1)
+    assert rig.standoff_m == pytest.approx(4.25)
+    assert load_rig() is rig  # parsed once
+
+
+def test_model_is_frozen() -> None:
+    rig = load_rig()
+    with pytest.raises(pydantic.ValidationError, match="frozen"):
+        rig.name = "other"  # type: ignore[misc]
+    with pytest.raises(ValueError):
+        rig.screws_s[0, 0] = 5.0
+
+
+def test_every_assumed_number_has_its_reason() -> None:
+    rig = load_rig()
+    for j in (*rig.joints, rig.feeder_telescope):
+        for f in type(j).assumed_fields:
+            assert len(j.assumptions[f]) > 5
+    for f in type(rig.feeder).assumed_fields:
+        assert rig.feeder.assumptions[f]
+
+
+@pytest.mark.parametrize(
+    "old, new, expected",
+    [
+        ("max = 2.5", "max = -1.0", "joints[2] (boom_telescope): max must be greater than min"),
+        (
+            'jerk_max = "0.50 m/s³"',
+            "",
+            "feeder_telescope: jerk_max: the paper does not give this number",
+        ),
+        (
+            "origin_m = [5.629, 0.823, 2.182]",
+            "origin_m = [5.629, 0.83, 2.182]",
+            "joints[5] (feeder_slew): origin_m: not on the joint axis (off by 0.007 m)",
+        ),
+        (
+            "velocity_max = 0.15",
+            'velocity_max = "fast"',
+            "joints[0] (boom_slew).velocity_max: Input should be a valid number",
+        ),
+        (
+            "screw = [0.0, 0.0, 1.0, 0.198, -0.110, 0.0]",
+            "screw = [0.0, 0.0, 2.0, 0.198, -0.110, 0.0]",
+            "joints[0] (boom_slew): screw: a revolute axis needs |ω| = 1",
+        ),
+        (
+            "screw = [0.0, 0.0, 0.0, 1.0, 0.0, 0.0]",
+            "screw = [0.0, 0.1, 0.0, 1.0, 0.0, 0.0]",
+            "joints[2] (boom_telescope): screw: a prismatic axis needs ω = 0 and |v| = 1",
+        ),
+        ("schema_version = 1", "schema_version = 7", "schema_version: Input should be 1"),
+        (
+            "slew_to_front_m = 3.95",
+            "slew_to_front_m = -3.95",
+            "feeder.slew_to_front_m: Input should be greater than 0",
+        ),
+        (
+            'name = "boom_lift"',
+            'name = "boom_slew"',
+            "joints: names must be unique (repeated: boom_slew)",
+        ),
+        (
+            "approach_clearance_m = 0.30\n",
+            "approach_clearance_m = 2.0\n",
+            "feeder.approach_clearance_m: larger than feeder_telescope.max",
+        ),
+        (
+            "rotation = [[1.0, 0.0, 0.0]",
+            "rotation = [[-1.0, 0.0, 0.0]",
+            "home: rotation: must be a rotation matrix",
+        ),
+        ("[ik]\n", "[ik]\nbogus = 1\n", "ik.bogus: Extra inputs are not permitted"),
+        (
+            "min = -0.70\n",
+            "min = -0.70\nmin_deg = 3\n",
+            "joints[0] (boom_slew).min_deg: Extra inputs are not permitted",
+        ),
+    ],
+)
+def test_broken_rig_file_names_the_field(old: str, new: str, expected: str) -> None:
+    assert old in TEXT
+    with pytest.raises(RigFileError) as e:
+        parse_rig(TEXT.replace(old, new, 1), "broken.toml")
+    assert f"broken.toml: {expected}" in str(e.value)
+
+
+def test_assumption_for_a_field_that_does_not_exist() -> None:
+    text = TEXT.replace("[feeder.assumptions]\n", '[feeder.assumptions]\nlength = "guess"\n')
+    with pytest.raises(
+        RigFileError, match=r"feeder: assumptions\.length: no such field to explain"
+    ):
+        parse_rig(text, "x.toml")
+
+
+def test_not_toml_and_missing_file(tmp_path: Path) -> None:
+    with pytest.raises(RigFileError, match=r"bad\.toml: not valid TOML"):
+        parse_rig("joints = [", "bad.toml")
+    with pytest.raises(RigFileError, match="cannot read rig file"):
+        load_rig(tmp_path / "nope.toml")
