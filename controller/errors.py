@@ -26,11 +26,19 @@ class Problem:
         return f"{where}{self.field}: {self.message}"
 
 
-class PlanError(JumboError, ValueError):
-    """A drill plan that was refused as a whole; ``problems`` lists every reason at once."""
+class InputError(JumboError, ValueError):
+    """An input file refused as a whole; ``problems`` lists every reason at once."""
 
     def __init__(self, source: str, problems: list[Problem]) -> None:
         self.source = source
         self.problems = list(problems)
         lines = "\n".join(f"  - {p}" for p in self.problems)
         super().__init__(f"{source}: {len(self.problems)} problem(s):\n{lines}")
+
+
+class PlanError(InputError):
+    """A drill plan (or as-drilled survey) that was refused."""
+
+
+class SurveyError(InputError):
+    """A target survey that cannot give a trustworthy registration."""

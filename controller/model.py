@@ -143,6 +143,14 @@ class IKConfig(_Assumed):
     )
 
 
+class RigTarget(_Assumed):
+    """A survey target fixed on the rig, at ``position_m`` in F_s."""
+
+    name: str = Field(min_length=1)
+    position_m: tuple[float, float, float]
+    assumed_fields = ("position_m",)
+
+
 class Home(_Frozen):
     """M of eq. 1 (``T_rig_fs`` at home)."""
 
@@ -170,6 +178,7 @@ class RigModel(_Frozen):
     feeder_telescope: FeederTelescope
     feeder: Feeder
     ik: IKConfig
+    targets: tuple[RigTarget, ...] = ()
 
     @model_validator(mode="after")
     def _consistent(self) -> RigModel:
@@ -177,6 +186,9 @@ class RigModel(_Frozen):
         dup = sorted({n for n in names if names.count(n) > 1})
         if dup:
             raise ValueError(f"joints: names must be unique (repeated: {', '.join(dup)})")
+        targets = [t.name for t in self.targets]
+        if len(set(targets)) != len(targets):
+            raise ValueError("targets: names must be unique")
         if self.feeder.approach_clearance_m > self.feeder_telescope.max:
             raise ValueError(
                 "feeder.approach_clearance_m: larger than feeder_telescope.max, so the feed could "

@@ -1,7 +1,12 @@
 """The ``jumbo`` command line.
 
-    jumbo plan check PLAN [--json] [--rig RIG]   reachability of every hole
-    jumbo urdf [-o FILE] [--rig RIG]              the boom as URDF
+    jumbo plan check PLAN [--survey SURVEY] [--json] [--rig RIG]   reachability of every hole
+    jumbo plan schema                                               JSON Schema of a plan file
+    jumbo plan convert IN OUT [--to json|csv|iredes]                between plan formats
+    jumbo register SURVEY [--json] [--rig RIG] [--rms-tol M]        T_rig_plan from a target survey
+    jumbo report --plan PLAN --as-drilled FILE [--survey SURVEY]
+                 [--format json|csv|html|iredes] [-o FILE] [--tolerance TYPE=M ...]
+    jumbo urdf [-o FILE] [--rig RIG]                                the boom as URDF
 
 Exit status: 0 done (every hole reachable, for ``plan check``), 1 some hole not reachable,
 2 bad input (the message names the file and the field).
@@ -14,25 +19,48 @@ import json
 import sys
 from dataclasses import asdict
 from pathlib import Path
-from typing import TextIO
+from typing import Any, TextIO
+
+import numpy as np
 
 from controller.errors import JumboError
 from controller.model import RigModel, load_rig
-from controller.plans import load_plan
+from controller.plans import FORMATS, Format, HoleType, Plan, dump_plan, load_plan, plan_json_schema
 from controller.reach import HoleReach, check_holes
+from controller.report_render import ReportFormat
+from controller.survey import Registration, load_survey, plan_to_rig, register
 
 EXIT_OK = 0
 EXIT_UNREACHABLE = 1
 EXIT_BAD_INPUT = 2
 
 
+def _registration(survey_path: str, rig: RigModel, rms_tol: float | None = None) -> Registration:
+    return register(load_survey(survey_path), rig, survey_path, rms_tol)
+
+
+def _print_registration(reg: Registration, out: TextIO) -> None:
+    out.write(
+        f"registration: RMS {reg.rms_m * 1e3:.1f} mm (tolerance {reg.rms_tolerance_m * 1e3:.1f} mm)\n"
+    )
+    for t in reg.targets:
+        r = ", ".join(f"{v * 1e3:+.1f}" for v in t.residual_m)
+        out.write(f"  {t.stage:<5}{t.name:<8}residual {t.error_m * 1e3:6.1f} mm  ({r})\n")
+    out.write(
+        "T_rig_plan =\n"
+        + "\n".join("  " + " ".join(f"{v:14.6f}" for v in row) for row in reg.T_rig_plan)
+        + "\n"
+    )
+    for w in reg.warnings:
+        out.write(f"warning: {w}\n")
+
+
 def _print_check_table(
-    plan_path: str, rig: RigModel, results: list[HoleReach], out: TextIO
+    plan_path: str, rig: RigModel, results: list[HoleReach], sigma_m: np.ndarray | None, out: TextIO
 ) -> None:
     n_ok = sum(r.reachable for r in results)
     out.write(
-        f"{plan_path}: {len(results)} holes, rig {rig.name}, nominal standoff "
-        f"{rig.standoff_m:.2f} m\n"
+        f"{plan_path}: {len(results)} holes, rig {rig.name}, nominal standoff {rig.standoff_m:.2f} m\n"
     )
     head = (
         "hole",
@@ -48,17 +76,19 @@ def _print_check_table(
         "collar mm",
         "axis µrad",
     )
-    out.write(
+    line = (
         f"{head[0]:<8}{head[1]:<6}"
         + "".join(f"{h:>9}" for h in head[2:9])
-        + f"{head[9]:>6}{head[10]:>11}{head[11]:>11}\n"
+        + f"{head[9]:>6}{head[10]:>11}{head[11]:>11}"
     )
-    for r in results:
+    out.write(line + ("   reg 1σ mm" if sigma_m is not None else "") + "\n")
+    for i, r in enumerate(results):
         q = "".join(f"{v:>9.4f}" for v in r.joints)
-        out.write(
+        row = (
             f"{r.id:<8}{'yes' if r.reachable else 'NO':<6}{q}{r.feeder_telescope_m:>9.3f}"
-            f"{r.iterations:>6}{r.collar_error_m * 1e3:>11.4f}{r.axis_error_rad * 1e6:>11.3f}\n"
+            f"{r.iterations:>6}{r.collar_error_m * 1e3:>11.4f}{r.axis_error_rad * 1e6:>11.3f}"
         )
+        out.write(row + (f"{sigma_m[i] * 1e3:>12.1f}" if sigma_m is not None else "") + "\n")
         if not r.reachable:
             out.write(f"        └ {r.reason}\n")
     out.write(f"{n_ok} of {len(results)} holes reachable.\n")
@@ -67,24 +97,115 @@ def _print_check_table(
 def cmd_plan_check(args: argparse.Namespace, out: TextIO) -> int:
     rig = load_rig(args.rig)
     plan = load_plan(args.plan)
-    if plan.frame != "rig":
+    reg: Registration | None = None
+    sigma: np.ndarray | None = None
+    if args.survey:
+        if plan.frame == "rig":
+            raise JumboError(
+                f"{args.plan}: the plan is already in the rig frame; --survey registers plans in the plan frame"
+            )
+        reg = _registration(args.survey, rig)
+        sigma = reg.point_sigma_m(plan.collars_m())
+        plan = plan_to_rig(plan, reg)
+    elif plan.frame != "rig":
         raise JumboError(
-            f"{args.plan}: frame is '{plan.frame}'; a survey to register it into the "
-            "rig frame is needed (not yet supported)"
+            f"{args.plan}: the plan is in the plan (site) frame; give --survey SURVEY to place the rig in it"
         )
     results = check_holes(rig, [h.id for h in plan.holes], plan.collars_m(), plan.toes_m())
     if args.json:
-        doc = {
+        holes = []
+        for i, r in enumerate(results):
+            d: dict[str, Any] = asdict(r) | {"joints": list(r.joints)}
+            if sigma is not None:
+                d["registration_sigma_m"] = float(sigma[i])
+            holes.append(d)
+        doc: dict[str, Any] = {
             "plan": str(args.plan),
             "rig": rig.name,
             "joint_names": list(rig.joint_names),
-            "holes": [asdict(r) | {"joints": list(r.joints)} for r in results],
+            "holes": holes,
             "summary": {"holes": len(results), "reachable": sum(r.reachable for r in results)},
         }
-        out.write(json.dumps(doc, indent=2) + "\n")
+        if reg is not None:
+            doc["registration"] = reg.to_json()
+        out.write(json.dumps(doc, indent=2, ensure_ascii=False) + "\n")
     else:
-        _print_check_table(str(args.plan), rig, results, out)
+        if reg is not None:
+            _print_registration(reg, out)
+        _print_check_table(str(args.plan), rig, results, sigma, out)
     return EXIT_OK if all(r.reachable for r in results) else EXIT_UNREACHABLE
+
+
+def cmd_plan_schema(args: argparse.Namespace, out: TextIO) -> int:
+    out.write(plan_json_schema())
+    return EXIT_OK
+
+
+def _format_of(path: str, given: str | None) -> Format:
+    if given:
+        return given  # type: ignore[return-value]
+    ext = Path(path).suffix.lower()
+    return {".csv": "csv", ".xml": "iredes"}.get(ext, "json")  # type: ignore[return-value]
+
+
+def cmd_plan_convert(args: argparse.Namespace, out: TextIO) -> int:
+    plan: Plan = load_plan(args.input)
+    text = dump_plan(plan, _format_of(args.output, args.to))
+    Path(args.output).write_text(text, encoding="utf-8")
+    out.write(f"{args.input} → {args.output}: {len(plan.holes)} holes\n")
+    return EXIT_OK
+
+
+def cmd_register(args: argparse.Namespace, out: TextIO) -> int:
+    reg = _registration(args.survey, load_rig(args.rig), args.rms_tol)
+    if args.json:
+        out.write(json.dumps(reg.to_json(), indent=2, ensure_ascii=False) + "\n")
+    else:
+        _print_registration(reg, out)
+    return EXIT_OK
+
+
+def _tolerances(items: list[str]) -> dict[HoleType, float]:
+    tol = {}
+    for item in items:
+        kind, _, value = item.partition("=")
+        try:
+            tol[HoleType(kind.strip().lower())] = float(value)
+        except ValueError:
+            raise JumboError(
+                f"--tolerance {item!r}: expected TYPE=METRES with TYPE one of {', '.join(t.value for t in HoleType)}"
+            ) from None
+        if not 0 < tol[HoleType(kind.strip().lower())] < 10:
+            raise JumboError(f"--tolerance {item!r}: metres between 0 and 10 expected")
+    return tol
+
+
+_REPORT_EXT: dict[str, ReportFormat] = {
+    ".html": "html",
+    ".htm": "html",
+    ".csv": "csv",
+    ".xml": "iredes",
+}
+
+
+def cmd_report(args: argparse.Namespace, out: TextIO) -> int:
+    from controller.plans.asdrilled import load_as_drilled
+    from controller.report import build_report
+    from controller.report_render import render_report
+
+    plan = load_plan(args.plan)
+    drilled = load_as_drilled(args.as_drilled)
+    if args.survey and plan.frame == "plan" and drilled.frame == "rig":
+        plan = plan_to_rig(plan, _registration(args.survey, load_rig(args.rig)))
+    fmt: ReportFormat = args.format or _REPORT_EXT.get(
+        Path(args.output or "").suffix.lower(), "json"
+    )
+    text = render_report(build_report(plan, drilled, _tolerances(args.tolerance)), fmt)
+    if args.output:
+        Path(args.output).write_text(text, encoding="utf-8")
+    else:
+        out.write(text)
+    return EXIT_OK
 
 
 def cmd_urdf(args: argparse.Namespace, out: TextIO) -> int:
@@ -99,19 +220,55 @@ def cmd_urdf(args: argparse.Namespace, out: TextIO) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    rig_help = "rig file (default: the packaged AMV ZETA X)"
     p = argparse.ArgumentParser(prog="jumbo", description="Jumbo Console: drill jumbo control.")
     sub = p.add_subparsers(dest="command", required=True)
     plan = sub.add_parser("plan", help="drill plans").add_subparsers(
         dest="plan_command", required=True
     )
     check = plan.add_parser("check", help="check every hole for reachability by the boom's IK")
-    check.add_argument("plan", help="plan file (JSON, rig frame)")
+    check.add_argument("plan", help="plan file (JSON, CSV or IREDES XML)")
+    check.add_argument("--survey", help="target survey placing the rig in the plan's frame")
     check.add_argument("--json", action="store_true", help="machine-readable output")
-    check.add_argument("--rig", help="rig file (default: the packaged AMV ZETA X)")
+    check.add_argument("--rig", help=rig_help)
     check.set_defaults(func=cmd_plan_check)
+    schema = plan.add_parser("schema", help="print the JSON Schema of a plan file")
+    schema.set_defaults(func=cmd_plan_schema)
+    conv = plan.add_parser("convert", help="convert a plan between JSON, CSV and IREDES")
+    conv.add_argument("input")
+    conv.add_argument("output")
+    conv.add_argument("--to", choices=FORMATS, help="output format (default: from the extension)")
+    conv.set_defaults(func=cmd_plan_convert)
+    reg = sub.add_parser("register", help="register the rig to the plan frame from a target survey")
+    reg.add_argument("survey")
+    reg.add_argument("--json", action="store_true")
+    reg.add_argument("--rig", help=rig_help)
+    reg.add_argument(
+        "--rms-tol", type=float, help="RMS residual tolerance, m (default 0.010 or the survey's)"
+    )
+    reg.set_defaults(func=cmd_register)
+    rep = sub.add_parser("report", help="hole accuracy report: plan against as-drilled survey")
+    rep.add_argument("--plan", required=True)
+    rep.add_argument(
+        "--as-drilled", required=True, help="as-drilled survey (JSON, CSV or IREDES DRPQual)"
+    )
+    rep.add_argument(
+        "--survey", help="target survey, to bring a plan-frame plan into the rig frame"
+    )
+    rep.add_argument("--format", choices=("json", "csv", "html", "iredes"))
+    rep.add_argument("-o", "--output", help="file to write (default: standard output)")
+    rep.add_argument(
+        "--tolerance",
+        action="append",
+        default=[],
+        metavar="TYPE=M",
+        help="collar tolerance for a hole type, e.g. contour=0.03 (repeatable)",
+    )
+    rep.add_argument("--rig", help=rig_help)
+    rep.set_defaults(func=cmd_report)
     urdf = sub.add_parser("urdf", help="write the boom as URDF")
     urdf.add_argument("-o", "--output", help="file to write (default: standard output)")
-    urdf.add_argument("--rig", help="rig file (default: the packaged AMV ZETA X)")
+    urdf.add_argument("--rig", help=rig_help)
     urdf.set_defaults(func=cmd_urdf)
     return p
 

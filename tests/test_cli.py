@@ -120,3 +120,116 @@ def test_console_script_is_installed() -> None:
         timeout=120,
     )
     assert r.returncode == 0 and "4 of 4 holes reachable." in r.stdout
+
+
+def test_plan_check_with_survey_in_every_format() -> None:
+    for name in ("face-demo.json", "face-demo.csv", "face-demo.xml"):
+        r = jumbo(
+            "plan",
+            "check",
+            str(PLANS / name),
+            "--survey",
+            str(PLANS / "face-demo-survey.json"),
+            "--json",
+        )
+        assert r.returncode == 0, r.stderr
+        doc = json.loads(r.stdout)
+        reg = doc["registration"]
+        assert len(reg["T_rig_plan"]) == 4 and reg["rms_m"] < 0.005
+        assert {t["name"] for t in reg["targets"]} == {"R1", "R2", "R3", "F1", "F2", "F3", "F4"}
+        assert 60 <= len(doc["holes"]) <= 120 and all(h["reachable"] for h in doc["holes"])
+        sig = [h["registration_sigma_m"] for h in doc["holes"]]
+        assert min(sig) > 0.003 and max(sig) < 0.05
+
+
+def test_plan_check_table_with_survey_shows_registration() -> None:
+    r = jumbo(
+        "plan",
+        "check",
+        str(PLANS / "face-demo.json"),
+        "--survey",
+        str(PLANS / "face-demo-survey.json"),
+    )
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith("registration: RMS ")
+    assert "reg 1σ mm" in r.stdout and "74 of 74 holes reachable." in r.stdout
+
+
+def test_plan_frame_plan_needs_a_survey() -> None:
+    r = jumbo("plan", "check", str(PLANS / "face-demo.json"))
+    assert r.returncode == 2 and "give --survey SURVEY" in r.stderr
+
+
+def test_register_command(tmp_path: Path) -> None:
+    r = jumbo("register", str(PLANS / "face-demo-survey.json"), "--json")
+    assert r.returncode == 0
+    assert json.loads(r.stdout)["rms_tolerance_m"] == 0.010
+    bad = json.loads((PLANS / "face-demo-survey.json").read_text())
+    bad["rig_targets"] = bad["rig_targets"][:2]
+    f = tmp_path / "s.json"
+    f.write_text(json.dumps(bad))
+    r = jumbo("register", str(f))
+    assert r.returncode == 2 and "rig_targets: 2 target(s); at least 3 needed" in r.stderr
+    r = jumbo("register", str(PLANS / "face-demo-survey.json"), "--rms-tol", "0.0001")
+    assert r.returncode == 2 and "exceeds the tolerance 0.0001 m" in r.stderr
+
+
+@pytest.mark.parametrize(
+    "fmt, ext, marker",
+    [
+        ("json", "json", '"mean_e"'),
+        ("csv", "csv", "id,type,x1"),
+        ("html", "html", "<!DOCTYPE html>"),
+        ("iredes", "xml", "<DRPQual"),
+    ],
+)
+def test_report_command(tmp_path: Path, fmt: str, ext: str, marker: str) -> None:
+    out = tmp_path / f"report.{ext}"
+    r = jumbo(
+        "report",
+        "--plan",
+        str(PLANS / "traelen.json"),
+        "--as-drilled",
+        str(PLANS / "traelen-as-drilled.json"),
+        "-o",
+        str(out),
+    )
+    assert r.returncode == 0, r.stderr
+    assert marker in out.read_text()
+
+
+def test_report_json_to_stdout_and_tolerance_flag() -> None:
+    r = jumbo(
+        "report",
+        "--plan",
+        str(PLANS / "traelen.json"),
+        "--as-drilled",
+        str(PLANS / "traelen-as-drilled.json"),
+        "--tolerance",
+        "undefined=0.2",
+    )
+    doc = json.loads(r.stdout)
+    assert round(doc["holes"][0]["e"], 3) == 0.075 and round(doc["summary"]["mean_e"], 3) == 0.191
+    assert doc["summary"]["within_tolerance"] == 5
+    r = jumbo(
+        "report",
+        "--plan",
+        str(PLANS / "traelen.json"),
+        "--as-drilled",
+        str(PLANS / "traelen-as-drilled.json"),
+        "--tolerance",
+        "wall=0.2",
+    )
+    assert r.returncode == 2 and "expected TYPE=METRES" in r.stderr
+
+
+def test_plan_schema_and_convert(tmp_path: Path) -> None:
+    r = jumbo("plan", "schema")
+    assert json.loads(r.stdout)["title"] == "Jumbo Console drill plan"
+    out = tmp_path / "t.xml"
+    r = jumbo("plan", "convert", str(PLANS / "traelen.json"), str(out))
+    assert r.returncode == 0 and "7 holes" in r.stdout
+    back = tmp_path / "t.csv"
+    assert jumbo("plan", "convert", str(out), str(back)).returncode == 0
+    r = jumbo("plan", "check", str(back), "--json")
+    assert [h["id"] for h in json.loads(r.stdout)["holes"]] == [str(i) for i in range(1, 8)]

@@ -12,7 +12,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from controller.errors import PlanError
-from controller.plans import MAX_HOLES, dump_plan_json, load_plan, parse_plan_json
+from controller.plans import MAX_HOLES, load_plan
+from controller.plans.jsonfmt import dump_plan_json, parse_plan_json
 from tests.conftest import PLANS
 
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 from typing import Any
 
 from controller.errors import PlanError, Problem
@@ -40,26 +39,6 @@ def parse_plan_json(raw: bytes | str, source: str = "<plan>") -> Plan:
     except RecursionError:
         raise PlanError(source, [Problem(None, "(file)", "JSON nested too deeply")]) from None
     return validate_plan_data(data, source)
-
-
-def load_plan(path: str | Path) -> Plan:
-    """Read a plan file (JSON); the error names the file."""
-    p = Path(path)
-    try:
-        size = p.stat().st_size
-        if size > MAX_FILE_BYTES:
-            raise PlanError(
-                str(p),
-                [
-                    Problem(
-                        None, "(file)", f"file is {size} bytes; at most {MAX_FILE_BYTES} expected"
-                    )
-                ],
-            )
-        raw = p.read_bytes()
-    except OSError as exc:
-        raise PlanError(str(p), [Problem(None, "(file)", f"cannot read: {exc.strerror}")]) from None
-    return parse_plan_json(raw, str(p))
 
 
 def dump_plan_json(plan: Plan) -> str:

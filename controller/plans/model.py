@@ -12,8 +12,9 @@ the hole id and field; a plan with any problem is refused whole (:class:`PlanErr
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from enum import StrEnum
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, TypeVar
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
@@ -50,10 +51,10 @@ class HoleType(StrEnum):
 class Hole(BaseModel):
     """One planned hole, ``collar`` and ``toe`` in metres in the plan's frame."""
 
-    model_config = ConfigDict(frozen=True, extra="forbid")
+    model_config = ConfigDict(frozen=True, extra="forbid", str_strip_whitespace=True)
 
-    id: str = Field(min_length=1, max_length=64)
-    name: str | None = Field(default=None, max_length=200)
+    id: str = Field(min_length=1, max_length=64, pattern=r"^[^\x00-\x1f\x7f]*$")
+    name: str | None = Field(default=None, max_length=200, pattern=r"^[^\x00-\x1f\x7f]*$")
     type: HoleType = HoleType.UNDEFINED
     collar: Point3
     toe: Point3
@@ -69,6 +70,11 @@ class Hole(BaseModel):
             return str(v)
         return v
 
+    @field_validator("name", mode="before")
+    @classmethod
+    def _blank_name_is_none(cls, v: Any) -> Any:
+        return None if isinstance(v, str) and not v.strip() else v
+
     @property
     def length_m(self) -> float:
         return math.dist(self.collar, self.toe)
@@ -77,10 +83,10 @@ class Hole(BaseModel):
 class Plan(BaseModel):
     """A whole drill plan; construct it through the readers, which validate first."""
 
-    model_config = ConfigDict(frozen=True, extra="forbid")
+    model_config = ConfigDict(frozen=True, extra="forbid", str_strip_whitespace=True)
 
     version: Literal[1] = 1
-    name: str = Field(default="", max_length=200)
+    name: str = Field(default="", max_length=200, pattern=r"^[^\x00-\x1f\x7f]*$")
     frame: Literal["rig", "plan"] = "rig"
     holes: tuple[Hole, ...] = Field(min_length=1, max_length=MAX_HOLES)
 
@@ -111,7 +117,8 @@ def _hole_label(raw: Any, index: int) -> str:
     return f"#{index + 1} (no id)"
 
 
-def _shape_problems(data: Any, exc: ValidationError) -> list[Problem]:
+def shape_problems(data: Any, exc: ValidationError) -> list[Problem]:
+    """pydantic's errors as problems naming the hole (by id where it has one) and the field."""
     holes = data.get("holes") if isinstance(data, dict) else None
     out = []
     for err in exc.errors():
@@ -133,15 +140,37 @@ def _shape_problems(data: Any, exc: ValidationError) -> list[Problem]:
     return out
 
 
+def duplicate_id_problems(ids: list[str]) -> list[Problem]:
+    out = []
+    seen: dict[str, int] = {}
+    for i, hid in enumerate(ids):
+        if hid in seen:
+            out.append(Problem(hid, "id", f"duplicate id (also hole #{seen[hid] + 1})"))
+        else:
+            seen[hid] = i
+    return out
+
+
+def far_from_rig_problems(
+    hole_id: str, points: dict[str, tuple[float, float, float] | None]
+) -> list[Problem]:
+    """Rig-frame points beyond any boom's reach: most likely millimetres."""
+    out = []
+    for fname, p in points.items():
+        if p is not None and max(abs(c) for c in p) > RIG_FRAME_LIMIT_M:
+            out.append(
+                Problem(
+                    hole_id,
+                    fname,
+                    f"{p} is more than {RIG_FRAME_LIMIT_M:.0f} m from the rig: the coordinates look like millimetres, or the file is not in the rig frame",
+                )
+            )
+    return out
+
+
 def _geometry_problems(plan: Plan) -> list[Problem]:
     """Duplicate ids, zero-length, too long, millimetre-looking and backward holes."""
-    out: list[Problem] = []
-    seen: dict[str, int] = {}
-    for i, h in enumerate(plan.holes):
-        if h.id in seen:
-            out.append(Problem(h.id, "id", f"duplicate id (also hole #{seen[h.id] + 1})"))
-        else:
-            seen[h.id] = i
+    out = duplicate_id_problems([h.id for h in plan.holes])
     collars = plan.collars_m()
     axes = plan.toes_m() - collars
     lengths = np.linalg.norm(axes, axis=1)
@@ -201,8 +230,14 @@ def _geometry_problems(plan: Plan) -> list[Problem]:
     return out
 
 
-def validate_plan_data(data: Any, source: str) -> Plan:
-    """Build a :class:`Plan` from decoded data, or raise :class:`PlanError` listing every problem."""
+M = TypeVar("M", bound=BaseModel)
+
+
+def validate_holes_document(
+    model: type[M], data: Any, source: str, geometry: Callable[[M], list[Problem]]
+) -> M:
+    """Shape (pydantic) then ``geometry`` checks of a document with a ``holes`` list; every
+    problem at once in one :class:`PlanError`, nothing half-accepted."""
     if not isinstance(data, dict):
         raise PlanError(
             source, [Problem(None, "(document)", "expected an object with a 'holes' list")]
@@ -214,10 +249,15 @@ def validate_plan_data(data: Any, source: str) -> Plan:
             [Problem(None, "holes", f"too many holes ({len(data['holes'])}; at most {MAX_HOLES})")],
         )
     try:
-        plan = Plan.model_validate(data)
+        doc = model.model_validate(data)
     except ValidationError as exc:
-        raise PlanError(source, _shape_problems(data, exc)) from None
-    problems = _geometry_problems(plan)
+        raise PlanError(source, shape_problems(data, exc)) from None
+    problems = geometry(doc)
     if problems:
         raise PlanError(source, problems)
-    return plan
+    return doc
+
+
+def validate_plan_data(data: Any, source: str) -> Plan:
+    """Build a :class:`Plan` from decoded data, or raise :class:`PlanError` listing every problem."""
+    return validate_holes_document(Plan, data, source, _geometry_problems)

@@ -1,0 +1,261 @@
+"""Drill plans as CSV: one header row, then one hole per row, as in the paper's Tables 2–3.
+
+    # name: Trælen mine
+    # frame: rig
+    id,x1,y1,z1,x2,y2,z2,type,diameter_mm
+    1,10.695,1.963,3.158,15.776,2.251,3.423,cut,45
+
+``x1..z1`` is the collar, ``x2..z2`` the toe, metres. Optional columns: ``name``, ``type``,
+``diameter_mm``. Leading ``# key: value`` lines carry the plan's ``name`` and ``frame`` (default
+``rig``). Headers are matched case- and punctuation-insensitively with common aliases
+(``hole``/``hole_id`` for ``id``, ``collar_x``/``start_x``/``xs`` for ``x1``, ``toe_x``/
+``end_x``/``xe`` for ``x2``, ``dia``/``bit_diameter`` for ``diameter_mm``, …). Delimiter ``,``,
+``;`` or tab; with ``;`` or tab a decimal comma is accepted.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import re
+from typing import Any
+
+from controller.errors import PlanError, Problem
+from controller.plans.model import MAX_FILE_BYTES, MAX_HOLES, Plan, validate_plan_data
+
+COLUMNS = ("id", "name", "type", "x1", "y1", "z1", "x2", "y2", "z2", "diameter_mm")
+_NUMERIC = ("x1", "y1", "z1", "x2", "y2", "z2", "diameter_mm")
+_REQUIRED = ("id", "x1", "y1", "z1", "x2", "y2", "z2")
+
+ALIASES: dict[str, tuple[str, ...]] = {
+    "id": ("id", "hole", "holeid", "holeno", "holenr", "holenumber", "no", "nr", "i", "#"),
+    "name": ("name", "holename", "label"),
+    "type": ("type", "holetype", "typeofhole", "kind"),
+    "diameter_mm": (
+        "diametermm",
+        "diameter",
+        "dia",
+        "bitdiameter",
+        "bitdiametermm",
+        "drillbitdia",
+        "bitdia",
+    ),
+}
+for _axis in "xyz":
+    ALIASES[f"{_axis}1"] = (
+        f"{_axis}1",
+        f"collar{_axis}",
+        f"start{_axis}",
+        f"{_axis}s",
+        f"{_axis}start",
+        f"{_axis}collar",
+        f"entry{_axis}",
+        f"{_axis}entry",
+    )
+    ALIASES[f"{_axis}2"] = (
+        f"{_axis}2",
+        f"toe{_axis}",
+        f"end{_axis}",
+        f"{_axis}e",
+        f"{_axis}end",
+        f"{_axis}toe",
+        f"{_axis}bottom",
+    )
+_HEADER_TO_COLUMN = {alias: col for col, aliases in ALIASES.items() for alias in aliases}
+
+# Columns that other tools write and we can recompute; accepted and ignored.
+IGNORED_COLUMNS = frozenset({"dx", "dy", "dz", "e", "length", "lengthm", "depth"})
+
+
+def header_key(header: str) -> str:
+    """``"Collar X [m]"`` → ``"collarx"``: lower case, no spaces, ``_-.``, or unit suffix."""
+    key = re.sub(r"[\[(]\s*m{1,2}\s*[\])]", "", header.strip().lower())
+    return re.sub(r"[\s_\-.]", "", key)
+
+
+def decode_text(raw: bytes | str, source: str) -> str:
+    size = len(raw.encode("utf-8") if isinstance(raw, str) else raw)
+    if size > MAX_FILE_BYTES:
+        raise PlanError(
+            source,
+            [Problem(None, "(file)", f"file is {size} bytes; at most {MAX_FILE_BYTES} expected")],
+        )
+    if isinstance(raw, str):
+        return raw
+    try:
+        return raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise PlanError(
+            source, [Problem(None, "(file)", f"not UTF-8 text (byte {exc.start})")]
+        ) from None
+
+
+def split_meta(text: str) -> tuple[dict[str, str], list[str]]:
+    """``# key: value`` lines before the header, and the remaining lines."""
+    meta: dict[str, str] = {}
+    lines = text.splitlines()
+    i = 0
+    while i < len(lines) and (
+        (lines[i].startswith("#") and ":" in lines[i]) or not lines[i].strip()
+    ):
+        if lines[i].strip():
+            key, _, value = lines[i][1:].partition(":")
+            meta[key.strip().lower()] = value.strip()
+        i += 1
+    return meta, lines[i:]
+
+
+def sniff_delimiter(header: str) -> str:
+    counts = {d: header.count(d) for d in (",", ";", "\t")}
+    return max(counts, key=lambda d: counts[d]) if any(counts.values()) else ","
+
+
+def parse_number(cell: str, decimal_comma: bool) -> float | None:
+    s = cell.strip()
+    if decimal_comma:
+        s = s.replace(",", ".")
+    try:
+        return float(s)
+    except ValueError:
+        return None
+
+
+def read_table(
+    text: str, source: str, example: str = "id,x1,y1,z1,x2,y2,z2"
+) -> tuple[dict[str, str], list[str], list[list[str]], str]:
+    """Metadata, header cells, data rows and delimiter of a CSV text."""
+    meta, lines = split_meta(text)
+    if not lines or not lines[0].strip():
+        raise PlanError(
+            source, [Problem(None, "(file)", f"no header row; expected a line such as {example}")]
+        )
+    delim = sniff_delimiter(lines[0])
+    try:
+        rows = list(csv.reader(io.StringIO("\n".join(lines)), delimiter=delim, strict=True))
+    except csv.Error as exc:
+        raise PlanError(source, [Problem(None, "(file)", f"not valid CSV: {exc}")]) from None
+    rows = [r for r in rows if any(c.strip() for c in r)]
+    if not rows:
+        raise PlanError(source, [Problem(None, "(file)", f"no header row; expected a line such as {example}")])
+    return meta, rows[0], rows[1:], delim
+
+
+def parse_plan_csv(raw: bytes | str, source: str = "<plan.csv>") -> Plan:
+    """Read a CSV plan; :class:`PlanError` lists every problem with its row, hole and column."""
+    text = decode_text(raw, source)
+    meta, header, rows, delim = read_table(text, source)
+    if len(rows) > MAX_HOLES:
+        raise PlanError(
+            source, [Problem(None, "holes", f"too many holes ({len(rows)}; at most {MAX_HOLES})")]
+        )
+    problems: list[Problem] = []
+    where: dict[str, int] = {}
+    for i, h in enumerate(header):
+        col = _HEADER_TO_COLUMN.get(header_key(h))
+        if col is None:
+            if header_key(h) in IGNORED_COLUMNS:
+                continue
+            problems.append(
+                Problem(
+                    None,
+                    f"column {i + 1}",
+                    f"unknown header {h.strip()!r}; expected {', '.join(COLUMNS)}",
+                )
+            )
+        elif col in where:
+            problems.append(
+                Problem(None, f"column {i + 1}", f"header {h.strip()!r} repeats column {col}")
+            )
+        else:
+            where[col] = i
+    missing = [c for c in _REQUIRED if c not in where]
+    if missing:
+        problems.append(
+            Problem(
+                None,
+                "(header)",
+                f"missing column(s) {', '.join(missing)}; found {', '.join(h.strip() for h in header)}",
+            )
+        )
+    if problems:
+        raise PlanError(source, problems)
+
+    decimal_comma = delim != ","
+    holes: list[dict[str, Any]] = []
+    for r, row in enumerate(rows, start=2):
+        label = (
+            row[where["id"]].strip()
+            if where["id"] < len(row) and row[where["id"]].strip()
+            else f"row {r}"
+        )
+        if len(row) != len(header):
+            problems.append(
+                Problem(label, f"row {r}", f"has {len(row)} cells; the header has {len(header)}")
+            )
+            continue
+        hole: dict[str, Any] = {"id": row[where["id"]].strip()}
+        ok = True
+        for col in _NUMERIC:
+            if col not in where:
+                continue
+            cell = row[where[col]]
+            if not cell.strip():
+                if col in _REQUIRED:
+                    problems.append(
+                        Problem(label, col, f"empty (row {r}); a number in metres expected")
+                    )
+                    ok = False
+                continue
+            v = parse_number(cell, decimal_comma)
+            if v is None:
+                problems.append(Problem(label, col, f"not a number: {cell.strip()!r} (row {r})"))
+                ok = False
+            hole[col] = v
+        for col in ("name", "type"):
+            if col in where and row[where[col]].strip():
+                hole[col] = (
+                    row[where[col]].strip().lower() if col == "type" else row[where[col]].strip()
+                )
+        if ok:
+            holes.append(
+                {
+                    k: v
+                    for k, v in {
+                        "id": hole["id"],
+                        "name": hole.get("name"),
+                        "type": hole.get("type"),
+                        "collar": [hole["x1"], hole["y1"], hole["z1"]],
+                        "toe": [hole["x2"], hole["y2"], hole["z2"]],
+                        "diameter_mm": hole.get("diameter_mm"),
+                    }.items()
+                    if v is not None
+                }
+            )
+    if problems:
+        raise PlanError(source, problems)
+    data: dict[str, Any] = {"holes": holes}
+    if "name" in meta:
+        data["name"] = meta["name"]
+    if "frame" in meta:
+        data["frame"] = meta["frame"]
+    return validate_plan_data(data, source)
+
+
+def dump_plan_csv(plan: Plan) -> str:
+    """The plan as CSV (``,`` and ``.``); :func:`parse_plan_csv` reads it back unchanged."""
+    out = io.StringIO()
+    out.write(f"# name: {plan.name}\n# frame: {plan.frame}\n")
+    w = csv.writer(out, lineterminator="\n")
+    w.writerow(COLUMNS)
+    for h in plan.holes:
+        w.writerow(
+            [
+                h.id,
+                h.name or "",
+                h.type.value,
+                *(repr(c) for c in h.collar),
+                *(repr(c) for c in h.toe),
+                "" if h.diameter_mm is None else repr(h.diameter_mm),
+            ]
+        )
+    return out.getvalue()

@@ -1,0 +1,318 @@
+"""IREDES drill plans (``DRPPlan``) and the XML plumbing shared with the quality log (``DRPQual``).
+
+Element names as in ``../shared/reference/FACTS.md``: root ``DRPPlan`` in the default namespace
+``http://www.iredes.org/xml/DrillRig`` with ``IR:`` = ``http://www.iredes.org/xml``; ``IR:GenHead``,
+``IR:PlanId``, ``IR:PlanName``, ``DrillPosPlan/PositionData/Coordsystem`` (``IR:TMatrix`` of four
+``IR:Col`` of ``IR:x, IR:y, IR:z, IR:w``), ``DrillPlan`` with ``NumberOfHoles`` and ``Hole``
+elements (``HoleId``, ``HoleName``, ``StartPoint``/``EndPoint`` with ``IR:PointX/Y/Z``,
+``TypeOfHole``, ``DrillBitDia``), and ``IR:GenTrailer/IR:ChkSum``: the CRC-32 (IEEE) of the file's
+bytes with the checksum text set to ``0``, written in decimal (hexadecimal is accepted on read).
+
+Axes: IREDES points are (northing, easting, elevation): public readers take ``PointX`` as northing
+and ``PointY`` as easting. Our frames are right-handed x, y, z (in a site frame: x east, y north),
+so ``PointX ↔ y`` and ``PointY ↔ x``. ``Coordsystem/IR:CoordSysName`` carries our frame (``rig``
+or ``plan``); a non-identity ``TMatrix`` is applied to the points on read.
+
+Parsing uses defusedxml: DTDs, entities and external references are refused.
+"""
+
+from __future__ import annotations
+
+import re
+import xml.etree.ElementTree as ET
+import zlib
+from datetime import UTC, datetime
+from typing import Any
+
+import defusedxml.ElementTree as SafeET
+import numpy as np
+from defusedxml import DefusedXmlException
+
+from controller.errors import PlanError, Problem
+from controller.plans.model import MAX_FILE_BYTES, MAX_HOLES, HoleType, Plan, validate_plan_data
+
+IR_NS = "http://www.iredes.org/xml"
+DR_NS = "http://www.iredes.org/xml/DrillRig"
+IR_VERSION = "V 1.0"
+
+_CHKSUM = re.compile(
+    rb"(<(?:[A-Za-z_][\w.-]*:)?ChkSum\s*>)([^<]*)(</(?:[A-Za-z_][\w.-]*:)?ChkSum\s*>)"
+)
+
+_TYPE_FROM_IREDES = {
+    "cut": HoleType.CUT,
+    "burn": HoleType.CUT,
+    "opening": HoleType.CUT,
+    "stoping": HoleType.STOPING,
+    "stope": HoleType.STOPING,
+    "production": HoleType.STOPING,
+    "easer": HoleType.STOPING,
+    "helper": HoleType.STOPING,
+    "contour": HoleType.CONTOUR,
+    "perimeter": HoleType.CONTOUR,
+    "roof": HoleType.CONTOUR,
+    "wall": HoleType.CONTOUR,
+    "lifter": HoleType.LIFTER,
+    "floor": HoleType.LIFTER,
+    "relief": HoleType.RELIEF,
+    "reamer": HoleType.RELIEF,
+    "empty": HoleType.RELIEF,
+    "undefined": HoleType.UNDEFINED,
+}
+
+
+def crc32_of(raw: bytes) -> int:
+    """IREDES checksum: CRC-32 of ``raw`` with the ``ChkSum`` text replaced by ``0``."""
+    return zlib.crc32(_CHKSUM.sub(rb"\g<1>0\g<3>", raw, count=1)) & 0xFFFFFFFF
+
+
+def verify_checksum(raw: bytes, source: str) -> None:
+    m = _CHKSUM.search(raw)
+    if m is None:
+        raise PlanError(
+            source,
+            [
+                Problem(
+                    None, "IR:ChkSum", "missing: an IREDES file ends with IR:GenTrailer/IR:ChkSum"
+                )
+            ],
+        )
+    text = m.group(2).decode("ascii", "replace").strip()
+    want = crc32_of(raw)
+    try:
+        got = int(text, 10) if text.isdigit() else int(text, 16)
+    except ValueError:
+        raise PlanError(
+            source, [Problem(None, "IR:ChkSum", f"not a CRC-32 value: {text!r}")]
+        ) from None
+    if got != want:
+        raise PlanError(
+            source,
+            [
+                Problem(
+                    None,
+                    "IR:ChkSum",
+                    f"checksum mismatch: the file says {text}, its content gives {want}: the file was changed or damaged",
+                )
+            ],
+        )
+
+
+def parse_xml(raw: bytes | str, source: str, root_name: str) -> ET.Element:
+    """Parse with defusedxml and check size, checksum and root element."""
+    data = raw.encode("utf-8") if isinstance(raw, str) else raw
+    if len(data) > MAX_FILE_BYTES:
+        raise PlanError(
+            source,
+            [
+                Problem(
+                    None, "(file)", f"file is {len(data)} bytes; at most {MAX_FILE_BYTES} expected"
+                )
+            ],
+        )
+    try:
+        root = SafeET.fromstring(data, forbid_dtd=True)
+    except DefusedXmlException as exc:
+        raise PlanError(
+            source,
+            [
+                Problem(
+                    None,
+                    "(file)",
+                    f"refused XML: {type(exc).__name__} (DTDs, entities and external references are not allowed)",
+                )
+            ],
+        ) from None
+    except ET.ParseError as exc:
+        raise PlanError(source, [Problem(None, "(file)", f"not well-formed XML: {exc}")]) from None
+    if local(root.tag) != root_name:
+        raise PlanError(
+            source,
+            [
+                Problem(
+                    None,
+                    "(document)",
+                    f"root element is {local(root.tag)!r}; {root_name!r} expected",
+                )
+            ],
+        )
+    verify_checksum(data, source)
+    return root
+
+
+def local(tag: str) -> str:
+    return tag.rsplit("}", 1)[-1]
+
+
+def child(el: ET.Element, name: str) -> ET.Element | None:
+    """First child with local name ``name`` (vendors differ in namespaces)."""
+    for c in el:
+        if local(c.tag) == name:
+            return c
+    return None
+
+
+def children(el: ET.Element, name: str) -> list[ET.Element]:
+    return [c for c in el if local(c.tag) == name]
+
+
+def text_of(el: ET.Element | None, name: str) -> str | None:
+    c = child(el, name) if el is not None else None
+    return c.text.strip() if c is not None and c.text is not None else None
+
+
+def number_or_text(s: str | None) -> float | str | None:
+    """A float if ``s`` parses as one, else the text (the model then reports it)."""
+    if s is None:
+        return None
+    try:
+        return float(s)
+    except ValueError:
+        return s
+
+
+def read_point(el: ET.Element | None, T: np.ndarray | None = None) -> list[Any] | None:
+    """``[x, y, z]`` from ``IR:PointX/Y/Z`` (northing, easting, elevation); ``None`` if absent."""
+    if el is None:
+        return None
+    n, e, z = (number_or_text(text_of(el, f"Point{a}")) for a in "XYZ")
+    if T is not None and all(isinstance(v, float) for v in (n, e, z)):
+        n, e, z = (T @ np.array([n, e, z, 1.0]))[:3].tolist()
+    return [e, n, z]
+
+
+def write_point(parent: ET.Element, name: str, p: tuple[float, float, float]) -> None:
+    el = ET.SubElement(parent, f"{{{DR_NS}}}{name}")
+    for tag, v in (("PointX", p[1]), ("PointY", p[0]), ("PointZ", p[2])):
+        ET.SubElement(el, f"{{{IR_NS}}}{tag}").text = repr(float(v))
+
+
+def gen_head(root: ET.Element) -> None:
+    head = ET.SubElement(root, f"{{{IR_NS}}}GenHead")
+    ET.SubElement(head, f"{{{IR_NS}}}FileCreateDate").text = _now()
+    ET.SubElement(head, f"{{{IR_NS}}}IRversion", DownwCompat=IR_VERSION).text = IR_VERSION
+
+
+def finish(root: ET.Element) -> str:
+    """Add ``IR:GenTrailer`` with the checksum and serialise."""
+    trailer = ET.SubElement(root, f"{{{IR_NS}}}GenTrailer")
+    ET.SubElement(trailer, f"{{{IR_NS}}}FileCloseDate").text = _now()
+    ET.SubElement(trailer, f"{{{IR_NS}}}ChkSum").text = "0"
+    ET.register_namespace("IR", IR_NS)
+    ET.register_namespace("", DR_NS)
+    ET.indent(root)
+    body = '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
+    raw = body.encode("utf-8")
+    return _CHKSUM.sub(rb"\g<1>" + str(crc32_of(raw)).encode() + rb"\g<3>", raw, count=1).decode(
+        "utf-8"
+    )
+
+
+def _now() -> str:
+    return datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%S")
+
+
+def _coordsystem(root: ET.Element) -> ET.Element | None:
+    """``DrillPosPlan/PositionData/Coordsystem``, or ``None``."""
+    el: ET.Element | None = root
+    for name in ("DrillPosPlan", "PositionData", "Coordsystem"):
+        el = child(el, name) if el is not None else None
+    return el
+
+
+def _tmatrix(cs: ET.Element | None) -> np.ndarray | None:
+    """The ``IR:TMatrix`` (column-major) if it is a finite non-identity 4×4, else ``None``."""
+    tm = child(cs, "TMatrix") if cs is not None else None
+    if tm is None:
+        return None
+    cols = children(tm, "Col")
+    try:
+        T = np.array([[float(text_of(c, a) or "nan") for a in "xyzw"] for c in cols]).T
+    except ValueError:
+        return None
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)) or np.allclose(T, np.eye(4)):
+        return None
+    return T
+
+
+def parse_plan_iredes(raw: bytes | str, source: str = "<plan.xml>") -> Plan:
+    """Read an IREDES ``DRPPlan``; checksum, shape and geometry errors as :class:`PlanError`."""
+    root = parse_xml(raw, source, "DRPPlan")
+    plan_el = child(root, "DrillPlan")
+    if plan_el is None:
+        raise PlanError(source, [Problem(None, "DrillPlan", "missing")])
+    hole_els = children(plan_el, "Hole")
+    if len(hole_els) > MAX_HOLES:
+        raise PlanError(
+            source,
+            [Problem(None, "holes", f"too many holes ({len(hole_els)}; at most {MAX_HOLES})")],
+        )
+    problems = []
+    declared = text_of(plan_el, "NumberOfHoles")
+    if declared is not None and declared != str(len(hole_els)):
+        problems.append(
+            Problem(
+                None,
+                "NumberOfHoles",
+                f"says {declared} but the file has {len(hole_els)} Hole elements",
+            )
+        )
+    cs = _coordsystem(root)
+    T = _tmatrix(cs)
+    holes = []
+    for h in hole_els:
+        d: dict[str, Any] = {
+            "id": text_of(h, "HoleId"),
+            "collar": read_point(child(h, "StartPoint"), T),
+            "toe": read_point(child(h, "EndPoint"), T),
+        }
+        name = text_of(h, "HoleName")
+        if name:
+            d["name"] = name
+        kind = text_of(h, "TypeOfHole")
+        if kind:
+            d["type"] = _TYPE_FROM_IREDES.get(kind.lower(), HoleType.UNDEFINED).value
+        dia = text_of(h, "DrillBitDia")
+        if dia:
+            d["diameter_mm"] = number_or_text(dia)
+        holes.append({k: v for k, v in d.items() if v is not None})
+    if problems:
+        raise PlanError(source, problems)
+    frame = "rig" if text_of(cs, "CoordSysName") == "rig" else "plan"
+    data = {"name": text_of(root, "PlanName") or "", "frame": frame, "holes": holes}
+    return validate_plan_data(data, source)
+
+
+def dump_plan_iredes(plan: Plan, plan_id: str | None = None) -> str:
+    """The plan as an IREDES ``DRPPlan`` with a valid checksum."""
+    root = ET.Element(f"{{{DR_NS}}}DRPPlan", IRVersion=IR_VERSION, IRDownwCompat=IR_VERSION)
+    gen_head(root)
+    ET.SubElement(root, f"{{{IR_NS}}}PlanId").text = plan_id or (plan.name or "plan")[:64]
+    ET.SubElement(root, f"{{{IR_NS}}}PlanName").text = plan.name
+    pos = ET.SubElement(
+        ET.SubElement(
+            root, f"{{{DR_NS}}}DrillPosPlan", IRVersion=IR_VERSION, IRDownwCompat=IR_VERSION
+        ),
+        f"{{{DR_NS}}}PositionData",
+    )
+    cs = ET.SubElement(pos, f"{{{DR_NS}}}Coordsystem")
+    ET.SubElement(cs, f"{{{IR_NS}}}CoordSysName").text = plan.frame
+    tm = ET.SubElement(cs, f"{{{IR_NS}}}TMatrix")
+    for c in range(4):
+        col = ET.SubElement(tm, f"{{{IR_NS}}}Col")
+        for r, a in enumerate("xyzw"):
+            ET.SubElement(col, f"{{{IR_NS}}}{a}").text = "1" if r == c else "0"
+    ET.SubElement(cs, f"{{{IR_NS}}}CsysType").text = "L"
+    dp = ET.SubElement(root, f"{{{DR_NS}}}DrillPlan")
+    ET.SubElement(dp, f"{{{DR_NS}}}NumberOfHoles").text = str(len(plan.holes))
+    for h in plan.holes:
+        el = ET.SubElement(dp, f"{{{DR_NS}}}Hole")
+        ET.SubElement(el, f"{{{DR_NS}}}HoleId").text = h.id
+        if h.name is not None:
+            ET.SubElement(el, f"{{{DR_NS}}}HoleName").text = h.name
+        write_point(el, "StartPoint", h.collar)
+        write_point(el, "EndPoint", h.toe)
+        ET.SubElement(el, f"{{{DR_NS}}}TypeOfHole").text = h.type.value.capitalize()
+        if h.diameter_mm is not None:
+            ET.SubElement(el, f"{{{DR_NS}}}DrillBitDia").text = repr(h.diameter_mm)
+    return finish(root)

@@ -1,0 +1,212 @@
+"""The hole accuracy report (paper Tables 4–5): planned against drilled, hole by hole.
+
+Per hole, with the paper's sign (planned minus drilled, Table 4)::
+
+    (dx, dy, dz) = (x1, y1, z1) − (x, y, z),     e = √(dx² + dy² + dz²)     (eq. 19)
+
+and, where the drilled toe is known, the angle between planned and drilled hole axes and the depth
+deviation (drilled length − planned length). A drilled toe is ``measured`` or ``nominal``; a
+nominal toe is computed, not surveyed, and the report labels it so.
+
+Summary: mean, max and sample standard deviation of ``e`` over drilled holes, and how many are
+within their hole type's collar tolerance (:data:`DEFAULT_TOLERANCES_M`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from controller.errors import JumboError
+from controller.plans.asdrilled import AsDrilled
+from controller.plans.model import HoleType, Plan
+
+DEFAULT_TOLERANCES_M: dict[HoleType, float] = {
+    HoleType.CONTOUR: 0.03,
+    HoleType.LIFTER: 0.03,
+    HoleType.CUT: 0.05,
+    HoleType.RELIEF: 0.05,
+    HoleType.STOPING: 0.10,
+    HoleType.UNDEFINED: 0.05,
+}
+"""Collar tolerance (e, m) per hole type. The paper: 4.6 cm "is acceptable for many holes … but is
+insufficient for holes near the tunnel floor and periphery", so contour and lifter holes get 3 cm;
+cut and relief holes keep the cut's geometry within 5 cm; stoping holes between them tolerate 10 cm;
+an untyped hole is held to 5 cm."""
+
+
+@dataclass(frozen=True)
+class HoleDeviation:
+    id: str
+    type: HoleType
+    planned_collar: tuple[float, float, float]
+    planned_toe: tuple[float, float, float]
+    drilled_collar: tuple[float, float, float] | None
+    drilled_toe: tuple[float, float, float] | None
+    toe_source: str | None
+    dx: float | None
+    dy: float | None
+    dz: float | None
+    e: float | None
+    tolerance_m: float
+    within_tolerance: bool | None
+    angle_deviation_deg: float | None
+    depth_deviation_m: float | None
+
+    def to_json(self) -> dict[str, Any]:
+        d = dict(self.__dict__)
+        d["type"] = self.type.value
+        return d
+
+
+@dataclass(frozen=True)
+class Summary:
+    planned: int
+    drilled: int
+    not_drilled: tuple[str, ...]
+    unplanned: tuple[str, ...]
+    mean_e: float | None
+    max_e: float | None
+    std_e: float | None
+    within_tolerance: int
+    by_type: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Report:
+    plan_name: str
+    as_drilled_name: str
+    frame: str
+    tolerances_m: dict[HoleType, float]
+    holes: tuple[HoleDeviation, ...]
+    summary: Summary
+
+    def to_json(self) -> dict[str, Any]:
+        s = self.summary
+        return {
+            "plan": self.plan_name,
+            "as_drilled": self.as_drilled_name,
+            "frame": self.frame,
+            "sign": "planned minus drilled (paper Table 4, eq. 19)",
+            "tolerances_m": {k.value: v for k, v in self.tolerances_m.items()},
+            "holes": [h.to_json() for h in self.holes],
+            "summary": {
+                "planned": s.planned,
+                "drilled": s.drilled,
+                "not_drilled": list(s.not_drilled),
+                "unplanned": list(s.unplanned),
+                "mean_e": s.mean_e,
+                "max_e": s.max_e,
+                "std_e": s.std_e,
+                "within_tolerance": s.within_tolerance,
+                "by_type": s.by_type,
+            },
+        }
+
+
+def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
+    return math.degrees(math.atan2(float(np.linalg.norm(np.cross(a, b))), float(a @ b)))
+
+
+def _stats(e: list[float]) -> tuple[float | None, float | None, float | None]:
+    if not e:
+        return None, None, None
+    arr = np.array(e)
+    return float(arr.mean()), float(arr.max()), float(arr.std(ddof=1)) if len(arr) > 1 else 0.0
+
+
+def build_report(
+    plan: Plan, drilled: AsDrilled, tolerances_m: dict[HoleType, float] | None = None
+) -> Report:
+    """Compare a plan with an as-drilled survey in the same frame."""
+    if plan.frame != drilled.frame:
+        raise JumboError(
+            f"the plan is in the {plan.frame} frame and the as-drilled survey in the {drilled.frame} frame; register the plan first (--survey)"
+        )
+    tol = dict(DEFAULT_TOLERANCES_M) | dict(tolerances_m or {})
+    by_id = drilled.by_id()
+    planned_ids = {h.id for h in plan.holes}
+    holes = []
+    for h in plan.holes:
+        d = by_id.get(h.id)
+        t = tol[h.type]
+        if d is None:
+            holes.append(
+                HoleDeviation(
+                    h.id,
+                    h.type,
+                    h.collar,
+                    h.toe,
+                    None,
+                    None,
+                    None,
+                    None,
+                    None,
+                    None,
+                    None,
+                    t,
+                    None,
+                    None,
+                    None,
+                )
+            )
+            continue
+        delta = np.array(h.collar) - np.array(d.collar)
+        e = float(np.linalg.norm(delta))
+        angle = depth = None
+        if d.toe is not None:
+            ap = np.array(h.toe) - np.array(h.collar)
+            ad = np.array(d.toe) - np.array(d.collar)
+            angle = _angle_deg(ap, ad)
+            depth = float(np.linalg.norm(ad) - np.linalg.norm(ap))
+        holes.append(
+            HoleDeviation(
+                h.id,
+                h.type,
+                h.collar,
+                h.toe,
+                d.collar,
+                d.toe,
+                d.toe_source,
+                float(delta[0]),
+                float(delta[1]),
+                float(delta[2]),
+                e,
+                t,
+                e <= t,
+                angle,
+                depth,
+            )
+        )
+    drilled_e = [h.e for h in holes if h.e is not None]
+    mean, mx, std = _stats(drilled_e)
+    by_type: dict[str, dict[str, Any]] = {}
+    for kind in HoleType:
+        es = [h.e for h in holes if h.type == kind and h.e is not None]
+        n_kind = sum(h.type == kind for h in holes)
+        if n_kind:
+            m, x, sd = _stats(es)
+            by_type[kind.value] = {
+                "planned": n_kind,
+                "drilled": len(es),
+                "mean_e": m,
+                "max_e": x,
+                "std_e": sd,
+                "tolerance_m": tol[kind],
+                "within_tolerance": sum(e <= tol[kind] for e in es),
+            }
+    summary = Summary(
+        planned=len(plan.holes),
+        drilled=len(drilled_e),
+        not_drilled=tuple(h.id for h in holes if h.e is None),
+        unplanned=tuple(d.id for d in drilled.holes if d.id not in planned_ids),
+        mean_e=mean,
+        max_e=mx,
+        std_e=std,
+        within_tolerance=sum(bool(h.within_tolerance) for h in holes),
+        by_type=by_type,
+    )
+    return Report(plan.name, drilled.name, plan.frame, tol, tuple(holes), summary)

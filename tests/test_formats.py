@@ -1,0 +1,268 @@
+"""CSV and IREDES plan files: round trips, aliases, checksums, hostile XML, and fuzzing."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import re
+
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from controller.errors import PlanError
+from controller.plans import (
+    FORMATS,
+    Hole,
+    HoleType,
+    Plan,
+    dump_plan,
+    load_plan,
+    parse_plan,
+    plan_json_schema,
+)
+from controller.plans.csvfmt import parse_plan_csv
+from controller.plans.iredes import crc32_of, parse_plan_iredes
+from tests.conftest import PLANS, ROOT
+
+EXT = {"json": "p.json", "csv": "p.csv", "iredes": "p.xml"}
+
+
+def _problems(fn, raw: bytes | str) -> list[str]:  # type: ignore[no-untyped-def]
+    with pytest.raises(PlanError) as e:
+        fn(raw.encode() if isinstance(raw, str) else raw, "f")
+    return [str(p) for p in e.value.problems]
+
+
+finite = st.floats(-300, 300, allow_nan=False).map(lambda v: round(v, 6))
+holes = st.builds(
+    lambda i, name, kind, c, d, dia: Hole(
+        id=f"h{i}",
+        name=name,
+        type=kind,
+        collar=c,
+        toe=(c[0] + d[0], c[1] + d[1], c[2] + d[2]),
+        diameter_mm=dia,
+    ),
+    st.integers(0, 10**6),
+    st.none()
+    | st.text(
+        st.characters(codec="utf-8", categories=["L", "N", "Zs"]), min_size=1, max_size=12
+    ).filter(str.strip),
+    st.sampled_from(list(HoleType)),
+    st.tuples(finite, finite, finite),
+    st.tuples(st.floats(1, 6), st.floats(-0.5, 0.5), st.floats(-0.5, 0.5)),
+    st.none() | st.floats(20, 200).map(lambda v: round(v, 1)),
+)
+plans = st.builds(
+    lambda hs, name: Plan(name=name, frame="plan", holes=tuple({h.id: h for h in hs}.values())),
+    st.lists(holes, min_size=1, max_size=12),
+    st.text(st.characters(codec="utf-8", categories=["L", "N", "Zs"]), max_size=30),
+)
+
+
+@given(plans, st.sampled_from(FORMATS), st.sampled_from(FORMATS))
+def test_round_trips_lose_nothing(plan: Plan, a: str, b: str) -> None:
+    """JSON ⇄ CSV ⇄ IREDES, in any order."""
+    once = parse_plan(dump_plan(plan, a).encode(), EXT[a])  # type: ignore[arg-type]
+    twice = parse_plan(dump_plan(once, b).encode(), EXT[b])  # type: ignore[arg-type]
+    assert once == plan and twice == plan
+
+
+@pytest.mark.parametrize("name", ["face-demo.csv", "face-demo.xml"])
+def test_face_demo_formats_agree(name: str) -> None:
+    assert load_plan(PLANS / name) == load_plan(PLANS / "face-demo.json")
+
+
+def test_paper_table_as_csv_with_aliases_and_semicolons() -> None:
+    text = (
+        "Hole;Collar X [m];Collar Y [m];Collar Z [m];Toe X;Toe Y;Toe Z;Hole type;Dia (mm)\n"
+        "1;10,695;1,963;3,158;15,776;2,251;3,423;Cut;45\n"
+    )
+    plan = parse_plan_csv(text.encode(), "t.csv")
+    h = plan.holes[0]
+    assert (h.id, h.collar, h.toe, h.type, h.diameter_mm) == (
+        "1",
+        (10.695, 1.963, 3.158),
+        (15.776, 2.251, 3.423),
+        HoleType.CUT,
+        45.0,
+    )
+
+
+def test_csv_with_derived_columns_and_bom() -> None:
+    text = "\ufeffi,x1,y1,z1,x2,y2,z2,length\n1,10.659,0.675,2.218,14.659,0.675,2.218,4.0\n"
+    assert parse_plan_csv(text.encode(), "t.csv").holes[0].toe == (14.659, 0.675, 2.218)
+
+
+@pytest.mark.parametrize(
+    "text, expected",
+    [
+        ("x1,y1,z1,x2,y2,z2\n1,2,3,4,5,6\n", "(header): missing column(s) id"),
+        ("id,x1,y1,z1,x2,y2,z2,colour\n", "column 8: unknown header 'colour'"),
+        ("id,x1,x1,y1,z1,x2,y2,z2\n", "column 3: header 'x1' repeats column x1"),
+        ("id,x1,y1,z1,x2,y2,z2\n7,11,abc,2,15,0.5,2\n", "hole 7: y1: not a number: 'abc' (row 2)"),
+        ("id,x1,y1,z1,x2,y2,z2\n7,11,,2,15,0.5,2\n", "hole 7: y1: empty (row 2)"),
+        (
+            "id,x1,y1,z1,x2,y2,z2\n7,11,0.5,2,15,0.5\n",
+            "hole 7: row 2: has 6 cells; the header has 7",
+        ),
+        (
+            "id,x1,y1,z1,x2,y2,z2\n7,11,nan,2,15,0.5,2\n",
+            "hole 7: collar.y: Input should be a finite number",
+        ),
+        (
+            "id,x1,y1,z1,x2,y2,z2\n7,11000,500,2000,15000,500,2000\n",
+            "hole 7: toe: hole is 4000 long: the coordinates look like millimetres",
+        ),
+        (
+            "id,x1,y1,z1,x2,y2,z2\n7,11,0.5,2,15,0.5,2\n7,11,1.5,2,15,1.5,2\n",
+            "hole 7: id: duplicate id (also hole #1)",
+        ),
+        ("", "(file): no header row"),
+        ('id,x1,y1,z1,x2,y2,z2\n"7,11,0.5\n', "(file): not valid CSV"),
+        (
+            "# frame: tunnel\nid,x1,y1,z1,x2,y2,z2\n7,11,0.5,2,15,0.5,2\n",
+            "frame: Input should be 'rig' or 'plan'",
+        ),
+    ],
+)
+def test_csv_errors_name_row_and_column(text: str, expected: str) -> None:
+    problems = _problems(parse_plan_csv, text)
+    assert any(expected in p for p in problems), problems
+
+
+def test_csv_every_problem_at_once() -> None:
+    text = "id,x1,y1,z1,x2,y2,z2\na,1,x,2,5,0,2\nb,1,0,y,5,0,2\nc,1,0,2,5,0,2\n"
+    assert len(_problems(parse_plan_csv, text)) == 2
+
+
+def _xml() -> bytes:
+    return dump_plan(load_plan(PLANS / "traelen.json"), "iredes").encode()
+
+
+def test_iredes_checksum_is_written_and_verified() -> None:
+    raw = _xml()
+    m = re.search(rb"<IR:ChkSum>(\d+)</IR:ChkSum>", raw)
+    assert m and int(m.group(1)) == crc32_of(raw)
+    assert parse_plan_iredes(raw, "x").holes[0].collar == (10.695, 1.963, 3.158)
+    tampered = raw.replace(b"<IR:PointZ>3.158</IR:PointZ>", b"<IR:PointZ>3.159</IR:PointZ>", 1)
+    [p] = _problems(parse_plan_iredes, tampered)
+    assert (
+        p.startswith("IR:ChkSum: checksum mismatch: the file says ")
+        and "was changed or damaged" in p
+    )
+    assert _problems(
+        parse_plan_iredes, re.sub(rb"<IR:GenTrailer>.*</IR:GenTrailer>", b"", raw, flags=re.S)
+    ) == ["IR:ChkSum: missing: an IREDES file ends with IR:GenTrailer/IR:ChkSum"]
+
+
+def test_iredes_axes_are_northing_easting() -> None:
+    """PointX is northing (our y), PointY easting (our x)."""
+    raw = _xml().decode()
+    first = raw[raw.index("<StartPoint>") : raw.index("</StartPoint>")]
+    assert "<IR:PointX>1.963</IR:PointX>" in first and "<IR:PointY>10.695</IR:PointY>" in first
+
+
+def test_iredes_hex_checksum_and_vendor_types() -> None:
+    raw = _xml().replace(
+        b"<TypeOfHole>Undefined</TypeOfHole>", b"<TypeOfHole>Perimeter</TypeOfHole>"
+    )
+    crc = crc32_of(raw)
+    raw = re.sub(rb"<IR:ChkSum>\d+</IR:ChkSum>", f"<IR:ChkSum>{crc:08X}</IR:ChkSum>".encode(), raw)
+    assert parse_plan_iredes(raw, "x").holes[0].type is HoleType.CONTOUR
+
+
+def _signed(body: str) -> bytes:
+    raw = body.encode()
+    return re.sub(
+        rb"<IR:ChkSum>0</IR:ChkSum>", f"<IR:ChkSum>{crc32_of(raw)}</IR:ChkSum>".encode(), raw
+    )
+
+
+def test_iredes_tmatrix_is_applied() -> None:
+    raw = _xml().decode()
+    # Translate by 100 m in IREDES x (northing): our y grows by 100.
+    raw = raw.replace(
+        "<IR:x>0</IR:x>\n            <IR:y>0</IR:y>\n            <IR:z>0</IR:z>\n            <IR:w>1</IR:w>",
+        "<IR:x>100</IR:x>\n            <IR:y>0</IR:y>\n            <IR:z>0</IR:z>\n            <IR:w>1</IR:w>",
+    )
+    raw = re.sub(r"<IR:ChkSum>\d+</IR:ChkSum>", "<IR:ChkSum>0</IR:ChkSum>", raw)
+    assert parse_plan_iredes(_signed(raw), "x").holes[0].collar == pytest.approx(
+        (10.695, 101.963, 3.158)
+    )
+
+
+@pytest.mark.parametrize(
+    "body, expected",
+    [
+        (
+            '<?xml version="1.0"?><!DOCTYPE d [<!ENTITY a "aaaaaaaaaa"><!ENTITY b "&a;&a;&a;&a;&a;&a;&a;&a;">]><DRPPlan>&b;</DRPPlan>',
+            "refused XML: DTDForbidden",
+        ),
+        (
+            '<?xml version="1.0"?><!DOCTYPE d [<!ENTITY x SYSTEM "file:///etc/passwd">]><DRPPlan>&x;</DRPPlan>',
+            "refused XML",
+        ),
+        ("<DRPPlan><DrillPlan>", "not well-formed XML"),
+        ("<Other/>", "root element is 'Other'; 'DRPPlan' expected"),
+        ("\xff", "not well-formed XML"),
+    ],
+)
+def test_hostile_or_broken_xml(body: str, expected: str) -> None:
+    problems = _problems(
+        parse_plan_iredes, body.encode("latin-1") if body == "\xff" else body.encode()
+    )
+    assert any(expected in p for p in problems), problems
+
+
+def test_iredes_hole_errors_name_the_hole() -> None:
+    raw = _xml().decode()
+    raw = raw.replace("<IR:PointZ>3.158</IR:PointZ>", "<IR:PointZ>high</IR:PointZ>", 1)
+    raw = raw.replace("<NumberOfHoles>7</NumberOfHoles>", "<NumberOfHoles>8</NumberOfHoles>")
+    raw = re.sub(r"<IR:ChkSum>\d+</IR:ChkSum>", "<IR:ChkSum>0</IR:ChkSum>", raw)
+    assert _problems(parse_plan_iredes, _signed(raw)) == [
+        "NumberOfHoles: says 8 but the file has 7 Hole elements"
+    ]
+    raw = raw.replace("<NumberOfHoles>8</NumberOfHoles>", "<NumberOfHoles>7</NumberOfHoles>")
+    assert _problems(parse_plan_iredes, _signed(raw)) == [
+        "hole 1: collar.z: Input should be a valid number"
+    ]
+
+
+def test_published_schema_matches_the_model() -> None:
+    published = (ROOT / "plans" / "plan.schema.json").read_text(encoding="utf-8")
+    assert published == plan_json_schema()
+    schema = json.loads(published)
+    assert schema["properties"]["frame"]["enum"] == ["rig", "plan"]
+    jsonschema = pytest.importorskip("jsonschema")
+    for name in ("flekkefjord.json", "traelen.json", "face-demo.json"):
+        jsonschema.validate(json.loads((PLANS / name).read_text()), schema)
+
+
+@given(st.binary(max_size=400))
+def test_csv_reader_raises_only_plan_error(raw: bytes) -> None:
+    with contextlib.suppress(PlanError):
+        parse_plan_csv(raw, "f.csv")
+
+
+@given(st.text(alphabet='id,xyz12;.\n-0123456789"# :', max_size=300))
+def test_csv_reader_on_csv_like_text(text: str) -> None:
+    with contextlib.suppress(PlanError):
+        parse_plan_csv(("id,x1,y1,z1,x2,y2,z2\n" + text).encode(), "f.csv")
+
+
+@given(
+    st.binary(max_size=400)
+    | st.text(alphabet='<>/DRPlan IR:ChkSum="xmlns0123456789', max_size=300).map(str.encode)
+)
+def test_iredes_reader_raises_only_plan_error(raw: bytes) -> None:
+    with contextlib.suppress(PlanError):
+        parse_plan_iredes(raw, "f.xml")
+
+
+@given(st.integers(0, 2000), st.sampled_from([b"<", b">", b"x", b"0", b"\x00", b"&"]))
+def test_iredes_reader_on_damaged_real_files(at: int, byte: bytes) -> None:
+    raw = _xml()
+    with contextlib.suppress(PlanError):
+        parse_plan_iredes(raw[:at] + byte + raw[at + 1 :], "f.xml")

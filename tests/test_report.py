@@ -1,0 +1,203 @@
+"""The accuracy report: the paper's Table 5, toes and tolerances, and every output format."""
+
+from __future__ import annotations
+
+import json
+import re
+from html.parser import HTMLParser
+from pathlib import Path
+
+import pytest
+
+from controller.errors import JumboError, PlanError
+from controller.plans import HoleType, load_plan
+from controller.plans.asdrilled import (
+    dump_as_drilled_json,
+    load_as_drilled,
+    parse_as_drilled_csv,
+    parse_as_drilled_iredes,
+    parse_as_drilled_json,
+)
+from controller.report import DEFAULT_TOLERANCES_M, build_report
+from controller.report_render import render_report, report_iredes
+from tests.conftest import PLANS
+
+TABLE5_TRAELEN = [0.076, 0.300, 0.124, 0.269, 0.188, 0.191, 0.190]
+TABLE4_D = [
+    (0.060, 0.012, -0.044),
+    (0.286, 0.000, -0.090),
+    (0.053, -0.112, -0.007),
+    (0.089, -0.253, -0.018),
+    (-0.096, -0.158, -0.033),
+    (-0.087, -0.152, -0.077),
+    (-0.102, -0.155, -0.040),
+]
+
+
+def _traelen():  # type: ignore[no-untyped-def]
+    return build_report(
+        load_plan(PLANS / "traelen.json"), load_as_drilled(PLANS / "traelen-as-drilled.json")
+    )
+
+
+def test_reproduces_paper_table_5_traelen() -> None:
+    """Per hole within 1 mm of Table 5 (the paper's e comes from unrounded survey coordinates; the
+    published 3-decimal tables move e by up to ~1 mm), and the mean 0.191 m exactly at 3 decimals."""
+    r = _traelen()
+    for h, e, d in zip(r.holes, TABLE5_TRAELEN, TABLE4_D, strict=True):
+        assert h.e == pytest.approx(e, abs=0.001), h.id
+        assert (h.dx, h.dy, h.dz) == pytest.approx(d, abs=0.0011)  # Table 4, same rounding
+    assert round(r.summary.mean_e, 3) == 0.191
+    assert r.summary.drilled == 7 and r.summary.not_drilled == ()
+
+
+def test_sign_is_planned_minus_drilled() -> None:
+    h = _traelen().holes[1]  # Table 4 hole 2: dx = +0.286 (drilled collar nearer the rig)
+    assert h.dx == pytest.approx(11.271 - 10.985)
+
+
+def test_json_has_holes_and_summary() -> None:
+    doc = json.loads(render_report(_traelen(), "json"))
+    assert [round(h["e"], 3) for h in doc["holes"]][1] == 0.300
+    assert set(doc["holes"][0]) >= {"id", "dx", "dy", "dz", "e"}
+    assert round(doc["summary"]["mean_e"], 3) == 0.191
+    assert doc["summary"]["within_tolerance"] == 0
+
+
+def test_toes_angle_and_depth_with_source() -> None:
+    plan = load_plan(PLANS / "flekkefjord.json")
+    drilled = parse_as_drilled_json(
+        json.dumps(
+            {
+                "frame": "rig",
+                "holes": [
+                    {
+                        "id": "1",
+                        "collar": [10.659, 0.675, 2.238],
+                        "toe": [10.659 + 3.8 * 0.9998477, 0.675, 2.238 + 3.8 * 0.0174524],
+                    },
+                    {
+                        "id": "2",
+                        "collar": [10.390, 1.592, 1.419],
+                        "toe": [14.390, 1.592, 1.419],
+                        "toe_source": "nominal",
+                    },
+                    {"id": "9", "collar": [10.0, 0.0, 1.0]},
+                ],
+            }
+        ).encode(),
+        "d.json",
+    )
+    r = build_report(plan, drilled)
+    h1, h2, h3, h4 = r.holes
+    assert h1.e == pytest.approx(0.020) and h1.within_tolerance is True  # undefined: 5 cm
+    assert h1.angle_deviation_deg == pytest.approx(1.0, abs=0.01)
+    assert h1.depth_deviation_m == pytest.approx(-0.2, abs=1e-6)
+    assert h1.toe_source == "measured" and h2.toe_source == "nominal"
+    assert h3.e is None and h4.e is None
+    assert r.summary.not_drilled == ("3", "4") and r.summary.unplanned == ("9",)
+    assert r.summary.drilled == 2
+    html = render_report(r, "html")
+    assert "nominal</b> (computed from collar, length and angles, not measured)" in html
+    assert "Not drilled: 3, 4." in html and "not in the plan (ignored): 9." in html
+
+
+def test_tolerance_classes_per_type() -> None:
+    assert DEFAULT_TOLERANCES_M[HoleType.CONTOUR] < DEFAULT_TOLERANCES_M[HoleType.STOPING]
+    r = build_report(
+        load_plan(PLANS / "traelen.json"),
+        load_as_drilled(PLANS / "traelen-as-drilled.json"),
+        {HoleType.UNDEFINED: 0.2},
+    )
+    assert r.summary.within_tolerance == 5  # e = 0.300 and 0.269 are over 0.2 m
+    assert r.summary.by_type["undefined"]["tolerance_m"] == 0.2
+
+
+def test_frames_must_agree() -> None:
+    with pytest.raises(JumboError, match="register the plan first"):
+        build_report(
+            load_plan(PLANS / "face-demo.json"), load_as_drilled(PLANS / "traelen-as-drilled.json")
+        )
+
+
+class _Collect(HTMLParser):
+    def __init__(self) -> None:
+        super().__init__()
+        self.tags: list[str] = []
+        self.urls: list[str] = []
+
+    def handle_starttag(self, tag: str, attrs: list[tuple[str, str | None]]) -> None:
+        self.tags.append(tag)
+        self.urls += [v or "" for k, v in attrs if k in ("src", "href")]
+
+
+def test_html_is_one_self_contained_printable_file() -> None:
+    page = render_report(_traelen(), "html")
+    p = _Collect()
+    p.feed(page)
+    assert p.tags.count("svg") == 2 and "script" not in p.tags and "link" not in p.tags
+    assert all(u.startswith("url(#") or u.startswith("#") for u in p.urls)
+    assert not re.search(r"(src|href)=\"https?:", page)
+    assert "@media print" in page
+    assert page.count("<tr>") >= 7 + 3
+    assert "arrows ×2" in page  # magnified deviation arrows with a scale
+    assert "e, cm" in page  # histogram axis
+
+
+def test_csv_report() -> None:
+    lines = render_report(_traelen(), "csv").splitlines()
+    header = next(i for i, ln in enumerate(lines) if ln.startswith("id,"))
+    assert lines[header].split(",")[8:12] == ["dx", "dy", "dz", "e"]
+    assert lines[header + 2].split(",")[11] == "0.2998"
+    assert any("mean_e: 0.1908" in ln for ln in lines[:header])
+
+
+def test_iredes_quality_log_reads_back_as_an_as_drilled_survey(tmp_path: Path) -> None:
+    xml = report_iredes(_traelen())
+    assert "<DRPQual" in xml and "<HoleQualityData>" in xml and "<DrillSeq>7</DrillSeq>" in xml
+    back = parse_as_drilled_iredes(xml.encode(), "q.xml")
+    assert back == load_as_drilled(PLANS / "traelen-as-drilled.json").model_copy(
+        update={"name": back.name}
+    )
+    (tmp_path / "q.xml").write_text(xml)
+    assert load_as_drilled(tmp_path / "q.xml").holes[6].collar == (11.246, -2.026, 0.706)
+
+
+def test_as_drilled_csv_like_table_4() -> None:
+    text = (
+        "i,x,y,z,dx,dy,dz\n1,10.635,1.952,3.202,0.060,0.012,-0.044\n"
+        "2,10.985,2.020,2.478,0.286,0.000,-0.090\n"
+    )
+    d = parse_as_drilled_csv(text.encode(), "t4.csv")
+    assert [h.collar for h in d.holes] == [(10.635, 1.952, 3.202), (10.985, 2.020, 2.478)]
+    assert d.holes[0].toe is None
+
+
+@pytest.mark.parametrize(
+    "text, expected",
+    [
+        ("id,x,y\n1,2,3\n", "(header): missing column(s) z"),
+        ("id,x,y,z\n1,2,q,3\n", "hole 1: y: not a number: 'q' (row 2)"),
+        ("id,x,y,z\n1,2,3,4\n1,2,3,5\n", "hole 1: id: duplicate id"),
+        (
+            "id,x,y,z,x2,y2,z2,toe_source\n1,2,3,4,6,3,4,guessed\n",
+            "hole 1: toe_source: Input should be 'measured' or 'nominal'",
+        ),
+    ],
+)
+def test_as_drilled_errors(text: str, expected: str) -> None:
+    with pytest.raises(PlanError) as e:
+        parse_as_drilled_csv(text.encode(), "a.csv")
+    assert any(expected in str(p) for p in e.value.problems), e.value.problems
+
+
+def test_as_drilled_json_round_trip() -> None:
+    d = load_as_drilled(PLANS / "traelen-as-drilled.json")
+    assert parse_as_drilled_json(dump_as_drilled_json(d).encode(), "x") == d
+
+
+def test_toe_source_without_toe_is_refused() -> None:
+    with pytest.raises(PlanError, match="toe_source given without a toe"):
+        parse_as_drilled_json(
+            b'{"holes": [{"id": "1", "collar": [1, 2, 3], "toe_source": "nominal"}]}', "x"
+        )
