@@ -6,6 +6,7 @@ import contextlib
 import json
 import re
 
+import jsonschema
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
@@ -235,7 +236,6 @@ def test_published_schema_matches_the_model() -> None:
     assert published == plan_json_schema()
     schema = json.loads(published)
     assert schema["properties"]["frame"]["enum"] == ["rig", "plan"]
-    jsonschema = pytest.importorskip("jsonschema")
     for name in ("flekkefjord.json", "traelen.json", "face-demo.json"):
         jsonschema.validate(json.loads((PLANS / name).read_text()), schema)
 
