@@ -136,7 +136,9 @@ def read_table(
         raise PlanError(source, [Problem(None, "(file)", f"not valid CSV: {exc}")]) from None
     rows = [r for r in rows if any(c.strip() for c in r)]
     if not rows:
-        raise PlanError(source, [Problem(None, "(file)", f"no header row; expected a line such as {example}")])
+        raise PlanError(
+            source, [Problem(None, "(file)", f"no header row; expected a line such as {example}")]
+        )
     return meta, rows[0], rows[1:], delim
 
 
