@@ -23,7 +23,7 @@ from controller.kinematics.ik import IKSettings, StopRule
 DEFAULT_RIG_PATH = Path(__file__).with_name("rigs") / "zeta_x.toml"
 SCHEMA_VERSION = 1
 
-_LIMIT_FIELDS = ("min", "max", "velocity_max", "acceleration_max", "jerk_max")
+_LIMIT_FIELDS = ("min", "max", "velocity_max", "acceleration_max", "jerk_max", "valve_velocity_max", "pid")
 _AXIS_TOL = 1e-6
 
 
@@ -58,14 +58,26 @@ class _Assumed(_Frozen):
         return self
 
 
+class PIDGains(_Frozen):
+    """Gains of paper eq. 17 in valve units (±10000 = ±100 %): per rad (or m), rad·s, rad/s."""
+
+    kp: float = Field(ge=0)
+    ki: float = Field(ge=0)
+    kd: float = Field(ge=0)
+    kff: float = Field(ge=0)
+
+
 class JointLimits(_Assumed):
-    """Position range and the trajectory limits of one joint (rad or m, per s, s², s³)."""
+    """Position range, trajectory limits (rad or m, per s, s², s³), valve and PID of one joint."""
 
     min: float
     max: float
     velocity_max: float = Field(gt=0)
     acceleration_max: float = Field(gt=0)
     jerk_max: float = Field(gt=0)
+    valve_velocity_max: float = Field(gt=0)
+    """Joint velocity at a fully open valve (10000)."""
+    pid: PIDGains
     assumed_fields = _LIMIT_FIELDS
 
     @model_validator(mode="after")
@@ -124,6 +136,33 @@ class Feeder(_Assumed):
     assumed_fields = ("slew_to_front_m", "approach_clearance_m", "rock_drill_stroke_m")
 
 
+class ControlConfig(_Assumed):
+    """The controller's cycle, safety limits and Algorithm 1's feeder and drilling parameters."""
+
+    rate_hz: float = Field(gt=0, le=1000)
+    feedback_timeout_s: float = Field(gt=0)
+    tracking_error_max: float = Field(gt=0)
+    joint_tolerance: float = Field(gt=0)
+    settle_timeout_s: float = Field(gt=0)
+    valve_deadband: float = Field(ge=0, lt=0.5)
+    approach_fast_m_s: float = Field(gt=0)
+    approach_slow_m_s: float = Field(gt=0)
+    approach_slow_zone_m: float = Field(ge=0)
+    contact_pressure_bar: float = Field(gt=0)
+    collar_depth_m: float = Field(ge=0)
+    collar_feed: float = Field(gt=0, le=1)
+    telescope_hold: float = Field(ge=0, le=1)
+    rock_drill_feed_m_s: float = Field(gt=0)
+    retract_setpoint_m: float = Field(gt=0)
+    workspace_margin_m: float = Field(ge=0)
+    assumed_fields = (
+        "rate_hz", "feedback_timeout_s", "tracking_error_max", "joint_tolerance", "settle_timeout_s",
+        "valve_deadband", "approach_fast_m_s", "approach_slow_m_s", "approach_slow_zone_m",
+        "contact_pressure_bar", "collar_depth_m", "collar_feed", "telescope_hold",
+        "rock_drill_feed_m_s", "retract_setpoint_m", "workspace_margin_m",
+    )
+
+
 class IKConfig(_Assumed):
     """Parameters of the Newton–Raphson solver (see :mod:`controller.kinematics.ik`)."""
 
@@ -178,6 +217,7 @@ class RigModel(_Frozen):
     feeder_telescope: FeederTelescope
     feeder: Feeder
     ik: IKConfig
+    control: ControlConfig
     targets: tuple[RigTarget, ...] = ()
 
     @model_validator(mode="after")
