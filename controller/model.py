@@ -23,7 +23,15 @@ from controller.kinematics.ik import IKSettings, StopRule
 DEFAULT_RIG_PATH = Path(__file__).with_name("rigs") / "zeta_x.toml"
 SCHEMA_VERSION = 1
 
-_LIMIT_FIELDS = ("min", "max", "velocity_max", "acceleration_max", "jerk_max", "valve_velocity_max", "pid")
+_LIMIT_FIELDS = (
+    "min",
+    "max",
+    "velocity_max",
+    "acceleration_max",
+    "jerk_max",
+    "valve_velocity_max",
+    "pid",
+)
 _AXIS_TOL = 1e-6
 
 
@@ -156,10 +164,22 @@ class ControlConfig(_Assumed):
     retract_setpoint_m: float = Field(gt=0)
     workspace_margin_m: float = Field(ge=0)
     assumed_fields = (
-        "rate_hz", "feedback_timeout_s", "tracking_error_max", "joint_tolerance", "settle_timeout_s",
-        "valve_deadband", "approach_fast_m_s", "approach_slow_m_s", "approach_slow_zone_m",
-        "contact_pressure_bar", "collar_depth_m", "collar_feed", "telescope_hold",
-        "rock_drill_feed_m_s", "retract_setpoint_m", "workspace_margin_m",
+        "rate_hz",
+        "feedback_timeout_s",
+        "tracking_error_max",
+        "joint_tolerance",
+        "settle_timeout_s",
+        "valve_deadband",
+        "approach_fast_m_s",
+        "approach_slow_m_s",
+        "approach_slow_zone_m",
+        "contact_pressure_bar",
+        "collar_depth_m",
+        "collar_feed",
+        "telescope_hold",
+        "rock_drill_feed_m_s",
+        "retract_setpoint_m",
+        "workspace_margin_m",
     )
 
 

@@ -6,6 +6,8 @@
     jumbo register SURVEY [--json] [--rig RIG] [--rms-tol M]        T_rig_plan from a target survey
     jumbo report --plan PLAN --as-drilled FILE [--survey SURVEY]
                  [--format json|csv|html|iredes] [-o FILE] [--tolerance TYPE=M ...]
+    jumbo round PLAN [--survey S] [--face smooth|rough] [--speed N] [--seed N]
+                [--report FILE] [--as-drilled FILE] [--json]          a round on the simulated rig
     jumbo urdf [-o FILE] [--rig RIG]                                the boom as URDF
 
 Exit status: 0 done (every hole reachable, for ``plan check``), 1 some hole not reachable,
@@ -208,6 +210,79 @@ def cmd_report(args: argparse.Namespace, out: TextIO) -> int:
     return EXIT_OK
 
 
+def cmd_round(args: argparse.Namespace, out: TextIO) -> int:
+    """A whole round against the simulated rig on a virtual CAN bus (one process)."""
+    from controller.plans.asdrilled import validate_as_drilled
+    from controller.report import build_report
+    from controller.report_render import render_report
+    from server.localround import LocalRound
+
+    rig = load_rig(args.rig)
+    plan = load_plan(args.plan)
+    if args.survey:
+        plan = plan_to_rig(plan, _registration(args.survey, rig))
+    elif plan.frame != "rig":
+        raise JumboError(f"{args.plan}: the plan is in the plan (site) frame; give --survey SURVEY")
+    local = LocalRound(rig, plan, args.face, args.seed)
+    n = len(plan.holes)
+    show = (not args.json and sys.stderr.isatty()) or args.progress
+
+    def progress(r: LocalRound) -> None:
+        seq = r.loop.seq
+        hole = min(seq.index + 1, n)
+        done = len(seq.drilled) + len(seq.skipped)
+        bar = "#" * round(20 * done / n) + "-" * (20 - round(20 * done / n))
+        sys.stderr.write(f"\r[{bar}] hole {hole} of {n}  {seq.phase.name:<13} sim {r.t_s:7.1f} s")
+        sys.stderr.flush()
+
+    try:
+        result = local.run(speed=args.speed, progress=progress if show else None)
+    finally:
+        local.close()
+    if show:
+        sys.stderr.write("\n")
+    drilled = validate_as_drilled(result.as_drilled, "simulated as-drilled survey")
+    report = build_report(plan, drilled)
+    if args.report:
+        fmt: ReportFormat = _REPORT_EXT.get(Path(args.report).suffix.lower(), "json")
+        Path(args.report).write_text(render_report(report, fmt), encoding="utf-8")
+    if args.as_drilled:
+        Path(args.as_drilled).write_text(
+            json.dumps(result.as_drilled, indent=2) + "\n", encoding="utf-8"
+        )
+    live = [
+        {"id": e["hole"], "e_m": e["e_m"]} for e in result.events if e["kind"] == "hole_collared"
+    ]
+    summary = {
+        "status": result.status,
+        "drilled": result.drilled,
+        "skipped": result.skipped,
+        "mean_e": report.summary.mean_e,
+        "max_e": report.summary.max_e,
+        "holes": [{"id": h.id, "e": h.e, "dx": h.dx, "dy": h.dy, "dz": h.dz} for h in report.holes],
+        "live_deviation": live,
+        "face": args.face,
+        "seed": args.seed,
+        "sim_time_s": result.sim_time_s,
+        "wall_time_s": result.wall_time_s,
+        "speed_factor": result.sim_time_s / max(result.wall_time_s, 1e-9),
+        "cycles": result.cycles,
+    }
+    if args.json:
+        out.write(json.dumps(summary, indent=2, ensure_ascii=False) + "\n")
+    else:
+        out.write(
+            f"round {result.status}: {len(result.drilled)} of {n} holes drilled in {result.sim_time_s:.1f} s simulated "
+            f"({result.wall_time_s:.1f} s wall, x{summary['speed_factor']:.0f})\n"
+        )
+        for sk in result.skipped:
+            out.write(f"  skipped {sk['id']}: {sk['reason']}\n")
+        mean_e, max_e = report.summary.mean_e, report.summary.max_e
+        if mean_e is not None and max_e is not None:
+            out.write(f"as-drilled (simulator's survey): mean e {mean_e * 100:.1f} cm, max {max_e * 100:.1f} cm\n")
+    return EXIT_OK if result.status == "done" else EXIT_UNREACHABLE
+
+
 def cmd_urdf(args: argparse.Namespace, out: TextIO) -> int:
     from controller.urdf import to_urdf
 
@@ -266,6 +341,27 @@ def build_parser() -> argparse.ArgumentParser:
     )
     rep.add_argument("--rig", help=rig_help)
     rep.set_defaults(func=cmd_report)
+    rnd = sub.add_parser(
+        "round", help="drill a whole round against the simulated rig (CAN, one process)"
+    )
+    rnd.add_argument("plan")
+    rnd.add_argument("--survey", help="target survey, for a plan in the site frame")
+    rnd.add_argument("--face", choices=("smooth", "rough"), default="smooth")
+    rnd.add_argument(
+        "--speed",
+        type=float,
+        default=0.0,
+        help="pace at N x real time (default 0: as fast as possible)",
+    )
+    rnd.add_argument("--seed", type=int, default=1)
+    rnd.add_argument("--report", help="write the accuracy report (.json, .csv, .html, .xml)")
+    rnd.add_argument("--as-drilled", help="write the simulator's as-drilled survey (JSON)")
+    rnd.add_argument("--json", action="store_true", help="print a summary object")
+    rnd.add_argument(
+        "--progress", action="store_true", help="progress bar even when not on a terminal"
+    )
+    rnd.add_argument("--rig", help=rig_help)
+    rnd.set_defaults(func=cmd_round)
     urdf = sub.add_parser("urdf", help="write the boom as URDF")
     urdf.add_argument("-o", "--output", help="file to write (default: standard output)")
     urdf.add_argument("--rig", help=rig_help)

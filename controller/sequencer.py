@@ -1,0 +1,465 @@
+"""Algorithm 1 of the paper as a pure state machine, ticked at a fixed rate with time as an argument.
+
+    for each hole:
+      RETRACT        feeder telescope and rock drill back to their retract setpoints
+      (plan)         IK for the hole, a Ruckig move, the workspace check (else skip the hole)
+      MOVE           sample θ_d(t), θ̇_d(t) → PID + feed-forward per joint, until |θ_t − θ_c| ≤ θ_tol
+      APPROACH       extend the feeder telescope, fast then creeping, until the front is on the rock
+      COLLAR         percussion, rotation, flushing on; feed slowly for the collaring depth
+      DRILL          feed to the hole's depth
+      RETRACT_DRILL  rock drill back to its start; next hole
+
+Operator commands — pause, resume, abort, e-stop — are accepted in every phase. Safety is checked
+before anything else on every tick, so it acts in the same cycle it is seen: e-stop (machine or
+operator) and stale feedback close every valve and stop the drill; a measured joint outside its
+range, a tracking error over the limit or rock contact during a move is a fault that stops the
+boom; a machine in manual gets no valve commands at all. A hole that cannot be reached, moved to
+without entering the workspace margin, or collared, is skipped with its reason and the round
+goes on.
+
+Outputs are valve commands in ±10000 for the seven joints and the rock-drill feed, and the drill
+functions. Events (round and hole transitions) queue in :attr:`Sequencer.events`.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from controller.kinematics import fk
+from controller.model import RigModel
+from controller.pid import PID, VALVE_MAX, with_deadband
+from controller.reach import check_holes
+from controller.trajectory import JointMove, TrajectoryError, plan_move
+from controller.workspace import FaceModel, fit_face, move_clearance
+
+_LIMIT_SLACK = 0.02
+_VIA_BACK_OFF_M = 0.6
+
+
+class Phase(enum.IntEnum):
+    IDLE = 0
+    RETRACT = 1
+    MOVE = 3
+    APPROACH = 4
+    COLLAR = 5
+    DRILL = 6
+    RETRACT_DRILL = 7
+    PAUSED = 8
+    ESTOP = 9
+    FAULT = 10
+    DONE = 11
+    ABORTED = 12
+
+
+ACTIVE = {Phase.RETRACT, Phase.MOVE, Phase.APPROACH, Phase.COLLAR, Phase.DRILL, Phase.RETRACT_DRILL}
+STOPPED = {Phase.PAUSED, Phase.ESTOP, Phase.FAULT}
+
+
+@dataclass(frozen=True)
+class Feedback:
+    """What the machine last said, as the CAN adapter saw it."""
+
+    q: np.ndarray
+    """Joints 1–6, rad and m."""
+    q7_m: float
+    rock_drill_m: float
+    feed_pressure_bar: float
+    contact: bool
+    estop: bool
+    auto_mode: bool
+    hydraulics_on: bool
+    fresh: bool
+    """Every feedback frame within the timeout and the machine's alive counter moving."""
+    stale_reason: str = ""
+
+
+@dataclass
+class Outputs:
+    valves: list[int] = field(default_factory=lambda: [0] * 8)
+    """Joints 1–7 and the rock-drill feed, ±10000."""
+    percussion: bool = False
+    rotation: bool = False
+    flushing: bool = False
+    send_valves: bool = True
+    """False in manual mode: the operator's controls own the valves."""
+    phase: Phase = Phase.IDLE
+
+
+@dataclass(frozen=True)
+class HoleTarget:
+    id: str
+    collar_m: tuple[float, float, float]
+    toe_m: tuple[float, float, float]
+
+    @property
+    def length_m(self) -> float:
+        return math.dist(self.collar_m, self.toe_m)
+
+
+class Sequencer:
+    def __init__(self, rig: RigModel) -> None:
+        self.rig = rig
+        self.c = rig.control
+        self.phase = Phase.IDLE
+        self.events: list[dict[str, Any]] = []
+        self.round_id: str | None = None
+        self.holes: list[HoleTarget] = []
+        self.index = 0
+        self.drilled: list[str] = []
+        self.skipped: list[dict[str, str]] = []
+        self.fault_reason = ""
+        self._resume_phase = Phase.IDLE
+        self._resume_requested = False
+        self._operator_estop = False
+        self._pause_requested = False
+        self._abort_requested = False
+        self._pids = [PID(j.pid) for j in rig.joints]
+        self._pid7 = PID(rig.feeder_telescope.pid)
+        self._last_t: float | None = None
+        self._face: FaceModel | None = None
+        self._moves: list[JointMove] = []
+        self._move_k = 0
+        self._move_t0 = 0.0
+        self._q_hold: np.ndarray | None = None
+        self._q_target: np.ndarray | None = None
+        self._contact_ext = 0.0
+        self._drill_r0 = 0.0
+
+    # ----- operator commands (accepted in every phase) -------------------------------------
+    def start(self, round_id: str, holes: list[HoleTarget]) -> None:
+        if self.phase in ACTIVE or self.phase in STOPPED:
+            raise RuntimeError(f"a round ({self.round_id}) is already running")
+        if not holes:
+            raise ValueError("a round needs at least one hole")
+        self.round_id, self.holes, self.index = round_id, list(holes), 0
+        self.drilled, self.skipped, self.fault_reason = [], [], ""
+        self._face = fit_face(
+            np.array([h.collar_m for h in holes]), np.array([h.toe_m for h in holes])
+        )
+        self._enter(Phase.RETRACT, 0.0)
+        self._event("round_started", round=round_id, holes=[h.id for h in holes])
+
+    def pause(self) -> None:
+        self._pause_requested = True
+
+    def resume(self) -> None:
+        self._resume_requested = True
+        self._operator_estop = False
+
+    def abort(self) -> None:
+        self._abort_requested = True
+
+    def estop(self) -> None:
+        self._operator_estop = True
+
+    # ----- the cycle -----------------------------------------------------------------------
+    def tick(self, t_s: float, fb: Feedback) -> Outputs:
+        dt = 0.0 if self._last_t is None else t_s - self._last_t
+        if dt < 0:
+            raise ValueError(f"time went backwards: {self._last_t} → {t_s}")
+        self._last_t = t_s
+        self._t = t_s
+        out = Outputs(phase=self.phase)
+
+        # Safety first: each of these acts in this same cycle.
+        if fb.estop or self._operator_estop:
+            if self.phase != Phase.ESTOP:
+                self._stop(Phase.ESTOP, "machine e-stop" if fb.estop else "operator e-stop")
+            return self._zero(out)
+        if not fb.fresh:
+            if self.phase in ACTIVE or self.phase == Phase.PAUSED:
+                self._stop(Phase.FAULT, f"lost CAN feedback: {fb.stale_reason}")
+            return self._zero(out)
+        if not fb.auto_mode:
+            out.send_valves = False
+            if self.phase in ACTIVE:
+                self._stop(Phase.PAUSED, "machine switched to manual")
+            return self._zero(out)
+        bad = self._joint_out_of_range(fb)
+        if bad and self.phase in ACTIVE:
+            self._stop(Phase.FAULT, bad)
+            return self._zero(out)
+        if self._abort_requested:
+            self._abort_requested = False
+            if self.phase in ACTIVE or self.phase in STOPPED:
+                self.phase = Phase.ABORTED
+                self._event("round_aborted", round=self.round_id, drilled=list(self.drilled))
+            return self._zero(out)
+        if self._pause_requested:
+            self._pause_requested = False
+            if self.phase in ACTIVE:
+                self._stop(Phase.PAUSED, "operator pause")
+                return self._zero(out)
+        if self._resume_requested:
+            self._resume_requested = False
+            if self.phase in STOPPED:
+                self._do_resume(fb)
+
+        handler = {
+            Phase.RETRACT: self._retract,
+            Phase.MOVE: self._move,
+            Phase.APPROACH: self._approach,
+            Phase.COLLAR: self._collar,
+            Phase.DRILL: self._drill,
+            Phase.RETRACT_DRILL: self._retract_drill,
+        }.get(self.phase)
+        if handler is None:
+            return self._zero(out)
+        handler(fb, dt, out)
+        out.phase = self.phase
+        if self.phase not in ACTIVE:
+            return self._zero(out)
+        return out
+
+    # ----- phases --------------------------------------------------------------------------
+    def _retract(self, fb: Feedback, dt: float, out: Outputs) -> None:
+        self._hold_boom(fb, dt, out)
+        done7 = fb.q7_m <= self.c.retract_setpoint_m
+        done_rd = fb.rock_drill_m <= self.c.retract_setpoint_m
+        out.valves[6] = 0 if done7 else self._q7_velocity_valve(-self.c.approach_fast_m_s)
+        out.valves[7] = 0 if done_rd else -int(VALVE_MAX)
+        if done7 and done_rd:
+            self._plan_next(fb, out)
+
+    def _plan_next(self, fb: Feedback, out: Outputs) -> None:
+        """Algorithm 1's 'request the next hole, IK, trajectory', skipping what cannot be drilled."""
+        while self.index < len(self.holes):
+            hole = self.holes[self.index]
+            [reach] = check_holes(
+                self.rig, [hole.id], np.array([hole.collar_m]), np.array([hole.toe_m])
+            )
+            if not reach.reachable:
+                self._skip(hole, f"not reachable: {reach.reason}")
+                continue
+            q_target = np.array(reach.joints)
+            moves, why = self._plan_moves(fb.q, q_target)
+            if moves is None:
+                self._skip(hole, why)
+                continue
+            self._q_target, self._moves, self._move_k = q_target, moves, 0
+            self._contact_ext = reach.feeder_telescope_m
+            self._event(
+                "hole_started",
+                hole=hole.id,
+                joints=q_target.tolist(),
+                move_s=sum(m.duration_s for m in moves),
+            )
+            self._enter(Phase.MOVE, self._t)
+            return
+        self.phase = Phase.DONE
+        self._event(
+            "round_finished",
+            round=self.round_id,
+            drilled=list(self.drilled),
+            skipped=list(self.skipped),
+        )
+
+    def _plan_moves(
+        self, q_from: np.ndarray, q_to: np.ndarray
+    ) -> tuple[list[JointMove] | None, str]:
+        """A direct move, or via the boom telescope pulled back, that keeps the workspace margin."""
+        assert self._face is not None
+        margin = self.c.workspace_margin_m
+        try:
+            direct = plan_move(self.rig, q_from, q_to)
+            clear, _ = move_clearance(self.rig, self._face, direct, 0.0)
+            if clear >= margin:
+                return [direct], ""
+            j3 = self.rig.joints[2]
+            back = max(j3.min, min(q_from[2], q_to[2]) - _VIA_BACK_OFF_M)
+            via_a = q_from.copy()
+            via_a[2] = back
+            via_b = q_to.copy()
+            via_b[2] = back
+            legs = [
+                plan_move(self.rig, q_from, via_a),
+                plan_move(self.rig, via_a, via_b),
+                plan_move(self.rig, via_b, q_to),
+            ]
+            worst = min(move_clearance(self.rig, self._face, m, 0.0)[0] for m in legs)
+            if worst >= margin:
+                return legs, ""
+            return (
+                None,
+                f"no move keeps {margin:.2f} m from the face (closest {min(clear, worst):.3f} m)",
+            )
+        except TrajectoryError as exc:
+            return None, f"no trajectory: {exc}"
+
+    def _move(self, fb: Feedback, dt: float, out: Outputs) -> None:
+        if fb.contact:
+            self._stop(Phase.FAULT, "feeder front touched the rock during a move")
+            return
+        move = self._moves[self._move_k]
+        t_rel = self._t - self._move_t0
+        try:
+            q_d, v_d = move.sample(t_rel)
+        except TrajectoryError as exc:
+            self._stop(Phase.FAULT, str(exc))
+            return
+        err = np.abs(q_d - fb.q)
+        if err.max() > self.c.tracking_error_max:
+            j = int(err.argmax())
+            self._stop(
+                Phase.FAULT,
+                f"tracking error {err[j]:.3f} on {self.rig.joints[j].name} (limit {self.c.tracking_error_max})",
+            )
+            return
+        self._track(q_d, v_d, fb, dt, out)
+        if t_rel >= move.duration_s:
+            if np.all(np.abs(move.q_target - fb.q) <= self.c.joint_tolerance):
+                if self._move_k + 1 < len(self._moves):
+                    self._move_k += 1
+                    self._move_t0 = self._t
+                else:
+                    self._q_hold = self._q_target
+                    self._enter(Phase.APPROACH, self._t)
+            elif t_rel > move.duration_s + self.c.settle_timeout_s:
+                self._stop(
+                    Phase.FAULT,
+                    f"joints did not settle within {self.c.settle_timeout_s} s of the move's end",
+                )
+
+    def _approach(self, fb: Feedback, dt: float, out: Outputs) -> None:
+        self._hold_boom(fb, dt, out)
+        hole = self.holes[self.index]
+        if fb.contact and fb.feed_pressure_bar >= self.c.contact_pressure_bar:
+            T = fk(self.rig.screws_s, self.rig.M, fb.q)
+            front = T[:3, 3] + (self.rig.feeder.slew_to_front_m + fb.q7_m) * T[:3, 0]
+            d = np.array(hole.collar_m) - front
+            self._event(
+                "hole_collared",
+                hole=hole.id,
+                collar_rig_m=front.tolist(),
+                deviation_m=d.tolist(),
+                e_m=float(np.linalg.norm(d)),
+                feeder_telescope_m=fb.q7_m,
+            )
+            self._drill_r0 = fb.rock_drill_m
+            self._enter(Phase.COLLAR, self._t)
+            return
+        if fb.q7_m >= self.rig.feeder_telescope.max - self.c.retract_setpoint_m:
+            self._skip(hole, "no contact with the face within the feeder telescope's reach")
+            self._enter(Phase.RETRACT, self._t)
+            return
+        slow = fb.q7_m >= self._contact_ext - self.c.approach_slow_zone_m
+        out.valves[6] = self._q7_velocity_valve(
+            self.c.approach_slow_m_s if slow else self.c.approach_fast_m_s
+        )
+
+    def _drilling_outputs(self, fb: Feedback, dt: float, out: Outputs, feed: float) -> float:
+        self._hold_boom(fb, dt, out)
+        out.percussion = out.rotation = out.flushing = True
+        out.valves[6] = with_deadband(self.c.telescope_hold * VALVE_MAX, self.c.valve_deadband)
+        out.valves[7] = round(feed * VALVE_MAX)
+        return fb.rock_drill_m - self._drill_r0
+
+    def _collar(self, fb: Feedback, dt: float, out: Outputs) -> None:
+        if self._drilling_outputs(fb, dt, out, self.c.collar_feed) >= self.c.collar_depth_m:
+            self._enter(Phase.DRILL, self._t)
+
+    def _drill(self, fb: Feedback, dt: float, out: Outputs) -> None:
+        hole = self.holes[self.index]
+        depth = self._drilling_outputs(fb, dt, out, 1.0)
+        if depth >= hole.length_m:
+            self._event("hole_drilled", hole=hole.id, depth_m=depth)
+            self.drilled.append(hole.id)
+            self._enter(Phase.RETRACT_DRILL, self._t)
+
+    def _retract_drill(self, fb: Feedback, dt: float, out: Outputs) -> None:
+        self._hold_boom(fb, dt, out)
+        if fb.rock_drill_m <= self.c.retract_setpoint_m:
+            self.index += 1
+            self._enter(Phase.RETRACT, self._t)
+            return
+        out.valves[7] = -int(VALVE_MAX)
+
+    # ----- helpers -------------------------------------------------------------------------
+    def _track(
+        self, q_d: np.ndarray, v_d: np.ndarray, fb: Feedback, dt: float, out: Outputs
+    ) -> None:
+        for j, pid in enumerate(self._pids):
+            u = pid.update(float(q_d[j]), float(v_d[j]), float(fb.q[j]), dt)
+            if pid.fault:
+                self._stop(Phase.FAULT, f"{self.rig.joints[j].name}: {pid.fault}")
+                return
+            out.valves[j] = with_deadband(u, self.c.valve_deadband)
+
+    def _hold_boom(self, fb: Feedback, dt: float, out: Outputs) -> None:
+        if self._q_hold is None:
+            self._q_hold = fb.q.copy()
+        self._track(self._q_hold, np.zeros(len(self._pids)), fb, dt, out)
+
+    def _q7_velocity_valve(self, v_m_s: float) -> int:
+        return with_deadband(
+            v_m_s / self.rig.feeder_telescope.valve_velocity_max * VALVE_MAX, self.c.valve_deadband
+        )
+
+    def _joint_out_of_range(self, fb: Feedback) -> str:
+        for j, v in zip(self.rig.joints, fb.q, strict=True):
+            if not (j.min - _LIMIT_SLACK <= v <= j.max + _LIMIT_SLACK):
+                return f"{j.name} at {v:.4f} is outside its range {j.min}..{j.max}"
+        return ""
+
+    def _enter(self, phase: Phase, t_s: float) -> None:
+        if phase == Phase.RETRACT:
+            self._q_hold = None
+        if phase == Phase.MOVE:
+            self._move_t0 = t_s
+        for pid in (*self._pids, self._pid7):
+            pid.reset()
+        self.phase = phase
+        self._event(
+            "phase",
+            phase=phase.name,
+            hole=self.holes[self.index].id if self.index < len(self.holes) else None,
+        )
+
+    def _stop(self, phase: Phase, reason: str) -> None:
+        if self.phase not in STOPPED:
+            self._resume_phase = self.phase
+        self.phase = phase
+        self.fault_reason = reason
+        self._event(
+            {Phase.PAUSED: "paused", Phase.ESTOP: "estop", Phase.FAULT: "fault"}[phase],
+            reason=reason,
+        )
+
+    def _do_resume(self, fb: Feedback) -> None:
+        resume_to = self._resume_phase
+        if resume_to not in ACTIVE:
+            self.phase = resume_to
+            self._event("resumed", phase=resume_to.name)
+            return
+        self.fault_reason = ""
+        if resume_to == Phase.MOVE and self._q_target is not None:
+            moves, why = self._plan_moves(fb.q, self._q_target)
+            if moves is None:
+                self._stop(Phase.FAULT, f"cannot resume the move: {why}")
+                return
+            self._moves, self._move_k = moves, 0
+        for pid in (*self._pids, self._pid7):
+            pid.reset()
+        self.phase = resume_to
+        if resume_to == Phase.MOVE:
+            self._move_t0 = self._t
+        self._event("resumed", phase=resume_to.name)
+
+    def _skip(self, hole: HoleTarget, reason: str) -> None:
+        self.skipped.append({"id": hole.id, "reason": reason})
+        self._event("hole_skipped", hole=hole.id, reason=reason)
+        self.index += 1
+
+    def _zero(self, out: Outputs) -> Outputs:
+        out.valves = [0] * 8
+        out.percussion = out.rotation = out.flushing = False
+        out.phase = self.phase
+        return out
+
+    def _event(self, kind: str, **data: Any) -> None:
+        self.events.append({"kind": kind, "t_s": getattr(self, "_t", 0.0), **data})

@@ -1,0 +1,92 @@
+"""Time-optimal, jerk-limited, time-synchronised joint moves (Ruckig), checked before use.
+
+A move goes from the current joints (at rest, or with a current velocity) to the target joints
+of the six IK joints; all joints start and finish together. Every sample is checked against the
+position range and the velocity limit of each joint: a sample outside them raises
+:class:`TrajectoryError` instead of reaching a valve.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from ruckig import InputParameter, Result, Ruckig, Trajectory
+
+from controller.errors import JumboError
+from controller.model import RigModel
+
+_SLACK = 1e-6
+
+
+class TrajectoryError(JumboError):
+    """A move that cannot be planned, or a sample that breaks a joint limit."""
+
+
+@dataclass(frozen=True)
+class JointMove:
+    trajectory: Trajectory
+    duration_s: float
+    q_min: np.ndarray
+    q_max: np.ndarray
+    v_max: np.ndarray
+    q_target: np.ndarray
+
+    def sample(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(θ_d, θ̇_d)`` at time ``t_s`` since the start (held at the end after ``duration_s``)."""
+        t = min(max(t_s, 0.0), self.duration_s)
+        pos, vel, _ = self.trajectory.at_time(t)
+        q = np.asarray(pos)
+        v = np.asarray(vel)
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):
+            raise TrajectoryError(f"non-finite trajectory sample at t = {t:.3f} s")
+        bad = np.flatnonzero(
+            (q < self.q_min - _SLACK)
+            | (q > self.q_max + _SLACK)
+            | (np.abs(v) > self.v_max * (1 + 1e-6) + _SLACK)
+        )
+        if bad.size:
+            i = int(bad[0])
+            raise TrajectoryError(
+                f"trajectory sample at t = {t:.3f} s breaks joint {i + 1}'s limits (q {q[i]:.4f}, v {v[i]:.4f})"
+            )
+        return q, v
+
+
+def plan_move(
+    rig: RigModel, q_from: np.ndarray, q_to: np.ndarray, v_from: np.ndarray | None = None
+) -> JointMove:
+    """Ruckig offline ``calculate`` of a synchronised move; limits from the rig file."""
+    n = len(rig.joints)
+    q_from = np.asarray(q_from, dtype=np.float64)
+    q_to = np.asarray(q_to, dtype=np.float64)
+    for name, q in (("start", q_from), ("target", q_to)):
+        if not np.all(np.isfinite(q)):
+            raise TrajectoryError(f"{name} joints are not finite")
+        bad = np.flatnonzero((q < rig.q_min - 1e-3) | (q > rig.q_max + 1e-3))
+        if bad.size:
+            j = rig.joints[int(bad[0])]
+            raise TrajectoryError(
+                f"{name} joint {j.name} {q[bad[0]]:.4f} is outside {j.min}..{j.max}"
+            )
+    inp = InputParameter(n)
+    inp.current_position = np.clip(q_from, rig.q_min, rig.q_max).tolist()
+    inp.current_velocity = (
+        [0.0] * n if v_from is None else np.asarray(v_from, dtype=np.float64).tolist()
+    )
+    inp.current_acceleration = [0.0] * n
+    inp.target_position = np.clip(q_to, rig.q_min, rig.q_max).tolist()
+    inp.target_velocity = [0.0] * n
+    inp.target_acceleration = [0.0] * n
+    v_max = np.array([j.velocity_max for j in rig.joints])
+    inp.max_velocity = v_max.tolist()
+    inp.max_acceleration = [j.acceleration_max for j in rig.joints]
+    inp.max_jerk = [j.jerk_max for j in rig.joints]
+    otg = Ruckig(n)
+    traj = Trajectory(n)
+    result = otg.calculate(inp, traj)
+    if result not in (Result.Working, Result.Finished):
+        raise TrajectoryError(f"Ruckig could not plan the move: {result}")
+    return JointMove(
+        traj, float(traj.duration), rig.q_min, rig.q_max, v_max, np.asarray(inp.target_position)
+    )

@@ -1,0 +1,85 @@
+"""The controller's own model of the rock face, and the check that no move brings the feed into it.
+
+The face is modelled from the plan's collars (rig frame): a plane through them with normal ``n``
+along the mean hole axis (pointing into the rock), plus the collars' offsets from that plane
+interpolated between holes by inverse-distance weighting (power 2), so the surface passes through
+every collar. The clearance of a point ``p`` is the face depth there minus the point's depth:
+
+    clearance(p) = (d_face(u, v) − n · (p − c))         u, v: coordinates of p in the plane
+
+Every trajectory is sampled (every 0.05 s) before it runs; at each sample the feeder front
+(``p_fs + (slew_to_front + θ7) x̂``) and the boom tip must keep ``clearance ≥ margin``. This is the
+paper's "predefined workspace". The face the rig really meets may differ (a rough face): the
+margin and the approach clearance cover that, and contact during a move stops the boom.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from controller.kinematics import fk, link_poses
+from controller.model import RigModel
+from controller.trajectory import JointMove
+
+
+@dataclass(frozen=True)
+class FaceModel:
+    centre: np.ndarray
+    normal: np.ndarray
+    """Unit, from the rig into the rock."""
+    basis: np.ndarray
+    """2×3: the plane's in-plane axes."""
+    collars_uv: np.ndarray
+    offsets_m: np.ndarray
+    """Collar depth along ``normal`` relative to the plane, m."""
+
+    def depth_at(self, uv: np.ndarray) -> np.ndarray:
+        d2 = np.sum((uv[:, None, :] - self.collars_uv[None, :, :]) ** 2, axis=2)
+        w = 1.0 / np.maximum(d2, 1e-12)
+        exact = d2 < 1e-12
+        w = np.where(exact.any(axis=1, keepdims=True), exact.astype(float), w)
+        return (w @ self.offsets_m) / w.sum(axis=1)
+
+    def clearance_m(self, points: np.ndarray) -> np.ndarray:
+        """Distance (m, along ``normal``) from each point back to the face; negative: inside rock."""
+        p = np.atleast_2d(points) - self.centre
+        uv = p @ self.basis.T
+        return self.depth_at(uv) - p @ self.normal
+
+
+def fit_face(collars_m: np.ndarray, toes_m: np.ndarray) -> FaceModel:
+    collars = np.atleast_2d(np.asarray(collars_m, dtype=np.float64))
+    axes = np.atleast_2d(toes_m) - collars
+    n = axes.sum(axis=0)
+    n /= np.linalg.norm(n)
+    c = collars.mean(axis=0)
+    a = np.cross(n, [0.0, 0.0, 1.0])
+    a = a / np.linalg.norm(a) if np.linalg.norm(a) > 1e-9 else np.array([0.0, 1.0, 0.0])
+    b = np.cross(n, a)
+    basis = np.stack([a, b])
+    rel = collars - c
+    return FaceModel(c, n, basis, rel @ basis.T, rel @ n)
+
+
+def feed_points(rig: RigModel, q: np.ndarray, q7_m: float) -> np.ndarray:
+    """Points that must stay clear of the rock: feeder front, F_fs origin, boom tip (joint 5)."""
+    T = fk(rig.screws_s, rig.M, q)
+    front = T[:3, 3] + (rig.feeder.slew_to_front_m + q7_m) * T[:3, 0]
+    tip = link_poses(rig.screws_s, rig.M, q, rig.origins_s)[5][:3, 3]
+    return np.stack([front, T[:3, 3], tip])
+
+
+def move_clearance(
+    rig: RigModel, face: FaceModel, move: JointMove, q7_m: float, step_s: float = 0.05
+) -> tuple[float, float]:
+    """Smallest clearance (m) of the feed points over the move, and when (s)."""
+    ts = np.append(np.arange(0.0, move.duration_s, step_s), move.duration_s)
+    worst, when = np.inf, 0.0
+    for t in ts:
+        q, _ = move.sample(float(t))
+        c = float(face.clearance_m(feed_points(rig, q, q7_m)).min())
+        if c < worst:
+            worst, when = c, float(t)
+    return worst, when
