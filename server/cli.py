@@ -279,7 +279,9 @@ def cmd_round(args: argparse.Namespace, out: TextIO) -> int:
             out.write(f"  skipped {sk['id']}: {sk['reason']}\n")
         mean_e, max_e = report.summary.mean_e, report.summary.max_e
         if mean_e is not None and max_e is not None:
-            out.write(f"as-drilled (simulator's survey): mean e {mean_e * 100:.1f} cm, max {max_e * 100:.1f} cm\n")
+            out.write(
+                f"as-drilled (simulator's survey): mean e {mean_e * 100:.1f} cm, max {max_e * 100:.1f} cm\n"
+            )
     return EXIT_OK if result.status == "done" else EXIT_UNREACHABLE
 
 

@@ -61,7 +61,7 @@ class LocalRound:
         if self.plan.frame != "rig":
             raise ValueError("LocalRound needs the plan in the rig frame (register it first)")
         self.params = self.params or load_params()
-        channel = f"jumbo-{uuid.uuid4().hex[:8]}"
+        self.channel = channel = f"jumbo-{uuid.uuid4().hex[:8]}"
         self._sim_bus = can.Bus(interface="virtual", channel=channel)
         boom = load_boom(self.params.deflection)
         rock = build_face(

@@ -92,7 +92,7 @@ class SimRig:
         self._ctrl_alive: int | None = None
         self._ctrl_alive_t = -1e9
         self.contact = False
-        self._contact_h = np.inf
+        self._r_contact = 0.0
         self._slip = np.zeros(3)
         self._pose_q: np.ndarray | None = None
         self._pose = np.eye(4)
@@ -175,6 +175,7 @@ class SimRig:
         if self.q[6] >= h:
             if not self.contact:
                 self.contact = True
+                self._r_contact = self.r  # the bit is at the rock now; depth counts from here
                 self._slip_on_contact(nrm, max(self.v[6], 0.0))
                 h, nrm = self._front_hit()
             self.q[6] = min(self.q[6], h)
@@ -209,16 +210,16 @@ class SimRig:
         if not self.hydraulics_on or not self.valves_live():
             v = 0.0
         if v > 0 and self.contact:
-            # The bit sits at the front at r = 0: once in contact every forward metre is in rock.
+            # The bit sits at the front: once in contact every forward metre is in rock.
             v = min(v, pr.penetration_m_s if (self.percussion and self.rotation) else 0.0)
         self.r = float(np.clip(self.r + v * dt, 0.0, self.boom.stroke_m))
-        if self.contact and self.r > 0.005:
+        if self.contact and self.r - self._r_contact > 0.005:
             T = self.pose()
             if self.current is None:
                 h, _ = self._front_hit()
                 origin = T[:3, 3] + self.boom.slew_to_front_m * T[:3, 0] + self._slip
                 self.current = DrilledHoleTruth(origin + h * T[:3, 0], T[:3, 0].copy())
-            self.current.depth_m = max(self.current.depth_m, self.r)
+            self.current.depth_m = max(self.current.depth_m, self.r - self._r_contact)
         if not self.contact:
             self._finish_hole()
 

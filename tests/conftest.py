@@ -23,3 +23,21 @@ settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci" if os.environ.ge
 @pytest.fixture(scope="session")
 def rig() -> RigModel:
     return load_rig()
+
+
+def short_plan(n_holes: int = 2, length_m: float = 0.8):  # type: ignore[no-untyped-def]
+    """The first Flekkefjord holes, shortened so a system test drills them in seconds."""
+    from controller.plans import load_plan
+    from controller.plans.model import validate_plan_data
+
+    plan = load_plan(PLANS / "flekkefjord.json")
+    holes = []
+    for h in plan.holes[:n_holes]:
+        holes.append(
+            {
+                "id": h.id,
+                "collar": list(h.collar),
+                "toe": [h.collar[0] + length_m, h.collar[1], h.collar[2]],
+            }
+        )
+    return validate_plan_data({"name": "short", "frame": "rig", "holes": holes}, "short")

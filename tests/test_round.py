@@ -1,0 +1,143 @@
+"""Whole rounds: the paper's two plans drilled end to end through CAN, skips, determinism, the CLI."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from controller.model import load_rig
+from controller.plans import dump_plan, load_plan
+from controller.plans.asdrilled import validate_as_drilled
+from controller.plans.model import validate_plan_data
+from controller.report import build_report
+from server.localround import LocalRound
+from tests.conftest import PLANS, ROOT, short_plan
+
+RIG = load_rig()
+
+
+@pytest.mark.parametrize(
+    "name, face, bound_m, live_bound_m",
+    [("flekkefjord", "smooth", 0.05, 0.01), ("traelen", "rough", 0.10, 0.10)],
+)
+def test_paper_round_back_to_back(
+    name: str, face: str, bound_m: float, live_bound_m: float
+) -> None:
+    plan = load_plan(PLANS / f"{name}.json")
+    lr = LocalRound(RIG, plan, face, 1)  # type: ignore[arg-type]
+    try:
+        res = lr.run()
+    finally:
+        lr.close()
+    ids = [h.id for h in plan.holes]
+    assert res.status == "done" and res.drilled == ids and res.skipped == []
+    assert res.wall_time_s < 60
+    survey = validate_as_drilled(res.as_drilled, "sim")
+    assert [h.id for h in survey.holes] == ids and all(h.toe is not None for h in survey.holes)
+    report = build_report(plan, survey)
+    assert report.summary.drilled == len(ids)
+    assert 0.005 < report.summary.mean_e < bound_m  # droop and (rough) face errors, never zero
+    for h in report.holes:
+        assert h.depth_deviation_m == pytest.approx(0.0, abs=0.01)
+    live = {e["hole"]: e["e_m"] for e in res.events if e["kind"] == "hole_collared"}
+    assert set(live) == set(ids)
+    # The rig's own FK sees tracking error and where the front met the rock (a rough face stands
+    # off the design by centimetres), never the droop or the slide: on a smooth face, millimetres.
+    assert max(live.values()) < live_bound_m
+
+
+def test_unreachable_hole_is_skipped_and_the_round_goes_on() -> None:
+    base = short_plan(2)
+    holes = [h.model_dump() for h in base.holes]
+    holes.insert(1, {"id": "far", "collar": [17.0, 0.5, 2.0], "toe": [17.8, 0.5, 2.0]})
+    plan = validate_plan_data({"frame": "rig", "holes": holes}, "p")
+    lr = LocalRound(RIG, plan, "smooth", 1)
+    try:
+        res = lr.run()
+    finally:
+        lr.close()
+    assert res.status == "done" and res.drilled == ["1", "2"]
+    assert res.skipped == [
+        {"id": "far", "reason": "not reachable: boom_telescope 5.938 m is above its limit 2.500 m"}
+    ] or (
+        len(res.skipped) == 1
+        and res.skipped[0]["id"] == "far"
+        and "not reachable" in res.skipped[0]["reason"]
+    )
+
+
+def test_no_contact_within_the_telescope_is_skipped() -> None:
+    lr = LocalRound(RIG, short_plan(1), "smooth", 1)
+    try:
+        lr.sim.face.mesh.apply_translation(
+            2.5 * lr.sim.face.normal
+        )  # the rock is 2.5 m further away
+        res = lr.run()
+    finally:
+        lr.close()
+    assert res.status == "done" and res.drilled == []
+    assert res.skipped == [
+        {"id": "1", "reason": "no contact with the face within the feeder telescope's reach"}
+    ]
+    assert lr.sim.drilled == []
+
+
+def test_same_seed_same_round_other_seed_other_face() -> None:
+    def run(seed: int) -> list[list[float]]:
+        lr = LocalRound(RIG, short_plan(2), "rough", seed)
+        try:
+            return [h["collar"] for h in lr.run().as_drilled["holes"]]
+        finally:
+            lr.close()
+
+    a, b, c = run(4), run(4), run(5)
+    assert a == b
+    assert not np.allclose(a, c)
+
+
+def test_jumbo_round_cli_json(tmp_path: Path) -> None:
+    plan = tmp_path / "short.json"
+    plan.write_text(dump_plan(short_plan(2), "json"))
+    report = tmp_path / "report.html"
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "server.cli",
+            "round",
+            str(plan),
+            "--json",
+            "--seed",
+            "2",
+            "--report",
+            str(report),
+            "--as-drilled",
+            str(tmp_path / "ad.json"),
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(r.stdout)
+    assert doc["status"] == "done" and doc["drilled"] == ["1", "2"] and doc["skipped"] == []
+    assert 0 < doc["mean_e"] < 0.05 and doc["speed_factor"] > 3
+    assert report.read_text().startswith("<!DOCTYPE html>")
+    assert json.loads((tmp_path / "ad.json").read_text())["kind"] == "as-drilled"
+
+
+def test_jumbo_round_with_a_site_plan_and_survey_needs_the_survey() -> None:
+    r = subprocess.run(
+        [sys.executable, "-m", "server.cli", "round", str(PLANS / "face-demo.json")],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert r.returncode == 2 and "give --survey SURVEY" in r.stderr

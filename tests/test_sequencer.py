@@ -1,0 +1,133 @@
+"""Algorithm 1 against pause, resume, abort and e-stop in every phase, over a real CAN bus.
+
+Each case runs the controller and the simulated rig (python-can virtual channel), waits for the
+phase, gives the command, and checks the very next cycle's outputs; after resume the round must
+finish with every hole drilled exactly once.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from controller.model import load_rig
+from controller.sequencer import Phase
+from server.localround import LocalRound
+from tests.conftest import short_plan
+
+RIG = load_rig()
+PHASES = [Phase.MOVE, Phase.APPROACH, Phase.COLLAR, Phase.DRILL, Phase.RETRACT_DRILL, Phase.RETRACT]
+
+
+def _until(lr: LocalRound, cond, limit_s: float = 200.0) -> None:  # type: ignore[no-untyped-def]
+    end = lr.t_s + limit_s
+    while not cond():
+        assert lr.t_s < end, f"timed out in {lr.loop.seq.phase.name}"
+        lr.step()
+
+
+def _to_phase(phase: Phase) -> LocalRound:
+    lr = LocalRound(RIG, short_plan(2), "smooth", 3)
+    lr.run_for(0.2)
+    lr.start()
+    seq = lr.loop.seq
+    # RETRACT lasts long enough to interrupt only before the second hole (the telescope is out).
+    want_index = 1 if phase == Phase.RETRACT else 0
+    _until(lr, lambda: seq.phase == phase and seq.index == want_index)
+    if phase == Phase.MOVE:
+        lr.run_for(0.5)  # mid-move, the boom travelling
+        assert seq.phase == Phase.MOVE
+    return lr
+
+
+def _assert_stopped(lr: LocalRound) -> None:
+    out = lr.loop.last_outputs
+    assert out.valves == [0] * 8
+    assert not (out.percussion or out.rotation or out.flushing)
+
+
+def _finish(lr: LocalRound) -> None:
+    seq = lr.loop.seq
+    _until(lr, lambda: seq.phase in (Phase.DONE, Phase.FAULT, Phase.ABORTED), 400.0)
+    assert seq.phase == Phase.DONE, seq.fault_reason
+    lr.sim._finish_hole()
+    assert seq.drilled == ["1", "2"] and seq.skipped == []
+    assert len(lr.sim.drilled) == 2  # no hole drilled twice, none lost
+
+
+@pytest.mark.parametrize("phase", PHASES, ids=lambda p: p.name)
+def test_pause_then_resume(phase: Phase) -> None:
+    lr = _to_phase(phase)
+    try:
+        lr.loop.seq.pause()
+        lr.step()
+        assert lr.loop.seq.phase == Phase.PAUSED
+        _assert_stopped(lr)
+        lr.run_for(1.0)
+        _assert_stopped(lr)
+        lr.loop.seq.resume()
+        lr.step()
+        assert lr.loop.seq.phase == phase
+        _finish(lr)
+    finally:
+        lr.close()
+
+
+@pytest.mark.parametrize("phase", PHASES, ids=lambda p: p.name)
+def test_operator_estop_then_resume(phase: Phase) -> None:
+    lr = _to_phase(phase)
+    try:
+        lr.loop.seq.estop()
+        lr.step()
+        assert lr.loop.seq.phase == Phase.ESTOP
+        _assert_stopped(lr)
+        lr.run_for(0.5)
+        lr.loop.seq.resume()
+        lr.step()
+        assert lr.loop.seq.phase == phase
+        _finish(lr)
+    finally:
+        lr.close()
+
+
+@pytest.mark.parametrize("phase", PHASES, ids=lambda p: p.name)
+def test_abort(phase: Phase) -> None:
+    lr = _to_phase(phase)
+    try:
+        lr.loop.seq.abort()
+        lr.step()
+        assert lr.loop.seq.phase == Phase.ABORTED
+        _assert_stopped(lr)
+        lr.loop.seq.resume()  # an aborted round stays aborted
+        lr.run_for(1.0)
+        assert lr.loop.seq.phase == Phase.ABORTED
+        _assert_stopped(lr)
+        kinds = [e["kind"] for e in lr.loop.drain_events()]
+        assert "round_aborted" in kinds
+    finally:
+        lr.close()
+
+
+def test_commands_in_idle_and_done_are_harmless() -> None:
+    lr = LocalRound(RIG, short_plan(1), "smooth", 3)
+    try:
+        lr.run_for(0.2)
+        seq = lr.loop.seq
+        for cmd in (seq.pause, seq.resume, seq.abort):
+            cmd()
+            lr.step()
+            assert seq.phase == Phase.IDLE
+        seq.estop()
+        lr.step()
+        assert seq.phase == Phase.ESTOP
+        seq.resume()
+        lr.step()
+        assert seq.phase == Phase.IDLE
+        lr.start()
+        _until(lr, lambda: seq.phase == Phase.DONE, 200)
+        seq.pause()
+        lr.step()
+        assert seq.phase == Phase.DONE
+        with pytest.raises(ValueError):
+            seq.start("r2", [])
+    finally:
+        lr.close()
