@@ -19,9 +19,12 @@ $(VENV)/.bench: $(VENV)/.test
 	$(BIN)/python -m pip install -q -e ".[bench]"
 	touch $@
 
-# The main job: today, the reachability check of the paper's Trælen round.
+# The main job: today, the paper's Trælen round drilled by the controller against the simulated
+# rig over CAN (one process), with its reachability check first and its accuracy report after.
 run: $(VENV)/.main
 	$(BIN)/jumbo plan check plans/traelen.json
+	mkdir -p var
+	$(BIN)/jumbo round plans/traelen.json --face rough --report var/traelen-report.html
 
 lint: $(VENV)/.test
 	$(BIN)/ruff check .
@@ -34,6 +37,7 @@ test: lint
 
 bench: $(VENV)/.bench
 	$(BIN)/python bench/bench_ik.py
+	$(BIN)/python bench/bench_round.py
 
 clean:
 	rm -rf $(VENV) *.egg-info .pytest_cache .mypy_cache .ruff_cache .hypothesis

@@ -357,7 +357,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     rnd.add_argument("--seed", type=int, default=1)
     rnd.add_argument("--report", help="write the accuracy report (.json, .csv, .html, .xml)")
-    rnd.add_argument("--as-drilled", help="write the simulator's as-drilled survey (JSON)")
+    rnd.add_argument(
+        "--as-drilled", help="write the simulator's as-drilled survey (.json, .csv or .xml DRPQual)"
+    )
     rnd.add_argument("--json", action="store_true", help="print a summary object")
     rnd.add_argument(
         "--progress", action="store_true", help="progress bar even when not on a terminal"

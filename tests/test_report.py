@@ -201,3 +201,33 @@ def test_toe_source_without_toe_is_refused() -> None:
         parse_as_drilled_json(
             b'{"holes": [{"id": "1", "collar": [1, 2, 3], "toe_source": "nominal"}]}', "x"
         )
+
+
+@pytest.mark.parametrize("fmt", ["json", "csv", "iredes"])
+def test_as_drilled_written_in_every_format_reads_back(fmt: str) -> None:
+    from controller.plans.asdrilled import dump_as_drilled
+
+    d = parse_as_drilled_json(
+        json.dumps(
+            {
+                "frame": "rig",
+                "name": "sim",
+                "holes": [
+                    {
+                        "id": "1",
+                        "collar": [10.6587, 0.6751, 2.199],
+                        "toe": [14.6587, 0.6751, 2.1918],
+                    },
+                    {"id": "2", "collar": [10.39, 1.592, 1.4007]},
+                ],
+            }
+        ).encode(),
+        "x",
+    )
+    text = dump_as_drilled(d, fmt).encode()
+    back = {
+        "json": parse_as_drilled_json,
+        "csv": parse_as_drilled_csv,
+        "iredes": parse_as_drilled_iredes,
+    }[fmt](text, "x")
+    assert back == d

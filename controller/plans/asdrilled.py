@@ -278,3 +278,22 @@ def quality_log_iredes(
 
 def collars(doc: AsDrilled) -> np.ndarray:
     return np.array([h.collar for h in doc.holes], dtype=np.float64).reshape(-1, 3)
+
+
+def dump_as_drilled_csv(doc: AsDrilled) -> str:
+    """``id,x,y,z,x2,y2,z2,toe_source`` (Table 4's columns plus the toe); :func:`parse_as_drilled_csv` reads it."""
+    lines = [f"# name: {doc.name}", f"# frame: {doc.frame}", "id,x,y,z,x2,y2,z2,toe_source"]
+    for h in doc.holes:
+        toe = [repr(c) for c in h.toe] if h.toe is not None else ["", "", ""]
+        lines.append(",".join([h.id, *(repr(c) for c in h.collar), *toe, h.toe_source or ""]))
+    return "\n".join(lines) + "\n"
+
+
+def dump_as_drilled(doc: AsDrilled, fmt: str) -> str:
+    """As-drilled survey as ``json``, ``csv`` or ``iredes`` (a ``DRPQual`` quality log)."""
+    if fmt == "csv":
+        return dump_as_drilled_csv(doc)
+    if fmt == "iredes":
+        holes = [(h.id, h.collar, h.toe) for h in doc.holes]
+        return quality_log_iredes((doc.name or "as-drilled")[:64], doc.name, doc.frame, holes)
+    return dump_as_drilled_json(doc)
