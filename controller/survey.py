@@ -24,7 +24,6 @@ swapped or has moved, not noise. It is configurable per survey (``rms_tolerance_
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from itertools import combinations
 from pathlib import Path
@@ -35,6 +34,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from controller.errors import Problem, SurveyError
 from controller.model import RigModel
+from controller.plans.jsonfmt import decode_json
 from controller.plans.model import Plan
 from controller.registration import RigidFit, fit_rigid, line_spread_m, transform_points
 
@@ -124,37 +124,7 @@ class Registration:
 
 
 def parse_survey(raw: bytes | str, source: str = "<survey>") -> Survey:
-    data = raw.encode("utf-8") if isinstance(raw, str) else raw
-    if len(data) > MAX_SURVEY_BYTES:
-        raise SurveyError(
-            source,
-            [
-                Problem(
-                    None,
-                    "(file)",
-                    f"file is {len(data)} bytes; at most {MAX_SURVEY_BYTES} expected",
-                )
-            ],
-        )
-    try:
-        doc = json.loads(data.decode("utf-8"))
-    except UnicodeDecodeError as exc:
-        raise SurveyError(
-            source, [Problem(None, "(file)", f"not UTF-8 text (byte {exc.start})")]
-        ) from None
-    except json.JSONDecodeError as exc:
-        raise SurveyError(
-            source,
-            [
-                Problem(
-                    None,
-                    "(file)",
-                    f"not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}",
-                )
-            ],
-        ) from None
-    except RecursionError:
-        raise SurveyError(source, [Problem(None, "(file)", "JSON nested too deeply")]) from None
+    doc = decode_json(raw, source, MAX_SURVEY_BYTES, SurveyError)
     try:
         return Survey.model_validate(doc)
     except ValidationError as exc:

@@ -20,8 +20,8 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 
 from controller.errors import PlanError, Problem
 from controller.plans import csvfmt, iredes
+from controller.plans.jsonfmt import decode_json
 from controller.plans.model import (
-    MAX_FILE_BYTES,
     MAX_HOLES,
     Point3,
     duplicate_id_problems,
@@ -89,35 +89,7 @@ def validate_as_drilled(data: Any, source: str) -> AsDrilled:
 
 
 def parse_as_drilled_json(raw: bytes, source: str) -> AsDrilled:
-    if len(raw) > MAX_FILE_BYTES:
-        raise PlanError(
-            source,
-            [
-                Problem(
-                    None, "(file)", f"file is {len(raw)} bytes; at most {MAX_FILE_BYTES} expected"
-                )
-            ],
-        )
-    try:
-        data = json.loads(raw.decode("utf-8"))
-    except UnicodeDecodeError as exc:
-        raise PlanError(
-            source, [Problem(None, "(file)", f"not UTF-8 text (byte {exc.start})")]
-        ) from None
-    except json.JSONDecodeError as exc:
-        raise PlanError(
-            source,
-            [
-                Problem(
-                    None,
-                    "(file)",
-                    f"not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}",
-                )
-            ],
-        ) from None
-    except RecursionError:
-        raise PlanError(source, [Problem(None, "(file)", "JSON nested too deeply")]) from None
-    return validate_as_drilled(data, source)
+    return validate_as_drilled(decode_json(raw, source), source)
 
 
 _CSV_COLUMNS = {

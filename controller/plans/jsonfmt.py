@@ -5,40 +5,40 @@ from __future__ import annotations
 import json
 from typing import Any
 
-from controller.errors import PlanError, Problem
+from controller.errors import InputError, PlanError, Problem
 from controller.plans.model import MAX_FILE_BYTES, Plan, validate_plan_data
 
 
-def parse_plan_json(raw: bytes | str, source: str = "<plan>") -> Plan:
-    """Decode and validate a JSON plan; :class:`PlanError` names ``source`` and each problem."""
+def decode_json(
+    raw: bytes | str,
+    source: str,
+    max_bytes: int = MAX_FILE_BYTES,
+    error: type[InputError] = PlanError,
+) -> Any:
+    """Size-checked, UTF-8, JSON-decoded document; ``error`` names ``source`` and what was wrong."""
     size = len(raw.encode("utf-8") if isinstance(raw, str) else raw)
-    if size > MAX_FILE_BYTES:
-        raise PlanError(
-            source,
-            [Problem(None, "(file)", f"file is {size} bytes; at most {MAX_FILE_BYTES} expected")],
+    if size > max_bytes:
+        raise error(
+            source, [Problem(None, "(file)", f"file is {size} bytes; at most {max_bytes} expected")]
         )
     try:
         text = raw.decode("utf-8") if isinstance(raw, bytes) else raw
     except UnicodeDecodeError as exc:
-        raise PlanError(
+        raise error(
             source, [Problem(None, "(file)", f"not UTF-8 text (byte {exc.start})")]
         ) from None
     try:
-        data: Any = json.loads(text)
+        return json.loads(text)
     except json.JSONDecodeError as exc:
-        raise PlanError(
-            source,
-            [
-                Problem(
-                    None,
-                    "(file)",
-                    f"not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}",
-                )
-            ],
-        ) from None
+        msg = f"not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}"
+        raise error(source, [Problem(None, "(file)", msg)]) from None
     except RecursionError:
-        raise PlanError(source, [Problem(None, "(file)", "JSON nested too deeply")]) from None
-    return validate_plan_data(data, source)
+        raise error(source, [Problem(None, "(file)", "JSON nested too deeply")]) from None
+
+
+def parse_plan_json(raw: bytes | str, source: str = "<plan>") -> Plan:
+    """Decode and validate a JSON plan; :class:`PlanError` names ``source`` and each problem."""
+    return validate_plan_data(decode_json(raw, source), source)
 
 
 def dump_plan_json(plan: Plan) -> str:
