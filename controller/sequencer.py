@@ -142,7 +142,43 @@ class Sequencer:
             np.array([h.collar_m for h in holes]), np.array([h.toe_m for h in holes])
         )
         self._enter(Phase.RETRACT, 0.0)
-        self._event("round_started", round=round_id, holes=[h.id for h in holes])
+        self._event(
+            "round_started",
+            round=round_id,
+            holes=[{"id": h.id, "collar": list(h.collar_m), "toe": list(h.toe_m)} for h in holes],
+        )
+
+    def restore(
+        self,
+        round_id: str,
+        holes: list[HoleTarget],
+        drilled: list[str],
+        skipped: list[dict[str, str]],
+    ) -> None:
+        """Come back from a journal: the round paused, its finished holes never drilled again.
+
+        Holes already drilled or skipped are dropped; a hole that was in progress when the
+        controller stopped is drilled again from its start (it was not finished). ``resume``
+        retracts the feed and goes on with the next undrilled hole.
+        """
+        done = set(drilled) | {s["id"] for s in skipped}
+        self.round_id = round_id
+        self.holes = [h for h in holes if h.id not in done]
+        self.index = 0
+        self.drilled, self.skipped = list(drilled), list(skipped)
+        self._face = fit_face(
+            np.array([h.collar_m for h in holes]), np.array([h.toe_m for h in holes])
+        )
+        self._resume_phase = Phase.RETRACT if self.holes else Phase.DONE
+        self.phase = Phase.PAUSED
+        self.fault_reason = "restarted from the journal: resume to continue"
+        self._event(
+            "round_restored",
+            round=round_id,
+            drilled=list(drilled),
+            skipped=list(skipped),
+            remaining=[h.id for h in self.holes],
+        )
 
     def pause(self) -> None:
         self._pause_requested = True
@@ -172,7 +208,7 @@ class Sequencer:
                 self._stop(Phase.ESTOP, "machine e-stop" if fb.estop else "operator e-stop")
             return self._zero(out)
         if not fb.fresh:
-            if self.phase in ACTIVE or self.phase == Phase.PAUSED:
+            if self.phase in ACTIVE:
                 self._stop(Phase.FAULT, f"lost CAN feedback: {fb.stale_reason}")
             return self._zero(out)
         if not fb.auto_mode:

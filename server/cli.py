@@ -285,6 +285,68 @@ def cmd_round(args: argparse.Namespace, out: TextIO) -> int:
     return EXIT_OK if result.status == "done" else EXIT_UNREACHABLE
 
 
+def cmd_hub(args: argparse.Namespace, out: TextIO) -> int:
+    """The CAN hub for a simulator in another process: python-can-remote over a virtual channel."""
+    import runpy
+
+    sys.argv = [
+        "can_remote",
+        "-i",
+        "virtual",
+        "-c",
+        args.channel,
+        "-H",
+        "127.0.0.1",
+        "-p",
+        str(args.port),
+    ]
+    runpy.run_module("can_remote", run_name="__main__")
+    return EXIT_OK
+
+
+def cmd_sim(args: argparse.Namespace, out: TextIO) -> int:
+    """The simulated rig as its own process (the composition root's one other import of sim)."""
+    from sim.service import SimConfig
+    from sim.service import main as sim_main
+
+    return sim_main(
+        SimConfig(
+            plan=Path(args.plan),
+            interface=args.can_interface,
+            channel=args.can_channel,
+            face=args.face,
+            seed=args.seed,
+            as_drilled=Path(args.as_drilled) if args.as_drilled else None,
+            time_scale=args.time_scale,
+        )
+    )
+
+
+def cmd_controller(args: argparse.Namespace, out: TextIO) -> int:
+    from controller.can.bus import CanConfig
+    from controller.link import ZenohConfig
+    from controller.service import ServiceConfig
+    from controller.service import main as controller_main
+
+    zc = ZenohConfig(
+        mode=args.zenoh_mode,
+        listen=tuple(args.listen),
+        connect=tuple(args.connect),
+        lease_ms=args.lease_ms,
+    )
+    return controller_main(
+        ServiceConfig(
+            rig_id=args.rig_id,
+            can=CanConfig(args.can_interface, args.can_channel),
+            zenoh=zc,
+            journal=Path(args.journal),
+            time_scale=args.time_scale,
+            supervision_timeout_s=args.supervision_timeout,
+            rig_file=args.rig,
+        )
+    )
+
+
 def cmd_urdf(args: argparse.Namespace, out: TextIO) -> int:
     from controller.urdf import to_urdf
 
@@ -366,6 +428,49 @@ def build_parser() -> argparse.ArgumentParser:
     )
     rnd.add_argument("--rig", help=rig_help)
     rnd.set_defaults(func=cmd_round)
+    hub = sub.add_parser(
+        "hub", help="CAN hub for a simulator in another process (python-can-remote, loopback)"
+    )
+    hub.add_argument("--port", type=int, default=54700)
+    hub.add_argument("--channel", default="jumbo")
+    hub.set_defaults(func=cmd_hub)
+    simp = sub.add_parser("sim", help="the simulated rig as a process on a CAN bus")
+    simp.add_argument(
+        "plan", help="plan in the rig frame (JSON): the rock face is built from its collars"
+    )
+    simp.add_argument("--can-interface", default="remote")
+    simp.add_argument("--can-channel", default="ws://127.0.0.1:54700")
+    simp.add_argument("--face", choices=("smooth", "rough"), default="smooth")
+    simp.add_argument("--seed", type=int, default=1)
+    simp.add_argument("--as-drilled", help="file the simulator keeps its as-drilled survey in")
+    simp.add_argument("--time-scale", type=float, default=1.0)
+    simp.set_defaults(func=cmd_sim)
+    ctl = sub.add_parser(
+        "controller", help="one rig's controller: CAN to the machine, Zenoh to the server"
+    )
+    ctl.add_argument("--rig-id", default="r1")
+    ctl.add_argument(
+        "--can-interface", default="socketcan", help="python-can interface (socketcan on a rig)"
+    )
+    ctl.add_argument("--can-channel", default="can0")
+    ctl.add_argument("--zenoh-mode", choices=("peer", "client"), default="peer")
+    ctl.add_argument(
+        "--listen", action="append", default=[], help="Zenoh endpoint to listen on (repeatable)"
+    )
+    ctl.add_argument(
+        "--connect", action="append", default=[], help="Zenoh endpoint to connect to (repeatable)"
+    )
+    ctl.add_argument("--lease-ms", type=int, default=1000)
+    ctl.add_argument("--journal", default="var/controller.journal")
+    ctl.add_argument("--supervision-timeout", type=float, default=0.5)
+    ctl.add_argument(
+        "--time-scale",
+        type=float,
+        default=1.0,
+        help="simulated time per real second (simulator only)",
+    )
+    ctl.add_argument("--rig", help=rig_help)
+    ctl.set_defaults(func=cmd_controller)
     urdf = sub.add_parser("urdf", help="write the boom as URDF")
     urdf.add_argument("-o", "--output", help="file to write (default: standard output)")
     urdf.add_argument("--rig", help=rig_help)

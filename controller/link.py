@@ -1,0 +1,138 @@
+"""The rig's Zenoh link: the one module of the controller that imports zenoh.
+
+Zenoh calls back on its own threads; callbacks only parse a message and hand it to the control
+loop through a queue (:meth:`RigLink.take_commands`), then wait for the loop's reply, so the
+control loop never waits on the network. ``describe`` and ``check`` are answered in the callback
+(pure computations on the immutable rig model). Telemetry goes out latest-wins; events go out
+reliable with congestion control Block.
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import zenoh
+
+from controller import schema
+from controller.schema import Reply, SchemaError
+
+
+@dataclass(frozen=True)
+class ZenohConfig:
+    """Peer mode on loopback with explicit endpoints and no multicast scouting by default."""
+
+    mode: str = "peer"
+    listen: tuple[str, ...] = ()
+    connect: tuple[str, ...] = ()
+    lease_ms: int = 1000
+    multicast_scouting: bool = False
+
+    def to_zenoh(self) -> zenoh.Config:
+        c = zenoh.Config()
+        c.insert_json5("mode", json.dumps(self.mode))
+        c.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast_scouting))
+        if self.listen:
+            c.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
+        if self.connect:
+            c.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
+        c.insert_json5("transport/link/tx/lease", str(self.lease_ms))
+        return c
+
+
+def rig_key(rig_id: str, leaf: str) -> str:
+    return f"jumbo/rig/{rig_id}/{leaf}"
+
+
+@dataclass
+class Command:
+    verb: str
+    msg: Any
+    done: threading.Event = field(default_factory=threading.Event)
+    reply: Reply | None = None
+
+    def answer(self, reply: Reply) -> None:
+        self.reply = reply
+        self.done.set()
+
+
+class RigLink:
+    """Controller side: publishers, queryables, liveliness, supervision heartbeat."""
+
+    REPLY_TIMEOUT_S = 2.0
+
+    def __init__(self, rig_id: str, config: ZenohConfig, describe: Any, check: Any) -> None:
+        self.rig_id = rig_id
+        self.session = zenoh.open(config.to_zenoh())
+        self._commands: queue.Queue[Command] = queue.Queue()
+        self._describe, self._check = describe, check
+        self.last_heartbeat_s: float | None = None
+        self._state_pub = self.session.declare_publisher(rig_key(rig_id, "state"))
+        self._event_pub = self.session.declare_publisher(
+            rig_key(rig_id, "event"),
+            reliability=zenoh.Reliability.RELIABLE,
+            congestion_control=zenoh.CongestionControl.BLOCK,
+        )
+        self._queryables = [
+            self.session.declare_queryable(rig_key(rig_id, f"cmd/{verb}"), self._handler(verb))
+            for verb in schema.VERBS
+        ]
+        self._hb_sub = self.session.declare_subscriber(
+            rig_key(rig_id, "supervisor"), self._on_heartbeat
+        )
+        self._token = self.session.liveliness().declare_token(rig_key(rig_id, "alive"))
+
+    def _on_heartbeat(self, sample: zenoh.Sample) -> None:
+        try:
+            schema.parse(schema.Heartbeat, sample.payload.to_bytes())
+        except SchemaError:
+            return
+        self.last_heartbeat_s = time.monotonic()
+
+    def _handler(self, verb: str):  # type: ignore[no-untyped-def]
+        model = schema.COMMANDS[verb]
+
+        def on_query(query: zenoh.Query) -> None:
+            raw = query.payload.to_bytes() if query.payload is not None else b"{}"
+            try:
+                msg: Any = schema.parse(model, raw)
+                if verb == "describe":
+                    reply = Reply(ok=True, data=self._describe())
+                elif verb == "check":
+                    reply = Reply(ok=True, data=self._check(msg))
+                else:
+                    cmd = Command(verb, msg)
+                    self._commands.put(cmd)
+                    if cmd.done.wait(self.REPLY_TIMEOUT_S) and cmd.reply is not None:
+                        reply = cmd.reply
+                    else:
+                        reply = Reply(ok=False, reason="the control loop did not answer in time")
+            except SchemaError as exc:
+                reply = Reply(ok=False, reason=f"refused: {exc}")
+            except Exception as exc:  # a bad request must never kill the link
+                reply = Reply(ok=False, reason=f"error: {type(exc).__name__}: {exc}")
+            query.reply(query.key_expr, schema.dump(reply))
+
+        return on_query
+
+    def take_commands(self) -> list[Command]:
+        out = []
+        while True:
+            try:
+                out.append(self._commands.get_nowait())
+            except queue.Empty:
+                return out
+
+    def publish_state(self, state: schema.State) -> None:
+        self._state_pub.put(schema.dump(state))
+
+    def publish_event(self, event: schema.Event) -> None:
+        self._event_pub.put(schema.dump(event))
+
+    def close(self) -> None:
+        self._token.undeclare()
+        self.session.close()

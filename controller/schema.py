@@ -1,0 +1,139 @@
+"""Every message on the rig's Zenoh link, as versioned pydantic models (one module, one version).
+
+Key space per rig (``jumbo/rig/<rig_id>/…``): ``state`` (telemetry, latest wins), ``event``
+(round and hole events, reliable), ``cmd/<verb>`` (queryables: describe, check, start, pause,
+resume, abort, estop), ``supervisor`` (the supervising client's heartbeat) and the liveliness
+token ``alive``. A message of another version or shape is refused with a reason
+(:class:`SchemaError`), never half-applied.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Annotated, Any, Literal, TypeVar
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from controller.errors import JumboError
+
+VERSION = 1
+VERBS = ("describe", "check", "start", "pause", "resume", "abort", "estop")
+
+Finite = Annotated[float, Field(strict=True, allow_inf_nan=False)]
+Point3 = tuple[Finite, Finite, Finite]
+RoundId = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9._:-]+$")]
+
+
+class SchemaError(JumboError, ValueError):
+    """A message that does not parse as its model and version."""
+
+
+class Msg(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+    v: Literal[1] = 1
+
+
+class HoleIn(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+    id: Annotated[str, Field(min_length=1, max_length=64)]
+    collar: Point3
+    toe: Point3
+
+
+class Empty(Msg):
+    pass
+
+
+class CheckCmd(Msg):
+    holes: tuple[HoleIn, ...] = Field(min_length=1, max_length=2000)
+
+
+class StartCmd(Msg):
+    round_id: RoundId
+    holes: tuple[HoleIn, ...] = Field(min_length=1, max_length=2000)
+    order: tuple[str, ...] | None = None
+    """Hole ids in drilling order (default: as listed)."""
+
+
+class RoundCmd(Msg):
+    """pause, resume, abort: for this round id (a command for another round is refused)."""
+
+    round_id: RoundId
+
+
+class EstopCmd(Msg):
+    reason: str = Field(default="operator e-stop", max_length=200)
+
+
+class Reply(Msg):
+    ok: bool
+    reason: str = ""
+    data: dict[str, Any] = Field(default_factory=dict)
+
+
+class Heartbeat(Msg):
+    seq: int = Field(ge=0)
+
+
+class State(Msg):
+    rig_id: str
+    t_s: float
+    phase: str
+    round_id: str | None
+    hole: str | None
+    joints: tuple[float, ...]
+    q7_m: float
+    rock_drill_m: float
+    valves: tuple[int, ...]
+    faults: tuple[str, ...]
+    drilled: tuple[str, ...]
+    skipped: tuple[dict[str, str], ...]
+    supervised: bool
+
+
+class Event(Msg):
+    rig_id: str
+    seq: int
+    kind: str
+    t_s: float
+    data: dict[str, Any]
+
+
+COMMANDS: dict[str, type[Msg]] = {
+    "describe": Empty,
+    "check": CheckCmd,
+    "start": StartCmd,
+    "pause": RoundCmd,
+    "resume": RoundCmd,
+    "abort": RoundCmd,
+    "estop": EstopCmd,
+}
+"""The request model of each ``cmd/<verb>`` queryable."""
+
+M = TypeVar("M", bound=BaseModel)
+
+
+def parse(model: type[M], raw: bytes | str | None) -> M:
+    """Decode a message; the version is checked first so an old or new peer gets a clear reason."""
+    try:
+        doc = json.loads(raw or b"{}")
+    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as exc:
+        raise SchemaError(f"{model.__name__}: not JSON ({exc})") from None
+    if not isinstance(doc, dict):
+        raise SchemaError(f"{model.__name__}: expected a JSON object")
+    if doc.get("v", VERSION) != VERSION:
+        raise SchemaError(
+            f"{model.__name__}: message version {doc.get('v')!r} is not supported (this rig speaks version {VERSION})"
+        )
+    try:
+        return model.model_validate(doc)
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        where = ".".join(str(p) for p in first["loc"]) or "(message)"
+        raise SchemaError(
+            f"{model.__name__}: {where}: {first['msg']} ({exc.error_count()} problem(s))"
+        ) from None
+
+
+def dump(msg: BaseModel) -> bytes:
+    return msg.model_dump_json().encode()

@@ -1,0 +1,238 @@
+"""``jumbo controller``: one rig's controller as a process — CAN to the machine, Zenoh to the server.
+
+Each cycle (100 Hz of real time, or ``time_scale`` × faster in simulated time): take the commands
+the Zenoh callbacks queued and answer them, check supervision, tick the control loop, append the
+cycle's events to the journal and only then publish them, and publish the state at 20 Hz.
+
+Supervision: once a round is running, the supervising client (the server, or ``jumbo round``)
+must send a heartbeat at least every ``supervision_timeout_s`` (0.5 s: a radio remote's receiver
+goes to e-stop after ~450 ms without its link). Silence → the round pauses (every valve 0) and it
+resumes only on an explicit resume.
+
+Start is idempotent by round id: repeating it (a lost reply) answers "already started" and does
+not start a second round. Killed and started again, the controller replays its journal, comes
+back paused with the finished holes reported, and never drills them again.
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from controller import schema
+from controller.can.bus import CanConfig, CanPort
+from controller.journal import JOURNALED, Journal
+from controller.link import Command, RigLink, ZenohConfig
+from controller.model import RigModel, load_rig
+from controller.reach import check_holes
+from controller.runtime import ControlLoop
+from controller.schema import Reply
+from controller.sequencer import ACTIVE, STOPPED, HoleTarget, Phase, Sequencer
+from controller.urdf import to_urdf
+
+STATE_PERIOD_S = 0.05
+
+
+@dataclass(frozen=True)
+class ServiceConfig:
+    rig_id: str = "r1"
+    can: CanConfig = field(default_factory=CanConfig)
+    zenoh: ZenohConfig = field(default_factory=ZenohConfig)
+    journal: Path = Path("var/controller.journal")
+    supervision_timeout_s: float = 0.5
+    time_scale: float = 1.0
+    rig_file: str | None = None
+
+
+class ControllerService:
+    def __init__(self, config: ServiceConfig, rig: RigModel | None = None) -> None:
+        self.cfg = config
+        self.rig = rig or load_rig(config.rig_file)
+        self.port = CanPort(config.can)
+        self.loop = ControlLoop(self.rig, self.port, Sequencer(self.rig))
+        self.journal_state = Journal.replay(config.journal)
+        self.journal = Journal(config.journal)
+        self.link = RigLink(config.rig_id, config.zenoh, self._describe, self._check)
+        self._seq_no = 0
+        self._supervised = False
+        self._warm_up()
+        self._restore()
+
+    def _warm_up(self) -> None:
+        """Load the compiled kinematics and plan one move now: the first call costs up to seconds
+        (numba's cache, or a compile), which inside a cycle would starve the feedback timeout."""
+        collar = np.array([[11.0, 0.5, 2.0]])
+        [r] = check_holes(self.rig, ["warm-up"], collar, collar + [4.0, 0.0, 0.0])
+        from controller.trajectory import plan_move
+        from controller.workspace import fit_face, move_clearance
+
+        move = plan_move(self.rig, np.zeros(len(self.rig.joints)), np.array(r.joints))
+        move_clearance(self.rig, fit_face(collar, collar + [4.0, 0.0, 0.0]), move, 0.0)
+
+    # ----- journal -------------------------------------------------------------------------
+    def _restore(self) -> None:
+        st = self.journal_state
+        if not st.active:
+            return
+        holes = [HoleTarget(h["id"], tuple(h["collar"]), tuple(h["toe"])) for h in st.holes]
+        self.loop.seq.restore(st.round_id or "", holes, st.drilled, st.skipped)
+
+    # ----- queries answered in the Zenoh thread ----------------------------------------------
+    def _describe(self) -> dict[str, Any]:
+        return {
+            "rig_id": self.cfg.rig_id,
+            "rig": self.rig.model_dump(mode="json"),
+            "urdf": to_urdf(self.rig),
+        }
+
+    def _check(self, msg: schema.CheckCmd) -> dict[str, Any]:
+        collars = np.array([h.collar for h in msg.holes])
+        toes = np.array([h.toe for h in msg.holes])
+        res = check_holes(self.rig, [h.id for h in msg.holes], collars, toes)
+        out = []
+        for r in res:
+            out.append(
+                {
+                    "id": r.id,
+                    "reachable": r.reachable,
+                    "reason": r.reason,
+                    "joints": list(r.joints),
+                    "feeder_telescope_m": r.feeder_telescope_m,
+                }
+            )
+        return {"holes": out}
+
+    # ----- commands, on the control loop's thread --------------------------------------------
+    def _handle(self, cmd: Command) -> None:
+        seq = self.loop.seq
+        msg = cmd.msg
+        if cmd.verb == "start":
+            if seq.round_id == msg.round_id and (
+                seq.phase in ACTIVE or seq.phase in STOPPED or seq.phase == Phase.DONE
+            ):
+                cmd.answer(
+                    Reply(ok=True, reason="already started", data={"round_id": msg.round_id})
+                )
+                return
+            if seq.phase in ACTIVE or seq.phase in STOPPED:
+                cmd.answer(
+                    Reply(ok=False, reason=f"round {seq.round_id} is running; abort it first")
+                )
+                return
+            by_id = {h.id: h for h in msg.holes}
+            order = list(msg.order) if msg.order else [h.id for h in msg.holes]
+            if sorted(order) != sorted(by_id) or len(set(order)) != len(order):
+                cmd.answer(Reply(ok=False, reason="order must list every hole id exactly once"))
+                return
+            holes = [HoleTarget(i, by_id[i].collar, by_id[i].toe) for i in order]
+            seq.start(msg.round_id, holes)
+            cmd.answer(Reply(ok=True, data={"round_id": msg.round_id}))
+            return
+        if cmd.verb == "estop":
+            seq.estop()
+            cmd.answer(Reply(ok=True))
+            return
+        if seq.round_id != msg.round_id:
+            cmd.answer(
+                Reply(
+                    ok=False,
+                    reason=f"no round {msg.round_id!r} on rig {self.cfg.rig_id} (current: {seq.round_id})",
+                )
+            )
+            return
+        {"pause": seq.pause, "resume": seq.resume, "abort": seq.abort}[cmd.verb]()
+        cmd.answer(Reply(ok=True))
+
+    # ----- the cycle -----------------------------------------------------------------------
+    def _supervision(self) -> None:
+        hb = self.link.last_heartbeat_s
+        fresh = hb is not None and time.monotonic() - hb <= self.cfg.supervision_timeout_s
+        if self._supervised and not fresh and self.loop.seq.phase in ACTIVE:
+            self.loop.seq.pause()
+            self.loop.seq.events.append(
+                {
+                    "kind": "supervision_lost",
+                    "t_s": self.loop.t_s,
+                    "timeout_s": self.cfg.supervision_timeout_s,
+                }
+            )
+        self._supervised = fresh
+
+    def _publish_events(self) -> None:
+        for ev in self.loop.drain_events():
+            kind = ev["kind"]
+            if kind in JOURNALED:
+                self.journal.append(ev)  # on disk before anyone hears of it
+            self._seq_no += 1
+            data = {k: v for k, v in ev.items() if k not in ("kind", "t_s")}
+            self.link.publish_event(
+                schema.Event(
+                    rig_id=self.cfg.rig_id, seq=self._seq_no, kind=kind, t_s=ev["t_s"], data=data
+                )
+            )
+
+    def state(self) -> schema.State:
+        seq = self.loop.seq
+        fb = self.loop.feedback(self.loop.t_s)
+        hole = seq.holes[seq.index].id if seq.index < len(seq.holes) else None
+        faults = [seq.fault_reason] if seq.phase in STOPPED and seq.fault_reason else []
+        return schema.State(
+            rig_id=self.cfg.rig_id,
+            t_s=self.loop.t_s,
+            phase=seq.phase.name,
+            round_id=seq.round_id,
+            hole=hole,
+            joints=tuple(float(v) for v in np.nan_to_num(fb.q)),
+            q7_m=float(np.nan_to_num(fb.q7_m)),
+            rock_drill_m=float(np.nan_to_num(fb.rock_drill_m)),
+            valves=tuple(self.loop.last_outputs.valves),
+            faults=tuple(faults),
+            drilled=tuple(seq.drilled),
+            skipped=tuple(seq.skipped),
+            supervised=self._supervised,
+        )
+
+    def run(self, stop: threading.Event) -> None:
+        dt = 1.0 / self.rig.control.rate_hz
+        period = dt / self.cfg.time_scale
+        t0 = time.monotonic()
+        next_state = 0.0
+        k = 0
+        while not stop.is_set():
+            k += 1
+            deadline = t0 + k * period
+            for cmd in self.link.take_commands():
+                self._handle(cmd)
+            self._supervision()
+            self.loop.tick(k * dt)
+            self._publish_events()
+            now = time.monotonic()
+            if now >= next_state:
+                self.link.publish_state(self.state())
+                next_state = now + STATE_PERIOD_S
+            delay = deadline - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+
+    def close(self) -> None:
+        self.link.close()
+        self.port.close()
+        self.journal.close()
+
+
+def main(config: ServiceConfig) -> int:
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    svc = ControllerService(config)
+    try:
+        svc.run(stop)
+    finally:
+        svc.close()
+    return 0

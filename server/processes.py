@@ -1,0 +1,145 @@
+"""Start, watch and stop the three rig-side processes: CAN hub, simulated rig, controller.
+
+Every one binds to 127.0.0.1 only, on free ports chosen here. Children are started with
+``python -m server.cli <command>`` so each is a real, separate process; :meth:`RigProcesses.stop`
+sends SIGTERM, waits, then SIGKILL. :meth:`RigProcesses.dead` names a child that died.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def wait_port(port: int, timeout_s: float) -> bool:
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        with socket.socket() as s:
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return True
+        time.sleep(0.05)
+    return False
+
+
+@dataclass
+class RigProcesses:
+    plan_rig_json: Path
+    workdir: Path
+    rig_id: str = "r1"
+    face: str = "smooth"
+    seed: int = 1
+    time_scale: float = 1.0
+    can_port: int = field(default_factory=free_port)
+    zenoh_port: int = field(default_factory=free_port)
+    children: dict[str, subprocess.Popen[bytes]] = field(default_factory=dict)
+
+    @property
+    def zenoh_endpoint(self) -> str:
+        return f"tcp/127.0.0.1:{self.zenoh_port}"
+
+    @property
+    def as_drilled(self) -> Path:
+        return self.workdir / "as-drilled.json"
+
+    @property
+    def journal(self) -> Path:
+        return self.workdir / f"{self.rig_id}.journal"
+
+    def _spawn(self, name: str, args: list[str]) -> None:
+        log = open(self.workdir / f"{name}.log", "ab")  # noqa: SIM115 (the child owns it)
+        self.children[name] = subprocess.Popen(
+            [sys.executable, "-m", "server.cli", *args],
+            stdout=log,
+            stderr=log,
+            cwd=Path(__file__).resolve().parent.parent,
+            start_new_session=True,
+        )
+
+    def start_hub(self) -> None:
+        self._spawn("hub", ["hub", "--port", str(self.can_port)])
+        if not wait_port(self.can_port, 10):
+            raise RuntimeError(
+                f"CAN hub did not listen on {self.can_port}; see {self.workdir / 'hub.log'}"
+            )
+
+    def start_sim(self) -> None:
+        self._spawn(
+            "sim",
+            [
+                "sim",
+                str(self.plan_rig_json),
+                "--can-channel",
+                f"ws://127.0.0.1:{self.can_port}",
+                "--face",
+                self.face,
+                "--seed",
+                str(self.seed),
+                "--as-drilled",
+                str(self.as_drilled),
+                "--time-scale",
+                str(self.time_scale),
+            ],
+        )
+
+    def start_controller(self) -> None:
+        self._spawn(
+            "controller",
+            [
+                "controller",
+                "--rig-id",
+                self.rig_id,
+                "--can-interface",
+                "remote",
+                "--can-channel",
+                f"ws://127.0.0.1:{self.can_port}",
+                "--listen",
+                self.zenoh_endpoint,
+                "--journal",
+                str(self.journal),
+                "--time-scale",
+                str(self.time_scale),
+            ],
+        )
+
+    def start_all(self) -> None:
+        self.workdir.mkdir(parents=True, exist_ok=True)
+        self.start_hub()
+        self.start_sim()
+        self.start_controller()
+
+    def kill(self, name: str, sig: int = signal.SIGKILL) -> None:
+        p = self.children[name]
+        os.killpg(p.pid, sig)
+        p.wait(10)
+
+    def dead(self) -> str | None:
+        for name, p in self.children.items():
+            if p.poll() is not None:
+                return f"{name} exited with {p.returncode}"
+        return None
+
+    def stop(self) -> None:
+        for name in ("controller", "sim", "hub"):
+            p = self.children.get(name)
+            if p is None or p.poll() is not None:
+                continue
+            try:
+                os.killpg(p.pid, signal.SIGTERM)
+                p.wait(5)
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
+                p.wait(5)
+            except ProcessLookupError:
+                pass

@@ -1,0 +1,93 @@
+"""``jumbo sim``: the simulated rig as its own process on a CAN bus (python-can-remote or any).
+
+It steps the physics every 10 ms of real time (``time_scale`` × faster if asked), builds its rock
+face from the plan file's collars (rig frame, read as data), and rewrites the as-drilled survey
+file (atomically) whenever a hole is finished, so whoever runs the round can read it at any time.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import can
+import numpy as np
+
+from sim.boom import load_boom
+from sim.canio import SimCanNode
+from sim.face import FaceKind, build_face
+from sim.params import load_params
+from sim.rig import SimRig
+from sim.survey import as_drilled, dumps
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    plan: Path
+    interface: str = "remote"
+    channel: str = "ws://127.0.0.1:54700"
+    face: FaceKind = "smooth"
+    seed: int = 1
+    as_drilled: Path | None = None
+    time_scale: float = 1.0
+
+
+def _plan_points(path: Path) -> tuple[list[str], np.ndarray, np.ndarray]:
+    doc = json.loads(path.read_text(encoding="utf-8"))
+    if doc.get("frame", "rig") != "rig":
+        raise SystemExit(f"{path}: the simulator needs the plan in the rig frame")
+    holes = doc["holes"]
+    return (
+        [str(h["id"]) for h in holes],
+        np.array([h["collar"] for h in holes], float),
+        np.array([h["toe"] for h in holes], float),
+    )
+
+
+def run(cfg: SimConfig, stop: threading.Event) -> None:
+    params = load_params()
+    ids, collars, toes = _plan_points(cfg.plan)
+    rig = SimRig(
+        load_boom(params.deflection),
+        build_face(collars, toes, cfg.face, params.face, cfg.seed),
+        params,
+        seed=cfg.seed,
+    )
+    bus = can.Bus(interface=cfg.interface, channel=cfg.channel)
+    node = SimCanNode(rig, bus)
+    period = params.dt_s / cfg.time_scale
+    t0 = time.monotonic()
+    written = 0
+    k = 0
+    try:
+        while not stop.is_set():
+            k += 1
+            node.step(params.dt_s)
+            if cfg.as_drilled is not None and len(rig.drilled) != written:
+                written = len(rig.drilled)
+                tmp = cfg.as_drilled.with_suffix(".tmp")
+                tmp.write_text(
+                    dumps(
+                        as_drilled(rig.drilled, ids, collars, params.survey.noise_sigma_m, cfg.seed)
+                    ),
+                    encoding="utf-8",
+                )
+                os.replace(tmp, cfg.as_drilled)
+            delay = t0 + k * period - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+    finally:
+        bus.shutdown()
+
+
+def main(cfg: SimConfig) -> int:
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    run(cfg, stop)
+    return 0
