@@ -37,7 +37,9 @@ class ControlLoop:
         timeout = self.rig.control.feedback_timeout_s
         stale = [n for n in FEEDBACK_FRAMES if t_s - self.rx_t.get(n, -1e9) > timeout]
         reason = ""
-        if stale:
+        if self.port.error and stale:
+            reason = f"CAN bus down ({self.port.error}); no feedback for more than {timeout * 1000:.0f} ms"
+        elif stale:
             reason = f"no {', '.join(stale)} for more than {timeout * 1000:.0f} ms"
         elif t_s - self._alive_t > timeout:
             reason = f"machine alive counter stuck for more than {timeout * 1000:.0f} ms"

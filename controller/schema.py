@@ -89,6 +89,8 @@ class State(Msg):
     drilled: tuple[str, ...]
     skipped: tuple[dict[str, str], ...]
     supervised: bool
+    machine_ok: bool
+    """CAN feedback fresh, machine in auto, e-stop released."""
 
 
 class Event(Msg):

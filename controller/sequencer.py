@@ -117,6 +117,7 @@ class Sequencer:
         self._resume_requested = False
         self._operator_estop = False
         self._pause_requested = False
+        self._pause_reason = "operator pause"
         self._abort_requested = False
         self._pids = [PID(j.pid) for j in rig.joints]
         self._pid7 = PID(rig.feeder_telescope.pid)
@@ -180,8 +181,9 @@ class Sequencer:
             remaining=[h.id for h in self.holes],
         )
 
-    def pause(self) -> None:
+    def pause(self, reason: str = "operator pause") -> None:
         self._pause_requested = True
+        self._pause_reason = reason
 
     def resume(self) -> None:
         self._resume_requested = True
@@ -229,7 +231,7 @@ class Sequencer:
         if self._pause_requested:
             self._pause_requested = False
             if self.phase in ACTIVE:
-                self._stop(Phase.PAUSED, "operator pause")
+                self._stop(Phase.PAUSED, self._pause_reason)
                 return self._zero(out)
         if self._resume_requested:
             self._resume_requested = False

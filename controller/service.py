@@ -125,6 +125,10 @@ class ControllerService:
                     Reply(ok=False, reason=f"round {seq.round_id} is running; abort it first")
                 )
                 return
+            fb = self.loop.feedback(self.loop.t_s)
+            if not fb.fresh:
+                cmd.answer(Reply(ok=False, reason=f"the machine is not ready: {fb.stale_reason}"))
+                return
             by_id = {h.id: h for h in msg.holes}
             order = list(msg.order) if msg.order else [h.id for h in msg.holes]
             if sorted(order) != sorted(by_id) or len(set(order)) != len(order):
@@ -154,7 +158,9 @@ class ControllerService:
         hb = self.link.last_heartbeat_s
         fresh = hb is not None and time.monotonic() - hb <= self.cfg.supervision_timeout_s
         if self._supervised and not fresh and self.loop.seq.phase in ACTIVE:
-            self.loop.seq.pause()
+            self.loop.seq.pause(
+                f"lost supervision: no heartbeat for {self.cfg.supervision_timeout_s} s"
+            )
             self.loop.seq.events.append(
                 {
                     "kind": "supervision_lost",
@@ -196,6 +202,7 @@ class ControllerService:
             drilled=tuple(seq.drilled),
             skipped=tuple(seq.skipped),
             supervised=self._supervised,
+            machine_ok=fb.fresh and fb.auto_mode and not fb.estop,
         )
 
     def run(self, stop: threading.Event) -> None:
@@ -210,7 +217,8 @@ class ControllerService:
             for cmd in self.link.take_commands():
                 self._handle(cmd)
             self._supervision()
-            self.loop.tick(k * dt)
+            # Time is the scaled wall clock, not a cycle count: a stalled cycle must look stale.
+            self.loop.tick(max(self.loop.t_s + 1e-6, (time.monotonic() - t0) * self.cfg.time_scale))
             self._publish_events()
             now = time.monotonic()
             if now >= next_state:

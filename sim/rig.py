@@ -33,7 +33,7 @@ from sim.params import SimParams
 VALVE_MAX = 10000.0
 
 
-@dataclass
+@dataclass(eq=False)
 class DrilledHoleTruth:
     collar_m: np.ndarray
     axis: np.ndarray
@@ -218,7 +218,14 @@ class SimRig:
             if self.current is None:
                 h, _ = self._front_hit()
                 origin = T[:3, 3] + self.boom.slew_to_front_m * T[:3, 0] + self._slip
-                self.current = DrilledHoleTruth(origin + h * T[:3, 0], T[:3, 0].copy())
+                collar = origin + h * T[:3, 0]
+                # Re-entering a hole already started (a restart mid-hole) deepens that hole.
+                again = [d for d in self.drilled if np.linalg.norm(d.collar_m - collar) < 0.05]
+                if again:
+                    self.drilled = [d for d in self.drilled if d is not again[0]]
+                    self.current = again[0]
+                else:
+                    self.current = DrilledHoleTruth(collar, T[:3, 0].copy())
             self.current.depth_m = max(self.current.depth_m, self.r - self._r_contact)
         if not self.contact:
             self._finish_hole()

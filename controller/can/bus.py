@@ -7,6 +7,7 @@ waits) and :meth:`CanPort.send` for each command.
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass
 from typing import Any
 
@@ -23,21 +24,37 @@ class CanConfig:
 
 
 class CanPort:
+    """A bus that fails (cable cut, hub gone) does not raise into the control loop: the port
+    records :attr:`error`, returns no frames and sends nothing, and the loop's feedback timeout
+    turns the silence into a fault stop."""
+
     def __init__(self, config: CanConfig) -> None:
         kwargs: dict[str, Any] = {"interface": config.interface, "channel": config.channel}
         if config.bitrate:
             kwargs["bitrate"] = config.bitrate
         self._bus = can.Bus(**kwargs)
+        self.error: str | None = None
 
     def send(self, name: str, signals: dict[str, float]) -> None:
-        frame_id, data = encode(name, signals)
-        self._bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False))
+        frame_id, data = encode(name, signals)  # a contract violation is our bug: it raises
+        if self.error is not None:
+            return
+        try:
+            self._bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False))
+        except (can.CanError, OSError, ConnectionError) as exc:
+            self.error = f"send failed: {exc}"
 
     def poll(self) -> list[tuple[str, dict[str, Any]]]:
         """Every frame waiting now, decoded; unknown ids are dropped."""
         out: list[tuple[str, dict[str, Any]]] = []
+        if self.error is not None:
+            return out
         while True:
-            msg = self._bus.recv(timeout=0.0)
+            try:
+                msg = self._bus.recv(timeout=0.0)
+            except (can.CanError, OSError, ConnectionError, EOFError) as exc:
+                self.error = f"receive failed: {exc or type(exc).__name__}"
+                return out
             if msg is None:
                 return out
             decoded = decode(msg.arbitration_id, bytes(msg.data))
@@ -45,4 +62,5 @@ class CanPort:
                 out.append(decoded)
 
     def close(self) -> None:
-        self._bus.shutdown()
+        with contextlib.suppress(can.CanError, OSError, ConnectionError):
+            self._bus.shutdown()

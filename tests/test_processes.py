@@ -1,0 +1,158 @@
+"""The rig side as separate processes over real transports: a CAN hub (python-can-remote on
+loopback), the simulated rig and the controller, driven over Zenoh. Real time (1×): each test
+takes seconds to a minute."""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from controller.link import ZenohConfig
+from controller.plans import dump_plan
+from server.processes import RigProcesses
+from server.rigclient import RigClient
+from tests.conftest import short_plan
+
+PLAN = short_plan(2)
+HOLES = [{"id": h.id, "collar": h.collar, "toe": h.toe} for h in PLAN.holes]
+
+
+@pytest.fixture
+def rig(tmp_path: Path) -> Iterator[tuple[RigProcesses, RigClient]]:
+    (tmp_path / "plan.json").write_text(dump_plan(PLAN, "json"))
+    rp = RigProcesses(tmp_path / "plan.json", tmp_path)
+    rp.start_all()
+    client = RigClient("r1", ZenohConfig(connect=(rp.zenoh_endpoint,)))
+    try:
+        assert client.wait_online(30), (tmp_path / "controller.log").read_text()
+        client.start_heartbeat()
+        _wait(
+            lambda: client.state is not None and client.state.machine_ok,
+            30,
+            "the machine's CAN feedback",
+            rp,
+        )
+        yield rp, client
+    finally:
+        client.close()
+        rp.stop()
+
+
+def _wait(cond, timeout_s: float, what: str, rp: RigProcesses) -> None:  # type: ignore[no-untyped-def]
+    end = time.monotonic() + timeout_s
+    while not cond():
+        assert time.monotonic() < end, (
+            f"timed out waiting for {what}; {rp.dead() or 'all processes alive'}"
+        )
+        time.sleep(0.1)
+
+
+def _phase(client: RigClient) -> str | None:
+    return client.state.phase if client.state else None
+
+
+def test_round_through_three_processes(rig: tuple[RigProcesses, RigClient]) -> None:
+    rp, client = rig
+    first = client.command("start", {"round_id": "R1", "holes": HOLES})
+    assert first.ok, first.reason
+    again = client.command(
+        "start", {"round_id": "R1", "holes": HOLES}
+    )  # a start repeated after a lost reply
+    assert again.ok and again.reason == "already started"
+    other = client.command("start", {"round_id": "R2", "holes": HOLES})
+    assert not other.ok and "round R1 is running" in other.reason
+    bad = client.command("pause", raw=b'{"v": 9, "round_id": "R1"}')
+    assert not bad.ok and "version 9 is not supported" in bad.reason
+    bad = client.command("start", raw=b"\xff\x00garbage")
+    assert not bad.ok and bad.reason.startswith("refused: StartCmd: not JSON")
+    wrong = client.command("abort", {"round_id": "R9"})
+    assert not wrong.ok and "no round 'R9' on rig r1" in wrong.reason
+    _wait(lambda: client.events_of("round_finished"), 150, "the round to finish", rp)
+    assert rp.dead() is None
+    assert len(client.events_of("round_started")) == 1
+    assert [e.data["hole"] for e in client.events_of("hole_drilled")] == ["1", "2"]
+    survey = json.loads(rp.as_drilled.read_text())
+    assert [h["id"] for h in survey["holes"]] == ["1", "2"]
+    st = client.state
+    assert st is not None and st.phase == "DONE" and st.drilled == ("1", "2") and st.supervised
+
+
+def test_kill_9_mid_hole_restart_never_drills_a_finished_hole_again(
+    rig: tuple[RigProcesses, RigClient],
+) -> None:
+    rp, client = rig
+    assert client.command("start", {"round_id": "R1", "holes": HOLES}).ok
+    _wait(
+        lambda: _phase(client) == "DRILL" and client.state is not None and client.state.hole == "2",
+        120,
+        "hole 2 drilling",
+        rp,
+    )
+    rp.kill("controller")  # SIGKILL in the middle of hole 2
+    _wait(lambda: not client.online(), 5, "the controller's liveliness token to go", rp)
+    rp.start_controller()
+    _wait(
+        lambda: (
+            client.state is not None
+            and client.state.phase == "PAUSED"
+            and client.state.drilled == ("1",)
+        ),
+        30,
+        "the restarted controller to come back paused with hole 1 done",
+        rp,
+    )
+    time.sleep(1.0)
+    assert _phase(client) == "PAUSED"  # it waits for an explicit resume
+    assert client.command("resume", {"round_id": "R1"}).ok
+    _wait(lambda: _phase(client) == "DONE", 150, "the round to finish after the restart", rp)
+    assert client.state is not None and client.state.drilled == ("1", "2")
+    survey = json.loads(rp.as_drilled.read_text())
+    assert [h["id"] for h in survey["holes"]] == [
+        "1",
+        "2",
+    ]  # hole 1 once; hole 2 re-entered, not a third hole
+    assert all(h["toe"] for h in survey["holes"])
+
+
+def test_lost_supervision_pauses_until_an_explicit_resume(
+    rig: tuple[RigProcesses, RigClient],
+) -> None:
+    rp, client = rig
+    assert client.command("start", {"round_id": "R1", "holes": HOLES}).ok
+    _wait(lambda: _phase(client) == "MOVE", 30, "the move", rp)
+    client.stop_heartbeat()
+    t0 = time.monotonic()
+    _wait(lambda: _phase(client) == "PAUSED", 3, "the pause", rp)
+    assert time.monotonic() - t0 < 1.5
+    assert client.state is not None and client.state.faults == (
+        "lost supervision: no heartbeat for 0.5 s",
+    )
+    assert all(v == 0 for v in client.state.valves)
+    client.start_heartbeat()
+    time.sleep(1.5)
+    assert _phase(client) == "PAUSED"
+    assert client.command("resume", {"round_id": "R1"}).ok
+    _wait(lambda: _phase(client) in ("MOVE", "APPROACH"), 5, "the resumed round", rp)
+    assert client.command("abort", {"round_id": "R1"}).ok
+    _wait(lambda: _phase(client) == "ABORTED", 5, "the abort", rp)
+
+
+def test_can_hub_gone_is_a_fault_stop_reported_on_zenoh(
+    rig: tuple[RigProcesses, RigClient],
+) -> None:
+    rp, client = rig
+    assert client.command("start", {"round_id": "R1", "holes": HOLES}).ok
+    _wait(lambda: _phase(client) == "MOVE", 30, "the move", rp)
+    rp.kill("hub")
+    t0 = time.monotonic()
+    _wait(lambda: _phase(client) == "FAULT", 3, "the fault", rp)
+    assert time.monotonic() - t0 < 1.0
+    assert client.state is not None and client.state.faults[0].startswith(
+        "lost CAN feedback: CAN bus down"
+    )
+    assert all(v == 0 for v in client.state.valves)
+    assert [e.kind for e in client.events_of("fault")]
