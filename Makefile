@@ -24,7 +24,7 @@ $(VENV)/.bench: $(VENV)/.test
 run: $(VENV)/.main
 	$(BIN)/jumbo plan check plans/traelen.json
 	mkdir -p var
-	$(BIN)/jumbo round plans/traelen.json --face rough --report var/traelen-report.html
+	$(BIN)/jumbo round plans/traelen.json --face rough --in-process --report var/traelen-report.html
 
 lint: $(VENV)/.test
 	$(BIN)/ruff check .

@@ -210,12 +210,141 @@ def cmd_report(args: argparse.Namespace, out: TextIO) -> int:
     return EXIT_OK
 
 
+def _round_in_process(
+    args: argparse.Namespace, rig: RigModel, plan: Plan
+) -> tuple[
+    str, list[str], list[dict[str, str]], dict[str, Any], list[dict[str, Any]], float, float
+]:
+    from server.localround import LocalRound
+
+    local = LocalRound(rig, plan, args.face, args.seed)
+    n = len(plan.holes)
+
+    def progress(r: LocalRound) -> None:
+        seq = r.loop.seq
+        _progress_line(
+            min(seq.index + 1, n), n, len(seq.drilled) + len(seq.skipped), seq.phase.name, r.t_s
+        )
+
+    try:
+        res = local.run(speed=args.speed, progress=progress if _show_progress(args) else None)
+    finally:
+        local.close()
+    return (
+        res.status,
+        res.drilled,
+        res.skipped,
+        res.as_drilled,
+        res.events,
+        res.sim_time_s,
+        res.wall_time_s,
+    )
+
+
+def _round_processes(
+    args: argparse.Namespace, plan: Plan
+) -> tuple[
+    str, list[str], list[dict[str, str]], dict[str, Any], list[dict[str, Any]], float, float
+]:
+    """Hub, simulated rig and controller as child processes; the round driven over Zenoh."""
+    import tempfile
+    import time
+
+    from controller.link import ZenohConfig
+    from server.processes import RigProcesses
+    from server.rigclient import RigClient
+
+    workdir = Path(args.workdir) if args.workdir else Path(tempfile.mkdtemp(prefix="jumbo-round-"))
+    workdir.mkdir(parents=True, exist_ok=True)
+    plan_file = workdir / "plan-rig.json"
+    plan_file.write_text(dump_plan(plan, "json"), encoding="utf-8")
+    rp = RigProcesses(
+        plan_file, workdir, face=args.face, seed=args.seed, time_scale=args.speed or 1.0
+    )
+    client: RigClient | None = None
+    wall0 = time.monotonic()
+    n = len(plan.holes)
+    try:
+        rp.start_all()
+        client = RigClient(rp.rig_id, ZenohConfig(connect=(rp.zenoh_endpoint,)))
+        if not client.wait_online(30):
+            raise JumboError(
+                f"the controller did not come online; see {workdir / 'controller.log'}"
+            )
+        client.start_heartbeat()
+        end = time.monotonic() + 30
+        while not (client.state and client.state.machine_ok):
+            if time.monotonic() > end or rp.dead():
+                raise JumboError(
+                    f"the simulated rig is not talking on CAN ({rp.dead() or 'no feedback'}); see {workdir}"
+                )
+            time.sleep(0.1)
+        holes = [{"id": h.id, "collar": h.collar, "toe": h.toe} for h in plan.holes]
+        round_id = f"round-{int(time.time())}"
+        reply = client.command("start", {"round_id": round_id, "holes": holes})
+        if not reply.ok:
+            raise JumboError(f"start refused: {reply.reason}")
+        while True:
+            dead = rp.dead()
+            if dead:
+                raise JumboError(f"{dead}; the other processes were stopped (logs in {workdir})")
+            st = client.state
+            if st is not None and st.phase in ("DONE", "ABORTED", "FAULT", "ESTOP"):
+                break
+            if st is not None and _show_progress(args):
+                _progress_line(
+                    min(len(st.drilled) + len(st.skipped) + 1, n),
+                    n,
+                    len(st.drilled) + len(st.skipped),
+                    st.phase,
+                    st.t_s,
+                )
+            time.sleep(0.2)
+        st = client.state
+        assert st is not None
+        status = {"DONE": "done", "ABORTED": "aborted"}.get(
+            st.phase, f"{st.phase.lower()}: {'; '.join(st.faults)}"
+        )
+        events = [{"kind": e.kind, "t_s": e.t_s, **e.data} for e in client.events]
+        survey = (
+            json.loads(rp.as_drilled.read_text(encoding="utf-8"))
+            if rp.as_drilled.exists()
+            else {"frame": "rig", "holes": []}
+        )
+        return (
+            status,
+            list(st.drilled),
+            list(st.skipped),
+            survey,
+            events,
+            st.t_s,
+            time.monotonic() - wall0,
+        )
+    except KeyboardInterrupt:
+        if client is not None:
+            client.command("estop", {"reason": "Ctrl-C"}, timeout_s=1.0)
+        raise
+    finally:
+        if client is not None:
+            client.close()
+        rp.stop()
+
+
+def _show_progress(args: argparse.Namespace) -> bool:
+    return bool(args.progress or (not args.json and sys.stderr.isatty()))
+
+
+def _progress_line(hole: int, n: int, done: int, phase: str, t_s: float) -> None:
+    bar = "#" * round(20 * done / n) + "-" * (20 - round(20 * done / n))
+    sys.stderr.write(f"\r[{bar}] hole {hole} of {n}  {phase:<13} sim {t_s:7.1f} s")
+    sys.stderr.flush()
+
+
 def cmd_round(args: argparse.Namespace, out: TextIO) -> int:
-    """A whole round against the simulated rig on a virtual CAN bus (one process)."""
-    from controller.plans.asdrilled import validate_as_drilled
+    """A whole round against the simulated rig: three processes over CAN and Zenoh, or in one."""
+    from controller.plans.asdrilled import dump_as_drilled, validate_as_drilled
     from controller.report import build_report
     from controller.report_render import render_report
-    from server.localround import LocalRound
 
     rig = load_rig(args.rig)
     plan = load_plan(args.plan)
@@ -223,66 +352,67 @@ def cmd_round(args: argparse.Namespace, out: TextIO) -> int:
         plan = plan_to_rig(plan, _registration(args.survey, rig))
     elif plan.frame != "rig":
         raise JumboError(f"{args.plan}: the plan is in the plan (site) frame; give --survey SURVEY")
-    local = LocalRound(rig, plan, args.face, args.seed)
     n = len(plan.holes)
-    show = (not args.json and sys.stderr.isatty()) or args.progress
-
-    def progress(r: LocalRound) -> None:
-        seq = r.loop.seq
-        hole = min(seq.index + 1, n)
-        done = len(seq.drilled) + len(seq.skipped)
-        bar = "#" * round(20 * done / n) + "-" * (20 - round(20 * done / n))
-        sys.stderr.write(f"\r[{bar}] hole {hole} of {n}  {seq.phase.name:<13} sim {r.t_s:7.1f} s")
-        sys.stderr.flush()
-
     try:
-        result = local.run(speed=args.speed, progress=progress if show else None)
-    finally:
-        local.close()
-    if show:
+        if args.in_process:
+            status, drilled_ids, skipped, survey_doc, events, sim_s, wall_s = _round_in_process(
+                args, rig, plan
+            )
+        else:
+            status, drilled_ids, skipped, survey_doc, events, sim_s, wall_s = _round_processes(
+                args, plan
+            )
+    except KeyboardInterrupt:
+        sys.stderr.write("\njumbo round: interrupted; every process stopped\n")
+        return 130
+    if _show_progress(args):
         sys.stderr.write("\n")
-    drilled = validate_as_drilled(result.as_drilled, "simulated as-drilled survey")
-    report = build_report(plan, drilled)
-    if args.report:
+    drilled = (
+        validate_as_drilled(survey_doc, "simulated as-drilled survey")
+        if survey_doc["holes"]
+        else None
+    )
+    report = build_report(plan, drilled) if drilled is not None else None
+    if args.report and report is not None:
         fmt: ReportFormat = _REPORT_EXT.get(Path(args.report).suffix.lower(), "json")
         Path(args.report).write_text(render_report(report, fmt), encoding="utf-8")
-    if args.as_drilled:
-        Path(args.as_drilled).write_text(
-            json.dumps(result.as_drilled, indent=2) + "\n", encoding="utf-8"
-        )
-    live = [
-        {"id": e["hole"], "e_m": e["e_m"]} for e in result.events if e["kind"] == "hole_collared"
-    ]
+    if args.as_drilled and drilled is not None:
+        fmt_ad = {".csv": "csv", ".xml": "iredes"}.get(Path(args.as_drilled).suffix.lower(), "json")
+        Path(args.as_drilled).write_text(dump_as_drilled(drilled, fmt_ad), encoding="utf-8")
+    live = [{"id": e["hole"], "e_m": e["e_m"]} for e in events if e["kind"] == "hole_collared"]
+    mean_e = report.summary.mean_e if report else None
+    max_e = report.summary.max_e if report else None
     summary = {
-        "status": result.status,
-        "drilled": result.drilled,
-        "skipped": result.skipped,
-        "mean_e": report.summary.mean_e,
-        "max_e": report.summary.max_e,
-        "holes": [{"id": h.id, "e": h.e, "dx": h.dx, "dy": h.dy, "dz": h.dz} for h in report.holes],
+        "status": status,
+        "drilled": drilled_ids,
+        "skipped": skipped,
+        "mean_e": mean_e,
+        "max_e": max_e,
+        "holes": [{"id": h.id, "e": h.e, "dx": h.dx, "dy": h.dy, "dz": h.dz} for h in report.holes]
+        if report
+        else [],
         "live_deviation": live,
         "face": args.face,
         "seed": args.seed,
-        "sim_time_s": result.sim_time_s,
-        "wall_time_s": result.wall_time_s,
-        "speed_factor": result.sim_time_s / max(result.wall_time_s, 1e-9),
-        "cycles": result.cycles,
+        "mode": "in-process" if args.in_process else "processes",
+        "sim_time_s": sim_s,
+        "wall_time_s": wall_s,
+        "speed_factor": sim_s / max(wall_s, 1e-9),
     }
     if args.json:
         out.write(json.dumps(summary, indent=2, ensure_ascii=False) + "\n")
     else:
         out.write(
-            f"round {result.status}: {len(result.drilled)} of {n} holes drilled in {result.sim_time_s:.1f} s simulated "
-            f"({result.wall_time_s:.1f} s wall, x{summary['speed_factor']:.0f})\n"
+            f"round {status}: {len(drilled_ids)} of {n} holes drilled in {sim_s:.1f} s simulated "
+            f"({wall_s:.1f} s wall, x{summary['speed_factor']:.1f}, {summary['mode']})\n"
         )
-        for sk in result.skipped:
+        for sk in skipped:
             out.write(f"  skipped {sk['id']}: {sk['reason']}\n")
-        mean_e, max_e = report.summary.mean_e, report.summary.max_e
         if mean_e is not None and max_e is not None:
             out.write(
                 f"as-drilled (simulator's survey): mean e {mean_e * 100:.1f} cm, max {max_e * 100:.1f} cm\n"
             )
-    return EXIT_OK if result.status == "done" else EXIT_UNREACHABLE
+    return EXIT_OK if status == "done" else EXIT_UNREACHABLE
 
 
 def cmd_hub(args: argparse.Namespace, out: TextIO) -> int:
@@ -406,7 +536,8 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--rig", help=rig_help)
     rep.set_defaults(func=cmd_report)
     rnd = sub.add_parser(
-        "round", help="drill a whole round against the simulated rig (CAN, one process)"
+        "round",
+        help="drill a whole round against the simulated rig (hub, sim and controller processes)",
     )
     rnd.add_argument("plan")
     rnd.add_argument("--survey", help="target survey, for a plan in the site frame")
@@ -415,7 +546,15 @@ def build_parser() -> argparse.ArgumentParser:
         "--speed",
         type=float,
         default=0.0,
-        help="pace at N x real time (default 0: as fast as possible)",
+        help="in-process: pace at N x real time (default 0: as fast as possible); processes: time scale (default 1)",
+    )
+    rnd.add_argument(
+        "--in-process",
+        action="store_true",
+        help="controller and simulator in this process, simulated time",
+    )
+    rnd.add_argument(
+        "--workdir", help="processes: folder for logs, journal and the as-drilled survey"
     )
     rnd.add_argument("--seed", type=int, default=1)
     rnd.add_argument("--report", help="write the accuracy report (.json, .csv, .html, .xml)")

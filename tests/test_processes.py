@@ -156,3 +156,82 @@ def test_can_hub_gone_is_a_fault_stop_reported_on_zenoh(
     )
     assert all(v == 0 for v in client.state.valves)
     assert [e.kind for e in client.events_of("fault")]
+
+
+def _children_of(parent_pid: int) -> list[tuple[int, str]]:
+    """Live (not zombie) processes whose parent is ``parent_pid``."""
+    import subprocess
+
+    ps = subprocess.run(
+        ["ps", "-eo", "pid=,ppid=,stat=,args="], capture_output=True, text=True
+    ).stdout
+    out = []
+    for line in ps.splitlines():
+        pid, ppid, stat, args = line.split(None, 3)
+        if int(ppid) == parent_pid and not stat.startswith("Z"):
+            out.append((int(pid), args))
+    return out
+
+
+def _jumbo_round(tmp_path: Path):  # type: ignore[no-untyped-def]
+    import subprocess
+    import sys
+
+    plan = tmp_path / "short.json"
+    plan.write_text(dump_plan(PLAN, "json"))
+    work = tmp_path / "work"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "server.cli", "round", str(plan), "--workdir", str(work)],
+        cwd=Path(__file__).resolve().parent.parent,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    journal = work / "r1.journal"
+    end = time.monotonic() + 60
+    while not (journal.exists() and "round_started" in journal.read_text()):
+        assert time.monotonic() < end and proc.poll() is None, (
+            proc.stderr.read() if proc.poll() is not None else "no start"
+        )
+        time.sleep(0.2)
+    return proc, work
+
+
+def test_jumbo_round_stops_every_child_on_ctrl_c(tmp_path: Path) -> None:
+    import signal
+
+    proc, _ = _jumbo_round(tmp_path)
+    kids = _children_of(proc.pid)
+    assert sorted(a.split("server.cli ")[1].split()[0] for _, a in kids) == [
+        "controller",
+        "hub",
+        "sim",
+    ]
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 130 and "interrupted; every process stopped" in err
+    assert all(not _alive(pid) for pid, _ in kids)
+
+
+def test_jumbo_round_stops_the_others_when_one_dies(tmp_path: Path) -> None:
+    import os
+    import signal
+
+    proc, _ = _jumbo_round(tmp_path)
+    kids = _children_of(proc.pid)
+    sim_pid = next(pid for pid, args in kids if "server.cli sim" in args)
+    os.kill(sim_pid, signal.SIGKILL)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 2 and "sim exited with -9; the other processes were stopped" in err
+    assert all(not _alive(pid) for pid, _ in kids)
+
+
+def _alive(pid: int) -> bool:
+    import os
+
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    with open(f"/proc/{pid}/stat") as f:
+        return f.read().split()[2] != "Z"
