@@ -3,7 +3,7 @@ PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: run test bench lint clean
+.PHONY: run round test bench lint clean
 
 $(VENV)/.main: pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -15,13 +15,23 @@ $(VENV)/.test: $(VENV)/.main
 	$(BIN)/python -m pip install -q -e ".[test]"
 	touch $@
 
+# The browser tests drive Debian's chromium through Playwright (playwright cannot download its own here).
+$(VENV)/.browser: $(VENV)/.test
+	command -v chromium >/dev/null || { SUDO=$$(command -v sudo || true); \
+	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq chromium >/dev/null; }
+	touch $@
+
 $(VENV)/.bench: $(VENV)/.test
 	$(BIN)/python -m pip install -q -e ".[bench]"
 	touch $@
 
-# The main job: today, the paper's Trælen round drilled by the controller against the simulated
-# rig over CAN (one process), with its reachability check first and its accuracy report after.
+# The main job: the whole system on the simulated rig (server, controller, simulator, CAN hub);
+# open the URL it prints, log in with the one-time password it prints. Ctrl-C stops everything.
 run: $(VENV)/.main
+	$(BIN)/jumbo up --data var/up
+
+# Headless: the paper's Trælen round, checked, drilled in simulated time, reported.
+round: $(VENV)/.main
 	$(BIN)/jumbo plan check plans/traelen.json
 	mkdir -p var
 	$(BIN)/jumbo round plans/traelen.json --face rough --in-process --report var/traelen-report.html
@@ -31,8 +41,8 @@ lint: $(VENV)/.test
 	$(BIN)/ruff format --check .
 	$(BIN)/mypy
 
-# Every test: lint, type check, then pytest.
-test: lint
+# Every test: lint, type check, then pytest (the browser test needs chromium: installed above).
+test: lint $(VENV)/.browser
 	$(BIN)/python -m pytest
 
 bench: $(VENV)/.bench

@@ -91,10 +91,17 @@ class State(Msg):
     supervised: bool
     machine_ok: bool
     """CAN feedback fresh, machine in auto, e-stop released."""
+    sent_unix_s: float = 0.0
+    """The controller's wall clock when it published this (staleness, telemetry latency)."""
+    cycle_p50_ms: float = 0.0
+    cycle_p99_ms: float = 0.0
+    """Control-cycle period over the last 5 s of wall time (nominal 10 ms at 1x)."""
 
 
 class Event(Msg):
     rig_id: str
+    boot: str = ""
+    """Which run of the controller process sent it: ``seq`` restarts with every boot."""
     seq: int
     kind: str
     t_s: float

@@ -130,6 +130,7 @@ class Sequencer:
         self._q_target: np.ndarray | None = None
         self._contact_ext = 0.0
         self._drill_r0 = 0.0
+        self._collar_rig_m = np.zeros(3)
 
     # ----- operator commands (accepted in every phase) -------------------------------------
     def start(self, round_id: str, holes: list[HoleTarget]) -> None:
@@ -379,6 +380,7 @@ class Sequencer:
                 feeder_telescope_m=fb.q7_m,
             )
             self._drill_r0 = fb.rock_drill_m
+            self._collar_rig_m = front
             self._enter(Phase.COLLAR, self._t)
             return
         if fb.q7_m >= self.rig.feeder_telescope.max - self.c.retract_setpoint_m:
@@ -405,7 +407,17 @@ class Sequencer:
         hole = self.holes[self.index]
         depth = self._drilling_outputs(fb, dt, out, 1.0)
         if depth >= hole.length_m:
-            self._event("hole_drilled", hole=hole.id, depth_m=depth)
+            # The controller's own as-drilled estimate (encoders + model): collar where the feed
+            # met the rock, toe along the feeder axis x_slew = T[:3, 0] at the drilled depth.
+            axis = fk(self.rig.screws_s, self.rig.M, fb.q)[:3, 0]
+            toe = self._collar_rig_m + depth * axis
+            self._event(
+                "hole_drilled",
+                hole=hole.id,
+                depth_m=depth,
+                collar_rig_m=self._collar_rig_m.tolist(),
+                toe_rig_m=toe.tolist(),
+            )
             self.drilled.append(hole.id)
             self._enter(Phase.RETRACT_DRILL, self._t)
 

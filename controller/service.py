@@ -19,6 +19,8 @@ from __future__ import annotations
 import signal
 import threading
 import time
+import uuid
+from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -60,7 +62,9 @@ class ControllerService:
         self.journal = Journal(config.journal)
         self.link = RigLink(config.rig_id, config.zenoh, self._describe, self._check)
         self._seq_no = 0
+        self._boot = uuid.uuid4().hex[:12]
         self._supervised = False
+        self._cycle_starts: deque[float] = deque(maxlen=round(5.0 * self.rig.control.rate_hz))
         self._warm_up()
         self._restore()
 
@@ -92,11 +96,22 @@ class ControllerService:
         }
 
     def _check(self, msg: schema.CheckCmd) -> dict[str, Any]:
+        """Per hole: reachable or why not, joints, feeder telescope, and the estimated boom move
+        time (Ruckig, time-optimal) from the previous reachable hole in the given order (the
+        first from the parked pose, all joints 0). Retract, collaring and drilling are not in it."""
+        from controller.trajectory import plan_move
+
         collars = np.array([h.collar for h in msg.holes])
         toes = np.array([h.toe for h in msg.holes])
         res = check_holes(self.rig, [h.id for h in msg.holes], collars, toes)
-        out = []
+        out: list[dict[str, Any]] = []
+        q_prev = np.zeros(len(self.rig.joints))
         for r in res:
+            move_s = None
+            if r.reachable:
+                q = np.array(r.joints)
+                move_s = plan_move(self.rig, q_prev, q).duration_s
+                q_prev = q
             out.append(
                 {
                     "id": r.id,
@@ -104,9 +119,11 @@ class ControllerService:
                     "reason": r.reason,
                     "joints": list(r.joints),
                     "feeder_telescope_m": r.feeder_telescope_m,
+                    "move_s": move_s,
                 }
             )
-        return {"holes": out}
+        total = float(sum(h["move_s"] or 0.0 for h in out))
+        return {"holes": out, "move_total_s": total}
 
     # ----- commands, on the control loop's thread --------------------------------------------
     def _handle(self, cmd: Command) -> None:
@@ -179,12 +196,23 @@ class ControllerService:
             data = {k: v for k, v in ev.items() if k not in ("kind", "t_s")}
             self.link.publish_event(
                 schema.Event(
-                    rig_id=self.cfg.rig_id, seq=self._seq_no, kind=kind, t_s=ev["t_s"], data=data
+                    rig_id=self.cfg.rig_id,
+                    boot=self._boot,
+                    seq=self._seq_no,
+                    kind=kind,
+                    t_s=ev["t_s"],
+                    data=data,
                 )
             )
 
     def state(self) -> schema.State:
         seq = self.loop.seq
+        periods = np.diff(np.asarray(self._cycle_starts)) * 1e3
+        p50, p99 = (
+            (float(np.median(periods)), float(np.percentile(periods, 99)))
+            if len(periods)
+            else (0.0, 0.0)
+        )
         fb = self.loop.feedback(self.loop.t_s)
         hole = seq.holes[seq.index].id if seq.index < len(seq.holes) else None
         faults = [seq.fault_reason] if seq.phase in STOPPED and seq.fault_reason else []
@@ -203,6 +231,9 @@ class ControllerService:
             skipped=tuple(seq.skipped),
             supervised=self._supervised,
             machine_ok=fb.fresh and fb.auto_mode and not fb.estop,
+            sent_unix_s=time.time(),
+            cycle_p50_ms=p50,
+            cycle_p99_ms=p99,
         )
 
     def run(self, stop: threading.Event) -> None:
@@ -214,6 +245,7 @@ class ControllerService:
         while not stop.is_set():
             k += 1
             deadline = t0 + k * period
+            self._cycle_starts.append(time.monotonic())
             for cmd in self.link.take_commands():
                 self._handle(cmd)
             self._supervision()
@@ -223,7 +255,8 @@ class ControllerService:
             now = time.monotonic()
             if now >= next_state:
                 self.link.publish_state(self.state())
-                next_state = now + STATE_PERIOD_S
+                # a fixed schedule (not now + period): 20 Hz exactly, not 20 Hz less a cycle
+                next_state = max(next_state + STATE_PERIOD_S, now - STATE_PERIOD_S)
             delay = deadline - time.monotonic()
             if delay > 0:
                 time.sleep(delay)

@@ -9,6 +9,10 @@
     jumbo round PLAN [--survey S] [--face smooth|rough] [--speed N] [--seed N]
                 [--report FILE] [--as-drilled FILE] [--json]          a round on the simulated rig
     jumbo urdf [-o FILE] [--rig RIG]                                the boom as URDF
+    jumbo up [--data DIR] [--port N] [--rigs r1,r2] [--face-plan P]   the whole system, simulated rig
+    jumbo serve                                                     the server alone (JUMBO_* settings)
+    jumbo user add NAME --role viewer|operator|admin [--data DIR]    a user (password from stdin)
+    jumbo hub | sim | controller                                    the rig-side processes
 
 Exit status: 0 done (every hole reachable, for ``plan check``), 1 some hole not reachable,
 2 bad input (the message names the file and the field).
@@ -415,9 +419,86 @@ def cmd_round(args: argparse.Namespace, out: TextIO) -> int:
     return EXIT_OK if status == "done" else EXIT_UNREACHABLE
 
 
+def cmd_up(args: argparse.Namespace, out: TextIO) -> int:
+    from server.up import UpConfig, run_up
+
+    rig = load_rig(None)
+    face_plan = load_plan(args.face_plan)
+    if args.face_survey:
+        face_plan = plan_to_rig(face_plan, _registration(args.face_survey, rig))
+    elif face_plan.frame != "rig":
+        raise JumboError(
+            f"{args.face_plan}: the face plan is in the site frame; give --face-survey"
+        )
+    rig_ids = tuple(r.strip() for r in args.rigs.split(",") if r.strip())
+    if not rig_ids:
+        raise JumboError("--rigs: give at least one rig id")
+    return run_up(
+        UpConfig(
+            data_dir=Path(args.data),
+            host=args.host,
+            port=args.port,
+            rig_ids=rig_ids,
+            face_plan=Path(args.face_plan),
+            face_plan_rig=face_plan,
+            face=args.face,
+            seed=args.seed,
+            sim=not args.no_sim,
+            can_interface=args.can_interface,
+            can_channel=args.can_channel,
+            viewer=not args.no_viewer,
+            penetration_m_s=args.penetration,
+        ),
+        out,
+    )
+
+
+def cmd_serve(args: argparse.Namespace, out: TextIO) -> int:
+    """The server alone, for a control room: every setting from ``JUMBO_*`` (README)."""
+    import uvicorn
+    from pydantic import ValidationError
+
+    from server.app import bootstrap, create_app
+    from server.settings import Settings
+
+    try:
+        settings = Settings()
+    except ValidationError as exc:
+        raise JumboError(f"server settings: {exc}") from None
+    ctx, first_password = bootstrap(settings)
+    if first_password:
+        out.write(f"first start: admin's one-time password {first_password}\n")
+        out.flush()
+    uvicorn.run(create_app(ctx), host=settings.host, port=settings.port, log_level="warning")
+    return EXIT_OK
+
+
+def cmd_user_add(args: argparse.Namespace, out: TextIO) -> int:
+    import os
+
+    from server.auth import AuthError, add_user
+    from server.db import open_database
+
+    data = Path(args.data or os.environ.get("JUMBO_DATA_DIR", "var/up"))
+    url = os.environ.get("JUMBO_DATABASE_URL") or f"sqlite:///{(data / 'jumbo.db').resolve()}"
+    password = sys.stdin.readline().rstrip("\n")
+    db = open_database(url)
+    try:
+        with db.session() as s:
+            add_user(s, args.name, password, args.role)
+    except AuthError as exc:
+        raise JumboError(f"user {args.name}: {exc}") from None
+    out.write(f"user {args.name} added ({args.role})\n")
+    return EXIT_OK
+
+
 def cmd_hub(args: argparse.Namespace, out: TextIO) -> int:
     """The CAN hub for a simulator in another process: python-can-remote over a virtual channel."""
     import runpy
+
+    from server.processes import die_with_parent
+
+    die_with_parent()
 
     sys.argv = [
         "can_remote",
@@ -436,8 +517,11 @@ def cmd_hub(args: argparse.Namespace, out: TextIO) -> int:
 
 def cmd_sim(args: argparse.Namespace, out: TextIO) -> int:
     """The simulated rig as its own process (the composition root's one other import of sim)."""
+    from server.processes import die_with_parent
     from sim.service import SimConfig
     from sim.service import main as sim_main
+
+    die_with_parent()
 
     return sim_main(
         SimConfig(
@@ -448,6 +532,7 @@ def cmd_sim(args: argparse.Namespace, out: TextIO) -> int:
             seed=args.seed,
             as_drilled=Path(args.as_drilled) if args.as_drilled else None,
             time_scale=args.time_scale,
+            penetration_m_s=args.penetration,
         )
     )
 
@@ -457,6 +542,9 @@ def cmd_controller(args: argparse.Namespace, out: TextIO) -> int:
     from controller.link import ZenohConfig
     from controller.service import ServiceConfig
     from controller.service import main as controller_main
+    from server.processes import die_with_parent
+
+    die_with_parent()
 
     zc = ZenohConfig(
         mode=args.zenoh_mode,
@@ -583,25 +671,55 @@ def build_parser() -> argparse.ArgumentParser:
     simp.add_argument("--seed", type=int, default=1)
     simp.add_argument("--as-drilled", help="file the simulator keeps its as-drilled survey in")
     simp.add_argument("--time-scale", type=float, default=1.0)
+    simp.add_argument(
+        "--penetration",
+        type=float,
+        help="rock drill penetration m/s (default from sim/params.toml: 0.05, hard gneiss)",
+    )
     simp.set_defaults(func=cmd_sim)
     ctl = sub.add_parser(
         "controller", help="one rig's controller: CAN to the machine, Zenoh to the server"
     )
-    ctl.add_argument("--rig-id", default="r1")
+    ctl.add_argument(
+        "--rig-id",
+        default="r1",
+        help="the rig's id in the key space jumbo/rig/<id>/... (default r1)",
+    )
     ctl.add_argument(
         "--can-interface", default="socketcan", help="python-can interface (socketcan on a rig)"
     )
-    ctl.add_argument("--can-channel", default="can0")
-    ctl.add_argument("--zenoh-mode", choices=("peer", "client"), default="peer")
+    ctl.add_argument(
+        "--can-channel", default="can0", help="can0 on a rig; ws://127.0.0.1:PORT for a jumbo hub"
+    )
+    ctl.add_argument(
+        "--zenoh-mode",
+        choices=("peer", "client"),
+        default="peer",
+        help="peer (default) or client of a zenohd router",
+    )
     ctl.add_argument(
         "--listen", action="append", default=[], help="Zenoh endpoint to listen on (repeatable)"
     )
     ctl.add_argument(
         "--connect", action="append", default=[], help="Zenoh endpoint to connect to (repeatable)"
     )
-    ctl.add_argument("--lease-ms", type=int, default=1000)
-    ctl.add_argument("--journal", default="var/controller.journal")
-    ctl.add_argument("--supervision-timeout", type=float, default=0.5)
+    ctl.add_argument(
+        "--lease-ms",
+        type=int,
+        default=1000,
+        help="Zenoh link lease: a dead peer is noticed within it",
+    )
+    ctl.add_argument(
+        "--journal",
+        default="var/controller.journal",
+        help="append-only round journal (JSON lines, fsync per record)",
+    )
+    ctl.add_argument(
+        "--supervision-timeout",
+        type=float,
+        default=0.5,
+        help="seconds without a supervisor heartbeat before the round pauses (default 0.5)",
+    )
     ctl.add_argument(
         "--time-scale",
         type=float,
@@ -610,6 +728,42 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ctl.add_argument("--rig", help=rig_help)
     ctl.set_defaults(func=cmd_controller)
+    up = sub.add_parser(
+        "up", help="the whole system on this machine: server, controller, simulator"
+    )
+    up.add_argument("--data", default="var/up", help="data directory (database, journals, logs)")
+    up.add_argument("--host", default="127.0.0.1", help="bind address (default loopback only)")
+    up.add_argument("--port", type=int, default=8000)
+    up.add_argument("--rigs", default="r1", help="rig ids, comma-separated (one controller each)")
+    up.add_argument(
+        "--face-plan",
+        default=str(Path(__file__).resolve().parent.parent / "plans" / "traelen.json"),
+        help="plan whose collars the simulated rock is built from (default plans/traelen.json)",
+    )
+    up.add_argument("--face-survey", help="survey, when the face plan is in the site frame")
+    up.add_argument("--face", choices=("smooth", "rough"), default="rough")
+    up.add_argument("--seed", type=int, default=1)
+    up.add_argument(
+        "--no-sim", action="store_true", help="a real rig: no simulator or hub, CAN from below"
+    )
+    up.add_argument("--can-interface", default="socketcan")
+    up.add_argument("--can-channel", default="can0")
+    up.add_argument("--no-viewer", action="store_true", help="no 3D view (viser)")
+    up.add_argument(
+        "--penetration",
+        type=float,
+        help="simulated penetration rate m/s (default 0.05, hard gneiss; 0.5 drills a 5 m hole in 10 s)",
+    )
+    up.set_defaults(func=cmd_up)
+    serve = sub.add_parser("serve", help="the server alone; settings from JUMBO_* variables")
+    serve.set_defaults(func=cmd_serve)
+    user = sub.add_parser("user", help="users of the console")
+    usub = user.add_subparsers(dest="user_cmd", required=True)
+    uadd = usub.add_parser("add", help="add a user; the password is read from stdin")
+    uadd.add_argument("name")
+    uadd.add_argument("--role", choices=("viewer", "operator", "admin"), required=True)
+    uadd.add_argument("--data", help="data directory (default: JUMBO_DATA_DIR or var/up)")
+    uadd.set_defaults(func=cmd_user_add)
     urdf = sub.add_parser("urdf", help="write the boom as URDF")
     urdf.add_argument("-o", "--output", help="file to write (default: standard output)")
     urdf.add_argument("--rig", help=rig_help)

@@ -2,7 +2,11 @@
 
 Every one binds to 127.0.0.1 only, on free ports chosen here. Children are started with
 ``python -m server.cli <command>`` so each is a real, separate process; :meth:`RigProcesses.stop`
-sends SIGTERM, waits, then SIGKILL. :meth:`RigProcesses.dead` names a child that died.
+sends SIGTERM, waits, then SIGKILL. :meth:`RigProcesses.dead` names a child that died. On
+Linux each child also gets SIGTERM from the kernel when its parent dies (``PR_SET_PDEATHSIG``),
+so a ``jumbo round`` killed with SIGKILL leaves no orphans holding the CAN hub or the rig. (The
+kernel sends it when the *thread* that started the child ends: start children from a thread that
+lives as long as they should.)
 """
 
 from __future__ import annotations
@@ -15,6 +19,22 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+
+PARENT_ENV = "JUMBO_PARENT_PID"
+
+
+def die_with_parent() -> None:
+    """Called first thing in a child started here: ask the kernel for SIGTERM when the parent
+    dies, and leave at once if it already has (it died between fork and this call)."""
+    parent = os.environ.get(PARENT_ENV)
+    if not parent or not sys.platform.startswith("linux"):
+        return
+    import ctypes
+
+    pr_set_pdeathsig = 1
+    ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, signal.SIGTERM)
+    if os.getppid() != int(parent):
+        sys.exit("jumbo: the parent process is gone")
 
 
 def free_port() -> int:
@@ -41,6 +61,7 @@ class RigProcesses:
     face: str = "smooth"
     seed: int = 1
     time_scale: float = 1.0
+    penetration_m_s: float | None = None
     can_port: int = field(default_factory=free_port)
     zenoh_port: int = field(default_factory=free_port)
     children: dict[str, subprocess.Popen[bytes]] = field(default_factory=dict)
@@ -65,6 +86,7 @@ class RigProcesses:
             stderr=log,
             cwd=Path(__file__).resolve().parent.parent,
             start_new_session=True,
+            env={**os.environ, PARENT_ENV: str(os.getpid())},
         )
 
     def start_hub(self) -> None:
@@ -90,10 +112,12 @@ class RigProcesses:
                 str(self.as_drilled),
                 "--time-scale",
                 str(self.time_scale),
+                *(["--penetration", str(self.penetration_m_s)] if self.penetration_m_s else []),
             ],
         )
 
-    def start_controller(self) -> None:
+    def start_controller(self, can_interface: str = "remote", can_channel: str = "") -> None:
+        """The controller on this set's hub, or on a real bus (``socketcan``, ``can0``)."""
         self._spawn(
             "controller",
             [
@@ -101,9 +125,9 @@ class RigProcesses:
                 "--rig-id",
                 self.rig_id,
                 "--can-interface",
-                "remote",
+                can_interface,
                 "--can-channel",
-                f"ws://127.0.0.1:{self.can_port}",
+                can_channel or f"ws://127.0.0.1:{self.can_port}",
                 "--listen",
                 self.zenoh_endpoint,
                 "--journal",

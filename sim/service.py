@@ -35,6 +35,8 @@ class SimConfig:
     seed: int = 1
     as_drilled: Path | None = None
     time_scale: float = 1.0
+    penetration_m_s: float | None = None
+    """Override of ``[rock_drill] penetration_m_s`` (soft rock for demos and browser tests)."""
 
 
 def _plan_points(path: Path) -> tuple[list[str], np.ndarray, np.ndarray]:
@@ -51,6 +53,9 @@ def _plan_points(path: Path) -> tuple[list[str], np.ndarray, np.ndarray]:
 
 def run(cfg: SimConfig, stop: threading.Event) -> None:
     params = load_params()
+    if cfg.penetration_m_s is not None:
+        drill = params.rock_drill.model_copy(update={"penetration_m_s": cfg.penetration_m_s})
+        params = params.model_copy(update={"rock_drill": drill})
     ids, collars, toes = _plan_points(cfg.plan)
     rig = SimRig(
         load_boom(params.deflection),
@@ -82,7 +87,10 @@ def run(cfg: SimConfig, stop: threading.Event) -> None:
             if delay > 0:
                 time.sleep(delay)
     finally:
-        bus.shutdown()
+        # python-can-remote's shutdown waits forever for a hub that is gone: bound it.
+        closer = threading.Thread(target=bus.shutdown, name="can-shutdown", daemon=True)
+        closer.start()
+        closer.join(1.0)
 
 
 def main(cfg: SimConfig) -> int:

@@ -42,11 +42,14 @@ def rig(tmp_path: Path) -> Iterator[tuple[RigProcesses, RigClient]]:
         rp.stop()
 
 
-def _wait(cond, timeout_s: float, what: str, rp: RigProcesses) -> None:  # type: ignore[no-untyped-def]
+def _wait(  # type: ignore[no-untyped-def]
+    cond, timeout_s: float, what: str, rp: RigProcesses, client: RigClient | None = None
+) -> None:
     end = time.monotonic() + timeout_s
     while not cond():
         assert time.monotonic() < end, (
-            f"timed out waiting for {what}; {rp.dead() or 'all processes alive'}"
+            f"timed out waiting for {what}; {rp.dead() or 'all processes alive'};"
+            f" last state {client.state if client else None}"
         )
         time.sleep(0.1)
 
@@ -57,6 +60,15 @@ def _phase(client: RigClient) -> str | None:
 
 def test_round_through_three_processes(rig: tuple[RigProcesses, RigClient]) -> None:
     rp, client = rig
+    desc = client.command("describe")
+    assert desc.ok and desc.data["rig_id"] == "r1" and "<robot" in desc.data["urdf"]
+    far = {"id": "far", "collar": (30.0, 0.0, 2.0), "toe": (34.0, 0.0, 2.0)}
+    chk = client.command("check", {"holes": [*HOLES, far]})
+    assert chk.ok, chk.reason
+    h1, h2, h3 = chk.data["holes"]
+    assert h1["reachable"] and h2["reachable"] and not h3["reachable"] and h3["reason"]
+    assert h1["move_s"] > h2["move_s"] > 0 and h3["move_s"] is None  # from parked, then a step
+    assert chk.data["move_total_s"] == pytest.approx(h1["move_s"] + h2["move_s"])
     first = client.command("start", {"round_id": "R1", "holes": HOLES})
     assert first.ok, first.reason
     again = client.command(
@@ -149,7 +161,7 @@ def test_can_hub_gone_is_a_fault_stop_reported_on_zenoh(
     _wait(lambda: _phase(client) == "MOVE", 30, "the move", rp)
     rp.kill("hub")
     t0 = time.monotonic()
-    _wait(lambda: _phase(client) == "FAULT", 3, "the fault", rp)
+    _wait(lambda: _phase(client) == "FAULT", 3, "the fault", rp, client)
     assert time.monotonic() - t0 < 1.0
     assert client.state is not None and client.state.faults[0].startswith(
         "lost CAN feedback: CAN bus down"
@@ -235,3 +247,18 @@ def _alive(pid: int) -> bool:
         return False
     with open(f"/proc/{pid}/stat") as f:
         return f.read().split()[2] != "Z"
+
+
+def test_children_do_not_outlive_a_killed_jumbo_round(tmp_path: Path) -> None:
+    import os
+    import signal
+
+    proc, _ = _jumbo_round(tmp_path)
+    kids = _children_of(proc.pid)
+    assert len(kids) == 3
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait(10)
+    end = time.monotonic() + 10
+    while any(_alive(pid) for pid, _ in kids) and time.monotonic() < end:
+        time.sleep(0.1)
+    assert [args for pid, args in kids if _alive(pid)] == []

@@ -100,7 +100,10 @@ def test_same_seed_same_round_other_seed_other_face() -> None:
     assert not np.allclose(a, c)
 
 
-def test_jumbo_round_cli_json(tmp_path: Path) -> None:
+@pytest.mark.parametrize("mode", ["--in-process", "--processes"])
+def test_jumbo_round_cli_json(tmp_path: Path, mode: str) -> None:
+    """Both paths of ``jumbo round``: simulated time in one process (many times real time), and
+    hub, simulator and controller as processes over real transports (real time)."""
     plan = tmp_path / "short.json"
     plan.write_text(dump_plan(short_plan(2), "json"))
     report = tmp_path / "report.html"
@@ -118,6 +121,7 @@ def test_jumbo_round_cli_json(tmp_path: Path) -> None:
             str(report),
             "--as-drilled",
             str(tmp_path / "ad.json"),
+            *([mode] if mode == "--in-process" else ["--workdir", str(tmp_path / "var")]),
         ],
         cwd=ROOT,
         capture_output=True,
@@ -127,7 +131,12 @@ def test_jumbo_round_cli_json(tmp_path: Path) -> None:
     assert r.returncode == 0, r.stderr
     doc = json.loads(r.stdout)
     assert doc["status"] == "done" and doc["drilled"] == ["1", "2"] and doc["skipped"] == []
-    assert 0 < doc["mean_e"] < 0.05 and doc["speed_factor"] > 3
+    assert 0 < doc["mean_e"] < 0.05
+    if mode == "--in-process":
+        assert doc["speed_factor"] > 3
+    else:  # real time through real processes
+        assert 0.8 < doc["speed_factor"] < 1.2
+        assert (tmp_path / "var" / "r1.journal").exists()
     assert report.read_text().startswith("<!DOCTYPE html>")
     assert json.loads((tmp_path / "ad.json").read_text())["kind"] == "as-drilled"
 

@@ -251,7 +251,13 @@ def validate_holes_document(
     try:
         doc = model.model_validate(data)
     except ValidationError as exc:
-        raise PlanError(source, shape_problems(data, exc)) from None
+        # Duplicate ids are told now too, not after the shape is fixed.
+        holes = data.get("holes")
+        raw: list[Any] = holes if isinstance(holes, list) else []
+        ids = [
+            str(h["id"]) for h in raw if isinstance(h, dict) and isinstance(h.get("id"), str | int)
+        ]
+        raise PlanError(source, shape_problems(data, exc) + duplicate_id_problems(ids)) from None
     problems = geometry(doc)
     if problems:
         raise PlanError(source, problems)

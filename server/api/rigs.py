@@ -1,0 +1,67 @@
+"""Rigs: which are online (Zenoh liveliness), their latest state, their description."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import APIRouter, HTTPException
+from pydantic import BaseModel
+
+from server.db import RoundRow
+from server.deps import CtxDep, DbDep, Operator, Viewer
+from server.rounds import audit, round_of_controller_id
+
+router = APIRouter(prefix="/api/rigs", tags=["rigs"])
+
+
+class RigOut(BaseModel):
+    rig_id: str
+    online: bool
+    state: dict[str, Any] | None
+
+
+@router.get("", response_model=list[RigOut])
+def list_rigs(caller: Viewer, ctx: CtxDep) -> list[RigOut]:
+    out = []
+    for rig_id in ctx.settings.rig_ids:
+        st = ctx.hub.state(rig_id) if ctx.hub else None
+        out.append(
+            RigOut(
+                rig_id=rig_id,
+                online=bool(ctx.hub and ctx.hub.online(rig_id)),
+                state=st.model_dump(mode="json") if st else None,
+            )
+        )
+    return out
+
+
+@router.get("/{rig_id}")
+def describe_rig(rig_id: str, caller: Viewer, ctx: CtxDep) -> dict[str, Any]:
+    """The rig model and its URDF, as the rig's controller describes itself."""
+    if rig_id not in ctx.settings.rig_ids:
+        raise HTTPException(404, f"no rig {rig_id!r}")
+    if ctx.hub is None or not ctx.hub.online(rig_id):
+        raise HTTPException(409, f"rig {rig_id} is offline")
+    reply = ctx.hub.command(rig_id, "describe")
+    if not reply.ok:
+        raise HTTPException(502, f"rig {rig_id}: {reply.reason}")
+    return reply.data
+
+
+@router.post("/{rig_id}/estop")
+def estop_rig(rig_id: str, caller: Operator, db: DbDep, ctx: CtxDep) -> dict[str, Any]:
+    """Emergency stop of a rig whatever it is doing (the console's always-visible button)."""
+    if rig_id not in ctx.settings.rig_ids:
+        raise HTTPException(404, f"no rig {rig_id!r}")
+    if ctx.hub is None:
+        raise HTTPException(502, "no rig link")
+    reply = ctx.hub.command(rig_id, "estop", {"reason": f"console e-stop by {caller.name}"})
+    if not reply.ok:
+        raise HTTPException(502, f"rig {rig_id} did not confirm the e-stop: {reply.reason}")
+    st = ctx.hub.state(rig_id)
+    rid = round_of_controller_id(st.round_id) if st else None
+    rnd = db.get(RoundRow, rid) if rid else None
+    if rnd is not None and rnd.status in ("running", "paused", "fault"):
+        rnd.status = "estop"
+    audit(db, caller.name, "estop", rid, f"rig {rig_id}")
+    return {"ok": True, "rig_id": rig_id, "round_id": rid}

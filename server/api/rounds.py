@@ -1,0 +1,439 @@
+"""Rounds: create from plan + survey + rig, check through the controller, exclude holes, approve,
+start, pause, resume, abort, e-stop; events; the as-drilled survey and the report."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Any, Literal
+
+from fastapi import APIRouter, HTTPException, UploadFile
+from fastapi.responses import Response
+from pydantic import BaseModel, Field
+from sqlalchemy import select
+
+from controller.errors import InputError, JumboError
+from controller.plans.asdrilled import (
+    parse_as_drilled_csv,
+    parse_as_drilled_iredes,
+    parse_as_drilled_json,
+)
+from controller.plans.model import MAX_FILE_BYTES
+from controller.report_render import render_report
+from server.api.plans import problems_response
+from server.db import EventRow, PlanRow, RoundRow, SurveyRow, utcnow
+from server.deps import AppContext, CtxDep, DbDep, Operator, Viewer
+from server.rounds import (
+    ConflictError,
+    audit,
+    checklist,
+    controller_round_id,
+    holes_for_controller,
+    pinned_digest,
+    plan_in_rig,
+    report_for,
+)
+
+router = APIRouter(prefix="/api/rounds", tags=["rounds"])
+
+
+class RoundIn(BaseModel):
+    plan_id: int
+    survey_id: int | None = None
+    rig_id: str = Field(default="r1", min_length=1, max_length=64)
+
+
+class ExcludedIn(BaseModel):
+    holes: list[str] = Field(max_length=5000)
+
+
+class ItemOut(BaseModel):
+    key: str
+    ok: bool
+    text: str
+
+
+class RoundOut(BaseModel):
+    id: int
+    plan_id: int
+    survey_id: int | None
+    rig_id: str
+    status: str
+    excluded: list[str]
+    approved_by: str | None
+    approved_at: datetime | None
+    created_by: str
+    created_at: datetime
+
+
+class HoleOut(BaseModel):
+    id: str
+    type: str
+    collar_rig_m: tuple[float, float, float]
+    toe_rig_m: tuple[float, float, float]
+    reachable: bool | None
+    reason: str | None
+    move_s: float | None
+    excluded: bool
+    status: str
+    """planned | excluded | unreachable | drilling | drilled | skipped"""
+    e_m: float | None
+    """Collar deviation the controller measured at contact."""
+
+
+class RoundDetail(RoundOut):
+    checklist: list[ItemOut]
+    ready: bool
+    holes: list[HoleOut]
+    move_total_s: float | None
+    state: dict[str, Any] | None
+    rig_online: bool
+    as_drilled_source: str | None
+
+
+class EventOut(BaseModel):
+    id: int
+    kind: str
+    t_s: float
+    data: dict[str, Any]
+    received_at: datetime
+
+
+def _round(db: DbDep, round_id: int) -> RoundRow:
+    rnd = db.get(RoundRow, round_id)
+    if rnd is None:
+        raise HTTPException(404, f"no round {round_id}")
+    return rnd
+
+
+def _rig_status(ctx: AppContext, rig_id: str) -> tuple[bool, bool | None, dict[str, Any] | None]:
+    if ctx.hub is None:
+        return False, None, None
+    st = ctx.hub.state(rig_id)
+    return (
+        ctx.hub.online(rig_id),
+        st.machine_ok if st else None,
+        st.model_dump(mode="json") if st else None,
+    )
+
+
+def _out(rnd: RoundRow) -> RoundOut:
+    return RoundOut.model_validate(rnd, from_attributes=True)
+
+
+def detail(db: DbDep, ctx: AppContext, rnd: RoundRow) -> RoundDetail:
+    plan_row = db.get(PlanRow, rnd.plan_id)
+    survey = db.get(SurveyRow, rnd.survey_id) if rnd.survey_id else None
+    assert plan_row is not None
+    plan = plan_in_rig(ctx.rig, plan_row, survey)
+    online, machine_ok, state = _rig_status(ctx, rnd.rig_id)
+    items = checklist(db, ctx.rig, rnd, online, machine_ok)
+    check = {h["id"]: h for h in (rnd.check or {}).get("holes", [])}
+    events = db.scalars(
+        select(EventRow).where(
+            EventRow.round_id == rnd.id,
+            EventRow.kind.in_(("hole_started", "hole_collared", "hole_drilled", "hole_skipped")),
+        )
+    ).all()
+    status: dict[str, str] = {}
+    e_m: dict[str, float] = {}
+    for ev in events:
+        hid = str(ev.data.get("hole"))
+        status[hid] = {
+            "hole_started": "drilling",
+            "hole_collared": "drilling",
+            "hole_drilled": "drilled",
+            "hole_skipped": "skipped",
+        }[ev.kind]
+        if ev.kind == "hole_collared":
+            e_m[hid] = float(ev.data.get("e_m", 0.0))
+    excluded = set(rnd.excluded)
+    holes = []
+    for h in plan.holes:
+        c = check.get(h.id)
+        st = status.get(h.id)
+        if st is None:
+            st = (
+                "excluded"
+                if h.id in excluded
+                else "unreachable"
+                if c and not c["reachable"]
+                else "planned"
+            )
+        holes.append(
+            HoleOut(
+                id=h.id,
+                type=str(h.type),
+                collar_rig_m=h.collar,
+                toe_rig_m=h.toe,
+                reachable=c["reachable"] if c else None,
+                reason=c["reason"] if c else None,
+                move_s=c.get("move_s") if c else None,
+                excluded=h.id in excluded,
+                status=st,
+                e_m=e_m.get(h.id),
+            )
+        )
+    live = state if state and state.get("round_id") == controller_round_id(rnd) else None
+    return RoundDetail(
+        **_out(rnd).model_dump(),
+        checklist=[ItemOut(**i.__dict__) for i in items],
+        ready=all(i.ok for i in items),
+        holes=holes,
+        move_total_s=(rnd.check or {}).get("move_total_s"),
+        state=live or rnd.last_state,
+        rig_online=online,
+        as_drilled_source=rnd.as_drilled_source,
+    )
+
+
+@router.post("", response_model=RoundDetail, status_code=201)
+def create_round(body: RoundIn, caller: Operator, db: DbDep, ctx: CtxDep) -> RoundDetail:
+    if body.rig_id not in ctx.settings.rig_ids:
+        raise HTTPException(
+            422, f"no rig {body.rig_id!r} here (rigs: {', '.join(ctx.settings.rig_ids)})"
+        )
+    plan_row = db.get(PlanRow, body.plan_id)
+    if plan_row is None:
+        raise HTTPException(422, f"no plan {body.plan_id}")
+    survey = db.get(SurveyRow, body.survey_id) if body.survey_id is not None else None
+    if body.survey_id is not None and survey is None:
+        raise HTTPException(422, f"no survey {body.survey_id}")
+    try:
+        plan_in_rig(ctx.rig, plan_row, survey)
+    except (ConflictError, JumboError) as exc:
+        raise HTTPException(422, str(exc)) from None
+    rnd = RoundRow(
+        plan_id=plan_row.id,
+        survey_id=survey.id if survey else None,
+        rig_id=body.rig_id,
+        status="created",
+        excluded=[],
+        created_by=caller.name,
+    )
+    db.add(rnd)
+    db.flush()
+    audit(db, caller.name, "create", rnd.id, f"plan {plan_row.id}, rig {body.rig_id}")
+    return detail(db, ctx, rnd)
+
+
+@router.get("", response_model=list[RoundOut])
+def list_rounds(caller: Viewer, db: DbDep) -> list[RoundOut]:
+    return [_out(r) for r in db.scalars(select(RoundRow).order_by(RoundRow.id.desc())).all()]
+
+
+@router.get("/{round_id}", response_model=RoundDetail)
+def get_round(round_id: int, caller: Viewer, db: DbDep, ctx: CtxDep) -> RoundDetail:
+    return detail(db, ctx, _round(db, round_id))
+
+
+def _not_started(rnd: RoundRow, what: str) -> None:
+    if rnd.status not in ("created", "checked", "approved"):
+        raise HTTPException(409, f"round {rnd.id} is {rnd.status}: cannot {what} it now")
+
+
+@router.post("/{round_id}/check", response_model=RoundDetail)
+def check_round(round_id: int, caller: Operator, db: DbDep, ctx: CtxDep) -> RoundDetail:
+    """Every hole through the rig's inverse kinematics (the controller answers): reachable or
+    why not, joints, feeder telescope, estimated boom move times. Voids an approval."""
+    rnd = _round(db, round_id)
+    _not_started(rnd, "check")
+    if ctx.hub is None or not ctx.hub.online(rnd.rig_id):
+        raise HTTPException(409, f"rig {rnd.rig_id} is offline: the check needs its controller")
+    plan_row = db.get(PlanRow, rnd.plan_id)
+    survey = db.get(SurveyRow, rnd.survey_id) if rnd.survey_id else None
+    assert plan_row is not None
+    plan = plan_in_rig(ctx.rig, plan_row, survey)
+    reply = ctx.hub.command(rnd.rig_id, "check", {"holes": holes_for_controller(plan, [])})
+    if not reply.ok:
+        raise HTTPException(502, f"rig {rnd.rig_id} refused the check: {reply.reason}")
+    rnd.check = reply.data
+    rnd.check_digest = pinned_digest(plan_row, survey)
+    rnd.status = "checked"
+    rnd.approved_by, rnd.approved_at = None, None
+    return detail(db, ctx, rnd)
+
+
+@router.put("/{round_id}/excluded", response_model=RoundDetail)
+def set_excluded(
+    round_id: int, body: ExcludedIn, caller: Operator, db: DbDep, ctx: CtxDep
+) -> RoundDetail:
+    """The holes the operator leaves out of this round. Voids an approval."""
+    rnd = _round(db, round_id)
+    _not_started(rnd, "change the exclusions of")
+    plan_row = db.get(PlanRow, rnd.plan_id)
+    assert plan_row is not None
+    ids = {h["id"] for h in plan_row.doc["holes"]}
+    unknown = [h for h in body.holes if h not in ids]
+    if unknown:
+        raise HTTPException(422, f"no hole(s) {', '.join(unknown[:10])} in plan {plan_row.id}")
+    if len(set(body.holes)) == len(ids):
+        raise HTTPException(422, "every hole excluded: nothing left to drill")
+    rnd.excluded = sorted(set(body.holes))
+    if rnd.status == "approved":
+        rnd.status = "checked"
+        rnd.approved_by, rnd.approved_at = None, None
+    audit(db, caller.name, "exclude", rnd.id, ", ".join(rnd.excluded) or "(none)")
+    return detail(db, ctx, rnd)
+
+
+def _refuse_unless_ready(d: RoundDetail, what: str) -> None:
+    bad = [i for i in d.checklist if not i.ok]
+    if bad:
+        raise HTTPException(409, f"cannot {what}: " + "; ".join(i.text for i in bad))
+
+
+@router.post("/{round_id}/approve", response_model=RoundDetail)
+def approve_round(round_id: int, caller: Operator, db: DbDep, ctx: CtxDep) -> RoundDetail:
+    rnd = _round(db, round_id)
+    _not_started(rnd, "approve")
+    _refuse_unless_ready(detail(db, ctx, rnd), "approve")
+    rnd.status = "approved"
+    rnd.approved_by, rnd.approved_at = caller.name, utcnow()
+    audit(db, caller.name, "approve", rnd.id)
+    return detail(db, ctx, rnd)
+
+
+@router.post("/{round_id}/start", response_model=RoundDetail)
+def start_round(round_id: int, caller: Operator, db: DbDep, ctx: CtxDep) -> RoundDetail:
+    rnd = _round(db, round_id)
+    if rnd.status != "approved":
+        raise HTTPException(409, f"round {rnd.id} is {rnd.status}: approve it first")
+    d = detail(db, ctx, rnd)
+    _refuse_unless_ready(d, "start")
+    holes = [
+        {"id": h.id, "collar": list(h.collar_rig_m), "toe": list(h.toe_rig_m)}
+        for h in d.holes
+        if not h.excluded
+    ]
+    reply = ctx.hub.command(
+        rnd.rig_id, "start", {"round_id": controller_round_id(rnd), "holes": holes}
+    )
+    if not reply.ok:
+        raise HTTPException(409, f"rig {rnd.rig_id} refused the start: {reply.reason}")
+    rnd.status = "running"
+    audit(db, caller.name, "start", rnd.id, f"{len(holes)} holes")
+    return detail(db, ctx, rnd)
+
+
+def _command(
+    verb: Literal["pause", "resume", "abort"],
+    round_id: int,
+    caller: Operator,
+    db: DbDep,
+    ctx: AppContext,
+) -> RoundDetail:
+    rnd = _round(db, round_id)
+    if rnd.status not in ("running", "paused", "fault", "estop"):
+        raise HTTPException(409, f"round {rnd.id} is {rnd.status}: nothing to {verb}")
+    if ctx.hub is None:
+        raise HTTPException(409, "no rig link")
+    reply = ctx.hub.command(rnd.rig_id, verb, {"round_id": controller_round_id(rnd)})
+    if not reply.ok:
+        raise HTTPException(409, f"rig {rnd.rig_id} refused {verb}: {reply.reason}")
+    rnd.status = {"pause": "paused", "resume": "running", "abort": "aborted"}[verb]
+    audit(db, caller.name, verb, rnd.id)
+    return detail(db, ctx, rnd)
+
+
+@router.post("/{round_id}/pause", response_model=RoundDetail)
+def pause_round(round_id: int, caller: Operator, db: DbDep, ctx: CtxDep) -> RoundDetail:
+    return _command("pause", round_id, caller, db, ctx)
+
+
+@router.post("/{round_id}/resume", response_model=RoundDetail)
+def resume_round(round_id: int, caller: Operator, db: DbDep, ctx: CtxDep) -> RoundDetail:
+    return _command("resume", round_id, caller, db, ctx)
+
+
+@router.post("/{round_id}/abort", response_model=RoundDetail)
+def abort_round(round_id: int, caller: Operator, db: DbDep, ctx: CtxDep) -> RoundDetail:
+    return _command("abort", round_id, caller, db, ctx)
+
+
+@router.post("/{round_id}/estop", response_model=RoundDetail)
+def estop_round(round_id: int, caller: Operator, db: DbDep, ctx: CtxDep) -> RoundDetail:
+    """Emergency stop of the round's rig, in any state of the round."""
+    rnd = _round(db, round_id)
+    if ctx.hub is None:
+        raise HTTPException(502, "no rig link")
+    reply = ctx.hub.command(rnd.rig_id, "estop", {"reason": f"console e-stop by {caller.name}"})
+    if not reply.ok:
+        raise HTTPException(502, f"rig {rnd.rig_id} did not confirm the e-stop: {reply.reason}")
+    if rnd.status in ("running", "paused", "fault"):
+        rnd.status = "estop"
+    audit(db, caller.name, "estop", rnd.id)
+    return detail(db, ctx, rnd)
+
+
+@router.get("/{round_id}/events", response_model=list[EventOut])
+def round_events(
+    round_id: int, caller: Viewer, db: DbDep, after: int = 0, limit: int = 1000
+) -> list[EventOut]:
+    _round(db, round_id)
+    rows = db.scalars(
+        select(EventRow)
+        .where(EventRow.round_id == round_id, EventRow.id > after)
+        .order_by(EventRow.id)
+        .limit(min(max(limit, 1), 5000))
+    ).all()
+    return [EventOut.model_validate(r, from_attributes=True) for r in rows]
+
+
+@router.post("/{round_id}/as-drilled", response_model=RoundDetail, responses={422: {}})
+async def upload_as_drilled(
+    round_id: int, file: UploadFile, caller: Operator, db: DbDep, ctx: CtxDep
+) -> Any:
+    """The scanner's as-drilled survey of the round (JSON, CSV or IREDES DRPQual, rig frame);
+    the report uses it instead of the controller's own estimate."""
+    rnd = _round(db, round_id)
+    raw = await file.read(MAX_FILE_BYTES + 1)
+    name = file.filename or "as-drilled"
+    if len(raw) > MAX_FILE_BYTES:
+        raise HTTPException(413, f"{name}: larger than {MAX_FILE_BYTES // (1024 * 1024)} MiB")
+    head = raw.lstrip()[:1]
+    reader = (
+        parse_as_drilled_json
+        if head in (b"{", b"[")
+        else parse_as_drilled_iredes
+        if head == b"<"
+        else parse_as_drilled_csv
+    )
+    try:
+        doc = reader(raw, name)
+    except InputError as exc:
+        return problems_response(exc)
+    rnd.as_drilled = doc.model_dump(mode="json", exclude_none=True)
+    rnd.as_drilled_source = f"survey upload {name[:40]} by {caller.name}"
+    audit(db, caller.name, "as-drilled", rnd.id, name[:200])
+    return detail(db, ctx, rnd)
+
+
+_MEDIA = {
+    "json": "application/json",
+    "csv": "text/csv",
+    "html": "text/html",
+    "iredes": "application/xml",
+}
+
+
+@router.get("/{round_id}/report")
+def round_report(
+    round_id: int,
+    caller: Viewer,
+    db: DbDep,
+    ctx: CtxDep,
+    format: Literal["json", "csv", "html", "iredes"] = "json",
+    download: bool = False,
+) -> Response:
+    """The hole accuracy report: per hole dx, dy, dz, e (paper eq. 19), summary, plots (HTML)."""
+    rnd = _round(db, round_id)
+    got = report_for(db, ctx.rig, rnd)
+    if got is None:
+        raise HTTPException(409, f"round {round_id} has no drilled hole yet")
+    report, source = got
+    body = render_report(report, format)
+    headers = {"X-Jumbo-As-Drilled-Source": source.encode("ascii", "replace").decode()}
+    if download:
+        ext = {"iredes": "xml"}.get(format, format)
+        headers["Content-Disposition"] = f'attachment; filename="round-{round_id}-report.{ext}"'
+    return Response(body, media_type=_MEDIA[format], headers=headers)

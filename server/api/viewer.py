@@ -1,0 +1,90 @@
+"""The 3D view through the server's own origin: viser's HTTP and WebSocket, proxied from its
+loopback port, behind the same login. viser's client opens its WebSocket at the page's URL
+without the trailing slash (``/viewer/<rig_id>``) with the subprotocol ``viser-v<version>``."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+
+import httpx
+import websockets
+from fastapi import APIRouter, HTTPException, WebSocket
+from fastapi.responses import Response
+
+from server.deps import AppContext, CtxDep, Viewer, websocket_user
+
+router = APIRouter(tags=["viewer"], include_in_schema=False)
+
+# viser's page is a bundled single-page app: inline styles, blob workers and WebAssembly.
+VIEWER_CSP = (
+    "default-src 'self'; img-src 'self' data: blob:; style-src 'self' 'unsafe-inline'; "
+    "script-src 'self' 'unsafe-inline' 'unsafe-eval' 'wasm-unsafe-eval' blob:; "
+    "worker-src 'self' blob:; connect-src 'self' data: blob:; font-src 'self' data:; "
+    "frame-ancestors 'self'"
+)
+
+
+def _port(ctx: AppContext, rig_id: str) -> int:
+    v = ctx.viewers.get(rig_id)
+    if v is None:
+        raise HTTPException(404, f"no 3D view for rig {rig_id!r}")
+    return int(v.port)
+
+
+@router.get("/viewer/{rig_id}/{path:path}")
+async def viewer_http(rig_id: str, path: str, caller: Viewer, ctx: CtxDep) -> Response:
+    port = _port(ctx, rig_id)
+    async with httpx.AsyncClient(timeout=10) as client:
+        r = await client.get(f"http://127.0.0.1:{port}/{path}")
+    headers = {"Content-Security-Policy": VIEWER_CSP, "Cache-Control": "no-cache"}
+    return Response(
+        r.content,
+        status_code=r.status_code,
+        media_type=r.headers.get("content-type"),
+        headers=headers,
+    )
+
+
+@router.websocket("/viewer/{rig_id}")
+async def viewer_ws(ws: WebSocket, rig_id: str) -> None:
+    ctx: AppContext = ws.app.state.ctx
+    if websocket_user(ws) is None:
+        await ws.close(code=4401)
+        return
+    v = ctx.viewers.get(rig_id)
+    if v is None:
+        await ws.close(code=4404)
+        return
+    protocols = [p.strip() for p in ws.headers.get("sec-websocket-protocol", "").split(",") if p]
+    async with websockets.connect(
+        f"ws://127.0.0.1:{v.port}",
+        subprotocols=protocols or None,  # type: ignore[arg-type]
+        max_size=None,
+        open_timeout=10,
+    ) as up:
+        await ws.accept(subprotocol=up.subprotocol)
+
+        async def down() -> None:
+            async for msg in up:
+                if isinstance(msg, bytes):
+                    await ws.send_bytes(msg)
+                else:
+                    await ws.send_text(msg)
+
+        async def upward() -> None:
+            while True:
+                m = await ws.receive()
+                if m["type"] == "websocket.disconnect":
+                    return
+                if m.get("bytes") is not None:
+                    await up.send(m["bytes"])
+                elif m.get("text") is not None:
+                    await up.send(m["text"])
+
+        tasks = [asyncio.create_task(down()), asyncio.create_task(upward())]
+        _, pending = await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
+        for t in pending:
+            t.cancel()
+    with contextlib.suppress(RuntimeError):
+        await ws.close()

@@ -1,0 +1,122 @@
+"""The FastAPI application: routers, the console's static files, security headers, and the rig
+link started and stopped with the app.
+
+    app = create_app(settings)        # uvicorn server.app:... is not used: the factory is explicit
+"""
+
+from __future__ import annotations
+
+from collections.abc import AsyncIterator, Awaitable, Callable
+from contextlib import asynccontextmanager
+from pathlib import Path
+
+from fastapi import FastAPI, Request, Response
+from fastapi.responses import FileResponse
+from fastapi.staticfiles import StaticFiles
+
+from controller.link import ZenohConfig
+from controller.model import load_rig
+from server.api import auth as auth_api
+from server.api import live as live_api
+from server.api import plans, rigs, rounds, surveys
+from server.auth import ensure_first_admin
+from server.db import open_database
+from server.deps import AppContext
+from server.ingest import Ingest
+from server.live import LiveHub
+from server.settings import Settings
+
+WEB = Path(__file__).resolve().parent.parent / "web"
+
+SECURITY_HEADERS = {
+    "Content-Security-Policy": (
+        "default-src 'self'; img-src 'self' data: blob:; style-src 'self' 'unsafe-inline'; "
+        "script-src 'self'; connect-src 'self'; frame-src 'self'; frame-ancestors 'self'; "
+        "base-uri 'none'; form-action 'self'"
+    ),
+    "X-Content-Type-Options": "nosniff",
+    "X-Frame-Options": "SAMEORIGIN",
+    "Referrer-Policy": "no-referrer",
+    "Cross-Origin-Opener-Policy": "same-origin",
+    "Permissions-Policy": "camera=(), microphone=(), geolocation=()",
+}
+
+
+def bootstrap(settings: Settings) -> tuple[AppContext, str | None]:
+    """Open (and migrate) the database; create the first admin on an empty one. Returns the
+    context and the first admin's one-time password (``None`` when users exist)."""
+    settings.data_dir.mkdir(parents=True, exist_ok=True)
+    db = open_database(settings.database_url)
+    with db.session() as s:
+        password = ensure_first_admin(s)
+    return AppContext(settings=settings, db=db, rig=load_rig(None)), password
+
+
+def create_app(ctx: AppContext, connect_rigs: bool = True) -> FastAPI:
+    users = [0]  # lifespans running: tests enter one app from several clients
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        users[0] += 1
+        if connect_rigs and users[0] == 1:
+            from server.rigs import RigHub
+
+            ingest = Ingest(ctx)
+            s = ctx.settings
+            ctx.hub = RigHub(
+                s.rig_ids,
+                ZenohConfig(mode=s.zenoh_mode, connect=s.zenoh_connect, listen=s.zenoh_listen),
+                ingest.on_event,
+                ingest.on_state,
+                s.supervision_period_s,
+            )
+            if s.viewer:
+                from server.viewer import start_viewers
+
+                start_viewers(ctx)
+        try:
+            yield
+        finally:
+            users[0] -= 1
+            if users[0] == 0:
+                for v in ctx.viewers.values():
+                    v.close()
+                ctx.viewers.clear()
+                if ctx.hub is not None:
+                    ctx.hub.close()
+                    ctx.hub = None
+
+    ctx.live = ctx.live or LiveHub()
+    app = FastAPI(
+        title="Jumbo Console",
+        version="0.1.0",
+        lifespan=lifespan,
+        description="Drill plans, surveys, rounds and reports for autonomous drill jumbos.",
+    )
+    app.state.ctx = ctx
+
+    @app.middleware("http")
+    async def security_headers(
+        request: Request, call_next: Callable[[Request], Awaitable[Response]]
+    ) -> Response:
+        response = await call_next(request)
+        for k, v in SECURITY_HEADERS.items():
+            response.headers.setdefault(k, v)
+        if request.url.path.startswith("/api/"):
+            response.headers.setdefault("Cache-Control", "no-store")
+        return response
+
+    for r in (auth_api.router, plans.router, surveys.router, rounds.router, rigs.router):
+        app.include_router(r)
+    app.include_router(live_api.router)
+    if ctx.settings.viewer:
+        from server.api import viewer as viewer_api
+
+        app.include_router(viewer_api.router)
+
+    @app.get("/", include_in_schema=False)
+    def index() -> FileResponse:
+        return FileResponse(WEB / "index.html")
+
+    app.mount("/web", StaticFiles(directory=WEB), name="web")
+    return app

@@ -1,0 +1,150 @@
+"""Users, passwords and sessions.
+
+- Passwords: argon2id (argon2-cffi's defaults: memory-hard, 64 MiB).
+- Sessions: a random 256-bit token in an HttpOnly, SameSite=Strict cookie; the database keeps
+  only HMAC-SHA256(secret, token), so a copy of the database logs no one in. A session ends on
+  logout, after ``session_ttl_s`` idle, or 24 h after login.
+- CSRF: every state-changing request carries the session's CSRF token in ``X-CSRF-Token``
+  (a cross-site page can neither read it nor set the header without CORS, which we never allow).
+- Roles: viewer < operator < admin.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import hmac
+import secrets
+from dataclasses import dataclass
+from datetime import UTC, datetime, timedelta
+
+from argon2 import PasswordHasher
+from argon2.exceptions import InvalidHashError, VerificationError
+from sqlalchemy import delete, select
+from sqlalchemy.orm import Session
+
+from server.db import LoginSession, User, utcnow
+
+ROLES = ("viewer", "operator", "admin")
+COOKIE = "jumbo_session"
+CSRF_HEADER = "X-CSRF-Token"
+MAX_SESSION_AGE = timedelta(hours=24)
+_hasher = PasswordHasher()
+# Verifying against this when the user does not exist keeps the timing of a wrong name and a
+# wrong password the same.
+_DUMMY_HASH = _hasher.hash("not a password")
+
+
+class AuthError(Exception):
+    pass
+
+
+def hash_password(password: str) -> str:
+    if len(password) < 10:
+        raise AuthError("a password has at least 10 characters")
+    return _hasher.hash(password)
+
+
+def verify_password(hash_: str, password: str) -> bool:
+    try:
+        return _hasher.verify(hash_, password)
+    except (VerificationError, InvalidHashError):
+        return False
+
+
+def role_at_least(role: str, needed: str) -> bool:
+    return ROLES.index(role) >= ROLES.index(needed)
+
+
+def add_user(
+    db: Session, username: str, password: str, role: str, must_change: bool = False
+) -> User:
+    if role not in ROLES:
+        raise AuthError(f"role must be one of {', '.join(ROLES)}, not {role!r}")
+    if (
+        not username
+        or len(username) > 64
+        or not username.replace("-", "").replace("_", "").isalnum()
+    ):
+        raise AuthError("a user name is 1-64 letters, digits, '-' or '_'")
+    if db.scalar(select(User).where(User.username == username)):
+        raise AuthError(f"user {username!r} exists")
+    user = User(
+        username=username,
+        password_hash=hash_password(password),
+        role=role,
+        must_change_password=must_change,
+    )
+    db.add(user)
+    db.flush()
+    return user
+
+
+def ensure_first_admin(db: Session) -> str | None:
+    """On a database without users: an ``admin`` with a one-time password, returned once (the
+    caller prints it) and to be changed at first login. ``None`` when users exist."""
+    if db.scalar(select(User).limit(1)) is not None:
+        return None
+    password = secrets.token_urlsafe(12)
+    add_user(db, "admin", password, "admin", must_change=True)
+    return password
+
+
+def authenticate(db: Session, username: str, password: str) -> User | None:
+    user = db.scalar(select(User).where(User.username == username))
+    if user is None:
+        verify_password(_DUMMY_HASH, password)
+        return None
+    return user if verify_password(user.password_hash, password) else None
+
+
+def _token_hash(secret: str, token: str) -> str:
+    return hmac.new(secret.encode(), token.encode(), hashlib.sha256).hexdigest()
+
+
+@dataclass(frozen=True)
+class NewSession:
+    token: str
+    csrf: str
+
+
+def open_session(db: Session, secret: str, user: User) -> NewSession:
+    token = secrets.token_urlsafe(32)
+    csrf = secrets.token_urlsafe(24)
+    db.add(LoginSession(token_hash=_token_hash(secret, token), csrf_token=csrf, user_id=user.id))
+    return NewSession(token, csrf)
+
+
+def _aware(t: datetime) -> datetime:
+    return t if t.tzinfo else t.replace(tzinfo=UTC)  # SQLite hands back naive datetimes
+
+
+def find_session(
+    db: Session, secret: str, token: str, ttl_s: int
+) -> tuple[LoginSession, User] | None:
+    """The live session for ``token`` (its idle clock restarted), or ``None``; an expired
+    session is deleted."""
+    row = db.scalar(
+        select(LoginSession).where(LoginSession.token_hash == _token_hash(secret, token))
+    )
+    if row is None:
+        return None
+    now = utcnow()
+    if (
+        now - _aware(row.last_seen) > timedelta(seconds=ttl_s)
+        or now - _aware(row.created_at) > MAX_SESSION_AGE
+    ):
+        db.delete(row)
+        return None
+    user = db.get(User, row.user_id)
+    if user is None:
+        return None
+    row.last_seen = now
+    return row, user
+
+
+def close_session(db: Session, secret: str, token: str) -> None:
+    db.execute(delete(LoginSession).where(LoginSession.token_hash == _token_hash(secret, token)))
+
+
+def close_all_sessions(db: Session, user_id: int) -> None:
+    db.execute(delete(LoginSession).where(LoginSession.user_id == user_id))

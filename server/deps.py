@@ -1,0 +1,113 @@
+"""What every route needs: the application context, the database session, the user, the role.
+
+Routes declare what they need with the ``Annotated`` aliases below (``DbDep``, ``Viewer``,
+``Operator``, ``Admin``). A role alias on a state-changing method also checks the CSRF header.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from typing import Annotated, Any
+
+from fastapi import Depends, HTTPException, Request, WebSocket
+from sqlalchemy.orm import Session
+
+from controller.model import RigModel
+from server.auth import COOKIE, CSRF_HEADER, find_session, role_at_least
+from server.db import Database, LoginSession, User
+from server.settings import Settings
+
+SAFE_METHODS = ("GET", "HEAD", "OPTIONS")
+
+
+@dataclass
+class AppContext:
+    settings: Settings
+    db: Database
+    rig: RigModel
+    hub: Any = None
+    """:class:`server.rigs.RigHub` once started (``None`` in tests that need no rig)."""
+    live: Any = None
+    """:class:`server.live.LiveHub`."""
+    viewers: dict[str, Any] = field(default_factory=dict)
+
+
+def context(request: Request) -> AppContext:
+    ctx: AppContext = request.app.state.ctx
+    return ctx
+
+
+def db_session(request: Request) -> Iterator[Session]:
+    with context(request).db.session() as s:
+        yield s
+
+
+CtxDep = Annotated[AppContext, Depends(context)]
+DbDep = Annotated[Session, Depends(db_session)]
+
+
+@dataclass(frozen=True)
+class Caller:
+    user: User
+    session: LoginSession
+
+    @property
+    def name(self) -> str:
+        return self.user.username
+
+
+def _authenticated(request: Request, db: Session) -> Caller:
+    """A live session from the cookie, and on a state-changing request its CSRF header."""
+    ctx = context(request)
+    token = request.cookies.get(COOKIE)
+    found = (
+        find_session(db, ctx.settings.secret_key, token, ctx.settings.session_ttl_s)
+        if token
+        else None
+    )
+    if found is None:
+        raise HTTPException(401, "log in first")
+    sess, user = found
+    if request.method not in SAFE_METHODS and request.headers.get(CSRF_HEADER) != sess.csrf_token:
+        raise HTTPException(403, f"missing or wrong {CSRF_HEADER} header")
+    return Caller(user, sess)
+
+
+def _need(role: str):  # type: ignore[no-untyped-def]
+    def dep(request: Request, db: DbDep) -> Caller:
+        caller = _authenticated(request, db)
+        if caller.user.must_change_password:
+            raise HTTPException(403, "change the one-time password first")
+        if not role_at_least(caller.user.role, role):
+            raise HTTPException(403, f"this needs the {role} role; you are {caller.user.role}")
+        return caller
+
+    return Depends(dep)
+
+
+def any_user(request: Request, db: DbDep) -> Caller:
+    """Logged in, whatever the role, even before the one-time password is changed."""
+    return _authenticated(request, db)
+
+
+Viewer = Annotated[Caller, _need("viewer")]
+Operator = Annotated[Caller, _need("operator")]
+Admin = Annotated[Caller, _need("admin")]
+AnyUser = Annotated[Caller, Depends(any_user)]
+
+
+def websocket_user(ws: WebSocket) -> User | None:
+    """The logged-in user of a WebSocket (cookie sent by the browser on the upgrade), checked
+    against the Origin so another site's page cannot open it with the operator's cookie."""
+    ctx: AppContext = ws.app.state.ctx
+    origin = ws.headers.get("origin")
+    host = ws.headers.get("host")
+    if origin is not None and host is not None and origin.split("://", 1)[-1] != host:
+        return None
+    token = ws.cookies.get(COOKIE)
+    if not token:
+        return None
+    with ctx.db.session() as db:
+        found = find_session(db, ctx.settings.secret_key, token, ctx.settings.session_ttl_s)
+        return found[1] if found else None

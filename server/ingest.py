@@ -1,0 +1,108 @@
+"""What the server does with what the rigs say: store every event once, follow each round's
+status from the controller's phase, import the simulated scanner's as-drilled survey when a round
+on a simulated rig finishes, and forward all of it to the live view."""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from controller import schema
+from controller.errors import JumboError
+from controller.plans import load_plan
+from controller.plans.asdrilled import validate_as_drilled
+from server.db import PlanRow, RoundRow, SurveyRow
+from server.deps import AppContext
+from server.rounds import apply_state, plan_in_rig, round_of_controller_id, store_event
+
+log = logging.getLogger("jumbo.server")
+
+
+class Ingest:
+    def __init__(self, ctx: AppContext) -> None:
+        self.ctx = ctx
+        self._phase: dict[str, tuple[str | None, str]] = {}
+
+    # on the hub's worker thread, in arrival order
+    def on_event(self, ev: schema.Event) -> None:
+        rid = round_of_controller_id(ev.data.get("round")) or self._current_round(ev.rig_id)
+        with self.ctx.db.session() as db:
+            row = store_event(db, rid, ev)
+            if row is None:
+                return  # seen before (a replayed sample)
+            if rid is not None and ev.kind == "round_finished":
+                rnd = db.get(RoundRow, rid)
+                if rnd is not None:
+                    rnd.status = "finished"
+                    self._import_sim_survey(db, rnd)
+            db.flush()
+            event_id = row.id
+        if rid is not None and self.ctx.live is not None:
+            self.ctx.live.publish(
+                rid,
+                {
+                    "type": "event",
+                    "id": event_id,
+                    "kind": ev.kind,
+                    "t_s": ev.t_s,
+                    "data": ev.data,
+                },
+            )
+
+    # on a Zenoh thread: memory only; database work is deferred to the worker
+    def on_state(self, st: schema.State) -> None:
+        rid = round_of_controller_id(st.round_id)
+        if rid is None:
+            return
+        if self.ctx.live is not None:
+            self.ctx.live.publish(rid, {"type": "state", "state": st.model_dump(mode="json")})
+        key = (st.round_id, st.phase)
+        if self._phase.get(st.rig_id) != key and self.ctx.hub is not None:
+            self._phase[st.rig_id] = key
+            doc = st.model_dump(mode="json")
+            self.ctx.hub.defer(lambda: self._follow(rid, st.phase, doc))
+
+    def _follow(self, rid: int, phase: str, doc: dict[str, object]) -> None:
+        with self.ctx.db.session() as db:
+            rnd = db.get(RoundRow, rid)
+            if rnd is not None and apply_state(rnd, phase, doc) and self.ctx.live is not None:
+                self.ctx.live.publish(rid, {"type": "status", "status": rnd.status})
+
+    def _current_round(self, rig_id: str) -> int | None:
+        st = self.ctx.hub.states.get(rig_id) if self.ctx.hub is not None else None
+        rid = round_of_controller_id(st.round_id) if st else None
+        if rid is not None:
+            return rid
+        with self.ctx.db.session() as db:
+            return db.scalar(
+                select(RoundRow.id)
+                .where(RoundRow.rig_id == rig_id, RoundRow.status.in_(("running", "paused")))
+                .order_by(RoundRow.id.desc())
+            )
+
+    def _import_sim_survey(self, db: Session, rnd: RoundRow) -> None:
+        """The simulated scanner's survey, when the simulator built its rock from this round's
+        plan (same hole ids and collars in the rig frame); otherwise the report stays on the
+        controller's own estimate."""
+        path = self.ctx.settings.sim_as_drilled.get(rnd.rig_id)
+        face = self.ctx.settings.face_plan
+        if path is None or face is None or not Path(path).exists():
+            return
+        plan_row = db.get(PlanRow, rnd.plan_id)
+        survey = db.get(SurveyRow, rnd.survey_id) if rnd.survey_id else None
+        assert plan_row is not None
+        try:
+            ours = plan_in_rig(self.ctx.rig, plan_row, survey)
+            if {h.id: h.collar for h in ours.holes} != {
+                h.id: h.collar for h in load_plan(face).holes
+            }:
+                return
+            doc = validate_as_drilled(json.loads(Path(path).read_text("utf-8")), str(path))
+            rnd.as_drilled = doc.model_dump(mode="json", exclude_none=True)
+            rnd.as_drilled_source = "simulated scanner (the simulator's truth)"
+        except (OSError, ValueError, JumboError) as exc:
+            log.warning("round %s: simulated survey not imported: %s", rnd.id, exc)

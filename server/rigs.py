@@ -1,0 +1,136 @@
+"""The server's Zenoh side: one session for every rig it supervises.
+
+- Liveliness (``jumbo/rig/*/alive``, with history) says which rigs are online.
+- State (``jumbo/rig/*/state``) is kept latest-wins per rig with its arrival time.
+- Events (``jumbo/rig/*/event``) are handed to ``on_event`` (the server stores them) on one
+  worker thread, in arrival order, so a slow database never blocks Zenoh's threads; other
+  database work (``defer``) joins the same queue.
+- The supervision heartbeat goes to every configured rig every ``supervision_period_s``: while
+  this server lives, its rigs are supervised; if it dies they hold after their timeout.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import queue
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+import zenoh
+
+from controller import schema
+from controller.link import ZenohConfig, rig_key
+from controller.schema import Reply
+
+
+def _rig_of(key: str) -> str:
+    return key.split("/")[2]  # jumbo/rig/<rig_id>/...
+
+
+class RigHub:
+    def __init__(
+        self,
+        rig_ids: tuple[str, ...],
+        config: ZenohConfig,
+        on_event: Callable[[schema.Event], None],
+        on_state: Callable[[schema.State], None] | None = None,
+        supervision_period_s: float = 0.1,
+    ) -> None:
+        self.rig_ids = rig_ids
+        self.session = zenoh.open(config.to_zenoh())
+        self.states: dict[str, schema.State] = {}
+        self.state_rx_s: dict[str, float] = {}
+        self.alive: set[str] = set()
+        self._on_event, self._on_state = on_event, on_state
+        self._work: queue.Queue[Callable[[], None] | None] = queue.Queue()
+        self._stop = threading.Event()
+        self._subs = [
+            self.session.declare_subscriber("jumbo/rig/*/state", self._state),
+            self.session.declare_subscriber("jumbo/rig/*/event", self._event),
+            self.session.liveliness().declare_subscriber(
+                "jumbo/rig/*/alive", self._liveliness, history=True
+            ),
+        ]
+        self._hb = {r: self.session.declare_publisher(rig_key(r, "supervisor")) for r in rig_ids}
+        self._threads = [
+            threading.Thread(target=self._worker, name="rig-events", daemon=True),
+            threading.Thread(
+                target=self._beat, args=(supervision_period_s,), name="rig-hb", daemon=True
+            ),
+        ]
+        for t in self._threads:
+            t.start()
+
+    # ----- Zenoh callbacks: parse and hand over, nothing else ---------------------------------
+    def _state(self, sample: zenoh.Sample) -> None:
+        with contextlib.suppress(schema.SchemaError):
+            st = schema.parse(schema.State, sample.payload.to_bytes())
+            self.states[st.rig_id] = st
+            self.state_rx_s[st.rig_id] = time.monotonic()
+            if self._on_state is not None:
+                self._on_state(st)
+
+    def _event(self, sample: zenoh.Sample) -> None:
+        with contextlib.suppress(schema.SchemaError):
+            ev = schema.parse(schema.Event, sample.payload.to_bytes())
+            self._work.put(lambda: self._on_event(ev))
+
+    def _liveliness(self, sample: zenoh.Sample) -> None:
+        rig = _rig_of(str(sample.key_expr))
+        if sample.kind == zenoh.SampleKind.PUT:
+            self.alive.add(rig)
+        else:
+            self.alive.discard(rig)
+
+    # ----- workers ---------------------------------------------------------------------------
+    def defer(self, job: Callable[[], None]) -> None:
+        """Run ``job`` on the worker thread, after every event that arrived before it."""
+        self._work.put(job)
+
+    def _worker(self) -> None:
+        while True:
+            job = self._work.get()
+            if job is None:
+                return
+            try:
+                job()
+            except Exception:  # logged; the next event must still be stored
+                logging.getLogger("jumbo.server").exception("rig event job failed")
+
+    def _beat(self, period_s: float) -> None:
+        seq = 0
+        while not self._stop.wait(period_s):
+            seq += 1
+            body = schema.dump(schema.Heartbeat(seq=seq))
+            for pub in self._hb.values():
+                pub.put(body)
+
+    # ----- the API the server uses --------------------------------------------------------------
+    def online(self, rig_id: str) -> bool:
+        return rig_id in self.alive
+
+    def state(self, rig_id: str, max_age_s: float = 2.0) -> schema.State | None:
+        """The rig's latest state if it arrived within ``max_age_s``."""
+        t = self.state_rx_s.get(rig_id)
+        if t is None or time.monotonic() - t > max_age_s:
+            return None
+        return self.states.get(rig_id)
+
+    def command(
+        self, rig_id: str, verb: str, payload: dict[str, Any] | None = None, timeout_s: float = 5.0
+    ) -> Reply:
+        body = schema.dump(schema.COMMANDS[verb](**(payload or {})))
+        for r in self.session.get(rig_key(rig_id, f"cmd/{verb}"), payload=body, timeout=timeout_s):
+            if r.ok is not None:
+                return schema.parse(Reply, r.ok.payload.to_bytes())
+        return Reply(ok=False, reason=f"no reply from rig {rig_id} within {timeout_s} s")
+
+    def close(self) -> None:
+        self._stop.set()
+        self._work.put(None)
+        for t in self._threads:
+            t.join(5)
+        self.session.close()

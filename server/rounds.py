@@ -1,0 +1,244 @@
+"""A round's life on the server: the plan in the rig frame, the check, the approval checklist,
+the commands to the rig, the controller's events, and the report.
+
+    created → checked → approved → running ⇄ paused → finished | aborted | fault | estop
+
+The checklist is enforced, not shown: :func:`checklist` is evaluated again at approve and at
+start, and a failing item refuses the request (409) with the item named. What the approval
+covered (plan, survey, exclusions, check result) is pinned by a digest taken at the check.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+from typing import Any
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from controller.errors import JumboError
+from controller.model import RigModel
+from controller.plans import Plan
+from controller.plans.asdrilled import AsDrilled, validate_as_drilled
+from controller.plans.model import validate_plan_data
+from controller.report import Report, build_report
+from controller.survey import Registration, Survey, plan_to_rig, register
+from server.db import AuditRow, EventRow, PlanRow, RoundRow, SurveyRow
+
+TERMINAL = ("finished", "aborted")
+PHASE_STATUS = {
+    "DONE": "finished",
+    "ABORTED": "aborted",
+    "PAUSED": "paused",
+    "FAULT": "fault",
+    "ESTOP": "estop",
+}
+
+
+class ConflictError(JumboError):
+    """The request is understood but the round's state refuses it (HTTP 409)."""
+
+
+def digest(obj: Any) -> str:
+    return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def plan_of(row: PlanRow) -> Plan:
+    return validate_plan_data(row.doc, row.filename)
+
+
+def registration_of(rig: RigModel, survey: SurveyRow) -> Registration:
+    return register(Survey.model_validate(survey.doc), rig, survey.name)
+
+
+def plan_in_rig(rig: RigModel, plan_row: PlanRow, survey: SurveyRow | None) -> Plan:
+    """The plan's holes in the rig frame: as they are for a rig-frame plan, through the survey's
+    ``T_rig_plan`` for a plan-frame (site) plan."""
+    plan = plan_of(plan_row)
+    if plan.frame == "rig":
+        return plan
+    if survey is None:
+        raise ConflictError(f"plan {plan_row.id} is in the site frame: the round needs a survey")
+    return plan_to_rig(plan, registration_of(rig, survey))
+
+
+def audit(db: Session, user: str, action: str, round_id: int | None, detail: str = "") -> None:
+    db.add(AuditRow(username=user, action=action, round_id=round_id, detail=detail))
+
+
+@dataclass(frozen=True)
+class Item:
+    key: str
+    ok: bool
+    text: str
+
+
+def checklist(
+    db: Session,
+    rig: RigModel,
+    rnd: RoundRow,
+    online: bool,
+    machine_ok: bool | None,
+) -> list[Item]:
+    plan_row = db.get(PlanRow, rnd.plan_id)
+    assert plan_row is not None
+    survey = db.get(SurveyRow, rnd.survey_id) if rnd.survey_id else None
+    items: list[Item] = []
+    if plan_row.frame == "plan" and survey is None:
+        items.append(Item("registration", False, "the plan is in the site frame: add a survey"))
+    elif survey is not None:
+        reg = survey.registration
+        ok = reg["rms_m"] <= reg["rms_tolerance_m"]
+        items.append(
+            Item(
+                "registration",
+                ok,
+                f"registration RMS {reg['rms_m'] * 1000:.1f} mm (tolerance {reg['rms_tolerance_m'] * 1000:.0f} mm)",
+            )
+        )
+    else:
+        items.append(Item("registration", True, "the plan is in the rig frame: no registration"))
+    if rnd.check is None:
+        items.append(Item("reachable", False, "not checked yet: run the check"))
+    else:
+        bad = [
+            h["id"]
+            for h in rnd.check["holes"]
+            if not h["reachable"] and h["id"] not in set(rnd.excluded)
+        ]
+        items.append(
+            Item(
+                "reachable",
+                not bad,
+                "every hole reachable or excluded"
+                if not bad
+                else f"{len(bad)} hole(s) unreachable and not excluded: {', '.join(bad[:10])}",
+            )
+        )
+        same = rnd.check_digest == pinned_digest(plan_row, survey)
+        items.append(
+            Item(
+                "unchanged",
+                same,
+                "plan and survey unchanged since the check"
+                if same
+                else "plan or survey changed since the check: check again",
+            )
+        )
+    items.append(
+        Item(
+            "online", online, f"rig {rnd.rig_id} online" if online else f"rig {rnd.rig_id} offline"
+        )
+    )
+    items.append(
+        Item(
+            "machine",
+            bool(machine_ok),
+            "machine ready: e-stop released, auto mode, CAN feedback fresh"
+            if machine_ok
+            else "machine not ready: e-stop pressed, manual mode, or no CAN feedback",
+        )
+    )
+    return items
+
+
+def pinned_digest(plan_row: PlanRow, survey: SurveyRow | None) -> str:
+    """What the check covered: the plan's and the survey's bytes. (Both are immutable rows
+    today; the digest keeps the promise even if an edit path is ever added.)"""
+    return digest([plan_row.sha256, survey.sha256 if survey else None])
+
+
+def holes_for_controller(plan: Plan, excluded: list[Any]) -> list[dict[str, Any]]:
+    skip = set(excluded)
+    return [
+        {"id": h.id, "collar": list(h.collar), "toe": list(h.toe)}
+        for h in plan.holes
+        if h.id not in skip
+    ]
+
+
+def controller_round_id(rnd: RoundRow) -> str:
+    return f"R{rnd.id}"
+
+
+def round_of_controller_id(rid: str | None) -> int | None:
+    if rid and rid.startswith("R") and rid[1:].isdigit():
+        return int(rid[1:])
+    return None
+
+
+def apply_state(rnd: RoundRow, phase: str, state_doc: dict[str, Any]) -> bool:
+    """Follow the controller's phase; ``True`` when the status changed."""
+    rnd.last_state = state_doc
+    if rnd.status in TERMINAL:
+        return False
+    new = PHASE_STATUS.get(phase, "running" if phase not in ("IDLE",) else rnd.status)
+    if new != rnd.status and rnd.status in ("approved", "running", "paused", "fault", "estop"):
+        rnd.status = new
+        return True
+    return False
+
+
+def store_event(db: Session, ev_round: int | None, ev: Any) -> EventRow | None:
+    """Insert one controller event once (``rig_id, boot, seq`` is unique); ``None`` if seen."""
+    exists = db.scalar(
+        select(EventRow.id).where(
+            EventRow.rig_id == ev.rig_id, EventRow.boot == ev.boot, EventRow.seq == ev.seq
+        )
+    )
+    if exists is not None:
+        return None
+    row = EventRow(
+        round_id=ev_round,
+        rig_id=ev.rig_id,
+        boot=ev.boot,
+        seq=ev.seq,
+        kind=ev.kind,
+        t_s=ev.t_s,
+        data=ev.data,
+    )
+    db.add(row)
+    return row
+
+
+def controller_as_drilled(db: Session, rnd: RoundRow) -> AsDrilled | None:
+    """The controller's own as-drilled estimate from its ``hole_drilled`` events (encoders and
+    the model: it does not see the boom's droop), until a scanner survey replaces it."""
+    rows = db.scalars(
+        select(EventRow)
+        .where(EventRow.round_id == rnd.id, EventRow.kind == "hole_drilled")
+        .order_by(EventRow.id)
+    ).all()
+    holes: dict[str, dict[str, Any]] = {}
+    for r in rows:
+        if "collar_rig_m" in r.data:
+            holes[r.data["hole"]] = {
+                "id": r.data["hole"],
+                "collar": r.data["collar_rig_m"],
+                "toe": r.data["toe_rig_m"],
+            }
+    if not holes:
+        return None
+    return validate_as_drilled(
+        {"name": f"round {rnd.id}, controller", "frame": "rig", "holes": list(holes.values())},
+        f"round {rnd.id} controller events",
+    )
+
+
+def report_for(db: Session, rig: RigModel, rnd: RoundRow) -> tuple[Report, str] | None:
+    plan_row = db.get(PlanRow, rnd.plan_id)
+    assert plan_row is not None
+    survey = db.get(SurveyRow, rnd.survey_id) if rnd.survey_id else None
+    plan = plan_in_rig(rig, plan_row, survey)
+    if rnd.as_drilled is not None:
+        drilled = validate_as_drilled(rnd.as_drilled, f"round {rnd.id} as-drilled survey")
+        source = rnd.as_drilled_source or "survey"
+    else:
+        got = controller_as_drilled(db, rnd)
+        if got is None:
+            return None
+        drilled, source = got, "controller (encoders and model, not a scanner survey)"
+    rig_plan = plan.model_copy(update={"frame": "rig"})
+    return build_report(rig_plan, drilled), source

@@ -1,0 +1,56 @@
+"""The server's settings, read once from the environment (``JUMBO_*``) or a ``.env`` file.
+
+Tests and ``jumbo up`` build a :class:`Settings` and hand it to ``create_app``; nothing reads the
+environment at import time.
+"""
+
+from __future__ import annotations
+
+import secrets
+from pathlib import Path
+
+from pydantic import Field, model_validator
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+class Settings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="JUMBO_", env_file=".env", extra="ignore")
+
+    data_dir: Path = Path("var/data")
+    database_url: str = ""
+    """SQLAlchemy URL; default ``sqlite:///<data_dir>/jumbo.db``. PostgreSQL:
+    ``postgresql+psycopg://user:pass@host/db``."""
+    host: str = "127.0.0.1"
+    port: int = 8000
+    zenoh_mode: str = "peer"
+    zenoh_connect: tuple[str, ...] = ()
+    zenoh_listen: tuple[str, ...] = ()
+    rig_ids: tuple[str, ...] = ("r1",)
+    dev_mode: bool = False
+    """Development: a random secret per start and cookies without ``Secure``. Never on a site."""
+    secret_key: str = ""
+    session_ttl_s: int = Field(default=8 * 3600, gt=60)
+    """A shift; a session idle for longer is logged out."""
+    secure_cookies: bool = True
+    viewer: bool = True
+    """Serve the live 3D view (viser on 127.0.0.1, proxied behind the login)."""
+    sim_as_drilled: dict[str, Path] = Field(default_factory=dict)
+    """rig id → the simulated scanner's as-drilled survey (``jumbo up`` sets it); when a round
+    on that rig finishes, the server imports the file as the round's as-drilled survey."""
+    face_plan: Path | None = None
+    """The plan whose collars the simulator built its rock from (``jumbo up``), for the 3D view."""
+    supervision_period_s: float = 0.1
+
+    @model_validator(mode="after")
+    def _secret(self) -> Settings:
+        if not self.secret_key:
+            if not self.dev_mode:
+                raise ValueError(
+                    "JUMBO_SECRET_KEY is not set: give a long random secret, or JUMBO_DEV_MODE=1 for development"
+                )
+            self.secret_key = secrets.token_urlsafe(32)
+        if self.dev_mode:
+            self.secure_cookies = False
+        if not self.database_url:
+            self.database_url = f"sqlite:///{(self.data_dir / 'jumbo.db').resolve()}"
+        return self

@@ -1,0 +1,129 @@
+"""``jumbo up``: the whole system on one machine.
+
+Per rig: the CAN hub, the simulated rig (its rock built from ``--face-plan``) and the controller,
+as child processes on loopback (``--no-sim``: only the controller, on a real CAN interface).
+Then the server in this process, connected to every controller over Zenoh. It prints the URL and,
+on an empty database, the first admin's one-time password; Ctrl-C stops everything.
+
+The server's secret is ``JUMBO_SECRET_KEY`` or, when unset, a random one kept in
+``<data_dir>/secret.key`` (mode 0600) so sessions survive a restart; there is no default secret.
+"""
+
+from __future__ import annotations
+
+import os
+import secrets
+import socket
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TextIO
+
+from controller.errors import JumboError
+from controller.plans import Plan, dump_plan
+from server.processes import RigProcesses
+
+
+@dataclass(frozen=True)
+class UpConfig:
+    data_dir: Path
+    host: str
+    port: int
+    rig_ids: tuple[str, ...]
+    face_plan: Path
+    face_plan_rig: Plan
+    face: str
+    seed: int
+    sim: bool
+    can_interface: str
+    can_channel: str
+    viewer: bool
+    penetration_m_s: float | None = None
+
+
+def secret_key(data_dir: Path) -> str:
+    env = os.environ.get("JUMBO_SECRET_KEY")
+    if env:
+        return env
+    path = data_dir / "secret.key"
+    if path.exists():
+        return path.read_text().strip()
+    data_dir.mkdir(parents=True, exist_ok=True)
+    key = secrets.token_urlsafe(32)
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    with os.fdopen(fd, "w") as f:
+        f.write(key + "\n")
+    return key
+
+
+def _port_free(host: str, port: int) -> bool:
+    with socket.socket() as s:
+        try:
+            s.bind((host, port))
+        except OSError:
+            return False
+    return True
+
+
+def run_up(cfg: UpConfig, out: TextIO) -> int:
+    import uvicorn
+
+    from server.app import bootstrap, create_app
+    from server.settings import Settings
+
+    if not _port_free(cfg.host, cfg.port):
+        raise JumboError(f"{cfg.host}:{cfg.port} is in use: give another --port")
+    cfg.data_dir.mkdir(parents=True, exist_ok=True)
+    rigs: list[RigProcesses] = []
+    try:
+        for i, rig_id in enumerate(cfg.rig_ids):
+            work = cfg.data_dir / "rigs" / rig_id
+            work.mkdir(parents=True, exist_ok=True)
+            plan_file = work / "face-plan-rig.json"
+            plan_file.write_text(dump_plan(cfg.face_plan_rig, "json"), encoding="utf-8")
+            rp = RigProcesses(
+                plan_file,
+                work,
+                rig_id=rig_id,
+                face=cfg.face,
+                seed=cfg.seed + i,
+                penetration_m_s=cfg.penetration_m_s,
+            )
+            if cfg.sim:
+                rp.start_all()
+            else:
+                rp.start_controller(cfg.can_interface, cfg.can_channel)
+            rigs.append(rp)
+        settings = Settings(
+            data_dir=cfg.data_dir,
+            host=cfg.host,
+            port=cfg.port,
+            rig_ids=cfg.rig_ids,
+            zenoh_connect=tuple(rp.zenoh_endpoint for rp in rigs),
+            secret_key=secret_key(cfg.data_dir),
+            secure_cookies=cfg.host not in ("127.0.0.1", "localhost", "::1"),
+            viewer=cfg.viewer,
+            sim_as_drilled={rp.rig_id: rp.as_drilled for rp in rigs} if cfg.sim else {},
+            face_plan=rigs[0].plan_rig_json if cfg.sim else None,
+        )
+        ctx, first_password = bootstrap(settings)
+        app = create_app(ctx)
+        url = f"http://{cfg.host}:{cfg.port}/"
+        out.write(f"Jumbo Console: {url}\n")
+        out.write(
+            f"rigs: {', '.join(cfg.rig_ids)} ({'simulated, rock from ' + str(cfg.face_plan) if cfg.sim else cfg.can_interface + '/' + cfg.can_channel})\n"
+        )
+        out.write(f"data: {cfg.data_dir.resolve()}\n")
+        if first_password:
+            out.write(
+                f"first start: log in as admin with the one-time password {first_password}\n"
+                "(shown once; you choose a new one at the first login)\n"
+            )
+        out.write("Ctrl-C stops everything.\n")
+        out.flush()
+        uvicorn.run(app, host=cfg.host, port=cfg.port, log_level="warning", ws="websockets")
+    finally:
+        for rp in rigs:
+            rp.stop()
+    sys.stderr.write("jumbo up: stopped\n")
+    return 0

@@ -1,0 +1,194 @@
+"""The operator's whole journey in real Chromium against `jumbo up` (server, controller,
+simulated rig and CAN hub as real processes). Screenshots go to ``var/test-artifacts/``.
+
+The simulated rock is soft (``--penetration 0.5``: a 5 m hole in 10 s) and the operator excludes
+four of the seven Trælen holes, so the round finishes in about two minutes of real time.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from server.processes import free_port
+
+ROOT = Path(__file__).resolve().parent.parent
+ARTIFACTS = Path(os.environ.get("JUMBO_TEST_ARTIFACTS", ROOT / "var" / "test-artifacts"))
+CHROMIUM = "/usr/bin/chromium"
+FLAGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+    "--disable-quic",
+]
+NEW_PASSWORD = "tunnel face 2026"
+
+
+@pytest.fixture
+def up(tmp_path: Path) -> Iterator[tuple[str, str, subprocess.Popen[str]]]:
+    port = free_port()
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "server.cli",
+            "up",
+            "--data",
+            str(tmp_path / "data"),
+            "--port",
+            str(port),
+            "--penetration",
+            "0.5",
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    url = password = None
+    lines = []
+    assert proc.stdout is not None
+    end = time.monotonic() + 90
+    while time.monotonic() < end:
+        line = proc.stdout.readline()
+        if not line:
+            break
+        lines.append(line)
+        if m := re.match(r"Jumbo Console: (\S+)", line):
+            url = m.group(1)
+        if m := re.search(r"one-time password (\S+)", line):
+            password = m.group(1)
+        if line.startswith("Ctrl-C stops everything"):
+            break
+    assert url and password, "".join(lines)
+    try:
+        yield url, password, proc
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(30)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+
+
+def _shot(page, name: str) -> None:  # type: ignore[no-untyped-def]
+    ARTIFACTS.mkdir(parents=True, exist_ok=True)
+    page.screenshot(path=str(ARTIFACTS / f"{name}.png"), full_page=True)
+
+
+def test_operator_journey_in_chromium(up: tuple[str, str, subprocess.Popen[str]]) -> None:
+    from playwright.sync_api import expect, sync_playwright
+
+    url, one_time, proc = up
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=CHROMIUM, args=FLAGS)
+        page = browser.new_page(viewport={"width": 1280, "height": 900}, accept_downloads=True)
+        page.set_default_timeout(20_000)
+        try:
+            _journey(page, url, one_time, expect)
+        except BaseException:
+            _shot(page, "failure")
+            raise
+        finally:
+            browser.close()
+    proc.send_signal(signal.SIGINT)
+    assert proc.wait(30) == 0
+
+
+def _journey(page, url: str, one_time: str, expect) -> None:  # type: ignore[no-untyped-def]
+    # log in with the one-time password, then choose a real one
+    page.goto(url)
+    page.fill("input[name=username]", "admin")
+    page.fill("input[name=password]", one_time)
+    page.click("button[type=submit]")
+    page.wait_for_url("**#/password")
+    page.fill("input[name=old_password]", one_time)
+    page.fill("input[name=new_password]", NEW_PASSWORD)
+    page.click("button[type=submit]")
+    expect(page.locator("h1")).to_have_text("Rounds")
+
+    # a bad plan: the server's errors beside the file, nothing stored
+    page.click("nav >> text=Plans")
+    bad = Path(os.environ.get("TMPDIR", "/tmp")) / "bad-plan.csv"
+    bad.write_text("id,x1,y1,z1,x2,y2,z2\n1,10,0,2,abc,0,2\n")
+    page.set_input_files("input[type=file]", str(bad))
+    page.click("button[type=submit]")
+    expect(page.locator("#upload-errors")).to_contain_text("hole 1: x2")
+    expect(page.locator("text=No plan yet")).to_be_visible()
+
+    # the Trælen plan
+    page.set_input_files("input[type=file]", str(ROOT / "plans" / "traelen.json"))
+    page.click("button[type=submit]")
+    expect(page.locator("h1")).to_contain_text("Plan 1")
+    expect(page.locator(".face svg g.hole")).to_have_count(7)
+    _shot(page, "1-plan")
+
+    # the survey, entered as the scanner gave it
+    page.click("nav >> text=Surveys")
+    page.fill("textarea[name=survey]", (ROOT / "plans" / "traelen-survey.json").read_text())
+    page.click("button[type=submit]")
+    expect(page.locator("text=Survey 1:")).to_be_visible()
+    expect(page.locator("strong.ok")).to_contain_text("mm")
+    _shot(page, "2-survey")
+
+    # the round: check, leave four holes out, approve, start
+    page.click("nav >> text=Rounds")
+    page.click("text=Create round")
+    expect(page.locator("h1")).to_contain_text("Round 1")
+    page.click("#btn-check")
+    expect(page.locator("#checklist li[data-key=reachable]")).to_have_class("ok")
+    expect(page.locator("#checklist li[data-key=machine]")).to_have_class("ok", timeout=30_000)
+    for hole in ("4", "5", "6", "7"):
+        page.locator(f"#holes tr[data-hole='{hole}'] input[type=checkbox]").check()
+        expect(page.locator(f"#holes tr[data-hole='{hole}'] td").nth(4)).to_have_text("excluded")
+    expect(page.locator("#checklist li.bad")).to_have_count(0)
+    page.click("#btn-approve")
+    expect(page.locator("#round-status")).to_have_text("approved")
+    _shot(page, "3-approved")
+    page.click("#btn-start")
+    expect(page.locator("#round-status")).to_have_text("running")
+
+    # a hole completes: the table, the face view (green) and the 3D view is drawing
+    expect(page.locator("#holes tr[data-hole='1'] td").nth(4)).to_have_text(
+        "drilled", timeout=120_000
+    )
+    expect(page.locator("#face g[data-hole='1'] circle")).to_have_attribute("fill", "#1a7f37")
+    expect(page.frame_locator("#viewer3d").locator("canvas").first).to_be_visible(timeout=30_000)
+    _shot(page, "4-first-hole")
+
+    # e-stop with one click, then resume
+    page.click("#estop")
+    expect(page.locator("#round-status")).to_have_text("estop")
+    expect(page.locator("#progress-text")).to_contain_text("phase ESTOP", timeout=10_000)
+    _shot(page, "5-estop")
+    page.click("#btn-resume")
+    expect(page.locator("#round-status")).to_have_text("running")
+
+    # the end, and the report
+    expect(page.locator("#round-status")).to_have_text("finished", timeout=240_000)
+    for hole in ("1", "2", "3"):
+        expect(page.locator(f"#holes tr[data-hole='{hole}'] td").nth(4)).to_have_text("drilled")
+    expect(page.locator("#report")).to_contain_text("mean e")
+    _shot(page, "6-finished")
+    with page.expect_download() as dl:
+        page.click("#report-csv")
+    csv = Path(dl.value.path()).read_text()
+    rows = [r for r in csv.splitlines() if re.match(r"^[123],", r)]
+    assert len(rows) == 3, csv
+    with page.context.expect_page() as new:
+        page.click("#report-html")
+    report = new.value
+    expect(report.locator("svg").first).to_be_visible()
+    _shot(report, "7-report")

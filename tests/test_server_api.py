@@ -1,0 +1,317 @@
+"""The server's HTTP API on a real SQLite file, without a rig: users and sessions, CSRF, plans,
+surveys, rounds and their checklist, events into reports, the role matrix over every route."""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+from sqlalchemy import func, select
+
+from controller import schema
+from server.auth import COOKIE
+from server.db import AuditRow, EventRow, PlanRow
+from server.ingest import Ingest
+from tests.server_fixtures import PASSWORD, Served, login, serve
+
+ROOT = Path(__file__).resolve().parent.parent
+PLANS = ROOT / "plans"
+
+
+@pytest.fixture
+def srv(tmp_path: Path) -> Iterator[Served]:
+    yield from serve(tmp_path / "data")
+
+
+def _upload(srv: Served, path: Path, role: str = "operator") -> dict:  # type: ignore[type-arg]
+    c, h = srv.as_(role)
+    r = c.post("/api/plans", files={"file": (path.name, path.read_bytes())}, headers=h)
+    assert r.status_code == 201, r.text
+    return r.json()  # type: ignore[no-any-return]
+
+
+# ----- users and sessions ----------------------------------------------------------------------
+def test_first_admin_must_change_the_one_time_password(tmp_path: Path) -> None:
+    from fastapi.testclient import TestClient
+
+    from server.app import bootstrap, create_app
+    from server.settings import Settings
+
+    ctx, first = bootstrap(Settings(data_dir=tmp_path, dev_mode=True, viewer=False))
+    assert first and len(first) >= 12
+    assert bootstrap(Settings(data_dir=tmp_path, dev_mode=True, viewer=False))[1] is None
+    with TestClient(create_app(ctx, connect_rigs=False)) as c:
+        csrf = login(c, "admin", first)
+        assert c.get("/api/plans").json()["detail"] == "change the one-time password first"
+        r = c.post(
+            "/api/auth/password",
+            json={"old_password": first, "new_password": "short"},
+            headers={"X-CSRF-Token": csrf},
+        )
+        assert r.status_code == 422
+        r = c.post(
+            "/api/auth/password",
+            json={"old_password": first, "new_password": PASSWORD},
+            headers={"X-CSRF-Token": csrf},
+        )
+        assert r.status_code == 204
+        assert c.get("/api/plans").status_code == 200
+        c.post("/api/auth/logout", headers={"X-CSRF-Token": csrf})
+        assert (
+            c.post("/api/auth/login", json={"username": "admin", "password": first}).status_code
+            == 401
+        )
+        login(c, "admin", PASSWORD)
+
+
+def test_login_sets_an_httponly_samesite_cookie_and_wrong_passwords_are_refused(
+    srv: Served,
+) -> None:
+    r = srv.anon.post("/api/auth/login", json={"username": "olga", "password": PASSWORD})
+    cookie = r.headers["set-cookie"]
+    assert COOKIE in cookie and "HttpOnly" in cookie and "SameSite=strict" in cookie
+    for user, pw in (("olga", "wrong password"), ("nobody", PASSWORD)):
+        r = srv.anon.post("/api/auth/login", json={"username": user, "password": pw})
+        assert r.status_code == 401 and r.json()["detail"] == "wrong user name or password"
+    with srv.ctx.db.session() as s:
+        from server.db import User
+
+        hashes = s.scalars(select(User.password_hash)).all()
+    assert all(h.startswith("$argon2id$") for h in hashes)
+
+
+def test_state_changes_need_the_csrf_header(srv: Served) -> None:
+    c, h = srv.as_("operator")
+    f = {"file": ("t.json", (PLANS / "traelen.json").read_bytes())}
+    r = c.post("/api/plans", files=f)
+    assert r.status_code == 403 and "X-CSRF-Token" in r.json()["detail"]
+    r = c.post("/api/plans", files=f, headers={"X-CSRF-Token": "forged"})
+    assert r.status_code == 403
+    with srv.ctx.db.session() as s:
+        assert s.scalar(select(func.count(PlanRow.id))) == 0
+    assert c.post("/api/plans", files=f, headers=h).status_code == 201
+
+
+def test_logout_ends_the_session_everywhere_it_is_used(srv: Served) -> None:
+    c, h = srv.as_("viewer")
+    assert c.get("/api/plans").status_code == 200
+    assert c.post("/api/auth/logout", headers=h).status_code == 204
+    assert c.get("/api/plans").status_code == 401
+
+
+def test_an_idle_session_expires(tmp_path: Path) -> None:
+    from datetime import timedelta
+
+    from server.db import LoginSession
+
+    for s in serve(tmp_path / "d", session_ttl_s=120):
+        c, _ = s.as_("viewer")
+        with s.ctx.db.session() as db:
+            for row in db.scalars(select(LoginSession)).all():
+                row.last_seen = row.last_seen - timedelta(seconds=121)
+        assert c.get("/api/plans").status_code == 401
+
+
+def test_admin_adds_users_and_only_an_admin_may(srv: Served) -> None:
+    body = {"username": "nina", "password": PASSWORD, "role": "operator"}
+    c, h = srv.as_("operator")
+    assert c.post("/api/auth/users", json=body, headers=h).status_code == 403
+    c, h = srv.as_("admin")
+    assert c.post("/api/auth/users", json=body, headers=h).status_code == 201
+    assert c.post("/api/auth/users", json=body, headers=h).status_code == 409
+    from fastapi.testclient import TestClient
+
+    with TestClient(srv.app) as n:
+        login(n, "nina", PASSWORD)
+        assert n.get("/api/auth/me").json()["role"] == "operator"
+
+
+# ----- plans and surveys ---------------------------------------------------------------------
+def test_plan_upload_in_every_format_keeps_the_file_and_the_holes(srv: Served) -> None:
+    for name in ("face-demo.json", "face-demo.csv", "face-demo.xml", "traelen.json"):
+        p = _upload(srv, PLANS / name)
+        c, _ = srv.as_("viewer")
+        d = c.get(f"/api/plans/{p['id']}").json()
+        assert d["n_holes"] == len(d["plan"]["holes"]) > 0
+        assert c.get(f"/api/plans/{p['id']}/source").content == (PLANS / name).read_bytes()
+    formats = [p["format"] for p in srv.as_("viewer")[0].get("/api/plans").json()]
+    assert formats == ["json", "iredes", "csv", "json"]
+
+
+def test_a_bad_plan_gets_every_problem_and_nothing_is_stored(srv: Served) -> None:
+    c, h = srv.as_("operator")
+    bad = b'{"name": "x", "frame": "rig", "holes": [{"id": "1", "collar": [1, 2, "a"], "toe": [5, 2, 3]}, {"id": "1", "collar": [1, 2, 3], "toe": [1, 2, 3]}]}'
+    r = c.post("/api/plans", files={"file": ("bad.json", bad)}, headers=h)
+    assert r.status_code == 422
+    body = r.json()
+    assert body["source"] == "bad.json" and len(body["problems"]) >= 2
+    assert all({"hole", "field", "message"} <= set(p) for p in body["problems"])
+    assert any(p["hole"] == "1" and "collar" in p["field"] for p in body["problems"])
+    with srv.ctx.db.session() as s:
+        assert s.scalar(select(func.count(PlanRow.id))) == 0
+
+
+def test_a_survey_registers_or_is_refused_with_every_reason(srv: Served) -> None:
+    c, h = srv.as_("operator")
+    h = h | {"content-type": "application/json"}
+    r = c.post("/api/surveys", content=(PLANS / "face-demo-survey.json").read_bytes(), headers=h)
+    assert r.status_code == 201, r.text
+    reg = r.json()["registration"]
+    assert reg["rms_m"] < reg["rms_tolerance_m"] and len(reg["T_rig_plan"]) == 4
+    bad = b'{"version": 1, "rig_targets": [{"name": "R1", "scan": [0, 0, 0]}, {"name": "R9", "scan": [1, 0, 0]}]}'
+    r = c.post("/api/surveys", content=bad, headers=h)
+    assert r.status_code == 422
+    text = " ".join(p["message"] for p in r.json()["problems"])
+    assert ("R9" in text and "three" in text) or "3" in text
+    plan = _upload(srv, PLANS / "face-demo.json")
+    sig = c.get(f"/api/surveys/1/uncertainty?plan_id={plan['id']}").json()
+    assert len(sig) == plan["n_holes"] and all(0 < s["sigma_m"] < 0.05 for s in sig)
+
+
+# ----- rounds without a rig -----------------------------------------------------------------
+def test_a_round_is_not_approvable_until_its_checklist_passes(srv: Served) -> None:
+    c, h = srv.as_("operator")
+    site = _upload(srv, PLANS / "face-demo.json")
+    r = c.post("/api/rounds", json={"plan_id": site["id"]}, headers=h)
+    assert r.status_code == 422 and "needs a survey" in r.json()["detail"]
+    plan = _upload(srv, PLANS / "traelen.json")
+    r = c.post("/api/rounds", json={"plan_id": plan["id"], "rig_id": "r7"}, headers=h)
+    assert r.status_code == 422 and "no rig 'r7'" in r.json()["detail"]
+    rnd = c.post("/api/rounds", json={"plan_id": plan["id"]}, headers=h).json()
+    assert rnd["status"] == "created" and not rnd["ready"]
+    failing = {i["key"] for i in rnd["checklist"] if not i["ok"]}
+    assert failing == {"reachable", "online", "machine"}
+    r = c.post(f"/api/rounds/{rnd['id']}/approve", headers=h)
+    assert r.status_code == 409 and "not checked yet" in r.json()["detail"]
+    r = c.post(f"/api/rounds/{rnd['id']}/start", headers=h)
+    assert r.status_code == 409 and "approve it first" in r.json()["detail"]
+    r = c.post(f"/api/rounds/{rnd['id']}/check", headers=h)
+    assert r.status_code == 409 and "offline" in r.json()["detail"]
+    r = c.put(f"/api/rounds/{rnd['id']}/excluded", json={"holes": ["99"]}, headers=h)
+    assert r.status_code == 422 and "no hole(s) 99" in r.json()["detail"]
+    r = c.put(f"/api/rounds/{rnd['id']}/excluded", json={"holes": ["3"]}, headers=h)
+    assert r.status_code == 200 and r.json()["excluded"] == ["3"]
+    assert [x["status"] for x in r.json()["holes"]].count("excluded") == 1
+    assert c.get(f"/api/rounds/{rnd['id']}").json()["status"] == "created"
+
+
+def test_events_become_hole_status_and_a_report(srv: Served) -> None:
+    """Controller events through the server's ingestion (as Zenoh hands them over): stored once
+    each, mapped to the round, and the report built from the controller's own estimate."""
+    c, h = srv.as_("operator")
+    plan = _upload(srv, PLANS / "traelen.json")
+    rnd = c.post("/api/rounds", json={"plan_id": plan["id"]}, headers=h).json()
+    with srv.ctx.db.session() as s:
+        from server.db import RoundRow
+
+        row = s.get(RoundRow, rnd["id"])
+        assert row is not None
+        row.status = "running"
+    holes = c.get(f"/api/rounds/{rnd['id']}").json()["holes"]
+    ingest = Ingest(srv.ctx)
+    rid = f"R{rnd['id']}"
+    evs = [("round_started", {"round": rid, "holes": []})]
+    for x in holes[:2]:
+        col = [x["collar_rig_m"][0] + 0.02, x["collar_rig_m"][1], x["collar_rig_m"][2] - 0.01]
+        evs += [
+            ("hole_started", {"hole": x["id"]}),
+            ("hole_collared", {"hole": x["id"], "e_m": 0.0224, "collar_rig_m": col}),
+            (
+                "hole_drilled",
+                {"hole": x["id"], "depth_m": 5.0, "collar_rig_m": col, "toe_rig_m": x["toe_rig_m"]},
+            ),
+        ]
+    for seq, (kind, data) in enumerate(evs, start=1):
+        ev = schema.Event(rig_id="r1", boot="b1", seq=seq, kind=kind, t_s=float(seq), data=data)
+        ingest.on_event(ev)
+        ingest.on_event(ev)  # a replayed sample is stored once
+    with srv.ctx.db.session() as s:
+        assert s.scalar(select(func.count(EventRow.id))) == len(evs)
+    d = c.get(f"/api/rounds/{rnd['id']}").json()
+    assert [x["status"] for x in d["holes"][:3]] == ["drilled", "drilled", "planned"]
+    assert d["holes"][0]["e_m"] == pytest.approx(0.0224)
+    ev = c.get(f"/api/rounds/{rnd['id']}/events?after=2").json()
+    assert [e["kind"] for e in ev][:2] == ["hole_collared", "hole_drilled"]
+    rep = c.get(f"/api/rounds/{rnd['id']}/report?format=json")
+    assert rep.status_code == 200 and "controller" in rep.headers["x-jumbo-as-drilled-source"]
+    body = rep.json()
+    assert body["holes"][0]["e"] == pytest.approx((0.02**2 + 0.01**2) ** 0.5, abs=1e-6)
+    csv = c.get(f"/api/rounds/{rnd['id']}/report?format=csv&download=true")
+    assert csv.headers["content-disposition"].endswith('report.csv"')
+    assert any(line.startswith("id,") for line in csv.text.splitlines())
+    html = c.get(f"/api/rounds/{rnd['id']}/report?format=html").text
+    assert "<svg" in html
+    # the scanner's survey replaces the controller's estimate
+    ad = (PLANS / "traelen-as-drilled.json").read_bytes()
+    r = c.post(f"/api/rounds/{rnd['id']}/as-drilled", files={"file": ("ad.json", ad)}, headers=h)
+    assert r.status_code == 200, r.text
+    rep = c.get(f"/api/rounds/{rnd['id']}/report?format=json").json()
+    assert rep["summary"]["mean_e"] == pytest.approx(0.191, abs=0.001)  # the paper's Table 5
+    r = c.post(
+        f"/api/rounds/{rnd['id']}/as-drilled", files={"file": ("x.csv", b"id,x\n1,2\n")}, headers=h
+    )
+    assert r.status_code == 422 and r.json()["problems"]
+    with srv.ctx.db.session() as s:
+        actions = s.scalars(select(AuditRow.action).order_by(AuditRow.id)).all()
+    assert actions == ["create", "as-drilled"]
+
+
+# ----- the role matrix -----------------------------------------------------------------------
+def _routes(srv: Served) -> list[tuple[str, str]]:
+    """Every API route from the OpenAPI document, path parameters filled in."""
+    out = []
+    for path, ops in srv.app.openapi()["paths"].items():
+        concrete = re.sub(r"\{[^}]+\}", "1", path).replace("/rigs/1", "/rigs/r1")
+        out.extend((m.upper(), concrete) for m in ops)
+    return sorted(out)
+
+
+PUBLIC = {("POST", "/api/auth/login")}
+ANY_USER = {("GET", "/api/auth/me"), ("POST", "/api/auth/logout"), ("POST", "/api/auth/password")}
+ADMIN = {("POST", "/api/auth/users")}
+
+
+def test_role_matrix_over_every_route(srv: Served) -> None:
+    routes = _routes(srv)
+    changing = [(m, p) for m, p in routes if m != "GET"]
+    assert len(changing) >= 15
+    for method, path in routes:
+        if (method, path) in PUBLIC:
+            continue
+        r = srv.anon.request(method, path)
+        assert r.status_code == 401, (method, path, r.status_code)
+    vc, vh = srv.as_("viewer")
+    for method, path in changing:
+        if (method, path) in PUBLIC | ANY_USER:
+            continue
+        r = vc.request(method, path, headers=vh)
+        assert r.status_code == 403, (method, path, r.status_code, r.text)
+        assert "needs the" in r.json()["detail"]
+    oc, oh = srv.as_("operator")
+    for method, path in sorted(ADMIN):
+        assert oc.request(method, path, headers=oh).status_code == 403
+    for method, path in routes:  # a viewer reads everything it may without a server error
+        if method == "GET":
+            assert vc.get(path).status_code in (200, 404, 409, 422), path
+
+
+def test_security_headers_on_pages_and_api(srv: Served) -> None:
+    for path in ("/", "/api/plans", "/web/app.js"):
+        r = srv.anon.get(path)
+        assert "default-src 'self'" in r.headers["content-security-policy"]
+        assert r.headers["x-content-type-options"] == "nosniff"
+        assert r.headers["x-frame-options"] == "SAMEORIGIN"
+    assert srv.anon.get("/api/plans").headers["cache-control"] == "no-store"
+
+
+def test_settings_refuse_to_run_without_a_secret_outside_dev_mode(tmp_path: Path) -> None:
+    from pydantic import ValidationError
+
+    from server.settings import Settings
+
+    with pytest.raises(ValidationError, match="JUMBO_SECRET_KEY is not set"):
+        Settings(data_dir=tmp_path)
+    s = Settings(data_dir=tmp_path, secret_key="x" * 40)
+    assert s.secure_cookies and s.database_url.startswith("sqlite:///")

@@ -1,0 +1,104 @@
+"""The server against a real rig: hub, simulated rig and controller as processes, the server's
+Zenoh link to them, a real SQLite file. A short two-hole plan at real time (about a minute)."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+from sqlalchemy import select
+
+from controller.plans import dump_plan
+from server.db import AuditRow, EventRow
+from server.processes import RigProcesses
+from tests.conftest import short_plan
+from tests.server_fixtures import Served, serve
+
+PLAN = short_plan(2)
+
+
+@pytest.fixture
+def live(tmp_path: Path) -> Iterator[tuple[Served, RigProcesses, Path]]:
+    plan_file = tmp_path / "plan.json"
+    plan_file.write_text(dump_plan(PLAN, "json"))
+    rp = RigProcesses(plan_file, tmp_path / "rig")
+    rp.start_all()
+    try:
+        yield from (
+            (srv, rp, plan_file)
+            for srv in serve(
+                tmp_path / "data",
+                connect_rigs=True,
+                zenoh_connect=(rp.zenoh_endpoint,),
+                sim_as_drilled={"r1": rp.as_drilled},
+                face_plan=plan_file,
+            )
+        )
+    finally:
+        rp.stop()
+
+
+def _wait(cond, timeout_s: float, what: str) -> None:  # type: ignore[no-untyped-def]
+    end = time.monotonic() + timeout_s
+    while not cond():
+        assert time.monotonic() < end, f"timed out waiting for {what}"
+        time.sleep(0.2)
+
+
+def test_a_round_from_upload_to_report_through_the_real_rig(
+    live: tuple[Served, RigProcesses, Path],
+) -> None:
+    srv, _rp, plan_file = live
+    c, h = srv.as_("operator")
+    _wait(lambda: c.get("/api/rigs").json()[0]["online"], 30, "the rig online")
+    desc = c.get("/api/rigs/r1").json()
+    assert "<robot" in desc["urdf"]
+    plan = c.post(
+        "/api/plans", files={"file": ("p.json", plan_file.read_bytes())}, headers=h
+    ).json()
+    rnd = c.post("/api/rounds", json={"plan_id": plan["id"]}, headers=h).json()
+    rid = rnd["id"]
+    d = c.post(f"/api/rounds/{rid}/check", headers=h).json()
+    assert d["status"] == "checked" and all(x["reachable"] for x in d["holes"])
+    assert d["move_total_s"] > 0
+    _wait(lambda: c.get(f"/api/rounds/{rid}").json()["ready"], 30, "the checklist (machine ready)")
+    d = c.post(f"/api/rounds/{rid}/approve", headers=h).json()
+    assert d["status"] == "approved" and d["approved_by"] == "olga"
+    r = c.post(f"/api/rounds/{rid}/start", headers=h)
+    assert r.status_code == 200 and r.json()["status"] == "running", r.text
+    assert c.post(f"/api/rounds/{rid}/start", headers=h).status_code == 409  # not twice
+    # a browser connecting now gets the round as it is, then live state
+    with c.websocket_connect(f"/api/rounds/{rid}/live") as ws:
+        snap = ws.receive_json()
+        assert snap["type"] == "snapshot" and snap["round"]["status"] == "running"
+        kinds = set()
+        for _ in range(40):
+            kinds.add(ws.receive_json()["type"])
+            if "state" in kinds:
+                break
+        assert "state" in kinds
+    _wait(
+        lambda: any(x["status"] == "drilling" for x in c.get(f"/api/rounds/{rid}").json()["holes"]),
+        60,
+        "the first hole",
+    )
+    assert c.post(f"/api/rounds/{rid}/pause", headers=h).json()["status"] == "paused"
+    _wait(lambda: c.get(f"/api/rounds/{rid}").json()["state"]["phase"] == "PAUSED", 5, "pause")
+    assert c.post(f"/api/rounds/{rid}/resume", headers=h).json()["status"] == "running"
+    _wait(lambda: c.get(f"/api/rounds/{rid}").json()["status"] == "finished", 150, "the end")
+    d = c.get(f"/api/rounds/{rid}").json()
+    assert [x["status"] for x in d["holes"]] == ["drilled", "drilled"]
+    assert all(x["e_m"] is not None and x["e_m"] < 0.05 for x in d["holes"])
+    assert d["as_drilled_source"] == "simulated scanner (the simulator's truth)"
+    rep = c.get(f"/api/rounds/{rid}/report?format=json").json()
+    assert [x["id"] for x in rep["holes"]] == ["1", "2"] and rep["summary"]["mean_e"] < 0.05
+    with srv.ctx.db.session() as s:
+        kinds = s.scalars(select(EventRow.kind).where(EventRow.round_id == rid)).all()
+        audit = s.scalars(select(AuditRow.action).order_by(AuditRow.id)).all()
+    assert kinds.count("hole_drilled") == 2 and "round_finished" in kinds
+    assert audit == ["create", "approve", "start", "pause", "resume"]
+    r = c.post("/api/rigs/r1/estop", headers=h)
+    assert r.status_code == 200
+    _wait(lambda: c.get("/api/rigs").json()[0]["state"]["phase"] == "ESTOP", 5, "the e-stop")

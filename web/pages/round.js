@@ -1,0 +1,156 @@
+// One round: checklist and approval, start and control, live progress, face view, 3D view, report.
+import { api, cm, flash, h, problemList } from "../api.js";
+import { faceSvg, legend, STATUS_COLOURS } from "../face.js";
+
+const STARTED = ["running", "paused", "fault", "estop", "finished", "aborted"];
+
+export async function roundPage(id, session) {
+  let rnd = await api("GET", `/api/rounds/${id}`);
+  let state = rnd.state;
+  const events = [];
+  const el = h("div", { id: "round" });
+  const canAct = session.me && session.me.role !== "viewer";
+
+  const act = (verb, opts = {}) => async () => {
+    try {
+      rnd = await api("POST", `/api/rounds/${id}/${verb}`);
+      flash(opts.done || `${verb}: done`);
+    } catch (x) { flash(x.message, true); }
+    draw();
+  };
+
+  async function setExcluded(holeId, on) {
+    const now = new Set(rnd.excluded);
+    if (on) now.add(holeId); else now.delete(holeId);
+    try { rnd = await api("PUT", `/api/rounds/${id}/excluded`, { holes: [...now] }); } catch (x) { flash(x.message, true); }
+    draw();
+  }
+
+  function header() {
+    const drilled = rnd.holes.filter((x) => x.status === "drilled").length;
+    const planned = rnd.holes.filter((x) => !x.excluded).length;
+    const pct = planned ? Math.round((100 * drilled) / planned) : 0;
+    return h("section", { class: "card" },
+      h("div", { class: "actions" },
+        h("h1", { style: "margin:0" }, `Round ${rnd.id}`),
+        h("span", { class: `badge ${rnd.status}`, id: "round-status" }, rnd.status),
+        h("span", { class: "muted" }, `plan ${rnd.plan_id} · ${rnd.survey_id ? `survey ${rnd.survey_id} · ` : ""}rig ${rnd.rig_id} ${rnd.rig_online ? "online" : "OFFLINE"}`),
+        canAct ? h("button", { class: "estop big", id: "estop", style: "margin-left:auto", onclick: act("estop", { done: "E-stop confirmed by the rig" }) }, "E-STOP") : null),
+      h("p", { id: "progress-text" }, `${drilled} of ${planned} holes drilled`,
+        state ? ` · phase ${state.phase}${state.hole ? ` · hole ${state.hole}` : ""} · t ${state.t_s.toFixed(1)} s` : "",
+        state && state.faults && state.faults.length ? h("strong", { class: "bad" }, ` · ${state.faults.join("; ")}`) : ""),
+      h("div", { class: "progress" }, h("div", { style: `width:${pct}%` })));
+  }
+
+  function controls() {
+    const s = rnd.status;
+    const pre = !STARTED.includes(s);
+    return h("section", { class: "card" }, h("h2", {}, "Approval"),
+      h("ul", { class: "checklist", id: "checklist" }, rnd.checklist.map((i) => h("li", { class: i.ok ? "ok" : "bad", "data-key": i.key }, i.text))),
+      rnd.approved_by ? h("p", {}, `approved by ${rnd.approved_by} at ${new Date(rnd.approved_at).toLocaleString()}`) : null,
+      rnd.move_total_s ? h("p", { class: "muted" }, `estimated boom travel ${rnd.move_total_s.toFixed(0)} s (moves only)`) : null,
+      canAct ? h("div", { class: "actions" },
+        h("button", { id: "btn-check", disabled: !pre, onclick: act("check", { done: "checked" }) }, "Check reachability"),
+        h("button", { id: "btn-approve", disabled: !pre || !rnd.ready || s === "approved", onclick: act("approve", { done: "approved" }) }, "Approve"),
+        h("button", { id: "btn-start", class: "primary", disabled: s !== "approved", onclick: act("start", { done: "round started" }) }, "Start"),
+        h("button", { id: "btn-pause", disabled: s !== "running", onclick: act("pause") }, "Pause"),
+        h("button", { id: "btn-resume", disabled: !["paused", "fault", "estop"].includes(s), onclick: act("resume") }, "Resume"),
+        h("button", { id: "btn-abort", disabled: !["running", "paused", "fault", "estop"].includes(s), onclick: () => confirm("Abort the round? Drilled holes stay drilled.") && act("abort")() }, "Abort")) : null);
+  }
+
+  function face() {
+    const current = state && state.round_id === `R${rnd.id}` ? state.hole : null;
+    const pts = rnd.holes.map((x) => ({
+      id: x.id, x: -x.collar_rig_m[1], y: x.collar_rig_m[2], current: x.id === current,
+      colour: STATUS_COLOURS[x.status] || "#8c959f",
+      label: x.e_m !== null ? `${x.id} ${cm(x.e_m)} cm` : x.id,
+      title: `hole ${x.id}: ${x.status}${x.e_m !== null ? `, collar deviation ${cm(x.e_m)} cm` : ""}${x.reason ? ` (${x.reason})` : ""}`,
+    }));
+    return h("section", { class: "card face", id: "face" }, h("h2", {}, "Face (seen from the rig)"), legend(STATUS_COLOURS), faceSvg(pts));
+  }
+
+  function holes() {
+    const pre = !STARTED.includes(rnd.status);
+    return h("section", { class: "card" }, h("h2", {}, "Holes"), h("table", { id: "holes" },
+      h("thead", {}, h("tr", {}, ["hole", "type", "reachable", "move (s)", "status", "e (cm)", "exclude"].map((t) => h("th", {}, t)))),
+      h("tbody", {}, rnd.holes.map((x) => h("tr", { "data-hole": x.id },
+        h("td", {}, x.id), h("td", {}, x.type),
+        h("td", { class: x.reachable === false ? "bad" : "" }, x.reachable === null ? "not checked" : x.reachable ? "yes" : `no: ${x.reason}`),
+        h("td", { class: "num" }, x.move_s ? x.move_s.toFixed(1) : ""), h("td", {}, x.status), h("td", { class: "num" }, cm(x.e_m)),
+        h("td", {}, h("input", { type: "checkbox", checked: x.excluded, disabled: !pre || !canAct, onchange: (e) => setExcluded(x.id, e.target.checked) })))))));
+  }
+
+  function viewer() {
+    return h("section", { class: "card viewer" }, h("h2", {}, "Boom (3D)"),
+      h("iframe", { id: "viewer3d", src: `/viewer/${encodeURIComponent(rnd.rig_id)}/`, title: "3D view of the boom and the face", loading: "lazy" }));
+  }
+
+  function log() {
+    return h("section", { class: "card" }, h("h2", {}, "Events"), h("div", { class: "events", id: "events" },
+      h("table", {}, h("tbody", {}, events.slice(-200).reverse().map((e) => h("tr", {},
+        h("td", { class: "num" }, e.t_s.toFixed(1)), h("td", {}, e.kind),
+        h("td", {}, Object.entries(e.data).filter(([k]) => !["holes", "joints"].includes(k)).map(([k, v]) => `${k}=${typeof v === "number" ? v.toFixed(3) : Array.isArray(v) ? v.map((q) => (typeof q === "number" ? q.toFixed(3) : q)).join(",") : v}`).join(" ")))))));
+  }
+
+  const reportBox = h("section", { class: "card", id: "report" });
+  async function report() {
+    const any = rnd.holes.some((x) => x.status === "drilled");
+    if (!any) { reportBox.replaceChildren(h("h2", {}, "Report"), h("p", { class: "muted" }, "The accuracy report appears when the first hole is drilled.")); return; }
+    try {
+      const r = await api("GET", `/api/rounds/${id}/report?format=json`);
+      const s = r.summary;
+      const upErr = h("div");
+      const f = h("input", { type: "file", accept: ".json,.csv,.xml" });
+      reportBox.replaceChildren(h("h2", {}, "Hole accuracy report"),
+        h("p", {}, `as-drilled from: ${rnd.as_drilled_source || "the controller (encoders and model, not a scanner survey)"}`),
+        h("p", {}, `mean e ${cm(s.mean_e)} cm · max ${cm(s.max_e)} cm · ${s.n_drilled ?? ""} drilled`),
+        h("div", { class: "actions" },
+          h("a", { href: `/api/rounds/${id}/report?format=html`, target: "_blank", id: "report-html" }, "Open the report (plots, printable)"),
+          h("a", { href: `/api/rounds/${id}/report?format=csv&download=true`, id: "report-csv", download: `round-${id}-report.csv` }, "CSV"),
+          h("a", { href: `/api/rounds/${id}/report?format=json&download=true` }, "JSON"),
+          h("a", { href: `/api/rounds/${id}/report?format=iredes&download=true` }, "IREDES")),
+        h("table", {}, h("thead", {}, h("tr", {}, ["hole", "dx", "dy", "dz", "e (cm)"].map((t) => h("th", {}, t)))),
+          h("tbody", {}, r.holes.map((x) => h("tr", {}, h("td", {}, x.id), h("td", { class: "num" }, cm(x.dx)), h("td", { class: "num" }, cm(x.dy)), h("td", { class: "num" }, cm(x.dz)), h("td", { class: "num" }, cm(x.e)))))),
+        canAct ? h("form", { onsubmit: async (e) => {
+          e.preventDefault(); upErr.replaceChildren();
+          const fd = new FormData(); fd.append("file", f.files[0]);
+          try { rnd = await api("POST", `/api/rounds/${id}/as-drilled`, fd); flash("as-drilled survey attached"); draw(); } catch (x) { upErr.replaceChildren(problemList(x)); }
+        } }, h("label", {}, "Scanner's as-drilled survey (JSON, CSV or IREDES DRPQual) ", f), upErr, h("button", { type: "submit" }, "Attach")) : null);
+    } catch (x) { reportBox.replaceChildren(h("h2", {}, "Report"), h("p", { class: "bad" }, x.message)); }
+  }
+
+  // Fixed boxes: a redraw replaces their contents, never the 3D view's iframe (moving it reloads it).
+  const boxes = { header: h("div"), controls: h("div"), face: h("div"), holes: h("div"), log: h("div") };
+  el.append(boxes.header, h("div", { class: "row" }, boxes.controls, boxes.face), viewer(), boxes.holes, reportBox, boxes.log);
+  function draw() {
+    boxes.header.replaceChildren(header());
+    boxes.controls.replaceChildren(controls());
+    boxes.face.replaceChildren(face());
+    boxes.holes.replaceChildren(holes());
+    boxes.log.replaceChildren(log());
+    report();
+  }
+
+  // live: snapshot, then state and events
+  let ws = null, closed = false, refetch = null;
+  function connect() {
+    ws = new WebSocket(`${location.protocol === "https:" ? "wss" : "ws"}://${location.host}/api/rounds/${id}/live`);
+    ws.onmessage = (m) => {
+      const msg = JSON.parse(m.data);
+      if (msg.type === "snapshot") { rnd = msg.round; events.splice(0, events.length, ...msg.events); draw(); }
+      else if (msg.type === "state") {
+        state = msg.state;
+        const p = document.getElementById("progress-text");
+        if (p) p.replaceWith(header().querySelector("#progress-text"));
+      } else if (msg.type === "event" || msg.type === "status") {
+        if (msg.type === "event") events.push(msg);
+        clearTimeout(refetch);
+        refetch = setTimeout(async () => { try { rnd = await api("GET", `/api/rounds/${id}`); draw(); } catch { /* next event */ } }, 150);
+      }
+    };
+    ws.onclose = () => { if (!closed) setTimeout(connect, 1000); };
+  }
+  draw();
+  connect();
+  return { el, cleanup: () => { closed = true; if (ws) ws.close(); clearTimeout(refetch); } };
+}
