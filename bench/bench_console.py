@@ -71,9 +71,13 @@ def prepare_round(url: str, one_time: str) -> tuple[int, str]:
         "csrf_token"
     ]
     h = {"X-CSRF-Token": csrf}
-    c.post("/api/auth/password", json={"old_password": one_time, "new_password": PASSWORD}, headers=h)
+    c.post(
+        "/api/auth/password", json={"old_password": one_time, "new_password": PASSWORD}, headers=h
+    )
     plan = c.post(
-        "/api/plans", files={"file": ("t.json", (ROOT / "plans/traelen.json").read_bytes())}, headers=h
+        "/api/plans",
+        files={"file": ("t.json", (ROOT / "plans/traelen.json").read_bytes())},
+        headers=h,
     ).json()
     rnd = c.post("/api/rounds", json={"plan_id": plan["id"]}, headers=h).json()
     end = time.monotonic() + 60
@@ -89,9 +93,7 @@ def prepare_round(url: str, one_time: str) -> tuple[int, str]:
     return rnd["id"], f"jumbo_session={c.cookies['jumbo_session']}"
 
 
-async def watch(
-    url: str, round_id: int, cookie: str, seconds: float, lat: list[float]
-) -> int:
+async def watch(url: str, round_id: int, cookie: str, seconds: float, lat: list[float]) -> int:
     ws_url = url.replace("http://", "ws://") + f"/api/rounds/{round_id}/live"
     host = url.split("://", 1)[1]
     n = 0
@@ -160,7 +162,9 @@ def main() -> int:
 
             async def many(n: int = n, lat: list[float] = lat) -> list[int]:
                 return list(
-                    await asyncio.gather(*(watch(url, round_id, cookie, 5.0, lat) for _ in range(n)))
+                    await asyncio.gather(
+                        *(watch(url, round_id, cookie, 5.0, lat) for _ in range(n))
+                    )
                 )
 
             t0 = time.monotonic()

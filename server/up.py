@@ -121,7 +121,7 @@ def run_up(cfg: UpConfig, out: TextIO) -> int:
             )
         out.write("Ctrl-C stops everything.\n")
         out.flush()
-        uvicorn.run(app, host=cfg.host, port=cfg.port, log_level="warning", ws="websockets")
+        uvicorn.run(app, host=cfg.host, port=cfg.port, log_level="warning", ws="websockets-sansio")
     finally:
         for rp in rigs:
             rp.stop()

@@ -67,6 +67,9 @@ class RigViewer:
         )
         self.port = self.server.get_port()
         self.server.scene.set_up_direction("+z")
+        # behind and above the rig, looking at the face ~11 m ahead
+        self.server.initial_camera.position = (-7.0, -9.0, 7.0)
+        self.server.initial_camera.look_at = (8.0, 0.0, 2.0)
         self._holes_key: Any = None
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name=f"viewer-{rig_id}", daemon=True)

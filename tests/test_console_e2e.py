@@ -96,6 +96,8 @@ def test_operator_journey_in_chromium(up: tuple[str, str, subprocess.Popen[str]]
         browser = pw.chromium.launch(executable_path=CHROMIUM, args=FLAGS)
         page = browser.new_page(viewport={"width": 1280, "height": 900}, accept_downloads=True)
         page.set_default_timeout(20_000)
+        errors: list[str] = []
+        page.on("pageerror", lambda e: errors.append(str(e)))
         try:
             _journey(page, url, one_time, expect)
         except BaseException:
@@ -103,6 +105,7 @@ def test_operator_journey_in_chromium(up: tuple[str, str, subprocess.Popen[str]]
             raise
         finally:
             browser.close()
+    assert errors == [], errors
     proc.send_signal(signal.SIGINT)
     assert proc.wait(30) == 0
 

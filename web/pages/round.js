@@ -85,11 +85,18 @@ export async function roundPage(id, session) {
       h("iframe", { id: "viewer3d", src: `/viewer/${encodeURIComponent(rnd.rig_id)}/`, title: "3D view of the boom and the face", loading: "lazy" }));
   }
 
+  function fmt(v) {
+    if (typeof v === "number") return v.toFixed(3);
+    if (Array.isArray(v)) return v.map(fmt).join(",");
+    return String(v);
+  }
+
   function log() {
-    return h("section", { class: "card" }, h("h2", {}, "Events"), h("div", { class: "events", id: "events" },
-      h("table", {}, h("tbody", {}, events.slice(-200).reverse().map((e) => h("tr", {},
-        h("td", { class: "num" }, e.t_s.toFixed(1)), h("td", {}, e.kind),
-        h("td", {}, Object.entries(e.data).filter(([k]) => !["holes", "joints"].includes(k)).map(([k, v]) => `${k}=${typeof v === "number" ? v.toFixed(3) : Array.isArray(v) ? v.map((q) => (typeof q === "number" ? q.toFixed(3) : q)).join(",") : v}`).join(" ")))))));
+    const rows = events.slice(-200).reverse().map((e) => h("tr", {},
+      h("td", { class: "num" }, e.t_s.toFixed(1)), h("td", {}, e.kind),
+      h("td", {}, Object.entries(e.data).filter(([k]) => !["holes", "joints"].includes(k)).map(([k, v]) => `${k}=${fmt(v)}`).join(" "))));
+    return h("section", { class: "card" }, h("h2", {}, "Events"),
+      h("div", { class: "events", id: "events" }, h("table", {}, h("tbody", {}, rows))));
   }
 
   const reportBox = h("section", { class: "card", id: "report" });
@@ -103,14 +110,16 @@ export async function roundPage(id, session) {
       const f = h("input", { type: "file", accept: ".json,.csv,.xml" });
       reportBox.replaceChildren(h("h2", {}, "Hole accuracy report"),
         h("p", {}, `as-drilled from: ${rnd.as_drilled_source || "the controller (encoders and model, not a scanner survey)"}`),
-        h("p", {}, `mean e ${cm(s.mean_e)} cm · max ${cm(s.max_e)} cm · ${s.n_drilled ?? ""} drilled`),
+        h("p", {}, `mean e ${cm(s.mean_e)} cm · max ${cm(s.max_e)} cm · ${r.holes.filter((x) => x.e !== null).length} of ${r.holes.length} holes measured`),
         h("div", { class: "actions" },
           h("a", { href: `/api/rounds/${id}/report?format=html`, target: "_blank", id: "report-html" }, "Open the report (plots, printable)"),
           h("a", { href: `/api/rounds/${id}/report?format=csv&download=true`, id: "report-csv", download: `round-${id}-report.csv` }, "CSV"),
           h("a", { href: `/api/rounds/${id}/report?format=json&download=true` }, "JSON"),
           h("a", { href: `/api/rounds/${id}/report?format=iredes&download=true` }, "IREDES")),
-        h("table", {}, h("thead", {}, h("tr", {}, ["hole", "dx", "dy", "dz", "e (cm)"].map((t) => h("th", {}, t)))),
-          h("tbody", {}, r.holes.map((x) => h("tr", {}, h("td", {}, x.id), h("td", { class: "num" }, cm(x.dx)), h("td", { class: "num" }, cm(x.dy)), h("td", { class: "num" }, cm(x.dz)), h("td", { class: "num" }, cm(x.e)))))),
+        h("table", {}, h("thead", {}, h("tr", {}, h("th", {}, "hole"), ["dx (cm)", "dy (cm)", "dz (cm)", "e (cm)"].map((t) => h("th", { class: "num" }, t)))),
+          h("tbody", {}, r.holes.map((x) => (x.e === null
+            ? h("tr", {}, h("td", {}, x.id), h("td", { class: "muted", colspan: 4 }, "not drilled"))
+            : h("tr", {}, h("td", {}, x.id), h("td", { class: "num" }, cm(x.dx)), h("td", { class: "num" }, cm(x.dy)), h("td", { class: "num" }, cm(x.dz)), h("td", { class: "num" }, cm(x.e))))))),
         canAct ? h("form", { onsubmit: async (e) => {
           e.preventDefault(); upErr.replaceChildren();
           const fd = new FormData(); fd.append("file", f.files[0]);
