@@ -32,7 +32,7 @@ import zenoh
 
 from controller import schema
 from controller.link import ZenohConfig
-from server.processes import free_port
+from server.processes import free_port, wait_port
 
 ROOT = Path(__file__).resolve().parent.parent
 PASSWORD = "bench password 1"
@@ -62,6 +62,7 @@ def start_up(data: Path, port: int) -> tuple[subprocess.Popen[str], str, str]:
             pw = m.group(1)
         if line.startswith("Ctrl-C"):
             break
+    assert wait_port(int(url.rstrip("/").rsplit(":", 1)[1]), 30), "the server did not listen"
     return proc, url.rstrip("/"), pw
 
 

@@ -236,7 +236,7 @@ class ControllerService:
             cycle_p99_ms=p99,
         )
 
-    def run(self, stop: threading.Event) -> None:
+    def run(self, stop: threading.Event | SignalStop) -> None:
         dt = 1.0 / self.rig.control.rate_hz
         period = dt / self.cfg.time_scale
         t0 = time.monotonic()
@@ -267,8 +267,22 @@ class ControllerService:
         self.journal.close()
 
 
+class SignalStop:
+    """Set from a signal handler: a plain attribute, no lock. (``threading.Event.set`` takes a
+    lock; a second signal arriving inside it would wait for that lock forever.)"""
+
+    def __init__(self) -> None:
+        self.flag = False
+
+    def is_set(self) -> bool:
+        return self.flag
+
+    def set(self) -> None:
+        self.flag = True
+
+
 def main(config: ServiceConfig) -> int:
-    stop = threading.Event()
+    stop = SignalStop()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     svc = ControllerService(config)

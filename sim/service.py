@@ -51,7 +51,7 @@ def _plan_points(path: Path) -> tuple[list[str], np.ndarray, np.ndarray]:
     )
 
 
-def run(cfg: SimConfig, stop: threading.Event) -> None:
+def run(cfg: SimConfig, stop: threading.Event | SignalStop) -> None:
     params = load_params()
     if cfg.penetration_m_s is not None:
         drill = params.rock_drill.model_copy(update={"penetration_m_s": cfg.penetration_m_s})
@@ -93,8 +93,22 @@ def run(cfg: SimConfig, stop: threading.Event) -> None:
         closer.join(1.0)
 
 
+class SignalStop:
+    """Set from a signal handler: a plain attribute, no lock. (``threading.Event.set`` takes a
+    lock; a second signal arriving inside it would wait for that lock forever.)"""
+
+    def __init__(self) -> None:
+        self.flag = False
+
+    def is_set(self) -> bool:
+        return self.flag
+
+    def set(self) -> None:
+        self.flag = True
+
+
 def main(cfg: SimConfig) -> int:
-    stop = threading.Event()
+    stop = SignalStop()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     run(cfg, stop)

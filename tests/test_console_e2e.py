@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 
-from server.processes import free_port
+from server.processes import free_port, wait_port
 
 ROOT = Path(__file__).resolve().parent.parent
 ARTIFACTS = Path(os.environ.get("JUMBO_TEST_ARTIFACTS", ROOT / "var" / "test-artifacts"))
@@ -72,6 +72,7 @@ def up(tmp_path: Path) -> Iterator[tuple[str, str, subprocess.Popen[str]]]:
         if line.startswith("Ctrl-C stops everything"):
             break
     assert url and password, "".join(lines)
+    assert wait_port(port, 30), "the server did not listen"
     try:
         yield url, password, proc
     finally:

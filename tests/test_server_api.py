@@ -165,6 +165,9 @@ def test_a_survey_registers_or_is_refused_with_every_reason(srv: Served) -> None
     assert r.status_code == 422
     text = " ".join(p["message"] for p in r.json()["problems"])
     assert ("R9" in text and "three" in text) or "3" in text
+    one = c.get("/api/surveys/1").json()
+    assert one["survey"]["rig_targets"][0]["name"] == "R1" and one["registration"] == reg
+    assert [x["id"] for x in c.get("/api/surveys").json()] == [1]
     plan = _upload(srv, PLANS / "face-demo.json")
     sig = c.get(f"/api/surveys/1/uncertainty?plan_id={plan['id']}").json()
     assert len(sig) == plan["n_holes"] and all(0 < s["sigma_m"] < 0.05 for s in sig)
@@ -195,6 +198,11 @@ def test_a_round_is_not_approvable_until_its_checklist_passes(srv: Served) -> No
     assert r.status_code == 200 and r.json()["excluded"] == ["3"]
     assert [x["status"] for x in r.json()["holes"]].count("excluded") == 1
     assert c.get(f"/api/rounds/{rnd['id']}").json()["status"] == "created"
+    for verb in ("pause", "resume", "abort"):
+        r = c.post(f"/api/rounds/{rnd['id']}/{verb}", headers=h)
+        assert r.status_code == 409 and f"nothing to {verb}" in r.json()["detail"]
+    assert [x["id"] for x in c.get("/api/rounds").json()] == [rnd["id"]]
+    assert c.get("/api/rounds/999").status_code == 404
 
 
 def test_events_become_hole_status_and_a_report(srv: Served) -> None:
