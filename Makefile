@@ -40,10 +40,13 @@ lint: $(VENV)/.test
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	$(BIN)/mypy
+	$(BIN)/hadolint docker/Dockerfile
 
 # Every test: lint, type check, then pytest (the browser test needs chromium: installed above).
+# Two workers, one test file each at a time: the real-time process tests mostly wait, so the
+# CPU-bound ones run beside them.
 test: lint $(VENV)/.browser
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n 2 --dist loadfile --durations=15
 
 bench: $(VENV)/.bench
 	$(BIN)/python bench/bench_ik.py

@@ -138,7 +138,7 @@ def main() -> int:
     proc, url, pw = start_up(data, port)
     try:
         round_id, cookie = prepare_round(url, pw)
-        ctl = subprocess.run(["ps", "-eo", "args"], capture_output=True, text=True).stdout
+        ctl = subprocess.run(["ps", "-eww", "-o", "args="], capture_output=True, text=True).stdout
         m = re.search(r"server\.cli controller .*--listen (tcp/127\.0\.0\.1:\d+)", ctl)
         assert m, "controller's endpoint"
         base = zenoh_baseline(m.group(1), 5.0)

@@ -13,6 +13,7 @@ import json
 import queue
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -31,6 +32,12 @@ class ZenohConfig:
     connect: tuple[str, ...] = ()
     lease_ms: int = 1000
     multicast_scouting: bool = False
+    user: str | None = None
+    password: str | None = None
+    """Credentials this session presents (zenoh user/password authentication)."""
+    dictionary_file: str | None = None
+    """``user:password`` lines this session accepts from peers that connect to it; with one
+    set, a peer without valid credentials cannot open a session."""
 
     def to_zenoh(self) -> zenoh.Config:
         c = zenoh.Config()
@@ -41,6 +48,13 @@ class ZenohConfig:
         if self.connect:
             c.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
         c.insert_json5("transport/link/tx/lease", str(self.lease_ms))
+        if self.user is not None:
+            c.insert_json5("transport/auth/usrpwd/user", json.dumps(self.user))
+            c.insert_json5("transport/auth/usrpwd/password", json.dumps(self.password or ""))
+        if self.dictionary_file is not None:
+            c.insert_json5(
+                "transport/auth/usrpwd/dictionary_file", json.dumps(self.dictionary_file)
+            )
         return c
 
 
@@ -65,8 +79,13 @@ class RigLink:
 
     REPLY_TIMEOUT_S = 2.0
 
+    HISTORY = 20_000
+    """Events kept in memory for a supervisor that missed them (a round is a few hundred)."""
+
     def __init__(self, rig_id: str, config: ZenohConfig, describe: Any, check: Any) -> None:
         self.rig_id = rig_id
+        self._history: deque[schema.Event] = deque(maxlen=self.HISTORY)
+        self._history_lock = threading.Lock()
         self.session = zenoh.open(config.to_zenoh())
         self._commands: queue.Queue[Command] = queue.Queue()
         self._describe, self._check = describe, check
@@ -104,6 +123,8 @@ class RigLink:
                     reply = Reply(ok=True, data=self._describe())
                 elif verb == "check":
                     reply = Reply(ok=True, data=self._check(msg))
+                elif verb == "events":
+                    reply = Reply(ok=True, data=self._events_since(msg))
                 else:
                     cmd = Command(verb, msg)
                     self._commands.put(cmd)
@@ -131,7 +152,17 @@ class RigLink:
         self._state_pub.put(schema.dump(state))
 
     def publish_event(self, event: schema.Event) -> None:
+        with self._history_lock:
+            self._history.append(event)
         self._event_pub.put(schema.dump(event))
+
+    def _events_since(self, msg: schema.EventsCmd) -> dict[str, Any]:
+        with self._history_lock:
+            history = list(self._history)
+        boot = history[-1].boot if history else ""
+        after = msg.after_seq if msg.boot == boot else 0
+        out = [e.model_dump(mode="json") for e in history if e.seq > after][: msg.limit]
+        return {"boot": boot, "events": out}
 
     def close(self) -> None:
         self._token.undeclare()

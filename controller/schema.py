@@ -17,7 +17,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from controller.errors import JumboError
 
 VERSION = 1
-VERBS = ("describe", "check", "start", "pause", "resume", "abort", "estop")
+VERBS = ("describe", "check", "start", "pause", "resume", "abort", "estop", "events")
 
 Finite = Annotated[float, Field(strict=True, allow_inf_nan=False)]
 Point3 = tuple[Finite, Finite, Finite]
@@ -63,6 +63,16 @@ class RoundCmd(Msg):
 
 class EstopCmd(Msg):
     reason: str = Field(default="operator e-stop", max_length=200)
+
+
+class EventsCmd(Msg):
+    """The events this controller published since ``(boot, after_seq)``: a supervisor that was
+    away (restarted, link cut) asks for what it missed. Another boot than the current one means
+    "everything you still have"."""
+
+    boot: str = Field(default="", max_length=64)
+    after_seq: int = Field(default=0, ge=0)
+    limit: int = Field(default=5000, ge=1, le=20000)
 
 
 class Reply(Msg):
@@ -116,6 +126,7 @@ COMMANDS: dict[str, type[Msg]] = {
     "resume": RoundCmd,
     "abort": RoundCmd,
     "estop": EstopCmd,
+    "events": EventsCmd,
 }
 """The request model of each ``cmd/<verb>`` queryable."""
 

@@ -11,8 +11,9 @@ from contextlib import asynccontextmanager
 from pathlib import Path
 
 from fastapi import FastAPI, Request, Response
-from fastapi.responses import FileResponse
+from fastapi.responses import FileResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
+from sqlalchemy.exc import OperationalError
 
 from controller.link import ZenohConfig
 from controller.model import load_rig
@@ -23,6 +24,7 @@ from server.auth import ensure_first_admin
 from server.db import open_database
 from server.deps import AppContext
 from server.ingest import Ingest
+from server.limits import BodyLimit
 from server.live import LiveHub
 from server.settings import Settings
 
@@ -65,10 +67,18 @@ def create_app(ctx: AppContext, connect_rigs: bool = True) -> FastAPI:
             s = ctx.settings
             ctx.hub = RigHub(
                 s.rig_ids,
-                ZenohConfig(mode=s.zenoh_mode, connect=s.zenoh_connect, listen=s.zenoh_listen),
+                ZenohConfig(
+                    mode=s.zenoh_mode,
+                    connect=s.zenoh_connect,
+                    listen=s.zenoh_listen,
+                    user=s.zenoh_user,
+                    password=s.zenoh_password,
+                ),
                 ingest.on_event,
                 ingest.on_state,
                 s.supervision_period_s,
+                on_online=ingest.catch_up,
+                on_offline=ingest.rig_offline,
             )
             if s.viewer:
                 from server.viewer import start_viewers
@@ -94,6 +104,7 @@ def create_app(ctx: AppContext, connect_rigs: bool = True) -> FastAPI:
         description="Drill plans, surveys, rounds and reports for autonomous drill jumbos.",
     )
     app.state.ctx = ctx
+    app.add_middleware(BodyLimit)
 
     @app.middleware("http")
     async def security_headers(
@@ -105,6 +116,23 @@ def create_app(ctx: AppContext, connect_rigs: bool = True) -> FastAPI:
         if request.url.path.startswith("/api/"):
             response.headers.setdefault("Cache-Control", "no-store")
         return response
+
+    @app.exception_handler(OperationalError)
+    async def database_error(request: Request, exc: OperationalError) -> JSONResponse:
+        """The database refused a write (disk full, locked, gone): the transaction was rolled
+        back, nothing of the request is stored; say so rather than a bare 500."""
+        text = str(exc.orig) if exc.orig is not None else str(exc)
+        if "full" in text.lower():
+            return JSONResponse(
+                {
+                    "detail": "the database is full (disk or quota): nothing was stored; free space and retry"
+                },
+                status_code=507,
+            )
+        return JSONResponse(
+            {"detail": f"the database is unavailable ({text[:200]}): nothing was stored"},
+            status_code=503,
+        )
 
     for r in (auth_api.router, plans.router, surveys.router, rounds.router, rigs.router):
         app.include_router(r)

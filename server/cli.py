@@ -448,6 +448,7 @@ def cmd_up(args: argparse.Namespace, out: TextIO) -> int:
             can_channel=args.can_channel,
             viewer=not args.no_viewer,
             penetration_m_s=args.penetration,
+            router=args.router,
         ),
         out,
     )
@@ -492,6 +493,15 @@ def cmd_user_add(args: argparse.Namespace, out: TextIO) -> int:
     return EXIT_OK
 
 
+def cmd_router(args: argparse.Namespace, out: TextIO) -> int:
+    """A Zenoh router (a Python session in router mode) for a fleet."""
+    from server.processes import die_with_parent
+    from server.router import main as router_main
+
+    die_with_parent()
+    return router_main(tuple(args.listen), args.dictionary)
+
+
 def cmd_hub(args: argparse.Namespace, out: TextIO) -> int:
     """The CAN hub for a simulator in another process: python-can-remote over a virtual channel."""
     import runpy
@@ -507,7 +517,7 @@ def cmd_hub(args: argparse.Namespace, out: TextIO) -> int:
         "-c",
         args.channel,
         "-H",
-        "127.0.0.1",
+        args.host,
         "-p",
         str(args.port),
     ]
@@ -546,11 +556,16 @@ def cmd_controller(args: argparse.Namespace, out: TextIO) -> int:
 
     die_with_parent()
 
+    import os
+
     zc = ZenohConfig(
         mode=args.zenoh_mode,
         listen=tuple(args.listen),
         connect=tuple(args.connect),
         lease_ms=args.lease_ms,
+        dictionary_file=args.zenoh_dictionary,
+        user=os.environ.get("JUMBO_ZENOH_USER"),
+        password=os.environ.get("JUMBO_ZENOH_PASSWORD"),
     )
     return controller_main(
         ServiceConfig(
@@ -655,10 +670,19 @@ def build_parser() -> argparse.ArgumentParser:
     )
     rnd.add_argument("--rig", help=rig_help)
     rnd.set_defaults(func=cmd_round)
+    router = sub.add_parser("router", help="a Zenoh router for a fleet (instead of zenohd)")
+    router.add_argument(
+        "--listen", action="append", required=True, help="endpoint, e.g. tcp/127.0.0.1:7447"
+    )
+    router.add_argument("--dictionary", help="file of user:password lines it accepts")
+    router.set_defaults(func=cmd_router)
     hub = sub.add_parser(
         "hub", help="CAN hub for a simulator in another process (python-can-remote, loopback)"
     )
     hub.add_argument("--port", type=int, default=54700)
+    hub.add_argument(
+        "--host", default="127.0.0.1", help="bind address (loopback unless in a private network)"
+    )
     hub.add_argument("--channel", default="jumbo")
     hub.set_defaults(func=cmd_hub)
     simp = sub.add_parser("sim", help="the simulated rig as a process on a CAN bus")
@@ -702,6 +726,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ctl.add_argument(
         "--connect", action="append", default=[], help="Zenoh endpoint to connect to (repeatable)"
+    )
+    ctl.add_argument(
+        "--zenoh-dictionary",
+        help="file of user:password lines the controller accepts (Zenoh user/password auth); "
+        "its own credentials, for a router, from JUMBO_ZENOH_USER and JUMBO_ZENOH_PASSWORD",
     )
     ctl.add_argument(
         "--lease-ms",
@@ -749,6 +778,11 @@ def build_parser() -> argparse.ArgumentParser:
     up.add_argument("--can-interface", default="socketcan")
     up.add_argument("--can-channel", default="can0")
     up.add_argument("--no-viewer", action="store_true", help="no 3D view (viser)")
+    up.add_argument(
+        "--router",
+        action="store_true",
+        help="a Zenoh router between the server and the controllers (a fleet as a site runs it)",
+    )
     up.add_argument(
         "--penetration",
         type=float,

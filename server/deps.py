@@ -17,6 +17,7 @@ from controller.model import RigModel
 from server.auth import COOKIE, CSRF_HEADER, find_session, role_at_least
 from server.db import Database, LoginSession, User
 from server.settings import Settings
+from server.throttle import LoginThrottle
 
 SAFE_METHODS = ("GET", "HEAD", "OPTIONS")
 
@@ -31,6 +32,7 @@ class AppContext:
     live: Any = None
     """:class:`server.live.LiveHub`."""
     viewers: dict[str, Any] = field(default_factory=dict)
+    throttle: LoginThrottle = field(default_factory=LoginThrottle)
 
 
 def context(request: Request) -> AppContext:

@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import logging
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from sqlalchemy import select
 from sqlalchemy.orm import Session
@@ -18,6 +19,9 @@ from controller.plans.asdrilled import validate_as_drilled
 from server.db import PlanRow, RoundRow, SurveyRow
 from server.deps import AppContext
 from server.rounds import apply_state, plan_in_rig, round_of_controller_id, store_event
+
+if TYPE_CHECKING:
+    from server.rigs import RigHub
 
 log = logging.getLogger("jumbo.server")
 
@@ -52,6 +56,44 @@ class Ingest:
                     "data": ev.data,
                 },
             )
+
+    # on the hub's worker thread, when a rig appears
+    def catch_up(self, hub: RigHub, rig_id: str) -> None:
+        """Ask the rig for every event after the last one stored from it; store what is new.
+        So a server that was down, or a link that was cut, loses no event the controller
+        still holds (its last 20 000, this boot; earlier boots are in its journal)."""
+        from server.db import EventRow
+
+        with self.ctx.db.session() as db:
+            last = db.scalars(
+                select(EventRow).where(EventRow.rig_id == rig_id).order_by(EventRow.id.desc())
+            ).first()
+            after = {"boot": last.boot, "after_seq": last.seq} if last else {}
+        reply = hub.command(rig_id, "events", after, timeout_s=5.0)
+        if not reply.ok:
+            log.warning("rig %s: could not fetch missed events: %s", rig_id, reply.reason)
+            return
+        for doc in reply.data.get("events", []):
+            try:
+                self.on_event(schema.Event.model_validate(doc))
+            except ValueError as exc:
+                log.warning("rig %s: a missed event was refused: %s", rig_id, exc)
+
+    def rig_offline(self, rig_id: str) -> None:
+        """The controller is gone (its liveliness token went): the machine stops on its own
+        once the controller's CAN heartbeat stops, and a controller that comes back restores its
+        round paused, so the round is paused now, as the operator will find it."""
+        with self.ctx.db.session() as db:
+            rows = db.scalars(
+                select(RoundRow).where(RoundRow.rig_id == rig_id, RoundRow.status == "running")
+            ).all()
+            for rnd in rows:
+                rnd.status = "paused"
+            ids = [r.id for r in rows]
+        if self.ctx.live is not None:
+            for rid in ids:
+                self.ctx.live.publish(rid, {"type": "status", "status": "paused"})
+        self._phase.pop(rig_id, None)
 
     # on a Zenoh thread: memory only; database work is deferred to the worker
     def on_state(self, st: schema.State) -> None:

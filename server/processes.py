@@ -11,6 +11,7 @@ lives as long as they should.)
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import socket
@@ -62,13 +63,18 @@ class RigProcesses:
     seed: int = 1
     time_scale: float = 1.0
     penetration_m_s: float | None = None
+    router: str | None = None
+    """A Zenoh router's endpoint: the controller connects to it as a client instead of listening."""
     can_port: int = field(default_factory=free_port)
     zenoh_port: int = field(default_factory=free_port)
     children: dict[str, subprocess.Popen[bytes]] = field(default_factory=dict)
+    _args: dict[str, list[str]] = field(default_factory=dict, repr=False)
+    restarts: dict[str, int] = field(default_factory=dict)
 
     @property
     def zenoh_endpoint(self) -> str:
-        return f"tcp/127.0.0.1:{self.zenoh_port}"
+        """Where the controller is reached: the router when there is one, else its own port."""
+        return self.router or f"tcp/127.0.0.1:{self.zenoh_port}"
 
     @property
     def as_drilled(self) -> Path:
@@ -79,6 +85,7 @@ class RigProcesses:
         return self.workdir / f"{self.rig_id}.journal"
 
     def _spawn(self, name: str, args: list[str]) -> None:
+        self._args[name] = args
         log = open(self.workdir / f"{name}.log", "ab")  # noqa: SIM115 (the child owns it)
         self.children[name] = subprocess.Popen(
             [sys.executable, "-m", "server.cli", *args],
@@ -128,8 +135,11 @@ class RigProcesses:
                 can_interface,
                 "--can-channel",
                 can_channel or f"ws://127.0.0.1:{self.can_port}",
-                "--listen",
-                self.zenoh_endpoint,
+                *(
+                    ["--zenoh-mode", "client", "--connect", self.router]
+                    if self.router
+                    else ["--listen", self.zenoh_endpoint]
+                ),
                 "--journal",
                 str(self.journal),
                 "--time-scale",
@@ -142,6 +152,29 @@ class RigProcesses:
         self.start_hub()
         self.start_sim()
         self.start_controller()
+
+    def restart_dead(self) -> list[str]:
+        """Start again, with the same arguments, every child that died (a supervisor's job:
+        systemd's ``Restart=always`` on a rig). A dead hub takes the simulator and the
+        controller with it: their buses are gone, so they are restarted after it. Returns the
+        names restarted."""
+        dead = [n for n, p in self.children.items() if p.poll() is not None]
+        if "hub" in dead:
+            dead = ["hub", "sim", "controller"]
+        for name in ("hub", "sim", "controller"):
+            if name not in dead or name not in self._args:
+                continue
+            p = self.children[name]
+            if p.poll() is None:
+                with contextlib.suppress(ProcessLookupError):
+                    os.killpg(p.pid, signal.SIGTERM)
+                with contextlib.suppress(subprocess.TimeoutExpired):
+                    p.wait(5)
+            self._spawn(name, self._args[name])
+            self.restarts[name] = self.restarts.get(name, 0) + 1
+            if name == "hub":
+                wait_port(self.can_port, 10)
+        return [n for n in ("hub", "sim", "controller") if n in dead]
 
     def kill(self, name: str, sig: int = signal.SIGKILL) -> None:
         p = self.children[name]

@@ -5,6 +5,8 @@
 - Events (``jumbo/rig/*/event``) are handed to ``on_event`` (the server stores them) on one
   worker thread, in arrival order, so a slow database never blocks Zenoh's threads; other
   database work (``defer``) joins the same queue.
+- A rig that comes online (the server started, the controller restarted, a link came back) is
+  handed to ``on_online`` on the worker: the server asks it for the events it missed.
 - The supervision heartbeat goes to every configured rig every ``supervision_period_s``: while
   this server lives, its rigs are supervised; if it dies they hold after their timeout.
 """
@@ -38,6 +40,8 @@ class RigHub:
         on_event: Callable[[schema.Event], None],
         on_state: Callable[[schema.State], None] | None = None,
         supervision_period_s: float = 0.1,
+        on_online: Callable[[RigHub, str], None] | None = None,
+        on_offline: Callable[[str], None] | None = None,
     ) -> None:
         self.rig_ids = rig_ids
         self.session = zenoh.open(config.to_zenoh())
@@ -45,6 +49,7 @@ class RigHub:
         self.state_rx_s: dict[str, float] = {}
         self.alive: set[str] = set()
         self._on_event, self._on_state = on_event, on_state
+        self._on_online, self._on_offline = on_online, on_offline
         self._work: queue.Queue[Callable[[], None] | None] = queue.Queue()
         self._stop = threading.Event()
         self._subs = [
@@ -82,8 +87,14 @@ class RigHub:
         rig = _rig_of(str(sample.key_expr))
         if sample.kind == zenoh.SampleKind.PUT:
             self.alive.add(rig)
+            if self._on_online is not None:
+                on_online = self._on_online
+                self._work.put(lambda: on_online(self, rig))  # catch up on what was missed
         else:
             self.alive.discard(rig)
+            if self._on_offline is not None:
+                on_offline = self._on_offline
+                self._work.put(lambda: on_offline(rig))
 
     # ----- workers ---------------------------------------------------------------------------
     def defer(self, job: Callable[[], None]) -> None:

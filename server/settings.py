@@ -25,6 +25,9 @@ class Settings(BaseSettings):
     zenoh_mode: str = "peer"
     zenoh_connect: tuple[str, ...] = ()
     zenoh_listen: tuple[str, ...] = ()
+    zenoh_user: str | None = None
+    zenoh_password: str | None = None
+    """The server's Zenoh credentials, when the rigs (or the router) require them."""
     rig_ids: tuple[str, ...] = ("r1",)
     dev_mode: bool = False
     """Development: a random secret per start and cookies without ``Secure``. Never on a site."""

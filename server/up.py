@@ -14,14 +14,16 @@ from __future__ import annotations
 import os
 import secrets
 import socket
+import subprocess
 import sys
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TextIO
 
 from controller.errors import JumboError
 from controller.plans import Plan, dump_plan
-from server.processes import RigProcesses
+from server.processes import PARENT_ENV, RigProcesses, free_port, wait_port
 
 
 @dataclass(frozen=True)
@@ -39,6 +41,9 @@ class UpConfig:
     can_channel: str
     viewer: bool
     penetration_m_s: float | None = None
+    router: bool = False
+    """Start a Zenoh router (``jumbo router``) and connect the server and every controller to
+    it, as a site does with zenohd; otherwise the server connects to each controller."""
 
 
 def secret_key(data_dir: Path) -> str:
@@ -65,6 +70,16 @@ def _port_free(host: str, port: int) -> bool:
     return True
 
 
+def _watch(rigs: list[RigProcesses], stopping: threading.Event) -> None:
+    """Restart a rig process that died, as a rig's service manager would. (Children are started
+    from this thread then: it lives as long as ``jumbo up``, which ``PR_SET_PDEATHSIG`` needs.)"""
+    while not stopping.wait(0.5):
+        for rp in rigs:
+            if rp.dead() and not stopping.is_set():
+                names = rp.restart_dead()
+                sys.stderr.write(f"jumbo up: rig {rp.rig_id}: restarted {', '.join(names)}\n")
+
+
 def run_up(cfg: UpConfig, out: TextIO) -> int:
     import uvicorn
 
@@ -75,7 +90,26 @@ def run_up(cfg: UpConfig, out: TextIO) -> int:
         raise JumboError(f"{cfg.host}:{cfg.port} is in use: give another --port")
     cfg.data_dir.mkdir(parents=True, exist_ok=True)
     rigs: list[RigProcesses] = []
+    stopping = threading.Event()
+    router: subprocess.Popen[bytes] | None = None
     try:
+        router_endpoint = None
+        if cfg.router:
+            rport = free_port()
+            router_endpoint = f"tcp/127.0.0.1:{rport}"
+            log = open(cfg.data_dir / "router.log", "ab")  # noqa: SIM115 (the child owns it)
+            router = subprocess.Popen(
+                [sys.executable, "-m", "server.cli", "router", "--listen", router_endpoint],
+                stdout=log,
+                stderr=log,
+                cwd=Path(__file__).resolve().parent.parent,
+                start_new_session=True,
+                env={**os.environ, PARENT_ENV: str(os.getpid())},
+            )
+            if not wait_port(rport, 15):
+                raise JumboError(
+                    f"the Zenoh router did not listen; see {cfg.data_dir / 'router.log'}"
+                )
         for i, rig_id in enumerate(cfg.rig_ids):
             work = cfg.data_dir / "rigs" / rig_id
             work.mkdir(parents=True, exist_ok=True)
@@ -88,6 +122,7 @@ def run_up(cfg: UpConfig, out: TextIO) -> int:
                 face=cfg.face,
                 seed=cfg.seed + i,
                 penetration_m_s=cfg.penetration_m_s,
+                router=router_endpoint,
             )
             if cfg.sim:
                 rp.start_all()
@@ -99,7 +134,10 @@ def run_up(cfg: UpConfig, out: TextIO) -> int:
             host=cfg.host,
             port=cfg.port,
             rig_ids=cfg.rig_ids,
-            zenoh_connect=tuple(rp.zenoh_endpoint for rp in rigs),
+            zenoh_mode="client" if router_endpoint else "peer",
+            zenoh_connect=(router_endpoint,)
+            if router_endpoint
+            else tuple(rp.zenoh_endpoint for rp in rigs),
             secret_key=secret_key(cfg.data_dir),
             secure_cookies=cfg.host not in ("127.0.0.1", "localhost", "::1"),
             viewer=cfg.viewer,
@@ -107,6 +145,9 @@ def run_up(cfg: UpConfig, out: TextIO) -> int:
             face_plan=rigs[0].plan_rig_json if cfg.sim else None,
         )
         ctx, first_password = bootstrap(settings)
+        threading.Thread(
+            target=_watch, args=(rigs, stopping), name="rig-watchdog", daemon=True
+        ).start()
         app = create_app(ctx)
         url = f"http://{cfg.host}:{cfg.port}/"
         out.write(f"Jumbo Console: {url}\n")
@@ -114,6 +155,8 @@ def run_up(cfg: UpConfig, out: TextIO) -> int:
             f"rigs: {', '.join(cfg.rig_ids)} ({'simulated, rock from ' + str(cfg.face_plan) if cfg.sim else cfg.can_interface + '/' + cfg.can_channel})\n"
         )
         out.write(f"data: {cfg.data_dir.resolve()}\n")
+        if router_endpoint:
+            out.write(f"zenoh router: {router_endpoint}\n")
         if first_password:
             out.write(
                 f"first start: log in as admin with the one-time password {first_password}\n"
@@ -123,7 +166,14 @@ def run_up(cfg: UpConfig, out: TextIO) -> int:
         out.flush()
         uvicorn.run(app, host=cfg.host, port=cfg.port, log_level="warning", ws="websockets-sansio")
     finally:
+        stopping.set()
         for rp in rigs:
             rp.stop()
+        if router is not None:
+            router.terminate()
+            try:
+                router.wait(5)
+            except subprocess.TimeoutExpired:
+                router.kill()
     sys.stderr.write("jumbo up: stopped\n")
     return 0

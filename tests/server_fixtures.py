@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
+import re
+import signal
+import subprocess
+import sys
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from fastapi import FastAPI
 from fastapi.testclient import TestClient
@@ -12,9 +17,11 @@ from fastapi.testclient import TestClient
 from server.app import bootstrap, create_app
 from server.auth import add_user
 from server.deps import AppContext
+from server.processes import free_port, wait_port
 from server.settings import Settings
 
 PASSWORD = "correct horse battery"
+ROOT = Path(__file__).resolve().parent.parent
 
 
 @dataclass
@@ -57,3 +64,65 @@ def serve(data_dir: Path, connect_rigs: bool = False, **settings: object) -> Ite
     finally:
         for c in clients:
             c.__exit__(None, None, None)
+
+
+def start_jumbo_up(data: Path, *extra: str) -> tuple[subprocess.Popen[str], str, str]:
+    """``jumbo up`` as a real process; returns it, its URL and the one-time password once the
+    server listens."""
+    port = free_port()
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "server.cli",
+            "up",
+            "--data",
+            str(data),
+            "--port",
+            str(port),
+            *extra,
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    assert proc.stdout is not None
+    url = password = ""
+    lines = []
+    for line in proc.stdout:
+        lines.append(line)
+        if m := re.match(r"Jumbo Console: (\S+)", line):
+            url = m.group(1)
+        if m := re.search(r"one-time password (\S+)", line):
+            password = m.group(1)
+        if line.startswith("Ctrl-C stops everything"):
+            break
+    assert url and password and wait_port(port, 30), "".join(lines)
+    return proc, url.rstrip("/"), password
+
+
+def api_session(
+    url: str, one_time: str, new_password: str = PASSWORD
+) -> tuple[Any, dict[str, str]]:
+    """An httpx client logged in as the first admin, its one-time password changed."""
+    import httpx
+
+    c = httpx.Client(base_url=url, timeout=30)
+    r = c.post("/api/auth/login", json={"username": "admin", "password": one_time})
+    h = {"X-CSRF-Token": r.json()["csrf_token"]}
+    c.post(
+        "/api/auth/password",
+        json={"old_password": one_time, "new_password": new_password},
+        headers=h,
+    )
+    return c, h
+
+
+def stop(proc: subprocess.Popen[str]) -> int:
+    proc.send_signal(signal.SIGINT)
+    try:
+        return proc.wait(30)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        return -9

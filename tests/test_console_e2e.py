@@ -196,3 +196,121 @@ def _journey(page, url: str, one_time: str, expect) -> None:  # type: ignore[no-
     report = new.value
     expect(report.locator("svg").first).to_be_visible()
     _shot(report, "7-report")
+
+
+def test_viewer_and_live_need_the_login(up: tuple[str, str, subprocess.Popen[str]]) -> None:
+    """The 3D view's proxy and the live WebSocket refuse a browser without a session."""
+    import asyncio
+
+    import httpx
+    import websockets
+
+    url, _, _ = up
+    r = httpx.get(url + "viewer/r1/", timeout=10)
+    assert r.status_code == 401
+
+    async def ws(path: str) -> int | None:
+        try:
+            async with websockets.connect(url.replace("http", "ws") + path) as c:
+                await c.recv()
+        except websockets.ConnectionClosed as exc:
+            return exc.rcvd.code if exc.rcvd else None
+        except websockets.InvalidStatus as exc:
+            return exc.response.status_code
+        return None
+
+    assert asyncio.run(ws("viewer/r1")) in (4401, 403)
+    assert asyncio.run(ws("api/rounds/1/live")) in (4401, 403)
+
+
+def test_jumbo_up_without_the_simulator_waits_for_a_machine(tmp_path: Path) -> None:
+    """``--no-sim``: only the controller, on the CAN interface given (here an empty virtual bus):
+    the rig is online, its machine is not ready, and the console says so."""
+    import httpx
+
+    port = free_port()
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "server.cli",
+            "up",
+            "--data",
+            str(tmp_path / "d"),
+            "--port",
+            str(port),
+        ]
+        + [
+            "--no-sim",
+            "--can-interface",
+            "virtual",
+            "--can-channel",
+            "nothing-here",
+            "--no-viewer",
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    try:
+        assert proc.stdout is not None
+        lines = [proc.stdout.readline() for _ in range(3)]
+        assert "virtual/nothing-here" in lines[1], lines
+        password = next(
+            ln.split("one-time password ")[1].split()[0]
+            for ln in iter(proc.stdout.readline, "")
+            if "one-time password" in ln
+        )
+        assert wait_port(port, 30)
+        with httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=10) as c:
+            csrf = c.post("/api/auth/login", json={"username": "admin", "password": password})
+            h = {"X-CSRF-Token": csrf.json()["csrf_token"]}
+            c.post(
+                "/api/auth/password",
+                json={"old_password": password, "new_password": NEW_PASSWORD},
+                headers=h,
+            )
+            end = time.monotonic() + 30
+            while not (rigs := c.get("/api/rigs").json())[0]["online"] or not rigs[0]["state"]:
+                assert time.monotonic() < end, rigs
+                time.sleep(0.3)
+            assert rigs[0]["state"]["machine_ok"] is False
+        ps = subprocess.run(
+            ["ps", "-eww", "-o", "ppid=,args="], capture_output=True, text=True
+        ).stdout
+        kids = [ln for ln in ps.splitlines() if ln.split()[0] == str(proc.pid)]
+        assert len(kids) == 1 and "server.cli controller" in kids[0]
+    finally:
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(30) == 0
+
+
+def test_jumbo_user_add(tmp_path: Path) -> None:
+    r = subprocess.run(
+        [sys.executable, "-m", "server.cli", "user", "add", "olga", "--role", "operator"]
+        + ["--data", str(tmp_path)],
+        cwd=ROOT,
+        input="a long password\n",
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode == 0 and "user olga added (operator)" in r.stdout, r.stderr
+    again = subprocess.run(
+        [sys.executable, "-m", "server.cli", "user", "add", "olga", "--role", "viewer"]
+        + ["--data", str(tmp_path)],
+        cwd=ROOT,
+        input="a long password\n",
+        capture_output=True,
+        text=True,
+    )
+    assert again.returncode == 2 and "user olga: user 'olga' exists" in again.stderr
+    short = subprocess.run(
+        [sys.executable, "-m", "server.cli", "user", "add", "nina", "--role", "viewer"]
+        + ["--data", str(tmp_path)],
+        cwd=ROOT,
+        input="short\n",
+        capture_output=True,
+        text=True,
+    )
+    assert short.returncode == 2 and "at least 10 characters" in short.stderr

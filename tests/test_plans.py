@@ -122,7 +122,11 @@ def test_every_problem_is_reported_at_once() -> None:
             _hole("3", toe=(5.0, 0.5, 2.0)),
         )
     )
-    assert len(problems) == 1  # shape errors first: geometry is judged only on well-formed holes
+    # shape errors and duplicate ids together; geometry is judged only on well-formed holes
+    assert problems == [
+        "hole 1: collar.y: Input should be a finite number",
+        "hole 2: id: duplicate id (also hole #2)",
+    ]
     problems = _problems(
         _doc(
             _hole("2"),

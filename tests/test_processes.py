@@ -175,7 +175,7 @@ def _children_of(parent_pid: int) -> list[tuple[int, str]]:
     import subprocess
 
     ps = subprocess.run(
-        ["ps", "-eo", "pid=,ppid=,stat=,args="], capture_output=True, text=True
+        ["ps", "-eww", "-o", "pid=,ppid=,stat=,args="], capture_output=True, text=True
     ).stdout
     out = []
     for line in ps.splitlines():

@@ -323,3 +323,33 @@ def test_settings_refuse_to_run_without_a_secret_outside_dev_mode(tmp_path: Path
         Settings(data_dir=tmp_path)
     s = Settings(data_dir=tmp_path, secret_key="x" * 40)
     assert s.secure_cookies and s.database_url.startswith("sqlite:///")
+
+
+def test_a_full_database_refuses_cleanly_and_keeps_what_it_had(srv: Served) -> None:
+    """Disk full, simulated with SQLite's page limit: the request gets 507 and a reason, nothing
+    half-written, everything accepted before still there, the file intact."""
+    from sqlalchemy import event, text
+
+    c, h = srv.as_("operator")
+    first = _upload(srv, PLANS / "traelen.json")
+    engine = srv.ctx.db.engine
+
+    def cap(dbapi_conn, _record) -> None:  # type: ignore[no-untyped-def]
+        cur = dbapi_conn.cursor()
+        pages = cur.execute("PRAGMA page_count").fetchone()[0]
+        cur.execute(f"PRAGMA max_page_count = {pages}")
+        cur.close()
+
+    engine.dispose()
+    event.listen(engine, "connect", cap)
+    try:
+        big = (PLANS / "face-demo.xml").read_bytes()
+        r = c.post("/api/plans", files={"file": ("face.xml", big)}, headers=h)
+        assert r.status_code == 507 and "database is full" in r.json()["detail"]
+        assert [p["id"] for p in c.get("/api/plans").json()] == [first["id"]]
+    finally:
+        event.remove(engine, "connect", cap)
+        engine.dispose()
+    with engine.connect() as conn:
+        assert conn.execute(text("PRAGMA integrity_check")).scalar() == "ok"
+    assert c.post("/api/plans", files={"file": ("face.xml", big)}, headers=h).status_code == 201

@@ -125,6 +125,10 @@ def parse_xml(raw: bytes | str, source: str, root_name: str) -> ET.Element:
         ) from None
     except ET.ParseError as exc:
         raise PlanError(source, [Problem(None, "(file)", f"not well-formed XML: {exc}")]) from None
+    except (LookupError, ValueError) as exc:  # e.g. <?xml encoding="xTF-8"?>: an unknown codec
+        raise PlanError(
+            source, [Problem(None, "(file)", f"unreadable XML declaration: {exc}")]
+        ) from None
     if local(root.tag) != root_name:
         raise PlanError(
             source,

@@ -53,11 +53,24 @@ def _set_cookie(response: Response, token: str, secure: bool, ttl_s: int) -> Non
     )
 
 
-@router.post("/login", response_model=Me)
-def login(body: LoginIn, response: Response, db: DbDep, ctx: CtxDep) -> Me:
+@router.post("/login", response_model=Me, responses={429: {"description": "too many failures"}})
+def login(body: LoginIn, request: Request, response: Response, db: DbDep, ctx: CtxDep) -> Me:
+    keys = [
+        f"user:{body.username.lower()}",
+        f"addr:{request.client.host if request.client else '?'}",
+    ]
+    wait = ctx.throttle.retry_after_s(keys)
+    if wait > 0:
+        raise HTTPException(
+            429,
+            f"too many failed logins; try again in {wait:.0f} s",
+            headers={"Retry-After": str(int(wait) + 1)},
+        )
     user = auth.authenticate(db, body.username, body.password)
     if user is None:
+        ctx.throttle.failed(keys)
         raise HTTPException(401, "wrong user name or password")
+    ctx.throttle.succeeded(keys[:1])
     new = auth.open_session(db, ctx.settings.secret_key, user)
     _set_cookie(response, new.token, ctx.settings.secure_cookies, ctx.settings.session_ttl_s)
     return Me(

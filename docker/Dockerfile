@@ -1,0 +1,29 @@
+# One image, three roles (server, controller, simulator + its CAN hub): the same code and
+# dependencies everywhere; the compose file picks the command. Build from the repository root:
+#   docker build -f docker/Dockerfile -t jumbo-console .
+FROM python:3.11-slim-bookworm AS base
+ENV PYTHONDONTWRITEBYTECODE=1 PYTHONUNBUFFERED=1 PIP_NO_CACHE_DIR=1
+WORKDIR /app
+COPY pyproject.toml README.md ./
+COPY controller ./controller
+COPY server ./server
+COPY sim ./sim
+COPY web ./web
+COPY plans ./plans
+RUN pip install --no-compile -e . \
+    && useradd --system --uid 10001 --home /data jumbo \
+    && mkdir -p /data && chown jumbo /data
+USER 10001
+VOLUME ["/data"]
+
+FROM base AS server
+ENV JUMBO_DATA_DIR=/data JUMBO_HOST=0.0.0.0 JUMBO_PORT=8000
+EXPOSE 8000
+HEALTHCHECK --interval=10s --timeout=3s CMD ["python", "-c", "import urllib.request as u; u.urlopen('http://127.0.0.1:8000/', timeout=2)"]
+CMD ["jumbo", "serve"]
+
+FROM base AS controller
+CMD ["jumbo", "controller", "--journal", "/data/controller.journal"]
+
+FROM base AS sim
+CMD ["jumbo", "sim", "plans/traelen.json"]

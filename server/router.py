@@ -1,0 +1,32 @@
+"""``jumbo router``: a Zenoh router for a fleet, when no zenohd is installed (zenohd is in no
+pip or Debian package; a Python session opened with ``mode: "router"`` routes the same way).
+Controllers and servers connect to it as clients; it listens on the endpoints given and,
+with ``--dictionary``, accepts only the users listed there."""
+
+from __future__ import annotations
+
+import signal
+import time
+
+import zenoh
+
+from controller.link import ZenohConfig
+
+
+def main(listen: tuple[str, ...], dictionary_file: str | None = None) -> int:
+    stop = [False]  # set by a signal: a plain flag, no lock
+
+    def on_signal(*_: object) -> None:
+        stop[0] = True
+
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, on_signal)
+    session = zenoh.open(
+        ZenohConfig(mode="router", listen=listen, dictionary_file=dictionary_file).to_zenoh()
+    )
+    try:
+        while not stop[0]:
+            time.sleep(0.2)
+    finally:
+        session.close()
+    return 0

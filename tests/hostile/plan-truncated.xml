@@ -1,0 +1,1 @@
+<?xml version='1.0'?><DRPPlan xmlns='http://www.iredes.org/xml/DrillRig'><DrillPlan>

@@ -1,0 +1,1 @@
+<?xml version="1.0" encoding="xTF-8"?><DRPPlan xmlns="http://www.iredes.org/xml/DrillRig"/>

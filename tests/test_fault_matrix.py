@@ -1,0 +1,215 @@
+"""The fault matrix, as system tests with real processes (README, "Fault matrix"). Each test
+asserts what the operator sees (the API the console shows), what the database holds and what
+the controller's journal holds. Soft simulated rock (``--penetration 0.5``) and three of the
+seven Trælen holes keep each round to about a minute."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from controller.link import ZenohConfig
+from controller.plans import dump_plan, load_plan
+from server.processes import RigProcesses, free_port, wait_port
+from server.rigclient import RigClient
+from tests.server_fixtures import PASSWORD, ROOT, api_session, start_jumbo_up, stop
+
+EXCLUDED = ["4", "5", "6", "7"]
+
+
+def _wait(cond, timeout_s: float, what: str) -> None:  # type: ignore[no-untyped-def]
+    end = time.monotonic() + timeout_s
+    while not cond():
+        assert time.monotonic() < end, f"timed out waiting for {what}"
+        time.sleep(0.1)
+
+
+def _round(c: Any, h: dict[str, str], rid: int) -> dict[str, Any]:
+    return c.get(f"/api/rounds/{rid}").json()  # type: ignore[no-any-return]
+
+
+def _phase(c: Any, rid: int) -> str | None:
+    st = c.get(f"/api/rounds/{rid}").json()["state"]
+    return st["phase"] if st else None
+
+
+def _ready_round(c: Any, h: dict[str, str]) -> int:
+    plan = c.post(
+        "/api/plans",
+        files={"file": ("t.json", (ROOT / "plans" / "traelen.json").read_bytes())},
+        headers=h,
+    ).json()
+    rnd = c.post("/api/rounds", json={"plan_id": plan["id"]}, headers=h).json()
+    rid = int(rnd["id"])
+    c.put(f"/api/rounds/{rid}/excluded", json={"holes": EXCLUDED}, headers=h).raise_for_status()
+    _wait(lambda: c.get("/api/rigs").json()[0]["online"], 60, "the rig online")
+    c.post(f"/api/rounds/{rid}/check", headers=h).raise_for_status()
+    _wait(lambda: _round(c, h, rid)["ready"], 60, "the checklist")
+    c.post(f"/api/rounds/{rid}/approve", headers=h).raise_for_status()
+    return rid
+
+
+def _journal_drilled(path: Path) -> list[str]:
+    recs = [json.loads(ln) for ln in path.read_text().splitlines() if ln.strip()]
+    return [r["hole"] for r in recs if r["kind"] == "hole_drilled"]
+
+
+def _child(parent: int, what: str) -> int:
+    ps = subprocess.run(
+        ["ps", "-eww", "-o", "pid=,ppid=,args="], capture_output=True, text=True
+    ).stdout
+    for ln in ps.splitlines():
+        pid, ppid, args = ln.split(None, 2)
+        if what in args and int(ppid) == parent:
+            return int(pid)
+    raise AssertionError(f"no {what} under {parent}")
+
+
+def test_controller_killed_mid_drill_then_the_can_hub_killed(tmp_path: Path) -> None:
+    """Rows: controller killed mid-drill; the operator's browser closed mid-round; CAN hub
+    killed. ``jumbo up`` restarts a dead rig process as a rig's service manager would."""
+    import asyncio
+
+    import websockets
+
+    proc, url, one_time = start_jumbo_up(tmp_path / "d", "--penetration", "0.5", "--no-viewer")
+    try:
+        c, h = api_session(url, one_time)
+        rid = _ready_round(c, h)
+        c.post(f"/api/rounds/{rid}/start", headers=h).raise_for_status()
+
+        async def close_a_browser() -> str:
+            ws_url = url.replace("http", "ws") + f"/api/rounds/{rid}/live"
+            async with websockets.connect(
+                ws_url, additional_headers={"Cookie": f"jumbo_session={c.cookies['jumbo_session']}"}
+            ) as ws:
+                return str(json.loads(await ws.recv())["type"])
+
+        assert asyncio.run(close_a_browser()) == "snapshot"  # and gone: the round goes on
+
+        _wait(lambda: _phase(c, rid) == "DRILL", 90, "drilling hole 1")
+        os.kill(_child(proc.pid, "server.cli controller"), signal.SIGKILL)
+        t0 = time.monotonic()
+        _wait(lambda: not c.get("/api/rigs").json()[0]["online"], 2.0, "the rig offline")
+        _wait(lambda: _round(c, h, rid)["status"] == "paused", 2.0, "the round paused")
+        assert time.monotonic() - t0 < 2.0
+        # the watchdog restarts it; it comes back paused from its journal, hole 1 not done
+        _wait(lambda: c.get("/api/rigs").json()[0]["online"], 60, "the controller back")
+        _wait(lambda: _phase(c, rid) == "PAUSED", 30, "the controller's restored round")
+        d = _round(c, h, rid)
+        assert d["status"] == "paused" and d["state"]["drilled"] == []
+        c.post(f"/api/rounds/{rid}/resume", headers=h).raise_for_status()
+        _wait(lambda: _round(c, h, rid)["status"] == "finished", 240, "the end of round 1")
+        d = _round(c, h, rid)
+        assert [x["status"] for x in d["holes"][:3]] == ["drilled"] * 3
+        events = c.get(f"/api/rounds/{rid}/events").json()
+        db_drilled = [e["data"]["hole"] for e in events if e["kind"] == "hole_drilled"]
+        journal = tmp_path / "d" / "rigs" / "r1" / "r1.journal"
+        assert db_drilled == ["1", "2", "3"] == _journal_drilled(journal)
+        assert sum(e["kind"] == "round_restored" for e in events) == 1
+
+        # CAN hub killed: a fault stop the operator sees, then the rig restarted around it
+        rid2 = _ready_round(c, h)
+        c.post(f"/api/rounds/{rid2}/start", headers=h).raise_for_status()
+        _wait(lambda: _phase(c, rid2) == "MOVE", 30, "round 2 moving")
+        os.kill(_child(proc.pid, "server.cli hub"), signal.SIGKILL)
+        _wait(lambda: _round(c, h, rid2)["status"] in ("fault", "paused"), 3.0, "the fault")
+        kinds = [e["kind"] for e in c.get(f"/api/rounds/{rid2}/events").json()]
+        _wait(lambda: c.get("/api/rigs").json()[0]["online"], 60, "the rig back")
+        _wait(lambda: _phase(c, rid2) == "PAUSED", 30, "round 2 restored")
+        kinds = [e["kind"] for e in c.get(f"/api/rounds/{rid2}/events").json()]
+        assert "fault" in kinds and "round_restored" in kinds
+        fault = next(e for e in c.get(f"/api/rounds/{rid2}/events").json() if e["kind"] == "fault")
+        assert fault["data"]["reason"].startswith("lost CAN feedback")
+    finally:
+        assert stop(proc) == 0
+
+
+def test_server_killed_mid_round_loses_no_event(tmp_path: Path) -> None:
+    """Row: server killed mid-round. The controller holds after its supervision timeout; the
+    server, started again on the same database, shows the round as the controller has it and
+    fetches the events it missed."""
+    plan = load_plan(ROOT / "plans" / "traelen.json")
+    plan_file = tmp_path / "plan.json"
+    plan_file.write_text(dump_plan(plan, "json"))
+    rp = RigProcesses(plan_file, tmp_path / "rig", penetration_m_s=0.5)
+    rp.start_all()
+    data = tmp_path / "data"
+    env = {
+        **os.environ,
+        "JUMBO_DATA_DIR": str(data),
+        "JUMBO_SECRET_KEY": "k" * 40,
+        "JUMBO_SECURE_COOKIES": "false",
+        "JUMBO_VIEWER": "false",
+        "JUMBO_ZENOH_CONNECT": json.dumps([rp.zenoh_endpoint]),
+    }
+
+    def serve() -> tuple[subprocess.Popen[str], str]:
+        port = free_port()
+        p = subprocess.Popen(
+            [sys.executable, "-m", "server.cli", "serve"],
+            cwd=ROOT,
+            env=env | {"JUMBO_PORT": str(port)},
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
+        assert wait_port(port, 30)
+        return p, f"http://127.0.0.1:{port}"
+
+    watcher = RigClient("r1", ZenohConfig(connect=(rp.zenoh_endpoint,)))
+    srv, url = serve()
+    try:
+        assert srv.stdout is not None
+        one_time = srv.stdout.readline().split("password ")[1].strip()
+        c, h = api_session(url, one_time)
+        rid = _ready_round(c, h)
+        c.post(f"/api/rounds/{rid}/start", headers=h).raise_for_status()
+        _wait(lambda: _phase(c, rid) == "DRILL", 90, "drilling")
+        srv.kill()
+        srv.wait(10)
+        t0 = time.monotonic()
+        _wait(lambda: watcher.state is not None and watcher.state.phase == "PAUSED", 3, "hold")
+        assert time.monotonic() - t0 < 1.5  # 0.5 s supervision timeout + a state period
+        assert watcher.state is not None
+        assert watcher.state.faults[0].startswith("lost supervision")
+        assert all(v == 0 for v in watcher.state.valves)
+        time.sleep(1.0)
+        srv, url = serve()
+        import httpx
+
+        from tests.server_fixtures import login
+
+        c = httpx.Client(base_url=url, timeout=30)
+        h = {"X-CSRF-Token": login(c, "admin", PASSWORD)}  # type: ignore[arg-type]
+        _wait(lambda: _round(c, h, rid)["status"] == "paused", 10, "the round restored")
+        _wait(
+            lambda: (
+                "supervision_lost" in [e["kind"] for e in c.get(f"/api/rounds/{rid}/events").json()]
+            ),
+            10,
+            "the missed events",
+        )
+        # every event the controller published up to now is in the database, once
+        published = {(e.boot, e.seq) for e in list(watcher.events)}
+        with sqlite3.connect(data / "jumbo.db") as db:
+            stored = db.execute("SELECT boot, seq FROM events WHERE rig_id = 'r1'").fetchall()
+        assert len(stored) == len(set(stored))
+        assert published <= set(stored), sorted(published - set(stored))[:5]
+        c.post(f"/api/rounds/{rid}/resume", headers=h).raise_for_status()
+        _wait(lambda: _round(c, h, rid)["status"] == "finished", 240, "the end")
+        events = c.get(f"/api/rounds/{rid}/events").json()
+        assert [e["data"]["hole"] for e in events if e["kind"] == "hole_drilled"] == ["1", "2", "3"]
+    finally:
+        watcher.close()
+        if srv.poll() is None:
+            srv.send_signal(signal.SIGINT)
+            srv.wait(30)
+        rp.stop()

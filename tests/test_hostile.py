@@ -1,0 +1,188 @@
+"""Hostile input against the server: every file in ``tests/hostile/`` and a list of bad requests.
+Each gets a clear 4xx (a ``detail`` that says what is wrong), nothing is stored, and the server
+keeps serving. Files are sent where their name says: ``plan-*`` as a plan upload, ``survey-*``
+as a survey, ``asdrilled-*`` as round 1's as-drilled survey."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+from sqlalchemy import func, select
+
+from server.db import AuditRow, EventRow, PlanRow, RoundRow, SurveyRow
+from tests.server_fixtures import Served, serve
+
+ROOT = Path(__file__).resolve().parent.parent
+CORPUS = sorted((Path(__file__).parent / "hostile").iterdir())
+TABLES = (PlanRow, SurveyRow, RoundRow, EventRow, AuditRow)
+
+
+@pytest.fixture(scope="module")
+def srv(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Served]:
+    """One server for the whole corpus (the point: it keeps serving), with one good plan and
+    round so that round-level requests have something to hit."""
+    for s in serve(tmp_path_factory.mktemp("hostile")):
+        c, h = s.as_("operator")
+        plan = (ROOT / "plans" / "traelen.json").read_bytes()
+        assert c.post("/api/plans", files={"file": ("t.json", plan)}, headers=h).status_code == 201
+        assert c.post("/api/rounds", json={"plan_id": 1}, headers=h).status_code == 201
+        yield s
+
+
+def _counts(srv: Served) -> tuple[int, ...]:
+    with srv.ctx.db.session() as s:
+        return tuple(int(s.scalar(select(func.count(t.id))) or 0) for t in TABLES)
+
+
+def _still_serving(srv: Served) -> None:
+    c, _ = srv.as_("viewer")
+    assert c.get("/api/plans").status_code == 200
+    assert c.get("/api/rounds/1").json()["status"] == "created"
+
+
+def test_the_corpus_is_big_enough() -> None:
+    assert len(CORPUS) >= 40
+
+
+@pytest.mark.parametrize("path", CORPUS, ids=[p.name for p in CORPUS])
+def test_a_bad_file_is_refused_and_nothing_is_stored(srv: Served, path: Path) -> None:
+    c, h = srv.as_("operator")
+    before = _counts(srv)
+    raw = path.read_bytes()
+    if path.name.startswith("plan-"):
+        r = c.post("/api/plans", files={"file": (path.name, raw)}, headers=h)
+    elif path.name.startswith("survey-"):
+        r = c.post("/api/surveys", content=raw, headers=h | {"content-type": "application/json"})
+    else:
+        r = c.post("/api/rounds/1/as-drilled", files={"file": (path.name, raw)}, headers=h)
+    assert 400 <= r.status_code < 500, (r.status_code, r.text[:500])
+    body = r.json()
+    assert body["detail"], body
+    if r.status_code == 422 and "problems" in body:
+        assert body["problems"] and all(p["message"] for p in body["problems"])
+    assert _counts(srv) == before
+    _still_serving(srv)
+
+
+BAD_REQUESTS = [
+    ("POST", "/api/rounds", {"plan_id": 999}, 422, "no plan 999"),
+    ("POST", "/api/rounds", {"plan_id": 1, "survey_id": 999}, 422, "no survey 999"),
+    ("POST", "/api/rounds", {"plan_id": 1, "rig_id": "r2"}, 422, "no rig 'r2'"),
+    ("POST", "/api/rounds", {"plan_id": "abc"}, 422, "plan_id"),
+    ("POST", "/api/rounds", {"plan_id": 1, "rig_id": "x" * 500}, 422, "rig_id"),
+    ("POST", "/api/rounds/999/start", None, 404, "no round 999"),
+    ("POST", "/api/rounds/999/pause", None, 404, "no round 999"),
+    ("POST", "/api/rounds/999/estop", None, 404, "no round 999"),
+    ("POST", "/api/rounds/1/resume", None, 409, "nothing to resume"),
+    ("POST", "/api/rounds/1/start", None, 409, "approve it first"),
+    ("PUT", "/api/rounds/1/excluded", {"holes": ["nope"]}, 422, "no hole(s) nope"),
+    ("PUT", "/api/rounds/1/excluded", {"holes": [str(i) for i in range(6000)]}, 422, "holes"),
+    (
+        "PUT",
+        "/api/rounds/1/excluded",
+        {"holes": ["1", "2", "3", "4", "5", "6", "7"]},
+        422,
+        "nothing left",
+    ),
+    ("POST", "/api/rigs/r9/estop", None, 404, "no rig 'r9'"),
+    ("GET", "/api/surveys/1/uncertainty?plan_id=999", None, 404, "no survey 1"),
+    ("GET", "/api/rounds/1/report?format=pdf", None, 422, "format"),
+    ("GET", "/api/rounds/1/report", None, 409, "no drilled hole"),
+    ("POST", "/api/auth/login", {"username": "x" * 10_000, "password": "y"}, 422, "username"),
+    (
+        "POST",
+        "/api/auth/users",
+        {"username": "a b", "password": "x" * 12, "role": "admin"},
+        403,
+        "admin",
+    ),
+    ("POST", "/api/plans", None, 422, "file"),
+]
+
+
+@pytest.mark.parametrize(
+    ("method", "path", "body", "status", "says"),
+    BAD_REQUESTS,
+    ids=[f"{m} {p} {s}" for m, p, _, s, _ in BAD_REQUESTS],
+)
+def test_a_bad_request_is_refused_and_nothing_changes(
+    srv: Served, method: str, path: str, body: object, status: int, says: str
+) -> None:
+    c, h = srv.as_("operator")
+    before = _counts(srv)
+    r = c.request(method, path, json=body, headers=h)
+    assert r.status_code == status, r.text[:300]
+    assert says in r.text
+    assert _counts(srv) == before
+    _still_serving(srv)
+
+
+def test_hundreds_of_megabytes_are_refused_before_they_are_read(srv: Served) -> None:
+    c, h = srv.as_("operator")
+    before = _counts(srv)
+    size = 300 * 1024 * 1024
+    sent = 0
+
+    def body() -> Iterator[bytes]:
+        nonlocal sent
+        chunk = b"x" * (1024 * 1024)
+        for _ in range(size // len(chunk)):
+            sent += len(chunk)
+            yield chunk
+
+    r = c.post(
+        "/api/plans",
+        content=body(),
+        headers=h
+        | {"content-type": "multipart/form-data; boundary=b", "content-length": str(size)},
+    )
+    assert r.status_code == 413 and "larger than 16 MiB" in r.json()["detail"]
+    assert sent < size  # refused on the header, not after reading 300 MB
+    # streamed without a length: cut off after the limit
+    r = c.post(
+        "/api/plans",
+        content=body(),
+        headers=h | {"content-type": "multipart/form-data; boundary=b"},
+    )
+    assert 400 <= r.status_code < 500
+    assert _counts(srv) == before
+    _still_serving(srv)
+
+
+def test_a_million_holes_are_refused(srv: Served) -> None:
+    c, h = srv.as_("operator")
+    before = _counts(srv)
+    hole = b'{"id":"%d","collar":[10,0,2],"toe":[14,0,2]},'
+    raw = b'{"frame":"rig","holes":[' + b"".join(hole % i for i in range(1_000_000))[:-1] + b"]}"
+    assert len(raw) > 16 * 1024 * 1024
+    r = c.post("/api/plans", files={"file": ("million.json", raw)}, headers=h)
+    assert r.status_code == 413
+    few = b'{"frame":"rig","holes":[' + b"".join(hole % i for i in range(100_000))[:-1] + b"]}"
+    r = c.post("/api/plans", files={"file": ("many.json", few)}, headers=h)
+    assert r.status_code in (413, 422) and "at most" in r.text
+    assert _counts(srv) == before
+    _still_serving(srv)
+
+
+def test_login_is_throttled_per_user_name(srv: Served) -> None:
+    from fastapi.testclient import TestClient
+
+    with TestClient(srv.app) as c:
+        codes = [
+            c.post(
+                "/api/auth/login", json={"username": "adam", "password": f"guess {i}"}
+            ).status_code
+            for i in range(7)
+        ]
+        assert codes[:5] == [401] * 5 and codes[5:] == [429, 429]
+        r = c.post("/api/auth/login", json={"username": "adam", "password": "guess"})
+        assert int(r.headers["retry-after"]) > 0 and "too many failed logins" in r.json()["detail"]
+        # another user from the same address is not locked out by it
+        assert (
+            c.post(
+                "/api/auth/login", json={"username": "vera", "password": "correct horse battery"}
+            ).status_code
+            == 200
+        )
