@@ -15,10 +15,12 @@ $(VENV)/.test: $(VENV)/.main
 	$(BIN)/python -m pip install -q -e ".[test]"
 	touch $@
 
-# The browser tests drive Debian's chromium through Playwright (playwright cannot download its own here).
-$(VENV)/.browser: $(VENV)/.test
-	command -v chromium >/dev/null || { SUDO=$$(command -v sudo || true); \
-	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq chromium >/dev/null; }
+# From Debian: chromium for the browser tests (Playwright cannot download its own here) and
+# PostgreSQL, which the tests start and stop themselves (tests/postgres.py).
+$(VENV)/.system: $(VENV)/.test
+	{ command -v chromium >/dev/null && ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1; } || { \
+	  SUDO=$$(command -v sudo || true); $$SUDO apt-get update -qq && \
+	  DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq chromium postgresql >/dev/null; }
 	touch $@
 
 $(VENV)/.bench: $(VENV)/.test
@@ -42,11 +44,10 @@ lint: $(VENV)/.test
 	$(BIN)/mypy
 	$(BIN)/hadolint docker/Dockerfile
 
-# Every test: lint, type check, then pytest (the browser test needs chromium: installed above).
-# Two workers, one test file each at a time: the real-time process tests mostly wait, so the
-# CPU-bound ones run beside them.
-test: lint $(VENV)/.browser
-	$(BIN)/python -m pytest -n 2 --dist loadfile --durations=15
+# Every test: lint, type check, then pytest.
+# One test at a time: the real-time process tests share this machine's cores with nothing else.
+test: lint $(VENV)/.system
+	$(BIN)/python -m pytest --durations=15
 
 bench: $(VENV)/.bench
 	$(BIN)/python bench/bench_ik.py

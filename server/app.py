@@ -9,8 +9,11 @@ from __future__ import annotations
 from collections.abc import AsyncIterator, Awaitable, Callable
 from contextlib import asynccontextmanager
 from pathlib import Path
+from typing import Any
 
 from fastapi import FastAPI, Request, Response
+from fastapi.exceptions import RequestValidationError
+from fastapi.openapi.utils import get_openapi
 from fastapi.responses import FileResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
 from sqlalchemy.exc import OperationalError
@@ -29,6 +32,28 @@ from server.live import LiveHub
 from server.settings import Settings
 
 WEB = Path(__file__).resolve().parent.parent / "web"
+
+ERROR_SCHEMA: dict[str, Any] = {
+    "title": "Error",
+    "type": "object",
+    "required": ["detail"],
+    "properties": {
+        "detail": {"type": "string"},
+        "source": {"type": "string"},
+        "problems": {
+            "type": "array",
+            "items": {
+                "type": "object",
+                "properties": {
+                    "hole": {"type": ["string", "null"]},
+                    "field": {"type": "string"},
+                    "message": {"type": "string"},
+                },
+            },
+        },
+    },
+}
+"""The body of every refused request (422 here; the same shape for 4xx elsewhere)."""
 
 SECURITY_HEADERS = {
     "Content-Security-Policy": (
@@ -133,6 +158,40 @@ def create_app(ctx: AppContext, connect_rigs: bool = True) -> FastAPI:
             {"detail": f"the database is unavailable ({text[:200]}): nothing was stored"},
             status_code=503,
         )
+
+    @app.exception_handler(RequestValidationError)
+    async def request_invalid(request: Request, exc: RequestValidationError) -> JSONResponse:
+        """Every 4xx body has one shape, ``{"detail": str, "problems": [...]}``: the same as a
+        refused plan's, so the console shows both the same way."""
+        problems = [
+            {
+                "hole": None,
+                "field": ".".join(str(p) for p in e.get("loc", ()) if p != "body") or "(body)",
+                "message": str(e.get("msg", "invalid")),
+            }
+            for e in exc.errors()
+        ]
+        first = problems[0] if problems else {"field": "(request)", "message": "invalid"}
+        return JSONResponse(
+            {
+                "detail": f"request refused: {first['field']}: {first['message']}",
+                "problems": problems,
+            },
+            status_code=422,
+        )
+
+    def openapi() -> dict[str, Any]:
+        """FastAPI's document, with its 422 schema replaced by the one the server sends."""
+        if app.openapi_schema is None:
+            doc = get_openapi(
+                title=app.title, version=app.version, description=app.description, routes=app.routes
+            )
+            schemas = doc.setdefault("components", {}).setdefault("schemas", {})
+            schemas["HTTPValidationError"] = ERROR_SCHEMA
+            app.openapi_schema = doc
+        return app.openapi_schema
+
+    app.openapi = openapi  # type: ignore[method-assign]
 
     for r in (auth_api.router, plans.router, surveys.router, rounds.router, rigs.router):
         app.include_router(r)

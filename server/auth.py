@@ -15,7 +15,7 @@ import hashlib
 import hmac
 import secrets
 from dataclasses import dataclass
-from datetime import UTC, datetime, timedelta
+from datetime import timedelta
 
 from argon2 import PasswordHasher
 from argon2.exceptions import InvalidHashError, VerificationError
@@ -114,10 +114,6 @@ def open_session(db: Session, secret: str, user: User) -> NewSession:
     return NewSession(token, csrf)
 
 
-def _aware(t: datetime) -> datetime:
-    return t if t.tzinfo else t.replace(tzinfo=UTC)  # SQLite hands back naive datetimes
-
-
 def find_session(
     db: Session, secret: str, token: str, ttl_s: int
 ) -> tuple[LoginSession, User] | None:
@@ -129,10 +125,7 @@ def find_session(
     if row is None:
         return None
     now = utcnow()
-    if (
-        now - _aware(row.last_seen) > timedelta(seconds=ttl_s)
-        or now - _aware(row.created_at) > MAX_SESSION_AGE
-    ):
+    if now - row.last_seen > timedelta(seconds=ttl_s) or now - row.created_at > MAX_SESSION_AGE:
         db.delete(row)
         return None
     user = db.get(User, row.user_id)

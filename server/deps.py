@@ -10,7 +10,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Annotated, Any
 
-from fastapi import Depends, HTTPException, Request, WebSocket
+from fastapi import Depends, HTTPException, Path, Query, Request, WebSocket
 from sqlalchemy.orm import Session
 
 from controller.model import RigModel
@@ -20,6 +20,10 @@ from server.settings import Settings
 from server.throttle import LoginThrottle
 
 SAFE_METHODS = ("GET", "HEAD", "OPTIONS")
+MAX_ID = 2**31 - 1
+"""Row ids fit a 32-bit integer in every database; a larger one is refused (422), not sent on."""
+PathId = Annotated[int, Path(ge=1, le=MAX_ID)]
+QueryId = Annotated[int, Query(ge=1, le=MAX_ID)]
 
 
 @dataclass

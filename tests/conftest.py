@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -41,3 +42,24 @@ def short_plan(n_holes: int = 2, length_m: float = 0.8):  # type: ignore[no-unty
             }
         )
     return validate_plan_data({"name": "short", "frame": "rig", "holes": holes}, "short")
+
+
+@pytest.fixture(scope="session")
+def postgres_url() -> Iterator[str]:
+    """One PostgreSQL server per test session (per xdist worker)."""
+    from tests.postgres import postgres_server
+
+    with postgres_server() as url:
+        yield url
+
+
+@pytest.fixture(params=["sqlite", "postgresql"])
+def database_url(request: pytest.FixtureRequest, tmp_path: Path) -> str:
+    """The server's database, each test run on both: a SQLite file, a real PostgreSQL."""
+    if request.param == "sqlite":
+        return f"sqlite:///{tmp_path / 'jumbo.db'}"
+    from tests.postgres import reset
+
+    url: str = request.getfixturevalue("postgres_url")
+    reset(url)
+    return url

@@ -2,7 +2,7 @@
 simulated rig and CAN hub as real processes). Screenshots go to ``var/test-artifacts/``.
 
 The simulated rock is soft (``--penetration 0.5``: a 5 m hole in 10 s) and the operator excludes
-four of the seven Trælen holes, so the round finishes in about two minutes of real time.
+five of the seven Trælen holes, so the round finishes in about a minute and a half.
 """
 
 from __future__ import annotations
@@ -147,14 +147,14 @@ def _journey(page, url: str, one_time: str, expect) -> None:  # type: ignore[no-
     expect(page.locator("strong.ok")).to_contain_text("mm")
     _shot(page, "2-survey")
 
-    # the round: check, leave four holes out, approve, start
+    # the round: check, leave five holes out, approve, start
     page.click("nav >> text=Rounds")
     page.click("text=Create round")
     expect(page.locator("h1")).to_contain_text("Round 1")
     page.click("#btn-check")
     expect(page.locator("#checklist li[data-key=reachable]")).to_have_class("ok")
     expect(page.locator("#checklist li[data-key=machine]")).to_have_class("ok", timeout=30_000)
-    for hole in ("4", "5", "6", "7"):
+    for hole in ("3", "4", "5", "6", "7"):
         page.locator(f"#holes tr[data-hole='{hole}'] input[type=checkbox]").check()
         expect(page.locator(f"#holes tr[data-hole='{hole}'] td").nth(4)).to_have_text("excluded")
     expect(page.locator("#checklist li.bad")).to_have_count(0)
@@ -182,15 +182,15 @@ def _journey(page, url: str, one_time: str, expect) -> None:  # type: ignore[no-
 
     # the end, and the report
     expect(page.locator("#round-status")).to_have_text("finished", timeout=240_000)
-    for hole in ("1", "2", "3"):
+    for hole in ("1", "2"):
         expect(page.locator(f"#holes tr[data-hole='{hole}'] td").nth(4)).to_have_text("drilled")
     expect(page.locator("#report")).to_contain_text("mean e")
     _shot(page, "6-finished")
     with page.expect_download() as dl:
         page.click("#report-csv")
     csv = Path(dl.value.path()).read_text()
-    rows = [r for r in csv.splitlines() if re.match(r"^[123],", r)]
-    assert len(rows) == 3, csv
+    rows = [r for r in csv.splitlines() if re.match(r"^[12],", r)]
+    assert len(rows) == 2, csv
     with page.context.expect_page() as new:
         page.click("#report-html")
     report = new.value

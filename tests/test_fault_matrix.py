@@ -1,7 +1,7 @@
 """The fault matrix, as system tests with real processes (README, "Fault matrix"). Each test
 asserts what the operator sees (the API the console shows), what the database holds and what
-the controller's journal holds. Soft simulated rock (``--penetration 0.5``) and three of the
-seven Trælen holes keep each round to about a minute."""
+the controller's journal holds. Soft simulated rock (``--penetration 0.5``) and two of the
+seven Trælen holes (one, where the round need not finish) keep each round to about a minute."""
 
 from __future__ import annotations
 
@@ -21,7 +21,7 @@ from server.processes import RigProcesses, free_port, wait_port
 from server.rigclient import RigClient
 from tests.server_fixtures import PASSWORD, ROOT, api_session, start_jumbo_up, stop
 
-EXCLUDED = ["4", "5", "6", "7"]
+EXCLUDED = ["3", "4", "5", "6", "7"]
 
 
 def _wait(cond, timeout_s: float, what: str) -> None:  # type: ignore[no-untyped-def]
@@ -108,11 +108,11 @@ def test_controller_killed_mid_drill_then_the_can_hub_killed(tmp_path: Path) -> 
         c.post(f"/api/rounds/{rid}/resume", headers=h).raise_for_status()
         _wait(lambda: _round(c, h, rid)["status"] == "finished", 240, "the end of round 1")
         d = _round(c, h, rid)
-        assert [x["status"] for x in d["holes"][:3]] == ["drilled"] * 3
+        assert [x["status"] for x in d["holes"][:2]] == ["drilled"] * 2
         events = c.get(f"/api/rounds/{rid}/events").json()
         db_drilled = [e["data"]["hole"] for e in events if e["kind"] == "hole_drilled"]
         journal = tmp_path / "d" / "rigs" / "r1" / "r1.journal"
-        assert db_drilled == ["1", "2", "3"] == _journal_drilled(journal)
+        assert db_drilled == ["1", "2"] == _journal_drilled(journal)
         assert sum(e["kind"] == "round_restored" for e in events) == 1
 
         # CAN hub killed: a fault stop the operator sees, then the rig restarted around it
@@ -206,7 +206,7 @@ def test_server_killed_mid_round_loses_no_event(tmp_path: Path) -> None:
         c.post(f"/api/rounds/{rid}/resume", headers=h).raise_for_status()
         _wait(lambda: _round(c, h, rid)["status"] == "finished", 240, "the end")
         events = c.get(f"/api/rounds/{rid}/events").json()
-        assert [e["data"]["hole"] for e in events if e["kind"] == "hole_drilled"] == ["1", "2", "3"]
+        assert [e["data"]["hole"] for e in events if e["kind"] == "hole_drilled"] == ["1", "2"]
     finally:
         watcher.close()
         if srv.poll() is None:

@@ -31,8 +31,12 @@ def test_two_rigs_through_a_router_drill_at_the_same_time(tmp_path: Path) -> Non
 
         _wait(lambda: len(rigs()) == 2 and all(r["online"] for r in rigs()), 60, "both rigs online")
         assert [r["rig_id"] for r in rigs()] == ["r1", "r2"]
-        ps = subprocess.run(["ps", "-eww", "-o", "args="], capture_output=True, text=True).stdout
-        ctl = [ln for ln in ps.splitlines() if "server.cli controller" in ln]
+        ps = subprocess.run(["ps", "-eww", "-o", "ppid=,args="], capture_output=True, text=True)
+        ctl = [
+            ln
+            for ln in ps.stdout.splitlines()
+            if "server.cli controller" in ln and ln.split()[0] == str(proc.pid)
+        ]
         assert len(ctl) == 2 and all(
             "--zenoh-mode client --connect tcp/127.0.0.1:" in ln for ln in ctl
         )

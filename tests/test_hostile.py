@@ -19,11 +19,20 @@ CORPUS = sorted((Path(__file__).parent / "hostile").iterdir())
 TABLES = (PlanRow, SurveyRow, RoundRow, EventRow, AuditRow)
 
 
-@pytest.fixture(scope="module")
-def srv(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Served]:
-    """One server for the whole corpus (the point: it keeps serving), with one good plan and
-    round so that round-level requests have something to hit."""
-    for s in serve(tmp_path_factory.mktemp("hostile")):
+@pytest.fixture(scope="module", params=["sqlite", "postgresql"])
+def srv(
+    request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
+) -> Iterator[Served]:
+    """One server for the whole corpus (the point: it keeps serving), on SQLite and on
+    PostgreSQL, with one good plan and round so that round-level requests have something to hit."""
+    url = None
+    if request.param == "postgresql":
+        from tests.postgres import reset
+
+        url = request.getfixturevalue("postgres_url")
+        reset(url)
+    extra = {"database_url": url} if url else {}
+    for s in serve(tmp_path_factory.mktemp("hostile"), **extra):
         c, h = s.as_("operator")
         plan = (ROOT / "plans" / "traelen.json").read_bytes()
         assert c.post("/api/plans", files={"file": ("t.json", plan)}, headers=h).status_code == 201

@@ -17,7 +17,7 @@ from server.processes import RigProcesses
 from server.rigclient import RigClient
 from tests.conftest import short_plan
 
-PLAN = short_plan(2)
+PLAN = short_plan(2, 0.5)
 HOLES = [{"id": h.id, "collar": h.collar, "toe": h.toe} for h in PLAN.holes]
 
 

@@ -105,7 +105,7 @@ def test_jumbo_round_cli_json(tmp_path: Path, mode: str) -> None:
     """Both paths of ``jumbo round``: simulated time in one process (many times real time), and
     hub, simulator and controller as processes over real transports (real time)."""
     plan = tmp_path / "short.json"
-    plan.write_text(dump_plan(short_plan(2), "json"))
+    plan.write_text(dump_plan(short_plan(2, 0.5), "json"))
     report = tmp_path / "report.html"
     r = subprocess.run(
         [

@@ -21,8 +21,9 @@ PLANS = ROOT / "plans"
 
 
 @pytest.fixture
-def srv(tmp_path: Path) -> Iterator[Served]:
-    yield from serve(tmp_path / "data")
+def srv(tmp_path: Path, database_url: str) -> Iterator[Served]:
+    """The server on SQLite and on PostgreSQL (every test that takes it runs on both)."""
+    yield from serve(tmp_path / "data", database_url=database_url)
 
 
 def _upload(srv: Served, path: Path, role: str = "operator") -> dict:  # type: ignore[type-arg]
@@ -325,9 +326,14 @@ def test_settings_refuse_to_run_without_a_secret_outside_dev_mode(tmp_path: Path
     assert s.secure_cookies and s.database_url.startswith("sqlite:///")
 
 
-def test_a_full_database_refuses_cleanly_and_keeps_what_it_had(srv: Served) -> None:
+def test_a_full_database_refuses_cleanly_and_keeps_what_it_had(tmp_path: Path) -> None:
     """Disk full, simulated with SQLite's page limit: the request gets 507 and a reason, nothing
     half-written, everything accepted before still there, the file intact."""
+    for srv in serve(tmp_path / "data"):
+        _full_database(srv)
+
+
+def _full_database(srv: Served) -> None:
     from sqlalchemy import event, text
 
     c, h = srv.as_("operator")

@@ -16,7 +16,7 @@ from server.processes import RigProcesses
 from tests.conftest import short_plan
 from tests.server_fixtures import Served, serve
 
-PLAN = short_plan(2)
+PLAN = short_plan(2, 0.5)
 
 
 @pytest.fixture

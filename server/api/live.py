@@ -11,7 +11,7 @@ from sqlalchemy import select
 
 from server.api.rounds import EventOut, detail
 from server.db import EventRow, RoundRow
-from server.deps import AppContext, websocket_user
+from server.deps import MAX_ID, AppContext, websocket_user
 
 router = APIRouter(tags=["live"])
 
@@ -24,7 +24,7 @@ async def round_live(ws: WebSocket, round_id: int) -> None:
         await ws.close(code=4401, reason="log in first")
         return
     with ctx.db.session() as db:
-        rnd = db.get(RoundRow, round_id)
+        rnd = db.get(RoundRow, round_id) if 1 <= round_id <= MAX_ID else None
         if rnd is None:
             await ws.close(code=4404, reason=f"no round {round_id}")
             return

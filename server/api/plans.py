@@ -18,7 +18,7 @@ from controller.plans import dump_plan, parse_plan
 from controller.plans.formats import guess_format
 from controller.plans.model import MAX_FILE_BYTES
 from server.db import PlanRow
-from server.deps import DbDep, Operator, Viewer
+from server.deps import DbDep, Operator, PathId, Viewer
 
 router = APIRouter(prefix="/api/plans", tags=["plans"])
 
@@ -90,7 +90,7 @@ def list_plans(caller: Viewer, db: DbDep) -> list[PlanOut]:
 
 
 @router.get("/{plan_id}", response_model=PlanDetail)
-def get_plan(plan_id: int, caller: Viewer, db: DbDep) -> PlanDetail:
+def get_plan(plan_id: PathId, caller: Viewer, db: DbDep) -> PlanDetail:
     row = db.get(PlanRow, plan_id)
     if row is None:
         raise HTTPException(404, f"no plan {plan_id}")
@@ -98,7 +98,7 @@ def get_plan(plan_id: int, caller: Viewer, db: DbDep) -> PlanDetail:
 
 
 @router.get("/{plan_id}/source")
-def get_plan_source(plan_id: int, caller: Viewer, db: DbDep) -> Response:
+def get_plan_source(plan_id: PathId, caller: Viewer, db: DbDep) -> Response:
     row = db.get(PlanRow, plan_id)
     if row is None:
         raise HTTPException(404, f"no plan {plan_id}")

@@ -44,7 +44,7 @@ def describe_rig(rig_id: str, caller: Viewer, ctx: CtxDep) -> dict[str, Any]:
         raise HTTPException(409, f"rig {rig_id} is offline")
     reply = ctx.hub.command(rig_id, "describe")
     if not reply.ok:
-        raise HTTPException(502, f"rig {rig_id}: {reply.reason}")
+        raise HTTPException(409, f"rig {rig_id}: {reply.reason}")
     return reply.data
 
 
@@ -54,10 +54,10 @@ def estop_rig(rig_id: str, caller: Operator, db: DbDep, ctx: CtxDep) -> dict[str
     if rig_id not in ctx.settings.rig_ids:
         raise HTTPException(404, f"no rig {rig_id!r}")
     if ctx.hub is None:
-        raise HTTPException(502, "no rig link")
+        raise HTTPException(409, "this server has no link to the rigs (started without one)")
     reply = ctx.hub.command(rig_id, "estop", {"reason": f"console e-stop by {caller.name}"})
     if not reply.ok:
-        raise HTTPException(502, f"rig {rig_id} did not confirm the e-stop: {reply.reason}")
+        raise HTTPException(409, f"rig {rig_id} did not confirm the e-stop: {reply.reason}")
     st = ctx.hub.state(rig_id)
     rid = round_of_controller_id(st.round_id) if st else None
     rnd = db.get(RoundRow, rid) if rid else None

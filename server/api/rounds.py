@@ -4,9 +4,9 @@ start, pause, resume, abort, e-stop; events; the as-drilled survey and the repor
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-from fastapi import APIRouter, HTTPException, UploadFile
+from fastapi import APIRouter, HTTPException, Query, UploadFile
 from fastapi.responses import Response
 from pydantic import BaseModel, Field
 from sqlalchemy import select
@@ -21,7 +21,7 @@ from controller.plans.model import MAX_FILE_BYTES
 from controller.report_render import render_report
 from server.api.plans import problems_response
 from server.db import EventRow, PlanRow, RoundRow, SurveyRow, utcnow
-from server.deps import AppContext, CtxDep, DbDep, Operator, Viewer
+from server.deps import MAX_ID, AppContext, CtxDep, DbDep, Operator, PathId, Viewer
 from server.rounds import (
     ConflictError,
     audit,
@@ -37,8 +37,8 @@ router = APIRouter(prefix="/api/rounds", tags=["rounds"])
 
 
 class RoundIn(BaseModel):
-    plan_id: int
-    survey_id: int | None = None
+    plan_id: int = Field(ge=1, le=MAX_ID)
+    survey_id: int | None = Field(default=None, ge=1, le=MAX_ID)
     rig_id: str = Field(default="r1", min_length=1, max_length=64)
 
 
@@ -222,7 +222,7 @@ def list_rounds(caller: Viewer, db: DbDep) -> list[RoundOut]:
 
 
 @router.get("/{round_id}", response_model=RoundDetail)
-def get_round(round_id: int, caller: Viewer, db: DbDep, ctx: CtxDep) -> RoundDetail:
+def get_round(round_id: PathId, caller: Viewer, db: DbDep, ctx: CtxDep) -> RoundDetail:
     return detail(db, ctx, _round(db, round_id))
 
 
@@ -232,7 +232,7 @@ def _not_started(rnd: RoundRow, what: str) -> None:
 
 
 @router.post("/{round_id}/check", response_model=RoundDetail)
-def check_round(round_id: int, caller: Operator, db: DbDep, ctx: CtxDep) -> RoundDetail:
+def check_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> RoundDetail:
     """Every hole through the rig's inverse kinematics (the controller answers): reachable or
     why not, joints, feeder telescope, estimated boom move times. Voids an approval."""
     rnd = _round(db, round_id)
@@ -245,7 +245,7 @@ def check_round(round_id: int, caller: Operator, db: DbDep, ctx: CtxDep) -> Roun
     plan = plan_in_rig(ctx.rig, plan_row, survey)
     reply = ctx.hub.command(rnd.rig_id, "check", {"holes": holes_for_controller(plan, [])})
     if not reply.ok:
-        raise HTTPException(502, f"rig {rnd.rig_id} refused the check: {reply.reason}")
+        raise HTTPException(409, f"rig {rnd.rig_id} refused the check: {reply.reason}")
     rnd.check = reply.data
     rnd.check_digest = pinned_digest(plan_row, survey)
     rnd.status = "checked"
@@ -255,7 +255,7 @@ def check_round(round_id: int, caller: Operator, db: DbDep, ctx: CtxDep) -> Roun
 
 @router.put("/{round_id}/excluded", response_model=RoundDetail)
 def set_excluded(
-    round_id: int, body: ExcludedIn, caller: Operator, db: DbDep, ctx: CtxDep
+    round_id: PathId, body: ExcludedIn, caller: Operator, db: DbDep, ctx: CtxDep
 ) -> RoundDetail:
     """The holes the operator leaves out of this round. Voids an approval."""
     rnd = _round(db, round_id)
@@ -283,7 +283,7 @@ def _refuse_unless_ready(d: RoundDetail, what: str) -> None:
 
 
 @router.post("/{round_id}/approve", response_model=RoundDetail)
-def approve_round(round_id: int, caller: Operator, db: DbDep, ctx: CtxDep) -> RoundDetail:
+def approve_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> RoundDetail:
     rnd = _round(db, round_id)
     _not_started(rnd, "approve")
     _refuse_unless_ready(detail(db, ctx, rnd), "approve")
@@ -294,7 +294,7 @@ def approve_round(round_id: int, caller: Operator, db: DbDep, ctx: CtxDep) -> Ro
 
 
 @router.post("/{round_id}/start", response_model=RoundDetail)
-def start_round(round_id: int, caller: Operator, db: DbDep, ctx: CtxDep) -> RoundDetail:
+def start_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> RoundDetail:
     rnd = _round(db, round_id)
     if rnd.status != "approved":
         raise HTTPException(409, f"round {rnd.id} is {rnd.status}: approve it first")
@@ -336,29 +336,29 @@ def _command(
 
 
 @router.post("/{round_id}/pause", response_model=RoundDetail)
-def pause_round(round_id: int, caller: Operator, db: DbDep, ctx: CtxDep) -> RoundDetail:
+def pause_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> RoundDetail:
     return _command("pause", round_id, caller, db, ctx)
 
 
 @router.post("/{round_id}/resume", response_model=RoundDetail)
-def resume_round(round_id: int, caller: Operator, db: DbDep, ctx: CtxDep) -> RoundDetail:
+def resume_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> RoundDetail:
     return _command("resume", round_id, caller, db, ctx)
 
 
 @router.post("/{round_id}/abort", response_model=RoundDetail)
-def abort_round(round_id: int, caller: Operator, db: DbDep, ctx: CtxDep) -> RoundDetail:
+def abort_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> RoundDetail:
     return _command("abort", round_id, caller, db, ctx)
 
 
 @router.post("/{round_id}/estop", response_model=RoundDetail)
-def estop_round(round_id: int, caller: Operator, db: DbDep, ctx: CtxDep) -> RoundDetail:
+def estop_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> RoundDetail:
     """Emergency stop of the round's rig, in any state of the round."""
     rnd = _round(db, round_id)
     if ctx.hub is None:
-        raise HTTPException(502, "no rig link")
+        raise HTTPException(409, "this server has no link to the rigs (started without one)")
     reply = ctx.hub.command(rnd.rig_id, "estop", {"reason": f"console e-stop by {caller.name}"})
     if not reply.ok:
-        raise HTTPException(502, f"rig {rnd.rig_id} did not confirm the e-stop: {reply.reason}")
+        raise HTTPException(409, f"rig {rnd.rig_id} did not confirm the e-stop: {reply.reason}")
     if rnd.status in ("running", "paused", "fault"):
         rnd.status = "estop"
     audit(db, caller.name, "estop", rnd.id)
@@ -367,7 +367,11 @@ def estop_round(round_id: int, caller: Operator, db: DbDep, ctx: CtxDep) -> Roun
 
 @router.get("/{round_id}/events", response_model=list[EventOut])
 def round_events(
-    round_id: int, caller: Viewer, db: DbDep, after: int = 0, limit: int = 1000
+    round_id: PathId,
+    caller: Viewer,
+    db: DbDep,
+    after: Annotated[int, Query(ge=0, le=2**63 - 1)] = 0,
+    limit: Annotated[int, Query(ge=1, le=5000)] = 1000,
 ) -> list[EventOut]:
     _round(db, round_id)
     rows = db.scalars(
@@ -381,7 +385,7 @@ def round_events(
 
 @router.post("/{round_id}/as-drilled", response_model=RoundDetail, responses={422: {}})
 async def upload_as_drilled(
-    round_id: int, file: UploadFile, caller: Operator, db: DbDep, ctx: CtxDep
+    round_id: PathId, file: UploadFile, caller: Operator, db: DbDep, ctx: CtxDep
 ) -> Any:
     """The scanner's as-drilled survey of the round (JSON, CSV or IREDES DRPQual, rig frame);
     the report uses it instead of the controller's own estimate."""
@@ -418,7 +422,7 @@ _MEDIA = {
 
 @router.get("/{round_id}/report")
 def round_report(
-    round_id: int,
+    round_id: PathId,
     caller: Viewer,
     db: DbDep,
     ctx: CtxDep,

@@ -15,7 +15,7 @@ from controller.errors import InputError
 from controller.survey import MAX_SURVEY_BYTES, Survey, parse_survey, register
 from server.api.plans import problems_response
 from server.db import PlanRow, SurveyRow
-from server.deps import CtxDep, DbDep, Operator, Viewer
+from server.deps import CtxDep, DbDep, Operator, PathId, QueryId, Viewer
 from server.rounds import plan_of
 
 router = APIRouter(prefix="/api/surveys", tags=["surveys"])
@@ -90,14 +90,14 @@ def _get(db: DbDep, survey_id: int) -> SurveyRow:
 
 
 @router.get("/{survey_id}", response_model=SurveyDetail)
-def get_survey(survey_id: int, caller: Viewer, db: DbDep) -> SurveyDetail:
+def get_survey(survey_id: PathId, caller: Viewer, db: DbDep) -> SurveyDetail:
     row = _get(db, survey_id)
     return SurveyDetail(**_out(row).model_dump(), survey=row.doc)
 
 
 @router.get("/{survey_id}/uncertainty", response_model=list[HoleSigma])
 def hole_uncertainty(
-    survey_id: int, plan_id: int, caller: Viewer, db: DbDep, ctx: CtxDep
+    survey_id: PathId, plan_id: QueryId, caller: Viewer, db: DbDep, ctx: CtxDep
 ) -> list[HoleSigma]:
     """1σ collar position error that this registration alone causes at each hole of a site-frame
     plan (rotation error grows with the distance from the rig's targets)."""
