@@ -175,8 +175,9 @@ class Database:
 
 
 def _sqlite_pragmas(dbapi_conn: Any, _record: Any) -> None:
+    """Per connection. (WAL is set once, in :func:`open_database`: switching the journal mode
+    needs the file to itself, which a second connection opening at the same time denies.)"""
     cur = dbapi_conn.cursor()
-    cur.execute("PRAGMA journal_mode=WAL")  # readers never block the event writer
     cur.execute("PRAGMA synchronous=FULL")  # an accepted event survives a power cut
     cur.execute("PRAGMA foreign_keys=ON")
     cur.close()
@@ -197,4 +198,8 @@ def open_database(url: str) -> Database:
     if url.startswith("sqlite:///"):
         Path(url.removeprefix("sqlite:///")).parent.mkdir(parents=True, exist_ok=True)
     upgrade(url)
-    return Database(url)
+    db = Database(url)
+    if url.startswith("sqlite"):
+        with db.engine.connect() as conn:  # alone, before any other connection exists
+            conn.exec_driver_sql("PRAGMA journal_mode=WAL")  # readers never block the writer
+    return db

@@ -70,10 +70,53 @@ def _port_free(host: str, port: int) -> bool:
     return True
 
 
-def _watch(rigs: list[RigProcesses], stopping: threading.Event) -> None:
-    """Restart a rig process that died, as a rig's service manager would. (Children are started
-    from this thread then: it lives as long as ``jumbo up``, which ``PR_SET_PDEATHSIG`` needs.)"""
+@dataclass
+class RouterProcess:
+    """``jumbo router`` as a child, started again with the same endpoint when it dies."""
+
+    endpoint: str
+    log_path: Path
+    proc: subprocess.Popen[bytes] | None = None
+
+    def start(self) -> None:
+        log = open(self.log_path, "ab")  # noqa: SIM115 (the child owns it)
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "server.cli", "router", "--listen", self.endpoint],
+            stdout=log,
+            stderr=log,
+            cwd=Path(__file__).resolve().parent.parent,
+            start_new_session=True,
+            env={**os.environ, PARENT_ENV: str(os.getpid())},
+        )
+        if not wait_port(int(self.endpoint.rsplit(":", 1)[1]), 15):
+            raise JumboError(f"the Zenoh router did not listen; see {self.log_path}")
+
+    def dead(self) -> bool:
+        return self.proc is not None and self.proc.poll() is not None
+
+    def stop(self) -> None:
+        if self.proc is None or self.proc.poll() is not None:
+            return
+        self.proc.terminate()
+        try:
+            self.proc.wait(5)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+
+
+def _watch(
+    rigs: list[RigProcesses], router: RouterProcess | None, stopping: threading.Event
+) -> None:
+    """Restart a rig process or the router that died, as a service manager would. (Children
+    are started from this thread then: it lives as long as ``jumbo up``, which
+    ``PR_SET_PDEATHSIG`` needs.)"""
     while not stopping.wait(0.5):
+        if router is not None and router.dead() and not stopping.is_set():
+            try:
+                router.start()
+                sys.stderr.write(f"jumbo up: restarted the Zenoh router on {router.endpoint}\n")
+            except JumboError as exc:
+                sys.stderr.write(f"jumbo up: {exc}\n")
         for rp in rigs:
             if rp.dead() and not stopping.is_set():
                 names = rp.restart_dead()
@@ -91,25 +134,13 @@ def run_up(cfg: UpConfig, out: TextIO) -> int:
     cfg.data_dir.mkdir(parents=True, exist_ok=True)
     rigs: list[RigProcesses] = []
     stopping = threading.Event()
-    router: subprocess.Popen[bytes] | None = None
+    router: RouterProcess | None = None
     try:
         router_endpoint = None
         if cfg.router:
-            rport = free_port()
-            router_endpoint = f"tcp/127.0.0.1:{rport}"
-            log = open(cfg.data_dir / "router.log", "ab")  # noqa: SIM115 (the child owns it)
-            router = subprocess.Popen(
-                [sys.executable, "-m", "server.cli", "router", "--listen", router_endpoint],
-                stdout=log,
-                stderr=log,
-                cwd=Path(__file__).resolve().parent.parent,
-                start_new_session=True,
-                env={**os.environ, PARENT_ENV: str(os.getpid())},
-            )
-            if not wait_port(rport, 15):
-                raise JumboError(
-                    f"the Zenoh router did not listen; see {cfg.data_dir / 'router.log'}"
-                )
+            router_endpoint = f"tcp/127.0.0.1:{free_port()}"
+            router = RouterProcess(router_endpoint, cfg.data_dir / "router.log")
+            router.start()
         for i, rig_id in enumerate(cfg.rig_ids):
             work = cfg.data_dir / "rigs" / rig_id
             work.mkdir(parents=True, exist_ok=True)
@@ -146,7 +177,7 @@ def run_up(cfg: UpConfig, out: TextIO) -> int:
         )
         ctx, first_password = bootstrap(settings)
         threading.Thread(
-            target=_watch, args=(rigs, stopping), name="rig-watchdog", daemon=True
+            target=_watch, args=(rigs, router, stopping), name="rig-watchdog", daemon=True
         ).start()
         app = create_app(ctx)
         url = f"http://{cfg.host}:{cfg.port}/"
@@ -170,10 +201,6 @@ def run_up(cfg: UpConfig, out: TextIO) -> int:
         for rp in rigs:
             rp.stop()
         if router is not None:
-            router.terminate()
-            try:
-                router.wait(5)
-            except subprocess.TimeoutExpired:
-                router.kill()
+            router.stop()
     sys.stderr.write("jumbo up: stopped\n")
     return 0

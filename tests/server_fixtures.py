@@ -110,12 +110,14 @@ def api_session(
 
     c = httpx.Client(base_url=url, timeout=30)
     r = c.post("/api/auth/login", json={"username": "admin", "password": one_time})
+    assert r.status_code == 200, r.text
     h = {"X-CSRF-Token": r.json()["csrf_token"]}
-    c.post(
+    r = c.post(
         "/api/auth/password",
         json={"old_password": one_time, "new_password": new_password},
         headers=h,
     )
+    assert r.status_code == 204, r.text
     return c, h
 
 

@@ -41,11 +41,13 @@ def _phase(c: Any, rid: int) -> str | None:
 
 
 def _ready_round(c: Any, h: dict[str, str]) -> int:
-    plan = c.post(
+    r = c.post(
         "/api/plans",
         files={"file": ("t.json", (ROOT / "plans" / "traelen.json").read_bytes())},
         headers=h,
-    ).json()
+    )
+    assert r.status_code == 201, r.text
+    plan = r.json()
     rnd = c.post("/api/rounds", json={"plan_id": plan["id"]}, headers=h).json()
     rid = int(rnd["id"])
     c.put(f"/api/rounds/{rid}/excluded", json={"holes": EXCLUDED}, headers=h).raise_for_status()
@@ -213,3 +215,34 @@ def test_server_killed_mid_round_loses_no_event(tmp_path: Path) -> None:
             srv.send_signal(signal.SIGINT)
             srv.wait(30)
         rp.stop()
+
+
+def test_zenoh_router_stopped_mid_round(tmp_path: Path) -> None:
+    """Row: Zenoh link cut (the router between server and controller killed). The controller
+    loses its supervisor and holds; the console shows the rig offline and the round paused;
+    ``jumbo up`` restarts the router, both sides reconnect, and the round resumes and finishes."""
+    proc, url, one_time = start_jumbo_up(
+        tmp_path / "d", "--router", "--penetration", "0.5", "--no-viewer"
+    )
+    try:
+        c, h = api_session(url, one_time)
+        rid = _ready_round(c, h)
+        c.put(
+            f"/api/rounds/{rid}/excluded", json={"holes": ["2", *EXCLUDED]}, headers=h
+        ).raise_for_status()
+        c.post(f"/api/rounds/{rid}/approve", headers=h).raise_for_status()
+        c.post(f"/api/rounds/{rid}/start", headers=h).raise_for_status()
+        _wait(lambda: _phase(c, rid) == "MOVE", 30, "the move")
+        os.kill(_child(proc.pid, "server.cli router"), signal.SIGKILL)
+        _wait(lambda: not c.get("/api/rigs").json()[0]["online"], 5, "the rig offline")
+        _wait(lambda: _round(c, h, rid)["status"] == "paused", 5, "the round paused")
+        _wait(lambda: c.get("/api/rigs").json()[0]["online"], 60, "the link back")
+        _wait(lambda: _phase(c, rid) == "PAUSED", 10, "the controller holding")
+        st = _round(c, h, rid)["state"]
+        assert st["faults"][0].startswith("lost supervision") and all(v == 0 for v in st["valves"])
+        c.post(f"/api/rounds/{rid}/resume", headers=h).raise_for_status()
+        _wait(lambda: _round(c, h, rid)["status"] == "finished", 120, "the end")
+        kinds = [e["kind"] for e in c.get(f"/api/rounds/{rid}/events").json()]
+        assert "supervision_lost" in kinds and kinds.count("hole_drilled") == 1
+    finally:
+        assert stop(proc) == 0
