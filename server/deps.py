@@ -50,7 +50,9 @@ def db_session(request: Request) -> Iterator[Session]:
 
 
 CtxDep = Annotated[AppContext, Depends(context)]
-DbDep = Annotated[Session, Depends(db_session)]
+# scope="function": the unit of work commits before the response is sent, so a client never
+# sees a success whose commit has not happened (or then failed): its next request sees it.
+DbDep = Annotated[Session, Depends(db_session, scope="function")]
 
 
 @dataclass(frozen=True)
