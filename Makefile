@@ -44,10 +44,11 @@ lint: $(VENV)/.test
 	$(BIN)/mypy
 	$(BIN)/hadolint docker/Dockerfile
 
-# Every test: lint, type check, then pytest.
-# One test at a time: the real-time process tests share this machine's cores with nothing else.
+# Every test: lint, type check, then pytest on two workers. The rig-side loops of the real-time
+# system tests run at SCHED_FIFO (controller/realtime.py), so CPU-bound tests beside them do not
+# make them miss their 100 ms feedback timeout.
 test: lint $(VENV)/.system
-	$(BIN)/python -m pytest --durations=15
+	$(BIN)/python -m pytest -n 2 --durations=15
 
 bench: $(VENV)/.bench
 	$(BIN)/python bench/bench_ik.py

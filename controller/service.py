@@ -33,6 +33,7 @@ from controller.journal import JOURNALED, Journal
 from controller.link import Command, RigLink, ZenohConfig
 from controller.model import RigModel, load_rig
 from controller.reach import check_holes
+from controller.realtime import enter_realtime
 from controller.runtime import ControlLoop
 from controller.schema import Reply
 from controller.sequencer import ACTIVE, STOPPED, HoleTarget, Phase, Sequencer
@@ -50,6 +51,8 @@ class ServiceConfig:
     supervision_timeout_s: float = 0.5
     time_scale: float = 1.0
     rig_file: str | None = None
+    rt_priority: int = 0
+    """SCHED_FIFO priority of the loop's thread once started (0 = normal; ``jumbo controller``: 50)."""
 
 
 class ControllerService:
@@ -237,6 +240,8 @@ class ControllerService:
         )
 
     def run(self, stop: threading.Event | SignalStop) -> None:
+        if self.cfg.rt_priority:
+            enter_realtime("controller", self.cfg.rt_priority)
         dt = 1.0 / self.rig.control.rate_hz
         period = dt / self.cfg.time_scale
         t0 = time.monotonic()

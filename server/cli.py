@@ -33,6 +33,7 @@ from controller.errors import JumboError
 from controller.model import RigModel, load_rig
 from controller.plans import FORMATS, Format, HoleType, Plan, dump_plan, load_plan, plan_json_schema
 from controller.reach import HoleReach, check_holes
+from controller.realtime import DEFAULT_PRIORITY as DEFAULT_RT_PRIORITY
 from controller.report_render import ReportFormat
 from controller.survey import Registration, load_survey, plan_to_rig, register
 
@@ -509,6 +510,11 @@ def cmd_hub(args: argparse.Namespace, out: TextIO) -> int:
     from server.processes import die_with_parent
 
     die_with_parent()
+    import can_remote.server  # noqa: F401  (imported before the loop turns real-time)
+
+    from controller.realtime import enter_realtime
+
+    enter_realtime("hub", args.rt_priority)  # its client threads, started later, inherit it
 
     sys.argv = [
         "can_remote",
@@ -527,6 +533,7 @@ def cmd_hub(args: argparse.Namespace, out: TextIO) -> int:
 
 def cmd_sim(args: argparse.Namespace, out: TextIO) -> int:
     """The simulated rig as its own process (the composition root's one other import of sim)."""
+    from controller.realtime import enter_realtime
     from server.processes import die_with_parent
     from sim.service import SimConfig
     from sim.service import main as sim_main
@@ -543,7 +550,9 @@ def cmd_sim(args: argparse.Namespace, out: TextIO) -> int:
             as_drilled=Path(args.as_drilled) if args.as_drilled else None,
             time_scale=args.time_scale,
             penetration_m_s=args.penetration,
-        )
+            faults=Path(args.faults) if args.faults else None,
+        ),
+        lambda: enter_realtime("sim", args.rt_priority),
     )
 
 
@@ -576,6 +585,7 @@ def cmd_controller(args: argparse.Namespace, out: TextIO) -> int:
             time_scale=args.time_scale,
             supervision_timeout_s=args.supervision_timeout,
             rig_file=args.rig,
+            rt_priority=args.rt_priority,
         )
     )
 
@@ -684,6 +694,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--host", default="127.0.0.1", help="bind address (loopback unless in a private network)"
     )
     hub.add_argument("--channel", default="jumbo")
+    hub.add_argument(
+        "--rt-priority",
+        type=int,
+        default=DEFAULT_RT_PRIORITY,
+        help="SCHED_FIFO priority for all its threads, 1-99, 0 = normal scheduling "
+        "(default %(default)s; refused without CAP_SYS_NICE: it runs on, with a warning)",
+    )
     hub.set_defaults(func=cmd_hub)
     simp = sub.add_parser("sim", help="the simulated rig as a process on a CAN bus")
     simp.add_argument(
@@ -696,9 +713,20 @@ def build_parser() -> argparse.ArgumentParser:
     simp.add_argument("--as-drilled", help="file the simulator keeps its as-drilled survey in")
     simp.add_argument("--time-scale", type=float, default=1.0)
     simp.add_argument(
+        "--faults",
+        help="JSON file of the machine's fault switches, read on change (sim/faultfile.py)",
+    )
+    simp.add_argument(
         "--penetration",
         type=float,
         help="rock drill penetration m/s (default from sim/params.toml: 0.05, hard gneiss)",
+    )
+    simp.add_argument(
+        "--rt-priority",
+        type=int,
+        default=DEFAULT_RT_PRIORITY,
+        help="SCHED_FIFO priority for all its threads, 1-99, 0 = normal scheduling "
+        "(default %(default)s; refused without CAP_SYS_NICE: it runs on, with a warning)",
     )
     simp.set_defaults(func=cmd_sim)
     ctl = sub.add_parser(
@@ -756,6 +784,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="simulated time per real second (simulator only)",
     )
     ctl.add_argument("--rig", help=rig_help)
+    ctl.add_argument(
+        "--rt-priority",
+        type=int,
+        default=DEFAULT_RT_PRIORITY,
+        help="SCHED_FIFO priority for all its threads, 1-99, 0 = normal scheduling "
+        "(default %(default)s; refused without CAP_SYS_NICE: it runs on, with a warning)",
+    )
     ctl.set_defaults(func=cmd_controller)
     up = sub.add_parser(
         "up", help="the whole system on this machine: server, controller, simulator"

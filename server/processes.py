@@ -81,6 +81,11 @@ class RigProcesses:
         return self.workdir / "as-drilled.json"
 
     @property
+    def sim_faults(self) -> Path:
+        """The simulated machine's fault switches (``jumbo sim --faults``; sim/faultfile.py)."""
+        return self.workdir / "sim-faults.json"
+
+    @property
     def journal(self) -> Path:
         return self.workdir / f"{self.rig_id}.journal"
 
@@ -119,6 +124,8 @@ class RigProcesses:
                 str(self.as_drilled),
                 "--time-scale",
                 str(self.time_scale),
+                "--faults",
+                str(self.sim_faults),
                 *(["--penetration", str(self.penetration_m_s)] if self.penetration_m_s else []),
             ],
         )

@@ -10,8 +10,10 @@ from __future__ import annotations
 import json
 import os
 import signal
+import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -21,6 +23,7 @@ import numpy as np
 from sim.boom import load_boom
 from sim.canio import SimCanNode
 from sim.face import FaceKind, build_face
+from sim.faultfile import FaultFileWatch
 from sim.params import load_params
 from sim.rig import SimRig
 from sim.survey import as_drilled, dumps
@@ -37,6 +40,8 @@ class SimConfig:
     time_scale: float = 1.0
     penetration_m_s: float | None = None
     """Override of ``[rock_drill] penetration_m_s`` (soft rock for demos and browser tests)."""
+    faults: Path | None = None
+    """The fault file the machine's switches are read from (:mod:`sim.faultfile`)."""
 
 
 def _plan_points(path: Path) -> tuple[list[str], np.ndarray, np.ndarray]:
@@ -51,7 +56,11 @@ def _plan_points(path: Path) -> tuple[list[str], np.ndarray, np.ndarray]:
     )
 
 
-def run(cfg: SimConfig, stop: threading.Event | SignalStop) -> None:
+def run(
+    cfg: SimConfig,
+    stop: threading.Event | SignalStop,
+    on_loop_start: Callable[[], None] | None = None,
+) -> None:
     params = load_params()
     if cfg.penetration_m_s is not None:
         drill = params.rock_drill.model_copy(update={"penetration_m_s": cfg.penetration_m_s})
@@ -66,12 +75,22 @@ def run(cfg: SimConfig, stop: threading.Event | SignalStop) -> None:
     bus = can.Bus(interface=cfg.interface, channel=cfg.channel)
     node = SimCanNode(rig, bus)
     period = params.dt_s / cfg.time_scale
+    watch = FaultFileWatch(cfg.faults) if cfg.faults is not None else None
+    if on_loop_start is not None:
+        on_loop_start()  # start-up done: ``jumbo sim`` turns this thread real-time here
     t0 = time.monotonic()
     written = 0
     k = 0
     try:
         while not stop.is_set():
             k += 1
+            if watch is not None:
+                try:
+                    if (faults := watch.poll()) is not None:
+                        rig.faults = faults
+                        print(f"jumbo sim: faults now {faults}", file=sys.stderr, flush=True)
+                except ValueError as exc:
+                    print(f"jumbo sim: {exc}; the switches stay as they were", file=sys.stderr)
             node.step(params.dt_s)
             if cfg.as_drilled is not None and len(rig.drilled) != written:
                 written = len(rig.drilled)
@@ -107,9 +126,9 @@ class SignalStop:
         self.flag = True
 
 
-def main(cfg: SimConfig) -> int:
+def main(cfg: SimConfig, on_loop_start: Callable[[], None] | None = None) -> int:
     stop = SignalStop()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
-    run(cfg, stop)
+    run(cfg, stop, on_loop_start)
     return 0

@@ -103,6 +103,9 @@ def test_operator_journey_in_chromium(up: tuple[str, str, subprocess.Popen[str]]
             _journey(page, url, one_time, expect)
         except BaseException:
             _shot(page, "failure")
+            for sel in ("#progress-text", "#events"):  # what the operator saw, in the CI log
+                if page.locator(sel).count():
+                    print(f"{sel}:", page.locator(sel).inner_text(timeout=5_000))
             raise
         finally:
             browser.close()

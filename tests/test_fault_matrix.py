@@ -31,7 +31,7 @@ def _wait(cond, timeout_s: float, what: str) -> None:  # type: ignore[no-untyped
         time.sleep(0.1)
 
 
-def _round(c: Any, h: dict[str, str], rid: int) -> dict[str, Any]:
+def _round(c: Any, rid: int) -> dict[str, Any]:
     return c.get(f"/api/rounds/{rid}").json()  # type: ignore[no-any-return]
 
 
@@ -40,7 +40,7 @@ def _phase(c: Any, rid: int) -> str | None:
     return st["phase"] if st else None
 
 
-def _ready_round(c: Any, h: dict[str, str]) -> int:
+def _ready_round(c: Any, h: dict[str, str], excluded: list[str] = EXCLUDED) -> int:
     r = c.post(
         "/api/plans",
         files={"file": ("t.json", (ROOT / "plans" / "traelen.json").read_bytes())},
@@ -50,34 +50,27 @@ def _ready_round(c: Any, h: dict[str, str]) -> int:
     plan = r.json()
     rnd = c.post("/api/rounds", json={"plan_id": plan["id"]}, headers=h).json()
     rid = int(rnd["id"])
-    c.put(f"/api/rounds/{rid}/excluded", json={"holes": EXCLUDED}, headers=h).raise_for_status()
+    c.put(f"/api/rounds/{rid}/excluded", json={"holes": excluded}, headers=h).raise_for_status()
     _wait(lambda: c.get("/api/rigs").json()[0]["online"], 60, "the rig online")
     c.post(f"/api/rounds/{rid}/check", headers=h).raise_for_status()
-    _wait(lambda: _round(c, h, rid)["ready"], 60, "the checklist")
+    _wait(lambda: _round(c, rid)["ready"], 60, "the checklist")
     c.post(f"/api/rounds/{rid}/approve", headers=h).raise_for_status()
     return rid
 
 
-def _drive(c: Any, h: dict[str, str], rid: int, cond, timeout_s: float, what: str) -> int:  # type: ignore[no-untyped-def]
-    """Wait for ``cond`` while the round runs. A fault stop on the way (the python CAN hub on
-    this 2-core machine can stall past the controller's 100 ms feedback timeout) is resumed, as
-    the operator would, up to twice; returns how many there were."""
-    faults = 0
+def _drive(c: Any, h: dict[str, str], rid: int, cond, timeout_s: float, what: str) -> None:  # type: ignore[no-untyped-def]
+    """Wait for ``cond`` while the round runs; a fault stop on the way fails the test with the
+    controller's reason (the rig-side processes run at SCHED_FIFO: ``controller/realtime.py``)."""
     end = time.monotonic() + timeout_s
     while not cond():
-        assert time.monotonic() < end, f"timed out waiting for {what}"
-        if _round(c, h, rid)["status"] == "fault" and faults < 2:
-            faults += 1
-            time.sleep(0.5)
-            c.post(f"/api/rounds/{rid}/resume", headers=h).raise_for_status()
+        d = _round(c, rid)
+        assert d["status"] != "fault", f"fault stop while waiting for {what}: {d['state']}"
+        assert time.monotonic() < end, f"timed out waiting for {what}: {d['state']}"
         time.sleep(0.1)
-    return faults
 
 
-def _finish(c: Any, h: dict[str, str], rid: int, timeout_s: float) -> int:
-    return _drive(
-        c, h, rid, lambda: _round(c, h, rid)["status"] == "finished", timeout_s, "the end"
-    )
+def _finish(c: Any, h: dict[str, str], rid: int, timeout_s: float) -> None:
+    _drive(c, h, rid, lambda: _round(c, rid)["status"] == "finished", timeout_s, "the end")
 
 
 def _journal_drilled(path: Path) -> list[str]:
@@ -122,16 +115,16 @@ def test_controller_killed_mid_drill_then_the_can_hub_killed(tmp_path: Path) -> 
         os.kill(_child(proc.pid, "server.cli controller"), signal.SIGKILL)
         t0 = time.monotonic()
         _wait(lambda: not c.get("/api/rigs").json()[0]["online"], 2.0, "the rig offline")
-        _wait(lambda: _round(c, h, rid)["status"] == "paused", 2.0, "the round paused")
+        _wait(lambda: _round(c, rid)["status"] == "paused", 2.0, "the round paused")
         assert time.monotonic() - t0 < 2.0
         # the watchdog restarts it; it comes back paused from its journal, hole 1 not done
         _wait(lambda: c.get("/api/rigs").json()[0]["online"], 60, "the controller back")
         _wait(lambda: _phase(c, rid) == "PAUSED", 30, "the controller's restored round")
-        d = _round(c, h, rid)
+        d = _round(c, rid)
         assert d["status"] == "paused" and d["state"]["drilled"] == []
         c.post(f"/api/rounds/{rid}/resume", headers=h).raise_for_status()
         _finish(c, h, rid, 240)
-        d = _round(c, h, rid)
+        d = _round(c, rid)
         assert [x["status"] for x in d["holes"][:2]] == ["drilled"] * 2
         events = c.get(f"/api/rounds/{rid}/events").json()
         db_drilled = [e["data"]["hole"] for e in events if e["kind"] == "hole_drilled"]
@@ -144,7 +137,7 @@ def test_controller_killed_mid_drill_then_the_can_hub_killed(tmp_path: Path) -> 
         c.post(f"/api/rounds/{rid2}/start", headers=h).raise_for_status()
         _drive(c, h, rid2, lambda: _phase(c, rid2) == "MOVE", 30, "round 2 moving")
         os.kill(_child(proc.pid, "server.cli hub"), signal.SIGKILL)
-        _wait(lambda: _round(c, h, rid2)["status"] in ("fault", "paused"), 3.0, "the fault")
+        _wait(lambda: _round(c, rid2)["status"] in ("fault", "paused"), 3.0, "the fault")
         kinds = [e["kind"] for e in c.get(f"/api/rounds/{rid2}/events").json()]
         _wait(lambda: c.get("/api/rigs").json()[0]["online"], 60, "the rig back")
         _wait(lambda: _phase(c, rid2) == "PAUSED", 30, "round 2 restored")
@@ -213,7 +206,7 @@ def test_server_killed_mid_round_loses_no_event(tmp_path: Path) -> None:
 
         c = httpx.Client(base_url=url, timeout=30)
         h = {"X-CSRF-Token": login(c, "admin", PASSWORD)}  # type: ignore[arg-type]
-        _wait(lambda: _round(c, h, rid)["status"] == "paused", 10, "the round restored")
+        _wait(lambda: _round(c, rid)["status"] == "paused", 10, "the round restored")
         _wait(
             lambda: (
                 "supervision_lost" in [e["kind"] for e in c.get(f"/api/rounds/{rid}/events").json()]
@@ -248,23 +241,123 @@ def test_zenoh_router_stopped_mid_round(tmp_path: Path) -> None:
     )
     try:
         c, h = api_session(url, one_time)
-        rid = _ready_round(c, h)
-        c.put(
-            f"/api/rounds/{rid}/excluded", json={"holes": ["2", *EXCLUDED]}, headers=h
-        ).raise_for_status()
-        c.post(f"/api/rounds/{rid}/approve", headers=h).raise_for_status()
+        rid = _ready_round(c, h, ["2", *EXCLUDED])
         c.post(f"/api/rounds/{rid}/start", headers=h).raise_for_status()
         _drive(c, h, rid, lambda: _phase(c, rid) == "MOVE", 30, "the move")
         os.kill(_child(proc.pid, "server.cli router"), signal.SIGKILL)
         _wait(lambda: not c.get("/api/rigs").json()[0]["online"], 5, "the rig offline")
-        _wait(lambda: _round(c, h, rid)["status"] == "paused", 5, "the round paused")
+        _wait(lambda: _round(c, rid)["status"] == "paused", 5, "the round paused")
         _wait(lambda: c.get("/api/rigs").json()[0]["online"], 60, "the link back")
         _wait(lambda: _phase(c, rid) == "PAUSED", 10, "the controller holding")
-        st = _round(c, h, rid)["state"]
+        st = _round(c, rid)["state"]
         assert st["faults"][0].startswith("lost supervision") and all(v == 0 for v in st["valves"])
         c.post(f"/api/rounds/{rid}/resume", headers=h).raise_for_status()
         _finish(c, h, rid, 120)
         kinds = [e["kind"] for e in c.get(f"/api/rounds/{rid}/events").json()]
         assert "supervision_lost" in kinds and kinds.count("hole_drilled") == 1
+    finally:
+        assert stop(proc) == 0
+
+
+def _machine(data: Path, **switches: object) -> None:
+    """Set the simulated machine's fault switches (``jumbo sim --faults``), atomically."""
+    f = data / "rigs" / "r1" / "sim-faults.json"
+    tmp = f.with_suffix(".tmp")
+    tmp.write_text(json.dumps(switches))
+    os.replace(tmp, f)
+
+
+def _at(c: Any, rid: int, phase: str, hole: str, timeout_s: float) -> dict[str, Any]:
+    """Poll (at the state rate) until the rig is in ``phase`` on ``hole``; its state."""
+    end = time.monotonic() + timeout_s
+    while True:
+        d = _round(c, rid)
+        st = d["state"] or {}
+        if st.get("phase") == phase and st.get("hole") == hole:
+            return st  # type: ignore[no-any-return]
+        assert d["status"] != "fault", f"fault stop while waiting for {phase}: {st}"
+        assert time.monotonic() < end, f"timed out waiting for {phase} of hole {hole}: {st}"
+        time.sleep(0.02)
+
+
+HOLE_PHASES = ("MOVE", "APPROACH", "COLLAR", "DRILL", "RETRACT_DRILL")
+
+
+def test_estop_in_every_phase_from_the_console_and_on_the_machine(tmp_path: Path) -> None:
+    """Row: e-stop pressed during every phase. Hole 1: the console's e-stop in each of its
+    phases; hole 2 (and the feeder retract before it): the e-stop button on the machine. Each
+    time: the rig in ESTOP with every valve 0 and the console's round ``estop``; after release
+    and resume the round goes on from where it stopped. At the end each hole drilled once, in the
+    database and in the journal, and every console e-stop in the audit log."""
+    data = tmp_path / "d"
+    proc, url, one_time = start_jumbo_up(data, "--penetration", "0.5", "--no-viewer")
+    try:
+        c, h = api_session(url, one_time)
+        rid = _ready_round(c, h)
+        c.post(f"/api/rounds/{rid}/start", headers=h).raise_for_status()
+        plan = [("1", p, "console") for p in HOLE_PHASES]
+        plan += [("2", p, "machine") for p in ("RETRACT", *HOLE_PHASES)]
+        for hole, phase, how in plan:
+            _at(c, rid, phase, hole, 120)
+            if how == "console":
+                c.post(f"/api/rounds/{rid}/estop", headers=h).raise_for_status()
+            else:
+                _machine(data, estop=True)
+            _wait(
+                lambda: _phase(c, rid) == "ESTOP" and _round(c, rid)["status"] == "estop",
+                2.0,
+                f"e-stop in {phase}",
+            )
+            d = _round(c, rid)
+            assert all(v == 0 for v in d["state"]["valves"]), (phase, d["state"])
+            assert d["state"]["faults"] == [
+                f"{'operator' if how == 'console' else 'machine'} e-stop"
+            ]
+            if how == "machine":
+                _machine(data)  # the button released
+                _wait(lambda: _round(c, rid)["state"]["machine_ok"], 5.0, "the button released")
+            c.post(f"/api/rounds/{rid}/resume", headers=h).raise_for_status()
+            _wait(lambda: _phase(c, rid) != "ESTOP", 2.0, f"resume in {phase}")
+        _finish(c, h, rid, 240)
+        events = c.get(f"/api/rounds/{rid}/events").json()
+        estops = [e for e in events if e["kind"] == "estop"]
+        assert len(estops) == len(plan)
+        drilled = [e["data"]["hole"] for e in events if e["kind"] == "hole_drilled"]
+        assert drilled == ["1", "2"] == _journal_drilled(data / "rigs" / "r1" / "r1.journal")
+        with sqlite3.connect(data / "jumbo.db") as db:
+            who = db.execute(
+                "SELECT username FROM audit WHERE action = 'estop' AND round_id = ?", (rid,)
+            ).fetchall()
+        assert who == [("admin",)] * len(HOLE_PHASES)
+    finally:
+        assert stop(proc) == 0
+
+
+def test_simulator_sensors_frozen_mid_move(tmp_path: Path) -> None:
+    """Row: simulator sensors frozen. The machine's encoders freeze while the boom moves (its
+    alive counter still counts, so only the controller's tracking check can see it): a fault
+    stop, every valve 0, the reason in the console; sensors back and resume → the move is
+    planned again from where the boom really is and the hole is drilled."""
+    data = tmp_path / "d"
+    proc, url, one_time = start_jumbo_up(data, "--penetration", "0.5", "--no-viewer")
+    try:
+        c, h = api_session(url, one_time)
+        rid = _ready_round(c, h, ["2", *EXCLUDED])
+        c.post(f"/api/rounds/{rid}/start", headers=h).raise_for_status()
+        _at(c, rid, "MOVE", "1", 60)
+        time.sleep(1.0)  # the boom under way
+        _machine(data, frozen_sensors=True)
+        _wait(lambda: _round(c, rid)["status"] == "fault", 5.0, "the fault stop")
+        st = _round(c, rid)["state"]
+        assert st["phase"] == "FAULT" and all(v == 0 for v in st["valves"]), st
+        assert st["faults"][0].startswith("tracking error"), st["faults"]
+        _machine(data)
+        time.sleep(0.5)
+        c.post(f"/api/rounds/{rid}/resume", headers=h).raise_for_status()
+        _finish(c, h, rid, 120)
+        events = c.get(f"/api/rounds/{rid}/events").json()
+        faults = [e["data"]["reason"] for e in events if e["kind"] == "fault"]
+        assert len(faults) == 1 and faults[0].startswith("tracking error")
+        assert [e["data"]["hole"] for e in events if e["kind"] == "hole_drilled"] == ["1"]
     finally:
         assert stop(proc) == 0

@@ -5,6 +5,7 @@ takes seconds to a minute."""
 from __future__ import annotations
 
 import json
+import os
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -58,8 +59,22 @@ def _phase(client: RigClient) -> str | None:
     return client.state.phase if client.state else None
 
 
+def _assert_scheduling_as_logged(rp: RigProcesses) -> None:
+    """The loop thread of each rig-side process (its main thread) runs at what its log says."""
+    for name, child in rp.children.items():
+        log = (rp.workdir / f"{name}.log").read_text()
+        line = next(ln for ln in log.splitlines() if ln.startswith(f"jumbo {name}: "))
+        got = (os.sched_getscheduler(child.pid), os.sched_getparam(child.pid).sched_priority)
+        if "SCHED_FIFO priority 50" in line:
+            assert got == (os.SCHED_FIFO, 50), (name, got)
+        else:  # a machine that refuses real-time scheduling: it says so and runs on
+            assert line.startswith(f"jumbo {name}: warning: real-time scheduling refused"), line
+            assert got == (os.SCHED_OTHER, 0), (name, got)
+
+
 def test_round_through_three_processes(rig: tuple[RigProcesses, RigClient]) -> None:
     rp, client = rig
+    _assert_scheduling_as_logged(rp)
     desc = client.command("describe")
     assert desc.ok and desc.data["rig_id"] == "r1" and "<robot" in desc.data["urdf"]
     far = {"id": "far", "collar": (30.0, 0.0, 2.0), "toe": (34.0, 0.0, 2.0)}

@@ -36,7 +36,8 @@ def test_paper_round_back_to_back(
         lr.close()
     ids = [h.id for h in plan.holes]
     assert res.status == "done" and res.drilled == ids and res.skipped == []
-    assert res.wall_time_s < 60
+    # simulated time: one 10 ms control cycle per 10 ms of rig time, whatever the wall clock did
+    assert res.cycles == pytest.approx(res.sim_time_s * RIG.control.rate_hz, abs=2)
     survey = validate_as_drilled(res.as_drilled, "sim")
     assert [h.id for h in survey.holes] == ids and all(h.toe is not None for h in survey.holes)
     report = build_report(plan, survey)
@@ -132,10 +133,8 @@ def test_jumbo_round_cli_json(tmp_path: Path, mode: str) -> None:
     doc = json.loads(r.stdout)
     assert doc["status"] == "done" and doc["drilled"] == ["1", "2"] and doc["skipped"] == []
     assert 0 < doc["mean_e"] < 0.05
-    if mode == "--in-process":
-        assert doc["speed_factor"] > 3
-    else:  # real time through real processes
-        assert 0.8 < doc["speed_factor"] < 1.2
+    assert doc["sim_time_s"] > 0 and doc["wall_time_s"] > 0  # speed: bench/bench_round.py
+    if mode == "--processes":
         assert (tmp_path / "var" / "r1.journal").exists()
     assert report.read_text().startswith("<!DOCTYPE html>")
     assert json.loads((tmp_path / "ad.json").read_text())["kind"] == "as-drilled"

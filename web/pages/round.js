@@ -11,19 +11,44 @@ export async function roundPage(id, session) {
   const el = h("div", { id: "round" });
   const canAct = session.me && session.me.role !== "viewer";
 
+  // A GET that was under way while this page wrote must not draw the state from before the write
+  // (the operator's click would seem to bounce back): every write bumps `writes`, before and after.
+  let writes = 0;
+  async function refresh() {
+    const w = writes;
+    try {
+      const r = await api("GET", `/api/rounds/${id}`);
+      if (w === writes) { rnd = r; draw(); }
+    } catch { /* the next event refreshes */ }
+  }
+  async function write(method, path, body) {
+    writes++;
+    try { return await api(method, path, body); } finally { writes++; }
+  }
+
   const act = (verb, opts = {}) => async () => {
     try {
-      rnd = await api("POST", `/api/rounds/${id}/${verb}`);
+      rnd = await write("POST", `/api/rounds/${id}/${verb}`);
       flash(opts.done || `${verb}: done`);
     } catch (x) { flash(x.message, true); }
     draw();
   };
 
-  async function setExcluded(holeId, on) {
+  // Exclusions show at once and go to the server one PUT at a time, each with the latest set.
+  let excluding = Promise.resolve(), queued = 0;
+  function setExcluded(holeId, on) {
     const now = new Set(rnd.excluded);
     if (on) now.add(holeId); else now.delete(holeId);
-    try { rnd = await api("PUT", `/api/rounds/${id}/excluded`, { holes: [...now] }); } catch (x) { flash(x.message, true); }
+    const holes = [...now];
+    rnd = { ...rnd, excluded: holes, holes: rnd.holes.map((x) => (x.id === holeId ? { ...x, excluded: on } : x)) };
     draw();
+    queued++;
+    excluding = excluding.then(async () => {
+      try {
+        const r = await write("PUT", `/api/rounds/${id}/excluded`, { holes });
+        if (--queued === 0) { rnd = r; draw(); }
+      } catch (x) { queued--; flash(x.message, true); await refresh(); }
+    });
   }
 
   function header() {
@@ -123,7 +148,7 @@ export async function roundPage(id, session) {
         canAct ? h("form", { onsubmit: async (e) => {
           e.preventDefault(); upErr.replaceChildren();
           const fd = new FormData(); fd.append("file", f.files[0]);
-          try { rnd = await api("POST", `/api/rounds/${id}/as-drilled`, fd); flash("as-drilled survey attached"); draw(); } catch (x) { upErr.replaceChildren(problemList(x)); }
+          try { rnd = await write("POST", `/api/rounds/${id}/as-drilled`, fd); flash("as-drilled survey attached"); draw(); } catch (x) { upErr.replaceChildren(problemList(x)); }
         } }, h("label", {}, "Scanner's as-drilled survey (JSON, CSV or IREDES DRPQual) ", f), upErr, h("button", { type: "submit" }, "Attach")) : null);
     } catch (x) { reportBox.replaceChildren(h("h2", {}, "Report"), h("p", { class: "bad" }, x.message)); }
   }
@@ -154,7 +179,7 @@ export async function roundPage(id, session) {
       } else if (msg.type === "event" || msg.type === "status") {
         if (msg.type === "event") events.push(msg);
         clearTimeout(refetch);
-        refetch = setTimeout(async () => { try { rnd = await api("GET", `/api/rounds/${id}`); draw(); } catch { /* next event */ } }, 150);
+        refetch = setTimeout(refresh, 150);
       }
     };
     ws.onclose = () => { if (!closed) setTimeout(connect, 1000); };
