@@ -28,11 +28,13 @@ services:
   hub:
     build: {context: .., dockerfile: docker/Dockerfile, target: sim}
     command: ["jumbo", "hub", "--host", "0.0.0.0", "--port", "54700"]
+    cap_add: [SYS_NICE]  # the rig-side loops ask for SCHED_FIFO (controller/realtime.py)
     networks: [can]
   sim:
     build: {context: .., dockerfile: docker/Dockerfile, target: sim}
     command: ["jumbo", "sim", "plans/traelen.json", "--can-channel", "ws://hub:54700", "--face", "rough"]
     depends_on: [hub]
+    cap_add: [SYS_NICE]
     networks: [can]
   controller:
     build: {context: .., dockerfile: docker/Dockerfile, target: controller}
@@ -42,6 +44,7 @@ services:
       JUMBO_ZENOH_USER: rig-r1
       JUMBO_ZENOH_PASSWORD: ${JUMBO_ZENOH_PASSWORD:?set JUMBO_ZENOH_PASSWORD}
     volumes: [controller-data:/data]
+    cap_add: [SYS_NICE]
     depends_on: [zenohd, sim]
     networks: [rig, can]
 networks:

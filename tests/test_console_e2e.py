@@ -19,19 +19,10 @@ from pathlib import Path
 import pytest
 
 from server.processes import free_port, wait_port
+from tests.server_fixtures import CHROMIUM, CHROMIUM_FLAGS
 
 ROOT = Path(__file__).resolve().parent.parent
 ARTIFACTS = Path(os.environ.get("JUMBO_TEST_ARTIFACTS", ROOT / "var" / "test-artifacts"))
-CHROMIUM = "/usr/bin/chromium"
-FLAGS = [
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-    "--disable-quic",
-]
 NEW_PASSWORD = "tunnel face 2026"
 
 
@@ -94,7 +85,7 @@ def test_operator_journey_in_chromium(up: tuple[str, str, subprocess.Popen[str]]
 
     url, one_time, proc = up
     with sync_playwright() as pw:
-        browser = pw.chromium.launch(executable_path=CHROMIUM, args=FLAGS)
+        browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_FLAGS)
         page = browser.new_page(viewport={"width": 1280, "height": 900}, accept_downloads=True)
         page.set_default_timeout(20_000)
         errors: list[str] = []

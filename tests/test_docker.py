@@ -42,3 +42,10 @@ def test_the_can_network_is_private_and_zenoh_needs_credentials() -> None:
     assert set(s["controller"]["networks"]) == {"can", "rig"}
     assert any("dictionary_file" in part for part in s["zenohd"]["command"])
     assert s["server"]["environment"]["JUMBO_ZENOH_USER"] == "console"
+
+
+def test_only_the_rig_side_loops_may_ask_for_real_time_scheduling() -> None:
+    s = yaml.safe_load((DOCKER / "compose.yaml").read_text())["services"]
+    granted = {n for n, svc in s.items() if svc.get("cap_add")}
+    assert granted == {"hub", "sim", "controller"}
+    assert all(s[n]["cap_add"] == ["SYS_NICE"] for n in granted)

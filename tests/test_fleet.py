@@ -1,5 +1,6 @@
 """A fleet: two simulated rigs, each with its controller, behind a Zenoh router (``jumbo up
---rigs r1,r2 --router``), one server; a round on each at the same time."""
+--rigs r1,r2 --router``), one server; a round on each at the same time, both shown in the
+console (Chromium)."""
 
 from __future__ import annotations
 
@@ -7,7 +8,15 @@ import subprocess
 import time
 from pathlib import Path
 
-from tests.server_fixtures import ROOT, api_session, start_jumbo_up, stop
+from tests.server_fixtures import (
+    CHROMIUM,
+    CHROMIUM_FLAGS,
+    PASSWORD,
+    ROOT,
+    api_session,
+    start_jumbo_up,
+    stop,
+)
 
 
 def _wait(cond, timeout_s: float, what: str) -> None:  # type: ignore[no-untyped-def]
@@ -15,6 +24,29 @@ def _wait(cond, timeout_s: float, what: str) -> None:  # type: ignore[no-untyped
     while not cond():
         assert time.monotonic() < end, f"timed out waiting for {what}"
         time.sleep(0.3)
+
+
+def _console_shows_both(url: str, rounds: list[int]) -> None:
+    """In Chromium: both rigs online in the console's bar, both rounds running in the list."""
+    from playwright.sync_api import expect, sync_playwright
+
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_FLAGS)
+        try:
+            page = browser.new_page()
+            page.set_default_timeout(20_000)
+            page.goto(url)
+            page.fill("input[name=username]", "admin")
+            page.fill("input[name=password]", PASSWORD)
+            page.click("button[type=submit]")
+            expect(page.locator("h1")).to_have_text("Rounds")
+            expect(page.locator("#rigs .rig.on")).to_have_text(["rig r1", "rig r2"])
+            for rid, rig in zip(rounds, ("r1", "r2"), strict=True):
+                row = page.locator("tr", has=page.locator(f"a[href='#/rounds/{rid}']"))
+                expect(row.locator(".badge")).to_have_text("running")
+                expect(row.locator("td").nth(4)).to_have_text(rig)
+        finally:
+            browser.close()
 
 
 def test_two_rigs_through_a_router_drill_at_the_same_time(tmp_path: Path) -> None:
@@ -73,6 +105,7 @@ def test_two_rigs_through_a_router_drill_at_the_same_time(tmp_path: Path) -> Non
             30,
             "both rounds moving",
         )
+        _console_shows_both(url, rounds)
         for rid in rounds:
             _wait(
                 lambda rid=rid: c.get(f"/api/rounds/{rid}").json()["status"] == "finished",

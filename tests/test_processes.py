@@ -104,8 +104,10 @@ def test_round_through_three_processes(rig: tuple[RigProcesses, RigClient]) -> N
     assert [e.data["hole"] for e in client.events_of("hole_drilled")] == ["1", "2"]
     survey = json.loads(rp.as_drilled.read_text())
     assert [h["id"] for h in survey["holes"]] == ["1", "2"]
+    # the state is published at 20 Hz, the event at once: the next state says DONE
+    _wait(lambda: _phase(client) == "DONE", 2, "the state after the end", rp, client)
     st = client.state
-    assert st is not None and st.phase == "DONE" and st.drilled == ("1", "2") and st.supervised
+    assert st is not None and st.drilled == ("1", "2") and st.supervised
 
 
 def test_kill_9_mid_hole_restart_never_drills_a_finished_hole_again(
