@@ -17,6 +17,7 @@ back paused with the finished holes reported, and never drills them again.
 from __future__ import annotations
 
 import signal
+import sys
 import threading
 import time
 import uuid
@@ -53,12 +54,24 @@ class ServiceConfig:
     rig_file: str | None = None
     rt_priority: int = 0
     """SCHED_FIFO priority of the loop's thread once started (0 = normal; ``jumbo controller``: 50)."""
+    feedback_timeout_s: float | None = None
+    """Instead of the rig file's ``[control] feedback_timeout_s`` (for a simulated link only)."""
 
 
 class ControllerService:
     def __init__(self, config: ServiceConfig, rig: RigModel | None = None) -> None:
         self.cfg = config
         self.rig = rig or load_rig(config.rig_file)
+        if config.feedback_timeout_s is not None:
+            control = self.rig.control.model_copy(
+                update={"feedback_timeout_s": config.feedback_timeout_s}
+            )
+            self.rig = self.rig.model_copy(update={"control": control})
+        print(
+            f"jumbo controller: CAN feedback timeout {self.rig.control.feedback_timeout_s * 1000:.0f} ms",
+            file=sys.stderr,
+            flush=True,
+        )
         self.port = CanPort(config.can)
         self.loop = ControlLoop(self.rig, self.port, Sequencer(self.rig))
         self.journal_state = Journal.replay(config.journal)

@@ -503,6 +503,13 @@ def cmd_router(args: argparse.Namespace, out: TextIO) -> int:
     return router_main(tuple(args.listen), args.dictionary)
 
 
+def _positive_seconds(text: str) -> float:
+    v = float(text)
+    if not 0 < v <= 5:
+        raise argparse.ArgumentTypeError(f"{text}: expected seconds in (0, 5]")
+    return v
+
+
 def cmd_hub(args: argparse.Namespace, out: TextIO) -> int:
     """The CAN hub for a simulator in another process: python-can-remote over a virtual channel."""
     import runpy
@@ -586,6 +593,7 @@ def cmd_controller(args: argparse.Namespace, out: TextIO) -> int:
             supervision_timeout_s=args.supervision_timeout,
             rig_file=args.rig,
             rt_priority=args.rt_priority,
+            feedback_timeout_s=args.feedback_timeout,
         )
     )
 
@@ -784,6 +792,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="simulated time per real second (simulator only)",
     )
     ctl.add_argument("--rig", help=rig_help)
+    ctl.add_argument(
+        "--feedback-timeout",
+        type=_positive_seconds,
+        help="seconds without CAN feedback before a fault stop, instead of the rig file's "
+        "(100 ms); for a simulated link only: jumbo up and jumbo round give their hub 0.25",
+    )
     ctl.add_argument(
         "--rt-priority",
         type=int,

@@ -54,6 +54,14 @@ def wait_port(port: int, timeout_s: float) -> bool:
     return False
 
 
+SIM_LINK_FEEDBACK_TIMEOUT_S = 0.25
+"""The controller's CAN feedback timeout on the simulated link (three Python processes through a
+websocket hub, sharing the computer's CPUs with the server and a browser; here a VM whose host
+steals about 6 % of its CPU time) instead of a real rig's 100 ms (the rig file's): there, stalls
+of a little over 100 ms stopped test rounds for "lost CAN feedback" although no machine had gone
+silent. A controller on a real bus keeps the rig file's value."""
+
+
 @dataclass
 class RigProcesses:
     plan_rig_json: Path
@@ -151,6 +159,11 @@ class RigProcesses:
                 str(self.journal),
                 "--time-scale",
                 str(self.time_scale),
+                *(
+                    ["--feedback-timeout", str(SIM_LINK_FEEDBACK_TIMEOUT_S)]
+                    if can_interface == "remote"
+                    else []
+                ),
             ],
         )
 

@@ -21,6 +21,10 @@ import pytest
 from server.processes import free_port, wait_port
 from tests.server_fixtures import CHROMIUM, CHROMIUM_FLAGS
 
+# One real-time rig system at a time (pytest -n 2 --dist loadgroup): the other worker runs the
+# CPU-bound tests beside it.
+pytestmark = pytest.mark.xdist_group("rig")
+
 ROOT = Path(__file__).resolve().parent.parent
 ARTIFACTS = Path(os.environ.get("JUMBO_TEST_ARTIFACTS", ROOT / "var" / "test-artifacts"))
 NEW_PASSWORD = "tunnel face 2026"
@@ -87,7 +91,7 @@ def test_operator_journey_in_chromium(up: tuple[str, str, subprocess.Popen[str]]
     with sync_playwright() as pw:
         browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_FLAGS)
         page = browser.new_page(viewport={"width": 1280, "height": 900}, accept_downloads=True)
-        page.set_default_timeout(20_000)
+        page.set_default_timeout(45_000)
         errors: list[str] = []
         page.on("pageerror", lambda e: errors.append(str(e)))
         try:
@@ -145,6 +149,8 @@ def _journey(page, url: str, one_time: str, expect) -> None:  # type: ignore[no-
     page.click("nav >> text=Rounds")
     page.click("text=Create round")
     expect(page.locator("h1")).to_contain_text("Round 1")
+    # the 3D view's start-up (software WebGL here) can hold the page's main thread for seconds
+    expect(page.frame_locator("#viewer3d").locator("canvas").first).to_be_visible(timeout=90_000)
     page.click("#btn-check")
     expect(page.locator("#checklist li[data-key=reachable]")).to_have_class("ok")
     expect(page.locator("#checklist li[data-key=machine]")).to_have_class("ok", timeout=30_000)
@@ -275,6 +281,9 @@ def test_jumbo_up_without_the_simulator_waits_for_a_machine(tmp_path: Path) -> N
         ).stdout
         kids = [ln for ln in ps.splitlines() if ln.split()[0] == str(proc.pid)]
         assert len(kids) == 1 and "server.cli controller" in kids[0]
+        log = (tmp_path / "d" / "rigs" / "r1" / "controller.log").read_text()
+        assert "CAN feedback timeout 100 ms" in log  # a real bus: the rig file's, not the hub's
+        assert "--feedback-timeout" not in kids[0]
     finally:
         proc.send_signal(signal.SIGINT)
         assert proc.wait(30) == 0

@@ -8,6 +8,8 @@ import subprocess
 import time
 from pathlib import Path
 
+import pytest
+
 from tests.server_fixtures import (
     CHROMIUM,
     CHROMIUM_FLAGS,
@@ -17,6 +19,10 @@ from tests.server_fixtures import (
     start_jumbo_up,
     stop,
 )
+
+# One real-time rig system at a time (pytest -n 2 --dist loadgroup): the other worker runs the
+# CPU-bound tests beside it.
+pytestmark = pytest.mark.xdist_group("rig")
 
 
 def _wait(cond, timeout_s: float, what: str) -> None:  # type: ignore[no-untyped-def]

@@ -18,6 +18,10 @@ from server.processes import RigProcesses
 from server.rigclient import RigClient
 from tests.conftest import short_plan
 
+# One real-time rig system at a time (pytest -n 2 --dist loadgroup): the other worker runs the
+# CPU-bound tests beside it.
+pytestmark = pytest.mark.xdist_group("rig")
+
 PLAN = short_plan(2, 0.5)
 HOLES = [{"id": h.id, "collar": h.collar, "toe": h.toe} for h in PLAN.holes]
 
@@ -63,7 +67,11 @@ def _assert_scheduling_as_logged(rp: RigProcesses) -> None:
     """The loop thread of each rig-side process (its main thread) runs at what its log says."""
     for name, child in rp.children.items():
         log = (rp.workdir / f"{name}.log").read_text()
-        line = next(ln for ln in log.splitlines() if ln.startswith(f"jumbo {name}: "))
+        line = next(
+            ln
+            for ln in log.splitlines()
+            if ln.startswith(f"jumbo {name}: ") and ("SCHED_FIFO" in ln or "real-time" in ln)
+        )
         got = (os.sched_getscheduler(child.pid), os.sched_getparam(child.pid).sched_priority)
         if "SCHED_FIFO priority 50" in line:
             assert got == (os.SCHED_FIFO, 50), (name, got)
@@ -75,6 +83,7 @@ def _assert_scheduling_as_logged(rp: RigProcesses) -> None:
 def test_round_through_three_processes(rig: tuple[RigProcesses, RigClient]) -> None:
     rp, client = rig
     _assert_scheduling_as_logged(rp)
+    assert "CAN feedback timeout 250 ms" in (rp.workdir / "controller.log").read_text()
     desc = client.command("describe")
     assert desc.ok and desc.data["rig_id"] == "r1" and "<robot" in desc.data["urdf"]
     far = {"id": "far", "collar": (30.0, 0.0, 2.0), "toe": (34.0, 0.0, 2.0)}
