@@ -44,11 +44,11 @@ lint: $(VENV)/.test
 	$(BIN)/mypy
 	$(BIN)/hadolint docker/Dockerfile
 
-# Every test: lint, type check, then pytest on two workers: the real-time system tests (group
-# "rig") one at a time on one of them, the rest beside them; the rig-side loops run at SCHED_FIFO
-# (controller/realtime.py), so the CPU-bound tests do not make them miss their timeouts.
+# Every test: lint, type check, then pytest on two workers; the rig-side loops of the real-time
+# system tests run at SCHED_FIFO (controller/realtime.py), so the CPU-bound tests beside them do
+# not make them miss their timeouts.
 test: lint $(VENV)/.system
-	$(BIN)/python -m pytest -n 2 --dist loadgroup --durations=15
+	$(BIN)/python -m pytest -n 2 --durations=15
 
 bench: $(VENV)/.bench
 	$(BIN)/python bench/bench_ik.py

@@ -496,10 +496,14 @@ def cmd_user_add(args: argparse.Namespace, out: TextIO) -> int:
 
 def cmd_router(args: argparse.Namespace, out: TextIO) -> int:
     """A Zenoh router (a Python session in router mode) for a fleet."""
+    from controller.realtime import enter_realtime
     from server.processes import die_with_parent
     from server.router import main as router_main
 
     die_with_parent()
+    # before the session opens: its runtime's threads, started then, inherit it (the rig link's
+    # supervision heartbeats pass through the router)
+    enter_realtime("router", args.rt_priority)
     return router_main(tuple(args.listen), args.dictionary)
 
 
@@ -693,6 +697,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--listen", action="append", required=True, help="endpoint, e.g. tcp/127.0.0.1:7447"
     )
     router.add_argument("--dictionary", help="file of user:password lines it accepts")
+    router.add_argument(
+        "--rt-priority",
+        type=int,
+        default=DEFAULT_RT_PRIORITY,
+        help="SCHED_FIFO priority for its threads, 1-99, 0 = normal scheduling (default %(default)s)",
+    )
     router.set_defaults(func=cmd_router)
     hub = sub.add_parser(
         "hub", help="CAN hub for a simulator in another process (python-can-remote, loopback)"

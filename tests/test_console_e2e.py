@@ -21,10 +21,6 @@ import pytest
 from server.processes import free_port, wait_port
 from tests.server_fixtures import CHROMIUM, CHROMIUM_FLAGS
 
-# One real-time rig system at a time (pytest -n 2 --dist loadgroup): the other worker runs the
-# CPU-bound tests beside it.
-pytestmark = pytest.mark.xdist_group("rig")
-
 ROOT = Path(__file__).resolve().parent.parent
 ARTIFACTS = Path(os.environ.get("JUMBO_TEST_ARTIFACTS", ROOT / "var" / "test-artifacts"))
 NEW_PASSWORD = "tunnel face 2026"
@@ -92,6 +88,7 @@ def test_operator_journey_in_chromium(up: tuple[str, str, subprocess.Popen[str]]
         browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_FLAGS)
         page = browser.new_page(viewport={"width": 1280, "height": 900}, accept_downloads=True)
         page.set_default_timeout(45_000)
+        expect.set_options(timeout=45_000)  # a loaded 2-core machine renders the 3D view slowly
         errors: list[str] = []
         page.on("pageerror", lambda e: errors.append(str(e)))
         try:

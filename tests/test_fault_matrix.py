@@ -15,17 +15,11 @@ import time
 from pathlib import Path
 from typing import Any
 
-import pytest
-
 from controller.link import ZenohConfig
 from controller.plans import dump_plan, load_plan
 from server.processes import RigProcesses, free_port, wait_port
 from server.rigclient import RigClient
 from tests.server_fixtures import PASSWORD, ROOT, api_session, start_jumbo_up, stop
-
-# One real-time rig system at a time (pytest -n 2 --dist loadgroup): the other worker runs the
-# CPU-bound tests beside it.
-pytestmark = pytest.mark.xdist_group("rig")
 
 EXCLUDED = ["3", "4", "5", "6", "7"]
 

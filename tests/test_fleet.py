@@ -8,8 +8,6 @@ import subprocess
 import time
 from pathlib import Path
 
-import pytest
-
 from tests.server_fixtures import (
     CHROMIUM,
     CHROMIUM_FLAGS,
@@ -19,10 +17,6 @@ from tests.server_fixtures import (
     start_jumbo_up,
     stop,
 )
-
-# One real-time rig system at a time (pytest -n 2 --dist loadgroup): the other worker runs the
-# CPU-bound tests beside it.
-pytestmark = pytest.mark.xdist_group("rig")
 
 
 def _wait(cond, timeout_s: float, what: str) -> None:  # type: ignore[no-untyped-def]
@@ -40,7 +34,8 @@ def _console_shows_both(url: str, rounds: list[int]) -> None:
         browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_FLAGS)
         try:
             page = browser.new_page()
-            page.set_default_timeout(20_000)
+            page.set_default_timeout(45_000)
+            expect.set_options(timeout=45_000)
             page.goto(url)
             page.fill("input[name=username]", "admin")
             page.fill("input[name=password]", PASSWORD)
@@ -111,7 +106,13 @@ def test_two_rigs_through_a_router_drill_at_the_same_time(tmp_path: Path) -> Non
             30,
             "both rounds moving",
         )
-        _console_shows_both(url, rounds)
+        try:
+            _console_shows_both(url, rounds)
+        except AssertionError:
+            for rid in rounds:  # what the rigs said, in the CI log
+                d = c.get(f"/api/rounds/{rid}").json()
+                print(rid, d["status"], d["state"])
+            raise
         for rid in rounds:
             _wait(
                 lambda rid=rid: c.get(f"/api/rounds/{rid}").json()["status"] == "finished",

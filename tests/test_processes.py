@@ -18,10 +18,6 @@ from server.processes import RigProcesses
 from server.rigclient import RigClient
 from tests.conftest import short_plan
 
-# One real-time rig system at a time (pytest -n 2 --dist loadgroup): the other worker runs the
-# CPU-bound tests beside it.
-pytestmark = pytest.mark.xdist_group("rig")
-
 PLAN = short_plan(2, 0.5)
 HOLES = [{"id": h.id, "collar": h.collar, "toe": h.toe} for h in PLAN.holes]
 

@@ -16,10 +16,6 @@ from server.processes import RigProcesses
 from tests.conftest import short_plan
 from tests.server_fixtures import Served, serve
 
-# One real-time rig system at a time (pytest -n 2 --dist loadgroup): the other worker runs the
-# CPU-bound tests beside it.
-pytestmark = pytest.mark.xdist_group("rig")
-
 PLAN = short_plan(2, 0.5)
 
 
