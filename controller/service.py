@@ -43,6 +43,9 @@ from controller.urdf import to_urdf
 STATE_PERIOD_S = 0.05
 
 
+LOGGED = frozenset({"fault", "estop", "paused", "supervision_lost"})
+
+
 @dataclass(frozen=True)
 class ServiceConfig:
     rig_id: str = "r1"
@@ -208,6 +211,8 @@ class ControllerService:
             kind = ev["kind"]
             if kind in JOURNALED:
                 self.journal.append(ev)  # on disk before anyone hears of it
+            if kind in LOGGED:  # the field engineer's record of every stop, in the process log
+                print(f"jumbo controller: t {ev['t_s']:.2f} s {kind}: {ev}", file=sys.stderr)
             self._seq_no += 1
             data = {k: v for k, v in ev.items() if k not in ("kind", "t_s")}
             self.link.publish_event(

@@ -129,7 +129,7 @@ def test_jumbo_round_cli_json(tmp_path: Path, mode: str) -> None:
         text=True,
         timeout=300,
     )
-    assert r.returncode == 0, r.stderr
+    assert r.returncode == 0, r.stderr + r.stdout[-3000:]
     doc = json.loads(r.stdout)
     assert doc["status"] == "done" and doc["drilled"] == ["1", "2"] and doc["skipped"] == []
     assert 0 < doc["mean_e"] < 0.05
