@@ -507,6 +507,16 @@ def cmd_router(args: argparse.Namespace, out: TextIO) -> int:
     return router_main(tuple(args.listen), args.dictionary)
 
 
+def _add_rt_priority(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--rt-priority",
+        type=int,
+        default=DEFAULT_RT_PRIORITY,
+        help="SCHED_FIFO priority of its loop thread once started, 1-99, 0 = normal scheduling "
+        "(default %(default)s; refused without CAP_SYS_NICE: it runs on, with a warning)",
+    )
+
+
 def _positive_seconds(text: str) -> float:
     v = float(text)
     if not 0 < v <= 5:
@@ -697,12 +707,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--listen", action="append", required=True, help="endpoint, e.g. tcp/127.0.0.1:7447"
     )
     router.add_argument("--dictionary", help="file of user:password lines it accepts")
-    router.add_argument(
-        "--rt-priority",
-        type=int,
-        default=DEFAULT_RT_PRIORITY,
-        help="SCHED_FIFO priority for its threads, 1-99, 0 = normal scheduling (default %(default)s)",
-    )
+    _add_rt_priority(router)
     router.set_defaults(func=cmd_router)
     hub = sub.add_parser(
         "hub", help="CAN hub for a simulator in another process (python-can-remote, loopback)"
@@ -712,13 +717,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--host", default="127.0.0.1", help="bind address (loopback unless in a private network)"
     )
     hub.add_argument("--channel", default="jumbo")
-    hub.add_argument(
-        "--rt-priority",
-        type=int,
-        default=DEFAULT_RT_PRIORITY,
-        help="SCHED_FIFO priority for all its threads, 1-99, 0 = normal scheduling "
-        "(default %(default)s; refused without CAP_SYS_NICE: it runs on, with a warning)",
-    )
+    _add_rt_priority(hub)
     hub.set_defaults(func=cmd_hub)
     simp = sub.add_parser("sim", help="the simulated rig as a process on a CAN bus")
     simp.add_argument(
@@ -739,13 +738,7 @@ def build_parser() -> argparse.ArgumentParser:
         type=float,
         help="rock drill penetration m/s (default from sim/params.toml: 0.05, hard gneiss)",
     )
-    simp.add_argument(
-        "--rt-priority",
-        type=int,
-        default=DEFAULT_RT_PRIORITY,
-        help="SCHED_FIFO priority for all its threads, 1-99, 0 = normal scheduling "
-        "(default %(default)s; refused without CAP_SYS_NICE: it runs on, with a warning)",
-    )
+    _add_rt_priority(simp)
     simp.set_defaults(func=cmd_sim)
     ctl = sub.add_parser(
         "controller", help="one rig's controller: CAN to the machine, Zenoh to the server"
@@ -808,13 +801,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="seconds without CAN feedback before a fault stop, instead of the rig file's "
         "(100 ms); for a simulated link only: jumbo up and jumbo round give their hub 0.25",
     )
-    ctl.add_argument(
-        "--rt-priority",
-        type=int,
-        default=DEFAULT_RT_PRIORITY,
-        help="SCHED_FIFO priority for all its threads, 1-99, 0 = normal scheduling "
-        "(default %(default)s; refused without CAP_SYS_NICE: it runs on, with a warning)",
-    )
+    _add_rt_priority(ctl)
     ctl.set_defaults(func=cmd_controller)
     up = sub.add_parser(
         "up", help="the whole system on this machine: server, controller, simulator"

@@ -54,6 +54,20 @@ def wait_port(port: int, timeout_s: float) -> bool:
     return False
 
 
+def spawn_jumbo(args: list[str], log_path: Path) -> subprocess.Popen[bytes]:
+    """``jumbo ARGS`` as a child in its own session, output appended to ``log_path``; it gets
+    SIGTERM when this process dies (:func:`die_with_parent`, via ``JUMBO_PARENT_PID``)."""
+    log = open(log_path, "ab")  # noqa: SIM115 (the child owns it)
+    return subprocess.Popen(
+        [sys.executable, "-m", "server.cli", *args],
+        stdout=log,
+        stderr=log,
+        cwd=Path(__file__).resolve().parent.parent,
+        start_new_session=True,
+        env={**os.environ, PARENT_ENV: str(os.getpid())},
+    )
+
+
 SIM_LINK_FEEDBACK_TIMEOUT_S = 0.25
 """The controller's CAN feedback timeout on the simulated link (three Python processes through a
 websocket hub, sharing the computer's CPUs with the server and a browser; here a VM whose host
@@ -99,15 +113,7 @@ class RigProcesses:
 
     def _spawn(self, name: str, args: list[str]) -> None:
         self._args[name] = args
-        log = open(self.workdir / f"{name}.log", "ab")  # noqa: SIM115 (the child owns it)
-        self.children[name] = subprocess.Popen(
-            [sys.executable, "-m", "server.cli", *args],
-            stdout=log,
-            stderr=log,
-            cwd=Path(__file__).resolve().parent.parent,
-            start_new_session=True,
-            env={**os.environ, PARENT_ENV: str(os.getpid())},
-        )
+        self.children[name] = spawn_jumbo(args, self.workdir / f"{name}.log")
 
     def start_hub(self) -> None:
         self._spawn("hub", ["hub", "--port", str(self.can_port)])

@@ -23,7 +23,7 @@ from typing import TextIO
 
 from controller.errors import JumboError
 from controller.plans import Plan, dump_plan
-from server.processes import PARENT_ENV, RigProcesses, free_port, wait_port
+from server.processes import RigProcesses, free_port, spawn_jumbo, wait_port
 
 
 @dataclass(frozen=True)
@@ -79,15 +79,7 @@ class RouterProcess:
     proc: subprocess.Popen[bytes] | None = None
 
     def start(self) -> None:
-        log = open(self.log_path, "ab")  # noqa: SIM115 (the child owns it)
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "server.cli", "router", "--listen", self.endpoint],
-            stdout=log,
-            stderr=log,
-            cwd=Path(__file__).resolve().parent.parent,
-            start_new_session=True,
-            env={**os.environ, PARENT_ENV: str(os.getpid())},
-        )
+        self.proc = spawn_jumbo(["router", "--listen", self.endpoint], self.log_path)
         if not wait_port(int(self.endpoint.rsplit(":", 1)[1]), 15):
             raise JumboError(f"the Zenoh router did not listen; see {self.log_path}")
 
