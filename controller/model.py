@@ -148,8 +148,8 @@ class ControlConfig(_Assumed):
     """The controller's cycle, safety limits and Algorithm 1's feeder and drilling parameters."""
 
     rate_hz: float = Field(gt=0, le=1000)
+    feedback_period_s: float = Field(gt=0)
     feedback_timeout_s: float = Field(gt=0)
-    tracking_error_max: float = Field(gt=0)
     joint_tolerance: float = Field(gt=0)
     settle_timeout_s: float = Field(gt=0)
     valve_deadband: float = Field(ge=0, lt=0.5)
@@ -165,8 +165,8 @@ class ControlConfig(_Assumed):
     workspace_margin_m: float = Field(ge=0)
     assumed_fields = (
         "rate_hz",
+        "feedback_period_s",
         "feedback_timeout_s",
-        "tracking_error_max",
         "joint_tolerance",
         "settle_timeout_s",
         "valve_deadband",
@@ -180,6 +180,56 @@ class ControlConfig(_Assumed):
         "rock_drill_feed_m_s",
         "retract_setpoint_m",
         "workspace_margin_m",
+    )
+
+
+class SafetyConfig(_Assumed):
+    """Thresholds of the safety monitor (:mod:`controller.safety`); units per field."""
+
+    tracking_envelope_m: float = Field(gt=0)
+    """MOVE: feeder front (measured joints) to feeder front (planned joints), m."""
+    hold_envelope_m: float = Field(gt=0)
+    """Every other phase: feeder front to where the held joints put it, m."""
+    plausible_rate_factor: float = Field(gt=1)
+    """No axis moves faster than this × its full-valve speed."""
+    jump_slack: float = Field(gt=0)
+    """rad or m beyond the plausible rate between two samples."""
+    velocity_window_s: float = Field(gt=0)
+    valve_response_s: float = Field(gt=0)
+    rate_gain_margin: float = Field(ge=1)
+    rate_margin: float = Field(gt=0)
+    """rad/s or m/s added to the speed the commands allow."""
+    valve_lag_s: float = Field(gt=0)
+    follow_gain: float = Field(gt=0, lt=1)
+    follow_fraction: float = Field(gt=0, lt=1)
+    stall_window_s: float = Field(gt=0)
+    stall_window_long_s: float = Field(gt=0)
+    stall_expect_min: float = Field(gt=0)
+    """rad or m the commands must ask for over the window before standing still is a fault."""
+    stall_fraction: float = Field(gt=0, lt=1)
+    penetration_min_m_s: float = Field(gt=0)
+    supervision_timeout_s: float = Field(gt=0)
+    link_jitter_s: float = Field(ge=0)
+    """How late a feedback frame may show the effect of a command (rates and stalls)."""
+    assumed_fields = (
+        "tracking_envelope_m",
+        "hold_envelope_m",
+        "plausible_rate_factor",
+        "jump_slack",
+        "velocity_window_s",
+        "valve_response_s",
+        "rate_gain_margin",
+        "rate_margin",
+        "valve_lag_s",
+        "follow_gain",
+        "follow_fraction",
+        "stall_window_s",
+        "stall_window_long_s",
+        "stall_expect_min",
+        "stall_fraction",
+        "penetration_min_m_s",
+        "supervision_timeout_s",
+        "link_jitter_s",
     )
 
 
@@ -238,6 +288,7 @@ class RigModel(_Frozen):
     feeder: Feeder
     ik: IKConfig
     control: ControlConfig
+    safety: SafetyConfig
     targets: tuple[RigTarget, ...] = ()
 
     @model_validator(mode="after")

@@ -3,7 +3,9 @@
 It never blocks: :meth:`ControlLoop.tick` drains the frames that arrived since the last cycle,
 judges their freshness (every feedback frame within ``feedback_timeout_s`` and the machine's
 alive counter moving), ticks the :class:`~controller.sequencer.Sequencer` and sends its outputs.
-In manual mode it sends no valve commands; the heartbeat goes out every cycle regardless.
+In manual mode it sends no valve commands; the heartbeat, with the motion enable (pilot pressure
+on only while a phase moves the machine and no safety check has tripped), goes out every cycle
+regardless.
 """
 
 from __future__ import annotations
@@ -30,8 +32,25 @@ class ControlLoop:
         self._alive: int | None = None
         self._alive_t = -1e9
         self._ctrl_alive = 0
+        self._count = 0
+        """Machine cycles since the first MachineStatus (its alive counter, unwrapped)."""
+        self._pos_count = 0
+        self._offset = 0.0
+        self._offset_unset = True
+        self._sample_t: float | None = None
         self.last_outputs = Outputs()
         self.t_s = 0.0
+
+    def copy_on(self, port: CanPort, sequencer: Sequencer) -> ControlLoop:
+        """This loop's view of the machine (last signals, their times, the alive counters) on
+        another port with another sequencer: a fork for simulation, never used on a rig."""
+        new = ControlLoop(self.rig, port, sequencer)
+        new.signals, new.rx_t = dict(self.signals), dict(self.rx_t)
+        new._alive, new._alive_t, new._ctrl_alive = self._alive, self._alive_t, self._ctrl_alive
+        new._count, new._pos_count, new._sample_t = self._count, self._pos_count, self._sample_t
+        new._offset, new._offset_unset = self._offset, self._offset_unset
+        new.last_outputs, new.t_s = self.last_outputs, self.t_s
+        return new
 
     def feedback(self, t_s: float) -> Feedback:
         timeout = self.rig.control.feedback_timeout_s
@@ -56,21 +75,41 @@ class ControlLoop:
             hydraulics_on=bool(s.get("hydraulics_on", 0)),
             fresh=not reason,
             stale_reason=reason,
+            sample_t_s=self._sample_t,
         )
 
     def _receive(self, t_s: float) -> None:
+        """Take the frames that arrived. The machine sends its position frames and then its
+        MachineStatus every ``feedback_period_s``, the alive counter +1 each time: positions are
+        stamped with the machine's own cycle (the alive count they precede), mapped to this
+        loop's clock at the least latency seen. A link that delivers in bursts then
+        still gives the safety monitor true sample times."""
+        period = self.rig.control.feedback_period_s
         for name, sig in self.port.poll():
             self.signals.update(sig)
             self.rx_t[name] = t_s
             if name == "MachineStatus":
                 alive = int(sig["rig_alive"])
                 if alive != self._alive:
+                    if self._alive is not None:
+                        self._count += (alive - self._alive) % 256
                     self._alive, self._alive_t = alive, t_s
+            elif name in ("JointPosBoom", "JointPosFeed"):
+                self._pos_count = self._count + 1
+                machine_t = self._pos_count * period
+                late = t_s - (self._offset + machine_t)
+                # Re-anchor only when a sample would be stamped after it arrived, or when the
+                # machine has fallen behind by more than the feedback timeout: between those,
+                # sample times advance exactly with the machine's own cycle count.
+                if self._offset_unset or late < 0 or late > self.rig.control.feedback_timeout_s:
+                    self._offset, self._offset_unset = t_s - machine_t, False
+                self._sample_t = self._offset + machine_t
 
-    def tick(self, t_s: float) -> Outputs:
+    def tick(self, t_s: float, supervision_age_s: float | None) -> Outputs:
+        """One cycle at ``t_s``; ``supervision_age_s`` since the supervisor's last heartbeat."""
         self.t_s = t_s
         self._receive(t_s)
-        out = self.seq.tick(t_s, self.feedback(t_s))
+        out = self.seq.tick(t_s, self.feedback(t_s), supervision_age_s)
         if out.send_valves:
             v = dict(zip(JOINT_VALVES, out.valves, strict=True))
             self.port.send("ValveCmdBoom", {k: v[k] for k in JOINT_VALVES[:4]})
@@ -85,7 +124,12 @@ class ControlLoop:
             )
         self._ctrl_alive = (self._ctrl_alive + 1) % 256
         self.port.send(
-            "CtrlHeartbeat", {"ctrl_alive": self._ctrl_alive, "ctrl_phase": int(out.phase)}
+            "CtrlHeartbeat",
+            {
+                "ctrl_alive": self._ctrl_alive,
+                "ctrl_phase": int(out.phase),
+                "motion_enable": int(out.motion_enable),
+            },
         )
         self.last_outputs = out
         return out

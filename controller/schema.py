@@ -2,7 +2,7 @@
 
 Key space per rig (``jumbo/rig/<rig_id>/…``): ``state`` (telemetry, latest wins), ``event``
 (round and hole events, reliable), ``cmd/<verb>`` (queryables: describe, check, start, pause,
-resume, abort, estop), ``supervisor`` (the supervising client's heartbeat) and the liveliness
+resume, abort, estop, reset, events), ``supervisor`` (the supervising client's heartbeat) and the liveliness
 token ``alive``. A message of another version or shape is refused with a reason
 (:class:`SchemaError`), never half-applied.
 """
@@ -17,7 +17,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from controller.errors import JumboError
 
 VERSION = 1
-VERBS = ("describe", "check", "start", "pause", "resume", "abort", "estop", "events")
+VERBS = ("describe", "check", "start", "pause", "resume", "abort", "estop", "reset", "events")
 
 Finite = Annotated[float, Field(strict=True, allow_inf_nan=False)]
 Point3 = tuple[Finite, Finite, Finite]
@@ -63,6 +63,12 @@ class RoundCmd(Msg):
 
 class EstopCmd(Msg):
     reason: str = Field(default="operator e-stop", max_length=200)
+
+
+class ResetCmd(Msg):
+    """Clear a latched e-stop (or acknowledge a fault): the rig ends idle or paused, unmoved."""
+
+    by: str = Field(default="", max_length=200)
 
 
 class EventsCmd(Msg):
@@ -126,6 +132,7 @@ COMMANDS: dict[str, type[Msg]] = {
     "resume": RoundCmd,
     "abort": RoundCmd,
     "estop": EstopCmd,
+    "reset": ResetCmd,
     "events": EventsCmd,
 }
 """The request model of each ``cmd/<verb>`` queryable."""

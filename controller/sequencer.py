@@ -9,13 +9,15 @@
       DRILL          feed to the hole's depth
       RETRACT_DRILL  rock drill back to its start; next hole
 
-Operator commands — pause, resume, abort, e-stop — are accepted in every phase. Safety is checked
-before anything else on every tick, so it acts in the same cycle it is seen: e-stop (machine or
-operator) and stale feedback close every valve and stop the drill; a measured joint outside its
-range, a tracking error over the limit or rock contact during a move is a fault that stops the
-boom; a machine in manual gets no valve commands at all. A hole that cannot be reached, moved to
-without entering the workspace margin, or collared, is skipped with its reason and the round
-goes on.
+Safety first: every tick, in every phase, the :class:`~controller.safety.SafetyMonitor` checks
+the machine against what is commanded before the phase acts; a trip stops the boom in that same
+cycle (valves 0, motion enable off) and the phase cannot override it. The e-stop (the machine's
+button or the operator's command) latches in any phase, idle and done included; only
+:meth:`Sequencer.reset` clears it, and a reset moves nothing (afterwards: idle, or paused with
+the round to resume). :meth:`Sequencer.abort` ends the round in every state, a latched e-stop
+included. A machine in manual gets no valve commands at all. Rock contact during a move is a
+fault. A hole that cannot be reached, moved to without entering the workspace margin, or
+collared, is skipped with its reason and the round goes on.
 
 Outputs are valve commands in ±10000 for the seven joints and the rock-drill feed, and the drill
 functions. Events (round and hole transitions) queue in :attr:`Sequencer.events`.
@@ -34,10 +36,10 @@ from controller.kinematics import fk
 from controller.model import RigModel
 from controller.pid import PID, VALVE_MAX, with_deadband
 from controller.reach import check_holes
+from controller.safety import Demand, SafetyMonitor, StopKind
 from controller.trajectory import JointMove, TrajectoryError, plan_move
 from controller.workspace import FaceModel, fit_face, move_clearance
 
-_LIMIT_SLACK = 0.02
 _VIA_BACK_OFF_M = 0.6
 
 
@@ -76,6 +78,8 @@ class Feedback:
     fresh: bool
     """Every feedback frame within the timeout and the machine's alive counter moving."""
     stale_reason: str = ""
+    sample_t_s: float | None = None
+    """When the older of the two position frames arrived (``None``: now)."""
 
 
 @dataclass
@@ -87,6 +91,10 @@ class Outputs:
     flushing: bool = False
     send_valves: bool = True
     """False in manual mode: the operator's controls own the valves."""
+    motion_enable: bool = False
+    """Pilot pressure to the valves (CtrlHeartbeat.motion_enable): on only while a phase moves
+    the machine and no check has tripped; off, the machine's load-holding valves lock every
+    cylinder whatever a spool does (a stuck valve included)."""
     phase: Phase = Phase.IDLE
 
 
@@ -116,12 +124,13 @@ class Sequencer:
         self._resume_phase = Phase.IDLE
         self._resume_requested = False
         self._operator_estop = False
+        self._operator_estop_reason = "operator e-stop"
         self._pause_requested = False
         self._pause_reason = "operator pause"
-        self._abort_requested = False
         self._pids = [PID(j.pid) for j in rig.joints]
-        self._pid7 = PID(rig.feeder_telescope.pid)
+        self.monitor = SafetyMonitor(rig)
         self._last_t: float | None = None
+        self._t = 0.0
         self._face: FaceModel | None = None
         self._moves: list[JointMove] = []
         self._move_k = 0
@@ -132,18 +141,19 @@ class Sequencer:
         self._drill_r0 = 0.0
         self._collar_rig_m = np.zeros(3)
 
-    # ----- operator commands (accepted in every phase) -------------------------------------
+    # ----- operator commands ----------------------------------------------------------------
     def start(self, round_id: str, holes: list[HoleTarget]) -> None:
-        if self.phase in ACTIVE or self.phase in STOPPED:
+        if not self.can_start:
             raise RuntimeError(f"a round ({self.round_id}) is already running")
         if not holes:
             raise ValueError("a round needs at least one hole")
         self.round_id, self.holes, self.index = round_id, list(holes), 0
         self.drilled, self.skipped, self.fault_reason = [], [], ""
+        self._q_hold = self._q_target = None
         self._face = fit_face(
             np.array([h.collar_m for h in holes]), np.array([h.toe_m for h in holes])
         )
-        self._enter(Phase.RETRACT, 0.0)
+        self._enter(Phase.RETRACT, self._t)
         self._event(
             "round_started",
             round=round_id,
@@ -182,58 +192,91 @@ class Sequencer:
             remaining=[h.id for h in self.holes],
         )
 
+    @property
+    def can_start(self) -> bool:
+        """No round holds the rig: idle, done or aborted (an e-stop must be reset first)."""
+        return self.phase in (Phase.IDLE, Phase.DONE, Phase.ABORTED)
+
+    @property
+    def round_open(self) -> bool:
+        """A round was started and has neither finished nor been aborted (ESTOP included)."""
+        if self.phase == Phase.ESTOP:
+            return self._resume_phase in ACTIVE or self._resume_phase in STOPPED
+        return self.phase in ACTIVE or self.phase in STOPPED
+
     def pause(self, reason: str = "operator pause") -> None:
         self._pause_requested = True
         self._pause_reason = reason
 
     def resume(self) -> None:
+        """Continue from PAUSED or FAULT (an e-stop needs :meth:`reset` first)."""
         self._resume_requested = True
-        self._operator_estop = False
 
     def abort(self) -> None:
-        self._abort_requested = True
+        """End the round now, in any state: the round is over even under a latched e-stop."""
+        if not self.round_open:
+            return
+        self._resume_requested = self._pause_requested = False
+        self.fault_reason = ""
+        if self.phase == Phase.ESTOP:
+            self._resume_phase = Phase.ABORTED  # the e-stop stays latched until its reset
+        else:
+            self.phase = Phase.ABORTED
+        self._event("round_aborted", round=self.round_id, drilled=list(self.drilled))
 
-    def estop(self) -> None:
+    def estop(self, reason: str = "operator e-stop") -> None:
+        """Latch the e-stop (in any phase); it stops the boom in the next tick at the latest."""
         self._operator_estop = True
+        self._operator_estop_reason = reason
+
+    def reset(self, machine_estop: bool) -> str:
+        """Clear a latched e-stop (or acknowledge a fault). Moves nothing: afterwards the rig is
+        idle (no round) or paused (a round to resume). Returns why it is refused, or ``""``."""
+        if self.phase == Phase.ESTOP:
+            if machine_estop:
+                return "the machine's e-stop button is still pressed: release it first"
+            self._operator_estop = False
+            back = self._resume_phase
+            self.phase = Phase.PAUSED if (back in ACTIVE or back in STOPPED) else back
+            self.fault_reason = "e-stop reset: resume to continue" if self.round_open else ""
+        elif self.phase == Phase.FAULT:
+            self.phase = Phase.PAUSED
+            self.fault_reason = f"fault acknowledged ({self.fault_reason}): resume to continue"
+        else:
+            return ""
+        self._resume_requested = self._pause_requested = False
+        self._event("reset", phase=self.phase.name)
+        return ""
 
     # ----- the cycle -----------------------------------------------------------------------
-    def tick(self, t_s: float, fb: Feedback) -> Outputs:
+    def tick(self, t_s: float, fb: Feedback, supervision_age_s: float | None) -> Outputs:
+        """One cycle. ``supervision_age_s``: seconds since the supervisor's last heartbeat
+        (``None``: never seen), judged by the safety monitor."""
         dt = 0.0 if self._last_t is None else t_s - self._last_t
         if dt < 0:
             raise ValueError(f"time went backwards: {self._last_t} → {t_s}")
         self._last_t = t_s
         self._t = t_s
-        out = Outputs(phase=self.phase)
+        out = Outputs(phase=self.phase, send_valves=fb.auto_mode)
 
-        # Safety first: each of these acts in this same cycle.
-        if fb.estop or self._operator_estop:
-            if self.phase != Phase.ESTOP:
-                self._stop(Phase.ESTOP, "machine e-stop" if fb.estop else "operator e-stop")
-            return self._zero(out)
-        if not fb.fresh:
-            if self.phase in ACTIVE:
-                self._stop(Phase.FAULT, f"lost CAN feedback: {fb.stale_reason}")
-            return self._zero(out)
-        if not fb.auto_mode:
-            out.send_valves = False
-            if self.phase in ACTIVE:
-                self._stop(Phase.PAUSED, "machine switched to manual")
-            return self._zero(out)
-        bad = self._joint_out_of_range(fb)
-        if bad and self.phase in ACTIVE:
-            self._stop(Phase.FAULT, bad)
-            return self._zero(out)
-        if self._abort_requested:
-            self._abort_requested = False
-            if self.phase in ACTIVE or self.phase in STOPPED:
-                self.phase = Phase.ABORTED
-                self._event("round_aborted", round=self.round_id, drilled=list(self.drilled))
-            return self._zero(out)
+        # Safety first, before the phase acts: each of these stops in this same cycle.
+        trip = self.monitor.check(t_s, fb, self._demand(t_s), supervision_age_s)
+        if self._operator_estop and self.phase != Phase.ESTOP:
+            self._stop(Phase.ESTOP, self._operator_estop_reason)
+        if trip is not None and trip.kind == StopKind.ESTOP and self.phase != Phase.ESTOP:
+            self._stop(Phase.ESTOP, trip.reason)
+        if self.phase == Phase.ESTOP:
+            return self._zero(out, t_s)  # latched until reset()
+        if trip is not None and self.phase in ACTIVE:
+            self._stop(Phase.FAULT if trip.kind == StopKind.FAULT else Phase.PAUSED, trip.reason)
+            if trip.check == "supervision":
+                self._event("supervision_lost", timeout_s=self.rig.safety.supervision_timeout_s)
+            return self._zero(out, t_s)
         if self._pause_requested:
             self._pause_requested = False
             if self.phase in ACTIVE:
                 self._stop(Phase.PAUSED, self._pause_reason)
-                return self._zero(out)
+                return self._zero(out, t_s)
         if self._resume_requested:
             self._resume_requested = False
             if self.phase in STOPPED:
@@ -248,12 +291,27 @@ class Sequencer:
             Phase.RETRACT_DRILL: self._retract_drill,
         }.get(self.phase)
         if handler is None:
-            return self._zero(out)
+            return self._zero(out, t_s)
         handler(fb, dt, out)
         out.phase = self.phase
         if self.phase not in ACTIVE:
-            return self._zero(out)
+            return self._zero(out, t_s)
+        out.motion_enable = True
+        self.monitor.commanded(t_s, out.valves)
         return out
+
+    def _demand(self, t_s: float) -> Demand:
+        """What the boom should be doing now, for the monitor, before the phase acts."""
+        if self.phase not in ACTIVE:
+            return Demand(active=False, moving=False, q_ref_rad=None)
+        drilling = self.phase in (Phase.COLLAR, Phase.DRILL)
+        if self.phase == Phase.MOVE and self._moves:
+            try:
+                q_d, _ = self._moves[self._move_k].sample(t_s - self._move_t0)
+            except TrajectoryError:
+                q_d = None
+            return Demand(active=True, moving=True, q_ref_rad=q_d)
+        return Demand(active=True, moving=False, q_ref_rad=self._q_hold, drilling=drilling)
 
     # ----- phases --------------------------------------------------------------------------
     def _retract(self, fb: Feedback, dt: float, out: Outputs) -> None:
@@ -340,14 +398,6 @@ class Sequencer:
             q_d, v_d = move.sample(t_rel)
         except TrajectoryError as exc:
             self._stop(Phase.FAULT, str(exc))
-            return
-        err = np.abs(q_d - fb.q)
-        if err.max() > self.c.tracking_error_max:
-            j = int(err.argmax())
-            self._stop(
-                Phase.FAULT,
-                f"tracking error {err[j]:.3f} on {self.rig.joints[j].name} (limit {self.c.tracking_error_max})",
-            )
             return
         self._track(q_d, v_d, fb, dt, out)
         if t_rel >= move.duration_s:
@@ -450,18 +500,12 @@ class Sequencer:
             v_m_s / self.rig.feeder_telescope.valve_velocity_max * VALVE_MAX, self.c.valve_deadband
         )
 
-    def _joint_out_of_range(self, fb: Feedback) -> str:
-        for j, v in zip(self.rig.joints, fb.q, strict=True):
-            if not (j.min - _LIMIT_SLACK <= v <= j.max + _LIMIT_SLACK):
-                return f"{j.name} at {v:.4f} is outside its range {j.min}..{j.max}"
-        return ""
-
     def _enter(self, phase: Phase, t_s: float) -> None:
         if phase == Phase.RETRACT:
             self._q_hold = None
         if phase == Phase.MOVE:
             self._move_t0 = t_s
-        for pid in (*self._pids, self._pid7):
+        for pid in self._pids:
             pid.reset()
         self.phase = phase
         self._event(
@@ -493,7 +537,7 @@ class Sequencer:
                 self._stop(Phase.FAULT, f"cannot resume the move: {why}")
                 return
             self._moves, self._move_k = moves, 0
-        for pid in (*self._pids, self._pid7):
+        for pid in self._pids:
             pid.reset()
         self.phase = resume_to
         if resume_to == Phase.MOVE:
@@ -505,11 +549,13 @@ class Sequencer:
         self._event("hole_skipped", hole=hole.id, reason=reason)
         self.index += 1
 
-    def _zero(self, out: Outputs) -> Outputs:
+    def _zero(self, out: Outputs, t_s: float) -> Outputs:
         out.valves = [0] * 8
         out.percussion = out.rotation = out.flushing = False
+        out.motion_enable = False
         out.phase = self.phase
+        self.monitor.commanded(t_s, out.valves)
         return out
 
     def _event(self, kind: str, **data: Any) -> None:
-        self.events.append({"kind": kind, "t_s": getattr(self, "_t", 0.0), **data})
+        self.events.append({"kind": kind, "t_s": self._t, **data})

@@ -4,10 +4,11 @@ Each cycle (100 Hz of real time, or ``time_scale`` × faster in simulated time):
 the Zenoh callbacks queued and answer them, check supervision, tick the control loop, append the
 cycle's events to the journal and only then publish them, and publish the state at 20 Hz.
 
-Supervision: once a round is running, the supervising client (the server, or ``jumbo round``)
-must send a heartbeat at least every ``supervision_timeout_s`` (0.5 s: a radio remote's receiver
-goes to e-stop after ~450 ms without its link). Silence → the round pauses (every valve 0) and it
-resumes only on an explicit resume.
+Supervision: the supervising client (the server, or ``jumbo round``) must send a heartbeat at
+least every ``[safety] supervision_timeout_s`` of the rig file (0.5 s: a radio remote's receiver
+goes to e-stop after ~450 ms without its link). Start and resume are refused without a fresh one
+(:mod:`controller.commands`); silence during a round → the safety monitor pauses it (every
+valve 0) and it resumes only on an explicit resume.
 
 Start is idempotent by round id: repeating it (a lost reply) answers "already started" and does
 not start a second round. Killed and started again, the controller replays its journal, comes
@@ -30,14 +31,14 @@ import numpy as np
 
 from controller import schema
 from controller.can.bus import CanConfig, CanPort
+from controller.commands import CommandHandler
 from controller.journal import JOURNALED, Journal
 from controller.link import Command, RigLink, ZenohConfig
 from controller.model import RigModel, load_rig
 from controller.reach import check_holes
 from controller.realtime import enter_realtime
 from controller.runtime import ControlLoop
-from controller.schema import Reply
-from controller.sequencer import ACTIVE, STOPPED, HoleTarget, Phase, Sequencer
+from controller.sequencer import STOPPED, HoleTarget, Sequencer
 from controller.urdf import to_urdf
 
 STATE_PERIOD_S = 0.05
@@ -52,13 +53,16 @@ class ServiceConfig:
     can: CanConfig = field(default_factory=CanConfig)
     zenoh: ZenohConfig = field(default_factory=ZenohConfig)
     journal: Path = Path("var/controller.journal")
-    supervision_timeout_s: float = 0.5
+    supervision_timeout_s: float | None = None
+    """Instead of the rig file's ``[safety] supervision_timeout_s``."""
     time_scale: float = 1.0
     rig_file: str | None = None
     rt_priority: int = 0
     """SCHED_FIFO priority of the loop's thread once started (0 = normal; ``jumbo controller``: 50)."""
     feedback_timeout_s: float | None = None
     """Instead of the rig file's ``[control] feedback_timeout_s`` (for a simulated link only)."""
+    link_jitter_s: float | None = None
+    """Instead of the rig file's ``[safety] link_jitter_s`` (for a simulated link only)."""
 
 
 class ControllerService:
@@ -70,13 +74,26 @@ class ControllerService:
                 update={"feedback_timeout_s": config.feedback_timeout_s}
             )
             self.rig = self.rig.model_copy(update={"control": control})
+        safety_update = {
+            k: v
+            for k, v in (
+                ("supervision_timeout_s", config.supervision_timeout_s),
+                ("link_jitter_s", config.link_jitter_s),
+            )
+            if v is not None
+        }
+        if safety_update:
+            safety = self.rig.safety.model_copy(update=safety_update)
+            self.rig = self.rig.model_copy(update={"safety": safety})
         print(
-            f"jumbo controller: CAN feedback timeout {self.rig.control.feedback_timeout_s * 1000:.0f} ms",
+            f"jumbo controller: CAN feedback timeout {self.rig.control.feedback_timeout_s * 1000:.0f} ms, "
+            f"link jitter allowed {self.rig.safety.link_jitter_s * 1000:.0f} ms",
             file=sys.stderr,
             flush=True,
         )
         self.port = CanPort(config.can)
         self.loop = ControlLoop(self.rig, self.port, Sequencer(self.rig))
+        self.commands = CommandHandler(self.loop.seq, config.rig_id)
         self.journal_state = Journal.replay(config.journal)
         self.journal = Journal(config.journal)
         self.link = RigLink(config.rig_id, config.zenoh, self._describe, self._check)
@@ -145,66 +162,13 @@ class ControllerService:
         return {"holes": out, "move_total_s": total}
 
     # ----- commands, on the control loop's thread --------------------------------------------
-    def _handle(self, cmd: Command) -> None:
-        seq = self.loop.seq
-        msg = cmd.msg
-        if cmd.verb == "start":
-            if seq.round_id == msg.round_id and (
-                seq.phase in ACTIVE or seq.phase in STOPPED or seq.phase == Phase.DONE
-            ):
-                cmd.answer(
-                    Reply(ok=True, reason="already started", data={"round_id": msg.round_id})
-                )
-                return
-            if seq.phase in ACTIVE or seq.phase in STOPPED:
-                cmd.answer(
-                    Reply(ok=False, reason=f"round {seq.round_id} is running; abort it first")
-                )
-                return
-            fb = self.loop.feedback(self.loop.t_s)
-            if not fb.fresh:
-                cmd.answer(Reply(ok=False, reason=f"the machine is not ready: {fb.stale_reason}"))
-                return
-            by_id = {h.id: h for h in msg.holes}
-            order = list(msg.order) if msg.order else [h.id for h in msg.holes]
-            if sorted(order) != sorted(by_id) or len(set(order)) != len(order):
-                cmd.answer(Reply(ok=False, reason="order must list every hole id exactly once"))
-                return
-            holes = [HoleTarget(i, by_id[i].collar, by_id[i].toe) for i in order]
-            seq.start(msg.round_id, holes)
-            cmd.answer(Reply(ok=True, data={"round_id": msg.round_id}))
-            return
-        if cmd.verb == "estop":
-            seq.estop()
-            cmd.answer(Reply(ok=True))
-            return
-        if seq.round_id != msg.round_id:
-            cmd.answer(
-                Reply(
-                    ok=False,
-                    reason=f"no round {msg.round_id!r} on rig {self.cfg.rig_id} (current: {seq.round_id})",
-                )
-            )
-            return
-        {"pause": seq.pause, "resume": seq.resume, "abort": seq.abort}[cmd.verb]()
-        cmd.answer(Reply(ok=True))
-
-    # ----- the cycle -----------------------------------------------------------------------
-    def _supervision(self) -> None:
+    def _supervision_age_s(self) -> float | None:
         hb = self.link.last_heartbeat_s
-        fresh = hb is not None and time.monotonic() - hb <= self.cfg.supervision_timeout_s
-        if self._supervised and not fresh and self.loop.seq.phase in ACTIVE:
-            self.loop.seq.pause(
-                f"lost supervision: no heartbeat for {self.cfg.supervision_timeout_s} s"
-            )
-            self.loop.seq.events.append(
-                {
-                    "kind": "supervision_lost",
-                    "t_s": self.loop.t_s,
-                    "timeout_s": self.cfg.supervision_timeout_s,
-                }
-            )
-        self._supervised = fresh
+        return None if hb is None else time.monotonic() - hb
+
+    def _handle(self, cmd: Command) -> None:
+        fb = self.loop.feedback(self.loop.t_s)
+        cmd.answer(self.commands.handle(cmd.verb, cmd.msg, fb, self._supervision_age_s()))
 
     def _publish_events(self) -> None:
         for ev in self.loop.drain_events():
@@ -271,9 +235,12 @@ class ControllerService:
             self._cycle_starts.append(time.monotonic())
             for cmd in self.link.take_commands():
                 self._handle(cmd)
-            self._supervision()
+            age = self._supervision_age_s()
+            self._supervised = age is not None and age <= self.rig.safety.supervision_timeout_s
             # Time is the scaled wall clock, not a cycle count: a stalled cycle must look stale.
-            self.loop.tick(max(self.loop.t_s + 1e-6, (time.monotonic() - t0) * self.cfg.time_scale))
+            self.loop.tick(
+                max(self.loop.t_s + 1e-6, (time.monotonic() - t0) * self.cfg.time_scale), age
+            )
             self._publish_events()
             now = time.monotonic()
             if now >= next_state:

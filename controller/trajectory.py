@@ -32,6 +32,9 @@ class JointMove:
     v_max: np.ndarray
     q_target: np.ndarray
 
+    def __deepcopy__(self, memo: dict[int, object]) -> JointMove:
+        return self  # immutable once planned: a copy of a controller shares its moves
+
     def sample(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
         """``(θ_d, θ̇_d)`` at time ``t_s`` since the start (held at the end after ``duration_s``)."""
         t = min(max(t_s, 0.0), self.duration_s)

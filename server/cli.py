@@ -8,6 +8,8 @@
                  [--format json|csv|html|iredes] [-o FILE] [--tolerance TYPE=M ...]
     jumbo round PLAN [--survey S] [--face smooth|rough] [--speed N] [--seed N]
                 [--report FILE] [--as-drilled FILE] [--json]          a round on the simulated rig
+                [--in-process [--inject KIND[:ARGS]@PHASE[:HOLE]]]    … in one process, one fault
+    jumbo faults [--json] [--plan P] [--only SPEC ...]              the fault matrix, simulated time
     jumbo urdf [-o FILE] [--rig RIG]                                the boom as URDF
     jumbo up [--data DIR] [--port N] [--rigs r1,r2] [--face-plan P]   the whole system, simulated rig
     jumbo serve                                                     the server alone (JUMBO_* settings)
@@ -38,6 +40,7 @@ from controller.report_render import ReportFormat
 from controller.survey import Registration, load_survey, plan_to_rig, register
 
 EXIT_OK = 0
+_PLANS = Path(__file__).resolve().parent.parent / "plans"
 EXIT_UNREACHABLE = 1
 EXIT_BAD_INPUT = 2
 
@@ -215,13 +218,25 @@ def cmd_report(args: argparse.Namespace, out: TextIO) -> int:
     return EXIT_OK
 
 
-def _round_in_process(
-    args: argparse.Namespace, rig: RigModel, plan: Plan
-) -> tuple[
-    str, list[str], list[dict[str, str]], dict[str, Any], list[dict[str, Any]], float, float
-]:
+RoundOutcome = tuple[
+    str,
+    list[str],
+    list[dict[str, str]],
+    dict[str, Any],
+    list[dict[str, Any]],
+    float,
+    float,
+    dict[str, Any] | None,
+]
+
+
+def _round_in_process(args: argparse.Namespace, rig: RigModel, plan: Plan) -> RoundOutcome:
+    from server.faults import Injection, parse_spec
     from server.localround import LocalRound
 
+    injection = Injection(parse_spec(args.inject), rig) if args.inject else None
+    if injection and injection.spec.hole and injection.spec.hole not in {h.id for h in plan.holes}:
+        raise JumboError(f"--inject {args.inject}: the plan has no hole {injection.spec.hole!r}")
     local = LocalRound(rig, plan, args.face, args.seed)
     n = len(plan.holes)
 
@@ -232,8 +247,14 @@ def _round_in_process(
         )
 
     try:
-        res = local.run(speed=args.speed, progress=progress if _show_progress(args) else None)
+        res = local.run(
+            speed=args.speed,
+            progress=progress if _show_progress(args) else None,
+            watcher=injection,
+        )
     finally:
+        if injection is not None:
+            injection.close()
         local.close()
     return (
         res.status,
@@ -243,14 +264,11 @@ def _round_in_process(
         res.events,
         res.sim_time_s,
         res.wall_time_s,
+        injection.result.as_json() if injection else None,
     )
 
 
-def _round_processes(
-    args: argparse.Namespace, plan: Plan
-) -> tuple[
-    str, list[str], list[dict[str, str]], dict[str, Any], list[dict[str, Any]], float, float
-]:
+def _round_processes(args: argparse.Namespace, plan: Plan) -> RoundOutcome:
     """Hub, simulated rig and controller as child processes; the round driven over Zenoh."""
     import tempfile
     import time
@@ -324,6 +342,7 @@ def _round_processes(
             events,
             st.t_s,
             time.monotonic() - wall0,
+            None,
         )
     except KeyboardInterrupt:
         if client is not None:
@@ -358,14 +377,23 @@ def cmd_round(args: argparse.Namespace, out: TextIO) -> int:
     elif plan.frame != "rig":
         raise JumboError(f"{args.plan}: the plan is in the plan (site) frame; give --survey SURVEY")
     n = len(plan.holes)
+    if not args.in_process:
+        if args.inject:
+            raise JumboError("--inject needs --in-process (faults go in at a simulated instant)")
+        if args.speed not in (0.0, 1.0):
+            raise JumboError(
+                f"--speed {args.speed:g}: the three processes run at real time only (the CAN "
+                "hub carries every frame in real time, and the controller judges feedback "
+                "freshness in real milliseconds); use --in-process for simulated time"
+            )
     try:
         if args.in_process:
-            status, drilled_ids, skipped, survey_doc, events, sim_s, wall_s = _round_in_process(
-                args, rig, plan
+            status, drilled_ids, skipped, survey_doc, events, sim_s, wall_s, fault = (
+                _round_in_process(args, rig, plan)
             )
         else:
-            status, drilled_ids, skipped, survey_doc, events, sim_s, wall_s = _round_processes(
-                args, plan
+            status, drilled_ids, skipped, survey_doc, events, sim_s, wall_s, fault = (
+                _round_processes(args, plan)
             )
     except KeyboardInterrupt:
         sys.stderr.write("\njumbo round: interrupted; every process stopped\n")
@@ -404,6 +432,8 @@ def cmd_round(args: argparse.Namespace, out: TextIO) -> int:
         "wall_time_s": wall_s,
         "speed_factor": sim_s / max(wall_s, 1e-9),
     }
+    if fault is not None:
+        summary["fault"] = fault
     if args.json:
         out.write(json.dumps(summary, indent=2, ensure_ascii=False) + "\n")
     else:
@@ -413,11 +443,65 @@ def cmd_round(args: argparse.Namespace, out: TextIO) -> int:
         )
         for sk in skipped:
             out.write(f"  skipped {sk['id']}: {sk['reason']}\n")
+        if fault is not None:
+            out.write(_fault_line(fault) + "\n")
         if mean_e is not None and max_e is not None:
             out.write(
                 f"as-drilled (simulator's survey): mean e {mean_e * 100:.1f} cm, max {max_e * 100:.1f} cm\n"
             )
+    if fault is not None:
+        return EXIT_OK if fault["passed"] else EXIT_UNREACHABLE
     return EXIT_OK if status == "done" else EXIT_UNREACHABLE
+
+
+def _ms(t: float | None, t0: float | None) -> str:
+    return "-" if t is None or t0 is None else f"{(t - t0) * 1000:.0f}"
+
+
+def _fault_line(f: dict[str, Any]) -> str:
+    t0 = f["injected_at_s"]
+    return (
+        f"{f['spec']:<34} {f['phase']:<13} {f['hole'] or '-':>4} "
+        f"{_ms(f['observable_at_s'], t0):>6} {_ms(f['stopped_at_s'], t0):>6} "
+        f"{f['max_tool_displacement_m'] * 100:6.1f}  {f['stopped_in'] or '-':<7} "
+        f"{'pass' if f['passed'] else 'FAIL'}  {f['reason'] or f['verdict']}"
+    )
+
+
+def cmd_faults(args: argparse.Namespace, out: TextIO) -> int:
+    """The fault matrix in simulated time: every kind in every active phase, one row each."""
+    import time
+
+    from server.faults import matrix_specs, parse_spec, run_matrix
+
+    rig = load_rig(args.rig)
+    plan = load_plan(args.plan)
+    if plan.frame != "rig":
+        raise JumboError(f"{args.plan}: jumbo faults needs a plan in the rig frame")
+    specs = [parse_spec(s) for s in args.only] if args.only else matrix_specs(plan)
+    t0 = time.perf_counter()
+    rows = [r.as_json() for r in run_matrix(rig, plan, specs, args.face, args.seed)]
+    wall = time.perf_counter() - t0
+    passed = sum(r["passed"] for r in rows)
+    if args.json:
+        doc = {
+            "plan": args.plan,
+            "rows": rows,
+            "passed": passed,
+            "cases": len(rows),
+            "wall_s": wall,
+        }
+        out.write(json.dumps(doc, indent=2) + "\n")
+    else:
+        out.write(
+            f"{'fault':<34} {'phase':<13} {'hole':>4} {'shows':>6} {'stop':>6} {'moved':>6}  "
+            f"{'stop in':<7} {'row':<4}  reason\n"
+            f"{'':<34} {'':<13} {'':>4} {'ms':>6} {'ms':>6} {'cm':>6}\n"
+        )
+        for r in rows:
+            out.write(_fault_line(r) + "\n")
+        out.write(f"{passed} of {len(rows)} rows pass ({wall:.1f} s wall)\n")
+    return EXIT_OK if passed == len(rows) else EXIT_UNREACHABLE
 
 
 def cmd_up(args: argparse.Namespace, out: TextIO) -> int:
@@ -608,6 +692,7 @@ def cmd_controller(args: argparse.Namespace, out: TextIO) -> int:
             rig_file=args.rig,
             rt_priority=args.rt_priority,
             feedback_timeout_s=args.feedback_timeout,
+            link_jitter_s=args.link_jitter,
         )
     )
 
@@ -700,8 +785,25 @@ def build_parser() -> argparse.ArgumentParser:
     rnd.add_argument(
         "--progress", action="store_true", help="progress bar even when not on a terminal"
     )
+    rnd.add_argument(
+        "--inject",
+        metavar="KIND[:ARGS]@PHASE[:HOLE][+S]",
+        help="in-process: inject one fault, e.g. stuck_valve:boom_slew:0.9@DRILL:2; the JSON gains 'fault'",
+    )
     rnd.add_argument("--rig", help=rig_help)
     rnd.set_defaults(func=cmd_round)
+    flt = sub.add_parser(
+        "faults", help="the fault matrix in simulated time: every fault kind in every phase"
+    )
+    flt.add_argument("--plan", default=str(_PLANS / "traelen.json"), help="a rig-frame plan")
+    flt.add_argument("--face", choices=("smooth", "rough"), default="smooth")
+    flt.add_argument("--seed", type=int, default=1)
+    flt.add_argument(
+        "--only", action="append", default=[], metavar="SPEC", help="just these faults (repeatable)"
+    )
+    flt.add_argument("--json", action="store_true", help="one object with every row")
+    flt.add_argument("--rig", help=rig_help)
+    flt.set_defaults(func=cmd_faults)
     router = sub.add_parser("router", help="a Zenoh router for a fleet (instead of zenohd)")
     router.add_argument(
         "--listen", action="append", required=True, help="endpoint, e.g. tcp/127.0.0.1:7447"
@@ -785,8 +887,8 @@ def build_parser() -> argparse.ArgumentParser:
     ctl.add_argument(
         "--supervision-timeout",
         type=float,
-        default=0.5,
-        help="seconds without a supervisor heartbeat before the round pauses (default 0.5)",
+        default=None,
+        help="seconds without a supervisor heartbeat before the round pauses (default: the rig file's [safety] supervision_timeout_s, 0.5)",
     )
     ctl.add_argument(
         "--time-scale",
@@ -800,6 +902,12 @@ def build_parser() -> argparse.ArgumentParser:
         type=_positive_seconds,
         help="seconds without CAN feedback before a fault stop, instead of the rig file's "
         "(100 ms); for a simulated link only: jumbo up and jumbo round give their hub 0.25",
+    )
+    ctl.add_argument(
+        "--link-jitter",
+        type=_positive_seconds,
+        help="seconds of CAN delivery jitter the safety monitor allows, instead of the rig "
+        "file's (10 ms); for a simulated link only: jumbo up and jumbo round give their hub 0.25",
     )
     _add_rt_priority(ctl)
     ctl.set_defaults(func=cmd_controller)

@@ -9,11 +9,12 @@ paces the loop at that multiple of real time, 0 runs as fast as it can.
 
 from __future__ import annotations
 
+import copy
 import time
 import uuid
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 import can
 import numpy as np
@@ -22,7 +23,7 @@ from controller.can.bus import CanConfig, CanPort
 from controller.model import RigModel
 from controller.plans import Plan
 from controller.runtime import ControlLoop
-from controller.sequencer import Phase, Sequencer
+from controller.sequencer import ACTIVE, Phase, Sequencer
 from sim.boom import load_boom
 from sim.canio import SimCanNode
 from sim.face import FaceKind, build_face
@@ -31,6 +32,19 @@ from sim.rig import SimRig
 from sim.survey import as_drilled
 
 WARM_UP_S = 0.2
+
+
+class Watcher(Protocol):
+    """Something that follows a round from a moment on (a fault injection)."""
+
+    @property
+    def started(self) -> bool: ...
+
+    done: bool
+
+    def due(self, local: LocalRound, first_hole: str) -> bool: ...
+    def start(self, local: LocalRound) -> None: ...
+    def after_step(self, local: LocalRound) -> None: ...
 
 
 @dataclass
@@ -74,12 +88,39 @@ class LocalRound:
         self.dt = 1.0 / self.rig.control.rate_hz
         self.t_s = 0.0
         self.cycles = 0
+        self.supervisor_heartbeat_s: float | None = 0.0
+        """When this process, the round's supervisor, last beat (simulated time)."""
+        self.supervisor_silent = False
 
     def step(self) -> None:
         self.t_s += self.dt
         self.node.step(self.dt)
-        self.loop.tick(self.t_s)
+        if not self.supervisor_silent:
+            self.supervisor_heartbeat_s = self.t_s
+        hb = self.supervisor_heartbeat_s
+        self.loop.tick(self.t_s, None if hb is None else self.t_s - hb)
         self.cycles += 1
+
+    def fork(self) -> LocalRound:
+        """An independent copy of both machines at this instant, on a CAN channel of its own:
+        the controller (sequencer, monitor, PIDs, what it last heard) and the simulated rig
+        (physics, truth, noise generator). The rig model, the rock face and the boom geometry
+        are immutable and shared. Used to run a fault and its healthy twin from one state."""
+        self.node.receive()  # the commands in flight reach this rig now, as at its next step
+        new = copy.copy(self)
+        shared: dict[int, Any] = {
+            id(self.rig): self.rig,
+            id(self.sim.face): self.sim.face,
+            id(self.sim.boom): self.sim.boom,
+            id(self.sim.p): self.sim.p,
+        }
+        new.channel = f"jumbo-{uuid.uuid4().hex[:8]}"
+        new._sim_bus = can.Bus(interface="virtual", channel=new.channel)
+        new.sim = copy.deepcopy(self.sim, shared)
+        new.node = self.node.rebound(new.sim, new._sim_bus)
+        new.port = CanPort(CanConfig("virtual", new.channel))
+        new.loop = self.loop.copy_on(new.port, copy.deepcopy(self.loop.seq, shared))
+        return new
 
     def run_for(self, seconds: float) -> None:
         for _ in range(round(seconds / self.dt)):
@@ -101,7 +142,9 @@ class LocalRound:
         max_sim_s: float | None = None,
         progress: Callable[[LocalRound], None] | None = None,
         progress_every_s: float = 1.0,
+        watcher: Watcher | None = None,
     ) -> RoundResult:
+        """The whole round; with a ``watcher`` (a fault injection), until it has seen enough."""
         events: list[dict[str, Any]] = []
         wall0 = time.perf_counter()
         self.run_for(WARM_UP_S)
@@ -110,16 +153,27 @@ class LocalRound:
         cycle_wall: list[float] = []
         next_progress = self.t_s
         status = "timeout"
+        first = self.plan.holes[0].id
         while self.t_s < limit:
+            if watcher is not None and not watcher.started and watcher.due(self, first):
+                watcher.start(self)
             c0 = time.perf_counter()
             self.step()
             cycle_wall.append(time.perf_counter() - c0)
             events += self.loop.drain_events()
             phase = self.loop.seq.phase
-            if phase in (Phase.DONE, Phase.ABORTED, Phase.FAULT, Phase.ESTOP):
+            watching = watcher is not None and watcher.started
+            if watching:
+                assert watcher is not None
+                watcher.after_step(self)
+                if not watcher.done:
+                    continue
+            if phase in (Phase.DONE, Phase.ABORTED, Phase.FAULT, Phase.ESTOP) or watching:
                 status = {Phase.DONE: "done", Phase.ABORTED: "aborted"}.get(
                     phase, f"{phase.name.lower()}: {self.loop.seq.fault_reason}"
                 )
+                if phase in ACTIVE:
+                    status = f"running ({phase.name}) when the fault's watch ended"
                 break
             if progress and self.t_s >= next_progress:
                 progress(self)
@@ -128,7 +182,7 @@ class LocalRound:
                 lag = wall0 + self.t_s / speed - time.perf_counter()
                 if lag > 0:
                     time.sleep(lag)
-        self.sim._finish_hole()
+        self.sim.finish_hole()
         seq = self.loop.seq
         assert self.params is not None
         survey = as_drilled(

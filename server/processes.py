@@ -73,7 +73,9 @@ SIM_LINK_FEEDBACK_TIMEOUT_S = 0.25
 websocket hub, sharing the computer's CPUs with the server and a browser; here a VM whose host
 steals about 6 % of its CPU time) instead of a real rig's 100 ms (the rig file's): there, stalls
 of a little over 100 ms stopped test rounds for "lost CAN feedback" although no machine had gone
-silent. A controller on a real bus keeps the rig file's value."""
+silent. A controller on a real bus keeps the rig file's value. The same figure is the link jitter
+the safety monitor allows there (``[safety] link_jitter_s``, 10 ms on a real bus): frames that
+arrive in bursts would otherwise look like a boom that does not follow its valves."""
 
 
 @dataclass
@@ -166,7 +168,12 @@ class RigProcesses:
                 "--time-scale",
                 str(self.time_scale),
                 *(
-                    ["--feedback-timeout", str(SIM_LINK_FEEDBACK_TIMEOUT_S)]
+                    [
+                        "--feedback-timeout",
+                        str(SIM_LINK_FEEDBACK_TIMEOUT_S),
+                        "--link-jitter",
+                        str(SIM_LINK_FEEDBACK_TIMEOUT_S),
+                    ]
                     if can_interface == "remote"
                     else []
                 ),
@@ -214,15 +221,23 @@ class RigProcesses:
         return None
 
     def stop(self) -> None:
-        for name in ("controller", "sim", "hub"):
-            p = self.children.get(name)
-            if p is None or p.poll() is not None:
-                continue
-            try:
+        """SIGTERM to every child at once, one shared 5 s for all of them to exit, then
+        SIGKILL for any still there: a slow child (a Zenoh session closing on a loaded machine)
+        no longer makes the others wait their turn (it was up to 10 s per child, in turn)."""
+        live = [
+            p
+            for n in ("controller", "sim", "hub")
+            if (p := self.children.get(n)) and p.poll() is None
+        ]
+        for p in live:
+            with contextlib.suppress(ProcessLookupError):
                 os.killpg(p.pid, signal.SIGTERM)
+        deadline = time.monotonic() + 5.0
+        for p in live:
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                p.wait(max(0.0, deadline - time.monotonic()))
+        for p in live:
+            if p.poll() is None:
+                with contextlib.suppress(ProcessLookupError):
+                    os.killpg(p.pid, signal.SIGKILL)
                 p.wait(5)
-            except subprocess.TimeoutExpired:
-                os.killpg(p.pid, signal.SIGKILL)
-                p.wait(5)
-            except ProcessLookupError:
-                pass

@@ -99,6 +99,10 @@ class RigClient:
         with self._lock:
             return [e for e in self.events if e.kind == kind]
 
-    def close(self) -> None:
+    def close(self, timeout_s: float = 2.0) -> None:
+        """Stop the heartbeat and close the session, waiting at most ``timeout_s`` for Zenoh
+        (its close waits for its own threads, which a loaded machine can hold up)."""
         self.stop_heartbeat()
-        self.session.close()
+        closer = threading.Thread(target=self.session.close, name="zenoh-close", daemon=True)
+        closer.start()
+        closer.join(timeout_s)

@@ -218,6 +218,8 @@ def controller_as_drilled(db: Session, rnd: RoundRow) -> AsDrilled | None:
                 "id": r.data["hole"],
                 "collar": r.data["collar_rig_m"],
                 "toe": r.data["toe_rig_m"],
+                # computed (collar + depth along the modelled feed axis), not measured
+                "toe_source": "nominal",
             }
     if not holes:
         return None

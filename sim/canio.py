@@ -6,6 +6,7 @@ cantools; it imports no controller code.
 
 from __future__ import annotations
 
+import copy
 from importlib.resources import files
 from pathlib import Path
 from typing import Any
@@ -60,7 +61,8 @@ class SimCanNode:
         self._valves = np.zeros(8)
         self.rx_errors = 0
 
-    def _receive(self) -> None:
+    def receive(self) -> None:
+        """Take every command frame that arrived (each :meth:`step` does this first)."""
         while True:
             msg = self.bus.recv(timeout=0.0)
             if msg is None:
@@ -84,8 +86,14 @@ class SimCanNode:
                     bool(sig["percussion"]), bool(sig["rotation"]), bool(sig["flushing"])
                 )
             elif m.name == "CtrlHeartbeat":
-                self.rig.controller_alive(int(sig["ctrl_alive"]))
+                self.rig.controller_alive(int(sig["ctrl_alive"]), bool(sig["motion_enable"]))
         self.rig.set_valves(self._valves)
+
+    def rebound(self, rig: SimRig, bus: can.BusABC) -> SimCanNode:
+        """This node (its DBC and last valve commands) wired to another rig and bus."""
+        node = copy.copy(self)
+        node.rig, node.bus, node._valves = rig, bus, self._valves.copy()
+        return node
 
     def _send(self, name: str, signals: dict[str, float]) -> None:
         m = self._msgs[name]
@@ -101,23 +109,30 @@ class SimCanNode:
         )
 
     def step(self, dt: float) -> None:
-        self._receive()
+        self.receive()
         self.rig.step(dt)
         s = self.rig.sensors()
         if self.rig.faults.silent:
             return
         q = s.q
-        self._send("JointPosBoom", dict(zip(POSITIONS[:4], q[:4].tolist(), strict=True)))
-        self._send(
-            "JointPosFeed",
-            {
-                **dict(zip(POSITIONS[4:], q[4:].tolist(), strict=True)),
-                "pos_rock_drill": s.rock_drill_m,
-            },
-        )
-        self._send(
-            "FeedStatus", {"feed_pressure": s.feed_pressure_bar, "feeder_contact": int(s.contact)}
-        )
+        missing = self.rig.faults.missing_frames
+        if "JointPosBoom" not in missing:
+            self._send("JointPosBoom", dict(zip(POSITIONS[:4], q[:4].tolist(), strict=True)))
+        if "JointPosFeed" not in missing:
+            self._send(
+                "JointPosFeed",
+                {
+                    **dict(zip(POSITIONS[4:], q[4:].tolist(), strict=True)),
+                    "pos_rock_drill": s.rock_drill_m,
+                },
+            )
+        if "FeedStatus" not in missing:
+            self._send(
+                "FeedStatus",
+                {"feed_pressure": s.feed_pressure_bar, "feeder_contact": int(s.contact)},
+            )
+        if "MachineStatus" in missing:
+            return
         self._send(
             "MachineStatus",
             {

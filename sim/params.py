@@ -20,6 +20,7 @@ class Valves(_M):
     velocity_scale: float = Field(gt=0)
     drift: tuple[float, float, float, float, float, float, float]
     mechanical_margin: float = Field(ge=0)
+    lock_lag_s: float = Field(gt=0)
 
 
 class Encoders(_M):

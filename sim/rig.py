@@ -16,7 +16,9 @@ penetration rate (only with percussion and rotation on). Every hole's true colla
 entered) and toe (collar + depth along the true feed axis) are recorded.
 
 Encoders report the joints quantised with noise; they never see the droop or the slip. The
-machine closes every valve when its e-stop is pressed, when it is in manual, or when the
+machine dumps the valves' pilot pressure (every spool centres, a stuck one too, and the
+load-holding valves lock the cylinders: the joints stop with ``lock_lag_s``) when its e-stop is
+pressed, when it is in manual, when the controller withdraws its motion enable, or when the
 controller's heartbeat stops for longer than its timeout.
 """
 
@@ -55,6 +57,12 @@ class Faults:
     manual: bool = False
     silent: bool = False
     """The CAN cable is cut: the machine sends nothing."""
+    missing_frames: frozenset[str] = frozenset()
+    """Feedback frames the machine stops sending (one sensor node down)."""
+    encoder_offsets: dict[int, float] = field(default_factory=dict)
+    """Axis 0–7 (joints 1–7, rock drill) → rad or m added to its reading (an encoder jump)."""
+    drill_stuck: bool = False
+    """The bit is jammed in the rock: the rock drill cannot move along the feed."""
 
 
 @dataclass
@@ -91,6 +99,7 @@ class SimRig:
         self.alive = 0
         self._ctrl_alive: int | None = None
         self._ctrl_alive_t = -1e9
+        self.motion_enable = False
         self.contact = False
         self._r_contact = 0.0
         self._slip = np.zeros(3)
@@ -109,9 +118,10 @@ class SimRig:
     def set_drill(self, percussion: bool, rotation: bool, flushing: bool) -> None:
         self.percussion, self.rotation, self.flushing = percussion, rotation, flushing
 
-    def controller_alive(self, alive: int) -> None:
+    def controller_alive(self, alive: int, motion_enable: bool = False) -> None:
         if alive != self._ctrl_alive:
             self._ctrl_alive, self._ctrl_alive_t = alive, self.t_s
+        self.motion_enable = motion_enable
 
     @property
     def hydraulics_on(self) -> bool:
@@ -119,7 +129,7 @@ class SimRig:
 
     def valves_live(self) -> bool:
         hb_ok = self.t_s - self._ctrl_alive_t <= self.p.safety.controller_heartbeat_timeout_s
-        return self.hydraulics_on and not self.faults.manual and hb_ok
+        return self.hydraulics_on and self.motion_enable and not self.faults.manual and hb_ok
 
     # ----- physics -------------------------------------------------------------------------
     def pose(self) -> np.ndarray:
@@ -144,11 +154,9 @@ class SimRig:
         valves = self.valves.copy()
         for j, stuck in self.faults.stuck_valves.items():
             valves[j] = stuck
-        if not self.valves_live():
-            valves[:] = 0.0
-            if self.faults.stuck_valves and self.hydraulics_on:
-                for j, stuck in self.faults.stuck_valves.items():
-                    valves[j] = stuck
+        live = self.valves_live()
+        if not live:
+            valves[:] = 0.0  # no pilot pressure: every spool centres
         pv = self.p.valves
         u = valves[:7] / VALVE_MAX
         mag = np.clip((np.abs(u) - pv.deadband) / (1 - pv.deadband), 0.0, 1.0)
@@ -159,7 +167,7 @@ class SimRig:
         )
         if not self.hydraulics_on:
             v_cmd[:] = 0.0
-        self.v += (v_cmd - self.v) * min(1.0, dt / pv.lag_s)
+        self.v += (v_cmd - self.v) * min(1.0, dt / (pv.lag_s if live else pv.lock_lag_s))
         q_new = self.q + self.v * dt
         lo = self.boom.q_min - pv.mechanical_margin
         hi = self.boom.q_max + pv.mechanical_margin
@@ -184,7 +192,7 @@ class SimRig:
             self.contact = False
             self._slip[:] = 0.0
             self._hit = None
-            self._finish_hole()
+            self.finish_hole()
         elif not self.contact and h < 0.0:
             self.collisions += 1
 
@@ -207,7 +215,7 @@ class SimRig:
     def _rock_drill(self, u: float, dt: float) -> None:
         pr = self.p.rock_drill
         v = u * pr.air_speed_m_s if abs(u) > self.p.valves.deadband else 0.0
-        if not self.hydraulics_on or not self.valves_live():
+        if not self.hydraulics_on or not self.valves_live() or self.faults.drill_stuck:
             v = 0.0
         if v > 0 and self.contact:
             # The bit sits at the front: once in contact every forward metre is in rock.
@@ -228,12 +236,20 @@ class SimRig:
                     self.current = DrilledHoleTruth(collar, T[:3, 0].copy())
             self.current.depth_m = max(self.current.depth_m, self.r - self._r_contact)
         if not self.contact:
-            self._finish_hole()
+            self.finish_hole()
 
-    def _finish_hole(self) -> None:
+    def finish_hole(self) -> None:
+        """Close the hole being drilled into :attr:`drilled` (the bit left it, or the run ends)."""
         if self.current is not None:
             self.drilled.append(self.current)
             self.current = None
+
+    def bit_tip_m(self) -> np.ndarray:
+        """The truth: the bit in F_s, at the feeder front plus the rock drill's travel along the
+        true feed axis (the droop and any slip included)."""
+        T = self.pose()
+        x = T[:3, 0]
+        return T[:3, 3] + (self.boom.slew_to_front_m + self.q[6] + self.r) * x + self._slip
 
     # ----- outputs -------------------------------------------------------------------------
     def sensors(self) -> Sensors:
@@ -247,6 +263,11 @@ class SimRig:
         noisy = self.q + self.rng.normal(0.0, e.noise_sigma, 7) if e.noise_sigma > 0 else self.q
         q_meas = np.round(noisy / e.resolution) * e.resolution
         r_meas = round(self.r / e.resolution) * e.resolution
+        for j, offset in self.faults.encoder_offsets.items():
+            if j < 7:
+                q_meas[j] += offset
+            else:
+                r_meas += offset
         pr = self.p.rock_drill
         pressure = (
             (pr.contact_pressure_bar if self.valves[6] > 0 else 0.5 * pr.contact_pressure_bar)

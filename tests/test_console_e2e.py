@@ -158,6 +158,15 @@ def _journey(page, url: str, one_time: str, expect) -> None:  # type: ignore[no-
     page.click("#btn-approve")
     expect(page.locator("#round-status")).to_have_text("approved")
     _shot(page, "3-approved")
+    # an e-stop while idle latches: the start is refused until a confirmed reset
+    page.click("#estop-all")
+    expect(page.locator("#reset-all")).to_be_visible(timeout=10_000)
+    page.click("#btn-start")
+    expect(page.locator("#flash")).to_contain_text("reset it first")
+    expect(page.locator("#round-status")).to_have_text("approved")
+    page.once("dialog", lambda d: d.accept())
+    page.click("#reset-all")
+    expect(page.locator("#reset-all")).to_be_hidden(timeout=10_000)
     page.click("#btn-start")
     expect(page.locator("#round-status")).to_have_text("running")
 
@@ -169,11 +178,15 @@ def _journey(page, url: str, one_time: str, expect) -> None:  # type: ignore[no-
     expect(page.frame_locator("#viewer3d").locator("canvas").first).to_be_visible(timeout=30_000)
     _shot(page, "4-first-hole")
 
-    # e-stop with one click, then resume
+    # e-stop with one click; resume waits for a confirmed reset, which moves nothing
     page.click("#estop")
     expect(page.locator("#round-status")).to_have_text("estop")
     expect(page.locator("#progress-text")).to_contain_text("phase ESTOP", timeout=10_000)
+    expect(page.locator("#btn-resume")).to_be_disabled()
     _shot(page, "5-estop")
+    page.once("dialog", lambda d: d.accept())
+    page.click("#btn-reset")
+    expect(page.locator("#round-status")).to_have_text("paused", timeout=10_000)
     page.click("#btn-resume")
     expect(page.locator("#round-status")).to_have_text("running")
 

@@ -286,8 +286,9 @@ HOLE_PHASES = ("MOVE", "APPROACH", "COLLAR", "DRILL", "RETRACT_DRILL")
 def test_estop_in_every_phase_from_the_console_and_on_the_machine(tmp_path: Path) -> None:
     """Row: e-stop pressed during every phase. Hole 1: the console's e-stop in each of its
     phases; hole 2 (and the feeder retract before it): the e-stop button on the machine. Each
-    time: the rig in ESTOP with every valve 0 and the console's round ``estop``; after release
-    and resume the round goes on from where it stopped. At the end each hole drilled once, in the
+    time: the rig in ESTOP with every valve 0 and the console's round ``estop``; resume is
+    refused while it is latched; after release, a reset (paused, nothing moves) and resume the
+    round goes on from where it stopped. At the end each hole drilled once, in the
     database and in the journal, and every console e-stop in the audit log."""
     data = tmp_path / "d"
     proc, url, one_time = start_jumbo_up(data, "--penetration", "0.5", "--no-viewer")
@@ -313,11 +314,19 @@ def test_estop_in_every_phase_from_the_console_and_on_the_machine(tmp_path: Path
             assert d["state"]["faults"] == [
                 f"{'operator' if how == 'console' else 'machine'} e-stop"
             ]
+            # latched: a resume is refused until a deliberate reset, and the reset moves nothing
+            assert c.post(f"/api/rounds/{rid}/resume", headers=h).status_code == 409
             if how == "machine":
+                r = c.post("/api/rigs/r1/reset", headers=h)
+                assert r.status_code == 409 and "still pressed" in r.json()["detail"], r.text
                 _machine(data)  # the button released
                 _wait(lambda: _round(c, rid)["state"]["machine_ok"], 5.0, "the button released")
+            c.post("/api/rigs/r1/reset", headers=h).raise_for_status()
+            _wait(lambda: _phase(c, rid) == "PAUSED", 2.0, f"reset in {phase}")
+            assert _round(c, rid)["status"] == "paused"
+            assert all(v == 0 for v in _round(c, rid)["state"]["valves"])
             c.post(f"/api/rounds/{rid}/resume", headers=h).raise_for_status()
-            _wait(lambda: _phase(c, rid) != "ESTOP", 2.0, f"resume in {phase}")
+            _wait(lambda: _phase(c, rid) not in ("ESTOP", "PAUSED"), 2.0, f"resume in {phase}")
         _finish(c, h, rid, 240)
         events = c.get(f"/api/rounds/{rid}/events").json()
         estops = [e for e in events if e["kind"] == "estop"]
@@ -329,6 +338,9 @@ def test_estop_in_every_phase_from_the_console_and_on_the_machine(tmp_path: Path
                 "SELECT username FROM audit WHERE action = 'estop' AND round_id = ?", (rid,)
             ).fetchall()
         assert who == [("admin",)] * len(HOLE_PHASES)
+        with sqlite3.connect(data / "jumbo.db") as db:
+            resets = db.execute("SELECT count(*) FROM audit WHERE action = 'reset'").fetchone()
+        assert resets == (len(plan),)
     finally:
         assert stop(proc) == 0
 

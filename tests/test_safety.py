@@ -71,21 +71,20 @@ def test_joint_out_of_range_stops(moving: LocalRound) -> None:
     )
 
 
-def test_frozen_sensors_are_caught_by_the_tracking_error(moving: LocalRound) -> None:
+def test_frozen_sensors_are_caught_by_the_monitor(moving: LocalRound) -> None:
     moving.sim.faults.frozen_sensors = True
-    moving.run_for(3.0)
+    moving.run_for(0.5)
     assert moving.loop.seq.phase == Phase.FAULT and _stopped(moving)
-    assert moving.loop.seq.fault_reason.startswith("tracking error")
+    assert "frozen sensor" in moving.loop.seq.fault_reason
+    assert not moving.loop.last_outputs.motion_enable
 
 
-def test_stuck_valve_is_caught_by_the_tracking_error(moving: LocalRound) -> None:
+def test_stuck_valve_is_caught_by_the_monitor(moving: LocalRound) -> None:
     moving.sim.faults.stuck_valves[0] = 9000.0
-    moving.run_for(4.0)
+    moving.run_for(1.0)
     assert moving.loop.seq.phase == Phase.FAULT and _stopped(moving)
-    assert (
-        "tracking error" in moving.loop.seq.fault_reason
-        and "boom_slew" in moving.loop.seq.fault_reason
-    )
+    reason = moving.loop.seq.fault_reason
+    assert "boom_slew" in reason or "feeder front" in reason, reason
 
 
 def test_manual_mode_gets_no_valve_commands(moving: LocalRound) -> None:

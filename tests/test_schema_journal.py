@@ -94,7 +94,7 @@ def test_restored_round_comes_back_paused_and_skips_finished_holes() -> None:
         while fresh.phase != Phase.DONE:
             assert lr.t_s < end and fresh.phase != Phase.FAULT, fresh.fault_reason
             lr.step()
-        lr.sim._finish_hole()
+        lr.sim.finish_hole()
         assert fresh.drilled == ["1", "2"]
         # Two holes in the rock: hole 1 (before the restart) once, hole 2 once; nothing twice.
         assert len(lr.sim.drilled) == 2

@@ -49,7 +49,7 @@ def _finish(lr: LocalRound) -> None:
     seq = lr.loop.seq
     _until(lr, lambda: seq.phase in (Phase.DONE, Phase.FAULT, Phase.ABORTED), 400.0)
     assert seq.phase == Phase.DONE, seq.fault_reason
-    lr.sim._finish_hole()
+    lr.sim.finish_hole()
     assert seq.drilled == ["1", "2"] and seq.skipped == []
     assert len(lr.sim.drilled) == 2  # no hole drilled twice, none lost
 
@@ -73,7 +73,7 @@ def test_pause_then_resume(phase: Phase) -> None:
 
 
 @pytest.mark.parametrize("phase", PHASES, ids=lambda p: p.name)
-def test_operator_estop_then_resume(phase: Phase) -> None:
+def test_operator_estop_latches_until_reset_then_resume(phase: Phase) -> None:
     lr = _to_phase(phase)
     try:
         lr.loop.seq.estop()
@@ -81,6 +81,14 @@ def test_operator_estop_then_resume(phase: Phase) -> None:
         assert lr.loop.seq.phase == Phase.ESTOP
         _assert_stopped(lr)
         lr.run_for(0.5)
+        lr.loop.seq.resume()  # a resume does not clear an e-stop
+        lr.run_for(0.5)
+        assert lr.loop.seq.phase == Phase.ESTOP
+        _assert_stopped(lr)
+        assert lr.loop.seq.reset(machine_estop=False) == ""
+        lr.run_for(0.5)  # a reset moves nothing
+        assert lr.loop.seq.phase == Phase.PAUSED
+        _assert_stopped(lr)
         lr.loop.seq.resume()
         lr.step()
         assert lr.loop.seq.phase == phase
@@ -118,8 +126,12 @@ def test_commands_in_idle_and_done_are_harmless() -> None:
             assert seq.phase == Phase.IDLE
         seq.estop()
         lr.step()
-        assert seq.phase == Phase.ESTOP
+        assert seq.phase == Phase.ESTOP  # latched while idle, too
         seq.resume()
+        lr.step()
+        assert seq.phase == Phase.ESTOP
+        assert not seq.can_start
+        assert seq.reset(machine_estop=False) == ""
         lr.step()
         assert seq.phase == Phase.IDLE
         lr.start()

@@ -102,3 +102,53 @@ def test_a_round_from_upload_to_report_through_the_real_rig(
     r = c.post("/api/rigs/r1/estop", headers=h)
     assert r.status_code == 200
     _wait(lambda: c.get("/api/rigs").json()[0]["state"]["phase"] == "ESTOP", 5, "the e-stop")
+
+
+def test_estop_then_abort_then_reset_and_a_new_round_starts(
+    live: tuple[Served, RigProcesses, Path],
+) -> None:
+    """The way out of an e-stop mid-round: abort is accepted under the latched e-stop and ends
+    the round (the journal says so: no restart brings it back), the reset leaves the rig idle,
+    and a new round starts."""
+    srv, rp, plan_file = live
+    c, h = srv.as_("operator")
+    _wait(lambda: c.get("/api/rigs").json()[0]["online"], 30, "the rig online")
+    plan = c.post(
+        "/api/plans", files={"file": ("p.json", plan_file.read_bytes())}, headers=h
+    ).json()
+
+    def ready_round() -> int:
+        rid = int(c.post("/api/rounds", json={"plan_id": plan["id"]}, headers=h).json()["id"])
+        c.post(f"/api/rounds/{rid}/check", headers=h).raise_for_status()
+        _wait(lambda: c.get(f"/api/rounds/{rid}").json()["ready"], 30, "the checklist")
+        c.post(f"/api/rounds/{rid}/approve", headers=h).raise_for_status()
+        return rid
+
+    first = ready_round()
+    assert c.post(f"/api/rounds/{first}/start", headers=h).json()["status"] == "running"
+    _wait(lambda: c.get("/api/rigs").json()[0]["state"]["phase"] == "MOVE", 30, "the move")
+    assert c.post("/api/rigs/r1/estop", headers=h).status_code == 200
+    _wait(lambda: c.get("/api/rigs").json()[0]["state"]["phase"] == "ESTOP", 5, "the e-stop")
+    assert c.post(f"/api/rounds/{first}/abort", headers=h).json()["status"] == "aborted"
+    st = c.get("/api/rigs").json()[0]["state"]
+    assert st["phase"] == "ESTOP"  # still latched: the abort moved nothing and reset nothing
+    second = ready_round()
+    r = c.post(f"/api/rounds/{second}/start", headers=h)
+    assert r.status_code == 409 and "reset it first" in r.json()["detail"], r.text
+    r = c.post("/api/rigs/r1/reset", headers=h)
+    assert r.status_code == 200 and r.json()["phase"] == "ABORTED", r.text
+    assert "round_aborted" in rp.journal.read_text()
+    r = c.post(f"/api/rounds/{second}/start", headers=h)
+    assert r.status_code == 200 and r.json()["status"] == "running", r.text
+    _wait(lambda: c.get("/api/rigs").json()[0]["state"]["round_id"] == f"R{second}", 5, "it")
+    assert c.post(f"/api/rounds/{second}/abort", headers=h).json()["status"] == "aborted"
+    with srv.ctx.db.session() as s:
+        audit = s.scalars(select(AuditRow.action).order_by(AuditRow.id)).all()
+    assert [a for a in audit if a in ("estop", "abort", "reset", "start")] == [
+        "start",
+        "estop",
+        "abort",
+        "reset",
+        "start",
+        "abort",
+    ]

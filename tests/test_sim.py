@@ -26,7 +26,7 @@ def _rig(face: str = "smooth", seed: int = 1) -> SimRig:
 
 def _run(rig: SimRig, valves: list[float], seconds: float) -> None:
     for _ in range(round(seconds / P.dt_s)):
-        rig.controller_alive(int(rig.t_s * 100) % 256)
+        rig.controller_alive(int(rig.t_s * 100) % 256, motion_enable=True)
         rig.set_valves(np.array(valves, dtype=float))
         rig.step(P.dt_s)
 
@@ -117,7 +117,7 @@ def test_estop_and_lost_controller_heartbeat_close_every_valve() -> None:
     assert np.allclose(rig.q, 0) and not rig.hydraulics_on
     rig = _rig()
     rig.set_valves(np.full(8, 10000.0))
-    rig.controller_alive(1)
+    rig.controller_alive(1, motion_enable=True)
     for _ in range(300):  # the controller alive counter never moves again
         rig.step(P.dt_s)
     assert not rig.valves_live()
@@ -137,3 +137,18 @@ def test_fault_switches() -> None:
     rig.faults.stuck_valves[0] = 8000.0
     _run(rig, [0] * 8, 1.0)
     assert rig.q[0] > 0.05
+
+
+def test_no_motion_enable_locks_every_cylinder_a_stuck_valve_too() -> None:
+    rig = _rig()
+    rig.faults.stuck_valves[0] = 9000.0
+    _run(rig, [0] * 8, 0.5)  # enabled: the stuck spool slews the boom
+    v0 = rig.v[0]
+    assert v0 > 0.1
+    dt = P.dt_s
+    for _ in range(round(5 * P.valves.lock_lag_s / dt)):
+        rig.controller_alive(int(rig.t_s * 100) % 256, motion_enable=False)
+        rig.step(dt)
+    # the pilot pressure is gone: the load-holding valves stop the joint with lock_lag_s
+    assert abs(rig.v[0]) < 0.01 * v0
+    assert rig.r == 0.0

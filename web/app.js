@@ -5,6 +5,7 @@ import { plansPage, planPage } from "./pages/plans.js";
 import { surveysPage } from "./pages/surveys.js";
 import { roundsPage } from "./pages/rounds.js";
 import { roundPage } from "./pages/round.js";
+import { resetRigs } from "./reset.js";
 
 export const session = { me: null, rigs: [] };
 let cleanup = null;
@@ -63,10 +64,17 @@ async function render() {
   go("#/rounds");
 }
 
+const LATCHED = ["ESTOP", "FAULT"];
+
+function latchedRigs() {
+  return session.rigs.filter((r) => r.state && LATCHED.includes(r.state.phase));
+}
+
 async function pollRigs() {
   if (!session.me || session.me.must_change_password) return;
   try {
     session.rigs = await api("GET", "/api/rigs");
+    document.getElementById("reset-all").hidden = !(session.me.role !== "viewer" && latchedRigs().length);
     document.getElementById("rigs").replaceChildren(...session.rigs.map((r) =>
       h("span", { class: `rig ${r.online ? "on" : "off"}`, title: r.online ? "online" : "offline" }, `rig ${r.rig_id}${r.online ? "" : " offline"}`)));
   } catch { /* shown on the next page load */ }
@@ -78,6 +86,11 @@ document.getElementById("estop-all").addEventListener("click", async () => {
   const failed = results.filter((r) => r.status === "rejected");
   if (failed.length) flash(`E-stop NOT confirmed by ${failed.length} rig(s): ${failed[0].reason.message}`, true);
   else flash("E-stop sent and confirmed by every rig");
+  render();
+});
+
+document.getElementById("reset-all").addEventListener("click", async () => {
+  if (await resetRigs(latchedRigs().map((r) => r.rig_id))) await pollRigs();
   render();
 });
 

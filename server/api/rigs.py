@@ -65,3 +65,24 @@ def estop_rig(rig_id: str, caller: Operator, db: DbDep, ctx: CtxDep) -> dict[str
         rnd.status = "estop"
     audit(db, caller.name, "estop", rid, f"rig {rig_id}")
     return {"ok": True, "rig_id": rig_id, "round_id": rid}
+
+
+@router.post("/{rig_id}/reset")
+def reset_rig(rig_id: str, caller: Operator, db: DbDep, ctx: CtxDep) -> dict[str, Any]:
+    """Clear the rig's latched e-stop (or acknowledge its fault): a deliberate act, audited.
+    Nothing moves: the rig ends idle, or paused with its round to resume."""
+    if rig_id not in ctx.settings.rig_ids:
+        raise HTTPException(404, f"no rig {rig_id!r}")
+    if ctx.hub is None:
+        raise HTTPException(409, "this server has no link to the rigs (started without one)")
+    reply = ctx.hub.command(rig_id, "reset", {"by": caller.name})
+    if not reply.ok:
+        raise HTTPException(409, f"rig {rig_id} refused the reset: {reply.reason}")
+    st = ctx.hub.state(rig_id)
+    rid = round_of_controller_id(st.round_id) if st else None
+    rnd = db.get(RoundRow, rid) if rid else None
+    phase = reply.data.get("phase")
+    if rnd is not None and rnd.status in ("estop", "fault") and phase == "PAUSED":
+        rnd.status = "paused"
+    audit(db, caller.name, "reset", rid, f"rig {rig_id}: {reply.reason or phase}")
+    return {"ok": True, "rig_id": rig_id, "round_id": rid, "phase": phase, "reason": reply.reason}

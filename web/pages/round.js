@@ -1,6 +1,7 @@
 // One round: checklist and approval, start and control, live progress, face view, 3D view, report.
 import { api, cm, flash, h, problemList } from "../api.js";
 import { faceSvg, legend, STATUS_COLOURS } from "../face.js";
+import { resetRigs } from "../reset.js";
 
 const STARTED = ["running", "paused", "fault", "estop", "finished", "aborted"];
 
@@ -79,7 +80,8 @@ export async function roundPage(id, session) {
         h("button", { id: "btn-approve", disabled: !pre || !rnd.ready || s === "approved", onclick: act("approve", { done: "approved" }) }, "Approve"),
         h("button", { id: "btn-start", class: "primary", disabled: s !== "approved", onclick: act("start", { done: "round started" }) }, "Start"),
         h("button", { id: "btn-pause", disabled: s !== "running", onclick: act("pause") }, "Pause"),
-        h("button", { id: "btn-resume", disabled: !["paused", "fault", "estop"].includes(s), onclick: act("resume") }, "Resume"),
+        h("button", { id: "btn-reset", disabled: !["fault", "estop"].includes(s) && !(state && ["ESTOP", "FAULT"].includes(state.phase)), onclick: async () => { if (await resetRigs([rnd.rig_id])) await refresh(); } }, "Reset e-stop"),
+        h("button", { id: "btn-resume", disabled: !["paused", "fault"].includes(s), onclick: act("resume") }, "Resume"),
         h("button", { id: "btn-abort", disabled: !["running", "paused", "fault", "estop"].includes(s), onclick: () => confirm("Abort the round? Drilled holes stay drilled.") && act("abort")() }, "Abort")) : null);
   }
 

@@ -1,0 +1,104 @@
+"""The controller's answer to every operator command, checked by the controller itself.
+
+Whoever sent it, a command that can move the machine (start, resume) is refused unless the
+machine is ready (fresh feedback, auto mode, e-stop released, no latched e-stop) and the
+supervisor's heartbeat is fresh. The e-stop is always accepted and latches; ``reset`` clears it
+(only with the machine's button released) and moves nothing; ``abort`` ends the round in every
+state. Pure: the sequencer, the latest feedback and the supervision age come in as arguments.
+
+Rules that keep the rig out of any wedge (tests/test_command_states.py proves them): from every
+state, ``abort`` (of the open round) then ``reset`` leave the rig idle, done or aborted, from
+which ``start`` is accepted once the machine is ready and supervised.
+"""
+
+from __future__ import annotations
+
+from controller import schema
+from controller.schema import Reply
+from controller.sequencer import Feedback, HoleTarget, Phase, Sequencer
+
+
+def machine_not_ready(fb: Feedback) -> str:
+    """Why the machine cannot move now, or ``""``."""
+    if not fb.fresh:
+        return f"the machine is not ready: {fb.stale_reason}"
+    if fb.estop:
+        return "the machine's e-stop button is pressed"
+    if not fb.auto_mode:
+        return "the machine is in manual"
+    return ""
+
+
+def not_supervised(age_s: float | None, timeout_s: float) -> str:
+    if age_s is None:
+        return "no supervision: the server's heartbeat was never seen"
+    if age_s > timeout_s:
+        return f"no supervision: the server's heartbeat is {age_s:.1f} s old (limit {timeout_s} s)"
+    return ""
+
+
+class CommandHandler:
+    def __init__(self, seq: Sequencer, rig_id: str) -> None:
+        self.seq = seq
+        self.rig_id = rig_id
+        self.timeout_s = seq.rig.safety.supervision_timeout_s
+
+    def handle(
+        self, verb: str, msg: schema.Msg, fb: Feedback, supervision_age_s: float | None
+    ) -> Reply:
+        seq = self.seq
+        if verb == "estop":
+            assert isinstance(msg, schema.EstopCmd)
+            seq.estop(msg.reason)
+            return Reply(ok=True)
+        if verb == "reset":
+            was = seq.phase
+            why = seq.reset(fb.estop)
+            if why:
+                return Reply(ok=False, reason=why)
+            if was not in (Phase.ESTOP, Phase.FAULT):
+                return Reply(ok=True, reason=f"nothing to reset ({was.name})")
+            return Reply(ok=True, data={"phase": seq.phase.name})
+        if verb == "start":
+            assert isinstance(msg, schema.StartCmd)
+            return self._start(msg, fb, supervision_age_s)
+        assert isinstance(msg, schema.RoundCmd)
+        if seq.round_id != msg.round_id:
+            return Reply(
+                ok=False,
+                reason=f"no round {msg.round_id!r} on rig {self.rig_id} (current: {seq.round_id})",
+            )
+        if verb == "abort":
+            if not seq.round_open:
+                return Reply(ok=True, reason=f"round {msg.round_id} is over ({seq.phase.name})")
+            seq.abort()
+            return Reply(ok=True)
+        if verb == "pause":
+            seq.pause()
+            return Reply(ok=True)
+        # resume
+        if seq.phase == Phase.ESTOP:
+            return Reply(ok=False, reason="the e-stop is latched: reset it first")
+        why = machine_not_ready(fb) or not_supervised(supervision_age_s, self.timeout_s)
+        if why:
+            return Reply(ok=False, reason=why)
+        seq.resume()
+        return Reply(ok=True)
+
+    def _start(self, msg: schema.StartCmd, fb: Feedback, supervision_age_s: float | None) -> Reply:
+        seq = self.seq
+        if seq.round_id == msg.round_id and (seq.round_open or seq.phase == Phase.DONE):
+            return Reply(ok=True, reason="already started", data={"round_id": msg.round_id})
+        if seq.phase == Phase.ESTOP:
+            return Reply(ok=False, reason="the e-stop is latched: reset it first")
+        if not seq.can_start:
+            return Reply(ok=False, reason=f"round {seq.round_id} is running; abort it first")
+        why = machine_not_ready(fb) or not_supervised(supervision_age_s, self.timeout_s)
+        if why:
+            return Reply(ok=False, reason=why)
+        by_id = {h.id: h for h in msg.holes}
+        order = list(msg.order) if msg.order else [h.id for h in msg.holes]
+        if sorted(order) != sorted(by_id) or len(set(order)) != len(order):
+            return Reply(ok=False, reason="order must list every hole id exactly once")
+        seq.start(msg.round_id, [HoleTarget(i, by_id[i].collar, by_id[i].toe) for i in order])
+        return Reply(ok=True, data={"round_id": msg.round_id})

@@ -1,0 +1,391 @@
+"""The safety monitor: a pure check of the machine against what the controller commands, every
+cycle, in every phase, before the sequencer acts. Its stop cannot be overridden: the sequencer
+stops on it in the same cycle, and its outputs are zeroed (every valve 0, motion enable off).
+
+Axes ``x`` (8): joints 1–6 (rad or m), the feeder telescope θ7 (m), the rock drill r (m). Each
+axis has a full-valve speed ``v_full`` (the rig file's ``valve_velocity_max``; the rock drill's
+``rock_drill_feed_m_s``). With ``u`` a valve command (±10000) and ``d`` the rig file's deadband,
+the speed the command asks for is::
+
+    v_cmd(u) = sign(u) · max(0, |u|/10000 − d) / (1 − d) · v_full
+
+Checks, in order (each names its threshold in ``[safety]`` of the rig file):
+
+- **e-stop** (machine button): ESTOP in any phase.
+- **feedback**: stale frames or a stuck alive counter → FAULT (while active).
+- **manual**: the machine in manual → PAUSED. **supervision**: no server heartbeat within
+  ``supervision_timeout_s`` → PAUSED.
+- **range**: a joint outside its range (+2 cm/rad of slack) → FAULT.
+- **jump**: ``|x_k − x_{k−1}| > plausible_rate_factor · v_full · Δt + jump_slack`` → FAULT.
+- **envelope**: the feeder front ``p(q) = T(q)·[(slew_to_front + θ7) x̂]`` of the measured joints
+  against that of the reference joints (the trajectory in MOVE, the held pose otherwise):
+  ``|p(q_meas) − p(q_ref)| > tracking_envelope_m`` (MOVE) or ``hold_envelope_m`` → FAULT.
+- **rate** (stuck-open valve, runaway feed): measured ``|v| = |x(t) − x(t − velocity_window_s)| /
+  window`` over ``rate_gain_margin · max |v_cmd|`` of the last ``valve_response_s`` plus
+  ``rate_margin`` → FAULT.
+- **follow** (a valve that does not do what it is told; joints 1–7): ``|v − v̂|`` over the same
+  window, with ``v̂`` the commands through a first-order lag ``valve_lag_s``, above
+  ``follow_gain · |v̂| + follow_fraction · (max − min of v_cmd over valve_response_s) +
+  rate_margin`` → FAULT: the gain is known to ``follow_gain``, and the lag's uncertainty matters
+  only in proportion to how much the command changed.
+- **stall** (frozen sensor, jammed axis, dead valve): the commands, through a first-order lag
+  ``valve_lag_s``, ask for ``Δ̂`` over ``stall_window_s`` (or the longer
+  ``stall_window_long_s``, for slow motion); the valve asked for that one
+  direction throughout, ``|Δ̂| ≥ stall_expect_min``, and the
+  axis moved less than ``stall_fraction · |Δ̂|`` that way → FAULT. The feeder telescope with its
+  front on the rock is exempt; the rock drill in rock is expected to advance only
+  ``penetration_min_m_s``.
+
+Time is an argument; nothing here reads a clock or does I/O.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections import deque
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from controller.kinematics import fk
+from controller.model import RigModel
+
+if TYPE_CHECKING:
+    from controller.sequencer import Feedback
+
+VALVE_MAX = 10000.0
+RANGE_SLACK = 0.02
+"""rad or m beyond a joint's range before a reading is out of range (end stops sit beyond it)."""
+AXES = 8
+END_ZONE_M = 0.02
+"""Within 2 cm of an end, going towards it, a feed (telescope, rock drill) may stop on its end
+stop, or coast into it after its valve closed: the follow check leaves it alone there."""
+FOLLOW_AXES = 7
+"""The follow check is for the seven cylinders, whose lag the rig file states; the rock drill's
+feed motor answers in a few ms, and only the rate and stall checks watch it."""
+
+
+class StopKind(enum.Enum):
+    ESTOP = "estop"
+    FAULT = "fault"
+    PAUSE = "pause"
+
+
+@dataclass(frozen=True)
+class Trip:
+    kind: StopKind
+    check: str
+    """Which check: estop, feedback, manual, supervision, range, jump, envelope, rate, stall."""
+    reason: str
+
+
+@dataclass(frozen=True)
+class Demand:
+    """What the sequencer is about to expect of the machine this cycle."""
+
+    active: bool
+    """A round phase that commands motion (RETRACT … RETRACT_DRILL)."""
+    moving: bool
+    """MOVE: ``q_ref_rad`` is the trajectory's sample at this time."""
+    q_ref_rad: np.ndarray | None
+    """Joints 1–6 (rad or m) the boom should be at; ``None``: no reference yet."""
+    drilling: bool = False
+    """COLLAR or DRILL: the rock drill is in rock."""
+
+
+class SafetyMonitor:
+    def __init__(self, rig: RigModel) -> None:
+        self.rig = rig
+        self.s = rig.safety
+        self.deadband = rig.control.valve_deadband
+        self.v_full = np.array(
+            [j.valve_velocity_max for j in rig.joints]
+            + [rig.feeder_telescope.valve_velocity_max, rig.control.rock_drill_feed_m_s]
+        )
+        self.names = (*rig.joint_names, rig.feeder_telescope.name, "rock_drill")
+        self._feed_ranges = (
+            (rig.feeder_telescope.min, rig.feeder_telescope.max),
+            (0.0, rig.feeder.rock_drill_stroke_m),
+        )
+        self.lo = np.array([j.min for j in rig.joints]) - RANGE_SLACK
+        self.hi = np.array([j.max for j in rig.joints]) + RANGE_SLACK
+        self._x: deque[tuple[float, np.ndarray]] = deque()
+        n = max(1, round(self.s.valve_response_s * rig.control.rate_hz)) + 1
+        self._vcmd = np.zeros((n, AXES))
+        """The last ``valve_response_s`` of commanded speeds, a ring (one row per cycle)."""
+        self._vcmd_k = 0
+        self._expect: deque[tuple[float, np.ndarray]] = deque()
+        self._v_hat = np.zeros(AXES)
+        self._e_hat = np.zeros(AXES)
+        self._v_free = np.zeros(AXES)
+        self._e_free = np.zeros(AXES)
+        """As ê, without the rock's stop: a front pressed on a sloping facet may slide on."""
+        self._v_cmd = np.zeros(AXES)
+        self._t_cmd: float | None = None
+        self._contact_t = -math.inf
+
+    # ----- what was commanded ----------------------------------------------------------------
+    def v_cmd(self, valves: Sequence[int]) -> np.ndarray:
+        u = np.abs(np.asarray(valves, dtype=np.float64)) / VALVE_MAX
+        mag = np.clip((u - self.deadband) / (1.0 - self.deadband), 0.0, 1.0)
+        return np.sign(valves) * mag * self.v_full
+
+    def commanded(self, t_s: float, valves: Sequence[int]) -> None:
+        """Record the valves sent this cycle (after the sequencer; zeros on a stop)."""
+        self._v_cmd = self.v_cmd(valves)
+        self._vcmd[self._vcmd_k % len(self._vcmd)] = self._v_cmd
+        self._vcmd_k += 1
+
+    def _advance_expectation(self, t_s: float, contact: bool) -> None:
+        """v̂ ← v̂ + (v_cmd − v̂)·dt/τ, ê ← ê + v̂·dt: where the commands should have taken each
+        axis. With the front on the rock the feeder telescope cannot go forward and the rock
+        drill goes forward only at the slowest penetration."""
+        if self._t_cmd is not None:
+            dt = t_s - self._t_cmd
+            k = min(1.0, dt / self.s.valve_lag_s)
+            self._v_hat += (self._v_cmd - self._v_hat) * k
+            self._v_free += (self._v_cmd - self._v_free) * k
+            self._e_free = self._e_free + self._v_free * dt
+            if contact:
+                self._v_hat[6] = min(self._v_hat[6], 0.0)
+                self._v_hat[7] = min(self._v_hat[7], self.s.penetration_min_m_s)
+            self._e_hat = self._e_hat + self._v_hat * dt
+        self._t_cmd = t_s
+        self._expect.append((t_s, np.concatenate([self._e_hat, self._e_free])))
+        keep = (
+            self.s.stall_window_long_s
+            + self.s.link_jitter_s
+            + self.rig.control.feedback_timeout_s
+            + self.s.velocity_window_s
+        )
+        while len(self._expect) > 2 and self._expect[1][0] <= t_s - keep:
+            self._expect.popleft()
+
+    # ----- the check -------------------------------------------------------------------------
+    def check(
+        self,
+        t_s: float,
+        fb: Feedback,
+        demand: Demand,
+        supervision_age_s: float | None,
+    ) -> Trip | None:
+        """The first check that fails, or ``None``. ``supervision_age_s``: seconds since the
+        supervisor's last heartbeat (``None``: never seen)."""
+        self._advance_expectation(t_s, fb.contact)
+        if fb.estop:
+            return Trip(StopKind.ESTOP, "estop", "machine e-stop")
+        if not fb.fresh:
+            self._x.clear()  # stale readings are no basis for a rate or a stall
+            if demand.active:
+                return Trip(StopKind.FAULT, "feedback", f"lost CAN feedback: {fb.stale_reason}")
+            return None
+        x = np.array([*fb.q, fb.q7_m, fb.rock_drill_m], dtype=np.float64)
+        # Rates and stalls are judged on samples (when the frames came), not on cycles: a
+        # cycle without a new frame repeats the last reading, which is not standing still.
+        t_x = t_s if fb.sample_t_s is None else fb.sample_t_s
+        prev = self._x[-1] if self._x else None
+        if prev is not None and t_x <= prev[0]:
+            prev = self._x[-2] if len(self._x) > 1 else None
+        else:
+            self._x.append((t_x, x))
+        horizon = max(self.s.velocity_window_s, self.s.stall_window_s, self.s.stall_window_long_s)
+        while len(self._x) > 2 and self._x[1][0] <= t_x - horizon - 1e-9:
+            self._x.popleft()
+        if not demand.active:
+            return None
+        if not fb.auto_mode:
+            return Trip(StopKind.PAUSE, "manual", "machine switched to manual")
+        timeout = self.s.supervision_timeout_s
+        if supervision_age_s is None or supervision_age_s > timeout:
+            return Trip(
+                StopKind.PAUSE,
+                "supervision",
+                f"lost supervision: no heartbeat for {timeout} s",
+            )
+        t_x, x = self._x[-1]
+        if fb.contact:
+            self._contact_t = t_s
+        # The rock may push the feeder telescope back as the front lands and slides: while the
+        # front is on the rock, and a velocity window after, θ7's rate is the rock's doing.
+        rock_owns_q7 = t_s - self._contact_t <= self.s.velocity_window_s + 1e-9
+        return (
+            self._range(x)
+            or self._jump(t_x, x, prev, rock_owns_q7)
+            or self._envelope(fb, demand)
+            or self._rate(t_x, x, rock_owns_q7)
+            or self._stall(t_x, x, fb, demand)
+        )
+
+    def _range(self, x: np.ndarray) -> Trip | None:
+        for j, joint in enumerate(self.rig.joints):
+            if not (self.lo[j] <= x[j] <= self.hi[j]) or not math.isfinite(x[j]):
+                return Trip(
+                    StopKind.FAULT,
+                    "range",
+                    f"{joint.name} at {x[j]:.4f} is outside its range {joint.min}..{joint.max}",
+                )
+        if not np.all(np.isfinite(x)):
+            return Trip(StopKind.FAULT, "range", "a feed position reads as not a number")
+        return None
+
+    def _jump(
+        self, t_s: float, x: np.ndarray, prev: tuple[float, np.ndarray] | None, contact: bool
+    ) -> Trip | None:
+        if prev is None:
+            return None
+        dt = t_s - prev[0]
+        allowed = self.s.plausible_rate_factor * self.v_full * dt + self.s.jump_slack
+        step = np.abs(x - prev[1])
+        if contact:
+            step[6] = 0.0  # the rock may push the feeder telescope back as the front slides
+        bad = np.flatnonzero(step > allowed)
+        if bad.size:
+            j = int(bad[0])
+            return Trip(
+                StopKind.FAULT,
+                "jump",
+                f"{self.names[j]} reading jumped {step[j]:.4f} in {dt * 1000:.0f} ms "
+                f"(the hydraulics allow {allowed[j]:.4f}): sensor fault",
+            )
+        return None
+
+    def tool_point_m(self, q_rad: np.ndarray, q7_m: float) -> np.ndarray:
+        """The feeder front in F_s: ``p + (slew_to_front + θ7) x̂`` of ``T(q)``."""
+        T = fk(self.rig.screws_s, self.rig.M, q_rad)
+        return T[:3, 3] + (self.rig.feeder.slew_to_front_m + q7_m) * T[:3, 0]
+
+    def _envelope(self, fb: Feedback, demand: Demand) -> Trip | None:
+        if demand.q_ref_rad is None:
+            return None
+        q7 = float(fb.q7_m)
+        off = float(
+            np.linalg.norm(self.tool_point_m(fb.q, q7) - self.tool_point_m(demand.q_ref_rad, q7))
+        )
+        limit = self.s.tracking_envelope_m if demand.moving else self.s.hold_envelope_m
+        if off > limit:
+            where = "its trajectory" if demand.moving else "the held pose"
+            return Trip(
+                StopKind.FAULT,
+                "envelope",
+                f"feeder front {off * 100:.1f} cm from {where} (limit {limit * 100:.1f} cm)",
+            )
+        return None
+
+    @staticmethod
+    def _at_or_before(
+        history: deque[tuple[float, np.ndarray]], t_s: float
+    ) -> tuple[float, np.ndarray] | None:
+        for item in reversed(history):
+            if item[0] <= t_s + 1e-9:
+                return item
+        return None
+
+    def _expected(self, t0: float, t1: float) -> np.ndarray | None:
+        """Expected displacements over ``[t0, t1]`` (rows: at the rock, free), with the
+        machine's response up to ``link_jitter_s`` earlier or later than its stamp says: one
+        row per shift (−J, −J/2, 0, J/2, J)."""
+        out = []
+        j = self.s.link_jitter_s
+        for shift in sorted({-j, -0.5 * j, 0.0, 0.5 * j, j}):
+            a = self._at_or_before(self._expect, t0 - shift)
+            b = self._at_or_before(self._expect, t1 - shift)
+            if a is None or b is None:
+                return None
+            out.append(b[1] - a[1])
+        return np.array(out)
+
+    def _rate(self, t_s: float, x: np.ndarray, rock_owns_q7: bool) -> Trip | None:
+        old = self._at_or_before(self._x, t_s - self.s.velocity_window_s)
+        if old is None or t_s - old[0] <= 0:
+            return None
+        both = self._expected(old[0], t_s)
+        if both is None:
+            return None
+        w = t_s - old[0]
+        v = (x - old[1]) / w
+        v_hat = both[len(both) // 2, :AXES] / w  # the unshifted row, in the middle
+        v_lo = np.minimum(both[:, :AXES].min(axis=0), both[:, AXES:].min(axis=0)) / w
+        v_hi = np.maximum(both[:, :AXES].max(axis=0), both[:, AXES:].max(axis=0)) / w
+        hi, lo = self._vcmd.max(axis=0), self._vcmd.min(axis=0)
+        cmd = np.maximum(hi, -lo)
+        change = hi - lo
+        over = self.s.rate_gain_margin * cmd + self.s.rate_margin
+        off = (
+            self.s.follow_gain * np.abs(v_hat)
+            + self.s.follow_fraction * change
+            + self.s.rate_margin
+        )
+        if rock_owns_q7:
+            v[6] = v_lo[6] = v_hi[6] = 0.0
+        over_j = np.flatnonzero(np.abs(v) > over)
+        if over_j.size:
+            j = int(over_j[0])
+            return Trip(
+                StopKind.FAULT,
+                "rate",
+                f"{self.names[j]} moves at {abs(v[j]):.3f}/s while its valve allows "
+                f"{over[j]:.3f}/s: stuck valve or runaway",
+            )
+        miss = np.maximum(v_lo - v, v - v_hi)[:FOLLOW_AXES]
+        for k in np.flatnonzero(miss > off[:FOLLOW_AXES]):
+            j = int(k)
+            if not self._at_end(j, x[j], v[j], v_hat[j]):
+                return Trip(
+                    StopKind.FAULT,
+                    "follow",
+                    f"{self.names[j]} moves at {v[j]:+.3f}/s where its valve commands "
+                    f"{v_hat[j]:+.3f}/s (tolerance {off[j]:.3f}/s): it does not follow its valve "
+                    "(stuck valve, runaway or frozen sensor)",
+                )
+        return None
+
+    def _at_end(self, j: int, x_j: float, v_j: float, v_hat_j: float) -> bool:
+        """A feed near an end, going towards it (by the reading or the commands)."""
+        if j < 6:
+            return False
+        lo, hi = self._feed_ranges[j - 6]
+        toward_lo = min(v_j, v_hat_j) < 0
+        toward_hi = max(v_j, v_hat_j) > 0
+        return (x_j <= lo + END_ZONE_M and toward_lo) or (x_j >= hi - END_ZONE_M and toward_hi)
+
+    def _stall(self, t_s: float, x: np.ndarray, fb: Feedback, demand: Demand) -> Trip | None:
+        for window in (self.s.stall_window_s, self.s.stall_window_long_s):
+            trip = self._stall_over(t_s, x, window)
+            if trip is not None:
+                return trip
+        return None
+
+    def _stall_over(self, t_s: float, x: np.ndarray, window: float) -> Trip | None:
+        old = self._at_or_before(self._x, t_s - window)
+        both = self._expected(old[0], t_s) if old is not None else None
+        if old is None or both is None:
+            return None
+        w = t_s - old[0]
+        # the least motion any of the shifts asks for, the same way in all of them
+        at_rock = both[:, :AXES]
+        same_way = (np.sign(at_rock) == np.sign(at_rock[0])).all(axis=0)
+        expected = np.where(same_way, at_rock[np.abs(at_rock).argmin(axis=0), np.arange(AXES)], 0.0)
+        moved = x - old[1]
+        n = min(len(self._vcmd), max(1, round(window * self.rig.control.rate_hz)))
+        rows = self._vcmd[(self._vcmd_k - 1 - np.arange(n)) % len(self._vcmd)]
+        one_way = (rows * np.sign(expected) >= 0).all(axis=0)  # no reversal in the window
+        # The valve asked for one way all along, for enough, and the axis did not go.
+        bad = (
+            one_way
+            & (self._v_cmd * expected > 0)
+            & (np.abs(expected) >= self.s.stall_expect_min)
+            & (moved * np.sign(expected) < self.s.stall_fraction * np.abs(expected))
+        )
+        if bad.any():
+            j = int(np.flatnonzero(bad)[0])
+            return Trip(
+                StopKind.FAULT,
+                "stall",
+                f"{self.names[j]} moved {moved[j] * 1000:+.1f} mm(rad) in {w * 1000:.0f} ms "
+                f"while its valve asked for {expected[j] * 1000:+.1f}: frozen sensor, jam or "
+                "dead valve",
+            )
+        return None

@@ -1,0 +1,103 @@
+"""The controller's own checks of every command, whoever sent it (controller/commands.py)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from controller import schema
+from controller.commands import CommandHandler
+from controller.journal import JOURNALED, Journal
+from controller.model import load_rig
+from controller.sequencer import Feedback, Phase, Sequencer
+from tests.conftest import short_plan
+
+RIG = load_rig()
+HOLES = tuple(
+    schema.HoleIn(id=h.id, collar=tuple(h.collar), toe=tuple(h.toe))  # type: ignore[arg-type]
+    for h in short_plan(2).holes
+)
+
+
+def _fb(**kw: object) -> Feedback:
+    base: dict[str, object] = dict(
+        q=np.zeros(6),
+        q7_m=0.0,
+        rock_drill_m=0.0,
+        feed_pressure_bar=0.0,
+        contact=False,
+        estop=False,
+        auto_mode=True,
+        hydraulics_on=True,
+        fresh=True,
+    )
+    return Feedback(**(base | kw))  # type: ignore[arg-type]
+
+
+def _start(
+    h: CommandHandler, age: float | None = 0.0, rid: str = "R1", **fb: object
+) -> schema.Reply:
+    return h.handle("start", schema.StartCmd(round_id=rid, holes=HOLES), _fb(**fb), age)
+
+
+def test_start_needs_a_fresh_supervisor_heartbeat_and_a_ready_machine() -> None:
+    h = CommandHandler(Sequencer(RIG), "r1")
+    assert _start(h, None).reason == "no supervision: the server's heartbeat was never seen"
+    assert "heartbeat is 0.6 s old" in _start(h, 0.6).reason
+    assert _start(h, fresh=False, stale_reason="no JointPosBoom").reason.endswith("no JointPosBoom")
+    assert "button is pressed" in _start(h, estop=True).reason
+    assert "manual" in _start(h, auto_mode=False).reason
+    assert h.seq.phase == Phase.IDLE and h.seq.round_id is None  # a refusal changes nothing
+    assert _start(h).ok and h.seq.phase == Phase.RETRACT
+
+
+def test_resume_needs_supervision_and_a_reset_after_an_estop() -> None:
+    seq = Sequencer(RIG)
+    h = CommandHandler(seq, "r1")
+    assert _start(h).ok
+    seq.tick(0.01, _fb(), 0.0)
+    seq.pause()
+    seq.tick(0.02, _fb(), 0.0)
+    assert seq.phase == Phase.PAUSED
+    rc = schema.RoundCmd(round_id="R1")
+    assert "never seen" in h.handle("resume", rc, _fb(), None).reason
+    assert h.handle("estop", schema.EstopCmd(), _fb(), 0.0).ok
+    seq.tick(0.03, _fb(), 0.0)
+    assert seq.phase == Phase.ESTOP
+    assert h.handle("resume", rc, _fb(), 0.0).reason == "the e-stop is latched: reset it first"
+    r = h.handle("reset", schema.ResetCmd(), _fb(estop=True), 0.0)
+    assert not r.ok and "still pressed" in r.reason
+    assert h.handle("reset", schema.ResetCmd(), _fb(), 0.0).ok
+    assert seq.phase == Phase.PAUSED  # never straight back to motion
+    assert h.handle("resume", rc, _fb(), 0.0).ok
+
+
+def test_abort_under_an_estop_ends_the_round_for_good(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    seq = Sequencer(RIG)
+    h = CommandHandler(seq, "r1")
+    journal = Journal(tmp_path / "j")
+    assert _start(h).ok
+    seq.tick(0.01, _fb(), 0.0)
+    h.handle("estop", schema.EstopCmd(), _fb(), 0.0)
+    seq.tick(0.02, _fb(), 0.0)
+    assert h.handle("abort", schema.RoundCmd(round_id="R1"), _fb(), 0.0).ok
+    assert seq.phase == Phase.ESTOP and not seq.round_open
+    for ev in seq.events:
+        if ev["kind"] in JOURNALED:
+            journal.append(ev)
+    journal.close()
+    assert not Journal.replay(tmp_path / "j").active  # a restart does not bring it back
+    assert "reset it first" in _start(h, rid="R2").reason
+    assert h.handle("reset", schema.ResetCmd(), _fb(), 0.0).ok and seq.phase == Phase.ABORTED
+    assert _start(h, rid="R2").ok
+
+
+def test_estop_latches_in_idle_and_done_and_reset_returns_there() -> None:
+    seq = Sequencer(RIG)
+    h = CommandHandler(seq, "r1")
+    h.handle("estop", schema.EstopCmd(reason="header e-stop"), _fb(), 0.0)
+    out = seq.tick(0.01, _fb(), 0.0)
+    assert seq.phase == Phase.ESTOP and seq.fault_reason == "header e-stop"
+    assert out.valves == [0] * 8 and not out.motion_enable
+    assert h.handle("reset", schema.ResetCmd(), _fb(), 0.0).ok and seq.phase == Phase.IDLE
+    r = h.handle("reset", schema.ResetCmd(), _fb(), 0.0)
+    assert r.ok and r.reason == "nothing to reset (IDLE)"
