@@ -211,6 +211,8 @@ class SafetyConfig(_Assumed):
     supervision_timeout_s: float = Field(gt=0)
     link_jitter_s: float = Field(ge=0)
     """How late a feedback frame may show the effect of a command (rates and stalls)."""
+    jitter_envelope_m_s: float = Field(ge=0)
+    """m of envelope per s of link jitter (the hold corrects that much later)."""
     assumed_fields = (
         "tracking_envelope_m",
         "hold_envelope_m",
@@ -230,6 +232,7 @@ class SafetyConfig(_Assumed):
         "penetration_min_m_s",
         "supervision_timeout_s",
         "link_jitter_s",
+        "jitter_envelope_m_s",
     )
 
 

@@ -76,6 +76,9 @@ class ControlLoop:
             fresh=not reason,
             stale_reason=reason,
             sample_t_s=self._sample_t,
+            machine_t_s=self._pos_count * self.rig.control.feedback_period_s
+            if self._sample_t is not None
+            else None,
         )
 
     def _receive(self, t_s: float) -> None:

@@ -46,7 +46,7 @@ import math
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -112,8 +112,12 @@ class SafetyMonitor:
         )
         self.lo = np.array([j.min for j in rig.joints]) - RANGE_SLACK
         self.hi = np.array([j.max for j in rig.joints]) + RANGE_SLACK
-        self._x: deque[tuple[float, np.ndarray]] = deque()
-        n = max(1, round(self.s.valve_response_s * rig.control.rate_hz)) + 1
+        self._x: deque[tuple[float, np.ndarray, float]] = deque()
+        """Samples: (the machine's own time, readings, that time on this loop's clock)."""
+        n = (
+            max(1, round((self.s.valve_response_s + self.s.link_jitter_s) * rig.control.rate_hz))
+            + 1
+        )
         self._vcmd = np.zeros((n, AXES))
         """The last ``valve_response_s`` of commanded speeds, a ring (one row per cycle)."""
         self._vcmd_k = 0
@@ -185,12 +189,15 @@ class SafetyMonitor:
         x = np.array([*fb.q, fb.q7_m, fb.rock_drill_m], dtype=np.float64)
         # Rates and stalls are judged on samples (when the frames came), not on cycles: a
         # cycle without a new frame repeats the last reading, which is not standing still.
-        t_x = t_s if fb.sample_t_s is None else fb.sample_t_s
+        # Rates over the machine's own clock (its cycle count): exact, however the frames came;
+        # the commands they answer are looked up on this loop's clock.
+        t_map = t_s if fb.sample_t_s is None else fb.sample_t_s
+        t_x = t_map if fb.machine_t_s is None else fb.machine_t_s
         prev = self._x[-1] if self._x else None
         if prev is not None and t_x <= prev[0]:
             prev = self._x[-2] if len(self._x) > 1 else None
         else:
-            self._x.append((t_x, x))
+            self._x.append((t_x, x, t_map))
         horizon = max(self.s.velocity_window_s, self.s.stall_window_s, self.s.stall_window_long_s)
         while len(self._x) > 2 and self._x[1][0] <= t_x - horizon - 1e-9:
             self._x.popleft()
@@ -205,7 +212,7 @@ class SafetyMonitor:
                 "supervision",
                 f"lost supervision: no heartbeat for {timeout} s",
             )
-        t_x, x = self._x[-1]
+        t_x, x, t_map = self._x[-1]
         if fb.contact:
             self._contact_t = t_s
         # The rock may push the feeder telescope back as the front lands and slides: while the
@@ -215,8 +222,8 @@ class SafetyMonitor:
             self._range(x)
             or self._jump(t_x, x, prev, rock_owns_q7)
             or self._envelope(fb, demand)
-            or self._rate(t_x, x, rock_owns_q7)
-            or self._stall(t_x, x, fb, demand)
+            or self._rate(t_x, t_map, x, rock_owns_q7)
+            or self._stall(t_x, t_map, x)
         )
 
     def _range(self, x: np.ndarray) -> Trip | None:
@@ -232,7 +239,11 @@ class SafetyMonitor:
         return None
 
     def _jump(
-        self, t_s: float, x: np.ndarray, prev: tuple[float, np.ndarray] | None, contact: bool
+        self,
+        t_s: float,
+        x: np.ndarray,
+        prev: tuple[float, np.ndarray, float] | None,
+        contact: bool,
     ) -> Trip | None:
         if prev is None:
             return None
@@ -265,6 +276,7 @@ class SafetyMonitor:
             np.linalg.norm(self.tool_point_m(fb.q, q7) - self.tool_point_m(demand.q_ref_rad, q7))
         )
         limit = self.s.tracking_envelope_m if demand.moving else self.s.hold_envelope_m
+        limit += self.s.link_jitter_s * self.s.jitter_envelope_m_s  # corrections come later
         if off > limit:
             where = "its trajectory" if demand.moving else "the held pose"
             return Trip(
@@ -275,9 +287,7 @@ class SafetyMonitor:
         return None
 
     @staticmethod
-    def _at_or_before(
-        history: deque[tuple[float, np.ndarray]], t_s: float
-    ) -> tuple[float, np.ndarray] | None:
+    def _at_or_before(history: deque[Any], t_s: float) -> Any:
         for item in reversed(history):
             if item[0] <= t_s + 1e-9:
                 return item
@@ -297,11 +307,11 @@ class SafetyMonitor:
             out.append(b[1] - a[1])
         return np.array(out)
 
-    def _rate(self, t_s: float, x: np.ndarray, rock_owns_q7: bool) -> Trip | None:
+    def _rate(self, t_s: float, t_map: float, x: np.ndarray, rock_owns_q7: bool) -> Trip | None:
         old = self._at_or_before(self._x, t_s - self.s.velocity_window_s)
         if old is None or t_s - old[0] <= 0:
             return None
-        both = self._expected(old[0], t_s)
+        both = self._expected(old[2], t_map)
         if both is None:
             return None
         w = t_s - old[0]
@@ -351,16 +361,16 @@ class SafetyMonitor:
         toward_hi = max(v_j, v_hat_j) > 0
         return (x_j <= lo + END_ZONE_M and toward_lo) or (x_j >= hi - END_ZONE_M and toward_hi)
 
-    def _stall(self, t_s: float, x: np.ndarray, fb: Feedback, demand: Demand) -> Trip | None:
+    def _stall(self, t_s: float, t_map: float, x: np.ndarray) -> Trip | None:
         for window in (self.s.stall_window_s, self.s.stall_window_long_s):
-            trip = self._stall_over(t_s, x, window)
+            trip = self._stall_over(t_s, t_map, x, window)
             if trip is not None:
                 return trip
         return None
 
-    def _stall_over(self, t_s: float, x: np.ndarray, window: float) -> Trip | None:
+    def _stall_over(self, t_s: float, t_map: float, x: np.ndarray, window: float) -> Trip | None:
         old = self._at_or_before(self._x, t_s - window)
-        both = self._expected(old[0], t_s) if old is not None else None
+        both = self._expected(old[2], t_map) if old is not None else None
         if old is None or both is None:
             return None
         w = t_s - old[0]

@@ -79,7 +79,9 @@ class Feedback:
     """Every feedback frame within the timeout and the machine's alive counter moving."""
     stale_reason: str = ""
     sample_t_s: float | None = None
-    """When the older of the two position frames arrived (``None``: now)."""
+    """The positions' sample time on the controller's clock (``None``: now)."""
+    machine_t_s: float | None = None
+    """The same on the machine's own clock, its cycle count × period (exact differences)."""
 
 
 @dataclass

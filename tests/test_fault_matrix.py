@@ -312,7 +312,7 @@ def test_estop_in_every_phase_from_the_console_and_on_the_machine(tmp_path: Path
             d = _round(c, rid)
             assert all(v == 0 for v in d["state"]["valves"]), (phase, d["state"])
             assert d["state"]["faults"] == [
-                f"{'operator' if how == 'console' else 'machine'} e-stop"
+                "console e-stop by admin" if how == "console" else "machine e-stop"
             ]
             # latched: a resume is refused until a deliberate reset, and the reset moves nothing
             assert c.post(f"/api/rounds/{rid}/resume", headers=h).status_code == 409
@@ -347,7 +347,7 @@ def test_estop_in_every_phase_from_the_console_and_on_the_machine(tmp_path: Path
 
 def test_simulator_sensors_frozen_mid_move(tmp_path: Path) -> None:
     """Row: simulator sensors frozen. The machine's encoders freeze while the boom moves (its
-    alive counter still counts, so only the controller's tracking check can see it): a fault
+    alive counter still counts, so only the safety monitor's follow and stall checks can see it): a fault
     stop, every valve 0, the reason in the console; sensors back and resume → the move is
     planned again from where the boom really is and the hole is drilled."""
     data = tmp_path / "d"
@@ -362,7 +362,7 @@ def test_simulator_sensors_frozen_mid_move(tmp_path: Path) -> None:
         _wait(lambda: _round(c, rid)["status"] == "fault", 5.0, "the fault stop")
         st = _round(c, rid)["state"]
         assert st["phase"] == "FAULT" and all(v == 0 for v in st["valves"]), st
-        assert st["faults"][0].startswith("tracking error"), st["faults"]
+        assert "frozen sensor" in st["faults"][0], st["faults"]
         _machine(data)
         time.sleep(0.5)
         c.post(f"/api/rounds/{rid}/resume", headers=h).raise_for_status()
