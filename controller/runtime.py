@@ -38,6 +38,8 @@ class ControlLoop:
         self._offset = 0.0
         self._offset_unset = True
         self._sample_t: float | None = None
+        self._sample_machine_t = 0.0
+        self._sample_x: np.ndarray | None = None
         self.last_outputs = Outputs()
         self.t_s = 0.0
 
@@ -49,6 +51,7 @@ class ControlLoop:
         new._alive, new._alive_t, new._ctrl_alive = self._alive, self._alive_t, self._ctrl_alive
         new._count, new._pos_count, new._sample_t = self._count, self._pos_count, self._sample_t
         new._offset, new._offset_unset = self._offset, self._offset_unset
+        new._sample_machine_t, new._sample_x = self._sample_machine_t, self._sample_x
         new.last_outputs, new.t_s = self.last_outputs, self.t_s
         return new
 
@@ -76,9 +79,8 @@ class ControlLoop:
             fresh=not reason,
             stale_reason=reason,
             sample_t_s=self._sample_t,
-            machine_t_s=self._pos_count * self.rig.control.feedback_period_s
-            if self._sample_t is not None
-            else None,
+            machine_t_s=self._sample_machine_t if self._sample_t is not None else None,
+            sample_x=self._sample_x,
         )
 
     def _receive(self, t_s: float) -> None:
@@ -97,8 +99,10 @@ class ControlLoop:
                     if self._alive is not None:
                         self._count += (alive - self._alive) % 256
                     self._alive, self._alive_t = alive, t_s
-            elif name in ("JointPosBoom", "JointPosFeed"):
+            elif name == "JointPosBoom":
                 self._pos_count = self._count + 1
+            elif name == "JointPosFeed" and self._count + 1 == self._pos_count:
+                # Both position frames of one machine cycle: a whole, consistent sample.
                 machine_t = self._pos_count * period
                 late = t_s - (self._offset + machine_t)
                 # Re-anchor only when a sample would be stamped after it arrived, or when the
@@ -107,6 +111,8 @@ class ControlLoop:
                 if self._offset_unset or late < 0 or late > self.rig.control.feedback_timeout_s:
                     self._offset, self._offset_unset = t_s - machine_t, False
                 self._sample_t = self._offset + machine_t
+                self._sample_machine_t = machine_t
+                self._sample_x = np.array([self.signals[n] for n in JOINT_POSITIONS])
 
     def tick(self, t_s: float, supervision_age_s: float | None) -> Outputs:
         """One cycle at ``t_s``; ``supervision_age_s`` since the supervisor's last heartbeat."""

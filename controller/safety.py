@@ -186,7 +186,11 @@ class SafetyMonitor:
             if demand.active:
                 return Trip(StopKind.FAULT, "feedback", f"lost CAN feedback: {fb.stale_reason}")
             return None
-        x = np.array([*fb.q, fb.q7_m, fb.rock_drill_m], dtype=np.float64)
+        x = (
+            np.array([*fb.q, fb.q7_m, fb.rock_drill_m], dtype=np.float64)
+            if fb.sample_x is None
+            else fb.sample_x
+        )
         # Rates and stalls are judged on samples (when the frames came), not on cycles: a
         # cycle without a new frame repeats the last reading, which is not standing still.
         # Rates over the machine's own clock (its cycle count): exact, however the frames came;

@@ -82,6 +82,9 @@ class Feedback:
     """The positions' sample time on the controller's clock (``None``: now)."""
     machine_t_s: float | None = None
     """The same on the machine's own clock, its cycle count × period (exact differences)."""
+    sample_x: np.ndarray | None = None
+    """That sample's 8 axes (joints 1–7, rock drill) from one machine cycle's frames, for the
+    safety monitor's rates (``None``: the fields above)."""
 
 
 @dataclass
