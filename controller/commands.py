@@ -52,6 +52,8 @@ class CommandHandler:
             seq.estop(msg.reason)
             return Reply(ok=True)
         if verb == "reset":
+            if not fb.fresh:
+                return Reply(ok=False, reason=f"cannot reset: {fb.stale_reason}")
             was = seq.phase
             why = seq.reset(fb.estop)
             if why:
@@ -79,6 +81,8 @@ class CommandHandler:
         # resume
         if seq.phase == Phase.ESTOP:
             return Reply(ok=False, reason="the e-stop is latched: reset it first")
+        if seq.phase not in (Phase.PAUSED, Phase.FAULT):
+            return Reply(ok=True, reason=f"nothing to resume ({seq.phase.name})")
         why = machine_not_ready(fb) or not_supervised(supervision_age_s, self.timeout_s)
         if why:
             return Reply(ok=False, reason=why)

@@ -217,6 +217,15 @@ class SafetyMonitor:
                 f"lost supervision: no heartbeat for {timeout} s",
             )
         t_x, x, t_map = self._x[-1]
+        age = t_s - t_map
+        if age > self.rig.control.feedback_timeout_s + self.s.link_jitter_s:
+            return Trip(
+                StopKind.FAULT,
+                "feedback",
+                f"lost CAN feedback: no whole position sample for {age * 1000:.0f} ms",
+            )
+        if not np.all(np.isfinite(fb.q)):
+            return Trip(StopKind.FAULT, "range", "a joint position reads as not a number")
         if fb.contact:
             self._contact_t = t_s
         # The rock may push the feeder telescope back as the front lands and slides: while the
@@ -281,7 +290,7 @@ class SafetyMonitor:
         )
         limit = self.s.tracking_envelope_m if demand.moving else self.s.hold_envelope_m
         limit += self.s.link_jitter_s * self.s.jitter_envelope_m_s  # corrections come later
-        if off > limit:
+        if not off <= limit:  # NaN included
             where = "its trajectory" if demand.moving else "the held pose"
             return Trip(
                 StopKind.FAULT,

@@ -284,8 +284,10 @@ class Sequencer:
                 return self._zero(out, t_s)
         if self._resume_requested:
             self._resume_requested = False
-            if self.phase in STOPPED:
+            if self.phase in STOPPED and self.phase != Phase.ESTOP:
                 self._do_resume(fb)
+                # Motion starts next cycle, once the monitor has judged it as an active one.
+                return self._zero(out, t_s)
 
         handler = {
             Phase.RETRACT: self._retract,
@@ -321,6 +323,8 @@ class Sequencer:
     # ----- phases --------------------------------------------------------------------------
     def _retract(self, fb: Feedback, dt: float, out: Outputs) -> None:
         self._hold_boom(fb, dt, out)
+        if self.phase not in ACTIVE:
+            return  # a PID fault stopped the boom in this cycle
         done7 = fb.q7_m <= self.c.retract_setpoint_m
         done_rd = fb.rock_drill_m <= self.c.retract_setpoint_m
         out.valves[6] = 0 if done7 else self._q7_velocity_valve(-self.c.approach_fast_m_s)
@@ -330,6 +334,8 @@ class Sequencer:
 
     def _plan_next(self, fb: Feedback, out: Outputs) -> None:
         """Algorithm 1's 'request the next hole, IK, trajectory', skipping what cannot be drilled."""
+        if self.phase not in ACTIVE:
+            return  # stopped in this cycle (a PID fault): nothing moves on
         while self.index < len(self.holes):
             hole = self.holes[self.index]
             [reach] = check_holes(
@@ -405,6 +411,8 @@ class Sequencer:
             self._stop(Phase.FAULT, str(exc))
             return
         self._track(q_d, v_d, fb, dt, out)
+        if self.phase not in ACTIVE:
+            return  # a PID fault stopped the boom in this cycle
         if t_rel >= move.duration_s:
             if np.all(np.abs(move.q_target - fb.q) <= self.c.joint_tolerance):
                 if self._move_k + 1 < len(self._moves):
@@ -421,6 +429,8 @@ class Sequencer:
 
     def _approach(self, fb: Feedback, dt: float, out: Outputs) -> None:
         self._hold_boom(fb, dt, out)
+        if self.phase not in ACTIVE:
+            return  # a PID fault stopped the boom in this cycle
         hole = self.holes[self.index]
         if fb.contact and fb.feed_pressure_bar >= self.c.contact_pressure_bar:
             T = fk(self.rig.screws_s, self.rig.M, fb.q)
@@ -448,7 +458,10 @@ class Sequencer:
         )
 
     def _drilling_outputs(self, fb: Feedback, dt: float, out: Outputs, feed: float) -> float:
+        """The drill's outputs; the depth drilled so far (−inf when a PID fault stopped it)."""
         self._hold_boom(fb, dt, out)
+        if self.phase not in ACTIVE:
+            return -math.inf  # a PID fault stopped the boom in this cycle
         out.percussion = out.rotation = out.flushing = True
         out.valves[6] = with_deadband(self.c.telescope_hold * VALVE_MAX, self.c.valve_deadband)
         out.valves[7] = round(feed * VALVE_MAX)
@@ -478,6 +491,8 @@ class Sequencer:
 
     def _retract_drill(self, fb: Feedback, dt: float, out: Outputs) -> None:
         self._hold_boom(fb, dt, out)
+        if self.phase not in ACTIVE:
+            return  # a PID fault stopped the boom in this cycle
         if fb.rock_drill_m <= self.c.retract_setpoint_m:
             self.index += 1
             self._enter(Phase.RETRACT, self._t)
@@ -506,6 +521,8 @@ class Sequencer:
         )
 
     def _enter(self, phase: Phase, t_s: float) -> None:
+        if self.phase in STOPPED:
+            return  # a stop in this cycle stands: only resume or reset leaves it
         if phase == Phase.RETRACT:
             self._q_hold = None
         if phase == Phase.MOVE:
@@ -520,6 +537,7 @@ class Sequencer:
         )
 
     def _stop(self, phase: Phase, reason: str) -> None:
+        self._resume_requested = self._pause_requested = False  # a stop ends what was asked
         if self.phase not in STOPPED:
             self._resume_phase = self.phase
         self.phase = phase
