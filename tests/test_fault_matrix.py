@@ -369,7 +369,7 @@ def test_simulator_sensors_frozen_mid_move(tmp_path: Path) -> None:
         _finish(c, h, rid, 120)
         events = c.get(f"/api/rounds/{rid}/events").json()
         faults = [e["data"]["reason"] for e in events if e["kind"] == "fault"]
-        assert len(faults) == 1 and faults[0].startswith("tracking error")
+        assert len(faults) == 1 and "frozen sensor" in faults[0], faults
         assert [e["data"]["hole"] for e in events if e["kind"] == "hole_drilled"] == ["1"]
     finally:
         assert stop(proc) == 0
