@@ -158,6 +158,7 @@ class Sequencer:
         self._face = fit_face(
             np.array([h.collar_m for h in holes]), np.array([h.toe_m for h in holes])
         )
+        self.monitor.forget()
         self._enter(Phase.RETRACT, self._t)
         self._event(
             "round_started",
@@ -562,6 +563,7 @@ class Sequencer:
             self._moves, self._move_k = moves, 0
         for pid in self._pids:
             pid.reset()
+        self.monitor.forget()
         self.phase = resume_to
         if resume_to == Phase.MOVE:
             self._move_t0 = self._t
