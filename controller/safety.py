@@ -132,14 +132,11 @@ class SafetyMonitor:
         self._contact_t = -math.inf
 
     def forget(self) -> None:
-        """Motion starts again (a start, a resume): what was commanded before the stop, and
-        the samples from then, say nothing about what the machine should do now."""
+        """Motion starts again (a start, a resume): the rate and stall windows start afresh,
+        so none of them reaches back across the stop. What the valves were last told (and the
+        speed it gives through the lag) still bounds what the machine may do for a while."""
         self._x.clear()
         self._expect.clear()
-        self._vcmd[:] = 0.0
-        for a in (self._v_hat, self._e_hat, self._v_free, self._e_free, self._v_cmd):
-            a[:] = 0.0
-        self._t_cmd = None
 
     # ----- what was commanded ----------------------------------------------------------------
     def v_cmd(self, valves: Sequence[int]) -> np.ndarray:

@@ -80,6 +80,7 @@ class Rig:
         self.heartbeat_s: float | None = 0.0
         self.supervisor_silent = False
         self.out = Outputs()
+        self.phase_at_tick = Phase.IDLE
         self._fb: Feedback | None = None
         self._rx_s = -1e9
         self._alive = 0
@@ -118,6 +119,7 @@ class Rig:
                 self.heartbeat_s = self.t_s
             age = None if self.heartbeat_s is None else self.t_s - self.heartbeat_s
             self.out = self.seq.tick(self.t_s, self.feedback(), age)
+            self.phase_at_tick = self.seq.phase
             if self.out.send_valves:
                 self.sim.set_valves(np.array(self.out.valves, dtype=np.float64))
                 self.sim.set_drill(self.out.percussion, self.out.rotation, self.out.flushing)
@@ -144,6 +146,7 @@ class Rig:
             self.seq.restore(st.round_id or "", holes, st.drilled, st.skipped)
         self.commands = CommandHandler(self.seq, "r1")
         self.out = Outputs()  # a new process has sent nothing yet
+        self.phase_at_tick = self.seq.phase
 
     def fork(self) -> Rig:
         shared: dict[int, Any] = {
@@ -268,8 +271,9 @@ class CommandStates(RuleBasedStateMachine):
 
     @invariant()
     def stopped_means_no_motion(self) -> None:
+        # judged on the last cycle's phase: a command (abort) takes effect at the next cycle
         out = self.rig.out
-        if self.rig.seq.phase not in ACTIVE:
+        if self.rig.phase_at_tick not in ACTIVE:
             assert out.valves == [0] * 8 and not out.motion_enable
 
 
