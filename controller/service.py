@@ -96,17 +96,20 @@ class ControllerService:
         self.commands = CommandHandler(self.loop.seq, config.rig_id)
         self.journal_state = Journal.replay(config.journal)
         self.journal = Journal(config.journal)
-        self.link = RigLink(config.rig_id, config.zenoh, self._describe, self._check)
         self._seq_no = 0
         self._boot = uuid.uuid4().hex[:12]
         self._supervised = False
         self._cycle_starts: deque[float] = deque(maxlen=round(5.0 * self.rig.control.rate_hz))
         self._warm_up()
         self._restore()
+        # Online (liveliness declared) only once warm: a check asked of a cold controller would
+        # wait for numba's compile, and its asker gives up after 5 s.
+        self.link = RigLink(config.rig_id, config.zenoh, self._describe, self._check)
 
     def _warm_up(self) -> None:
         """Load the compiled kinematics and plan one move now: the first call costs up to seconds
-        (numba's cache, or a compile), which inside a cycle would starve the feedback timeout."""
+        (numba's cache, or a compile), which inside a cycle would starve the feedback timeout,
+        and inside a check's reply would outlast the asker's timeout."""
         collar = np.array([[11.0, 0.5, 2.0]])
         [r] = check_holes(self.rig, ["warm-up"], collar, collar + [4.0, 0.0, 0.0])
         from controller.trajectory import plan_move

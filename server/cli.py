@@ -296,11 +296,16 @@ def _round_processes(args: argparse.Namespace, plan: Plan) -> RoundOutcome:
             )
         client.start_heartbeat()
         end = time.monotonic() + 30
-        while not (client.state and client.state.machine_ok):
+        # The controller refuses a start until it has heard this process's heartbeat: wait for
+        # its state to say so, not only for the machine.
+        while not (client.state and client.state.machine_ok and client.state.supervised):
             if time.monotonic() > end or rp.dead():
-                raise JumboError(
-                    f"the simulated rig is not talking on CAN ({rp.dead() or 'no feedback'}); see {workdir}"
+                why = rp.dead() or (
+                    "no feedback"
+                    if not (client.state and client.state.machine_ok)
+                    else "our heartbeat not seen by the controller"
                 )
+                raise JumboError(f"the simulated rig is not ready ({why}); see {workdir}")
             time.sleep(0.1)
         holes = [{"id": h.id, "collar": h.collar, "toe": h.toe} for h in plan.holes]
         round_id = f"round-{int(time.time())}"

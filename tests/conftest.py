@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import fcntl
 import os
 from collections.abc import Iterator
 from pathlib import Path
@@ -19,6 +20,25 @@ settings.register_profile(
 )
 settings.register_profile("dev", max_examples=100, deadline=None)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci" if os.environ.get("CI") else "dev"))
+
+
+@pytest.fixture(autouse=True)
+def _one_rig_at_a_time(
+    request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
+) -> Iterator[None]:
+    """A ``realtime`` test (a whole rig as processes: hub, simulator, controller at SCHED_FIFO,
+    often a server and Chromium) holds an exclusive lock shared by every xdist worker, so such
+    tests run one at a time. Two rigs on a two-core machine starve the server's supervision
+    heartbeat and the browser, and the rig holds, as it should: that would measure the machine,
+    not the code. The other worker runs CPU-bound tests meanwhile, which the SCHED_FIFO loops
+    pre-empt. (A lock, not ``--dist loadgroup``: on pytest 9.2 that groups nothing, silently.)"""
+    if request.node.get_closest_marker("realtime") is None:
+        yield
+        return
+    lock = tmp_path_factory.getbasetemp().parent / "realtime.lock"  # the workers' common parent
+    with lock.open("w") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        yield
 
 
 @pytest.fixture(scope="session")

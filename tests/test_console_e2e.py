@@ -21,6 +21,9 @@ import pytest
 from server.processes import free_port, wait_port
 from tests.server_fixtures import CHROMIUM, CHROMIUM_FLAGS
 
+# a whole rig as real-time processes: one such test at a time (tests/conftest.py)
+pytestmark = pytest.mark.realtime
+
 ROOT = Path(__file__).resolve().parent.parent
 ARTIFACTS = Path(os.environ.get("JUMBO_TEST_ARTIFACTS", ROOT / "var" / "test-artifacts"))
 NEW_PASSWORD = "tunnel face 2026"
@@ -67,6 +70,9 @@ def up(tmp_path: Path) -> Iterator[tuple[str, str, subprocess.Popen[str]]]:
     try:
         yield url, password, proc
     finally:
+        # shown only when the test fails: every stop the controller made, and why
+        for log in sorted((tmp_path / "data" / "rigs").glob("*/controller.log")):
+            print(f"--- {log}", *log.read_text(errors="replace").splitlines()[-40:], sep="\n")
         if proc.poll() is None:
             proc.send_signal(signal.SIGINT)
             try:

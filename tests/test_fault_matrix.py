@@ -15,11 +15,16 @@ import time
 from pathlib import Path
 from typing import Any
 
+import pytest
+
 from controller.link import ZenohConfig
 from controller.plans import dump_plan, load_plan
 from server.processes import RigProcesses, free_port, wait_port
 from server.rigclient import RigClient
 from tests.server_fixtures import PASSWORD, ROOT, api_session, start_jumbo_up, stop
+
+# a whole rig as real-time processes: one such test at a time (tests/conftest.py)
+pytestmark = pytest.mark.realtime
 
 EXCLUDED = ["3", "4", "5", "6", "7"]
 
@@ -52,7 +57,8 @@ def _ready_round(c: Any, h: dict[str, str], excluded: list[str] = EXCLUDED) -> i
     rid = int(rnd["id"])
     c.put(f"/api/rounds/{rid}/excluded", json={"holes": excluded}, headers=h).raise_for_status()
     _wait(lambda: c.get("/api/rigs").json()[0]["online"], 60, "the rig online")
-    c.post(f"/api/rounds/{rid}/check", headers=h).raise_for_status()
+    r = c.post(f"/api/rounds/{rid}/check", headers=h)
+    assert r.status_code == 200, r.text
     _wait(lambda: _round(c, rid)["ready"], 60, "the checklist")
     c.post(f"/api/rounds/{rid}/approve", headers=h).raise_for_status()
     return rid

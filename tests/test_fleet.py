@@ -8,6 +8,8 @@ import subprocess
 import time
 from pathlib import Path
 
+import pytest
+
 from tests.server_fixtures import (
     CHROMIUM,
     CHROMIUM_FLAGS,
@@ -17,6 +19,9 @@ from tests.server_fixtures import (
     start_jumbo_up,
     stop,
 )
+
+# a whole rig as real-time processes: one such test at a time (tests/conftest.py)
+pytestmark = pytest.mark.realtime
 
 
 def _wait(cond, timeout_s: float, what: str) -> None:  # type: ignore[no-untyped-def]

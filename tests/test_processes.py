@@ -18,6 +18,9 @@ from server.processes import RigProcesses
 from server.rigclient import RigClient
 from tests.conftest import short_plan
 
+# a whole rig as real-time processes: one such test at a time (tests/conftest.py)
+pytestmark = pytest.mark.realtime
+
 PLAN = short_plan(2, 0.5)
 HOLES = [{"id": h.id, "collar": h.collar, "toe": h.toe} for h in PLAN.holes]
 

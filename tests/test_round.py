@@ -101,7 +101,9 @@ def test_same_seed_same_round_other_seed_other_face() -> None:
     assert not np.allclose(a, c)
 
 
-@pytest.mark.parametrize("mode", ["--in-process", "--processes"])
+@pytest.mark.parametrize(
+    "mode", ["--in-process", pytest.param("--processes", marks=pytest.mark.realtime)]
+)
 def test_jumbo_round_cli_json(tmp_path: Path, mode: str) -> None:
     """Both paths of ``jumbo round``: simulated time in one process (many times real time), and
     hub, simulator and controller as processes over real transports (real time)."""

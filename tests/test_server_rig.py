@@ -16,6 +16,9 @@ from server.processes import RigProcesses
 from tests.conftest import short_plan
 from tests.server_fixtures import Served, serve
 
+# a whole rig as real-time processes: one such test at a time (tests/conftest.py)
+pytestmark = pytest.mark.realtime
+
 PLAN = short_plan(2, 0.5)
 
 
