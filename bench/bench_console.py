@@ -71,10 +71,12 @@ def prepare_round(url: str, one_time: str) -> tuple[int, str]:
     csrf = c.post("/api/auth/login", json={"username": "admin", "password": one_time}).json()[
         "csrf_token"
     ]
-    h = {"X-CSRF-Token": csrf}
-    c.post(
-        "/api/auth/password", json={"old_password": one_time, "new_password": PASSWORD}, headers=h
+    r = c.post(
+        "/api/auth/password",
+        json={"old_password": one_time, "new_password": PASSWORD},
+        headers={"X-CSRF-Token": csrf},
     )
+    h = {"X-CSRF-Token": r.json()["csrf_token"]}  # the one-time session ended: a new one
     plan = c.post(
         "/api/plans",
         files={"file": ("t.json", (ROOT / "plans/traelen.json").read_bytes())},

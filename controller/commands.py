@@ -2,7 +2,9 @@
 
 Whoever sent it, a command that can move the machine (start, resume) is refused unless the
 machine is ready (fresh feedback, auto mode, e-stop released, no latched e-stop) and the
-supervisor's heartbeat is fresh. The e-stop is always accepted and latches; ``reset`` clears it
+supervisor's heartbeat is fresh; with a command key (:mod:`controller.approval`) start, resume
+and reset are refused first of all unless they carry the server's signed approval for exactly
+this verb, rig, round (and, for a start, these holes in this order), unexpired and unused. The e-stop is always accepted and latches; ``reset`` clears it
 (only with the machine's button released) and moves nothing; ``abort`` ends the round in every
 state. Pure: the sequencer, the latest feedback and the supervision age come in as arguments.
 
@@ -13,7 +15,11 @@ which ``start`` is accepted once the machine is ready and supervised.
 
 from __future__ import annotations
 
+import time
+from collections.abc import Callable
+
 from controller import schema
+from controller.approval import Verifier, holes_digest
 from controller.schema import Reply
 from controller.sequencer import Feedback, HoleTarget, Phase, Sequencer
 
@@ -38,15 +44,38 @@ def not_supervised(age_s: float | None, timeout_s: float) -> str:
 
 
 class CommandHandler:
-    def __init__(self, seq: Sequencer, rig_id: str) -> None:
+    def __init__(
+        self,
+        seq: Sequencer,
+        rig_id: str,
+        verifier: Verifier | None = None,
+        clock: Callable[[], float] = time.time,
+    ) -> None:
         self.seq = seq
         self.rig_id = rig_id
         self.timeout_s = seq.rig.safety.supervision_timeout_s
+        self.verifier, self.clock = verifier, clock
+
+    def unapproved(self, verb: str, msg: schema.Msg) -> str:
+        """Why a start, resume or reset lacks a valid approval, or ``""`` (also without a key)."""
+        if self.verifier is None or verb not in ("start", "resume", "reset"):
+            return ""
+        holes, round_id = "", ""
+        if isinstance(msg, schema.StartCmd):
+            holes, round_id = holes_digest(msg.holes, msg.order), msg.round_id
+        elif isinstance(msg, schema.RoundCmd):
+            round_id = msg.round_id
+        token = getattr(msg, "approval", None)
+        why, _ = self.verifier.check(token, verb, self.rig_id, round_id, self.clock(), holes)
+        return why
 
     def handle(
         self, verb: str, msg: schema.Msg, fb: Feedback, supervision_age_s: float | None
     ) -> Reply:
         seq = self.seq
+        why = self.unapproved(verb, msg)
+        if why:
+            return Reply(ok=False, reason=why)
         if verb == "estop":
             assert isinstance(msg, schema.EstopCmd)
             seq.estop(msg.reason)

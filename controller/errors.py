@@ -35,6 +35,10 @@ class InputError(JumboError, ValueError):
         lines = "\n".join(f"  - {p}" for p in self.problems)
         super().__init__(f"{source}: {len(self.problems)} problem(s):\n{lines}")
 
+    def __reduce__(self) -> tuple[type[InputError], tuple[str, list[Problem]]]:
+        """Picklable as itself (the server parses uploads in worker processes)."""
+        return (type(self), (self.source, self.problems))
+
 
 class PlanError(InputError):
     """A drill plan (or as-drilled survey) that was refused."""

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import queue
+import sys
 import threading
 import time
 from collections import deque
@@ -25,7 +26,9 @@ from controller.schema import Reply, SchemaError
 
 @dataclass(frozen=True)
 class ZenohConfig:
-    """Peer mode on loopback with explicit endpoints and no multicast scouting by default."""
+    """Peer mode, explicit endpoints, no multicast scouting. A session listens only on the
+    ``listen`` endpoints given (none by default: Zenoh's own default would be every interface,
+    ``tcp/[::]:0``), so nothing of the system is reachable from another host unless configured."""
 
     mode: str = "peer"
     listen: tuple[str, ...] = ()
@@ -43,8 +46,7 @@ class ZenohConfig:
         c = zenoh.Config()
         c.insert_json5("mode", json.dumps(self.mode))
         c.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast_scouting))
-        if self.listen:
-            c.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
+        c.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
         if self.connect:
             c.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
         c.insert_json5("transport/link/tx/lease", str(self.lease_ms))
@@ -56,6 +58,19 @@ class ZenohConfig:
                 "transport/auth/usrpwd/dictionary_file", json.dumps(self.dictionary_file)
             )
         return c
+
+    def describe(self) -> str:
+        """Where this session listens and what it connects to, for the process log."""
+        listen = ", ".join(self.listen) or "nothing (connects out only)"
+        connect = ", ".join(self.connect) or "nothing"
+        auth = "with credentials" if self.user else "without credentials"
+        return f"zenoh {self.mode}: listens on {listen}; connects to {connect}; {auth}"
+
+
+def open_session(config: ZenohConfig, who: str) -> zenoh.Session:
+    """``zenoh.open`` with the endpoints logged on stderr (a field engineer's first question)."""
+    print(f"jumbo {who}: {config.describe()}", file=sys.stderr, flush=True)
+    return zenoh.open(config.to_zenoh())
 
 
 def rig_key(rig_id: str, leaf: str) -> str:
@@ -86,7 +101,7 @@ class RigLink:
         self.rig_id = rig_id
         self._history: deque[schema.Event] = deque(maxlen=self.HISTORY)
         self._history_lock = threading.Lock()
-        self.session = zenoh.open(config.to_zenoh())
+        self.session = open_session(config, f"controller {rig_id}")
         self._commands: queue.Queue[Command] = queue.Queue()
         self._describe, self._check = describe, check
         self.last_heartbeat_s: float | None = None

@@ -202,6 +202,8 @@ class SafetyConfig(_Assumed):
     valve_lag_s: float = Field(gt=0)
     follow_gain: float = Field(gt=0, lt=1)
     follow_fraction: float = Field(gt=0, lt=1)
+    follow_persist_s: float = Field(ge=0)
+    """A miss under twice the follow tolerance must last this long to be a fault."""
     stall_window_s: float = Field(gt=0)
     stall_window_long_s: float = Field(gt=0)
     stall_expect_min: float = Field(gt=0)
@@ -225,6 +227,7 @@ class SafetyConfig(_Assumed):
         "valve_lag_s",
         "follow_gain",
         "follow_fraction",
+        "follow_persist_s",
         "stall_window_s",
         "stall_window_long_s",
         "stall_expect_min",

@@ -113,6 +113,8 @@ class SafetyMonitor:
         self.lo = np.array([j.min for j in rig.joints]) - RANGE_SLACK
         self.hi = np.array([j.max for j in rig.joints]) + RANGE_SLACK
         self._x: deque[tuple[float, np.ndarray, float]] = deque()
+        self._follow_since: dict[int, float] = {}
+        """Axis → machine time its follow miss (under twice the tolerance) began."""
         """Samples: (the machine's own time, readings, that time on this loop's clock)."""
         n = (
             max(1, round((self.s.valve_response_s + self.s.link_jitter_s) * rig.control.rate_hz))
@@ -137,6 +139,7 @@ class SafetyMonitor:
         speed it gives through the lag) still bounds what the machine may do for a while."""
         self._x.clear()
         self._expect.clear()
+        self._follow_since.clear()
 
     # ----- what was commanded ----------------------------------------------------------------
     def v_cmd(self, valves: Sequence[int]) -> np.ndarray:
@@ -190,6 +193,7 @@ class SafetyMonitor:
             return Trip(StopKind.ESTOP, "estop", "machine e-stop")
         if not fb.fresh:
             self._x.clear()  # stale readings are no basis for a rate or a stall
+            self._follow_since.clear()
             if demand.active:
                 return Trip(StopKind.FAULT, "feedback", f"lost CAN feedback: {fb.stale_reason}")
             return None
@@ -360,9 +364,17 @@ class SafetyMonitor:
                 f"{over[j]:.3f}/s: stuck valve or runaway",
             )
         miss = np.maximum(v_lo - v, v - v_hi)[:FOLLOW_AXES]
-        for k in np.flatnonzero(miss > off[:FOLLOW_AXES]):
-            j = int(k)
-            if not self._at_end(j, x[j], v[j], v_hat[j]):
+        missing = {
+            int(k)
+            for k in np.flatnonzero(miss > off[:FOLLOW_AXES])
+            if not self._at_end(int(k), x[k], v[k], v_hat[k])
+        }
+        for j in list(self._follow_since):
+            if j not in missing:
+                del self._follow_since[j]
+        for j in sorted(missing):
+            since = self._follow_since.setdefault(j, t_s)
+            if miss[j] > 2.0 * off[j] or t_s - since >= self.s.follow_persist_s - 1e-9:
                 return Trip(
                     StopKind.FAULT,
                     "follow",

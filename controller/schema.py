@@ -48,17 +48,25 @@ class CheckCmd(Msg):
     holes: tuple[HoleIn, ...] = Field(min_length=1, max_length=2000)
 
 
+Approval = Annotated[str | None, Field(default=None, max_length=2048)]
+"""The server's signed approval (:mod:`controller.approval`) of a command that can move the
+machine; required by a controller that has a command key."""
+
+
 class StartCmd(Msg):
     round_id: RoundId
     holes: tuple[HoleIn, ...] = Field(min_length=1, max_length=2000)
     order: tuple[str, ...] | None = None
     """Hole ids in drilling order (default: as listed)."""
+    approval: Approval = None
 
 
 class RoundCmd(Msg):
     """pause, resume, abort: for this round id (a command for another round is refused)."""
 
     round_id: RoundId
+    approval: Approval = None
+    """Resume only (pause and abort stop motion and need none)."""
 
 
 class EstopCmd(Msg):
@@ -69,6 +77,7 @@ class ResetCmd(Msg):
     """Clear a latched e-stop (or acknowledge a fault): the rig ends idle or paused, unmoved."""
 
     by: str = Field(default="", max_length=200)
+    approval: Approval = None
 
 
 class EventsCmd(Msg):
@@ -144,7 +153,7 @@ def parse(model: type[M], raw: bytes | str | None) -> M:
     """Decode a message; the version is checked first so an old or new peer gets a clear reason."""
     try:
         doc = json.loads(raw or b"{}")
-    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as exc:
+    except (ValueError, RecursionError) as exc:  # bad JSON or UTF-8, a 5000-digit integer
         raise SchemaError(f"{model.__name__}: not JSON ({exc})") from None
     if not isinstance(doc, dict):
         raise SchemaError(f"{model.__name__}: expected a JSON object")

@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from controller import schema
+from controller.approval import Verifier, load_key
 from controller.can.bus import CanConfig, CanPort
 from controller.commands import CommandHandler
 from controller.journal import JOURNALED, Journal
@@ -63,6 +64,11 @@ class ServiceConfig:
     """Instead of the rig file's ``[control] feedback_timeout_s`` (for a simulated link only)."""
     link_jitter_s: float | None = None
     """Instead of the rig file's ``[safety] link_jitter_s`` (for a simulated link only)."""
+    follow_persist_s: float | None = None
+    """Instead of the rig file's ``[safety] follow_persist_s`` (for a simulated link only)."""
+    command_key: Path | None = None
+    """The key the server signs start, resume and reset with (:mod:`controller.approval`);
+    without one, those commands are taken unsigned (a warning at start)."""
 
 
 class ControllerService:
@@ -79,6 +85,7 @@ class ControllerService:
             for k, v in (
                 ("supervision_timeout_s", config.supervision_timeout_s),
                 ("link_jitter_s", config.link_jitter_s),
+                ("follow_persist_s", config.follow_persist_s),
             )
             if v is not None
         }
@@ -87,13 +94,26 @@ class ControllerService:
             self.rig = self.rig.model_copy(update={"safety": safety})
         print(
             f"jumbo controller: CAN feedback timeout {self.rig.control.feedback_timeout_s * 1000:.0f} ms, "
-            f"link jitter allowed {self.rig.safety.link_jitter_s * 1000:.0f} ms",
+            f"link jitter allowed {self.rig.safety.link_jitter_s * 1000:.0f} ms, "
+            f"follow miss persists {self.rig.safety.follow_persist_s * 1000:.0f} ms",
             file=sys.stderr,
             flush=True,
         )
         self.port = CanPort(config.can)
         self.loop = ControlLoop(self.rig, self.port, Sequencer(self.rig))
-        self.commands = CommandHandler(self.loop.seq, config.rig_id)
+        verifier = None
+        if config.command_key is not None:
+            verifier = Verifier(load_key(config.command_key))
+            print(
+                f"jumbo controller: start, resume and reset need the server's signature ({config.command_key})",
+                file=sys.stderr,
+            )
+        else:
+            print(
+                "jumbo controller: WARNING: no --command-key: start, resume and reset are taken unsigned",
+                file=sys.stderr,
+            )
+        self.commands = CommandHandler(self.loop.seq, config.rig_id, verifier)
         self.journal_state = Journal.replay(config.journal)
         self.journal = Journal(config.journal)
         self._seq_no = 0
@@ -171,7 +191,10 @@ class ControllerService:
 
     def _handle(self, cmd: Command) -> None:
         fb = self.loop.feedback(self.loop.t_s)
-        cmd.answer(self.commands.handle(cmd.verb, cmd.msg, fb, self._supervision_age_s()))
+        reply = self.commands.handle(cmd.verb, cmd.msg, fb, self._supervision_age_s())
+        if not reply.ok:  # a forged or replayed command among them: the field engineer's record
+            print(f"jumbo controller: refused {cmd.verb}: {reply.reason}", file=sys.stderr)
+        cmd.answer(reply)
 
     def _publish_events(self) -> None:
         for ev in self.loop.drain_events():

@@ -6,18 +6,21 @@ link started and stopped with the app.
 
 from __future__ import annotations
 
-from collections.abc import AsyncIterator, Awaitable, Callable
+from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from pathlib import Path
 from typing import Any
 
-from fastapi import FastAPI, Request, Response
+from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.openapi.utils import get_openapi
 from fastapi.responses import FileResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
 from sqlalchemy.exc import OperationalError
+from starlette.datastructures import MutableHeaders
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
+from controller.approval import load_key
 from controller.link import ZenohConfig
 from controller.model import load_rig
 from server.api import auth as auth_api
@@ -69,6 +72,32 @@ SECURITY_HEADERS = {
 }
 
 
+class SecurityHeaders:
+    """Every HTTP response, whatever produced it (a route, a refusal, a 500), gets
+    ``SECURITY_HEADERS`` unless it set its own, and under ``/api/`` ``Cache-Control: no-store``."""
+
+    def __init__(self, app: ASGIApp) -> None:
+        self.app = app
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        api = str(scope.get("path", "")).startswith("/api/")
+
+        async def with_headers(message: Message) -> None:
+            if message["type"] == "http.response.start":
+                headers = MutableHeaders(scope=message)
+                for k, v in SECURITY_HEADERS.items():
+                    if k not in headers:
+                        headers[k] = v
+                if api and "cache-control" not in headers:
+                    headers["Cache-Control"] = "no-store"
+            await send(message)
+
+        await self.app(scope, receive, with_headers)
+
+
 def bootstrap(settings: Settings) -> tuple[AppContext, str | None]:
     """Open (and migrate) the database; create the first admin on an empty one. Returns the
     context and the first admin's one-time password (``None`` when users exist)."""
@@ -76,7 +105,8 @@ def bootstrap(settings: Settings) -> tuple[AppContext, str | None]:
     db = open_database(settings.database_url)
     with db.session() as s:
         password = ensure_first_admin(s)
-    return AppContext(settings=settings, db=db, rig=load_rig(None)), password
+    key = load_key(settings.command_key_file) if settings.command_key_file else None
+    return AppContext(settings=settings, db=db, rig=load_rig(None), command_key=key), password
 
 
 def create_app(ctx: AppContext, connect_rigs: bool = True) -> FastAPI:
@@ -122,7 +152,10 @@ def create_app(ctx: AppContext, connect_rigs: bool = True) -> FastAPI:
                     ctx.hub = None
 
     ctx.live = ctx.live or LiveHub()
+    docs = ctx.settings.api_docs
     app = FastAPI(
+        docs_url="/docs" if docs else None,
+        redoc_url="/redoc" if docs else None,
         title="Jumbo Console",
         version="0.1.0",
         lifespan=lifespan,
@@ -131,16 +164,9 @@ def create_app(ctx: AppContext, connect_rigs: bool = True) -> FastAPI:
     app.state.ctx = ctx
     app.add_middleware(BodyLimit)
 
-    @app.middleware("http")
-    async def security_headers(
-        request: Request, call_next: Callable[[Request], Awaitable[Response]]
-    ) -> Response:
-        response = await call_next(request)
-        for k, v in SECURITY_HEADERS.items():
-            response.headers.setdefault(k, v)
-        if request.url.path.startswith("/api/"):
-            response.headers.setdefault("Cache-Control", "no-store")
-        return response
+    # Outside Starlette's own error handler, so its 500s get the headers too.
+    build = app.build_middleware_stack
+    app.build_middleware_stack = lambda: SecurityHeaders(build())  # type: ignore[method-assign]
 
     @app.exception_handler(OperationalError)
     async def database_error(request: Request, exc: OperationalError) -> JSONResponse:

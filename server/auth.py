@@ -1,9 +1,12 @@
 """Users, passwords and sessions.
 
-- Passwords: argon2id (argon2-cffi's defaults: memory-hard, 64 MiB).
+- Passwords: argon2id (argon2-cffi's defaults: memory-hard, 64 MiB), at most
+  ``HASH_SLOTS`` at a time, so a burst of logins costs a bounded 64 MiB × slots and the other
+  requests keep their CPU.
 - Sessions: a random 256-bit token in an HttpOnly, SameSite=Strict cookie; the database keeps
   only HMAC-SHA256(secret, token), so a copy of the database logs no one in. A session ends on
-  logout, after ``session_ttl_s`` idle, or 24 h after login.
+  logout, after ``session_ttl_s`` idle, or 24 h after login. A password change ends every
+  session of the user (one opened with a one-time password included: it is never promoted).
 - CSRF: every state-changing request carries the session's CSRF token in ``X-CSRF-Token``
   (a cross-site page can neither read it nor set the header without CORS, which we never allow).
 - Roles: viewer < operator < admin.
@@ -14,6 +17,7 @@ from __future__ import annotations
 import hashlib
 import hmac
 import secrets
+import threading
 from dataclasses import dataclass
 from datetime import timedelta
 
@@ -28,7 +32,9 @@ ROLES = ("viewer", "operator", "admin")
 COOKIE = "jumbo_session"
 CSRF_HEADER = "X-CSRF-Token"
 MAX_SESSION_AGE = timedelta(hours=24)
+HASH_SLOTS = 2
 _hasher = PasswordHasher()
+_hash_slots = threading.BoundedSemaphore(HASH_SLOTS)
 # Verifying against this when the user does not exist keeps the timing of a wrong name and a
 # wrong password the same.
 _DUMMY_HASH = _hasher.hash("not a password")
@@ -41,12 +47,14 @@ class AuthError(Exception):
 def hash_password(password: str) -> str:
     if len(password) < 10:
         raise AuthError("a password has at least 10 characters")
-    return _hasher.hash(password)
+    with _hash_slots:
+        return _hasher.hash(password)
 
 
 def verify_password(hash_: str, password: str) -> bool:
     try:
-        return _hasher.verify(hash_, password)
+        with _hash_slots:
+            return _hasher.verify(hash_, password)
     except (VerificationError, InvalidHashError):
         return False
 
@@ -115,10 +123,11 @@ def open_session(db: Session, secret: str, user: User) -> NewSession:
 
 
 def find_session(
-    db: Session, secret: str, token: str, ttl_s: int
+    db: Session, secret: str, token: str, ttl_s: int, touch: bool = True
 ) -> tuple[LoginSession, User] | None:
     """The live session for ``token`` (its idle clock restarted), or ``None``; an expired
-    session is deleted."""
+    session is deleted. ``touch=False`` only reads (the e-stop's check: no write lock to wait
+    for before the rig is commanded)."""
     row = db.scalar(
         select(LoginSession).where(LoginSession.token_hash == _token_hash(secret, token))
     )
@@ -126,12 +135,14 @@ def find_session(
         return None
     now = utcnow()
     if now - row.last_seen > timedelta(seconds=ttl_s) or now - row.created_at > MAX_SESSION_AGE:
-        db.delete(row)
+        if touch:
+            db.delete(row)
         return None
     user = db.get(User, row.user_id)
     if user is None:
         return None
-    row.last_seen = now
+    if touch:
+        row.last_seen = now
     return row, user
 
 
@@ -139,5 +150,8 @@ def close_session(db: Session, secret: str, token: str) -> None:
     db.execute(delete(LoginSession).where(LoginSession.token_hash == _token_hash(secret, token)))
 
 
-def close_all_sessions(db: Session, user_id: int) -> None:
+def close_all_sessions(db: Session, user_id: int) -> list[int]:
+    """End every session of the user; returns their ids (their sockets are closed too)."""
+    ids = list(db.scalars(select(LoginSession.id).where(LoginSession.user_id == user_id)))
     db.execute(delete(LoginSession).where(LoginSession.user_id == user_id))
+    return ids

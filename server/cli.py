@@ -281,8 +281,17 @@ def _round_processes(args: argparse.Namespace, plan: Plan) -> RoundOutcome:
     workdir.mkdir(parents=True, exist_ok=True)
     plan_file = workdir / "plan-rig.json"
     plan_file.write_text(dump_plan(plan, "json"), encoding="utf-8")
+    from controller.approval import ensure_key, holes_digest, sign
+
+    key_file = workdir / "command.key"  # this process signs, as the server would
+    key = ensure_key(key_file)
     rp = RigProcesses(
-        plan_file, workdir, face=args.face, seed=args.seed, time_scale=args.speed or 1.0
+        plan_file,
+        workdir,
+        face=args.face,
+        seed=args.seed,
+        time_scale=args.speed or 1.0,
+        command_key=key_file,
     )
     client: RigClient | None = None
     wall0 = time.monotonic()
@@ -309,7 +318,12 @@ def _round_processes(args: argparse.Namespace, plan: Plan) -> RoundOutcome:
             time.sleep(0.1)
         holes = [{"id": h.id, "collar": h.collar, "toe": h.toe} for h in plan.holes]
         round_id = f"round-{int(time.time())}"
-        reply = client.command("start", {"round_id": round_id, "holes": holes})
+        approval = sign(
+            key, "start", rp.rig_id, round_id, "jumbo round", time.time(), holes_digest(holes)
+        )
+        reply = client.command(
+            "start", {"round_id": round_id, "holes": holes, "approval": approval}
+        )
         if not reply.ok:
             raise JumboError(f"start refused: {reply.reason}")
         while True:
@@ -560,7 +574,14 @@ def cmd_serve(args: argparse.Namespace, out: TextIO) -> int:
     if first_password:
         out.write(f"first start: admin's one-time password {first_password}\n")
         out.flush()
-    uvicorn.run(create_app(ctx), host=settings.host, port=settings.port, log_level="warning")
+    uvicorn.run(
+        create_app(ctx),
+        host=settings.host,
+        port=settings.port,
+        log_level="warning",
+        proxy_headers=bool(settings.trusted_proxies),
+        forwarded_allow_ips=list(settings.trusted_proxies) or None,
+    )
     return EXIT_OK
 
 
@@ -698,6 +719,8 @@ def cmd_controller(args: argparse.Namespace, out: TextIO) -> int:
             rt_priority=args.rt_priority,
             feedback_timeout_s=args.feedback_timeout,
             link_jitter_s=args.link_jitter,
+            follow_persist_s=args.follow_persist,
+            command_key=Path(args.command_key) if args.command_key else None,
         )
     )
 
@@ -913,6 +936,17 @@ def build_parser() -> argparse.ArgumentParser:
         type=_positive_seconds,
         help="seconds of CAN delivery jitter the safety monitor allows, instead of the rig "
         "file's (10 ms); for a simulated link only: jumbo up and jumbo round give their hub 0.25",
+    )
+    ctl.add_argument(
+        "--follow-persist",
+        type=float,
+        help="seconds a small follow miss must last before it is a fault, instead of the rig "
+        "file's (0); for a simulated link only: jumbo up and jumbo round give their hub 0.05",
+    )
+    ctl.add_argument(
+        "--command-key",
+        help="file with the key the server signs start, resume and reset with (hex, mode 0600; "
+        "jumbo up makes <data>/command.key); without it those commands are taken unsigned",
     )
     _add_rt_priority(ctl)
     ctl.set_defaults(func=cmd_controller)

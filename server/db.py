@@ -7,11 +7,12 @@ Rows that record what happened (plans once used, events, audit) are never update
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+import time
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any, ClassVar, TypeVar
 
 from sqlalchemy import (
     JSON,
@@ -28,7 +29,12 @@ from sqlalchemy import (
     event,
 )
 from sqlalchemy.engine import Engine
+from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import DeclarativeBase, Mapped, Session, mapped_column, sessionmaker
+
+T = TypeVar("T")
+BUSY_TIMEOUT_S = 2.0
+"""SQLite: how long a writer waits for another writer's lock before the database says locked."""
 
 
 def utcnow() -> datetime:
@@ -154,7 +160,9 @@ class Database:
         self.url = url
         kwargs: dict[str, Any] = {}
         if url.startswith("sqlite"):
-            kwargs["connect_args"] = {"check_same_thread": False, "timeout": 15}
+            # short: a writer waits at most this long for another's lock, then the unit of
+            # work is retried (``run``) or refused (503), never a request held for 15 s
+            kwargs["connect_args"] = {"check_same_thread": False, "timeout": BUSY_TIMEOUT_S}
         self.engine: Engine = create_engine(url, **kwargs)
         if url.startswith("sqlite"):
             event.listen(self.engine, "connect", _sqlite_pragmas)
@@ -172,6 +180,20 @@ class Database:
             raise
         finally:
             s.close()
+
+    def run(self, work: Callable[[Session], T], attempts: int = 5) -> T:
+        """``work`` as one unit of work, retried on a fresh session while SQLite says the
+        database is locked (``attempts`` tries, backing off 50, 100, 200 … ms). ``work`` must
+        be safe to repeat: nothing of a failed try was committed."""
+        for i in range(attempts):
+            try:
+                with self.session() as s:
+                    return work(s)
+            except OperationalError as exc:
+                if i == attempts - 1 or "locked" not in str(exc.orig or exc).lower():
+                    raise
+                time.sleep(0.05 * 2**i)
+        raise AssertionError("unreachable")
 
 
 def _sqlite_pragmas(dbapi_conn: Any, _record: Any) -> None:

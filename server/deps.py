@@ -6,6 +6,7 @@ Routes declare what they need with the ``Annotated`` aliases below (``DbDep``, `
 
 from __future__ import annotations
 
+import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Annotated, Any
@@ -13,6 +14,7 @@ from typing import Annotated, Any
 from fastapi import Depends, HTTPException, Path, Query, Request, WebSocket
 from sqlalchemy.orm import Session
 
+from controller.approval import sign
 from controller.model import RigModel
 from server.auth import COOKIE, CSRF_HEADER, find_session, role_at_least
 from server.db import Database, LoginSession, User
@@ -37,6 +39,16 @@ class AppContext:
     """:class:`server.live.LiveHub`."""
     viewers: dict[str, Any] = field(default_factory=dict)
     throttle: LoginThrottle = field(default_factory=LoginThrottle)
+    command_key: bytes | None = None
+    """Signs the commands that can move a rig (``settings.command_key_file``)."""
+
+    def approval(
+        self, verb: str, rig_id: str, round_id: str, by: str, holes: str = ""
+    ) -> str | None:
+        """A fresh signed approval of one command, or ``None`` without a key."""
+        if self.command_key is None:
+            return None
+        return sign(self.command_key, verb, rig_id, round_id, by, time.time(), holes)
 
 
 def context(request: Request) -> AppContext:
@@ -65,12 +77,12 @@ class Caller:
         return self.user.username
 
 
-def _authenticated(request: Request, db: Session) -> Caller:
+def _authenticated(request: Request, db: Session, touch: bool = True) -> Caller:
     """A live session from the cookie, and on a state-changing request its CSRF header."""
     ctx = context(request)
     token = request.cookies.get(COOKIE)
     found = (
-        find_session(db, ctx.settings.secret_key, token, ctx.settings.session_ttl_s)
+        find_session(db, ctx.settings.secret_key, token, ctx.settings.session_ttl_s, touch)
         if token
         else None
     )
@@ -82,14 +94,19 @@ def _authenticated(request: Request, db: Session) -> Caller:
     return Caller(user, sess)
 
 
+def allowed(request: Request, db: Session, role: str, touch: bool = True) -> Caller:
+    """The caller, if logged in with at least ``role`` (and a chosen password); else 401/403."""
+    caller = _authenticated(request, db, touch)
+    if caller.user.must_change_password:
+        raise HTTPException(403, "change the one-time password first")
+    if not role_at_least(caller.user.role, role):
+        raise HTTPException(403, f"this needs the {role} role; you are {caller.user.role}")
+    return caller
+
+
 def _need(role: str):  # type: ignore[no-untyped-def]
     def dep(request: Request, db: DbDep) -> Caller:
-        caller = _authenticated(request, db)
-        if caller.user.must_change_password:
-            raise HTTPException(403, "change the one-time password first")
-        if not role_at_least(caller.user.role, role):
-            raise HTTPException(403, f"this needs the {role} role; you are {caller.user.role}")
-        return caller
+        return allowed(request, db, role)
 
     return Depends(dep)
 
@@ -105,9 +122,10 @@ Admin = Annotated[Caller, _need("admin")]
 AnyUser = Annotated[Caller, Depends(any_user)]
 
 
-def websocket_user(ws: WebSocket) -> User | None:
-    """The logged-in user of a WebSocket (cookie sent by the browser on the upgrade), checked
-    against the Origin so another site's page cannot open it with the operator's cookie."""
+def websocket_login(ws: WebSocket) -> tuple[User, int] | None:
+    """The logged-in user of a WebSocket and its login session's id (cookie sent by the browser
+    on the upgrade), checked against the Origin so another site's page cannot open it with the
+    operator's cookie. Blocking (the database): call it on a worker thread."""
     ctx: AppContext = ws.app.state.ctx
     origin = ws.headers.get("origin")
     host = ws.headers.get("host")
@@ -118,4 +136,9 @@ def websocket_user(ws: WebSocket) -> User | None:
         return None
     with ctx.db.session() as db:
         found = find_session(db, ctx.settings.secret_key, token, ctx.settings.session_ttl_s)
-        return found[1] if found else None
+        return (found[1], found[0].id) if found else None
+
+
+def websocket_user(ws: WebSocket) -> User | None:
+    found = websocket_login(ws)
+    return found[0] if found else None

@@ -34,17 +34,22 @@ class Ingest:
     # on the hub's worker thread, in arrival order
     def on_event(self, ev: schema.Event) -> None:
         rid = round_of_controller_id(ev.data.get("round")) or self._current_round(ev.rig_id)
-        with self.ctx.db.session() as db:
+
+        def store(db: Session) -> int | None:
             row = store_event(db, rid, ev)
             if row is None:
-                return  # seen before (a replayed sample)
+                return None  # seen before (a replayed sample)
             if rid is not None and ev.kind == "round_finished":
                 rnd = db.get(RoundRow, rid)
                 if rnd is not None:
                     rnd.status = "finished"
                     self._import_sim_survey(db, rnd)
             db.flush()
-            event_id = row.id
+            return row.id
+
+        event_id = self.ctx.db.run(store)  # a locked database is waited out, not the event lost
+        if event_id is None:
+            return
         if rid is not None and self.ctx.live is not None:
             self.ctx.live.publish(
                 rid,

@@ -2,7 +2,9 @@
 
 Zenoh delivers on its own threads; :meth:`LiveHub.publish` hands each message to the event loop
 of each WebSocket with ``call_soon_threadsafe``. Every WebSocket has a bounded queue; a browser that falls
-behind loses old *state* messages (the next one supersedes them), never events.
+behind loses old *state* messages (the next one supersedes them), never events. A session that
+ends (logout, a password change) gets a ``logout`` message on each of its sockets, which closes
+them.
 """
 
 from __future__ import annotations
@@ -18,7 +20,8 @@ QUEUE_STATES = 4
 class Subscriber:
     """One WebSocket: its queue, on the event loop that serves it."""
 
-    def __init__(self) -> None:
+    def __init__(self, session_id: int | None = None) -> None:
+        self.session_id = session_id
         self.loop = asyncio.get_running_loop()
         self.queue: asyncio.Queue[dict[str, Any]] = asyncio.Queue()
         self.states_queued = 0
@@ -36,8 +39,8 @@ class LiveHub:
         self._subs: dict[int, set[Subscriber]] = {}
         self._lock = threading.Lock()
 
-    def subscribe(self, round_id: int) -> Subscriber:
-        sub = Subscriber()
+    def subscribe(self, round_id: int, session_id: int | None = None) -> Subscriber:
+        sub = Subscriber(session_id)
         with self._lock:
             self._subs.setdefault(round_id, set()).add(sub)
         return sub
@@ -57,3 +60,12 @@ class LiveHub:
         for sub in subs:
             with contextlib.suppress(RuntimeError):  # its loop has closed
                 sub.loop.call_soon_threadsafe(sub.deliver, msg)
+
+    def end_sessions(self, session_ids: set[int]) -> None:
+        """Thread-safe: every socket opened by one of these login sessions closes."""
+        with self._lock:
+            subs = [s for group in self._subs.values() for s in group]
+        for sub in subs:
+            if sub.session_id in session_ids:
+                with contextlib.suppress(RuntimeError):
+                    sub.loop.call_soon_threadsafe(sub.deliver, {"type": "logout"})

@@ -78,6 +78,11 @@ the safety monitor allows there (``[safety] link_jitter_s``, 10 ms on a real bus
 arrive in bursts would otherwise look like a boom that does not follow its valves."""
 
 
+SIM_LINK_FOLLOW_PERSIST_S = 0.05
+"""On the simulated link a follow miss under twice its tolerance must last 50 ms (the rig file's
+``[safety] follow_persist_s`` says why; a real bus keeps 0)."""
+
+
 @dataclass
 class RigProcesses:
     plan_rig_json: Path
@@ -89,6 +94,8 @@ class RigProcesses:
     penetration_m_s: float | None = None
     router: str | None = None
     """A Zenoh router's endpoint: the controller connects to it as a client instead of listening."""
+    command_key: Path | None = None
+    """The server's command key (``jumbo up``): the controller then takes only signed commands."""
     can_port: int = field(default_factory=free_port)
     zenoh_port: int = field(default_factory=free_port)
     children: dict[str, subprocess.Popen[bytes]] = field(default_factory=dict)
@@ -173,10 +180,13 @@ class RigProcesses:
                         str(SIM_LINK_FEEDBACK_TIMEOUT_S),
                         "--link-jitter",
                         str(SIM_LINK_FEEDBACK_TIMEOUT_S),
+                        "--follow-persist",
+                        str(SIM_LINK_FOLLOW_PERSIST_S),
                     ]
                     if can_interface == "remote"
                     else []
                 ),
+                *(["--command-key", str(self.command_key)] if self.command_key else []),
             ],
         )
 

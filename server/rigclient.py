@@ -15,14 +15,14 @@ from typing import Any
 import zenoh
 
 from controller import schema
-from controller.link import ZenohConfig, rig_key
+from controller.link import ZenohConfig, open_session, rig_key
 from controller.schema import Reply
 
 
 class RigClient:
     def __init__(self, rig_id: str, config: ZenohConfig) -> None:
         self.rig_id = rig_id
-        self.session = zenoh.open(config.to_zenoh())
+        self.session = open_session(config, f"client of {rig_id}")
         self.state: schema.State | None = None
         self.events: list[schema.Event] = []
         self._lock = threading.Lock()

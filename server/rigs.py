@@ -24,7 +24,7 @@ from typing import Any
 import zenoh
 
 from controller import schema
-from controller.link import ZenohConfig, rig_key
+from controller.link import ZenohConfig, open_session, rig_key
 from controller.schema import Reply
 
 
@@ -44,7 +44,7 @@ class RigHub:
         on_offline: Callable[[str], None] | None = None,
     ) -> None:
         self.rig_ids = rig_ids
-        self.session = zenoh.open(config.to_zenoh())
+        self.session = open_session(config, "server")
         self.states: dict[str, schema.State] = {}
         self.state_rx_s: dict[str, float] = {}
         self.alive: set[str] = set()

@@ -13,6 +13,7 @@ from __future__ import annotations
 import hashlib
 import json
 from dataclasses import dataclass
+from datetime import datetime
 from typing import Any
 
 from sqlalchemy import select
@@ -25,7 +26,7 @@ from controller.plans.asdrilled import AsDrilled, validate_as_drilled
 from controller.plans.model import validate_plan_data
 from controller.report import Report, build_report
 from controller.survey import Registration, Survey, plan_to_rig, register
-from server.db import AuditRow, EventRow, PlanRow, RoundRow, SurveyRow
+from server.db import AuditRow, EventRow, PlanRow, RoundRow, SurveyRow, utcnow
 
 TERMINAL = ("finished", "aborted")
 PHASE_STATUS = {
@@ -64,8 +65,18 @@ def plan_in_rig(rig: RigModel, plan_row: PlanRow, survey: SurveyRow | None) -> P
     return plan_to_rig(plan, registration_of(rig, survey))
 
 
-def audit(db: Session, user: str, action: str, round_id: int | None, detail: str = "") -> None:
-    db.add(AuditRow(username=user, action=action, round_id=round_id, detail=detail))
+def audit(
+    db: Session,
+    user: str,
+    action: str,
+    round_id: int | None,
+    detail: str = "",
+    at: datetime | None = None,
+) -> None:
+    """``at``: when it was done, if the record is written later (the e-stop's)."""
+    db.add(
+        AuditRow(username=user, action=action, round_id=round_id, detail=detail, at=at or utcnow())
+    )
 
 
 @dataclass(frozen=True)

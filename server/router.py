@@ -8,9 +8,7 @@ from __future__ import annotations
 import signal
 import time
 
-import zenoh
-
-from controller.link import ZenohConfig
+from controller.link import ZenohConfig, open_session
 
 
 def main(listen: tuple[str, ...], dictionary_file: str | None = None) -> int:
@@ -21,8 +19,8 @@ def main(listen: tuple[str, ...], dictionary_file: str | None = None) -> int:
 
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, on_signal)
-    session = zenoh.open(
-        ZenohConfig(mode="router", listen=listen, dictionary_file=dictionary_file).to_zenoh()
+    session = open_session(
+        ZenohConfig(mode="router", listen=listen, dictionary_file=dictionary_file), "router"
     )
     try:
         while not stop[0]:

@@ -43,6 +43,17 @@ class Settings(BaseSettings):
     face_plan: Path | None = None
     """The plan whose collars the simulator built its rock from (``jumbo up``), for the 3D view."""
     supervision_period_s: float = 0.1
+    trusted_proxies: tuple[str, ...] = ()
+    """Addresses of the reverse proxies in front of this server whose ``X-Forwarded-For`` is
+    believed (login throttling counts per client address). None by default: the header is
+    ignored, from loopback too."""
+    command_key_file: Path | None = None
+    """The key start, resume and reset are signed with for the rigs' controllers
+    (:mod:`controller.approval`; ``jumbo up`` makes ``<data>/command.key``). Without one the
+    commands go unsigned, and only a controller without a key takes them."""
+    api_docs: bool = False
+    """Serve ``/docs`` and ``/redoc`` (their pages load scripts from a CDN, which a rig's
+    network rarely reaches); the OpenAPI document ``/openapi.json`` is always served."""
 
     @model_validator(mode="after")
     def _secret(self) -> Settings:

@@ -1,7 +1,16 @@
-"""Login throttling: after 5 failed logins within 5 minutes for one user name, or 30 from one
-address (a control room shares one), further attempts for it are refused (429, ``Retry-After``)
-until the window has passed. Keys are ``user:<name>`` and ``addr:<ip>``. In memory, per server
-process: a restart forgets, which a guesser cannot trigger."""
+"""Login throttling by back-off, never by locking an account out.
+
+Failures are counted per key within ``WINDOW_S``; keys are ``pair:<user>|<address>`` (one
+guesser at one account) and ``addr:<address>`` (one guesser spraying names). After ``FREE[kind]``
+failures the next attempt for that key waits
+
+    wait = min(BASE_S · 2^(n − FREE), MAX_WAIT_S) − (now − t_last)
+
+(``n`` failures so far, ``t_last`` the newest one): 1, 2, 4 … 60 s; refused meanwhile with 429
+and ``Retry-After``. The user name alone is no key, so a stranger who knows the name ``admin``
+cannot keep the admin out: the admin's own address is another pair. A success clears its pair.
+In memory, per server process: a restart forgets, which a guesser cannot trigger.
+"""
 
 from __future__ import annotations
 
@@ -9,15 +18,26 @@ import threading
 import time
 from collections import deque
 
-MAX_FAILURES = {"user": 5, "addr": 30}
-WINDOW_S = 300.0
+FREE = {"pair": 3, "addr": 20}
+BASE_S = 1.0
+MAX_WAIT_S = 60.0
+WINDOW_S = 900.0
+
+
+def login_keys(username: str, address: str) -> list[str]:
+    return [f"pair:{username.lower()}|{address}", f"addr:{address}"]
 
 
 class LoginThrottle:
     def __init__(
-        self, max_failures: dict[str, int] | None = None, window_s: float = WINDOW_S
+        self,
+        free: dict[str, int] | None = None,
+        base_s: float = BASE_S,
+        max_wait_s: float = MAX_WAIT_S,
+        window_s: float = WINDOW_S,
     ) -> None:
-        self.max_failures, self.window_s = max_failures or dict(MAX_FAILURES), window_s
+        self.free = free or dict(FREE)
+        self.base_s, self.max_wait_s, self.window_s = base_s, max_wait_s, window_s
         self._failures: dict[str, deque[float]] = {}
         self._lock = threading.Lock()
 
@@ -34,8 +54,10 @@ class LoginThrottle:
             wait = 0.0
             for k in keys:
                 q = self._recent(k, now)
-                if len(q) >= self.max_failures[k.split(":", 1)[0]]:
-                    wait = max(wait, self.window_s - (now - q[0]))
+                over = len(q) - self.free[k.split(":", 1)[0]]
+                if over >= 0:
+                    backoff = min(self.base_s * 2.0**over, self.max_wait_s)
+                    wait = max(wait, backoff - (now - q[-1]))
             return wait
 
     def failed(self, keys: list[str], now: float | None = None) -> None:

@@ -7,6 +7,8 @@ on an empty database, the first admin's one-time password; Ctrl-C stops everythi
 
 The server's secret is ``JUMBO_SECRET_KEY`` or, when unset, a random one kept in
 ``<data_dir>/secret.key`` (mode 0600) so sessions survive a restart; there is no default secret.
+The command key (``<data_dir>/command.key``, mode 0600, made on the first start) signs every
+start, resume and reset; each controller is given it and takes no unsigned one.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TextIO
 
+from controller.approval import ensure_key
 from controller.errors import JumboError
 from controller.plans import Plan, dump_plan
 from server.processes import RigProcesses, free_port, spawn_jumbo, wait_port
@@ -133,6 +136,9 @@ def run_up(cfg: UpConfig, out: TextIO) -> int:
             router_endpoint = f"tcp/127.0.0.1:{free_port()}"
             router = RouterProcess(router_endpoint, cfg.data_dir / "router.log")
             router.start()
+        # the key the server signs start, resume and reset with; the controllers check it
+        command_key = cfg.data_dir / "command.key"
+        ensure_key(command_key)
         for i, rig_id in enumerate(cfg.rig_ids):
             work = cfg.data_dir / "rigs" / rig_id
             work.mkdir(parents=True, exist_ok=True)
@@ -146,6 +152,7 @@ def run_up(cfg: UpConfig, out: TextIO) -> int:
                 seed=cfg.seed + i,
                 penetration_m_s=cfg.penetration_m_s,
                 router=router_endpoint,
+                command_key=command_key,
             )
             if cfg.sim:
                 rp.start_all()
@@ -162,6 +169,7 @@ def run_up(cfg: UpConfig, out: TextIO) -> int:
             if router_endpoint
             else tuple(rp.zenoh_endpoint for rp in rigs),
             secret_key=secret_key(cfg.data_dir),
+            command_key_file=command_key,
             secure_cookies=cfg.host not in ("127.0.0.1", "localhost", "::1"),
             viewer=cfg.viewer,
             sim_as_drilled={rp.rig_id: rp.as_drilled for rp in rigs} if cfg.sim else {},
@@ -187,7 +195,14 @@ def run_up(cfg: UpConfig, out: TextIO) -> int:
             )
         out.write("Ctrl-C stops everything.\n")
         out.flush()
-        uvicorn.run(app, host=cfg.host, port=cfg.port, log_level="warning", ws="websockets-sansio")
+        uvicorn.run(
+            app,
+            host=cfg.host,
+            port=cfg.port,
+            log_level="warning",
+            ws="websockets-sansio",
+            proxy_headers=False,  # no proxy in front of `jumbo up`: X-Forwarded-For is ignored
+        )
     finally:
         stopping.set()
         for rp in rigs:

@@ -127,8 +127,8 @@ def api_session(
         json={"old_password": one_time, "new_password": new_password},
         headers=h,
     )
-    assert r.status_code == 204, r.text
-    return c, h
+    assert r.status_code == 200, r.text
+    return c, {"X-CSRF-Token": r.json()["csrf_token"]}  # a new session: the one-time one ended
 
 
 def stop(proc: subprocess.Popen[str]) -> int:
@@ -138,3 +138,24 @@ def stop(proc: subprocess.Popen[str]) -> int:
     except subprocess.TimeoutExpired:
         proc.kill()
         return -9
+
+
+def listeners_of(pid: int) -> list[str]:
+    """``address:port`` of every TCP socket listening in ``pid`` and its descendants."""
+    ps = subprocess.run(["ps", "-e", "-o", "pid=,ppid="], capture_output=True, text=True).stdout
+    children: dict[int, list[int]] = {}
+    for line in ps.splitlines():
+        p, pp = (int(x) for x in line.split())
+        children.setdefault(pp, []).append(p)
+    tree, todo = set(), [pid]
+    while todo:
+        p = todo.pop()
+        tree.add(p)
+        todo += children.get(p, [])
+    ss = subprocess.run(["ss", "-ltnpH"], capture_output=True, text=True).stdout
+    out = []
+    for line in ss.splitlines():
+        pids = {int(m) for m in re.findall(r"pid=(\d+)", line)}
+        if pids & tree:
+            out.append(line.split()[3])
+    return out

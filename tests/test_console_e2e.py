@@ -19,10 +19,9 @@ from pathlib import Path
 import pytest
 
 from server.processes import free_port, wait_port
-from tests.server_fixtures import CHROMIUM, CHROMIUM_FLAGS
+from tests.server_fixtures import CHROMIUM, CHROMIUM_FLAGS, listeners_of
 
-# a whole rig as real-time processes: one such test at a time (tests/conftest.py)
-pytestmark = pytest.mark.realtime
+REALTIME = pytest.mark.realtime  # a whole rig as processes: one at a time (tests/conftest.py)
 
 ROOT = Path(__file__).resolve().parent.parent
 ARTIFACTS = Path(os.environ.get("JUMBO_TEST_ARTIFACTS", ROOT / "var" / "test-artifacts"))
@@ -86,6 +85,7 @@ def _shot(page, name: str) -> None:  # type: ignore[no-untyped-def]
     page.screenshot(path=str(ARTIFACTS / f"{name}.png"), full_page=True)
 
 
+@REALTIME
 def test_operator_journey_in_chromium(up: tuple[str, str, subprocess.Popen[str]]) -> None:
     from playwright.sync_api import expect, sync_playwright
 
@@ -214,8 +214,10 @@ def _journey(page, url: str, one_time: str, expect) -> None:  # type: ignore[no-
     _shot(report, "7-report")
 
 
+@REALTIME
 def test_viewer_and_live_need_the_login(up: tuple[str, str, subprocess.Popen[str]]) -> None:
-    """The 3D view's proxy and the live WebSocket refuse a browser without a session."""
+    """The 3D view's proxy and the live WebSocket refuse a browser without a session; nothing
+    listens beyond loopback."""
     import asyncio
 
     import httpx
@@ -238,7 +240,17 @@ def test_viewer_and_live_need_the_login(up: tuple[str, str, subprocess.Popen[str
     assert asyncio.run(ws("viewer/r1")) in (4401, 403)
     assert asyncio.run(ws("api/rounds/1/live")) in (4401, 403)
 
+    # every listener of `jumbo up` is on loopback: server, viser, the controller's Zenoh, the
+    # CAN hub; the server's own Zenoh session listens nowhere (Zenoh's default: every interface)
+    proc = up[2]
+    end = time.monotonic() + 30
+    while len(found := listeners_of(proc.pid)) < 4:  # server, viser, Zenoh, CAN hub
+        assert time.monotonic() < end, found
+        time.sleep(0.5)
+    assert all(a.startswith("127.0.0.1:") for a in found), found
 
+
+@REALTIME
 def test_jumbo_up_without_the_simulator_waits_for_a_machine(tmp_path: Path) -> None:
     """``--no-sim``: only the controller, on the CAN interface given (here an empty virtual bus):
     the rig is online, its machine is not ready, and the console says so."""

@@ -112,3 +112,27 @@ def test_every_fault_in_every_phase_stops_the_boom_in_time() -> None:
         assert r["max_tool_displacement_m"] <= TOOL_MOVED_MAX_M, r
     shown = [r for r in rows if r["observable_at_s"] is not None]
     assert len(shown) >= 0.85 * len(rows)  # most faults show: the matrix is not vacuous
+
+
+def test_the_simulated_links_follow_persistence_still_stops_a_stuck_valve() -> None:
+    """With the simulated link's 50 ms persistence for small follow misses (``[safety]
+    follow_persist_s``; a real bus keeps 0), the stuck valve whose miss starts under twice the
+    tolerance still stops the boom, 50 ms later than on a real bus and with the bit tip within
+    the matrix's 5 cm; and on the rig file's 0 it passes the 100 ms target."""
+    from controller.model import load_rig
+    from controller.plans import load_plan
+    from server.faults import run_matrix
+
+    rig = load_rig()
+    plan = load_plan(PLANS / "traelen.json")
+    spec = parse_spec("stuck_valve:boom_telescope:0.9@MOVE:1+2.5")
+    sim_link = rig.model_copy(
+        update={"safety": rig.safety.model_copy(update={"follow_persist_s": 0.05})}
+    )
+    [bus] = run_matrix(rig, plan, [spec])
+    [persisting] = run_matrix(sim_link, plan, [spec])
+    assert bus.passed, bus
+    assert persisting.stopped_in == "FAULT" and "does not follow" in persisting.reason, persisting
+    assert persisting.stopped_at_s is not None and bus.stopped_at_s is not None
+    assert 0.0 < persisting.stopped_at_s - bus.stopped_at_s <= 0.05 + 0.011
+    assert persisting.max_tool_displacement_m <= TOOL_MOVED_MAX_M

@@ -12,7 +12,7 @@ import pytest
 from sqlalchemy import func, select
 
 from server.db import AuditRow, EventRow, PlanRow, RoundRow, SurveyRow
-from tests.server_fixtures import Served, serve
+from tests.server_fixtures import PASSWORD, Served, serve
 
 ROOT = Path(__file__).resolve().parent.parent
 CORPUS = sorted((Path(__file__).parent / "hostile").iterdir())
@@ -175,23 +175,46 @@ def test_a_million_holes_are_refused(srv: Served) -> None:
     _still_serving(srv)
 
 
-def test_login_is_throttled_per_user_name(srv: Served) -> None:
+def test_login_backs_off_per_user_and_address_and_never_locks_the_user_out(srv: Served) -> None:
+    """A guesser at ``adam`` from one address is slowed (429 with ``Retry-After``, growing);
+    adam himself, from his own address, logs in at once; so does another user from the
+    guesser's address."""
     from fastapi.testclient import TestClient
 
-    with TestClient(srv.app) as c:
+    from server.throttle import LoginThrottle
+
+    srv.ctx.throttle = LoginThrottle(base_s=30.0)  # first wait 30 s: no race with a slow machine
+    with TestClient(srv.app, client=("203.0.113.7", 4000)) as guesser:
         codes = [
-            c.post(
+            guesser.post(
                 "/api/auth/login", json={"username": "adam", "password": f"guess {i}"}
             ).status_code
-            for i in range(7)
+            for i in range(5)
         ]
-        assert codes[:5] == [401] * 5 and codes[5:] == [429, 429]
-        r = c.post("/api/auth/login", json={"username": "adam", "password": "guess"})
+        assert codes[:3] == [401] * 3 and codes[3:] == [429, 429]
+        r = guesser.post("/api/auth/login", json={"username": "adam", "password": PASSWORD})
+        assert r.status_code == 429, "a right guess is refused while backing off"
         assert int(r.headers["retry-after"]) > 0 and "too many failed logins" in r.json()["detail"]
-        # another user from the same address is not locked out by it
-        assert (
-            c.post(
-                "/api/auth/login", json={"username": "vera", "password": "correct horse battery"}
-            ).status_code
-            == 200
-        )
+        r = guesser.post("/api/auth/login", json={"username": "vera", "password": PASSWORD})
+        assert r.status_code == 200
+    with TestClient(srv.app, client=("198.51.100.2", 4000)) as adam:
+        r = adam.post("/api/auth/login", json={"username": "adam", "password": PASSWORD})
+        assert r.status_code == 200
+
+
+def test_throttle_backoff_doubles_to_its_cap_and_the_window_forgets() -> None:
+    from server.throttle import MAX_WAIT_S, LoginThrottle, login_keys
+
+    t = LoginThrottle()
+    keys = login_keys("Adam", "10.0.0.1")
+    now = 0.0
+    waits = []
+    for _ in range(12):
+        t.failed(keys, now)
+        waits.append(t.retry_after_s(keys, now))
+    assert waits[:2] == [0.0, 0.0]
+    assert waits[2:8] == [1.0, 2.0, 4.0, 8.0, 16.0, 32.0]
+    assert waits[8:] == [MAX_WAIT_S] * 4
+    assert t.retry_after_s(keys, now + MAX_WAIT_S) == 0.0  # the wait is from the newest failure
+    assert t.retry_after_s(login_keys("adam", "10.0.0.2"), now) == 0.0  # another address
+    assert t.retry_after_s(keys, now + t.window_s + 1) == 0.0

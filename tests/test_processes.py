@@ -34,10 +34,12 @@ def rig(tmp_path: Path) -> Iterator[tuple[RigProcesses, RigClient]]:
     try:
         assert client.wait_online(30), (tmp_path / "controller.log").read_text()
         client.start_heartbeat()
-        _wait(
-            lambda: client.state is not None and client.state.machine_ok,
+        _wait(  # the controller refuses a start until it has heard our heartbeat
+            lambda: (
+                client.state is not None and client.state.machine_ok and client.state.supervised
+            ),
             30,
-            "the machine's CAN feedback",
+            "the machine's CAN feedback and our heartbeat seen",
             rp,
         )
         yield rp, client

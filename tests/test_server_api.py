@@ -57,8 +57,9 @@ def test_first_admin_must_change_the_one_time_password(tmp_path: Path) -> None:
             json={"old_password": first, "new_password": PASSWORD},
             headers={"X-CSRF-Token": csrf},
         )
-        assert r.status_code == 204
-        assert c.get("/api/plans").status_code == 200
+        assert r.status_code == 200 and r.json()["must_change_password"] is False
+        assert c.get("/api/plans").status_code == 200  # the answer's new session
+        csrf = r.json()["csrf_token"]
         c.post("/api/auth/logout", headers={"X-CSRF-Token": csrf})
         assert (
             c.post("/api/auth/login", json={"username": "admin", "password": first}).status_code
@@ -125,8 +126,54 @@ def test_admin_adds_users_and_only_an_admin_may(srv: Served) -> None:
     from fastapi.testclient import TestClient
 
     with TestClient(srv.app) as n:
-        login(n, "nina", PASSWORD)
-        assert n.get("/api/auth/me").json()["role"] == "operator"
+        csrf = login(n, "nina", PASSWORD)
+        me = n.get("/api/auth/me").json()
+        assert me["role"] == "operator" and me["must_change_password"] is True
+        # the admin knows that password: nothing but choosing her own until she does
+        assert n.get("/api/plans").json()["detail"] == "change the one-time password first"
+        r = n.post(
+            "/api/auth/password",
+            json={"old_password": PASSWORD, "new_password": "nina's own words"},
+            headers={"X-CSRF-Token": csrf},
+        )
+        assert r.status_code == 200, r.text
+        assert n.get("/api/plans").status_code == 200
+
+
+def test_a_password_change_ends_every_other_session_and_never_promotes_one(
+    tmp_path: Path,
+) -> None:
+    """Two sessions opened with the first admin's one-time password (the admin's, and an
+    intruder's who saw it): the admin's password change ends both. The intruder's session is
+    not promoted; the admin carries on in the new session of the answer."""
+    from fastapi.testclient import TestClient
+
+    from server.app import bootstrap, create_app
+    from server.settings import Settings
+
+    ctx, first = bootstrap(Settings(data_dir=tmp_path, dev_mode=True, viewer=False))
+    assert first
+    app = create_app(ctx, connect_rigs=False)
+    with TestClient(app) as admin, TestClient(app) as intruder:
+        csrf = login(admin, "admin", first)
+        i_csrf = login(intruder, "admin", first)
+        r = admin.post(
+            "/api/auth/password",
+            json={"old_password": first, "new_password": PASSWORD},
+            headers={"X-CSRF-Token": csrf},
+        )
+        assert r.status_code == 200
+        assert intruder.get("/api/auth/me").status_code == 401
+        body = {"username": "mole", "password": PASSWORD, "role": "admin"}
+        r = intruder.post("/api/auth/users", json=body, headers={"X-CSRF-Token": i_csrf})
+        assert r.status_code == 401
+        assert admin.get("/api/auth/me").json()["username"] == "admin"
+        # the old session's CSRF token went with it
+        r = admin.post("/api/auth/users", json=body, headers={"X-CSRF-Token": csrf})
+        assert r.status_code == 403
+        new_csrf = admin.get("/api/auth/me").json()["csrf_token"]
+        r = admin.post("/api/auth/users", json=body, headers={"X-CSRF-Token": new_csrf})
+        assert r.status_code == 201
 
 
 # ----- plans and surveys ---------------------------------------------------------------------
@@ -248,7 +295,8 @@ def test_events_become_hole_status_and_a_report(srv: Served) -> None:
     body = rep.json()
     assert body["holes"][0]["e"] == pytest.approx((0.02**2 + 0.01**2) ** 0.5, abs=1e-6)
     csv = c.get(f"/api/rounds/{rnd['id']}/report?format=csv&download=true")
-    assert csv.headers["content-disposition"].endswith('report.csv"')
+    assert 'filename="round-' in csv.headers["content-disposition"]
+    assert csv.headers["content-disposition"].endswith("report.csv")
     assert any(line.startswith("id,") for line in csv.text.splitlines())
     html = c.get(f"/api/rounds/{rnd['id']}/report?format=html").text
     assert "<svg" in html

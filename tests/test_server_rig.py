@@ -99,7 +99,7 @@ def test_a_round_from_upload_to_report_through_the_real_rig(
     assert [x["id"] for x in rep["holes"]] == ["1", "2"] and rep["summary"]["mean_e"] < 0.05
     with srv.ctx.db.session() as s:
         kinds = s.scalars(select(EventRow.kind).where(EventRow.round_id == rid)).all()
-        audit = s.scalars(select(AuditRow.action).order_by(AuditRow.id)).all()
+        audit = s.scalars(select(AuditRow.action).order_by(AuditRow.at, AuditRow.id)).all()
     assert kinds.count("hole_drilled") == 2 and "round_finished" in kinds
     assert audit == ["create", "approve", "start", "pause", "resume"]
     r = c.post("/api/rigs/r1/estop", headers=h)
@@ -132,6 +132,8 @@ def test_estop_then_abort_then_reset_and_a_new_round_starts(
     _wait(lambda: c.get("/api/rigs").json()[0]["state"]["phase"] == "MOVE", 30, "the move")
     assert c.post("/api/rigs/r1/estop", headers=h).status_code == 200
     _wait(lambda: c.get("/api/rigs").json()[0]["state"]["phase"] == "ESTOP", 5, "the e-stop")
+    # a pause lifts no stop: the round still says estop, as the rig does
+    assert c.post(f"/api/rounds/{first}/pause", headers=h).json()["status"] == "estop"
     assert c.post(f"/api/rounds/{first}/abort", headers=h).json()["status"] == "aborted"
     st = c.get("/api/rigs").json()[0]["state"]
     assert st["phase"] == "ESTOP"  # still latched: the abort moved nothing and reset nothing
@@ -146,7 +148,7 @@ def test_estop_then_abort_then_reset_and_a_new_round_starts(
     _wait(lambda: c.get("/api/rigs").json()[0]["state"]["round_id"] == f"R{second}", 5, "it")
     assert c.post(f"/api/rounds/{second}/abort", headers=h).json()["status"] == "aborted"
     with srv.ctx.db.session() as s:
-        audit = s.scalars(select(AuditRow.action).order_by(AuditRow.id)).all()
+        audit = s.scalars(select(AuditRow.action).order_by(AuditRow.at, AuditRow.id)).all()
     assert [a for a in audit if a in ("estop", "abort", "reset", "start")] == [
         "start",
         "estop",

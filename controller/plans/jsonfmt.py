@@ -34,6 +34,9 @@ def decode_json(
         raise error(source, [Problem(None, "(file)", msg)]) from None
     except RecursionError:
         raise error(source, [Problem(None, "(file)", "JSON nested too deeply")]) from None
+    except ValueError as exc:  # an integer literal past Python's 4300 digits
+        msg = f"not a usable JSON number ({str(exc).split(':')[0]})"
+        raise error(source, [Problem(None, "(file)", msg)]) from None
 
 
 def parse_plan_json(raw: bytes | str, source: str = "<plan>") -> Plan:

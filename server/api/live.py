@@ -5,48 +5,81 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+from typing import Any
 
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
+from fastapi.concurrency import run_in_threadpool
 from sqlalchemy import select
 
 from server.api.rounds import EventOut, detail
 from server.db import EventRow, RoundRow
-from server.deps import MAX_ID, AppContext, websocket_user
+from server.deps import MAX_ID, AppContext, websocket_login
 
 router = APIRouter(tags=["live"])
 
 
-@router.websocket("/api/rounds/{round_id}/live")
-async def round_live(ws: WebSocket, round_id: int) -> None:
-    ctx: AppContext = ws.app.state.ctx
-    user = websocket_user(ws)
-    if user is None:
-        await ws.close(code=4401, reason="log in first")
-        return
+def _snapshot(ctx: AppContext, round_id: int) -> dict[str, Any] | None:
+    """The round's detail and every event so far (on a worker thread: it reads the database)."""
     with ctx.db.session() as db:
         rnd = db.get(RoundRow, round_id) if 1 <= round_id <= MAX_ID else None
         if rnd is None:
-            await ws.close(code=4404, reason=f"no round {round_id}")
-            return
-        snap = detail(db, ctx, rnd).model_dump(mode="json")
+            return None
         events = [
             EventOut.model_validate(e, from_attributes=True).model_dump(mode="json")
             for e in db.scalars(
                 select(EventRow).where(EventRow.round_id == round_id).order_by(EventRow.id)
             ).all()
         ]
+        return {
+            "type": "snapshot",
+            "round": detail(db, ctx, rnd).model_dump(mode="json"),
+            "events": events,
+        }
+
+
+async def _until_gone(ws: WebSocket) -> None:
+    """Returns when the browser leaves (or closes): the console sends nothing on this socket."""
+    with contextlib.suppress(WebSocketDisconnect, RuntimeError, OSError):
+        while (await ws.receive())["type"] != "websocket.disconnect":
+            pass
+
+
+@router.websocket("/api/rounds/{round_id}/live")
+async def round_live(ws: WebSocket, round_id: int) -> None:
+    """Nothing here touches the database on the event loop: the login check and the snapshot
+    run on worker threads. The handler ends when the browser leaves (even with nothing to
+    send: a shutdown must not wait for it) and when its login session ends."""
+    ctx: AppContext = ws.app.state.ctx
+    login = await run_in_threadpool(websocket_login, ws)
+    if login is None:
+        await ws.close(code=4401, reason="log in first")
+        return
+    snap = await run_in_threadpool(_snapshot, ctx, round_id)
+    if snap is None:
+        await ws.close(code=4404, reason=f"no round {round_id}")
+        return
     await ws.accept()
-    sub = ctx.live.subscribe(round_id)
+    sub = ctx.live.subscribe(round_id, login[1])
+    gone = asyncio.ensure_future(_until_gone(ws))
     try:
-        await ws.send_json({"type": "snapshot", "round": snap, "events": events})
+        await ws.send_json(snap)
         while True:
-            msg = await sub.queue.get()
+            get = asyncio.ensure_future(sub.queue.get())
+            await asyncio.wait({get, gone}, return_when=asyncio.FIRST_COMPLETED)
+            if not get.done():
+                get.cancel()
+                return
+            msg = get.result()
+            if msg["type"] == "logout":
+                await ws.close(code=4401, reason="logged out")
+                return
             if msg["type"] == "state":
                 sub.states_queued -= 1
             await ws.send_json(msg)
-    except (WebSocketDisconnect, RuntimeError, asyncio.CancelledError):
-        pass
+    except (WebSocketDisconnect, RuntimeError, OSError, asyncio.CancelledError):
+        pass  # the browser went away (uvicorn's ClientDisconnected is an OSError)
     finally:
+        gone.cancel()
         ctx.live.unsubscribe(round_id, sub)
-        with contextlib.suppress(RuntimeError):
-            await ws.close()
+        with contextlib.suppress(RuntimeError, WebSocketDisconnect, OSError):
+            await ws.close()  # the browser may be gone already: that is the normal end

@@ -4,7 +4,6 @@ no delete, so a round always drills the plan it was approved with."""
 from __future__ import annotations
 
 import hashlib
-import json
 from datetime import datetime
 from typing import Any
 
@@ -14,11 +13,11 @@ from pydantic import BaseModel
 from sqlalchemy import select
 
 from controller.errors import InputError
-from controller.plans import dump_plan, parse_plan
-from controller.plans.formats import guess_format
 from controller.plans.model import MAX_FILE_BYTES
+from server import offload
 from server.db import PlanRow
 from server.deps import DbDep, Operator, PathId, Viewer
+from server.download import attachment
 
 router = APIRouter(prefix="/api/plans", tags=["plans"])
 
@@ -58,14 +57,16 @@ def _out(row: PlanRow) -> PlanOut:
 
 
 @router.post("", response_model=PlanOut, status_code=201, responses={422: {}})
-async def upload_plan(file: UploadFile, caller: Operator, db: DbDep) -> Any:
-    raw = await file.read(MAX_FILE_BYTES + 1)
+def upload_plan(file: UploadFile, caller: Operator, db: DbDep) -> Any:
+    """A plain ``def``: FastAPI runs it on a worker thread, so the database never holds the event
+    loop, and the parsing runs in a worker process (:mod:`server.offload`), so it holds no GIL
+    the e-stop needs."""
+    raw = file.file.read(MAX_FILE_BYTES + 1)
     name = file.filename or "upload"
     if len(raw) > MAX_FILE_BYTES:
         raise HTTPException(413, f"{name}: larger than {MAX_FILE_BYTES // (1024 * 1024)} MiB")
     try:
-        fmt = guess_format(name, raw)
-        plan = parse_plan(raw, name, fmt)
+        fmt, plan, doc = offload.run(offload.plan_upload, raw, name)
     except InputError as exc:
         return problems_response(exc)
     row = PlanRow(
@@ -75,7 +76,7 @@ async def upload_plan(file: UploadFile, caller: Operator, db: DbDep) -> Any:
         frame=plan.frame,
         n_holes=len(plan.holes),
         source=raw,
-        doc=json.loads(dump_plan(plan, "json")),
+        doc=doc,
         sha256=hashlib.sha256(raw).hexdigest(),
         created_by=caller.name,
     )
@@ -106,5 +107,5 @@ def get_plan_source(plan_id: PathId, caller: Viewer, db: DbDep) -> Response:
     return Response(
         row.source,
         media_type=media.get(row.format, "application/octet-stream"),
-        headers={"Content-Disposition": f'attachment; filename="{row.filename}"'},
+        headers={"Content-Disposition": attachment(row.filename, f"plan-{row.id}")},
     )

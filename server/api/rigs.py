@@ -4,11 +4,13 @@ from __future__ import annotations
 
 from typing import Any
 
-from fastapi import APIRouter, HTTPException
+from fastapi import APIRouter, HTTPException, Request
 from pydantic import BaseModel
+from sqlalchemy.orm import Session
 
-from server.db import RoundRow
-from server.deps import CtxDep, DbDep, Operator, Viewer
+from server.db import RoundRow, utcnow
+from server.deps import AppContext, Caller, CtxDep, DbDep, Operator, Viewer, allowed
+from server.lanes import in_lane
 from server.rounds import audit, round_of_controller_id
 
 router = APIRouter(prefix="/api/rigs", tags=["rigs"])
@@ -48,22 +50,39 @@ def describe_rig(rig_id: str, caller: Viewer, ctx: CtxDep) -> dict[str, Any]:
     return reply.data
 
 
+def estop_caller(ctx: AppContext, request: Request) -> Caller:
+    """An operator's login, checked by reading only: an e-stop never waits for a write lock."""
+    with ctx.db.session() as db:
+        return allowed(request, db, "operator", touch=False)
+
+
 @router.post("/{rig_id}/estop")
-def estop_rig(rig_id: str, caller: Operator, db: DbDep, ctx: CtxDep) -> dict[str, Any]:
-    """Emergency stop of a rig whatever it is doing (the console's always-visible button)."""
+async def estop_rig(rig_id: str, request: Request, ctx: CtxDep) -> dict[str, Any]:
+    """Emergency stop of a rig whatever it is doing (the console's always-visible button).
+    The rig is commanded first, on the ``estop`` lane (:mod:`server.lanes`: never queued behind
+    uploads or logins); the round's status and the audit are written after the answer, on the
+    rig-event worker (with the retries of a locked database)."""
+    caller = await in_lane("estop", estop_caller, ctx, request)
     if rig_id not in ctx.settings.rig_ids:
         raise HTTPException(404, f"no rig {rig_id!r}")
-    if ctx.hub is None:
+    hub = ctx.hub
+    if hub is None:
         raise HTTPException(409, "this server has no link to the rigs (started without one)")
-    reply = ctx.hub.command(rig_id, "estop", {"reason": f"console e-stop by {caller.name}"})
+    reason = f"console e-stop by {caller.name}"
+    reply = await in_lane("estop", hub.command, rig_id, "estop", {"reason": reason})
     if not reply.ok:
         raise HTTPException(409, f"rig {rig_id} did not confirm the e-stop: {reply.reason}")
-    st = ctx.hub.state(rig_id)
+    st = hub.state(rig_id)
     rid = round_of_controller_id(st.round_id) if st else None
-    rnd = db.get(RoundRow, rid) if rid else None
-    if rnd is not None and rnd.status in ("running", "paused", "fault"):
-        rnd.status = "estop"
-    audit(db, caller.name, "estop", rid, f"rig {rig_id}")
+    at = utcnow()
+
+    def record(db: Session) -> None:
+        rnd = db.get(RoundRow, rid) if rid else None
+        if rnd is not None and rnd.status in ("running", "paused", "fault"):
+            rnd.status = "estop"
+        audit(db, caller.name, "estop", rid, f"rig {rig_id}", at=at)
+
+    hub.defer(lambda: ctx.db.run(record))  # after the answer, on the rig-event worker
     return {"ok": True, "rig_id": rig_id, "round_id": rid}
 
 
@@ -75,7 +94,8 @@ def reset_rig(rig_id: str, caller: Operator, db: DbDep, ctx: CtxDep) -> dict[str
         raise HTTPException(404, f"no rig {rig_id!r}")
     if ctx.hub is None:
         raise HTTPException(409, "this server has no link to the rigs (started without one)")
-    reply = ctx.hub.command(rig_id, "reset", {"by": caller.name})
+    approval = ctx.approval("reset", rig_id, "", caller.name)
+    reply = ctx.hub.command(rig_id, "reset", {"by": caller.name, "approval": approval})
     if not reply.ok:
         raise HTTPException(409, f"rig {rig_id} refused the reset: {reply.reason}")
     st = ctx.hub.state(rig_id)

@@ -6,22 +6,32 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Annotated, Any, Literal
 
-from fastapi import APIRouter, HTTPException, Query, UploadFile
+from fastapi import APIRouter, HTTPException, Query, Request, UploadFile
 from fastapi.responses import Response
 from pydantic import BaseModel, Field
 from sqlalchemy import select
+from sqlalchemy.orm import Session
 
+from controller.approval import holes_digest
 from controller.errors import InputError, JumboError
-from controller.plans.asdrilled import (
-    parse_as_drilled_csv,
-    parse_as_drilled_iredes,
-    parse_as_drilled_json,
-)
 from controller.plans.model import MAX_FILE_BYTES
 from controller.report_render import render_report
+from server import offload
 from server.api.plans import problems_response
 from server.db import EventRow, PlanRow, RoundRow, SurveyRow, utcnow
-from server.deps import MAX_ID, AppContext, CtxDep, DbDep, Operator, PathId, Viewer
+from server.deps import (
+    MAX_ID,
+    AppContext,
+    Caller,
+    CtxDep,
+    DbDep,
+    Operator,
+    PathId,
+    Viewer,
+    allowed,
+)
+from server.download import attachment
+from server.lanes import in_lane
 from server.rounds import (
     ConflictError,
     audit,
@@ -305,8 +315,12 @@ def start_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> R
         for h in d.holes
         if not h.excluded
     ]
+    crid = controller_round_id(rnd)
+    approval = ctx.approval(
+        "start", rnd.rig_id, crid, rnd.approved_by or caller.name, holes_digest(holes)
+    )
     reply = ctx.hub.command(
-        rnd.rig_id, "start", {"round_id": controller_round_id(rnd), "holes": holes}
+        rnd.rig_id, "start", {"round_id": crid, "holes": holes, "approval": approval}
     )
     if not reply.ok:
         raise HTTPException(409, f"rig {rnd.rig_id} refused the start: {reply.reason}")
@@ -327,10 +341,15 @@ def _command(
         raise HTTPException(409, f"round {rnd.id} is {rnd.status}: nothing to {verb}")
     if ctx.hub is None:
         raise HTTPException(409, "no rig link")
-    reply = ctx.hub.command(rnd.rig_id, verb, {"round_id": controller_round_id(rnd)})
+    crid = controller_round_id(rnd)
+    payload: dict[str, Any] = {"round_id": crid}
+    if verb == "resume":  # it moves the machine: signed
+        payload["approval"] = ctx.approval("resume", rnd.rig_id, crid, caller.name)
+    reply = ctx.hub.command(rnd.rig_id, verb, payload)
     if not reply.ok:
         raise HTTPException(409, f"rig {rnd.rig_id} refused {verb}: {reply.reason}")
-    rnd.status = {"pause": "paused", "resume": "running", "abort": "aborted"}[verb]
+    if not (verb == "pause" and rnd.status in ("estop", "fault")):  # a pause lifts no stop
+        rnd.status = {"pause": "paused", "resume": "running", "abort": "aborted"}[verb]
     audit(db, caller.name, verb, rnd.id)
     return detail(db, ctx, rnd)
 
@@ -350,19 +369,47 @@ def abort_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> R
     return _command("abort", round_id, caller, db, ctx)
 
 
+def _estop_caller_and_rig(ctx: AppContext, request: Request, round_id: int) -> tuple[Caller, str]:
+    """The operator (checked by reading only) and the round's rig."""
+    with ctx.db.session() as db:
+        caller = allowed(request, db, "operator", touch=False)
+        return caller, _round(db, round_id).rig_id
+
+
+def _estop_answer(ctx: AppContext, round_id: int) -> RoundDetail:
+    """The round as it is after an e-stop, by reading only (its record is written after)."""
+    with ctx.db.session() as db:
+        d = detail(db, ctx, _round(db, round_id))
+    if d.status in ("running", "paused", "fault"):
+        d.status = "estop"
+    return d
+
+
 @router.post("/{round_id}/estop", response_model=RoundDetail)
-def estop_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> RoundDetail:
-    """Emergency stop of the round's rig, in any state of the round."""
-    rnd = _round(db, round_id)
-    if ctx.hub is None:
+async def estop_round(round_id: PathId, request: Request, ctx: CtxDep) -> RoundDetail:
+    """Emergency stop of the round's rig, in any state of the round. The rig is commanded
+    first, on the ``estop`` lane (:mod:`server.lanes`); the answer is read, not written; the
+    round's status and the audit are written after it, on the rig-event worker (with the
+    retries of a locked database), so no write lock ever delays the answer."""
+    caller, rig_id = await in_lane("estop", _estop_caller_and_rig, ctx, request, round_id)
+    hub = ctx.hub
+    if hub is None:
         raise HTTPException(409, "this server has no link to the rigs (started without one)")
-    reply = ctx.hub.command(rnd.rig_id, "estop", {"reason": f"console e-stop by {caller.name}"})
+    reason = f"console e-stop by {caller.name}"
+    reply = await in_lane("estop", hub.command, rig_id, "estop", {"reason": reason})
     if not reply.ok:
-        raise HTTPException(409, f"rig {rnd.rig_id} did not confirm the e-stop: {reply.reason}")
-    if rnd.status in ("running", "paused", "fault"):
-        rnd.status = "estop"
-    audit(db, caller.name, "estop", rnd.id)
-    return detail(db, ctx, rnd)
+        raise HTTPException(409, f"rig {rig_id} did not confirm the e-stop: {reply.reason}")
+
+    at = utcnow()
+
+    def record(db: Session) -> None:
+        rnd = _round(db, round_id)
+        if rnd.status in ("running", "paused", "fault"):
+            rnd.status = "estop"
+        audit(db, caller.name, "estop", rnd.id, at=at)
+
+    hub.defer(lambda: ctx.db.run(record))
+    return await in_lane("estop", _estop_answer, ctx, round_id)
 
 
 @router.get("/{round_id}/events", response_model=list[EventOut])
@@ -384,26 +431,18 @@ def round_events(
 
 
 @router.post("/{round_id}/as-drilled", response_model=RoundDetail, responses={422: {}})
-async def upload_as_drilled(
+def upload_as_drilled(
     round_id: PathId, file: UploadFile, caller: Operator, db: DbDep, ctx: CtxDep
 ) -> Any:
     """The scanner's as-drilled survey of the round (JSON, CSV or IREDES DRPQual, rig frame);
-    the report uses it instead of the controller's own estimate."""
+    the report uses it instead of the controller's own estimate. (On a worker thread.)"""
     rnd = _round(db, round_id)
-    raw = await file.read(MAX_FILE_BYTES + 1)
+    raw = file.file.read(MAX_FILE_BYTES + 1)
     name = file.filename or "as-drilled"
     if len(raw) > MAX_FILE_BYTES:
         raise HTTPException(413, f"{name}: larger than {MAX_FILE_BYTES // (1024 * 1024)} MiB")
-    head = raw.lstrip()[:1]
-    reader = (
-        parse_as_drilled_json
-        if head in (b"{", b"[")
-        else parse_as_drilled_iredes
-        if head == b"<"
-        else parse_as_drilled_csv
-    )
     try:
-        doc = reader(raw, name)
+        doc = offload.run(offload.as_drilled_upload, raw, name)  # in a worker process
     except InputError as exc:
         return problems_response(exc)
     rnd.as_drilled = doc.model_dump(mode="json", exclude_none=True)
@@ -439,5 +478,5 @@ def round_report(
     headers = {"X-Jumbo-As-Drilled-Source": source.encode("ascii", "replace").decode()}
     if download:
         ext = {"iredes": "xml"}.get(format, format)
-        headers["Content-Disposition"] = f'attachment; filename="round-{round_id}-report.{ext}"'
+        headers["Content-Disposition"] = attachment(f"round-{round_id}-report.{ext}")
     return Response(body, media_type=_MEDIA[format], headers=headers)

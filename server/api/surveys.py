@@ -5,14 +5,15 @@ from __future__ import annotations
 
 import hashlib
 from datetime import datetime
-from typing import Any
+from typing import Annotated, Any
 
-from fastapi import APIRouter, HTTPException, Request
+from fastapi import APIRouter, Depends, HTTPException, Request
 from pydantic import BaseModel
 from sqlalchemy import select
 
 from controller.errors import InputError
-from controller.survey import MAX_SURVEY_BYTES, Survey, parse_survey, register
+from controller.survey import MAX_SURVEY_BYTES, Survey, register
+from server import offload
 from server.api.plans import problems_response
 from server.db import PlanRow, SurveyRow
 from server.deps import CtxDep, DbDep, Operator, PathId, QueryId, Viewer
@@ -43,6 +44,10 @@ def _out(row: SurveyRow) -> SurveyOut:
     return SurveyOut.model_validate(row, from_attributes=True)
 
 
+async def _body(request: Request) -> bytes:
+    return await request.body()
+
+
 @router.post(
     "",
     response_model=SurveyOut,
@@ -54,21 +59,22 @@ def _out(row: SurveyRow) -> SurveyOut:
         }
     },
 )
-async def submit_survey(request: Request, caller: Operator, db: DbDep, ctx: CtxDep) -> Any:
+def submit_survey(
+    raw: Annotated[bytes, Depends(_body)], caller: Operator, db: DbDep, ctx: CtxDep
+) -> Any:
     """The body is a survey document (``plans/face-demo-survey.json`` is one). Refused with
-    every reason when the survey cannot give a trustworthy registration."""
-    raw = await request.body()
+    every reason when the survey cannot give a trustworthy registration. (On a worker thread:
+    only reading the body is async.)"""
     if len(raw) > MAX_SURVEY_BYTES:
         raise HTTPException(413, f"a survey is at most {MAX_SURVEY_BYTES // 1024} KiB")
     try:
-        survey = parse_survey(raw, "survey")
-        reg = register(survey, ctx.rig, "survey")
+        survey, registration = offload.run(offload.survey_upload, raw, ctx.rig)  # in a worker
     except InputError as exc:
         return problems_response(exc)
     row = SurveyRow(
         name=survey.name or "survey",
         doc=survey.model_dump(mode="json", exclude_none=True),
-        registration=reg.to_json(),
+        registration=registration,
         sha256=hashlib.sha256(raw).hexdigest(),
         created_by=caller.name,
     )

@@ -9,7 +9,8 @@ import contextlib
 
 import httpx
 import websockets
-from fastapi import APIRouter, HTTPException, WebSocket
+from fastapi import APIRouter, HTTPException, WebSocket, WebSocketDisconnect
+from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import Response
 
 from server.deps import AppContext, CtxDep, Viewer, websocket_user
@@ -23,6 +24,10 @@ VIEWER_CSP = (
     "worker-src 'self' blob:; connect-src 'self' data: blob:; font-src 'self' data:; "
     "frame-ancestors 'self'"
 )
+
+
+GONE = (websockets.ConnectionClosed, WebSocketDisconnect, OSError, RuntimeError)
+"""How a proxied socket ends when one side leaves."""
 
 
 def _port(ctx: AppContext, rig_id: str) -> int:
@@ -48,8 +53,10 @@ async def viewer_http(rig_id: str, path: str, caller: Viewer, ctx: CtxDep) -> Re
 
 @router.websocket("/viewer/{rig_id}")
 async def viewer_ws(ws: WebSocket, rig_id: str) -> None:
+    """Bytes both ways until either side leaves; a leaving browser (the normal end) or viser
+    going away ends it quietly, never as an unhandled exception."""
     ctx: AppContext = ws.app.state.ctx
-    if websocket_user(ws) is None:
+    if await run_in_threadpool(websocket_user, ws) is None:
         await ws.close(code=4401)
         return
     v = ctx.viewers.get(rig_id)
@@ -57,34 +64,39 @@ async def viewer_ws(ws: WebSocket, rig_id: str) -> None:
         await ws.close(code=4404)
         return
     protocols = [p.strip() for p in ws.headers.get("sec-websocket-protocol", "").split(",") if p]
-    async with websockets.connect(
-        f"ws://127.0.0.1:{v.port}",
-        subprotocols=protocols or None,  # type: ignore[arg-type]
-        max_size=None,
-        open_timeout=10,
-    ) as up:
-        await ws.accept(subprotocol=up.subprotocol)
+    with contextlib.suppress(*GONE):
+        async with websockets.connect(
+            f"ws://127.0.0.1:{v.port}",
+            subprotocols=protocols or None,  # type: ignore[arg-type]
+            max_size=None,
+            open_timeout=10,
+        ) as up:
+            await ws.accept(subprotocol=up.subprotocol)
 
-        async def down() -> None:
-            async for msg in up:
-                if isinstance(msg, bytes):
-                    await ws.send_bytes(msg)
-                else:
-                    await ws.send_text(msg)
+            async def down() -> None:
+                async for msg in up:
+                    if isinstance(msg, bytes):
+                        await ws.send_bytes(msg)
+                    else:
+                        await ws.send_text(msg)
 
-        async def upward() -> None:
-            while True:
-                m = await ws.receive()
-                if m["type"] == "websocket.disconnect":
-                    return
-                if m.get("bytes") is not None:
-                    await up.send(m["bytes"])
-                elif m.get("text") is not None:
-                    await up.send(m["text"])
+            async def upward() -> None:
+                while True:
+                    m = await ws.receive()
+                    if m["type"] == "websocket.disconnect":
+                        return
+                    if m.get("bytes") is not None:
+                        await up.send(m["bytes"])
+                    elif m.get("text") is not None:
+                        await up.send(m["text"])
 
-        tasks = [asyncio.create_task(down()), asyncio.create_task(upward())]
-        _, pending = await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
-        for t in pending:
-            t.cancel()
-    with contextlib.suppress(RuntimeError):
+            tasks = [asyncio.create_task(down()), asyncio.create_task(upward())]
+            try:
+                await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
+            finally:
+                for t in tasks:
+                    t.cancel()
+                # retrieve every end (a closed socket's error is the normal end here)
+                await asyncio.gather(*tasks, return_exceptions=True)
+    with contextlib.suppress(*GONE):
         await ws.close()

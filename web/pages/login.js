@@ -31,7 +31,9 @@ export function passwordPage(go) {
       e.preventDefault();
       err.replaceChildren();
       try {
-        await api("POST", "/api/auth/password", { old_password: old.value, new_password: neu.value });
+        // every session of ours ended; the answer carries the new one
+        const me = await api("POST", "/api/auth/password", { old_password: old.value, new_password: neu.value });
+        setCsrf(me.csrf_token);
         location.hash = "#/rounds";
         location.reload();
       } catch (x) { err.replaceChildren(problemList(x)); }

@@ -1,0 +1,244 @@
+"""E-stop latency against a real `jumbo up` (server, controller, simulated rig, CAN hub as
+processes), idle and under load. One run; prints, asserts nothing.
+
+    .venv/bin/python bench/bench_estop.py [--n 30]
+
+Each e-stop is ``POST /api/rigs/r1/estop`` by a logged-in operator, then a reset (the rig idle
+again) and a pause of 0.3 s. Two figures per e-stop:
+
+- API: from sending the request to its answer (the rig confirmed the e-stop).
+- rig in ESTOP: from sending the request to the arrival, at a Zenoh subscriber in this process
+  connected to the controller, of the controller's ``estop`` event (published in the cycle it
+  latched ESTOP and zeroed every valve; the subscriber adds ~1 ms).
+
+Baseline: the same e-stops on the idle system (no other client). Load: 4 clients uploading
+4 MiB plans without pause, 20 clients logging in without pause (argon2, 64 MiB each), 20
+watchers of the live socket. Targets (issue 11): API p99 ≤ 100 ms, rig in ESTOP ≤ 150 ms.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import re
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import httpx
+import numpy as np
+import websockets
+import zenoh
+
+from controller import schema
+from controller.link import ZenohConfig
+from server.processes import free_port, wait_port
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_console import PASSWORD, ROOT
+
+
+def start_up(data: Path, port: int) -> tuple[subprocess.Popen[bytes], str, str]:
+    """``jumbo up`` with its output to ``<data>.log`` (a pipe nobody drains would block its
+    event loop on the first log line that does not fit)."""
+    log = data.with_suffix(".log")
+    with log.open("wb") as out:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "server.cli", "up", "--data", str(data), "--port", str(port)]
+            + ["--penetration", "0.05", "--no-viewer"],
+            cwd=ROOT,
+            stdout=out,
+            stderr=subprocess.STDOUT,
+        )
+    end = time.monotonic() + 90
+    while time.monotonic() < end:
+        text = log.read_text(errors="replace")
+        url = re.search(r"Jumbo Console: (\S+)", text)
+        pw = re.search(r"one-time password (\S+)", text)
+        if url and pw and "Ctrl-C" in text and wait_port(port, 30):
+            return proc, url.group(1).rstrip("/"), pw.group(1)
+        time.sleep(0.2)
+    raise RuntimeError(f"jumbo up did not come up; see {log}")
+
+
+def logged_in(url: str, one_time: str | None = None) -> tuple[httpx.Client, dict[str, str]]:
+    c = httpx.Client(base_url=url, timeout=120)
+    if one_time is not None:
+        csrf = c.post("/api/auth/login", json={"username": "admin", "password": one_time}).json()[
+            "csrf_token"
+        ]
+        r = c.post(
+            "/api/auth/password",
+            json={"old_password": one_time, "new_password": PASSWORD},
+            headers={"X-CSRF-Token": csrf},
+        )
+        return c, {"X-CSRF-Token": r.json()["csrf_token"]}
+    r = c.post("/api/auth/login", json={"username": "admin", "password": PASSWORD})
+    return c, {"X-CSRF-Token": r.json()["csrf_token"]}
+
+
+class EventWatcher(threading.Thread):
+    """One live socket of the console, in its own thread and loop (load: it receives the
+    round's state at 20 Hz)."""
+
+    def __init__(self, url: str, round_id: int, cookie: str) -> None:
+        super().__init__(daemon=True)
+        self.url, self.round_id, self.cookie = url, round_id, cookie
+        self.ready = threading.Event()
+        self.stop = False
+
+    def run(self) -> None:
+        with contextlib.suppress(websockets.ConnectionClosed, OSError):
+            asyncio.run(self._watch())
+
+    async def _watch(self) -> None:
+        host = self.url.split("://", 1)[1]
+        async with websockets.connect(
+            self.url.replace("http://", "ws://") + f"/api/rounds/{self.round_id}/live",
+            additional_headers={"Cookie": self.cookie, "Origin": f"http://{host}"},
+            max_size=None,
+        ) as ws:
+            self.ready.set()
+            while not self.stop:
+                with contextlib.suppress(TimeoutError):
+                    await asyncio.wait_for(ws.recv(), 0.5)
+
+
+class RigEstops:
+    """The controller's own ``estop`` events, straight from its Zenoh endpoint: when each was
+    published (the cycle the controller latched ESTOP and zeroed the valves)."""
+
+    def __init__(self, endpoint: str) -> None:
+        self.at: list[float] = []
+        self.session = zenoh.open(ZenohConfig(connect=(endpoint,)).to_zenoh())
+        self.sub = self.session.declare_subscriber("jumbo/rig/r1/event", self._on)
+
+    def _on(self, sample: zenoh.Sample) -> None:
+        if schema.parse(schema.Event, sample.payload.to_bytes()).kind == "estop":
+            self.at.append(time.monotonic())
+
+    def close(self) -> None:
+        self.sub.undeclare()
+        self.session.close()
+
+
+def one_round(c: httpx.Client, h: dict[str, str]) -> int:
+    """A round the e-stops can be heard on (created, not started: the rig stays idle)."""
+    plan = c.post(
+        "/api/plans",
+        files={"file": ("t.json", (ROOT / "plans/traelen.json").read_bytes())},
+        headers=h,
+    ).json()
+    return int(c.post("/api/rounds", json={"plan_id": plan["id"]}, headers=h).json()["id"])
+
+
+def estops(
+    c: httpx.Client, h: dict[str, str], watcher: RigEstops, n: int
+) -> tuple[list[float], list[float]]:
+    api, rig = [], []
+    for _ in range(n):
+        heard = len(watcher.at)
+        t0 = time.monotonic()
+        r = c.post("/api/rigs/r1/estop", headers=h)
+        api.append(time.monotonic() - t0)
+        assert r.status_code == 200, r.text
+        end = time.monotonic() + 5
+        while len(watcher.at) == heard and time.monotonic() < end:
+            time.sleep(0.002)
+        rig.append(watcher.at[heard] - t0 if len(watcher.at) > heard else float("nan"))
+        c.post("/api/rigs/r1/reset", headers=h).raise_for_status()
+        time.sleep(0.3)
+    return api, rig
+
+
+def show(name: str, api: list[float], rig: list[float], base: tuple[float, float]) -> None:
+    a, r = np.array(api) * 1e3, np.array(rig) * 1e3
+    print(
+        f"{name:<28} API p50 {np.median(a):6.1f} ms  p99 {np.percentile(a, 99):6.1f} ms   "
+        f"rig in ESTOP p50 {np.nanmedian(r):6.1f} ms  p99 {np.nanpercentile(r, 99):6.1f} ms   "
+        f"(p99 × {np.percentile(a, 99) / base[0]:.1f} / × {np.nanpercentile(r, 99) / base[1]:.1f} of idle; "
+        f"{int(np.isnan(r).sum())} unheard)"
+    )
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--n", type=int, default=30)
+    args = ap.parse_args()
+    data = Path(tempfile.mkdtemp(prefix="bench-estop-")) / "up"
+    proc, url, one_time = start_up(data, free_port())
+    try:
+        c, h = logged_in(url, one_time)
+        end = time.monotonic() + 60
+        while not (rigs := c.get("/api/rigs").json())[0]["online"] or not rigs[0]["state"]:
+            assert time.monotonic() < end, rigs
+            time.sleep(0.3)
+        rid = one_round(c, h)
+        cookie = f"jumbo_session={c.cookies['jumbo_session']}"
+        ps = subprocess.run(["ps", "-eww", "-o", "args="], capture_output=True, text=True).stdout
+        m = re.search(r"server\.cli controller .*--listen (tcp/127\.0\.0\.1:\d+)", ps)
+        assert m, "the controller's endpoint"
+        watcher = RigEstops(m.group(1))
+        estops(c, h, watcher, 3)  # warm
+        idle = estops(c, h, watcher, args.n)
+        a99, r99 = np.percentile(idle[0], 99) * 1e3, np.nanpercentile(idle[1], 99) * 1e3
+        show("baseline: idle", *idle, (a99, r99))
+
+        stop = threading.Event()
+        big = (ROOT / "plans" / "traelen.json").read_bytes()
+        big = big + b" " * (4 * 1024 * 1024 - len(big))
+        counts = {"uploads": 0, "logins": 0}
+
+        def upload() -> None:
+            uc, uh = logged_in(url)
+            while not stop.is_set():
+                uc.post("/api/plans", files={"file": ("big.json", big)}, headers=uh)
+                counts["uploads"] += 1
+
+        def log_in() -> None:
+            with httpx.Client(base_url=url, timeout=120) as lc:
+                while not stop.is_set():
+                    lc.post("/api/auth/login", json={"username": "admin", "password": PASSWORD})
+                    counts["logins"] += 1
+
+        watchers = [EventWatcher(url, rid, cookie) for _ in range(20)]
+        load = [threading.Thread(target=upload, daemon=True) for _ in range(4)]
+        load += [threading.Thread(target=log_in, daemon=True) for _ in range(20)]
+        for t in [*watchers, *load]:
+            t.start()
+        time.sleep(2.0)
+        t0 = time.monotonic()
+        loaded = estops(c, h, watcher, args.n)
+        took = time.monotonic() - t0
+        stop.set()
+        for w in watchers:
+            w.stop = True
+        watcher.close()
+        show("4 uploads, 20 logins, 20 w.", *loaded, (a99, r99))
+        print(
+            f"load meanwhile: {counts['uploads'] / took:.1f} uploads/s, "
+            f"{counts['logins'] / took:.1f} logins/s"
+        )
+    finally:
+        t0 = time.monotonic()
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(60)
+            print(f"jumbo up stopped {time.monotonic() - t0:.1f} s after one Ctrl-C")
+            errors = data.with_suffix(".log").read_text(errors="replace").count("Traceback")
+            print(f"tracebacks in its log: {errors} ({data.with_suffix('.log')})")
+            errors = data.with_suffix(".log").read_text(errors="replace").count("Traceback")
+            print(f"tracebacks in its log: {errors} ({data.with_suffix('.log')})")
+        except subprocess.TimeoutExpired:
+            print("jumbo up did not stop within 60 s of one Ctrl-C; killed")
+            proc.kill()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

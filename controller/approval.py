@@ -1,0 +1,138 @@
+"""Server-signed approvals for the commands that can move the machine: start, resume, reset.
+
+The server and the rig's controller share a secret key (``command.key``, made by ``jumbo up``,
+mode 0600). With each of those commands the server sends a token
+
+    token = base64url(claims) "." hex(HMAC-SHA256(key, base64url(claims)))
+    claims = {verb, rig, round, holes, by, exp, nonce}       (JSON, sorted keys)
+
+where ``holes`` is :func:`holes_digest` of the holes and order a start sends (``""`` for resume
+and reset), ``by`` the operator who approved, ``exp`` the wall-clock second it expires and
+``nonce`` 128 random bits. The controller, whoever sent the command, refuses it unless the
+token's MAC is right, it names this verb, rig, round and these holes, it has not expired (clocks
+within ``MAX_VALIDITY_S``) and its nonce was never seen before (a replay). Pure but for the
+nonce memory; time comes in as an argument.
+"""
+
+from __future__ import annotations
+
+import base64
+import hashlib
+import hmac
+import json
+import os
+import secrets
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+MAX_VALIDITY_S = 60.0
+"""Longest life of a token; also the clock skew between server and controller it tolerates."""
+KEY_BYTES = 32
+
+
+def holes_digest(holes: Sequence[Any], order: Sequence[str] | None = None) -> str:
+    """SHA-256 over the holes (id, collar, toe, as floats) in drilling order."""
+    rows = [
+        [h["id"], [float(v) for v in h["collar"]], [float(v) for v in h["toe"]]]
+        if isinstance(h, dict)
+        else [h.id, [float(v) for v in h.collar], [float(v) for v in h.toe]]
+        for h in holes
+    ]
+    doc = json.dumps({"holes": rows, "order": list(order or [])}, separators=(",", ":"))
+    return hashlib.sha256(doc.encode()).hexdigest()
+
+
+def _mac(key: bytes, body: bytes) -> str:
+    return hmac.new(key, body, hashlib.sha256).hexdigest()
+
+
+def sign(
+    key: bytes,
+    verb: str,
+    rig_id: str,
+    round_id: str,
+    by: str,
+    now_unix_s: float,
+    holes: str = "",
+    validity_s: float = 30.0,
+) -> str:
+    claims = {
+        "verb": verb,
+        "rig": rig_id,
+        "round": round_id,
+        "holes": holes,
+        "by": by,
+        "exp": round(now_unix_s + min(validity_s, MAX_VALIDITY_S), 3),
+        "nonce": secrets.token_hex(16),
+    }
+    body = base64.urlsafe_b64encode(json.dumps(claims, sort_keys=True).encode())
+    return f"{body.decode()}.{_mac(key, body)}"
+
+
+@dataclass
+class Verifier:
+    """The controller's side: the key, and the nonces seen (kept until their token expires)."""
+
+    key: bytes
+    seen: dict[str, float] = field(default_factory=dict)
+
+    def check(
+        self,
+        token: str | None,
+        verb: str,
+        rig_id: str,
+        round_id: str,
+        now_unix_s: float,
+        holes: str = "",
+    ) -> tuple[str, str]:
+        """``("", approver)`` when the token approves this command, else ``(why, "")``."""
+        if not token:
+            return f"{verb} refused: no signed approval from the server", ""
+        if not token.isascii():  # a token is base64 and hex; compare_digest takes no other str
+            return f"{verb} refused: the approval does not parse", ""
+        body, _, mac = token.partition(".")
+        if not hmac.compare_digest(_mac(self.key, body.encode()), mac):
+            return f"{verb} refused: the approval's signature is wrong (forged or another key)", ""
+        try:
+            claims = json.loads(base64.urlsafe_b64decode(body.encode()))
+            want = {"verb": verb, "rig": rig_id, "round": round_id, "holes": holes}
+            wrong = [k for k, v in want.items() if claims[k] != v]
+            exp, nonce, by = float(claims["exp"]), str(claims["nonce"]), str(claims["by"])
+        except (ValueError, KeyError, TypeError):
+            return f"{verb} refused: the approval does not parse", ""
+        if wrong:
+            return f"{verb} refused: the approval is for another {', '.join(wrong)}", ""
+        if not now_unix_s <= exp <= now_unix_s + MAX_VALIDITY_S:
+            return f"{verb} refused: the approval expired or is not yet valid", ""
+        for n, e in list(self.seen.items()):
+            if e < now_unix_s:
+                del self.seen[n]
+        if nonce in self.seen:
+            return f"{verb} refused: the approval was used before (a replay)", ""
+        self.seen[nonce] = exp
+        return "", by
+
+
+def load_key(path: str | Path) -> bytes:
+    """The key file: hex text. Refused if others may read it."""
+    p = Path(path)
+    if p.stat().st_mode & 0o077:
+        raise ValueError(f"{p}: the command key must be readable by its owner only (chmod 600)")
+    key = bytes.fromhex(p.read_text(encoding="ascii").strip())
+    if len(key) < KEY_BYTES:
+        raise ValueError(
+            f"{p}: the command key has {len(key)} bytes; at least {KEY_BYTES} expected"
+        )
+    return key
+
+
+def ensure_key(path: Path) -> bytes:
+    """The key at ``path``, made (random, mode 0600) if there is none."""
+    if not path.exists():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)  # never readable by others
+        with os.fdopen(fd, "w", encoding="ascii") as f:
+            f.write(secrets.token_hex(KEY_BYTES) + "\n")
+    return load_key(path)

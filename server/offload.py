@@ -1,0 +1,72 @@
+"""Parsing of uploaded files in worker processes, not in the server's.
+
+A plan file of 8 MiB is seconds of pure-Python parsing that holds the GIL; in the server process
+it would slow every other thread, the e-stop's among them (measured: e-stops answered in up to
+0.65 s beside 4 uploading threads). Here the server's thread only waits on a future (the GIL
+free) while a worker process parses; what comes back is the validated model, or the
+:class:`~controller.errors.InputError` naming every problem. Workers are spawned (never forked:
+the server has Zenoh's threads), ``WORKERS`` of them, on first use.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import threading
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from typing import Any, TypeVar
+
+from controller.model import RigModel
+from controller.plans import Plan, dump_plan, parse_plan
+from controller.plans.asdrilled import (
+    AsDrilled,
+    parse_as_drilled_csv,
+    parse_as_drilled_iredes,
+    parse_as_drilled_json,
+)
+from controller.plans.formats import Format, guess_format
+from controller.survey import Survey, parse_survey, register
+
+T = TypeVar("T")
+WORKERS = 2
+
+_pool: ProcessPoolExecutor | None = None
+_lock = threading.Lock()
+
+
+def run(fn: Callable[..., T], *args: Any) -> T:
+    """``fn(*args)`` in a worker process; blocks the calling thread (not the GIL) until done."""
+    global _pool
+    with _lock:
+        if _pool is None:
+            _pool = ProcessPoolExecutor(WORKERS, mp_context=multiprocessing.get_context("spawn"))
+        pool = _pool
+    return pool.submit(fn, *args).result()
+
+
+def plan_upload(raw: bytes, name: str) -> tuple[Format, Plan, dict[str, Any]]:
+    """In a worker: the file's format, the validated plan, and the plan as the JSON document
+    the database keeps."""
+    fmt = guess_format(name, raw)
+    plan = parse_plan(raw, name, fmt)
+    return fmt, plan, json.loads(dump_plan(plan, "json"))
+
+
+def survey_upload(raw: bytes, rig: RigModel) -> tuple[Survey, dict[str, Any]]:
+    """In a worker: the validated survey and its registration (as JSON)."""
+    survey = parse_survey(raw, "survey")
+    return survey, register(survey, rig, "survey").to_json()
+
+
+def as_drilled_upload(raw: bytes, name: str) -> AsDrilled:
+    """In a worker: the as-drilled survey, in the format its first byte says."""
+    head = raw.lstrip()[:1]
+    reader = (
+        parse_as_drilled_json
+        if head in (b"{", b"[")
+        else parse_as_drilled_iredes
+        if head == b"<"
+        else parse_as_drilled_csv
+    )
+    return reader(raw, name)

@@ -1,0 +1,181 @@
+"""Signed approvals (controller/approval.py): with a command key the controller takes a start,
+resume or reset only with the server's signature over exactly that command; forged, altered,
+expired, replayed or missing approvals are refused and change nothing. Then the same against a
+real controller process over Zenoh."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from controller import schema
+from controller.approval import Verifier, ensure_key, holes_digest, load_key, sign
+from controller.commands import CommandHandler
+from controller.link import ZenohConfig
+from controller.model import load_rig
+from controller.sequencer import Feedback, Phase, Sequencer
+from server.processes import free_port, wait_port
+from server.rigclient import RigClient
+from tests.conftest import short_plan
+
+RIG = load_rig()
+KEY = bytes(range(32))
+HOLES = tuple(
+    schema.HoleIn(id=h.id, collar=tuple(h.collar), toe=tuple(h.toe))  # type: ignore[arg-type]
+    for h in short_plan(2).holes
+)
+NOW = 1_800_000_000.0
+
+
+def _fb() -> Feedback:
+    return Feedback(
+        q=np.zeros(6),
+        q7_m=0.0,
+        rock_drill_m=0.0,
+        feed_pressure_bar=0.0,
+        contact=False,
+        estop=False,
+        auto_mode=True,
+        hydraulics_on=True,
+        fresh=True,
+    )
+
+
+def _handler(now: float = NOW) -> CommandHandler:
+    return CommandHandler(Sequencer(RIG), "r1", Verifier(KEY), clock=lambda: now)
+
+
+def _start(h: CommandHandler, approval: str | None, rid: str = "R1") -> schema.Reply:
+    msg = schema.StartCmd(round_id=rid, holes=HOLES, approval=approval)
+    return h.handle("start", msg, _fb(), 0.0)
+
+
+def _good(verb: str = "start", rid: str = "R1", holes: str | None = None, **kw: object) -> str:
+    digest = holes_digest(HOLES) if holes is None else holes
+    return sign(KEY, verb, "r1", rid, "olga", NOW, digest if verb == "start" else "", **kw)  # type: ignore[arg-type]
+
+
+def test_a_signed_start_is_taken_once() -> None:
+    h = _handler()
+    token = _good()
+    assert _start(h, token).ok and h.seq.phase == Phase.RETRACT
+    h.seq.abort()
+    h.seq.tick(0.01, _fb(), 0.0)
+    r = _start(h, token, "R1")
+    assert not r.ok and "replay" in r.reason
+
+
+@pytest.mark.parametrize(
+    ("token", "says"),
+    [
+        (None, "no signed approval"),
+        ("", "no signed approval"),
+        ("garbage", "signature is wrong"),
+        (sign(b"another key of 32 bytes, really!", "start", "r1", "R1", "x", NOW), "signature"),
+        (_good("resume"), "another verb"),
+        (_good(rid="R2"), "another round"),
+        (_good(holes="0" * 64), "another holes"),
+        (sign(KEY, "start", "r2", "R1", "olga", NOW, holes_digest(HOLES)), "another rig"),
+        (_good(validity_s=-1.0), "expired"),
+    ],
+)
+def test_an_unapproved_start_is_refused_and_changes_nothing(token: str | None, says: str) -> None:
+    h = _handler()
+    r = _start(h, token)
+    assert not r.ok and says in r.reason, r.reason
+    assert h.seq.phase == Phase.IDLE and h.seq.round_id is None
+
+
+def test_an_approval_from_the_future_is_refused() -> None:
+    h = _handler(now=NOW - 120)  # the controller's clock 2 min behind the signer's
+    assert "not yet valid" in _start(h, _good()).reason
+
+
+@given(st.binary(min_size=1, max_size=300), st.integers(0, 300))
+def test_a_tampered_token_is_refused(junk: bytes, at: int) -> None:
+    token = _good()
+    bad = token[:at] + junk.decode("latin-1") + token[at + len(junk) :]
+    if bad == token:
+        return
+    r = _start(_handler(), bad)
+    assert not r.ok
+
+
+def test_resume_and_reset_need_their_own_approval_pause_and_estop_none() -> None:
+    h = _handler()
+    assert _start(h, _good()).ok
+    h.seq.tick(0.01, _fb(), 0.0)
+    assert h.handle("pause", schema.RoundCmd(round_id="R1"), _fb(), 0.0).ok
+    h.seq.tick(0.02, _fb(), 0.0)
+    r = h.handle("resume", schema.RoundCmd(round_id="R1"), _fb(), 0.0)
+    assert not r.ok and "no signed approval" in r.reason and h.seq.phase == Phase.PAUSED
+    ok = h.handle("resume", schema.RoundCmd(round_id="R1", approval=_good("resume")), _fb(), 0.0)
+    assert ok.ok
+    assert h.handle("estop", schema.EstopCmd(), _fb(), 0.0).ok  # never needs one
+    h.seq.tick(0.03, _fb(), 0.0)
+    r = h.handle("reset", schema.ResetCmd(approval=_good("resume")), _fb(), 0.0)
+    assert not r.ok and h.seq.phase == Phase.ESTOP
+    token = sign(KEY, "reset", "r1", "", "olga", NOW)
+    assert h.handle("reset", schema.ResetCmd(approval=token), _fb(), 0.0).ok
+    assert h.seq.phase == Phase.PAUSED
+
+
+def test_the_key_file_is_made_private_and_a_readable_one_is_refused(tmp_path: Path) -> None:
+    path = tmp_path / "command.key"
+    key = ensure_key(path)
+    assert len(key) == 32 and (path.stat().st_mode & 0o777) == 0o600
+    assert ensure_key(path) == key
+    path.chmod(0o644)
+    with pytest.raises(ValueError, match="chmod 600"):
+        load_key(path)
+
+
+def test_a_controller_with_a_key_refuses_a_forged_start_over_zenoh(tmp_path: Path) -> None:
+    """A real `jumbo controller` (virtual CAN, no machine): a start without an approval or
+    with one signed by another key is refused for that, and the refusal is in its log; the
+    correctly signed one gets past the signature (and is refused for the missing machine)."""
+    key_file = tmp_path / "command.key"
+    key = ensure_key(key_file)
+    port = free_port()
+    log = tmp_path / "controller.log"
+    with log.open("wb") as out:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "server.cli", "controller", "--can-interface", "virtual"]
+            + ["--can-channel", f"approval-{os.getpid()}", "--listen", f"tcp/127.0.0.1:{port}"]
+            + ["--journal", str(tmp_path / "j"), "--command-key", str(key_file)],
+            cwd=Path(__file__).resolve().parent.parent,
+            stdout=out,
+            stderr=out,
+        )
+    client = None
+    try:
+        assert wait_port(port, 30)
+        client = RigClient("r1", ZenohConfig(connect=(f"tcp/127.0.0.1:{port}",)))
+        assert client.wait_online(30), log.read_text()
+        holes = [h.model_dump() for h in HOLES]
+        body = {"round_id": "R9", "holes": holes}
+        r = client.command("start", body)
+        assert not r.ok and "no signed approval" in r.reason, r.reason
+        forged = sign(b"x" * 32, "start", "r1", "R9", "mallory", time.time(), holes_digest(holes))
+        r = client.command("start", body | {"approval": forged})
+        assert not r.ok and "signature is wrong" in r.reason, r.reason
+        good = sign(key, "start", "r1", "R9", "olga", time.time(), holes_digest(holes))
+        r = client.command("start", body | {"approval": good})
+        assert not r.ok and "machine is not ready" in r.reason, r.reason
+        r = client.command("start", body | {"approval": good})
+        assert not r.ok and "replay" in r.reason, r.reason
+    finally:
+        if client is not None:
+            client.close()
+        proc.terminate()
+        proc.wait(15)
+    text = log.read_text()
+    assert "refused start: start refused: the approval's signature is wrong" in text, text

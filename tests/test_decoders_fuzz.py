@@ -1,0 +1,150 @@
+"""Every decoder of outside input (plans in each format, surveys, as-drilled surveys, the rig
+link's messages), fed raw bytes and documents shaped like real ones with numeric literals at the
+edges of what Python parses: only the project's input error may escape, and what is accepted
+holds finite numbers."""
+
+from __future__ import annotations
+
+import contextlib
+import math
+from collections.abc import Callable
+from typing import Any
+
+from hypothesis import given
+from hypothesis import strategies as st
+
+from controller import schema
+from controller.errors import InputError
+from controller.plans import parse_plan
+from controller.plans.asdrilled import (
+    parse_as_drilled_csv,
+    parse_as_drilled_iredes,
+    parse_as_drilled_json,
+)
+from controller.plans.iredes import crc32_of
+from controller.survey import parse_survey
+
+EDGE_NUMBERS = [
+    "1" * 4301,  # past int()'s digit limit
+    "-" + "9" * 5000,
+    "1" * 400 + ".5",
+    "1e400",
+    "-1e400",
+    "1e-400",
+    "1E+999999999999999999",
+    "1.7976931348623157e308",
+    "4.9e-324",
+    "-0",
+    "-0.0",
+    "0e0",
+    "NaN",
+    "Infinity",
+    "-Infinity",
+    "nan",
+    "inf",
+    "0x10",
+    "1_000",
+    "١٢",  # Arabic-Indic digits: float() takes them
+    "",
+    "12",
+]
+number = st.sampled_from(EDGE_NUMBERS) | st.floats().map(repr) | st.integers().map(str)
+
+
+def _fill(template: str, values: list[str]) -> bytes:
+    """Each ``@`` of ``template`` replaced by the next value."""
+    parts = template.split("@")
+    assert len(parts) == len(values) + 1
+    return "".join(p + v for p, v in zip(parts, [*values, ""], strict=True)).encode()
+
+
+def _plan_json(n: list[str]) -> bytes:
+    return _fill('{"frame":"rig","holes":[{"id":@,"collar":[@,@,@],"toe":[@,@,@]}]}', n)
+
+
+def _plan_csv(n: list[str]) -> bytes:
+    return ("id,collar_x,collar_y,collar_z,toe_x,toe_y,toe_z\n" + ",".join(n) + "\n").encode()
+
+
+def _plan_xml(n: list[str]) -> bytes:
+    raw = _fill(
+        '<?xml version="1.0"?><DRPPlan xmlns="http://www.iredes.org/xml/DrillRig" '
+        'xmlns:IR="http://www.iredes.org/xml"><DrillPlan><Hole><HoleId>@</HoleId>'
+        "<StartPoint><IR:PointX>@</IR:PointX><IR:PointY>@</IR:PointY>"
+        "<IR:PointZ>@</IR:PointZ></StartPoint><EndPoint><IR:PointX>@</IR:PointX>"
+        "<IR:PointY>@</IR:PointY><IR:PointZ>@</IR:PointZ></EndPoint></Hole></DrillPlan>"
+        "<IR:GenTrailer><IR:ChkSum>0</IR:ChkSum></IR:GenTrailer></DRPPlan>",
+        n,
+    )
+    return raw.replace(b"<IR:ChkSum>0<", b"<IR:ChkSum>%d<" % crc32_of(raw))  # a valid file
+
+
+def _survey_json(n: list[str]) -> bytes:
+    rig = '{"name":"R#","scan":[@,@,1]}'
+    face = '{"name":"F#","plan":[@,1,1],"scan":[@,2,2]}'
+    template = (
+        '{"version":1,"sigma_m":@,"rig_targets":['
+        + ",".join(rig.replace("#", str(i)) for i in range(3))
+        + '],"face_targets":['
+        + ",".join(face.replace("#", str(i)) for i in range(3))
+        + "]}"
+    )
+    return _fill(template, [n[0], *n[1:7], *n[1:7]][:13])
+
+
+SHAPED: list[Callable[[list[str]], bytes]] = [_plan_json, _plan_csv, _plan_xml, _survey_json]
+documents = st.binary(max_size=600) | st.builds(
+    lambda shape, n: shape(n), st.sampled_from(SHAPED), st.lists(number, min_size=7, max_size=7)
+)
+
+
+def _finite(x: Any) -> bool:
+    """Every float in a decoded document is finite."""
+    if isinstance(x, float):
+        return math.isfinite(x)
+    if isinstance(x, dict):
+        return all(_finite(v) for v in x.values())
+    if isinstance(x, list | tuple):
+        return all(_finite(v) for v in x)
+    return True
+
+
+DECODERS: dict[str, Callable[[bytes], Any]] = {
+    "plan (guessed)": lambda raw: parse_plan(raw, "f"),
+    "plan json": lambda raw: parse_plan(raw, "f.json", "json"),
+    "plan csv": lambda raw: parse_plan(raw, "f.csv", "csv"),
+    "plan iredes": lambda raw: parse_plan(raw, "f.xml", "iredes"),
+    "survey": lambda raw: parse_survey(raw, "s.json"),
+    "as-drilled json": lambda raw: parse_as_drilled_json(raw, "a.json"),
+    "as-drilled csv": lambda raw: parse_as_drilled_csv(raw, "a.csv"),
+    "as-drilled iredes": lambda raw: parse_as_drilled_iredes(raw, "a.xml"),
+}
+
+
+@given(documents)
+def test_only_the_input_error_escapes_a_decoder(raw: bytes) -> None:
+    for name, decode in DECODERS.items():
+        try:
+            doc = decode(raw)
+        except InputError as exc:
+            assert str(exc), name  # it says something
+            continue
+        assert _finite(doc.model_dump()), (name, raw[:200])
+
+
+@given(documents, st.sampled_from(sorted(schema.COMMANDS)))
+def test_only_the_schema_error_escapes_a_rig_message(raw: bytes, verb: str) -> None:
+    for model in (schema.COMMANDS[verb], schema.State, schema.Event, schema.Heartbeat):
+        with contextlib.suppress(schema.SchemaError):
+            schema.parse(model, raw)
+
+
+def test_a_5000_digit_integer_is_a_clear_error_in_every_json_decoder() -> None:
+    raw = _plan_json(["1" * 5000, "0", "0", "0", "1", "0", "0"])
+    for name in ("plan (guessed)", "plan json", "survey", "as-drilled json"):
+        try:
+            DECODERS[name](raw)
+        except InputError as exc:
+            assert "number" in str(exc), (name, str(exc))
+        else:
+            raise AssertionError(f"{name} accepted a 5000-digit integer")

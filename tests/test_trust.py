@@ -1,0 +1,277 @@
+"""The console's trust promises on a real server (uvicorn on loopback, or the ASGI client) and a
+real SQLite file: the e-stop answers while uploads and logins flood the server, a session's end
+closes its live sockets, every response (500s too) has the security headers, a hostile file name
+cannot break or inject the download header, ``/docs`` is off, ``X-Forwarded-For`` is not
+believed. The rig link here is a stand-in that records the commands it was given: what is under
+test is the server's own scheduling (the real rig's e-stop latency: ``bench/bench_estop.py``)."""
+
+from __future__ import annotations
+
+import re
+import statistics
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+from urllib.parse import unquote
+
+import httpx
+import pytest
+import uvicorn
+from fastapi.testclient import TestClient
+
+from controller.schema import Reply
+from server.processes import free_port, wait_port
+from tests.server_fixtures import PASSWORD, Served, login, serve
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+class RecordingHub:
+    """Answers every command at once and notes when it came."""
+
+    def __init__(self) -> None:
+        self.commands: list[tuple[float, str]] = []
+
+    def command(self, rig_id: str, verb: str, payload: Any = None, timeout_s: float = 5.0) -> Reply:
+        self.commands.append((time.monotonic(), verb))
+        return Reply(ok=True)
+
+    def state(self, rig_id: str, max_age_s: float = 2.0) -> None:
+        return None
+
+    def online(self, rig_id: str) -> bool:
+        return True
+
+    def defer(self, job: Any) -> None:
+        threading.Thread(target=job).start()  # as RigHub: on another thread, after the answer
+
+    def close(self) -> None:
+        pass
+
+
+@pytest.fixture
+def srv(tmp_path: Path) -> Iterator[Served]:
+    yield from serve(tmp_path / "data")
+
+
+@pytest.fixture
+def http(srv: Served) -> Iterator[str]:
+    """The same app under a real uvicorn on 127.0.0.1 (threads and sockets as in production)."""
+    srv.ctx.hub = RecordingHub()
+    port = free_port()
+    server = uvicorn.Server(
+        uvicorn.Config(srv.app, host="127.0.0.1", port=port, log_level="warning", lifespan="off")
+    )
+    t = threading.Thread(target=server.run, daemon=True)
+    t.start()
+    assert wait_port(port, 10)
+    try:
+        yield f"http://127.0.0.1:{port}"
+    finally:
+        server.should_exit = True
+        t.join(10)
+
+
+def _logged_in(url: str, user: str = "olga") -> tuple[httpx.Client, dict[str, str]]:
+    c = httpx.Client(base_url=url, timeout=60)
+    r = c.post("/api/auth/login", json={"username": user, "password": PASSWORD})
+    assert r.status_code == 200, r.text
+    return c, {"X-CSRF-Token": r.json()["csrf_token"]}
+
+
+def test_the_estop_answers_while_uploads_and_logins_flood_the_server(
+    srv: Served, http: str
+) -> None:
+    """4 threads uploading 4 MiB plans and 20 threads logging in (argon2, 64 MiB each) without
+    pause; meanwhile e-stops: each is commanded and answered within 2 s (before: 30–45 s)."""
+    c, h = _logged_in(http)
+    big = (ROOT / "plans" / "traelen.json").read_bytes().replace(b"{", b" " * 64 + b"{")
+    big = big + b" " * (4 * 1024 * 1024 - len(big))
+    stop = threading.Event()
+    done = {"uploads": 0, "logins": 0}
+
+    def upload() -> None:
+        uc, uh = _logged_in(http)
+        while not stop.is_set():
+            r = uc.post("/api/plans", files={"file": ("big.json", big)}, headers=uh)
+            assert r.status_code == 201, r.text
+            done["uploads"] += 1
+
+    def log_in() -> None:
+        with httpx.Client(base_url=http, timeout=120) as lc:
+            while not stop.is_set():
+                r = lc.post("/api/auth/login", json={"username": "vera", "password": PASSWORD})
+                assert r.status_code == 200, r.text
+                done["logins"] += 1
+
+    load = [threading.Thread(target=upload) for _ in range(4)]
+    load += [threading.Thread(target=log_in) for _ in range(20)]
+    for t in load:
+        t.start()
+    hub = srv.ctx.hub
+    answers, commanded = [], []
+    try:
+        time.sleep(1.0)  # the flood under way
+        for _ in range(10):
+            t0 = time.monotonic()
+            r = c.post("/api/rigs/r1/estop", headers=h)
+            answers.append(time.monotonic() - t0)
+            assert r.status_code == 200, r.text
+            commanded.append(hub.commands[-1][0] - t0)
+            time.sleep(0.2)
+    finally:
+        stop.set()
+        for t in load:
+            t.join(120)
+    assert done["uploads"] > 0 and done["logins"] > 0, done
+    print(
+        f"e-stop under load: answered median {statistics.median(answers) * 1e3:.0f} ms, "
+        f"max {max(answers) * 1e3:.0f} ms; commanded max {max(commanded) * 1e3:.0f} ms; {done}"
+    )
+    # a bound that shows the class of failure gone (it was 30–45 s), with room for a loaded CI
+    # machine; the targets (p99 ≤ 100 ms, ESTOP ≤ 150 ms) are measured by bench/bench_estop.py
+    assert max(answers) < 2.0, answers
+    assert max(commanded) < 2.0, commanded
+    from sqlalchemy import func, select
+
+    from server.db import AuditRow
+
+    def recorded() -> int:
+        with srv.ctx.db.session() as s:
+            return int(s.scalar(select(func.count()).where(AuditRow.action == "estop")) or 0)
+
+    end = time.monotonic() + 30  # written after each answer: every one of them, soon
+    while recorded() < 10:
+        assert time.monotonic() < end, recorded()
+        time.sleep(0.1)
+    assert recorded() == 10
+
+
+def _round_id(srv: Served) -> int:
+    c, h = srv.as_("operator")
+    r = c.post(
+        "/api/plans",
+        files={"file": ("t.json", (ROOT / "plans" / "traelen.json").read_bytes())},
+        headers=h,
+    )
+    plan = r.json()
+    return int(c.post("/api/rounds", json={"plan_id": plan["id"]}, headers=h).json()["id"])
+
+
+def test_logout_closes_the_sessions_live_sockets(srv: Served) -> None:
+    rid = _round_id(srv)
+    with TestClient(srv.app) as c:
+        csrf = login(c, "vera", PASSWORD)
+        with c.websocket_connect(f"/api/rounds/{rid}/live") as ws:
+            assert ws.receive_json()["type"] == "snapshot"
+            assert c.post("/api/auth/logout", headers={"X-CSRF-Token": csrf}).status_code == 204
+            msg = ws.receive()
+            assert msg["type"] == "websocket.close" and msg["code"] == 4401, msg
+
+
+def test_a_password_change_closes_the_other_sessions_live_sockets(srv: Served) -> None:
+    rid = _round_id(srv)
+    with TestClient(srv.app) as other, TestClient(srv.app) as me:
+        login(other, "olga", PASSWORD)
+        csrf = login(me, "olga", PASSWORD)
+        with other.websocket_connect(f"/api/rounds/{rid}/live") as ws:
+            assert ws.receive_json()["type"] == "snapshot"
+            r = me.post(
+                "/api/auth/password",
+                json={"old_password": PASSWORD, "new_password": "another long one"},
+                headers={"X-CSRF-Token": csrf},
+            )
+            assert r.status_code == 200
+            msg = ws.receive()
+            assert msg["type"] == "websocket.close" and msg["code"] == 4401, msg
+        assert other.get("/api/auth/me").status_code == 401
+        assert me.get("/api/auth/me").status_code == 200
+
+
+def test_every_response_has_the_security_headers_a_500_too(srv: Served) -> None:
+    def boom() -> None:
+        raise RuntimeError("a bug")
+
+    srv.app.add_api_route("/api/boom", boom)
+    with TestClient(srv.app, raise_server_exceptions=False) as c:
+        for path, status in (("/api/boom", 500), ("/api/plans", 401), ("/", 200), ("/nope", 404)):
+            r = c.get(path)
+            assert r.status_code == status, path
+            for k in ("content-security-policy", "x-content-type-options", "x-frame-options"):
+                assert k in r.headers, (path, k)
+        assert c.get("/api/boom").headers["cache-control"] == "no-store"
+
+
+def test_api_docs_are_off_unless_asked_for(tmp_path: Path) -> None:
+    for s in serve(tmp_path / "a"):
+        assert s.anon.get("/docs").status_code == 404
+        assert s.anon.get("/openapi.json").status_code == 200
+    for s in serve(tmp_path / "b", api_docs=True):
+        assert s.anon.get("/docs").status_code == 200
+
+
+@pytest.mark.parametrize(
+    "name",
+    ['pl"an; filename=evil.exe.json', "flåtten ø.json", "nul\x00byte.json", "crlf\r\nX-A: b.json"]
+    + ["\\..\\/etc/passwd.json", "tab\there\ufffd.json", "a" * 300 + ".json", "‮nosj.exe"],
+)
+def test_a_hostile_file_name_downloads_safely(srv: Served, name: str) -> None:
+    """RFC 6266/5987: the header is plain ASCII with one ``filename`` and one ``filename*``;
+    the UTF-8 name round-trips without control characters."""
+    c, h = srv.as_("operator")
+    raw = (ROOT / "plans" / "face-demo.json").read_bytes()
+    r = c.post("/api/plans", files={"file": (name, raw)}, headers=h)
+    assert r.status_code == 201, r.text
+    got = c.get(f"/api/plans/{r.json()['id']}/source")
+    assert got.status_code == 200 and got.content == raw
+    cd = got.headers["content-disposition"]
+    assert cd.isascii() and "\r" not in cd and "\n" not in cd
+    m = re.fullmatch(
+        r'attachment; filename="([^"\\;]*)"; filename\*=UTF-8\'\'([A-Za-z0-9%._~-]*)', cd
+    )
+    assert m, cd  # one quoted ASCII fallback, one RFC 5987 value, nothing else
+    assert "/" not in m.group(1) and m.group(1).strip()
+    utf8 = unquote(m.group(2))
+    assert utf8 and all(ch.isprintable() for ch in utf8), utf8
+
+
+def test_x_forwarded_for_is_not_believed_by_default(tmp_path: Path) -> None:
+    """``jumbo serve`` (real uvicorn): a guesser changing X-Forwarded-For on every try is still
+    one address to the throttle."""
+    import os
+    import subprocess
+    import sys
+
+    port = free_port()
+    env = os.environ | {
+        "JUMBO_DATA_DIR": str(tmp_path),
+        "JUMBO_SECRET_KEY": "k" * 40,
+        "JUMBO_SECURE_COOKIES": "false",
+        "JUMBO_VIEWER": "false",
+        "JUMBO_PORT": str(port),
+        "JUMBO_RIG_IDS": "[]",
+    }
+    p = subprocess.Popen(
+        [sys.executable, "-m", "server.cli", "serve"],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        assert wait_port(port, 30)
+        with httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=30) as c:
+            codes = [
+                c.post(
+                    "/api/auth/login",
+                    json={"username": "admin", "password": f"guess {i}"},
+                    headers={"X-Forwarded-For": f"10.9.{i}.1"},
+                ).status_code
+                for i in range(5)
+            ]
+        assert codes[:3] == [401] * 3 and 429 in codes[3:], codes
+    finally:
+        p.terminate()
+        p.wait(15)
