@@ -54,6 +54,7 @@ test: lint $(VENV)/.system
 bench: $(VENV)/.bench
 	$(BIN)/python bench/bench_ik.py
 	$(BIN)/python bench/bench_round.py
+	$(BIN)/python bench/bench_estop.py
 
 clean:
 	rm -rf $(VENV) *.egg-info .pytest_cache .mypy_cache .ruff_cache .hypothesis

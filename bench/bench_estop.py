@@ -232,8 +232,6 @@ def main() -> int:
             print(f"jumbo up stopped {time.monotonic() - t0:.1f} s after one Ctrl-C")
             errors = data.with_suffix(".log").read_text(errors="replace").count("Traceback")
             print(f"tracebacks in its log: {errors} ({data.with_suffix('.log')})")
-            errors = data.with_suffix(".log").read_text(errors="replace").count("Traceback")
-            print(f"tracebacks in its log: {errors} ({data.with_suffix('.log')})")
         except subprocess.TimeoutExpired:
             print("jumbo up did not stop within 60 s of one Ctrl-C; killed")
             proc.kill()
