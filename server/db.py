@@ -183,8 +183,8 @@ class Database:
 
     def run(self, work: Callable[[Session], T], attempts: int = 5) -> T:
         """``work`` as one unit of work, retried on a fresh session while SQLite says the
-        database is locked (``attempts`` tries, backing off 50, 100, 200 … ms). ``work`` must
-        be safe to repeat: nothing of a failed try was committed."""
+        database is locked (``attempts`` tries, backing off 50, 100, 200 … ms, at most 1 s).
+        ``work`` must be safe to repeat: nothing of a failed try was committed."""
         for i in range(attempts):
             try:
                 with self.session() as s:
@@ -192,7 +192,7 @@ class Database:
             except OperationalError as exc:
                 if i == attempts - 1 or "locked" not in str(exc.orig or exc).lower():
                     raise
-                time.sleep(0.05 * 2**i)
+                time.sleep(min(0.05 * 2**i, 1.0))
         raise AssertionError("unreachable")
 
 

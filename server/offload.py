@@ -15,8 +15,10 @@ import multiprocessing
 import threading
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from typing import Any, TypeVar
 
+from controller.errors import InputError, Problem
 from controller.model import RigModel
 from controller.plans import Plan, dump_plan, parse_plan
 from controller.plans.asdrilled import (
@@ -35,14 +37,34 @@ _pool: ProcessPoolExecutor | None = None
 _lock = threading.Lock()
 
 
-def run(fn: Callable[..., T], *args: Any) -> T:
-    """``fn(*args)`` in a worker process; blocks the calling thread (not the GIL) until done."""
+def _fresh_pool(broken: ProcessPoolExecutor | None = None) -> ProcessPoolExecutor:
+    """The pool, made on first use, and made again if ``broken`` is still the current one."""
     global _pool
     with _lock:
-        if _pool is None:
+        if _pool is None or _pool is broken:
+            if broken is not None:
+                broken.shutdown(wait=False, cancel_futures=True)
             _pool = ProcessPoolExecutor(WORKERS, mp_context=multiprocessing.get_context("spawn"))
-        pool = _pool
-    return pool.submit(fn, *args).result()
+        return _pool
+
+
+def run(fn: Callable[..., T], *args: Any, source: str = "upload") -> T:
+    """``fn(*args)`` in a worker process; blocks the calling thread (not the GIL) until done.
+    A worker that died (killed, out of memory) breaks the pool: it is made again and the work
+    tried once more (it may have been another upload's fault), so one bad upload never stops
+    every later one; if it dies again on this one, the file is refused (``InputError``)."""
+    pool = _fresh_pool()
+    try:
+        return pool.submit(fn, *args).result()
+    except BrokenProcessPool:
+        pass
+    pool = _fresh_pool(pool)
+    try:
+        return pool.submit(fn, *args).result()
+    except BrokenProcessPool:
+        _fresh_pool(pool)
+        why = "the parser's process died on this file (out of memory?): nothing was stored"
+        raise InputError(source, [Problem(None, "(file)", why)]) from None
 
 
 def plan_upload(raw: bytes, name: str) -> tuple[Format, Plan, dict[str, Any]]:

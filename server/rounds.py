@@ -65,6 +65,27 @@ def plan_in_rig(rig: RigModel, plan_row: PlanRow, survey: SurveyRow | None) -> P
     return plan_to_rig(plan, registration_of(rig, survey))
 
 
+ESTOP_RECORD_ATTEMPTS = 40
+"""An e-stop's record, written after the answer, waits out a locked database this many times
+(about 35 s) rather than be dropped."""
+
+
+def record_estop(
+    db: Session, user: str, round_id: int | None, at: datetime, detail: str = ""
+) -> None:
+    """After an e-stop's answer: the audit row (stamped with the time of the e-stop) and the
+    round's status, unless a later act on the round (a reset, a resume) was recorded first."""
+    audit(db, user, "estop", round_id, detail, at=at)
+    rnd = db.get(RoundRow, round_id) if round_id else None
+    if rnd is None or rnd.status not in ("running", "paused", "fault"):
+        return
+    later = db.scalar(
+        select(AuditRow.id).where(AuditRow.round_id == rnd.id, AuditRow.at > at).limit(1)
+    )
+    if later is None:
+        rnd.status = "estop"
+
+
 def audit(
     db: Session,
     user: str,

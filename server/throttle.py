@@ -51,14 +51,17 @@ class LoginThrottle:
         """0 when a login may be tried now; else seconds until it may."""
         now = time.monotonic() if now is None else now
         with self._lock:
-            wait = 0.0
-            for k in keys:
-                q = self._recent(k, now)
-                over = len(q) - self.free[k.split(":", 1)[0]]
-                if over >= 0:
-                    backoff = min(self.base_s * 2.0**over, self.max_wait_s)
-                    wait = max(wait, backoff - (now - q[-1]))
-            return wait
+            return self._wait(keys, now)
+
+    def _wait(self, keys: list[str], now: float) -> float:
+        wait = 0.0
+        for k in keys:
+            q = self._recent(k, now)
+            over = len(q) - self.free[k.split(":", 1)[0]]
+            if over >= 0:
+                backoff = min(self.base_s * 2.0**over, self.max_wait_s)
+                wait = max(wait, backoff - (now - q[-1]))
+        return wait
 
     def failed(self, keys: list[str], now: float | None = None) -> None:
         now = time.monotonic() if now is None else now
@@ -69,7 +72,24 @@ class LoginThrottle:
                 for k in list(self._failures)[:50_000]:
                     del self._failures[k]
 
+    def attempt(self, keys: list[str], now: float | None = None) -> float:
+        """Atomically: the wait (as :meth:`retry_after_s`), or 0 with the attempt counted as a
+        failure until :meth:`succeeded` takes it back. So a burst of parallel guesses is counted
+        before any of them is checked, not after."""
+        now = time.monotonic() if now is None else now
+        with self._lock:
+            wait = self._wait(keys, now)
+            if wait <= 0:
+                for k in keys:
+                    self._recent(k, now).append(now)
+            return wait
+
     def succeeded(self, keys: list[str]) -> None:
+        """A login that held: its user and address pair is forgotten, and the address's count
+        loses this attempt."""
         with self._lock:
             for k in keys:
-                self._failures.pop(k, None)
+                if k.startswith("pair:"):
+                    self._failures.pop(k, None)
+                elif self._failures.get(k):
+                    self._failures[k].pop()

@@ -218,3 +218,18 @@ def test_throttle_backoff_doubles_to_its_cap_and_the_window_forgets() -> None:
     assert t.retry_after_s(keys, now + MAX_WAIT_S) == 0.0  # the wait is from the newest failure
     assert t.retry_after_s(login_keys("adam", "10.0.0.2"), now) == 0.0  # another address
     assert t.retry_after_s(keys, now + t.window_s + 1) == 0.0
+
+
+def test_a_burst_of_parallel_guesses_is_counted_before_any_is_checked() -> None:
+    """Logins are checked on 2 threads; the attempts are counted as they arrive, so 50 guesses
+    sent at once get 3 checks and 47 refusals, not 50 checks; a success gives its count back."""
+    from server.throttle import LoginThrottle, login_keys
+
+    t = LoginThrottle(base_s=30.0)
+    keys = login_keys("admin", "10.0.0.9")
+    waits = [t.attempt(keys, now=0.0) for _ in range(50)]
+    assert waits.count(0.0) == 3 and all(w > 0 for w in waits[3:])
+    other = login_keys("vera", "10.0.0.9")
+    assert t.attempt(other, now=0.0) == 0.0
+    t.succeeded(other)
+    assert t.attempt(other, now=0.0) == 0.0  # the address's count got this one back

@@ -275,3 +275,21 @@ def test_x_forwarded_for_is_not_believed_by_default(tmp_path: Path) -> None:
     finally:
         p.terminate()
         p.wait(15)
+
+
+def test_a_killed_parser_process_does_not_stop_later_uploads(srv: Served) -> None:
+    """Uploads are parsed in worker processes (server/offload.py); one killed (out of memory,
+    say) breaks the pool, which is made again: the next upload is parsed and stored."""
+    from server import offload
+
+    c, h = srv.as_("operator")
+    raw = (ROOT / "plans" / "face-demo.json").read_bytes()
+    assert c.post("/api/plans", files={"file": ("a.json", raw)}, headers=h).status_code == 201
+    pool = offload._pool
+    assert pool is not None
+    for proc in list(pool._processes.values()):  # type: ignore[attr-defined]
+        proc.kill()
+        proc.join(10)
+    r = c.post("/api/plans", files={"file": ("b.json", raw)}, headers=h)
+    assert r.status_code == 201, r.text
+    assert offload._pool is not pool

@@ -82,7 +82,7 @@ async def login(body: LoginIn, request: Request, response: Response, ctx: CtxDep
     """Async, so a burst of logins waits here for the ``login`` lane (:mod:`server.lanes`), not
     in the thread pool every other request needs."""
     keys = login_keys(body.username, request.client.host if request.client else "?")
-    wait = ctx.throttle.retry_after_s(keys)
+    wait = ctx.throttle.attempt(keys)  # counted now: parallel guesses cannot all get through
     if wait > 0:
         raise HTTPException(
             429,
@@ -91,9 +91,8 @@ async def login(body: LoginIn, request: Request, response: Response, ctx: CtxDep
         )
     got = await in_lane("login", _check_login, ctx, body.username, body.password)
     if got is None:
-        ctx.throttle.failed(keys)
-        raise HTTPException(401, "wrong user name or password")
-    ctx.throttle.succeeded(keys[:1])
+        raise HTTPException(401, "wrong user name or password")  # the attempt stays counted
+    ctx.throttle.succeeded(keys)
     me, token = got
     _set_cookie(response, token, ctx.settings.secure_cookies, ctx.settings.session_ttl_s)
     return me

@@ -60,6 +60,10 @@ async def round_live(ws: WebSocket, round_id: int) -> None:
         return
     await ws.accept()
     sub = ctx.live.subscribe(round_id, login[1])
+    if await run_in_threadpool(websocket_login, ws) is None:  # logged out since the check
+        ctx.live.unsubscribe(round_id, sub)
+        await ws.close(code=4401, reason="logged out")
+        return
     gone = asyncio.ensure_future(_until_gone(ws))
     try:
         await ws.send_json(snap)

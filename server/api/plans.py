@@ -66,7 +66,7 @@ def upload_plan(file: UploadFile, caller: Operator, db: DbDep) -> Any:
     if len(raw) > MAX_FILE_BYTES:
         raise HTTPException(413, f"{name}: larger than {MAX_FILE_BYTES // (1024 * 1024)} MiB")
     try:
-        fmt, plan, doc = offload.run(offload.plan_upload, raw, name)
+        fmt, plan, doc = offload.run(offload.plan_upload, raw, name, source=name)
     except InputError as exc:
         return problems_response(exc)
     row = PlanRow(

@@ -11,7 +11,7 @@ from sqlalchemy.orm import Session
 from server.db import RoundRow, utcnow
 from server.deps import AppContext, Caller, CtxDep, DbDep, Operator, Viewer, allowed
 from server.lanes import in_lane
-from server.rounds import audit, round_of_controller_id
+from server.rounds import ESTOP_RECORD_ATTEMPTS, audit, record_estop, round_of_controller_id
 
 router = APIRouter(prefix="/api/rigs", tags=["rigs"])
 
@@ -77,12 +77,11 @@ async def estop_rig(rig_id: str, request: Request, ctx: CtxDep) -> dict[str, Any
     at = utcnow()
 
     def record(db: Session) -> None:
-        rnd = db.get(RoundRow, rid) if rid else None
-        if rnd is not None and rnd.status in ("running", "paused", "fault"):
-            rnd.status = "estop"
-        audit(db, caller.name, "estop", rid, f"rig {rig_id}", at=at)
+        record_estop(db, caller.name, rid, at, f"rig {rig_id}")
 
-    hub.defer(lambda: ctx.db.run(record))  # after the answer, on the rig-event worker
+    hub.defer(
+        lambda: ctx.db.run(record, ESTOP_RECORD_ATTEMPTS)
+    )  # after the answer, on the rig-event worker
     return {"ok": True, "rig_id": rig_id, "round_id": rid}
 
 

@@ -33,6 +33,7 @@ from server.deps import (
 from server.download import attachment
 from server.lanes import in_lane
 from server.rounds import (
+    ESTOP_RECORD_ATTEMPTS,
     ConflictError,
     audit,
     checklist,
@@ -40,6 +41,7 @@ from server.rounds import (
     holes_for_controller,
     pinned_digest,
     plan_in_rig,
+    record_estop,
     report_for,
 )
 
@@ -403,12 +405,9 @@ async def estop_round(round_id: PathId, request: Request, ctx: CtxDep) -> RoundD
     at = utcnow()
 
     def record(db: Session) -> None:
-        rnd = _round(db, round_id)
-        if rnd.status in ("running", "paused", "fault"):
-            rnd.status = "estop"
-        audit(db, caller.name, "estop", rnd.id, at=at)
+        record_estop(db, caller.name, round_id, at)
 
-    hub.defer(lambda: ctx.db.run(record))
+    hub.defer(lambda: ctx.db.run(record, ESTOP_RECORD_ATTEMPTS))
     return await in_lane("estop", _estop_answer, ctx, round_id)
 
 
@@ -442,7 +441,7 @@ def upload_as_drilled(
     if len(raw) > MAX_FILE_BYTES:
         raise HTTPException(413, f"{name}: larger than {MAX_FILE_BYTES // (1024 * 1024)} MiB")
     try:
-        doc = offload.run(offload.as_drilled_upload, raw, name)  # in a worker process
+        doc = offload.run(offload.as_drilled_upload, raw, name, source=name)  # in a worker process
     except InputError as exc:
         return problems_response(exc)
     rnd.as_drilled = doc.model_dump(mode="json", exclude_none=True)

@@ -68,7 +68,9 @@ def submit_survey(
     if len(raw) > MAX_SURVEY_BYTES:
         raise HTTPException(413, f"a survey is at most {MAX_SURVEY_BYTES // 1024} KiB")
     try:
-        survey, registration = offload.run(offload.survey_upload, raw, ctx.rig)  # in a worker
+        survey, registration = offload.run(
+            offload.survey_upload, raw, ctx.rig, source="survey"
+        )  # in a worker
     except InputError as exc:
         return problems_response(exc)
     row = SurveyRow(

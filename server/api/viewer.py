@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+from typing import Any
 
 import httpx
 import websockets
@@ -13,7 +14,7 @@ from fastapi import APIRouter, HTTPException, WebSocket, WebSocketDisconnect
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import Response
 
-from server.deps import AppContext, CtxDep, Viewer, websocket_user
+from server.deps import AppContext, CtxDep, Viewer, websocket_login
 
 router = APIRouter(tags=["viewer"], include_in_schema=False)
 
@@ -25,6 +26,9 @@ VIEWER_CSP = (
     "frame-ancestors 'self'"
 )
 
+
+VIEWER_ROUND = 0
+"""The live hub's key for viewer sockets: no round has id 0, so they get only ``logout``."""
 
 GONE = (websockets.ConnectionClosed, WebSocketDisconnect, OSError, RuntimeError)
 """How a proxied socket ends when one side leaves."""
@@ -56,17 +60,26 @@ async def viewer_ws(ws: WebSocket, rig_id: str) -> None:
     """Bytes both ways until either side leaves; a leaving browser (the normal end) or viser
     going away ends it quietly, never as an unhandled exception."""
     ctx: AppContext = ws.app.state.ctx
-    if await run_in_threadpool(websocket_user, ws) is None:
+    login = await run_in_threadpool(websocket_login, ws)
+    if login is None:
         await ws.close(code=4401)
         return
     v = ctx.viewers.get(rig_id)
     if v is None:
         await ws.close(code=4404)
         return
+    session_end = ctx.live.subscribe(VIEWER_ROUND, login[1])  # gets "logout" when it ends
+    try:
+        await _proxy(ws, v.port, session_end)
+    finally:
+        ctx.live.unsubscribe(VIEWER_ROUND, session_end)
+
+
+async def _proxy(ws: WebSocket, port: int, session_end: Any) -> None:
     protocols = [p.strip() for p in ws.headers.get("sec-websocket-protocol", "").split(",") if p]
     with contextlib.suppress(*GONE):
         async with websockets.connect(
-            f"ws://127.0.0.1:{v.port}",
+            f"ws://127.0.0.1:{port}",
             subprotocols=protocols or None,  # type: ignore[arg-type]
             max_size=None,
             open_timeout=10,
@@ -90,7 +103,11 @@ async def viewer_ws(ws: WebSocket, rig_id: str) -> None:
                     elif m.get("text") is not None:
                         await up.send(m["text"])
 
-            tasks = [asyncio.create_task(down()), asyncio.create_task(upward())]
+            tasks = [
+                asyncio.create_task(down()),
+                asyncio.create_task(upward()),
+                asyncio.create_task(session_end.queue.get()),  # logout, a password change
+            ]
             try:
                 await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
             finally:
