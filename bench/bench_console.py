@@ -66,8 +66,12 @@ def start_up(data: Path, port: int) -> tuple[subprocess.Popen[str], str, str]:
     return proc, url.rstrip("/"), pw
 
 
-def prepare_round(url: str, one_time: str) -> tuple[int, str]:
-    c = httpx.Client(base_url=url, timeout=30)
+def first_login(
+    url: str, one_time: str, timeout_s: float = 30
+) -> tuple[httpx.Client, dict[str, str]]:
+    """The first admin logged in, the one-time password changed to ``PASSWORD``; the client
+    and the CSRF header of the new session (the one-time session ended with the change)."""
+    c = httpx.Client(base_url=url, timeout=timeout_s)
     csrf = c.post("/api/auth/login", json={"username": "admin", "password": one_time}).json()[
         "csrf_token"
     ]
@@ -76,7 +80,11 @@ def prepare_round(url: str, one_time: str) -> tuple[int, str]:
         json={"old_password": one_time, "new_password": PASSWORD},
         headers={"X-CSRF-Token": csrf},
     )
-    h = {"X-CSRF-Token": r.json()["csrf_token"]}  # the one-time session ended: a new one
+    return c, {"X-CSRF-Token": r.json()["csrf_token"]}
+
+
+def prepare_round(url: str, one_time: str) -> tuple[int, str]:
+    c, h = first_login(url, one_time)
     plan = c.post(
         "/api/plans",
         files={"file": ("t.json", (ROOT / "plans/traelen.json").read_bytes())},

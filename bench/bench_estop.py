@@ -40,7 +40,7 @@ from controller.link import ZenohConfig
 from server.processes import free_port, wait_port
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_console import PASSWORD, ROOT
+from bench_console import PASSWORD, ROOT, first_login
 
 
 def start_up(data: Path, port: int) -> tuple[subprocess.Popen[bytes], str, str]:
@@ -67,17 +67,9 @@ def start_up(data: Path, port: int) -> tuple[subprocess.Popen[bytes], str, str]:
 
 
 def logged_in(url: str, one_time: str | None = None) -> tuple[httpx.Client, dict[str, str]]:
-    c = httpx.Client(base_url=url, timeout=120)
     if one_time is not None:
-        csrf = c.post("/api/auth/login", json={"username": "admin", "password": one_time}).json()[
-            "csrf_token"
-        ]
-        r = c.post(
-            "/api/auth/password",
-            json={"old_password": one_time, "new_password": PASSWORD},
-            headers={"X-CSRF-Token": csrf},
-        )
-        return c, {"X-CSRF-Token": r.json()["csrf_token"]}
+        return first_login(url, one_time, timeout_s=120)
+    c = httpx.Client(base_url=url, timeout=120)
     r = c.post("/api/auth/login", json={"username": "admin", "password": PASSWORD})
     return c, {"X-CSRF-Token": r.json()["csrf_token"]}
 

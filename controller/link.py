@@ -27,8 +27,8 @@ from controller.schema import Reply, SchemaError
 @dataclass(frozen=True)
 class ZenohConfig:
     """Peer mode, explicit endpoints, no multicast scouting. A session listens only on the
-    ``listen`` endpoints given (none by default: Zenoh's own default would be every interface,
-    ``tcp/[::]:0``), so nothing of the system is reachable from another host unless configured."""
+    ``listen`` endpoints given (none by default, never Zenoh's own default of every interface),
+    so nothing of the system is reachable from another host unless configured."""
 
     mode: str = "peer"
     listen: tuple[str, ...] = ()

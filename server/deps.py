@@ -137,8 +137,3 @@ def websocket_login(ws: WebSocket) -> tuple[User, int] | None:
     with ctx.db.session() as db:
         found = find_session(db, ctx.settings.secret_key, token, ctx.settings.session_ttl_s)
         return (found[1], found[0].id) if found else None
-
-
-def websocket_user(ws: WebSocket) -> User | None:
-    found = websocket_login(ws)
-    return found[0] if found else None

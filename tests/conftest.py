@@ -46,6 +46,26 @@ def rig() -> RigModel:
     return load_rig()
 
 
+def ready_feedback(**kw: object):  # type: ignore[no-untyped-def]
+    """Feedback of a ready machine at rest (fresh, auto, e-stop released), fields overridable."""
+    import numpy as np
+
+    from controller.sequencer import Feedback
+
+    base: dict[str, object] = dict(
+        q=np.zeros(6),
+        q7_m=0.0,
+        rock_drill_m=0.0,
+        feed_pressure_bar=0.0,
+        contact=False,
+        estop=False,
+        auto_mode=True,
+        hydraulics_on=True,
+        fresh=True,
+    )
+    return Feedback(**(base | kw))  # type: ignore[arg-type]
+
+
 def short_plan(n_holes: int = 2, length_m: float = 0.8):  # type: ignore[no-untyped-def]
     """The first Flekkefjord holes, shortened so a system test drills them in seconds."""
     from controller.plans import load_plan

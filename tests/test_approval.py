@@ -11,7 +11,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
@@ -24,7 +23,7 @@ from controller.model import load_rig
 from controller.sequencer import Feedback, Phase, Sequencer
 from server.processes import free_port, wait_port
 from server.rigclient import RigClient
-from tests.conftest import short_plan
+from tests.conftest import ready_feedback, short_plan
 
 RIG = load_rig()
 KEY = bytes(range(32))
@@ -36,17 +35,7 @@ NOW = 1_800_000_000.0
 
 
 def _fb() -> Feedback:
-    return Feedback(
-        q=np.zeros(6),
-        q7_m=0.0,
-        rock_drill_m=0.0,
-        feed_pressure_bar=0.0,
-        contact=False,
-        estop=False,
-        auto_mode=True,
-        hydraulics_on=True,
-        fresh=True,
-    )
+    return ready_feedback()  # type: ignore[no-any-return]
 
 
 def _handler(now: float = NOW) -> CommandHandler:

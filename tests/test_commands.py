@@ -2,14 +2,12 @@
 
 from __future__ import annotations
 
-import numpy as np
-
 from controller import schema
 from controller.commands import CommandHandler
 from controller.journal import JOURNALED, Journal
 from controller.model import load_rig
 from controller.sequencer import Feedback, Phase, Sequencer
-from tests.conftest import short_plan
+from tests.conftest import ready_feedback, short_plan
 
 RIG = load_rig()
 HOLES = tuple(
@@ -19,18 +17,7 @@ HOLES = tuple(
 
 
 def _fb(**kw: object) -> Feedback:
-    base: dict[str, object] = dict(
-        q=np.zeros(6),
-        q7_m=0.0,
-        rock_drill_m=0.0,
-        feed_pressure_bar=0.0,
-        contact=False,
-        estop=False,
-        auto_mode=True,
-        hydraulics_on=True,
-        fresh=True,
-    )
-    return Feedback(**(base | kw))  # type: ignore[arg-type]
+    return ready_feedback(**kw)  # type: ignore[no-any-return]
 
 
 def _start(
