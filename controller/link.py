@@ -21,6 +21,7 @@ from typing import Any
 import zenoh
 
 from controller import schema
+from controller.msgauth import reply_context, tag
 from controller.schema import Reply, SchemaError
 
 
@@ -41,6 +42,13 @@ class ZenohConfig:
     dictionary_file: str | None = None
     """``user:password`` lines this session accepts from peers that connect to it; with one
     set, a peer without valid credentials cannot open a session."""
+    access_control: dict[str, Any] | None = None
+    """Zenoh ``access_control`` (:mod:`controller.zenoh_access`): what each identity may do."""
+    tls_ca: str | None = None
+    """For ``tls/`` endpoints: the authority the router's certificate must be signed by."""
+    tls_certificate: str | None = None
+    tls_private_key: str | None = None
+    """For ``tls/`` listeners (the router): its certificate and key (server/zenoh_tls.py)."""
 
     def to_zenoh(self) -> zenoh.Config:
         c = zenoh.Config()
@@ -57,13 +65,28 @@ class ZenohConfig:
             c.insert_json5(
                 "transport/auth/usrpwd/dictionary_file", json.dumps(self.dictionary_file)
             )
+        if self.access_control is not None:
+            c.insert_json5("access_control", json.dumps(self.access_control))
+        for leaf, path in (
+            ("root_ca_certificate", self.tls_ca),
+            ("listen_certificate", self.tls_certificate),
+            ("listen_private_key", self.tls_private_key),
+        ):
+            if path is not None:
+                c.insert_json5(f"transport/link/tls/{leaf}", json.dumps(path))
         return c
 
     def describe(self) -> str:
         """Where this session listens and what it connects to, for the process log."""
         listen = ", ".join(self.listen) or "nothing (connects out only)"
         connect = ", ".join(self.connect) or "nothing"
-        auth = "with credentials" if self.user else "without credentials"
+        auth = f"as {self.user}" if self.user else "without credentials"
+        if self.dictionary_file:
+            auth += "; accepts only the users of " + self.dictionary_file
+        if self.access_control is not None:
+            auth += "; access control on (default deny)"
+        if self.tls_ca:
+            auth += f"; TLS checked against {self.tls_ca}"
         return f"zenoh {self.mode}: listens on {listen}; connects to {connect}; {auth}"
 
 
@@ -97,8 +120,17 @@ class RigLink:
     HISTORY = 20_000
     """Events kept in memory for a supervisor that missed them (a round is a few hundred)."""
 
-    def __init__(self, rig_id: str, config: ZenohConfig, describe: Any, check: Any) -> None:
+    def __init__(
+        self,
+        rig_id: str,
+        config: ZenohConfig,
+        describe: Any,
+        check: Any,
+        signing_key: bytes | None = None,
+    ) -> None:
         self.rig_id = rig_id
+        self._key = signing_key
+        """The command key: with it every state, event and reply is signed (controller/msgauth.py)."""
         self._history: deque[schema.Event] = deque(maxlen=self.HISTORY)
         self._history_lock = threading.Lock()
         self.session = open_session(config, f"controller {rig_id}")
@@ -151,7 +183,10 @@ class RigLink:
                 reply = Reply(ok=False, reason=f"refused: {exc}")
             except Exception as exc:  # a bad request must never kill the link
                 reply = Reply(ok=False, reason=f"error: {type(exc).__name__}: {exc}")
-            query.reply(query.key_expr, schema.dump(reply))
+            body = schema.dump(reply)
+            key = str(query.key_expr)
+            signed = None if self._key is None else tag(self._key, key, body, reply_context(raw))
+            query.reply(key, body, attachment=signed)
 
         return on_query
 
@@ -163,13 +198,18 @@ class RigLink:
             except queue.Empty:
                 return out
 
+    def _signed(self, leaf: str, body: bytes) -> bytes | None:
+        return None if self._key is None else tag(self._key, rig_key(self.rig_id, leaf), body)
+
     def publish_state(self, state: schema.State) -> None:
-        self._state_pub.put(schema.dump(state))
+        body = schema.dump(state)
+        self._state_pub.put(body, attachment=self._signed("state", body))
 
     def publish_event(self, event: schema.Event) -> None:
         with self._history_lock:
             self._history.append(event)
-        self._event_pub.put(schema.dump(event))
+        body = schema.dump(event)
+        self._event_pub.put(body, attachment=self._signed("event", body))
 
     def _events_since(self, msg: schema.EventsCmd) -> dict[str, Any]:
         with self._history_lock:

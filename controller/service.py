@@ -102,8 +102,9 @@ class ControllerService:
         self.port = CanPort(config.can)
         self.loop = ControlLoop(self.rig, self.port, Sequencer(self.rig))
         verifier = None
-        if config.command_key is not None:
-            verifier = Verifier(load_key(config.command_key))
+        self._command_key = None if config.command_key is None else load_key(config.command_key)
+        if self._command_key is not None:
+            verifier = Verifier(self._command_key)
             print(
                 f"jumbo controller: start, resume and reset need the server's signature ({config.command_key})",
                 file=sys.stderr,
@@ -124,7 +125,9 @@ class ControllerService:
         self._restore()
         # Online (liveliness declared) only once warm: a check asked of a cold controller would
         # wait for numba's compile, and its asker gives up after 5 s.
-        self.link = RigLink(config.rig_id, config.zenoh, self._describe, self._check)
+        self.link = RigLink(
+            config.rig_id, config.zenoh, self._describe, self._check, self._command_key
+        )
 
     def _warm_up(self) -> None:
         """Load the compiled kinematics and plan one move now: the first call costs up to seconds

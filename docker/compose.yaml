@@ -1,29 +1,42 @@
 # The whole system as containers: a Zenoh router, the server, and one simulated rig (CAN hub,
 # simulator, controller). Only the server's port is published, on loopback; put a TLS proxy in
-# front of it for a site. Secrets come from the environment (.env next to this file):
-#   JUMBO_SECRET_KEY=<long random>   JUMBO_ZENOH_PASSWORD=<long random>
-#   docker compose -f docker/compose.yaml up --build
+# front of it for a site. The rig link is as `jumbo up --router` runs it: TLS to the router,
+# one Zenoh identity per service, the router's access control, commands signed by the command
+# key. Make the secrets once, next to this file, then start:
+#   jumbo secrets docker/secrets --rig r1 --router-host router
+#   chown -R 10001 docker/secrets   # the images' user; the files stay 0600
+#   JUMBO_SECRET_KEY=$(cat docker/secrets/secret.key) docker compose -f docker/compose.yaml up --build
+# Each service mounts only the secret files it needs.
 name: jumbo
 services:
-  zenohd:
-    image: eclipse/zenoh:1.10.2
-    command: ["--cfg", "mode:\"router\"", "--cfg", "scouting/multicast/enabled:false", "--cfg", "listen/endpoints:[\"tcp/0.0.0.0:7447\"]", "--cfg", "transport/auth/usrpwd/dictionary_file:\"/etc/zenoh/users.txt\""]
+  router:
+    build: {context: .., dockerfile: docker/Dockerfile, target: server}
+    command: ["jumbo", "router", "--listen", "tls/0.0.0.0:7447", "--dictionary", "/secrets/zenoh/users.txt",
+              "--rig", "r1", "--tls-cert", "/secrets/tls/router.pem", "--tls-key", "/secrets/tls/router.key"]
     volumes:
-      - ./zenoh-users.txt:/etc/zenoh/users.txt:ro
+      - ./secrets/zenoh/users.txt:/secrets/zenoh/users.txt:ro
+      - ./secrets/tls/router.pem:/secrets/tls/router.pem:ro
+      - ./secrets/tls/router.key:/secrets/tls/router.key:ro
+    cap_add: [SYS_NICE]  # the supervision heartbeats pass through it (controller/realtime.py)
     networks: [rig]
   server:
     build: {context: .., dockerfile: docker/Dockerfile, target: server}
     environment:
       JUMBO_SECRET_KEY: ${JUMBO_SECRET_KEY:?set JUMBO_SECRET_KEY}
       JUMBO_ZENOH_MODE: client
-      JUMBO_ZENOH_CONNECT: '["tcp/zenohd:7447"]'
-      JUMBO_ZENOH_USER: console
-      JUMBO_ZENOH_PASSWORD: ${JUMBO_ZENOH_PASSWORD:?set JUMBO_ZENOH_PASSWORD}
+      JUMBO_ZENOH_CONNECT: '["tls/router:7447"]'
+      JUMBO_ZENOH_CREDENTIALS_FILE: /secrets/zenoh/console.cred
+      JUMBO_ZENOH_TLS_CA: /secrets/tls/ca.pem
+      JUMBO_COMMAND_KEY_FILE: /secrets/command.key
       JUMBO_RIG_IDS: '["r1"]'
       JUMBO_VIEWER: "true"
     ports: ["127.0.0.1:8000:8000"]
-    volumes: [server-data:/data]
-    depends_on: [zenohd]
+    volumes:
+      - server-data:/data
+      - ./secrets/zenoh/console.cred:/secrets/zenoh/console.cred:ro
+      - ./secrets/tls/ca.pem:/secrets/tls/ca.pem:ro
+      - ./secrets/command.key:/secrets/command.key:ro
+    depends_on: [router]
     networks: [rig]
   hub:
     build: {context: .., dockerfile: docker/Dockerfile, target: sim}
@@ -39,13 +52,16 @@ services:
   controller:
     build: {context: .., dockerfile: docker/Dockerfile, target: controller}
     command: ["jumbo", "controller", "--rig-id", "r1", "--can-interface", "remote", "--can-channel", "ws://hub:54700",
-              "--zenoh-mode", "client", "--connect", "tcp/zenohd:7447", "--journal", "/data/r1.journal"]
-    environment:
-      JUMBO_ZENOH_USER: rig-r1
-      JUMBO_ZENOH_PASSWORD: ${JUMBO_ZENOH_PASSWORD:?set JUMBO_ZENOH_PASSWORD}
-    volumes: [controller-data:/data]
+              "--zenoh-mode", "client", "--connect", "tls/router:7447", "--tls-ca", "/secrets/tls/ca.pem",
+              "--zenoh-credentials", "/secrets/zenoh/rig-r1.cred", "--command-key", "/secrets/command.key",
+              "--journal", "/data/r1.journal"]
+    volumes:
+      - controller-data:/data
+      - ./secrets/zenoh/rig-r1.cred:/secrets/zenoh/rig-r1.cred:ro
+      - ./secrets/tls/ca.pem:/secrets/tls/ca.pem:ro
+      - ./secrets/command.key:/secrets/command.key:ro
     cap_add: [SYS_NICE]
-    depends_on: [zenohd, sim]
+    depends_on: [router, sim]
     networks: [rig, can]
 networks:
   rig: {}

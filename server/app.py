@@ -120,20 +120,28 @@ def create_app(ctx: AppContext, connect_rigs: bool = True) -> FastAPI:
 
             ingest = Ingest(ctx)
             s = ctx.settings
+            user, password = s.zenoh_user, s.zenoh_password
+            if s.zenoh_credentials_file is not None:
+                from controller.zenoh_access import read_credentials
+
+                creds = read_credentials(s.zenoh_credentials_file)
+                user, password = creds.user, creds.password
             ctx.hub = RigHub(
                 s.rig_ids,
                 ZenohConfig(
                     mode=s.zenoh_mode,
                     connect=s.zenoh_connect,
                     listen=s.zenoh_listen,
-                    user=s.zenoh_user,
-                    password=s.zenoh_password,
+                    user=user,
+                    password=password,
+                    tls_ca=str(s.zenoh_tls_ca) if s.zenoh_tls_ca else None,
                 ),
                 ingest.on_event,
                 ingest.on_state,
                 s.supervision_period_s,
                 on_online=ingest.catch_up,
                 on_offline=ingest.rig_offline,
+                command_key=ctx.command_key,
             )
             if s.viewer:
                 from server.viewer import start_viewers

@@ -614,7 +614,55 @@ def cmd_router(args: argparse.Namespace, out: TextIO) -> int:
     # before the session opens: its runtime's threads, started then, inherit it (the rig link's
     # supervision heartbeats pass through the router)
     enter_realtime("router", args.rt_priority)
-    return router_main(tuple(args.listen), args.dictionary)
+    if args.dictionary and not args.rig:
+        raise JumboError("router: --dictionary needs the rigs it serves (--rig, repeatable)")
+    if bool(args.tls_cert) != bool(args.tls_key):
+        raise JumboError("router: --tls-cert and --tls-key go together")
+    return router_main(
+        tuple(args.listen),
+        args.dictionary,
+        tuple(args.rig),
+        args.console_user,
+        (args.tls_cert, args.tls_key) if args.tls_cert else None,
+    )
+
+
+def cmd_secrets(args: argparse.Namespace, out: TextIO) -> int:
+    """Every secret of a deployment across hosts or containers, in one folder (0700): the Zenoh
+    identities, the TLS authority and router certificate, the command key, the session secret.
+    Kept when they exist; each service is given only the files it needs (docker/compose.yaml)."""
+    import os
+
+    from controller.approval import ensure_key
+    from controller.zenoh_access import ensure_install
+    from server.up import secret_key_file
+    from server.zenoh_tls import ensure_certs
+
+    folder = Path(args.out)
+    folder.mkdir(parents=True, exist_ok=True)
+    os.chmod(folder, 0o700)
+    ids = ensure_install(folder / "zenoh", args.rig)
+    certs = ensure_certs(folder / "tls", args.router_host)
+    ensure_key(folder / "command.key")
+    secret_key_file(folder)
+    out.write(
+        f"{folder}: zenoh/ ({', '.join(p.name for p in sorted(ids.folder.glob('*.cred')))}, "
+        f"users.txt), tls/ ({certs.ca.name}, {certs.certificate.name}, "
+        f"{certs.private_key.name}), command.key, secret.key\n"
+    )
+    return EXIT_OK
+
+
+def cmd_certs(args: argparse.Namespace, out: TextIO) -> int:
+    """A private authority and the router's certificate, for the rig link across hosts."""
+    from server.zenoh_tls import make_certs
+
+    certs = make_certs(Path(args.out), args.host)
+    out.write(
+        f"authority {certs.ca} (give it to the server and every controller: --tls-ca)\n"
+        f"router certificate {certs.certificate}, key {certs.private_key} (mode 0600)\n"
+    )
+    return EXIT_OK
 
 
 def _add_rt_priority(p: argparse.ArgumentParser) -> None:
@@ -698,14 +746,26 @@ def cmd_controller(args: argparse.Namespace, out: TextIO) -> int:
 
     import os
 
+    from controller.zenoh_access import peer_access, read_credentials
+
+    user, password = os.environ.get("JUMBO_ZENOH_USER"), os.environ.get("JUMBO_ZENOH_PASSWORD")
+    if args.zenoh_credentials:
+        creds = read_credentials(Path(args.zenoh_credentials))
+        user, password = creds.user, creds.password
     zc = ZenohConfig(
         mode=args.zenoh_mode,
         listen=tuple(args.listen),
         connect=tuple(args.connect),
         lease_ms=args.lease_ms,
         dictionary_file=args.zenoh_dictionary,
-        user=os.environ.get("JUMBO_ZENOH_USER"),
-        password=os.environ.get("JUMBO_ZENOH_PASSWORD"),
+        user=user,
+        password=password,
+        # with a dictionary, peers that connect are known identities: only the console may
+        # command this rig, and nobody else's message passes (controller/zenoh_access.py)
+        access_control=peer_access(args.rig_id, args.console_user)
+        if args.zenoh_dictionary
+        else None,
+        tls_ca=args.tls_ca,
     )
     return controller_main(
         ServiceConfig(
@@ -836,9 +896,44 @@ def build_parser() -> argparse.ArgumentParser:
     router.add_argument(
         "--listen", action="append", required=True, help="endpoint, e.g. tcp/127.0.0.1:7447"
     )
-    router.add_argument("--dictionary", help="file of user:password lines it accepts")
+    router.add_argument(
+        "--dictionary",
+        help="file of user:password lines it accepts; with it, access control is on",
+    )
+    router.add_argument(
+        "--rig",
+        action="append",
+        default=[],
+        help="a rig it serves (repeatable): only rig-<id> may answer and publish for it",
+    )
+    router.add_argument("--console-user", default="console", help="the server's identity")
+    router.add_argument("--tls-cert", help="certificate for tls/ listeners (jumbo certs)")
+    router.add_argument("--tls-key", help="its private key")
     _add_rt_priority(router)
     router.set_defaults(func=cmd_router)
+    certs = sub.add_parser(
+        "certs", help="a private TLS authority and the router's certificate (rig link)"
+    )
+    certs.add_argument("out", help="folder to write ca.pem, router.pem, router.key to")
+    certs.add_argument(
+        "--host",
+        action="append",
+        required=True,
+        help="a name or address the router is reached by (repeatable)",
+    )
+    certs.set_defaults(func=cmd_certs)
+    secrets_p = sub.add_parser(
+        "secrets", help="every secret of a multi-host deployment in one folder (compose)"
+    )
+    secrets_p.add_argument("out", help="folder (made 0700)")
+    secrets_p.add_argument("--rig", action="append", required=True, help="a rig id (repeatable)")
+    secrets_p.add_argument(
+        "--router-host",
+        action="append",
+        required=True,
+        help="a name or address the router is reached by (repeatable)",
+    )
+    secrets_p.set_defaults(func=cmd_secrets)
     hub = sub.add_parser(
         "hub", help="CAN hub for a simulator in another process (python-can-remote, loopback)"
     )
@@ -899,7 +994,20 @@ def build_parser() -> argparse.ArgumentParser:
     ctl.add_argument(
         "--zenoh-dictionary",
         help="file of user:password lines the controller accepts (Zenoh user/password auth); "
-        "its own credentials, for a router, from JUMBO_ZENOH_USER and JUMBO_ZENOH_PASSWORD",
+        "with it, access control is on: only --console-user may command this rig",
+    )
+    ctl.add_argument(
+        "--zenoh-credentials",
+        help="file with this controller's own 'user:password' (for a router; default: "
+        "JUMBO_ZENOH_USER and JUMBO_ZENOH_PASSWORD)",
+    )
+    ctl.add_argument(
+        "--tls-ca", help="for tls/ endpoints: the authority the router's certificate is signed by"
+    )
+    ctl.add_argument(
+        "--console-user",
+        default="console",
+        help="the Zenoh identity of the server, the one allowed to command (default console)",
     )
     ctl.add_argument(
         "--lease-ms",

@@ -18,7 +18,13 @@ from controller.plans import load_plan
 from controller.plans.asdrilled import validate_as_drilled
 from server.db import PlanRow, RoundRow, SurveyRow
 from server.deps import AppContext
-from server.rounds import apply_state, plan_in_rig, round_of_controller_id, store_event
+from server.rounds import (
+    apply_state,
+    plan_in_rig,
+    round_of_controller_id,
+    started_here,
+    store_event,
+)
 
 if TYPE_CHECKING:
     from server.rigs import RigHub
@@ -33,9 +39,18 @@ class Ingest:
 
     # on the hub's worker thread, in arrival order
     def on_event(self, ev: schema.Event) -> None:
-        rid = round_of_controller_id(ev.data.get("round")) or self._current_round(ev.rig_id)
+        named = round_of_controller_id(ev.data.get("round")) or self._current_round(ev.rig_id)
 
-        def store(db: Session) -> int | None:
+        def store(db: Session) -> tuple[int, int | None] | None:
+            rid = started_here(db, named, ev.rig_id)
+            if named is not None and rid is None:
+                log.warning(
+                    "rig %s: event %s names round %s, which this server did not send it; "
+                    "kept as the rig's event, under no round",
+                    ev.rig_id,
+                    ev.kind,
+                    named,
+                )
             row = store_event(db, rid, ev)
             if row is None:
                 return None  # seen before (a replayed sample)
@@ -45,11 +60,12 @@ class Ingest:
                     rnd.status = "finished"
                     self._import_sim_survey(db, rnd)
             db.flush()
-            return row.id
+            return row.id, rid
 
-        event_id = self.ctx.db.run(store)  # a locked database is waited out, not the event lost
-        if event_id is None:
+        stored = self.ctx.db.run(store)  # a locked database is waited out, not the event lost
+        if stored is None:
             return
+        event_id, rid = stored
         if rid is not None and self.ctx.live is not None:
             self.ctx.live.publish(
                 rid,
@@ -115,7 +131,7 @@ class Ingest:
 
     def _follow(self, rid: int, phase: str, doc: dict[str, object]) -> None:
         with self.ctx.db.session() as db:
-            rnd = db.get(RoundRow, rid)
+            rnd = db.get(RoundRow, started_here(db, rid, str(doc.get("rig_id"))) or 0)
             if rnd is not None and apply_state(rnd, phase, doc) and self.ctx.live is not None:
                 self.ctx.live.publish(rid, {"type": "status", "status": rnd.status})
 

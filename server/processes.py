@@ -21,6 +21,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from controller.zenoh_access import Install, rig_user
+
 PARENT_ENV = "JUMBO_PARENT_PID"
 
 
@@ -96,6 +98,11 @@ class RigProcesses:
     """A Zenoh router's endpoint: the controller connects to it as a client instead of listening."""
     command_key: Path | None = None
     """The server's command key (``jumbo up``): the controller then takes only signed commands."""
+    tls_ca: Path | None = None
+    """With a ``tls/`` router: the authority its certificate is checked against."""
+    zenoh_identities: Install | None = None
+    """The install's Zenoh identities (``jumbo up``): the controller then admits only the
+    console (peer) or logs in to the router as ``rig-<id>``."""
     can_port: int = field(default_factory=free_port)
     zenoh_port: int = field(default_factory=free_port)
     children: dict[str, subprocess.Popen[bytes]] = field(default_factory=dict)
@@ -187,8 +194,18 @@ class RigProcesses:
                     else []
                 ),
                 *(["--command-key", str(self.command_key)] if self.command_key else []),
+                *self._zenoh_identity_args(),
+                *(["--tls-ca", str(self.tls_ca)] if self.tls_ca else []),
             ],
         )
+
+    def _zenoh_identity_args(self) -> list[str]:
+        ids = self.zenoh_identities
+        if ids is None:
+            return []
+        if self.router:
+            return ["--zenoh-credentials", str(ids.credentials_file(rig_user(self.rig_id)))]
+        return ["--zenoh-dictionary", str(ids.dictionary)]
 
     def start_all(self) -> None:
         self.workdir.mkdir(parents=True, exist_ok=True)

@@ -1,8 +1,8 @@
 """The server's Zenoh side: one session for every rig it supervises.
 
-- Liveliness (``jumbo/rig/*/alive``, with history) says which rigs are online.
-- State (``jumbo/rig/*/state``) is kept latest-wins per rig with its arrival time.
-- Events (``jumbo/rig/*/event``) are handed to ``on_event`` (the server stores them) on one
+- Liveliness (``jumbo/rig/<id>/alive``, with history) says which rigs are online.
+- State (``jumbo/rig/<id>/state``) is kept latest-wins per rig with its arrival time.
+- Events (``jumbo/rig/<id>/event``) are handed to ``on_event`` (the server stores them) on one
   worker thread, in arrival order, so a slow database never blocks Zenoh's threads; other
   database work (``defer``) joins the same queue.
 - A rig that comes online (the server started, the controller restarted, a link came back) is
@@ -25,7 +25,15 @@ import zenoh
 
 from controller import schema
 from controller.link import ZenohConfig, open_session, rig_key
+from controller.msgauth import genuine, reply_context
 from controller.schema import Reply
+
+log = logging.getLogger("jumbo.server")
+
+
+def _attached(sample: zenoh.Sample) -> bytes | None:
+    att = sample.attachment
+    return None if att is None else att.to_bytes()
 
 
 def _rig_of(key: str) -> str:
@@ -42,8 +50,13 @@ class RigHub:
         supervision_period_s: float = 0.1,
         on_online: Callable[[RigHub, str], None] | None = None,
         on_offline: Callable[[str], None] | None = None,
+        command_key: bytes | None = None,
     ) -> None:
         self.rig_ids = rig_ids
+        self._key = command_key
+        """With the command key, a state, event or reply counts only if the controller signed it
+        (controller/msgauth.py); a foreign one is dropped and counted in ``refused``."""
+        self.refused: dict[str, int] = {}
         self.session = open_session(config, "server")
         self.states: dict[str, schema.State] = {}
         self.state_rx_s: dict[str, float] = {}
@@ -52,12 +65,18 @@ class RigHub:
         self._on_online, self._on_offline = on_online, on_offline
         self._work: queue.Queue[Callable[[], None] | None] = queue.Queue()
         self._stop = threading.Event()
+        # one subscription per rig and leaf, never a wildcard: a rig's access control (and a
+        # router's) admits declarations on that rig's own keys only (controller/zenoh_access.py)
         self._subs = [
-            self.session.declare_subscriber("jumbo/rig/*/state", self._state),
-            self.session.declare_subscriber("jumbo/rig/*/event", self._event),
-            self.session.liveliness().declare_subscriber(
-                "jumbo/rig/*/alive", self._liveliness, history=True
-            ),
+            sub
+            for r in rig_ids
+            for sub in (
+                self.session.declare_subscriber(rig_key(r, "state"), self._state),
+                self.session.declare_subscriber(rig_key(r, "event"), self._event),
+                self.session.liveliness().declare_subscriber(
+                    rig_key(r, "alive"), self._liveliness, history=True
+                ),
+            )
         ]
         self._hb = {r: self.session.declare_publisher(rig_key(r, "supervisor")) for r in rig_ids}
         self._threads = [
@@ -70,17 +89,42 @@ class RigHub:
             t.start()
 
     # ----- Zenoh callbacks: parse and hand over, nothing else ---------------------------------
+    def _from_controller(self, sample: zenoh.Sample, what: str) -> bytes | None:
+        """The sample's payload if its rig's controller sent it, else ``None`` (logged)."""
+        key, body = str(sample.key_expr), sample.payload.to_bytes()
+        if self._key is None or genuine(self._key, key, body, _attached(sample)):
+            return body
+        self._refuse(key, f"unsigned {what}")
+        return None
+
+    def _refuse(self, key: str, why: str) -> None:
+        n = self.refused[key] = self.refused.get(key, 0) + 1
+        if n == 1 or n % 1000 == 0:
+            log.warning("refused %s on %s (%d so far): not from the rig's controller", why, key, n)
+
     def _state(self, sample: zenoh.Sample) -> None:
+        body = self._from_controller(sample, "state")
+        if body is None:
+            return
         with contextlib.suppress(schema.SchemaError):
-            st = schema.parse(schema.State, sample.payload.to_bytes())
+            st = schema.parse(schema.State, body)
+            if st.rig_id != _rig_of(str(sample.key_expr)):
+                self._refuse(str(sample.key_expr), f"state of rig {st.rig_id!r}")
+                return
             self.states[st.rig_id] = st
             self.state_rx_s[st.rig_id] = time.monotonic()
             if self._on_state is not None:
                 self._on_state(st)
 
     def _event(self, sample: zenoh.Sample) -> None:
+        body = self._from_controller(sample, "event")
+        if body is None:
+            return
         with contextlib.suppress(schema.SchemaError):
-            ev = schema.parse(schema.Event, sample.payload.to_bytes())
+            ev = schema.parse(schema.Event, body)
+            if ev.rig_id != _rig_of(str(sample.key_expr)):
+                self._refuse(str(sample.key_expr), f"event of rig {ev.rig_id!r}")
+                return
             self._work.put(lambda: self._on_event(ev))
 
     def _liveliness(self, sample: zenoh.Sample) -> None:
@@ -134,9 +178,17 @@ class RigHub:
         self, rig_id: str, verb: str, payload: dict[str, Any] | None = None, timeout_s: float = 5.0
     ) -> Reply:
         body = schema.dump(schema.COMMANDS[verb](**(payload or {})))
-        for r in self.session.get(rig_key(rig_id, f"cmd/{verb}"), payload=body, timeout=timeout_s):
-            if r.ok is not None:
-                return schema.parse(Reply, r.ok.payload.to_bytes())
+        key = rig_key(rig_id, f"cmd/{verb}")
+        for r in self.session.get(key, payload=body, timeout=timeout_s):
+            if r.ok is None:
+                continue
+            answer = r.ok.payload.to_bytes()
+            if self._key is not None and not genuine(
+                self._key, key, answer, _attached(r.ok), reply_context(body)
+            ):
+                self._refuse(key, "unsigned reply")
+                continue
+            return schema.parse(Reply, answer)
         return Reply(ok=False, reason=f"no reply from rig {rig_id} within {timeout_s} s")
 
     def close(self) -> None:

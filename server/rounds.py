@@ -29,6 +29,9 @@ from controller.survey import Registration, Survey, plan_to_rig, register
 from server.db import AuditRow, EventRow, PlanRow, RoundRow, SurveyRow, utcnow
 
 TERMINAL = ("finished", "aborted")
+SENT_TO_RIG = ("approved", "running", "paused", "fault", "estop", "finished", "aborted")
+"""A round's statuses once the server may have sent it to its rig (the start goes out while it
+is ``approved``): a rig's event is filed under a round only then."""
 PHASE_STATUS = {
     "DONE": "finished",
     "ABORTED": "aborted",
@@ -193,6 +196,17 @@ def holes_for_controller(plan: Plan, excluded: list[Any]) -> list[dict[str, Any]
 
 def controller_round_id(rnd: RoundRow) -> str:
     return f"R{rnd.id}"
+
+
+def started_here(db: Session, rid: int | None, rig_id: str) -> int | None:
+    """``rid`` if it is a round this server sent to ``rig_id``, else ``None``: the rig's events
+    of any other round are kept as the rig's, never filed under a round they don't belong to."""
+    if rid is None:
+        return None
+    rnd = db.get(RoundRow, rid)
+    if rnd is None or rnd.rig_id != rig_id or rnd.status not in SENT_TO_RIG:
+        return None
+    return rid
 
 
 def round_of_controller_id(rid: str | None) -> int | None:

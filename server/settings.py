@@ -28,6 +28,10 @@ class Settings(BaseSettings):
     zenoh_user: str | None = None
     zenoh_password: str | None = None
     """The server's Zenoh credentials, when the rigs (or the router) require them."""
+    zenoh_credentials_file: Path | None = None
+    """Or a file with one ``user:password`` line (``jumbo secrets``); it wins over the two above."""
+    zenoh_tls_ca: Path | None = None
+    """For ``tls/`` endpoints: the authority the router's certificate is signed by."""
     rig_ids: tuple[str, ...] = ("r1",)
     dev_mode: bool = False
     """Development: a random secret per start and cookies without ``Secure``. Never on a site."""

@@ -8,7 +8,10 @@ on an empty database, the first admin's one-time password; Ctrl-C stops everythi
 The server's secret is ``JUMBO_SECRET_KEY`` or, when unset, a random one kept in
 ``<data_dir>/secret.key`` (mode 0600) so sessions survive a restart; there is no default secret.
 The command key (``<data_dir>/command.key``, mode 0600, made on the first start) signs every
-start, resume and reset; each controller is given it and takes no unsigned one.
+start, resume and reset; each controller is given it and takes no unsigned one, and signs
+its own state, events and replies with it. The Zenoh identities (``<data_dir>/zenoh/``, mode
+0600) are the console's and one per rig; each controller (or the router) admits only them, and
+lets each do only its part (``controller/zenoh_access.py``).
 """
 
 from __future__ import annotations
@@ -26,7 +29,9 @@ from typing import TextIO
 from controller.approval import ensure_key
 from controller.errors import JumboError
 from controller.plans import Plan, dump_plan
+from controller.zenoh_access import CONSOLE_USER, Install, ensure_install
 from server.processes import RigProcesses, free_port, spawn_jumbo, wait_port
+from server.zenoh_tls import Certs, ensure_certs
 
 
 @dataclass(frozen=True)
@@ -51,8 +56,11 @@ class UpConfig:
 
 def secret_key(data_dir: Path) -> str:
     env = os.environ.get("JUMBO_SECRET_KEY")
-    if env:
-        return env
+    return env or secret_key_file(data_dir)
+
+
+def secret_key_file(data_dir: Path) -> str:
+    """The session secret kept in ``<data_dir>/secret.key`` (0600), made on first use."""
     path = data_dir / "secret.key"
     if path.exists():
         return path.read_text().strip()
@@ -79,10 +87,27 @@ class RouterProcess:
 
     endpoint: str
     log_path: Path
+    identities: Install
+    rig_ids: tuple[str, ...]
+    certs: Certs
     proc: subprocess.Popen[bytes] | None = None
 
     def start(self) -> None:
-        self.proc = spawn_jumbo(["router", "--listen", self.endpoint], self.log_path)
+        args = [
+            "router",
+            "--listen",
+            self.endpoint,
+            "--dictionary",
+            str(self.identities.dictionary),
+        ]
+        args += [a for r in self.rig_ids for a in ("--rig", r)]
+        args += [
+            "--tls-cert",
+            str(self.certs.certificate),
+            "--tls-key",
+            str(self.certs.private_key),
+        ]
+        self.proc = spawn_jumbo(args, self.log_path)
         if not wait_port(int(self.endpoint.rsplit(":", 1)[1]), 15):
             raise JumboError(f"the Zenoh router did not listen; see {self.log_path}")
 
@@ -131,10 +156,18 @@ def run_up(cfg: UpConfig, out: TextIO) -> int:
     stopping = threading.Event()
     router: RouterProcess | None = None
     try:
+        # per-install Zenoh identities: the console, and one per rig (controller/zenoh_access.py)
+        identities = ensure_install(cfg.data_dir / "zenoh", cfg.rig_ids)
+        console = identities.credentials(CONSOLE_USER)
         router_endpoint = None
+        certs = None
         if cfg.router:
-            router_endpoint = f"tcp/127.0.0.1:{free_port()}"
-            router = RouterProcess(router_endpoint, cfg.data_dir / "router.log")
+            # TLS as on a site, where the router is on another host
+            certs = ensure_certs(identities.folder / "tls", ["127.0.0.1", "localhost"])
+            router_endpoint = f"tls/127.0.0.1:{free_port()}"
+            router = RouterProcess(
+                router_endpoint, cfg.data_dir / "router.log", identities, cfg.rig_ids, certs
+            )
             router.start()
         # the key the server signs start, resume and reset with; the controllers check it
         command_key = cfg.data_dir / "command.key"
@@ -153,6 +186,8 @@ def run_up(cfg: UpConfig, out: TextIO) -> int:
                 penetration_m_s=cfg.penetration_m_s,
                 router=router_endpoint,
                 command_key=command_key,
+                zenoh_identities=identities,
+                tls_ca=certs.ca if certs else None,
             )
             if cfg.sim:
                 rp.start_all()
@@ -168,6 +203,9 @@ def run_up(cfg: UpConfig, out: TextIO) -> int:
             zenoh_connect=(router_endpoint,)
             if router_endpoint
             else tuple(rp.zenoh_endpoint for rp in rigs),
+            zenoh_user=console.user,
+            zenoh_password=console.password,
+            zenoh_tls_ca=certs.ca if certs else None,
             secret_key=secret_key(cfg.data_dir),
             command_key_file=command_key,
             secure_cookies=cfg.host not in ("127.0.0.1", "localhost", "::1"),

@@ -1,7 +1,11 @@
 """The live 3D view of one rig (viser), drawn from the controller's state and the round's holes.
 
 One viser server per rig on 127.0.0.1 (a free port); the browser reaches it only through the
-server's ``/viewer/<rig_id>/`` proxy, behind the login. Scene, in the rig frame (metres):
+server's ``/viewer/<rig_id>/`` proxy, behind the login. viser's own port answers only requests
+that carry this viewer's random token (``X-Jumbo-Viewer``, which only the proxy knows), name it
+by its loopback address in ``Host`` and come from no web page (no ``Origin``): anything else,
+a local process or a page that rebinds its DNS name to 127.0.0.1, gets 403
+(:func:`_guarded_serve`). Scene, in the rig frame (metres):
 
 - the face: the plane fitted through the round's collars (``controller.workspace.fit_face``),
   as a translucent quad a little larger than the holes;
@@ -15,7 +19,11 @@ A thread redraws the boom at 10 Hz from the latest state and the holes every sec
 
 from __future__ import annotations
 
+import contextlib
+import http
+import secrets
 import threading
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -26,6 +34,41 @@ from server.deps import AppContext
 from server.processes import free_port
 
 GREY = (150, 150, 150)
+
+TOKEN_HEADER = "X-Jumbo-Viewer"
+_SERVE_LOCK = threading.Lock()
+
+
+@contextlib.contextmanager
+def _guarded_serve(token: str) -> Iterator[None]:
+    """While viser starts its server: ``websockets.asyncio.server.serve`` (which viser calls)
+    with a ``process_request`` that refuses every request but the proxy's, then viser's own.
+    viser offers no hook for this; the patch lasts until its server is bound."""
+    import websockets.asyncio.server as wss
+
+    real = wss.serve
+
+    def serve(handler: Any, host: str, port: int, *a: Any, **kw: Any) -> Any:
+        inner = kw.pop("process_request", None)
+
+        def guard(conn: Any, request: Any) -> Any:
+            h = request.headers
+            if (
+                h.get(TOKEN_HEADER) != token
+                or h.get("Host") != f"127.0.0.1:{port}"
+                or h.get("Origin") is not None
+            ):
+                return conn.respond(http.HTTPStatus.FORBIDDEN, "only through the console\n")
+            return inner(conn, request) if inner is not None else None
+
+        return real(handler, host, port, *a, process_request=guard, **kw)
+
+    with _SERVE_LOCK:
+        setattr(wss, "serve", serve)  # noqa: B010 (a class, to mypy)
+        try:
+            yield
+        finally:
+            setattr(wss, "serve", real)  # noqa: B010
 
 
 def deviation_colour(e_m: float | None) -> tuple[int, int, int]:
@@ -62,9 +105,12 @@ class RigViewer:
         import viser
 
         self.ctx, self.rig_id = ctx, rig_id
-        self.server = viser.ViserServer(
-            host="127.0.0.1", port=free_port(), label=f"rig {rig_id}", verbose=False
-        )
+        self.token = secrets.token_urlsafe(24)
+        """What the proxy shows viser's port (``TOKEN_HEADER``); nobody else knows it."""
+        with _guarded_serve(self.token):
+            self.server = viser.ViserServer(
+                host="127.0.0.1", port=free_port(), label=f"rig {rig_id}", verbose=False
+            )
         self.port = self.server.get_port()
         self.server.scene.set_up_direction("+z")
         # behind and above the rig, looking at the face ~11 m ahead

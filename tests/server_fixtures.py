@@ -140,8 +140,8 @@ def stop(proc: subprocess.Popen[str]) -> int:
         return -9
 
 
-def listeners_of(pid: int) -> list[str]:
-    """``address:port`` of every TCP socket listening in ``pid`` and its descendants."""
+def listeners_of(pid: int, descendants: bool = True) -> list[str]:
+    """``address:port`` of every TCP socket listening in ``pid`` (and its descendants)."""
     ps = subprocess.run(["ps", "-e", "-o", "pid=,ppid="], capture_output=True, text=True).stdout
     children: dict[int, list[int]] = {}
     for line in ps.splitlines():
@@ -151,7 +151,7 @@ def listeners_of(pid: int) -> list[str]:
     while todo:
         p = todo.pop()
         tree.add(p)
-        todo += children.get(p, [])
+        todo += children.get(p, []) if descendants else []
     ss = subprocess.run(["ss", "-ltnpH"], capture_output=True, text=True).stdout
     out = []
     for line in ss.splitlines():

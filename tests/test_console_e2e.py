@@ -237,6 +237,14 @@ def test_viewer_and_live_need_the_login(up: tuple[str, str, subprocess.Popen[str
             return exc.response.status_code
         return None
 
+    async def ws_status(full_url: str) -> int | None:
+        try:
+            async with websockets.connect(full_url, subprotocols=["viser-v1"]) as c:  # type: ignore[list-item]
+                await c.recv()
+        except websockets.InvalidStatus as exc:
+            return exc.response.status_code
+        return None
+
     assert asyncio.run(ws("viewer/r1")) in (4401, 403)
     assert asyncio.run(ws("api/rounds/1/live")) in (4401, 403)
 
@@ -248,6 +256,17 @@ def test_viewer_and_live_need_the_login(up: tuple[str, str, subprocess.Popen[str
         assert time.monotonic() < end, found
         time.sleep(0.5)
     assert all(a.startswith("127.0.0.1:") for a in found), found
+
+    # viser's own port (the server process's other listener) answers nobody but the proxy: not
+    # a local process, not a page whose DNS name was rebound to 127.0.0.1
+    console_port = int(url.rstrip("/").rsplit(":", 1)[1])
+    [viser] = [
+        a for a in listeners_of(proc.pid, descendants=False) if not a.endswith(f":{console_port}")
+    ]
+    for headers in ({}, {"Host": "attacker.example"}, {"Origin": "http://attacker.example"}):
+        r = httpx.get(f"http://{viser}/", headers=headers, timeout=10)
+        assert r.status_code == 403 and "<html" not in r.text.lower(), (headers, r.text[:200])
+    assert asyncio.run(ws_status(f"ws://{viser}")) == 403
 
 
 @REALTIME

@@ -75,9 +75,16 @@ def test_two_rigs_through_a_router_drill_at_the_same_time(tmp_path: Path) -> Non
             for ln in ps.stdout.splitlines()
             if "server.cli controller" in ln and ln.split()[0] == str(proc.pid)
         ]
-        assert len(ctl) == 2 and all(
-            "--zenoh-mode client --connect tcp/127.0.0.1:" in ln for ln in ctl
-        )
+        # each controller a client of the router, over TLS, as its own identity
+        assert len(ctl) == 2, ctl
+        for rig, ln in zip(
+            ("r1", "r2"), sorted(ctl, key=lambda ln: ln.split("--rig-id ")[1]), strict=True
+        ):
+            assert "--zenoh-mode client --connect tls/127.0.0.1:" in ln, ln
+            assert f"--zenoh-credentials {tmp_path / 'd' / 'zenoh' / f'rig-{rig}.cred'}" in ln, ln
+            assert "--tls-ca " in ln, ln
+        router_log = (tmp_path / "d" / "router.log").read_text()
+        assert "listens on tls/127.0.0.1:" in router_log and "access control on" in router_log
         plan = c.post(
             "/api/plans",
             files={"file": ("t.json", (ROOT / "plans" / "traelen.json").read_bytes())},

@@ -315,6 +315,48 @@ def test_events_become_hole_status_and_a_report(srv: Served) -> None:
     assert actions == ["create", "as-drilled"]
 
 
+def test_events_are_filed_only_under_rounds_sent_to_that_rig(srv: Served) -> None:
+    """A rig's event that names a round this server never sent it (not yet approved, or another
+    rig's) is kept as the rig's event, under no round: it builds no report and ends no round."""
+    c, h = srv.as_("operator")
+    plan = _upload(srv, PLANS / "traelen.json")
+    mine = c.post("/api/rounds", json={"plan_id": plan["id"]}, headers=h).json()
+    ingest = Ingest(srv.ctx)
+    with srv.ctx.db.session() as s:
+        from server.db import RoundRow
+
+        row = s.get(RoundRow, mine["id"])
+        assert row is not None
+        row.rig_id = "r2"  # sent (running) on another rig
+        row.status = "running"
+    rid = f"R{mine['id']}"
+    for seq, kind in enumerate(("hole_drilled", "round_finished"), start=1):
+        data = {"round": rid, "hole": "1", "depth_m": 5.0}
+        ingest.on_event(schema.Event(rig_id="r1", boot="b", seq=seq, kind=kind, t_s=0.0, data=data))
+    with srv.ctx.db.session() as s:
+        rows = s.scalars(select(EventRow)).all()
+        assert [(e.kind, e.round_id) for e in rows] == [
+            ("hole_drilled", None),
+            ("round_finished", None),
+        ]
+        assert s.get(RoundRow, mine["id"]).status == "running"  # type: ignore[union-attr]
+        s.get(RoundRow, mine["id"]).status = "created"  # type: ignore[union-attr]
+        s.get(RoundRow, mine["id"]).rig_id = "r1"  # type: ignore[union-attr]
+    # its own rig, but never approved or started
+    ev = schema.Event(
+        rig_id="r1", boot="b", seq=3, kind="round_finished", t_s=0.0, data={"round": rid}
+    )
+    ingest.on_event(ev)
+    with srv.ctx.db.session() as s:
+        assert s.scalars(select(EventRow.round_id).where(EventRow.seq == 3)).one() is None
+        assert s.get(RoundRow, mine["id"]).status == "created"  # type: ignore[union-attr]
+        s.get(RoundRow, mine["id"]).status = "running"  # type: ignore[union-attr]
+    ingest.on_event(ev.model_copy(update={"seq": 4}))
+    with srv.ctx.db.session() as s:
+        assert s.scalars(select(EventRow.round_id).where(EventRow.seq == 4)).one() == mine["id"]
+        assert s.get(RoundRow, mine["id"]).status == "finished"  # type: ignore[union-attr]
+
+
 # ----- the role matrix -----------------------------------------------------------------------
 def _routes(srv: Served) -> list[tuple[str, str]]:
     """Every API route from the OpenAPI document, path parameters filled in."""

@@ -15,6 +15,7 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import Response
 
 from server.deps import AppContext, CtxDep, Viewer, websocket_login
+from server.viewer import TOKEN_HEADER
 
 router = APIRouter(tags=["viewer"], include_in_schema=False)
 
@@ -34,18 +35,18 @@ GONE = (websockets.ConnectionClosed, WebSocketDisconnect, OSError, RuntimeError)
 """How a proxied socket ends when one side leaves."""
 
 
-def _port(ctx: AppContext, rig_id: str) -> int:
+def _viewer(ctx: AppContext, rig_id: str) -> Any:
     v = ctx.viewers.get(rig_id)
     if v is None:
         raise HTTPException(404, f"no 3D view for rig {rig_id!r}")
-    return int(v.port)
+    return v
 
 
 @router.get("/viewer/{rig_id}/{path:path}")
 async def viewer_http(rig_id: str, path: str, caller: Viewer, ctx: CtxDep) -> Response:
-    port = _port(ctx, rig_id)
+    v = _viewer(ctx, rig_id)
     async with httpx.AsyncClient(timeout=10) as client:
-        r = await client.get(f"http://127.0.0.1:{port}/{path}")
+        r = await client.get(f"http://127.0.0.1:{v.port}/{path}", headers={TOKEN_HEADER: v.token})
     headers = {"Content-Security-Policy": VIEWER_CSP, "Cache-Control": "no-cache"}
     return Response(
         r.content,
@@ -70,16 +71,17 @@ async def viewer_ws(ws: WebSocket, rig_id: str) -> None:
         return
     session_end = ctx.live.subscribe(VIEWER_ROUND, login[1])  # gets "logout" when it ends
     try:
-        await _proxy(ws, v.port, session_end)
+        await _proxy(ws, v.port, v.token, session_end)
     finally:
         ctx.live.unsubscribe(VIEWER_ROUND, session_end)
 
 
-async def _proxy(ws: WebSocket, port: int, session_end: Any) -> None:
+async def _proxy(ws: WebSocket, port: int, token: str, session_end: Any) -> None:
     protocols = [p.strip() for p in ws.headers.get("sec-websocket-protocol", "").split(",") if p]
     with contextlib.suppress(*GONE):
         async with websockets.connect(
             f"ws://127.0.0.1:{port}",
+            additional_headers={TOKEN_HEADER: token},
             subprotocols=protocols or None,  # type: ignore[arg-type]
             max_size=None,
             open_timeout=10,
