@@ -32,6 +32,7 @@ import zenoh
 
 from controller import schema
 from controller.link import ZenohConfig
+from controller.zenoh_access import read_credentials
 from server.processes import free_port, wait_port
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -124,9 +125,11 @@ async def watch(url: str, round_id: int, cookie: str, seconds: float, lat: list[
     return n
 
 
-def zenoh_baseline(endpoint: str, seconds: float) -> list[float]:
+def zenoh_baseline(endpoint: str, identities: Path, seconds: float) -> list[float]:
     lat: list[float] = []
-    s = zenoh.open(ZenohConfig(connect=(endpoint,)).to_zenoh())
+    creds = read_credentials(identities / "console.cred")  # the only identity admitted
+    cfg = ZenohConfig(connect=(endpoint,), user=creds.user, password=creds.password)
+    s = zenoh.open(cfg.to_zenoh())
 
     def on(sample: zenoh.Sample) -> None:
         st = schema.parse(schema.State, sample.payload.to_bytes())
@@ -151,7 +154,7 @@ def main() -> int:
         ctl = subprocess.run(["ps", "-eww", "-o", "args="], capture_output=True, text=True).stdout
         m = re.search(r"server\.cli controller .*--listen (tcp/127\.0\.0\.1:\d+)", ctl)
         assert m, "controller's endpoint"
-        base = zenoh_baseline(m.group(1), 5.0)
+        base = zenoh_baseline(m.group(1), data / "zenoh", 5.0)
         one: list[float] = []
         asyncio.run(watch(url, round_id, cookie, 10.0, one))
         b, o = np.array(base), np.array(one)

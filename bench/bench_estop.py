@@ -37,6 +37,7 @@ import zenoh
 
 from controller import schema
 from controller.link import ZenohConfig
+from controller.zenoh_access import read_credentials
 from server.processes import free_port, wait_port
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -105,9 +106,12 @@ class RigEstops:
     """The controller's own ``estop`` events, straight from its Zenoh endpoint: when each was
     published (the cycle the controller latched ESTOP and zeroed the valves)."""
 
-    def __init__(self, endpoint: str) -> None:
+    def __init__(self, endpoint: str, identities: Path) -> None:
         self.at: list[float] = []
-        self.session = zenoh.open(ZenohConfig(connect=(endpoint,)).to_zenoh())
+        # the controller admits the console's identity only (controller/zenoh_access.py)
+        creds = read_credentials(identities / "console.cred")
+        cfg = ZenohConfig(connect=(endpoint,), user=creds.user, password=creds.password)
+        self.session = zenoh.open(cfg.to_zenoh())
         self.sub = self.session.declare_subscriber("jumbo/rig/r1/event", self._on)
 
     def _on(self, sample: zenoh.Sample) -> None:
@@ -175,7 +179,7 @@ def main() -> int:
         ps = subprocess.run(["ps", "-eww", "-o", "args="], capture_output=True, text=True).stdout
         m = re.search(r"server\.cli controller .*--listen (tcp/127\.0\.0\.1:\d+)", ps)
         assert m, "the controller's endpoint"
-        watcher = RigEstops(m.group(1))
+        watcher = RigEstops(m.group(1), data / "zenoh")
         estops(c, h, watcher, 3)  # warm
         idle = estops(c, h, watcher, args.n)
         a99, r99 = np.percentile(idle[0], 99) * 1e3, np.nanpercentile(idle[1], 99) * 1e3
@@ -186,8 +190,9 @@ def main() -> int:
         big = big + b" " * (4 * 1024 * 1024 - len(big))
         counts = {"uploads": 0, "logins": 0}
 
-        def upload() -> None:
-            uc, uh = logged_in(url)
+        uploaders = [logged_in(url) for _ in range(4)]  # before the login flood throttles them
+
+        def upload(uc: httpx.Client, uh: dict[str, str]) -> None:
             while not stop.is_set():
                 uc.post("/api/plans", files={"file": ("big.json", big)}, headers=uh)
                 counts["uploads"] += 1
@@ -199,7 +204,7 @@ def main() -> int:
                     counts["logins"] += 1
 
         watchers = [EventWatcher(url, rid, cookie) for _ in range(20)]
-        load = [threading.Thread(target=upload, daemon=True) for _ in range(4)]
+        load = [threading.Thread(target=upload, args=u, daemon=True) for u in uploaders]
         load += [threading.Thread(target=log_in, daemon=True) for _ in range(20)]
         for t in [*watchers, *load]:
             t.start()

@@ -1,8 +1,9 @@
 """Users, passwords and sessions.
 
-- Passwords: argon2id (argon2-cffi's defaults: memory-hard, 64 MiB), at most
-  ``HASH_SLOTS`` at a time, so a burst of logins costs a bounded 64 MiB × slots and the other
-  requests keep their CPU.
+- Passwords: argon2id (argon2-cffi's defaults: memory-hard, 64 MiB, 4 lanes), on
+  ``HASH_SLOTS`` threads of their own at nice 10 (the lanes' threads inherit it), so a burst
+  of logins costs a bounded 64 MiB × slots and the CPU goes to the e-stop, the event loop and
+  the rig first.
 - Sessions: a random 256-bit token in an HttpOnly, SameSite=Strict cookie; the database keeps
   only HMAC-SHA256(secret, token), so a copy of the database logs no one in. A session ends on
   logout, after ``session_ttl_s`` idle, or 24 h after login. A password change ends every
@@ -14,10 +15,13 @@
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import hmac
+import os
 import secrets
 import threading
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from datetime import timedelta
 
@@ -33,8 +37,19 @@ COOKIE = "jumbo_session"
 CSRF_HEADER = "X-CSRF-Token"
 MAX_SESSION_AGE = timedelta(hours=24)
 HASH_SLOTS = 2
+HASH_NICE = 10
 _hasher = PasswordHasher()
-_hash_slots = threading.BoundedSemaphore(HASH_SLOTS)
+
+
+def _background_priority() -> None:
+    """This thread (and the threads it starts) at nice ``HASH_NICE``: needs no privilege."""
+    with contextlib.suppress(OSError, AttributeError):
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), HASH_NICE)
+
+
+_hash_threads = ThreadPoolExecutor(
+    HASH_SLOTS, thread_name_prefix="argon2", initializer=_background_priority
+)
 # Verifying against this when the user does not exist keeps the timing of a wrong name and a
 # wrong password the same.
 _DUMMY_HASH = _hasher.hash("not a password")
@@ -47,14 +62,12 @@ class AuthError(Exception):
 def hash_password(password: str) -> str:
     if len(password) < 10:
         raise AuthError("a password has at least 10 characters")
-    with _hash_slots:
-        return _hasher.hash(password)
+    return _hash_threads.submit(_hasher.hash, password).result()
 
 
 def verify_password(hash_: str, password: str) -> bool:
     try:
-        with _hash_slots:
-            return _hasher.verify(hash_, password)
+        return _hash_threads.submit(_hasher.verify, hash_, password).result()
     except (VerificationError, InvalidHashError):
         return False
 

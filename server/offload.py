@@ -5,13 +5,15 @@ it would slow every other thread, the e-stop's among them (measured: e-stops ans
 0.65 s beside 4 uploading threads). Here the server's thread only waits on a future (the GIL
 free) while a worker process parses; what comes back is the validated model, or the
 :class:`~controller.errors.InputError` naming every problem. Workers are spawned (never forked:
-the server has Zenoh's threads), ``WORKERS`` of them, on first use.
+the server has Zenoh's threads), ``WORKERS`` of them, on first use, at nice ``PARSER_NICE``.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import multiprocessing
+import os
 import threading
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
@@ -37,6 +39,15 @@ _pool: ProcessPoolExecutor | None = None
 _lock = threading.Lock()
 
 
+PARSER_NICE = 10
+
+
+def _niced() -> None:
+    """A worker parses at nice ``PARSER_NICE``: the e-stop and the rig get the CPU first."""
+    with contextlib.suppress(OSError):
+        os.nice(PARSER_NICE)
+
+
 def _fresh_pool(broken: ProcessPoolExecutor | None = None) -> ProcessPoolExecutor:
     """The pool, made on first use, and made again if ``broken`` is still the current one."""
     global _pool
@@ -44,7 +55,9 @@ def _fresh_pool(broken: ProcessPoolExecutor | None = None) -> ProcessPoolExecuto
         if _pool is None or _pool is broken:
             if broken is not None:
                 broken.shutdown(wait=False, cancel_futures=True)
-            _pool = ProcessPoolExecutor(WORKERS, mp_context=multiprocessing.get_context("spawn"))
+            _pool = ProcessPoolExecutor(
+                WORKERS, mp_context=multiprocessing.get_context("spawn"), initializer=_niced
+            )
         return _pool
 
 
