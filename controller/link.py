@@ -185,7 +185,11 @@ class RigLink:
                 reply = Reply(ok=False, reason=f"error: {type(exc).__name__}: {exc}")
             body = schema.dump(reply)
             key = str(query.key_expr)
-            signed = None if self._key is None else tag(self._key, key, body, reply_context(raw))
+            att = query.attachment
+            nonce = att.to_bytes() if att is not None else b""
+            signed = (
+                None if self._key is None else tag(self._key, key, body, reply_context(raw, nonce))
+            )
             query.reply(key, body, attachment=signed)
 
         return on_query

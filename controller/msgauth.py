@@ -6,8 +6,8 @@ and ``event`` sample, and to every reply, the tag
 
     tag = hex(HMAC-SHA256(key, "jumbo-msg" 0x00 key_expr 0x00 context 0x00 payload))
 
-where ``context`` is empty for a sample and, for a reply, the SHA-256 of the query's payload (a
-reply answers that question only). Zenoh's access control already keeps other identities off
+where ``context`` is empty for a sample and, for a reply, the SHA-256 of the query's payload
+and of the random nonce the asker attached to it (a reply answers that question only, once). Zenoh's access control already keeps other identities off
 these keys; the tag also holds when the link itself is not the controller (a port taken over on
 the rig's computer, a misconfigured router), since only holders of the key can make it.
 """
@@ -23,8 +23,10 @@ def tag(key: bytes, key_expr: str, payload: bytes, context: bytes = b"") -> byte
     return hmac.new(key, body, hashlib.sha256).hexdigest().encode()
 
 
-def reply_context(query_payload: bytes) -> bytes:
-    return hashlib.sha256(query_payload).hexdigest().encode()
+def reply_context(query_payload: bytes, query_nonce: bytes) -> bytes:
+    """What a reply's tag binds it to: the question (its payload) and the asker's nonce (the
+    query's attachment), so a recorded "ok" answers no later e-stop with the same payload."""
+    return hashlib.sha256(query_payload + b"\x00" + query_nonce).hexdigest().encode()
 
 
 def genuine(

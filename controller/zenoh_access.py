@@ -148,13 +148,20 @@ def _write_private(path: Path, text: str) -> None:
 @dataclass(frozen=True)
 class Install:
     """The per-install Zenoh identities ``jumbo up`` keeps in ``<data>/zenoh/`` (mode 0600):
-    ``users.txt``, the dictionary the accepting sides hold, and one ``<identity>.cred`` each."""
+    ``users.txt``, the router's dictionary, ``console-only.txt``, a controller's, and one
+    ``<identity>.cred`` each."""
 
     folder: Path
 
     @property
     def dictionary(self) -> Path:
         return self.folder / "users.txt"
+
+    @property
+    def console_dictionary(self) -> Path:
+        """The dictionary a controller the console connects to holds: the console's line only
+        (no controller holds another rig's password)."""
+        return self.folder / "console-only.txt"
 
     def credentials_file(self, user: str) -> Path:
         return self.folder / f"{user}.cred"
@@ -176,4 +183,5 @@ def ensure_install(folder: Path, rig_ids: Iterable[str]) -> Install:
             _write_private(cred, f"{user}:{secrets.token_urlsafe(24)}\n")
     lines = [f"{c.user}:{c.password}\n" for c in map(inst.credentials, users)]
     _write_private(inst.dictionary, "".join(lines))
+    _write_private(inst.console_dictionary, lines[0])
     return inst

@@ -767,6 +767,13 @@ def cmd_controller(args: argparse.Namespace, out: TextIO) -> int:
         else None,
         tls_ca=args.tls_ca,
     )
+    if args.listen and not args.zenoh_dictionary:
+        print(
+            "jumbo controller: WARNING: no --zenoh-dictionary: any session that reaches "
+            f"{', '.join(args.listen)} may e-stop, pause or abort this rig and read it",
+            file=sys.stderr,
+            flush=True,
+        )
     return controller_main(
         ServiceConfig(
             rig_id=args.rig_id,

@@ -96,9 +96,14 @@ class Ingest:
             return
         for doc in reply.data.get("events", []):
             try:
-                self.on_event(schema.Event.model_validate(doc))
+                ev = schema.Event.model_validate(doc)
             except ValueError as exc:
                 log.warning("rig %s: a missed event was refused: %s", rig_id, exc)
+                continue
+            if ev.rig_id != rig_id:  # a rig answers for itself only
+                log.warning("rig %s: a missed event of rig %r was refused", rig_id, ev.rig_id)
+                continue
+            self.on_event(ev)
 
     def rig_offline(self, rig_id: str) -> None:
         """The controller is gone (its liveliness token went): the machine stops on its own

@@ -205,7 +205,7 @@ class RigProcesses:
             return []
         if self.router:
             return ["--zenoh-credentials", str(ids.credentials_file(rig_user(self.rig_id)))]
-        return ["--zenoh-dictionary", str(ids.dictionary)]
+        return ["--zenoh-dictionary", str(ids.console_dictionary)]
 
     def start_all(self) -> None:
         self.workdir.mkdir(parents=True, exist_ok=True)

@@ -16,6 +16,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import queue
+import secrets
 import threading
 import time
 from collections.abc import Callable
@@ -179,12 +180,21 @@ class RigHub:
     ) -> Reply:
         body = schema.dump(schema.COMMANDS[verb](**(payload or {})))
         key = rig_key(rig_id, f"cmd/{verb}")
-        for r in self.session.get(key, payload=body, timeout=timeout_s):
+        nonce = secrets.token_hex(16).encode()  # a recorded reply answers no later question
+        # every reply, not the first per key: an impostor's must not displace the rig's
+        replies = self.session.get(
+            key,
+            payload=body,
+            attachment=nonce,
+            timeout=timeout_s,
+            consolidation=zenoh.ConsolidationMode.NONE,
+        )
+        for r in replies:
             if r.ok is None:
                 continue
             answer = r.ok.payload.to_bytes()
             if self._key is not None and not genuine(
-                self._key, key, answer, _attached(r.ok), reply_context(body)
+                self._key, key, answer, _attached(r.ok), reply_context(body, nonce)
             ):
                 self._refuse(key, "unsigned reply")
                 continue

@@ -7,6 +7,7 @@ with ``--dictionary``, accepts only the users listed there and lets each do only
 from __future__ import annotations
 
 import signal
+import sys
 import time
 
 from controller.link import ZenohConfig, open_session
@@ -28,6 +29,12 @@ def main(
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, on_signal)
     access = router_access(rig_ids, console_user) if dictionary_file else None
+    if access is None:
+        print(
+            "jumbo router: WARNING: no --dictionary: any session may connect and say anything",
+            file=sys.stderr,
+            flush=True,
+        )
     session = open_session(
         ZenohConfig(
             mode="router",

@@ -20,6 +20,7 @@ A thread redraws the boom at 10 Hz from the latest state and the holes every sec
 from __future__ import annotations
 
 import contextlib
+import hmac
 import http
 import secrets
 import threading
@@ -47,6 +48,7 @@ def _guarded_serve(token: str) -> Iterator[None]:
     import websockets.asyncio.server as wss
 
     real = wss.serve
+    want = token.encode()
 
     def serve(handler: Any, host: str, port: int, *a: Any, **kw: Any) -> Any:
         inner = kw.pop("process_request", None)
@@ -54,7 +56,7 @@ def _guarded_serve(token: str) -> Iterator[None]:
         def guard(conn: Any, request: Any) -> Any:
             h = request.headers
             if (
-                h.get(TOKEN_HEADER) != token
+                not hmac.compare_digest(h.get(TOKEN_HEADER, "").encode(errors="replace"), want)
                 or h.get("Host") != f"127.0.0.1:{port}"
                 or h.get("Origin") is not None
             ):

@@ -52,9 +52,11 @@ def _san(host: str) -> x509.GeneralName:
 
 
 def _write(path: Path, data: bytes, private: bool) -> None:
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600 if private else 0o644)
+    mode = 0o600 if private else 0o644
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, mode)
     with os.fdopen(fd, "wb") as f:
         f.write(data)
+    os.chmod(path, mode)  # a file that was there keeps its mode through open()
 
 
 def _pem_key(key: ec.EllipticCurvePrivateKey) -> bytes:

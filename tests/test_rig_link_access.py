@@ -90,11 +90,21 @@ def _replies(s: zenoh.Session, key: str, body: bytes = b"{}") -> list[bytes]:
     return [r.ok.payload.to_bytes() for r in s.get(key, payload=body, timeout=1.0) if r.ok]
 
 
+GHOST = "r9"
+"""A rig the console watches but that nobody runs: an ``alive`` token for it is forged."""
+
+
 def _attack(
-    endpoint: str, mode: str, who: tuple[str | None, str | None], rig: str, ca: str | None = None
+    endpoint: str,
+    mode: str,
+    who: tuple[str | None, str | None],
+    rig: str,
+    console: zenoh.Session,
+    hub: RigHub,
+    ca: str | None = None,
 ) -> list[str]:
-    """Everything one identity tries against ``rig``; returns what it achieved by itself. The
-    authority's certificate is no secret: an attacker has it."""
+    """Everything one identity tries against ``rig``; returns what it achieved. The authority's
+    certificate is no secret: an attacker has it."""
     try:
         s = zenoh.open(
             ZenohConfig(
@@ -107,8 +117,14 @@ def _attack(
     impostor = s.declare_queryable(
         f"jumbo/rig/{rig}/cmd/*", lambda q: q.reply(q.key_expr, b'{"ok": true, "forged": 1}')
     )
+    ghost = s.liveliness().declare_token(f"jumbo/rig/{GHOST}/alive")
     try:
         time.sleep(0.5)
+        # while its queryable is declared: does it answer the console in the rig's place?
+        if [a for a in _replies(console, f"jumbo/rig/{rig}/cmd/describe") if b"forged" in a]:
+            done.append("answered the console in the rig's place")
+        if hub.online(GHOST):
+            done.append(f"an alive token for {GHOST}")
         if [
             r
             for r in _replies(s, f"jumbo/rig/{rig}/cmd/describe")
@@ -129,6 +145,7 @@ def _attack(
         s.put(f"jumbo/rig/{rig}/supervisor", b"FORGED")
         time.sleep(0.5)
     finally:
+        ghost.undeclare()
         impostor.undeclare()
         s.close()
     return done
@@ -159,12 +176,11 @@ def _check_console(
         assert time.monotonic() < end, "the console never heard the rig's state"
         time.sleep(0.05)
     for who in attackers:
-        assert _attack(endpoint, mode, who, rig, ca) == [], who
+        assert _attack(endpoint, mode, who, rig, console, hub, ca) == [], who
         assert not [m for m in ears.state + ears.event if m.startswith(b"FORGED")], who
-        # nobody answered the console's command in the rig's place
-        answers = _replies(console, f"jumbo/rig/{rig}/cmd/describe")
-        assert answers and not [a for a in answers if b"forged" in a], (who, answers)
+        assert hub.command(rig, "describe").ok, who  # the rig still answers, signed
     assert hub.refused == {}, "only the controller's signed messages reached the console"
+    assert not hub.online(GHOST)
 
 
 @pytest.fixture
@@ -200,7 +216,7 @@ def test_only_the_console_commands_a_peer_controller(tmp_path: Path, key: bytes)
     hub = console = None
     try:
         assert wait_port(port, 60)
-        hub = _console_hub(endpoint, inst, key, ("r1",), "peer")
+        hub = _console_hub(endpoint, inst, key, ("r1", GHOST), "peer")
         _wait_online(hub, "r1", ctl, tmp_path / "controller-r1.log")
         c = inst.credentials("console")
         console = zenoh.open(
@@ -248,7 +264,7 @@ def test_a_fleet_router_lets_each_identity_do_only_its_part(tmp_path: Path, key:
             ["--zenoh-mode", "client", "--connect", endpoint, "--tls-ca", ca]
             + ["--zenoh-credentials", str(inst.credentials_file(rig_user("r1")))],
         )
-        hub = _console_hub(endpoint, inst, key, ("r1", "r2"), "client", ca)
+        hub = _console_hub(endpoint, inst, key, ("r1", "r2", GHOST), "client", ca)
         _wait_online(hub, "r1", ctl, tmp_path / "controller-r1.log")
         c = inst.credentials("console")
         console = zenoh.open(
@@ -276,8 +292,7 @@ def test_a_fleet_router_lets_each_identity_do_only_its_part(tmp_path: Path, key:
         ):
             with pytest.raises(zenoh.ZError):
                 zenoh.open(cfg.to_zenoh())
-        # another rig cannot pass itself off as r1 by its alive token either
-        assert hub.alive == {"r1"}
+        assert hub.alive == {"r1"}  # r2's identity may hold r2's token, but r2 is not running
     finally:
         for s in (hub, console):
             if s is not None:
