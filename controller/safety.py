@@ -335,10 +335,13 @@ class SafetyMonitor:
         old = self._at_or_before(self._x, t_s - self.s.velocity_window_s)
         if old is None or t_s - old[0] <= 0:
             return None
-        both = self._expected(old[2], t_map)
+        w = t_s - old[0]
+        # what the commands asked for over the machine's own interval w, ending when the new
+        # reading came: not from when the old one came, whose delay on the link may differ
+        # from the new one's (frames in bursts); the shifts cover the common delay
+        both = self._expected(t_map - w, t_map)
         if both is None:
             return None
-        w = t_s - old[0]
         v = (x - old[1]) / w
         v_hat = both[len(both) // 2, :AXES] / w  # the unshifted row, in the middle
         v_lo = np.minimum(both[:, :AXES].min(axis=0), both[:, AXES:].min(axis=0)) / w
@@ -402,10 +405,12 @@ class SafetyMonitor:
 
     def _stall_over(self, t_s: float, t_map: float, x: np.ndarray, window: float) -> Trip | None:
         old = self._at_or_before(self._x, t_s - window)
-        both = self._expected(old[2], t_map) if old is not None else None
-        if old is None or both is None:
+        if old is None:
             return None
         w = t_s - old[0]
+        both = self._expected(t_map - w, t_map)  # over the machine's interval, as in _rate
+        if both is None:
+            return None
         # the least motion any of the shifts asks for, the same way in all of them
         at_rock = both[:, :AXES]
         same_way = (np.sign(at_rock) == np.sign(at_rock[0])).all(axis=0)
