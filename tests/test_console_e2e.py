@@ -172,7 +172,11 @@ def _journey(page, url: str, one_time: str, expect) -> None:  # type: ignore[no-
     expect(page.locator("#round-status")).to_have_text("approved")
     page.once("dialog", lambda d: d.accept())
     page.click("#reset-all")
-    expect(page.locator("#reset-all")).to_be_hidden(timeout=10_000)
+    try:
+        expect(page.locator("#reset-all")).to_be_hidden(timeout=10_000)
+    except AssertionError as exc:  # say what the console said (CI once: no clue)
+        flash = page.locator("#flash").inner_text(timeout=2_000)
+        raise AssertionError(f"the reset did not take; the console said: {flash!r}") from exc
     page.click("#btn-start")
     expect(page.locator("#round-status")).to_have_text("running")
 

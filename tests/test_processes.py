@@ -194,7 +194,8 @@ def test_can_hub_gone_is_a_fault_stop_reported_on_zenoh(
         "lost CAN feedback: CAN bus down"
     )
     assert all(v == 0 for v in client.state.valves)
-    assert [e.kind for e in client.events_of("fault")]
+    # the fault event comes on its own key: no order with the state is promised
+    _wait(lambda: bool(client.events_of("fault")), 2, "the fault event", rp, client)
 
 
 def _children_of(parent_pid: int) -> list[tuple[int, str]]:
