@@ -17,7 +17,7 @@ import pytest
 
 from controller.model import load_rig
 from controller.safety import Demand, SafetyMonitor, StopKind
-from controller.sequencer import Feedback
+from tests.conftest import ready_feedback
 
 RIG = load_rig()
 SIM_LINK = RIG.model_copy(
@@ -66,16 +66,10 @@ def _run(held_s: float, stuck_open: bool, seconds: float = 3.0) -> str | None:
             seen, stamp = k, t_s  # a new reading, stamped when it came
         x = xs[seen]
         q = q0 + x[:6]
-        fb = Feedback(
+        fb = ready_feedback(
             q=q,
             q7_m=float(x[6]),
             rock_drill_m=float(x[7]),
-            feed_pressure_bar=0.0,
-            contact=False,
-            estop=False,
-            auto_mode=True,
-            hydraulics_on=True,
-            fresh=True,
             sample_t_s=stamp,
             machine_t_s=seen * DT,
             sample_x=np.concatenate([q, x[6:]]),
