@@ -32,8 +32,8 @@ import zenoh
 
 from controller import schema
 from controller.link import ZenohConfig
+from controller.localhost import free_port, wait_port
 from controller.zenoh_access import read_credentials
-from server.processes import free_port, wait_port
 
 ROOT = Path(__file__).resolve().parent.parent
 PASSWORD = "bench password 1"
@@ -47,7 +47,7 @@ def rss_mb(pid: int) -> float:
 
 def start_up(data: Path, port: int) -> tuple[subprocess.Popen[str], str, str]:
     proc = subprocess.Popen(
-        [sys.executable, "-m", "server.cli", "up", "--data", str(data), "--port", str(port)]
+        [sys.executable, "-m", "jumbo", "up", "--data", str(data), "--port", str(port)]
         + ["--penetration", "0.05", "--no-viewer"],
         cwd=ROOT,
         stdout=subprocess.PIPE,
@@ -152,7 +152,7 @@ def main() -> int:
     try:
         round_id, cookie = prepare_round(url, pw)
         ctl = subprocess.run(["ps", "-eww", "-o", "args="], capture_output=True, text=True).stdout
-        m = re.search(r"server\.cli controller .*--listen (tcp/127\.0\.0\.1:\d+)", ctl)
+        m = re.search(r"-m controller controller .*--listen (tcp/127\.0\.0\.1:\d+)", ctl)
         assert m, "controller's endpoint"
         base = zenoh_baseline(m.group(1), data / "zenoh", 5.0)
         one: list[float] = []

@@ -11,9 +11,11 @@ again) and a pause of 0.3 s. Two figures per e-stop:
   connected to the controller, of the controller's ``estop`` event (published in the cycle it
   latched ESTOP and zeroed every valve; the subscriber adds ~1 ms).
 
-Baseline: the same e-stops on the idle system (no other client). Load: 4 clients uploading
-4 MiB plans without pause, 20 clients logging in without pause (argon2, 64 MiB each), 20
-watchers of the live socket. Targets (issue 11): API p99 ≤ 100 ms, rig in ESTOP ≤ 150 ms.
+Baseline: the same e-stops on the idle system (no other client). Load, from another process
+(the operator's client does not share a GIL with 44 load threads): 4 clients uploading 4 MiB
+plans without pause, 20 clients logging in with the right password without pause (argon2,
+64 MiB each), each from its own loopback address as 20 hosts would (so the throttle lets them
+through), and 20 watchers of the live socket. Targets (issue 11): API p99 ≤ 100 ms, rig in ESTOP ≤ 150 ms.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import multiprocessing
 import re
 import signal
 import subprocess
@@ -29,6 +32,7 @@ import tempfile
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import httpx
 import numpy as np
@@ -37,8 +41,8 @@ import zenoh
 
 from controller import schema
 from controller.link import ZenohConfig
+from controller.localhost import free_port, wait_port
 from controller.zenoh_access import read_credentials
-from server.processes import free_port, wait_port
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_console import PASSWORD, ROOT, first_login
@@ -50,7 +54,7 @@ def start_up(data: Path, port: int) -> tuple[subprocess.Popen[bytes], str, str]:
     log = data.with_suffix(".log")
     with log.open("wb") as out:
         proc = subprocess.Popen(
-            [sys.executable, "-m", "server.cli", "up", "--data", str(data), "--port", str(port)]
+            [sys.executable, "-m", "jumbo", "up", "--data", str(data), "--port", str(port)]
             + ["--penetration", "0.05", "--no-viewer"],
             cwd=ROOT,
             stdout=out,
@@ -162,6 +166,42 @@ def show(name: str, api: list[float], rig: list[float], base: tuple[float, float
     )
 
 
+def load(url: str, rid: int, cookie: str, stop: Any, counts: Any) -> None:
+    """The load, in a process of its own (as the attackers' and other users' clients are not
+    in the operator's browser): the e-stop client here then measures the server, not this
+    process's own GIL queue behind 44 load threads."""
+    big = (ROOT / "plans" / "traelen.json").read_bytes()
+    big = big + b" " * (4 * 1024 * 1024 - len(big))
+    uploaders = [logged_in(url) for _ in range(4)]  # before the login flood throttles them
+
+    def upload(uc: httpx.Client, uh: dict[str, str]) -> None:
+        while not stop.is_set():
+            uc.post("/api/plans", files={"file": ("big.json", big)}, headers=uh)
+            with counts.get_lock():
+                counts[0] += 1
+
+    def log_in(address: str) -> None:
+        # each from its own loopback address, as 20 hosts: the throttle's per-address keys
+        # then let every right password through, so the server really hashes 20 at a time
+        transport = httpx.HTTPTransport(local_address=address)
+        with httpx.Client(base_url=url, timeout=120, transport=transport) as lc:
+            while not stop.is_set():
+                r = lc.post("/api/auth/login", json={"username": "admin", "password": PASSWORD})
+                with counts.get_lock():
+                    counts[1 if r.status_code == 200 else 2] += 1
+
+    watchers = [EventWatcher(url, rid, cookie) for _ in range(20)]
+    threads = [threading.Thread(target=upload, args=u, daemon=True) for u in uploaders]
+    threads += [
+        threading.Thread(target=log_in, args=(f"127.0.0.{10 + i}",), daemon=True) for i in range(20)
+    ]
+    for t in [*watchers, *threads]:
+        t.start()
+    stop.wait()
+    for w in watchers:
+        w.stop = True
+
+
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--n", type=int, default=30)
@@ -177,7 +217,7 @@ def main() -> int:
         rid = one_round(c, h)
         cookie = f"jumbo_session={c.cookies['jumbo_session']}"
         ps = subprocess.run(["ps", "-eww", "-o", "args="], capture_output=True, text=True).stdout
-        m = re.search(r"server\.cli controller .*--listen (tcp/127\.0\.0\.1:\d+)", ps)
+        m = re.search(r"-m controller controller .*--listen (tcp/127\.0\.0\.1:\d+)", ps)
         assert m, "the controller's endpoint"
         watcher = RigEstops(m.group(1), data / "zenoh")
         estops(c, h, watcher, 3)  # warm
@@ -185,41 +225,25 @@ def main() -> int:
         a99, r99 = np.percentile(idle[0], 99) * 1e3, np.nanpercentile(idle[1], 99) * 1e3
         show("baseline: idle", *idle, (a99, r99))
 
-        stop = threading.Event()
-        big = (ROOT / "plans" / "traelen.json").read_bytes()
-        big = big + b" " * (4 * 1024 * 1024 - len(big))
-        counts = {"uploads": 0, "logins": 0}
-
-        uploaders = [logged_in(url) for _ in range(4)]  # before the login flood throttles them
-
-        def upload(uc: httpx.Client, uh: dict[str, str]) -> None:
-            while not stop.is_set():
-                uc.post("/api/plans", files={"file": ("big.json", big)}, headers=uh)
-                counts["uploads"] += 1
-
-        def log_in() -> None:
-            with httpx.Client(base_url=url, timeout=120) as lc:
-                while not stop.is_set():
-                    lc.post("/api/auth/login", json={"username": "admin", "password": PASSWORD})
-                    counts["logins"] += 1
-
-        watchers = [EventWatcher(url, rid, cookie) for _ in range(20)]
-        load = [threading.Thread(target=upload, args=u, daemon=True) for u in uploaders]
-        load += [threading.Thread(target=log_in, daemon=True) for _ in range(20)]
-        for t in [*watchers, *load]:
-            t.start()
-        time.sleep(2.0)
+        ctx = multiprocessing.get_context("spawn")
+        stop = ctx.Event()
+        counts = ctx.Array("i", 3)  # uploads, logins answered 200, logins refused 429
+        loader = ctx.Process(target=load, args=(url, rid, cookie, stop, counts), daemon=True)
+        loader.start()
+        time.sleep(4.0)  # its clients logged in, the flood under way
         t0 = time.monotonic()
         loaded = estops(c, h, watcher, args.n)
         took = time.monotonic() - t0
+        if not loader.is_alive() or min(counts[0], counts[1] + counts[2]) == 0:
+            print(f"the load did not run (exit code {loader.exitcode}): no figure under load")
+            return 1
         stop.set()
-        for w in watchers:
-            w.stop = True
+        loader.join(30)
         watcher.close()
         show("4 uploads, 20 logins, 20 w.", *loaded, (a99, r99))
         print(
-            f"load meanwhile: {counts['uploads'] / took:.1f} uploads/s, "
-            f"{counts['logins'] / took:.1f} logins/s"
+            f"load meanwhile: {counts[0] / took:.1f} uploads/s, logins {counts[1] / took:.1f}/s "
+            f"answered and {counts[2] / took:.1f}/s refused by the throttle (429)"
         )
     finally:
         t0 = time.monotonic()

@@ -29,8 +29,9 @@ import zenoh
 
 from controller import schema
 from controller.link import ZenohConfig
+from controller.localhost import free_port
 from controller.plans import Plan, dump_plan, load_plan
-from server.processes import RigProcesses, free_port
+from jumbo.processes import RigProcesses
 from server.rigclient import RigClient
 
 

@@ -23,7 +23,7 @@ from controller.model import RigModel, load_rig
 from controller.plans import Plan, load_plan
 from controller.plans.asdrilled import validate_as_drilled
 from controller.report import build_report
-from server.localround import LocalRound
+from jumbo.localround import LocalRound
 from sim.params import SimParams, load_params
 
 

@@ -9,7 +9,7 @@ the feed and the feed is never tilted sideways. This defines the target pose fro
 so the same hole always gives the same ``T_hole`` and the same joints whatever the seed or the
 order of holes, and it is what an operator drilling by hand calls "not rolled". It asks almost
 nothing of joint 4: the roll that ``θ4 = 0`` would leave is about ``sin θ6 · sin(θ2 + θ5)``, and on
-the paper's 11 holes ``|θ4| ≤ 0.02 rad``. (FACTS.md: choosing the roll per move to save time saved
+the paper's 11 holes ``|θ4| ≤ 0.02 rad``. (controller/rigs/README.md: choosing the roll per move to save time saved
 only 1–3 %, not worth a pose that depends on the previous hole.) A hole within 1° of vertical has
 no horizontal direction to level against; it falls back to the rig's y axis.
 

@@ -8,6 +8,7 @@ COPY pyproject.toml README.md ./
 COPY controller ./controller
 COPY server ./server
 COPY sim ./sim
+COPY jumbo ./jumbo
 COPY web ./web
 COPY plans ./plans
 RUN pip install --no-compile -e . \

@@ -1,1 +1,1 @@
-"""The operator console's server side; for now its command line (:mod:`server.cli`)."""
+"""The operator console's server: the web API, its database, the rig link, the 3D view."""

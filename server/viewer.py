@@ -30,9 +30,9 @@ from typing import Any
 import numpy as np
 
 from controller.kinematics.chain import link_poses
+from controller.localhost import free_port
 from controller.workspace import fit_face
 from server.deps import AppContext
-from server.processes import free_port
 
 GREY = (150, 150, 150)
 

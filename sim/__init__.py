@@ -1,1 +1,1 @@
-"""The simulated hydraulic rig (issue 4): empty until then."""
+"""The simulated hydraulic rig: the machine when there is none, on the same CAN messages."""

@@ -13,7 +13,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from server.processes import free_port, wait_port
+from controller.localhost import free_port, wait_port
 
 
 def _bin(name: str) -> str:

@@ -14,10 +14,10 @@ from typing import Any
 from fastapi import FastAPI
 from fastapi.testclient import TestClient
 
+from controller.localhost import free_port, wait_port
 from server.app import bootstrap, create_app
 from server.auth import add_user
 from server.deps import AppContext
-from server.processes import free_port, wait_port
 from server.settings import Settings
 
 PASSWORD = "correct horse battery"
@@ -84,7 +84,7 @@ def start_jumbo_up(data: Path, *extra: str) -> tuple[subprocess.Popen[str], str,
         [
             sys.executable,
             "-m",
-            "server.cli",
+            "jumbo",
             "up",
             "--data",
             str(data),

@@ -19,9 +19,9 @@ from controller import schema
 from controller.approval import Verifier, ensure_key, holes_digest, load_key, sign
 from controller.commands import CommandHandler
 from controller.link import ZenohConfig
+from controller.localhost import free_port, wait_port
 from controller.model import load_rig
 from controller.sequencer import Feedback, Phase, Sequencer
-from server.processes import free_port, wait_port
 from server.rigclient import RigClient
 from tests.conftest import ready_feedback, short_plan
 
@@ -137,7 +137,7 @@ def test_a_controller_with_a_key_refuses_a_forged_start_over_zenoh(tmp_path: Pat
     log = tmp_path / "controller.log"
     with log.open("wb") as out:
         proc = subprocess.Popen(
-            [sys.executable, "-m", "server.cli", "controller", "--can-interface", "virtual"]
+            [sys.executable, "-m", "jumbo", "controller", "--can-interface", "virtual"]
             + ["--can-channel", f"approval-{os.getpid()}", "--listen", f"tcp/127.0.0.1:{port}"]
             + ["--journal", str(tmp_path / "j"), "--command-key", str(key_file)],
             cwd=Path(__file__).resolve().parent.parent,

@@ -25,7 +25,7 @@ def test_home_is_M(rig: RigModel) -> None:
 
 
 def test_paper_fact_parallel_feed(rig: RigModel) -> None:
-    """FACTS.md: with θ4 = 0, θ5 = −θ2 and θ6 = −θ1 keep the feed parallel to x."""
+    """controller/rigs/README.md: with θ4 = 0, θ5 = −θ2 and θ6 = −θ1 keep the feed parallel to x."""
     T = fk(rig.screws_s, rig.M, np.array([0.3, 0.2, 1.0, 0.0, -0.2, -0.3]))
     assert np.allclose(T[:3, :3], np.eye(3), atol=1e-12)
 

@@ -14,7 +14,7 @@ from tests.conftest import PLANS, ROOT
 
 def jumbo(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "server.cli", *args],
+        [sys.executable, "-m", "jumbo", *args],
         cwd=cwd,
         capture_output=True,
         text=True,

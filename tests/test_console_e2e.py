@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 
-from server.processes import free_port, wait_port
+from controller.localhost import free_port, wait_port
 from tests.server_fixtures import CHROMIUM, CHROMIUM_FLAGS, listeners_of
 
 REALTIME = pytest.mark.realtime  # a whole rig as processes: one at a time (tests/conftest.py)
@@ -35,7 +35,7 @@ def up(tmp_path: Path) -> Iterator[tuple[str, str, subprocess.Popen[str]]]:
         [
             sys.executable,
             "-m",
-            "server.cli",
+            "jumbo",
             "up",
             "--data",
             str(tmp_path / "data"),
@@ -284,7 +284,7 @@ def test_jumbo_up_without_the_simulator_waits_for_a_machine(tmp_path: Path) -> N
         [
             sys.executable,
             "-m",
-            "server.cli",
+            "jumbo",
             "up",
             "--data",
             str(tmp_path / "d"),
@@ -331,7 +331,7 @@ def test_jumbo_up_without_the_simulator_waits_for_a_machine(tmp_path: Path) -> N
             ["ps", "-eww", "-o", "ppid=,args="], capture_output=True, text=True
         ).stdout
         kids = [ln for ln in ps.splitlines() if ln.split()[0] == str(proc.pid)]
-        assert len(kids) == 1 and "server.cli controller" in kids[0]
+        assert len(kids) == 1 and "-m controller controller" in kids[0]
         log = (tmp_path / "d" / "rigs" / "r1" / "controller.log").read_text()
         assert "CAN feedback timeout 100 ms" in log  # a real bus: the rig file's, not the hub's
         assert "--feedback-timeout" not in kids[0]
@@ -342,7 +342,7 @@ def test_jumbo_up_without_the_simulator_waits_for_a_machine(tmp_path: Path) -> N
 
 def test_jumbo_user_add(tmp_path: Path) -> None:
     r = subprocess.run(
-        [sys.executable, "-m", "server.cli", "user", "add", "olga", "--role", "operator"]
+        [sys.executable, "-m", "jumbo", "user", "add", "olga", "--role", "operator"]
         + ["--data", str(tmp_path)],
         cwd=ROOT,
         input="a long password\n",
@@ -351,7 +351,7 @@ def test_jumbo_user_add(tmp_path: Path) -> None:
     )
     assert r.returncode == 0 and "user olga added (operator)" in r.stdout, r.stderr
     again = subprocess.run(
-        [sys.executable, "-m", "server.cli", "user", "add", "olga", "--role", "viewer"]
+        [sys.executable, "-m", "jumbo", "user", "add", "olga", "--role", "viewer"]
         + ["--data", str(tmp_path)],
         cwd=ROOT,
         input="a long password\n",
@@ -360,7 +360,7 @@ def test_jumbo_user_add(tmp_path: Path) -> None:
     )
     assert again.returncode == 2 and "user olga: user 'olga' exists" in again.stderr
     short = subprocess.run(
-        [sys.executable, "-m", "server.cli", "user", "add", "nina", "--role", "viewer"]
+        [sys.executable, "-m", "jumbo", "user", "add", "nina", "--role", "viewer"]
         + ["--data", str(tmp_path)],
         cwd=ROOT,
         input="short\n",

@@ -84,7 +84,7 @@ def test_jumbo_secrets_makes_every_file_compose_mounts(tmp_path: Path) -> None:
 
     out = tmp_path / "secrets"
     subprocess.run(
-        [sys.executable, "-m", "server.cli", "secrets", str(out), "--rig", "r1"]
+        [sys.executable, "-m", "jumbo", "secrets", str(out), "--rig", "r1"]
         + ["--router-host", "router"],
         cwd=DOCKER.parent,
         check=True,

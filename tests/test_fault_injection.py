@@ -8,8 +8,8 @@ import json
 
 import pytest
 
-from server.cli import main
-from server.faults import KINDS, PHASES, STOP_WITHIN_S, TOOL_MOVED_MAX_M, FaultSpecError, parse_spec
+from jumbo.cli import main
+from jumbo.faults import KINDS, PHASES, STOP_WITHIN_S, TOOL_MOVED_MAX_M, FaultSpecError, parse_spec
 from tests.conftest import PLANS
 
 
@@ -121,7 +121,7 @@ def test_the_simulated_links_follow_persistence_still_stops_a_stuck_valve() -> N
     the matrix's 5 cm; and on the rig file's 0 it passes the 100 ms target."""
     from controller.model import load_rig
     from controller.plans import load_plan
-    from server.faults import run_matrix
+    from jumbo.faults import run_matrix
 
     rig = load_rig()
     plan = load_plan(PLANS / "traelen.json")

@@ -18,8 +18,9 @@ from typing import Any
 import pytest
 
 from controller.link import ZenohConfig
+from controller.localhost import free_port, wait_port
 from controller.plans import dump_plan, load_plan
-from server.processes import RigProcesses, free_port, wait_port
+from jumbo.processes import RigProcesses
 from server.rigclient import RigClient
 from tests.server_fixtures import PASSWORD, ROOT, api_session, start_jumbo_up, stop
 
@@ -118,7 +119,7 @@ def test_controller_killed_mid_drill_then_the_can_hub_killed(tmp_path: Path) -> 
         assert asyncio.run(close_a_browser()) == "snapshot"  # and gone: the round goes on
 
         _drive(c, h, rid, lambda: _phase(c, rid) == "DRILL", 90, "drilling hole 1")
-        os.kill(_child(proc.pid, "server.cli controller"), signal.SIGKILL)
+        os.kill(_child(proc.pid, "-m controller controller"), signal.SIGKILL)
         t0 = time.monotonic()
         _wait(lambda: not c.get("/api/rigs").json()[0]["online"], 2.0, "the rig offline")
         _wait(lambda: _round(c, rid)["status"] == "paused", 2.0, "the round paused")
@@ -142,7 +143,7 @@ def test_controller_killed_mid_drill_then_the_can_hub_killed(tmp_path: Path) -> 
         rid2 = _ready_round(c, h)
         c.post(f"/api/rounds/{rid2}/start", headers=h).raise_for_status()
         _drive(c, h, rid2, lambda: _phase(c, rid2) == "MOVE", 30, "round 2 moving")
-        os.kill(_child(proc.pid, "server.cli hub"), signal.SIGKILL)
+        os.kill(_child(proc.pid, "-m sim hub"), signal.SIGKILL)
         _wait(lambda: _round(c, rid2)["status"] in ("fault", "paused"), 3.0, "the fault")
         kinds = [e["kind"] for e in c.get(f"/api/rounds/{rid2}/events").json()]
         _wait(lambda: c.get("/api/rigs").json()[0]["online"], 60, "the rig back")
@@ -177,7 +178,7 @@ def test_server_killed_mid_round_loses_no_event(tmp_path: Path) -> None:
     def serve() -> tuple[subprocess.Popen[str], str]:
         port = free_port()
         p = subprocess.Popen(
-            [sys.executable, "-m", "server.cli", "serve"],
+            [sys.executable, "-m", "jumbo", "serve"],
             cwd=ROOT,
             env=env | {"JUMBO_PORT": str(port)},
             stdout=subprocess.PIPE,
@@ -250,7 +251,7 @@ def test_zenoh_router_stopped_mid_round(tmp_path: Path) -> None:
         rid = _ready_round(c, h, ["2", *EXCLUDED])
         c.post(f"/api/rounds/{rid}/start", headers=h).raise_for_status()
         _drive(c, h, rid, lambda: _phase(c, rid) == "MOVE", 30, "the move")
-        os.kill(_child(proc.pid, "server.cli router"), signal.SIGKILL)
+        os.kill(_child(proc.pid, "-m server router"), signal.SIGKILL)
         _wait(lambda: not c.get("/api/rigs").json()[0]["online"], 5, "the rig offline")
         _wait(lambda: _round(c, rid)["status"] == "paused", 5, "the round paused")
         _wait(lambda: c.get("/api/rigs").json()[0]["online"], 60, "the link back")

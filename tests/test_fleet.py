@@ -73,7 +73,7 @@ def test_two_rigs_through_a_router_drill_at_the_same_time(tmp_path: Path) -> Non
         ctl = [
             ln
             for ln in ps.stdout.splitlines()
-            if "server.cli controller" in ln and ln.split()[0] == str(proc.pid)
+            if "-m controller controller" in ln and ln.split()[0] == str(proc.pid)
         ]
         # each controller a client of the router, over TLS, as its own identity
         assert len(ctl) == 2, ctl

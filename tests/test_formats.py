@@ -23,7 +23,7 @@ from controller.plans import (
     plan_json_schema,
 )
 from controller.plans.csvfmt import parse_plan_csv
-from controller.plans.iredes import crc32_of, parse_plan_iredes
+from controller.plans.iredes import checksum_readings, crc32_of, parse_plan_iredes
 from tests.conftest import PLANS, ROOT
 
 EXT = {"json": "p.json", "csv": "p.csv", "iredes": "p.xml"}
@@ -172,6 +172,31 @@ def test_iredes_hex_checksum_and_vendor_types() -> None:
     crc = crc32_of(raw)
     raw = re.sub(rb"<IR:ChkSum>\d+</IR:ChkSum>", f"<IR:ChkSum>{crc:08X}</IR:ChkSum>".encode(), raw)
     assert parse_plan_iredes(raw, "x").holes[0].type is HoleType.CONTOUR
+
+
+@given(st.integers(0, 0xFFFFFFFF), st.integers(0, 0xFFFFFFFF))
+def test_a_checksum_is_read_in_decimal_or_hex_whatever_its_digits(crc: int, other: int) -> None:
+    """Any CRC written as decimal, ``%08X``, ``%x`` or ``0x%08x`` is accepted, whatever digits it
+    happens to have (hex of only 0–9 reads as decimal too: a real CI failure on one day's
+    date in the file); a value that no reading of the text gives is refused."""
+    for text in (str(crc), f"{crc:08X}", f"{crc:x}", f"0x{crc:08x}"):
+        assert crc in checksum_readings(text), text
+    for text in (str(other), f"{other:08X}"):
+        readings = checksum_readings(text)
+        assert other in readings and len(readings) <= 2
+        if any(c in "ABCDEF" for c in text):
+            assert readings == {other}  # unambiguous: a different CRC never matches
+
+
+def test_an_iredes_file_signed_in_hex_verifies_on_any_day() -> None:
+    """The same plan signed in hex, over many dates in its trailer: every one verifies."""
+    base = _xml().decode()
+    for day in range(1, 29):
+        raw = re.sub(r"\d{4}-\d\d-\d\dT", f"2026-02-{day:02d}T", base).encode()
+        raw = re.sub(rb"<IR:ChkSum>\d+</IR:ChkSum>", b"<IR:ChkSum>0</IR:ChkSum>", raw)
+        crc = crc32_of(raw)
+        raw = raw.replace(b"<IR:ChkSum>0</IR:ChkSum>", f"<IR:ChkSum>{crc:08X}</IR:ChkSum>".encode())
+        assert parse_plan_iredes(raw, "x").holes
 
 
 def _signed(body: str) -> bytes:

@@ -14,7 +14,7 @@ import pytest
 
 from controller.link import ZenohConfig
 from controller.plans import dump_plan
-from server.processes import RigProcesses
+from jumbo.processes import RigProcesses
 from server.rigclient import RigClient
 from tests.conftest import short_plan
 
@@ -221,7 +221,7 @@ def _jumbo_round(tmp_path: Path):  # type: ignore[no-untyped-def]
     plan.write_text(dump_plan(PLAN, "json"))
     work = tmp_path / "work"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "server.cli", "round", str(plan), "--workdir", str(work)],
+        [sys.executable, "-m", "jumbo", "round", str(plan), "--workdir", str(work)],
         cwd=Path(__file__).resolve().parent.parent,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
@@ -242,10 +242,11 @@ def test_jumbo_round_stops_every_child_on_ctrl_c(tmp_path: Path) -> None:
 
     proc, _ = _jumbo_round(tmp_path)
     kids = _children_of(proc.pid)
-    assert sorted(a.split("server.cli ")[1].split()[0] for _, a in kids) == [
-        "controller",
-        "hub",
-        "sim",
+    # each by its own package (a rig's controller needs neither server nor simulator)
+    assert sorted(a.split(" -m ")[1].split()[:2] for _, a in kids) == [
+        ["controller", "controller"],
+        ["sim", "hub"],
+        ["sim", "sim"],
     ]
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=30)
@@ -259,7 +260,7 @@ def test_jumbo_round_stops_the_others_when_one_dies(tmp_path: Path) -> None:
 
     proc, _ = _jumbo_round(tmp_path)
     kids = _children_of(proc.pid)
-    sim_pid = next(pid for pid, args in kids if "server.cli sim" in args)
+    sim_pid = next(pid for pid, args in kids if "-m sim sim" in args)
     os.kill(sim_pid, signal.SIGKILL)
     _, err = proc.communicate(timeout=30)
     assert proc.returncode == 2 and "sim exited with -9; the other processes were stopped" in err

@@ -38,7 +38,7 @@ def test_every_paper_hole_is_reachable(rig: RigModel, name: str, n: int) -> None
 
 
 def test_paper_holes_need_the_telescope_range_facts_states(rig: RigModel) -> None:
-    """FACTS.md: at a 4.25 m standoff the 11 holes need θ3 between 0.70 and 1.85 m."""
+    """controller/rigs/README.md: at a 4.25 m standoff the 11 holes need θ3 between 0.70 and 1.85 m."""
     t3 = [
         r.joints[2] for name in ("flekkefjord.json", "traelen.json") for r in _check(rig, name)[1]
     ]
@@ -47,7 +47,7 @@ def test_paper_holes_need_the_telescope_range_facts_states(rig: RigModel) -> Non
 
 
 def test_flekkefjord_parallel_holes_follow_the_parallel_rule(rig: RigModel) -> None:
-    """Holes parallel to x: θ5 = −θ2 and θ6 = −θ1 with θ4 = 0 (FACTS.md)."""
+    """Holes parallel to x: θ5 = −θ2 and θ6 = −θ1 with θ4 = 0 (controller/rigs/README.md)."""
     for r in _check(rig, "flekkefjord.json")[1]:
         q = r.joints
         assert abs(q[3]) < 1e-5
@@ -109,7 +109,7 @@ def test_hole_longer_than_the_stroke(rig: RigModel) -> None:
 
 
 def test_m_moved_onto_axis_6_still_reaches_every_paper_hole() -> None:
-    """FACTS.md: the paper's M is 3.2 mm off axis 6; the on-axis M must give the same verdicts."""
+    """controller/rigs/README.md: the paper's M is 3.2 mm off axis 6; the on-axis M must give the same verdicts."""
     text = DEFAULT_RIG_PATH.read_text().replace(
         "position_m = [5.63, 0.82, 2.28]", "position_m = [5.629, 0.823, 2.28]"
     )

@@ -22,9 +22,9 @@ import zenoh
 from controller import schema
 from controller.approval import ensure_key, load_key
 from controller.link import ZenohConfig
+from controller.localhost import free_port, wait_port
 from controller.msgauth import tag
 from controller.zenoh_access import Install, ensure_install, rig_user
-from server.processes import free_port, wait_port
 from server.rigs import RigHub
 from server.zenoh_tls import Certs, make_certs
 
@@ -43,7 +43,7 @@ def _identities(tmp_path: Path, rigs: list[str]) -> Install:
 def _jumbo(args: list[str], log: Path) -> subprocess.Popen[bytes]:
     with log.open("ab") as f:
         return subprocess.Popen(
-            [sys.executable, "-m", "server.cli", *args], cwd=ROOT, stdout=f, stderr=f
+            [sys.executable, "-m", "jumbo", *args], cwd=ROOT, stdout=f, stderr=f
         )
 
 
@@ -239,7 +239,7 @@ def test_a_fleet_router_lets_each_identity_do_only_its_part(tmp_path: Path, key:
     port = free_port()
     endpoint = f"tls/127.0.0.1:{port}"
     out = subprocess.run(
-        [sys.executable, "-m", "server.cli", "certs", str(tmp_path / "tls"), "--host", "127.0.0.1"],
+        [sys.executable, "-m", "jumbo", "certs", str(tmp_path / "tls"), "--host", "127.0.0.1"],
         cwd=ROOT,
         capture_output=True,
         text=True,

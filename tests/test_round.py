@@ -15,7 +15,7 @@ from controller.plans import dump_plan, load_plan
 from controller.plans.asdrilled import validate_as_drilled
 from controller.plans.model import validate_plan_data
 from controller.report import build_report
-from server.localround import LocalRound
+from jumbo.localround import LocalRound
 from tests.conftest import PLANS, ROOT, short_plan
 
 RIG = load_rig()
@@ -114,7 +114,7 @@ def test_jumbo_round_cli_json(tmp_path: Path, mode: str) -> None:
         [
             sys.executable,
             "-m",
-            "server.cli",
+            "jumbo",
             "round",
             str(plan),
             "--json",
@@ -144,7 +144,7 @@ def test_jumbo_round_cli_json(tmp_path: Path, mode: str) -> None:
 
 def test_jumbo_round_with_a_site_plan_and_survey_needs_the_survey() -> None:
     r = subprocess.run(
-        [sys.executable, "-m", "server.cli", "round", str(PLANS / "face-demo.json")],
+        [sys.executable, "-m", "jumbo", "round", str(PLANS / "face-demo.json")],
         cwd=ROOT,
         capture_output=True,
         text=True,

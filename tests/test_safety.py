@@ -10,7 +10,7 @@ import pytest
 
 from controller.model import load_rig
 from controller.sequencer import Phase
-from server.localround import LocalRound
+from jumbo.localround import LocalRound
 from tests.conftest import short_plan
 
 RIG = load_rig()

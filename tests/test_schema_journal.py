@@ -13,7 +13,7 @@ from controller.journal import Journal, JournalError
 from controller.model import load_rig
 from controller.schema import SchemaError
 from controller.sequencer import HoleTarget, Phase, Sequencer
-from server.localround import LocalRound
+from jumbo.localround import LocalRound
 from tests.conftest import short_plan
 
 RIG = load_rig()

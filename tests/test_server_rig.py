@@ -11,8 +11,8 @@ import pytest
 from sqlalchemy import select
 
 from controller.plans import dump_plan
+from jumbo.processes import RigProcesses
 from server.db import AuditRow, EventRow
-from server.processes import RigProcesses
 from tests.conftest import short_plan
 from tests.server_fixtures import Served, serve
 
@@ -26,7 +26,12 @@ PLAN = short_plan(2, 0.5)
 def live(tmp_path: Path) -> Iterator[tuple[Served, RigProcesses, Path]]:
     plan_file = tmp_path / "plan.json"
     plan_file.write_text(dump_plan(PLAN, "json"))
-    rp = RigProcesses(plan_file, tmp_path / "rig")
+    # The server runs inside this pytest worker, whose other threads (the test client, the
+    # other worker's load on two cores) can hold its heartbeat thread past the rig file's 0.5 s:
+    # a CI run once paused the round on "no heartbeat for 0.5 s". Supervision is not what this
+    # file tests (tests/test_fault_matrix.py does, with the server as its own process), so it
+    # gets 2 s here.
+    rp = RigProcesses(plan_file, tmp_path / "rig", supervision_timeout_s=2.0)
     rp.start_all()
     try:
         yield from (

@@ -39,7 +39,7 @@ def test_sample_after_the_end_holds_the_target() -> None:
 
 
 def test_typical_hole_to_hole_move_takes_seconds() -> None:
-    """FACTS.md: hole-to-hole moves with these limits take 2.5–4.5 s."""
+    """controller/rigs/README.md: hole-to-hole moves with these limits take 2.5–4.5 s."""
     move = plan_move(
         RIG,
         np.array([0.14, -0.10, 1.02, 0, 0.05, -0.08]),

@@ -21,8 +21,9 @@ import pytest
 import uvicorn
 from fastapi.testclient import TestClient
 
+from controller.localhost import free_port, wait_port
 from controller.schema import Reply
-from server.processes import free_port, wait_port
+from server.throttle import LoginThrottle
 from tests.server_fixtures import PASSWORD, Served, login, serve
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -85,7 +86,13 @@ def test_the_estop_answers_while_uploads_and_logins_flood_the_server(
     srv: Served, http: str
 ) -> None:
     """4 threads uploading 4 MiB plans and 20 threads logging in (argon2, 64 MiB each) without
-    pause; meanwhile e-stops: each is commanded and answered within 2 s (before: 30–45 s)."""
+    pause; meanwhile e-stops: each is commanded and answered within 2 s (before: 30–45 s).
+
+    The flood is 20 right-password logins in flight at once from one address; the real
+    throttle counts each in-flight attempt as a failure until it holds, so it would refuse most
+    of them with a cheap 429 (as it must against parallel guessing: ``test_hostile.py``) and
+    the server would hash little. Here it lets them all through, so argon2 really saturates."""
+    srv.ctx.throttle = LoginThrottle(free={"pair": 10_000, "addr": 10_000})
     c, h = _logged_in(http)
     big = (ROOT / "plans" / "traelen.json").read_bytes().replace(b"{", b" " * 64 + b"{")
     big = big + b" " * (4 * 1024 * 1024 - len(big))
@@ -106,8 +113,19 @@ def test_the_estop_answers_while_uploads_and_logins_flood_the_server(
                 assert r.status_code == 200, r.text
                 done["logins"] += 1
 
-    load = [threading.Thread(target=upload) for _ in range(4)]
-    load += [threading.Thread(target=log_in) for _ in range(20)]
+    errors: list[BaseException] = []
+
+    def recorded(job: Any) -> Any:
+        def run() -> None:
+            try:
+                job()
+            except BaseException as exc:  # a load thread that dies must fail the test
+                errors.append(exc)
+
+        return run
+
+    load = [threading.Thread(target=recorded(upload)) for _ in range(4)]
+    load += [threading.Thread(target=recorded(log_in)) for _ in range(20)]
     for t in load:
         t.start()
     hub = srv.ctx.hub
@@ -125,6 +143,7 @@ def test_the_estop_answers_while_uploads_and_logins_flood_the_server(
         stop.set()
         for t in load:
             t.join(120)
+    assert not errors, errors
     assert done["uploads"] > 0 and done["logins"] > 0, done
     print(
         f"e-stop under load: answered median {statistics.median(answers) * 1e3:.0f} ms, "
@@ -254,7 +273,7 @@ def test_x_forwarded_for_is_not_believed_by_default(tmp_path: Path) -> None:
         "JUMBO_RIG_IDS": "[]",
     }
     p = subprocess.Popen(
-        [sys.executable, "-m", "server.cli", "serve"],
+        [sys.executable, "-m", "jumbo", "serve"],
         cwd=ROOT,
         env=env,
         stdout=subprocess.DEVNULL,

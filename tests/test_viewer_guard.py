@@ -11,7 +11,7 @@ import pytest
 import viser
 import websockets
 
-from server.processes import free_port
+from controller.localhost import free_port
 from server.viewer import TOKEN_HEADER, _guarded_serve
 
 TOKEN = "a-token-only-the-proxy-knows"

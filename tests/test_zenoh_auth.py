@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 
 from controller.link import ZenohConfig
-from server.processes import free_port, wait_port
+from controller.localhost import free_port, wait_port
 from server.rigs import RigHub
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -27,7 +27,7 @@ def test_the_rig_link_refuses_a_session_without_the_password(tmp_path: Path) -> 
     os.chmod(users, 0o600)
     port = free_port()
     proc = subprocess.Popen(
-        [sys.executable, "-m", "server.cli", "controller", "--can-interface", "virtual"]
+        [sys.executable, "-m", "jumbo", "controller", "--can-interface", "virtual"]
         + ["--can-channel", "auth-test", "--listen", f"tcp/127.0.0.1:{port}"]
         + ["--journal", str(tmp_path / "j"), "--zenoh-dictionary", str(users)],
         cwd=ROOT,

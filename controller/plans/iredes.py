@@ -1,6 +1,6 @@
 """IREDES drill plans (``DRPPlan``) and the XML plumbing shared with the quality log (``DRPQual``).
 
-Element names as in ``../shared/reference/FACTS.md``: root ``DRPPlan`` in the default namespace
+Element names as in ``controller/plans/README.md``: root ``DRPPlan`` in the default namespace
 ``http://www.iredes.org/xml/DrillRig`` with ``IR:`` = ``http://www.iredes.org/xml``; ``IR:GenHead``,
 ``IR:PlanId``, ``IR:PlanName``, ``DrillPosPlan/PositionData/Coordsystem`` (``IR:TMatrix`` of four
 ``IR:Col`` of ``IR:x, IR:y, IR:z, IR:w``), ``DrillPlan`` with ``NumberOfHoles`` and ``Hole``
@@ -66,6 +66,19 @@ def crc32_of(raw: bytes) -> int:
     return zlib.crc32(_CHKSUM.sub(rb"\g<1>0\g<3>", raw, count=1)) & 0xFFFFFFFF
 
 
+def checksum_readings(text: str) -> set[int]:
+    """The values ``ChkSum`` text can mean: writers put the CRC-32 in decimal or in hex (with
+    or without ``0x``), and hex text of only the digits 0–9 (``01A2…`` without letters) is also
+    a decimal number, so such text has two readings and either may match."""
+    body = text[2:] if text[:2].lower() == "0x" else text
+    out: set[int] = set()
+    if text.isdigit() and text.isascii():
+        out.add(int(text, 10))
+    if body and len(body) <= 8 and all(c in "0123456789abcdefABCDEF" for c in body):
+        out.add(int(body, 16))
+    return {v for v in out if v <= 0xFFFFFFFF}
+
+
 def verify_checksum(raw: bytes, source: str) -> None:
     m = _CHKSUM.search(raw)
     if m is None:
@@ -79,13 +92,13 @@ def verify_checksum(raw: bytes, source: str) -> None:
         )
     text = m.group(2).decode("ascii", "replace").strip()
     want = crc32_of(raw)
-    try:
-        got = int(text, 10) if text.isdigit() else int(text, 16)
-    except ValueError:
+    readings = checksum_readings(text)
+    if not readings:
         raise PlanError(
-            source, [Problem(None, "IR:ChkSum", f"not a CRC-32 value: {text!r}")]
-        ) from None
-    if got != want:
+            source,
+            [Problem(None, "IR:ChkSum", f"not a CRC-32 value (decimal or hex): {text!r}")],
+        )
+    if want not in readings:
         raise PlanError(
             source,
             [

@@ -1,7 +1,7 @@
 """Start, watch and stop the three rig-side processes: CAN hub, simulated rig, controller.
 
 Every one binds to 127.0.0.1 only, on free ports chosen here. Children are started with
-``python -m server.cli <command>`` so each is a real, separate process; :meth:`RigProcesses.stop`
+``python -m <package> <command>`` (:data:`PACKAGE_OF`) so each is a real, separate process; :meth:`RigProcesses.stop`
 sends SIGTERM, waits, then SIGKILL. :meth:`RigProcesses.dead` names a child that died. On
 Linux each child also gets SIGTERM from the kernel when its parent dies (``PR_SET_PDEATHSIG``),
 so a ``jumbo round`` killed with SIGKILL leaves no orphans holding the CAN hub or the rig. (The
@@ -14,46 +14,19 @@ from __future__ import annotations
 import contextlib
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from controller.child import PARENT_ENV
+from controller.localhost import free_port, wait_port
 from controller.zenoh_access import Install, rig_user
 
-PARENT_ENV = "JUMBO_PARENT_PID"
-
-
-def die_with_parent() -> None:
-    """Called first thing in a child started here: ask the kernel for SIGTERM when the parent
-    dies, and leave at once if it already has (it died between fork and this call)."""
-    parent = os.environ.get(PARENT_ENV)
-    if not parent or not sys.platform.startswith("linux"):
-        return
-    import ctypes
-
-    pr_set_pdeathsig = 1
-    ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, signal.SIGTERM)
-    if os.getppid() != int(parent):
-        sys.exit("jumbo: the parent process is gone")
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def wait_port(port: int, timeout_s: float) -> bool:
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        with socket.socket() as s:
-            if s.connect_ex(("127.0.0.1", port)) == 0:
-                return True
-        time.sleep(0.05)
-    return False
+PACKAGE_OF = {"controller": "controller", "sim": "sim", "hub": "sim", "router": "server"}
+"""The package whose ``python -m`` runs each rig-side command: a rig's controller needs no
+server or simulator installed to run."""
 
 
 def spawn_jumbo(args: list[str], log_path: Path) -> subprocess.Popen[bytes]:
@@ -61,7 +34,7 @@ def spawn_jumbo(args: list[str], log_path: Path) -> subprocess.Popen[bytes]:
     SIGTERM when this process dies (:func:`die_with_parent`, via ``JUMBO_PARENT_PID``)."""
     log = open(log_path, "ab")  # noqa: SIM115 (the child owns it)
     return subprocess.Popen(
-        [sys.executable, "-m", "server.cli", *args],
+        [sys.executable, "-m", PACKAGE_OF.get(args[0], "jumbo"), *args],
         stdout=log,
         stderr=log,
         cwd=Path(__file__).resolve().parent.parent,
@@ -103,6 +76,9 @@ class RigProcesses:
     zenoh_identities: Install | None = None
     """The install's Zenoh identities (``jumbo up``): the controller then admits only the
     console (peer) or logs in to the router as ``rig-<id>``."""
+    supervision_timeout_s: float | None = None
+    """The controller's supervision timeout, if not the rig file's (0.5 s): for a supervisor
+    that shares its process with other work, as a server inside a test run."""
     can_port: int = field(default_factory=free_port)
     zenoh_port: int = field(default_factory=free_port)
     children: dict[str, subprocess.Popen[bytes]] = field(default_factory=dict)
@@ -194,6 +170,11 @@ class RigProcesses:
                     else []
                 ),
                 *(["--command-key", str(self.command_key)] if self.command_key else []),
+                *(
+                    ["--supervision-timeout", str(self.supervision_timeout_s)]
+                    if self.supervision_timeout_s
+                    else []
+                ),
                 *self._zenoh_identity_args(),
                 *(["--tls-ca", str(self.tls_ca)] if self.tls_ca else []),
             ],

@@ -43,7 +43,7 @@ from controller.errors import JumboError
 from controller.model import RigModel
 from controller.plans import Plan
 from controller.sequencer import ACTIVE, Phase
-from server.localround import WARM_UP_S, LocalRound
+from jumbo.localround import WARM_UP_S, LocalRound
 
 KINDS = (
     "stuck_valve",

@@ -28,9 +28,10 @@ from typing import TextIO
 
 from controller.approval import ensure_key
 from controller.errors import JumboError
+from controller.localhost import free_port, wait_port
 from controller.plans import Plan, dump_plan
 from controller.zenoh_access import CONSOLE_USER, Install, ensure_install
-from server.processes import RigProcesses, free_port, spawn_jumbo, wait_port
+from jumbo.processes import RigProcesses, spawn_jumbo
 from server.zenoh_tls import Certs, ensure_certs
 
 
@@ -238,6 +239,7 @@ def run_up(cfg: UpConfig, out: TextIO) -> int:
             host=cfg.host,
             port=cfg.port,
             log_level="warning",
+            http="httptools",  # C parser: h11 parsing 4 MiB uploads held the loop from e-stops
             ws="websockets-sansio",
             proxy_headers=False,  # no proxy in front of `jumbo up`: X-Forwarded-For is ignored
         )

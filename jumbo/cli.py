@@ -1,0 +1,514 @@
+"""The ``jumbo`` command: every package's commands, and those that compose them.
+
+    jumbo round PLAN [--survey S] [--face smooth|rough] [--speed N] [--seed N]
+                [--report FILE] [--as-drilled FILE] [--json]          a round on the simulated rig
+                [--in-process [--inject KIND[:ARGS]@PHASE[:HOLE]]]    … in one process, one fault
+    jumbo faults [--json] [--plan P] [--only SPEC ...]              the fault matrix, simulated time
+    jumbo up [--data DIR] [--port N] [--rigs r1,r2] [--face-plan P]   the whole system, simulated rig
+    jumbo secrets DIR --rig R --router-host H                       every secret of a deployment
+
+and those of :mod:`controller.cli` (plan, register, report, controller, urdf), :mod:`sim.cli`
+(hub, sim) and :mod:`server.cli` (serve, user, router, certs).
+
+Exit status: 0 done (every hole reachable, for ``plan check``), 1 some hole not reachable or a
+round not finished, 2 bad input (the message names the file and the field).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any, TextIO
+
+from controller import cli as controller_cli
+from controller.cli import REPORT_EXT, registration
+from controller.commandline import EXIT_OK, EXIT_UNREACHABLE, RIG_HELP, Subparsers, run
+from controller.commandline import build_parser as _build_parser
+from controller.errors import JumboError
+from controller.model import RigModel, load_rig
+from controller.plans import Plan, dump_plan, load_plan
+from controller.report_render import ReportFormat
+from controller.survey import plan_to_rig
+from server import cli as server_cli
+from sim import cli as sim_cli
+
+_PLANS = Path(__file__).resolve().parent.parent / "plans"
+
+
+RoundOutcome = tuple[
+    str,
+    list[str],
+    list[dict[str, str]],
+    dict[str, Any],
+    list[dict[str, Any]],
+    float,
+    float,
+    dict[str, Any] | None,
+]
+
+
+def _round_in_process(args: argparse.Namespace, rig: RigModel, plan: Plan) -> RoundOutcome:
+    from jumbo.faults import Injection, parse_spec
+    from jumbo.localround import LocalRound
+
+    injection = Injection(parse_spec(args.inject), rig) if args.inject else None
+    if injection and injection.spec.hole and injection.spec.hole not in {h.id for h in plan.holes}:
+        raise JumboError(f"--inject {args.inject}: the plan has no hole {injection.spec.hole!r}")
+    local = LocalRound(rig, plan, args.face, args.seed)
+    n = len(plan.holes)
+
+    def progress(r: LocalRound) -> None:
+        seq = r.loop.seq
+        _progress_line(
+            min(seq.index + 1, n), n, len(seq.drilled) + len(seq.skipped), seq.phase.name, r.t_s
+        )
+
+    try:
+        res = local.run(
+            speed=args.speed,
+            progress=progress if _show_progress(args) else None,
+            watcher=injection,
+        )
+    finally:
+        if injection is not None:
+            injection.close()
+        local.close()
+    return (
+        res.status,
+        res.drilled,
+        res.skipped,
+        res.as_drilled,
+        res.events,
+        res.sim_time_s,
+        res.wall_time_s,
+        injection.result.as_json() if injection else None,
+    )
+
+
+def _round_processes(args: argparse.Namespace, plan: Plan) -> RoundOutcome:
+    """Hub, simulated rig and controller as child processes; the round driven over Zenoh."""
+    import tempfile
+    import time
+
+    from controller.link import ZenohConfig
+    from jumbo.processes import RigProcesses
+    from server.rigclient import RigClient
+
+    workdir = Path(args.workdir) if args.workdir else Path(tempfile.mkdtemp(prefix="jumbo-round-"))
+    workdir.mkdir(parents=True, exist_ok=True)
+    plan_file = workdir / "plan-rig.json"
+    plan_file.write_text(dump_plan(plan, "json"), encoding="utf-8")
+    from controller.approval import ensure_key, holes_digest, sign
+
+    key_file = workdir / "command.key"  # this process signs, as the server would
+    key = ensure_key(key_file)
+    rp = RigProcesses(
+        plan_file,
+        workdir,
+        face=args.face,
+        seed=args.seed,
+        time_scale=args.speed or 1.0,
+        command_key=key_file,
+    )
+    client: RigClient | None = None
+    wall0 = time.monotonic()
+    n = len(plan.holes)
+    try:
+        rp.start_all()
+        client = RigClient(rp.rig_id, ZenohConfig(connect=(rp.zenoh_endpoint,)))
+        if not client.wait_online(30):
+            raise JumboError(
+                f"the controller did not come online; see {workdir / 'controller.log'}"
+            )
+        client.start_heartbeat()
+        end = time.monotonic() + 30
+        # The controller refuses a start until it has heard this process's heartbeat: wait for
+        # its state to say so, not only for the machine.
+        while not (client.state and client.state.machine_ok and client.state.supervised):
+            if time.monotonic() > end or rp.dead():
+                why = rp.dead() or (
+                    "no feedback"
+                    if not (client.state and client.state.machine_ok)
+                    else "our heartbeat not seen by the controller"
+                )
+                raise JumboError(f"the simulated rig is not ready ({why}); see {workdir}")
+            time.sleep(0.1)
+        holes = [{"id": h.id, "collar": h.collar, "toe": h.toe} for h in plan.holes]
+        round_id = f"round-{int(time.time())}"
+        approval = sign(
+            key, "start", rp.rig_id, round_id, "jumbo round", time.time(), holes_digest(holes)
+        )
+        reply = client.command(
+            "start", {"round_id": round_id, "holes": holes, "approval": approval}
+        )
+        if not reply.ok:
+            raise JumboError(f"start refused: {reply.reason}")
+        while True:
+            dead = rp.dead()
+            if dead:
+                raise JumboError(f"{dead}; the other processes were stopped (logs in {workdir})")
+            st = client.state
+            if st is not None and st.phase in ("DONE", "ABORTED", "FAULT", "ESTOP"):
+                break
+            if st is not None and _show_progress(args):
+                _progress_line(
+                    min(len(st.drilled) + len(st.skipped) + 1, n),
+                    n,
+                    len(st.drilled) + len(st.skipped),
+                    st.phase,
+                    st.t_s,
+                )
+            time.sleep(0.2)
+        st = client.state
+        assert st is not None
+        status = {"DONE": "done", "ABORTED": "aborted"}.get(
+            st.phase, f"{st.phase.lower()}: {'; '.join(st.faults)}"
+        )
+        events = [{"kind": e.kind, "t_s": e.t_s, **e.data} for e in client.events]
+        survey = (
+            json.loads(rp.as_drilled.read_text(encoding="utf-8"))
+            if rp.as_drilled.exists()
+            else {"frame": "rig", "holes": []}
+        )
+        return (
+            status,
+            list(st.drilled),
+            list(st.skipped),
+            survey,
+            events,
+            st.t_s,
+            time.monotonic() - wall0,
+            None,
+        )
+    except KeyboardInterrupt:
+        if client is not None:
+            client.command("estop", {"reason": "Ctrl-C"}, timeout_s=1.0)
+        raise
+    finally:
+        if client is not None:
+            client.close()
+        rp.stop()
+
+
+def _show_progress(args: argparse.Namespace) -> bool:
+    return bool(args.progress or (not args.json and sys.stderr.isatty()))
+
+
+def _progress_line(hole: int, n: int, done: int, phase: str, t_s: float) -> None:
+    bar = "#" * round(20 * done / n) + "-" * (20 - round(20 * done / n))
+    sys.stderr.write(f"\r[{bar}] hole {hole} of {n}  {phase:<13} sim {t_s:7.1f} s")
+    sys.stderr.flush()
+
+
+def cmd_round(args: argparse.Namespace, out: TextIO) -> int:
+    """A whole round against the simulated rig: three processes over CAN and Zenoh, or in one."""
+    from controller.plans.asdrilled import dump_as_drilled, validate_as_drilled
+    from controller.report import build_report
+    from controller.report_render import render_report
+
+    rig = load_rig(args.rig)
+    plan = load_plan(args.plan)
+    if args.survey:
+        plan = plan_to_rig(plan, registration(args.survey, rig))
+    elif plan.frame != "rig":
+        raise JumboError(f"{args.plan}: the plan is in the plan (site) frame; give --survey SURVEY")
+    n = len(plan.holes)
+    if not args.in_process:
+        if args.inject:
+            raise JumboError("--inject needs --in-process (faults go in at a simulated instant)")
+        if args.speed not in (0.0, 1.0):
+            raise JumboError(
+                f"--speed {args.speed:g}: the three processes run at real time only (the CAN "
+                "hub carries every frame in real time, and the controller judges feedback "
+                "freshness in real milliseconds); use --in-process for simulated time"
+            )
+    try:
+        if args.in_process:
+            status, drilled_ids, skipped, survey_doc, events, sim_s, wall_s, fault = (
+                _round_in_process(args, rig, plan)
+            )
+        else:
+            status, drilled_ids, skipped, survey_doc, events, sim_s, wall_s, fault = (
+                _round_processes(args, plan)
+            )
+    except KeyboardInterrupt:
+        sys.stderr.write("\njumbo round: interrupted; every process stopped\n")
+        return 130
+    if _show_progress(args):
+        sys.stderr.write("\n")
+    drilled = (
+        validate_as_drilled(survey_doc, "simulated as-drilled survey")
+        if survey_doc["holes"]
+        else None
+    )
+    report = build_report(plan, drilled) if drilled is not None else None
+    if args.report and report is not None:
+        fmt: ReportFormat = REPORT_EXT.get(Path(args.report).suffix.lower(), "json")
+        Path(args.report).write_text(render_report(report, fmt), encoding="utf-8")
+    if args.as_drilled and drilled is not None:
+        fmt_ad = {".csv": "csv", ".xml": "iredes"}.get(Path(args.as_drilled).suffix.lower(), "json")
+        Path(args.as_drilled).write_text(dump_as_drilled(drilled, fmt_ad), encoding="utf-8")
+    live = [{"id": e["hole"], "e_m": e["e_m"]} for e in events if e["kind"] == "hole_collared"]
+    mean_e = report.summary.mean_e if report else None
+    max_e = report.summary.max_e if report else None
+    summary = {
+        "status": status,
+        "drilled": drilled_ids,
+        "skipped": skipped,
+        "mean_e": mean_e,
+        "max_e": max_e,
+        "holes": [{"id": h.id, "e": h.e, "dx": h.dx, "dy": h.dy, "dz": h.dz} for h in report.holes]
+        if report
+        else [],
+        "live_deviation": live,
+        "face": args.face,
+        "seed": args.seed,
+        "mode": "in-process" if args.in_process else "processes",
+        "sim_time_s": sim_s,
+        "wall_time_s": wall_s,
+        "speed_factor": sim_s / max(wall_s, 1e-9),
+    }
+    if fault is not None:
+        summary["fault"] = fault
+    if args.json:
+        out.write(json.dumps(summary, indent=2, ensure_ascii=False) + "\n")
+    else:
+        out.write(
+            f"round {status}: {len(drilled_ids)} of {n} holes drilled in {sim_s:.1f} s simulated "
+            f"({wall_s:.1f} s wall, x{summary['speed_factor']:.1f}, {summary['mode']})\n"
+        )
+        for sk in skipped:
+            out.write(f"  skipped {sk['id']}: {sk['reason']}\n")
+        if fault is not None:
+            out.write(_fault_line(fault) + "\n")
+        if mean_e is not None and max_e is not None:
+            out.write(
+                f"as-drilled (simulator's survey): mean e {mean_e * 100:.1f} cm, max {max_e * 100:.1f} cm\n"
+            )
+    if fault is not None:
+        return EXIT_OK if fault["passed"] else EXIT_UNREACHABLE
+    return EXIT_OK if status == "done" else EXIT_UNREACHABLE
+
+
+def _ms(t: float | None, t0: float | None) -> str:
+    return "-" if t is None or t0 is None else f"{(t - t0) * 1000:.0f}"
+
+
+def _fault_line(f: dict[str, Any]) -> str:
+    t0 = f["injected_at_s"]
+    return (
+        f"{f['spec']:<34} {f['phase']:<13} {f['hole'] or '-':>4} "
+        f"{_ms(f['observable_at_s'], t0):>6} {_ms(f['stopped_at_s'], t0):>6} "
+        f"{f['max_tool_displacement_m'] * 100:6.1f}  {f['stopped_in'] or '-':<7} "
+        f"{'pass' if f['passed'] else 'FAIL'}  {f['reason'] or f['verdict']}"
+    )
+
+
+def cmd_faults(args: argparse.Namespace, out: TextIO) -> int:
+    """The fault matrix in simulated time: every kind in every active phase, one row each."""
+    import time
+
+    from jumbo.faults import matrix_specs, parse_spec, run_matrix
+
+    rig = load_rig(args.rig)
+    plan = load_plan(args.plan)
+    if plan.frame != "rig":
+        raise JumboError(f"{args.plan}: jumbo faults needs a plan in the rig frame")
+    specs = [parse_spec(s) for s in args.only] if args.only else matrix_specs(plan)
+    t0 = time.perf_counter()
+    rows = [r.as_json() for r in run_matrix(rig, plan, specs, args.face, args.seed)]
+    wall = time.perf_counter() - t0
+    passed = sum(r["passed"] for r in rows)
+    if args.json:
+        doc = {
+            "plan": args.plan,
+            "rows": rows,
+            "passed": passed,
+            "cases": len(rows),
+            "wall_s": wall,
+        }
+        out.write(json.dumps(doc, indent=2) + "\n")
+    else:
+        out.write(
+            f"{'fault':<34} {'phase':<13} {'hole':>4} {'shows':>6} {'stop':>6} {'moved':>6}  "
+            f"{'stop in':<7} {'row':<4}  reason\n"
+            f"{'':<34} {'':<13} {'':>4} {'ms':>6} {'ms':>6} {'cm':>6}\n"
+        )
+        for r in rows:
+            out.write(_fault_line(r) + "\n")
+        out.write(f"{passed} of {len(rows)} rows pass ({wall:.1f} s wall)\n")
+    return EXIT_OK if passed == len(rows) else EXIT_UNREACHABLE
+
+
+def cmd_up(args: argparse.Namespace, out: TextIO) -> int:
+    from jumbo.up import UpConfig, run_up
+
+    rig = load_rig(None)
+    face_plan = load_plan(args.face_plan)
+    if args.face_survey:
+        face_plan = plan_to_rig(face_plan, registration(args.face_survey, rig))
+    elif face_plan.frame != "rig":
+        raise JumboError(
+            f"{args.face_plan}: the face plan is in the site frame; give --face-survey"
+        )
+    rig_ids = tuple(r.strip() for r in args.rigs.split(",") if r.strip())
+    if not rig_ids:
+        raise JumboError("--rigs: give at least one rig id")
+    return run_up(
+        UpConfig(
+            data_dir=Path(args.data),
+            host=args.host,
+            port=args.port,
+            rig_ids=rig_ids,
+            face_plan=Path(args.face_plan),
+            face_plan_rig=face_plan,
+            face=args.face,
+            seed=args.seed,
+            sim=not args.no_sim,
+            can_interface=args.can_interface,
+            can_channel=args.can_channel,
+            viewer=not args.no_viewer,
+            penetration_m_s=args.penetration,
+            router=args.router,
+        ),
+        out,
+    )
+
+
+def cmd_secrets(args: argparse.Namespace, out: TextIO) -> int:
+    """Every secret of a deployment across hosts or containers, in one folder (0700): the Zenoh
+    identities, the TLS authority and router certificate, the command key, the session secret.
+    Kept when they exist; each service is given only the files it needs (docker/compose.yaml)."""
+    import os
+
+    from controller.approval import ensure_key
+    from controller.zenoh_access import ensure_install
+    from jumbo.up import secret_key_file
+    from server.zenoh_tls import ensure_certs
+
+    folder = Path(args.out)
+    folder.mkdir(parents=True, exist_ok=True)
+    os.chmod(folder, 0o700)
+    ids = ensure_install(folder / "zenoh", args.rig)
+    certs = ensure_certs(folder / "tls", args.router_host)
+    ensure_key(folder / "command.key")
+    secret_key_file(folder)
+    out.write(
+        f"{folder}: zenoh/ ({', '.join(p.name for p in sorted(ids.folder.glob('*.cred')))}, "
+        f"users.txt), tls/ ({certs.ca.name}, {certs.certificate.name}, "
+        f"{certs.private_key.name}), command.key, secret.key\n"
+    )
+    return EXIT_OK
+
+
+def add_commands(sub: Subparsers) -> None:
+    rnd = sub.add_parser(
+        "round",
+        help="drill a whole round against the simulated rig (hub, sim and controller processes)",
+    )
+    rnd.add_argument("plan")
+    rnd.add_argument("--survey", help="target survey, for a plan in the site frame")
+    rnd.add_argument("--face", choices=("smooth", "rough"), default="smooth")
+    rnd.add_argument(
+        "--speed",
+        type=float,
+        default=0.0,
+        help="in-process: pace at N x real time (default 0: as fast as possible); processes: time scale (default 1)",
+    )
+    rnd.add_argument(
+        "--in-process",
+        action="store_true",
+        help="controller and simulator in this process, simulated time",
+    )
+    rnd.add_argument(
+        "--workdir", help="processes: folder for logs, journal and the as-drilled survey"
+    )
+    rnd.add_argument("--seed", type=int, default=1)
+    rnd.add_argument("--report", help="write the accuracy report (.json, .csv, .html, .xml)")
+    rnd.add_argument(
+        "--as-drilled", help="write the simulator's as-drilled survey (.json, .csv or .xml DRPQual)"
+    )
+    rnd.add_argument("--json", action="store_true", help="print a summary object")
+    rnd.add_argument(
+        "--progress", action="store_true", help="progress bar even when not on a terminal"
+    )
+    rnd.add_argument(
+        "--inject",
+        metavar="KIND[:ARGS]@PHASE[:HOLE][+S]",
+        help="in-process: inject one fault, e.g. stuck_valve:boom_slew:0.9@DRILL:2; the JSON gains 'fault'",
+    )
+    rnd.add_argument("--rig", help=RIG_HELP)
+    rnd.set_defaults(func=cmd_round)
+    flt = sub.add_parser(
+        "faults", help="the fault matrix in simulated time: every fault kind in every phase"
+    )
+    flt.add_argument("--plan", default=str(_PLANS / "traelen.json"), help="a rig-frame plan")
+    flt.add_argument("--face", choices=("smooth", "rough"), default="smooth")
+    flt.add_argument("--seed", type=int, default=1)
+    flt.add_argument(
+        "--only", action="append", default=[], metavar="SPEC", help="just these faults (repeatable)"
+    )
+    flt.add_argument("--json", action="store_true", help="one object with every row")
+    flt.add_argument("--rig", help=RIG_HELP)
+    flt.set_defaults(func=cmd_faults)
+    up = sub.add_parser(
+        "up", help="the whole system on this machine: server, controller, simulator"
+    )
+    up.add_argument("--data", default="var/up", help="data directory (database, journals, logs)")
+    up.add_argument("--host", default="127.0.0.1", help="bind address (default loopback only)")
+    up.add_argument("--port", type=int, default=8000)
+    up.add_argument("--rigs", default="r1", help="rig ids, comma-separated (one controller each)")
+    up.add_argument(
+        "--face-plan",
+        default=str(Path(__file__).resolve().parent.parent / "plans" / "traelen.json"),
+        help="plan whose collars the simulated rock is built from (default plans/traelen.json)",
+    )
+    up.add_argument("--face-survey", help="survey, when the face plan is in the site frame")
+    up.add_argument("--face", choices=("smooth", "rough"), default="rough")
+    up.add_argument("--seed", type=int, default=1)
+    up.add_argument(
+        "--no-sim", action="store_true", help="a real rig: no simulator or hub, CAN from below"
+    )
+    up.add_argument("--can-interface", default="socketcan")
+    up.add_argument("--can-channel", default="can0")
+    up.add_argument("--no-viewer", action="store_true", help="no 3D view (viser)")
+    up.add_argument(
+        "--router",
+        action="store_true",
+        help="a Zenoh router between the server and the controllers (a fleet as a site runs it)",
+    )
+    up.add_argument(
+        "--penetration",
+        type=float,
+        help="simulated penetration rate m/s (default 0.05, hard gneiss; 0.5 drills a 5 m hole in 10 s)",
+    )
+    up.set_defaults(func=cmd_up)
+    secrets_p = sub.add_parser(
+        "secrets", help="every secret of a multi-host deployment in one folder (compose)"
+    )
+    secrets_p.add_argument("out", help="folder (made 0700)")
+    secrets_p.add_argument("--rig", action="append", required=True, help="a rig id (repeatable)")
+    secrets_p.add_argument(
+        "--router-host",
+        action="append",
+        required=True,
+        help="a name or address the router is reached by (repeatable)",
+    )
+    secrets_p.set_defaults(func=cmd_secrets)
+
+
+ADDERS = (controller_cli.add_commands, sim_cli.add_commands, server_cli.add_commands, add_commands)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    return _build_parser("jumbo", ADDERS)
+
+
+def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
+    return run("jumbo", ADDERS, argv, out)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
