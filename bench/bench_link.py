@@ -99,7 +99,7 @@ def main() -> int:
     work = Path(tempfile.mkdtemp(prefix="bench-link-"))
     plan = short_plan()
     (work / "plan.json").write_text(dump_plan(plan, "json"))
-    rp = RigProcesses(work / "plan.json", work)
+    rp = RigProcesses(work / "plan.json", work, insecure=True)  # the link alone, unsigned
     rp.start_all()
     client = RigClient("r1", ZenohConfig(connect=(rp.zenoh_endpoint,)))
     latencies: list[float] = []
@@ -124,7 +124,7 @@ def main() -> int:
             time.sleep(0.1)
         holes = [{"id": h.id, "collar": h.collar, "toe": h.toe} for h in plan.holes]
         assert client.command("start", {"round_id": "bench", "holes": holes}).ok
-        sub = client.session.declare_subscriber("jumbo/rig/r1/state", on_state)
+        sub = client.hub.session.declare_subscriber("jumbo/rig/r1/state", on_state)
         base_periods: list[np.ndarray] = []
         pacer = threading.Thread(
             target=lambda: base_periods.append(sleep_paced_periods(args.seconds, 0.01))

@@ -10,8 +10,9 @@ where ``holes`` is :func:`holes_digest` of the holes and order a start sends (``
 and reset), ``by`` the operator who approved, ``exp`` the wall-clock second it expires and
 ``nonce`` 128 random bits. The controller, whoever sent the command, refuses it unless the
 token's MAC is right, it names this verb, rig, round and these holes, it has not expired (clocks
-within ``MAX_VALIDITY_S``) and its nonce was never seen before (a replay). Pure but for the
-nonce memory; time comes in as an argument.
+within ``MAX_VALIDITY_S``) and its nonce was never seen before (a replay; the controller
+journals every nonce it accepts, so a restart does not forget). Pure but for the nonce memory;
+time comes in as an argument.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ import hmac
 import json
 import os
 import secrets
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -77,6 +78,9 @@ class Verifier:
 
     key: bytes
     seen: dict[str, float] = field(default_factory=dict)
+    on_use: Callable[[str, float], None] | None = None
+    """Called with (nonce, exp) before a token is accepted: the controller journals it, so a
+    restart remembers (``seen`` comes back from the journal) and a replay stays refused."""
 
     def check(
         self,
@@ -111,6 +115,11 @@ class Verifier:
                 del self.seen[n]
         if nonce in self.seen:
             return f"{verb} refused: the approval was used before (a replay)", ""
+        if self.on_use is not None:
+            try:
+                self.on_use(nonce, exp)
+            except OSError as exc:
+                return f"{verb} refused: the approval could not be journaled ({exc})", ""
         self.seen[nonce] = exp
         return "", by
 

@@ -213,6 +213,21 @@ def cmd_report(args: argparse.Namespace, out: TextIO) -> int:
     return EXIT_OK
 
 
+def insecure_reasons(args: argparse.Namespace) -> list[str]:
+    """What would let someone other than the console command this rig: no command key (start,
+    resume and reset taken unsigned), or listening with no dictionary (any session that
+    reaches the port may e-stop, pause, abort and read the rig)."""
+    out = []
+    if not args.command_key:
+        out.append("no --command-key: start, resume and reset would be taken unsigned")
+    if args.listen and not args.zenoh_dictionary:
+        out.append(
+            f"no --zenoh-dictionary: any session that reaches {', '.join(args.listen)} could "
+            "e-stop, pause or abort this rig and read it"
+        )
+    return out
+
+
 def cmd_controller(args: argparse.Namespace, out: TextIO) -> int:
     from controller.can.bus import CanConfig
     from controller.child import die_with_parent
@@ -245,13 +260,16 @@ def cmd_controller(args: argparse.Namespace, out: TextIO) -> int:
         else None,
         tls_ca=args.tls_ca,
     )
-    if args.listen and not args.zenoh_dictionary:
-        print(
-            "jumbo controller: WARNING: no --zenoh-dictionary: any session that reaches "
-            f"{', '.join(args.listen)} may e-stop, pause or abort this rig and read it",
-            file=sys.stderr,
-            flush=True,
+    open_doors = insecure_reasons(args)
+    if open_doors and not args.insecure:
+        raise JumboError(
+            "controller: "
+            + "; ".join(open_doors)
+            + ". Give what is missing (jumbo up and jumbo secrets make both), or --insecure "
+            "for a bench on loopback"
         )
+    for why in open_doors:
+        print(f"jumbo controller: WARNING (--insecure): {why}", file=sys.stderr, flush=True)
     return controller_main(
         ServiceConfig(
             rig_id=args.rig_id,
@@ -414,7 +432,13 @@ def add_commands(sub: Subparsers) -> None:
     ctl.add_argument(
         "--command-key",
         help="file with the key the server signs start, resume and reset with (hex, mode 0600; "
-        "jumbo up makes <data>/command.key); without it those commands are taken unsigned",
+        "jumbo up makes <data>/command.key); without it the controller starts only with --insecure",
+    )
+    ctl.add_argument(
+        "--insecure",
+        action="store_true",
+        help="start without --command-key, or listening without --zenoh-dictionary (a test "
+        "bench on loopback); refused otherwise",
     )
     add_rt_priority(ctl)
     ctl.set_defaults(func=cmd_controller)

@@ -1,4 +1,7 @@
-"""The controller's exception tree: every error a user can cause names its input and what was expected."""
+"""The whole exception tree of the controller (and so of every package: the server, the simulator
+and ``jumbo`` raise these or subclass :class:`JumboError` next to their use): every error a user
+can cause names its input and what was expected. The command line turns any ``JumboError`` into
+its message and exit status 2 (:mod:`controller.commandline`)."""
 
 from __future__ import annotations
 
@@ -46,3 +49,25 @@ class PlanError(InputError):
 
 class SurveyError(InputError):
     """A target survey that cannot give a trustworthy registration."""
+
+
+class SchemaError(JumboError, ValueError):
+    """A message on the rig link that does not parse as its model and version
+    (:mod:`controller.schema`)."""
+
+
+class CanCodecError(JumboError):
+    """A frame that cannot be encoded or decoded under the DBC contract (:mod:`controller.can`)."""
+
+
+class TrajectoryError(JumboError):
+    """A move that cannot be planned, or a sample that breaks a joint limit."""
+
+
+class JournalError(JumboError):
+    """A journal line that is not a record (a torn last line is not an error)."""
+
+
+class RoundError(JumboError, ValueError):
+    """A round the sequencer cannot start: one already running, or no hole (the command
+    handler refuses both before it asks; this is the sequencer's own guard)."""

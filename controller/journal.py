@@ -13,21 +13,18 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from controller.errors import JumboError
+from controller.errors import JournalError
+from controller.schema import EventKind
 
 JOURNALED = (
-    "round_started",
-    "hole_started",
-    "hole_collared",
-    "hole_drilled",
-    "hole_skipped",
-    "round_finished",
-    "round_aborted",
+    EventKind.ROUND_STARTED,
+    EventKind.HOLE_STARTED,
+    EventKind.HOLE_COLLARED,
+    EventKind.HOLE_DRILLED,
+    EventKind.HOLE_SKIPPED,
+    EventKind.ROUND_FINISHED,
+    EventKind.ROUND_ABORTED,
 )
-
-
-class JournalError(JumboError):
-    pass
 
 
 @dataclass
@@ -40,6 +37,9 @@ class JournalState:
     skipped: list[dict[str, str]] = field(default_factory=list)
     in_progress: str | None = None
     finished: bool = True
+    approvals_used: dict[str, float] = field(default_factory=dict)
+    """Every approval nonce the controller accepted, with its expiry (``approval_used``
+    records), in every round: a restart must still refuse their replay."""
 
     @property
     def active(self) -> bool:
@@ -77,16 +77,23 @@ class Journal:
                     break
                 raise JournalError(f"{p}: line {n} is not a journal record") from None
             kind = rec.get("kind")
-            if kind == "round_started":
-                st = JournalState(round_id=rec["round"], holes=rec["holes"], finished=False)
-            elif kind == "hole_started":
+            if kind == "approval_used":
+                st.approvals_used[str(rec["nonce"])] = float(rec["exp"])
+            elif kind == EventKind.ROUND_STARTED:
+                st = JournalState(
+                    round_id=rec["round"],
+                    holes=rec["holes"],
+                    finished=False,
+                    approvals_used=st.approvals_used,
+                )
+            elif kind == EventKind.HOLE_STARTED:
                 st.in_progress = rec["hole"]
-            elif kind == "hole_drilled":
+            elif kind == EventKind.HOLE_DRILLED:
                 st.drilled.append(rec["hole"])
                 st.in_progress = None
-            elif kind == "hole_skipped":
+            elif kind == EventKind.HOLE_SKIPPED:
                 st.skipped.append({"id": rec["hole"], "reason": rec["reason"]})
                 st.in_progress = None
-            elif kind in ("round_finished", "round_aborted"):
+            elif kind in (EventKind.ROUND_FINISHED, EventKind.ROUND_ABORTED):
                 st.finished = True
         return st

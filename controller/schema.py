@@ -10,11 +10,12 @@ token ``alive``. A message of another version or shape is refused with a reason
 from __future__ import annotations
 
 import json
+from enum import StrEnum
 from typing import Annotated, Any, Literal, TypeVar
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from controller.errors import JumboError
+from controller.errors import SchemaError
 
 VERSION = 1
 VERBS = ("describe", "check", "start", "pause", "resume", "abort", "estop", "reset", "events")
@@ -22,10 +23,6 @@ VERBS = ("describe", "check", "start", "pause", "resume", "abort", "estop", "res
 Finite = Annotated[float, Field(strict=True, allow_inf_nan=False)]
 Point3 = tuple[Finite, Finite, Finite]
 RoundId = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9._:-]+$")]
-
-
-class SchemaError(JumboError, ValueError):
-    """A message that does not parse as its model and version."""
 
 
 class Msg(BaseModel):
@@ -96,6 +93,28 @@ class Reply(Msg):
     data: dict[str, Any] = Field(default_factory=dict)
 
 
+class HoleCheck(BaseModel):
+    """One hole of a check's answer: reachable or why not, the IK joints (``null`` where the
+    solver gave no number), the feeder telescope, and the boom's move time (Ruckig) from the
+    previous reachable hole, ``null`` for an unreachable one."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+    id: str
+    reachable: bool
+    reason: str
+    joints: tuple[float | None, ...]
+    feeder_telescope_m: float
+    move_s: float | None
+
+
+class CheckReply(BaseModel):
+    """``Reply.data`` of ``cmd/check``: every hole in the order asked, and the sum of the moves."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+    holes: tuple[HoleCheck, ...]
+    move_total_s: float
+
+
 class Heartbeat(Msg):
     seq: int = Field(ge=0)
 
@@ -123,12 +142,35 @@ class State(Msg):
     """Control-cycle period over the last 5 s of wall time (nominal 10 ms at 1x)."""
 
 
+class EventKind(StrEnum):
+    """Every kind of event a controller sends (``Event.kind``; the sequencer's ``_event`` takes
+    only these, so a new kind is added here first)."""
+
+    ROUND_STARTED = "round_started"
+    ROUND_RESTORED = "round_restored"
+    """The controller came back (restarted) with a round in its journal: restored paused."""
+    HOLE_STARTED = "hole_started"
+    HOLE_COLLARED = "hole_collared"
+    """Carries ``e_m``, the controller's own estimate of the collar error."""
+    HOLE_DRILLED = "hole_drilled"
+    HOLE_SKIPPED = "hole_skipped"
+    ROUND_FINISHED = "round_finished"
+    ROUND_ABORTED = "round_aborted"
+    PHASE = "phase"
+    PAUSED = "paused"
+    ESTOP = "estop"
+    FAULT = "fault"
+    RESUMED = "resumed"
+    RESET = "reset"
+    SUPERVISION_LOST = "supervision_lost"
+
+
 class Event(Msg):
     rig_id: str
     boot: str = ""
     """Which run of the controller process sent it: ``seq`` restarts with every boot."""
     seq: int
-    kind: str
+    kind: EventKind
     t_s: float
     data: dict[str, Any]
 

@@ -32,11 +32,13 @@ from typing import Any
 
 import numpy as np
 
+from controller.errors import RoundError
 from controller.kinematics import fk
 from controller.model import RigModel
 from controller.pid import PID, VALVE_MAX, with_deadband
 from controller.reach import check_holes
 from controller.safety import Demand, SafetyMonitor, StopKind
+from controller.schema import EventKind
 from controller.trajectory import JointMove, TrajectoryError, plan_move
 from controller.workspace import FaceModel, fit_face, move_clearance
 
@@ -149,9 +151,9 @@ class Sequencer:
     # ----- operator commands ----------------------------------------------------------------
     def start(self, round_id: str, holes: list[HoleTarget]) -> None:
         if not self.can_start:
-            raise RuntimeError(f"a round ({self.round_id}) is already running")
+            raise RoundError(f"a round ({self.round_id}) is already running")
         if not holes:
-            raise ValueError("a round needs at least one hole")
+            raise RoundError("a round needs at least one hole")
         self.round_id, self.holes, self.index = round_id, list(holes), 0
         self.drilled, self.skipped, self.fault_reason = [], [], ""
         self._q_hold = self._q_target = None
@@ -161,7 +163,7 @@ class Sequencer:
         self.monitor.forget()
         self._enter(Phase.RETRACT, self._t)
         self._event(
-            "round_started",
+            EventKind.ROUND_STARTED,
             round=round_id,
             holes=[{"id": h.id, "collar": list(h.collar_m), "toe": list(h.toe_m)} for h in holes],
         )
@@ -191,7 +193,7 @@ class Sequencer:
         self.phase = Phase.PAUSED
         self.fault_reason = "restarted from the journal: resume to continue"
         self._event(
-            "round_restored",
+            EventKind.ROUND_RESTORED,
             round=round_id,
             drilled=list(drilled),
             skipped=list(skipped),
@@ -228,7 +230,7 @@ class Sequencer:
             self._resume_phase = Phase.ABORTED  # the e-stop stays latched until its reset
         else:
             self.phase = Phase.ABORTED
-        self._event("round_aborted", round=self.round_id, drilled=list(self.drilled))
+        self._event(EventKind.ROUND_ABORTED, round=self.round_id, drilled=list(self.drilled))
 
     def estop(self, reason: str = "operator e-stop") -> None:
         """Latch the e-stop (in any phase); it stops the boom in the next tick at the latest."""
@@ -251,7 +253,7 @@ class Sequencer:
         else:
             return ""
         self._resume_requested = self._pause_requested = False
-        self._event("reset", phase=self.phase.name)
+        self._event(EventKind.RESET, phase=self.phase.name)
         return ""
 
     # ----- the cycle -----------------------------------------------------------------------
@@ -276,7 +278,9 @@ class Sequencer:
         if trip is not None and self.phase in ACTIVE:
             self._stop(Phase.FAULT if trip.kind == StopKind.FAULT else Phase.PAUSED, trip.reason)
             if trip.check == "supervision":
-                self._event("supervision_lost", timeout_s=self.rig.safety.supervision_timeout_s)
+                self._event(
+                    EventKind.SUPERVISION_LOST, timeout_s=self.rig.safety.supervision_timeout_s
+                )
             return self._zero(out, t_s)
         if self._pause_requested:
             self._pause_requested = False
@@ -353,7 +357,7 @@ class Sequencer:
             self._q_target, self._moves, self._move_k = q_target, moves, 0
             self._contact_ext = reach.feeder_telescope_m
             self._event(
-                "hole_started",
+                EventKind.HOLE_STARTED,
                 hole=hole.id,
                 joints=q_target.tolist(),
                 move_s=sum(m.duration_s for m in moves),
@@ -362,7 +366,7 @@ class Sequencer:
             return
         self.phase = Phase.DONE
         self._event(
-            "round_finished",
+            EventKind.ROUND_FINISHED,
             round=self.round_id,
             drilled=list(self.drilled),
             skipped=list(self.skipped),
@@ -438,7 +442,7 @@ class Sequencer:
             front = T[:3, 3] + (self.rig.feeder.slew_to_front_m + fb.q7_m) * T[:3, 0]
             d = np.array(hole.collar_m) - front
             self._event(
-                "hole_collared",
+                EventKind.HOLE_COLLARED,
                 hole=hole.id,
                 collar_rig_m=front.tolist(),
                 deviation_m=d.tolist(),
@@ -481,7 +485,7 @@ class Sequencer:
             axis = fk(self.rig.screws_s, self.rig.M, fb.q)[:3, 0]
             toe = self._collar_rig_m + depth * axis
             self._event(
-                "hole_drilled",
+                EventKind.HOLE_DRILLED,
                 hole=hole.id,
                 depth_m=depth,
                 collar_rig_m=self._collar_rig_m.tolist(),
@@ -532,7 +536,7 @@ class Sequencer:
             pid.reset()
         self.phase = phase
         self._event(
-            "phase",
+            EventKind.PHASE,
             phase=phase.name,
             hole=self.holes[self.index].id if self.index < len(self.holes) else None,
         )
@@ -544,7 +548,11 @@ class Sequencer:
         self.phase = phase
         self.fault_reason = reason
         self._event(
-            {Phase.PAUSED: "paused", Phase.ESTOP: "estop", Phase.FAULT: "fault"}[phase],
+            {
+                Phase.PAUSED: EventKind.PAUSED,
+                Phase.ESTOP: EventKind.ESTOP,
+                Phase.FAULT: EventKind.FAULT,
+            }[phase],
             reason=reason,
         )
 
@@ -552,7 +560,7 @@ class Sequencer:
         resume_to = self._resume_phase
         if resume_to not in ACTIVE:
             self.phase = resume_to
-            self._event("resumed", phase=resume_to.name)
+            self._event(EventKind.RESUMED, phase=resume_to.name)
             return
         self.fault_reason = ""
         if resume_to == Phase.MOVE and self._q_target is not None:
@@ -567,11 +575,11 @@ class Sequencer:
         self.phase = resume_to
         if resume_to == Phase.MOVE:
             self._move_t0 = self._t
-        self._event("resumed", phase=resume_to.name)
+        self._event(EventKind.RESUMED, phase=resume_to.name)
 
     def _skip(self, hole: HoleTarget, reason: str) -> None:
         self.skipped.append({"id": hole.id, "reason": reason})
-        self._event("hole_skipped", hole=hole.id, reason=reason)
+        self._event(EventKind.HOLE_SKIPPED, hole=hole.id, reason=reason)
         self.index += 1
 
     def _zero(self, out: Outputs, t_s: float) -> Outputs:
@@ -582,5 +590,5 @@ class Sequencer:
         self.monitor.commanded(t_s, out.valves)
         return out
 
-    def _event(self, kind: str, **data: Any) -> None:
+    def _event(self, kind: EventKind, **data: Any) -> None:
         self.events.append({"kind": kind, "t_s": self._t, **data})

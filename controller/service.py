@@ -39,13 +39,14 @@ from controller.model import RigModel, load_rig
 from controller.reach import check_holes
 from controller.realtime import enter_realtime
 from controller.runtime import ControlLoop
+from controller.schema import EventKind
 from controller.sequencer import STOPPED, HoleTarget, Sequencer
 from controller.urdf import to_urdf
 
 STATE_PERIOD_S = 0.05
 
 
-LOGGED = frozenset({"fault", "estop", "paused", "supervision_lost"})
+LOGGED = frozenset({EventKind.FAULT, EventKind.ESTOP, EventKind.PAUSED, EventKind.SUPERVISION_LOST})
 
 
 @dataclass(frozen=True)
@@ -101,10 +102,16 @@ class ControllerService:
         )
         self.port = CanPort(config.can)
         self.loop = ControlLoop(self.rig, self.port, Sequencer(self.rig))
+        self.journal_state = Journal.replay(config.journal)
+        self.journal = Journal(config.journal)
         verifier = None
         self._command_key = None if config.command_key is None else load_key(config.command_key)
         if self._command_key is not None:
-            verifier = Verifier(self._command_key)
+            verifier = Verifier(
+                self._command_key,
+                seen=dict(self.journal_state.approvals_used),
+                on_use=self._journal_approval,
+            )
             print(
                 f"jumbo controller: start, resume and reset need the server's signature ({config.command_key})",
                 file=sys.stderr,
@@ -115,8 +122,6 @@ class ControllerService:
                 file=sys.stderr,
             )
         self.commands = CommandHandler(self.loop.seq, config.rig_id, verifier)
-        self.journal_state = Journal.replay(config.journal)
-        self.journal = Journal(config.journal)
         self._seq_no = 0
         self._boot = uuid.uuid4().hex[:12]
         self._supervised = False
@@ -142,6 +147,11 @@ class ControllerService:
         move_clearance(self.rig, fit_face(collar, collar + [4.0, 0.0, 0.0]), move, 0.0)
 
     # ----- journal -------------------------------------------------------------------------
+    def _journal_approval(self, nonce: str, exp_unix_s: float) -> None:
+        """An accepted approval's nonce, on disk before the command acts (a restart keeps
+        refusing its replay)."""
+        self.journal.append({"kind": "approval_used", "nonce": nonce, "exp": exp_unix_s})
+
     def _restore(self) -> None:
         st = self.journal_state
         if not st.active:
@@ -166,7 +176,7 @@ class ControllerService:
         collars = np.array([h.collar for h in msg.holes])
         toes = np.array([h.toe for h in msg.holes])
         res = check_holes(self.rig, [h.id for h in msg.holes], collars, toes)
-        out: list[dict[str, Any]] = []
+        out: list[schema.HoleCheck] = []
         q_prev = np.zeros(len(self.rig.joints))
         for r in res:
             move_s = None
@@ -175,17 +185,17 @@ class ControllerService:
                 move_s = plan_move(self.rig, q_prev, q).duration_s
                 q_prev = q
             out.append(
-                {
-                    "id": r.id,
-                    "reachable": r.reachable,
-                    "reason": r.reason,
-                    "joints": list(r.joints),
-                    "feeder_telescope_m": r.feeder_telescope_m,
-                    "move_s": move_s,
-                }
+                schema.HoleCheck(
+                    id=r.id,
+                    reachable=r.reachable,
+                    reason=r.reason,
+                    joints=tuple(float(v) if np.isfinite(v) else None for v in r.joints),
+                    feeder_telescope_m=r.feeder_telescope_m,
+                    move_s=move_s,
+                )
             )
-        total = float(sum(h["move_s"] or 0.0 for h in out))
-        return {"holes": out, "move_total_s": total}
+        total = float(sum(h.move_s or 0.0 for h in out))
+        return schema.CheckReply(holes=tuple(out), move_total_s=total).model_dump(mode="json")
 
     # ----- commands, on the control loop's thread --------------------------------------------
     def _supervision_age_s(self) -> float | None:

@@ -13,14 +13,10 @@ from dataclasses import dataclass
 import numpy as np
 from ruckig import InputParameter, Result, Ruckig, Trajectory
 
-from controller.errors import JumboError
+from controller.errors import TrajectoryError
 from controller.model import RigModel
 
 _SLACK = 1e-6
-
-
-class TrajectoryError(JumboError):
-    """A move that cannot be planned, or a sample that breaks a joint limit."""
 
 
 @dataclass(frozen=True)

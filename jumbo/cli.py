@@ -30,6 +30,7 @@ from controller.errors import JumboError
 from controller.model import RigModel, load_rig
 from controller.plans import Plan, dump_plan, load_plan
 from controller.report_render import ReportFormat
+from controller.schema import EventKind
 from controller.survey import plan_to_rig
 from server import cli as server_cli
 from sim import cli as sim_cli
@@ -101,9 +102,11 @@ def _round_processes(args: argparse.Namespace, plan: Plan) -> RoundOutcome:
     plan_file = workdir / "plan-rig.json"
     plan_file.write_text(dump_plan(plan, "json"), encoding="utf-8")
     from controller.approval import ensure_key, holes_digest, sign
+    from controller.zenoh_access import CONSOLE_USER, ensure_install
 
     key_file = workdir / "command.key"  # this process signs, as the server would
     key = ensure_key(key_file)
+    identities = ensure_install(workdir / "zenoh", ["r1"])  # and logs in as the console
     rp = RigProcesses(
         plan_file,
         workdir,
@@ -111,13 +114,18 @@ def _round_processes(args: argparse.Namespace, plan: Plan) -> RoundOutcome:
         seed=args.seed,
         time_scale=args.speed or 1.0,
         command_key=key_file,
+        zenoh_identities=identities,
     )
     client: RigClient | None = None
     wall0 = time.monotonic()
     n = len(plan.holes)
     try:
         rp.start_all()
-        client = RigClient(rp.rig_id, ZenohConfig(connect=(rp.zenoh_endpoint,)))
+        console = identities.credentials(CONSOLE_USER)
+        client = RigClient(
+            rp.rig_id,
+            ZenohConfig(connect=(rp.zenoh_endpoint,), user=console.user, password=console.password),
+        )
         if not client.wait_online(30):
             raise JumboError(
                 f"the controller did not come online; see {workdir / 'controller.log'}"
@@ -250,7 +258,9 @@ def cmd_round(args: argparse.Namespace, out: TextIO) -> int:
     if args.as_drilled and drilled is not None:
         fmt_ad = {".csv": "csv", ".xml": "iredes"}.get(Path(args.as_drilled).suffix.lower(), "json")
         Path(args.as_drilled).write_text(dump_as_drilled(drilled, fmt_ad), encoding="utf-8")
-    live = [{"id": e["hole"], "e_m": e["e_m"]} for e in events if e["kind"] == "hole_collared"]
+    live = [
+        {"id": e["hole"], "e_m": e["e_m"]} for e in events if e["kind"] == EventKind.HOLE_COLLARED
+    ]
     mean_e = report.summary.mean_e if report else None
     max_e = report.summary.max_e if report else None
     summary = {

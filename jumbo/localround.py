@@ -16,16 +16,16 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
-import can
 import numpy as np
 
 from controller.can.bus import CanConfig, CanPort
 from controller.model import RigModel
 from controller.plans import Plan
 from controller.runtime import ControlLoop
+from controller.schema import EventKind
 from controller.sequencer import ACTIVE, Phase, Sequencer
 from sim.boom import load_boom
-from sim.canio import SimCanNode
+from sim.canio import SimCanNode, open_bus
 from sim.face import FaceKind, build_face
 from sim.params import SimParams, load_params
 from sim.rig import SimRig
@@ -76,7 +76,7 @@ class LocalRound:
             raise ValueError("LocalRound needs the plan in the rig frame (register it first)")
         self.params = self.params or load_params()
         self.channel = channel = f"jumbo-{uuid.uuid4().hex[:8]}"
-        self._sim_bus = can.Bus(interface="virtual", channel=channel)
+        self._sim_bus = open_bus("virtual", channel)
         boom = load_boom(self.params.deflection)
         rock = build_face(
             self.plan.collars_m(), self.plan.toes_m(), self.face, self.params.face, self.seed
@@ -115,7 +115,7 @@ class LocalRound:
             id(self.sim.p): self.sim.p,
         }
         new.channel = f"jumbo-{uuid.uuid4().hex[:8]}"
-        new._sim_bus = can.Bus(interface="virtual", channel=new.channel)
+        new._sim_bus = open_bus("virtual", new.channel)
         new.sim = copy.deepcopy(self.sim, shared)
         new.node = self.node.rebound(new.sim, new._sim_bus)
         new.port = CanPort(CanConfig("virtual", new.channel))
@@ -207,4 +207,8 @@ class LocalRound:
 
 def measured_collars(events: list[dict[str, Any]]) -> dict[str, np.ndarray]:
     """The rig's own collar measurement per hole (FK at contact), from the events."""
-    return {e["hole"]: np.array(e["collar_rig_m"]) for e in events if e["kind"] == "hole_collared"}
+    return {
+        e["hole"]: np.array(e["collar_rig_m"])
+        for e in events
+        if e["kind"] == EventKind.HOLE_COLLARED
+    }

@@ -79,6 +79,9 @@ class RigProcesses:
     supervision_timeout_s: float | None = None
     """The controller's supervision timeout, if not the rig file's (0.5 s): for a supervisor
     that shares its process with other work, as a server inside a test run."""
+    insecure: bool = False
+    """Start the controller with ``--insecure``: without a command key, or listening without the
+    identities' dictionary (a test bench on loopback); it refuses to start so otherwise."""
     can_port: int = field(default_factory=free_port)
     zenoh_port: int = field(default_factory=free_port)
     children: dict[str, subprocess.Popen[bytes]] = field(default_factory=dict)
@@ -177,6 +180,7 @@ class RigProcesses:
                 ),
                 *self._zenoh_identity_args(),
                 *(["--tls-ca", str(self.tls_ca)] if self.tls_ca else []),
+                *(["--insecure"] if self.insecure else []),
             ],
         )
 

@@ -111,14 +111,26 @@ class SurveyRow(Base):
     created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
 
 
+class PlainText(TypeDecorator[str]):
+    """A string column that stores a ``StrEnum`` member as its value, whatever the driver
+    (psycopg dumps an ``Enum`` by its name)."""
+
+    impl = String
+    cache_ok = True
+
+    def process_bind_param(self, value: Any, dialect: Any) -> str | None:
+        return None if value is None else str(value)
+
+
 class RoundRow(Base):
     __tablename__ = "rounds"
     id: Mapped[int] = mapped_column(primary_key=True)
     plan_id: Mapped[int] = mapped_column(ForeignKey("plans.id"))
     survey_id: Mapped[int | None] = mapped_column(ForeignKey("surveys.id"), nullable=True)
     rig_id: Mapped[str] = mapped_column(String(64))
-    status: Mapped[str] = mapped_column(String(16), default="created")
-    """created → checked → approved → running ⇄ paused → finished | aborted | fault | estop."""
+    status: Mapped[str] = mapped_column(PlainText(16), default="created")
+    """``server.rounds.RoundStatus``: created → checked → approved → running ⇄ paused →
+    finished | aborted | fault | estop."""
     excluded: Mapped[list[Any]] = mapped_column(JSON, default=list)
     check: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
     check_digest: Mapped[str | None] = mapped_column(String(64), nullable=True)
@@ -139,7 +151,7 @@ class EventRow(Base):
     rig_id: Mapped[str] = mapped_column(String(64))
     boot: Mapped[str] = mapped_column(String(64))
     seq: Mapped[int] = mapped_column(Integer)
-    kind: Mapped[str] = mapped_column(String(32))
+    kind: Mapped[str] = mapped_column(PlainText(32))
     t_s: Mapped[float] = mapped_column(Float)
     data: Mapped[dict[str, Any]] = mapped_column(JSON)
     received_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)

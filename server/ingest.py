@@ -16,9 +16,11 @@ from controller import schema
 from controller.errors import JumboError
 from controller.plans import load_plan
 from controller.plans.asdrilled import validate_as_drilled
+from controller.schema import EventKind
 from server.db import PlanRow, RoundRow, SurveyRow
 from server.deps import AppContext
 from server.rounds import (
+    RoundStatus,
     apply_state,
     plan_in_rig,
     round_of_controller_id,
@@ -54,10 +56,10 @@ class Ingest:
             row = store_event(db, rid, ev)
             if row is None:
                 return None  # seen before (a replayed sample)
-            if rid is not None and ev.kind == "round_finished":
+            if rid is not None and ev.kind == EventKind.ROUND_FINISHED:
                 rnd = db.get(RoundRow, rid)
                 if rnd is not None:
-                    rnd.status = "finished"
+                    rnd.status = RoundStatus.FINISHED
                     self._import_sim_survey(db, rnd)
             db.flush()
             return row.id, rid
@@ -111,14 +113,16 @@ class Ingest:
         round paused, so the round is paused now, as the operator will find it."""
         with self.ctx.db.session() as db:
             rows = db.scalars(
-                select(RoundRow).where(RoundRow.rig_id == rig_id, RoundRow.status == "running")
+                select(RoundRow).where(
+                    RoundRow.rig_id == rig_id, RoundRow.status == RoundStatus.RUNNING
+                )
             ).all()
             for rnd in rows:
-                rnd.status = "paused"
+                rnd.status = RoundStatus.PAUSED
             ids = [r.id for r in rows]
         if self.ctx.live is not None:
             for rid in ids:
-                self.ctx.live.publish(rid, {"type": "status", "status": "paused"})
+                self.ctx.live.publish(rid, {"type": "status", "status": RoundStatus.PAUSED})
         self._phase.pop(rig_id, None)
 
     # on a Zenoh thread: memory only; database work is deferred to the worker
@@ -148,7 +152,10 @@ class Ingest:
         with self.ctx.db.session() as db:
             return db.scalar(
                 select(RoundRow.id)
-                .where(RoundRow.rig_id == rig_id, RoundRow.status.in_(("running", "paused")))
+                .where(
+                    RoundRow.rig_id == rig_id,
+                    RoundRow.status.in_((RoundStatus.RUNNING, RoundStatus.PAUSED)),
+                )
                 .order_by(RoundRow.id.desc())
             )
 

@@ -17,6 +17,7 @@ import os
 import threading
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import TimeoutError as FuturesTimeout
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any, TypeVar
 
@@ -61,23 +62,45 @@ def _fresh_pool(broken: ProcessPoolExecutor | None = None) -> ProcessPoolExecuto
         return _pool
 
 
-def run(fn: Callable[..., T], *args: Any, source: str = "upload") -> T:
+PARSE_TIMEOUT_S = 60.0
+"""A parse that takes longer is refused and its worker killed: the biggest accepted file (8 MiB)
+parses in a few seconds here, so only a decoder stuck on a hostile file gets near it."""
+
+
+def _kill_workers(pool: ProcessPoolExecutor) -> None:
+    """SIGKILL every worker of ``pool`` (a stuck parse never returns; Python 3.11's pool has no
+    public way to end a running task), so it breaks and is made again."""
+    for proc in list(getattr(pool, "_processes", {}).values()):
+        with contextlib.suppress(OSError, ValueError):
+            proc.kill()
+
+
+def run(
+    fn: Callable[..., T], *args: Any, source: str = "upload", timeout_s: float | None = None
+) -> T:
     """``fn(*args)`` in a worker process; blocks the calling thread (not the GIL) until done.
     A worker that died (killed, out of memory) breaks the pool: it is made again and the work
     tried once more (it may have been another upload's fault), so one bad upload never stops
-    every later one; if it dies again on this one, the file is refused (``InputError``)."""
-    pool = _fresh_pool()
-    try:
-        return pool.submit(fn, *args).result()
-    except BrokenProcessPool:
-        pass
-    pool = _fresh_pool(pool)
-    try:
-        return pool.submit(fn, *args).result()
-    except BrokenProcessPool:
-        _fresh_pool(pool)
-        why = "the parser's process died on this file (out of memory?): nothing was stored"
-        raise InputError(source, [Problem(None, "(file)", why)]) from None
+    every later one; if it dies again on this one, the file is refused (``InputError``). A
+    parse still running after ``timeout_s`` (default :data:`PARSE_TIMEOUT_S`) is refused at
+    once, and the workers are killed and made again (other parses running then fail once
+    and are retried, as after a death)."""
+    limit = PARSE_TIMEOUT_S if timeout_s is None else timeout_s
+    for attempt in (1, 2):
+        pool = _fresh_pool()
+        try:
+            return pool.submit(fn, *args).result(timeout=limit)
+        except FuturesTimeout:
+            _kill_workers(pool)
+            _fresh_pool(pool)
+            why = f"parsing took longer than {limit:g} s: refused, nothing was stored"
+            raise InputError(source, [Problem(None, "(file)", why)]) from None
+        except BrokenProcessPool:
+            _fresh_pool(pool)
+            if attempt == 2:
+                why = "the parser's process died on this file (out of memory?): nothing was stored"
+                raise InputError(source, [Problem(None, "(file)", why)]) from None
+    raise AssertionError("unreachable")
 
 
 def plan_upload(raw: bytes, name: str) -> tuple[Format, Plan, dict[str, Any]]:

@@ -27,9 +27,14 @@ import zenoh
 from controller import schema
 from controller.link import ZenohConfig, open_session, rig_key
 from controller.msgauth import genuine, reply_context
+from controller.realtime import request_realtime
 from controller.schema import Reply
 
 log = logging.getLogger("jumbo.server")
+
+HEARTBEAT_PRIORITY = 40
+"""SCHED_FIFO priority of the heartbeat thread (below the rig-side loops' 50,
+:mod:`controller.realtime`); refused without CAP_SYS_NICE, it then runs at normal priority."""
 
 
 def _attached(sample: zenoh.Sample) -> bytes | None:
@@ -52,6 +57,7 @@ class RigHub:
         on_online: Callable[[RigHub, str], None] | None = None,
         on_offline: Callable[[str], None] | None = None,
         command_key: bytes | None = None,
+        supervise: bool = True,
     ) -> None:
         self.rig_ids = rig_ids
         self._key = command_key
@@ -66,6 +72,10 @@ class RigHub:
         self._on_online, self._on_offline = on_online, on_offline
         self._work: queue.Queue[Callable[[], None] | None] = queue.Queue()
         self._stop = threading.Event()
+        self._supervising = threading.Event()
+        """While set, the heartbeat goes out (from the start unless ``supervise=False``)."""
+        if supervise:
+            self._supervising.set()
         # one subscription per rig and leaf, never a wildcard: a rig's access control (and a
         # router's) admits declarations on that rig's own keys only (controller/zenoh_access.py)
         self._subs = [
@@ -157,12 +167,25 @@ class RigHub:
                 logging.getLogger("jumbo.server").exception("rig event job failed")
 
     def _beat(self, period_s: float) -> None:
+        # the heartbeat is what keeps the rigs supervised: a busy server (uploads, hashing, a
+        # test run beside it) must not hold it past their 0.5 s timeout, or they pause
+        log.info("supervision heartbeat: %s", request_realtime(HEARTBEAT_PRIORITY))
         seq = 0
         while not self._stop.wait(period_s):
+            if not self._supervising.is_set():
+                continue
             seq += 1
             body = schema.dump(schema.Heartbeat(seq=seq))
             for pub in self._hb.values():
                 pub.put(body)
+
+    def supervise(self, on: bool) -> None:
+        """Send the supervision heartbeat (``True``) or stop it: the rigs then hold after their
+        supervision timeout, as when this process dies."""
+        if on:
+            self._supervising.set()
+        else:
+            self._supervising.clear()
 
     # ----- the API the server uses --------------------------------------------------------------
     def online(self, rig_id: str) -> bool:
@@ -176,9 +199,17 @@ class RigHub:
         return self.states.get(rig_id)
 
     def command(
-        self, rig_id: str, verb: str, payload: dict[str, Any] | None = None, timeout_s: float = 5.0
+        self,
+        rig_id: str,
+        verb: str,
+        payload: dict[str, Any] | None = None,
+        timeout_s: float = 5.0,
+        raw: bytes | None = None,
     ) -> Reply:
-        body = schema.dump(schema.COMMANDS[verb](**(payload or {})))
+        """``verb`` with ``payload`` (or the bytes ``raw`` as they are: a test of what the
+        controller does with a malformed command) to the rig's ``cmd/<verb>``; its signed reply,
+        or a refusal saying none came within ``timeout_s``."""
+        body = raw if raw is not None else schema.dump(schema.COMMANDS[verb](**(payload or {})))
         key = rig_key(rig_id, f"cmd/{verb}")
         nonce = secrets.token_hex(16).encode()  # a recorded reply answers no later question
         # every reply, not the first per key: an impostor's must not displace the rig's
@@ -201,9 +232,14 @@ class RigHub:
             return schema.parse(Reply, answer)
         return Reply(ok=False, reason=f"no reply from rig {rig_id} within {timeout_s} s")
 
-    def close(self) -> None:
+    def close(self, timeout_s: float = 5.0) -> None:
+        """Stop the heartbeat and the worker and close the session, waiting at most about
+        ``timeout_s`` for each (Zenoh's close waits for its own threads, which a loaded machine
+        can hold up)."""
         self._stop.set()
         self._work.put(None)
         for t in self._threads:
-            t.join(5)
-        self.session.close()
+            t.join(timeout_s)
+        closer = threading.Thread(target=self.session.close, name="zenoh-close", daemon=True)
+        closer.start()
+        closer.join(timeout_s)

@@ -14,6 +14,7 @@ import hashlib
 import json
 from dataclasses import dataclass
 from datetime import datetime
+from enum import StrEnum
 from typing import Any
 
 from sqlalchemy import select
@@ -25,19 +26,41 @@ from controller.plans import Plan
 from controller.plans.asdrilled import AsDrilled, validate_as_drilled
 from controller.plans.model import validate_plan_data
 from controller.report import Report, build_report
+from controller.schema import CheckReply, EventKind
 from controller.survey import Registration, Survey, plan_to_rig, register
 from server.db import AuditRow, EventRow, PlanRow, RoundRow, SurveyRow, utcnow
 
-TERMINAL = ("finished", "aborted")
-SENT_TO_RIG = ("approved", "running", "paused", "fault", "estop", "finished", "aborted")
+
+class RoundStatus(StrEnum):
+    """A round's status in the console (stored as its value). From ``created`` through
+    ``checked`` and ``approved`` it is the console's; from the start it follows the rig's phase
+    (:data:`PHASE_STATUS`) until it is ``finished`` or ``aborted``."""
+
+    CREATED = "created"
+    CHECKED = "checked"
+    APPROVED = "approved"
+    RUNNING = "running"
+    PAUSED = "paused"
+    FAULT = "fault"
+    ESTOP = "estop"
+    FINISHED = "finished"
+    ABORTED = "aborted"
+
+
+S = RoundStatus
+TERMINAL = (S.FINISHED, S.ABORTED)
+SENT_TO_RIG = (S.APPROVED, S.RUNNING, S.PAUSED, S.FAULT, S.ESTOP, S.FINISHED, S.ABORTED)
 """A round's statuses once the server may have sent it to its rig (the start goes out while it
 is ``approved``): a rig's event is filed under a round only then."""
+FOLLOWS_RIG = (S.APPROVED, S.RUNNING, S.PAUSED, S.FAULT, S.ESTOP)
+"""The statuses the rig's phase moves on (:func:`apply_state`)."""
+STOPPED = (S.FAULT, S.ESTOP)
 PHASE_STATUS = {
-    "DONE": "finished",
-    "ABORTED": "aborted",
-    "PAUSED": "paused",
-    "FAULT": "fault",
-    "ESTOP": "estop",
+    "DONE": S.FINISHED,
+    "ABORTED": S.ABORTED,
+    "PAUSED": S.PAUSED,
+    "FAULT": S.FAULT,
+    "ESTOP": S.ESTOP,
 }
 
 
@@ -80,13 +103,13 @@ def record_estop(
     round's status, unless a later act on the round (a reset, a resume) was recorded first."""
     audit(db, user, "estop", round_id, detail, at=at)
     rnd = db.get(RoundRow, round_id) if round_id else None
-    if rnd is None or rnd.status not in ("running", "paused", "fault"):
+    if rnd is None or rnd.status not in (S.RUNNING, S.PAUSED, S.FAULT):
         return
     later = db.scalar(
         select(AuditRow.id).where(AuditRow.round_id == rnd.id, AuditRow.at > at).limit(1)
     )
     if later is None:
-        rnd.status = "estop"
+        rnd.status = S.ESTOP
 
 
 def audit(
@@ -139,9 +162,9 @@ def checklist(
         items.append(Item("reachable", False, "not checked yet: run the check"))
     else:
         bad = [
-            h["id"]
-            for h in rnd.check["holes"]
-            if not h["reachable"] and h["id"] not in set(rnd.excluded)
+            h.id
+            for h in CheckReply.model_validate(rnd.check).holes
+            if not h.reachable and h.id not in set(rnd.excluded)
         ]
         items.append(
             Item(
@@ -220,8 +243,8 @@ def apply_state(rnd: RoundRow, phase: str, state_doc: dict[str, Any]) -> bool:
     rnd.last_state = state_doc
     if rnd.status in TERMINAL:
         return False
-    new = PHASE_STATUS.get(phase, "running" if phase not in ("IDLE",) else rnd.status)
-    if new != rnd.status and rnd.status in ("approved", "running", "paused", "fault", "estop"):
+    new = PHASE_STATUS.get(phase, S.RUNNING if phase not in ("IDLE",) else rnd.status)
+    if new != rnd.status and rnd.status in FOLLOWS_RIG:
         rnd.status = new
         return True
     return False
@@ -254,7 +277,7 @@ def controller_as_drilled(db: Session, rnd: RoundRow) -> AsDrilled | None:
     the model: it does not see the boom's droop), until a scanner survey replaces it."""
     rows = db.scalars(
         select(EventRow)
-        .where(EventRow.round_id == rnd.id, EventRow.kind == "hole_drilled")
+        .where(EventRow.round_id == rnd.id, EventRow.kind == EventKind.HOLE_DRILLED)
         .order_by(EventRow.id)
     ).all()
     holes: dict[str, dict[str, Any]] = {}

@@ -38,6 +38,12 @@ POSITIONS = (
 )
 
 
+def open_bus(interface: str, channel: str) -> can.BusABC:
+    """The simulated machine's side of a CAN bus (python-can): ``virtual`` in one process,
+    ``remote`` to a ``jumbo hub``, ``socketcan`` on a vcan."""
+    return can.Bus(interface=interface, channel=channel)
+
+
 def dbc_path() -> Path:
     return Path(str(files("controller") / "can" / "jumbo.dbc"))
 

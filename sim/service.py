@@ -17,11 +17,10 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-import can
 import numpy as np
 
 from sim.boom import load_boom
-from sim.canio import SimCanNode
+from sim.canio import SimCanNode, open_bus
 from sim.face import FaceKind, build_face
 from sim.faultfile import FaultFileWatch
 from sim.params import load_params
@@ -72,7 +71,7 @@ def run(
         params,
         seed=cfg.seed,
     )
-    bus = can.Bus(interface=cfg.interface, channel=cfg.channel)
+    bus = open_bus(cfg.interface, cfg.channel)
     node = SimCanNode(rig, bus)
     period = params.dt_s / cfg.time_scale
     watch = FaultFileWatch(cfg.faults) if cfg.faults is not None else None

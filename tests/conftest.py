@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import fcntl
 import os
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -39,6 +40,54 @@ def _one_rig_at_a_time(
     with lock.open("w") as f:
         fcntl.flock(f, fcntl.LOCK_EX)
         yield
+
+
+def _children() -> dict[int, str]:
+    """This process's live children (not zombies): pid → command line."""
+    me, out = os.getpid(), {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            text = stat.read_text()
+            state, ppid = text.rsplit(")", 1)[1].split()[:2]
+            if int(ppid) == me and state != "Z":
+                cmd = (stat.parent / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+                out[int(stat.parent.name)] = cmd
+        except (OSError, ValueError, IndexError):
+            continue  # it ended while we looked
+    return out
+
+
+KEPT_CHILDREN = ("multiprocessing", "postgres")
+"""Children that outlive a test by design: the server's upload-parser pool (module-global, as
+in a real server) and the session's PostgreSQL."""
+
+
+def _open_virtual_buses() -> dict[str, int]:
+    from can.interfaces import virtual
+
+    return {str(ch): len(qs) for ch, qs in virtual.channels.items() if qs}
+
+
+@pytest.fixture(autouse=True)
+def _no_leaks() -> Iterator[None]:
+    """Every test ends with what it started ended: no child process still running (given 10 s
+    to go after the test's own fixtures stopped it) and no python-can virtual bus still open.
+    A leak fails the test that made it, not a later one that trips over it."""
+    before, buses_before = set(_children()), _open_virtual_buses()
+    yield
+    end = time.monotonic() + 10
+    while True:
+        leaked = {
+            pid: cmd
+            for pid, cmd in _children().items()
+            if pid not in before and not any(k in cmd for k in KEPT_CHILDREN)
+        }
+        if not leaked or time.monotonic() > end:
+            break
+        time.sleep(0.1)
+    assert not leaked, f"the test left child processes running: {leaked}"
+    buses = {ch: n for ch, n in _open_virtual_buses().items() if n > buses_before.get(ch, 0)}
+    assert not buses, f"the test left python-can virtual buses open: {buses}"
 
 
 @pytest.fixture(scope="session")

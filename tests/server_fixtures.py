@@ -6,6 +6,7 @@ import re
 import signal
 import subprocess
 import sys
+import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -76,40 +77,38 @@ def serve(data_dir: Path, connect_rigs: bool = False, **settings: object) -> Ite
             c.__exit__(None, None, None)
 
 
-def start_jumbo_up(data: Path, *extra: str) -> tuple[subprocess.Popen[str], str, str]:
-    """``jumbo up`` as a real process; returns it, its URL and the one-time password once the
-    server listens."""
+def start_jumbo_up(
+    data: Path, *extra: str, banner: list[str] | None = None
+) -> tuple[subprocess.Popen[str], str, str]:
+    """``jumbo up`` as a real process (the one launcher of the tests); returns it, its URL (no
+    trailing slash) and the one-time password once the server listens. Its output goes to
+    ``<data>.log``, never to a pipe: a pipe nobody reads after the banner would block the
+    server on the line that does not fit. ``banner`` gets the lines up to "Ctrl-C stops"."""
     port = free_port()
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "jumbo",
-            "up",
-            "--data",
-            str(data),
-            "--port",
-            str(port),
-            *extra,
-        ],
-        cwd=ROOT,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-    )
-    assert proc.stdout is not None
-    url = password = ""
-    lines = []
-    for line in proc.stdout:
-        lines.append(line)
-        if m := re.match(r"Jumbo Console: (\S+)", line):
-            url = m.group(1)
-        if m := re.search(r"one-time password (\S+)", line):
-            password = m.group(1)
-        if line.startswith("Ctrl-C stops everything"):
+    log = data.with_suffix(".log")
+    data.parent.mkdir(parents=True, exist_ok=True)
+    with log.open("w") as out:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "jumbo", "up", "--data", str(data), "--port", str(port)]
+            + list(extra),
+            cwd=ROOT,
+            stdout=out,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
+    end = time.monotonic() + 120
+    while True:
+        text = log.read_text(errors="replace")
+        url = re.search(r"^Jumbo Console: (\S+)", text, re.M)
+        password = re.search(r"one-time password (\S+)", text)
+        if "\nCtrl-C stops everything" in text or proc.poll() is not None:
             break
-    assert url and password and wait_port(port, 30), "".join(lines)
-    return proc, url.rstrip("/"), password
+        assert time.monotonic() < end, f"jumbo up did not come up in 120 s:\n{text}"
+        time.sleep(0.1)
+    assert url and password and wait_port(port, 30), text
+    if banner is not None:
+        banner.extend(text[: text.index("Ctrl-C stops everything")].splitlines(keepends=True))
+    return proc, url.group(1).rstrip("/"), password.group(1)
 
 
 def api_session(

@@ -23,7 +23,7 @@ from controller.localhost import free_port, wait_port
 from controller.model import load_rig
 from controller.sequencer import Feedback, Phase, Sequencer
 from server.rigclient import RigClient
-from tests.conftest import ready_feedback, short_plan
+from tests.conftest import ROOT, ready_feedback, short_plan
 
 RIG = load_rig()
 KEY = bytes(range(32))
@@ -117,6 +117,38 @@ def test_resume_and_reset_need_their_own_approval_pause_and_estop_none() -> None
     assert h.seq.phase == Phase.PAUSED
 
 
+def test_an_accepted_nonce_is_journaled_and_a_restarted_verifier_refuses_its_replay(
+    tmp_path: Path,
+) -> None:
+    """The controller journals each approval it accepts before acting on it; replaying the
+    journal after a restart gives back every nonce, so a captured token stays spent. A token
+    that is refused is not journaled; a journal that cannot be written refuses the command."""
+    from controller.journal import Journal
+
+    key, now = b"k" * 32, time.time()
+    journal = Journal(tmp_path / "j")
+    first = Verifier(
+        key, on_use=lambda n, e: journal.append({"kind": "approval_used", "nonce": n, "exp": e})
+    )
+    good = sign(key, "reset", "r1", "", "olga", now)
+    assert first.check(good, "reset", "r1", "", now) == ("", "olga")
+    assert first.check(sign(b"x" * 32, "reset", "r1", "", "eve", now), "reset", "r1", "", now)[0]
+    journal.close()
+    replayed = Journal.replay(tmp_path / "j")
+    assert len(replayed.approvals_used) == 1  # the forged one left no trace
+    again = Verifier(key, seen=dict(replayed.approvals_used))
+    why, _ = again.check(good, "reset", "r1", "", now + 1)
+    assert "replay" in why
+    assert again.check(sign(key, "reset", "r1", "", "olga", now), "reset", "r1", "", now)[0] == ""
+
+    def disk_full(nonce: str, exp: float) -> None:
+        raise OSError(28, "No space left on device")
+
+    broken = Verifier(key, on_use=disk_full)
+    why, _ = broken.check(sign(key, "reset", "r1", "", "olga", now), "reset", "r1", "", now)
+    assert "could not be journaled" in why and not broken.seen
+
+
 def test_the_key_file_is_made_private_and_a_readable_one_is_refused(tmp_path: Path) -> None:
     path = tmp_path / "command.key"
     key = ensure_key(path)
@@ -135,15 +167,14 @@ def test_a_controller_with_a_key_refuses_a_forged_start_over_zenoh(tmp_path: Pat
     key = ensure_key(key_file)
     port = free_port()
     log = tmp_path / "controller.log"
+    args = (
+        [sys.executable, "-m", "jumbo", "controller", "--can-interface", "virtual"]
+        + ["--can-channel", f"approval-{os.getpid()}", "--listen", f"tcp/127.0.0.1:{port}"]
+        + ["--journal", str(tmp_path / "j"), "--command-key", str(key_file)]
+        + ["--insecure"]  # no dictionary: this test is the signature alone
+    )
     with log.open("wb") as out:
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "jumbo", "controller", "--can-interface", "virtual"]
-            + ["--can-channel", f"approval-{os.getpid()}", "--listen", f"tcp/127.0.0.1:{port}"]
-            + ["--journal", str(tmp_path / "j"), "--command-key", str(key_file)],
-            cwd=Path(__file__).resolve().parent.parent,
-            stdout=out,
-            stderr=out,
-        )
+        proc = subprocess.Popen(args, cwd=ROOT, stdout=out, stderr=out)
     client = None
     try:
         assert wait_port(port, 30)
@@ -159,6 +190,18 @@ def test_a_controller_with_a_key_refuses_a_forged_start_over_zenoh(tmp_path: Pat
         good = sign(key, "start", "r1", "R9", "olga", time.time(), holes_digest(holes))
         r = client.command("start", body | {"approval": good})
         assert not r.ok and "machine is not ready" in r.reason, r.reason
+        r = client.command("start", body | {"approval": good})
+        assert not r.ok and "replay" in r.reason, r.reason
+        client.close()
+        client = None
+        proc.terminate()
+        proc.wait(15)
+        # started again on the same journal, it still knows the token was spent
+        with log.open("ab") as out:
+            proc = subprocess.Popen(args, cwd=ROOT, stdout=out, stderr=out)
+        assert wait_port(port, 30)
+        client = RigClient("r1", ZenohConfig(connect=(f"tcp/127.0.0.1:{port}",)))
+        assert client.wait_online(30), log.read_text()
         r = client.command("start", body | {"approval": good})
         assert not r.ok and "replay" in r.reason, r.reason
     finally:

@@ -233,3 +233,30 @@ def test_plan_schema_and_convert(tmp_path: Path) -> None:
     assert jumbo("plan", "convert", str(out), str(back)).returncode == 0
     r = jumbo("plan", "check", str(back), "--json")
     assert [h["id"] for h in json.loads(r.stdout)["holes"]] == [str(i) for i in range(1, 8)]
+
+
+def test_a_controller_that_anyone_could_command_refuses_to_start(tmp_path: Path) -> None:
+    """Without a command key, or listening without the identities' dictionary, the controller
+    does not start: it names what is missing and exits 2, before it opens CAN or Zenoh.
+    ``--insecure`` (a bench on loopback) starts it with a warning for each."""
+    base = ["controller", "--can-interface", "virtual", "--can-channel", "refuse"]
+    base += ["--journal", str(tmp_path / "j"), "--listen", "tcp/127.0.0.1:1"]
+    r = jumbo(*base, cwd=tmp_path)
+    assert r.returncode == 2, r.stderr
+    assert "no --command-key" in r.stderr and "no --zenoh-dictionary" in r.stderr
+    assert "--insecure" in r.stderr
+    key = tmp_path / "command.key"
+    key.write_text("00" * 32 + "\n")
+    key.chmod(0o600)
+    r = jumbo(*base, "--command-key", str(key), cwd=tmp_path)
+    assert r.returncode == 2 and "no --command-key" not in r.stderr, r.stderr
+    assert "no --zenoh-dictionary" in r.stderr
+    # and on a rig, as `python -m controller`, the same check
+    r = subprocess.run(
+        [sys.executable, "-m", "controller", *base],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert r.returncode == 2 and "no --command-key" in r.stderr, r.stderr

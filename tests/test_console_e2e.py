@@ -18,8 +18,7 @@ from pathlib import Path
 
 import pytest
 
-from controller.localhost import free_port, wait_port
-from tests.server_fixtures import CHROMIUM, CHROMIUM_FLAGS, listeners_of
+from tests.server_fixtures import CHROMIUM, CHROMIUM_FLAGS, listeners_of, start_jumbo_up
 
 REALTIME = pytest.mark.realtime  # a whole rig as processes: one at a time (tests/conftest.py)
 
@@ -30,42 +29,8 @@ NEW_PASSWORD = "tunnel face 2026"
 
 @pytest.fixture
 def up(tmp_path: Path) -> Iterator[tuple[str, str, subprocess.Popen[str]]]:
-    port = free_port()
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "jumbo",
-            "up",
-            "--data",
-            str(tmp_path / "data"),
-            "--port",
-            str(port),
-            "--penetration",
-            "0.5",
-        ],
-        cwd=ROOT,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-    )
-    url = password = None
-    lines = []
-    assert proc.stdout is not None
-    end = time.monotonic() + 90
-    while time.monotonic() < end:
-        line = proc.stdout.readline()
-        if not line:
-            break
-        lines.append(line)
-        if m := re.match(r"Jumbo Console: (\S+)", line):
-            url = m.group(1)
-        if m := re.search(r"one-time password (\S+)", line):
-            password = m.group(1)
-        if line.startswith("Ctrl-C stops everything"):
-            break
-    assert url and password, "".join(lines)
-    assert wait_port(port, 30), "the server did not listen"
+    proc, url, password = start_jumbo_up(tmp_path / "data", "--penetration", "0.5")
+    url += "/"
     try:
         yield url, password, proc
     finally:
@@ -279,42 +244,16 @@ def test_jumbo_up_without_the_simulator_waits_for_a_machine(tmp_path: Path) -> N
     the rig is online, its machine is not ready, and the console says so."""
     import httpx
 
-    port = free_port()
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "jumbo",
-            "up",
-            "--data",
-            str(tmp_path / "d"),
-            "--port",
-            str(port),
-        ]
-        + [
-            "--no-sim",
-            "--can-interface",
-            "virtual",
-            "--can-channel",
-            "nothing-here",
-            "--no-viewer",
-        ],
-        cwd=ROOT,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
+    banner: list[str] = []
+    proc, url, password = start_jumbo_up(
+        tmp_path / "d",
+        *["--no-sim", "--can-interface", "virtual", "--can-channel", "nothing-here"],
+        "--no-viewer",
+        banner=banner,
     )
     try:
-        assert proc.stdout is not None
-        lines = [proc.stdout.readline() for _ in range(3)]
-        assert "virtual/nothing-here" in lines[1], lines
-        password = next(
-            ln.split("one-time password ")[1].split()[0]
-            for ln in iter(proc.stdout.readline, "")
-            if "one-time password" in ln
-        )
-        assert wait_port(port, 30)
-        with httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=10) as c:
+        assert "virtual/nothing-here" in banner[1], banner
+        with httpx.Client(base_url=url, timeout=10) as c:
             csrf = c.post("/api/auth/login", json={"username": "admin", "password": password})
             h = {"X-CSRF-Token": csrf.json()["csrf_token"]}
             c.post(

@@ -163,7 +163,7 @@ def test_server_killed_mid_round_loses_no_event(tmp_path: Path) -> None:
     plan = load_plan(ROOT / "plans" / "traelen.json")
     plan_file = tmp_path / "plan.json"
     plan_file.write_text(dump_plan(plan, "json"))
-    rp = RigProcesses(plan_file, tmp_path / "rig", penetration_m_s=0.5)
+    rp = RigProcesses(plan_file, tmp_path / "rig", penetration_m_s=0.5, insecure=True)
     rp.start_all()
     data = tmp_path / "data"
     env = {

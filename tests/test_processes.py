@@ -28,7 +28,8 @@ HOLES = [{"id": h.id, "collar": h.collar, "toe": h.toe} for h in PLAN.holes]
 @pytest.fixture
 def rig(tmp_path: Path) -> Iterator[tuple[RigProcesses, RigClient]]:
     (tmp_path / "plan.json").write_text(dump_plan(PLAN, "json"))
-    rp = RigProcesses(tmp_path / "plan.json", tmp_path)
+    # unsigned commands and no identities: this file tests the rig side, not the command plane
+    rp = RigProcesses(tmp_path / "plan.json", tmp_path, insecure=True)
     rp.start_all()
     client = RigClient("r1", ZenohConfig(connect=(rp.zenoh_endpoint,)))
     try:
@@ -53,10 +54,14 @@ def _wait(  # type: ignore[no-untyped-def]
 ) -> None:
     end = time.monotonic() + timeout_s
     while not cond():
-        assert time.monotonic() < end, (
-            f"timed out waiting for {what}; {rp.dead() or 'all processes alive'};"
-            f" last state {client.state if client else None}"
-        )
+        if time.monotonic() > end:
+            log = rp.workdir / "controller.log"
+            tail = log.read_text(errors="replace").splitlines()[-15:] if log.exists() else []
+            raise AssertionError(
+                f"timed out waiting for {what}; {rp.dead() or 'all processes alive'};"
+                f" last state {client.state if client else None}; the controller's log ends:\n"
+                + "\n".join(tail)
+            )
         time.sleep(0.1)
 
 
@@ -130,6 +135,7 @@ def test_kill_9_mid_hole_restart_never_drills_a_finished_hole_again(
         120,
         "hole 2 drilling",
         rp,
+        client,
     )
     rp.kill("controller")  # SIGKILL in the middle of hole 2
     _wait(lambda: not client.online(), 5, "the controller's liveliness token to go", rp)

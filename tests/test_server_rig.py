@@ -31,7 +31,7 @@ def live(tmp_path: Path) -> Iterator[tuple[Served, RigProcesses, Path]]:
     # a CI run once paused the round on "no heartbeat for 0.5 s". Supervision is not what this
     # file tests (tests/test_fault_matrix.py does, with the server as its own process), so it
     # gets 2 s here.
-    rp = RigProcesses(plan_file, tmp_path / "rig", supervision_timeout_s=2.0)
+    rp = RigProcesses(plan_file, tmp_path / "rig", supervision_timeout_s=2.0, insecure=True)
     rp.start_all()
     try:
         yield from (

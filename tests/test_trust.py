@@ -312,3 +312,28 @@ def test_a_killed_parser_process_does_not_stop_later_uploads(srv: Served) -> Non
     r = c.post("/api/plans", files={"file": ("b.json", raw)}, headers=h)
     assert r.status_code == 201, r.text
     assert offload._pool is not pool
+
+
+def test_a_parse_that_never_ends_is_refused_and_its_worker_killed() -> None:
+    """A decoder stuck on a hostile file (here: a worker that sleeps) is refused after the time
+    limit with the project's input error, its worker is killed, and the next parse runs on a
+    fresh pool."""
+    import time as _time
+
+    from controller.errors import InputError
+    from server import offload
+
+    assert offload.run(abs, -3) == 3  # the pool up
+    pool = offload._pool
+    assert pool is not None
+    workers = list(pool._processes.values())  # type: ignore[attr-defined]
+    t0 = _time.monotonic()
+    with pytest.raises(InputError) as err:
+        offload.run(_time.sleep, 60, source="stuck.json", timeout_s=1.0)
+    assert _time.monotonic() - t0 < 10
+    assert "stuck.json" in str(err.value) and "longer than 1 s" in str(err.value)
+    for w in workers:
+        w.join(10)
+        assert not w.is_alive()
+    assert offload._pool is not pool
+    assert offload.run(abs, -4) == 4

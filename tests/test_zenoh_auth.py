@@ -29,7 +29,8 @@ def test_the_rig_link_refuses_a_session_without_the_password(tmp_path: Path) -> 
     proc = subprocess.Popen(
         [sys.executable, "-m", "jumbo", "controller", "--can-interface", "virtual"]
         + ["--can-channel", "auth-test", "--listen", f"tcp/127.0.0.1:{port}"]
-        + ["--journal", str(tmp_path / "j"), "--zenoh-dictionary", str(users)],
+        + ["--journal", str(tmp_path / "j"), "--zenoh-dictionary", str(users)]
+        + ["--insecure"],  # no command key: this test is the Zenoh login alone
         cwd=ROOT,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,

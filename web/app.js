@@ -6,6 +6,7 @@ import { surveysPage } from "./pages/surveys.js";
 import { roundsPage } from "./pages/rounds.js";
 import { roundPage } from "./pages/round.js";
 import { resetRigs } from "./reset.js";
+import { LATCHED_PHASES } from "./wire.js";
 
 export const session = { me: null, rigs: [] };
 let cleanup = null;
@@ -64,10 +65,9 @@ async function render() {
   go("#/rounds");
 }
 
-const LATCHED = ["ESTOP", "FAULT"];
 
 function latchedRigs() {
-  return session.rigs.filter((r) => r.state && LATCHED.includes(r.state.phase));
+  return session.rigs.filter((r) => r.state && LATCHED_PHASES.includes(r.state.phase));
 }
 
 async function pollRigs() {

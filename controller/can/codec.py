@@ -14,7 +14,7 @@ import cantools
 from cantools.database.can import Database
 
 from controller.can import dbc_path
-from controller.errors import JumboError
+from controller.errors import CanCodecError
 
 JOINT_VALVES = (
     "valve_boom_slew",
@@ -36,10 +36,6 @@ JOINT_POSITIONS = (
     "pos_feeder_telescope",
     "pos_rock_drill",
 )
-
-
-class CanCodecError(JumboError):
-    """A frame that cannot be encoded or decoded under the DBC contract."""
 
 
 @functools.cache

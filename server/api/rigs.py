@@ -11,7 +11,14 @@ from sqlalchemy.orm import Session
 from server.db import RoundRow, utcnow
 from server.deps import AppContext, Caller, CtxDep, DbDep, Operator, Viewer, allowed
 from server.lanes import in_lane
-from server.rounds import ESTOP_RECORD_ATTEMPTS, audit, record_estop, round_of_controller_id
+from server.rounds import (
+    ESTOP_RECORD_ATTEMPTS,
+    STOPPED,
+    RoundStatus,
+    audit,
+    record_estop,
+    round_of_controller_id,
+)
 
 router = APIRouter(prefix="/api/rigs", tags=["rigs"])
 
@@ -101,7 +108,7 @@ def reset_rig(rig_id: str, caller: Operator, db: DbDep, ctx: CtxDep) -> dict[str
     rid = round_of_controller_id(st.round_id) if st else None
     rnd = db.get(RoundRow, rid) if rid else None
     phase = reply.data.get("phase")
-    if rnd is not None and rnd.status in ("estop", "fault") and phase == "PAUSED":
-        rnd.status = "paused"
+    if rnd is not None and rnd.status in STOPPED and phase == "PAUSED":
+        rnd.status = RoundStatus.PAUSED
     audit(db, caller.name, "reset", rid, f"rig {rig_id}: {reply.reason or phase}")
     return {"ok": True, "rig_id": rig_id, "round_id": rid, "phase": phase, "reason": reply.reason}

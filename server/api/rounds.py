@@ -8,7 +8,7 @@ from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, HTTPException, Query, Request, UploadFile
 from fastapi.responses import Response
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, Field, ValidationError
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
@@ -16,6 +16,7 @@ from controller.approval import holes_digest
 from controller.errors import InputError, JumboError
 from controller.plans.model import MAX_FILE_BYTES
 from controller.report_render import render_report
+from controller.schema import CheckReply, EventKind
 from server import offload
 from server.api.plans import problems_response
 from server.db import EventRow, PlanRow, RoundRow, SurveyRow, utcnow
@@ -34,6 +35,7 @@ from server.download import attachment
 from server.lanes import in_lane
 from server.rounds import (
     ESTOP_RECORD_ATTEMPTS,
+    STOPPED,
     ConflictError,
     audit,
     checklist,
@@ -44,6 +46,7 @@ from server.rounds import (
     record_estop,
     report_for,
 )
+from server.rounds import RoundStatus as S
 
 router = APIRouter(prefix="/api/rounds", tags=["rounds"])
 
@@ -139,7 +142,8 @@ def detail(db: DbDep, ctx: AppContext, rnd: RoundRow) -> RoundDetail:
     plan = plan_in_rig(ctx.rig, plan_row, survey)
     online, machine_ok, state = _rig_status(ctx, rnd.rig_id)
     items = checklist(db, ctx.rig, rnd, online, machine_ok)
-    check = {h["id"]: h for h in (rnd.check or {}).get("holes", [])}
+    checked = CheckReply.model_validate(rnd.check) if rnd.check is not None else None
+    check = {h.id: h for h in checked.holes} if checked else {}
     events = db.scalars(
         select(EventRow).where(
             EventRow.round_id == rnd.id,
@@ -156,7 +160,7 @@ def detail(db: DbDep, ctx: AppContext, rnd: RoundRow) -> RoundDetail:
             "hole_drilled": "drilled",
             "hole_skipped": "skipped",
         }[ev.kind]
-        if ev.kind == "hole_collared":
+        if ev.kind == EventKind.HOLE_COLLARED:
             e_m[hid] = float(ev.data.get("e_m", 0.0))
     excluded = set(rnd.excluded)
     holes = []
@@ -168,7 +172,7 @@ def detail(db: DbDep, ctx: AppContext, rnd: RoundRow) -> RoundDetail:
                 "excluded"
                 if h.id in excluded
                 else "unreachable"
-                if c and not c["reachable"]
+                if c and not c.reachable
                 else "planned"
             )
         holes.append(
@@ -177,9 +181,9 @@ def detail(db: DbDep, ctx: AppContext, rnd: RoundRow) -> RoundDetail:
                 type=str(h.type),
                 collar_rig_m=h.collar,
                 toe_rig_m=h.toe,
-                reachable=c["reachable"] if c else None,
-                reason=c["reason"] if c else None,
-                move_s=c.get("move_s") if c else None,
+                reachable=c.reachable if c else None,
+                reason=c.reason if c else None,
+                move_s=c.move_s if c else None,
                 excluded=h.id in excluded,
                 status=st,
                 e_m=e_m.get(h.id),
@@ -191,7 +195,7 @@ def detail(db: DbDep, ctx: AppContext, rnd: RoundRow) -> RoundDetail:
         checklist=[ItemOut(**i.__dict__) for i in items],
         ready=all(i.ok for i in items),
         holes=holes,
-        move_total_s=(rnd.check or {}).get("move_total_s"),
+        move_total_s=checked.move_total_s if checked else None,
         state=live or rnd.last_state,
         rig_online=online,
         as_drilled_source=rnd.as_drilled_source,
@@ -218,7 +222,7 @@ def create_round(body: RoundIn, caller: Operator, db: DbDep, ctx: CtxDep) -> Rou
         plan_id=plan_row.id,
         survey_id=survey.id if survey else None,
         rig_id=body.rig_id,
-        status="created",
+        status=S.CREATED,
         excluded=[],
         created_by=caller.name,
     )
@@ -239,7 +243,7 @@ def get_round(round_id: PathId, caller: Viewer, db: DbDep, ctx: CtxDep) -> Round
 
 
 def _not_started(rnd: RoundRow, what: str) -> None:
-    if rnd.status not in ("created", "checked", "approved"):
+    if rnd.status not in (S.CREATED, S.CHECKED, S.APPROVED):
         raise HTTPException(409, f"round {rnd.id} is {rnd.status}: cannot {what} it now")
 
 
@@ -255,12 +259,21 @@ def check_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> R
     survey = db.get(SurveyRow, rnd.survey_id) if rnd.survey_id else None
     assert plan_row is not None
     plan = plan_in_rig(ctx.rig, plan_row, survey)
-    reply = ctx.hub.command(rnd.rig_id, "check", {"holes": holes_for_controller(plan, [])})
+    asked = holes_for_controller(plan, [])
+    reply = ctx.hub.command(rnd.rig_id, "check", {"holes": asked})
     if not reply.ok:
         raise HTTPException(409, f"rig {rnd.rig_id} refused the check: {reply.reason}")
-    rnd.check = reply.data
+    try:
+        answer = CheckReply.model_validate(reply.data)
+    except ValidationError as exc:
+        raise HTTPException(
+            502, f"rig {rnd.rig_id} answered the check with something else: {exc.errors()[0]}"
+        ) from None
+    if [h.id for h in answer.holes] != [h["id"] for h in asked]:
+        raise HTTPException(502, f"rig {rnd.rig_id} answered the check for other holes")
+    rnd.check = answer.model_dump(mode="json")
     rnd.check_digest = pinned_digest(plan_row, survey)
-    rnd.status = "checked"
+    rnd.status = S.CHECKED
     rnd.approved_by, rnd.approved_at = None, None
     return detail(db, ctx, rnd)
 
@@ -281,8 +294,8 @@ def set_excluded(
     if len(set(body.holes)) == len(ids):
         raise HTTPException(422, "every hole excluded: nothing left to drill")
     rnd.excluded = sorted(set(body.holes))
-    if rnd.status == "approved":
-        rnd.status = "checked"
+    if rnd.status == S.APPROVED:
+        rnd.status = S.CHECKED
         rnd.approved_by, rnd.approved_at = None, None
     audit(db, caller.name, "exclude", rnd.id, ", ".join(rnd.excluded) or "(none)")
     return detail(db, ctx, rnd)
@@ -299,7 +312,7 @@ def approve_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) ->
     rnd = _round(db, round_id)
     _not_started(rnd, "approve")
     _refuse_unless_ready(detail(db, ctx, rnd), "approve")
-    rnd.status = "approved"
+    rnd.status = S.APPROVED
     rnd.approved_by, rnd.approved_at = caller.name, utcnow()
     audit(db, caller.name, "approve", rnd.id)
     return detail(db, ctx, rnd)
@@ -308,7 +321,7 @@ def approve_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) ->
 @router.post("/{round_id}/start", response_model=RoundDetail)
 def start_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> RoundDetail:
     rnd = _round(db, round_id)
-    if rnd.status != "approved":
+    if rnd.status != S.APPROVED:
         raise HTTPException(409, f"round {rnd.id} is {rnd.status}: approve it first")
     d = detail(db, ctx, rnd)
     _refuse_unless_ready(d, "start")
@@ -326,7 +339,7 @@ def start_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> R
     )
     if not reply.ok:
         raise HTTPException(409, f"rig {rnd.rig_id} refused the start: {reply.reason}")
-    rnd.status = "running"
+    rnd.status = S.RUNNING
     audit(db, caller.name, "start", rnd.id, f"{len(holes)} holes")
     return detail(db, ctx, rnd)
 
@@ -339,7 +352,7 @@ def _command(
     ctx: AppContext,
 ) -> RoundDetail:
     rnd = _round(db, round_id)
-    if rnd.status not in ("running", "paused", "fault", "estop"):
+    if rnd.status not in (S.RUNNING, S.PAUSED, S.FAULT, S.ESTOP):
         raise HTTPException(409, f"round {rnd.id} is {rnd.status}: nothing to {verb}")
     if ctx.hub is None:
         raise HTTPException(409, "no rig link")
@@ -350,8 +363,8 @@ def _command(
     reply = ctx.hub.command(rnd.rig_id, verb, payload)
     if not reply.ok:
         raise HTTPException(409, f"rig {rnd.rig_id} refused {verb}: {reply.reason}")
-    if not (verb == "pause" and rnd.status in ("estop", "fault")):  # a pause lifts no stop
-        rnd.status = {"pause": "paused", "resume": "running", "abort": "aborted"}[verb]
+    if not (verb == "pause" and rnd.status in STOPPED):  # a pause lifts no stop
+        rnd.status = {"pause": S.PAUSED, "resume": S.RUNNING, "abort": S.ABORTED}[verb]
     audit(db, caller.name, verb, rnd.id)
     return detail(db, ctx, rnd)
 
@@ -382,8 +395,8 @@ def _estop_answer(ctx: AppContext, round_id: int) -> RoundDetail:
     """The round as it is after an e-stop, by reading only (its record is written after)."""
     with ctx.db.session() as db:
         d = detail(db, ctx, _round(db, round_id))
-    if d.status in ("running", "paused", "fault"):
-        d.status = "estop"
+    if d.status in (S.RUNNING, S.PAUSED, S.FAULT):
+        d.status = S.ESTOP
     return d
 
 

@@ -2,8 +2,7 @@
 import { api, cm, flash, h, problemList } from "../api.js";
 import { faceSvg, legend, STATUS_COLOURS } from "../face.js";
 import { resetRigs } from "../reset.js";
-
-const STARTED = ["running", "paused", "fault", "estop", "finished", "aborted"];
+import { LATCHED_PHASES, ROUND_STATUS as S, STARTED, STOPPED } from "../wire.js";
 
 export async function roundPage(id, session) {
   let rnd = await api("GET", `/api/rounds/${id}`);
@@ -77,12 +76,12 @@ export async function roundPage(id, session) {
       rnd.move_total_s ? h("p", { class: "muted" }, `estimated boom travel ${rnd.move_total_s.toFixed(0)} s (moves only)`) : null,
       canAct ? h("div", { class: "actions" },
         h("button", { id: "btn-check", disabled: !pre, onclick: act("check", { done: "checked" }) }, "Check reachability"),
-        h("button", { id: "btn-approve", disabled: !pre || !rnd.ready || s === "approved", onclick: act("approve", { done: "approved" }) }, "Approve"),
-        h("button", { id: "btn-start", class: "primary", disabled: s !== "approved", onclick: act("start", { done: "round started" }) }, "Start"),
-        h("button", { id: "btn-pause", disabled: s !== "running", onclick: act("pause") }, "Pause"),
-        h("button", { id: "btn-reset", disabled: !["fault", "estop"].includes(s) && !(state && ["ESTOP", "FAULT"].includes(state.phase)), onclick: async () => { if (await resetRigs([rnd.rig_id])) await refresh(); } }, "Reset e-stop"),
-        h("button", { id: "btn-resume", disabled: !["paused", "fault"].includes(s), onclick: act("resume") }, "Resume"),
-        h("button", { id: "btn-abort", disabled: !["running", "paused", "fault", "estop"].includes(s), onclick: () => confirm("Abort the round? Drilled holes stay drilled.") && act("abort")() }, "Abort")) : null);
+        h("button", { id: "btn-approve", disabled: !pre || !rnd.ready || s === S.APPROVED, onclick: act("approve", { done: "approved" }) }, "Approve"),
+        h("button", { id: "btn-start", class: "primary", disabled: s !== S.APPROVED, onclick: act("start", { done: "round started" }) }, "Start"),
+        h("button", { id: "btn-pause", disabled: s !== S.RUNNING, onclick: act("pause") }, "Pause"),
+        h("button", { id: "btn-reset", disabled: !STOPPED.includes(s) && !(state && LATCHED_PHASES.includes(state.phase)), onclick: async () => { if (await resetRigs([rnd.rig_id])) await refresh(); } }, "Reset e-stop"),
+        h("button", { id: "btn-resume", disabled: ![S.PAUSED, S.FAULT].includes(s), onclick: act("resume") }, "Resume"),
+        h("button", { id: "btn-abort", disabled: ![S.RUNNING, S.PAUSED, S.FAULT, S.ESTOP].includes(s), onclick: () => confirm("Abort the round? Drilled holes stay drilled.") && act("abort")() }, "Abort")) : null);
   }
 
   function face() {
