@@ -8,7 +8,7 @@ this verb, rig, round (and, for a start, these holes in this order), unexpired a
 (only with the machine's button released) and moves nothing; ``abort`` ends the round in every
 state. Pure: the sequencer, the latest feedback and the supervision age come in as arguments.
 
-Rules that keep the rig out of any wedge (tests/test_command_states.py proves them): from every
+Rules that keep the rig out of any wedge (tests/controller/test_command_states.py proves them): from every
 state, ``abort`` (of the open round) then ``reset`` leave the rig idle, done or aborted, from
 which ``start`` is accepted once the machine is ready and supervised.
 """

@@ -17,6 +17,7 @@ back paused with the finished holes reported, and never drills them again.
 
 from __future__ import annotations
 
+import json
 import signal
 import sys
 import threading
@@ -215,7 +216,10 @@ class ControllerService:
             if kind in JOURNALED:
                 self.journal.append(ev)  # on disk before anyone hears of it
             if kind in LOGGED:  # the field engineer's record of every stop, in the process log
-                print(f"jumbo controller: t {ev['t_s']:.2f} s {kind}: {ev}", file=sys.stderr)
+                print(
+                    f"jumbo controller: t {ev['t_s']:.2f} s {kind}: {json.dumps(ev, default=str)}",
+                    file=sys.stderr,
+                )
             self._seq_no += 1
             data = {k: v for k, v in ev.items() if k not in ("kind", "t_s")}
             self.link.publish_event(

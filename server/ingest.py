@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import logging
+import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -38,6 +39,9 @@ class Ingest:
     def __init__(self, ctx: AppContext) -> None:
         self.ctx = ctx
         self._phase: dict[str, tuple[str | None, str]] = {}
+        self._sent: dict[tuple[int, str], bool | float] = {}
+        """(round, rig) → ``True`` once this server is known to have sent that round to that
+        rig, else the monotonic time to ask the database again."""
 
     # on the hub's worker thread, in arrival order
     def on_event(self, ev: schema.Event) -> None:
@@ -130,13 +134,26 @@ class Ingest:
         rid = round_of_controller_id(st.round_id)
         if rid is None:
             return
-        if self.ctx.live is not None:
+        # The live view shows a rig's state under a round only if this server sent that round
+        # to that rig (as events are filed, started_here): a rig running another console's
+        # R<id> never shows as ours. Learned once per (round, rig) on the worker.
+        sent = self._sent.get((rid, st.rig_id), 0.0)
+        if sent is not True and time.monotonic() >= sent and self.ctx.hub is not None:
+            self._sent[(rid, st.rig_id)] = time.monotonic() + 2.0  # asked; again in 2 s if not
+            self.ctx.hub.defer(lambda: self._learn_sent(rid, st.rig_id))
+        if sent is True and self.ctx.live is not None:
             self.ctx.live.publish(rid, {"type": "state", "state": st.model_dump(mode="json")})
         key = (st.round_id, st.phase)
         if self._phase.get(st.rig_id) != key and self.ctx.hub is not None:
             self._phase[st.rig_id] = key
             doc = st.model_dump(mode="json")
             self.ctx.hub.defer(lambda: self._follow(rid, st.phase, doc))
+
+    def _learn_sent(self, rid: int, rig_id: str) -> None:
+        with self.ctx.db.session() as db:
+            sent = started_here(db, rid, rig_id) is not None
+        if sent:
+            self._sent[(rid, rig_id)] = True
 
     def _follow(self, rid: int, phase: str, doc: dict[str, object]) -> None:
         with self.ctx.db.session() as db:

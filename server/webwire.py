@@ -1,6 +1,6 @@
 """``web/wire.js``: the names the console shares with the wire and the API, generated from
 their one definition each (``RoundStatus``, the controller's ``Phase``, ``EventKind``), so the
-browser never spells a status by hand. ``tests/test_webwire.py`` fails when the file is stale;
+browser never spells a status by hand. ``tests/server/test_webwire.py`` fails when the file is stale;
 write it again with ``python -m server.webwire > web/wire.js``."""
 
 from __future__ import annotations

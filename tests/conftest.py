@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import os
 import time
@@ -34,12 +35,27 @@ def _one_rig_at_a_time(
     not the code. The other worker runs CPU-bound tests meanwhile, which the SCHED_FIFO loops
     pre-empt. (A lock, not ``--dist loadgroup``: on pytest 9.2 that groups nothing, silently.)"""
     if request.node.get_closest_marker("realtime") is None:
+        _nice(BESIDE_NICE if os.geteuid() == 0 else 0)  # only where it can be undone
         yield
         return
     lock = tmp_path_factory.getbasetemp().parent / "realtime.lock"  # the workers' common parent
     with lock.open("w") as f:
         fcntl.flock(f, fcntl.LOCK_EX)
+        _nice(0)
         yield
+
+
+BESIDE_NICE = 10
+"""The niceness of a worker running an ordinary test: the rig processes' threads that are not
+real-time (Zenoh's runtime, the in-test server's), and the realtime test's own worker, then get
+most of the CPU the other worker would take (a 250 ms CAN stall and a 0.5 s heartbeat gap were
+seen beside CPU-bound tests). As root only: going back to 0 needs the privilege."""
+
+
+def _nice(level: int) -> None:
+    """This thread's (and so the children it starts) niceness, if the kernel allows."""
+    with contextlib.suppress(OSError):
+        os.setpriority(os.PRIO_PROCESS, 0, level)
 
 
 def _children() -> dict[int, str]:

@@ -22,7 +22,7 @@ from tests.server_fixtures import CHROMIUM, CHROMIUM_FLAGS, listeners_of, start_
 
 REALTIME = pytest.mark.realtime  # a whole rig as processes: one at a time (tests/conftest.py)
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 ARTIFACTS = Path(os.environ.get("JUMBO_TEST_ARTIFACTS", ROOT / "var" / "test-artifacts"))
 NEW_PASSWORD = "tunnel face 2026"
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import yaml
 
-DOCKER = Path(__file__).resolve().parent.parent / "docker"
+DOCKER = Path(__file__).resolve().parents[2] / "docker"
 
 
 def test_compose_services_use_targets_the_dockerfile_has() -> None:

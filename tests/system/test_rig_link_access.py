@@ -28,7 +28,7 @@ from controller.zenoh_access import Install, ensure_install, rig_user
 from server.rigs import RigHub
 from server.zenoh_tls import Certs, make_certs
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 OBSERVER = ("observer", "a-valid-password-of-another-identity")
 
 

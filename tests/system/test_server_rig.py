@@ -29,7 +29,7 @@ def live(tmp_path: Path) -> Iterator[tuple[Served, RigProcesses, Path]]:
     # The server runs inside this pytest worker, whose other threads (the test client, the
     # other worker's load on two cores) can hold its heartbeat thread past the rig file's 0.5 s:
     # a CI run once paused the round on "no heartbeat for 0.5 s". Supervision is not what this
-    # file tests (tests/test_fault_matrix.py does, with the server as its own process), so it
+    # file tests (tests/system/test_fault_matrix.py does, with the server as its own process), so it
     # gets 2 s here.
     rp = RigProcesses(plan_file, tmp_path / "rig", supervision_timeout_s=2.0, insecure=True)
     rp.start_all()

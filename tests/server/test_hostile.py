@@ -1,4 +1,4 @@
-"""Hostile input against the server: every file in ``tests/hostile/`` and a list of bad requests.
+"""Hostile input against the server: every file in ``tests/server/hostile/`` and a list of bad requests.
 Each gets a clear 4xx (a ``detail`` that says what is wrong), nothing is stored, and the server
 keeps serving. Files are sent where their name says: ``plan-*`` as a plan upload, ``survey-*``
 as a survey, ``asdrilled-*`` as round 1's as-drilled survey."""
@@ -14,7 +14,7 @@ from sqlalchemy import func, select
 from server.db import AuditRow, EventRow, PlanRow, RoundRow, SurveyRow
 from tests.server_fixtures import PASSWORD, Served, serve
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 CORPUS = sorted((Path(__file__).parent / "hostile").iterdir())
 TABLES = (PlanRow, SurveyRow, RoundRow, EventRow, AuditRow)
 

@@ -228,7 +228,7 @@ def _jumbo_round(tmp_path: Path):  # type: ignore[no-untyped-def]
     work = tmp_path / "work"
     proc = subprocess.Popen(
         [sys.executable, "-m", "jumbo", "round", str(plan), "--workdir", str(work)],
-        cwd=Path(__file__).resolve().parent.parent,
+        cwd=Path(__file__).resolve().parents[2],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,

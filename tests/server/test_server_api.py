@@ -6,6 +6,7 @@ from __future__ import annotations
 import re
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 from sqlalchemy import func, select
@@ -16,7 +17,7 @@ from server.db import AuditRow, EventRow, PlanRow
 from server.ingest import Ingest
 from tests.server_fixtures import PASSWORD, Served, login, serve
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 PLANS = ROOT / "plans"
 
 
@@ -355,6 +356,60 @@ def test_events_are_filed_only_under_rounds_sent_to_that_rig(srv: Served) -> Non
     with srv.ctx.db.session() as s:
         assert s.scalars(select(EventRow.round_id).where(EventRow.seq == 4)).one() == mine["id"]
         assert s.get(RoundRow, mine["id"]).status == "finished"  # type: ignore[union-attr]
+
+
+def test_the_live_view_shows_a_rigs_state_only_under_a_round_sent_to_it(srv: Served) -> None:
+    """A state naming R<id> reaches the round's live sockets only once the database says this
+    server sent that round to that rig; another rig's state naming it never does."""
+
+    class Now:
+        def defer(self, job: Any) -> None:
+            job()
+
+    published: list[tuple[int, dict[str, Any]]] = []
+
+    class Live:
+        def publish(self, rid: int, msg: dict[str, Any]) -> None:
+            published.append((rid, msg))
+
+    c, h = srv.as_("operator")
+    plan = _upload(srv, PLANS / "traelen.json")
+    rnd = c.post("/api/rounds", json={"plan_id": plan["id"]}, headers=h).json()
+    kept = srv.ctx.hub, srv.ctx.live
+    srv.ctx.hub, srv.ctx.live = Now(), Live()  # type: ignore[assignment]
+    try:
+        _live_only_when_sent(srv, rnd["id"], published)
+    finally:
+        srv.ctx.hub, srv.ctx.live = kept
+
+
+def _live_only_when_sent(srv: Served, rid: int, published: list[tuple[int, Any]]) -> None:
+    from server.db import RoundRow
+
+    ingest = Ingest(srv.ctx)
+
+    def state(rig: str) -> schema.State:
+        return schema.State(
+            rig_id=rig, t_s=1.0, phase="IDLE", round_id=f"R{rid}", hole=None,
+            joints=(0.0,) * 6, q7_m=0.0, rock_drill_m=0.0, valves=(0,) * 8, faults=(),
+            drilled=(), skipped=(), supervised=True, machine_ok=True,
+        )  # fmt: skip
+
+    ingest.on_state(state("r1"))  # created: never sent
+    assert not [m for _, m in published if m["type"] == "state"]
+    with srv.ctx.db.session() as s:
+        row = s.get(RoundRow, rid)
+        assert row is not None
+        row.status = "running"
+    ingest.on_state(state("r1"))  # asked again only after 2 s
+    assert not [m for _, m in published if m["type"] == "state"]
+    ingest._sent.clear()
+    ingest.on_state(state("r1"))  # learned now (the worker ran at once)
+    ingest.on_state(state("r1"))
+    assert [r for r, m in published if m["type"] == "state"] == [rid]
+    for _ in range(3):
+        ingest.on_state(state("r2"))  # another rig naming our round
+    assert len([m for _, m in published if m["type"] == "state"]) == 1
 
 
 # ----- the role matrix -----------------------------------------------------------------------

@@ -26,7 +26,7 @@ from controller.schema import Reply
 from server.throttle import LoginThrottle
 from tests.server_fixtures import PASSWORD, Served, login, serve
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 
 
 class RecordingHub:

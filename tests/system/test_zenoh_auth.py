@@ -14,7 +14,7 @@ from controller.link import ZenohConfig
 from controller.localhost import free_port, wait_port
 from server.rigs import RigHub
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _hub(endpoint: str, **creds: str) -> RigHub:

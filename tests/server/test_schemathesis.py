@@ -19,7 +19,7 @@ from server.auth import add_user
 from server.settings import Settings
 from tests.server_fixtures import PASSWORD, login
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 _ctx, _ = bootstrap(
     Settings(data_dir=Path(tempfile.mkdtemp(prefix="schemathesis-")), dev_mode=True, viewer=False)
 )
