@@ -188,7 +188,7 @@ def load(url: str, rid: int, cookie: str, stop: Any, counts: Any) -> None:
             while not stop.is_set():
                 r = lc.post("/api/auth/login", json={"username": "admin", "password": PASSWORD})
                 with counts.get_lock():
-                    counts[1 if r.status_code == 200 else 2] += 1
+                    counts[{200: 1, 429: 2}.get(r.status_code, 3)] += 1
 
     watchers = [EventWatcher(url, rid, cookie) for _ in range(20)]
     threads = [threading.Thread(target=upload, args=u, daemon=True) for u in uploaders]
@@ -227,7 +227,7 @@ def main() -> int:
 
         ctx = multiprocessing.get_context("spawn")
         stop = ctx.Event()
-        counts = ctx.Array("i", 3)  # uploads, logins answered 200, logins refused 429
+        counts = ctx.Array("i", 4)  # uploads; logins answered 200, refused 429, anything else
         loader = ctx.Process(target=load, args=(url, rid, cookie, stop, counts), daemon=True)
         loader.start()
         time.sleep(4.0)  # its clients logged in, the flood under way
@@ -245,6 +245,9 @@ def main() -> int:
             f"load meanwhile: {counts[0] / took:.1f} uploads/s, logins {counts[1] / took:.1f}/s "
             f"answered and {counts[2] / took:.1f}/s refused by the throttle (429)"
         )
+        if counts[3]:
+            print(f"{counts[3]} logins got neither 200 nor 429: the load was not what it says")
+            return 1
     finally:
         t0 = time.monotonic()
         proc.send_signal(signal.SIGINT)

@@ -213,10 +213,11 @@ def cmd_report(args: argparse.Namespace, out: TextIO) -> int:
     return EXIT_OK
 
 
-def insecure_reasons(args: argparse.Namespace) -> list[str]:
+def insecure_reasons(args: argparse.Namespace, has_credentials: bool) -> list[str]:
     """What would let someone other than the console command this rig: no command key (start,
-    resume and reset taken unsigned), or listening with no dictionary (any session that
-    reaches the port may e-stop, pause, abort and read the rig)."""
+    resume and reset taken unsigned); listening with no dictionary (any session that reaches
+    the port may e-stop, pause, abort and read the rig); connecting out with no credentials
+    (only a router without access control takes that, and then anyone on it may)."""
     out = []
     if not args.command_key:
         out.append("no --command-key: start, resume and reset would be taken unsigned")
@@ -225,7 +226,19 @@ def insecure_reasons(args: argparse.Namespace) -> list[str]:
             f"no --zenoh-dictionary: any session that reaches {', '.join(args.listen)} could "
             "e-stop, pause or abort this rig and read it"
         )
+    if args.connect and not has_credentials:
+        out.append(
+            f"no Zenoh credentials for {', '.join(args.connect)} (--zenoh-credentials or "
+            "JUMBO_ZENOH_USER/PASSWORD): only a router without access control takes that, and "
+            "then any session on it could command this rig"
+        )
     return out
+
+
+def _on_loopback(endpoint: str) -> bool:
+    """``tcp/127.0.0.1:7447``, ``tls/[::1]:7447``, ``udp/localhost:7447``: loopback only."""
+    host = endpoint.split("/", 1)[-1].rsplit(":", 1)[0].strip("[]")
+    return host == "localhost" or host == "::1" or host.startswith("127.")
 
 
 def cmd_controller(args: argparse.Namespace, out: TextIO) -> int:
@@ -260,7 +273,12 @@ def cmd_controller(args: argparse.Namespace, out: TextIO) -> int:
         else None,
         tls_ca=args.tls_ca,
     )
-    open_doors = insecure_reasons(args)
+    open_doors = insecure_reasons(args, bool(user and password))
+    if args.insecure and not all(_on_loopback(e) for e in args.listen):
+        raise JumboError(
+            "controller: --insecure listens on loopback only (a test bench); "
+            f"{', '.join(e for e in args.listen if not _on_loopback(e))} is not"
+        )
     if open_doors and not args.insecure:
         raise JumboError(
             "controller: "
@@ -437,8 +455,8 @@ def add_commands(sub: Subparsers) -> None:
     ctl.add_argument(
         "--insecure",
         action="store_true",
-        help="start without --command-key, or listening without --zenoh-dictionary (a test "
-        "bench on loopback); refused otherwise",
+        help="start without --command-key, listening without --zenoh-dictionary or connecting "
+        "without credentials (a test bench; --listen on loopback only); refused otherwise",
     )
     add_rt_priority(ctl)
     ctl.set_defaults(func=cmd_controller)
@@ -446,3 +464,9 @@ def add_commands(sub: Subparsers) -> None:
     urdf.add_argument("-o", "--output", help="file to write (default: standard output)")
     urdf.add_argument("--rig", help=RIG_HELP)
     urdf.set_defaults(func=cmd_urdf)
+
+
+if __name__ == "__main__":  # ``python -m controller.cli``, as ``python -m controller``
+    from controller.commandline import run
+
+    sys.exit(run("python -m controller", [add_commands]))

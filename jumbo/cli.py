@@ -125,6 +125,7 @@ def _round_processes(args: argparse.Namespace, plan: Plan) -> RoundOutcome:
         client = RigClient(
             rp.rig_id,
             ZenohConfig(connect=(rp.zenoh_endpoint,), user=console.user, password=console.password),
+            command_key=key,  # the controller's state and replies count only if it signed them
         )
         if not client.wait_online(30):
             raise JumboError(

@@ -40,6 +40,7 @@ def cmd_serve(args: argparse.Namespace, out: TextIO) -> int:
         host=settings.host,
         port=settings.port,
         log_level="warning",
+        http="httptools",  # C parser: h11 parsing 4 MiB uploads held the loop from e-stops
         proxy_headers=bool(settings.trusted_proxies),
         forwarded_allow_ips=list(settings.trusted_proxies) or None,
     )
@@ -140,3 +141,9 @@ def add_commands(sub: Subparsers) -> None:
     uadd.add_argument("--role", choices=("viewer", "operator", "admin"), required=True)
     uadd.add_argument("--data", help="data directory (default: JUMBO_DATA_DIR or var/up)")
     uadd.set_defaults(func=cmd_user_add)
+
+
+if __name__ == "__main__":  # ``python -m server.cli``, as ``python -m server``
+    from controller.commandline import run
+
+    sys.exit(run("python -m server", [add_commands]))

@@ -15,6 +15,7 @@ import json
 import multiprocessing
 import os
 import threading
+import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures import TimeoutError as FuturesTimeout
@@ -82,14 +83,17 @@ def run(
     A worker that died (killed, out of memory) breaks the pool: it is made again and the work
     tried once more (it may have been another upload's fault), so one bad upload never stops
     every later one; if it dies again on this one, the file is refused (``InputError``). A
-    parse still running after ``timeout_s`` (default :data:`PARSE_TIMEOUT_S`) is refused at
-    once, and the workers are killed and made again (other parses running then fail once
-    and are retried, as after a death)."""
+    parse still running ``timeout_s`` (default :data:`PARSE_TIMEOUT_S`) after a worker took it
+    (time queued behind other uploads does not count) is refused, and the workers are killed
+    and made again (other parses running then fail once and are retried, as after a death)."""
     limit = PARSE_TIMEOUT_S if timeout_s is None else timeout_s
     for attempt in (1, 2):
         pool = _fresh_pool()
         try:
-            return pool.submit(fn, *args).result(timeout=limit)
+            future = pool.submit(fn, *args)
+            while not (future.running() or future.done()):  # queued behind others: not yet timed
+                time.sleep(0.01)
+            return future.result(timeout=limit)
         except FuturesTimeout:
             _kill_workers(pool)
             _fresh_pool(pool)
@@ -98,7 +102,10 @@ def run(
         except BrokenProcessPool:
             _fresh_pool(pool)
             if attempt == 2:
-                why = "the parser's process died on this file (out of memory?): nothing was stored"
+                why = (
+                    "the parser's process died twice while parsing this file (out of memory, or "
+                    "killed with a stuck parse beside it): nothing was stored; try again"
+                )
                 raise InputError(source, [Problem(None, "(file)", why)]) from None
     raise AssertionError("unreachable")
 

@@ -13,7 +13,6 @@
 
 from __future__ import annotations
 
-import contextlib
 import logging
 import queue
 import secrets
@@ -105,38 +104,44 @@ class RigHub:
         key, body = str(sample.key_expr), sample.payload.to_bytes()
         if self._key is None or genuine(self._key, key, body, _attached(sample)):
             return body
-        self._refuse(key, f"unsigned {what}")
+        self._refuse(key, f"{what} not signed by the rig's controller")
         return None
 
     def _refuse(self, key: str, why: str) -> None:
         n = self.refused[key] = self.refused.get(key, 0) + 1
         if n == 1 or n % 1000 == 0:
-            log.warning("refused %s on %s (%d so far): not from the rig's controller", why, key, n)
+            log.warning("refused %s on %s (%d so far)", why, key, n)
 
     def _state(self, sample: zenoh.Sample) -> None:
         body = self._from_controller(sample, "state")
         if body is None:
             return
-        with contextlib.suppress(schema.SchemaError):
+        try:
             st = schema.parse(schema.State, body)
-            if st.rig_id != _rig_of(str(sample.key_expr)):
-                self._refuse(str(sample.key_expr), f"state of rig {st.rig_id!r}")
-                return
-            self.states[st.rig_id] = st
-            self.state_rx_s[st.rig_id] = time.monotonic()
-            if self._on_state is not None:
-                self._on_state(st)
+        except schema.SchemaError as exc:
+            self._refuse(str(sample.key_expr), f"state that does not parse ({exc})")
+            return
+        if st.rig_id != _rig_of(str(sample.key_expr)):
+            self._refuse(str(sample.key_expr), f"state of rig {st.rig_id!r}: not this key's rig")
+            return
+        self.states[st.rig_id] = st
+        self.state_rx_s[st.rig_id] = time.monotonic()
+        if self._on_state is not None:
+            self._on_state(st)
 
     def _event(self, sample: zenoh.Sample) -> None:
         body = self._from_controller(sample, "event")
         if body is None:
             return
-        with contextlib.suppress(schema.SchemaError):
+        try:
             ev = schema.parse(schema.Event, body)
-            if ev.rig_id != _rig_of(str(sample.key_expr)):
-                self._refuse(str(sample.key_expr), f"event of rig {ev.rig_id!r}")
-                return
-            self._work.put(lambda: self._on_event(ev))
+        except schema.SchemaError as exc:  # a newer controller's kind among them: logged
+            self._refuse(str(sample.key_expr), f"event that does not parse ({exc})")
+            return
+        if ev.rig_id != _rig_of(str(sample.key_expr)):
+            self._refuse(str(sample.key_expr), f"event of rig {ev.rig_id!r}: not this key's rig")
+            return
+        self._work.put(lambda: self._on_event(ev))
 
     def _liveliness(self, sample: zenoh.Sample) -> None:
         rig = _rig_of(str(sample.key_expr))
@@ -227,7 +232,7 @@ class RigHub:
             if self._key is not None and not genuine(
                 self._key, key, answer, _attached(r.ok), reply_context(body, nonce)
             ):
-                self._refuse(key, "unsigned reply")
+                self._refuse(key, "reply not signed by the rig's controller")
                 continue
             return schema.parse(Reply, answer)
         return Reply(ok=False, reason=f"no reply from rig {rig_id} within {timeout_s} s")

@@ -101,3 +101,9 @@ def add_commands(sub: Subparsers) -> None:
     )
     add_rt_priority(simp)
     simp.set_defaults(func=cmd_sim)
+
+
+if __name__ == "__main__":  # ``python -m sim.cli``, as ``python -m sim``
+    from controller.commandline import run
+
+    sys.exit(run("python -m sim", [add_commands]))

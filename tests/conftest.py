@@ -58,24 +58,31 @@ def _nice(level: int) -> None:
         os.setpriority(os.PRIO_PROCESS, 0, level)
 
 
-def _children() -> dict[int, str]:
-    """This process's live children (not zombies): pid → command line."""
+def _children() -> dict[int, list[str]]:
+    """This process's live children (not zombies): pid → argv."""
     me, out = os.getpid(), {}
     for stat in Path("/proc").glob("[0-9]*/stat"):
         try:
             text = stat.read_text()
             state, ppid = text.rsplit(")", 1)[1].split()[:2]
             if int(ppid) == me and state != "Z":
-                cmd = (stat.parent / "cmdline").read_bytes().replace(b"\0", b" ").decode()
-                out[int(stat.parent.name)] = cmd
+                argv = (stat.parent / "cmdline").read_bytes().decode().split("\0")
+                out[int(stat.parent.name)] = argv
         except (OSError, ValueError, IndexError):
             continue  # it ended while we looked
     return out
 
 
-KEPT_CHILDREN = ("multiprocessing", "postgres")
-"""Children that outlive a test by design: the server's upload-parser pool (module-global, as
-in a real server) and the session's PostgreSQL."""
+def _kept(argv: list[str]) -> bool:
+    """Children that outlive a test by design, known by what they run (not by an argument that
+    could be a test's path): the server's upload-parser pool and multiprocessing's resource
+    tracker (module-global, as in a real server), and the session's PostgreSQL."""
+    if argv and Path(argv[0]).name == "postgres":
+        return True
+    if "-c" not in argv[1:4]:  # python [-B] [-s] -c CODE
+        return False
+    code = argv.index("-c") + 1
+    return code < len(argv) and argv[code].startswith("from multiprocessing.")
 
 
 def _open_virtual_buses() -> dict[str, int]:
@@ -88,15 +95,16 @@ def _open_virtual_buses() -> dict[str, int]:
 def _no_leaks() -> Iterator[None]:
     """Every test ends with what it started ended: no child process still running (given 10 s
     to go after the test's own fixtures stopped it) and no python-can virtual bus still open.
-    A leak fails the test that made it, not a later one that trips over it."""
+    A leak fails the test that made it, not a later one that trips over it. Direct children
+    only: the rig processes are those; theirs die with them (``controller/child.py``)."""
     before, buses_before = set(_children()), _open_virtual_buses()
     yield
     end = time.monotonic() + 10
     while True:
         leaked = {
-            pid: cmd
-            for pid, cmd in _children().items()
-            if pid not in before and not any(k in cmd for k in KEPT_CHILDREN)
+            pid: " ".join(argv)
+            for pid, argv in _children().items()
+            if pid not in before and not _kept(argv)
         }
         if not leaked or time.monotonic() > end:
             break

@@ -236,11 +236,14 @@ def test_plan_schema_and_convert(tmp_path: Path) -> None:
 
 
 def test_a_controller_that_anyone_could_command_refuses_to_start(tmp_path: Path) -> None:
-    """Without a command key, or listening without the identities' dictionary, the controller
-    does not start: it names what is missing and exits 2, before it opens CAN or Zenoh.
-    ``--insecure`` (a bench on loopback) starts it with a warning for each."""
+    """Without a command key, listening without the identities' dictionary, or connecting out
+    without credentials, the controller does not start: it names what is missing and exits 2,
+    before it opens CAN or Zenoh. ``--insecure`` (a bench: loopback listeners only) starts it
+    with a warning for each."""
     base = ["controller", "--can-interface", "virtual", "--can-channel", "refuse"]
-    base += ["--journal", str(tmp_path / "j"), "--listen", "tcp/127.0.0.1:1"]
+    from controller.localhost import free_port
+
+    base += ["--journal", str(tmp_path / "j"), "--listen", f"tcp/127.0.0.1:{free_port()}"]
     r = jumbo(*base, cwd=tmp_path)
     assert r.returncode == 2, r.stderr
     assert "no --command-key" in r.stderr and "no --zenoh-dictionary" in r.stderr
@@ -260,3 +263,30 @@ def test_a_controller_that_anyone_could_command_refuses_to_start(tmp_path: Path)
         timeout=120,
     )
     assert r.returncode == 2 and "no --command-key" in r.stderr, r.stderr
+    # connecting out without credentials is the same open door
+    out = ["controller", "--can-interface", "virtual", "--can-channel", "refuse"]
+    out += ["--journal", str(tmp_path / "j"), "--command-key", str(key)]
+    r = jumbo(*out, "--zenoh-mode", "client", "--connect", "tcp/127.0.0.1:1", cwd=tmp_path)
+    assert r.returncode == 2 and "no Zenoh credentials" in r.stderr, r.stderr
+    # --insecure is for loopback only
+    r = jumbo(*out, "--listen", "tcp/0.0.0.0:7447", "--insecure", cwd=tmp_path)
+    assert r.returncode == 2 and "loopback only" in r.stderr, r.stderr
+    # and on loopback it starts, saying what is open
+    import time
+
+    with (tmp_path / "insecure.log").open("w") as log:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "jumbo", *base, "--insecure"],
+            cwd=ROOT,
+            stdout=log,
+            stderr=subprocess.STDOUT,
+        )
+    try:
+        end = time.monotonic() + 60
+        while "zenoh peer: listens on" not in (text := (tmp_path / "insecure.log").read_text()):
+            assert proc.poll() is None and time.monotonic() < end, text
+            time.sleep(0.2)
+        assert text.count("WARNING (--insecure)") == 2, text
+    finally:
+        proc.terminate()
+        proc.wait(30)

@@ -412,6 +412,50 @@ def _live_only_when_sent(srv: Served, rid: int, published: list[tuple[int, Any]]
     assert len([m for _, m in published if m["type"] == "state"]) == 1
 
 
+@pytest.mark.parametrize(
+    "data, says",
+    [
+        ({"holes": "all of them"}, "answered the check with something else"),
+        ({"holes": [], "move_total_s": 0.0, "extra": 1}, "answered the check with something else"),
+        ({"holes": [], "move_total_s": 0.0}, "answered the check for other holes"),
+    ],
+)
+def test_a_check_answer_of_another_shape_is_refused_and_changes_nothing(
+    srv: Served, data: dict[str, Any], says: str
+) -> None:
+    """The controller's ``cmd/check`` answer is a ``CheckReply`` for exactly the holes asked;
+    anything else is a 502 that names the rig, and the round stays as it was."""
+    from controller.schema import Reply
+
+    class Answers:
+        def online(self, rig_id: str) -> bool:
+            return True
+
+        def state(self, rig_id: str, max_age_s: float = 2.0) -> None:
+            return None
+
+        def command(
+            self, rig_id: str, verb: str, payload: Any = None, timeout_s: float = 5.0
+        ) -> Reply:
+            return Reply(ok=True, data=data)
+
+        def close(self) -> None:
+            pass
+
+    c, h = srv.as_("operator")
+    plan = _upload(srv, PLANS / "traelen.json")
+    rnd = c.post("/api/rounds", json={"plan_id": plan["id"]}, headers=h).json()
+    kept = srv.ctx.hub
+    srv.ctx.hub = Answers()  # type: ignore[assignment]
+    try:
+        r = c.post(f"/api/rounds/{rnd['id']}/check", headers=h)
+    finally:
+        srv.ctx.hub = kept
+    assert r.status_code == 502 and says in r.json()["detail"] and "r1" in r.json()["detail"]
+    after = c.get(f"/api/rounds/{rnd['id']}").json()
+    assert after["status"] == "created" and after["move_total_s"] is None
+
+
 # ----- the role matrix -----------------------------------------------------------------------
 def _routes(srv: Served) -> list[tuple[str, str]]:
     """Every API route from the OpenAPI document, path parameters filled in."""
