@@ -140,7 +140,7 @@ class Ingest:
         sent = self._sent.get((rid, st.rig_id), 0.0)
         if sent is not True and time.monotonic() >= sent and self.ctx.hub is not None:
             self._sent[(rid, st.rig_id)] = time.monotonic() + 2.0  # asked; again in 2 s if not
-            self.ctx.hub.defer(lambda: self._learn_sent(rid, st.rig_id))
+            self.ctx.hub.defer(lambda: self._learn_sent(rid, st))
         if sent is True and self.ctx.live is not None:
             self.ctx.live.publish(rid, {"type": "state", "state": st.model_dump(mode="json")})
         key = (st.round_id, st.phase)
@@ -149,11 +149,15 @@ class Ingest:
             doc = st.model_dump(mode="json")
             self.ctx.hub.defer(lambda: self._follow(rid, st.phase, doc))
 
-    def _learn_sent(self, rid: int, rig_id: str) -> None:
+    def _learn_sent(self, rid: int, st: schema.State) -> None:
+        """On the worker: whether round ``rid`` was sent to ``st``'s rig; if so, ``st`` goes out
+        (before later states may: they wait for the answer)."""
         with self.ctx.db.session() as db:
-            sent = started_here(db, rid, rig_id) is not None
+            sent = started_here(db, rid, st.rig_id) is not None
         if sent:
-            self._sent[(rid, rig_id)] = True
+            if self.ctx.live is not None:
+                self.ctx.live.publish(rid, {"type": "state", "state": st.model_dump(mode="json")})
+            self._sent[(rid, st.rig_id)] = True
 
     def _follow(self, rid: int, phase: str, doc: dict[str, object]) -> None:
         with self.ctx.db.session() as db:

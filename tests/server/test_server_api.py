@@ -404,12 +404,12 @@ def _live_only_when_sent(srv: Served, rid: int, published: list[tuple[int, Any]]
     ingest.on_state(state("r1"))  # asked again only after 2 s
     assert not [m for _, m in published if m["type"] == "state"]
     ingest._sent.clear()
-    ingest.on_state(state("r1"))  # learned now (the worker ran at once)
+    ingest.on_state(state("r1"))  # learned now (the worker ran at once), and this one shown
     ingest.on_state(state("r1"))
-    assert [r for r, m in published if m["type"] == "state"] == [rid]
+    assert [r for r, m in published if m["type"] == "state"] == [rid, rid]
     for _ in range(3):
         ingest.on_state(state("r2"))  # another rig naming our round
-    assert len([m for _, m in published if m["type"] == "state"]) == 1
+    assert len([m for _, m in published if m["type"] == "state"]) == 2
 
 
 @pytest.mark.parametrize(
