@@ -16,6 +16,7 @@ Exit status (:mod:`controller.commandline`): 0 done, 1 some hole not reachable, 
 from __future__ import annotations
 
 import argparse
+import ipaddress
 import json
 import sys
 from dataclasses import asdict
@@ -238,7 +239,10 @@ def insecure_reasons(args: argparse.Namespace, has_credentials: bool) -> list[st
 def _on_loopback(endpoint: str) -> bool:
     """``tcp/127.0.0.1:7447``, ``tls/[::1]:7447``, ``udp/localhost:7447``: loopback only."""
     host = endpoint.split("/", 1)[-1].rsplit(":", 1)[0].strip("[]")
-    return host == "localhost" or host == "::1" or host.startswith("127.")
+    try:
+        return host == "localhost" or ipaddress.ip_address(host).is_loopback
+    except ValueError:  # a name other than localhost
+        return False
 
 
 def cmd_controller(args: argparse.Namespace, out: TextIO) -> int:

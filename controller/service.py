@@ -70,7 +70,8 @@ class ServiceConfig:
     """Instead of the rig file's ``[safety] follow_persist_s`` (for a simulated link only)."""
     command_key: Path | None = None
     """The key the server signs start, resume and reset with (:mod:`controller.approval`);
-    without one, those commands are taken unsigned (a warning at start)."""
+    without one, those commands are taken unsigned (the command line allows that only with
+    ``--insecure``, and warns)."""
 
 
 class ControllerService:
@@ -115,11 +116,6 @@ class ControllerService:
             )
             print(
                 f"jumbo controller: start, resume and reset need the server's signature ({config.command_key})",
-                file=sys.stderr,
-            )
-        else:
-            print(
-                "jumbo controller: WARNING: no --command-key: start, resume and reset are taken unsigned",
                 file=sys.stderr,
             )
         self.commands = CommandHandler(self.loop.seq, config.rig_id, verifier)

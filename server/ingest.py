@@ -141,12 +141,12 @@ class Ingest:
         if sent is not True and time.monotonic() >= sent and self.ctx.hub is not None:
             self._sent[(rid, st.rig_id)] = time.monotonic() + 2.0  # asked; again in 2 s if not
             self.ctx.hub.defer(lambda: self._learn_sent(rid, st))
+        doc = st.model_dump(mode="json")  # once per state, for the live view and the follow
         if sent is True and self.ctx.live is not None:
-            self.ctx.live.publish(rid, {"type": "state", "state": st.model_dump(mode="json")})
+            self.ctx.live.publish(rid, {"type": "state", "state": doc})
         key = (st.round_id, st.phase)
         if self._phase.get(st.rig_id) != key and self.ctx.hub is not None:
             self._phase[st.rig_id] = key
-            doc = st.model_dump(mode="json")
             self.ctx.hub.defer(lambda: self._follow(rid, st.phase, doc))
 
     def _learn_sent(self, rid: int, st: schema.State) -> None:

@@ -12,9 +12,10 @@ import pytest
 from tests.conftest import PLANS, ROOT
 
 
-def jumbo(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess[str]:
+def jumbo(*args: str, cwd: Path = ROOT, module: str = "jumbo") -> subprocess.CompletedProcess[str]:
+    """``python -m jumbo ARGS`` (or another package's ``-m``) as a user runs it."""
     return subprocess.run(
-        [sys.executable, "-m", "jumbo", *args],
+        [sys.executable, "-m", module, *args],
         cwd=cwd,
         capture_output=True,
         text=True,
@@ -255,13 +256,7 @@ def test_a_controller_that_anyone_could_command_refuses_to_start(tmp_path: Path)
     assert r.returncode == 2 and "no --command-key" not in r.stderr, r.stderr
     assert "no --zenoh-dictionary" in r.stderr
     # and on a rig, as `python -m controller`, the same check
-    r = subprocess.run(
-        [sys.executable, "-m", "controller", *base],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    r = jumbo(*base, module="controller")
     assert r.returncode == 2 and "no --command-key" in r.stderr, r.stderr
     # connecting out without credentials is the same open door
     out = ["controller", "--can-interface", "virtual", "--can-channel", "refuse"]
