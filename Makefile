@@ -46,7 +46,7 @@ lint: $(VENV)/.test
 	$(BIN)/hadolint docker/Dockerfile
 
 # Every test: lint, type check, then pytest on two workers; the rig-side loops of the real-time
-# system tests run at SCHED_FIFO (controller/realtime.py), so the CPU-bound tests beside them do
+# system tests run at SCHED_FIFO (controller/rt_priority.py), so the CPU-bound tests beside them do
 # not make them miss their timeouts; those system tests (marked realtime) take turns, one at a
 # time (tests/conftest.py).
 test: lint $(VENV)/.system

@@ -18,9 +18,7 @@ import argparse
 import asyncio
 import json
 import re
-import signal
 import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -30,10 +28,10 @@ import numpy as np
 import websockets
 import zenoh
 
-from controller import schema
+from controller import wire
 from controller.link import ZenohConfig
-from controller.localhost import free_port, wait_port
 from controller.zenoh_access import read_credentials
+from jumbo.launch import launch_up
 
 ROOT = Path(__file__).resolve().parent.parent
 PASSWORD = "bench password 1"
@@ -43,28 +41,6 @@ def rss_mb(pid: int) -> float:
     text = Path(f"/proc/{pid}/status").read_text()
     m = re.search(r"VmRSS:\s+(\d+) kB", text)
     return int(m.group(1)) / 1024 if m else float("nan")
-
-
-def start_up(data: Path, port: int) -> tuple[subprocess.Popen[str], str, str]:
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "jumbo", "up", "--data", str(data), "--port", str(port)]
-        + ["--penetration", "0.05", "--no-viewer"],
-        cwd=ROOT,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-    )
-    assert proc.stdout is not None
-    url = pw = ""
-    for line in proc.stdout:
-        if m := re.match(r"Jumbo Console: (\S+)", line):
-            url = m.group(1)
-        if m := re.search(r"one-time password (\S+)", line):
-            pw = m.group(1)
-        if line.startswith("Ctrl-C"):
-            break
-    assert wait_port(int(url.rstrip("/").rsplit(":", 1)[1]), 30), "the server did not listen"
-    return proc, url.rstrip("/"), pw
 
 
 def first_login(
@@ -132,7 +108,7 @@ def zenoh_baseline(endpoint: str, identities: Path, seconds: float) -> list[floa
     s = zenoh.open(cfg.to_zenoh())
 
     def on(sample: zenoh.Sample) -> None:
-        st = schema.parse(schema.State, sample.payload.to_bytes())
+        st = wire.parse(wire.State, sample.payload.to_bytes())
         lat.append(time.time() - st.sent_unix_s)
 
     sub = s.declare_subscriber("jumbo/rig/r1/state", on)
@@ -146,9 +122,9 @@ def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--max-watchers", type=int, default=200)
     args = ap.parse_args()
-    data = Path(tempfile.mkdtemp(prefix="bench-console-"))
-    port = free_port()
-    proc, url, pw = start_up(data, port)
+    data = Path(tempfile.mkdtemp(prefix="bench-console-")) / "up"
+    up = launch_up(data, "--penetration", "0.05", "--no-viewer")
+    proc, url, pw = up.proc, up.url, up.password
     try:
         round_id, cookie = prepare_round(url, pw)
         ctl = subprocess.run(["ps", "-eww", "-o", "args="], capture_output=True, text=True).stdout
@@ -196,8 +172,7 @@ def main() -> int:
             best = n
         print(f"browsers that can watch a round at 10 Hz on this machine: {best} (of those tried)")
     finally:
-        proc.send_signal(signal.SIGINT)
-        proc.wait(30)
+        up.stop()
     return 0
 
 

@@ -25,7 +25,6 @@ import asyncio
 import contextlib
 import multiprocessing
 import re
-import signal
 import subprocess
 import sys
 import tempfile
@@ -39,36 +38,13 @@ import numpy as np
 import websockets
 import zenoh
 
-from controller import schema
+from controller import wire
 from controller.link import ZenohConfig
-from controller.localhost import free_port, wait_port
 from controller.zenoh_access import read_credentials
+from jumbo.launch import launch_up
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_console import PASSWORD, ROOT, first_login
-
-
-def start_up(data: Path, port: int) -> tuple[subprocess.Popen[bytes], str, str]:
-    """``jumbo up`` with its output to ``<data>.log`` (a pipe nobody drains would block its
-    event loop on the first log line that does not fit)."""
-    log = data.with_suffix(".log")
-    with log.open("wb") as out:
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "jumbo", "up", "--data", str(data), "--port", str(port)]
-            + ["--penetration", "0.05", "--no-viewer"],
-            cwd=ROOT,
-            stdout=out,
-            stderr=subprocess.STDOUT,
-        )
-    end = time.monotonic() + 90
-    while time.monotonic() < end:
-        text = log.read_text(errors="replace")
-        url = re.search(r"Jumbo Console: (\S+)", text)
-        pw = re.search(r"one-time password (\S+)", text)
-        if url and pw and "Ctrl-C" in text and wait_port(port, 30):
-            return proc, url.group(1).rstrip("/"), pw.group(1)
-        time.sleep(0.2)
-    raise RuntimeError(f"jumbo up did not come up; see {log}")
 
 
 def logged_in(url: str, one_time: str | None = None) -> tuple[httpx.Client, dict[str, str]]:
@@ -119,7 +95,7 @@ class RigEstops:
         self.sub = self.session.declare_subscriber("jumbo/rig/r1/event", self._on)
 
     def _on(self, sample: zenoh.Sample) -> None:
-        if schema.parse(schema.Event, sample.payload.to_bytes()).kind == "estop":
+        if wire.parse(wire.Event, sample.payload.to_bytes()).kind == "estop":
             self.at.append(time.monotonic())
 
     def close(self) -> None:
@@ -207,7 +183,8 @@ def main() -> int:
     ap.add_argument("--n", type=int, default=30)
     args = ap.parse_args()
     data = Path(tempfile.mkdtemp(prefix="bench-estop-")) / "up"
-    proc, url, one_time = start_up(data, free_port())
+    up = launch_up(data, "--penetration", "0.05", "--no-viewer")
+    url, one_time = up.url, up.password
     try:
         c, h = logged_in(url, one_time)
         end = time.monotonic() + 60
@@ -249,16 +226,12 @@ def main() -> int:
             print(f"{counts[3]} logins got neither 200 nor 429: the load was not what it says")
             return 1
     finally:
-        t0 = time.monotonic()
-        proc.send_signal(signal.SIGINT)
         try:
-            proc.wait(60)
-            print(f"jumbo up stopped {time.monotonic() - t0:.1f} s after one Ctrl-C")
-            errors = data.with_suffix(".log").read_text(errors="replace").count("Traceback")
-            print(f"tracebacks in its log: {errors} ({data.with_suffix('.log')})")
-        except subprocess.TimeoutExpired:
-            print("jumbo up did not stop within 60 s of one Ctrl-C; killed")
-            proc.kill()
+            print(f"jumbo up stopped {up.stop():.1f} s after one Ctrl-C")
+            errors = up.log.read_text(errors="replace").count("Traceback")
+            print(f"tracebacks in its log: {errors} ({up.log})")
+        except TimeoutError as exc:
+            print(f"{exc}; killed")
     return 0
 
 

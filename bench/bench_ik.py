@@ -28,8 +28,8 @@ import numpy as np
 
 from controller.holes import feeder_poses, seed_estimates
 from controller.kinematics import IKSettings, StopRule, fk, solve_ik, solve_ik_many
-from controller.model import RigModel, load_rig
 from controller.reach import check_holes
+from controller.rig_model import RigModel, load_rig
 from controller.urdf import TOOL_LINK, to_urdf
 
 EPS_OMEGA, EPS_V = 1e-6, 1e-5

@@ -27,12 +27,12 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
-from controller import schema
+from controller import wire
 from controller.link import ZenohConfig
 from controller.localhost import free_port
 from controller.plans import Plan, dump_plan, load_plan
 from jumbo.processes import RigProcesses
-from server.rigclient import RigClient
+from server.link import RigClient
 
 
 def short_plan() -> Plan:
@@ -110,7 +110,7 @@ def main() -> int:
         nonlocal last_state
         now = time.time()
         last_state = sample.payload.to_bytes()
-        st = schema.parse(schema.State, last_state)
+        st = wire.parse(wire.State, last_state)
         latencies.append(now - st.sent_unix_s)
         if st.cycle_p99_ms:
             cycle.append((st.cycle_p50_ms, st.cycle_p99_ms))

@@ -19,10 +19,10 @@ import time
 
 import numpy as np
 
-from controller.model import RigModel, load_rig
 from controller.plans import Plan, load_plan
 from controller.plans.asdrilled import validate_as_drilled
 from controller.report import build_report
+from controller.rig_model import RigModel, load_rig
 from jumbo.localround import LocalRound
 from sim.params import SimParams, load_params
 

@@ -34,10 +34,10 @@ from controller.commandline import (
     positive_seconds,
 )
 from controller.errors import JumboError
-from controller.model import RigModel, load_rig
 from controller.plans import FORMATS, Format, HoleType, Plan, dump_plan, load_plan, plan_json_schema
 from controller.reach import HoleReach, check_holes
 from controller.report_render import ReportFormat
+from controller.rig_model import RigModel, load_rig
 from controller.survey import Registration, load_survey, plan_to_rig, register
 
 
@@ -249,8 +249,8 @@ def cmd_controller(args: argparse.Namespace, out: TextIO) -> int:
     from controller.can.bus import CanConfig
     from controller.child import die_with_parent
     from controller.link import ZenohConfig
-    from controller.service import ServiceConfig
-    from controller.service import main as controller_main
+    from controller.node import ServiceConfig
+    from controller.node import main as controller_main
 
     die_with_parent()
 

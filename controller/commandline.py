@@ -14,7 +14,7 @@ from collections.abc import Callable, Sequence
 from typing import Any, TextIO
 
 from controller.errors import JumboError
-from controller.realtime import DEFAULT_PRIORITY as DEFAULT_RT_PRIORITY
+from controller.rt_priority import DEFAULT_PRIORITY as DEFAULT_RT_PRIORITY
 
 EXIT_OK = 0
 EXIT_UNREACHABLE = 1

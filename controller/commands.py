@@ -18,10 +18,10 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 
-from controller import schema
+from controller import wire
 from controller.approval import Verifier, holes_digest
-from controller.schema import Reply
 from controller.sequencer import Feedback, HoleTarget, Phase, Sequencer
+from controller.wire import Reply
 
 
 def machine_not_ready(fb: Feedback) -> str:
@@ -56,28 +56,28 @@ class CommandHandler:
         self.timeout_s = seq.rig.safety.supervision_timeout_s
         self.verifier, self.clock = verifier, clock
 
-    def unapproved(self, verb: str, msg: schema.Msg) -> str:
+    def unapproved(self, verb: str, msg: wire.Msg) -> str:
         """Why a start, resume or reset lacks a valid approval, or ``""`` (also without a key)."""
         if self.verifier is None or verb not in ("start", "resume", "reset"):
             return ""
         holes, round_id = "", ""
-        if isinstance(msg, schema.StartCmd):
+        if isinstance(msg, wire.StartCmd):
             holes, round_id = holes_digest(msg.holes, msg.order), msg.round_id
-        elif isinstance(msg, schema.RoundCmd):
+        elif isinstance(msg, wire.RoundCmd):
             round_id = msg.round_id
         token = getattr(msg, "approval", None)
         why, _ = self.verifier.check(token, verb, self.rig_id, round_id, self.clock(), holes)
         return why
 
     def handle(
-        self, verb: str, msg: schema.Msg, fb: Feedback, supervision_age_s: float | None
+        self, verb: str, msg: wire.Msg, fb: Feedback, supervision_age_s: float | None
     ) -> Reply:
         seq = self.seq
         why = self.unapproved(verb, msg)
         if why:
             return Reply(ok=False, reason=why)
         if verb == "estop":
-            assert isinstance(msg, schema.EstopCmd)
+            assert isinstance(msg, wire.EstopCmd)
             seq.estop(msg.reason)
             return Reply(ok=True)
         if verb == "reset":
@@ -89,11 +89,11 @@ class CommandHandler:
                 return Reply(ok=False, reason=why)
             if was not in (Phase.ESTOP, Phase.FAULT):
                 return Reply(ok=True, reason=f"nothing to reset ({was.name})")
-            return Reply(ok=True, data={"phase": seq.phase.name})
+            return Reply(ok=True, data=wire.ResetReply(phase=seq.phase.name).model_dump())
         if verb == "start":
-            assert isinstance(msg, schema.StartCmd)
+            assert isinstance(msg, wire.StartCmd)
             return self._start(msg, fb, supervision_age_s)
-        assert isinstance(msg, schema.RoundCmd)
+        assert isinstance(msg, wire.RoundCmd)
         if seq.round_id != msg.round_id:
             return Reply(
                 ok=False,
@@ -118,10 +118,10 @@ class CommandHandler:
         seq.resume()
         return Reply(ok=True)
 
-    def _start(self, msg: schema.StartCmd, fb: Feedback, supervision_age_s: float | None) -> Reply:
+    def _start(self, msg: wire.StartCmd, fb: Feedback, supervision_age_s: float | None) -> Reply:
         seq = self.seq
         if seq.round_id == msg.round_id and (seq.round_open or seq.phase == Phase.DONE):
-            return Reply(ok=True, reason="already started", data={"round_id": msg.round_id})
+            return Reply(ok=True, reason="already started", data=_started(msg.round_id))
         if seq.phase == Phase.ESTOP:
             return Reply(ok=False, reason="the e-stop is latched: reset it first")
         if not seq.can_start:
@@ -134,4 +134,8 @@ class CommandHandler:
         if sorted(order) != sorted(by_id) or len(set(order)) != len(order):
             return Reply(ok=False, reason="order must list every hole id exactly once")
         seq.start(msg.round_id, [HoleTarget(i, by_id[i].collar, by_id[i].toe) for i in order])
-        return Reply(ok=True, data={"round_id": msg.round_id})
+        return Reply(ok=True, data=_started(msg.round_id))
+
+
+def _started(round_id: str) -> dict[str, str]:
+    return wire.StartReply(round_id=round_id).model_dump()

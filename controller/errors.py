@@ -53,7 +53,7 @@ class SurveyError(InputError):
 
 class SchemaError(JumboError, ValueError):
     """A message on the rig link that does not parse as its model and version
-    (:mod:`controller.schema`)."""
+    (:mod:`controller.wire`)."""
 
 
 class CanCodecError(JumboError):

@@ -25,7 +25,7 @@ import math
 
 import numpy as np
 
-from controller.model import RigModel
+from controller.rig_model import RigModel
 
 _VERTICAL_COS = math.cos(math.radians(1.0))
 

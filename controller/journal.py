@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from controller.errors import JournalError
-from controller.schema import EventKind
+from controller.wire import EventKind
 
 JOURNALED = (
     EventKind.ROUND_STARTED,

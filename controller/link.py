@@ -20,9 +20,9 @@ from typing import Any
 
 import zenoh
 
-from controller import schema
+from controller import wire
 from controller.msgauth import reply_context, tag
-from controller.schema import Reply, SchemaError
+from controller.wire import Reply, SchemaError
 
 
 @dataclass(frozen=True)
@@ -131,7 +131,7 @@ class RigLink:
         self.rig_id = rig_id
         self._key = signing_key
         """The command key: with it every state, event and reply is signed (controller/msgauth.py)."""
-        self._history: deque[schema.Event] = deque(maxlen=self.HISTORY)
+        self._history: deque[wire.Event] = deque(maxlen=self.HISTORY)
         self._history_lock = threading.Lock()
         self.session = open_session(config, f"controller {rig_id}")
         self._commands: queue.Queue[Command] = queue.Queue()
@@ -145,7 +145,7 @@ class RigLink:
         )
         self._queryables = [
             self.session.declare_queryable(rig_key(rig_id, f"cmd/{verb}"), self._handler(verb))
-            for verb in schema.VERBS
+            for verb in wire.VERBS
         ]
         self._hb_sub = self.session.declare_subscriber(
             rig_key(rig_id, "supervisor"), self._on_heartbeat
@@ -154,18 +154,18 @@ class RigLink:
 
     def _on_heartbeat(self, sample: zenoh.Sample) -> None:
         try:
-            schema.parse(schema.Heartbeat, sample.payload.to_bytes())
+            wire.parse(wire.Heartbeat, sample.payload.to_bytes())
         except SchemaError:
             return
         self.last_heartbeat_s = time.monotonic()
 
     def _handler(self, verb: str):  # type: ignore[no-untyped-def]
-        model = schema.COMMANDS[verb]
+        model = wire.COMMANDS[verb]
 
         def on_query(query: zenoh.Query) -> None:
             raw = query.payload.to_bytes() if query.payload is not None else b"{}"
             try:
-                msg: Any = schema.parse(model, raw)
+                msg: Any = wire.parse(model, raw)
                 if verb == "describe":
                     reply = Reply(ok=True, data=self._describe())
                 elif verb == "check":
@@ -183,7 +183,7 @@ class RigLink:
                 reply = Reply(ok=False, reason=f"refused: {exc}")
             except Exception as exc:  # a bad request must never kill the link
                 reply = Reply(ok=False, reason=f"error: {type(exc).__name__}: {exc}")
-            body = schema.dump(reply)
+            body = wire.dump(reply)
             key = str(query.key_expr)
             att = query.attachment
             nonce = att.to_bytes() if att is not None else b""
@@ -205,23 +205,23 @@ class RigLink:
     def _signed(self, leaf: str, body: bytes) -> bytes | None:
         return None if self._key is None else tag(self._key, rig_key(self.rig_id, leaf), body)
 
-    def publish_state(self, state: schema.State) -> None:
-        body = schema.dump(state)
+    def publish_state(self, state: wire.State) -> None:
+        body = wire.dump(state)
         self._state_pub.put(body, attachment=self._signed("state", body))
 
-    def publish_event(self, event: schema.Event) -> None:
+    def publish_event(self, event: wire.Event) -> None:
         with self._history_lock:
             self._history.append(event)
-        body = schema.dump(event)
+        body = wire.dump(event)
         self._event_pub.put(body, attachment=self._signed("event", body))
 
-    def _events_since(self, msg: schema.EventsCmd) -> dict[str, Any]:
+    def _events_since(self, msg: wire.EventsCmd) -> dict[str, Any]:
         with self._history_lock:
             history = list(self._history)
         boot = history[-1].boot if history else ""
         after = msg.after_seq if msg.boot == boot else 0
-        out = [e.model_dump(mode="json") for e in history if e.seq > after][: msg.limit]
-        return {"boot": boot, "events": out}
+        out = tuple(e for e in history if e.seq > after)[: msg.limit]
+        return wire.EventsReply(boot=boot, events=out).model_dump(mode="json")
 
     def close(self) -> None:
         self._token.undeclare()

@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from controller.model import PIDGains
+from controller.rig_model import PIDGains
 
 VALVE_MAX = 10000.0
 

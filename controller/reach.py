@@ -17,7 +17,7 @@ import numpy as np
 
 from controller.holes import feeder_poses, seed_estimates
 from controller.kinematics.ik import STATUS_CONVERGED, STATUS_REASONS, IKSettings, solve_ik_many
-from controller.model import RigModel
+from controller.rig_model import RigModel
 
 _LIMIT_SLACK = 1e-9
 _STANDOFF_STEPS = 4

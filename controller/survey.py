@@ -33,10 +33,10 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from controller.errors import Problem, SurveyError
-from controller.model import RigModel
 from controller.plans.jsonfmt import decode_json
 from controller.plans.model import Plan
 from controller.registration import RigidFit, fit_rigid, line_spread_m, transform_points
+from controller.rig_model import RigModel
 
 DEFAULT_RMS_TOLERANCE_M = 0.010
 DEFAULT_SIGMA_M = 0.003

@@ -14,7 +14,7 @@ import numpy as np
 from ruckig import InputParameter, Result, Ruckig, Trajectory
 
 from controller.errors import TrajectoryError
-from controller.model import RigModel
+from controller.rig_model import RigModel
 
 _SLACK = 1e-6
 

@@ -15,7 +15,7 @@ import xml.etree.ElementTree as ET
 
 import numpy as np
 
-from controller.model import RigModel
+from controller.rig_model import RigModel
 
 BASE_LINK = "base_link"
 TOOL_LINK = "feeder_slew_frame"

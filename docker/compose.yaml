@@ -17,7 +17,7 @@ services:
       - ./secrets/zenoh/users.txt:/secrets/zenoh/users.txt:ro
       - ./secrets/tls/router.pem:/secrets/tls/router.pem:ro
       - ./secrets/tls/router.key:/secrets/tls/router.key:ro
-    cap_add: [SYS_NICE]  # the supervision heartbeats pass through it (controller/realtime.py)
+    cap_add: [SYS_NICE]  # the supervision heartbeats pass through it (controller/rt_priority.py)
     networks: [rig]
   server:
     build: {context: .., dockerfile: docker/Dockerfile, target: server}
@@ -41,7 +41,7 @@ services:
   hub:
     build: {context: .., dockerfile: docker/Dockerfile, target: sim}
     command: ["jumbo", "hub", "--host", "0.0.0.0", "--port", "54700"]
-    cap_add: [SYS_NICE]  # the rig-side loops ask for SCHED_FIFO (controller/realtime.py)
+    cap_add: [SYS_NICE]  # the rig-side loops ask for SCHED_FIFO (controller/rt_priority.py)
     networks: [can]
   sim:
     build: {context: .., dockerfile: docker/Dockerfile, target: sim}

@@ -27,11 +27,11 @@ from controller.cli import REPORT_EXT, registration
 from controller.commandline import EXIT_OK, EXIT_UNREACHABLE, RIG_HELP, Subparsers, run
 from controller.commandline import build_parser as _build_parser
 from controller.errors import JumboError
-from controller.model import RigModel, load_rig
 from controller.plans import Plan, dump_plan, load_plan
 from controller.report_render import ReportFormat
-from controller.schema import EventKind
+from controller.rig_model import RigModel, load_rig
 from controller.survey import plan_to_rig
+from controller.wire import EventKind
 from server import cli as server_cli
 from sim import cli as sim_cli
 
@@ -95,7 +95,7 @@ def _round_processes(args: argparse.Namespace, plan: Plan) -> RoundOutcome:
 
     from controller.link import ZenohConfig
     from jumbo.processes import RigProcesses
-    from server.rigclient import RigClient
+    from server.link import RigClient
 
     workdir = Path(args.workdir) if args.workdir else Path(tempfile.mkdtemp(prefix="jumbo-round-"))
     workdir.mkdir(parents=True, exist_ok=True)

@@ -40,8 +40,8 @@ from typing import Any
 import numpy as np
 
 from controller.errors import JumboError
-from controller.model import RigModel
 from controller.plans import Plan
+from controller.rig_model import RigModel
 from controller.sequencer import ACTIVE, Phase
 from jumbo.localround import WARM_UP_S, LocalRound
 

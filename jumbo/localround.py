@@ -1,8 +1,8 @@
 """A whole round in one process: the simulated rig and the controller on one python-can bus.
 
-This is the composition root of ``jumbo round`` (issue 4): it is the one place outside ``sim/``
-that imports the simulator, and it wires the two together only through CAN frames on a python-can
-``virtual`` channel, exactly as separate processes would. Time is simulated: each cycle steps the
+``jumbo round --in-process`` runs on it. Like every module of ``jumbo/`` it may import both the
+controller and the simulator, and it wires the two together only through CAN frames on a
+python-can ``virtual`` channel, exactly as separate processes would. Time is simulated: each cycle steps the
 rig's physics by ``dt`` and then ticks the controller at the same simulated time; ``speed`` > 0
 paces the loop at that multiple of real time, 0 runs as fast as it can.
 """
@@ -19,11 +19,11 @@ from typing import Any, Protocol
 import numpy as np
 
 from controller.can.bus import CanConfig, CanPort
-from controller.model import RigModel
+from controller.control_loop import ControlLoop
 from controller.plans import Plan
-from controller.runtime import ControlLoop
-from controller.schema import EventKind
+from controller.rig_model import RigModel
 from controller.sequencer import ACTIVE, Phase, Sequencer
+from controller.wire import EventKind
 from sim.boom import load_boom
 from sim.canio import SimCanNode, open_bus
 from sim.face import FaceKind, build_face
@@ -160,7 +160,7 @@ class LocalRound:
             c0 = time.perf_counter()
             self.step()
             cycle_wall.append(time.perf_counter() - c0)
-            events += self.loop.drain_events()
+            events += [e.record() for e in self.loop.drain_events()]
             phase = self.loop.seq.phase
             watching = watcher is not None and watcher.started
             if watching:

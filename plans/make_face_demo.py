@@ -14,11 +14,11 @@ from pathlib import Path
 
 import numpy as np
 
-from controller.model import load_rig
 from controller.plans import Plan, dump_plan
 from controller.plans.model import validate_plan_data
 from controller.reach import check_holes
 from controller.registration import transform_points
+from controller.rig_model import load_rig
 
 HERE = Path(__file__).resolve().parent
 SEED = 20261212

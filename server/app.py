@@ -22,7 +22,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from controller.approval import load_key
 from controller.link import ZenohConfig
-from controller.model import load_rig
+from controller.rig_model import load_rig
 from server.api import auth as auth_api
 from server.api import live as live_api
 from server.api import plans, rigs, rounds, surveys
@@ -116,7 +116,7 @@ def create_app(ctx: AppContext, connect_rigs: bool = True) -> FastAPI:
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         users[0] += 1
         if connect_rigs and users[0] == 1:
-            from server.rigs import RigHub
+            from server.link import RigHub
 
             ingest = Ingest(ctx)
             s = ctx.settings

@@ -69,7 +69,7 @@ def cmd_user_add(args: argparse.Namespace, out: TextIO) -> int:
 def cmd_router(args: argparse.Namespace, out: TextIO) -> int:
     """A Zenoh router (a Python session in router mode) for a fleet."""
     from controller.child import die_with_parent
-    from controller.realtime import enter_realtime
+    from controller.rt_priority import enter_realtime
     from server.router import main as router_main
 
     die_with_parent()

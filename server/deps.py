@@ -15,7 +15,7 @@ from fastapi import Depends, HTTPException, Path, Query, Request, WebSocket
 from sqlalchemy.orm import Session
 
 from controller.approval import sign
-from controller.model import RigModel
+from controller.rig_model import RigModel
 from server.auth import COOKIE, CSRF_HEADER, find_session, role_at_least
 from server.db import Database, LoginSession, User
 from server.settings import Settings
@@ -34,7 +34,7 @@ class AppContext:
     db: Database
     rig: RigModel
     hub: Any = None
-    """:class:`server.rigs.RigHub` once started (``None`` in tests that need no rig)."""
+    """:class:`server.link.RigHub` once started (``None`` in tests that need no rig)."""
     live: Any = None
     """:class:`server.live.LiveHub`."""
     viewers: dict[str, Any] = field(default_factory=dict)

@@ -13,11 +13,11 @@ from typing import TYPE_CHECKING
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from controller import schema
+from controller import wire
 from controller.errors import JumboError
 from controller.plans import load_plan
 from controller.plans.asdrilled import validate_as_drilled
-from controller.schema import EventKind
+from controller.wire import EventKind
 from server.db import PlanRow, RoundRow, SurveyRow
 from server.deps import AppContext
 from server.rounds import (
@@ -30,7 +30,7 @@ from server.rounds import (
 )
 
 if TYPE_CHECKING:
-    from server.rigs import RigHub
+    from server.link import RigHub
 
 log = logging.getLogger("jumbo.server")
 
@@ -44,7 +44,7 @@ class Ingest:
         rig, else the monotonic time to ask the database again."""
 
     # on the hub's worker thread, in arrival order
-    def on_event(self, ev: schema.Event) -> None:
+    def on_event(self, ev: wire.Event) -> None:
         named = round_of_controller_id(ev.data.get("round")) or self._current_round(ev.rig_id)
 
         def store(db: Session) -> tuple[int, int | None] | None:
@@ -102,7 +102,7 @@ class Ingest:
             return
         for doc in reply.data.get("events", []):
             try:
-                ev = schema.Event.model_validate(doc)
+                ev = wire.Event.model_validate(doc)
             except ValueError as exc:
                 log.warning("rig %s: a missed event was refused: %s", rig_id, exc)
                 continue
@@ -130,7 +130,7 @@ class Ingest:
         self._phase.pop(rig_id, None)
 
     # on a Zenoh thread: memory only; database work is deferred to the worker
-    def on_state(self, st: schema.State) -> None:
+    def on_state(self, st: wire.State) -> None:
         rid = round_of_controller_id(st.round_id)
         if rid is None:
             return
@@ -149,7 +149,7 @@ class Ingest:
             self._phase[st.rig_id] = key
             self.ctx.hub.defer(lambda: self._follow(rid, st.phase, doc))
 
-    def _learn_sent(self, rid: int, st: schema.State) -> None:
+    def _learn_sent(self, rid: int, st: wire.State) -> None:
         """On the worker: whether round ``rid`` was sent to ``st``'s rig; if so, ``st`` goes out
         (before later states may: they wait for the answer)."""
         with self.ctx.db.session() as db:

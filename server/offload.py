@@ -23,7 +23,6 @@ from concurrent.futures.process import BrokenProcessPool
 from typing import Any, TypeVar
 
 from controller.errors import InputError, Problem
-from controller.model import RigModel
 from controller.plans import Plan, dump_plan, parse_plan
 from controller.plans.asdrilled import (
     AsDrilled,
@@ -32,6 +31,7 @@ from controller.plans.asdrilled import (
     parse_as_drilled_json,
 )
 from controller.plans.formats import Format, guess_format
+from controller.rig_model import RigModel
 from controller.survey import Survey, parse_survey, register
 
 T = TypeVar("T")

@@ -21,13 +21,13 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from controller.errors import JumboError
-from controller.model import RigModel
 from controller.plans import Plan
 from controller.plans.asdrilled import AsDrilled, validate_as_drilled
 from controller.plans.model import validate_plan_data
 from controller.report import Report, build_report
-from controller.schema import CheckReply, EventKind
+from controller.rig_model import RigModel
 from controller.survey import Registration, Survey, plan_to_rig, register
+from controller.wire import CheckReply, EventKind
 from server.db import AuditRow, EventRow, PlanRow, RoundRow, SurveyRow, utcnow
 
 

@@ -8,8 +8,8 @@ from __future__ import annotations
 import json
 from enum import Enum
 
-from controller.schema import EventKind
 from controller.sequencer import Phase
+from controller.wire import EventKind
 from server.rounds import STOPPED, TERMINAL, RoundStatus
 
 
@@ -34,7 +34,7 @@ def wire_js() -> str:
             "ROUND_STATUS", _names(RoundStatus), "a round's status (server.rounds.RoundStatus)"
         )
         + _frozen("PHASE", _names(Phase), "the controller's phase, as State.phase names it")
-        + _frozen("EVENT_KIND", _names(EventKind), "Event.kind (controller.schema.EventKind)")
+        + _frozen("EVENT_KIND", _names(EventKind), "Event.kind (controller.wire.EventKind)")
         + f"export const STARTED = Object.freeze({json.dumps([str(s) for s in started])});\n"
         + f"export const STOPPED = Object.freeze({json.dumps([str(s) for s in STOPPED])});\n"
         + f"export const TERMINAL = Object.freeze({json.dumps([str(s) for s in TERMINAL])});\n"

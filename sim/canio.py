@@ -17,26 +17,6 @@ import numpy as np
 
 from sim.rig import SimRig
 
-VALVES = (
-    "valve_boom_slew",
-    "valve_boom_lift",
-    "valve_boom_telescope",
-    "valve_feeder_rotation",
-    "valve_feeder_lift",
-    "valve_feeder_slew",
-    "valve_feeder_telescope",
-    "valve_rock_drill_feed",
-)
-POSITIONS = (
-    "pos_boom_slew",
-    "pos_boom_lift",
-    "pos_boom_telescope",
-    "pos_feeder_rotation",
-    "pos_feeder_lift",
-    "pos_feeder_slew",
-    "pos_feeder_telescope",
-)
-
 
 def open_bus(interface: str, channel: str) -> can.BusABC:
     """The simulated machine's side of a CAN bus (python-can): ``virtual`` in one process,
@@ -64,8 +44,20 @@ class SimCanNode:
             for m in self.db.messages
         }
         self._by_id = {m.frame_id: m for m in self.db.messages}
+        self.valves = self._signals("ValveCmdBoom", "ValveCmdFeed")
+        """Joints 1–7 and the rock-drill feed, as the DBC lists them."""
+        self.positions = self._signals("JointPosBoom", "JointPosFeed")
+        """Joints 1–7 and the rock drill."""
         self._valves = np.zeros(8)
         self.rx_errors = 0
+
+    def _signals(self, *messages: str) -> tuple[str, ...]:
+        """The messages' signals in bit order: the DBC is the one list of the axes."""
+        return tuple(
+            sg.name
+            for name in messages
+            for sg in sorted(self._msgs[name].signals, key=lambda sg: sg.start)
+        )
 
     def receive(self) -> None:
         """Take every command frame that arrived (each :meth:`step` does this first)."""
@@ -84,9 +76,9 @@ class SimCanNode:
                 self.rx_errors += 1
                 continue
             if m.name == "ValveCmdBoom":
-                self._valves[:4] = [sig[k] for k in VALVES[:4]]
+                self._valves[:4] = [sig[k] for k in self.valves[:4]]
             elif m.name == "ValveCmdFeed":
-                self._valves[4:] = [sig[k] for k in VALVES[4:]]
+                self._valves[4:] = [sig[k] for k in self.valves[4:]]
             elif m.name == "DrillCmd":
                 self.rig.set_drill(
                     bool(sig["percussion"]), bool(sig["rotation"]), bool(sig["flushing"])
@@ -123,13 +115,13 @@ class SimCanNode:
         q = s.q
         missing = self.rig.faults.missing_frames
         if "JointPosBoom" not in missing:
-            self._send("JointPosBoom", dict(zip(POSITIONS[:4], q[:4].tolist(), strict=True)))
+            self._send("JointPosBoom", dict(zip(self.positions[:4], q[:4].tolist(), strict=True)))
         if "JointPosFeed" not in missing:
             self._send(
                 "JointPosFeed",
                 {
-                    **dict(zip(POSITIONS[4:], q[4:].tolist(), strict=True)),
-                    "pos_rock_drill": s.rock_drill_m,
+                    **dict(zip(self.positions[4:7], q[4:].tolist(), strict=True)),
+                    self.positions[7]: s.rock_drill_m,
                 },
             )
         if "FeedStatus" not in missing:

@@ -25,7 +25,7 @@ def cmd_hub(args: argparse.Namespace, out: TextIO) -> int:
     die_with_parent()
     import can_remote.server  # noqa: F401  (imported before the loop turns real-time)
 
-    from controller.realtime import enter_realtime
+    from controller.rt_priority import enter_realtime
 
     enter_realtime("hub", args.rt_priority)  # its client threads, started later, inherit it
 
@@ -47,7 +47,7 @@ def cmd_hub(args: argparse.Namespace, out: TextIO) -> int:
 def cmd_sim(args: argparse.Namespace, out: TextIO) -> int:
     """The simulated rig as its own process (the composition root's one other import of sim)."""
     from controller.child import die_with_parent
-    from controller.realtime import enter_realtime
+    from controller.rt_priority import enter_realtime
     from sim.service import SimConfig
     from sim.service import main as sim_main
 

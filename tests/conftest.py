@@ -8,11 +8,12 @@ import os
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 from hypothesis import HealthCheck, settings
 
-from controller.model import RigModel, load_rig
+from controller.rig_model import RigModel, load_rig
 
 ROOT = Path(__file__).resolve().parent.parent
 PLANS = ROOT / "plans"
@@ -91,14 +92,43 @@ def _open_virtual_buses() -> dict[str, int]:
     return {str(ch): len(qs) for ch, qs in virtual.channels.items() if qs}
 
 
+_ZENOH_OPENED: list[Any] = []
+"""Every Zenoh session this test process opened (strong references: a session a test dropped
+stays open, so it is found)."""
+
+
+def _record_zenoh_sessions() -> None:
+    """Wrap ``zenoh.open`` so the leak check sees every session, whoever opened it."""
+    import zenoh
+
+    real = zenoh.open
+
+    def recording_open(*args: Any, **kw: Any) -> Any:
+        session = real(*args, **kw)
+        _ZENOH_OPENED.append(session)
+        return session
+
+    zenoh.open = recording_open
+
+
+_record_zenoh_sessions()
+
+
 @pytest.fixture(autouse=True)
 def _no_leaks() -> Iterator[None]:
     """Every test ends with what it started ended: no child process still running (given 10 s
-    to go after the test's own fixtures stopped it) and no python-can virtual bus still open.
-    A leak fails the test that made it, not a later one that trips over it. Direct children
-    only: the rig processes are those; theirs die with them (``controller/child.py``)."""
+    to go after the test's own fixtures stopped it), no python-can virtual bus and no Zenoh
+    session still open. A leak fails the test that made it, not a later one that trips over it.
+    Direct children only: the rig processes are those; theirs die with them
+    (``controller/child.py``). Sessions of wider-scoped fixtures are opened before this one."""
     before, buses_before = set(_children()), _open_virtual_buses()
+    sessions_before = len(_ZENOH_OPENED)
     yield
+    sessions = _ZENOH_OPENED[sessions_before:]
+    del _ZENOH_OPENED[sessions_before:]
+    open_sessions = [str(z.zid()) for z in sessions if not z.is_closed()]
+    for z in sessions:
+        z.close()  # a leak fails this test only
     end = time.monotonic() + 10
     while True:
         leaked = {
@@ -112,6 +142,7 @@ def _no_leaks() -> Iterator[None]:
     assert not leaked, f"the test left child processes running: {leaked}"
     buses = {ch: n for ch, n in _open_virtual_buses().items() if n > buses_before.get(ch, 0)}
     assert not buses, f"the test left python-can virtual buses open: {buses}"
+    assert not open_sessions, f"the test left Zenoh sessions open: {open_sessions}"
 
 
 @pytest.fixture(scope="session")

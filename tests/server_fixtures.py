@@ -5,8 +5,6 @@ from __future__ import annotations
 import re
 import signal
 import subprocess
-import sys
-import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -15,7 +13,7 @@ from typing import Any
 from fastapi import FastAPI
 from fastapi.testclient import TestClient
 
-from controller.localhost import free_port, wait_port
+from jumbo.launch import launch_up
 from server.app import bootstrap, create_app
 from server.auth import add_user
 from server.deps import AppContext
@@ -79,36 +77,14 @@ def serve(data_dir: Path, connect_rigs: bool = False, **settings: object) -> Ite
 
 def start_jumbo_up(
     data: Path, *extra: str, banner: list[str] | None = None
-) -> tuple[subprocess.Popen[str], str, str]:
-    """``jumbo up`` as a real process (the one launcher of the tests); returns it, its URL (no
-    trailing slash) and the one-time password once the server listens. Its output goes to
-    ``<data>.log``, never to a pipe: a pipe nobody reads after the banner would block the
-    server on the line that does not fit. ``banner`` gets the lines up to "Ctrl-C stops"."""
-    port = free_port()
-    log = data.with_suffix(".log")
-    data.parent.mkdir(parents=True, exist_ok=True)
-    with log.open("w") as out:
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "jumbo", "up", "--data", str(data), "--port", str(port)]
-            + list(extra),
-            cwd=ROOT,
-            stdout=out,
-            stderr=subprocess.STDOUT,
-            text=True,
-        )
-    end = time.monotonic() + 120
-    while True:
-        text = log.read_text(errors="replace")
-        url = re.search(r"^Jumbo Console: (\S+)", text, re.M)
-        password = re.search(r"one-time password (\S+)", text)
-        if "\nCtrl-C stops everything" in text or proc.poll() is not None:
-            break
-        assert time.monotonic() < end, f"jumbo up did not come up in 120 s:\n{text}"
-        time.sleep(0.1)
-    assert url and password and wait_port(port, 30), text
+) -> tuple[subprocess.Popen[bytes], str, str]:
+    """``jumbo up`` as a real process, by the one launcher (:func:`jumbo.launch.launch_up`);
+    returns it, its URL (no trailing slash) and the one-time password once the server listens.
+    ``banner`` gets the lines up to "Ctrl-C stops"."""
+    up = launch_up(data, *extra)
     if banner is not None:
-        banner.extend(text[: text.index("Ctrl-C stops everything")].splitlines(keepends=True))
-    return proc, url.group(1).rstrip("/"), password.group(1)
+        banner.extend(up.banner)
+    return up.proc, up.url, up.password
 
 
 def api_session(

@@ -26,7 +26,7 @@ export const PHASE = Object.freeze({
   "DONE": "DONE",
   "ABORTED": "ABORTED"
 });
-// Event.kind (controller.schema.EventKind)
+// Event.kind (controller.wire.EventKind)
 export const EVENT_KIND = Object.freeze({
   "ROUND_STARTED": "round_started",
   "ROUND_RESTORED": "round_restored",

@@ -16,33 +16,29 @@ from cantools.database.can import Database
 from controller.can import dbc_path
 from controller.errors import CanCodecError
 
-JOINT_VALVES = (
-    "valve_boom_slew",
-    "valve_boom_lift",
-    "valve_boom_telescope",
-    "valve_feeder_rotation",
-    "valve_feeder_lift",
-    "valve_feeder_slew",
-    "valve_feeder_telescope",
-    "valve_rock_drill_feed",
-)
-JOINT_POSITIONS = (
-    "pos_boom_slew",
-    "pos_boom_lift",
-    "pos_boom_telescope",
-    "pos_feeder_rotation",
-    "pos_feeder_lift",
-    "pos_feeder_slew",
-    "pos_feeder_telescope",
-    "pos_rock_drill",
-)
-
 
 @functools.cache
 def database() -> Database:
     db = cantools.database.load_file(str(dbc_path()))
     assert isinstance(db, Database)
     return db
+
+
+def signals_of(*messages: str) -> tuple[str, ...]:
+    """The signals of these messages, message by message, each in its bit order: the DBC is the
+    one list of the axes (``valve_<joint>``, ``pos_<joint>``), in the rig file's joint order."""
+    db = database()
+    return tuple(
+        sg.name
+        for name in messages
+        for sg in sorted(db.get_message_by_name(name).signals, key=lambda sg: sg.start)
+    )
+
+
+JOINT_VALVES = signals_of("ValveCmdBoom", "ValveCmdFeed")
+"""Joints 1–7 and the rock-drill feed."""
+JOINT_POSITIONS = signals_of("JointPosBoom", "JointPosFeed")
+"""Joints 1–7 and the rock drill."""
 
 
 @functools.cache

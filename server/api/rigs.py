@@ -8,6 +8,7 @@ from fastapi import APIRouter, HTTPException, Request
 from pydantic import BaseModel
 from sqlalchemy.orm import Session
 
+from controller import wire
 from server.db import RoundRow, utcnow
 from server.deps import AppContext, Caller, CtxDep, DbDep, Operator, Viewer, allowed
 from server.lanes import in_lane
@@ -54,7 +55,10 @@ def describe_rig(rig_id: str, caller: Viewer, ctx: CtxDep) -> dict[str, Any]:
     reply = ctx.hub.command(rig_id, "describe")
     if not reply.ok:
         raise HTTPException(409, f"rig {rig_id}: {reply.reason}")
-    return reply.data
+    try:
+        return wire.DescribeReply.model_validate(reply.data).model_dump(mode="json")
+    except ValueError as exc:
+        raise HTTPException(502, f"rig {rig_id}: its description is not a rig's: {exc}") from None
 
 
 def estop_caller(ctx: AppContext, request: Request) -> Caller:

@@ -16,7 +16,7 @@ from controller.approval import holes_digest
 from controller.errors import InputError, JumboError
 from controller.plans.model import MAX_FILE_BYTES
 from controller.report_render import render_report
-from controller.schema import CheckReply, EventKind
+from controller.wire import CheckReply, EventKind
 from server import offload
 from server.api.plans import problems_response
 from server.db import EventRow, PlanRow, RoundRow, SurveyRow, utcnow

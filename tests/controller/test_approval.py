@@ -15,20 +15,20 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from controller import schema
+from controller import wire
 from controller.approval import Verifier, ensure_key, holes_digest, load_key, sign
 from controller.commands import CommandHandler
 from controller.link import ZenohConfig
 from controller.localhost import free_port, wait_port
-from controller.model import load_rig
+from controller.rig_model import load_rig
 from controller.sequencer import Feedback, Phase, Sequencer
-from server.rigclient import RigClient
+from server.link import RigClient
 from tests.conftest import ROOT, ready_feedback, short_plan
 
 RIG = load_rig()
 KEY = bytes(range(32))
 HOLES = tuple(
-    schema.HoleIn(id=h.id, collar=tuple(h.collar), toe=tuple(h.toe))  # type: ignore[arg-type]
+    wire.HoleIn(id=h.id, collar=tuple(h.collar), toe=tuple(h.toe))  # type: ignore[arg-type]
     for h in short_plan(2).holes
 )
 NOW = 1_800_000_000.0
@@ -42,8 +42,8 @@ def _handler(now: float = NOW) -> CommandHandler:
     return CommandHandler(Sequencer(RIG), "r1", Verifier(KEY), clock=lambda: now)
 
 
-def _start(h: CommandHandler, approval: str | None, rid: str = "R1") -> schema.Reply:
-    msg = schema.StartCmd(round_id=rid, holes=HOLES, approval=approval)
+def _start(h: CommandHandler, approval: str | None, rid: str = "R1") -> wire.Reply:
+    msg = wire.StartCmd(round_id=rid, holes=HOLES, approval=approval)
     return h.handle("start", msg, _fb(), 0.0)
 
 
@@ -102,18 +102,18 @@ def test_resume_and_reset_need_their_own_approval_pause_and_estop_none() -> None
     h = _handler()
     assert _start(h, _good()).ok
     h.seq.tick(0.01, _fb(), 0.0)
-    assert h.handle("pause", schema.RoundCmd(round_id="R1"), _fb(), 0.0).ok
+    assert h.handle("pause", wire.RoundCmd(round_id="R1"), _fb(), 0.0).ok
     h.seq.tick(0.02, _fb(), 0.0)
-    r = h.handle("resume", schema.RoundCmd(round_id="R1"), _fb(), 0.0)
+    r = h.handle("resume", wire.RoundCmd(round_id="R1"), _fb(), 0.0)
     assert not r.ok and "no signed approval" in r.reason and h.seq.phase == Phase.PAUSED
-    ok = h.handle("resume", schema.RoundCmd(round_id="R1", approval=_good("resume")), _fb(), 0.0)
+    ok = h.handle("resume", wire.RoundCmd(round_id="R1", approval=_good("resume")), _fb(), 0.0)
     assert ok.ok
-    assert h.handle("estop", schema.EstopCmd(), _fb(), 0.0).ok  # never needs one
+    assert h.handle("estop", wire.EstopCmd(), _fb(), 0.0).ok  # never needs one
     h.seq.tick(0.03, _fb(), 0.0)
-    r = h.handle("reset", schema.ResetCmd(approval=_good("resume")), _fb(), 0.0)
+    r = h.handle("reset", wire.ResetCmd(approval=_good("resume")), _fb(), 0.0)
     assert not r.ok and h.seq.phase == Phase.ESTOP
     token = sign(KEY, "reset", "r1", "", "olga", NOW)
-    assert h.handle("reset", schema.ResetCmd(approval=token), _fb(), 0.0).ok
+    assert h.handle("reset", wire.ResetCmd(approval=token), _fb(), 0.0).ok
     assert h.seq.phase == Phase.PAUSED
 
 

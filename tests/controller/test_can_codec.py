@@ -120,3 +120,15 @@ def test_contract_is_documented_and_complete() -> None:
             assert s.minimum is not None and s.maximum is not None, s.name
     assert _signal("valve_rock_drill_feed").minimum == -10000
     assert _signal("pos_boom_slew").scale == 0.0001 and _signal("pos_rock_drill").scale == 0.0002
+
+
+def test_the_dbc_lists_the_axes_in_the_rig_files_joint_order() -> None:
+    """Controller and simulator take the axis signals from the DBC: ``valve_<joint>`` and
+    ``pos_<joint>`` for every joint of the rig file, in its order, then the rock drill."""
+    from controller.can.codec import JOINT_POSITIONS
+    from controller.rig_model import load_rig
+
+    rig = load_rig()
+    joints = [*rig.joint_names, rig.feeder_telescope.name]
+    assert (*(f"valve_{j}" for j in joints), "valve_rock_drill_feed") == JOINT_VALVES
+    assert (*(f"pos_{j}" for j in joints), "pos_rock_drill") == JOINT_POSITIONS

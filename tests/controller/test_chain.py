@@ -8,7 +8,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from controller.kinematics import exp6, fk, fk_and_jacobian, jacobian_space, link_poses, log6
-from controller.model import RigModel, load_rig
+from controller.rig_model import RigModel, load_rig
 
 RIG = load_rig()
 joint_vectors = st.tuples(*[st.floats(j.min, j.max) for j in RIG.joints]).map(np.array)

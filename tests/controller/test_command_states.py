@@ -21,12 +21,11 @@ from hypothesis import settings
 from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, invariant, precondition, rule
 
-from controller import schema
+from controller import wire
 from controller.commands import CommandHandler
 from controller.journal import JOURNALED, Journal
-from controller.model import load_rig
 from controller.reach import check_holes
-from controller.schema import Reply
+from controller.rig_model import load_rig
 from controller.sequencer import (
     ACTIVE,
     STOPPED,
@@ -36,6 +35,7 @@ from controller.sequencer import (
     Phase,
     Sequencer,
 )
+from controller.wire import Reply
 from sim.boom import load_boom
 from sim.face import build_face
 from sim.params import load_params
@@ -45,7 +45,7 @@ from tests.conftest import short_plan
 RIG = load_rig()
 PLAN = short_plan(2)
 HOLES = [
-    schema.HoleIn(id=h.id, collar=tuple(h.collar), toe=tuple(h.toe))  # type: ignore[arg-type]
+    wire.HoleIn(id=h.id, collar=tuple(h.collar), toe=tuple(h.toe))  # type: ignore[arg-type]
     for h in PLAN.holes
 ]
 _ids = itertools.count(1)
@@ -91,7 +91,7 @@ class Rig:
         fresh = self.t_s - self._rx_s <= RIG.control.feedback_timeout_s
         return replace(self._fb, fresh=fresh, stale_reason="" if fresh else "no feedback")
 
-    def command(self, verb: str, msg: schema.Msg) -> Reply:
+    def command(self, verb: str, msg: wire.Msg) -> Reply:
         age = None if self.heartbeat_s is None else self.t_s - self.heartbeat_s
         return self.commands.handle(verb, msg, self.feedback(), age)
 
@@ -126,8 +126,8 @@ class Rig:
             self._alive = (self._alive + 1) % 256
             self.sim.controller_alive(self._alive, self.out.motion_enable)
             for ev in self.seq.events:
-                if ev["kind"] in JOURNALED:
-                    self.journal.append(ev)
+                if ev.kind in JOURNALED:
+                    self.journal.append(ev.record())
             self.seq.events.clear()
 
     def restart(self) -> None:
@@ -173,12 +173,12 @@ def _way_out(rig: Rig) -> None:
     rig.supervisor_silent = False
     rig.tick(3)  # fresh feedback and heartbeat again
     if rig.seq.round_id is not None:
-        assert rig.command("abort", schema.RoundCmd(round_id=rig.seq.round_id)).ok
-    reset = rig.command("reset", schema.ResetCmd())
+        assert rig.command("abort", wire.RoundCmd(round_id=rig.seq.round_id)).ok
+    reset = rig.command("reset", wire.ResetCmd())
     assert reset.ok, reset.reason
     assert rig.seq.phase in (Phase.IDLE, Phase.DONE, Phase.ABORTED), rig.seq.phase
     new_id = f"way-out-{next(_ids)}"
-    reply = rig.command("start", schema.StartCmd(round_id=new_id, holes=tuple(HOLES)))
+    reply = rig.command("start", wire.StartCmd(round_id=new_id, holes=tuple(HOLES)))
     assert reply.ok, f"start refused from {rig.seq.phase.name}: {reply.reason}"
     rig.tick(5)
     assert rig.seq.phase in ACTIVE and rig.seq.round_id == new_id, (
@@ -208,7 +208,7 @@ class CommandStates(RuleBasedStateMachine):
     @rule()
     def start(self) -> None:
         rid = f"r-{next(_ids)}"
-        reply = self.rig.command("start", schema.StartCmd(round_id=rid, holes=tuple(HOLES)))
+        reply = self.rig.command("start", wire.StartCmd(round_id=rid, holes=tuple(HOLES)))
         if reply.ok:
             self.round_id = rid
         else:  # a refusal changes nothing and says why
@@ -218,7 +218,7 @@ class CommandStates(RuleBasedStateMachine):
     def round_command(self, verb: str) -> None:
         rid = self.rig.seq.round_id or self.round_id or "none"
         before = self.rig.seq.phase
-        reply = self.rig.command(verb, schema.RoundCmd(round_id=rid))
+        reply = self.rig.command(verb, wire.RoundCmd(round_id=rid))
         if verb == "abort" and reply.ok and before != Phase.ESTOP:
             assert self.rig.seq.phase not in ACTIVE | STOPPED
         if verb == "resume" and before == Phase.ESTOP:
@@ -226,7 +226,7 @@ class CommandStates(RuleBasedStateMachine):
 
     @rule()
     def estop(self) -> None:
-        assert self.rig.command("estop", schema.EstopCmd()).ok
+        assert self.rig.command("estop", wire.EstopCmd()).ok
         self.rig.tick(1)
         assert self.rig.seq.phase == Phase.ESTOP
         assert self.rig.out.valves == [0] * 8
@@ -234,7 +234,7 @@ class CommandStates(RuleBasedStateMachine):
     @rule()
     def reset(self) -> None:
         before = self.rig.seq.phase
-        reply = self.rig.command("reset", schema.ResetCmd())
+        reply = self.rig.command("reset", wire.ResetCmd())
         if reply.ok and before in (Phase.ESTOP, Phase.FAULT):
             assert self.rig.seq.phase in (Phase.IDLE, Phase.PAUSED, Phase.DONE, Phase.ABORTED)
             self.rig.tick(1)  # a reset moves nothing

@@ -2,16 +2,16 @@
 
 from __future__ import annotations
 
-from controller import schema
+from controller import wire
 from controller.commands import CommandHandler
 from controller.journal import JOURNALED, Journal
-from controller.model import load_rig
+from controller.rig_model import load_rig
 from controller.sequencer import Feedback, Phase, Sequencer
 from tests.conftest import ready_feedback, short_plan
 
 RIG = load_rig()
 HOLES = tuple(
-    schema.HoleIn(id=h.id, collar=tuple(h.collar), toe=tuple(h.toe))  # type: ignore[arg-type]
+    wire.HoleIn(id=h.id, collar=tuple(h.collar), toe=tuple(h.toe))  # type: ignore[arg-type]
     for h in short_plan(2).holes
 )
 
@@ -20,10 +20,8 @@ def _fb(**kw: object) -> Feedback:
     return ready_feedback(**kw)  # type: ignore[no-any-return]
 
 
-def _start(
-    h: CommandHandler, age: float | None = 0.0, rid: str = "R1", **fb: object
-) -> schema.Reply:
-    return h.handle("start", schema.StartCmd(round_id=rid, holes=HOLES), _fb(**fb), age)
+def _start(h: CommandHandler, age: float | None = 0.0, rid: str = "R1", **fb: object) -> wire.Reply:
+    return h.handle("start", wire.StartCmd(round_id=rid, holes=HOLES), _fb(**fb), age)
 
 
 def test_start_needs_a_fresh_supervisor_heartbeat_and_a_ready_machine() -> None:
@@ -45,15 +43,15 @@ def test_resume_needs_supervision_and_a_reset_after_an_estop() -> None:
     seq.pause()
     seq.tick(0.02, _fb(), 0.0)
     assert seq.phase == Phase.PAUSED
-    rc = schema.RoundCmd(round_id="R1")
+    rc = wire.RoundCmd(round_id="R1")
     assert "never seen" in h.handle("resume", rc, _fb(), None).reason
-    assert h.handle("estop", schema.EstopCmd(), _fb(), 0.0).ok
+    assert h.handle("estop", wire.EstopCmd(), _fb(), 0.0).ok
     seq.tick(0.03, _fb(), 0.0)
     assert seq.phase == Phase.ESTOP
     assert h.handle("resume", rc, _fb(), 0.0).reason == "the e-stop is latched: reset it first"
-    r = h.handle("reset", schema.ResetCmd(), _fb(estop=True), 0.0)
+    r = h.handle("reset", wire.ResetCmd(), _fb(estop=True), 0.0)
     assert not r.ok and "still pressed" in r.reason
-    assert h.handle("reset", schema.ResetCmd(), _fb(), 0.0).ok
+    assert h.handle("reset", wire.ResetCmd(), _fb(), 0.0).ok
     assert seq.phase == Phase.PAUSED  # never straight back to motion
     assert h.handle("resume", rc, _fb(), 0.0).ok
 
@@ -64,27 +62,27 @@ def test_abort_under_an_estop_ends_the_round_for_good(tmp_path) -> None:  # type
     journal = Journal(tmp_path / "j")
     assert _start(h).ok
     seq.tick(0.01, _fb(), 0.0)
-    h.handle("estop", schema.EstopCmd(), _fb(), 0.0)
+    h.handle("estop", wire.EstopCmd(), _fb(), 0.0)
     seq.tick(0.02, _fb(), 0.0)
-    assert h.handle("abort", schema.RoundCmd(round_id="R1"), _fb(), 0.0).ok
+    assert h.handle("abort", wire.RoundCmd(round_id="R1"), _fb(), 0.0).ok
     assert seq.phase == Phase.ESTOP and not seq.round_open
     for ev in seq.events:
-        if ev["kind"] in JOURNALED:
-            journal.append(ev)
+        if ev.kind in JOURNALED:
+            journal.append(ev.record())
     journal.close()
     assert not Journal.replay(tmp_path / "j").active  # a restart does not bring it back
     assert "reset it first" in _start(h, rid="R2").reason
-    assert h.handle("reset", schema.ResetCmd(), _fb(), 0.0).ok and seq.phase == Phase.ABORTED
+    assert h.handle("reset", wire.ResetCmd(), _fb(), 0.0).ok and seq.phase == Phase.ABORTED
     assert _start(h, rid="R2").ok
 
 
 def test_estop_latches_in_idle_and_done_and_reset_returns_there() -> None:
     seq = Sequencer(RIG)
     h = CommandHandler(seq, "r1")
-    h.handle("estop", schema.EstopCmd(reason="header e-stop"), _fb(), 0.0)
+    h.handle("estop", wire.EstopCmd(reason="header e-stop"), _fb(), 0.0)
     out = seq.tick(0.01, _fb(), 0.0)
     assert seq.phase == Phase.ESTOP and seq.fault_reason == "header e-stop"
     assert out.valves == [0] * 8 and not out.motion_enable
-    assert h.handle("reset", schema.ResetCmd(), _fb(), 0.0).ok and seq.phase == Phase.IDLE
-    r = h.handle("reset", schema.ResetCmd(), _fb(), 0.0)
+    assert h.handle("reset", wire.ResetCmd(), _fb(), 0.0).ok and seq.phase == Phase.IDLE
+    r = h.handle("reset", wire.ResetCmd(), _fb(), 0.0)
     assert r.ok and r.reason == "nothing to reset (IDLE)"

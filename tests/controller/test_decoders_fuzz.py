@@ -13,7 +13,7 @@ from typing import Any
 from hypothesis import given
 from hypothesis import strategies as st
 
-from controller import schema
+from controller import wire
 from controller.errors import InputError
 from controller.plans import parse_plan
 from controller.plans.asdrilled import (
@@ -132,11 +132,11 @@ def test_only_the_input_error_escapes_a_decoder(raw: bytes) -> None:
         assert _finite(doc.model_dump()), (name, raw[:200])
 
 
-@given(documents, st.sampled_from(sorted(schema.COMMANDS)))
+@given(documents, st.sampled_from(sorted(wire.COMMANDS)))
 def test_only_the_schema_error_escapes_a_rig_message(raw: bytes, verb: str) -> None:
-    for model in (schema.COMMANDS[verb], schema.State, schema.Event, schema.Heartbeat):
-        with contextlib.suppress(schema.SchemaError):
-            schema.parse(model, raw)
+    for model in (wire.COMMANDS[verb], wire.State, wire.Event, wire.Heartbeat):
+        with contextlib.suppress(wire.SchemaError):
+            wire.parse(model, raw)
 
 
 def test_a_5000_digit_integer_is_a_clear_error_in_every_json_decoder() -> None:

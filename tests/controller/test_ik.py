@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from controller.holes import seed_estimates
 from controller.kinematics import IKSettings, StopRule, fk, solve_ik, solve_ik_many
-from controller.model import RigModel, load_rig
+from controller.rig_model import RigModel, load_rig
 
 RIG = load_rig()
 joint_vectors = st.tuples(*[st.floats(j.min, j.max) for j in RIG.joints]).map(np.array)

@@ -8,8 +8,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from controller.model import PIDGains
 from controller.pid import PID, with_deadband
+from controller.rig_model import PIDGains
 
 G = PIDGains(kp=1000.0, ki=200.0, kd=50.0, kff=4000.0)
 

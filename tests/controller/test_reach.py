@@ -10,9 +10,9 @@ import pytest
 
 from controller.holes import feeder_poses, seed_estimates
 from controller.kinematics import fk
-from controller.model import DEFAULT_RIG_PATH, RigModel, parse_rig
 from controller.plans import load_plan
 from controller.reach import check_holes
+from controller.rig_model import DEFAULT_RIG_PATH, RigModel, parse_rig
 from tests.conftest import PLANS
 
 

@@ -10,8 +10,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from controller.errors import SurveyError
-from controller.model import RigModel, load_rig
 from controller.registration import fit_rigid, line_spread_m, transform_points
+from controller.rig_model import RigModel, load_rig
 from controller.survey import parse_survey, register
 from tests.conftest import PLANS
 

@@ -15,8 +15,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controller.model import load_rig
-from controller.safety import Demand, SafetyMonitor, StopKind
+from controller.rig_model import load_rig
+from controller.sequencer.safety import Demand, SafetyMonitor, StopKind
 from tests.conftest import ready_feedback
 
 RIG = load_rig()
@@ -43,7 +43,7 @@ def _run(held_s: float, stuck_open: bool, seconds: float = 3.0) -> str | None:
     mon = SafetyMonitor(SIM_LINK)
     valves = [0] * 8
     valves[AXIS] = 5000  # half open
-    v_cmd = mon.v_cmd(valves)
+    v_cmd = mon.exp.v_cmd(valves)
     tau = SIM_LINK.safety.valve_lag_s
     n = round(seconds / DT)
     # the machine on its own clock: its valve's speed through the lag; stuck open: full speed

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from controller.model import load_rig
+from controller.rig_model import load_rig
 from controller.trajectory import TrajectoryError, plan_move
 
 RIG = load_rig()

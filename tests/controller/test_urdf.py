@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from controller.kinematics import fk, link_poses
-from controller.model import DEFAULT_RIG_PATH, RigModel, load_rig, parse_rig
+from controller.rig_model import DEFAULT_RIG_PATH, RigModel, load_rig, parse_rig
 from controller.urdf import TOOL_LINK, to_urdf
 
 RIG = load_rig()

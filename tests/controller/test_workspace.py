@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from controller.model import load_rig
 from controller.plans import load_plan
 from controller.reach import check_holes
+from controller.rig_model import load_rig
 from controller.sequencer import Sequencer
+from controller.sequencer.moves import plan_moves
 from controller.trajectory import plan_move
 from controller.workspace import feed_points, fit_face, move_clearance
 from tests.conftest import PLANS
@@ -48,12 +49,12 @@ def test_a_move_into_the_rock_is_caught_and_routed_through_a_pulled_back_boom() 
     clear, _ = move_clearance(RIG, near, plan_move(RIG, q1, q4), 0.0)
     assert clear < RIG.control.workspace_margin_m
     seq._face = near
-    moves, why = seq._plan_moves(q1, q4)
+    moves, why = plan_moves(RIG, seq._face, q1, q4)
     assert moves is not None and len(moves) == 3, why
     assert (
         min(move_clearance(RIG, near, m, 0.0)[0] for m in moves) >= RIG.control.workspace_margin_m
     )
     assert moves[0].q_target[2] < q1[2]  # the first leg pulls the boom telescope back
     seq._face = fit_face(plan.collars_m() - 0.25 * n, plan.toes_m() - 0.25 * n)
-    moves, why = seq._plan_moves(q1, q4)
+    moves, why = plan_moves(RIG, seq._face, q1, q4)
     assert moves is None and why.startswith("no move keeps 0.10 m from the face (closest -0.18")

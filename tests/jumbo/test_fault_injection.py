@@ -119,8 +119,8 @@ def test_the_simulated_links_follow_persistence_still_stops_a_stuck_valve() -> N
     follow_persist_s``; a real bus keeps 0), the stuck valve whose miss starts under twice the
     tolerance still stops the boom, 50 ms later than on a real bus and with the bit tip within
     the matrix's 5 cm; and on the rig file's 0 it passes the 100 ms target."""
-    from controller.model import load_rig
     from controller.plans import load_plan
+    from controller.rig_model import load_rig
     from jumbo.faults import run_matrix
 
     rig = load_rig()

@@ -10,11 +10,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controller.model import load_rig
 from controller.plans import dump_plan, load_plan
 from controller.plans.asdrilled import validate_as_drilled
 from controller.plans.model import validate_plan_data
 from controller.report import build_report
+from controller.rig_model import load_rig
 from jumbo.localround import LocalRound
 from tests.conftest import PLANS, ROOT, short_plan
 

@@ -8,7 +8,7 @@ import re
 import can
 import pytest
 
-from controller.model import load_rig
+from controller.rig_model import load_rig
 from controller.sequencer import Phase
 from jumbo.localround import LocalRound
 from tests.conftest import short_plan

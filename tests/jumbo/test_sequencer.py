@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import pytest
 
-from controller.model import load_rig
+from controller.rig_model import load_rig
 from controller.sequencer import Phase
 from jumbo.localround import LocalRound
 from tests.conftest import short_plan
@@ -109,7 +109,7 @@ def test_abort(phase: Phase) -> None:
         lr.run_for(1.0)
         assert lr.loop.seq.phase == Phase.ABORTED
         _assert_stopped(lr)
-        kinds = [e["kind"] for e in lr.loop.drain_events()]
+        kinds = [e.kind for e in lr.loop.drain_events()]
         assert "round_aborted" in kinds
     finally:
         lr.close()

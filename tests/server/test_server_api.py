@@ -11,7 +11,7 @@ from typing import Any
 import pytest
 from sqlalchemy import func, select
 
-from controller import schema
+from controller import wire
 from server.auth import COOKIE
 from server.db import AuditRow, EventRow, PlanRow
 from server.ingest import Ingest
@@ -269,19 +269,23 @@ def test_events_become_hole_status_and_a_report(srv: Served) -> None:
     holes = c.get(f"/api/rounds/{rnd['id']}").json()["holes"]
     ingest = Ingest(srv.ctx)
     rid = f"R{rnd['id']}"
-    evs = [("round_started", {"round": rid, "holes": []})]
+    evs: list[wire.EventData] = [wire.RoundStarted(round=rid, holes=())]
     for x in holes[:2]:
-        col = [x["collar_rig_m"][0] + 0.02, x["collar_rig_m"][1], x["collar_rig_m"][2] - 0.01]
+        col = (x["collar_rig_m"][0] + 0.02, x["collar_rig_m"][1], x["collar_rig_m"][2] - 0.01)
+        d = (-0.02, 0.0, 0.01)
         evs += [
-            ("hole_started", {"hole": x["id"]}),
-            ("hole_collared", {"hole": x["id"], "e_m": 0.0224, "collar_rig_m": col}),
-            (
-                "hole_drilled",
-                {"hole": x["id"], "depth_m": 5.0, "collar_rig_m": col, "toe_rig_m": x["toe_rig_m"]},
+            wire.HoleStarted(hole=x["id"], joints=(0.0,) * 6, move_s=5.0),
+            wire.HoleCollared(
+                hole=x["id"], collar_rig_m=col, deviation_m=d, e_m=0.0224, feeder_telescope_m=1.0
+            ),
+            wire.HoleDrilled(
+                hole=x["id"], depth_m=5.0, collar_rig_m=col, toe_rig_m=tuple(x["toe_rig_m"])
             ),
         ]
-    for seq, (kind, data) in enumerate(evs, start=1):
-        ev = schema.Event(rig_id="r1", boot="b1", seq=seq, kind=kind, t_s=float(seq), data=data)
+    for seq, data in enumerate(evs, start=1):
+        ev = wire.Event(
+            rig_id="r1", boot="b1", seq=seq, kind=data.kind, t_s=float(seq), data=data.model_dump()
+        )
         ingest.on_event(ev)
         ingest.on_event(ev)  # a replayed sample is stored once
     with srv.ctx.db.session() as s:
@@ -333,7 +337,7 @@ def test_events_are_filed_only_under_rounds_sent_to_that_rig(srv: Served) -> Non
     rid = f"R{mine['id']}"
     for seq, kind in enumerate(("hole_drilled", "round_finished"), start=1):
         data = {"round": rid, "hole": "1", "depth_m": 5.0}
-        ingest.on_event(schema.Event(rig_id="r1", boot="b", seq=seq, kind=kind, t_s=0.0, data=data))
+        ingest.on_event(wire.Event(rig_id="r1", boot="b", seq=seq, kind=kind, t_s=0.0, data=data))
     with srv.ctx.db.session() as s:
         rows = s.scalars(select(EventRow)).all()
         assert [(e.kind, e.round_id) for e in rows] == [
@@ -344,7 +348,7 @@ def test_events_are_filed_only_under_rounds_sent_to_that_rig(srv: Served) -> Non
         s.get(RoundRow, mine["id"]).status = "created"  # type: ignore[union-attr]
         s.get(RoundRow, mine["id"]).rig_id = "r1"  # type: ignore[union-attr]
     # its own rig, but never approved or started
-    ev = schema.Event(
+    ev = wire.Event(
         rig_id="r1", boot="b", seq=3, kind="round_finished", t_s=0.0, data={"round": rid}
     )
     ingest.on_event(ev)
@@ -388,8 +392,8 @@ def _live_only_when_sent(srv: Served, rid: int, published: list[tuple[int, Any]]
 
     ingest = Ingest(srv.ctx)
 
-    def state(rig: str) -> schema.State:
-        return schema.State(
+    def state(rig: str) -> wire.State:
+        return wire.State(
             rig_id=rig, t_s=1.0, phase="IDLE", round_id=f"R{rid}", hole=None,
             joints=(0.0,) * 6, q7_m=0.0, rock_drill_m=0.0, valves=(0,) * 8, faults=(),
             drilled=(), skipped=(), supervised=True, machine_ok=True,
@@ -425,7 +429,7 @@ def test_a_check_answer_of_another_shape_is_refused_and_changes_nothing(
 ) -> None:
     """The controller's ``cmd/check`` answer is a ``CheckReply`` for exactly the holes asked;
     anything else is a 502 that names the rig, and the round stays as it was."""
-    from controller.schema import Reply
+    from controller.wire import Reply
 
     class Answers:
         def online(self, rig_id: str) -> bool:

@@ -22,7 +22,7 @@ import uvicorn
 from fastapi.testclient import TestClient
 
 from controller.localhost import free_port, wait_port
-from controller.schema import Reply
+from controller.wire import Reply
 from server.throttle import LoginThrottle
 from tests.server_fixtures import PASSWORD, Served, login, serve
 

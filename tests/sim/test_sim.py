@@ -152,3 +152,19 @@ def test_no_motion_enable_locks_every_cylinder_a_stuck_valve_too() -> None:
     # the pilot pressure is gone: the load-holding valves stop the joint with lock_lag_s
     assert abs(rig.v[0]) < 0.01 * v0
     assert rig.r == 0.0
+
+
+def test_the_simulator_reads_the_same_axes_from_the_dbc() -> None:
+    """Its CAN node takes the axis signals from the DBC file, as the controller does."""
+    import can
+
+    from controller.can.codec import JOINT_POSITIONS, JOINT_VALVES
+    from sim.canio import SimCanNode
+
+    bus = can.Bus(interface="virtual", channel="sim-dbc-axes")
+    try:
+        node = SimCanNode(_rig(), bus)
+        assert node.valves == JOINT_VALVES
+        assert node.positions == JOINT_POSITIONS
+    finally:
+        bus.shutdown()

@@ -21,7 +21,7 @@ from controller.link import ZenohConfig
 from controller.localhost import free_port, wait_port
 from controller.plans import dump_plan, load_plan
 from jumbo.processes import RigProcesses
-from server.rigclient import RigClient
+from server.link import RigClient
 from tests.server_fixtures import PASSWORD, ROOT, api_session, start_jumbo_up, stop
 
 # a whole rig as real-time processes: one such test at a time (tests/conftest.py)
@@ -67,7 +67,7 @@ def _ready_round(c: Any, h: dict[str, str], excluded: list[str] = EXCLUDED) -> i
 
 def _drive(c: Any, h: dict[str, str], rid: int, cond, timeout_s: float, what: str) -> None:  # type: ignore[no-untyped-def]
     """Wait for ``cond`` while the round runs; a fault stop on the way fails the test with the
-    controller's reason (the rig-side processes run at SCHED_FIFO: ``controller/realtime.py``)."""
+    controller's reason (the rig-side processes run at SCHED_FIFO: ``controller/rt_priority.py``)."""
     end = time.monotonic() + timeout_s
     while not cond():
         d = _round(c, rid)

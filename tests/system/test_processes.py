@@ -15,7 +15,7 @@ import pytest
 from controller.link import ZenohConfig
 from controller.plans import dump_plan
 from jumbo.processes import RigProcesses
-from server.rigclient import RigClient
+from server.link import RigClient
 from tests.conftest import short_plan
 
 # a whole rig as real-time processes: one such test at a time (tests/conftest.py)

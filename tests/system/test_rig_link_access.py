@@ -19,17 +19,19 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from controller import schema
+from controller import wire
 from controller.approval import ensure_key, load_key
 from controller.link import ZenohConfig
 from controller.localhost import free_port, wait_port
 from controller.msgauth import tag
 from controller.zenoh_access import Install, ensure_install, rig_user
-from server.rigs import RigHub
+from server.link import RigHub
 from server.zenoh_tls import Certs, make_certs
 
 ROOT = Path(__file__).resolve().parents[2]
 OBSERVER = ("observer", "a-valid-password-of-another-identity")
+FINISHED = wire.RoundFinished(round="R1", drilled=("1",), skipped=()).model_dump()
+"""A well-formed event: what a forger would send (a malformed one is refused for its shape)."""
 
 
 def _identities(tmp_path: Path, rigs: list[str]) -> Install:
@@ -131,16 +133,18 @@ def _attack(
             if b"forged" not in r  # its own queryable answers it locally: not the rig
         ]:
             done.append("describe answered by the rig")
-        hole = schema.HoleIn(id="1", collar=(11.0, 0.0, 2.0), toe=(15.0, 0.0, 2.0))
-        start = schema.StartCmd(round_id="R9", holes=(hole,))
+        hole = wire.HoleIn(id="1", collar=(11.0, 0.0, 2.0), toe=(15.0, 0.0, 2.0))
+        start = wire.StartCmd(round_id="R9", holes=(hole,))
         if [
             r
-            for r in _replies(s, f"jumbo/rig/{rig}/cmd/start", schema.dump(start))
+            for r in _replies(s, f"jumbo/rig/{rig}/cmd/start", wire.dump(start))
             if b"forged" not in r
         ]:
             done.append("start reached the rig")
-        forged = schema.Event(rig_id=rig, boot="x", seq=1, kind="round_finished", t_s=0.0, data={})
-        s.put(f"jumbo/rig/{rig}/event", b"FORGED" + schema.dump(forged))
+        forged = wire.Event(
+            rig_id=rig, boot="x", seq=1, kind="round_finished", t_s=0.0, data=FINISHED
+        )
+        s.put(f"jumbo/rig/{rig}/event", b"FORGED" + wire.dump(forged))
         s.put(f"jumbo/rig/{rig}/state", b"FORGED")
         s.put(f"jumbo/rig/{rig}/supervisor", b"FORGED")
         time.sleep(0.5)
@@ -306,23 +310,23 @@ def test_the_server_believes_only_what_the_controller_signed(key: bytes) -> None
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     rig_side = zenoh.open(ZenohConfig(listen=(endpoint,)).to_zenoh())
-    events: list[schema.Event] = []
+    events: list[wire.Event] = []
     got = threading.Event()
 
-    def on_event(ev: schema.Event) -> None:
+    def on_event(ev: wire.Event) -> None:
         events.append(ev)
         got.set()
 
     hub = RigHub(("r1",), ZenohConfig(connect=(endpoint,)), on_event, command_key=key)
     try:
         time.sleep(1.0)
-        ev = schema.Event(rig_id="r1", boot="b", seq=1, kind="round_finished", t_s=0.0, data={})
-        body = schema.dump(ev)
+        ev = wire.Event(rig_id="r1", boot="b", seq=1, kind="round_finished", t_s=0.0, data=FINISHED)
+        body = wire.dump(ev)
         k = "jumbo/rig/r1/event"
         rig_side.put(k, body)  # unsigned
         rig_side.put(k, body, attachment=tag(b"\x00" * 32, k, body))  # another key
         rig_side.put(k, body, attachment=tag(key, "jumbo/rig/r2/event", body))  # another key_expr
-        other = schema.dump(ev.model_copy(update={"rig_id": "r2"}))
+        other = wire.dump(ev.model_copy(update={"rig_id": "r2"}))
         rig_side.put(k, other, attachment=tag(key, k, other))  # signed, but names another rig
         time.sleep(0.5)
         assert events == [] and hub.refused[k] == 4

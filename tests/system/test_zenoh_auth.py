@@ -12,7 +12,7 @@ from pathlib import Path
 
 from controller.link import ZenohConfig
 from controller.localhost import free_port, wait_port
-from server.rigs import RigHub
+from server.link import RigHub
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -8,11 +8,11 @@ from pathlib import Path
 
 import pytest
 
-from controller import schema
+from controller import wire
 from controller.journal import Journal, JournalError
-from controller.model import load_rig
-from controller.schema import SchemaError
+from controller.rig_model import load_rig
 from controller.sequencer import HoleTarget, Phase, Sequencer
+from controller.wire import SchemaError
 from jumbo.localround import LocalRound
 from tests.conftest import short_plan
 
@@ -21,8 +21,8 @@ HOLE = {"id": "1", "collar": [11.0, 0.5, 2.0], "toe": [15.0, 0.5, 2.0]}
 
 
 def test_messages_round_trip() -> None:
-    msg = schema.StartCmd(round_id="R-1", holes=(schema.HoleIn(**HOLE),))  # type: ignore[arg-type]
-    assert schema.parse(schema.StartCmd, schema.dump(msg)) == msg
+    msg = wire.StartCmd(round_id="R-1", holes=(wire.HoleIn(**HOLE),))  # type: ignore[arg-type]
+    assert wire.parse(wire.StartCmd, wire.dump(msg)) == msg
 
 
 @pytest.mark.parametrize(
@@ -41,7 +41,7 @@ def test_messages_round_trip() -> None:
 )
 def test_bad_messages_are_refused_with_a_reason(raw: bytes, expected: str) -> None:
     with pytest.raises(SchemaError) as e:
-        schema.parse(schema.RoundCmd, raw)
+        wire.parse(wire.RoundCmd, raw)
     assert str(e.value).startswith(expected)
 
 
@@ -50,7 +50,7 @@ def test_start_needs_finite_points() -> None:
     with pytest.raises(
         SchemaError, match=r"StartCmd: holes\.0\.toe\.1: Input should be a valid number"
     ):
-        schema.parse(schema.StartCmd, bad)
+        wire.parse(wire.StartCmd, bad)
 
 
 def test_journal_replay_and_torn_tail(tmp_path: Path) -> None:
@@ -82,7 +82,7 @@ def test_restored_round_comes_back_paused_and_skips_finished_holes() -> None:
             assert lr.t_s < end
             lr.step()
         events = lr.loop.drain_events()
-        st_holes = next(e for e in events if e["kind"] == "round_started")["holes"]
+        st_holes = next(e for e in events if e.kind == "round_started").record()["holes"]
         fresh = Sequencer(RIG)
         holes = [HoleTarget(h["id"], tuple(h["collar"]), tuple(h["toe"])) for h in st_holes]
         fresh.restore("round-1", holes, ["1"], [])

@@ -8,6 +8,7 @@ carry a reason under the table's ``assumptions``, or the file is refused.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import tomllib
@@ -18,6 +19,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from controller.errors import RigFileError
+from controller.kinematics.chain import fk
 from controller.kinematics.ik import IKSettings, StopRule
 
 DEFAULT_RIG_PATH = Path(__file__).with_name("rigs") / "zeta_x.toml"
@@ -150,7 +152,9 @@ class ControlConfig(_Assumed):
     rate_hz: float = Field(gt=0, le=1000)
     feedback_period_s: float = Field(gt=0)
     feedback_timeout_s: float = Field(gt=0)
-    joint_tolerance: float = Field(gt=0)
+    revolute_tolerance_rad: float = Field(gt=0)
+    prismatic_tolerance_m: float = Field(gt=0)
+    """A move ends when every joint is this close to its target (Algorithm 1's θ_tol)."""
     settle_timeout_s: float = Field(gt=0)
     valve_deadband: float = Field(ge=0, lt=0.5)
     approach_fast_m_s: float = Field(gt=0)
@@ -167,7 +171,8 @@ class ControlConfig(_Assumed):
         "rate_hz",
         "feedback_period_s",
         "feedback_timeout_s",
-        "joint_tolerance",
+        "revolute_tolerance_rad",
+        "prismatic_tolerance_m",
         "settle_timeout_s",
         "valve_deadband",
         "approach_fast_m_s",
@@ -184,7 +189,7 @@ class ControlConfig(_Assumed):
 
 
 class SafetyConfig(_Assumed):
-    """Thresholds of the safety monitor (:mod:`controller.safety`); units per field."""
+    """Thresholds of the safety monitor (:mod:`controller.sequencer.safety`); units per field."""
 
     tracking_envelope_m: float = Field(gt=0)
     """MOVE: feeder front (measured joints) to feeder front (planned joints), m."""
@@ -339,6 +344,16 @@ class RigModel(_Frozen):
     def q_max(self) -> np.ndarray:
         return _readonly(np.array([j.max for j in self.joints]))
 
+    @functools.cached_property
+    def joint_tolerance(self) -> np.ndarray:
+        """θ_tol per joint of the chain: ``revolute_tolerance_rad`` or ``prismatic_tolerance_m``."""
+        c = self.control
+        tol = [
+            c.revolute_tolerance_rad if j.type == "revolute" else c.prismatic_tolerance_m
+            for j in self.joints
+        ]
+        return _readonly(np.array(tol))
+
     @property
     def joint_names(self) -> tuple[str, ...]:
         return tuple(j.name for j in self.joints)
@@ -348,18 +363,16 @@ class RigModel(_Frozen):
         """Nominal distance from F_fs back from the collar: feeder front + approach clearance."""
         return self.feeder.slew_to_front_m + self.feeder.approach_clearance_m
 
+    def feeder_front_m(self, q: np.ndarray, q7_m: float) -> np.ndarray:
+        """The feeder front (centraliser) in F_s: ``p + (slew_to_front_m + θ7) x̂`` of ``T(q)``."""
+        T = fk(self.screws_s, self.M, q)
+        return T[:3, 3] + (self.feeder.slew_to_front_m + q7_m) * T[:3, 0]
+
     def ik_settings(self, stop: StopRule = StopRule.COLLAR) -> IKSettings:
-        c = self.ik
-        return IKSettings(
-            damping=c.damping,
-            max_iterations=c.max_iterations,
-            stop=stop,
-            collar_tol_m=c.collar_tol_m,
-            axis_tol_rad=c.axis_tol_rad,
-            roll_tol_rad=c.roll_tol_rad,
-            eps_omega=c.eps_omega,
-            eps_v=c.eps_v,
-        )
+        """The solver's settings from ``[ik]``: the same fields (``IKConfig`` adds the checks and
+        the reasons the rig file must give; tests/controller/test_rig_model.py keeps them equal)."""
+        own = {f.name for f in dataclasses.fields(IKSettings)} - {"stop"}
+        return IKSettings(stop=stop, **{name: getattr(self.ik, name) for name in own})
 
 
 def _loc(loc: tuple[int | str, ...], data: object) -> str:

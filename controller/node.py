@@ -30,19 +30,19 @@ from typing import Any
 
 import numpy as np
 
-from controller import schema
+from controller import wire
 from controller.approval import Verifier, load_key
 from controller.can.bus import CanConfig, CanPort
 from controller.commands import CommandHandler
+from controller.control_loop import ControlLoop
 from controller.journal import JOURNALED, Journal
 from controller.link import Command, RigLink, ZenohConfig
-from controller.model import RigModel, load_rig
 from controller.reach import check_holes
-from controller.realtime import enter_realtime
-from controller.runtime import ControlLoop
-from controller.schema import EventKind
+from controller.rig_model import RigModel, load_rig
+from controller.rt_priority import enter_realtime
 from controller.sequencer import STOPPED, HoleTarget, Sequencer
 from controller.urdf import to_urdf
+from controller.wire import EventKind
 
 STATE_PERIOD_S = 0.05
 
@@ -158,13 +158,11 @@ class ControllerService:
 
     # ----- queries answered in the Zenoh thread ----------------------------------------------
     def _describe(self) -> dict[str, Any]:
-        return {
-            "rig_id": self.cfg.rig_id,
-            "rig": self.rig.model_dump(mode="json"),
-            "urdf": to_urdf(self.rig),
-        }
+        return wire.DescribeReply(
+            rig_id=self.cfg.rig_id, rig=self.rig.model_dump(mode="json"), urdf=to_urdf(self.rig)
+        ).model_dump(mode="json")
 
-    def _check(self, msg: schema.CheckCmd) -> dict[str, Any]:
+    def _check(self, msg: wire.CheckCmd) -> dict[str, Any]:
         """Per hole: reachable or why not, joints, feeder telescope, and the estimated boom move
         time (Ruckig, time-optimal) from the previous reachable hole in the given order (the
         first from the parked pose, all joints 0). Retract, collaring and drilling are not in it."""
@@ -173,7 +171,7 @@ class ControllerService:
         collars = np.array([h.collar for h in msg.holes])
         toes = np.array([h.toe for h in msg.holes])
         res = check_holes(self.rig, [h.id for h in msg.holes], collars, toes)
-        out: list[schema.HoleCheck] = []
+        out: list[wire.HoleCheck] = []
         q_prev = np.zeros(len(self.rig.joints))
         for r in res:
             move_s = None
@@ -182,7 +180,7 @@ class ControllerService:
                 move_s = plan_move(self.rig, q_prev, q).duration_s
                 q_prev = q
             out.append(
-                schema.HoleCheck(
+                wire.HoleCheck(
                     id=r.id,
                     reachable=r.reachable,
                     reason=r.reason,
@@ -192,7 +190,7 @@ class ControllerService:
                 )
             )
         total = float(sum(h.move_s or 0.0 for h in out))
-        return schema.CheckReply(holes=tuple(out), move_total_s=total).model_dump(mode="json")
+        return wire.CheckReply(holes=tuple(out), move_total_s=total).model_dump(mode="json")
 
     # ----- commands, on the control loop's thread --------------------------------------------
     def _supervision_age_s(self) -> float | None:
@@ -208,28 +206,26 @@ class ControllerService:
 
     def _publish_events(self) -> None:
         for ev in self.loop.drain_events():
-            kind = ev["kind"]
-            if kind in JOURNALED:
-                self.journal.append(ev)  # on disk before anyone hears of it
-            if kind in LOGGED:  # the field engineer's record of every stop, in the process log
+            if ev.kind in JOURNALED:
+                self.journal.append(ev.record())  # on disk before anyone hears of it
+            if ev.kind in LOGGED:  # the field engineer's record of every stop, in the process log
                 print(
-                    f"jumbo controller: t {ev['t_s']:.2f} s {kind}: {json.dumps(ev, default=str)}",
+                    f"jumbo controller: t {ev.t_s:.2f} s {ev.kind}: {json.dumps(ev.record())}",
                     file=sys.stderr,
                 )
             self._seq_no += 1
-            data = {k: v for k, v in ev.items() if k not in ("kind", "t_s")}
             self.link.publish_event(
-                schema.Event(
+                wire.Event(
                     rig_id=self.cfg.rig_id,
                     boot=self._boot,
                     seq=self._seq_no,
-                    kind=kind,
-                    t_s=ev["t_s"],
-                    data=data,
+                    kind=ev.kind,
+                    t_s=ev.t_s,
+                    data=ev.data.model_dump(mode="json"),
                 )
             )
 
-    def state(self) -> schema.State:
+    def state(self) -> wire.State:
         seq = self.loop.seq
         periods = np.diff(np.asarray(self._cycle_starts)) * 1e3
         p50, p99 = (
@@ -240,7 +236,7 @@ class ControllerService:
         fb = self.loop.feedback(self.loop.t_s)
         hole = seq.holes[seq.index].id if seq.index < len(seq.holes) else None
         faults = [seq.fault_reason] if seq.phase in STOPPED and seq.fault_reason else []
-        return schema.State(
+        return wire.State(
             rig_id=self.cfg.rig_id,
             t_s=self.loop.t_s,
             phase=seq.phase.name,

@@ -9,7 +9,7 @@ import pydantic
 import pytest
 
 from controller.errors import RigFileError
-from controller.model import DEFAULT_RIG_PATH, load_rig, parse_rig
+from controller.rig_model import DEFAULT_RIG_PATH, load_rig, parse_rig
 
 TEXT = DEFAULT_RIG_PATH.read_text(encoding="utf-8")
 
@@ -126,3 +126,30 @@ def test_not_toml_and_missing_file(tmp_path: Path) -> None:
         parse_rig("joints = [", "bad.toml")
     with pytest.raises(RigFileError, match="cannot read rig file"):
         load_rig(tmp_path / "nope.toml")
+
+
+def test_move_tolerance_carries_each_joints_unit() -> None:
+    """θ_tol per joint: the revolute tolerance (rad) on revolute joints, the prismatic one (m) on
+    the boom telescope; a file that states them differently gets them where they belong."""
+    text = TEXT.replace("prismatic_tolerance_m = 0.0005", "prismatic_tolerance_m = 0.002")
+    rig = parse_rig(text)
+    kinds = [j.type for j in rig.joints]
+    assert kinds.count("prismatic") == 1
+    for tol, kind in zip(rig.joint_tolerance, kinds, strict=True):
+        assert tol == (0.002 if kind == "prismatic" else 0.0005)
+
+
+def test_ik_table_and_solver_settings_hold_the_same_fields() -> None:
+    """``[ik]`` (checked, with reasons) becomes the solver's settings field by field."""
+    import dataclasses
+
+    from controller.kinematics import IKSettings, StopRule
+    from controller.rig_model import IKConfig
+
+    solver = {f.name for f in dataclasses.fields(IKSettings)} - {"stop"}
+    table = set(IKConfig.model_fields) - {"assumptions"}
+    assert solver == table
+    rig = load_rig()
+    s = rig.ik_settings(StopRule.TWIST)
+    assert s.stop == StopRule.TWIST
+    assert all(getattr(s, name) == getattr(rig.ik, name) for name in table)

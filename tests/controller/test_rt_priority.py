@@ -1,4 +1,4 @@
-"""``controller/realtime.py``: the calling thread and the threads it starts later, not the ones
+"""``controller/rt_priority.py``: the calling thread and the threads it starts later, not the ones
 that were there before (the Zenoh runtime's), and a clear line either way. Each case runs in a
 child process so the test runner itself never becomes real-time."""
 
@@ -9,12 +9,12 @@ import sys
 
 import pytest
 
-from controller.realtime import request_realtime
+from controller.rt_priority import request_realtime
 from tests.server_fixtures import ROOT
 
 PROBE = """
 import os, threading
-from controller.realtime import request_realtime
+from controller.rt_priority import request_realtime
 go = threading.Event()
 t = threading.Thread(target=go.wait); t.start()          # a thread that exists before the call
 msg = request_realtime({priority})

@@ -10,10 +10,11 @@ token ``alive``. A message of another version or shape is refused with a reason
 from __future__ import annotations
 
 import json
+from collections.abc import Iterable
 from enum import StrEnum
-from typing import Annotated, Any, Literal, TypeVar
+from typing import Annotated, Any, ClassVar, Literal, TypeVar
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from controller.errors import SchemaError
 
@@ -143,8 +144,8 @@ class State(Msg):
 
 
 class EventKind(StrEnum):
-    """Every kind of event a controller sends (``Event.kind``; the sequencer's ``_event`` takes
-    only these, so a new kind is added here first)."""
+    """Every kind of event a controller sends (``Event.kind``); each has its payload model below
+    (:data:`EVENT_DATA`), so a new kind is added here first."""
 
     ROUND_STARTED = "round_started"
     ROUND_RESTORED = "round_restored"
@@ -165,7 +166,156 @@ class EventKind(StrEnum):
     SUPERVISION_LOST = "supervision_lost"
 
 
+class EventData(BaseModel):
+    """The payload of one kind of event (``Event.data``): one model per :class:`EventKind`."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+    kind: ClassVar[EventKind]
+
+
+Vec3 = tuple[float, float, float]
+"""A point or offset in the rig frame F_s, m (an estimate: not checked finite, unlike commands)."""
+
+
+def vec3(xyz: Iterable[float]) -> Vec3:
+    """Three numbers (a NumPy vector included) as a :data:`Vec3` of Python floats."""
+    x, y, z = (float(v) for v in xyz)
+    return (x, y, z)
+
+
+class SkippedHole(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+    id: str
+    reason: str
+
+
+class RoundStarted(EventData):
+    kind = EventKind.ROUND_STARTED
+    round: str
+    holes: tuple[HoleIn, ...]
+    """In drilling order, collar and toe in F_s (m)."""
+
+
+class RoundRestored(EventData):
+    kind = EventKind.ROUND_RESTORED
+    round: str
+    drilled: tuple[str, ...]
+    skipped: tuple[SkippedHole, ...]
+    remaining: tuple[str, ...]
+
+
+class HoleStarted(EventData):
+    kind = EventKind.HOLE_STARTED
+    hole: str
+    joints: tuple[float, ...]
+    """The IK solution the boom moves to (rad and m, joints 1–6)."""
+    move_s: float
+    """Planned duration of the move (Ruckig), s."""
+
+
+class HoleCollared(EventData):
+    kind = EventKind.HOLE_COLLARED
+    hole: str
+    collar_rig_m: Vec3
+    """Where the feeder front met the rock, by the encoders and the rig model."""
+    deviation_m: Vec3
+    """Planned collar − that point."""
+    e_m: float
+    """``|deviation_m|``: the controller's own estimate of the collar error, not the scanner's."""
+    feeder_telescope_m: float
+
+
+class HoleDrilled(EventData):
+    kind = EventKind.HOLE_DRILLED
+    hole: str
+    depth_m: float
+    collar_rig_m: Vec3
+    toe_rig_m: Vec3
+    """The controller's as-drilled estimate: collar + depth along the feed axis."""
+
+
+class HoleSkipped(EventData):
+    kind = EventKind.HOLE_SKIPPED
+    hole: str
+    reason: str
+
+
+class RoundFinished(EventData):
+    kind = EventKind.ROUND_FINISHED
+    round: str
+    drilled: tuple[str, ...]
+    skipped: tuple[SkippedHole, ...]
+
+
+class RoundAborted(EventData):
+    kind = EventKind.ROUND_ABORTED
+    round: str
+    drilled: tuple[str, ...]
+
+
+class PhaseEntered(EventData):
+    kind = EventKind.PHASE
+    phase: str
+    hole: str | None
+
+
+class Paused(EventData):
+    kind = EventKind.PAUSED
+    reason: str
+
+
+class Estopped(EventData):
+    kind = EventKind.ESTOP
+    reason: str
+
+
+class Faulted(EventData):
+    kind = EventKind.FAULT
+    reason: str
+
+
+class Resumed(EventData):
+    kind = EventKind.RESUMED
+    phase: str
+
+
+class ResetDone(EventData):
+    kind = EventKind.RESET
+    phase: str
+    """Where the reset left the rig: IDLE, PAUSED (a round to resume), DONE or ABORTED."""
+
+
+class SupervisionLost(EventData):
+    kind = EventKind.SUPERVISION_LOST
+    timeout_s: float
+
+
+EVENT_DATA: dict[EventKind, type[EventData]] = {
+    m.kind: m
+    for m in (
+        RoundStarted,
+        RoundRestored,
+        HoleStarted,
+        HoleCollared,
+        HoleDrilled,
+        HoleSkipped,
+        RoundFinished,
+        RoundAborted,
+        PhaseEntered,
+        Paused,
+        Estopped,
+        Faulted,
+        Resumed,
+        ResetDone,
+        SupervisionLost,
+    )
+}
+"""The payload model of each event kind; every kind has one (tests/jumbo/test_wire_journal.py)."""
+
+
 class Event(Msg):
+    """One event as published: its ``data`` is refused unless it is its kind's payload."""
+
     rig_id: str
     boot: str = ""
     """Which run of the controller process sent it: ``seq`` restarts with every boot."""
@@ -173,6 +323,52 @@ class Event(Msg):
     kind: EventKind
     t_s: float
     data: dict[str, Any]
+
+    @model_validator(mode="after")
+    def _data_fits_kind(self) -> Event:
+        try:
+            EVENT_DATA[self.kind].model_validate(self.data)
+        except ValidationError as exc:
+            first = exc.errors()[0]
+            where = ".".join(str(p) for p in ("data", *first["loc"]))
+            raise ValueError(f"{where}: {first['msg']} (not a {self.kind} event)") from None
+        return self
+
+    @property
+    def payload(self) -> EventData:
+        """``data`` as its kind's model."""
+        return EVENT_DATA[self.kind].model_validate(self.data)
+
+
+class StartReply(BaseModel):
+    """``Reply.data`` of an accepted ``cmd/start``."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+    round_id: str
+
+
+class ResetReply(BaseModel):
+    """``Reply.data`` of a ``cmd/reset`` that cleared something: where it left the rig."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+    phase: str
+
+
+class DescribeReply(BaseModel):
+    """``Reply.data`` of ``cmd/describe``: the rig model (the rig file, validated) and its URDF."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+    rig_id: str
+    rig: dict[str, Any]
+    urdf: str
+
+
+class EventsReply(BaseModel):
+    """``Reply.data`` of ``cmd/events``: the controller's boot and the events asked for."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+    boot: str
+    events: tuple[Event, ...]
 
 
 COMMANDS: dict[str, type[Msg]] = {

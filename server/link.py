@@ -1,4 +1,5 @@
-"""The server's Zenoh side: one session for every rig it supervises.
+"""The server's Zenoh side, its only zenoh module: one session for every rig it supervises
+(:class:`RigHub`), and :class:`RigClient`, one rig seen through a hub of its own.
 
 - Liveliness (``jumbo/rig/<id>/alive``, with history) says which rigs are online.
 - State (``jumbo/rig/<id>/state``) is kept latest-wins per rig with its arrival time.
@@ -23,17 +24,17 @@ from typing import Any
 
 import zenoh
 
-from controller import schema
+from controller import wire
 from controller.link import ZenohConfig, open_session, rig_key
 from controller.msgauth import genuine, reply_context
-from controller.realtime import request_realtime
-from controller.schema import Reply
+from controller.rt_priority import request_realtime
+from controller.wire import Reply
 
 log = logging.getLogger("jumbo.server")
 
 HEARTBEAT_PRIORITY = 40
 """SCHED_FIFO priority of the heartbeat thread (below the rig-side loops' 50,
-:mod:`controller.realtime`); refused without CAP_SYS_NICE, it then runs at normal priority."""
+:mod:`controller.rt_priority`); refused without CAP_SYS_NICE, it then runs at normal priority."""
 
 
 def _attached(sample: zenoh.Sample) -> bytes | None:
@@ -50,8 +51,8 @@ class RigHub:
         self,
         rig_ids: tuple[str, ...],
         config: ZenohConfig,
-        on_event: Callable[[schema.Event], None],
-        on_state: Callable[[schema.State], None] | None = None,
+        on_event: Callable[[wire.Event], None],
+        on_state: Callable[[wire.State], None] | None = None,
         supervision_period_s: float = 0.1,
         on_online: Callable[[RigHub, str], None] | None = None,
         on_offline: Callable[[str], None] | None = None,
@@ -64,7 +65,7 @@ class RigHub:
         (controller/msgauth.py); a foreign one is dropped and counted in ``refused``."""
         self.refused: dict[str, int] = {}
         self.session = open_session(config, "server")
-        self.states: dict[str, schema.State] = {}
+        self.states: dict[str, wire.State] = {}
         self.state_rx_s: dict[str, float] = {}
         self.alive: set[str] = set()
         self._on_event, self._on_state = on_event, on_state
@@ -117,8 +118,8 @@ class RigHub:
         if body is None:
             return
         try:
-            st = schema.parse(schema.State, body)
-        except schema.SchemaError as exc:
+            st = wire.parse(wire.State, body)
+        except wire.SchemaError as exc:
             self._refuse(str(sample.key_expr), f"state that does not parse ({exc})")
             return
         if st.rig_id != _rig_of(str(sample.key_expr)):
@@ -134,8 +135,8 @@ class RigHub:
         if body is None:
             return
         try:
-            ev = schema.parse(schema.Event, body)
-        except schema.SchemaError as exc:  # a newer controller's kind among them: logged
+            ev = wire.parse(wire.Event, body)
+        except wire.SchemaError as exc:  # a newer controller's kind among them: logged
             self._refuse(str(sample.key_expr), f"event that does not parse ({exc})")
             return
         if ev.rig_id != _rig_of(str(sample.key_expr)):
@@ -180,7 +181,7 @@ class RigHub:
             if not self._supervising.is_set():
                 continue
             seq += 1
-            body = schema.dump(schema.Heartbeat(seq=seq))
+            body = wire.dump(wire.Heartbeat(seq=seq))
             for pub in self._hb.values():
                 pub.put(body)
 
@@ -196,7 +197,7 @@ class RigHub:
     def online(self, rig_id: str) -> bool:
         return rig_id in self.alive
 
-    def state(self, rig_id: str, max_age_s: float = 2.0) -> schema.State | None:
+    def state(self, rig_id: str, max_age_s: float = 2.0) -> wire.State | None:
         """The rig's latest state if it arrived within ``max_age_s``."""
         t = self.state_rx_s.get(rig_id)
         if t is None or time.monotonic() - t > max_age_s:
@@ -214,7 +215,7 @@ class RigHub:
         """``verb`` with ``payload`` (or the bytes ``raw`` as they are: a test of what the
         controller does with a malformed command) to the rig's ``cmd/<verb>``; its signed reply,
         or a refusal saying none came within ``timeout_s``."""
-        body = raw if raw is not None else schema.dump(schema.COMMANDS[verb](**(payload or {})))
+        body = raw if raw is not None else wire.dump(wire.COMMANDS[verb](**(payload or {})))
         key = rig_key(rig_id, f"cmd/{verb}")
         nonce = secrets.token_hex(16).encode()  # a recorded reply answers no later question
         # every reply, not the first per key: an impostor's must not displace the rig's
@@ -234,7 +235,7 @@ class RigHub:
             ):
                 self._refuse(key, "reply not signed by the rig's controller")
                 continue
-            return schema.parse(Reply, answer)
+            return wire.parse(Reply, answer)
         return Reply(ok=False, reason=f"no reply from rig {rig_id} within {timeout_s} s")
 
     def close(self, timeout_s: float = 5.0) -> None:
@@ -248,3 +249,70 @@ class RigHub:
         closer = threading.Thread(target=self.session.close, name="zenoh-close", daemon=True)
         closer.start()
         closer.join(timeout_s)
+
+
+class RigClient:
+    """One rig as a round driver sees it (``jumbo round``, the tests, the link bench): its latest
+    state, every event in arrival order, commands, and a supervision heartbeat once started; a
+    thin view of a :class:`RigHub` of one rig."""
+
+    def __init__(
+        self,
+        rig_id: str,
+        config: ZenohConfig,
+        command_key: bytes | None = None,
+        supervision_period_s: float = 0.1,
+    ) -> None:
+        self.rig_id = rig_id
+        self.events: list[wire.Event] = []
+        self._lock = threading.Lock()
+        self.hub = RigHub(
+            (rig_id,),
+            config,
+            self._on_event,
+            supervision_period_s=supervision_period_s,
+            command_key=command_key,
+            supervise=False,
+        )
+
+    @property
+    def state(self) -> wire.State | None:
+        """The latest state, however old."""
+        return self.hub.states.get(self.rig_id)
+
+    def _on_event(self, ev: wire.Event) -> None:
+        with self._lock:
+            self.events.append(ev)
+
+    def events_of(self, kind: str) -> list[wire.Event]:
+        with self._lock:
+            return [e for e in self.events if e.kind == kind]
+
+    def online(self) -> bool:
+        return self.hub.online(self.rig_id)
+
+    def wait_online(self, timeout_s: float) -> bool:
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            if self.online():
+                return True
+            time.sleep(0.1)
+        return False
+
+    def command(
+        self,
+        verb: str,
+        payload: dict[str, Any] | None = None,
+        raw: bytes | None = None,
+        timeout_s: float = 5.0,
+    ) -> Reply:
+        return self.hub.command(self.rig_id, verb, payload, timeout_s, raw=raw)
+
+    def start_heartbeat(self) -> None:
+        self.hub.supervise(True)
+
+    def stop_heartbeat(self) -> None:
+        self.hub.supervise(False)
+
+    def close(self, timeout_s: float = 2.0) -> None:
+        self.hub.close(timeout_s)

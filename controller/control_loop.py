@@ -10,14 +10,12 @@ regardless.
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 
 from controller.can.bus import CanPort
 from controller.can.codec import JOINT_POSITIONS, JOINT_VALVES
-from controller.model import RigModel
-from controller.sequencer import Feedback, Outputs, Sequencer
+from controller.rig_model import RigModel
+from controller.sequencer import Emitted, Feedback, Outputs, Sequencer
 
 FEEDBACK_FRAMES = ("JointPosBoom", "JointPosFeed", "FeedStatus", "MachineStatus")
 
@@ -143,6 +141,6 @@ class ControlLoop:
         self.last_outputs = out
         return out
 
-    def drain_events(self) -> list[dict[str, Any]]:
+    def drain_events(self) -> list[Emitted]:
         ev, self.seq.events = self.seq.events, []
         return ev

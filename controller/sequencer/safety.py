@@ -4,10 +4,9 @@ stops on it in the same cycle, and its outputs are zeroed (every valve 0, motion
 
 Axes ``x`` (8): joints 1–6 (rad or m), the feeder telescope θ7 (m), the rock drill r (m). Each
 axis has a full-valve speed ``v_full`` (the rig file's ``valve_velocity_max``; the rock drill's
-``rock_drill_feed_m_s``). With ``u`` a valve command (±10000) and ``d`` the rig file's deadband,
-the speed the command asks for is::
-
-    v_cmd(u) = sign(u) · max(0, |u|/10000 − d) / (1 − d) · v_full
+``rock_drill_feed_m_s``). ``v_cmd(u)`` is the speed a valve command ``u`` asks for, ``v̂`` and
+``ê`` that speed through the valves' lag and the displacement it gives
+(:mod:`controller.sequencer.expectation`, with the equations).
 
 Checks, in order (each names its threshold in ``[safety]`` of the rig file):
 
@@ -41,25 +40,18 @@ Time is an argument; nothing here reads a clock or does I/O.
 
 from __future__ import annotations
 
-import enum
 import math
 from collections import deque
 from collections.abc import Sequence
-from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from controller.kinematics import fk
-from controller.model import RigModel
+from controller.rig_model import RigModel
+from controller.sequencer.expectation import AXES, ValveExpectation, at_or_before
+from controller.sequencer.types import Demand, Feedback, StopKind, Trip
 
-if TYPE_CHECKING:
-    from controller.sequencer import Feedback
-
-VALVE_MAX = 10000.0
 RANGE_SLACK = 0.02
 """rad or m beyond a joint's range before a reading is out of range (end stops sit beyond it)."""
-AXES = 8
 END_ZONE_M = 0.02
 """Within 2 cm of an end, going towards it, a feed (telescope, rock drill) may stop on its end
 stop, or coast into it after its valve closed: the follow check leaves it alone there."""
@@ -68,43 +60,14 @@ FOLLOW_AXES = 7
 feed motor answers in a few ms, and only the rate and stall checks watch it."""
 
 
-class StopKind(enum.Enum):
-    ESTOP = "estop"
-    FAULT = "fault"
-    PAUSE = "pause"
-
-
-@dataclass(frozen=True)
-class Trip:
-    kind: StopKind
-    check: str
-    """Which check: estop, feedback, manual, supervision, range, jump, envelope, rate, stall."""
-    reason: str
-
-
-@dataclass(frozen=True)
-class Demand:
-    """What the sequencer is about to expect of the machine this cycle."""
-
-    active: bool
-    """A round phase that commands motion (RETRACT … RETRACT_DRILL)."""
-    moving: bool
-    """MOVE: ``q_ref_rad`` is the trajectory's sample at this time."""
-    q_ref_rad: np.ndarray | None
-    """Joints 1–6 (rad or m) the boom should be at; ``None``: no reference yet."""
-    drilling: bool = False
-    """COLLAR or DRILL: the rock drill is in rock."""
-
-
 class SafetyMonitor:
+    """The checks above, one :meth:`check` per cycle; :meth:`commanded` records what was sent."""
+
     def __init__(self, rig: RigModel) -> None:
         self.rig = rig
         self.s = rig.safety
-        self.deadband = rig.control.valve_deadband
-        self.v_full = np.array(
-            [j.valve_velocity_max for j in rig.joints]
-            + [rig.feeder_telescope.valve_velocity_max, rig.control.rock_drill_feed_m_s]
-        )
+        self.exp = ValveExpectation(rig)
+        self.v_full = self.exp.v_full
         self.names = (*rig.joint_names, rig.feeder_telescope.name, "rock_drill")
         self._feed_ranges = (
             (rig.feeder_telescope.min, rig.feeder_telescope.max),
@@ -113,24 +76,9 @@ class SafetyMonitor:
         self.lo = np.array([j.min for j in rig.joints]) - RANGE_SLACK
         self.hi = np.array([j.max for j in rig.joints]) + RANGE_SLACK
         self._x: deque[tuple[float, np.ndarray, float]] = deque()
+        """Samples: (the machine's own time, readings, that time on this loop's clock)."""
         self._follow_since: dict[int, float] = {}
         """Axis → machine time its follow miss (under twice the tolerance) began."""
-        """Samples: (the machine's own time, readings, that time on this loop's clock)."""
-        n = (
-            max(1, round((self.s.valve_response_s + self.s.link_jitter_s) * rig.control.rate_hz))
-            + 1
-        )
-        self._vcmd = np.zeros((n, AXES))
-        """The last ``valve_response_s`` of commanded speeds, a ring (one row per cycle)."""
-        self._vcmd_k = 0
-        self._expect: deque[tuple[float, np.ndarray]] = deque()
-        self._v_hat = np.zeros(AXES)
-        self._e_hat = np.zeros(AXES)
-        self._v_free = np.zeros(AXES)
-        self._e_free = np.zeros(AXES)
-        """As ê, without the rock's stop: a front pressed on a sloping facet may slide on."""
-        self._v_cmd = np.zeros(AXES)
-        self._t_cmd: float | None = None
         self._contact_t = -math.inf
 
     def forget(self) -> None:
@@ -138,45 +86,12 @@ class SafetyMonitor:
         so none of them reaches back across the stop. What the valves were last told (and the
         speed it gives through the lag) still bounds what the machine may do for a while."""
         self._x.clear()
-        self._expect.clear()
+        self.exp.forget()
         self._follow_since.clear()
-
-    # ----- what was commanded ----------------------------------------------------------------
-    def v_cmd(self, valves: Sequence[int]) -> np.ndarray:
-        u = np.abs(np.asarray(valves, dtype=np.float64)) / VALVE_MAX
-        mag = np.clip((u - self.deadband) / (1.0 - self.deadband), 0.0, 1.0)
-        return np.sign(valves) * mag * self.v_full
 
     def commanded(self, t_s: float, valves: Sequence[int]) -> None:
         """Record the valves sent this cycle (after the sequencer; zeros on a stop)."""
-        self._v_cmd = self.v_cmd(valves)
-        self._vcmd[self._vcmd_k % len(self._vcmd)] = self._v_cmd
-        self._vcmd_k += 1
-
-    def _advance_expectation(self, t_s: float, contact: bool) -> None:
-        """v̂ ← v̂ + (v_cmd − v̂)·dt/τ, ê ← ê + v̂·dt: where the commands should have taken each
-        axis. With the front on the rock the feeder telescope cannot go forward and the rock
-        drill goes forward only at the slowest penetration."""
-        if self._t_cmd is not None:
-            dt = t_s - self._t_cmd
-            k = min(1.0, dt / self.s.valve_lag_s)
-            self._v_hat += (self._v_cmd - self._v_hat) * k
-            self._v_free += (self._v_cmd - self._v_free) * k
-            self._e_free = self._e_free + self._v_free * dt
-            if contact:
-                self._v_hat[6] = min(self._v_hat[6], 0.0)
-                self._v_hat[7] = min(self._v_hat[7], self.s.penetration_min_m_s)
-            self._e_hat = self._e_hat + self._v_hat * dt
-        self._t_cmd = t_s
-        self._expect.append((t_s, np.concatenate([self._e_hat, self._e_free])))
-        keep = (
-            self.s.stall_window_long_s
-            + self.s.link_jitter_s
-            + self.rig.control.feedback_timeout_s
-            + self.s.velocity_window_s
-        )
-        while len(self._expect) > 2 and self._expect[1][0] <= t_s - keep:
-            self._expect.popleft()
+        self.exp.commanded(valves)
 
     # ----- the check -------------------------------------------------------------------------
     def check(
@@ -188,7 +103,7 @@ class SafetyMonitor:
     ) -> Trip | None:
         """The first check that fails, or ``None``. ``supervision_age_s``: seconds since the
         supervisor's last heartbeat (``None``: never seen)."""
-        self._advance_expectation(t_s, fb.contact)
+        self.exp.advance(t_s, fb.contact)
         if fb.estop:
             return Trip(StopKind.ESTOP, "estop", "machine e-stop")
         if not fb.fresh:
@@ -287,17 +202,14 @@ class SafetyMonitor:
             )
         return None
 
-    def tool_point_m(self, q_rad: np.ndarray, q7_m: float) -> np.ndarray:
-        """The feeder front in F_s: ``p + (slew_to_front + θ7) x̂`` of ``T(q)``."""
-        T = fk(self.rig.screws_s, self.rig.M, q_rad)
-        return T[:3, 3] + (self.rig.feeder.slew_to_front_m + q7_m) * T[:3, 0]
-
     def _envelope(self, fb: Feedback, demand: Demand) -> Trip | None:
         if demand.q_ref_rad is None:
             return None
         q7 = float(fb.q7_m)
         off = float(
-            np.linalg.norm(self.tool_point_m(fb.q, q7) - self.tool_point_m(demand.q_ref_rad, q7))
+            np.linalg.norm(
+                self.rig.feeder_front_m(fb.q, q7) - self.rig.feeder_front_m(demand.q_ref_rad, q7)
+            )
         )
         limit = self.s.tracking_envelope_m if demand.moving else self.s.hold_envelope_m
         limit += self.s.link_jitter_s * self.s.jitter_envelope_m_s  # corrections come later
@@ -310,43 +222,22 @@ class SafetyMonitor:
             )
         return None
 
-    @staticmethod
-    def _at_or_before(history: deque[Any], t_s: float) -> Any:
-        for item in reversed(history):
-            if item[0] <= t_s + 1e-9:
-                return item
-        return None
-
-    def _expected(self, t0: float, t1: float) -> np.ndarray | None:
-        """Expected displacements over ``[t0, t1]`` (rows: at the rock, free), with the
-        machine's response up to ``link_jitter_s`` earlier or later than its stamp says: one
-        row per shift (−J, −J/2, 0, J/2, J)."""
-        out = []
-        j = self.s.link_jitter_s
-        for shift in sorted({-j, -0.5 * j, 0.0, 0.5 * j, j}):
-            a = self._at_or_before(self._expect, t0 - shift)
-            b = self._at_or_before(self._expect, t1 - shift)
-            if a is None or b is None:
-                return None
-            out.append(b[1] - a[1])
-        return np.array(out)
-
     def _rate(self, t_s: float, t_map: float, x: np.ndarray, rock_owns_q7: bool) -> Trip | None:
-        old = self._at_or_before(self._x, t_s - self.s.velocity_window_s)
+        old = at_or_before(self._x, t_s - self.s.velocity_window_s)
         if old is None or t_s - old[0] <= 0:
             return None
         w = t_s - old[0]
         # what the commands asked for over the machine's own interval w, ending when the new
         # reading came: not from when the old one came, whose delay on the link may differ
         # from the new one's (frames in bursts); the shifts cover the common delay
-        both = self._expected(t_map - w, t_map)
+        both = self.exp.expected(t_map - w, t_map)
         if both is None:
             return None
         v = (x - old[1]) / w
         v_hat = both[len(both) // 2, :AXES] / w  # the unshifted row, in the middle
         v_lo = np.minimum(both[:, :AXES].min(axis=0), both[:, AXES:].min(axis=0)) / w
         v_hi = np.maximum(both[:, :AXES].max(axis=0), both[:, AXES:].max(axis=0)) / w
-        hi, lo = self._vcmd.max(axis=0), self._vcmd.min(axis=0)
+        hi, lo = self.exp.ring.max(axis=0), self.exp.ring.min(axis=0)
         cmd = np.maximum(hi, -lo)
         change = hi - lo
         over = self.s.rate_gain_margin * cmd + self.s.rate_margin
@@ -404,11 +295,11 @@ class SafetyMonitor:
         return None
 
     def _stall_over(self, t_s: float, t_map: float, x: np.ndarray, window: float) -> Trip | None:
-        old = self._at_or_before(self._x, t_s - window)
+        old = at_or_before(self._x, t_s - window)
         if old is None:
             return None
         w = t_s - old[0]
-        both = self._expected(t_map - w, t_map)  # over the machine's interval, as in _rate
+        both = self.exp.expected(t_map - w, t_map)  # over the machine's interval, as in _rate
         if both is None:
             return None
         # the least motion any of the shifts asks for, the same way in all of them
@@ -416,13 +307,12 @@ class SafetyMonitor:
         same_way = (np.sign(at_rock) == np.sign(at_rock[0])).all(axis=0)
         expected = np.where(same_way, at_rock[np.abs(at_rock).argmin(axis=0), np.arange(AXES)], 0.0)
         moved = x - old[1]
-        n = min(len(self._vcmd), max(1, round(window * self.rig.control.rate_hz)))
-        rows = self._vcmd[(self._vcmd_k - 1 - np.arange(n)) % len(self._vcmd)]
+        rows = self.exp.recent(max(1, round(window * self.rig.control.rate_hz)))
         one_way = (rows * np.sign(expected) >= 0).all(axis=0)  # no reversal in the window
         # The valve asked for one way all along, for enough, and the axis did not go.
         bad = (
             one_way
-            & (self._v_cmd * expected > 0)
+            & (self.exp.v_cmd_now * expected > 0)
             & (np.abs(expected) >= self.s.stall_expect_min)
             & (moved * np.sign(expected) < self.s.stall_fraction * np.abs(expected))
         )

@@ -1,0 +1,195 @@
+"""Algorithm 1's phases, one method each, ticked by :class:`~controller.sequencer.Sequencer`.
+
+Each takes the cycle's feedback, its ``dt`` and the outputs to fill. Every boom joint is held by
+its PID (paper eq. 17) on the planned trajectory in MOVE and on the held pose otherwise; a PID
+fault stops the boom in the same cycle, and the phase then does nothing more.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from controller import wire
+from controller.kinematics import fk
+from controller.pid import VALVE_MAX, with_deadband
+from controller.reach import check_holes
+from controller.sequencer.moves import plan_moves
+from controller.sequencer.state import RoundState
+from controller.sequencer.types import ACTIVE, Feedback, Outputs, Phase
+from controller.trajectory import TrajectoryError
+
+
+class Phases(RoundState):
+    """RETRACT, (plan), MOVE, APPROACH, COLLAR, DRILL, RETRACT_DRILL."""
+
+    def _retract(self, fb: Feedback, dt: float, out: Outputs) -> None:
+        self._hold_boom(fb, dt, out)
+        if self.phase not in ACTIVE:
+            return  # a PID fault stopped the boom in this cycle
+        done7 = fb.q7_m <= self.c.retract_setpoint_m
+        done_rd = fb.rock_drill_m <= self.c.retract_setpoint_m
+        out.valves[6] = 0 if done7 else self._q7_velocity_valve(-self.c.approach_fast_m_s)
+        out.valves[7] = 0 if done_rd else -int(VALVE_MAX)
+        if done7 and done_rd:
+            self._plan_next(fb)
+
+    def _plan_next(self, fb: Feedback) -> None:
+        """Algorithm 1's 'request the next hole, IK, trajectory', skipping what cannot be drilled."""
+        assert self._face is not None
+        while self.index < len(self.holes):
+            hole = self.holes[self.index]
+            [reach] = check_holes(
+                self.rig, [hole.id], np.array([hole.collar_m]), np.array([hole.toe_m])
+            )
+            if not reach.reachable:
+                self._skip(hole, f"not reachable: {reach.reason}")
+                continue
+            q_target = np.array(reach.joints)
+            moves, why = plan_moves(self.rig, self._face, fb.q, q_target)
+            if moves is None:
+                self._skip(hole, why)
+                continue
+            self._q_target, self._moves, self._move_k = q_target, moves, 0
+            self._contact_ext = reach.feeder_telescope_m
+            move_s = sum(m.duration_s for m in moves)
+            self._event(
+                wire.HoleStarted(
+                    hole=hole.id, joints=tuple(float(v) for v in q_target), move_s=move_s
+                )
+            )
+            self._enter(Phase.MOVE, self._t)
+            return
+        self.phase = Phase.DONE
+        self._event(
+            wire.RoundFinished(
+                round=self.round_id or "",
+                drilled=tuple(self.drilled),
+                skipped=tuple(wire.SkippedHole(**s) for s in self.skipped),
+            )
+        )
+
+    def _move(self, fb: Feedback, dt: float, out: Outputs) -> None:
+        if fb.contact:
+            self._stop(Phase.FAULT, "feeder front touched the rock during a move")
+            return
+        move = self._moves[self._move_k]
+        t_rel = self._t - self._move_t0
+        try:
+            q_d, v_d = move.sample(t_rel)
+        except TrajectoryError as exc:
+            self._stop(Phase.FAULT, str(exc))
+            return
+        self._track(q_d, v_d, fb, dt, out)
+        if self.phase not in ACTIVE:
+            return  # a PID fault stopped the boom in this cycle
+        if t_rel < move.duration_s:
+            return
+        if np.all(np.abs(move.q_target - fb.q) <= self.rig.joint_tolerance):
+            if self._move_k + 1 < len(self._moves):
+                self._move_k += 1
+                self._move_t0 = self._t
+            else:
+                self._q_hold = self._q_target
+                self._enter(Phase.APPROACH, self._t)
+        elif t_rel > move.duration_s + self.c.settle_timeout_s:
+            self._stop(
+                Phase.FAULT,
+                f"joints did not settle within {self.c.settle_timeout_s} s of the move's end",
+            )
+
+    def _approach(self, fb: Feedback, dt: float, out: Outputs) -> None:
+        self._hold_boom(fb, dt, out)
+        if self.phase not in ACTIVE:
+            return  # a PID fault stopped the boom in this cycle
+        hole = self.holes[self.index]
+        if fb.contact and fb.feed_pressure_bar >= self.c.contact_pressure_bar:
+            front = self.rig.feeder_front_m(fb.q, fb.q7_m)
+            d = np.array(hole.collar_m) - front
+            self._event(
+                wire.HoleCollared(
+                    hole=hole.id,
+                    collar_rig_m=wire.vec3(front),
+                    deviation_m=wire.vec3(d),
+                    e_m=float(np.linalg.norm(d)),
+                    feeder_telescope_m=fb.q7_m,
+                )
+            )
+            self._drill_r0 = fb.rock_drill_m
+            self._collar_rig_m = front
+            self._enter(Phase.COLLAR, self._t)
+            return
+        if fb.q7_m >= self.rig.feeder_telescope.max - self.c.retract_setpoint_m:
+            self._skip(hole, "no contact with the face within the feeder telescope's reach")
+            self._enter(Phase.RETRACT, self._t)
+            return
+        slow = fb.q7_m >= self._contact_ext - self.c.approach_slow_zone_m
+        out.valves[6] = self._q7_velocity_valve(
+            self.c.approach_slow_m_s if slow else self.c.approach_fast_m_s
+        )
+
+    def _drilling_outputs(self, fb: Feedback, dt: float, out: Outputs, feed: float) -> float:
+        """The drill's outputs; the depth drilled so far (−inf when a PID fault stopped it)."""
+        self._hold_boom(fb, dt, out)
+        if self.phase not in ACTIVE:
+            return -math.inf  # a PID fault stopped the boom in this cycle
+        out.percussion = out.rotation = out.flushing = True
+        out.valves[6] = with_deadband(self.c.telescope_hold * VALVE_MAX, self.c.valve_deadband)
+        out.valves[7] = round(feed * VALVE_MAX)
+        return fb.rock_drill_m - self._drill_r0
+
+    def _collar(self, fb: Feedback, dt: float, out: Outputs) -> None:
+        if self._drilling_outputs(fb, dt, out, self.c.collar_feed) >= self.c.collar_depth_m:
+            self._enter(Phase.DRILL, self._t)
+
+    def _drill(self, fb: Feedback, dt: float, out: Outputs) -> None:
+        hole = self.holes[self.index]
+        depth = self._drilling_outputs(fb, dt, out, 1.0)
+        if depth < hole.length_m:
+            return
+        # The controller's own as-drilled estimate (encoders + model): collar where the feed met
+        # the rock, toe along the feeder axis x_slew = T[:3, 0] at the drilled depth.
+        axis = fk(self.rig.screws_s, self.rig.M, fb.q)[:3, 0]
+        toe = self._collar_rig_m + depth * axis
+        self._event(
+            wire.HoleDrilled(
+                hole=hole.id,
+                depth_m=depth,
+                collar_rig_m=wire.vec3(self._collar_rig_m),
+                toe_rig_m=wire.vec3(toe),
+            )
+        )
+        self.drilled.append(hole.id)
+        self._enter(Phase.RETRACT_DRILL, self._t)
+
+    def _retract_drill(self, fb: Feedback, dt: float, out: Outputs) -> None:
+        self._hold_boom(fb, dt, out)
+        if self.phase not in ACTIVE:
+            return  # a PID fault stopped the boom in this cycle
+        if fb.rock_drill_m <= self.c.retract_setpoint_m:
+            self.index += 1
+            self._enter(Phase.RETRACT, self._t)
+            return
+        out.valves[7] = -int(VALVE_MAX)
+
+    # ----- the boom's servo ------------------------------------------------------------------
+    def _track(
+        self, q_d: np.ndarray, v_d: np.ndarray, fb: Feedback, dt: float, out: Outputs
+    ) -> None:
+        for j, pid in enumerate(self._pids):
+            u = pid.update(float(q_d[j]), float(v_d[j]), float(fb.q[j]), dt)
+            if pid.fault:
+                self._stop(Phase.FAULT, f"{self.rig.joints[j].name}: {pid.fault}")
+                return
+            out.valves[j] = with_deadband(u, self.c.valve_deadband)
+
+    def _hold_boom(self, fb: Feedback, dt: float, out: Outputs) -> None:
+        if self._q_hold is None:
+            self._q_hold = fb.q.copy()
+        self._track(self._q_hold, np.zeros(len(self._pids)), fb, dt, out)
+
+    def _q7_velocity_valve(self, v_m_s: float) -> int:
+        return with_deadband(
+            v_m_s / self.rig.feeder_telescope.valve_velocity_max * VALVE_MAX, self.c.valve_deadband
+        )

@@ -1,0 +1,103 @@
+"""The round's state and its transitions: entering a phase, stopping, skipping a hole, events.
+
+The first layer of the sequencer (then :mod:`.phases`, then :mod:`.machine`): what a round holds
+(its holes, where it stands, what was drilled or skipped, the planned moves and the held pose)
+and the only ways it changes phase. A stop stands for the rest of its cycle: entering a phase
+after it is ignored, so nothing a phase does can undo a stop.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from controller import wire
+from controller.pid import PID
+from controller.rig_model import RigModel
+from controller.sequencer.safety import SafetyMonitor
+from controller.sequencer.types import STOPPED, Emitted, HoleTarget, Outputs, Phase
+from controller.trajectory import JointMove
+from controller.workspace import FaceModel, fit_face
+
+STOP_EVENT: dict[Phase, type[wire.Paused | wire.Estopped | wire.Faulted]] = {
+    Phase.PAUSED: wire.Paused,
+    Phase.ESTOP: wire.Estopped,
+    Phase.FAULT: wire.Faulted,
+}
+
+
+class RoundState:
+    """What a round holds, and its transitions (every event goes out through :meth:`_event`)."""
+
+    def __init__(self, rig: RigModel) -> None:
+        self.rig = rig
+        self.c = rig.control
+        self.phase = Phase.IDLE
+        self.events: list[Emitted] = []
+        self.round_id: str | None = None
+        self.holes: list[HoleTarget] = []
+        self.index = 0
+        self.drilled: list[str] = []
+        self.skipped: list[dict[str, str]] = []
+        self.fault_reason = ""
+        self.monitor = SafetyMonitor(rig)
+        self._resume_phase = Phase.IDLE
+        self._resume_requested = False
+        self._operator_estop = False
+        self._operator_estop_reason = "operator e-stop"
+        self._pause_requested = False
+        self._pause_reason = "operator pause"
+        self._pids = [PID(j.pid) for j in rig.joints]
+        self._last_t: float | None = None
+        self._t = 0.0
+        self._face: FaceModel | None = None
+        self._moves: list[JointMove] = []
+        self._move_k = 0
+        self._move_t0 = 0.0
+        self._q_hold: np.ndarray | None = None
+        self._q_target: np.ndarray | None = None
+        self._contact_ext = 0.0
+        self._drill_r0 = 0.0
+        self._collar_rig_m = np.zeros(3)
+
+    # ----- transitions ---------------------------------------------------------------------
+    def _enter(self, phase: Phase, t_s: float) -> None:
+        if self.phase in STOPPED:
+            return  # a stop in this cycle stands: only resume or reset leaves it
+        if phase == Phase.RETRACT:
+            self._q_hold = None
+        if phase == Phase.MOVE:
+            self._move_t0 = t_s
+        for pid in self._pids:
+            pid.reset()
+        self.phase = phase
+        hole = self.holes[self.index].id if self.index < len(self.holes) else None
+        self._event(wire.PhaseEntered(phase=phase.name, hole=hole))
+
+    def _stop(self, phase: Phase, reason: str) -> None:
+        self._resume_requested = self._pause_requested = False  # a stop ends what was asked
+        if self.phase not in STOPPED:
+            self._resume_phase = self.phase
+        self.phase = phase
+        self.fault_reason = reason
+        self._event(STOP_EVENT[phase](reason=reason))
+
+    def _skip(self, hole: HoleTarget, reason: str) -> None:
+        self.skipped.append({"id": hole.id, "reason": reason})
+        self._event(wire.HoleSkipped(hole=hole.id, reason=reason))
+        self.index += 1
+
+    def _zero(self, out: Outputs, t_s: float) -> Outputs:
+        out.valves = [0] * 8
+        out.percussion = out.rotation = out.flushing = False
+        out.motion_enable = False
+        out.phase = self.phase
+        self.monitor.commanded(t_s, out.valves)
+        return out
+
+    def _event(self, data: wire.EventData) -> None:
+        self.events.append(Emitted(self._t, data))
+
+
+def face_of(holes: list[HoleTarget]) -> FaceModel:
+    """The face plane the planned collars and toes give (:func:`controller.workspace.fit_face`)."""
+    return fit_face(np.array([h.collar_m for h in holes]), np.array([h.toe_m for h in holes]))
