@@ -335,9 +335,16 @@ def test_events_are_filed_only_under_rounds_sent_to_that_rig(srv: Served) -> Non
         row.rig_id = "r2"  # sent (running) on another rig
         row.status = "running"
     rid = f"R{mine['id']}"
-    for seq, kind in enumerate(("hole_drilled", "round_finished"), start=1):
-        data = {"round": rid, "hole": "1", "depth_m": 5.0}
-        ingest.on_event(wire.Event(rig_id="r1", boot="b", seq=seq, kind=kind, t_s=0.0, data=data))
+    drilled = wire.HoleDrilled(
+        hole="1", depth_m=5.0, collar_rig_m=(11.0, 0.0, 2.0), toe_rig_m=(16.0, 0.0, 2.0)
+    )
+    finished = wire.RoundFinished(round=rid, drilled=("1",), skipped=())
+    for seq, data in enumerate((drilled, finished), start=1):
+        ingest.on_event(
+            wire.Event(
+                rig_id="r1", boot="b", seq=seq, kind=data.kind, t_s=0.0, data=data.model_dump()
+            )
+        )
     with srv.ctx.db.session() as s:
         rows = s.scalars(select(EventRow)).all()
         assert [(e.kind, e.round_id) for e in rows] == [
@@ -349,7 +356,7 @@ def test_events_are_filed_only_under_rounds_sent_to_that_rig(srv: Served) -> Non
         s.get(RoundRow, mine["id"]).rig_id = "r1"  # type: ignore[union-attr]
     # its own rig, but never approved or started
     ev = wire.Event(
-        rig_id="r1", boot="b", seq=3, kind="round_finished", t_s=0.0, data={"round": rid}
+        rig_id="r1", boot="b", seq=3, kind="round_finished", t_s=0.0, data=finished.model_dump()
     )
     ingest.on_event(ev)
     with srv.ctx.db.session() as s:
