@@ -1,9 +1,14 @@
 """Server-signed approvals for the commands that can move the machine: start, resume, reset.
 
-The server and the rig's controller share a secret key (``command.key``, made by ``jumbo up``,
-mode 0600). With each of those commands the server sends a token
+The server holds the master key (``command.key``, made by ``jumbo up`` or ``jumbo secrets``,
+mode 0600); each rig's controller holds only its own key, derived from it::
 
-    token = base64url(claims) "." hex(HMAC-SHA256(key, base64url(claims)))
+    key_rig = HMAC-SHA256(master, "jumbo rig command key" 0x00 rig_id)
+
+so a rig host that leaks its key can sign for that rig alone, never for another. With each of
+those commands the server sends a token
+
+    token = base64url(claims) "." hex(HMAC-SHA256(key_rig, base64url(claims)))
     claims = {verb, rig, round, holes, by, exp, nonce}       (JSON, sorted keys)
 
 where ``holes`` is :func:`holes_digest` of the holes and order a start sends (``""`` for resume
@@ -135,6 +140,26 @@ def load_key(path: str | Path) -> bytes:
             f"{p}: the command key has {len(key)} bytes; at least {KEY_BYTES} expected"
         )
     return key
+
+
+def derive_rig_key(master: bytes, rig_id: str) -> bytes:
+    """One rig's command key from the master key (the equation above)."""
+    return hmac.new(master, b"jumbo rig command key\0" + rig_id.encode(), hashlib.sha256).digest()
+
+
+def write_rig_key(master: bytes, rig_id: str, path: Path) -> Path:
+    """Write one rig's key file (hex, mode 0600), replacing one that differs; the path."""
+    text = derive_rig_key(master, rig_id).hex() + "\n"
+    if path.exists() and path.read_text(encoding="ascii") == text:
+        return path
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.unlink(missing_ok=True)
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    with os.fdopen(fd, "w", encoding="ascii") as f:
+        f.write(text)
+    os.replace(tmp, path)
+    return path
 
 
 def ensure_key(path: Path) -> bytes:

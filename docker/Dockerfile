@@ -24,9 +24,9 @@ HEALTHCHECK --interval=10s --timeout=3s CMD ["python", "-c", "import urllib.requ
 CMD ["jumbo", "serve"]
 
 FROM base AS controller
-# The controller refuses to start without its command key and Zenoh identity (no --insecure
+# The controller refuses to start without its rig's command key and Zenoh identity (no --insecure
 # here): mount them at these paths (`jumbo secrets`; docker/compose.yaml gives the full command).
-CMD ["jumbo", "controller", "--journal", "/data/controller.journal", "--command-key", "/secrets/command.key", "--zenoh-mode", "client", "--zenoh-credentials", "/secrets/zenoh/rig-r1.cred"]
+CMD ["jumbo", "controller", "--journal", "/data/controller.journal", "--command-key", "/secrets/rig-r1.key", "--zenoh-mode", "client", "--zenoh-credentials", "/secrets/zenoh/rig-r1.cred"]
 
 FROM base AS sim
 CMD ["jumbo", "sim", "plans/traelen.json"]

@@ -53,13 +53,13 @@ services:
     build: {context: .., dockerfile: docker/Dockerfile, target: controller}
     command: ["jumbo", "controller", "--rig-id", "r1", "--can-interface", "remote", "--can-channel", "ws://hub:54700",
               "--zenoh-mode", "client", "--connect", "tls/router:7447", "--tls-ca", "/secrets/tls/ca.pem",
-              "--zenoh-credentials", "/secrets/zenoh/rig-r1.cred", "--command-key", "/secrets/command.key",
+              "--zenoh-credentials", "/secrets/zenoh/rig-r1.cred", "--command-key", "/secrets/rig-r1.key",
               "--journal", "/data/r1.journal"]
     volumes:
       - controller-data:/data
       - ./secrets/zenoh/rig-r1.cred:/secrets/zenoh/rig-r1.cred:ro
       - ./secrets/tls/ca.pem:/secrets/tls/ca.pem:ro
-      - ./secrets/command.key:/secrets/command.key:ro
+      - ./secrets/rig-r1.key:/secrets/rig-r1.key:ro  # its own key, never the server's master
     cap_add: [SYS_NICE]
     depends_on: [router, sim]
     networks: [rig, can]

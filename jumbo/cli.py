@@ -101,11 +101,10 @@ def _round_processes(args: argparse.Namespace, plan: Plan) -> RoundOutcome:
     workdir.mkdir(parents=True, exist_ok=True)
     plan_file = workdir / "plan-rig.json"
     plan_file.write_text(dump_plan(plan, "json"), encoding="utf-8")
-    from controller.approval import ensure_key, holes_digest, sign
+    from controller.approval import derive_rig_key, ensure_key, holes_digest, sign, write_rig_key
     from controller.zenoh_access import CONSOLE_USER, ensure_install
 
-    key_file = workdir / "command.key"  # this process signs, as the server would
-    key = ensure_key(key_file)
+    key = ensure_key(workdir / "command.key")  # this process signs, as the server would
     identities = ensure_install(workdir / "zenoh", ["r1"])  # and logs in as the console
     rp = RigProcesses(
         plan_file,
@@ -113,7 +112,7 @@ def _round_processes(args: argparse.Namespace, plan: Plan) -> RoundOutcome:
         face=args.face,
         seed=args.seed,
         time_scale=args.speed or 1.0,
-        command_key=key_file,
+        command_key=write_rig_key(key, "r1", workdir / "rig-r1.key"),
         zenoh_identities=identities,
     )
     client: RigClient | None = None
@@ -147,7 +146,13 @@ def _round_processes(args: argparse.Namespace, plan: Plan) -> RoundOutcome:
         holes = [{"id": h.id, "collar": h.collar, "toe": h.toe} for h in plan.holes]
         round_id = f"round-{int(time.time())}"
         approval = sign(
-            key, "start", rp.rig_id, round_id, "jumbo round", time.time(), holes_digest(holes)
+            derive_rig_key(key, rp.rig_id),
+            "start",
+            rp.rig_id,
+            round_id,
+            "jumbo round",
+            time.time(),
+            holes_digest(holes),
         )
         reply = client.command(
             "start", {"round_id": round_id, "holes": holes, "approval": approval}
@@ -394,7 +399,7 @@ def cmd_secrets(args: argparse.Namespace, out: TextIO) -> int:
     Kept when they exist; each service is given only the files it needs (docker/compose.yaml)."""
     import os
 
-    from controller.approval import ensure_key
+    from controller.approval import ensure_key, write_rig_key
     from controller.zenoh_access import ensure_install
     from jumbo.up import secret_key_file
     from server.zenoh_tls import ensure_certs
@@ -404,12 +409,14 @@ def cmd_secrets(args: argparse.Namespace, out: TextIO) -> int:
     os.chmod(folder, 0o700)
     ids = ensure_install(folder / "zenoh", args.rig)
     certs = ensure_certs(folder / "tls", args.router_host)
-    ensure_key(folder / "command.key")
+    master = ensure_key(folder / "command.key")
+    rig_keys = [write_rig_key(master, r, folder / f"rig-{r}.key") for r in args.rig]
     secret_key_file(folder)
     out.write(
         f"{folder}: zenoh/ ({', '.join(p.name for p in sorted(ids.folder.glob('*.cred')))}, "
         f"users.txt), tls/ ({certs.ca.name}, {certs.certificate.name}, "
-        f"{certs.private_key.name}), command.key, secret.key\n"
+        f"{certs.private_key.name}), command.key (the server's), "
+        f"{', '.join(p.name for p in rig_keys)} (each rig's controller its own), secret.key\n"
     )
     return EXIT_OK
 

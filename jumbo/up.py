@@ -26,7 +26,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TextIO
 
-from controller.approval import ensure_key
+from controller.approval import ensure_key, write_rig_key
 from controller.errors import JumboError
 from controller.localhost import free_port, wait_port
 from controller.plans import Plan, dump_plan
@@ -170,9 +170,10 @@ def run_up(cfg: UpConfig, out: TextIO) -> int:
                 router_endpoint, cfg.data_dir / "router.log", identities, cfg.rig_ids, certs
             )
             router.start()
-        # the key the server signs start, resume and reset with; the controllers check it
+        # the master key: the server signs start, resume and reset for each rig with that rig's
+        # key, derived from it; each controller holds only its own (controller/approval.py)
         command_key = cfg.data_dir / "command.key"
-        ensure_key(command_key)
+        master = ensure_key(command_key)
         for i, rig_id in enumerate(cfg.rig_ids):
             work = cfg.data_dir / "rigs" / rig_id
             work.mkdir(parents=True, exist_ok=True)
@@ -186,7 +187,7 @@ def run_up(cfg: UpConfig, out: TextIO) -> int:
                 seed=cfg.seed + i,
                 penetration_m_s=cfg.penetration_m_s,
                 router=router_endpoint,
-                command_key=command_key,
+                command_key=write_rig_key(master, rig_id, work / "command.key"),
                 zenoh_identities=identities,
                 tls_ca=certs.ca if certs else None,
             )

@@ -14,7 +14,7 @@ from typing import Annotated, Any
 from fastapi import Depends, HTTPException, Path, Query, Request, WebSocket
 from sqlalchemy.orm import Session
 
-from controller.approval import sign
+from controller.approval import derive_rig_key, sign
 from controller.rig_model import RigModel
 from server.auth import COOKIE, CSRF_HEADER, find_session, role_at_least
 from server.db import Database, LoginSession, User
@@ -40,7 +40,8 @@ class AppContext:
     viewers: dict[str, Any] = field(default_factory=dict)
     throttle: LoginThrottle = field(default_factory=LoginThrottle)
     command_key: bytes | None = None
-    """Signs the commands that can move a rig (``settings.command_key_file``)."""
+    """The master key (``settings.command_key_file``): each rig's key, derived from it, signs
+    the commands that can move that rig."""
 
     def approval(
         self, verb: str, rig_id: str, round_id: str, by: str, holes: str = ""
@@ -48,7 +49,8 @@ class AppContext:
         """A fresh signed approval of one command, or ``None`` without a key."""
         if self.command_key is None:
             return None
-        return sign(self.command_key, verb, rig_id, round_id, by, time.time(), holes)
+        key = derive_rig_key(self.command_key, rig_id)
+        return sign(key, verb, rig_id, round_id, by, time.time(), holes)
 
 
 def context(request: Request) -> AppContext:

@@ -25,6 +25,7 @@ from typing import Any
 import zenoh
 
 from controller import wire
+from controller.approval import derive_rig_key
 from controller.link import ZenohConfig, open_session, rig_key
 from controller.msgauth import genuine, reply_context
 from controller.rt_priority import request_realtime
@@ -60,9 +61,12 @@ class RigHub:
         supervise: bool = True,
     ) -> None:
         self.rig_ids = rig_ids
-        self._key = command_key
-        """With the command key, a state, event or reply counts only if the controller signed it
-        (controller/msgauth.py); a foreign one is dropped and counted in ``refused``."""
+        self._keys = (
+            None if command_key is None else {r: derive_rig_key(command_key, r) for r in rig_ids}
+        )
+        """With the master command key, a state, event or reply counts only if that rig's
+        controller signed it with its own key (controller/msgauth.py, controller/approval.py); a
+        foreign one is dropped and counted in ``refused``."""
         self.refused: dict[str, int] = {}
         self.session = open_session(config, "server")
         self.states: dict[str, wire.State] = {}
@@ -103,7 +107,10 @@ class RigHub:
     def _from_controller(self, sample: zenoh.Sample, what: str) -> bytes | None:
         """The sample's payload if its rig's controller sent it, else ``None`` (logged)."""
         key, body = str(sample.key_expr), sample.payload.to_bytes()
-        if self._key is None or genuine(self._key, key, body, _attached(sample)):
+        if self._keys is None:
+            return body
+        rig = _rig_of(key)
+        if rig in self._keys and genuine(self._keys[rig], key, body, _attached(sample)):
             return body
         self._refuse(key, f"{what} not signed by the rig's controller")
         return None
@@ -230,8 +237,11 @@ class RigHub:
             if r.ok is None:
                 continue
             answer = r.ok.payload.to_bytes()
-            if self._key is not None and not genuine(
-                self._key, key, answer, _attached(r.ok), reply_context(body, nonce)
+            if self._keys is not None and not (
+                rig_id in self._keys
+                and genuine(
+                    self._keys[rig_id], key, answer, _attached(r.ok), reply_context(body, nonce)
+                )
             ):
                 self._refuse(key, "reply not signed by the rig's controller")
                 continue
@@ -263,6 +273,7 @@ class RigClient:
         command_key: bytes | None = None,
         supervision_period_s: float = 0.1,
     ) -> None:
+        """``command_key``: the master key (the rig's own is derived from it)."""
         self.rig_id = rig_id
         self.events: list[wire.Event] = []
         self._lock = threading.Lock()

@@ -211,3 +211,85 @@ def test_a_controller_with_a_key_refuses_a_forged_start_over_zenoh(tmp_path: Pat
         proc.wait(15)
     text = log.read_text()
     assert "refused start: start refused: the approval's signature is wrong" in text, text
+
+
+def test_each_rig_has_its_own_key_and_one_rigs_key_signs_for_no_other(tmp_path: Path) -> None:
+    """The server's master key gives each rig a key of its own; a token signed with rig r1's key
+    (a leaked r1 host) or with the master itself is refused by r2's controller."""
+    from controller.approval import derive_rig_key, write_rig_key
+
+    master = bytes(range(32))
+    k1, k2 = derive_rig_key(master, "r1"), derive_rig_key(master, "r2")
+    assert len({k1, k2, master}) == 3 and derive_rig_key(master, "r1") == k1
+    r2 = CommandHandler(Sequencer(RIG), "r2", Verifier(k2), clock=lambda: NOW)
+    digest = holes_digest(HOLES)
+    for key in (k1, master):
+        forged = sign(key, "start", "r2", "R1", "mallory", NOW, digest)
+        reply = r2.handle(
+            "start", wire.StartCmd(round_id="R1", holes=HOLES, approval=forged), _fb(), 0.0
+        )
+        assert not reply.ok and "signature is wrong" in reply.reason, reply.reason
+    good = sign(k2, "start", "r2", "R1", "olga", NOW, digest)
+    assert r2.handle(
+        "start", wire.StartCmd(round_id="R1", holes=HOLES, approval=good), _fb(), 0.0
+    ).ok
+    # the key file a controller is given: its own key, private, rewritten only if it differs
+    path = write_rig_key(master, "r2", tmp_path / "rig-r2.key")
+    assert load_key(path) == k2 and path.stat().st_mode & 0o777 == 0o600
+    mtime = path.stat().st_mtime_ns
+    assert write_rig_key(master, "r2", path) == path and path.stat().st_mtime_ns == mtime
+    assert load_key(write_rig_key(b"\x01" * 32, "r2", path)) == derive_rig_key(b"\x01" * 32, "r2")
+
+
+def test_the_hub_believes_a_rig_only_under_that_rigs_own_key() -> None:
+    """A state for r2 signed with r1's key (a leaked r1 host speaking for r2) is refused by the
+    server's hub; the same state signed with r2's key is taken."""
+    import zenoh
+
+    from controller.approval import derive_rig_key
+    from controller.msgauth import tag
+    from server.link import RigHub
+
+    master = bytes(range(32))
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    hub = RigHub(
+        ("r1", "r2"),
+        ZenohConfig(listen=(endpoint,)),
+        lambda ev: None,
+        command_key=master,
+        supervise=False,
+    )
+    rig_side = zenoh.open(ZenohConfig(connect=(endpoint,)).to_zenoh())
+    try:
+        st = wire.State(
+            rig_id="r2",
+            t_s=0.0,
+            phase="IDLE",
+            round_id=None,
+            hole=None,
+            joints=(0.0,) * 6,
+            q7_m=0.0,
+            rock_drill_m=0.0,
+            valves=(0,) * 8,
+            faults=(),
+            drilled=(),
+            skipped=(),
+            supervised=False,
+            machine_ok=True,
+        )
+        key, body = "jumbo/rig/r2/state", wire.dump(st)
+        time.sleep(0.5)
+        end = time.monotonic() + 10
+        while not hub.refused.get(key) and time.monotonic() < end:
+            rig_side.put(key, body, attachment=tag(derive_rig_key(master, "r1"), key, body))
+            time.sleep(0.1)
+        assert hub.refused.get(key) and "r2" not in hub.states
+        end = time.monotonic() + 10
+        while "r2" not in hub.states and time.monotonic() < end:
+            rig_side.put(key, body, attachment=tag(derive_rig_key(master, "r2"), key, body))
+            time.sleep(0.1)
+        assert hub.states["r2"] == st
+    finally:
+        rig_side.close()
+        hub.close()

@@ -70,11 +70,12 @@ def test_the_rig_link_is_tls_with_an_identity_each_and_access_control() -> None:
         "./secrets/tls/ca.pem",
         "./secrets/command.key",
     }
-    assert _mounts(s["controller"]) == {
+    assert _mounts(s["controller"]) == {  # its own rig's key, never the server's master
         "./secrets/zenoh/rig-r1.cred",
         "./secrets/tls/ca.pem",
-        "./secrets/command.key",
+        "./secrets/rig-r1.key",
     }
+    assert ctl[ctl.index("--command-key") + 1] == "/secrets/rig-r1.key"
     assert not _mounts(s["hub"]) and not _mounts(s["sim"])
 
 
