@@ -32,11 +32,13 @@ $(VENV)/.bench: $(VENV)/.test
 run: $(VENV)/.main
 	$(BIN)/jumbo up --data var/up
 
-# Headless: the paper's Trælen round, checked, drilled in simulated time, reported.
+# Headless: the simulated machine calibrated, then the paper's Trælen round checked, drilled in
+# simulated time with the calibrated rig file, reported.
 round: $(VENV)/.main
 	$(BIN)/jumbo plan check plans/traelen.json
 	mkdir -p var
-	$(BIN)/jumbo round plans/traelen.json --face rough --in-process --report var/traelen-report.html
+	$(BIN)/jumbo calibrate --in-process --out var/calibrated-rig.toml
+	$(BIN)/jumbo round plans/traelen.json --face rough --in-process --rig var/calibrated-rig.toml --report var/traelen-report.html
 
 lint: $(VENV)/.test
 	$(BIN)/ruff check .

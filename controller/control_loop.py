@@ -10,6 +10,8 @@ regardless.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from controller.can.bus import CanPort
@@ -64,7 +66,7 @@ class ControlLoop:
         elif t_s - self._alive_t > timeout:
             reason = f"machine alive counter stuck for more than {timeout * 1000:.0f} ms"
         s = self.signals
-        q = np.array([s.get(n, np.nan) for n in JOINT_POSITIONS[:6]])
+        q = self.rig.joints_from_readings(np.array([s.get(n, np.nan) for n in JOINT_POSITIONS[:6]]))
         return Feedback(
             q=q,
             q7_m=s.get("pos_feeder_telescope", np.nan),
@@ -110,13 +112,20 @@ class ControlLoop:
                     self._offset, self._offset_unset = t_s - machine_t, False
                 self._sample_t = self._offset + machine_t
                 self._sample_machine_t = machine_t
-                self._sample_x = np.array([self.signals[n] for n in JOINT_POSITIONS])
+                x = np.array([self.signals[n] for n in JOINT_POSITIONS])
+                x[:6] = self.rig.joints_from_readings(x[:6])
+                self._sample_x = x
 
     def tick(self, t_s: float, supervision_age_s: float | None) -> Outputs:
         """One cycle at ``t_s``; ``supervision_age_s`` since the supervisor's last heartbeat."""
+        return self.exchange(t_s, lambda fb: self.seq.tick(t_s, fb, supervision_age_s))
+
+    def exchange(self, t_s: float, decide: Callable[[Feedback], Outputs]) -> Outputs:
+        """One cycle at ``t_s`` with ``decide`` in the sequencer's place (the sequencer's own
+        cycle, or a calibration's pose program): frames in, its outputs out."""
         self.t_s = t_s
         self._receive(t_s)
-        out = self.seq.tick(t_s, self.feedback(t_s), supervision_age_s)
+        out = decide(self.feedback(t_s))
         if out.send_valves:
             v = dict(zip(JOINT_VALVES, out.valves, strict=True))
             self.port.send("ValveCmdBoom", {k: v[k] for k in JOINT_VALVES[:4]})

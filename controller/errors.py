@@ -71,3 +71,8 @@ class JournalError(JumboError):
 class RoundError(JumboError, ValueError):
     """A round the sequencer cannot start: one already running, or no hole (the command
     handler refuses both before it asks; this is the sequencer's own guard)."""
+
+
+class CalibrationError(JumboError, ValueError):
+    """Calibration data that cannot determine the boom's parameters (too few or too alike
+    poses, a bad measurement file), with the reason."""

@@ -2,7 +2,8 @@
 
 For each hole (rig frame, validated): the level-feed target pose at the nominal standoff
 (:mod:`controller.holes`), Newton–Raphson IK from the analytic seed (falling back to the previous
-hole's solution), then the rig's joint limits. A hole that fails at the nominal standoff is tried
+hole's solution); on a calibrated rig the joints that droop into that pose
+(:meth:`~controller.rig_model.RigModel.unloaded`); then the rig's joint limits. A hole that fails at the nominal standoff is tried
 again further back, up to the feeder telescope's reach: the telescope trades 1:1 with the standoff
 along the hole axis, so a far hole the boom cannot reach may still be drilled with more feed
 extension. The result names the first reason a hole cannot be drilled.
@@ -71,7 +72,10 @@ def _solve_at(
     T = feeder_poses(collars, toes, standoffs)
     seeds = seed_estimates(rig, T)
     q, it, status, err = solve_ik_many(rig.screws_s, rig.M, T, seeds, standoffs, settings)
-    return wrap_revolute(rig, q), it, status, err
+    q = wrap_revolute(rig, q)
+    if rig.calibration is not None:  # aim the drooping boom: command what droops into the pose
+        q = np.array([rig.unloaded(row) for row in q])
+    return q, it, status, err
 
 
 def check_holes(

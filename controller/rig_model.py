@@ -263,6 +263,27 @@ class IKConfig(_Assumed):
     )
 
 
+class CalibrationTable(_Frozen):
+    """``[calibration]``: what ``jumbo calibrate`` identified (:mod:`controller.calibration`).
+
+    The joints' screws and origins in the file are then the calibrated ones; these are the
+    encoder model and the droop, ``θ = (reading − zero) / scale``,
+    ``θ_2' = θ_2 + (c_1 L + c_2 L²) cos θ_2 + c_3 cos(θ_2 + θ_5)`` and
+    ``θ_5' = θ_5 + c_4 cos(θ_2 + θ_5)`` (L the boom length, m)."""
+
+    zero: tuple[float, ...]
+    """Per joint of the chain: reading − true value at zero, rad or m."""
+    scale: tuple[float, ...]
+    """Per joint: reading per unit of true motion (1 but for a measured prismatic joint)."""
+    droop: tuple[float, float, float, float]
+    """``(c_1, c_2, c_3, c_4)``: rad/m, rad/m², rad, rad."""
+    poses: int = Field(ge=1)
+    residual_rms_m: float = Field(ge=0)
+    sigma: dict[str, float] = Field(default_factory=dict)
+    """One standard deviation of every identified parameter, by name."""
+    source: str = ""
+
+
 class RigTarget(_Assumed):
     """A survey target fixed on the rig, at ``position_m`` in F_s."""
 
@@ -301,9 +322,15 @@ class RigModel(_Frozen):
     control: ControlConfig
     safety: SafetyConfig
     targets: tuple[RigTarget, ...] = ()
+    calibration: CalibrationTable | None = None
 
     @model_validator(mode="after")
     def _consistent(self) -> RigModel:
+        cal = self.calibration
+        if cal is not None and not (len(cal.zero) == len(cal.scale) == len(self.joints)):
+            raise ValueError("calibration: zero and scale need one number per joint")
+        if cal is not None and not all(0.9 < v < 1.1 for v in cal.scale):
+            raise ValueError("calibration.scale: each within 10 % of 1")
         names = [j.name for j in self.joints] + [self.feeder_telescope.name]
         dup = sorted({n for n in names if names.count(n) > 1})
         if dup:
@@ -358,14 +385,61 @@ class RigModel(_Frozen):
     def joint_names(self) -> tuple[str, ...]:
         return tuple(j.name for j in self.joints)
 
+    @functools.cached_property
+    def boom_length_m(self) -> float:
+        """The boom's length at home, lift pivot (joint 2) to the feeder joints (joint 5), in the
+        vertical plane: the lever the boom's weight bends."""
+        d = self.origins_s[4] - self.origins_s[1]
+        return float(math.hypot(d[0], d[2]))
+
     @property
     def standoff_m(self) -> float:
         """Nominal distance from F_fs back from the collar: feeder front + approach clearance."""
         return self.feeder.slew_to_front_m + self.feeder.approach_clearance_m
 
+    def joints_from_readings(self, readings: np.ndarray) -> np.ndarray:
+        """The chain's joints from their encoder readings: ``(r − zero) / scale`` once
+        calibrated, the readings themselves before."""
+        r = np.asarray(readings, dtype=np.float64)
+        cal = self.calibration
+        if cal is None:
+            return r
+        return (r - np.asarray(cal.zero)) / np.asarray(cal.scale)
+
+    def droop_rad(self, q: np.ndarray) -> tuple[float, float]:
+        """The boom lift's and the feeder lift's droop at joints ``q`` (0 uncalibrated)."""
+        cal = self.calibration
+        if cal is None:
+            return 0.0, 0.0
+        c1, c2, c3, c4 = cal.droop
+        L = self.boom_length_m + float(q[2])
+        level = math.cos(float(q[1]) + float(q[4]))
+        return (c1 * L + c2 * L * L) * math.cos(float(q[1])) + c3 * level, c4 * level
+
+    def loaded(self, q: np.ndarray) -> np.ndarray:
+        """The joints the boom's geometry takes at joints ``q``: the lifts plus their droop."""
+        out = np.array(q, dtype=np.float64)
+        d2, d5 = self.droop_rad(out)
+        out[1] += d2
+        out[4] += d5
+        return out
+
+    def unloaded(self, q_pose: np.ndarray) -> np.ndarray:
+        """The joints to command so the drooping boom takes ``q_pose`` (inverse of
+        :meth:`loaded`, by fixed point: the droop changes by µrad over the correction)."""
+        q = np.array(q_pose, dtype=np.float64)
+        for _ in range(5):
+            d2, d5 = self.droop_rad(q)
+            q[1], q[4] = q_pose[1] - d2, q_pose[4] - d5
+        return q
+
+    def pose(self, q: np.ndarray) -> np.ndarray:
+        """``T_rig_fs`` at joints ``q``, droop included: eq. 1 at :meth:`loaded` joints."""
+        return fk(self.screws_s, self.M, self.loaded(q))
+
     def feeder_front_m(self, q: np.ndarray, q7_m: float) -> np.ndarray:
         """The feeder front (centraliser) in F_s: ``p + (slew_to_front_m + θ7) x̂`` of ``T(q)``."""
-        T = fk(self.screws_s, self.M, q)
+        T = self.pose(q)
         return T[:3, 3] + (self.feeder.slew_to_front_m + q7_m) * T[:3, 0]
 
     def ik_settings(self, stop: StopRule = StopRule.COLLAR) -> IKSettings:

@@ -17,6 +17,10 @@ from controller.errors import TrajectoryError
 from controller.rig_model import RigModel
 
 _SLACK = 1e-6
+START_SLACK = 0.02
+"""rad or m: a boom at rest on an end stop, or an encoder whose zero is a little off, may read
+this far outside the range (the safety monitor's range check allows the same); the move then
+starts from the nearest point of the range, and the PID takes up the difference."""
 
 
 @dataclass(frozen=True)
@@ -59,10 +63,10 @@ def plan_move(
     n = len(rig.joints)
     q_from = np.asarray(q_from, dtype=np.float64)
     q_to = np.asarray(q_to, dtype=np.float64)
-    for name, q in (("start", q_from), ("target", q_to)):
+    for name, q, slack in (("start", q_from, START_SLACK), ("target", q_to, 1e-3)):
         if not np.all(np.isfinite(q)):
             raise TrajectoryError(f"{name} joints are not finite")
-        bad = np.flatnonzero((q < rig.q_min - 1e-3) | (q > rig.q_max + 1e-3))
+        bad = np.flatnonzero((q < rig.q_min - slack) | (q > rig.q_max + slack))
         if bad.size:
             j = rig.joints[int(bad[0])]
             raise TrajectoryError(

@@ -34,6 +34,7 @@ from controller.survey import plan_to_rig
 from controller.wire import EventKind
 from server import cli as server_cli
 from sim import cli as sim_cli
+from sim.cli import add_true_rig_options, true_rig_seed
 
 _PLANS = Path(__file__).resolve().parent.parent / "plans"
 
@@ -57,7 +58,7 @@ def _round_in_process(args: argparse.Namespace, rig: RigModel, plan: Plan) -> Ro
     injection = Injection(parse_spec(args.inject), rig) if args.inject else None
     if injection and injection.spec.hole and injection.spec.hole not in {h.id for h in plan.holes}:
         raise JumboError(f"--inject {args.inject}: the plan has no hole {injection.spec.hole!r}")
-    local = LocalRound(rig, plan, args.face, args.seed)
+    local = LocalRound(rig, plan, args.face, args.seed, true_rig_seed=true_rig_seed(args))
     n = len(plan.holes)
 
     def progress(r: LocalRound) -> None:
@@ -111,6 +112,8 @@ def _round_processes(args: argparse.Namespace, plan: Plan) -> RoundOutcome:
         workdir,
         face=args.face,
         seed=args.seed,
+        true_rig_seed=true_rig_seed(args),
+        rig_file=Path(args.rig) if args.rig and not args.paper_faithful else None,
         time_scale=args.speed or 1.0,
         command_key=write_rig_key(key, "r1", workdir / "rig-r1.key"),
         zenoh_identities=identities,
@@ -223,6 +226,8 @@ def cmd_round(args: argparse.Namespace, out: TextIO) -> int:
     from controller.report_render import render_report
 
     rig = load_rig(args.rig)
+    if args.paper_faithful and rig.calibration is not None:
+        rig = load_rig(None)  # the paper's model: the drawing, no calibration or compensation
     plan = load_plan(args.plan)
     if args.survey:
         plan = plan_to_rig(plan, registration(args.survey, rig))
@@ -281,6 +286,8 @@ def cmd_round(args: argparse.Namespace, out: TextIO) -> int:
         "live_deviation": live,
         "face": args.face,
         "seed": args.seed,
+        "true_rig_seed": true_rig_seed(args),
+        "rig": {"name": rig.name, "calibrated": rig.calibration is not None},
         "mode": "in-process" if args.in_process else "processes",
         "sim_time_s": sim_s,
         "wall_time_s": wall_s,
@@ -322,6 +329,64 @@ def _fault_line(f: dict[str, Any]) -> str:
     )
 
 
+def cmd_calibrate(args: argparse.Namespace, out: TextIO) -> int:
+    """Measure (in process, or from a file), identify, write the calibrated rig file."""
+    from controller.calibration import calibrated_rig_text
+    from controller.errors import CalibrationError
+    from controller.rig_model import DEFAULT_RIG_PATH
+    from jumbo.calibrate import calibrate, read_survey, survey_in_process
+
+    rig_path = Path(args.rig) if args.rig else DEFAULT_RIG_PATH
+    rig = load_rig(args.rig)
+    if args.measurements:
+        survey = read_survey(Path(args.measurements))
+        where = args.measurements
+    elif args.in_process:
+        plan = load_plan(args.plan)
+        if plan.frame != "rig":
+            raise JumboError(f"{args.plan}: jumbo calibrate needs a plan in the rig frame")
+        survey = survey_in_process(
+            rig, plan, args.face, args.seed, true_rig_seed(args), args.poses, args.sigma
+        )
+        where = f"the simulated rig (true rig {true_rig_seed(args)}), in process"
+    else:
+        raise CalibrationError("give --in-process (the simulated rig) or --measurements FILE")
+    if args.save_measurements:
+        Path(args.save_measurements).write_text(json.dumps(survey.to_json()), encoding="utf-8")
+    cal = calibrate(rig, survey)
+    text = calibrated_rig_text(
+        rig_path.read_text(encoding="utf-8"),
+        rig,
+        cal,
+        f"jumbo calibrate: {len(survey.poses)} poses from {where}",
+    )
+    Path(args.out).write_text(text, encoding="utf-8")
+    load_rig(args.out)  # what it wrote loads
+    summary = {
+        "out": args.out,
+        "poses": cal.poses,
+        "residual_rms_m": cal.residual_rms_m,
+        "residual_max_m": cal.residual_max_m,
+        "condition": cal.condition,
+        "parameters": {
+            n: {"value": float(v), "sigma": float(s)}
+            for n, v, s in zip(cal.names, cal.values, cal.sigma, strict=True)
+        },
+    }
+    if args.json:
+        out.write(json.dumps(summary, indent=2) + "\n")
+    else:
+        out.write(
+            f"{args.out}: calibrated from {cal.poses} poses; residual rms "
+            f"{cal.residual_rms_m * 1000:.2f} mm (max {cal.residual_max_m * 1000:.2f} mm), "
+            f"condition {cal.condition:.3g}\n"
+        )
+        for n, v, s in zip(cal.names, cal.values, cal.sigma, strict=True):
+            if n.endswith(".zero"):
+                out.write(f"  {n:24s} {v * 1000:+8.3f} ± {s * 1000:.3f} (mrad or mm)\n")
+    return EXIT_OK
+
+
 def cmd_faults(args: argparse.Namespace, out: TextIO) -> int:
     """The fault matrix in simulated time: every kind in every active phase, one row each."""
     import time
@@ -334,7 +399,9 @@ def cmd_faults(args: argparse.Namespace, out: TextIO) -> int:
         raise JumboError(f"{args.plan}: jumbo faults needs a plan in the rig frame")
     specs = [parse_spec(s) for s in args.only] if args.only else matrix_specs(plan)
     t0 = time.perf_counter()
-    rows = [r.as_json() for r in run_matrix(rig, plan, specs, args.face, args.seed)]
+    rows = [
+        r.as_json() for r in run_matrix(rig, plan, specs, args.face, args.seed, true_rig_seed(args))
+    ]
     wall = time.perf_counter() - t0
     passed = sum(r["passed"] for r in rows)
     if args.json:
@@ -382,6 +449,8 @@ def cmd_up(args: argparse.Namespace, out: TextIO) -> int:
             face_plan_rig=face_plan,
             face=args.face,
             seed=args.seed,
+            true_rig_seed=true_rig_seed(args),
+            rig_file=Path(args.rig) if args.rig else None,
             sim=not args.no_sim,
             can_interface=args.can_interface,
             can_channel=args.can_channel,
@@ -444,6 +513,7 @@ def add_commands(sub: Subparsers) -> None:
         "--workdir", help="processes: folder for logs, journal and the as-drilled survey"
     )
     rnd.add_argument("--seed", type=int, default=1)
+    add_true_rig_options(rnd)
     rnd.add_argument("--report", help="write the accuracy report (.json, .csv, .html, .xml)")
     rnd.add_argument(
         "--as-drilled", help="write the simulator's as-drilled survey (.json, .csv or .xml DRPQual)"
@@ -457,14 +527,48 @@ def add_commands(sub: Subparsers) -> None:
         metavar="KIND[:ARGS]@PHASE[:HOLE][+S]",
         help="in-process: inject one fault, e.g. stuck_valve:boom_slew:0.9@DRILL:2; the JSON gains 'fault'",
     )
-    rnd.add_argument("--rig", help=RIG_HELP)
+    rnd.add_argument("--rig", help=RIG_HELP + "; a calibrated one (jumbo calibrate) aims better")
+    rnd.add_argument(
+        "--paper-faithful",
+        action="store_true",
+        help="the paper's controller: the rig file's drawing (a calibrated --rig is set aside "
+        "for the packaged drawing), no compensation; the baseline every gain is measured against",
+    )
     rnd.set_defaults(func=cmd_round)
+    cal = sub.add_parser(
+        "calibrate",
+        help="drive the boom through designed poses, measure its targets, write a calibrated rig file",
+    )
+    cal.add_argument("--out", required=True, help="the calibrated rig file to write (TOML)")
+    cal.add_argument("--rig", help=RIG_HELP + " (its drawing: not a calibrated file)")
+    cal.add_argument(
+        "--in-process", action="store_true", help="against the simulated rig, in this process"
+    )
+    cal.add_argument(
+        "--measurements", help="a total-station file of readings and targets (a real rig)"
+    )
+    cal.add_argument("--save-measurements", help="keep the measurements as such a file")
+    cal.add_argument(
+        "--plan",
+        default=str(_PLANS / "traelen.json"),
+        help="in process: the plan whose rock the poses keep clear of",
+    )
+    cal.add_argument("--face", choices=("smooth", "rough"), default="smooth")
+    cal.add_argument("--seed", type=int, default=1)
+    cal.add_argument("--poses", type=int, default=24, help="how many poses (at least 20)")
+    cal.add_argument(
+        "--sigma", type=float, default=0.001, help="the total station's noise, m per coordinate"
+    )
+    cal.add_argument("--json", action="store_true", help="print the identified parameters")
+    add_true_rig_options(cal)
+    cal.set_defaults(func=cmd_calibrate)
     flt = sub.add_parser(
         "faults", help="the fault matrix in simulated time: every fault kind in every phase"
     )
     flt.add_argument("--plan", default=str(_PLANS / "traelen.json"), help="a rig-frame plan")
     flt.add_argument("--face", choices=("smooth", "rough"), default="smooth")
     flt.add_argument("--seed", type=int, default=1)
+    add_true_rig_options(flt)
     flt.add_argument(
         "--only", action="append", default=[], metavar="SPEC", help="just these faults (repeatable)"
     )
@@ -486,6 +590,10 @@ def add_commands(sub: Subparsers) -> None:
     up.add_argument("--face-survey", help="survey, when the face plan is in the site frame")
     up.add_argument("--face", choices=("smooth", "rough"), default="rough")
     up.add_argument("--seed", type=int, default=1)
+    add_true_rig_options(up)
+    up.add_argument(
+        "--rig", help=RIG_HELP + " for the controllers (a calibrated one from jumbo calibrate)"
+    )
     up.add_argument(
         "--no-sim", action="store_true", help="a real rig: no simulator or hub, CAN from below"
     )

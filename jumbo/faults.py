@@ -350,11 +350,12 @@ def run_matrix(
     specs: list[FaultSpec] | None = None,
     face: str = "smooth",
     seed: int = 1,
+    true_rig_seed: int | None = 1,
 ) -> list[FaultResult]:
     """Every fault of ``specs`` (default :func:`matrix_specs`) injected, each into a fork of one
     round taken on the first cycle of its phase and hole (plus its offset)."""
     specs = specs or matrix_specs(plan)
-    base = LocalRound(rig, plan, face, seed)  # type: ignore[arg-type]
+    base = LocalRound(rig, plan, face, seed, true_rig_seed=true_rig_seed)  # type: ignore[arg-type]
     results: dict[int, FaultResult] = {}
     first = plan.holes[0].id
     try:

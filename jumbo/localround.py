@@ -70,6 +70,8 @@ class LocalRound:
     face: FaceKind = "smooth"
     seed: int = 1
     params: SimParams | None = None
+    true_rig_seed: int | None = 1
+    """Which simulated machine as built (``sim/truth.py``); ``None``: exactly as drawn."""
 
     def __post_init__(self) -> None:
         if self.plan.frame != "rig":
@@ -77,7 +79,9 @@ class LocalRound:
         self.params = self.params or load_params()
         self.channel = channel = f"jumbo-{uuid.uuid4().hex[:8]}"
         self._sim_bus = open_bus("virtual", channel)
-        boom = load_boom(self.params.deflection)
+        boom = load_boom(
+            self.params.deflection, true_rig=self.params.true_rig, true_rig_seed=self.true_rig_seed
+        )
         rock = build_face(
             self.plan.collars_m(), self.plan.toes_m(), self.face, self.params.face, self.seed
         )

@@ -65,6 +65,11 @@ class RigProcesses:
     rig_id: str = "r1"
     face: str = "smooth"
     seed: int = 1
+    true_rig_seed: int | None = 1
+    """The simulated machine as built (``None``: as drawn)."""
+    rig_file: Path | None = None
+    """The controller's rig file (a calibrated one from ``jumbo calibrate``); default the
+    packaged drawing."""
     time_scale: float = 1.0
     penetration_m_s: float | None = None
     router: str | None = None
@@ -129,6 +134,11 @@ class RigProcesses:
                 self.face,
                 "--seed",
                 str(self.seed),
+                *(
+                    ["--ideal-rig"]
+                    if self.true_rig_seed is None
+                    else ["--true-rig-seed", str(self.true_rig_seed)]
+                ),
                 "--as-drilled",
                 str(self.as_drilled),
                 "--time-scale",
@@ -173,6 +183,7 @@ class RigProcesses:
                     else []
                 ),
                 *(["--command-key", str(self.command_key)] if self.command_key else []),
+                *(["--rig", str(self.rig_file)] if self.rig_file else []),
                 *(
                     ["--supervision-timeout", str(self.supervision_timeout_s)]
                     if self.supervision_timeout_s

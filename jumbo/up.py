@@ -45,10 +45,14 @@ class UpConfig:
     face_plan_rig: Plan
     face: str
     seed: int
+    true_rig_seed: int | None
+    """The first rig's simulated machine as built (rig i gets seed + i; ``None``: as drawn)."""
     sim: bool
     can_interface: str
     can_channel: str
     viewer: bool
+    rig_file: Path | None = None
+    """The controllers' rig file (default the packaged drawing)."""
     penetration_m_s: float | None = None
     router: bool = False
     """Start a Zenoh router (``jumbo router``) and connect the server and every controller to
@@ -185,6 +189,8 @@ def run_up(cfg: UpConfig, out: TextIO) -> int:
                 rig_id=rig_id,
                 face=cfg.face,
                 seed=cfg.seed + i,
+                true_rig_seed=None if cfg.true_rig_seed is None else cfg.true_rig_seed + i,
+                rig_file=cfg.rig_file,
                 penetration_m_s=cfg.penetration_m_s,
                 router=router_endpoint,
                 command_key=write_rig_key(master, rig_id, work / "command.key"),

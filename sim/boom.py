@@ -1,9 +1,10 @@
 """The simulator's own kinematics of the boom: the truth the controller's model approximates.
 
-It reads the rig file as data (the same TOML the controller uses) and adds what the controller
-does not know: the boom droops under gravity, an extra lift rotation
-``δθ2 = k (L / L_ref)² cos θ2`` with ``L`` the boom's length from the lift pivot. Plain numpy PoE
-(``T = Π e^{[S_i]θ_i} M``), no controller code.
+It reads the rig file as data (the drawing: the same TOML the controller starts from) and adds
+what the controller does not know: the machine as built (``sim/truth.py``: axes off their
+drawn place and direction, encoder zeros, the telescope's scale), and the boom and the feed
+droop under gravity (:meth:`Boom.droop_rad`, with ``L`` the boom's length from the lift pivot).
+Plain numpy PoE (``T = Π e^{[S_i]θ_i} M``), no controller code.
 """
 
 from __future__ import annotations
@@ -15,7 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.params import Deflection
+from sim.params import Deflection, TrueRig
+from sim.truth import RigErrors, draw_errors, ideal
 
 
 def rig_file_path() -> Path:
@@ -47,26 +49,46 @@ class Boom:
     stroke_m: float
     home_boom_length_m: float
     deflection: Deflection
+    errors: RigErrors
+    """The machine as built; ``screws`` above are the drawing's."""
 
-    def droop_rad(self, q: np.ndarray) -> float:
-        L = self.home_boom_length_m + q[2]
-        return (
-            self.deflection.boom_rad_at_7m
-            * (L / self.deflection.reference_length_m) ** 2
-            * float(np.cos(q[1]))
-        )
+    def readings(self, q_true: np.ndarray) -> np.ndarray:
+        """Encoder readings of joints 1–6 (before noise and counts) at the true joints."""
+        return self.errors.readings(q_true)
+
+    def droop_rad(self, q: np.ndarray) -> tuple[float, float]:
+        """Extra rotations of the boom lift and the feeder lift under gravity: the boom a
+        cantilever under its own weight (end slope ∝ L³), the feed a load at its end whose
+        moment grows with the boom's length and how level the feed is::
+
+            δθ2 = k_b (L/L_ref)³ cos θ2 + k_f (L/L_ref) cos(θ2 + θ5),   δθ5 = k_5 cos(θ2 + θ5)
+        """
+        d = self.deflection
+        L = (self.home_boom_length_m + q[2]) / d.reference_length_m
+        feed_level = float(np.cos(q[1] + q[4]))
+        boom = d.boom_rad_at_7m * L**3 * float(np.cos(q[1])) + d.feed_weight_rad * L * feed_level
+        return boom, d.feeder_lift_rad * feed_level
 
     def pose(self, q: np.ndarray) -> np.ndarray:
         """True ``T_rig_fs`` for joints 1–6, droop included."""
         qt = np.array(q[:6], dtype=np.float64)
-        qt[1] += self.droop_rad(qt)
+        d2, d5 = self.droop_rad(qt)
+        qt[1] += d2
+        qt[4] += d5
         T = np.eye(4)
-        for S, th in zip(self.screws, qt, strict=True):
+        for S, th in zip(self.errors.screws, qt, strict=True):
             T = T @ _exp(S, float(th))
         return T @ self.M
 
 
-def load_boom(deflection: Deflection, path: str | Path | None = None) -> Boom:
+def load_boom(
+    deflection: Deflection,
+    path: str | Path | None = None,
+    true_rig: TrueRig | None = None,
+    true_rig_seed: int | None = None,
+) -> Boom:
+    """The boom of the rig file; built with the errors of ``true_rig`` drawn for
+    ``true_rig_seed``, or exactly as drawn when either is ``None`` (an ideal rig)."""
     data = tomllib.loads(Path(path or rig_file_path()).read_text(encoding="utf-8"))
     joints = data["joints"]
     tel = data["feeder_telescope"]
@@ -74,8 +96,14 @@ def load_boom(deflection: Deflection, path: str | Path | None = None) -> Boom:
     M[:3, :3] = np.array(data["home"]["rotation"])
     M[:3, 3] = data["home"]["position_m"]
     origins = np.array([j["origin_m"] for j in joints])
+    screws = np.array([j["screw"] for j in joints], dtype=np.float64)
+    errors = (
+        ideal(screws)
+        if true_rig is None or true_rig_seed is None
+        else draw_errors(screws, origins, [j["type"] for j in joints], true_rig, true_rig_seed)
+    )
     return Boom(
-        screws=np.array([j["screw"] for j in joints], dtype=np.float64),
+        screws=screws,
         M=M,
         q_min=np.array([j["min"] for j in joints] + [tel["min"]]),
         q_max=np.array([j["max"] for j in joints] + [tel["max"]]),
@@ -86,4 +114,5 @@ def load_boom(deflection: Deflection, path: str | Path | None = None) -> Boom:
         stroke_m=float(data["feeder"]["rock_drill_stroke_m"]),
         home_boom_length_m=float(np.linalg.norm(origins[4][[0, 2]] - origins[1][[0, 2]])),
         deflection=deflection,
+        errors=errors,
     )

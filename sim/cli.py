@@ -64,9 +64,30 @@ def cmd_sim(args: argparse.Namespace, out: TextIO) -> int:
             time_scale=args.time_scale,
             penetration_m_s=args.penetration,
             faults=Path(args.faults) if args.faults else None,
+            true_rig_seed=true_rig_seed(args),
         ),
         lambda: enter_realtime("sim", args.rt_priority),
     )
+
+
+def add_true_rig_options(p: argparse.ArgumentParser) -> None:
+    """``--true-rig-seed N`` and ``--ideal-rig``: which simulated machine as built."""
+    p.add_argument(
+        "--true-rig-seed",
+        type=int,
+        default=1,
+        help="which machine as built: its axes, encoder zeros and telescope scale off the rig "
+        "file's drawing by a seeded draw of sim/params.toml [true_rig] (default 1)",
+    )
+    p.add_argument(
+        "--ideal-rig",
+        action="store_true",
+        help="a machine exactly as the rig file draws it (no build errors; droop still there)",
+    )
+
+
+def true_rig_seed(args: argparse.Namespace) -> int | None:
+    return None if args.ideal_rig else int(args.true_rig_seed)
 
 
 def add_commands(sub: Subparsers) -> None:
@@ -88,6 +109,7 @@ def add_commands(sub: Subparsers) -> None:
     simp.add_argument("--can-channel", default="ws://127.0.0.1:54700")
     simp.add_argument("--face", choices=("smooth", "rough"), default="smooth")
     simp.add_argument("--seed", type=int, default=1)
+    add_true_rig_options(simp)
     simp.add_argument("--as-drilled", help="file the simulator keeps its as-drilled survey in")
     simp.add_argument("--time-scale", type=float, default=1.0)
     simp.add_argument(

@@ -31,6 +31,18 @@ class Encoders(_M):
 class Deflection(_M):
     boom_rad_at_7m: float
     reference_length_m: float = Field(gt=0)
+    feed_weight_rad: float = 0.0
+    feeder_lift_rad: float = 0.0
+
+
+class TrueRig(_M):
+    """The machine's manufacturing and wear errors against its drawing (``sim/truth.py``)."""
+
+    zero_offset_sigma_rad: float = Field(ge=0)
+    zero_offset_sigma_m: float = Field(ge=0)
+    axis_position_sigma_m: float = Field(ge=0)
+    axis_direction_sigma_rad: float = Field(ge=0)
+    telescope_scale_sigma: float = Field(ge=0)
 
 
 class RockDrill(_M):
@@ -65,6 +77,7 @@ class SimParams(_M):
     valves: Valves
     encoders: Encoders
     deflection: Deflection
+    true_rig: TrueRig
     rock_drill: RockDrill
     face: Face
     survey: Survey

@@ -260,7 +260,8 @@ class SimRig:
                 **{**self._frozen.__dict__, "alive": self.alive, "estop": self.faults.estop}
             )
         e = self.p.encoders
-        noisy = self.q + self.rng.normal(0.0, e.noise_sigma, 7) if e.noise_sigma > 0 else self.q
+        read = np.concatenate([self.boom.readings(self.q), self.q[6:]])
+        noisy = read + self.rng.normal(0.0, e.noise_sigma, 7) if e.noise_sigma > 0 else read
         q_meas = np.round(noisy / e.resolution) * e.resolution
         r_meas = round(self.r / e.resolution) * e.resolution
         for j, offset in self.faults.encoder_offsets.items():

@@ -41,6 +41,8 @@ class SimConfig:
     """Override of ``[rock_drill] penetration_m_s`` (soft rock for demos and browser tests)."""
     faults: Path | None = None
     """The fault file the machine's switches are read from (:mod:`sim.faultfile`)."""
+    true_rig_seed: int | None = 1
+    """Which machine as built (``sim/truth.py``); ``None``: the rig file's drawing exactly."""
 
 
 def _plan_points(path: Path) -> tuple[list[str], np.ndarray, np.ndarray]:
@@ -66,7 +68,7 @@ def run(
         params = params.model_copy(update={"rock_drill": drill})
     ids, collars, toes = _plan_points(cfg.plan)
     rig = SimRig(
-        load_boom(params.deflection),
+        load_boom(params.deflection, true_rig=params.true_rig, true_rig_seed=cfg.true_rig_seed),
         build_face(collars, toes, cfg.face, params.face, cfg.seed),
         params,
         seed=cfg.seed,

@@ -50,3 +50,12 @@ def as_drilled(
 
 def dumps(doc: dict[str, Any]) -> str:
     return json.dumps(doc, indent=2, ensure_ascii=False) + "\n"
+
+
+def measure_points(
+    pose: np.ndarray, points_fs: np.ndarray, sigma_m: float, rng: np.random.Generator
+) -> np.ndarray:
+    """A total station's measurement of targets fixed on the feed beam: their true positions in
+    F_s (``pose`` the machine's true ``T_rig_fs``) with its noise, σ per coordinate."""
+    pts = np.asarray(points_fs, dtype=np.float64) @ pose[:3, :3].T + pose[:3, 3]
+    return pts + rng.normal(0.0, sigma_m, pts.shape) if sigma_m > 0 else pts

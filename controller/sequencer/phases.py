@@ -12,7 +12,6 @@ import math
 import numpy as np
 
 from controller import wire
-from controller.kinematics import fk
 from controller.pid import VALVE_MAX, with_deadband
 from controller.reach import check_holes
 from controller.sequencer.moves import plan_moves
@@ -150,7 +149,7 @@ class Phases(RoundState):
             return
         # The controller's own as-drilled estimate (encoders + model): collar where the feed met
         # the rock, toe along the feeder axis x_slew = T[:3, 0] at the drilled depth.
-        axis = fk(self.rig.screws_s, self.rig.M, fb.q)[:3, 0]
+        axis = self.rig.pose(fb.q)[:3, 0]
         toe = self._collar_rig_m + depth * axis
         self._event(
             wire.HoleDrilled(

@@ -23,7 +23,7 @@ RIG = load_rig()
 
 @pytest.mark.parametrize(
     "name, face, bound_m, live_bound_m",
-    [("flekkefjord", "smooth", 0.05, 0.01), ("traelen", "rough", 0.10, 0.10)],
+    [("flekkefjord", "smooth", 0.08, 0.01), ("traelen", "rough", 0.12, 0.10)],
 )
 def test_paper_round_back_to_back(
     name: str, face: str, bound_m: float, live_bound_m: float
@@ -42,7 +42,8 @@ def test_paper_round_back_to_back(
     assert [h.id for h in survey.holes] == ids and all(h.toe is not None for h in survey.holes)
     report = build_report(plan, survey)
     assert report.summary.drilled == len(ids)
-    assert 0.005 < report.summary.mean_e < bound_m  # droop and (rough) face errors, never zero
+    # the machine as built (uncalibrated: the rig file's drawing), droop and (rough) face errors
+    assert 0.005 < report.summary.mean_e < bound_m
     for h in report.holes:
         assert h.depth_deviation_m == pytest.approx(0.0, abs=0.01)
     live = {e["hole"]: e["e_m"] for e in res.events if e["kind"] == "hole_collared"}
@@ -134,7 +135,7 @@ def test_jumbo_round_cli_json(tmp_path: Path, mode: str) -> None:
     assert r.returncode == 0, r.stderr + r.stdout[-3000:]
     doc = json.loads(r.stdout)
     assert doc["status"] == "done" and doc["drilled"] == ["1", "2"] and doc["skipped"] == []
-    assert 0 < doc["mean_e"] < 0.05
+    assert 0 < doc["mean_e"] < 0.08  # the machine as built, the rig file's drawing: centimetres
     assert doc["sim_time_s"] > 0 and doc["wall_time_s"] > 0  # speed: bench/bench_round.py
     if mode == "--processes":
         assert (tmp_path / "var" / "r1.journal").exists()

@@ -65,9 +65,10 @@ def test_encoders_quantise_and_add_noise() -> None:
 
 
 def test_droop_grows_with_reach_and_is_not_in_the_encoders() -> None:
-    short = BOOM.droop_rad(np.array([0, 0, 0.0, 0, 0, 0, 0]))
-    long = BOOM.droop_rad(np.array([0, 0, 2.0, 0, 0, 0, 0]))
-    assert 0 < short < long
+    short, short5 = BOOM.droop_rad(np.array([0, 0, 0.0, 0, 0, 0, 0]))
+    long, long5 = BOOM.droop_rad(np.array([0, 0, 2.0, 0, 0, 0, 0]))
+    assert 0 < short < long and short5 == long5 > 0  # the feed's own droop: not the boom's length
+    assert BOOM.droop_rad(np.array([0, 0, 0.0, 0, 1.2, 0, 0]))[1] < short5  # feed tilted: less
     T = BOOM.pose(np.array([0, 0, 1.5, 0, 0, 0]))
     assert T[2, 3] < 2.28  # the tip sits lower than the nominal model says
 
@@ -168,3 +169,29 @@ def test_the_simulator_reads_the_same_axes_from_the_dbc() -> None:
         assert node.positions == JOINT_POSITIONS
     finally:
         bus.shutdown()
+
+
+def test_the_true_rig_is_a_seeded_draw_off_the_drawing() -> None:
+    """Each true-rig seed is its own machine, the same every time; its encoders read the true
+    joints plus their zero errors; ``None`` is the drawing itself."""
+    from sim.truth import RigErrors
+
+    a = load_boom(P.deflection, true_rig=P.true_rig, true_rig_seed=1)
+    b = load_boom(P.deflection, true_rig=P.true_rig, true_rig_seed=1)
+    c = load_boom(P.deflection, true_rig=P.true_rig, true_rig_seed=2)
+    assert isinstance(a.errors, RigErrors)
+    assert np.array_equal(a.errors.screws, b.errors.screws)
+    assert not np.array_equal(a.errors.screws, c.errors.screws)
+    assert np.array_equal(BOOM.errors.screws, BOOM.screws) and not BOOM.errors.zero_offsets.any()
+    tilt = np.arccos(np.clip(np.sum(a.errors.screws[:, :3] * a.screws[:, :3], axis=1), -1, 1))
+    revolute = np.linalg.norm(a.screws[:, :3], axis=1) > 0
+    assert np.all(tilt[revolute] < 6 * P.true_rig.axis_direction_sigma_rad)
+    assert np.all(np.abs(a.errors.zero_offsets) < 6 * P.true_rig.zero_offset_sigma_rad)
+    q = np.array([0.1, -0.2, 1.0, 0.05, 0.1, -0.1])
+    r = a.readings(q)
+    assert np.allclose(r - q, a.errors.zero_offsets + np.eye(6)[2] * (a.errors.telescope_scale - 1))
+    # where the controller's drawing puts the feeder front at these readings, the machine as
+    # built does not: centimetres off
+    front = np.array([4.0, 0.0, 0.0, 1.0])
+    miss = np.linalg.norm((a.pose(q) @ front)[:3] - (BOOM.pose(r) @ front)[:3])
+    assert 0.005 < miss < 0.2

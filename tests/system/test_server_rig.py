@@ -98,10 +98,12 @@ def test_a_round_from_upload_to_report_through_the_real_rig(
     _wait(lambda: c.get(f"/api/rounds/{rid}").json()["status"] == "finished", 150, "the end")
     d = c.get(f"/api/rounds/{rid}").json()
     assert [x["status"] for x in d["holes"]] == ["drilled", "drilled"]
-    assert all(x["e_m"] is not None and x["e_m"] < 0.05 for x in d["holes"])
+    assert all(x["e_m"] is not None and x["e_m"] < 0.05 for x in d["holes"])  # the rig's own FK
     assert d["as_drilled_source"] == "simulated scanner (the simulator's truth)"
     rep = c.get(f"/api/rounds/{rid}/report?format=json").json()
-    assert [x["id"] for x in rep["holes"]] == ["1", "2"] and rep["summary"]["mean_e"] < 0.05
+    assert [x["id"] for x in rep["holes"]] == ["1", "2"] and rep["summary"][
+        "mean_e"
+    ] < 0.08  # uncalibrated machine
     with srv.ctx.db.session() as s:
         kinds = s.scalars(select(EventRow.kind).where(EventRow.round_id == rid)).all()
         audit = s.scalars(select(AuditRow.action).order_by(AuditRow.at, AuditRow.id)).all()

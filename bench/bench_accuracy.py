@@ -1,0 +1,108 @@
+"""Accuracy benchmark: the calibrated controller against the paper-faithful one, side by side
+on the same simulated machines as built, seeds, faces and plans. One run; prints, asserts nothing.
+
+    .venv/bin/python bench/bench_accuracy.py [--seeds 5] [--plan plans/traelen.json]
+
+Per seed ``s``: the simulated machine as built with true-rig seed ``s`` (sim/truth.py), calibrated
+in process by ``jumbo calibrate``'s procedure (24 poses, total station σ 1 mm); then the plan's
+round on a smooth and on a rough face (round seed ``s``) with the rig file's drawing (the
+paper-faithful baseline: nominal model, no compensation) and with the calibrated rig file. Mean e
+(the simulator's as-drilled truth) and the holes within their type's tolerance; the ratio is
+baseline / calibrated, in this process. Then, for seed 1, a table per error source, each
+switched on alone in the simulator, for both modes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from controller.calibration import calibrated_rig_text
+from controller.plans import Plan, load_plan
+from controller.plans.asdrilled import validate_as_drilled
+from controller.report import build_report
+from controller.rig_model import DEFAULT_RIG_PATH, RigModel, load_rig, parse_rig
+from jumbo.calibrate import calibrate, survey_in_process
+from jumbo.localround import LocalRound
+from sim.params import SimParams, load_params
+
+
+def run(
+    rig: RigModel, plan: Plan, face: str, seed: int, true_rig: int | None, params: SimParams
+) -> tuple[float, int, int]:
+    """Mean e (m), holes within tolerance, holes planned."""
+    lr = LocalRound(rig, plan, face, seed, params, true_rig_seed=true_rig)  # type: ignore[arg-type]
+    try:
+        res = lr.run()
+    finally:
+        lr.close()
+    rep = build_report(plan, validate_as_drilled(res.as_drilled, "sim"))
+    return float(rep.summary.mean_e or np.nan), rep.summary.within_tolerance, rep.summary.planned
+
+
+def calibrated(nominal: RigModel, plan: Plan, true_rig: int | None, seed: int) -> RigModel:
+    cal = calibrate(nominal, survey_in_process(nominal, plan, "smooth", seed, true_rig))
+    text = DEFAULT_RIG_PATH.read_text(encoding="utf-8")
+    return parse_rig(calibrated_rig_text(text, nominal, cal, "bench"))
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--seeds", type=int, default=5)
+    ap.add_argument("--plan", default="plans/traelen.json")
+    args = ap.parse_args()
+    nominal = load_rig()
+    plan = load_plan(args.plan)
+    p = load_params()
+    t0 = time.perf_counter()
+    rows: dict[tuple[str, str], list[tuple[float, int, int]]] = {}
+    print(f"{plan.name or args.plan}, {len(plan.holes)} holes; mean e in cm, within tolerance")
+    for s in range(1, args.seeds + 1):
+        cal = calibrated(nominal, plan, s, s)
+        line = [f"seed {s}:"]
+        for face in ("smooth", "rough"):
+            for mode, rig in (("paper-faithful", nominal), ("calibrated", cal)):
+                r = run(rig, plan, face, s, s, p)
+                rows.setdefault((face, mode), []).append(r)
+                line.append(f"{face} {mode} {r[0] * 100:.2f} ({r[1]}/{r[2]})")
+        print("  " + "; ".join(line[1:]), f"[{line[0]}]")
+    print("over the seeds:")
+    for face in ("smooth", "rough"):
+        base = np.array([r[0] for r in rows[(face, "paper-faithful")]])
+        new = np.array([r[0] for r in rows[(face, "calibrated")]])
+        within = sum(r[1] for r in rows[(face, "calibrated")])
+        planned = sum(r[2] for r in rows[(face, "calibrated")])
+        within_b = sum(r[1] for r in rows[(face, "paper-faithful")])
+        print(
+            f"  {face:6s} paper-faithful (baseline) mean e {base.mean() * 100:5.2f} cm, "
+            f"within {within_b}/{planned}; calibrated {new.mean() * 100:5.2f} cm, within "
+            f"{within}/{planned} ({100 * within / planned:.0f} %); ratio {base.mean() / new.mean():.1f}x"
+        )
+
+    print("\nerror sources, seed 1, each alone in the simulator (mean e, cm):")
+    off_droop = p.deflection.model_copy(
+        update={"boom_rad_at_7m": 0.0, "feed_weight_rad": 0.0, "feeder_lift_rad": 0.0}
+    )
+    no_droop = p.model_copy(update={"deflection": off_droop})
+    no_slip = p.face.model_copy(update={"slip_gain_m": 0.0})
+    cal1 = calibrated(nominal, plan, 1, 1)
+    sources = (
+        ("nothing (the drawing, no droop, smooth)", no_droop, None, "smooth"),
+        ("as built (axes, encoder zeros, scale)", no_droop, 1, "smooth"),
+        ("droop (boom and feed weight)", p, None, "smooth"),
+        ("rough face, no slide", no_droop.model_copy(update={"face": no_slip}), None, "rough"),
+        ("rough face with its slide", no_droop, None, "rough"),
+        ("all of them", p, 1, "rough"),
+    )
+    for label, params, true_rig, face in sources:
+        b = run(nominal, plan, face, 1, true_rig, params)[0]
+        c = run(cal1, plan, face, 1, true_rig, params)[0]
+        print(f"  {label:42s} paper-faithful {b * 100:5.2f}   calibrated {c * 100:5.2f}")
+    print(f"({time.perf_counter() - t0:.0f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

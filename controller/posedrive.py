@@ -1,0 +1,118 @@
+"""A pose program: the boom driven through a list of joint poses and held at each, for a
+calibration. Ticked like the sequencer (time as an argument, pure), with the same servo and the
+same safety monitor before every cycle's outputs.
+
+Per pose: a Ruckig move from where the boom stands (the workspace is the caller's: the poses
+come clear of the rock), PID + feed-forward per joint (paper eq. 17) with deadband
+compensation, then a hold. Once every joint is within ``hold_tolerance`` of its target for
+``settle_s``, the readings are averaged over ``hold_s`` (the encoders' noise) and the pose is
+:attr:`PoseProgram.ready`: the caller measures the targets and calls :meth:`PoseProgram.next`.
+The feeder telescope and the rock drill stay where they are (valves 0). A safety trip, a PID
+fault or a pose not reached within ``settle_timeout_s`` of its move's end stops the program
+(every valve 0, motion enable off) with the reason in :attr:`PoseProgram.fault`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from controller.errors import TrajectoryError
+from controller.pid import PID, with_deadband
+from controller.rig_model import RigModel
+from controller.sequencer.safety import SafetyMonitor
+from controller.sequencer.types import Demand, Emitted, Feedback, Outputs, Phase
+from controller.trajectory import JointMove, plan_move
+
+
+class PoseProgram:
+    def __init__(
+        self,
+        rig: RigModel,
+        poses: list[np.ndarray],
+        hold_tolerance: float = 1e-3,
+        settle_s: float = 1.0,
+        hold_s: float = 0.5,
+    ) -> None:
+        self.rig = rig
+        self.poses = [np.asarray(p, dtype=np.float64) for p in poses]
+        self.hold_tolerance, self.settle_s, self.hold_s = hold_tolerance, settle_s, hold_s
+        self.monitor = SafetyMonitor(rig)
+        self.events: list[Emitted] = []
+        self._pids = [PID(j.pid) for j in rig.joints]
+        self.index = 0
+        self.fault = ""
+        self.ready: np.ndarray | None = None
+        """The averaged readings at the current pose, once held; ``None`` until then."""
+        self._move: JointMove | None = None
+        self._t0 = 0.0
+        self._last_t: float | None = None
+        self._settled_since: float | None = None
+        self._samples: list[np.ndarray] = []
+
+    @property
+    def done(self) -> bool:
+        return self.index >= len(self.poses) or bool(self.fault)
+
+    def next(self) -> None:
+        """The caller has measured this pose: go on to the next one."""
+        self.index += 1
+        self.ready, self._move, self._settled_since, self._samples = None, None, None, []
+        for pid in self._pids:
+            pid.reset()
+
+    def tick(self, t_s: float, fb: Feedback, supervision_age_s: float | None) -> Outputs:
+        dt = 0.0 if self._last_t is None else t_s - self._last_t
+        self._last_t = t_s
+        out = Outputs(phase=Phase.MOVE, send_valves=fb.auto_mode)
+        if self.done:
+            return self._zero(out, t_s)
+        if self._move is None:
+            try:
+                self._move = plan_move(self.rig, fb.q, self.poses[self.index])
+            except TrajectoryError as exc:
+                self.fault = f"pose {self.index + 1}: no move to it: {exc}"
+                return self._zero(out, t_s)
+            self._t0 = t_s
+            self.monitor.forget()
+        move = self._move
+        t_rel = t_s - self._t0
+        q_d, v_d = move.sample(t_rel)
+        # A move lasts until the joints settle on it, as the sequencer's MOVE does.
+        trip = self.monitor.check(
+            t_s, fb, Demand(active=True, moving=True, q_ref_rad=q_d), supervision_age_s
+        )
+        if trip is not None:
+            self.fault = f"pose {self.index + 1}: {trip.reason}"
+            return self._zero(out, t_s)
+        for j, pid in enumerate(self._pids):
+            u = pid.update(float(q_d[j]), float(v_d[j]), float(fb.q[j]), dt)
+            if pid.fault:
+                self.fault = f"pose {self.index + 1}: {self.rig.joints[j].name}: {pid.fault}"
+                return self._zero(out, t_s)
+            out.valves[j] = with_deadband(u, self.rig.control.valve_deadband)
+        out.motion_enable = True
+        self.monitor.commanded(t_s, out.valves)
+        if t_rel >= move.duration_s and self.ready is None:
+            self._hold(t_s, fb, move)
+        return out
+
+    def _hold(self, t_s: float, fb: Feedback, move: JointMove) -> None:
+        close = bool(np.all(np.abs(fb.q - move.q_target) <= self.hold_tolerance))
+        if not close:
+            self._settled_since, self._samples = None, []
+            if t_s - self._t0 > move.duration_s + self.rig.control.settle_timeout_s:
+                self.fault = f"pose {self.index + 1}: the joints did not settle on it"
+            return
+        if self._settled_since is None:
+            self._settled_since = t_s
+        if t_s - self._settled_since >= self.settle_s:
+            self._samples.append(np.array(fb.q))
+        if t_s - self._settled_since >= self.settle_s + self.hold_s:
+            self.ready = np.mean(self._samples, axis=0)
+
+    def _zero(self, out: Outputs, t_s: float) -> Outputs:
+        out.valves = [0] * 8
+        out.motion_enable = False
+        out.phase = Phase.FAULT if self.fault else Phase.DONE
+        self.monitor.commanded(t_s, out.valves)
+        return out

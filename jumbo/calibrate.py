@@ -1,0 +1,160 @@
+"""``jumbo calibrate``: the boom driven through designed poses, its targets measured, its model
+identified, and a calibrated rig file written.
+
+In process (``--in-process``), the simulated machine stands on the CAN bus, as under ``jumbo
+round --in-process``: the controller's control loop drives a :class:`~controller.posedrive.PoseProgram`
+through the poses :func:`~controller.calibration.design_poses` chose (clear of the plan's rock by
+the controller's face model); at each held pose the simulator's total station measures the
+targets on the feed beam with its noise. On a real rig the same measurements come from a file
+(``--measurements``: the readings at each pose and the measured targets), and the
+identification is the same (:func:`~controller.calibration.identify`).
+
+The measurement file (JSON)::
+
+    {"targets_on_feed_m": [[x, y, z], ...], "sigma_m": 0.001,
+     "poses": [{"readings": [6 numbers], "targets_m": [[x, y, z], ...]}, ...]}
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import uuid
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from controller.calibration import (
+    TARGETS_ON_FEED_M,
+    Calibration,
+    Measurement,
+    design_poses,
+    identify,
+)
+from controller.can.bus import CanConfig, CanPort
+from controller.control_loop import ControlLoop
+from controller.errors import CalibrationError
+from controller.plans.model import Plan
+from controller.posedrive import PoseProgram
+from controller.rig_model import RigModel
+from controller.sequencer import Feedback, Outputs
+from controller.workspace import feed_points, fit_face
+from sim.boom import load_boom
+from sim.canio import SimCanNode, open_bus
+from sim.face import build_face
+from sim.params import load_params
+from sim.rig import SimRig
+from sim.survey import measure_points
+
+CLEARANCE_M = 1.0
+"""Every calibration pose keeps the feed this far from the controller's model of the rock."""
+
+
+@dataclass
+class Survey:
+    """What a calibration measured: the target points on the feed, the noise, every pose."""
+
+    targets_on_feed_m: np.ndarray
+    sigma_m: float
+    poses: list[Measurement]
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "targets_on_feed_m": self.targets_on_feed_m.tolist(),
+            "sigma_m": self.sigma_m,
+            "poses": [
+                {"readings": m.readings.tolist(), "targets_m": m.targets_m.tolist()}
+                for m in self.poses
+            ],
+        }
+
+
+def read_survey(path: Path) -> Survey:
+    """A measurement file; :class:`CalibrationError` naming the file and what is wrong."""
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+        pts = np.array(doc["targets_on_feed_m"], dtype=np.float64)
+        sigma = float(doc["sigma_m"])
+        poses = [
+            Measurement(
+                np.array(p["readings"], dtype=np.float64),
+                np.array(p["targets_m"], dtype=np.float64),
+            )
+            for p in doc["poses"]
+        ]
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise CalibrationError(f"{path}: not a calibration measurement file ({exc})") from None
+    if pts.ndim != 2 or pts.shape[1] != 3 or not np.all(np.isfinite(pts)):
+        raise CalibrationError(f"{path}: targets_on_feed_m: expected [[x, y, z], ...] in metres")
+    if not (sigma > 0 and np.isfinite(sigma)):
+        raise CalibrationError(f"{path}: sigma_m: expected a positive number of metres")
+    for n, m in enumerate(poses, start=1):
+        if m.readings.shape != (6,) or not np.all(np.isfinite(m.readings)):
+            raise CalibrationError(f"{path}: pose {n}: readings: expected 6 finite numbers")
+        if m.targets_m.shape != pts.shape or not np.all(np.isfinite(m.targets_m)):
+            raise CalibrationError(
+                f"{path}: pose {n}: targets_m: expected {len(pts)} points [x, y, z]"
+            )
+    return Survey(pts, sigma, poses)
+
+
+def survey_in_process(
+    rig: RigModel,
+    plan: Plan,
+    face: str = "smooth",
+    seed: int = 1,
+    true_rig_seed: int | None = 1,
+    n_poses: int = 24,
+    sigma_m: float = 0.001,
+) -> Survey:
+    """Drive the simulated machine through the designed poses and measure each."""
+    if rig.calibration is not None:
+        raise CalibrationError("calibrate from the rig file's drawing: this one is calibrated")
+    params = load_params()
+    boom = load_boom(params.deflection, true_rig=params.true_rig, true_rig_seed=true_rig_seed)
+    rock = build_face(plan.collars_m(), plan.toes_m(), face, params.face, seed)  # type: ignore[arg-type]
+    sim = SimRig(boom, rock, params, seed=seed)
+    channel = f"jumbo-cal-{uuid.uuid4().hex[:8]}"
+    bus = open_bus("virtual", channel)
+    port = CanPort(CanConfig("virtual", channel))
+    try:
+        node = SimCanNode(sim, bus)
+        loop = ControlLoop(rig, port)
+        model_face = fit_face(plan.collars_m(), plan.toes_m())
+
+        def clear(q: np.ndarray) -> bool:
+            return bool(model_face.clearance_m(feed_points(rig, q, 0.0)).min() >= CLEARANCE_M)
+
+        program = PoseProgram(rig, design_poses(rig, n_poses, seed=seed, keep=clear))
+        rng = np.random.default_rng([0x5CA, seed])
+        dt = 1.0 / rig.control.rate_hz
+        out: list[Measurement] = []
+        limit = 120.0 * n_poses
+        for k in range(1, round(limit / dt) + 1):
+            if program.done:
+                break
+            t = k * dt
+            node.step(dt)
+            loop.exchange(t, functools.partial(_tick, program, t))
+            if program.ready is not None:
+                pts = measure_points(sim.boom.pose(sim.q), TARGETS_ON_FEED_M, sigma_m, rng)
+                out.append(Measurement(program.ready, pts))
+                program.next()
+        if program.fault:
+            raise CalibrationError(f"the calibration stopped: {program.fault}")
+        if not program.done:
+            raise CalibrationError(f"the poses were not all reached in {limit:.0f} s")
+        return Survey(TARGETS_ON_FEED_M.copy(), sigma_m, out)
+    finally:
+        port.close()
+        bus.shutdown()
+
+
+def _tick(program: PoseProgram, t_s: float, fb: Feedback) -> Outputs:
+    return program.tick(t_s, fb, 0.0)  # the calibration supervises itself: always fresh
+
+
+def calibrate(rig: RigModel, survey: Survey) -> Calibration:
+    return identify(rig, survey.poses, survey.targets_on_feed_m, survey.sigma_m)

@@ -1,0 +1,154 @@
+"""Calibration against the simulated machine as built: the poses are reached through the
+controller's own loop over CAN, the identified encoder zeros fall within 3σ of the simulator's
+truth, the calibrated rig file loads and aims the boom better; bad data is refused with its
+reason."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from controller.calibration import (
+    TARGETS_ON_FEED_M,
+    Measurement,
+    calibrated_rig_text,
+    design_poses,
+    identify,
+)
+from controller.errors import CalibrationError
+from controller.plans import load_plan
+from controller.rig_model import DEFAULT_RIG_PATH, load_rig, parse_rig
+from jumbo.calibrate import read_survey, survey_in_process
+from sim.boom import load_boom
+from sim.params import load_params
+from tests.conftest import PLANS
+
+RIG = load_rig()
+P = load_params()
+
+
+@pytest.fixture(scope="module")
+def surveyed() -> tuple[object, object]:
+    plan = load_plan(PLANS / "traelen.json")
+    survey = survey_in_process(RIG, plan, "smooth", seed=1, true_rig_seed=3, n_poses=22)
+    return survey, identify(RIG, survey.poses, survey.targets_on_feed_m, survey.sigma_m)
+
+
+def test_the_identified_zeros_are_the_machines_within_three_sigma(surveyed) -> None:  # type: ignore[no-untyped-def]
+    survey, cal = surveyed
+    truth = load_boom(P.deflection, true_rig=P.true_rig, true_rig_seed=3).errors
+    assert len(survey.poses) == 22 and cal.condition < 1e4
+    assert cal.residual_rms_m < 2 * np.sqrt(3) * survey.sigma_m  # the model fits to the noise
+    for i, j in enumerate(RIG.joints):
+        est, sd = cal.value(f"{j.name}.zero"), cal.std(f"{j.name}.zero")
+        assert abs(est - truth.zero_offsets[i]) <= 3 * sd, (j.name, est, sd, truth.zero_offsets[i])
+        assert sd < 0.002  # determined better than the spread it came from
+    scale = cal.value("boom_telescope.scale")
+    assert abs(scale - (truth.telescope_scale - 1)) <= 3 * cal.std("boom_telescope.scale")
+
+
+def test_the_calibrated_rig_file_loads_and_reads_the_encoders_through_its_zeros(surveyed) -> None:  # type: ignore[no-untyped-def]
+    _, cal = surveyed
+    text = calibrated_rig_text(DEFAULT_RIG_PATH.read_text(encoding="utf-8"), RIG, cal, "test")
+    rig = parse_rig(text)
+    assert rig.calibration is not None and rig.calibration.poses == 22
+    assert "boom_slew.zero" in rig.calibration.sigma
+    r = np.array([0.1, 0.2, 1.0, 0.0, -0.1, 0.05])
+    q = rig.joints_from_readings(r)
+    assert np.allclose(q * np.array(rig.calibration.scale) + np.array(rig.calibration.zero), r)
+    # commanding what droops into a pose: loaded(unloaded(q)) is q
+    assert np.allclose(rig.loaded(rig.unloaded(q)), q, atol=1e-9)
+    assert parse_rig(calibrated_rig_text(text, rig, cal, "again")).calibration is not None
+
+
+def test_poses_that_cannot_tell_the_parameters_apart_are_refused() -> None:
+    """Twenty-two times the same pose: as many equations, and nothing told apart."""
+    boom = load_boom(P.deflection, true_rig=P.true_rig, true_rig_seed=1)
+    q = np.array([0.1, -0.1, 1.0, 0.0, 0.1, 0.0])
+    T = boom.pose(q)
+    pts = TARGETS_ON_FEED_M @ T[:3, :3].T + T[:3, 3]
+    same = [Measurement(boom.readings(q), pts) for _ in range(22)]
+    with pytest.raises(CalibrationError, match="the poses do not determine the parameters"):
+        identify(RIG, same, TARGETS_ON_FEED_M, 0.001)
+    with pytest.raises(CalibrationError, match="equations for 33 parameters"):
+        identify(RIG, same[:2], TARGETS_ON_FEED_M, 0.001)
+    with pytest.raises(CalibrationError, match="at least two targets"):
+        identify(RIG, same, TARGETS_ON_FEED_M[:1], 0.001)
+
+
+def test_the_designed_poses_keep_what_they_are_told_to(tmp_path: Path) -> None:
+    poses = design_poses(RIG, 20, candidates=60, keep=lambda q: q[2] < 1.0)
+    assert len(poses) == 20 and all(q[2] < 1.0 for q in poses)
+    assert all(np.all(q >= RIG.q_min) and np.all(q <= RIG.q_max) for q in poses)
+    with pytest.raises(CalibrationError, match="clear of the rock"):
+        design_poses(RIG, 20, candidates=30, keep=lambda q: False)
+
+
+@pytest.mark.parametrize(
+    "doc, says",
+    [
+        ("not json", "not a calibration measurement file"),
+        ({"sigma_m": 0.001, "poses": []}, "not a calibration measurement file"),
+        ({"targets_on_feed_m": [[0, 0]], "sigma_m": 0.001, "poses": []}, "targets_on_feed_m"),
+        ({"targets_on_feed_m": [[0, 0, 0]], "sigma_m": -1, "poses": []}, "sigma_m"),
+        (
+            {
+                "targets_on_feed_m": [[0, 0, 0]],
+                "sigma_m": 0.001,
+                "poses": [{"readings": [0] * 5, "targets_m": [[0, 0, 0]]}],
+            },
+            "pose 1: readings",
+        ),
+        (
+            {
+                "targets_on_feed_m": [[0, 0, 0]],
+                "sigma_m": 0.001,
+                "poses": [{"readings": [0] * 6, "targets_m": [[0, 0, "x"]]}],
+            },
+            "not a calibration measurement file",
+        ),
+        (
+            {
+                "targets_on_feed_m": [[0, 0, 0]],
+                "sigma_m": 0.001,
+                "poses": [{"readings": [0] * 6, "targets_m": [[0, 0, 0], [1, 1, 1]]}],
+            },
+            "pose 1: targets_m",
+        ),
+    ],
+)
+def test_a_bad_measurement_file_names_the_file_and_the_field(
+    tmp_path: Path, doc: object, says: str
+) -> None:
+    path = tmp_path / "m.json"
+    path.write_text(doc if isinstance(doc, str) else json.dumps(doc), encoding="utf-8")
+    with pytest.raises(CalibrationError, match=says) as e:
+        read_survey(path)
+    assert str(path) in str(e.value)
+
+
+def test_the_calibrated_rig_drills_the_round_at_least_twice_as_well(surveyed) -> None:  # type: ignore[no-untyped-def]
+    """The Trælen round on a smooth face, on the same machine as built and seed: the rig file's
+    drawing (the paper-faithful baseline) against the calibrated rig file."""
+    from controller.plans.asdrilled import validate_as_drilled
+    from controller.report import build_report
+    from jumbo.localround import LocalRound
+
+    _, cal = surveyed
+    calibrated = parse_rig(
+        calibrated_rig_text(DEFAULT_RIG_PATH.read_text(encoding="utf-8"), RIG, cal, "test")
+    )
+    plan = load_plan(PLANS / "traelen.json")
+    e = {}
+    for name, rig in (("drawing", RIG), ("calibrated", calibrated)):
+        lr = LocalRound(rig, plan, "smooth", 1, true_rig_seed=3)
+        try:
+            res = lr.run()
+        finally:
+            lr.close()
+        assert res.status == "done" and res.skipped == []
+        e[name] = build_report(plan, validate_as_drilled(res.as_drilled, "sim")).summary.mean_e
+    assert e["calibrated"] < 0.01 and e["drawing"] > 2 * e["calibrated"], e
