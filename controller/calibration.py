@@ -321,3 +321,16 @@ def design_poses(
         info = info + J.T @ J
         chosen.append(q)
     return chosen
+
+
+def travel_order(rig: RigModel, poses: list[np.ndarray], start: np.ndarray) -> list[np.ndarray]:
+    """The poses in a short order from ``start``: each next the nearest in joint space, each
+    joint measured in fractions of its range (a greedy tour; the measurements do not care)."""
+    span = rig.q_max - rig.q_min
+    left = list(poses)
+    here, out = np.asarray(start, dtype=np.float64), []
+    while left:
+        k = min(range(len(left)), key=lambda i: float(np.abs((left[i] - here) / span).max()))
+        here = left.pop(k)
+        out.append(here)
+    return out

@@ -2,8 +2,9 @@
 calibration. Ticked like the sequencer (time as an argument, pure), with the same servo and the
 same safety monitor before every cycle's outputs.
 
-Per pose: a Ruckig move from where the boom stands (the workspace is the caller's: the poses
-come clear of the rock), PID + feed-forward per joint (paper eq. 17) with deadband
+Per pose: a Ruckig move from where the boom stands, at ``speed`` of every joint's velocity,
+acceleration and jerk limits (a commissioning program moves the whole boom at once, further than
+any hole-to-hole move; the workspace is the caller's: the poses come clear of the rock), PID + feed-forward per joint (paper eq. 17) with deadband
 compensation, then a hold. Once every joint is within ``hold_tolerance`` of its target for
 ``settle_s``, the readings are averaged over ``hold_s`` (the encoders' noise) and the pose is
 :attr:`PoseProgram.ready`: the caller measures the targets and calls :meth:`PoseProgram.next`.
@@ -32,8 +33,23 @@ class PoseProgram:
         hold_tolerance: float = 1e-3,
         settle_s: float = 1.0,
         hold_s: float = 0.5,
+        speed: float = 0.5,
     ) -> None:
         self.rig = rig
+        self._slow = rig.model_copy(
+            update={
+                "joints": tuple(
+                    j.model_copy(
+                        update={
+                            "velocity_max": j.velocity_max * speed,
+                            "acceleration_max": j.acceleration_max * speed,
+                            "jerk_max": j.jerk_max * speed,
+                        }
+                    )
+                    for j in rig.joints
+                )
+            }
+        )
         self.poses = [np.asarray(p, dtype=np.float64) for p in poses]
         self.hold_tolerance, self.settle_s, self.hold_s = hold_tolerance, settle_s, hold_s
         self.monitor = SafetyMonitor(rig)
@@ -68,7 +84,7 @@ class PoseProgram:
             return self._zero(out, t_s)
         if self._move is None:
             try:
-                self._move = plan_move(self.rig, fb.q, self.poses[self.index])
+                self._move = plan_move(self._slow, fb.q, self.poses[self.index])
             except TrajectoryError as exc:
                 self.fault = f"pose {self.index + 1}: no move to it: {exc}"
                 return self._zero(out, t_s)

@@ -32,6 +32,7 @@ from controller.calibration import (
     Measurement,
     design_poses,
     identify,
+    travel_order,
 )
 from controller.can.bus import CanConfig, CanPort
 from controller.control_loop import ControlLoop
@@ -127,7 +128,8 @@ def survey_in_process(
         def clear(q: np.ndarray) -> bool:
             return bool(model_face.clearance_m(feed_points(rig, q, 0.0)).min() >= CLEARANCE_M)
 
-        program = PoseProgram(rig, design_poses(rig, n_poses, seed=seed, keep=clear))
+        poses = design_poses(rig, n_poses, seed=seed, keep=clear)
+        program = PoseProgram(rig, travel_order(rig, poses, np.zeros(len(rig.joints))))
         rng = np.random.default_rng([0x5CA, seed])
         dt = 1.0 / rig.control.rate_hz
         out: list[Measurement] = []

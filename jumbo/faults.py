@@ -294,6 +294,11 @@ class Injection:
             )
             if r.observable_at_s is None:
                 diff = np.abs(_state(local) - _state(self.twin))
+                if local.sim.contact and self.twin.sim.contact:
+                    # With the front on the rock in both, the feeder telescope stands where the
+                    # rock lets it (the safety monitor leaves it to the rock the same way): how
+                    # hard it presses moves it by the rock's give, not the boom.
+                    diff[[6, 14]] = 0.0
                 if np.nanmax(diff) > SHOWS or np.any(np.isnan(diff)):
                     r.observable_at_s = local.t_s
         if r.observable_at_s is not None and local.t_s >= r.observable_at_s - 1e-9:

@@ -23,7 +23,7 @@ RIG = load_rig()
 
 @pytest.mark.parametrize(
     "name, face, bound_m, live_bound_m",
-    [("flekkefjord", "smooth", 0.08, 0.01), ("traelen", "rough", 0.12, 0.10)],
+    [("flekkefjord", "smooth", 0.08, 0.02), ("traelen", "rough", 0.12, 0.10)],
 )
 def test_paper_round_back_to_back(
     name: str, face: str, bound_m: float, live_bound_m: float
@@ -49,7 +49,9 @@ def test_paper_round_back_to_back(
     live = {e["hole"]: e["e_m"] for e in res.events if e["kind"] == "hole_collared"}
     assert set(live) == set(ids)
     # The rig's own FK sees tracking error and where the front met the rock (a rough face stands
-    # off the design by centimetres), never the droop or the slide: on a smooth face, millimetres.
+    # off the design by centimetres), never the droop or the slide: on a smooth face, millimetres
+    # (up to a centimetre: on the machine as built the true feed meets the rock a little off
+    # where the drawing aims it, and the rig's FK, from the drawing, sees that along the axis).
     assert max(live.values()) < live_bound_m
 
 

@@ -20,7 +20,7 @@ import pytest
 import zenoh
 
 from controller import wire
-from controller.approval import ensure_key, load_key
+from controller.approval import derive_rig_key, ensure_key, load_key, write_rig_key
 from controller.link import ZenohConfig
 from controller.localhost import free_port, wait_port
 from controller.msgauth import tag
@@ -49,11 +49,17 @@ def _jumbo(args: list[str], log: Path) -> subprocess.Popen[bytes]:
         )
 
 
+def _rig_key_file(tmp_path: Path, rig: str) -> Path:
+    """The rig's own key, derived from the master the console's hub holds (``command.key``)."""
+    master = ensure_key(tmp_path / "command.key")
+    return write_rig_key(master, rig, tmp_path / f"rig-{rig}.key")
+
+
 def _controller(tmp_path: Path, rig: str, zenoh_args: list[str]) -> subprocess.Popen[bytes]:
     return _jumbo(
         ["controller", "--rig-id", rig, "--can-interface", "virtual", "--can-channel", f"acl-{rig}"]
         + ["--journal", str(tmp_path / f"journal-{rig}")]
-        + ["--command-key", str(tmp_path / "command.key"), *zenoh_args],
+        + ["--command-key", str(_rig_key_file(tmp_path, rig)), *zenoh_args],
         tmp_path / f"controller-{rig}.log",
     )
 
@@ -318,6 +324,7 @@ def test_the_server_believes_only_what_the_controller_signed(key: bytes) -> None
         got.set()
 
     hub = RigHub(("r1",), ZenohConfig(connect=(endpoint,)), on_event, command_key=key)
+    own = derive_rig_key(key, "r1")  # what r1's controller signs with
     try:
         time.sleep(1.0)
         ev = wire.Event(rig_id="r1", boot="b", seq=1, kind="round_finished", t_s=0.0, data=FINISHED)
@@ -325,12 +332,13 @@ def test_the_server_believes_only_what_the_controller_signed(key: bytes) -> None
         k = "jumbo/rig/r1/event"
         rig_side.put(k, body)  # unsigned
         rig_side.put(k, body, attachment=tag(b"\x00" * 32, k, body))  # another key
-        rig_side.put(k, body, attachment=tag(key, "jumbo/rig/r2/event", body))  # another key_expr
+        rig_side.put(k, body, attachment=tag(own, "jumbo/rig/r2/event", body))  # another key_expr
         other = wire.dump(ev.model_copy(update={"rig_id": "r2"}))
-        rig_side.put(k, other, attachment=tag(key, k, other))  # signed, but names another rig
+        rig_side.put(k, other, attachment=tag(own, k, other))  # signed, but names another rig
+        rig_side.put(k, body, attachment=tag(key, k, body))  # the master: no rig signs with it
         time.sleep(0.5)
-        assert events == [] and hub.refused[k] == 4
-        rig_side.put(k, body, attachment=tag(key, k, body))
+        assert events == [] and hub.refused[k] == 5
+        rig_side.put(k, body, attachment=tag(own, k, body))
         assert got.wait(5) and [e.kind for e in events] == ["round_finished"]
         # a reply without the controller's tag is no answer
         q = rig_side.declare_queryable(
