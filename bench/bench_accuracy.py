@@ -81,7 +81,10 @@ def main() -> int:
             f"{within}/{planned} ({100 * within / planned:.0f} %); ratio {base.mean() / new.mean():.1f}x"
         )
 
-    print("\nerror sources, seed 1, each alone in the simulator (mean e, cm):")
+    print(
+        "\nerror sources, seed 1, each alone in the simulator (mean e, cm); the calibration is"
+        " machine 1's with all its droop, so where a source is off it over-compensates:"
+    )
     off_droop = p.deflection.model_copy(
         update={"boom_rad_at_7m": 0.0, "feed_weight_rad": 0.0, "feeder_lift_rad": 0.0}
     )

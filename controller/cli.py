@@ -249,7 +249,7 @@ def cmd_controller(args: argparse.Namespace, out: TextIO) -> int:
     from controller.can.bus import CanConfig
     from controller.child import die_with_parent
     from controller.link import ZenohConfig
-    from controller.node import ServiceConfig
+    from controller.node import NodeConfig
     from controller.node import main as controller_main
 
     die_with_parent()
@@ -293,7 +293,7 @@ def cmd_controller(args: argparse.Namespace, out: TextIO) -> int:
     for why in open_doors:
         print(f"jumbo controller: WARNING (--insecure): {why}", file=sys.stderr, flush=True)
     return controller_main(
-        ServiceConfig(
+        NodeConfig(
             rig_id=args.rig_id,
             can=CanConfig(args.can_interface, args.can_channel),
             zenoh=zc,

@@ -51,7 +51,7 @@ LOGGED = frozenset({EventKind.FAULT, EventKind.ESTOP, EventKind.PAUSED, EventKin
 
 
 @dataclass(frozen=True)
-class ServiceConfig:
+class NodeConfig:
     rig_id: str = "r1"
     can: CanConfig = field(default_factory=CanConfig)
     zenoh: ZenohConfig = field(default_factory=ZenohConfig)
@@ -74,8 +74,8 @@ class ServiceConfig:
     ``--insecure``, and warns)."""
 
 
-class ControllerService:
-    def __init__(self, config: ServiceConfig, rig: RigModel | None = None) -> None:
+class ControllerNode:
+    def __init__(self, config: NodeConfig, rig: RigModel | None = None) -> None:
         self.cfg = config
         self.rig = rig or load_rig(config.rig_file)
         if config.feedback_timeout_s is not None:
@@ -306,11 +306,11 @@ class SignalStop:
         self.flag = True
 
 
-def main(config: ServiceConfig) -> int:
+def main(config: NodeConfig) -> int:
     stop = SignalStop()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
-    svc = ControllerService(config)
+    svc = ControllerNode(config)
     try:
         svc.run(stop)
     finally:

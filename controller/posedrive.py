@@ -8,9 +8,13 @@ any hole-to-hole move; the workspace is the caller's: the poses come clear of th
 compensation, then a hold. Once every joint is within ``hold_tolerance`` of its target for
 ``settle_s``, the readings are averaged over ``hold_s`` (the encoders' noise) and the pose is
 :attr:`PoseProgram.ready`: the caller measures the targets and calls :meth:`PoseProgram.next`.
-The feeder telescope and the rock drill stay where they are (valves 0). A safety trip, a PID
-fault or a pose not reached within ``settle_timeout_s`` of its move's end stops the program
-(every valve 0, motion enable off) with the reason in :attr:`PoseProgram.fault`.
+The feeder telescope and the rock drill stay where they are (valves 0). With a ``face`` (the
+controller's model of the rock) every move is planned as the sequencer plans one: direct if every
+feed point keeps ``workspace_margin_m`` from it, else via the boom telescope pulled back; a pose
+no such move reaches is left out (:attr:`PoseProgram.skipped`). Rock contact stops the program,
+and so do a safety trip, a PID fault, or a pose not reached within
+``settle_timeout_s`` of its move's end: every valve goes to 0, motion enable off, and the reason
+is in :attr:`PoseProgram.fault`.
 """
 
 from __future__ import annotations
@@ -20,9 +24,15 @@ import numpy as np
 from controller.errors import TrajectoryError
 from controller.pid import PID, with_deadband
 from controller.rig_model import RigModel
+from controller.sequencer.moves import plan_moves
 from controller.sequencer.safety import SafetyMonitor
 from controller.sequencer.types import Demand, Emitted, Feedback, Outputs, Phase
 from controller.trajectory import JointMove, plan_move
+from controller.workspace import FaceModel
+
+VIA_TOLERANCE = 0.01
+"""rad or m: a leg's end that is a way point (the telescope pulled back), not a pose, is left
+for the next leg once every joint is this close to it."""
 
 
 class PoseProgram:
@@ -34,8 +44,10 @@ class PoseProgram:
         settle_s: float = 1.0,
         hold_s: float = 0.5,
         speed: float = 0.5,
+        face: FaceModel | None = None,
     ) -> None:
         self.rig = rig
+        self.face = face
         self._slow = rig.model_copy(
             update={
                 "joints": tuple(
@@ -60,6 +72,9 @@ class PoseProgram:
         self.ready: np.ndarray | None = None
         """The averaged readings at the current pose, once held; ``None`` until then."""
         self._move: JointMove | None = None
+        self._legs: list[JointMove] = []
+        self.skipped: list[tuple[int, str]] = []
+        """Poses no move reaches clear of the rock: (index, why); the program goes on."""
         self._t0 = 0.0
         self._last_t: float | None = None
         self._settled_since: float | None = None
@@ -73,6 +88,7 @@ class PoseProgram:
         """The caller has measured this pose: go on to the next one."""
         self.index += 1
         self.ready, self._move, self._settled_since, self._samples = None, None, None, []
+        self._legs = []
         for pid in self._pids:
             pid.reset()
 
@@ -82,14 +98,20 @@ class PoseProgram:
         out = Outputs(phase=Phase.MOVE, send_valves=fb.auto_mode)
         if self.done:
             return self._zero(out, t_s)
-        if self._move is None:
-            try:
-                self._move = plan_move(self._slow, fb.q, self.poses[self.index])
-            except TrajectoryError as exc:
-                self.fault = f"pose {self.index + 1}: no move to it: {exc}"
-                return self._zero(out, t_s)
+        while self._move is None and not self.done:
+            legs, why = self._plan(fb.q, self.poses[self.index])
+            if legs is None:  # no way there clear of the rock: this pose is left out
+                self.skipped.append((self.index, why))
+                self.next()
+                continue
+            self._legs, self._move = legs[1:], legs[0]
             self._t0 = t_s
             self.monitor.forget()
+        if self._move is None:
+            return self._zero(out, t_s)
+        if fb.contact:
+            self.fault = f"pose {self.index + 1}: the feeder front touched the rock"
+            return self._zero(out, t_s)
         move = self._move
         t_rel = t_s - self._t0
         q_d, v_d = move.sample(t_rel)
@@ -108,9 +130,24 @@ class PoseProgram:
             out.valves[j] = with_deadband(u, self.rig.control.valve_deadband)
         out.motion_enable = True
         self.monitor.commanded(t_s, out.valves)
-        if t_rel >= move.duration_s and self.ready is None:
+        if t_rel >= move.duration_s and self._legs:
+            if np.all(np.abs(fb.q - move.q_target) <= VIA_TOLERANCE):  # on to the next leg
+                self._move, self._legs, self._t0 = self._legs[0], self._legs[1:], t_s
+                for pid in self._pids:
+                    pid.reset()
+        elif t_rel >= move.duration_s and self.ready is None:
             self._hold(t_s, fb, move)
         return out
+
+    def _plan(self, q_from: np.ndarray, q_to: np.ndarray) -> tuple[list[JointMove] | None, str]:
+        """The legs to the pose: one Ruckig move, or with a face the sequencer's way round it
+        (:func:`~controller.sequencer.moves.plan_moves`)."""
+        if self.face is not None:
+            return plan_moves(self._slow, self.face, q_from, q_to)
+        try:
+            return [plan_move(self._slow, q_from, q_to)], ""
+        except TrajectoryError as exc:
+            return None, f"no trajectory: {exc}"
 
     def _hold(self, t_s: float, fb: Feedback, move: JointMove) -> None:
         close = bool(np.all(np.abs(fb.q - move.q_target) <= self.hold_tolerance))

@@ -149,6 +149,16 @@ class Feeder(_Assumed):
 class ControlConfig(_Assumed):
     """The controller's cycle, safety limits and Algorithm 1's feeder and drilling parameters."""
 
+    @model_validator(mode="before")
+    @classmethod
+    def _renamed(cls, data: object) -> object:
+        if isinstance(data, dict) and "joint_tolerance" in data:
+            raise ValueError(
+                "joint_tolerance: renamed; give revolute_tolerance_rad (rad, revolute joints) "
+                "and prismatic_tolerance_m (m, prismatic joints)"
+            )
+        return data
+
     rate_hz: float = Field(gt=0, le=1000)
     feedback_period_s: float = Field(gt=0)
     feedback_timeout_s: float = Field(gt=0)
@@ -371,7 +381,7 @@ class RigModel(_Frozen):
     def q_max(self) -> np.ndarray:
         return _readonly(np.array([j.max for j in self.joints]))
 
-    @functools.cached_property
+    @property
     def joint_tolerance(self) -> np.ndarray:
         """θ_tol per joint of the chain: ``revolute_tolerance_rad`` or ``prismatic_tolerance_m``."""
         c = self.control

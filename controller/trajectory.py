@@ -17,10 +17,11 @@ from controller.errors import TrajectoryError
 from controller.rig_model import RigModel
 
 _SLACK = 1e-6
-START_SLACK = 0.02
-"""rad or m: a boom at rest on an end stop, or an encoder whose zero is a little off, may read
-this far outside the range (the safety monitor's range check allows the same); the move then
-starts from the nearest point of the range, and the PID takes up the difference."""
+START_SLACK = 0.01
+"""rad or m: a boom at rest on an end stop, or an encoder whose zero is a few mrad off (an
+uncalibrated machine), may read this far outside the range; the move then starts from the
+nearest point of the range and the PID takes up the difference (at most 10 cm at 10 m, inside
+the tracking envelope's start)."""
 
 
 @dataclass(frozen=True)

@@ -310,7 +310,7 @@ EVENT_DATA: dict[EventKind, type[EventData]] = {
         SupervisionLost,
     )
 }
-"""The payload model of each event kind; every kind has one (tests/jumbo/test_wire_journal.py)."""
+"""The payload model of each event kind; every kind has one (tests/controller/test_wire_events.py)."""
 
 
 class Event(Msg):

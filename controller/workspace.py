@@ -65,8 +65,9 @@ def fit_face(collars_m: np.ndarray, toes_m: np.ndarray) -> FaceModel:
 
 def feed_points(rig: RigModel, q: np.ndarray, q7_m: float) -> np.ndarray:
     """Points that must stay clear of the rock: feeder front, F_fs origin, boom tip (joint 5)."""
+    q = rig.loaded(q)  # the drooped boom's joints, as the feeder front's (a calibrated rig)
     T = fk(rig.screws_s, rig.M, q)
-    front = rig.feeder_front_m(q, q7_m)
+    front = T[:3, 3] + (rig.feeder.slew_to_front_m + q7_m) * T[:3, 0]
     tip = link_poses(rig.screws_s, rig.M, q, rig.origins_s)[5][:3, 3]
     return np.stack([front, T[:3, 3], tip])
 

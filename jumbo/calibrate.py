@@ -20,7 +20,7 @@ from __future__ import annotations
 import functools
 import json
 import uuid
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -60,6 +60,8 @@ class Survey:
     targets_on_feed_m: np.ndarray
     sigma_m: float
     poses: list[Measurement]
+    left_out: list[str] = field(default_factory=list)
+    """Designed poses no move reached clear of the rock, each with why."""
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -111,8 +113,7 @@ def survey_in_process(
     sigma_m: float = 0.001,
 ) -> Survey:
     """Drive the simulated machine through the designed poses and measure each."""
-    if rig.calibration is not None:
-        raise CalibrationError("calibrate from the rig file's drawing: this one is calibrated")
+    _drawing(rig)
     params = load_params()
     boom = load_boom(params.deflection, true_rig=params.true_rig, true_rig_seed=true_rig_seed)
     rock = build_face(plan.collars_m(), plan.toes_m(), face, params.face, seed)  # type: ignore[arg-type]
@@ -129,7 +130,8 @@ def survey_in_process(
             return bool(model_face.clearance_m(feed_points(rig, q, 0.0)).min() >= CLEARANCE_M)
 
         poses = design_poses(rig, n_poses, seed=seed, keep=clear)
-        program = PoseProgram(rig, travel_order(rig, poses, np.zeros(len(rig.joints))))
+        order = travel_order(rig, poses, np.zeros(len(rig.joints)))
+        program = PoseProgram(rig, order, face=model_face)
         rng = np.random.default_rng([0x5CA, seed])
         dt = 1.0 / rig.control.rate_hz
         out: list[Measurement] = []
@@ -148,7 +150,8 @@ def survey_in_process(
             raise CalibrationError(f"the calibration stopped: {program.fault}")
         if not program.done:
             raise CalibrationError(f"the poses were not all reached in {limit:.0f} s")
-        return Survey(TARGETS_ON_FEED_M.copy(), sigma_m, out)
+        left = [f"pose {i + 1}: {why}" for i, why in program.skipped]
+        return Survey(TARGETS_ON_FEED_M.copy(), sigma_m, out, left)
     finally:
         port.close()
         bus.shutdown()
@@ -158,5 +161,12 @@ def _tick(program: PoseProgram, t_s: float, fb: Feedback) -> Outputs:
     return program.tick(t_s, fb, 0.0)  # the calibration supervises itself: always fresh
 
 
+def _drawing(rig: RigModel) -> None:
+    if rig.calibration is not None:
+        raise CalibrationError("calibrate from the rig file's drawing: this one is calibrated")
+
+
 def calibrate(rig: RigModel, survey: Survey) -> Calibration:
+    """Identify the drawing's corrections from the survey (:func:`identify`)."""
+    _drawing(rig)
     return identify(rig, survey.poses, survey.targets_on_feed_m, survey.sigma_m)

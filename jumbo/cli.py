@@ -106,16 +106,18 @@ def _round_processes(args: argparse.Namespace, plan: Plan) -> RoundOutcome:
     from controller.zenoh_access import CONSOLE_USER, ensure_install
 
     key = ensure_key(workdir / "command.key")  # this process signs, as the server would
-    identities = ensure_install(workdir / "zenoh", ["r1"])  # and logs in as the console
+    rig_id = "r1"
+    identities = ensure_install(workdir / "zenoh", [rig_id])  # and logs in as the console
     rp = RigProcesses(
         plan_file,
         workdir,
         face=args.face,
         seed=args.seed,
         true_rig_seed=true_rig_seed(args),
-        rig_file=Path(args.rig) if args.rig and not args.paper_faithful else None,
+        rig_file=Path(args.rig) if args.rig else None,
         time_scale=args.speed or 1.0,
-        command_key=write_rig_key(key, "r1", workdir / "rig-r1.key"),
+        rig_id=rig_id,
+        command_key=write_rig_key(key, rig_id, workdir / f"rig-{rig_id}.key"),
         zenoh_identities=identities,
     )
     client: RigClient | None = None
@@ -228,6 +230,7 @@ def cmd_round(args: argparse.Namespace, out: TextIO) -> int:
     rig = load_rig(args.rig)
     if args.paper_faithful and rig.calibration is not None:
         rig = load_rig(None)  # the paper's model: the drawing, no calibration or compensation
+        args.rig = None  # and so for the controller process too
     plan = load_plan(args.plan)
     if args.survey:
         plan = plan_to_rig(plan, registration(args.survey, rig))
@@ -365,6 +368,7 @@ def cmd_calibrate(args: argparse.Namespace, out: TextIO) -> int:
     summary = {
         "out": args.out,
         "poses": cal.poses,
+        "left_out": survey.left_out,
         "residual_rms_m": cal.residual_rms_m,
         "residual_max_m": cal.residual_max_m,
         "condition": cal.condition,
@@ -377,7 +381,8 @@ def cmd_calibrate(args: argparse.Namespace, out: TextIO) -> int:
         out.write(json.dumps(summary, indent=2) + "\n")
     else:
         out.write(
-            f"{args.out}: calibrated from {cal.poses} poses; residual rms "
+            f"{args.out}: calibrated from {cal.poses} poses"
+            f"{f' ({len(survey.left_out)} left out: no move clear of the rock)' if survey.left_out else ''}; residual rms "
             f"{cal.residual_rms_m * 1000:.2f} mm (max {cal.residual_max_m * 1000:.2f} mm), "
             f"condition {cal.condition:.3g}\n"
         )
@@ -439,6 +444,10 @@ def cmd_up(args: argparse.Namespace, out: TextIO) -> int:
     rig_ids = tuple(r.strip() for r in args.rigs.split(",") if r.strip())
     if not rig_ids:
         raise JumboError("--rigs: give at least one rig id")
+    if args.rig and len(rig_ids) > 1:
+        raise JumboError(
+            "--rig: a calibrated rig file is one machine's; with several rigs, each needs its own"
+        )
     return run_up(
         UpConfig(
             data_dir=Path(args.data),

@@ -193,7 +193,7 @@ def run_up(cfg: UpConfig, out: TextIO) -> int:
                 rig_file=cfg.rig_file,
                 penetration_m_s=cfg.penetration_m_s,
                 router=router_endpoint,
-                command_key=write_rig_key(master, rig_id, work / "command.key"),
+                command_key=write_rig_key(master, rig_id, work / f"rig-{rig_id}.key"),
                 zenoh_identities=identities,
                 tls_ca=certs.ca if certs else None,
             )

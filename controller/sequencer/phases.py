@@ -145,7 +145,7 @@ class Phases(RoundState):
     def _drill(self, fb: Feedback, dt: float, out: Outputs) -> None:
         hole = self.holes[self.index]
         depth = self._drilling_outputs(fb, dt, out, 1.0)
-        if depth < hole.length_m:
+        if not depth >= hole.length_m:  # NaN included: never drilled by a reading that is none
             return
         # The controller's own as-drilled estimate (encoders + model): collar where the feed met
         # the rock, toe along the feeder axis x_slew = T[:3, 0] at the drilled depth.

@@ -153,3 +153,12 @@ def test_ik_table_and_solver_settings_hold_the_same_fields() -> None:
     s = rig.ik_settings(StopRule.TWIST)
     assert s.stop == StopRule.TWIST
     assert all(getattr(s, name) == getattr(rig.ik, name) for name in table)
+
+
+def test_a_rig_file_with_the_old_tolerance_says_what_replaced_it() -> None:
+    old = TEXT.replace(
+        "revolute_tolerance_rad = 0.0005\nprismatic_tolerance_m = 0.0005\n",
+        "joint_tolerance = 0.0005\n",
+    )
+    with pytest.raises(RigFileError, match="joint_tolerance: renamed; give revolute_tolerance_rad"):
+        parse_rig(old, "old.toml")

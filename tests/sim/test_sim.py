@@ -187,9 +187,10 @@ def test_the_true_rig_is_a_seeded_draw_off_the_drawing() -> None:
     revolute = np.linalg.norm(a.screws[:, :3], axis=1) > 0
     assert np.all(tilt[revolute] < 6 * P.true_rig.axis_direction_sigma_rad)
     assert np.all(np.abs(a.errors.zero_offsets) < 6 * P.true_rig.zero_offset_sigma_rad)
-    q = np.array([0.1, -0.2, 1.0, 0.05, 0.1, -0.1])
+    q = np.array([0.1, -0.2, 1.7, 0.05, 0.1, -0.1])
     r = a.readings(q)
-    assert np.allclose(r - q, a.errors.zero_offsets + np.eye(6)[2] * (a.errors.telescope_scale - 1))
+    scale = np.eye(6)[2] * (a.errors.telescope_scale - 1) * q[2]  # grows with the extension
+    assert np.allclose(r - q, a.errors.zero_offsets + scale)
     # where the controller's drawing puts the feeder front at these readings, the machine as
     # built does not: centimetres off
     front = np.array([4.0, 0.0, 0.0, 1.0])
