@@ -31,7 +31,8 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from controller.errors import CalibrationError
-from controller.rig_model import RigModel
+from controller.kinematics import fk
+from controller.rig_model import RigModel, droop_rad
 
 MAX_CONDITION = 1e6
 """Of the Jacobian with each column scaled by its parameter's prior size."""
@@ -146,39 +147,15 @@ def geometry(rig: RigModel, x: np.ndarray) -> BoomGeometry:
     return BoomGeometry(screws, origins, zero, scale, (c1, c2, c3, c4))
 
 
-def _exp(S: np.ndarray, th: float) -> np.ndarray:
-    w, v = S[:3], S[3:]
-    T = np.eye(4)
-    if np.linalg.norm(w) < 1e-12:
-        T[:3, 3] = v * th
-        return T
-    W = np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
-    T[:3, :3] = np.eye(3) + math.sin(th) * W + (1 - math.cos(th)) * W @ W
-    T[:3, 3] = (np.eye(3) * th + (1 - math.cos(th)) * W + (th - math.sin(th)) * W @ W) @ v
-    return T
-
-
-def droop_rad(
-    rig: RigModel, c: tuple[float, float, float, float], q: np.ndarray
-) -> tuple[float, float]:
-    """The boom lift's and feeder lift's droop (the equations above) at joints ``q``."""
-    L = rig.boom_length_m + float(q[2])
-    level = math.cos(float(q[1]) + float(q[4]))
-    return (c[0] * L + c[1] * L * L) * math.cos(float(q[1])) + c[2] * level, c[3] * level
-
-
 def predict(
     rig: RigModel, g: BoomGeometry, readings: np.ndarray, points_fs: np.ndarray
 ) -> np.ndarray:
     """The target points in F_s at these readings, by the model ``g``."""
     q = (np.asarray(readings, dtype=np.float64) - g.zero) / g.scale
-    d2, d5 = droop_rad(rig, g.droop, q)
+    d2, d5 = droop_rad(rig.boom_length_m, g.droop, q)
     q[1] += d2
     q[4] += d5
-    T = np.eye(4)
-    for S, th in zip(g.screws, q, strict=True):
-        T = T @ _exp(S, float(th))
-    T = T @ rig.M
+    T = fk(g.screws, np.ascontiguousarray(rig.M), q)
     return points_fs @ T[:3, :3].T + T[:3, 3]
 
 

@@ -419,12 +419,7 @@ class RigModel(_Frozen):
     def droop_rad(self, q: np.ndarray) -> tuple[float, float]:
         """The boom lift's and the feeder lift's droop at joints ``q`` (0 uncalibrated)."""
         cal = self.calibration
-        if cal is None:
-            return 0.0, 0.0
-        c1, c2, c3, c4 = cal.droop
-        L = self.boom_length_m + float(q[2])
-        level = math.cos(float(q[1]) + float(q[4]))
-        return (c1 * L + c2 * L * L) * math.cos(float(q[1])) + c3 * level, c4 * level
+        return (0.0, 0.0) if cal is None else droop_rad(self.boom_length_m, cal.droop, q)
 
     def loaded(self, q: np.ndarray) -> np.ndarray:
         """The joints the boom's geometry takes at joints ``q``: the lifts plus their droop."""
@@ -457,6 +452,19 @@ class RigModel(_Frozen):
         the reasons the rig file must give; tests/controller/test_rig_model.py keeps them equal)."""
         own = {f.name for f in dataclasses.fields(IKSettings)} - {"stop"}
         return IKSettings(stop=stop, **{name: getattr(self.ik, name) for name in own})
+
+
+def droop_rad(
+    boom_length_m: float, c: tuple[float, float, float, float], q: np.ndarray
+) -> tuple[float, float]:
+    """The boom lift's and the feeder lift's droop at joints ``q``, with ``L`` the boom length
+    (``boom_length_m`` at home plus θ3)::
+
+        δθ2 = (c1 L + c2 L²) cos θ2 + c3 cos(θ2 + θ5),   δθ5 = c4 cos(θ2 + θ5)
+    """
+    L = boom_length_m + float(q[2])
+    level = math.cos(float(q[1]) + float(q[4]))
+    return (c[0] * L + c[1] * L * L) * math.cos(float(q[1])) + c[2] * level, c[3] * level
 
 
 def _loc(loc: tuple[int | str, ...], data: object) -> str:

@@ -4,15 +4,15 @@ from __future__ import annotations
 
 import json
 
-import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
 from controller import wire
 from controller.rig_model import load_rig
-from controller.sequencer import Feedback, HoleTarget, Sequencer
+from controller.sequencer import HoleTarget, Sequencer
 from controller.wire import SchemaError
+from tests.conftest import ready_feedback
 
 
 def test_every_kind_has_its_payload_model() -> None:
@@ -61,17 +61,7 @@ def test_the_sequencer_emits_only_payloads_the_wire_accepts() -> None:
     """Start, e-stop, reset, abort: each event goes through ``Event`` and back unchanged."""
     rig = load_rig()
     seq = Sequencer(rig)
-    fb = Feedback(
-        q=np.zeros(6),
-        q7_m=0.0,
-        rock_drill_m=0.0,
-        feed_pressure_bar=0.0,
-        contact=False,
-        estop=False,
-        auto_mode=True,
-        hydraulics_on=True,
-        fresh=True,
-    )
+    fb = ready_feedback()
     seq.start("R1", [HoleTarget("1", (11.0, 0.5, 2.0), (15.0, 0.5, 2.0))])
     for k in range(5):
         seq.tick(0.01 * k, fb, 0.0)
