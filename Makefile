@@ -3,7 +3,7 @@ PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: run round test bench lint clean
+.PHONY: run round test test-deploy bench lint clean
 
 $(VENV)/.main: pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -53,6 +53,18 @@ lint: $(VENV)/.test
 # time (tests/conftest.py).
 test: lint $(VENV)/.system
 	$(BIN)/python -m pytest -n 2 --durations=15
+
+# Outside CI (minutes, and it needs podman): the images built, the compose stack run with TLS and
+# access control, checked as an attacker would, e-stops timed, stopped (docker/deploy.py).
+$(VENV)/.deploy: $(VENV)/.test
+	$(BIN)/python -m pip install -q -e ".[deploy]"
+	command -v podman >/dev/null && command -v mmdebstrap >/dev/null && command -v runc >/dev/null || { \
+	  SUDO=$$(command -v sudo || true); $$SUDO apt-get update -qq && \
+	  DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq podman runc mmdebstrap >/dev/null; }
+	touch $@
+
+test-deploy: $(VENV)/.deploy
+	$(BIN)/python docker/deploy.py
 
 bench: $(VENV)/.bench
 	$(BIN)/python bench/bench_ik.py

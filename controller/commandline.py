@@ -9,6 +9,7 @@ all; ``python -m controller`` (a rig install) has only the controller's.
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from collections.abc import Callable, Sequence
 from typing import Any, TextIO
@@ -66,3 +67,25 @@ def run(
     except JumboError as exc:
         print(f"jumbo: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+
+
+class SignalStop:
+    """Set from a signal handler: a plain attribute, no lock. (``threading.Event.set`` takes a
+    lock; a second signal arriving inside it would wait for that lock forever.)"""
+
+    def __init__(self) -> None:
+        self.flag = False
+
+    def is_set(self) -> bool:
+        return self.flag
+
+    def set(self) -> None:
+        self.flag = True
+
+
+def stop_on_signals() -> SignalStop:
+    """The flag a rig-side process's loop polls: set by SIGTERM or SIGINT, nothing else."""
+    stop = SignalStop()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    return stop

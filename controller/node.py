@@ -18,7 +18,6 @@ back paused with the finished holes reported, and never drills them again.
 from __future__ import annotations
 
 import json
-import signal
 import sys
 import threading
 import time
@@ -33,6 +32,7 @@ import numpy as np
 from controller import wire
 from controller.approval import Verifier, load_key
 from controller.can.bus import CanConfig, CanPort
+from controller.commandline import SignalStop, stop_on_signals
 from controller.commands import CommandHandler
 from controller.control_loop import ControlLoop
 from controller.journal import JOURNALED, Journal
@@ -292,24 +292,8 @@ class ControllerNode:
         self.journal.close()
 
 
-class SignalStop:
-    """Set from a signal handler: a plain attribute, no lock. (``threading.Event.set`` takes a
-    lock; a second signal arriving inside it would wait for that lock forever.)"""
-
-    def __init__(self) -> None:
-        self.flag = False
-
-    def is_set(self) -> bool:
-        return self.flag
-
-    def set(self) -> None:
-        self.flag = True
-
-
 def main(config: NodeConfig) -> int:
-    stop = SignalStop()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    stop = stop_on_signals()
     svc = ControllerNode(config)
     try:
         svc.run(stop)

@@ -6,21 +6,25 @@
 #   jumbo secrets docker/secrets --rig r1 --router-host router
 #   chown -R 10001 docker/secrets   # the images' user; the files stay 0600
 #   JUMBO_SECRET_KEY=$(cat docker/secrets/secret.key) docker compose -f docker/compose.yaml up --build
+# (`make test-deploy` does all of it with podman, checks it as an attacker would, and stops it:
+# docker/deploy.py.)
 # Each service mounts only the secret files it needs.
 name: jumbo
 services:
   router:
-    build: {context: .., dockerfile: docker/Dockerfile, target: server}
+    image: localhost/jumbo-console:server
+    build: {context: .., dockerfile: docker/Dockerfile, target: server, args: {BASE: "${JUMBO_BASE_IMAGE:-python:3.11-slim-bookworm}"}}
     command: ["jumbo", "router", "--listen", "tls/0.0.0.0:7447", "--dictionary", "/secrets/zenoh/users.txt",
               "--rig", "r1", "--tls-cert", "/secrets/tls/router.pem", "--tls-key", "/secrets/tls/router.key"]
     volumes:
-      - ./secrets/zenoh/users.txt:/secrets/zenoh/users.txt:ro
-      - ./secrets/tls/router.pem:/secrets/tls/router.pem:ro
-      - ./secrets/tls/router.key:/secrets/tls/router.key:ro
+      - ${JUMBO_SECRETS:-./secrets}/zenoh/users.txt:/secrets/zenoh/users.txt:ro
+      - ${JUMBO_SECRETS:-./secrets}/tls/router.pem:/secrets/tls/router.pem:ro
+      - ${JUMBO_SECRETS:-./secrets}/tls/router.key:/secrets/tls/router.key:ro
     cap_add: [SYS_NICE]  # the supervision heartbeats pass through it (controller/rt_priority.py)
     networks: [rig]
   server:
-    build: {context: .., dockerfile: docker/Dockerfile, target: server}
+    image: localhost/jumbo-console:server
+    build: {context: .., dockerfile: docker/Dockerfile, target: server, args: {BASE: "${JUMBO_BASE_IMAGE:-python:3.11-slim-bookworm}"}}
     environment:
       JUMBO_SECRET_KEY: ${JUMBO_SECRET_KEY:?set JUMBO_SECRET_KEY}
       JUMBO_ZENOH_MODE: client
@@ -30,36 +34,42 @@ services:
       JUMBO_COMMAND_KEY_FILE: /secrets/command.key
       JUMBO_RIG_IDS: '["r1"]'
       JUMBO_VIEWER: "true"
-    ports: ["127.0.0.1:8000:8000"]
+    ports: ["127.0.0.1:${JUMBO_HOST_PORT:-8000}:8000"]
     volumes:
       - server-data:/data
-      - ./secrets/zenoh/console.cred:/secrets/zenoh/console.cred:ro
-      - ./secrets/tls/ca.pem:/secrets/tls/ca.pem:ro
-      - ./secrets/command.key:/secrets/command.key:ro
+      - ${JUMBO_SECRETS:-./secrets}/zenoh/console.cred:/secrets/zenoh/console.cred:ro
+      - ${JUMBO_SECRETS:-./secrets}/tls/ca.pem:/secrets/tls/ca.pem:ro
+      - ${JUMBO_SECRETS:-./secrets}/command.key:/secrets/command.key:ro
     depends_on: [router]
     networks: [rig]
   hub:
-    build: {context: .., dockerfile: docker/Dockerfile, target: sim}
+    image: localhost/jumbo-console:sim
+    build: {context: .., dockerfile: docker/Dockerfile, target: sim, args: {BASE: "${JUMBO_BASE_IMAGE:-python:3.11-slim-bookworm}"}}
     command: ["jumbo", "hub", "--host", "0.0.0.0", "--port", "54700"]
     cap_add: [SYS_NICE]  # the rig-side loops ask for SCHED_FIFO (controller/rt_priority.py)
     networks: [can]
   sim:
-    build: {context: .., dockerfile: docker/Dockerfile, target: sim}
+    image: localhost/jumbo-console:sim
+    build: {context: .., dockerfile: docker/Dockerfile, target: sim, args: {BASE: "${JUMBO_BASE_IMAGE:-python:3.11-slim-bookworm}"}}
     command: ["jumbo", "sim", "plans/traelen.json", "--can-channel", "ws://hub:54700", "--face", "rough"]
     depends_on: [hub]
     cap_add: [SYS_NICE]
     networks: [can]
   controller:
-    build: {context: .., dockerfile: docker/Dockerfile, target: controller}
+    image: localhost/jumbo-console:controller
+    build: {context: .., dockerfile: docker/Dockerfile, target: controller, args: {BASE: "${JUMBO_BASE_IMAGE:-python:3.11-slim-bookworm}"}}
     command: ["jumbo", "controller", "--rig-id", "r1", "--can-interface", "remote", "--can-channel", "ws://hub:54700",
               "--zenoh-mode", "client", "--connect", "tls/router:7447", "--tls-ca", "/secrets/tls/ca.pem",
               "--zenoh-credentials", "/secrets/zenoh/rig-r1.cred", "--command-key", "/secrets/rig-r1.key",
-              "--journal", "/data/r1.journal"]
+              "--journal", "/data/r1.journal",
+              # the simulated link (a websocket hub between containers), as jumbo up gives it:
+              # jumbo/processes.py SIM_LINK_*; a controller on a real rig's bus drops these three
+              "--feedback-timeout", "0.25", "--link-jitter", "0.25", "--follow-persist", "0.05"]
     volumes:
       - controller-data:/data
-      - ./secrets/zenoh/rig-r1.cred:/secrets/zenoh/rig-r1.cred:ro
-      - ./secrets/tls/ca.pem:/secrets/tls/ca.pem:ro
-      - ./secrets/rig-r1.key:/secrets/rig-r1.key:ro  # its own key, never the server's master
+      - ${JUMBO_SECRETS:-./secrets}/zenoh/rig-r1.cred:/secrets/zenoh/rig-r1.cred:ro
+      - ${JUMBO_SECRETS:-./secrets}/tls/ca.pem:/secrets/tls/ca.pem:ro
+      - ${JUMBO_SECRETS:-./secrets}/rig-r1.key:/secrets/rig-r1.key:ro  # its own key, never the server's master
     cap_add: [SYS_NICE]
     depends_on: [router, sim]
     networks: [rig, can]

@@ -7,6 +7,7 @@ Rows that record what happened (plans once used, events, audit) are never update
 
 from __future__ import annotations
 
+import secrets
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -141,6 +142,17 @@ class RoundRow(Base):
     created_by: Mapped[str] = mapped_column(String(64))
     created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
     last_state: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
+    tag: Mapped[str | None] = mapped_column(
+        String(16), nullable=True, default=lambda: secrets.token_hex(4)
+    )
+    """32 random bits of this round's own: see :attr:`rig_round`. ``None`` for rounds made
+    before tags."""
+
+    @property
+    def rig_round(self) -> str:
+        """The id the controller knows this round by, ``R<id>-<tag>``: another console's (or an
+        earlier database's) round ``R<id>`` is not it. (``R<id>`` for a round without a tag.)"""
+        return f"R{self.id}-{self.tag}" if self.tag else f"R{self.id}"
 
 
 class EventRow(Base):

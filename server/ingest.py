@@ -39,16 +39,19 @@ class Ingest:
     def __init__(self, ctx: AppContext) -> None:
         self.ctx = ctx
         self._phase: dict[str, tuple[str | None, str]] = {}
-        self._sent: dict[tuple[int, str], bool | float] = {}
-        """(round, rig) → ``True`` once this server is known to have sent that round to that
+        self._sent: dict[tuple[str, str], bool | float] = {}
+        """(the controller's round id, rig) → ``True`` once this server is known to have sent that round to that
         rig, else the monotonic time to ask the database again."""
 
     # on the hub's worker thread, in arrival order
     def on_event(self, ev: wire.Event) -> None:
-        named = round_of_controller_id(ev.data.get("round")) or self._current_round(ev.rig_id)
+        name = ev.data.get("round")
+        named = round_of_controller_id(name)
+        if named is None:
+            named, name = self._current_round(ev.rig_id)
 
         def store(db: Session) -> tuple[int, int | None] | None:
-            rid = started_here(db, named, ev.rig_id)
+            rid = started_here(db, named, ev.rig_id, name)
             if named is not None and rid is None:
                 log.warning(
                     "rig %s: event %s names round %s, which this server did not send it; "
@@ -131,15 +134,15 @@ class Ingest:
 
     # on a Zenoh thread: memory only; database work is deferred to the worker
     def on_state(self, st: wire.State) -> None:
-        rid = round_of_controller_id(st.round_id)
-        if rid is None:
+        rid, name = round_of_controller_id(st.round_id), st.round_id
+        if rid is None or name is None:
             return
         # The live view shows a rig's state under a round only if this server sent that round
         # to that rig (as events are filed, started_here): a rig running another console's
         # R<id> never shows as ours. Learned once per (round, rig) on the worker.
-        sent = self._sent.get((rid, st.rig_id), 0.0)
+        sent = self._sent.get((name, st.rig_id), 0.0)
         if sent is not True and time.monotonic() >= sent and self.ctx.hub is not None:
-            self._sent[(rid, st.rig_id)] = time.monotonic() + 2.0  # asked; again in 2 s if not
+            self._sent[(name, st.rig_id)] = time.monotonic() + 2.0  # asked; again in 2 s if not
             self.ctx.hub.defer(lambda: self._learn_sent(rid, st))
         doc = st.model_dump(mode="json")  # once per state, for the live view and the follow
         if sent is True and self.ctx.live is not None:
@@ -147,29 +150,31 @@ class Ingest:
         key = (st.round_id, st.phase)
         if self._phase.get(st.rig_id) != key and self.ctx.hub is not None:
             self._phase[st.rig_id] = key
-            self.ctx.hub.defer(lambda: self._follow(rid, st.phase, doc))
+            self.ctx.hub.defer(lambda: self._follow(rid, st, doc))
 
     def _learn_sent(self, rid: int, st: wire.State) -> None:
         """On the worker: whether round ``rid`` was sent to ``st``'s rig; if so, ``st`` goes out
         (before later states may: they wait for the answer)."""
         with self.ctx.db.session() as db:
-            sent = started_here(db, rid, st.rig_id) is not None
+            sent = started_here(db, rid, st.rig_id, st.round_id) is not None
         if sent:
             if self.ctx.live is not None:
                 self.ctx.live.publish(rid, {"type": "state", "state": st.model_dump(mode="json")})
-            self._sent[(rid, st.rig_id)] = True
+            self._sent[(str(st.round_id), st.rig_id)] = True
 
-    def _follow(self, rid: int, phase: str, doc: dict[str, object]) -> None:
+    def _follow(self, rid: int, st: wire.State, doc: dict[str, object]) -> None:
         with self.ctx.db.session() as db:
-            rnd = db.get(RoundRow, started_here(db, rid, str(doc.get("rig_id"))) or 0)
-            if rnd is not None and apply_state(rnd, phase, doc) and self.ctx.live is not None:
+            rnd = db.get(RoundRow, started_here(db, rid, st.rig_id, st.round_id) or 0)
+            if rnd is not None and apply_state(rnd, st.phase, doc) and self.ctx.live is not None:
                 self.ctx.live.publish(rid, {"type": "status", "status": rnd.status})
 
-    def _current_round(self, rig_id: str) -> int | None:
+    def _current_round(self, rig_id: str) -> tuple[int | None, str | None]:
+        """The round an event that names none belongs to, and the controller's name of it (when
+        the rig's state gives one): the rig's current round, else this server's running one."""
         st = self.ctx.hub.states.get(rig_id) if self.ctx.hub is not None else None
         rid = round_of_controller_id(st.round_id) if st else None
-        if rid is not None:
-            return rid
+        if st is not None and rid is not None:
+            return rid, st.round_id
         with self.ctx.db.session() as db:
             return db.scalar(
                 select(RoundRow.id)
@@ -178,7 +183,7 @@ class Ingest:
                     RoundRow.status.in_((RoundStatus.RUNNING, RoundStatus.PAUSED)),
                 )
                 .order_by(RoundRow.id.desc())
-            )
+            ), None
 
     def _import_sim_survey(self, db: Session, rnd: RoundRow) -> None:
         """The simulated scanner's survey, when the simulator built its rock from this round's

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import re
 from dataclasses import dataclass
 from datetime import datetime
 from enum import StrEnum
@@ -217,25 +218,28 @@ def holes_for_controller(plan: Plan, excluded: list[Any]) -> list[dict[str, Any]
     ]
 
 
-def controller_round_id(rnd: RoundRow) -> str:
-    return f"R{rnd.id}"
+_CONTROLLER_ROUND_ID = re.compile(r"R([0-9]{1,18})(?:-[0-9a-f]{1,16})?")
 
 
-def started_here(db: Session, rid: int | None, rig_id: str) -> int | None:
-    """``rid`` if it is a round this server sent to ``rig_id``, else ``None``: the rig's events
-    of any other round are kept as the rig's, never filed under a round they don't belong to."""
+def round_of_controller_id(name: str | None) -> int | None:
+    """The database id in a controller's round id ``R<id>[-<tag>]``; whether that row is the
+    round the controller means is :func:`started_here`'s question, which compares the tag."""
+    m = _CONTROLLER_ROUND_ID.fullmatch(name) if isinstance(name, str) else None
+    return int(m.group(1)) if m else None
+
+
+def started_here(db: Session, rid: int | None, rig_id: str, name: str | None) -> int | None:
+    """``rid`` if it is a round this server sent to ``rig_id`` and, when the controller's
+    ``name`` of the round is given, the round of that tag; else ``None``. So the rig's events
+    of any other round are kept as the rig's, never filed under a round not theirs."""
     if rid is None:
         return None
     rnd = db.get(RoundRow, rid)
     if rnd is None or rnd.rig_id != rig_id or rnd.status not in SENT_TO_RIG:
         return None
+    if name is not None and name != rnd.rig_round:
+        return None
     return rid
-
-
-def round_of_controller_id(rid: str | None) -> int | None:
-    if rid and rid.startswith("R") and rid[1:].isdigit():
-        return int(rid[1:])
-    return None
 
 
 def apply_state(rnd: RoundRow, phase: str, state_doc: dict[str, Any]) -> bool:

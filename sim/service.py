@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import sys
 import threading
 import time
@@ -19,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from controller.commandline import SignalStop, stop_on_signals
 from sim.boom import load_boom
 from sim.canio import SimCanNode, open_bus
 from sim.face import FaceKind, build_face
@@ -113,23 +113,7 @@ def run(
         closer.join(1.0)
 
 
-class SignalStop:
-    """Set from a signal handler: a plain attribute, no lock. (``threading.Event.set`` takes a
-    lock; a second signal arriving inside it would wait for that lock forever.)"""
-
-    def __init__(self) -> None:
-        self.flag = False
-
-    def is_set(self) -> bool:
-        return self.flag
-
-    def set(self) -> None:
-        self.flag = True
-
-
 def main(cfg: SimConfig, on_loop_start: Callable[[], None] | None = None) -> int:
-    stop = SignalStop()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    stop = stop_on_signals()
     run(cfg, stop, on_loop_start)
     return 0

@@ -19,6 +19,7 @@ from server.rounds import (
     audit,
     record_estop,
     round_of_controller_id,
+    started_here,
 )
 
 router = APIRouter(prefix="/api/rigs", tags=["rigs"])
@@ -84,16 +85,18 @@ async def estop_rig(rig_id: str, request: Request, ctx: CtxDep) -> dict[str, Any
     if not reply.ok:
         raise HTTPException(409, f"rig {rig_id} did not confirm the e-stop: {reply.reason}")
     st = hub.state(rig_id)
-    rid = round_of_controller_id(st.round_id) if st else None
+    named = round_of_controller_id(st.round_id) if st else None
     at = utcnow()
 
     def record(db: Session) -> None:
+        rid = started_here(db, named, rig_id, st.round_id if st else None)
         record_estop(db, caller.name, rid, at, f"rig {rig_id}")
 
     hub.defer(
         lambda: ctx.db.run(record, ESTOP_RECORD_ATTEMPTS)
     )  # after the answer, on the rig-event worker
-    return {"ok": True, "rig_id": rig_id, "round_id": rid}
+    # the rig's own name of the round it was on (whether it is ours is the worker's question)
+    return {"ok": True, "rig_id": rig_id, "rig_round": st.round_id if st else None}
 
 
 @router.post("/{rig_id}/reset")
@@ -109,7 +112,8 @@ def reset_rig(rig_id: str, caller: Operator, db: DbDep, ctx: CtxDep) -> dict[str
     if not reply.ok:
         raise HTTPException(409, f"rig {rig_id} refused the reset: {reply.reason}")
     st = ctx.hub.state(rig_id)
-    rid = round_of_controller_id(st.round_id) if st else None
+    named = round_of_controller_id(st.round_id) if st else None
+    rid = started_here(db, named, rig_id, st.round_id if st else None)
     rnd = db.get(RoundRow, rid) if rid else None
     phase = reply.data.get("phase")
     if rnd is not None and rnd.status in STOPPED and phase == "PAUSED":

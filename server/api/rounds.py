@@ -39,7 +39,6 @@ from server.rounds import (
     ConflictError,
     audit,
     checklist,
-    controller_round_id,
     holes_for_controller,
     pinned_digest,
     plan_in_rig,
@@ -78,6 +77,8 @@ class RoundOut(BaseModel):
     approved_at: datetime | None
     created_by: str
     created_at: datetime
+    rig_round: str
+    """The id the rig knows this round by (its states and events name it), ``R<id>-<tag>``."""
 
 
 class HoleOut(BaseModel):
@@ -189,7 +190,7 @@ def detail(db: DbDep, ctx: AppContext, rnd: RoundRow) -> RoundDetail:
                 e_m=e_m.get(h.id),
             )
         )
-    live = state if state and state.get("round_id") == controller_round_id(rnd) else None
+    live = state if state and state.get("round_id") == rnd.rig_round else None
     return RoundDetail(
         **_out(rnd).model_dump(),
         checklist=[ItemOut(**i.__dict__) for i in items],
@@ -330,7 +331,7 @@ def start_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> R
         for h in d.holes
         if not h.excluded
     ]
-    crid = controller_round_id(rnd)
+    crid = rnd.rig_round
     approval = ctx.approval(
         "start", rnd.rig_id, crid, rnd.approved_by or caller.name, holes_digest(holes)
     )
@@ -356,7 +357,7 @@ def _command(
         raise HTTPException(409, f"round {rnd.id} is {rnd.status}: nothing to {verb}")
     if ctx.hub is None:
         raise HTTPException(409, "no rig link")
-    crid = controller_round_id(rnd)
+    crid = rnd.rig_round
     payload: dict[str, Any] = {"round_id": crid}
     if verb == "resume":  # it moves the machine: signed
         payload["approval"] = ctx.approval("resume", rnd.rig_id, crid, caller.name)

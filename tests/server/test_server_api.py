@@ -268,7 +268,7 @@ def test_events_become_hole_status_and_a_report(srv: Served) -> None:
         row.status = "running"
     holes = c.get(f"/api/rounds/{rnd['id']}").json()["holes"]
     ingest = Ingest(srv.ctx)
-    rid = f"R{rnd['id']}"
+    rid = rnd["rig_round"]
     evs: list[wire.EventData] = [wire.RoundStarted(round=rid, holes=())]
     for x in holes[:2]:
         col = (x["collar_rig_m"][0] + 0.02, x["collar_rig_m"][1], x["collar_rig_m"][2] - 0.01)
@@ -334,7 +334,7 @@ def test_events_are_filed_only_under_rounds_sent_to_that_rig(srv: Served) -> Non
         assert row is not None
         row.rig_id = "r2"  # sent (running) on another rig
         row.status = "running"
-    rid = f"R{mine['id']}"
+    rid = mine["rig_round"]
     drilled = wire.HoleDrilled(
         hole="1", depth_m=5.0, collar_rig_m=(11.0, 0.0, 2.0), toe_rig_m=(16.0, 0.0, 2.0)
     )
@@ -369,6 +369,39 @@ def test_events_are_filed_only_under_rounds_sent_to_that_rig(srv: Served) -> Non
         assert s.get(RoundRow, mine["id"]).status == "finished"  # type: ignore[union-attr]
 
 
+def test_another_consoles_round_of_the_same_number_is_not_ours(srv: Served) -> None:
+    """Two consoles (or one whose database was made again) both have a round 1. The rig knows
+    ours as ``R<id>-<tag>``, 32 random bits of its own; an event naming the same number with
+    another tag, or none, is kept as the rig's and ends nothing of ours."""
+    c, h = srv.as_("operator")
+    plan = _upload(srv, PLANS / "traelen.json")
+    mine = c.post("/api/rounds", json={"plan_id": plan["id"]}, headers=h).json()
+    other = c.post("/api/rounds", json={"plan_id": plan["id"]}, headers=h).json()
+    assert re.fullmatch(rf"R{mine['id']}-[0-9a-f]{{8}}", mine["rig_round"]), mine["rig_round"]
+    assert other["rig_round"].split("-")[1] != mine["rig_round"].split("-")[1]
+    with srv.ctx.db.session() as s:
+        from server.db import RoundRow
+
+        s.get(RoundRow, mine["id"]).status = "running"  # type: ignore[union-attr]
+    ingest = Ingest(srv.ctx)
+    names = [f"R{mine['id']}", f"R{mine['id']}-00000000", f"R{mine['id']}-{'f' * 8}"]
+    for seq, name in enumerate(names, start=1):
+        data = wire.RoundFinished(round=name, drilled=("1",), skipped=()).model_dump()
+        ingest.on_event(
+            wire.Event(rig_id="r1", boot="b", seq=seq, kind="round_finished", t_s=0.0, data=data)
+        )
+    with srv.ctx.db.session() as s:
+        assert s.scalars(select(EventRow.round_id)).all() == [None] * len(names)
+        assert s.get(RoundRow, mine["id"]).status == "running"  # type: ignore[union-attr]
+    data = wire.RoundFinished(round=mine["rig_round"], drilled=("1",), skipped=()).model_dump()
+    ingest.on_event(
+        wire.Event(rig_id="r1", boot="b", seq=9, kind="round_finished", t_s=0.0, data=data)
+    )
+    with srv.ctx.db.session() as s:
+        assert s.scalars(select(EventRow.round_id).where(EventRow.seq == 9)).one() == mine["id"]
+        assert s.get(RoundRow, mine["id"]).status == "finished"  # type: ignore[union-attr]
+
+
 def test_the_live_view_shows_a_rigs_state_only_under_a_round_sent_to_it(srv: Served) -> None:
     """A state naming R<id> reaches the round's live sockets only once the database says this
     server sent that round to that rig; another rig's state naming it never does."""
@@ -389,19 +422,21 @@ def test_the_live_view_shows_a_rigs_state_only_under_a_round_sent_to_it(srv: Ser
     kept = srv.ctx.hub, srv.ctx.live
     srv.ctx.hub, srv.ctx.live = Now(), Live()  # type: ignore[assignment]
     try:
-        _live_only_when_sent(srv, rnd["id"], published)
+        _live_only_when_sent(srv, rnd["id"], rnd["rig_round"], published)
     finally:
         srv.ctx.hub, srv.ctx.live = kept
 
 
-def _live_only_when_sent(srv: Served, rid: int, published: list[tuple[int, Any]]) -> None:
+def _live_only_when_sent(
+    srv: Served, rid: int, rig_round: str, published: list[tuple[int, Any]]
+) -> None:
     from server.db import RoundRow
 
     ingest = Ingest(srv.ctx)
 
-    def state(rig: str) -> wire.State:
+    def state(rig: str, name: str = rig_round) -> wire.State:
         return wire.State(
-            rig_id=rig, t_s=1.0, phase="IDLE", round_id=f"R{rid}", hole=None,
+            rig_id=rig, t_s=1.0, phase="IDLE", round_id=name, hole=None,
             joints=(0.0,) * 6, q7_m=0.0, rock_drill_m=0.0, valves=(0,) * 8, faults=(),
             drilled=(), skipped=(), supervised=True, machine_ok=True,
         )  # fmt: skip
@@ -420,6 +455,8 @@ def _live_only_when_sent(srv: Served, rid: int, published: list[tuple[int, Any]]
     assert [r for r, m in published if m["type"] == "state"] == [rid, rid]
     for _ in range(3):
         ingest.on_state(state("r2"))  # another rig naming our round
+        ingest._sent.pop((f"R{rid}", "r1"), None)
+        ingest.on_state(state("r1", f"R{rid}"))  # our rig, on another console's round {rid}
     assert len([m for _, m in published if m["type"] == "state"]) == 2
 
 

@@ -51,7 +51,11 @@ def _shot(page, name: str) -> None:  # type: ignore[no-untyped-def]
 
 
 @REALTIME
-def test_operator_journey_in_chromium(up: tuple[str, str, subprocess.Popen[str]]) -> None:
+def test_operator_journey_in_chromium(
+    up: tuple[str, str, subprocess.Popen[str]], tmp_path: Path
+) -> None:
+    """The whole journey, as an operator's browser makes it; then one Ctrl-C with the round
+    page still open stops everything, and no page leave or shutdown logged a traceback."""
     from playwright.sync_api import expect, sync_playwright
 
     url, one_time, proc = up
@@ -64,6 +68,12 @@ def test_operator_journey_in_chromium(up: tuple[str, str, subprocess.Popen[str]]
         page.on("pageerror", lambda e: errors.append(str(e)))
         try:
             _journey(page, url, one_time, expect)
+            # one Ctrl-C with the round page open, its live socket and 3D view connected
+            t0 = time.monotonic()
+            proc.send_signal(signal.SIGINT)
+            rc = proc.wait(30)
+            print(f"jumbo up stopped {time.monotonic() - t0:.1f} s after one Ctrl-C, a tab open")
+            assert rc == 0
         except BaseException:
             _shot(page, "failure")
             for sel in ("#progress-text", "#events"):  # what the operator saw, in the CI log
@@ -73,8 +83,8 @@ def test_operator_journey_in_chromium(up: tuple[str, str, subprocess.Popen[str]]
         finally:
             browser.close()
     assert errors == [], errors
-    proc.send_signal(signal.SIGINT)
-    assert proc.wait(30) == 0
+    log = (tmp_path / "data.log").read_text(errors="replace")  # jumbo up's, by jumbo/launch.py
+    assert "Traceback" not in log and "Exception in ASGI" not in log, log[-3000:]
 
 
 def _journey(page, url: str, one_time: str, expect) -> None:  # type: ignore[no-untyped-def]
@@ -158,6 +168,7 @@ def _journey(page, url: str, one_time: str, expect) -> None:  # type: ignore[no-
     expect(page.locator("#round-status")).to_have_text("estop")
     expect(page.locator("#progress-text")).to_contain_text("phase ESTOP", timeout=10_000)
     expect(page.locator("#btn-resume")).to_be_disabled()
+    expect(page.locator("#btn-pause")).to_be_disabled()  # a pause lifts no stop: none offered
     _shot(page, "5-estop")
     page.once("dialog", lambda d: d.accept())
     page.click("#btn-reset")

@@ -1,5 +1,6 @@
-"""The deployment files, checked without a Docker engine (this machine has none): the compose
-file's structure and its promises; the Dockerfile is linted by hadolint in ``make lint``."""
+"""The deployment files, checked without a container engine (CI has none): the compose file's
+structure and its promises; the Dockerfile is linted by hadolint in ``make lint``. The images
+built and the stack run and attacked: ``make test-deploy`` (docker/deploy.py), outside CI."""
 
 from __future__ import annotations
 
@@ -24,7 +25,7 @@ def test_compose_services_use_targets_the_dockerfile_has() -> None:
 def test_only_the_server_is_published_and_only_on_loopback() -> None:
     services = yaml.safe_load((DOCKER / "compose.yaml").read_text())["services"]
     published = {n: s["ports"] for n, s in services.items() if "ports" in s}
-    assert published == {"server": ["127.0.0.1:8000:8000"]}
+    assert published == {"server": ["127.0.0.1:${JUMBO_HOST_PORT:-8000}:8000"]}
 
 
 def test_secrets_are_required_never_defaulted() -> None:
@@ -34,8 +35,16 @@ def test_secrets_are_required_never_defaulted() -> None:
     assert "PASSWORD" not in text  # identities come from `jumbo secrets` files, not variables
 
 
+SECRETS = "${JUMBO_SECRETS:-./secrets}/"
+"""Where the compose file finds the secrets: docker/secrets, or the folder JUMBO_SECRETS names."""
+
+
 def _mounts(svc: dict) -> set[str]:  # type: ignore[type-arg]
-    return {v.split(":")[0] for v in svc.get("volumes", []) if v.startswith("./secrets/")}
+    return {
+        "./secrets/" + v.removeprefix(SECRETS).split(":")[0]
+        for v in svc.get("volumes", [])
+        if v.startswith(SECRETS)
+    }
 
 
 def test_the_rig_link_is_tls_with_an_identity_each_and_access_control() -> None:
@@ -105,3 +114,21 @@ def test_only_the_rig_side_loops_may_ask_for_real_time_scheduling() -> None:
     granted = {n for n, svc in s.items() if svc.get("cap_add")}
     assert granted == {"router", "hub", "sim", "controller"}
     assert all(s[n]["cap_add"] == ["SYS_NICE"] for n in granted)
+
+
+def test_the_simulated_rigs_controller_has_the_simulated_links_allowances() -> None:
+    """Its CAN goes through a websocket hub between containers, as under ``jumbo up``: the same
+    feedback timeout, link jitter and follow persistence (jumbo/processes.py says why). Without
+    them the first deployment run stopped a healthy round for a 60 mm/s follow miss."""
+    from jumbo.processes import SIM_LINK_FEEDBACK_TIMEOUT_S, SIM_LINK_FOLLOW_PERSIST_S
+
+    ctl = yaml.safe_load((DOCKER / "compose.yaml").read_text())["services"]["controller"]
+    cmd = ctl["command"]
+    assert cmd[cmd.index("--can-interface") + 1] == "remote"
+    given = {flag: float(cmd[cmd.index(flag) + 1]) for flag in cmd if flag.startswith("--f")}
+    given["--link-jitter"] = float(cmd[cmd.index("--link-jitter") + 1])
+    assert given == {
+        "--feedback-timeout": SIM_LINK_FEEDBACK_TIMEOUT_S,
+        "--link-jitter": SIM_LINK_FEEDBACK_TIMEOUT_S,
+        "--follow-persist": SIM_LINK_FOLLOW_PERSIST_S,
+    }

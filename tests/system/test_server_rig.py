@@ -152,7 +152,9 @@ def test_estop_then_abort_then_reset_and_a_new_round_starts(
     assert "round_aborted" in rp.journal.read_text()
     r = c.post(f"/api/rounds/{second}/start", headers=h)
     assert r.status_code == 200 and r.json()["status"] == "running", r.text
-    _wait(lambda: c.get("/api/rigs").json()[0]["state"]["round_id"] == f"R{second}", 5, "it")
+    _wait(
+        lambda: c.get("/api/rigs").json()[0]["state"]["round_id"] == r.json()["rig_round"], 5, "it"
+    )
     assert c.post(f"/api/rounds/{second}/abort", headers=h).json()["status"] == "aborted"
     with srv.ctx.db.session() as s:
         audit = s.scalars(select(AuditRow.action).order_by(AuditRow.at, AuditRow.id)).all()
