@@ -33,12 +33,12 @@ run: $(VENV)/.main
 	$(BIN)/jumbo up --data var/up
 
 # Headless: the simulated machine calibrated, then the paper's Trælen round checked, drilled in
-# simulated time with the calibrated rig file, reported.
+# simulated time with the calibrated rig file and the face scanned first, reported.
 round: $(VENV)/.main
 	$(BIN)/jumbo plan check plans/traelen.json
 	mkdir -p var
 	$(BIN)/jumbo calibrate --in-process --out var/calibrated-rig.toml
-	$(BIN)/jumbo round plans/traelen.json --face rough --in-process --rig var/calibrated-rig.toml --report var/traelen-report.html
+	$(BIN)/jumbo round plans/traelen.json --face rough --in-process --face-scan --rig var/calibrated-rig.toml --report var/traelen-report.html
 
 lint: $(VENV)/.test
 	$(BIN)/ruff check .

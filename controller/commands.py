@@ -20,6 +20,7 @@ from collections.abc import Callable
 
 from controller import wire
 from controller.approval import Verifier, holes_digest
+from controller.errors import RoundError
 from controller.sequencer import Feedback, HoleTarget, Phase, Sequencer
 from controller.wire import Reply
 
@@ -133,7 +134,10 @@ class CommandHandler:
         order = list(msg.order) if msg.order else [h.id for h in msg.holes]
         if sorted(order) != sorted(by_id) or len(set(order)) != len(order):
             return Reply(ok=False, reason="order must list every hole id exactly once")
-        seq.start(msg.round_id, [HoleTarget(i, by_id[i].collar, by_id[i].toe) for i in order])
+        try:
+            seq.start(msg.round_id, [HoleTarget.of(by_id[i]) for i in order])
+        except RoundError as exc:
+            return Reply(ok=False, reason=str(exc))
         return Reply(ok=True, data=_started(msg.round_id))
 
 

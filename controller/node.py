@@ -153,7 +153,7 @@ class ControllerNode:
         st = self.journal_state
         if not st.active:
             return
-        holes = [HoleTarget(h["id"], tuple(h["collar"]), tuple(h["toe"])) for h in st.holes]
+        holes = [HoleTarget.of(wire.HoleIn.model_validate(h)) for h in st.holes]
         self.loop.seq.restore(st.round_id or "", holes, st.drilled, st.skipped)
 
     # ----- queries answered in the Zenoh thread ----------------------------------------------

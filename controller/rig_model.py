@@ -170,6 +170,9 @@ class ControlConfig(_Assumed):
     approach_fast_m_s: float = Field(gt=0)
     approach_slow_m_s: float = Field(gt=0)
     approach_slow_zone_m: float = Field(ge=0)
+    approach_slow_zone_scanned_m: float = Field(ge=0)
+    """The creep zone before the rock where a face scan says where it is (else the one above,
+    before the planned collar)."""
     contact_pressure_bar: float = Field(gt=0)
     collar_depth_m: float = Field(ge=0)
     collar_feed: float = Field(gt=0, le=1)
@@ -188,6 +191,7 @@ class ControlConfig(_Assumed):
         "approach_fast_m_s",
         "approach_slow_m_s",
         "approach_slow_zone_m",
+        "approach_slow_zone_scanned_m",
         "contact_pressure_bar",
         "collar_depth_m",
         "collar_feed",

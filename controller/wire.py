@@ -36,6 +36,10 @@ class HoleIn(BaseModel):
     id: Annotated[str, Field(min_length=1, max_length=64)]
     collar: Point3
     toe: Point3
+    rock_along_m: Annotated[float | None, Field(ge=-1.0, le=1.0, allow_inf_nan=False)] = None
+    """Where a face scan puts the rock on this hole's axis, from the planned collar (m, + into
+    the rock; ``controller/facescan.py``). The controller checks it against its rig's approach
+    clearance; without it the hole is approached as if the rock were at the collar."""
 
 
 class Empty(Msg):

@@ -31,6 +31,7 @@ from controller.plans import Plan, dump_plan, load_plan
 from controller.report_render import ReportFormat
 from controller.rig_model import RigModel, load_rig
 from controller.survey import plan_to_rig
+from controller.timing import round_time
 from controller.wire import EventKind
 from server import cli as server_cli
 from sim import cli as sim_cli
@@ -52,13 +53,20 @@ RoundOutcome = tuple[
 
 
 def _round_in_process(args: argparse.Namespace, rig: RigModel, plan: Plan) -> RoundOutcome:
+    import tempfile
+
     from jumbo.faults import Injection, parse_spec
     from jumbo.localround import LocalRound
 
     injection = Injection(parse_spec(args.inject), rig) if args.inject else None
     if injection and injection.spec.hole and injection.spec.hole not in {h.id for h in plan.holes}:
         raise JumboError(f"--inject {args.inject}: the plan has no hole {injection.spec.hole!r}")
-    local = LocalRound(rig, plan, args.face, args.seed, true_rig_seed=true_rig_seed(args))
+    scan = (
+        Path(tempfile.mkdtemp(prefix="jumbo-scan-")) / "face-scan.ply" if args.face_scan else None
+    )
+    local = LocalRound(
+        rig, plan, args.face, args.seed, true_rig_seed=true_rig_seed(args), scan_file=scan
+    )
     n = len(plan.holes)
 
     def progress(r: LocalRound) -> None:
@@ -89,6 +97,21 @@ def _round_in_process(args: argparse.Namespace, rig: RigModel, plan: Plan) -> Ro
     )
 
 
+def _scanned(path: Path, plan: Plan, timeout_s: float = 30.0) -> dict[str, float | None]:
+    """Each hole's scanned rock on its axis, from the simulated scanner's file (written whole,
+    once, when the simulator starts)."""
+    import time
+
+    from controller.facescan import load_scan, scanned_rock
+
+    end = time.monotonic() + timeout_s
+    while not path.exists():
+        if time.monotonic() > end:
+            raise JumboError(f"{path}: the simulated scanner wrote no face scan")
+        time.sleep(0.1)
+    return scanned_rock(load_scan(path), plan)
+
+
 def _round_processes(args: argparse.Namespace, plan: Plan) -> RoundOutcome:
     """Hub, simulated rig and controller as child processes; the round driven over Zenoh."""
     import tempfile
@@ -116,6 +139,7 @@ def _round_processes(args: argparse.Namespace, plan: Plan) -> RoundOutcome:
         true_rig_seed=true_rig_seed(args),
         rig_file=Path(args.rig) if args.rig else None,
         time_scale=args.speed or 1.0,
+        face_scan=args.face_scan,
         rig_id=rig_id,
         command_key=write_rig_key(key, rig_id, workdir / f"rig-{rig_id}.key"),
         zenoh_identities=identities,
@@ -148,7 +172,11 @@ def _round_processes(args: argparse.Namespace, plan: Plan) -> RoundOutcome:
                 )
                 raise JumboError(f"the simulated rig is not ready ({why}); see {workdir}")
             time.sleep(0.1)
-        holes = [{"id": h.id, "collar": h.collar, "toe": h.toe} for h in plan.holes]
+        along = _scanned(rp.face_scan_file, plan) if args.face_scan else {}
+        holes = [
+            {"id": h.id, "collar": h.collar, "toe": h.toe, "rock_along_m": along.get(h.id)}
+            for h in plan.holes
+        ]
         round_id = f"round-{int(time.time())}"
         approval = sign(
             derive_rig_key(key, rp.rig_id),
@@ -228,6 +256,8 @@ def cmd_round(args: argparse.Namespace, out: TextIO) -> int:
     from controller.report_render import render_report
 
     rig = load_rig(args.rig)
+    if args.paper_faithful:
+        args.face_scan = False  # the paper's Algorithm 1 knew nothing of the rock before contact
     if args.paper_faithful and rig.calibration is not None:
         rig = load_rig(None)  # the paper's model: the drawing, no calibration or compensation
         args.rig = None  # and so for the controller process too
@@ -275,6 +305,7 @@ def cmd_round(args: argparse.Namespace, out: TextIO) -> int:
     live = [
         {"id": e["hole"], "e_m": e["e_m"]} for e in events if e["kind"] == EventKind.HOLE_COLLARED
     ]
+    timing = round_time(events, len(drilled_ids))
     mean_e = report.summary.mean_e if report else None
     max_e = report.summary.max_e if report else None
     summary = {
@@ -293,6 +324,9 @@ def cmd_round(args: argparse.Namespace, out: TextIO) -> int:
         "rig": {"name": rig.name, "calibrated": rig.calibration is not None},
         "mode": "in-process" if args.in_process else "processes",
         "sim_time_s": sim_s,
+        "face_scan": bool(args.face_scan),
+        "phase_s": {p: round(s, 2) for p, s in timing.phase_s.items()},
+        "non_drilling_s_per_hole": timing.non_drilling_s_per_hole,
         "wall_time_s": wall_s,
         "speed_factor": sim_s / max(wall_s, 1e-9),
     }
@@ -307,6 +341,12 @@ def cmd_round(args: argparse.Namespace, out: TextIO) -> int:
         )
         for sk in skipped:
             out.write(f"  skipped {sk['id']}: {sk['reason']}\n")
+        if timing.non_drilling_s_per_hole is not None:
+            per = ", ".join(f"{p} {s:.1f}" for p, s in timing.phase_s.items() if p in PHASE_ORDER)
+            out.write(
+                f"time around drilling: {timing.non_drilling_s_per_hole:.1f} s per hole "
+                f"(phase totals, s: {per}){'; face scanned' if args.face_scan else ''}\n"
+            )
         if fault is not None:
             out.write(_fault_line(fault) + "\n")
         if mean_e is not None and max_e is not None:
@@ -316,6 +356,9 @@ def cmd_round(args: argparse.Namespace, out: TextIO) -> int:
     if fault is not None:
         return EXIT_OK if fault["passed"] else EXIT_UNREACHABLE
     return EXIT_OK if status == "done" else EXIT_UNREACHABLE
+
+
+PHASE_ORDER = ("RETRACT", "MOVE", "APPROACH", "COLLAR", "DRILL", "RETRACT_DRILL")
 
 
 def _ms(t: float | None, t0: float | None) -> str:
@@ -535,6 +578,13 @@ def add_commands(sub: Subparsers) -> None:
         "--inject",
         metavar="KIND[:ARGS]@PHASE[:HOLE][+S]",
         help="in-process: inject one fault, e.g. stuck_valve:boom_slew:0.9@DRILL:2; the JSON gains 'fault'",
+    )
+    rnd.add_argument(
+        "--face-scan",
+        action="store_true",
+        help="the simulated scanner scans the face first (a PLY point cloud in the workdir, "
+        "or a temporary folder in-process); each hole is approached fast to 5 cm before the "
+        "scanned rock and creeps only there (controller/facescan.py)",
     )
     rnd.add_argument("--rig", help=RIG_HELP + "; a calibrated one (jumbo calibrate) aims better")
     rnd.add_argument(

@@ -14,12 +14,14 @@ import time
 import uuid
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
 
 from controller.can.bus import CanConfig, CanPort
 from controller.control_loop import ControlLoop
+from controller.facescan import load_scan, scanned_rock
 from controller.plans import Plan
 from controller.rig_model import RigModel
 from controller.sequencer import ACTIVE, Phase, Sequencer
@@ -29,6 +31,7 @@ from sim.canio import SimCanNode, open_bus
 from sim.face import FaceKind, build_face
 from sim.params import SimParams, load_params
 from sim.rig import SimRig
+from sim.scan import face_scan, write_scan
 from sim.survey import as_drilled
 
 WARM_UP_S = 0.2
@@ -72,6 +75,10 @@ class LocalRound:
     params: SimParams | None = None
     true_rig_seed: int | None = 1
     """Which simulated machine as built (``sim/truth.py``); ``None``: exactly as drawn."""
+    scan_file: Path | None = None
+    """If given, the simulated scanner writes its face scan there (``sim/scan.py``) and the
+    round's holes are given the scanned rock's place on their axes from that file
+    (``controller/facescan.py``), as a console would from a real scan."""
 
     def __post_init__(self) -> None:
         if self.plan.frame != "rig":
@@ -86,6 +93,11 @@ class LocalRound:
             self.plan.collars_m(), self.plan.toes_m(), self.face, self.params.face, self.seed
         )
         self.sim = SimRig(boom, rock, self.params, seed=self.seed)
+        if self.scan_file is not None:
+            sv = self.params.survey
+            write_scan(
+                self.scan_file, face_scan(rock, sv.scan_spacing_m, sv.scan_noise_sigma_m, self.seed)
+            )
         self.node = SimCanNode(self.sim, self._sim_bus)
         self.port = CanPort(CanConfig("virtual", channel))
         self.loop = ControlLoop(self.rig, self.port, Sequencer(self.rig))
@@ -133,7 +145,8 @@ class LocalRound:
     def start(self, round_id: str = "round-1") -> None:
         from controller.sequencer import HoleTarget
 
-        holes = [HoleTarget(h.id, h.collar, h.toe) for h in self.plan.holes]
+        along = scanned_rock(load_scan(self.scan_file), self.plan) if self.scan_file else {}
+        holes = [HoleTarget(h.id, h.collar, h.toe, along.get(h.id)) for h in self.plan.holes]
         self.loop.seq.start(round_id, holes)
 
     def close(self) -> None:

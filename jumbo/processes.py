@@ -72,6 +72,8 @@ class RigProcesses:
     packaged drawing."""
     time_scale: float = 1.0
     penetration_m_s: float | None = None
+    face_scan: bool = False
+    """The simulated scanner writes its scan of the face to :attr:`face_scan_file` at start."""
     router: str | None = None
     """A Zenoh router's endpoint: the controller connects to it as a client instead of listening."""
     command_key: Path | None = None
@@ -101,6 +103,10 @@ class RigProcesses:
     @property
     def as_drilled(self) -> Path:
         return self.workdir / "as-drilled.json"
+
+    @property
+    def face_scan_file(self) -> Path:
+        return self.workdir / "face-scan.ply"
 
     @property
     def sim_faults(self) -> Path:
@@ -146,6 +152,7 @@ class RigProcesses:
                 "--faults",
                 str(self.sim_faults),
                 *(["--penetration", str(self.penetration_m_s)] if self.penetration_m_s else []),
+                *(["--face-scan", str(self.face_scan_file)] if self.face_scan else []),
             ],
         )
 

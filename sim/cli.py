@@ -65,6 +65,7 @@ def cmd_sim(args: argparse.Namespace, out: TextIO) -> int:
             penetration_m_s=args.penetration,
             faults=Path(args.faults) if args.faults else None,
             true_rig_seed=true_rig_seed(args),
+            face_scan=Path(args.face_scan) if args.face_scan else None,
         ),
         lambda: enter_realtime("sim", args.rt_priority),
     )
@@ -111,6 +112,11 @@ def add_commands(sub: Subparsers) -> None:
     simp.add_argument("--seed", type=int, default=1)
     add_true_rig_options(simp)
     simp.add_argument("--as-drilled", help="file the simulator keeps its as-drilled survey in")
+    simp.add_argument(
+        "--face-scan",
+        metavar="FILE",
+        help="the survey scanner's point cloud of the face, written once at start (PLY, rig frame)",
+    )
     simp.add_argument("--time-scale", type=float, default=1.0)
     simp.add_argument(
         "--faults",

@@ -66,6 +66,8 @@ class Face(_M):
 
 class Survey(_M):
     noise_sigma_m: float = Field(ge=0)
+    scan_spacing_m: float = Field(gt=0)
+    scan_noise_sigma_m: float = Field(ge=0)
 
 
 class Safety(_M):

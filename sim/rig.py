@@ -103,6 +103,8 @@ class SimRig:
         self.contact = False
         self._r_contact = 0.0
         self._slip = np.zeros(3)
+        self.contact_speeds_m_s: list[float] = []
+        """The truth kept: the feeder telescope's speed at each contact with the rock."""
         self._pose_q: np.ndarray | None = None
         self._pose = np.eye(4)
         self._hit: tuple[float, np.ndarray] | None = None
@@ -184,6 +186,7 @@ class SimRig:
             if not self.contact:
                 self.contact = True
                 self._r_contact = self.r  # the bit is at the rock now; depth counts from here
+                self.contact_speeds_m_s.append(max(self.v[6], 0.0))
                 self._slip_on_contact(nrm, max(self.v[6], 0.0))
                 h, nrm = self._front_hit()
             self.q[6] = min(self.q[6], h)

@@ -25,6 +25,7 @@ from sim.face import FaceKind, build_face
 from sim.faultfile import FaultFileWatch
 from sim.params import load_params
 from sim.rig import SimRig
+from sim.scan import face_scan, write_scan
 from sim.survey import as_drilled, dumps
 
 
@@ -43,6 +44,8 @@ class SimConfig:
     """The fault file the machine's switches are read from (:mod:`sim.faultfile`)."""
     true_rig_seed: int | None = 1
     """Which machine as built (``sim/truth.py``); ``None``: the rig file's drawing exactly."""
+    face_scan: Path | None = None
+    """Where the survey scanner's scan of the face is written once, at start (``sim/scan.py``)."""
 
 
 def _plan_points(path: Path) -> tuple[list[str], np.ndarray, np.ndarray]:
@@ -67,12 +70,18 @@ def run(
         drill = params.rock_drill.model_copy(update={"penetration_m_s": cfg.penetration_m_s})
         params = params.model_copy(update={"rock_drill": drill})
     ids, collars, toes = _plan_points(cfg.plan)
+    rock = build_face(collars, toes, cfg.face, params.face, cfg.seed)
     rig = SimRig(
         load_boom(params.deflection, true_rig=params.true_rig, true_rig_seed=cfg.true_rig_seed),
-        build_face(collars, toes, cfg.face, params.face, cfg.seed),
+        rock,
         params,
         seed=cfg.seed,
     )
+    if cfg.face_scan is not None:  # whole or not at all: whoever waits for it reads it once
+        sv = params.survey
+        points = face_scan(rock, sv.scan_spacing_m, sv.scan_noise_sigma_m, cfg.seed)
+        part = write_scan(cfg.face_scan.with_name(cfg.face_scan.name + ".part.ply"), points)
+        os.replace(part, cfg.face_scan)
     bus = open_bus(cfg.interface, cfg.channel)
     node = SimCanNode(rig, bus)
     period = params.dt_s / cfg.time_scale

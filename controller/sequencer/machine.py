@@ -32,6 +32,14 @@ class Sequencer(Phases):
             raise RoundError(f"a round ({self.round_id}) is already running")
         if not holes:
             raise RoundError("a round needs at least one hole")
+        clearance = self.rig.feeder.approach_clearance_m
+        for h in holes:
+            if abs(h.rock_along_m or 0.0) > clearance:
+                raise RoundError(
+                    f"hole {h.id}: the scanned rock is {h.rock_along_m:+.2f} m from the planned "
+                    f"collar, beyond the approach clearance ({clearance:.2f} m): the scan or the "
+                    "plan is wrong"
+                )
         self.round_id, self.holes, self.index = round_id, list(holes), 0
         self.drilled, self.skipped, self.fault_reason = [], [], ""
         self._q_hold = self._q_target = None
@@ -41,7 +49,7 @@ class Sequencer(Phases):
         self._event(
             wire.RoundStarted(
                 round=round_id,
-                holes=tuple(wire.HoleIn(id=h.id, collar=h.collar_m, toe=h.toe_m) for h in holes),
+                holes=tuple(h.to_wire() for h in holes),
             )
         )
 

@@ -51,7 +51,13 @@ class Phases(RoundState):
                 self._skip(hole, why)
                 continue
             self._q_target, self._moves, self._move_k = q_target, moves, 0
-            self._contact_ext = reach.feeder_telescope_m
+            # the telescope's extension at contact: the planned collar's, moved to the scanned
+            # rock along the axis when a face scan says where it is (feed axis = hole axis here)
+            scanned = hole.rock_along_m is not None
+            self._contact_ext = reach.feeder_telescope_m + (hole.rock_along_m or 0.0)
+            self._slow_zone_m = (
+                self.c.approach_slow_zone_scanned_m if scanned else self.c.approach_slow_zone_m
+            )
             move_s = sum(m.duration_s for m in moves)
             self._event(
                 wire.HoleStarted(
@@ -123,7 +129,7 @@ class Phases(RoundState):
             self._skip(hole, "no contact with the face within the feeder telescope's reach")
             self._enter(Phase.RETRACT, self._t)
             return
-        slow = fb.q7_m >= self._contact_ext - self.c.approach_slow_zone_m
+        slow = fb.q7_m >= self._contact_ext - self._slow_zone_m
         out.valves[6] = self._q7_velocity_valve(
             self.c.approach_slow_m_s if slow else self.c.approach_fast_m_s
         )

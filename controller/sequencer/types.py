@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from controller import wire
 from controller.wire import EventData, EventKind
 
 
@@ -80,6 +81,18 @@ class HoleTarget:
     id: str
     collar_m: tuple[float, float, float]
     toe_m: tuple[float, float, float]
+    rock_along_m: float | None = None
+    """The scanned rock on the hole's axis, from the planned collar (m, + into the rock), or
+    ``None`` without a face scan (``controller/facescan.py``)."""
+
+    @classmethod
+    def of(cls, h: wire.HoleIn) -> HoleTarget:
+        return cls(h.id, h.collar, h.toe, h.rock_along_m)
+
+    def to_wire(self) -> wire.HoleIn:
+        return wire.HoleIn(
+            id=self.id, collar=self.collar_m, toe=self.toe_m, rock_along_m=self.rock_along_m
+        )
 
     @property
     def length_m(self) -> float:

@@ -293,3 +293,25 @@ def test_the_hub_believes_a_rig_only_under_that_rigs_own_key() -> None:
     finally:
         rig_side.close()
         hub.close()
+
+
+def test_the_signature_covers_the_scanned_rock_and_the_controller_bounds_it() -> None:
+    """The scanned rock's place on a hole's axis sets how fast the feed nears the face: a
+    start whose holes carry other values than were signed is refused, and a signed value
+    beyond the rig's approach clearance is refused by the controller with the hole named."""
+    near = tuple(h.model_copy(update={"rock_along_m": 0.03}) for h in HOLES)
+    far = (near[0], near[1].model_copy(update={"rock_along_m": 0.9}))
+    assert holes_digest(near) != holes_digest(HOLES) != holes_digest(far)
+    signed_near = sign(KEY, "start", "r1", "R1", "olga", NOW, holes_digest(near))
+    h = _handler()
+    moved = wire.StartCmd(round_id="R1", holes=far, approval=signed_near)
+    r = h.handle("start", moved, _fb(), 0.0)
+    assert not r.ok and "holes" in r.reason and h.seq.round_id is None
+    signed_far = sign(KEY, "start", "r1", "R1", "olga", NOW, holes_digest(far))
+    r = h.handle("start", wire.StartCmd(round_id="R1", holes=far, approval=signed_far), _fb(), 0.0)
+    assert not r.ok and f"hole {far[1].id}: the scanned rock is +0.90 m" in r.reason, r.reason
+    assert h.seq.round_id is None
+    r = h.handle(
+        "start", wire.StartCmd(round_id="R1", holes=near, approval=signed_near), _fb(), 0.0
+    )
+    assert r.ok and h.seq.holes[0].rock_along_m == pytest.approx(0.03)

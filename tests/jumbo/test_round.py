@@ -127,7 +127,11 @@ def test_jumbo_round_cli_json(tmp_path: Path, mode: str) -> None:
             str(report),
             "--as-drilled",
             str(tmp_path / "ad.json"),
-            *([mode] if mode == "--in-process" else ["--workdir", str(tmp_path / "var")]),
+            *(
+                [mode]
+                if mode == "--in-process"
+                else ["--workdir", str(tmp_path / "var"), "--face-scan"]
+            ),
         ],
         cwd=ROOT,
         capture_output=True,
@@ -139,8 +143,11 @@ def test_jumbo_round_cli_json(tmp_path: Path, mode: str) -> None:
     assert doc["status"] == "done" and doc["drilled"] == ["1", "2"] and doc["skipped"] == []
     assert 0 < doc["mean_e"] < 0.08  # the machine as built, the rig file's drawing: centimetres
     assert doc["sim_time_s"] > 0 and doc["wall_time_s"] > 0  # speed: bench/bench_round.py
+    assert doc["non_drilling_s_per_hole"] > 0 and doc["phase_s"]["DRILL"] > 0
+    assert doc["face_scan"] is (mode == "--processes")
     if mode == "--processes":
         assert (tmp_path / "var" / "r1.journal").exists()
+        assert (tmp_path / "var" / "face-scan.ply").stat().st_size > 0
     assert report.read_text().startswith("<!DOCTYPE html>")
     assert json.loads((tmp_path / "ad.json").read_text())["kind"] == "as-drilled"
 
@@ -154,3 +161,24 @@ def test_jumbo_round_with_a_site_plan_and_survey_needs_the_survey() -> None:
         timeout=120,
     )
     assert r.returncode == 2 and "give --survey SURVEY" in r.stderr
+
+
+def test_with_the_face_scanned_the_feed_creeps_only_near_the_rock(tmp_path: Path) -> None:
+    """The same machine, rock and holes, with and without the scan: with it each approach runs
+    fast to 5 cm before the scanned rock instead of 15 cm before the planned collar, so the
+    approach is shorter; every hole is still drilled, touching the rock at the creep speed."""
+    from controller.timing import round_time
+
+    plan = short_plan(3, 0.3)
+    out = {}
+    for scan in (None, tmp_path / "scan.ply"):
+        lr = LocalRound(load_rig(), plan, "rough", 3, scan_file=scan)
+        try:
+            res = lr.run()
+        finally:
+            lr.close()
+        assert res.status == "done" and res.skipped == [], res.skipped
+        out[scan is not None] = round_time(res.events, len(res.drilled)).phase_s["APPROACH"]
+        speeds = lr.sim.contact_speeds_m_s  # the machine's truth at each touch of the rock
+        assert len(speeds) >= 3 and max(speeds) <= 1.5 * lr.rig.control.approach_slow_m_s, speeds
+    assert out[True] < 0.7 * out[False], out

@@ -1,0 +1,87 @@
+"""Where the rock is along each hole's axis, from a scan of the face (a point cloud, rig frame).
+
+For a hole from collar ``c`` to toe ``t``, axis ``a = (t − c)/|t − c|``, each scanned point
+``p`` has an along-axis coordinate ``s = (p − c)·a`` and a distance from the axis
+``ρ = |(p − c) − s a|``. The points within ``radius_m`` of the axis and ``window_m`` of the
+collar are the rock the feeder's front will meet; their median ``s`` is where it meets it
+(``rock_along_m``: + beyond the planned collar, into the rock). The local slope is the angle
+between the axis and the normal of the plane fitted (least squares, SVD) to the points within
+``slope_radius_m``. Too few points (a hole outside the scan, a shadow): no estimate, and the
+hole is approached as without a scan.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from controller.errors import JumboError
+from controller.plans import Plan
+
+MIN_POINTS = 6
+"""Fewer scanned points than this near a hole's axis give it no estimate."""
+
+
+@dataclass(frozen=True)
+class RockAtHole:
+    rock_along_m: float
+    """Where the scanned rock meets the hole's axis, from the planned collar (m, + into the rock)."""
+    slope_deg: float
+    """Angle between the hole's axis and the rock's normal there (0: the face square to the hole)."""
+    points: int
+
+
+def load_scan(path: Path) -> np.ndarray:
+    """The ``(n, 3)`` points of a scan file (PLY, or any point format trimesh reads), metres in
+    the rig frame; :class:`JumboError` naming the file when it holds none."""
+    import trimesh
+
+    try:
+        loaded = trimesh.load(str(path))
+    except (OSError, ValueError, KeyError, IndexError, TypeError) as exc:
+        raise JumboError(f"{path}: not a point cloud trimesh can read ({exc})") from None
+    points = np.asarray(getattr(loaded, "vertices", ()), dtype=np.float64).reshape(-1, 3)
+    if len(points) == 0 or not np.isfinite(points).all():
+        raise JumboError(f"{path}: a face scan needs finite x, y, z points; it has none usable")
+    return points
+
+
+def rock_at_hole(
+    points_m: np.ndarray,
+    collar_m: np.ndarray,
+    toe_m: np.ndarray,
+    radius_m: float = 0.05,
+    window_m: float = 0.5,
+    slope_radius_m: float = 0.10,
+) -> RockAtHole | None:
+    """The scan's rock on one hole's axis (equations above), or ``None`` without enough points."""
+    c = np.asarray(collar_m, dtype=np.float64)
+    a = np.asarray(toe_m, dtype=np.float64) - c
+    a /= np.linalg.norm(a)
+    rel = points_m - c
+    s = rel @ a
+    rho = np.linalg.norm(rel - s[:, None] * a, axis=1)
+    near = (rho <= radius_m) & (np.abs(s) <= window_m)
+    if int(near.sum()) < MIN_POINTS:
+        return None
+    along = float(np.median(s[near]))
+    patch = points_m[(rho <= slope_radius_m) & (np.abs(s - along) <= window_m)]
+    slope = math.nan
+    if len(patch) >= MIN_POINTS:
+        centred = patch - patch.mean(axis=0)
+        normal = np.linalg.svd(centred, full_matrices=False)[2][-1]
+        slope = math.degrees(math.acos(min(1.0, abs(float(normal @ a)))))
+    return RockAtHole(rock_along_m=along, slope_deg=slope, points=int(near.sum()))
+
+
+def scanned_rock(points_m: np.ndarray, plan: Plan) -> dict[str, float | None]:
+    """Each hole's ``rock_along_m`` from the scan (``None`` where it has too few points); the
+    plan in the scan's frame (the rig's)."""
+    out: dict[str, float | None] = {}
+    for h in plan.holes:
+        at = rock_at_hole(points_m, np.array(h.collar), np.array(h.toe))
+        out[h.id] = None if at is None else at.rock_along_m
+    return out

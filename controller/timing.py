@@ -1,0 +1,43 @@
+"""Where a round's time went, from its events (issue 14's figures).
+
+A ``phase`` event starts a phase at its ``t_s``; the phase lasts until the next ``phase`` event,
+the last one until the round's last event. The round lasts from its first ``phase`` event to its
+last event (``round_s``). Per phase, the total seconds::
+
+    phase_s[p] = Σ (t_next − t)   over the events that start p
+
+and the time around drilling per drilled hole, the lever the cycle-time work pulls::
+
+    non_drilling_s_per_hole = (round_s − phase_s[COLLAR] − phase_s[DRILL]) / holes drilled
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+IN_ROCK = ("COLLAR", "DRILL")
+"""The phases in which the bit is in the rock."""
+
+
+@dataclass(frozen=True)
+class RoundTime:
+    round_s: float
+    phase_s: dict[str, float]
+    non_drilling_s_per_hole: float | None
+    """``None`` when no hole was drilled."""
+
+
+def round_time(events: Sequence[dict[str, Any]], drilled: int) -> RoundTime:
+    starts = [(float(e["t_s"]), str(e["phase"])) for e in events if e.get("kind") == "phase"]
+    if not starts:
+        return RoundTime(0.0, {}, None)
+    end_s = max(float(e["t_s"]) for e in events)
+    phase_s: dict[str, float] = {}
+    for (t, phase), (t_next, _) in zip(starts, [*starts[1:], (end_s, "")], strict=True):
+        phase_s[phase] = phase_s.get(phase, 0.0) + max(0.0, t_next - t)
+    round_s = end_s - starts[0][0]
+    in_rock = sum(phase_s.get(p, 0.0) for p in IN_ROCK)
+    per_hole = (round_s - in_rock) / drilled if drilled > 0 else None
+    return RoundTime(round_s, phase_s, per_hole)

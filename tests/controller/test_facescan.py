@@ -1,0 +1,118 @@
+"""The face scan: where the rock is on each hole's axis (controller/facescan.py), from the
+simulated scanner's file (sim/scan.py), and what the controller does with it."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from controller.errors import JumboError, RoundError
+from controller.facescan import load_scan, rock_at_hole, scanned_rock
+from controller.plans import load_plan
+from controller.rig_model import load_rig
+from controller.sequencer import HoleTarget, Sequencer
+from sim.face import build_face
+from sim.params import load_params
+from sim.scan import face_scan, write_scan
+
+ROOT = Path(__file__).resolve().parents[2]
+COLLAR = np.array([11.0, 0.5, 2.0])
+AXIS = np.array([1.0, 0.0, 0.0])
+
+
+def _plane_points(
+    offset_m: float, tilt_deg: float, azimuth_deg: float, noise_m: float, seed: int
+) -> np.ndarray:
+    """A rock plane crossing the axis ``offset_m`` beyond the collar, its normal tilted
+    ``tilt_deg`` from the axis, sampled every 2.5 cm over 1.2 m × 1.2 m, with noise."""
+    rng = np.random.default_rng(seed)
+    t, a = math.radians(tilt_deg), math.radians(azimuth_deg)
+    n = np.array([math.cos(t), math.sin(t) * math.cos(a), math.sin(t) * math.sin(a)])
+    u = np.cross(n, [0.0, 0.0, 1.0]) if abs(n[2]) < 0.9 else np.cross(n, [0.0, 1.0, 0.0])
+    u /= np.linalg.norm(u)
+    v = np.cross(n, u)
+    g = np.arange(-0.6, 0.6, 0.025)
+    uu, vv = np.meshgrid(g, g)
+    p0 = COLLAR + offset_m * AXIS
+    pts = p0 + uu.reshape(-1, 1) * u + vv.reshape(-1, 1) * v
+    return pts + rng.normal(0.0, noise_m, pts.shape)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    offset=st.floats(-0.25, 0.25),
+    tilt=st.floats(0.0, 40.0),
+    azimuth=st.floats(0.0, 360.0),
+    seed=st.integers(0, 2**16),
+)
+def test_the_rock_on_the_axis_and_its_slope_are_found_on_any_plane(
+    offset: float, tilt: float, azimuth: float, seed: int
+) -> None:
+    pts = _plane_points(offset, tilt, azimuth, 0.005, seed)
+    at = rock_at_hole(pts, COLLAR, COLLAR + 4.0 * AXIS)
+    assert at is not None and at.points >= 6
+    # on a tilted plane the points within 5 cm of the axis lie up to 5 cm·tan(tilt) off it: the
+    # median stays on the axis's crossing to within the noise and that spread's asymmetry
+    assert abs(at.rock_along_m - offset) < 0.004 + 0.01 * math.tan(math.radians(tilt))
+    assert abs(at.slope_deg - tilt) < 4.0
+
+
+def test_a_hole_outside_the_scan_has_no_estimate() -> None:
+    pts = _plane_points(0.0, 0.0, 0.0, 0.005, 1) + np.array([0.0, 5.0, 0.0])  # 5 m aside
+    assert rock_at_hole(pts, COLLAR, COLLAR + 4.0 * AXIS) is None
+
+
+@pytest.mark.parametrize(
+    "content, says",
+    [
+        (b"not a scan at all", "not a point cloud"),
+        (b"ply\nformat ascii 1.0\nelement vertex 0\nproperty float x\nproperty float y\n"
+         b"property float z\nend_header\n", "none usable"),
+        (b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\n"
+         b"property float z\nend_header\nnan 1 2\n", "none usable"),
+    ],
+)  # fmt: skip
+def test_a_bad_scan_file_is_refused_with_its_name(
+    tmp_path: Path, content: bytes, says: str
+) -> None:
+    path = tmp_path / "scan.ply"
+    path.write_bytes(content)
+    with pytest.raises(JumboError, match=says) as err:
+        load_scan(path)
+    assert str(path) in str(err.value)
+
+
+def test_the_simulated_scan_puts_the_rock_where_the_simulators_rock_is(tmp_path: Path) -> None:
+    """Through the file only: the controller's estimate of every Trælen hole on the rough face
+    against the simulator's own rock (a ray along each hole's axis)."""
+    plan = load_plan(ROOT / "plans" / "traelen.json")
+    p = load_params()
+    rock = build_face(plan.collars_m(), plan.toes_m(), "rough", p.face, 1)
+    path = write_scan(
+        tmp_path / "scan.ply",
+        face_scan(rock, p.survey.scan_spacing_m, p.survey.scan_noise_sigma_m, 1),
+    )
+    along = scanned_rock(load_scan(path), plan)
+    for h in plan.holes:
+        c, t = np.array(h.collar), np.array(h.toe)
+        a = (t - c) / np.linalg.norm(t - c)
+        hit = rock.hit(c - a, a)
+        assert hit is not None
+        true_along = hit[0] - 1.0
+        est = along[h.id]
+        assert est is not None and abs(est - true_along) < 0.02, (h.id, est, true_along)
+
+
+def test_the_controller_refuses_a_scan_that_puts_the_rock_beyond_its_clearance() -> None:
+    rig = load_rig()
+    clearance = rig.feeder.approach_clearance_m
+    seq = Sequencer(rig)
+    far = HoleTarget("7", (11.0, 0.0, 2.0), (15.0, 0.0, 2.0), clearance + 0.01)
+    with pytest.raises(RoundError, match=r"hole 7: the scanned rock is \+0\.31 m"):
+        seq.start("R1", [HoleTarget("1", (11.0, 1.0, 2.0), (15.0, 1.0, 2.0), 0.02), far])
+    assert seq.round_id is None  # nothing of it was taken
