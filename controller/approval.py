@@ -40,13 +40,14 @@ KEY_BYTES = 32
 
 def holes_digest(holes: Sequence[Any], order: Sequence[str] | None = None) -> str:
     """SHA-256 over the holes (id, collar, toe, as floats, and the scanned rock's place on the
-    axis where one is given: it sets how fast the feed nears the face) in drilling order."""
+    axis and its slope where given: they set how fast the feed nears and touches the face) in
+    drilling order."""
 
     def row(h: Any) -> list[Any]:
         d: dict[str, Any] = h if isinstance(h, dict) else h.model_dump()
         out = [d["id"], [float(v) for v in d["collar"]], [float(v) for v in d["toe"]]]
-        rock = d.get("rock_along_m")
-        return out if rock is None else [*out, float(rock)]
+        scanned = [d.get("rock_along_m"), d.get("slope_deg")]
+        return out if scanned == [None, None] else [*out, scanned]
 
     rows = [row(h) for h in holes]
     doc = json.dumps({"holes": rows, "order": list(order or [])}, separators=(",", ":"))

@@ -77,11 +77,16 @@ def rock_at_hole(
     return RockAtHole(rock_along_m=along, slope_deg=slope, points=int(near.sum()))
 
 
-def scanned_rock(points_m: np.ndarray, plan: Plan) -> dict[str, float | None]:
-    """Each hole's ``rock_along_m`` from the scan (``None`` where it has too few points); the
-    plan in the scan's frame (the rig's)."""
-    out: dict[str, float | None] = {}
-    for h in plan.holes:
-        at = rock_at_hole(points_m, np.array(h.collar), np.array(h.toe))
-        out[h.id] = None if at is None else at.rock_along_m
-    return out
+def scanned_rock(points_m: np.ndarray, plan: Plan) -> dict[str, RockAtHole | None]:
+    """Each hole's rock from the scan (``None`` where it has too few points); the plan in the
+    scan's frame (the rig's)."""
+    return {h.id: rock_at_hole(points_m, np.array(h.collar), np.array(h.toe)) for h in plan.holes}
+
+
+def scanned_fields(at: RockAtHole | None) -> dict[str, float | None]:
+    """The start command's fields of one hole (``wire.HoleIn``): none without an estimate; a
+    slope the plane fit could not give is left out."""
+    if at is None:
+        return {"rock_along_m": None, "slope_deg": None}
+    slope = None if math.isnan(at.slope_deg) else round(at.slope_deg, 2)
+    return {"rock_along_m": round(at.rock_along_m, 4), "slope_deg": slope}

@@ -173,6 +173,11 @@ class ControlConfig(_Assumed):
     approach_slow_zone_scanned_m: float = Field(ge=0)
     """The creep zone before the rock where a face scan says where it is (else the one above,
     before the planned collar)."""
+    contact_creep_m_s: float = Field(gt=0)
+    contact_creep_zone_m: float = Field(ge=0)
+    contact_creep_slope_deg: float = Field(ge=0, le=90)
+    """Where the scan shows a facet at least this steep: the last ``contact_creep_zone_m``
+    before the scanned rock at ``contact_creep_m_s``."""
     contact_pressure_bar: float = Field(gt=0)
     collar_depth_m: float = Field(ge=0)
     collar_feed: float = Field(gt=0, le=1)
@@ -192,6 +197,9 @@ class ControlConfig(_Assumed):
         "approach_slow_m_s",
         "approach_slow_zone_m",
         "approach_slow_zone_scanned_m",
+        "contact_creep_m_s",
+        "contact_creep_zone_m",
+        "contact_creep_slope_deg",
         "contact_pressure_bar",
         "collar_depth_m",
         "collar_feed",

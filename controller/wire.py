@@ -40,6 +40,9 @@ class HoleIn(BaseModel):
     """Where a face scan puts the rock on this hole's axis, from the planned collar (m, + into
     the rock; ``controller/facescan.py``). The controller checks it against its rig's approach
     clearance; without it the hole is approached as if the rock were at the collar."""
+    slope_deg: Annotated[float | None, Field(ge=0.0, le=90.0, allow_inf_nan=False)] = None
+    """The scanned rock's slope there: the angle between the hole's axis and the rock's normal.
+    On a steep facet the feed touches the rock at the contact creep (the rig file's)."""
 
 
 class Empty(Msg):

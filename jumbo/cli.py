@@ -97,19 +97,19 @@ def _round_in_process(args: argparse.Namespace, rig: RigModel, plan: Plan) -> Ro
     )
 
 
-def _scanned(path: Path, plan: Plan, timeout_s: float = 30.0) -> dict[str, float | None]:
+def _scanned(path: Path, plan: Plan, timeout_s: float = 30.0) -> dict[str, dict[str, Any]]:
     """Each hole's scanned rock on its axis, from the simulated scanner's file (written whole,
     once, when the simulator starts)."""
     import time
 
-    from controller.facescan import load_scan, scanned_rock
+    from controller.facescan import load_scan, scanned_fields, scanned_rock
 
     end = time.monotonic() + timeout_s
     while not path.exists():
         if time.monotonic() > end:
             raise JumboError(f"{path}: the simulated scanner wrote no face scan")
         time.sleep(0.1)
-    return scanned_rock(load_scan(path), plan)
+    return {i: scanned_fields(at) for i, at in scanned_rock(load_scan(path), plan).items()}
 
 
 def _round_processes(args: argparse.Namespace, plan: Plan) -> RoundOutcome:
@@ -172,9 +172,9 @@ def _round_processes(args: argparse.Namespace, plan: Plan) -> RoundOutcome:
                 )
                 raise JumboError(f"the simulated rig is not ready ({why}); see {workdir}")
             time.sleep(0.1)
-        along = _scanned(rp.face_scan_file, plan) if args.face_scan else {}
+        scanned = _scanned(rp.face_scan_file, plan) if args.face_scan else {}
         holes = [
-            {"id": h.id, "collar": h.collar, "toe": h.toe, "rock_along_m": along.get(h.id)}
+            {"id": h.id, "collar": h.collar, "toe": h.toe, **scanned.get(h.id, {})}
             for h in plan.holes
         ]
         round_id = f"round-{int(time.time())}"

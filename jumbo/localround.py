@@ -21,7 +21,7 @@ import numpy as np
 
 from controller.can.bus import CanConfig, CanPort
 from controller.control_loop import ControlLoop
-from controller.facescan import load_scan, scanned_rock
+from controller.facescan import load_scan, scanned_fields, scanned_rock
 from controller.plans import Plan
 from controller.rig_model import RigModel
 from controller.sequencer import ACTIVE, Phase, Sequencer
@@ -145,8 +145,11 @@ class LocalRound:
     def start(self, round_id: str = "round-1") -> None:
         from controller.sequencer import HoleTarget
 
-        along = scanned_rock(load_scan(self.scan_file), self.plan) if self.scan_file else {}
-        holes = [HoleTarget(h.id, h.collar, h.toe, along.get(h.id)) for h in self.plan.holes]
+        rock = scanned_rock(load_scan(self.scan_file), self.plan) if self.scan_file else {}
+        holes = [
+            HoleTarget(h.id, h.collar, h.toe, **scanned_fields(rock.get(h.id)))
+            for h in self.plan.holes
+        ]
         self.loop.seq.start(round_id, holes)
 
     def close(self) -> None:

@@ -58,6 +58,10 @@ class Phases(RoundState):
             self._slow_zone_m = (
                 self.c.approach_slow_zone_scanned_m if scanned else self.c.approach_slow_zone_m
             )
+            slope = hole.slope_deg
+            self._creep_contact = (
+                scanned and slope is not None and slope >= self.c.contact_creep_slope_deg
+            )
             move_s = sum(m.duration_s for m in moves)
             self._event(
                 wire.HoleStarted(
@@ -129,10 +133,14 @@ class Phases(RoundState):
             self._skip(hole, "no contact with the face within the feeder telescope's reach")
             self._enter(Phase.RETRACT, self._t)
             return
-        slow = fb.q7_m >= self._contact_ext - self._slow_zone_m
-        out.valves[6] = self._q7_velocity_valve(
-            self.c.approach_slow_m_s if slow else self.c.approach_fast_m_s
-        )
+        to_rock = self._contact_ext - fb.q7_m
+        if to_rock > self._slow_zone_m:
+            speed = self.c.approach_fast_m_s
+        elif self._creep_contact and to_rock <= self.c.contact_creep_zone_m:
+            speed = self.c.contact_creep_m_s  # a steep facet: touch it gently, it slides less
+        else:
+            speed = self.c.approach_slow_m_s
+        out.valves[6] = self._q7_velocity_valve(speed)
 
     def _drilling_outputs(self, fb: Feedback, dt: float, out: Outputs, feed: float) -> float:
         """The drill's outputs; the depth drilled so far (−inf when a PID fault stopped it)."""

@@ -57,6 +57,7 @@ class RoundState:
         self._q_target: np.ndarray | None = None
         self._contact_ext = 0.0
         self._slow_zone_m = rig.control.approach_slow_zone_m
+        self._creep_contact = False
         self._drill_r0 = 0.0
         self._collar_rig_m = np.zeros(3)
 

@@ -84,14 +84,20 @@ class HoleTarget:
     rock_along_m: float | None = None
     """The scanned rock on the hole's axis, from the planned collar (m, + into the rock), or
     ``None`` without a face scan (``controller/facescan.py``)."""
+    slope_deg: float | None = None
+    """The scanned rock's slope there (angle between the axis and the rock's normal)."""
 
     @classmethod
     def of(cls, h: wire.HoleIn) -> HoleTarget:
-        return cls(h.id, h.collar, h.toe, h.rock_along_m)
+        return cls(h.id, h.collar, h.toe, h.rock_along_m, h.slope_deg)
 
     def to_wire(self) -> wire.HoleIn:
         return wire.HoleIn(
-            id=self.id, collar=self.collar_m, toe=self.toe_m, rock_along_m=self.rock_along_m
+            id=self.id,
+            collar=self.collar_m,
+            toe=self.toe_m,
+            rock_along_m=self.rock_along_m,
+            slope_deg=self.slope_deg,
         )
 
     @property

@@ -104,8 +104,9 @@ def test_the_simulated_scan_puts_the_rock_where_the_simulators_rock_is(tmp_path:
         hit = rock.hit(c - a, a)
         assert hit is not None
         true_along = hit[0] - 1.0
-        est = along[h.id]
-        assert est is not None and abs(est - true_along) < 0.02, (h.id, est, true_along)
+        at = along[h.id]
+        assert at is not None and abs(at.rock_along_m - true_along) < 0.02, (h.id, at, true_along)
+        assert 0.0 <= at.slope_deg < 60.0
 
 
 def test_the_controller_refuses_a_scan_that_puts_the_rock_beyond_its_clearance() -> None:

@@ -6,6 +6,7 @@ import json
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -164,21 +165,40 @@ def test_jumbo_round_with_a_site_plan_and_survey_needs_the_survey() -> None:
 
 
 def test_with_the_face_scanned_the_feed_creeps_only_near_the_rock(tmp_path: Path) -> None:
-    """The same machine, rock and holes, with and without the scan: with it each approach runs
-    fast to 5 cm before the scanned rock instead of 15 cm before the planned collar, so the
-    approach is shorter; every hole is still drilled, touching the rock at the creep speed."""
+    """The same machine, rock and holes, with and without the scan. With it each approach runs
+    fast to 5 cm before the scanned rock instead of 15 cm before the planned collar, so it is
+    shorter, and every hole is still drilled, touching the rock at the creep speed. Where the
+    scan shows a facet steeper than the rig file's threshold (here: every one, threshold 0°)
+    the front touches at the slower contact creep."""
     from controller.timing import round_time
 
     plan = short_plan(3, 0.3)
-    out = {}
-    for scan in (None, tmp_path / "scan.ply"):
-        lr = LocalRound(load_rig(), plan, "rough", 3, scan_file=scan)
+    rig = load_rig()
+
+    def with_creep_from(slope_deg: float) -> Any:
+        return rig.model_copy(
+            update={
+                "control": rig.control.model_copy(update={"contact_creep_slope_deg": slope_deg})
+            }
+        )
+
+    runs = {
+        "no scan": (rig, None),
+        "scan": (with_creep_from(90.0), tmp_path / "a.ply"),
+        "scan, every facet steep": (with_creep_from(0.0), tmp_path / "b.ply"),
+    }
+    approach, contact = {}, {}
+    for name, (model, scan) in runs.items():
+        lr = LocalRound(model, plan, "rough", 3, scan_file=scan)
         try:
             res = lr.run()
         finally:
             lr.close()
-        assert res.status == "done" and res.skipped == [], res.skipped
-        out[scan is not None] = round_time(res.events, len(res.drilled)).phase_s["APPROACH"]
-        speeds = lr.sim.contact_speeds_m_s  # the machine's truth at each touch of the rock
-        assert len(speeds) >= 3 and max(speeds) <= 1.5 * lr.rig.control.approach_slow_m_s, speeds
-    assert out[True] < 0.7 * out[False], out
+        assert res.status == "done" and res.skipped == [], (name, res.skipped)
+        approach[name] = round_time(res.events, len(res.drilled)).phase_s["APPROACH"]
+        contact[name] = lr.sim.contact_speeds_m_s  # the machine's truth at each touch
+        assert len(contact[name]) == 3, (name, contact[name])
+    c = rig.control
+    assert approach["scan"] < 0.7 * approach["no scan"], approach
+    assert max(contact["no scan"] + contact["scan"]) <= 1.5 * c.approach_slow_m_s, contact
+    assert max(contact["scan, every facet steep"]) <= 1.5 * c.contact_creep_m_s, contact
