@@ -507,6 +507,9 @@ def parse_rig(text: str, source: str = "<rig>") -> RigModel:
         msgs = []
         for err in exc.errors():
             msg = err["msg"].removeprefix("Value error, ")
+            if err["type"] == "missing" and source != DEFAULT_RIG_PATH.name:
+                # a rig file made before this field existed (a calibrated copy, say)
+                msg += f" (the packaged {DEFAULT_RIG_PATH.name} has it, with its reason: copy both)"
             where = _loc(tuple(err["loc"]), data)
             msgs.append(f"{source}: {where}: {msg}" if where else f"{source}: {msg}")
         raise RigFileError("\n".join(msgs)) from exc

@@ -162,3 +162,17 @@ def test_a_rig_file_with_the_old_tolerance_says_what_replaced_it() -> None:
     )
     with pytest.raises(RigFileError, match="joint_tolerance: renamed; give revolute_tolerance_rad"):
         parse_rig(old, "old.toml")
+
+
+def test_a_rig_file_made_before_a_field_existed_says_where_to_get_it() -> None:
+    """A calibrated copy of an older rig file lacks the fields added since: the error names the
+    file and the field, and says the packaged file has it with its reason."""
+    from controller.rig_model import DEFAULT_RIG_PATH, parse_rig
+
+    text = DEFAULT_RIG_PATH.read_text(encoding="utf-8").replace("contact_creep_m_s = 0.006\n", "")
+    with pytest.raises(RigFileError) as err:
+        parse_rig(text, "var/calibrated-rig.toml")
+    assert str(err.value) == (
+        "var/calibrated-rig.toml: control.contact_creep_m_s: Field required "
+        "(the packaged zeta_x.toml has it, with its reason: copy both)"
+    )
