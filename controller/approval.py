@@ -46,7 +46,9 @@ def holes_digest(holes: Sequence[Any], order: Sequence[str] | None = None) -> st
     def row(h: Any) -> list[Any]:
         d: dict[str, Any] = h if isinstance(h, dict) else h.model_dump()
         out = [d["id"], [float(v) for v in d["collar"]], [float(v) for v in d["toe"]]]
-        scanned = [d.get("rock_along_m"), d.get("slope_deg")]
+        scanned = [
+            None if v is None else float(v) for v in (d.get("rock_along_m"), d.get("slope_deg"))
+        ]
         return out if scanned == [None, None] else [*out, scanned]
 
     rows = [row(h) for h in holes]

@@ -2,9 +2,11 @@
 
 For a hole from collar ``c`` to toe ``t``, axis ``a = (t − c)/|t − c|``, each scanned point
 ``p`` has an along-axis coordinate ``s = (p − c)·a`` and a distance from the axis
-``ρ = |(p − c) − s a|``. The points within ``radius_m`` of the axis and ``window_m`` of the
-collar are the rock the feeder's front will meet; their median ``s`` is where it meets it
-(``rock_along_m``: + beyond the planned collar, into the rock). The local slope is the angle
+``ρ = |(p − c) − s a|``. The points within ``radius_m`` of the axis (the feeder front's
+footprint) and ``window_m`` of the collar are the rock the front will meet; the 20th percentile
+of their ``s`` is where it meets it (``rock_along_m``: + beyond the planned collar, into the
+rock). A low percentile, not the median: a knob under part of the front is met first, and an
+estimate too near only makes the feed creep sooner. The local slope is the angle
 between the axis and the normal of the plane fitted (least squares, SVD) to the points within
 ``slope_radius_m``. Too few points (a hole outside the scan, a shadow): no estimate, and the
 hole is approached as without a scan.
@@ -23,6 +25,8 @@ from controller.plans import Plan
 
 MIN_POINTS = 6
 """Fewer scanned points than this near a hole's axis give it no estimate."""
+NEAR_PERCENTILE = 20.0
+"""Which of the points on the axis is taken as the rock: the nearest fifth, not the middle."""
 
 
 @dataclass(frozen=True)
@@ -67,7 +71,7 @@ def rock_at_hole(
     near = (rho <= radius_m) & (np.abs(s) <= window_m)
     if int(near.sum()) < MIN_POINTS:
         return None
-    along = float(np.median(s[near]))
+    along = float(np.percentile(s[near], NEAR_PERCENTILE))
     patch = points_m[(rho <= slope_radius_m) & (np.abs(s - along) <= window_m)]
     slope = math.nan
     if len(patch) >= MIN_POINTS:

@@ -185,6 +185,23 @@ class ControlConfig(_Assumed):
     rock_drill_feed_m_s: float = Field(gt=0)
     retract_setpoint_m: float = Field(gt=0)
     workspace_margin_m: float = Field(ge=0)
+
+    @model_validator(mode="after")
+    def _speeds_slow_down_towards_the_rock(self) -> ControlConfig:
+        """Each zone nearer the rock is slower and inside the one before, or the feed would not
+        slow down as it nears the face (or would skip a zone silently)."""
+        if not self.contact_creep_m_s <= self.approach_slow_m_s <= self.approach_fast_m_s:
+            raise ValueError(
+                "contact_creep_m_s <= approach_slow_m_s <= approach_fast_m_s expected, got "
+                f"{self.contact_creep_m_s}, {self.approach_slow_m_s}, {self.approach_fast_m_s}"
+            )
+        if not self.contact_creep_zone_m <= self.approach_slow_zone_scanned_m:
+            raise ValueError(
+                "contact_creep_zone_m <= approach_slow_zone_scanned_m expected, got "
+                f"{self.contact_creep_zone_m} and {self.approach_slow_zone_scanned_m}"
+            )
+        return self
+
     assumed_fields = (
         "rate_hz",
         "feedback_period_s",

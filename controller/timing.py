@@ -2,7 +2,8 @@
 
 A ``phase`` event starts a phase at its ``t_s``; the phase lasts until the next ``phase`` event,
 the last one until the round's last event. The round lasts from its first ``phase`` event to its
-last event (``round_s``). Per phase, the total seconds::
+last event, less the time stopped (PAUSED, ESTOP, FAULT: an operator's or a fault's, not the
+cycle's) (``round_s``). Per phase, the total seconds::
 
     phase_s[p] = Σ (t_next − t)   over the events that start p
 
@@ -19,6 +20,8 @@ from typing import Any
 
 IN_ROCK = ("COLLAR", "DRILL")
 """The phases in which the bit is in the rock."""
+STOPPED = ("PAUSED", "ESTOP", "FAULT")
+"""The phases that are no part of the cycle."""
 
 
 @dataclass(frozen=True)
@@ -37,7 +40,7 @@ def round_time(events: Sequence[dict[str, Any]], drilled: int) -> RoundTime:
     phase_s: dict[str, float] = {}
     for (t, phase), (t_next, _) in zip(starts, [*starts[1:], (end_s, "")], strict=True):
         phase_s[phase] = phase_s.get(phase, 0.0) + max(0.0, t_next - t)
-    round_s = end_s - starts[0][0]
+    round_s = end_s - starts[0][0] - sum(phase_s.get(p, 0.0) for p in STOPPED)
     in_rock = sum(phase_s.get(p, 0.0) for p in IN_ROCK)
     per_hole = (round_s - in_rock) / drilled if drilled > 0 else None
     return RoundTime(round_s, phase_s, per_hole)

@@ -49,6 +49,8 @@ PROJECT = "jumbo"
 BASE_OFFICIAL = "docker.io/library/python:3.11-slim-bookworm"
 BASE_LOCAL = "localhost/jumbo-debian:bookworm"
 PASSWORD = "deploy check password 1"
+MOVING = ("RETRACT", "MOVE", "APPROACH", "COLLAR", "DRILL", "RETRACT_DRILL")
+"""The rig's phases of a round in progress (an e-stop is timed only in one of them)."""
 IMAGE_UID = 10001  # the Dockerfile's user; the secret files stay 0600, owned by it
 
 
@@ -211,11 +213,7 @@ def estops(c: httpx.Client, h: dict[str, str], rnd: dict[str, Any], n: int) -> l
     then a reset (the round paused) and a resume."""
     took = []
     for _ in range(n):
-        wait(
-            "the round moving again",
-            lambda: rig_state(c).get("phase") not in ("ESTOP", "PAUSED", None),
-            60,
-        )
+        wait("the round moving again", lambda: rig_state(c).get("phase") in MOVING, 60)
         t0 = time.perf_counter()
         r = c.post("/api/rigs/r1/estop", headers=h)
         took.append(time.perf_counter() - t0)

@@ -24,7 +24,7 @@ from controller.control_loop import ControlLoop
 from controller.facescan import load_scan, scanned_fields, scanned_rock
 from controller.plans import Plan
 from controller.rig_model import RigModel
-from controller.sequencer import ACTIVE, Phase, Sequencer
+from controller.sequencer import ACTIVE, HoleTarget, Phase, Sequencer
 from controller.wire import EventKind
 from sim.boom import load_boom
 from sim.canio import SimCanNode, open_bus
@@ -142,15 +142,14 @@ class LocalRound:
         for _ in range(round(seconds / self.dt)):
             self.step()
 
-    def start(self, round_id: str = "round-1") -> None:
-        from controller.sequencer import HoleTarget
-
+    def start(self, round_id: str = "round-1", holes: list[HoleTarget] | None = None) -> None:
+        """The plan's holes (given the face scan's rock when there is one), or ``holes``."""
         rock = scanned_rock(load_scan(self.scan_file), self.plan) if self.scan_file else {}
-        holes = [
+        planned = [
             HoleTarget(h.id, h.collar, h.toe, **scanned_fields(rock.get(h.id)))
             for h in self.plan.holes
         ]
-        self.loop.seq.start(round_id, holes)
+        self.loop.seq.start(round_id, planned if holes is None else holes)
 
     def close(self) -> None:
         self.port.close()
@@ -163,12 +162,14 @@ class LocalRound:
         progress: Callable[[LocalRound], None] | None = None,
         progress_every_s: float = 1.0,
         watcher: Watcher | None = None,
+        holes: list[HoleTarget] | None = None,
     ) -> RoundResult:
-        """The whole round; with a ``watcher`` (a fault injection), until it has seen enough."""
+        """The whole round (the plan's holes, or ``holes``); with a ``watcher`` (a fault
+        injection), until it has seen enough."""
         events: list[dict[str, Any]] = []
         wall0 = time.perf_counter()
         self.run_for(WARM_UP_S)
-        self.start()
+        self.start(holes=holes)
         limit = max_sim_s or 400.0 * len(self.plan.holes) + 120.0
         cycle_wall: list[float] = []
         next_progress = self.t_s

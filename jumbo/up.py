@@ -192,6 +192,7 @@ def run_up(cfg: UpConfig, out: TextIO) -> int:
                 true_rig_seed=None if cfg.true_rig_seed is None else cfg.true_rig_seed + i,
                 rig_file=cfg.rig_file,
                 penetration_m_s=cfg.penetration_m_s,
+                face_scan=True,
                 router=router_endpoint,
                 command_key=write_rig_key(master, rig_id, work / f"rig-{rig_id}.key"),
                 zenoh_identities=identities,
@@ -219,6 +220,7 @@ def run_up(cfg: UpConfig, out: TextIO) -> int:
             secure_cookies=cfg.host not in ("127.0.0.1", "localhost", "::1"),
             viewer=cfg.viewer,
             sim_as_drilled={rp.rig_id: rp.as_drilled for rp in rigs} if cfg.sim else {},
+            sim_face_scan={rp.rig_id: rp.face_scan_file for rp in rigs} if cfg.sim else {},
             face_plan=rigs[0].plan_rig_json if cfg.sim else None,
         )
         ctx, first_password = bootstrap(settings)

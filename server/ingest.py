@@ -175,6 +175,8 @@ class Ingest:
         rid = round_of_controller_id(st.round_id) if st else None
         if st is not None and rid is not None:
             return rid, st.round_id
+        if st is not None and st.round_id is not None:
+            return None, None  # the rig is on a round of another console's naming: not ours
         with self.ctx.db.session() as db:
             return db.scalar(
                 select(RoundRow.id)

@@ -44,6 +44,9 @@ class Settings(BaseSettings):
     sim_as_drilled: dict[str, Path] = Field(default_factory=dict)
     """rig id → the simulated scanner's as-drilled survey (``jumbo up`` sets it); when a round
     on that rig finishes, the server imports the file as the round's as-drilled survey."""
+    sim_face_scan: dict[str, Path] = Field(default_factory=dict)
+    """rig id → the simulated scanner's face scan (``jumbo up`` sets it): a round started on
+    that rig gives each hole the scanned rock on its axis (``controller/facescan.py``)."""
     face_plan: Path | None = None
     """The plan whose collars the simulator built its rock from (``jumbo up``), for the 3D view."""
     supervision_period_s: float = 0.1

@@ -32,26 +32,38 @@ class Sequencer(Phases):
             raise RoundError(f"a round ({self.round_id}) is already running")
         if not holes:
             raise RoundError("a round needs at least one hole")
-        clearance = self.rig.feeder.approach_clearance_m
         for h in holes:
-            if abs(h.rock_along_m or 0.0) > clearance:
-                raise RoundError(
-                    f"hole {h.id}: the scanned rock is {h.rock_along_m:+.2f} m from the planned "
-                    f"collar, beyond the approach clearance ({clearance:.2f} m): the scan or the "
-                    "plan is wrong"
-                )
+            self._check_scanned(h)
+        try:
+            wired = tuple(h.to_wire() for h in holes)  # every field checked before anything moves
+        except ValueError as exc:
+            raise RoundError(f"a hole the wire would refuse: {exc}") from None
         self.round_id, self.holes, self.index = round_id, list(holes), 0
+        self._scan_trusted = True
         self.drilled, self.skipped, self.fault_reason = [], [], ""
         self._q_hold = self._q_target = None
         self._face = face_of(holes)
         self.monitor.forget()
         self._enter(Phase.RETRACT, self._t)
-        self._event(
-            wire.RoundStarted(
-                round=round_id,
-                holes=tuple(h.to_wire() for h in holes),
+        self._event(wire.RoundStarted(round=round_id, holes=wired))
+
+    def _check_scanned(self, h: HoleTarget) -> None:
+        """A scanned rock nearer than the approach clearance: the move would not clear it. One
+        farther than the unscanned creep zone (0.15 m) beyond the collar: the feed would run
+        fast where, without the scan, it would creep; a scan that wrong is refused, not used."""
+        along, slope = h.rock_along_m, h.slope_deg
+        if along is None and slope is None:
+            return
+        near = self.rig.feeder.approach_clearance_m
+        far = self.rig.control.approach_slow_zone_m
+        if along is None or not -near <= along <= far:
+            raise RoundError(
+                f"hole {h.id}: the scanned rock is {along} m from the planned collar along the "
+                f"hole's axis; from -{near:.2f} m (the approach clearance) to +{far:.2f} m (the "
+                "creep zone without a scan) expected: the scan or the plan is wrong"
             )
-        )
+        if slope is not None and not 0.0 <= slope <= 90.0:
+            raise RoundError(f"hole {h.id}: scanned slope {slope}°; 0 to 90° expected")
 
     def restore(
         self,

@@ -53,8 +53,10 @@ class Phases(RoundState):
             self._q_target, self._moves, self._move_k = q_target, moves, 0
             # the telescope's extension at contact: the planned collar's, moved to the scanned
             # rock along the axis when a face scan says where it is (feed axis = hole axis here)
-            scanned = hole.rock_along_m is not None
-            self._contact_ext = reach.feeder_telescope_m + (hole.rock_along_m or 0.0)
+            scanned = hole.rock_along_m is not None and self._scan_trusted
+            self._by_scan, self._touched = scanned, False
+            along = hole.rock_along_m if scanned and hole.rock_along_m is not None else 0.0
+            self._contact_ext = reach.feeder_telescope_m + along
             self._slow_zone_m = (
                 self.c.approach_slow_zone_scanned_m if scanned else self.c.approach_slow_zone_m
             )
@@ -113,6 +115,13 @@ class Phases(RoundState):
         if self.phase not in ACTIVE:
             return  # a PID fault stopped the boom in this cycle
         hole = self.holes[self.index]
+        to_rock = self._contact_ext - fb.q7_m
+        if fb.contact and not self._touched:
+            self._touched = True
+            if self._by_scan and to_rock > self._slow_zone_m:
+                # the rock was met before the scan said it would be, at the fast speed: the
+                # scan is wrong here, so no later hole of this round is approached by it
+                self._scan_trusted = False
         if fb.contact and fb.feed_pressure_bar >= self.c.contact_pressure_bar:
             front = self.rig.feeder_front_m(fb.q, fb.q7_m)
             d = np.array(hole.collar_m) - front
@@ -133,8 +142,9 @@ class Phases(RoundState):
             self._skip(hole, "no contact with the face within the feeder telescope's reach")
             self._enter(Phase.RETRACT, self._t)
             return
-        to_rock = self._contact_ext - fb.q7_m
-        if to_rock > self._slow_zone_m:
+        if fb.contact:  # touching, the pressure not yet built: on at the creep, never faster
+            speed = self.c.contact_creep_m_s if self._creep_contact else self.c.approach_slow_m_s
+        elif to_rock > self._slow_zone_m:
             speed = self.c.approach_fast_m_s
         elif self._creep_contact and to_rock <= self.c.contact_creep_zone_m:
             speed = self.c.contact_creep_m_s  # a steep facet: touch it gently, it slides less

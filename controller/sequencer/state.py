@@ -58,6 +58,12 @@ class RoundState:
         self._contact_ext = 0.0
         self._slow_zone_m = rig.control.approach_slow_zone_m
         self._creep_contact = False
+        self._by_scan = False
+        """This hole is approached by the face scan."""
+        self._touched = False
+        """The front has touched the rock in this hole's approach."""
+        self._scan_trusted = True
+        """False once a hole met the rock before its scan said (the rest of the round: none)."""
         self._drill_r0 = 0.0
         self._collar_rig_m = np.zeros(3)
 

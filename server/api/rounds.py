@@ -6,6 +6,7 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Annotated, Any, Literal
 
+import numpy as np
 from fastapi import APIRouter, HTTPException, Query, Request, UploadFile
 from fastapi.responses import Response
 from pydantic import BaseModel, Field, ValidationError
@@ -14,6 +15,7 @@ from sqlalchemy.orm import Session
 
 from controller.approval import holes_digest
 from controller.errors import InputError, JumboError
+from controller.facescan import load_scan, rock_at_hole, scanned_fields
 from controller.plans.model import MAX_FILE_BYTES
 from controller.report_render import render_report
 from controller.wire import CheckReply, EventKind
@@ -331,6 +333,7 @@ def start_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> R
         for h in d.holes
         if not h.excluded
     ]
+    scanned = _with_face_scan(ctx, rnd.rig_id, holes)
     crid = rnd.rig_round
     approval = ctx.approval(
         "start", rnd.rig_id, crid, rnd.approved_by or caller.name, holes_digest(holes)
@@ -341,8 +344,24 @@ def start_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> R
     if not reply.ok:
         raise HTTPException(409, f"rig {rnd.rig_id} refused the start: {reply.reason}")
     rnd.status = S.RUNNING
-    audit(db, caller.name, "start", rnd.id, f"{len(holes)} holes")
+    audit(db, caller.name, "start", rnd.id, f"{len(holes)} holes{scanned}")
     return detail(db, ctx, rnd)
+
+
+def _with_face_scan(ctx: AppContext, rig_id: str, holes: list[dict[str, Any]]) -> str:
+    """Each hole given the scanned rock on its axis and its slope (``controller/facescan.py``),
+    when the rig's face was scanned (``jumbo up``: the simulated scanner's file); the signature
+    covers them, and the controller bounds them. Returns the audit's note."""
+    path = ctx.settings.sim_face_scan.get(rig_id)
+    if path is None or not path.exists():
+        return ""
+    try:
+        points = load_scan(path)
+    except JumboError as exc:
+        raise HTTPException(409, f"the face scan cannot be used: {exc}") from None
+    for h in holes:
+        h.update(scanned_fields(rock_at_hole(points, np.array(h["collar"]), np.array(h["toe"]))))
+    return f", face scanned ({sum(h['rock_along_m'] is not None for h in holes)} on the scan)"
 
 
 def _command(

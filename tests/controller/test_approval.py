@@ -302,6 +302,8 @@ def test_the_signature_covers_the_scanned_rock_and_the_controller_bounds_it() ->
     near = tuple(h.model_copy(update={"rock_along_m": 0.03}) for h in HOLES)
     far = (near[0], near[1].model_copy(update={"rock_along_m": 0.9}))
     assert holes_digest(near) != holes_digest(HOLES) != holes_digest(far)
+    as_int = [{**h.model_dump(), "slope_deg": 10} for h in HOLES]  # a signer's whole number
+    assert holes_digest(as_int) == holes_digest([{**h, "slope_deg": 10.0} for h in as_int])
     signed_near = sign(KEY, "start", "r1", "R1", "olga", NOW, holes_digest(near))
     h = _handler()
     moved = wire.StartCmd(round_id="R1", holes=far, approval=signed_near)
@@ -309,7 +311,7 @@ def test_the_signature_covers_the_scanned_rock_and_the_controller_bounds_it() ->
     assert not r.ok and "holes" in r.reason and h.seq.round_id is None
     signed_far = sign(KEY, "start", "r1", "R1", "olga", NOW, holes_digest(far))
     r = h.handle("start", wire.StartCmd(round_id="R1", holes=far, approval=signed_far), _fb(), 0.0)
-    assert not r.ok and f"hole {far[1].id}: the scanned rock is +0.90 m" in r.reason, r.reason
+    assert not r.ok and f"hole {far[1].id}: the scanned rock is 0.9 m" in r.reason, r.reason
     assert h.seq.round_id is None
     r = h.handle(
         "start", wire.StartCmd(round_id="R1", holes=near, approval=signed_near), _fb(), 0.0

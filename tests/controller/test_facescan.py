@@ -56,9 +56,10 @@ def test_the_rock_on_the_axis_and_its_slope_are_found_on_any_plane(
     pts = _plane_points(offset, tilt, azimuth, 0.005, seed)
     at = rock_at_hole(pts, COLLAR, COLLAR + 4.0 * AXIS)
     assert at is not None and at.points >= 6
-    # on a tilted plane the points within 5 cm of the axis lie up to 5 cm·tan(tilt) off it: the
-    # median stays on the axis's crossing to within the noise and that spread's asymmetry
-    assert abs(at.rock_along_m - offset) < 0.004 + 0.01 * math.tan(math.radians(tilt))
+    # never farther than the rock beyond the noise (the feed would run fast into it); nearer by
+    # at most the footprint's spread on a tilted plane, 5 cm·tan(tilt), and twice the noise
+    assert at.rock_along_m <= offset + 0.004
+    assert at.rock_along_m >= offset - 0.010 - 0.05 * math.tan(math.radians(tilt))
     assert abs(at.slope_deg - tilt) < 4.0
 
 
@@ -105,15 +106,29 @@ def test_the_simulated_scan_puts_the_rock_where_the_simulators_rock_is(tmp_path:
         assert hit is not None
         true_along = hit[0] - 1.0
         at = along[h.id]
-        assert at is not None and abs(at.rock_along_m - true_along) < 0.02, (h.id, at, true_along)
+        assert at is not None and -0.02 < at.rock_along_m - true_along < 0.005, (
+            h.id,
+            at,
+            true_along,
+        )
         assert 0.0 <= at.slope_deg < 60.0
 
 
-def test_the_controller_refuses_a_scan_that_puts_the_rock_beyond_its_clearance() -> None:
+@pytest.mark.parametrize(
+    "along, slope",
+    [(0.16, 10.0), (-0.31, 10.0), (math.nan, 10.0), (0.02, math.nan), (math.inf, 0.0), (None, 5.0)],
+)
+def test_the_controller_refuses_a_scan_it_cannot_trust_and_takes_nothing(
+    along: float | None, slope: float
+) -> None:
+    """Nearer than the approach clearance (the move would not clear the rock), farther than the
+    unscanned creep zone beyond the collar (the feed would run fast where it would creep), or
+    not a number: the start is refused with the hole named, and nothing of the round is taken."""
     rig = load_rig()
-    clearance = rig.feeder.approach_clearance_m
     seq = Sequencer(rig)
-    far = HoleTarget("7", (11.0, 0.0, 2.0), (15.0, 0.0, 2.0), clearance + 0.01)
-    with pytest.raises(RoundError, match=r"hole 7: the scanned rock is \+0\.31 m"):
-        seq.start("R1", [HoleTarget("1", (11.0, 1.0, 2.0), (15.0, 1.0, 2.0), 0.02), far])
-    assert seq.round_id is None  # nothing of it was taken
+    bad = HoleTarget("7", (11.0, 0.0, 2.0), (15.0, 0.0, 2.0), along, slope)
+    with pytest.raises(RoundError, match=r"hole 7: "):
+        seq.start("R1", [HoleTarget("1", (11.0, 1.0, 2.0), (15.0, 1.0, 2.0), 0.02, 3.0), bad])
+    assert seq.round_id is None and seq.events == []
+    seq.start("R1", [HoleTarget("1", (11.0, 1.0, 2.0), (15.0, 1.0, 2.0), 0.15, 3.0)])
+    assert seq.round_id == "R1"

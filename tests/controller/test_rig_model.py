@@ -167,8 +167,6 @@ def test_a_rig_file_with_the_old_tolerance_says_what_replaced_it() -> None:
 def test_a_rig_file_made_before_a_field_existed_says_where_to_get_it() -> None:
     """A calibrated copy of an older rig file lacks the fields added since: the error names the
     file and the field, and says the packaged file has it with its reason."""
-    from controller.rig_model import DEFAULT_RIG_PATH, parse_rig
-
     text = DEFAULT_RIG_PATH.read_text(encoding="utf-8").replace("contact_creep_m_s = 0.006\n", "")
     with pytest.raises(RigFileError) as err:
         parse_rig(text, "var/calibrated-rig.toml")
@@ -176,3 +174,26 @@ def test_a_rig_file_made_before_a_field_existed_says_where_to_get_it() -> None:
         "var/calibrated-rig.toml: control.contact_creep_m_s: Field required "
         "(the packaged zeta_x.toml has it, with its reason: copy both)"
     )
+
+
+@pytest.mark.parametrize(
+    "old, new, says",
+    [
+        ("contact_creep_m_s = 0.006\n", "contact_creep_m_s = 0.06\n", "contact_creep_m_s <="),
+        (
+            "approach_fast_m_s = 0.15\n",
+            "approach_fast_m_s = 0.02\n",
+            "contact_creep_m_s <= approach_slow_m_s <= approach_fast_m_s expected, got 0.006, 0.03, 0.02",
+        ),
+        (
+            "contact_creep_zone_m = 0.02\n",
+            "contact_creep_zone_m = 0.08\n",
+            "contact_creep_zone_m <=",
+        ),
+    ],
+)
+def test_the_feed_must_slow_down_towards_the_rock(old: str, new: str, says: str) -> None:
+    text = DEFAULT_RIG_PATH.read_text(encoding="utf-8")
+    assert old in text
+    with pytest.raises(RigFileError, match=f"x.toml: control: {says}"):
+        parse_rig(text.replace(old, new), "x.toml")

@@ -202,3 +202,24 @@ def test_with_the_face_scanned_the_feed_creeps_only_near_the_rock(tmp_path: Path
     assert approach["scan"] < 0.7 * approach["no scan"], approach
     assert max(contact["no scan"] + contact["scan"]) <= 1.5 * c.approach_slow_m_s, contact
     assert max(contact["scan, every facet steep"]) <= 1.5 * c.contact_creep_m_s, contact
+
+
+def test_a_scan_that_puts_the_rock_too_far_is_distrusted_after_its_first_touch() -> None:
+    """A scan wrong by the most the controller takes (the rock 0.15 m farther than it is): the
+    first hole meets the rock at the fast speed, as it would with any rock standing out that
+    far unseen; from then on no hole of the round is approached by the scan, so the next one
+    touches at the creep speed."""
+    from controller.sequencer import HoleTarget
+
+    plan = short_plan(2, 0.3)
+    lr = LocalRound(load_rig(), plan, "smooth", 1)
+    c = lr.rig.control
+    holes = [HoleTarget(h.id, h.collar, h.toe, c.approach_slow_zone_m, 0.0) for h in plan.holes]
+    try:
+        res = lr.run(holes=holes)
+    finally:
+        lr.close()
+    assert res.status == "done" and res.skipped == [], res.skipped
+    first, second = lr.sim.contact_speeds_m_s
+    assert first > 2 * c.approach_slow_m_s and second <= 1.5 * c.approach_slow_m_s, (first, second)
+    assert lr.loop.seq._scan_trusted is False

@@ -154,6 +154,8 @@ def _journey(page, url: str, one_time: str, expect) -> None:  # type: ignore[no-
         raise AssertionError(f"the reset did not take; the console said: {flash!r}") from exc
     page.click("#btn-start")
     expect(page.locator("#round-status")).to_have_text("running")
+    # the face view marks the hole the rig is on (the rig names the round R<id>-<tag>)
+    expect(page.locator("#face g[data-hole='1'] circle")).to_have_attribute("r", "9")
 
     # a hole completes: the table, the face view (green) and the 3D view is drawing
     expect(page.locator("#holes tr[data-hole='1'] td").nth(4)).to_have_text(

@@ -31,7 +31,9 @@ def live(tmp_path: Path) -> Iterator[tuple[Served, RigProcesses, Path]]:
     # a CI run once paused the round on "no heartbeat for 0.5 s". Supervision is not what this
     # file tests (tests/system/test_fault_matrix.py does, with the server as its own process), so it
     # gets 2 s here.
-    rp = RigProcesses(plan_file, tmp_path / "rig", supervision_timeout_s=2.0, insecure=True)
+    rp = RigProcesses(
+        plan_file, tmp_path / "rig", supervision_timeout_s=2.0, insecure=True, face_scan=True
+    )
     rp.start_all()
     try:
         yield from (
@@ -41,6 +43,7 @@ def live(tmp_path: Path) -> Iterator[tuple[Served, RigProcesses, Path]]:
                 connect_rigs=True,
                 zenoh_connect=(rp.zenoh_endpoint,),
                 sim_as_drilled={"r1": rp.as_drilled},
+                sim_face_scan={"r1": rp.face_scan_file},
                 face_plan=plan_file,
             )
         )
@@ -107,8 +110,15 @@ def test_a_round_from_upload_to_report_through_the_real_rig(
     with srv.ctx.db.session() as s:
         kinds = s.scalars(select(EventRow.kind).where(EventRow.round_id == rid)).all()
         audit = s.scalars(select(AuditRow.action).order_by(AuditRow.at, AuditRow.id)).all()
+        started = s.scalars(
+            select(EventRow.data).where(EventRow.round_id == rid, EventRow.kind == "round_started")
+        ).one()
+        note = s.scalars(select(AuditRow.detail).where(AuditRow.action == "start")).one()
     assert kinds.count("hole_drilled") == 2 and "round_finished" in kinds
     assert audit == ["create", "approve", "start", "pause", "resume"]
+    # the simulated scanner's scan reached the rig with the holes, signed, within its clearance
+    assert all(abs(x["rock_along_m"]) < 0.3 for x in started["holes"]), started["holes"]
+    assert note == "2 holes, face scanned (2 on the scan)"
     r = c.post("/api/rigs/r1/estop", headers=h)
     assert r.status_code == 200
     _wait(lambda: c.get("/api/rigs").json()[0]["state"]["phase"] == "ESTOP", 5, "the e-stop")

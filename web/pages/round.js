@@ -85,7 +85,7 @@ export async function roundPage(id, session) {
   }
 
   function face() {
-    const current = state && state.round_id === `R${rnd.id}` ? state.hole : null;
+    const current = state && state.round_id === rnd.rig_round ? state.hole : null;
     const pts = rnd.holes.map((x) => ({
       id: x.id, x: -x.collar_rig_m[1], y: x.collar_rig_m[2], current: x.id === current,
       colour: STATUS_COLOURS[x.status] || "#8c959f",

@@ -9,6 +9,8 @@ Create Date: 2026-12-17
 
 from __future__ import annotations
 
+import secrets
+
 import sqlalchemy as sa
 from alembic import op
 
@@ -18,10 +20,23 @@ branch_labels = None
 depends_on = None
 
 
+NEVER_SENT = ("created", "checked", "approved")
+"""Rounds no rig has heard of yet: they get their tag now."""
+
+
 def upgrade() -> None:
-    # rounds made before this keep no tag: the controllers' journals know them as ``R<id>``
     with op.batch_alter_table("rounds") as t:
         t.add_column(sa.Column("tag", sa.String(16), nullable=True))
+    # a round already sent keeps no tag: the controllers' journals know it as ``R<id>``
+    rounds = sa.table(
+        "rounds",
+        sa.column("id", sa.Integer),
+        sa.column("status", sa.String),
+        sa.column("tag", sa.String),
+    )
+    conn = op.get_bind()
+    for (rid,) in conn.execute(sa.select(rounds.c.id).where(rounds.c.status.in_(NEVER_SENT))):
+        conn.execute(rounds.update().where(rounds.c.id == rid).values(tag=secrets.token_hex(4)))
 
 
 def downgrade() -> None:
