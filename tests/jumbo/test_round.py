@@ -149,6 +149,10 @@ def test_jumbo_round_cli_json(tmp_path: Path, mode: str) -> None:
     if mode == "--processes":
         assert (tmp_path / "var" / "r1.journal").exists()
         assert (tmp_path / "var" / "face-scan.ply").stat().st_size > 0
+        journal = (tmp_path / "var" / "r1.journal").read_text().splitlines()
+        started = next(json.loads(x) for x in journal if '"round_started"' in x)
+        # the scan's values reached the controller with the holes (signed, and taken)
+        assert all(-0.3 <= h["rock_along_m"] <= 0.15 for h in started["holes"]), started
     assert report.read_text().startswith("<!DOCTYPE html>")
     assert json.loads((tmp_path / "ad.json").read_text())["kind"] == "as-drilled"
 
