@@ -15,13 +15,13 @@ hole is approached as without a scan.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from controller.errors import JumboError
-from controller.plans import Plan
 
 MIN_POINTS = 6
 """Fewer scanned points than this near a hole's axis give it no estimate."""
@@ -81,16 +81,26 @@ def rock_at_hole(
     return RockAtHole(rock_along_m=along, slope_deg=slope, points=int(near.sum()))
 
 
-def scanned_rock(points_m: np.ndarray, plan: Plan) -> dict[str, RockAtHole | None]:
-    """Each hole's rock from the scan (``None`` where it has too few points); the plan in the
-    scan's frame (the rig's)."""
-    return {h.id: rock_at_hole(points_m, np.array(h.collar), np.array(h.toe)) for h in plan.holes}
+HoleAxis = tuple[str, Sequence[float], Sequence[float]]
+"""A hole as the scan needs it: id, collar and toe in the scan's frame (the rig's)."""
+
+
+def scanned_rock(points_m: np.ndarray, holes: Iterable[HoleAxis]) -> dict[str, RockAtHole | None]:
+    """Each hole's rock from the scan (``None`` where it has too few points)."""
+    return {i: rock_at_hole(points_m, np.array(c), np.array(t)) for i, c, t in holes}
 
 
 def scanned_fields(at: RockAtHole | None) -> dict[str, float | None]:
-    """The start command's fields of one hole (``wire.HoleIn``): none without an estimate; a
-    slope the plane fit could not give is left out."""
+    """The start command's fields of one hole (``wire.HoleIn``): both ``None`` without an
+    estimate; a slope the plane fit could not give is ``None``."""
     if at is None:
         return {"rock_along_m": None, "slope_deg": None}
     slope = None if math.isnan(at.slope_deg) else round(at.slope_deg, 2)
     return {"rock_along_m": round(at.rock_along_m, 4), "slope_deg": slope}
+
+
+def scan_fields(
+    points_m: np.ndarray, holes: Iterable[HoleAxis]
+) -> dict[str, dict[str, float | None]]:
+    """Every hole's start-command fields from the scan: what a console sends with the holes."""
+    return {i: scanned_fields(at) for i, at in scanned_rock(points_m, holes).items()}

@@ -102,14 +102,14 @@ def _scanned(path: Path, plan: Plan, timeout_s: float = 30.0) -> dict[str, dict[
     once, when the simulator starts)."""
     import time
 
-    from controller.facescan import load_scan, scanned_fields, scanned_rock
+    from controller.facescan import load_scan, scan_fields
 
     end = time.monotonic() + timeout_s
     while not path.exists():
         if time.monotonic() > end:
             raise JumboError(f"{path}: the simulated scanner wrote no face scan")
         time.sleep(0.1)
-    return {i: scanned_fields(at) for i, at in scanned_rock(load_scan(path), plan).items()}
+    return scan_fields(load_scan(path), [(h.id, h.collar, h.toe) for h in plan.holes])
 
 
 def _round_processes(args: argparse.Namespace, plan: Plan) -> RoundOutcome:

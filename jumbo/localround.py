@@ -21,7 +21,7 @@ import numpy as np
 
 from controller.can.bus import CanConfig, CanPort
 from controller.control_loop import ControlLoop
-from controller.facescan import load_scan, scanned_fields, scanned_rock
+from controller.facescan import load_scan, scan_fields
 from controller.plans import Plan
 from controller.rig_model import RigModel
 from controller.sequencer import ACTIVE, HoleTarget, Phase, Sequencer
@@ -144,11 +144,10 @@ class LocalRound:
 
     def start(self, round_id: str = "round-1", holes: list[HoleTarget] | None = None) -> None:
         """The plan's holes (given the face scan's rock when there is one), or ``holes``."""
-        rock = scanned_rock(load_scan(self.scan_file), self.plan) if self.scan_file else {}
-        planned = [
-            HoleTarget(h.id, h.collar, h.toe, **scanned_fields(rock.get(h.id)))
-            for h in self.plan.holes
-        ]
+        plan = self.plan.holes
+        axes = [(h.id, h.collar, h.toe) for h in plan]
+        scanned = scan_fields(load_scan(self.scan_file), axes) if self.scan_file else {}
+        planned = [HoleTarget(h.id, h.collar, h.toe, **scanned.get(h.id, {})) for h in plan]
         self.loop.seq.start(round_id, planned if holes is None else holes)
 
     def close(self) -> None:

@@ -53,10 +53,11 @@ class Phases(RoundState):
             self._q_target, self._moves, self._move_k = q_target, moves, 0
             # the telescope's extension at contact: the planned collar's, moved to the scanned
             # rock along the axis when a face scan says where it is (feed axis = hole axis here)
-            scanned = hole.rock_along_m is not None and self._scan_trusted
+            scanned = self._scan_trusted and hole.rock_along_m is not None
             self._by_scan, self._touched = scanned, False
-            along = hole.rock_along_m if scanned and hole.rock_along_m is not None else 0.0
-            self._contact_ext = reach.feeder_telescope_m + along
+            self._contact_ext = reach.feeder_telescope_m + (
+                (hole.rock_along_m or 0.0) if scanned else 0.0
+            )
             self._slow_zone_m = (
                 self.c.approach_slow_zone_scanned_m if scanned else self.c.approach_slow_zone_m
             )

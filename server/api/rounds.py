@@ -6,7 +6,6 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Annotated, Any, Literal
 
-import numpy as np
 from fastapi import APIRouter, HTTPException, Query, Request, UploadFile
 from fastapi.responses import Response
 from pydantic import BaseModel, Field, ValidationError
@@ -15,7 +14,7 @@ from sqlalchemy.orm import Session
 
 from controller.approval import holes_digest
 from controller.errors import InputError, JumboError
-from controller.facescan import load_scan, rock_at_hole, scanned_fields
+from controller.facescan import load_scan, scan_fields
 from controller.plans.model import MAX_FILE_BYTES
 from controller.report_render import render_report
 from controller.wire import CheckReply, EventKind
@@ -359,8 +358,9 @@ def _with_face_scan(ctx: AppContext, rig_id: str, holes: list[dict[str, Any]]) -
         points = load_scan(path)
     except JumboError as exc:
         raise HTTPException(409, f"the face scan cannot be used: {exc}") from None
+    scanned = scan_fields(points, [(h["id"], h["collar"], h["toe"]) for h in holes])
     for h in holes:
-        h.update(scanned_fields(rock_at_hole(points, np.array(h["collar"]), np.array(h["toe"]))))
+        h.update(scanned[h["id"]])
     return f", face scanned ({sum(h['rock_along_m'] is not None for h in holes)} on the scan)"
 
 

@@ -98,7 +98,7 @@ def test_the_simulated_scan_puts_the_rock_where_the_simulators_rock_is(tmp_path:
         tmp_path / "scan.ply",
         face_scan(rock, p.survey.scan_spacing_m, p.survey.scan_noise_sigma_m, 1),
     )
-    along = scanned_rock(load_scan(path), plan)
+    along = scanned_rock(load_scan(path), [(h.id, h.collar, h.toe) for h in plan.holes])
     for h in plan.holes:
         c, t = np.array(h.collar), np.array(h.toe)
         a = (t - c) / np.linalg.norm(t - c)
