@@ -31,13 +31,16 @@ from controller.commandline import (
     RIG_HELP,
     Subparsers,
     add_rt_priority,
+    add_sequence_options,
     positive_seconds,
+    precedence,
 )
 from controller.errors import JumboError
 from controller.plans import FORMATS, Format, HoleType, Plan, dump_plan, load_plan, plan_json_schema
 from controller.reach import HoleReach, check_holes
 from controller.report_render import ReportFormat
 from controller.rig_model import RigModel, load_rig
+from controller.sequencing import describe, sequence_plan
 from controller.survey import Registration, load_survey, plan_to_rig, register
 
 
@@ -118,6 +121,7 @@ def cmd_plan_check(args: argparse.Namespace, out: TextIO) -> int:
             f"{args.plan}: the plan is in the plan (site) frame; give --survey SURVEY to place the rig in it"
         )
     results = check_holes(rig, [h.id for h in plan.holes], plan.collars_m(), plan.toes_m())
+    seq = sequence_plan(rig, plan, args.sequence, precedence(args))
     if args.json:
         holes = []
         for i, r in enumerate(results):
@@ -131,6 +135,12 @@ def cmd_plan_check(args: argparse.Namespace, out: TextIO) -> int:
             "joint_names": list(rig.joint_names),
             "holes": holes,
             "summary": {"holes": len(results), "reachable": sum(r.reachable for r in results)},
+            "sequence": {
+                "method": seq.method,
+                "order": seq.ids,
+                "move_s": seq.move_s,
+                "plan_order_move_s": seq.plan_order_move_s,
+            },
         }
         if reg is not None:
             doc["registration"] = reg.to_json()
@@ -139,6 +149,7 @@ def cmd_plan_check(args: argparse.Namespace, out: TextIO) -> int:
         if reg is not None:
             print_registration(reg, out)
         _print_check_table(str(args.plan), rig, results, sigma, out)
+        out.write(describe(seq) + "\n")
     return EXIT_OK if all(r.reachable for r in results) else EXIT_UNREACHABLE
 
 
@@ -305,6 +316,7 @@ def cmd_controller(args: argparse.Namespace, out: TextIO) -> int:
             feedback_timeout_s=args.feedback_timeout,
             link_jitter_s=args.link_jitter,
             follow_persist_s=args.follow_persist,
+            paper_faithful=args.paper_faithful,
             command_key=Path(args.command_key) if args.command_key else None,
         )
     )
@@ -330,6 +342,7 @@ def add_commands(sub: Subparsers) -> None:
     check.add_argument("--survey", help="target survey placing the rig in the plan's frame")
     check.add_argument("--json", action="store_true", help="machine-readable output")
     check.add_argument("--rig", help=RIG_HELP)
+    add_sequence_options(check)
     check.set_defaults(func=cmd_plan_check)
     schema = plan.add_parser("schema", help="print the JSON Schema of a plan file")
     schema.set_defaults(func=cmd_plan_schema)
@@ -450,6 +463,12 @@ def add_commands(sub: Subparsers) -> None:
         type=float,
         help="seconds a small follow miss must last before it is a fault, instead of the rig "
         "file's (0); for a simulated link only: jumbo up and jumbo round give their hub 0.05",
+    )
+    ctl.add_argument(
+        "--paper-faithful",
+        action="store_true",
+        help="run the paper's strictly sequential Algorithm 1: every phase waits for the one "
+        "before, plain feed-forward (a baseline to measure the overlapped phases against)",
     )
     ctl.add_argument(
         "--command-key",

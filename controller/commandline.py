@@ -39,6 +39,35 @@ def add_rt_priority(p: argparse.ArgumentParser) -> None:
     )
 
 
+def add_sequence_options(p: argparse.ArgumentParser) -> None:
+    """``--sequence`` and ``--precedence`` (controller/sequencing.py)."""
+    p.add_argument(
+        "--sequence",
+        choices=("plan", "optimal"),
+        default="optimal",
+        help="drilling order: the plan's, or the least boom move time under the precedences "
+        "(default %(default)s)",
+    )
+    p.add_argument(
+        "--precedence",
+        default=None,
+        help="hole types by rank, drilled rank by rank: types separated by ',', ranks by ';' "
+        '(default "cut,relief;stoping,undefined;contour,lifter")',
+    )
+
+
+def precedence(args: argparse.Namespace) -> dict[str, int]:
+    """The ``--precedence`` ranks (a bad one: :class:`JumboError` naming it)."""
+    from controller.sequencing import DEFAULT_RANKS, parse_ranks
+
+    if args.precedence is None:
+        return dict(DEFAULT_RANKS)
+    try:
+        return parse_ranks(args.precedence)
+    except ValueError as exc:
+        raise JumboError(f"--precedence {args.precedence!r}: {exc}") from None
+
+
 def positive_seconds(text: str) -> float:
     v = float(text)
     if not 0 < v <= 5:

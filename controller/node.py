@@ -68,6 +68,8 @@ class NodeConfig:
     """Instead of the rig file's ``[safety] link_jitter_s`` (for a simulated link only)."""
     follow_persist_s: float | None = None
     """Instead of the rig file's ``[safety] follow_persist_s`` (for a simulated link only)."""
+    paper_faithful: bool = False
+    """The paper's strictly sequential Algorithm 1 (``--paper-faithful``): a baseline."""
     command_key: Path | None = None
     """The key the server signs start, resume and reset with (:mod:`controller.approval`);
     without one, those commands are taken unsigned (the command line allows that only with
@@ -103,7 +105,9 @@ class ControllerNode:
             flush=True,
         )
         self.port = CanPort(config.can)
-        self.loop = ControlLoop(self.rig, self.port, Sequencer(self.rig))
+        self.loop = ControlLoop(
+            self.rig, self.port, Sequencer(self.rig, paper_faithful=config.paper_faithful)
+        )
         self.journal_state = Journal.replay(config.journal)
         self.journal = Journal(config.journal)
         verifier = None

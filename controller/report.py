@@ -83,6 +83,9 @@ class Report:
     tolerances_m: dict[HoleType, float]
     holes: tuple[HoleDeviation, ...]
     summary: Summary
+    timings: dict[str, dict[str, float]] = field(default_factory=dict)
+    """Per hole, the seconds of each phase of the round that drilled it
+    (:func:`controller.timing.hole_phase_s`); empty when the report has no round's events."""
 
     def to_json(self) -> dict[str, Any]:
         s = self.summary
@@ -104,6 +107,7 @@ class Report:
                 "within_tolerance": s.within_tolerance,
                 "by_type": s.by_type,
             },
+            "timings": self.timings,
         }
 
 

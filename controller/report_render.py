@@ -314,8 +314,30 @@ def report_html(r: Report) -> str:
 {"".join(_row(h) for h in r.holes)}
 </table>
 <p class="note">{"<br>".join(notes)}</p>
+{_timings_html(r)}
 </body></html>
 """
+
+
+TIMING_PHASES = ("RETRACT", "MOVE", "APPROACH", "COLLAR", "DRILL", "RETRACT_DRILL")
+
+
+def _timings_html(r: Report) -> str:
+    """The round's time per hole and phase (s), with the time around drilling."""
+    if not r.timings:
+        return ""
+    head = "".join(f"<th>{p.lower().replace('_', ' ')}</th>" for p in TIMING_PHASES)
+    rows = []
+    for hole, per in r.timings.items():
+        cells = "".join(f"<td>{per.get(p, 0.0):.1f}</td>" for p in TIMING_PHASES)
+        around = sum(v for p, v in per.items() if p not in ("COLLAR", "DRILL"))
+        rows.append(f"<tr><td class='l'>{html.escape(hole)}</td>{cells}<td>{around:.1f}</td></tr>")
+    return (
+        "<h2>Timings</h2><table><tr><th class='l'>hole</th>"
+        f"{head}<th>around drilling</th></tr>{''.join(rows)}</table>"
+        '<p class="note">Seconds of the round in each phase, by hole: a hole\'s retract, move and '
+        "approach lead to it, its drill retract brings the bit out of it; stops left out.</p>"
+    )
 
 
 def render_report(r: Report, fmt: ReportFormat) -> str:

@@ -185,6 +185,14 @@ class ControlConfig(_Assumed):
     rock_drill_feed_m_s: float = Field(gt=0)
     retract_setpoint_m: float = Field(gt=0)
     workspace_margin_m: float = Field(ge=0)
+    bit_clear_m: float = Field(gt=0)
+    """Overlapped phases: the next move may start once the bit's tip is this far out of the
+    hole (and the move keeps the margin with the feed as far out as it then is)."""
+    approach_funnel_m: float = Field(gt=0)
+    """Overlapped phases: the feeder telescope runs out towards the rock once the feeder front
+    is this close to where the hole's joints put it; the creep waits for the joints to settle."""
+    expected_penetration_m_s: float = Field(gt=0)
+    """The rock's penetration rate the round time is predicted with (until holes are drilled)."""
 
     @model_validator(mode="after")
     def _speeds_slow_down_towards_the_rock(self) -> ControlConfig:
@@ -224,6 +232,9 @@ class ControlConfig(_Assumed):
         "rock_drill_feed_m_s",
         "retract_setpoint_m",
         "workspace_margin_m",
+        "bit_clear_m",
+        "approach_funnel_m",
+        "expected_penetration_m_s",
     )
 
 
@@ -253,6 +264,8 @@ class SafetyConfig(_Assumed):
     stall_expect_min: float = Field(gt=0)
     """rad or m the commands must ask for over the window before standing still is a fault."""
     stall_fraction: float = Field(gt=0, lt=1)
+    encoder_count: float = Field(gt=0)
+    """One count of a position reading (rad or m): the stall check gives a motion one count."""
     penetration_min_m_s: float = Field(gt=0)
     supervision_timeout_s: float = Field(gt=0)
     link_jitter_s: float = Field(ge=0)
@@ -276,6 +289,7 @@ class SafetyConfig(_Assumed):
         "stall_window_long_s",
         "stall_expect_min",
         "stall_fraction",
+        "encoder_count",
         "penetration_min_m_s",
         "supervision_timeout_s",
         "link_jitter_s",

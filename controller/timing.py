@@ -10,6 +10,9 @@ cycle's) (``round_s``). Per phase, the total seconds::
 and the time around drilling per drilled hole, the lever the cycle-time work pulls::
 
     non_drilling_s_per_hole = (round_s − phase_s[COLLAR] − phase_s[DRILL]) / holes drilled
+
+Per hole (``hole_s``), the same sums over the phase events that name it: a hole's RETRACT,
+MOVE and APPROACH lead to it, its RETRACT_DRILL brings the bit out of it.
 """
 
 from __future__ import annotations
@@ -44,3 +47,19 @@ def round_time(events: Sequence[dict[str, Any]], drilled: int) -> RoundTime:
     in_rock = sum(phase_s.get(p, 0.0) for p in IN_ROCK)
     per_hole = (round_s - in_rock) / drilled if drilled > 0 else None
     return RoundTime(round_s, phase_s, per_hole)
+
+
+def hole_phase_s(events: Sequence[dict[str, Any]]) -> dict[str, dict[str, float]]:
+    """Per hole, the seconds of each phase that named it (stops left out), in drilling order."""
+    marks = [(float(e["t_s"]), e) for e in events if e.get("kind") == "phase"]
+    if not marks:
+        return {}
+    end_s = max(float(e["t_s"]) for e in events)
+    out: dict[str, dict[str, float]] = {}
+    for (t, e), (t_next, _) in zip(marks, [*marks[1:], (end_s, {})], strict=True):
+        hole, phase = e.get("hole"), str(e["phase"])
+        if hole is None or phase in STOPPED:
+            continue
+        per = out.setdefault(str(hole), {})
+        per[phase] = per.get(phase, 0.0) + max(0.0, t_next - t)
+    return out

@@ -201,6 +201,8 @@ class RoundStarted(EventData):
     round: str
     holes: tuple[HoleIn, ...]
     """In drilling order, collar and toe in F_s (m)."""
+    predicted_s: float | None = None
+    """The controller's prediction of the round's time, made at its start (controller/predict.py)."""
 
 
 class RoundRestored(EventData):
@@ -218,6 +220,8 @@ class HoleStarted(EventData):
     """The IK solution the boom moves to (rad and m, joints 1–6)."""
     move_s: float
     """Planned duration of the move (Ruckig), s."""
+    remaining_s: float | None = None
+    """Predicted time of this hole and the rest, the rock's penetration as drilled so far, s."""
 
 
 class HoleCollared(EventData):

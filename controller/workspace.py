@@ -84,3 +84,32 @@ def move_clearance(
         if c < worst:
             worst, when = c, float(t)
     return worst, when
+
+
+def retracting_clearance(
+    rig: RigModel,
+    face: FaceModel,
+    moves: list[JointMove],
+    feed_out_m: float,
+    retract_m_s: float,
+    step_s: float = 0.05,
+) -> float:
+    """Smallest clearance (m) of the feed points while a move starts with the feed still out.
+
+    The bit's tip is ``feed_out_m`` beyond the feeder front's place at zero extension and comes
+    back at ``retract_m_s`` at least: at time t into the moves it is out by
+    ``max(0, feed_out_m − retract_m_s t)``, and the feed points are taken with that extension.
+    Only the time while it is out is looked at: from there on the moves' own check at zero
+    extension (:func:`move_clearance`) holds.
+    """
+    worst, t0 = np.inf, 0.0
+    t_out = feed_out_m / retract_m_s
+    for move in moves:
+        for t in np.append(np.arange(0.0, move.duration_s, step_s), move.duration_s):
+            if t0 + t > t_out:
+                return float(worst)
+            q, _ = move.sample(float(t))
+            out_m = feed_out_m - retract_m_s * (t0 + float(t))
+            worst = min(worst, float(face.clearance_m(feed_points(rig, q, out_m)).min()))
+        t0 += move.duration_s
+    return float(worst)

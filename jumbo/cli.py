@@ -17,6 +17,7 @@ round not finished, 2 bad input (the message names the file and the field).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -24,14 +25,23 @@ from typing import Any, TextIO
 
 from controller import cli as controller_cli
 from controller.cli import REPORT_EXT, registration
-from controller.commandline import EXIT_OK, EXIT_UNREACHABLE, RIG_HELP, Subparsers, run
+from controller.commandline import (
+    EXIT_OK,
+    EXIT_UNREACHABLE,
+    RIG_HELP,
+    Subparsers,
+    add_sequence_options,
+    precedence,
+    run,
+)
 from controller.commandline import build_parser as _build_parser
 from controller.errors import JumboError
 from controller.plans import Plan, dump_plan, load_plan
 from controller.report_render import ReportFormat
 from controller.rig_model import RigModel, load_rig
+from controller.sequencing import describe, in_order, sequence_plan
 from controller.survey import plan_to_rig
-from controller.timing import round_time
+from controller.timing import hole_phase_s, round_time
 from controller.wire import EventKind
 from server import cli as server_cli
 from sim import cli as sim_cli
@@ -65,7 +75,13 @@ def _round_in_process(args: argparse.Namespace, rig: RigModel, plan: Plan) -> Ro
         Path(tempfile.mkdtemp(prefix="jumbo-scan-")) / "face-scan.ply" if args.face_scan else None
     )
     local = LocalRound(
-        rig, plan, args.face, args.seed, true_rig_seed=true_rig_seed(args), scan_file=scan
+        rig,
+        plan,
+        args.face,
+        args.seed,
+        true_rig_seed=true_rig_seed(args),
+        scan_file=scan,
+        paper_faithful=args.paper_faithful,
     )
     n = len(plan.holes)
 
@@ -140,6 +156,7 @@ def _round_processes(args: argparse.Namespace, plan: Plan) -> RoundOutcome:
         rig_file=Path(args.rig) if args.rig else None,
         time_scale=args.speed or 1.0,
         face_scan=args.face_scan,
+        paper_faithful=args.paper_faithful,
         rig_id=rig_id,
         command_key=write_rig_key(key, rig_id, workdir / f"rig-{rig_id}.key"),
         zenoh_identities=identities,
@@ -266,6 +283,10 @@ def cmd_round(args: argparse.Namespace, out: TextIO) -> int:
         plan = plan_to_rig(plan, registration(args.survey, rig))
     elif plan.frame != "rig":
         raise JumboError(f"{args.plan}: the plan is in the plan (site) frame; give --survey SURVEY")
+    if args.paper_faithful:
+        args.sequence = "plan"  # the paper drilled its holes in the plan's order
+    sequence = sequence_plan(rig, plan, args.sequence, precedence(args))
+    plan = in_order(plan, sequence.ids)
     n = len(plan.holes)
     if not args.in_process:
         if args.inject:
@@ -295,7 +316,11 @@ def cmd_round(args: argparse.Namespace, out: TextIO) -> int:
         if survey_doc["holes"]
         else None
     )
-    report = build_report(plan, drilled) if drilled is not None else None
+    report = (
+        dataclasses.replace(build_report(plan, drilled), timings=hole_phase_s(events))
+        if drilled is not None
+        else None
+    )
     if args.report and report is not None:
         fmt: ReportFormat = REPORT_EXT.get(Path(args.report).suffix.lower(), "json")
         Path(args.report).write_text(render_report(report, fmt), encoding="utf-8")
@@ -306,6 +331,9 @@ def cmd_round(args: argparse.Namespace, out: TextIO) -> int:
         {"id": e["hole"], "e_m": e["e_m"]} for e in events if e["kind"] == EventKind.HOLE_COLLARED
     ]
     timing = round_time(events, len(drilled_ids))
+    predicted = next(
+        (e.get("predicted_s") for e in events if e["kind"] == EventKind.ROUND_STARTED), None
+    )
     mean_e = report.summary.mean_e if report else None
     max_e = report.summary.max_e if report else None
     summary = {
@@ -327,6 +355,16 @@ def cmd_round(args: argparse.Namespace, out: TextIO) -> int:
         "face_scan": bool(args.face_scan),
         "phase_s": {p: round(s, 2) for p, s in timing.phase_s.items()},
         "non_drilling_s_per_hole": timing.non_drilling_s_per_hole,
+        "round_s": timing.round_s,
+        "hole_s": hole_phase_s(events),
+        "predicted_round_s": predicted,
+        "sequence": {
+            "method": sequence.method,
+            "order": sequence.ids,
+            "move_s": sequence.move_s,
+            "plan_order_move_s": sequence.plan_order_move_s,
+        },
+        "paper_faithful": bool(args.paper_faithful),
         "wall_time_s": wall_s,
         "speed_factor": sim_s / max(wall_s, 1e-9),
     }
@@ -341,6 +379,14 @@ def cmd_round(args: argparse.Namespace, out: TextIO) -> int:
         )
         for sk in skipped:
             out.write(f"  skipped {sk['id']}: {sk['reason']}\n")
+        out.write(describe(sequence) + "\n")
+        if predicted is not None:
+            out.write(
+                f"round time: {timing.round_s:.1f} s, predicted at the start {predicted:.1f} s "
+                f"({(predicted / timing.round_s - 1) * 100:+.1f} %)\n"
+                if timing.round_s > 0
+                else f"round time predicted at the start: {predicted:.1f} s\n"
+            )
         if timing.non_drilling_s_per_hole is not None:
             per = ", ".join(f"{p} {s:.1f}" for p, s in timing.phase_s.items() if p in PHASE_ORDER)
             out.write(
@@ -591,8 +637,10 @@ def add_commands(sub: Subparsers) -> None:
         "--paper-faithful",
         action="store_true",
         help="the paper's controller: the rig file's drawing (a calibrated --rig is set aside "
-        "for the packaged drawing), no compensation; the baseline every gain is measured against",
+        "for the packaged drawing), no compensation, no face scan, the holes in the plan's order "
+        "through a strictly sequential Algorithm 1; the baseline every gain is measured against",
     )
+    add_sequence_options(rnd)
     rnd.set_defaults(func=cmd_round)
     cal = sub.add_parser(
         "calibrate",

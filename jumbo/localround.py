@@ -79,6 +79,8 @@ class LocalRound:
     """If given, the simulated scanner writes its face scan there (``sim/scan.py``) and the
     round's holes are given the scanned rock's place on their axes from that file
     (``controller/facescan.py``), as a console would from a real scan."""
+    paper_faithful: bool = False
+    """The controller runs the paper's strictly sequential Algorithm 1 (no overlapped phases)."""
 
     def __post_init__(self) -> None:
         if self.plan.frame != "rig":
@@ -100,7 +102,9 @@ class LocalRound:
             )
         self.node = SimCanNode(self.sim, self._sim_bus)
         self.port = CanPort(CanConfig("virtual", channel))
-        self.loop = ControlLoop(self.rig, self.port, Sequencer(self.rig))
+        self.loop = ControlLoop(
+            self.rig, self.port, Sequencer(self.rig, paper_faithful=self.paper_faithful)
+        )
         self.dt = 1.0 / self.rig.control.rate_hz
         self.t_s = 0.0
         self.cycles = 0

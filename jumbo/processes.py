@@ -74,6 +74,8 @@ class RigProcesses:
     penetration_m_s: float | None = None
     face_scan: bool = False
     """The simulated scanner writes its scan of the face to :attr:`face_scan_file` at start."""
+    paper_faithful: bool = False
+    """The controller runs the paper's strictly sequential Algorithm 1 (``--paper-faithful``)."""
     router: str | None = None
     """A Zenoh router's endpoint: the controller connects to it as a client instead of listening."""
     command_key: Path | None = None
@@ -199,6 +201,7 @@ class RigProcesses:
                 *self._zenoh_identity_args(),
                 *(["--tls-ca", str(self.tls_ca)] if self.tls_ca else []),
                 *(["--insecure"] if self.insecure else []),
+                *(["--paper-faithful"] if self.paper_faithful else []),
             ],
         )
 

@@ -10,6 +10,7 @@ covered (plan, survey, exclusions, check result) is pinned by a digest taken at 
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import re
@@ -28,6 +29,7 @@ from controller.plans.model import validate_plan_data
 from controller.report import Report, build_report
 from controller.rig_model import RigModel
 from controller.survey import Registration, Survey, plan_to_rig, register
+from controller.timing import hole_phase_s
 from controller.wire import CheckReply, EventKind
 from server.db import AuditRow, EventRow, PlanRow, RoundRow, SurveyRow, utcnow
 
@@ -316,4 +318,10 @@ def report_for(db: Session, rig: RigModel, rnd: RoundRow) -> tuple[Report, str] 
             return None
         drilled, source = got, "controller (encoders and model, not a scanner survey)"
     rig_plan = plan.model_copy(update={"frame": "rig"})
-    return build_report(rig_plan, drilled), source
+    phases = db.scalars(
+        select(EventRow)
+        .where(EventRow.round_id == rnd.id, EventRow.kind == EventKind.PHASE)
+        .order_by(EventRow.id)
+    ).all()
+    timings = hole_phase_s([{"kind": "phase", "t_s": r.t_s, **r.data} for r in phases])
+    return dataclasses.replace(build_report(rig_plan, drilled), timings=timings), source

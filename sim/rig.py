@@ -35,6 +35,11 @@ from sim.params import SimParams
 VALVE_MAX = 10000.0
 
 
+BOOM_MOVING = 0.005
+"""rad/s or m/s: a joint faster than this moves the bit sideways by 5 cm/s at 10 m (a holding
+servo moves its joints by far less)."""
+
+
 @dataclass(eq=False)
 class DrilledHoleTruth:
     collar_m: np.ndarray
@@ -111,6 +116,9 @@ class SimRig:
         self.current: DrilledHoleTruth | None = None
         self.drilled: list[DrilledHoleTruth] = []
         self.collisions = 0
+        self.bit_dragged_s = 0.0
+        """Seconds the boom moved (any joint over 5 mrad/s or 5 mm/s) while the bit was in the
+        rock or in its hole: a real bit would bend its rod or jam there."""
         self._frozen: Sensors | None = None
 
     # ----- inputs --------------------------------------------------------------------------
@@ -179,6 +187,8 @@ class SimRig:
         self.q = np.clip(q_new, lo, hi)
         self._contact_and_slip()
         self._rock_drill(valves[7] / VALVE_MAX, dt)
+        if np.abs(self.v[:6]).max() > BOOM_MOVING and self.q[6] + self.r > self._front_hit()[0]:
+            self.bit_dragged_s += dt
 
     def _contact_and_slip(self) -> None:
         h, nrm = self._front_hit()

@@ -10,7 +10,8 @@ Through the valves' first-order lag ``τ = valve_lag_s``, every cycle::
 
     v̂ ← v̂ + (v_cmd − v̂) · min(1, dt/τ),    ê ← ê + v̂ · dt
 
-ê is where the commands should have taken each axis. With the front on the rock the feeder
+ê is where the commands should have taken each axis (and ê_fast, the same through τ/2, for the
+stall check: :data:`FAST_LAG_FRACTION`). With the front on the rock the feeder
 telescope cannot go forward and the rock drill goes forward only at the slowest penetration;
 a second integral (free) leaves out the rock's stop, since a front on a sloping facet may slide.
 """
@@ -27,6 +28,12 @@ from controller.pid import VALVE_MAX
 from controller.rig_model import RigModel
 
 AXES = 8
+
+FAST_LAG_FRACTION = 0.5
+"""A third integral runs the same commands through half the lag (0.1 s for the rig file's 0.2 s:
+the fast end of what its assumption says valves do, 0.1-0.3 s). After a command ends, a faster
+valve's motion stops sooner: the stall check expects no more than the smaller of the two, so
+the tail of a slow model never stands in for motion a fast valve has already made."""
 
 
 def at_or_before(history: deque[Any], t_s: float) -> Any:
@@ -60,6 +67,8 @@ class ValveExpectation:
         self._e_hat = np.zeros(AXES)
         self._v_free = np.zeros(AXES)
         self._e_free = np.zeros(AXES)
+        self._v_fast = np.zeros(AXES)
+        self._e_fast = np.zeros(AXES)
         self._t_cmd: float | None = None
 
     def forget(self) -> None:
@@ -88,15 +97,19 @@ class ValveExpectation:
         if self._t_cmd is not None:
             dt = t_s - self._t_cmd
             k = min(1.0, dt / self.s.valve_lag_s)
+            k_fast = min(1.0, dt / (FAST_LAG_FRACTION * self.s.valve_lag_s))
             self._v_hat += (self.v_cmd_now - self._v_hat) * k
             self._v_free += (self.v_cmd_now - self._v_free) * k
+            self._v_fast += (self.v_cmd_now - self._v_fast) * k_fast
             self._e_free = self._e_free + self._v_free * dt
             if contact:
-                self._v_hat[6] = min(self._v_hat[6], 0.0)
-                self._v_hat[7] = min(self._v_hat[7], self.s.penetration_min_m_s)
+                for v in (self._v_hat, self._v_fast):
+                    v[6] = min(v[6], 0.0)
+                    v[7] = min(v[7], self.s.penetration_min_m_s)
             self._e_hat = self._e_hat + self._v_hat * dt
+            self._e_fast = self._e_fast + self._v_fast * dt
         self._t_cmd = t_s
-        self._expect.append((t_s, np.concatenate([self._e_hat, self._e_free])))
+        self._expect.append((t_s, np.concatenate([self._e_hat, self._e_free, self._e_fast])))
         keep = (
             self.s.stall_window_long_s
             + self.s.link_jitter_s
@@ -107,7 +120,8 @@ class ValveExpectation:
             self._expect.popleft()
 
     def expected(self, t0: float, t1: float) -> np.ndarray | None:
-        """Expected displacements over ``[t0, t1]`` (columns: at the rock, then free), with the
+        """Expected displacements over ``[t0, t1]`` (columns: at the rock, free, at the rock
+        through the fast lag), with the
         machine's response up to ``link_jitter_s`` earlier or later than its stamp says: one
         row per shift (−J, −J/2, 0, J/2, J)."""
         out = []

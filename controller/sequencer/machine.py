@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import numpy as np
+
 from controller import wire
 from controller.errors import RoundError
 from controller.sequencer.moves import plan_moves
@@ -41,11 +43,12 @@ class Sequencer(Phases):
         self.round_id, self.holes, self.index = round_id, list(holes), 0
         self._scan_trusted = True
         self.drilled, self.skipped, self.fault_reason = [], [], ""
-        self._q_hold = self._q_target = None
+        self._q_hold = self._q_target = self._planned = self._q7_contact = None
         self._face = face_of(holes)
         self.monitor.forget()
+        predicted = self._predict()
         self._enter(Phase.RETRACT, self._t)
-        self._event(wire.RoundStarted(round=round_id, holes=wired))
+        self._event(wire.RoundStarted(round=round_id, holes=wired, predicted_s=predicted))
 
     def _check_scanned(self, h: HoleTarget) -> None:
         """A scanned rock nearer than the approach clearance: the move would not clear it. One
@@ -80,10 +83,12 @@ class Sequencer(Phases):
         """
         done = set(drilled) | {s["id"] for s in skipped}
         self.round_id = round_id
+        self._planned = self._q7_contact = None
         self.holes = [h for h in holes if h.id not in done]
         self.index = 0
         self.drilled, self.skipped = list(drilled), list(skipped)
         self._face = face_of(holes)
+        self._predict()
         self._resume_phase = Phase.RETRACT if self.holes else Phase.DONE
         self.phase = Phase.PAUSED
         self.fault_reason = "restarted from the journal: resume to continue"
@@ -161,6 +166,8 @@ class Sequencer(Phases):
             raise ValueError(f"time went backwards: {self._last_t} → {t_s}")
         self._last_t = t_s
         self._t = t_s
+        if np.all(np.isfinite(fb.q)):
+            self._q_seen = fb.q
         out = Outputs(phase=self.phase, send_valves=fb.auto_mode)
 
         # Safety first, before the phase acts: each of these stops in this same cycle.

@@ -20,13 +20,14 @@ VIA_BACK_OFF_M = 0.6
 
 
 def plan_moves(
-    rig: RigModel, face: FaceModel, q_from: np.ndarray, q_to: np.ndarray
+    rig: RigModel, face: FaceModel, q_from: np.ndarray, q_to: np.ndarray, step_s: float = 0.05
 ) -> tuple[list[JointMove] | None, str]:
-    """The legs of the move (one, or three via the telescope pulled back), or ``None`` and why."""
+    """The legs of the move (one, or three via the telescope pulled back), or ``None`` and why;
+    the clearance is looked at every ``step_s`` of the move."""
     margin = rig.control.workspace_margin_m
     try:
         direct = plan_move(rig, q_from, q_to)
-        clear, _ = move_clearance(rig, face, direct, 0.0)
+        clear, _ = move_clearance(rig, face, direct, 0.0, step_s)
         if clear >= margin:
             return [direct], ""
         back = max(rig.joints[2].min, min(q_from[2], q_to[2]) - VIA_BACK_OFF_M)
@@ -39,7 +40,7 @@ def plan_moves(
             plan_move(rig, via_a, via_b),
             plan_move(rig, via_b, q_to),
         ]
-        worst = min(move_clearance(rig, face, m, 0.0)[0] for m in legs)
+        worst = min(move_clearance(rig, face, m, 0.0, step_s)[0] for m in legs)
         if worst >= margin:
             return legs, ""
         return (

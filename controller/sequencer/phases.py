@@ -18,6 +18,17 @@ from controller.sequencer.moves import plan_moves
 from controller.sequencer.state import RoundState
 from controller.sequencer.types import ACTIVE, Feedback, Outputs, Phase
 from controller.trajectory import TrajectoryError
+from controller.workspace import retracting_clearance
+
+APPROACH_CONE = 2.0
+"""An overlapped move's feed may run out towards the rock 1 m less for every 0.5 m the feeder
+front is still off its place at the hole (a cone of half-angle 63° about the hole's axis, its
+tip at the slow zone): clear of a rough face's bumps (Trælen's: 0.1-0.2 m over a metre), and
+the approach's own contact check takes over if the rock is met."""
+
+RETRACT_SPEED_FRACTION = 0.5
+"""An overlapped move counts the feed's retraction at half the rig file's rock-drill speed: an
+axis slower than that trips the safety monitor's follow check long before."""
 
 
 class Phases(RoundState):
@@ -27,37 +38,68 @@ class Phases(RoundState):
         self._hold_boom(fb, dt, out)
         if self.phase not in ACTIVE:
             return  # a PID fault stopped the boom in this cycle
+        if self._retract_feed(fb, out):
+            self._plan_next(fb, 0.0)
+        elif not self.paper_faithful and self._bit_out_m(fb) >= self.c.bit_clear_m:
+            # overlapped: the boom may go while the feed still comes back (if the move allows)
+            self._plan_next(fb, max(fb.q7_m, 0.0) + max(fb.rock_drill_m, 0.0))
+
+    def _retract_feed(self, fb: Feedback, out: Outputs) -> bool:
+        """Feeder telescope and rock drill back towards their setpoints, together; True when both
+        are there (Algorithm 1's retract)."""
         done7 = fb.q7_m <= self.c.retract_setpoint_m
         done_rd = fb.rock_drill_m <= self.c.retract_setpoint_m
         out.valves[6] = 0 if done7 else self._q7_velocity_valve(-self.c.approach_fast_m_s)
         out.valves[7] = 0 if done_rd else -int(VALVE_MAX)
-        if done7 and done_rd:
-            self._plan_next(fb)
+        return done7 and done_rd
 
-    def _plan_next(self, fb: Feedback) -> None:
-        """Algorithm 1's 'request the next hole, IK, trajectory', skipping what cannot be drilled."""
+    def _bit_out_m(self, fb: Feedback) -> float:
+        """How far the bit's tip is back out of the last hole along its axis, from the encoders:
+        the feeder telescope's retreat since contact less the rock drill's travel since then,
+
+            out = (θ7_contact − θ7) − (r − r_contact)
+
+        (negative: the bit is still in the hole; no contact yet in this round: −∞)."""
+        if self._q7_contact is None:
+            return -math.inf
+        return (self._q7_contact - fb.q7_m) - (fb.rock_drill_m - self._drill_r0)
+
+    def _plan_next(self, fb: Feedback, feed_out_m: float) -> None:
+        """Algorithm 1's 'request the next hole, IK, trajectory', skipping what cannot be drilled.
+
+        ``feed_out_m`` > 0 (overlapped phases): the bit is still that far beyond the feeder
+        front's retracted place; the move starts only if it keeps the workspace margin while the
+        feed comes back (:func:`~controller.workspace.retracting_clearance`), else the plan is
+        kept for the next cycle's try."""
         assert self._face is not None
         while self.index < len(self.holes):
             hole = self.holes[self.index]
-            [reach] = check_holes(
-                self.rig, [hole.id], np.array([hole.collar_m]), np.array([hole.toe_m])
-            )
-            if not reach.reachable:
-                self._skip(hole, f"not reachable: {reach.reason}")
-                continue
-            q_target = np.array(reach.joints)
-            moves, why = plan_moves(self.rig, self._face, fb.q, q_target)
-            if moves is None:
-                self._skip(hole, why)
-                continue
+            if self._planned is None or self._planned[0] != self.index:
+                [reach] = check_holes(
+                    self.rig, [hole.id], np.array([hole.collar_m]), np.array([hole.toe_m])
+                )
+                if not reach.reachable:
+                    self._skip(hole, f"not reachable: {reach.reason}")
+                    continue
+                q_target = np.array(reach.joints)
+                moves, why = plan_moves(self.rig, self._face, fb.q, q_target)
+                if moves is None:
+                    self._skip(hole, why)
+                    continue
+                self._planned = (self.index, q_target, moves, reach.feeder_telescope_m)
+            _, q_target, moves, contact_ext = self._planned
+            if feed_out_m > self.c.retract_setpoint_m:
+                retract_m_s = RETRACT_SPEED_FRACTION * self.c.rock_drill_feed_m_s
+                clear = retracting_clearance(self.rig, self._face, moves, feed_out_m, retract_m_s)
+                if clear < self.c.workspace_margin_m:
+                    return  # not yet: the feed is still too far out for this move
+            self._planned = None
             self._q_target, self._moves, self._move_k = q_target, moves, 0
             # the telescope's extension at contact: the planned collar's, moved to the scanned
             # rock along the axis when a face scan says where it is (feed axis = hole axis here)
             scanned = self._scan_trusted and hole.rock_along_m is not None
             self._by_scan, self._touched = scanned, False
-            self._contact_ext = reach.feeder_telescope_m + (
-                (hole.rock_along_m or 0.0) if scanned else 0.0
-            )
+            self._contact_ext = contact_ext + ((hole.rock_along_m or 0.0) if scanned else 0.0)
             self._slow_zone_m = (
                 self.c.approach_slow_zone_scanned_m if scanned else self.c.approach_slow_zone_m
             )
@@ -68,11 +110,16 @@ class Phases(RoundState):
             move_s = sum(m.duration_s for m in moves)
             self._event(
                 wire.HoleStarted(
-                    hole=hole.id, joints=tuple(float(v) for v in q_target), move_s=move_s
+                    hole=hole.id,
+                    joints=tuple(float(v) for v in q_target),
+                    move_s=move_s,
+                    remaining_s=self._remaining_s(),
                 )
             )
             self._enter(Phase.MOVE, self._t)
             return
+        if not self._retract_feed(fb, Outputs()):
+            return  # no hole left: the round ends with the feed back
         self.phase = Phase.DONE
         self._event(
             wire.RoundFinished(
@@ -83,22 +130,36 @@ class Phases(RoundState):
         )
 
     def _move(self, fb: Feedback, dt: float, out: Outputs) -> None:
-        if fb.contact:
-            self._stop(Phase.FAULT, "feeder front touched the rock during a move")
-            return
         move = self._moves[self._move_k]
+        if fb.contact:
+            if not (self._feeding_out or self._touched):
+                self._stop(Phase.FAULT, "feeder front touched the rock during a move")
+                return
+            if not self._touched and self._by_scan:
+                # the rock stood out where the scan said it was not: met at the fast speed, as
+                # in the approach, so no later hole of this round is approached by the scan
+                self._scan_trusted = False
+            self._touched = True  # the feed holds on the rock until the boom has settled
         t_rel = self._t - self._move_t0
+        # Feed-forward (eq. 17's k_ff θ̇_d) of the velocity one valve lag ahead, overlapped:
+        # through a first-order lag τ the axis moves at what was asked τ earlier.
+        lead_s = 0.0 if self.paper_faithful else self.rig.safety.valve_lag_s
         try:
-            q_d, v_d = move.sample(t_rel)
+            q_d, _ = move.sample(t_rel)
+            _, v_d = move.sample(t_rel + lead_s)
         except TrajectoryError as exc:
             self._stop(Phase.FAULT, str(exc))
             return
         self._track(q_d, v_d, fb, dt, out)
         if self.phase not in ACTIVE:
             return  # a PID fault stopped the boom in this cycle
+        if not self.paper_faithful:
+            self._overlap_feed(fb, out)
         if t_rel < move.duration_s:
             return
-        if np.all(np.abs(move.q_target - fb.q) <= self.rig.joint_tolerance):
+        settled = np.all(np.abs(move.q_target - fb.q) <= self.rig.joint_tolerance)
+        feed_ready = self._retract_feed(fb, Outputs()) or self._feeding_out
+        if settled and (self.paper_faithful or feed_ready):
             if self._move_k + 1 < len(self._moves):
                 self._move_k += 1
                 self._move_t0 = self._t
@@ -110,6 +171,39 @@ class Phases(RoundState):
                 Phase.FAULT,
                 f"joints did not settle within {self.c.settle_timeout_s} s of the move's end",
             )
+
+    def _overlap_feed(self, fb: Feedback, out: Outputs) -> None:
+        """The feed during an overlapped move. It finishes coming back at the move's start. In
+        the last leg, once the rock drill is back, the feeder telescope runs out at the fast
+        speed inside a cone about the hole: with the feeder front ``off`` from its place at the
+        hole, it may be out by at most
+
+            e_allow = e_fast − APPROACH_CONE (off − approach_funnel_m),
+
+        ``e_fast`` the extension where the approach's slow zone begins (never into it: that
+        waits for the joints to settle, in APPROACH)."""
+        self._feeding_out = False
+        self._retract_feed(fb, out)  # the feed comes back, unless it runs out below
+        last_leg = self._move_k + 1 == len(self._moves)
+        if not last_leg or fb.rock_drill_m > self.c.retract_setpoint_m:
+            return
+        assert self._q_target is not None
+        off_m = float(
+            np.linalg.norm(
+                self.rig.feeder_front_m(fb.q, 0.0) - self.rig.feeder_front_m(self._q_target, 0.0)
+            )
+        )
+        if self._touched:
+            self._feeding_out = True
+            out.valves[6] = 0  # on the rock already: the approach goes on once the boom settled
+            return
+        e_fast = self._contact_ext - self._slow_zone_m
+        e_allow = e_fast - APPROACH_CONE * max(0.0, off_m - self.c.approach_funnel_m)
+        if e_allow <= 0.0:
+            return
+        self._feeding_out = True
+        fast = self._q7_velocity_valve(self.c.approach_fast_m_s)
+        out.valves[6] = fast if fb.q7_m < e_allow else 0
 
     def _approach(self, fb: Feedback, dt: float, out: Outputs) -> None:
         self._hold_boom(fb, dt, out)
@@ -136,6 +230,7 @@ class Phases(RoundState):
                 )
             )
             self._drill_r0 = fb.rock_drill_m
+            self._q7_contact = fb.q7_m
             self._collar_rig_m = front
             self._enter(Phase.COLLAR, self._t)
             return
@@ -164,11 +259,13 @@ class Phases(RoundState):
         return fb.rock_drill_m - self._drill_r0
 
     def _collar(self, fb: Feedback, dt: float, out: Outputs) -> None:
+        self._rock_s += dt
         if self._drilling_outputs(fb, dt, out, self.c.collar_feed) >= self.c.collar_depth_m:
             self._enter(Phase.DRILL, self._t)
 
     def _drill(self, fb: Feedback, dt: float, out: Outputs) -> None:
         hole = self.holes[self.index]
+        self._rock_s += dt
         depth = self._drilling_outputs(fb, dt, out, 1.0)
         if not depth >= hole.length_m:  # NaN included: never drilled by a reading that is none
             return
@@ -185,17 +282,26 @@ class Phases(RoundState):
             )
         )
         self.drilled.append(hole.id)
+        self._rock_m += depth
         self._enter(Phase.RETRACT_DRILL, self._t)
 
     def _retract_drill(self, fb: Feedback, dt: float, out: Outputs) -> None:
         self._hold_boom(fb, dt, out)
         if self.phase not in ACTIVE:
             return  # a PID fault stopped the boom in this cycle
-        if fb.rock_drill_m <= self.c.retract_setpoint_m:
+        if self.paper_faithful:
+            if fb.rock_drill_m <= self.c.retract_setpoint_m:
+                self.index += 1
+                self._enter(Phase.RETRACT, self._t)
+                return
+            out.valves[7] = -int(VALVE_MAX)
+            return
+        # overlapped: feeder telescope and rock drill come back together; once the bit is out
+        # of the hole, the retract phase goes on while the next move may start
+        self._retract_feed(fb, out)
+        if self._bit_out_m(fb) >= self.c.bit_clear_m:
             self.index += 1
             self._enter(Phase.RETRACT, self._t)
-            return
-        out.valves[7] = -int(VALVE_MAX)
 
     # ----- the boom's servo ------------------------------------------------------------------
     def _track(

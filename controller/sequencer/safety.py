@@ -29,9 +29,11 @@ Checks, in order (each names its threshold in ``[safety]`` of the rig file):
   only in proportion to how much the command changed.
 - **stall** (frozen sensor, jammed axis, dead valve): the commands, through a first-order lag
   ``valve_lag_s``, ask for ``Δ̂`` over ``stall_window_s`` (or the longer
-  ``stall_window_long_s``, for slow motion); the valve asked for that one
+  ``stall_window_long_s``, for slow motion; the least of that and the same through half the
+  lag, expectation.FAST_LAG_FRACTION); the valve asked for that one
   direction throughout, ``|Δ̂| ≥ stall_expect_min``, and the
-  axis moved less than ``stall_fraction · |Δ̂|`` that way → FAULT. The feeder telescope with its
+  axis moved less than ``stall_fraction · |Δ̂|`` that way, by a margin of one
+  ``encoder_count`` (the readings' quantisation) → FAULT. The feeder telescope with its
   front on the rock is exempt; the rock drill in rock is expected to advance only
   ``penetration_min_m_s``.
 
@@ -235,8 +237,9 @@ class SafetyMonitor:
             return None
         v = (x - old[1]) / w
         v_hat = both[len(both) // 2, :AXES] / w  # the unshifted row, in the middle
-        v_lo = np.minimum(both[:, :AXES].min(axis=0), both[:, AXES:].min(axis=0)) / w
-        v_hi = np.maximum(both[:, :AXES].max(axis=0), both[:, AXES:].max(axis=0)) / w
+        free = both[:, AXES : 2 * AXES]
+        v_lo = np.minimum(both[:, :AXES].min(axis=0), free.min(axis=0)) / w
+        v_hi = np.maximum(both[:, :AXES].max(axis=0), free.max(axis=0)) / w
         hi, lo = self.exp.ring.max(axis=0), self.exp.ring.min(axis=0)
         cmd = np.maximum(hi, -lo)
         change = hi - lo
@@ -302,8 +305,9 @@ class SafetyMonitor:
         both = self.exp.expected(t_map - w, t_map)  # over the machine's interval, as in _rate
         if both is None:
             return None
-        # the least motion any of the shifts asks for, the same way in all of them
-        at_rock = both[:, :AXES]
+        # the least motion any of the shifts asks for, through the lag or the fast one, the same
+        # way in all of them
+        at_rock = np.vstack([both[:, :AXES], both[:, 2 * AXES :]])
         same_way = (np.sign(at_rock) == np.sign(at_rock[0])).all(axis=0)
         expected = np.where(same_way, at_rock[np.abs(at_rock).argmin(axis=0), np.arange(AXES)], 0.0)
         moved = x - old[1]
@@ -314,7 +318,10 @@ class SafetyMonitor:
             one_way
             & (self.exp.v_cmd_now * expected > 0)
             & (np.abs(expected) >= self.s.stall_expect_min)
-            & (moved * np.sign(expected) < self.s.stall_fraction * np.abs(expected))
+            & (
+                moved * np.sign(expected) + self.s.encoder_count
+                < self.s.stall_fraction * np.abs(expected)
+            )
         )
         if bad.any():
             j = int(np.flatnonzero(bad)[0])

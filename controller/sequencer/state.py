@@ -12,6 +12,7 @@ import numpy as np
 
 from controller import wire
 from controller.pid import PID
+from controller.predict import HolePrediction, predict_holes, predicted_s
 from controller.rig_model import RigModel
 from controller.sequencer.safety import SafetyMonitor
 from controller.sequencer.types import STOPPED, Emitted, HoleTarget, Outputs, Phase
@@ -28,9 +29,12 @@ STOP_EVENT: dict[Phase, type[wire.Paused | wire.Estopped | wire.Faulted]] = {
 class RoundState:
     """What a round holds, and its transitions (every event goes out through :meth:`_event`)."""
 
-    def __init__(self, rig: RigModel) -> None:
+    def __init__(self, rig: RigModel, paper_faithful: bool = False) -> None:
         self.rig = rig
         self.c = rig.control
+        self.paper_faithful = paper_faithful
+        """The paper's strictly sequential Algorithm 1 (each phase waits for the one before, the
+        plain feed-forward of eq. 17); else the phases overlap (:mod:`.phases`)."""
         self.phase = Phase.IDLE
         self.events: list[Emitted] = []
         self.round_id: str | None = None
@@ -65,7 +69,21 @@ class RoundState:
         self._scan_trusted = True
         """False once a hole met the rock before its scan said (the rest of the round: none)."""
         self._drill_r0 = 0.0
+        self._q7_contact: float | None = None
+        """The feeder telescope at this round's last contact with the rock (``None``: none yet)."""
+        self._feeding_out = False
+        """This cycle, the feeder telescope runs out towards the rock during the move's end."""
         self._collar_rig_m = np.zeros(3)
+        self._predicted: list[HolePrediction] = []
+        """The round's holes' predicted times (controller/predict.py), made at the start."""
+        self._rock_s = 0.0
+        self._rock_m = 0.0
+        """Time and depth in rock so far this round: the penetration the rest is predicted by."""
+        self._q_seen: np.ndarray | None = None
+        """The joints the last feedback gave (where a prediction starts from)."""
+        self._planned: tuple[int, np.ndarray, list[JointMove], float] | None = None
+        """The next hole's index, joints, move and contact extension, planned while the feed still
+        retracts (overlapped phases)."""
 
     # ----- transitions ---------------------------------------------------------------------
     def _enter(self, phase: Phase, t_s: float) -> None:
@@ -75,6 +93,7 @@ class RoundState:
             self._q_hold = None
         if phase == Phase.MOVE:
             self._move_t0 = t_s
+        self._feeding_out = False
         for pid in self._pids:
             pid.reset()
         self.phase = phase
@@ -83,6 +102,7 @@ class RoundState:
 
     def _stop(self, phase: Phase, reason: str) -> None:
         self._resume_requested = self._pause_requested = False  # a stop ends what was asked
+        self._planned = None  # a move planned before the stop starts from where the boom was
         if self.phase not in STOPPED:
             self._resume_phase = self.phase
         self.phase = phase
@@ -101,6 +121,20 @@ class RoundState:
         out.phase = self.phase
         self.monitor.commanded(t_s, out.valves)
         return out
+
+    def _predict(self) -> float:
+        """Predict the round's holes from where the boom is; the whole round's seconds."""
+        q = np.zeros(len(self.rig.joints)) if self._q_seen is None else self._q_seen
+        self._predicted = predict_holes(self.rig, self.holes, q, self.paper_faithful)
+        self._rock_s = self._rock_m = 0.0
+        return predicted_s(self.rig, self._predicted, self.c.expected_penetration_m_s)
+
+    def _remaining_s(self) -> float:
+        """The predicted time of the holes not yet drilled, with the penetration seen so far."""
+        done = set(self.drilled) | {s["id"] for s in self.skipped}
+        pen = self._rock_m / self._rock_s if self._rock_s > 0 else 0.0
+        pen = pen if pen > 0 else self.c.expected_penetration_m_s
+        return predicted_s(self.rig, [h for h in self._predicted if h.id not in done], pen)
 
     def _event(self, data: wire.EventData) -> None:
         self.events.append(Emitted(self._t, data))

@@ -6,6 +6,7 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Annotated, Any, Literal
 
+import numpy as np
 from fastapi import APIRouter, HTTPException, Query, Request, UploadFile
 from fastapi.responses import Response
 from pydantic import BaseModel, Field, ValidationError
@@ -17,6 +18,7 @@ from controller.errors import InputError, JumboError
 from controller.facescan import load_scan, scan_fields
 from controller.plans.model import MAX_FILE_BYTES
 from controller.report_render import render_report
+from controller.sequencing import describe, sequence_holes
 from controller.wire import CheckReply, EventKind
 from server import offload
 from server.api.plans import problems_response
@@ -327,10 +329,18 @@ def start_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> R
         raise HTTPException(409, f"round {rnd.id} is {rnd.status}: approve it first")
     d = detail(db, ctx, rnd)
     _refuse_unless_ready(d, "start")
+    kept = [h for h in d.holes if not h.excluded]
+    order = sequence_holes(
+        ctx.rig,
+        [h.id for h in kept],
+        np.array([h.collar_rig_m for h in kept]),
+        np.array([h.toe_rig_m for h in kept]),
+        [h.type for h in kept],
+    )
+    by_id = {h.id: h for h in kept}
     holes = [
-        {"id": h.id, "collar": list(h.collar_rig_m), "toe": list(h.toe_rig_m)}
-        for h in d.holes
-        if not h.excluded
+        {"id": i, "collar": list(by_id[i].collar_rig_m), "toe": list(by_id[i].toe_rig_m)}
+        for i in order.ids
     ]
     scanned = _with_face_scan(ctx, rnd.rig_id, holes)
     crid = rnd.rig_round
@@ -343,7 +353,7 @@ def start_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> R
     if not reply.ok:
         raise HTTPException(409, f"rig {rnd.rig_id} refused the start: {reply.reason}")
     rnd.status = S.RUNNING
-    audit(db, caller.name, "start", rnd.id, f"{len(holes)} holes{scanned}")
+    audit(db, caller.name, "start", rnd.id, f"{len(holes)} holes{scanned}; {describe(order)}")
     return detail(db, ctx, rnd)
 
 

@@ -28,7 +28,12 @@ def test_plan_check_table_for_traelen() -> None:
     assert r.returncode == 0, r.stderr
     lines = r.stdout.splitlines()
     assert "7 holes, rig AMV ZETA X, nominal standoff 4.25 m" in lines[0]
-    assert lines[-1] == "7 of 7 holes reachable."
+    assert lines[-2] == "7 of 7 holes reachable."
+    # the plan's order is already the least move time there (Held-Karp proves it)
+    assert lines[-1] == (
+        "drilling order (least move time, proven (Held-Karp)): 1 2 3 4 5 6 7; "
+        "boom moves 29.7 s (plan order 29.7 s)"
+    )
     row7 = next(ln for ln in lines if ln.startswith("7 "))
     assert row7.split()[:5] == ["7", "yes", "-0.4067", "0.2624", "1.8453"]
 

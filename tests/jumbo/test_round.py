@@ -141,7 +141,14 @@ def test_jumbo_round_cli_json(tmp_path: Path, mode: str) -> None:
     )
     assert r.returncode == 0, r.stderr + r.stdout[-3000:]
     doc = json.loads(r.stdout)
-    assert doc["status"] == "done" and doc["drilled"] == ["1", "2"] and doc["skipped"] == []
+    assert doc["status"] == "done" and doc["skipped"] == []
+    # drilled in the order the sequence chose (the least move time from the boom's home)
+    assert doc["drilled"] == doc["sequence"]["order"] and sorted(doc["drilled"]) == ["1", "2"]
+    assert doc["sequence"]["method"] == "held-karp"
+    assert 0 < doc["sequence"]["move_s"] <= doc["sequence"]["plan_order_move_s"]
+    assert doc["predicted_round_s"] == pytest.approx(doc["round_s"], rel=0.05)
+    assert set(doc["hole_s"]) == {"1", "2"} and doc["hole_s"]["1"]["DRILL"] > 0
+    assert doc["paper_faithful"] is False
     assert 0 < doc["mean_e"] < 0.08  # the machine as built, the rig file's drawing: centimetres
     assert doc["sim_time_s"] > 0 and doc["wall_time_s"] > 0  # speed: bench/bench_round.py
     assert doc["non_drilling_s_per_hole"] > 0 and doc["phase_s"]["DRILL"] > 0

@@ -2,7 +2,7 @@
 import { api, cm, flash, h, problemList } from "../api.js";
 import { faceSvg, legend, STATUS_COLOURS } from "../face.js";
 import { resetRigs } from "../reset.js";
-import { LATCHED_PHASES, ROUND_STATUS as S, STARTED, STOPPED } from "../wire.js";
+import { EVENT_KIND as EV, LATCHED_PHASES, ROUND_STATUS as S, STARTED, STOPPED, TERMINAL } from "../wire.js";
 
 export async function roundPage(id, session) {
   let rnd = await api("GET", `/api/rounds/${id}`);
@@ -64,7 +64,29 @@ export async function roundPage(id, session) {
       h("p", { id: "progress-text" }, `${drilled} of ${planned} holes drilled`,
         state ? ` · phase ${state.phase}${state.hole ? ` · hole ${state.hole}` : ""} · t ${state.t_s.toFixed(1)} s` : "",
         state && state.faults && state.faults.length ? h("strong", { class: "bad" }, ` · ${state.faults.join("; ")}`) : ""),
+      h("p", { id: "time-left", class: "muted" }, timeLeft()),
       h("div", { class: "progress" }, h("div", { style: `width:${pct}%` })));
+  }
+
+  // The controller's prediction (controller/predict.py): the round's time at its start, and at
+  // each hole's start the time of the holes left (the rock's penetration as drilled so far).
+  function timeLeft() {
+    const started = events.filter((e) => e.kind === EV.ROUND_STARTED && e.data.predicted_s != null).pop();
+    const hole = events.filter((e) => e.kind === EV.HOLE_STARTED && e.data.remaining_s != null).pop();
+    const parts = [];
+    if (started) parts.push(`predicted round time ${minutes(started.data.predicted_s)}`);
+    if (hole && STARTED.includes(rnd.status) && !TERMINAL.includes(rnd.status)) {
+      const now = state && typeof state.t_s === "number" ? state.t_s : hole.t_s;
+      const left = Math.max(0, hole.data.remaining_s - Math.max(0, now - hole.t_s));
+      const finish = new Date(Date.now() + left * 1000);
+      parts.push(`time remaining ${minutes(left)} · finish about ${finish.toLocaleTimeString([], { hour: "2-digit", minute: "2-digit" })}`);
+    }
+    return parts.join(" · ");
+  }
+
+  function minutes(s) {
+    const m = Math.floor(s / 60);
+    return m ? `${m} min ${Math.round(s - 60 * m)} s` : `${Math.round(s)} s`;
   }
 
   function controls() {
@@ -176,7 +198,10 @@ export async function roundPage(id, session) {
       else if (msg.type === "state") {
         state = msg.state;
         const p = document.getElementById("progress-text");
-        if (p) p.replaceWith(header().querySelector("#progress-text"));
+        const fresh = header();
+        if (p) p.replaceWith(fresh.querySelector("#progress-text"));
+        const t = document.getElementById("time-left");
+        if (t) t.replaceWith(fresh.querySelector("#time-left"));
       } else if (msg.type === "event" || msg.type === "status") {
         if (msg.type === "event") events.push(msg);
         clearTimeout(refetch);

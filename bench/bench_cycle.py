@@ -1,0 +1,113 @@
+"""Cycle-time benchmark: the overlapped, sequenced controller against the paper-faithful one
+(plan order, strictly sequential Algorithm 1, no face scan), side by side on the same simulated
+machine, face and seed. One run; prints, asserts nothing.
+
+    .venv/bin/python bench/bench_cycle.py [--seeds 3] [--rig var/calibrated-rig.toml] [--full-face]
+
+Per plan and seed: the time around drilling per hole (simulated round time less the time the bit
+spends collaring or drilling in rock, over the holes drilled), its ratio against the baseline
+(target ≤ 0.65), the controller's predicted round time against the simulated one (target within
+5 %), mean e (the simulator's as-drilled truth), skips and faults. Drilling is the rock's:
+``--full-face`` runs the 74-hole face on soft rock (0.5 m/s) so that it takes minutes; the time
+around drilling does not depend on the rock.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from controller.cli import registration
+from controller.plans import Plan, load_plan
+from controller.plans.asdrilled import validate_as_drilled
+from controller.report import build_report
+from controller.rig_model import RigModel, load_rig
+from controller.sequencing import in_order, sequence_plan
+from controller.survey import plan_to_rig
+from controller.timing import round_time
+from controller.wire import EventKind
+from jumbo.localround import LocalRound
+from sim.params import SimParams, load_params
+
+
+def one(rig: RigModel, plan: Plan, seed: int, paper: bool, params: SimParams) -> dict[str, Any]:
+    seq = sequence_plan(rig, plan, "plan" if paper else "optimal")
+    ordered = in_order(plan, seq.ids)
+    scan = None if paper else Path(tempfile.mkdtemp()) / "scan.ply"
+    lr = LocalRound(rig, ordered, "rough", seed, params, scan_file=scan, paper_faithful=paper)
+    try:
+        res = lr.run()
+    finally:
+        lr.close()
+    t = round_time(res.events, len(res.drilled))
+    started = next(e for e in res.events if e["kind"] == EventKind.ROUND_STARTED)
+    rep = build_report(ordered, validate_as_drilled(res.as_drilled, "sim"))
+    return {
+        "status": res.status,
+        "nd": t.non_drilling_s_per_hole or np.nan,
+        "round_s": t.round_s,
+        "predicted_s": started["predicted_s"],
+        "mean_e": rep.summary.mean_e or np.nan,
+        "skipped": len(res.skipped),
+        "faults": sum(e["kind"] == EventKind.FAULT for e in res.events),
+        "moves_s": seq.move_s,
+        "dragged_s": lr.sim.bit_dragged_s,
+        "phase_s": {k: v / max(len(res.drilled), 1) for k, v in t.phase_s.items()},
+    }
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--rig", default=None, help="a calibrated rig file (default: the drawing)")
+    ap.add_argument("--full-face", action="store_true", help="also the 74-hole face (minutes)")
+    args = ap.parse_args()
+    rig = load_rig(Path(args.rig) if args.rig else None)
+    plans: list[tuple[str, Plan, SimParams]] = [
+        ("traelen", load_plan("plans/traelen.json"), load_params())
+    ]
+    if args.full_face:
+        face = plan_to_rig(
+            load_plan("plans/face-demo.json"), registration("plans/face-demo-survey.json", rig)
+        )
+        p = load_params()
+        soft = p.rock_drill.model_copy(update={"penetration_m_s": 0.5})
+        plans.append(("face-demo (soft rock)", face, p.model_copy(update={"rock_drill": soft})))
+    print(f"rig: {rig.name}{' calibrated' if rig.calibration else ' (drawing)'}")
+    for name, plan, params in plans:
+        print(f"{name}, {len(plan.holes)} holes, rough face")
+        ratios, pred = [], []
+        for s in range(1, args.seeds + 1):
+            t0 = time.perf_counter()
+            base = one(rig, plan, s, True, params)
+            new = one(rig, plan, s, False, params)
+            ratio = new["nd"] / base["nd"]
+            ratios.append(ratio)
+            for mode, r in (("paper-faithful", base), ("overlapped", new)):
+                err = r["predicted_s"] / r["round_s"] - 1
+                pred.append(abs(err))
+                phases = ", ".join(f"{k} {v:.1f}" for k, v in r["phase_s"].items())
+                print(
+                    f"  seed {s} {mode:14s} {r['status']:4s} around drilling {r['nd']:5.2f} s/hole "
+                    f"(moves planned {r['moves_s']:6.1f} s; {phases}); round {r['round_s']:7.1f} s, "
+                    f"predicted {r['predicted_s']:7.1f} s ({err * 100:+.1f} %); mean e "
+                    f"{r['mean_e'] * 100:.2f} cm; skipped {r['skipped']}, faults {r['faults']}, "
+                    f"bit dragged {r['dragged_s']:.2f} s"
+                )
+            print(
+                f"  seed {s}: ratio overlapped / paper-faithful {ratio:.3f} ({time.perf_counter() - t0:.0f} s wall)"
+            )
+        print(
+            f"  over {args.seeds} seeds: ratio {np.mean(ratios):.3f} (max {np.max(ratios):.3f}; "
+            f"target ≤ 0.65); prediction error max {np.max(pred) * 100:.1f} % (target ≤ 5 %)"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,94 @@
+"""The round's time, predicted by the controller from its own model before anything moves.
+
+Per hole, in drilling order, from the boom's pose when the round starts (seconds):
+
+    move      T_move = max_k τ_k(|Δq_k|)            the Ruckig rest-to-rest time (sequencing.py)
+              + settle                              2 valve lags (overlapped: the feed-forward
+                                                    leads the plan by one lag; the PID takes up
+                                                    the rest in about two), else settle_paper
+    approach  paper:   (e_c − z)/v_fast + z/v_slow  e_c the telescope's extension at contact,
+              overlap: z'/v_slow (+ z_c/v_creep)    z the creep zone; overlapped, the fast part
+                                                    runs during the move (z' the slow zone less
+                                                    the creep zone z_c on a steep scanned facet)
+    collar    d_c / min(p, f_c v_air)               collaring depth at the collaring feed
+    drill     (L − d_c) / p                         p the rock's expected penetration rate
+    retract   paper:   L/v_air + e_c/v_fast         rock drill back, then the feeder telescope
+              overlap: (L + b − e_c)/v_air          both together until the bit is b out
+
+The rock's penetration rate ``p`` is the rig file's ``expected_penetration_m_s`` (a site's
+number: the rock decides it, not the machine) or, once holes are drilled, what they showed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from controller.reach import check_holes
+from controller.rig_model import RigModel
+from controller.sequencer.types import HoleTarget
+from controller.sequencing import move_time_s
+
+SETTLE_PAPER_S = 2.5
+"""The paper's plain feed-forward leaves the boom a valve lag behind its plan, and the integral
+wound up over the move overshoots: its moves settle 2-4.5 s after Ruckig's end on Trælen (the
+0.5 mrad tolerance at a 0.5 s servo time constant)."""
+
+
+@dataclass(frozen=True)
+class HolePrediction:
+    id: str
+    around_s: float
+    """Move, settle, approach and retract: the time around the drilling."""
+    length_m: float
+    """Drilled in rock: the collaring depth at the collaring feed, the rest at full feed."""
+
+
+def predict_holes(
+    rig: RigModel, holes: Sequence[HoleTarget], q_start: np.ndarray, paper_faithful: bool = False
+) -> list[HolePrediction]:
+    """Each reachable hole's predicted time around the drilling (module docstring)."""
+    if not holes:
+        return []
+    c = rig.control
+    v_air = c.rock_drill_feed_m_s
+    reach = check_holes(
+        rig,
+        [h.id for h in holes],
+        np.array([h.collar_m for h in holes]),
+        np.array([h.toe_m for h in holes]),
+    )
+    settle = SETTLE_PAPER_S if paper_faithful else 2.0 * rig.safety.valve_lag_s
+    out: list[HolePrediction] = []
+    q_from = np.clip(np.asarray(q_start, dtype=float), rig.q_min, rig.q_max)
+    for hole, r in zip(holes, reach, strict=True):
+        if not r.reachable:
+            continue
+        q_to = np.array(r.joints)
+        t = float(move_time_s(rig, q_from, q_to)) + settle
+        q_from = q_to
+        scanned = not paper_faithful and hole.rock_along_m is not None
+        e_c = r.feeder_telescope_m + ((hole.rock_along_m or 0.0) if scanned else 0.0)
+        zone = c.approach_slow_zone_scanned_m if scanned else c.approach_slow_zone_m
+        steep = scanned and (hole.slope_deg or 0.0) >= c.contact_creep_slope_deg
+        creep = c.contact_creep_zone_m if steep else 0.0
+        slow = (zone - creep) / c.approach_slow_m_s + creep / c.contact_creep_m_s
+        t += slow if not paper_faithful else (e_c - zone) / c.approach_fast_m_s + slow
+        if paper_faithful:
+            t += hole.length_m / v_air + e_c / c.approach_fast_m_s
+        else:
+            t += max(hole.length_m + c.bit_clear_m - e_c, 0.0) / v_air
+        out.append(HolePrediction(hole.id, t, hole.length_m))
+    return out
+
+
+def predicted_s(rig: RigModel, holes: Sequence[HolePrediction], penetration_m_s: float) -> float:
+    """The time of these holes with the rock drilling at ``penetration_m_s``."""
+    c = rig.control
+    collar_s = c.collar_depth_m / min(penetration_m_s, c.collar_feed * c.rock_drill_feed_m_s)
+    return sum(
+        h.around_s + collar_s + max(h.length_m - c.collar_depth_m, 0.0) / penetration_m_s
+        for h in holes
+    )

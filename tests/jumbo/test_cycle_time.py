@@ -1,0 +1,128 @@
+"""Cycle time: the overlapped phases against the paper's strictly sequential Algorithm 1, on the
+same simulated machine, face and seed; the bit never dragged, the round time predicted."""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from controller.plans import load_plan
+from controller.plans.asdrilled import validate_as_drilled
+from controller.report import build_report
+from controller.rig_model import load_rig
+from controller.sequencer import Phase
+from controller.timing import round_time
+from controller.wire import EventKind
+from jumbo.localround import LocalRound
+from tests.conftest import PLANS, short_plan
+
+RIG = load_rig()
+SETPOINT_M = RIG.control.retract_setpoint_m
+
+
+def _round(paper_faithful: bool) -> dict[str, Any]:
+    """Trælen on a rough face, seed 1; every cycle of a move watched on the simulator's truth."""
+    plan = load_plan(PLANS / "traelen.json")
+    scan = None if paper_faithful else Path(tempfile.mkdtemp()) / "scan.ply"
+    lr = LocalRound(RIG, plan, "rough", 1, scan_file=scan, paper_faithful=paper_faithful)
+    seen: dict[str, Any] = {"move_cycles": 0, "bit_in_rock": 0, "feed_out": 0, "out_max": 0.0}
+
+    def watch(r: LocalRound) -> None:
+        if r.loop.seq.phase != Phase.MOVE:
+            return
+        sim = r.sim
+        seen["move_cycles"] += 1
+        # the truth: the bit's tip against the rock along the feed (in the rock or its hole: >0)
+        into_rock = sim.q[6] + sim.r - sim._front_hit()[0]
+        seen["bit_in_rock"] += into_rock > 0
+        seen["feed_out"] += sim.r > SETPOINT_M + 0.002 or sim.q[6] > SETPOINT_M + 0.002
+        seen["out_max"] = max(seen["out_max"], sim.r)
+
+    try:
+        res = lr.run(progress=watch, progress_every_s=0.0)
+    finally:
+        lr.close()
+    report = build_report(plan, validate_as_drilled(res.as_drilled, "sim"))
+    timing = round_time(res.events, len(res.drilled))
+    started = next(e for e in res.events if e["kind"] == EventKind.ROUND_STARTED)
+    return {
+        "res": res,
+        "seen": seen,
+        "mean_e": report.summary.mean_e,
+        "timing": timing,
+        "predicted_s": started["predicted_s"],
+        "dragged_s": lr.sim.bit_dragged_s,
+        "collisions": lr.sim.collisions,
+        "remaining": [e["remaining_s"] for e in res.events if e["kind"] == EventKind.HOLE_STARTED],
+    }
+
+
+@pytest.fixture(scope="module")
+def rounds() -> dict[str, dict[str, Any]]:
+    return {"paper": _round(True), "overlapped": _round(False)}
+
+
+def test_both_rounds_drill_every_hole_and_never_drag_the_bit(
+    rounds: dict[str, dict[str, Any]],
+) -> None:
+    for mode, r in rounds.items():
+        res = r["res"]
+        assert res.status == "done" and res.skipped == [], mode
+        assert res.drilled == [h.id for h in load_plan(PLANS / "traelen.json").holes], mode
+        assert r["collisions"] == 0 and r["dragged_s"] == 0.0, mode
+        assert r["seen"]["move_cycles"] > 1000 and r["seen"]["bit_in_rock"] == 0, mode
+        assert not any(e["kind"] == EventKind.FAULT for e in res.events), mode
+
+
+def test_the_paper_mode_is_strictly_sequential_the_overlapped_one_is_not(
+    rounds: dict[str, dict[str, Any]],
+) -> None:
+    assert rounds["paper"]["seen"]["feed_out"] == 0  # every move with the feed all the way back
+    over = rounds["overlapped"]["seen"]
+    assert over["feed_out"] > 100  # the feed still coming back, or running out, as the boom moves
+    assert over["out_max"] > 0.1  # the rock drill still on its way back when the move began
+
+
+def test_overlapped_phases_cut_the_time_around_drilling_at_no_cost_in_accuracy(
+    rounds: dict[str, dict[str, Any]],
+) -> None:
+    paper, over = rounds["paper"], rounds["overlapped"]
+    ratio = over["timing"].non_drilling_s_per_hole / paper["timing"].non_drilling_s_per_hole
+    # the drawing (uncalibrated): ×0.656 measured; calibrated (make round) ×0.63, README
+    assert ratio < 0.70
+    assert over["mean_e"] <= paper["mean_e"]
+    # drilling is the rock's: the same in both
+    assert over["timing"].phase_s["DRILL"] == pytest.approx(
+        paper["timing"].phase_s["DRILL"], rel=0.02
+    )
+
+
+def test_the_round_time_is_predicted_within_five_percent(
+    rounds: dict[str, dict[str, Any]],
+) -> None:
+    for mode, r in rounds.items():
+        assert r["predicted_s"] == pytest.approx(r["timing"].round_s, rel=0.05), mode
+        remaining = r["remaining"]
+        assert len(remaining) == 7 and remaining == sorted(remaining, reverse=True), mode
+        assert remaining[0] <= r["predicted_s"] + 1e-6
+
+
+def test_the_simulator_sees_a_boom_that_moves_with_the_bit_in_the_rock() -> None:
+    """The check above can fail: a valve stuck open while the bit is in the rock drags it."""
+    lr = LocalRound(RIG, short_plan(1), "smooth", 1, paper_faithful=True)
+    try:
+        lr.run_for(0.2)
+        lr.start()
+        while lr.loop.seq.phase != Phase.DRILL:
+            lr.step()
+        lr.run_for(2.0)
+        assert lr.sim.bit_dragged_s == 0.0
+        lr.sim.faults.stuck_valves[0] = 4000  # boom slew
+        lr.run_for(0.5)
+    finally:
+        lr.close()
+    assert lr.sim.bit_dragged_s > 0.0
+    assert lr.loop.seq.phase == Phase.FAULT  # and the controller stopped it
