@@ -25,9 +25,10 @@ import numpy as np
 from controller.cli import registration
 from controller.plans import Plan, load_plan
 from controller.plans.asdrilled import validate_as_drilled
+from controller.reach import check_holes
 from controller.report import build_report
 from controller.rig_model import RigModel, load_rig
-from controller.sequencing import in_order, sequence_plan
+from controller.sequencing import in_order, move_time_s, order_holes, path_cost, sequence_plan
 from controller.survey import plan_to_rig
 from controller.timing import round_time
 from controller.wire import EventKind
@@ -61,12 +62,50 @@ def one(rig: RigModel, plan: Plan, seed: int, paper: bool, params: SimParams) ->
     }
 
 
+def sequencing_150() -> None:
+    """A 150-hole face (15 × 10 grid, 8 cut, 42 contour): the solve time, and the move time
+    against two baselines in this process, the grid's row-by-row order and nearest neighbour."""
+    rig = load_rig()
+    rng = np.random.default_rng(7)
+    n = 150
+    xs, zs = np.meshgrid(np.linspace(-2.6, 2.6, 15), np.linspace(0.8, 4.4, 10))
+    collars = np.column_stack(
+        [rng.uniform(10.9, 11.1, n), xs.ravel() + rng.normal(0, 0.03, n), zs.ravel()]
+    )
+    toes = collars + np.array([4.5, 0.0, 0.2])
+    ranks = [0] * 8 + [1] * 100 + [2] * 42
+    reach = check_holes(rig, [str(i) for i in range(n)], collars, toes)
+    q = np.array([r.joints for r in reach])
+    cost = move_time_s(rig, q[:, None, :], q[None, :, :])
+    start = move_time_s(rig, np.zeros(6), q)
+    t0 = time.perf_counter()
+    best = order_holes(cost, start, ranks)
+    solve_s = time.perf_counter() - t0
+    rows = order_holes(cost, start, ranks, "plan")
+    near, left, at = [], set(range(n)), None
+    for level in (0, 1, 2):
+        left_l = {i for i in left if ranks[i] == level}
+        while left_l:
+            c = start if at is None else cost[at]
+            at = min(left_l, key=lambda i: c[i])
+            near.append(at)
+            left_l.discard(at)
+    near_s = path_cost(cost, start, near)
+    print(
+        f"sequencing, 150 holes, 3 ranks: {best.method} {best.move_s:.1f} s of moves in "
+        f"{solve_s:.2f} s (target < 1 s); row by row {rows.move_s:.1f} s (ratio "
+        f"{best.move_s / rows.move_s:.3f}); nearest neighbour {near_s:.1f} s (ratio "
+        f"{best.move_s / near_s:.3f})"
+    )
+
+
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--rig", default=None, help="a calibrated rig file (default: the drawing)")
     ap.add_argument("--full-face", action="store_true", help="also the 74-hole face (minutes)")
     args = ap.parse_args()
+    sequencing_150()
     rig = load_rig(Path(args.rig) if args.rig else None)
     plans: list[tuple[str, Plan, SimParams]] = [
         ("traelen", load_plan("plans/traelen.json"), load_params())

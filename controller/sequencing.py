@@ -219,12 +219,8 @@ def _routing_path(cost_s: np.ndarray, start_s: np.ndarray, time_s: float) -> lis
     ms[0, n + 1] = 10**9  # the path visits every hole before it ends
     manager = pywrapcp.RoutingIndexManager(n + 2, 1, [0], [n + 1])
     routing = pywrapcp.RoutingModel(manager)
-    table = ms.tolist()
-
-    def cost(a: int, b: int) -> int:
-        return int(table[manager.IndexToNode(a)][manager.IndexToNode(b)])
-
-    routing.SetArcCostEvaluatorOfAllVehicles(routing.RegisterTransitCallback(cost))
+    # the matrix in C++ (RegisterTransitMatrix): no Python call per arc the search looks at
+    routing.SetArcCostEvaluatorOfAllVehicles(routing.RegisterTransitMatrix(ms.tolist()))
     params = pywrapcp.DefaultRoutingSearchParameters()
     params.first_solution_strategy = routing_enums_pb2.FirstSolutionStrategy.PATH_CHEAPEST_ARC
     params.local_search_metaheuristic = (

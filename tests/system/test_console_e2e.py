@@ -154,14 +154,25 @@ def _journey(page, url: str, one_time: str, expect) -> None:  # type: ignore[no-
         raise AssertionError(f"the reset did not take; the console said: {flash!r}") from exc
     page.click("#btn-start")
     expect(page.locator("#round-status")).to_have_text("running")
+    # the rig drills in the order the start chose (least boom travel): the first hole it names
+    expect(page.locator("#progress-text")).to_contain_text(re.compile(r"hole \d"), timeout=10_000)
+    found = re.search(r"hole (\d+)", page.locator("#progress-text").inner_text())
+    assert found, page.locator("#progress-text").inner_text()
+    first = found.group(1)
     # the face view marks the hole the rig is on (the rig names the round R<id>-<tag>)
-    expect(page.locator("#face g[data-hole='1'] circle")).to_have_attribute("r", "9")
+    expect(page.locator(f"#face g[data-hole='{first}'] circle")).to_have_attribute("r", "9")
+    # the controller's prediction: the round's time, the time left and the finish
+    expect(page.locator("#time-left")).to_contain_text("predicted round time", timeout=10_000)
+    expect(page.locator("#time-left")).to_contain_text("time remaining")
+    expect(page.locator("#time-left")).to_contain_text("finish about")
 
     # a hole completes: the table, the face view (green) and the 3D view is drawing
-    expect(page.locator("#holes tr[data-hole='1'] td").nth(4)).to_have_text(
+    expect(page.locator(f"#holes tr[data-hole='{first}'] td").nth(4)).to_have_text(
         "drilled", timeout=120_000
     )
-    expect(page.locator("#face g[data-hole='1'] circle")).to_have_attribute("fill", "#1a7f37")
+    expect(page.locator(f"#face g[data-hole='{first}'] circle")).to_have_attribute(
+        "fill", "#1a7f37"
+    )
     expect(page.frame_locator("#viewer3d").locator("canvas").first).to_be_visible(timeout=30_000)
     _shot(page, "4-first-hole")
 

@@ -118,7 +118,13 @@ def test_a_round_from_upload_to_report_through_the_real_rig(
     assert audit == ["create", "approve", "start", "pause", "resume"]
     # the simulated scanner's scan reached the rig with the holes, signed, within its clearance
     assert all(abs(x["rock_along_m"]) < 0.3 for x in started["holes"]), started["holes"]
-    assert note == "2 holes, face scanned (2 on the scan)"
+    # the start chose the order (least boom travel) and says so; the rig drilled it in that order
+    assert note.startswith(
+        "2 holes, face scanned (2 on the scan); drilling order (least move time, proven (Held-Karp)): "
+    ), note
+    order = note.split("): ")[1].split(";")[0].split()
+    assert sorted(order) == ["1", "2"] and [h["id"] for h in started["holes"]] == order
+    assert started["predicted_s"] > 0
     r = c.post("/api/rigs/r1/estop", headers=h)
     assert r.status_code == 200
     _wait(lambda: c.get("/api/rigs").json()[0]["state"]["phase"] == "ESTOP", 5, "the e-stop")
