@@ -104,13 +104,15 @@ def main() -> int:
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--rig", default=None, help="a calibrated rig file (default: the drawing)")
     ap.add_argument("--full-face", action="store_true", help="also the 74-hole face (minutes)")
+    ap.add_argument("--full-face-only", action="store_true", help="only the 74-hole face")
     args = ap.parse_args()
-    sequencing_150()
+    if not args.full_face_only:
+        sequencing_150()
     rig = load_rig(Path(args.rig) if args.rig else None)
-    plans: list[tuple[str, Plan, SimParams]] = [
-        ("traelen", load_plan("plans/traelen.json"), load_params())
-    ]
-    if args.full_face:
+    plans: list[tuple[str, Plan, SimParams]] = (
+        [] if args.full_face_only else [("traelen", load_plan("plans/traelen.json"), load_params())]
+    )
+    if args.full_face or args.full_face_only:
         face = plan_to_rig(
             load_plan("plans/face-demo.json"), registration("plans/face-demo-survey.json", rig)
         )
@@ -120,11 +122,15 @@ def main() -> int:
     print(f"rig: {rig.name}{' calibrated' if rig.calibration else ' (drawing)'}")
     for name, plan, params in plans:
         print(f"{name}, {len(plan.holes)} holes, rough face")
+        # the site tells the controller its rock (the rig file's expected penetration)
+        pen = params.rock_drill.penetration_m_s
+        control = rig.control.model_copy(update={"expected_penetration_m_s": pen})
+        rig_here = rig.model_copy(update={"control": control})
         ratios, pred = [], []
         for s in range(1, args.seeds + 1):
             t0 = time.perf_counter()
-            base = one(rig, plan, s, True, params)
-            new = one(rig, plan, s, False, params)
+            base = one(rig_here, plan, s, True, params)
+            new = one(rig_here, plan, s, False, params)
             ratio = new["nd"] / base["nd"]
             ratios.append(ratio)
             for mode, r in (("paper-faithful", base), ("overlapped", new)):
