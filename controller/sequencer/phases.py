@@ -22,9 +22,10 @@ from controller.workspace import retracting_clearance
 
 APPROACH_CONE = 2.0
 """An overlapped move's feed may run out towards the rock 1 m less for every 0.5 m the feeder
-front is still off its place at the hole (a cone of half-angle 63° about the hole's axis, its
-tip at the slow zone): clear of a rough face's bumps (Trælen's: 0.1-0.2 m over a metre), and
-the approach's own contact check takes over if the rock is met."""
+front is still off its place at the hole: a cone about the hole's axis, its tip at the slow
+zone, of half-angle 27° (tan = 1/2), so the front nears the rock only as it comes over its hole,
+clear of a rough face's bumps (Trælen's: 0.1-0.2 m over a metre); if the rock is met, the feed
+holds there until the boom has settled."""
 
 RETRACT_SPEED_FRACTION = 0.5
 """An overlapped move counts the feed's retraction at half the rig file's rock-drill speed: an
