@@ -57,6 +57,9 @@ and lifters, whose accuracy matters most, come last once the face is quiet)."""
 EXACT_MAX_HOLES = 15
 """Held-Karp is 2ⁿ n² steps: 15 holes take about a second; above, the routing solver."""
 
+NO_MOVE_S = 1e6
+"""The price of a move the workspace check finds no path for: an order never takes it."""
+
 PRICING_STEP_S = 0.25
 """The sequence prices a move's detour from its clearance every 0.25 s (the controller checks
 every 50 ms before it moves; a detour missed here only costs time, never safety)."""
@@ -122,7 +125,8 @@ class HoleOrder:
     move_s: float
     """Total move time of that order from the start pose (the solver's costs)."""
     method: str
-    """``plan``, ``held-karp`` (proven optimal under the ranks) or ``or-tools``."""
+    """``plan``, ``held-karp`` (proven optimal under the ranks), ``held-karp, unproven`` (the
+    detours' repricing had not settled) or ``or-tools``."""
 
 
 def order_holes(
@@ -285,11 +289,8 @@ def sequence_holes(
             key = (a, b)
             if key not in real:
                 moves, _ = plan_moves(rig, face, q_from, q[b], PRICING_STEP_S)
-                real[key] = (
-                    sum(m.duration_s for m in moves)
-                    if moves
-                    else float(move_time_s(rig, q_from, q[b]))
-                )
+                # a move no path makes (the controller would skip the hole): never chosen
+                real[key] = sum(m.duration_s for m in moves) if moves else NO_MOVE_S
             total += real[key]
             q_from, a = q[b], b
         return total
@@ -297,6 +298,7 @@ def sequence_holes(
     chosen = order_holes(cost, first, rank, "plan")
     if method == "optimal" and len(ok) > 1:
         rounds = REPRICE_ROUNDS_EXACT if len(ok) <= EXACT_MAX_HOLES else REPRICE_ROUNDS
+        repriced = True
         for _ in range(rounds):
             chosen = order_holes(cost, first, rank, "optimal", SOLVER_TIME_S / rounds)
             true_cost(chosen.order)
@@ -308,9 +310,13 @@ def sequence_holes(
                     repriced = True
             if not repriced:
                 break
+        if repriced and chosen.method == "held-karp":
+            # the last order's detours changed its price after it was chosen: not proven
+            chosen = HoleOrder(chosen.order, chosen.move_s, "held-karp, unproven")
     plan_s = true_cost(list(range(len(ok))))
     move_s = true_cost(chosen.order)
-    if method == "optimal" and move_s > plan_s:
+    plan_keeps_ranks = all(a <= b for a, b in pairwise(rank))
+    if method == "optimal" and move_s > plan_s and plan_keeps_ranks:
         chosen, move_s = HoleOrder(list(range(len(ok))), plan_s, "plan"), plan_s
     return PlannedSequence(
         [ids[ok[k]] for k in chosen.order] + [ids[k] for k in rest],
@@ -351,6 +357,7 @@ def describe(seq: PlannedSequence) -> str:
     how = {
         "plan": "the plan's order",
         "held-karp": "least move time, proven (Held-Karp)",
+        "held-karp, unproven": "Held-Karp; its detours were still being priced",
         "or-tools": "OR-Tools routing",
     }[seq.method]
     return (

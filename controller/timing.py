@@ -35,8 +35,28 @@ class RoundTime:
     """``None`` when no hole was drilled."""
 
 
+STOP_KINDS = {"paused": "PAUSED", "estop": "ESTOP", "fault": "FAULT"}
+"""A stop's event starts a stopped stretch; ``resumed`` goes back to the phase it stopped."""
+
+
+def _marks(events: Sequence[dict[str, Any]]) -> list[tuple[float, str, Any]]:
+    """(t, phase, hole) whenever the phase changes: phase events, stops, and resumes."""
+    out: list[tuple[float, str, Any]] = []
+    last: tuple[str, Any] | None = None
+    for e in events:
+        kind = e.get("kind")
+        if kind == "phase":
+            last = (str(e["phase"]), e.get("hole"))
+            out.append((float(e["t_s"]), *last))
+        elif kind in STOP_KINDS and out:
+            out.append((float(e["t_s"]), STOP_KINDS[str(kind)], None))
+        elif kind == "resumed" and last is not None:
+            out.append((float(e["t_s"]), *last))
+    return out
+
+
 def round_time(events: Sequence[dict[str, Any]], drilled: int) -> RoundTime:
-    starts = [(float(e["t_s"]), str(e["phase"])) for e in events if e.get("kind") == "phase"]
+    starts = [(t, p) for t, p, _ in _marks(events)]
     if not starts:
         return RoundTime(0.0, {}, None)
     end_s = max(float(e["t_s"]) for e in events)
@@ -51,13 +71,14 @@ def round_time(events: Sequence[dict[str, Any]], drilled: int) -> RoundTime:
 
 def hole_phase_s(events: Sequence[dict[str, Any]]) -> dict[str, dict[str, float]]:
     """Per hole, the seconds of each phase that named it (stops left out), in drilling order."""
-    marks = [(float(e["t_s"]), e) for e in events if e.get("kind") == "phase"]
+    marks = _marks(events)
     if not marks:
         return {}
     end_s = max(float(e["t_s"]) for e in events)
     out: dict[str, dict[str, float]] = {}
-    for (t, e), (t_next, _) in zip(marks, [*marks[1:], (end_s, {})], strict=True):
-        hole, phase = e.get("hole"), str(e["phase"])
+    for (t, phase, hole), (t_next, _, _) in zip(
+        marks, [*marks[1:], (end_s, "", None)], strict=True
+    ):
         if hole is None or phase in STOPPED:
             continue
         per = out.setdefault(str(hole), {})

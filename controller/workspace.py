@@ -90,26 +90,31 @@ def retracting_clearance(
     rig: RigModel,
     face: FaceModel,
     moves: list[JointMove],
-    feed_out_m: float,
-    retract_m_s: float,
+    q7_m: float,
+    rock_drill_m: float,
+    q7_m_s: float,
+    rock_drill_m_s: float,
     step_s: float = 0.05,
 ) -> float:
     """Smallest clearance (m) of the feed points while a move starts with the feed still out.
 
-    The bit's tip is ``feed_out_m`` beyond the feeder front's place at zero extension and comes
-    back at ``retract_m_s`` at least: at time t into the moves it is out by
-    ``max(0, feed_out_m − retract_m_s t)``, and the feed points are taken with that extension.
-    Only the time while it is out is looked at: from there on the moves' own check at zero
-    extension (:func:`move_clearance`) holds.
+    The bit's tip is ``θ7 + r`` beyond the feeder front's place at zero extension, each axis
+    coming back at its own speed at least: at time t into the moves it is out by
+
+        e(t) = max(0, θ7 − v7 t) + max(0, r − v_r t),
+
+    and the feed points are taken with that extension. Only the time while it is out is looked
+    at: from there on the moves' own check at zero extension (:func:`move_clearance`) holds.
     """
     worst, t0 = np.inf, 0.0
-    t_out = feed_out_m / retract_m_s
+    t_out = max(q7_m / q7_m_s, rock_drill_m / rock_drill_m_s)
     for move in moves:
         for t in np.append(np.arange(0.0, move.duration_s, step_s), move.duration_s):
-            if t0 + t > t_out:
+            tt = t0 + float(t)
+            if tt > t_out:
                 return float(worst)
             q, _ = move.sample(float(t))
-            out_m = feed_out_m - retract_m_s * (t0 + float(t))
+            out_m = max(0.0, q7_m - q7_m_s * tt) + max(0.0, rock_drill_m - rock_drill_m_s * tt)
             worst = min(worst, float(face.clearance_m(feed_points(rig, q, out_m)).min()))
         t0 += move.duration_s
     return float(worst)

@@ -233,6 +233,17 @@ class Sequencer(Phases):
             self._event(wire.Resumed(phase=resume_to.name))
             return
         self.fault_reason = ""
+        sp = self.c.retract_setpoint_m
+        if (
+            resume_to == Phase.MOVE
+            and not self.paper_faithful
+            and (fb.q7_m > sp or fb.rock_drill_m > sp)
+        ):
+            # an overlapped move stopped with the feed out: the feed comes back first and the
+            # move is planned again from there, through the retract's own checks
+            resume_to = Phase.RETRACT
+            self._q_hold = None  # hold where the boom stands, not where the move was going
+            self._touched = False
         if resume_to == Phase.MOVE and self._q_target is not None:
             assert self._face is not None
             moves, why = plan_moves(self.rig, self._face, fb.q, self._q_target)

@@ -28,8 +28,12 @@ clear of a rough face's bumps (Trælen's: 0.1-0.2 m over a metre); if the rock i
 holds there until the boom has settled."""
 
 RETRACT_SPEED_FRACTION = 0.5
-"""An overlapped move counts the feed's retraction at half the rig file's rock-drill speed: an
-axis slower than that trips the safety monitor's follow check long before."""
+"""An overlapped move counts on the feed coming back at half the speed it is commanded at (the
+feeder telescope at the approach's fast speed, the rock drill at the rig file's air speed), and
+the move checks it does: an axis behind that stops the boom (:meth:`Phases._feed_behind`)."""
+
+FEED_SLACK_M = 0.01
+"""How far behind that the feed may be before the boom stops: a centimetre (100 counts)."""
 
 
 class Phases(RoundState):
@@ -40,10 +44,10 @@ class Phases(RoundState):
         if self.phase not in ACTIVE:
             return  # a PID fault stopped the boom in this cycle
         if self._retract_feed(fb, out):
-            self._plan_next(fb, 0.0)
+            self._plan_next(fb, 0.0, 0.0)
         elif not self.paper_faithful and self._bit_out_m(fb) >= self.c.bit_clear_m:
             # overlapped: the boom may go while the feed still comes back (if the move allows)
-            self._plan_next(fb, max(fb.q7_m, 0.0) + max(fb.rock_drill_m, 0.0))
+            self._plan_next(fb, max(fb.q7_m, 0.0), max(fb.rock_drill_m, 0.0))
 
     def _retract_feed(self, fb: Feedback, out: Outputs) -> bool:
         """Feeder telescope and rock drill back towards their setpoints, together; True when both
@@ -65,13 +69,18 @@ class Phases(RoundState):
             return -math.inf
         return (self._q7_contact - fb.q7_m) - (fb.rock_drill_m - self._drill_r0)
 
-    def _plan_next(self, fb: Feedback, feed_out_m: float) -> None:
+    def _feed_speeds_m_s(self) -> tuple[float, float]:
+        """The feeder telescope's and the rock drill's retraction an overlapped move counts on."""
+        f = RETRACT_SPEED_FRACTION
+        return f * self.c.approach_fast_m_s, f * self.c.rock_drill_feed_m_s
+
+    def _plan_next(self, fb: Feedback, q7_out_m: float, drill_out_m: float) -> None:
         """Algorithm 1's 'request the next hole, IK, trajectory', skipping what cannot be drilled.
 
-        ``feed_out_m`` > 0 (overlapped phases): the bit is still that far beyond the feeder
-        front's retracted place; the move starts only if it keeps the workspace margin while the
-        feed comes back (:func:`~controller.workspace.retracting_clearance`), else the plan is
-        kept for the next cycle's try."""
+        ``q7_out_m``, ``drill_out_m`` > 0 (overlapped phases): the feed is still that far out; the
+        move starts only if it keeps the workspace margin while the feed comes back
+        (:func:`~controller.workspace.retracting_clearance`), else the plan is kept for the next
+        cycle's try."""
         assert self._face is not None
         while self.index < len(self.holes):
             hole = self.holes[self.index]
@@ -89,11 +98,15 @@ class Phases(RoundState):
                     continue
                 self._planned = (self.index, q_target, moves, reach.feeder_telescope_m)
             _, q_target, moves, contact_ext = self._planned
-            if feed_out_m > self.c.retract_setpoint_m:
-                retract_m_s = RETRACT_SPEED_FRACTION * self.c.rock_drill_feed_m_s
-                clear = retracting_clearance(self.rig, self._face, moves, feed_out_m, retract_m_s)
+            if q7_out_m + drill_out_m > self.c.retract_setpoint_m:
+                v7, vr = self._feed_speeds_m_s()
+                clear = retracting_clearance(
+                    self.rig, self._face, moves, q7_out_m, drill_out_m, v7, vr
+                )
                 if clear < self.c.workspace_margin_m:
                     return  # not yet: the feed is still too far out for this move
+            self._feed_out0 = (q7_out_m, drill_out_m)
+            self._ran_out = False
             self._planned = None
             self._q_target, self._moves, self._move_k = q_target, moves, 0
             # the telescope's extension at contact: the planned collar's, moved to the scanned
@@ -133,14 +146,26 @@ class Phases(RoundState):
     def _move(self, fb: Feedback, dt: float, out: Outputs) -> None:
         move = self._moves[self._move_k]
         if fb.contact:
+            off_m = self._front_off_m(fb)
             if not (self._feeding_out or self._touched):
                 self._stop(Phase.FAULT, "feeder front touched the rock during a move")
+                return
+            if off_m > self.c.approach_funnel_m:
+                self._stop(
+                    Phase.FAULT,
+                    f"feeder front met the rock {off_m:.3f} m off its hole during the move's end",
+                )
                 return
             if not self._touched and self._by_scan:
                 # the rock stood out where the scan said it was not: met at the fast speed, as
                 # in the approach, so no later hole of this round is approached by the scan
                 self._scan_trusted = False
             self._touched = True  # the feed holds on the rock until the boom has settled
+        if not self.paper_faithful:
+            behind = self._feed_behind(fb)
+            if behind:
+                self._stop(Phase.FAULT, behind)
+                return
         t_rel = self._t - self._move_t0
         # Feed-forward (eq. 17's k_ff θ̇_d) of the velocity one valve lag ahead, overlapped:
         # through a first-order lag τ the axis moves at what was asked τ earlier.
@@ -170,8 +195,40 @@ class Phases(RoundState):
         elif t_rel > move.duration_s + self.c.settle_timeout_s:
             self._stop(
                 Phase.FAULT,
-                f"joints did not settle within {self.c.settle_timeout_s} s of the move's end",
+                f"joints did not settle within {self.c.settle_timeout_s} s of the move's end"
+                if not settled
+                else f"the feed was not back within {self.c.settle_timeout_s} s of the move's end",
             )
+
+    def _front_off_m(self, fb: Feedback) -> float:
+        """How far the feeder front (at zero extension) is from its place at the hole."""
+        assert self._q_target is not None
+        return float(
+            np.linalg.norm(
+                self.rig.feeder_front_m(fb.q, 0.0) - self.rig.feeder_front_m(self._q_target, 0.0)
+            )
+        )
+
+    def _feed_behind(self, fb: Feedback) -> str:
+        """Why the feed is behind what the overlapped move counted on (``""``: it is not): each
+        axis no farther out than ``max(0, out₀ − v t) + FEED_SLACK_M`` (the feeder telescope not
+        once it has run out again towards the next hole)."""
+        q7_0, rd_0 = self._feed_out0
+        if q7_0 + rd_0 <= self.c.retract_setpoint_m:
+            return ""
+        v7, vr = self._feed_speeds_m_s()
+        t = self._t - self._move_t0 if self._move_k == 0 else math.inf
+        if fb.rock_drill_m > max(0.0, rd_0 - vr * t) + FEED_SLACK_M:
+            return (
+                f"the rock drill is {fb.rock_drill_m:.3f} m out {t:.2f} s into the move; the "
+                "move counted on it coming back at half its speed"
+            )
+        if not self._ran_out and fb.q7_m > max(0.0, q7_0 - v7 * t) + FEED_SLACK_M:
+            return (
+                f"the feeder telescope is {fb.q7_m:.3f} m out {t:.2f} s into the move; the move "
+                "counted on it coming back at half its speed"
+            )
+        return ""
 
     def _overlap_feed(self, fb: Feedback, out: Outputs) -> None:
         """The feed during an overlapped move. It finishes coming back at the move's start. In
@@ -188,12 +245,7 @@ class Phases(RoundState):
         last_leg = self._move_k + 1 == len(self._moves)
         if not last_leg or fb.rock_drill_m > self.c.retract_setpoint_m:
             return
-        assert self._q_target is not None
-        off_m = float(
-            np.linalg.norm(
-                self.rig.feeder_front_m(fb.q, 0.0) - self.rig.feeder_front_m(self._q_target, 0.0)
-            )
-        )
+        off_m = self._front_off_m(fb)
         if self._touched:
             self._feeding_out = True
             out.valves[6] = 0  # on the rock already: the approach goes on once the boom settled
@@ -202,9 +254,12 @@ class Phases(RoundState):
         e_allow = e_fast - APPROACH_CONE * max(0.0, off_m - self.c.approach_funnel_m)
         if e_allow <= 0.0:
             return
-        self._feeding_out = True
-        fast = self._q7_velocity_valve(self.c.approach_fast_m_s)
-        out.valves[6] = fast if fb.q7_m < e_allow else 0
+        self._feeding_out = self._ran_out = True
+        # towards e_allow at a speed that falls with the distance left (two valve lags to go),
+        # so the telescope does not coast past it into the slow zone
+        lag = self.rig.safety.valve_lag_s
+        speed = min(self.c.approach_fast_m_s, max(0.0, e_allow - fb.q7_m) / (2.0 * lag))
+        out.valves[6] = self._q7_velocity_valve(speed)
 
     def _approach(self, fb: Feedback, dt: float, out: Outputs) -> None:
         self._hold_boom(fb, dt, out)

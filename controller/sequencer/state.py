@@ -73,6 +73,10 @@ class RoundState:
         """The feeder telescope at this round's last contact with the rock (``None``: none yet)."""
         self._feeding_out = False
         """This cycle, the feeder telescope runs out towards the rock during the move's end."""
+        self._ran_out = False
+        """It has run out in this move (its retraction is then no longer watched)."""
+        self._feed_out0 = (0.0, 0.0)
+        """The feeder telescope and the rock drill out when this move began (overlapped)."""
         self._collar_rig_m = np.zeros(3)
         self._predicted: list[HolePrediction] = []
         """The round's holes' predicted times (controller/predict.py), made at the start."""
@@ -103,6 +107,7 @@ class RoundState:
     def _stop(self, phase: Phase, reason: str) -> None:
         self._resume_requested = self._pause_requested = False  # a stop ends what was asked
         self._planned = None  # a move planned before the stop starts from where the boom was
+        self._feeding_out = False
         if self.phase not in STOPPED:
             self._resume_phase = self.phase
         self.phase = phase

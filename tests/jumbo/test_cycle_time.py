@@ -126,3 +126,38 @@ def test_the_simulator_sees_a_boom_that_moves_with_the_bit_in_the_rock() -> None
         lr.close()
     assert lr.sim.bit_dragged_s > 0.0
     assert lr.loop.seq.phase == Phase.FAULT  # and the controller stopped it
+
+
+def test_a_pause_in_an_overlapped_move_with_the_feed_out_resumes_through_the_retract() -> None:
+    """Paused as the boom leaves a hole with the rock drill still coming back: the resume brings
+    the feed back first and plans the move again, and the round finishes with nothing dragged."""
+    lr = LocalRound(RIG, short_plan(2), "smooth", 3)
+    seq = lr.loop.seq
+    try:
+        lr.run_for(0.2)
+        lr.start()
+        while not (seq.phase == Phase.MOVE and seq.index == 1):
+            lr.step()
+        lr.step()
+        assert lr.sim.r > 0.05  # the rock drill still out as the boom moves
+        seq.pause()
+        lr.step()
+        assert seq.phase == Phase.PAUSED
+        lr.run_for(1.0)
+        seq.resume()
+        lr.step()  # the resume's cycle moves nothing; the phase it resumes to is set
+        assert seq.phase == Phase.RETRACT  # not straight back into a move planned feed-in
+        while seq.phase not in (Phase.DONE, Phase.FAULT) and lr.t_s < 600:
+            lr.step()
+        events = [e.record() for e in lr.loop.drain_events()]
+    finally:
+        lr.close()
+    assert seq.phase == Phase.DONE, seq.fault_reason
+    assert sorted(seq.drilled) == ["1", "2"] and seq.skipped == []
+    assert lr.sim.bit_dragged_s == 0.0 and lr.sim.collisions == 0
+    timing = round_time(events, 2)
+    # the second stood stopped, left out of the cycle's time
+    assert timing.phase_s["PAUSED"] == pytest.approx(1.0, abs=0.05)
+    assert sum(timing.phase_s.values()) - timing.phase_s["PAUSED"] == pytest.approx(
+        timing.round_s, abs=0.05
+    )
