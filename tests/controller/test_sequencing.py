@@ -133,24 +133,19 @@ def test_bad_precedences_and_orders_are_refused_with_the_reason() -> None:
         in_order(load_plan(PLANS / "traelen.json"), ["1", "1", "2", "3", "4", "5", "6"])
 
 
+def _plan_check(*extra: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "jumbo", "plan", "check", "plans/flekkefjord.json", *extra],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+
+
 def test_plan_check_reports_the_order_and_its_move_time() -> None:
     def check(*extra: str) -> dict[str, object]:
-        r = subprocess.run(
-            [
-                sys.executable,
-                "-m",
-                "jumbo",
-                "plan",
-                "check",
-                "plans/flekkefjord.json",
-                "--json",
-                *extra,
-            ],
-            cwd=ROOT,
-            capture_output=True,
-            text=True,
-            timeout=120,
-        )
+        r = _plan_check("--json", *extra)
         assert r.returncode == 0, r.stderr
         return json.loads(r.stdout)["sequence"]  # type: ignore[no-any-return]
 
@@ -159,22 +154,7 @@ def test_plan_check_reports_the_order_and_its_move_time() -> None:
     assert plan["order"] == ["1", "2", "3", "4"]
     assert sorted(optimal["order"]) == ["1", "2", "3", "4"]  # type: ignore[type-var]
     assert 0 < optimal["move_s"] <= plan["move_s"] == plan["plan_order_move_s"]  # type: ignore[operator]
-    bad = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "jumbo",
-            "plan",
-            "check",
-            "plans/flekkefjord.json",
-            "--precedence",
-            "x",
-        ],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    bad = _plan_check("--precedence", "x")
     assert (
         bad.returncode == 2 and "--precedence 'x': precedence: unknown hole type 'x'" in bad.stderr
     )
