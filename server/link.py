@@ -211,6 +211,21 @@ class RigHub:
             return None
         return self.states.get(rig_id)
 
+    def wait_supervised(self, rig_id: str, timeout_s: float = 2.0) -> bool:
+        """Wait, at most ``timeout_s``, until the rig's latest state says it hears this server's
+        heartbeat. A link that comes back (a router restarted) brings the rig's state and its
+        liveliness a moment before the rig has seen a beat, and the rig refuses to be moved until
+        it has: an operator's resume in that moment waits instead of being refused. Blocking:
+        from the request threads only, never the event loop."""
+        end = time.monotonic() + timeout_s
+        while True:
+            st = self.state(rig_id)
+            if st is not None and st.supervised:
+                return True
+            if time.monotonic() >= end:
+                return False
+            time.sleep(0.02)
+
     def command(
         self,
         rig_id: str,

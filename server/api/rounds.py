@@ -344,6 +344,7 @@ def start_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> R
     ]
     scanned = _with_face_scan(ctx, rnd.rig_id, holes)
     crid = rnd.rig_round
+    ctx.hub.wait_supervised(rnd.rig_id)
     approval = ctx.approval(
         "start", rnd.rig_id, crid, rnd.approved_by or caller.name, holes_digest(holes)
     )
@@ -388,7 +389,8 @@ def _command(
         raise HTTPException(409, "no rig link")
     crid = rnd.rig_round
     payload: dict[str, Any] = {"round_id": crid}
-    if verb == "resume":  # it moves the machine: signed
+    if verb == "resume":  # it moves the machine: signed, once the rig hears this server
+        ctx.hub.wait_supervised(rnd.rig_id)
         payload["approval"] = ctx.approval("resume", rnd.rig_id, crid, caller.name)
     reply = ctx.hub.command(rnd.rig_id, verb, payload)
     if not reply.ok:

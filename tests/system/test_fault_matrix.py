@@ -258,7 +258,8 @@ def test_zenoh_router_stopped_mid_round(tmp_path: Path) -> None:
         _wait(lambda: _phase(c, rid) == "PAUSED", 10, "the controller holding")
         st = _round(c, rid)["state"]
         assert st["faults"][0].startswith("lost supervision") and all(v == 0 for v in st["valves"])
-        c.post(f"/api/rounds/{rid}/resume", headers=h).raise_for_status()
+        r = c.post(f"/api/rounds/{rid}/resume", headers=h)
+        assert r.status_code == 200, r.text
         _finish(c, h, rid, 120)
         kinds = [e["kind"] for e in c.get(f"/api/rounds/{rid}/events").json()]
         assert "supervision_lost" in kinds and kinds.count("hole_drilled") == 1

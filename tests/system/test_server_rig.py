@@ -98,6 +98,15 @@ def test_a_round_from_upload_to_report_through_the_real_rig(
     assert c.post(f"/api/rounds/{rid}/pause", headers=h).json()["status"] == "paused"
     _wait(lambda: c.get(f"/api/rounds/{rid}").json()["state"]["phase"] == "PAUSED", 5, "pause")
     assert c.post(f"/api/rounds/{rid}/resume", headers=h).json()["status"] == "running"
+    # supervision lost and back (a link restored): the rig holds; a resume sent the moment the
+    # heartbeat goes out again, before the rig has heard it, waits for the rig instead of being
+    # refused (without the wait: "no supervision: the server's heartbeat is 2.x s old")
+    srv.ctx.hub.supervise(False)
+    _wait(lambda: c.get(f"/api/rounds/{rid}").json()["status"] == "paused", 10, "the hold")
+    assert c.get(f"/api/rounds/{rid}").json()["state"]["faults"][0].startswith("lost supervision")
+    srv.ctx.hub.supervise(True)
+    r = c.post(f"/api/rounds/{rid}/resume", headers=h)
+    assert r.status_code == 200 and r.json()["status"] == "running", r.text
     _wait(lambda: c.get(f"/api/rounds/{rid}").json()["status"] == "finished", 150, "the end")
     d = c.get(f"/api/rounds/{rid}").json()
     assert [x["status"] for x in d["holes"]] == ["drilled", "drilled"]
@@ -115,7 +124,7 @@ def test_a_round_from_upload_to_report_through_the_real_rig(
         ).one()
         note = s.scalars(select(AuditRow.detail).where(AuditRow.action == "start")).one()
     assert kinds.count("hole_drilled") == 2 and "round_finished" in kinds
-    assert audit == ["create", "approve", "start", "pause", "resume"]
+    assert audit == ["create", "approve", "start", "pause", "resume", "resume"]
     # the simulated scanner's scan reached the rig with the holes, signed, within its clearance
     assert all(abs(x["rock_along_m"]) < 0.3 for x in started["holes"]), started["holes"]
     # the start chose the order (least boom travel) and says so; the rig drilled it in that order
