@@ -36,11 +36,13 @@ from jumbo.localround import LocalRound
 from sim.params import SimParams, load_params
 
 
-def one(rig: RigModel, plan: Plan, seed: int, paper: bool, params: SimParams) -> dict[str, Any]:
+def one(
+    rig: RigModel, plan: Plan, seed: int, paper: bool, params: SimParams, face: str = "rough"
+) -> dict[str, Any]:
     seq = sequence_plan(rig, plan, "plan" if paper else "optimal")
     ordered = in_order(plan, seq.ids)
     scan = None if paper else Path(tempfile.mkdtemp()) / "scan.ply"
-    lr = LocalRound(rig, ordered, "rough", seed, params, scan_file=scan, paper_faithful=paper)
+    lr = LocalRound(rig, ordered, face, seed, params, scan_file=scan, paper_faithful=paper)
     try:
         res = lr.run()
     finally:
@@ -109,19 +111,24 @@ def main() -> int:
     if not args.full_face_only:
         sequencing_150()
     rig = load_rig(Path(args.rig) if args.rig else None)
-    plans: list[tuple[str, Plan, SimParams]] = (
-        [] if args.full_face_only else [("traelen", load_plan("plans/traelen.json"), load_params())]
-    )
+    # the paper's two plans on the faces the paper drilled them on: Trælen rough, Flekkefjord
+    # smooth (tests/jumbo/test_round.py); the full face rough
+    paper_plans = [
+        ("traelen", load_plan("plans/traelen.json"), load_params(), "rough"),
+        ("flekkefjord", load_plan("plans/flekkefjord.json"), load_params(), "smooth"),
+    ]
+    plans: list[tuple[str, Plan, SimParams, str]] = [] if args.full_face_only else paper_plans
     if args.full_face or args.full_face_only:
         face = plan_to_rig(
             load_plan("plans/face-demo.json"), registration("plans/face-demo-survey.json", rig)
         )
         p = load_params()
         soft = p.rock_drill.model_copy(update={"penetration_m_s": 0.5})
-        plans.append(("face-demo (soft rock)", face, p.model_copy(update={"rock_drill": soft})))
+        soft_rock = p.model_copy(update={"rock_drill": soft})
+        plans.append(("face-demo (soft rock)", face, soft_rock, "rough"))
     print(f"rig: {rig.name}{' calibrated' if rig.calibration else ' (drawing)'}")
-    for name, plan, params in plans:
-        print(f"{name}, {len(plan.holes)} holes, rough face")
+    for name, plan, params, surface in plans:
+        print(f"{name}, {len(plan.holes)} holes, {surface} face")
         # the site tells the controller its rock (the rig file's expected penetration)
         pen = params.rock_drill.penetration_m_s
         control = rig.control.model_copy(update={"expected_penetration_m_s": pen})
@@ -129,8 +136,8 @@ def main() -> int:
         ratios, pred = [], []
         for s in range(1, args.seeds + 1):
             t0 = time.perf_counter()
-            base = one(rig_here, plan, s, True, params)
-            new = one(rig_here, plan, s, False, params)
+            base = one(rig_here, plan, s, True, params, surface)
+            new = one(rig_here, plan, s, False, params, surface)
             ratio = new["nd"] / base["nd"]
             ratios.append(ratio)
             for mode, r in (("paper-faithful", base), ("overlapped", new)):

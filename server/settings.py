@@ -8,8 +8,9 @@ from __future__ import annotations
 
 import secrets
 from pathlib import Path
+from typing import Literal
 
-from pydantic import Field, model_validator
+from pydantic import Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 
@@ -61,6 +62,29 @@ class Settings(BaseSettings):
     api_docs: bool = False
     """Serve ``/docs`` and ``/redoc`` (their pages load scripts from a CDN, which a rig's
     network rarely reaches); the OpenAPI document ``/openapi.json`` is always served."""
+
+    sequence: Literal["optimal", "plan"] = "optimal"
+    """The drilling order a start sends the rig: the least boom move time under
+    ``precedence`` (``controller/sequencing.py``), or the plan's own (``plan``: a site that keeps
+    its drawn order, or a rig run ``jumbo controller --paper-faithful`` for a baseline)."""
+    precedence: str = ""
+    """Hole types by rank, as ``jumbo round --precedence`` takes them; empty: the default
+    ``cut,relief;stoping,undefined;contour,lifter``."""
+
+    @field_validator("precedence")
+    @classmethod
+    def _ranks(cls, v: str) -> str:
+        from controller.sequencing import parse_ranks
+
+        if v:
+            parse_ranks(v)  # a bad one stops the start, naming the type (ValueError)
+        return v
+
+    def ranks(self) -> dict[str, int]:
+        """The ``precedence`` ranks (the default when empty)."""
+        from controller.sequencing import DEFAULT_RANKS, parse_ranks
+
+        return parse_ranks(self.precedence) if self.precedence else dict(DEFAULT_RANKS)
 
     @model_validator(mode="after")
     def _secret(self) -> Settings:

@@ -22,15 +22,28 @@ from controller.workspace import retracting_clearance
 
 APPROACH_CONE = 2.0
 """An overlapped move's feed may run out towards the rock 1 m less for every 0.5 m the feeder
-front is still off its place at the hole: a cone about the hole's axis, its tip at the slow
-zone, of half-angle 27° (tan = 1/2), so the front nears the rock only as it comes over its hole,
-clear of a rough face's bumps (Trælen's: 0.1-0.2 m over a metre); if the rock is met, the feed
-holds there until the boom has settled."""
+front is still off its place at the hole: a cone about the hole's axis, of half-angle 27° (tan =
+1/2), its tip :data:`RUN_OUT_CLEARANCE_M` before the rock, so the front nears the rock only as it
+comes over its hole, clear of a rough face's bumps (Trælen's: 0.1-0.2 m over a metre); if the
+rock is met within the funnel, the feed holds there until the boom has settled, farther off the
+boom stops. A 45° cone saved 0.15 s a hole on Trælen, but a scan 15 cm wrong then had the rock
+met 5 cm off the hole (tests/jumbo/test_round.py)."""
+
+RUN_OUT_CLEARANCE_M = 0.02
+"""The feed runs out during the move no nearer than 2 cm to the rock (or the slow zone, if
+farther): the scan's rock is at most 4 mm nearer than it says, and a 30° facet across the 2 cm
+funnel stands 1.2 cm nearer, 1.6 cm in all; the rest is the approach's, with the boom settled."""
 
 RETRACT_SPEED_FRACTION = 0.5
 """An overlapped move counts on the feed coming back at half the speed it is commanded at (the
 feeder telescope at the approach's fast speed, the rock drill at the rig file's air speed), and
 the move checks it does: an axis behind that stops the boom (:meth:`Phases._feed_behind`)."""
+
+SETTLE_FUNNEL_M = 0.005
+"""Overlapped, a move hands over to APPROACH at its planned end once the feeder front is within
+5 mm of its place at the hole (a third of the hold envelope), the joints still settling into
+their tolerance: the feed runs on fast meanwhile, and goes no nearer the rock than the slow zone
+until they have (on Trælen the joints reach 0.5 mrad 0.25-0.47 s after Ruckig's end)."""
 
 FEED_SLACK_M = 0.01
 """How far behind that the feed may be before the boom stops: a centimetre (100 counts)."""
@@ -145,6 +158,7 @@ class Phases(RoundState):
 
     def _move(self, fb: Feedback, dt: float, out: Outputs) -> None:
         move = self._moves[self._move_k]
+        self._track_q7_speed(fb, dt)  # the approach that follows starts from it
         if fb.contact:
             off_m = self._front_off_m(fb)
             if not (self._feeding_out or self._touched):
@@ -183,14 +197,17 @@ class Phases(RoundState):
             self._overlap_feed(fb, out)
         if t_rel < move.duration_s:
             return
-        settled = np.all(np.abs(move.q_target - fb.q) <= self.rig.joint_tolerance)
+        settled = bool(np.all(np.abs(move.q_target - fb.q) <= self.rig.joint_tolerance))
         feed_ready = self._retract_feed(fb, Outputs()) or self._feeding_out
-        if settled and (self.paper_faithful or feed_ready):
-            if self._move_k + 1 < len(self._moves):
+        last_leg = self._move_k + 1 == len(self._moves)
+        funnel = not self.paper_faithful and last_leg and self._front_off_m(fb) <= SETTLE_FUNNEL_M
+        if (settled or funnel) and (self.paper_faithful or feed_ready):
+            if not last_leg:
                 self._move_k += 1
                 self._move_t0 = self._t
             else:
                 self._q_hold = self._q_target
+                self._settled, self._unsettled_s = settled, 0.0
                 self._enter(Phase.APPROACH, self._t)
         elif t_rel > move.duration_s + self.c.settle_timeout_s:
             self._stop(
@@ -232,14 +249,15 @@ class Phases(RoundState):
 
     def _overlap_feed(self, fb: Feedback, out: Outputs) -> None:
         """The feed during an overlapped move. It finishes coming back at the move's start. In
-        the last leg, once the rock drill is back, the feeder telescope runs out at the fast
-        speed inside a cone about the hole: with the feeder front ``off`` from its place at the
-        hole, it may be out by at most
+        the last leg, once the rock drill is back, the feeder telescope runs out at its rapid
+        speed (the rig file's velocity limit: in free air, off the rock) inside a cone about
+        the hole: with the feeder front ``off`` from its place at the hole, it may be out by at
+        most
 
             e_allow = e_fast − APPROACH_CONE (off − approach_funnel_m),
 
-        ``e_fast`` the extension where the approach's slow zone begins (never into it: that
-        waits for the joints to settle, in APPROACH)."""
+        ``e_fast`` the extension :data:`RUN_OUT_CLEARANCE_M` (or the slow zone, if farther)
+        before the rock (never nearer: that waits for the joints to settle, in APPROACH)."""
         self._feeding_out = False
         self._retract_feed(fb, out)  # the feed comes back, unless it runs out below
         last_leg = self._move_k + 1 == len(self._moves)
@@ -250,7 +268,7 @@ class Phases(RoundState):
             self._feeding_out = True
             out.valves[6] = 0  # on the rock already: the approach goes on once the boom settled
             return
-        e_fast = self._contact_ext - self._slow_zone_m
+        e_fast = self._contact_ext - max(self._slow_zone_m, RUN_OUT_CLEARANCE_M)
         e_allow = e_fast - APPROACH_CONE * max(0.0, off_m - self.c.approach_funnel_m)
         if e_allow <= 0.0:
             return
@@ -258,7 +276,8 @@ class Phases(RoundState):
         # towards e_allow at a speed that falls with the distance left (two valve lags to go),
         # so the telescope does not coast past it into the slow zone
         lag = self.rig.safety.valve_lag_s
-        speed = min(self.c.approach_fast_m_s, max(0.0, e_allow - fb.q7_m) / (2.0 * lag))
+        rapid = self.rig.feeder_telescope.velocity_max  # in free air, well off the rock
+        speed = min(rapid, max(0.0, e_allow - fb.q7_m) / (2.0 * lag))
         out.valves[6] = self._q7_velocity_valve(speed)
 
     def _approach(self, fb: Feedback, dt: float, out: Outputs) -> None:
@@ -267,12 +286,27 @@ class Phases(RoundState):
             return  # a PID fault stopped the boom in this cycle
         hole = self.holes[self.index]
         to_rock = self._contact_ext - fb.q7_m
+        self._track_q7_speed(fb, dt)
         if fb.contact and not self._touched:
             self._touched = True
             if self._by_scan and to_rock > self._slow_zone_m:
                 # the rock was met before the scan said it would be, at the fast speed: the
                 # scan is wrong here, so no later hole of this round is approached by it
                 self._scan_trusted = False
+        if not self._settled:
+            assert self._q_hold is not None
+            self._settled = bool(np.all(np.abs(self._q_hold - fb.q) <= self.rig.joint_tolerance))
+        if not self._settled:
+            self._unsettled_s += dt
+            if self._unsettled_s > self.c.settle_timeout_s:
+                self._stop(
+                    Phase.FAULT,
+                    f"joints did not settle within {self.c.settle_timeout_s} s of the move's end",
+                )
+                return
+            if fb.contact or self._coasts_to(to_rock, 0.0) <= self._slow_zone_m:
+                out.valves[6] = 0  # no nearer the rock, and no collaring, until they have
+                return
         if fb.contact and fb.feed_pressure_bar >= self.c.contact_pressure_bar:
             front = self.rig.feeder_front_m(fb.q, fb.q7_m)
             d = np.array(hole.collar_m) - front
@@ -294,15 +328,39 @@ class Phases(RoundState):
             self._skip(hole, "no contact with the face within the feeder telescope's reach")
             self._enter(Phase.RETRACT, self._t)
             return
+        creep, slow = self.c.contact_creep_m_s, self.c.approach_slow_m_s
         if fb.contact:  # touching, the pressure not yet built: on at the creep, never faster
-            speed = self.c.contact_creep_m_s if self._creep_contact else self.c.approach_slow_m_s
-        elif to_rock > self._slow_zone_m:
-            speed = self.c.approach_fast_m_s
-        elif self._creep_contact and to_rock <= self.c.contact_creep_zone_m:
-            speed = self.c.contact_creep_m_s  # a steep facet: touch it gently, it slides less
+            speed = creep if self._creep_contact else slow
+        elif self._creep_contact and (
+            self._coasts_to(to_rock, creep) <= self.c.contact_creep_zone_m
+        ):
+            speed = creep  # a steep facet: touch it gently, it slides less
+        elif self._coasts_to(to_rock, slow) <= self._slow_zone_m:
+            speed = slow
         else:
-            speed = self.c.approach_slow_m_s
+            speed = self.c.approach_fast_m_s
         out.valves[6] = self._q7_velocity_valve(speed)
+
+    def _track_q7_speed(self, fb: Feedback, dt: float) -> None:
+        """The feeder telescope's speed from its encoder, v ← v + (Δθ7/Δt − v) min(1, Δt/30 ms)
+        (in MOVE and APPROACH; a stale reading after a stop only makes the approach slow early)."""
+        if self._q7_last_m is not None and dt > 0:
+            raw = (fb.q7_m - self._q7_last_m) / dt
+            self._q7_speed_m_s += (raw - self._q7_speed_m_s) * min(1.0, dt / 0.03)
+        self._q7_last_m = fb.q7_m
+
+    def _coasts_to(self, to_rock_m: float, v_m_s: float) -> float:
+        """How far from the rock the telescope ends up once slowed to ``v_m_s``: through the
+        rig file's first-order valve lag τ it runs on (v − v_new) τ further,
+
+            to_rock − max(0, v − v_new) τ,
+
+        so each zone of the approach is entered at its own speed, not above it (the
+        paper-faithful mode switches at the zone's edge, as Algorithm 1 does)."""
+        if self.paper_faithful:
+            return to_rock_m
+        extra = max(0.0, self._q7_speed_m_s - v_m_s) * self.rig.safety.valve_lag_s
+        return to_rock_m - extra
 
     def _drilling_outputs(self, fb: Feedback, dt: float, out: Outputs, feed: float) -> float:
         """The drill's outputs; the depth drilled so far (−inf when a PID fault stopped it)."""

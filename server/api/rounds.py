@@ -336,6 +336,8 @@ def start_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> R
         np.array([h.collar_rig_m for h in kept]),
         np.array([h.toe_rig_m for h in kept]),
         [h.type for h in kept],
+        ctx.settings.sequence,
+        ctx.settings.ranks(),
     )
     by_id = {h.id: h for h in kept}
     holes = [

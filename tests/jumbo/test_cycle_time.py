@@ -29,9 +29,17 @@ def _round(paper_faithful: bool) -> dict[str, Any]:
     scan = None if paper_faithful else Path(tempfile.mkdtemp()) / "scan.ply"
     lr = LocalRound(RIG, plan, "rough", 1, scan_file=scan, paper_faithful=paper_faithful)
     seen: dict[str, Any] = {"move_cycles": 0, "bit_in_rock": 0, "feed_out": 0, "out_max": 0.0}
+    seen |= {"settling_approach": 0, "collared_unsettled": 0, "phase": None}
 
     def watch(r: LocalRound) -> None:
-        if r.loop.seq.phase != Phase.MOVE:
+        seq = r.loop.seq
+        entered, seen["phase"] = seq.phase != seen["phase"], seq.phase
+        if seq.phase == Phase.APPROACH:
+            seen["settling_approach"] += not seq._settled
+        if seq.phase == Phase.COLLAR and entered:  # the joints, as the controller reads them
+            off = abs(seq._q_seen - seq._q_hold) > RIG.joint_tolerance
+            seen["collared_unsettled"] += bool(off.any())
+        if seq.phase != Phase.MOVE:
             return
         sim = r.sim
         seen["move_cycles"] += 1
@@ -56,6 +64,7 @@ def _round(paper_faithful: bool) -> dict[str, Any]:
         "predicted_s": started["predicted_s"],
         "dragged_s": lr.sim.bit_dragged_s,
         "collisions": lr.sim.collisions,
+        "contact_speeds": lr.sim.contact_speeds_m_s,
         "remaining": [e["remaining_s"] for e in res.events if e["kind"] == EventKind.HOLE_STARTED],
     }
 
@@ -84,6 +93,21 @@ def test_the_paper_mode_is_strictly_sequential_the_overlapped_one_is_not(
     over = rounds["overlapped"]["seen"]
     assert over["feed_out"] > 100  # the feed still coming back, or running out, as the boom moves
     assert over["out_max"] > 0.1  # the rock drill still on its way back when the move began
+
+
+def test_the_approach_overlaps_the_settling_yet_collars_settled_and_slow(
+    rounds: dict[str, dict[str, Any]],
+) -> None:
+    """Overlapped, the move hands over to APPROACH before the joints are in tolerance, but no
+    hole is collared before they are; each zone is entered at its own speed (the valve lag
+    counted), so the rock is met at the slow speed at most, on the simulator's truth."""
+    over = rounds["overlapped"]
+    assert over["seen"]["settling_approach"] > 10  # cycles of approach while still settling
+    for mode, r in rounds.items():
+        assert r["seen"]["collared_unsettled"] == 0, mode
+    speeds = over["contact_speeds"]
+    assert len(speeds) >= 7 and max(speeds) <= 1.1 * RIG.control.approach_slow_m_s, speeds
+    assert rounds["paper"]["seen"]["settling_approach"] == 0
 
 
 def test_overlapped_phases_cut_the_time_around_drilling_at_no_cost_in_accuracy(
