@@ -7,11 +7,9 @@ Per hole, in drilling order, from the boom's pose when the round starts (seconds
                                                     leads the plan by one lag; the PID takes up
                                                     the rest in about two), else settle_paper
     approach  paper:   (e_c − z)/v_fast + z/v_slow  e_c the telescope's extension at contact,
-              overlap: (e_c − c − r)/v_fast         z the creep zone; overlapped, the feed runs
-                       + z'/v_slow (+ z_c/v_creep)  out r = 2 τ v_rapid during the move's end (at
-                                                    most to c = max(z, RUN_OUT_CLEARANCE_M) off
-                                                    the rock), then fast to c; z' the slow zone
-                                                    less the creep zone z_c on a steep facet
+              overlap: z'/v_slow (+ z_c/v_creep)    z the creep zone; overlapped, the fast part
+                                                    runs during the move (z' the slow zone less
+                                                    the creep zone z_c on a steep scanned facet)
     collar    d_c / min(p, f_c v_air)               collaring depth at the collaring feed
     drill     (L − d_c) / p                         p the rock's expected penetration rate
     retract   paper:   L/v_air + e_c/v_fast         rock drill back, then the feeder telescope
@@ -62,10 +60,7 @@ def predict_holes(
         np.array([h.collar_m for h in holes]),
         np.array([h.toe_m for h in holes]),
     )
-    from controller.sequencer.phases import RUN_OUT_CLEARANCE_M  # (phases imports this module)
-
     settle = SETTLE_PAPER_S if paper_faithful else 2.0 * rig.safety.valve_lag_s
-    run_out_m = 2.0 * rig.safety.valve_lag_s * rig.feeder_telescope.velocity_max
     out: list[HolePrediction] = []
     q_from = np.clip(np.asarray(q_start, dtype=float), rig.q_min, rig.q_max)
     for hole, r in zip(holes, reach, strict=True):
@@ -80,12 +75,7 @@ def predict_holes(
         steep = scanned and (hole.slope_deg or 0.0) >= c.contact_creep_slope_deg
         creep = c.contact_creep_zone_m if steep else 0.0
         slow = (zone - creep) / c.approach_slow_m_s + creep / c.contact_creep_m_s
-        if paper_faithful:
-            t += (e_c - zone) / c.approach_fast_m_s + slow
-        else:
-            stop_at = max(zone, RUN_OUT_CLEARANCE_M)
-            fast = max(e_c - stop_at - run_out_m, 0.0) / c.approach_fast_m_s
-            t += fast + slow
+        t += slow if not paper_faithful else (e_c - zone) / c.approach_fast_m_s + slow
         if paper_faithful:
             t += hole.length_m / v_air + e_c / c.approach_fast_m_s
         else:

@@ -629,8 +629,8 @@ def add_commands(sub: Subparsers) -> None:
         "--face-scan",
         action="store_true",
         help="the simulated scanner scans the face first (a PLY point cloud in the workdir, "
-        "or a temporary folder in-process); each hole is approached fast to 1 cm before the "
-        "scanned rock and creeps only there, each zone entered at its speed (controller/facescan.py)",
+        "or a temporary folder in-process); each hole is approached fast to 3 cm before the "
+        "scanned rock and creeps only there (controller/facescan.py)",
     )
     rnd.add_argument("--rig", help=RIG_HELP + "; a calibrated one (jumbo calibrate) aims better")
     rnd.add_argument(

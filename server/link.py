@@ -15,6 +15,7 @@
 from __future__ import annotations
 
 import logging
+import math
 import queue
 import secrets
 import threading
@@ -217,10 +218,11 @@ class RigHub:
         liveliness a moment before the rig has seen a beat, and the rig refuses to be moved until
         it has: an operator's resume in that moment waits instead of being refused. Blocking:
         from the request threads only, never the event loop."""
-        end = time.monotonic() + timeout_s
+        t0 = time.monotonic()
+        end = t0 + timeout_s
         while True:
-            st = self.state(rig_id)
-            if st is not None and st.supervised:
+            st, rx = self.state(rig_id), self.state_rx_s.get(rig_id, -math.inf)
+            if st is not None and st.supervised and rx >= t0:  # said since the wait began
                 return True
             if time.monotonic() >= end:
                 return False

@@ -8,10 +8,11 @@ from __future__ import annotations
 
 import secrets
 from pathlib import Path
-from typing import Literal
 
 from pydantic import Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
+
+from controller.sequencing import SequenceMethod
 
 
 class Settings(BaseSettings):
@@ -63,7 +64,7 @@ class Settings(BaseSettings):
     """Serve ``/docs`` and ``/redoc`` (their pages load scripts from a CDN, which a rig's
     network rarely reaches); the OpenAPI document ``/openapi.json`` is always served."""
 
-    sequence: Literal["optimal", "plan"] = "optimal"
+    sequence: SequenceMethod = "optimal"
     """The drilling order a start sends the rig: the least boom move time under
     ``precedence`` (``controller/sequencing.py``), or the plan's own (``plan``: a site that keeps
     its drawn order, or a rig run ``jumbo controller --paper-faithful`` for a baseline)."""

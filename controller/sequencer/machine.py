@@ -251,6 +251,10 @@ class Sequencer(Phases):
                 self._stop(Phase.FAULT, f"cannot resume the move: {why}")
                 return
             self._moves, self._move_k = moves, 0
+        if resume_to == Phase.APPROACH:
+            # the boom may have been moved while stopped: no collar until it has settled again,
+            # with a fresh settle timeout
+            self._settled, self._unsettled_s = False, 0.0
         for pid in self._pids:
             pid.reset()
         self.monitor.forget()

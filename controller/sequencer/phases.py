@@ -16,7 +16,7 @@ from controller.pid import VALVE_MAX, with_deadband
 from controller.reach import check_holes
 from controller.sequencer.moves import plan_moves
 from controller.sequencer.state import RoundState
-from controller.sequencer.types import ACTIVE, Feedback, Outputs, Phase
+from controller.sequencer.types import ACTIVE, RUN_OUT_CLEARANCE_M, Feedback, Outputs, Phase
 from controller.trajectory import TrajectoryError
 from controller.workspace import retracting_clearance
 
@@ -28,11 +28,6 @@ comes over its hole, clear of a rough face's bumps (Trælen's: 0.1-0.2 m over a 
 rock is met within the funnel, the feed holds there until the boom has settled, farther off the
 boom stops. A 45° cone saved 0.15 s a hole on Trælen, but a scan 15 cm wrong then had the rock
 met 5 cm off the hole (tests/jumbo/test_round.py)."""
-
-RUN_OUT_CLEARANCE_M = 0.02
-"""The feed runs out during the move no nearer than 2 cm to the rock (or the slow zone, if
-farther): the scan's rock is at most 4 mm nearer than it says, and a 30° facet across the 2 cm
-funnel stands 1.2 cm nearer, 1.6 cm in all; the rest is the approach's, with the boom settled."""
 
 RETRACT_SPEED_FRACTION = 0.5
 """An overlapped move counts on the feed coming back at half the speed it is commanded at (the
@@ -158,7 +153,6 @@ class Phases(RoundState):
 
     def _move(self, fb: Feedback, dt: float, out: Outputs) -> None:
         move = self._moves[self._move_k]
-        self._track_q7_speed(fb, dt)  # the approach that follows starts from it
         if fb.contact:
             off_m = self._front_off_m(fb)
             if not (self._feeding_out or self._touched):
@@ -207,7 +201,8 @@ class Phases(RoundState):
                 self._move_t0 = self._t
             else:
                 self._q_hold = self._q_target
-                self._settled, self._unsettled_s = settled, 0.0
+                # the settle timeout runs on from the move's end, as if still in MOVE
+                self._settled, self._unsettled_s = settled, t_rel - move.duration_s
                 self._enter(Phase.APPROACH, self._t)
         elif t_rel > move.duration_s + self.c.settle_timeout_s:
             self._stop(
@@ -249,10 +244,10 @@ class Phases(RoundState):
 
     def _overlap_feed(self, fb: Feedback, out: Outputs) -> None:
         """The feed during an overlapped move. It finishes coming back at the move's start. In
-        the last leg, once the rock drill is back, the feeder telescope runs out at its rapid
-        speed (the rig file's velocity limit: in free air, off the rock) inside a cone about
-        the hole: with the feeder front ``off`` from its place at the hole, it may be out by at
-        most
+        the last leg, once the rock drill is back, the feeder telescope runs out at the fast
+        speed inside a cone about the hole (not the telescope's faster rapid speed: a rock
+        standing out unseen is met at the approach's fast speed at most): with the feeder front
+        ``off`` from its place at the hole, it may be out by at most
 
             e_allow = e_fast − APPROACH_CONE (off − approach_funnel_m),
 
@@ -276,8 +271,7 @@ class Phases(RoundState):
         # towards e_allow at a speed that falls with the distance left (two valve lags to go),
         # so the telescope does not coast past it into the slow zone
         lag = self.rig.safety.valve_lag_s
-        rapid = self.rig.feeder_telescope.velocity_max  # in free air, well off the rock
-        speed = min(rapid, max(0.0, e_allow - fb.q7_m) / (2.0 * lag))
+        speed = min(self.c.approach_fast_m_s, max(0.0, e_allow - fb.q7_m) / (2.0 * lag))
         out.valves[6] = self._q7_velocity_valve(speed)
 
     def _approach(self, fb: Feedback, dt: float, out: Outputs) -> None:
@@ -286,7 +280,6 @@ class Phases(RoundState):
             return  # a PID fault stopped the boom in this cycle
         hole = self.holes[self.index]
         to_rock = self._contact_ext - fb.q7_m
-        self._track_q7_speed(fb, dt)
         if fb.contact and not self._touched:
             self._touched = True
             if self._by_scan and to_rock > self._slow_zone_m:
@@ -304,7 +297,7 @@ class Phases(RoundState):
                     f"joints did not settle within {self.c.settle_timeout_s} s of the move's end",
                 )
                 return
-            if fb.contact or self._coasts_to(to_rock, 0.0) <= self._slow_zone_m:
+            if fb.contact or to_rock <= self._slow_zone_m:
                 out.valves[6] = 0  # no nearer the rock, and no collaring, until they have
                 return
         if fb.contact and fb.feed_pressure_bar >= self.c.contact_pressure_bar:
@@ -328,39 +321,15 @@ class Phases(RoundState):
             self._skip(hole, "no contact with the face within the feeder telescope's reach")
             self._enter(Phase.RETRACT, self._t)
             return
-        creep, slow = self.c.contact_creep_m_s, self.c.approach_slow_m_s
         if fb.contact:  # touching, the pressure not yet built: on at the creep, never faster
-            speed = creep if self._creep_contact else slow
-        elif self._creep_contact and (
-            self._coasts_to(to_rock, creep) <= self.c.contact_creep_zone_m
-        ):
-            speed = creep  # a steep facet: touch it gently, it slides less
-        elif self._coasts_to(to_rock, slow) <= self._slow_zone_m:
-            speed = slow
-        else:
+            speed = self.c.contact_creep_m_s if self._creep_contact else self.c.approach_slow_m_s
+        elif to_rock > self._slow_zone_m:
             speed = self.c.approach_fast_m_s
+        elif self._creep_contact and to_rock <= self.c.contact_creep_zone_m:
+            speed = self.c.contact_creep_m_s  # a steep facet: touch it gently, it slides less
+        else:
+            speed = self.c.approach_slow_m_s
         out.valves[6] = self._q7_velocity_valve(speed)
-
-    def _track_q7_speed(self, fb: Feedback, dt: float) -> None:
-        """The feeder telescope's speed from its encoder, v ← v + (Δθ7/Δt − v) min(1, Δt/30 ms)
-        (in MOVE and APPROACH; a stale reading after a stop only makes the approach slow early)."""
-        if self._q7_last_m is not None and dt > 0:
-            raw = (fb.q7_m - self._q7_last_m) / dt
-            self._q7_speed_m_s += (raw - self._q7_speed_m_s) * min(1.0, dt / 0.03)
-        self._q7_last_m = fb.q7_m
-
-    def _coasts_to(self, to_rock_m: float, v_m_s: float) -> float:
-        """How far from the rock the telescope ends up once slowed to ``v_m_s``: through the
-        rig file's first-order valve lag τ it runs on (v − v_new) τ further,
-
-            to_rock − max(0, v − v_new) τ,
-
-        so each zone of the approach is entered at its own speed, not above it (the
-        paper-faithful mode switches at the zone's edge, as Algorithm 1 does)."""
-        if self.paper_faithful:
-            return to_rock_m
-        extra = max(0.0, self._q7_speed_m_s - v_m_s) * self.rig.safety.valve_lag_s
-        return to_rock_m - extra
 
     def _drilling_outputs(self, fb: Feedback, dt: float, out: Outputs, feed: float) -> float:
         """The drill's outputs; the depth drilled so far (−inf when a PID fault stopped it)."""

@@ -71,9 +71,6 @@ class RoundState:
         self._drill_r0 = 0.0
         self._q7_contact: float | None = None
         """The feeder telescope at this round's last contact with the rock (``None``: none yet)."""
-        self._q7_last_m: float | None = None
-        self._q7_speed_m_s = 0.0
-        """The feeder telescope's speed in MOVE and APPROACH, from its encoder (over ~30 ms)."""
         self._settled = True
         """The joints have come within their tolerance of the hole's pose since the move's end
         (overlapped phases hand over to APPROACH a little before: :data:`.phases.SETTLE_FUNNEL_M`)."""

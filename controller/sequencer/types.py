@@ -31,6 +31,13 @@ class Phase(enum.IntEnum):
     ABORTED = 12
 
 
+RUN_OUT_CLEARANCE_M = 0.02
+"""An overlapped move's feed runs out no nearer than 2 cm to the rock (or the slow zone, if
+farther): the scan's rock is at most 4 mm nearer than it says, and a 30° facet across the 2 cm
+approach funnel stands 1.2 cm nearer, 1.6 cm in all. The approach goes on from there, fast to its
+slow zone while the joints may still settle, and into it only once they have
+(:mod:`controller.sequencer.phases`)."""
+
 ACTIVE = {Phase.RETRACT, Phase.MOVE, Phase.APPROACH, Phase.COLLAR, Phase.DRILL, Phase.RETRACT_DRILL}
 STOPPED = {Phase.PAUSED, Phase.ESTOP, Phase.FAULT}
 

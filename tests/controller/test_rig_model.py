@@ -186,7 +186,7 @@ def test_a_rig_file_made_before_a_field_existed_says_where_to_get_it() -> None:
             "contact_creep_m_s <= approach_slow_m_s <= approach_fast_m_s expected, got 0.006, 0.03, 0.02",
         ),
         (
-            "contact_creep_zone_m = 0.006\n",
+            "contact_creep_zone_m = 0.015\n",
             "contact_creep_zone_m = 0.08\n",
             "contact_creep_zone_m <=",
         ),

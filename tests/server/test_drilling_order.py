@@ -94,7 +94,15 @@ def test_the_start_orders_the_holes_by_move_time_unless_told_to_keep_the_plans(
     tmp_path: Path,
 ) -> None:
     optimal, note = _start(tmp_path / "a")
-    assert sorted(optimal) == sorted(SHUFFLED) and optimal != SHUFFLED
+    assert optimal == [
+        "1",
+        "2",
+        "3",
+        "4",
+        "5",
+        "6",
+        "7",
+    ]  # the proven least, whatever the file's order
     assert "least move time" in note and " ".join(optimal) in note
     kept, note = _start(tmp_path / "b", sequence="plan")
     assert kept == SHUFFLED and "the plan's order" in note
