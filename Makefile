@@ -29,8 +29,14 @@ $(VENV)/.bench: $(VENV)/.test
 
 # The main job: the whole system on the simulated rig (server, controller, simulator, CAN hub);
 # open the URL it prints, log in with the one-time password it prints. Ctrl-C stops everything.
-run: $(VENV)/.main
-	$(BIN)/jumbo up --data var/up
+# The controller runs the rig calibrated, as a commissioned rig does: on the first run the
+# simulated machine is calibrated (about 90 s) into var/calibrated-rig.toml.
+run: var/calibrated-rig.toml
+	$(BIN)/jumbo up --data var/up --rig var/calibrated-rig.toml
+
+var/calibrated-rig.toml: $(VENV)/.main
+	mkdir -p var
+	$(BIN)/jumbo calibrate --in-process --out $@
 
 # Headless: the simulated machine calibrated, then the paper's Trælen round checked, drilled in
 # simulated time with the calibrated rig file and the face scanned first, reported.

@@ -8,14 +8,19 @@ in process by ``jumbo calibrate``'s procedure (24 poses, total station σ 1 mm);
 round on a smooth and on a rough face (round seed ``s``) with the rig file's drawing (the
 paper-faithful baseline: nominal model, no compensation) and with the calibrated rig file. Mean e
 (the simulator's as-drilled truth) and the holes within their type's tolerance; the ratio is
-baseline / calibrated, in this process. Then, for seed 1, a table per error source, each
-switched on alone in the simulator, for both modes.
+baseline / calibrated, in this process. The calibrated rounds have the face scanned (``jumbo
+round --face-scan``); the baseline has no scan. Beside mean e, the mean e across the planned axis
+(what the boom's aim decides) and the rock's floor: the mean e a perfect boom would score, the
+rock's standoff from the plan's face along each planned axis (0 on the smooth face). Then, for
+seed 1, a table per error source, each switched on alone in the simulator, for both modes.
 """
 
 from __future__ import annotations
 
 import argparse
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -26,20 +31,47 @@ from controller.report import build_report
 from controller.rig_model import DEFAULT_RIG_PATH, RigModel, load_rig, parse_rig
 from jumbo.calibrate import calibrate, survey_in_process
 from jumbo.localround import LocalRound
+from sim.face import build_face
 from sim.params import SimParams, load_params
 
 
 def run(
-    rig: RigModel, plan: Plan, face: str, seed: int, true_rig: int | None, params: SimParams
-) -> tuple[float, int, int]:
-    """Mean e (m), holes within tolerance, holes planned."""
-    lr = LocalRound(rig, plan, face, seed, params, true_rig_seed=true_rig)  # type: ignore[arg-type]
+    rig: RigModel,
+    plan: Plan,
+    face: str,
+    seed: int,
+    true_rig: int | None,
+    params: SimParams,
+    scan: bool = False,
+) -> tuple[float, int, int, float]:
+    """Mean e (m), holes within tolerance, holes planned, mean e across the planned axis (m)."""
+    scan_file = Path(tempfile.mkdtemp()) / "scan.ply" if scan else None
+    lr = LocalRound(rig, plan, face, seed, params, true_rig_seed=true_rig, scan_file=scan_file)  # type: ignore[arg-type]
     try:
         res = lr.run()
     finally:
         lr.close()
     rep = build_report(plan, validate_as_drilled(res.as_drilled, "sim"))
-    return float(rep.summary.mean_e or np.nan), rep.summary.within_tolerance, rep.summary.planned
+    s = rep.summary
+    return (
+        float(s.mean_e or np.nan),
+        s.within_tolerance,
+        s.planned,
+        float(s.mean_e_across or np.nan),
+    )
+
+
+def rock_floor_m(plan: Plan, face: str, seed: int, params: SimParams) -> float:
+    """The mean e of a perfect boom on this face: the distance, along each planned hole's axis,
+    from its planned collar to the simulator's rock (the face's relief; 0 on the smooth face)."""
+    collars, toes = plan.collars_m(), plan.toes_m()
+    rock = build_face(collars, toes, face, params.face, seed)  # type: ignore[arg-type]
+    out = []
+    for c, t in zip(collars, toes, strict=True):
+        a = (t - c) / np.linalg.norm(t - c)
+        hit = rock.hit(c - 0.5 * a, a)
+        out.append(abs(hit[0] - 0.5) if hit else np.nan)
+    return float(np.mean(out))
 
 
 def calibrated(nominal: RigModel, plan: Plan, true_rig: int | None, seed: int) -> RigModel:
@@ -57,17 +89,23 @@ def main() -> int:
     plan = load_plan(args.plan)
     p = load_params()
     t0 = time.perf_counter()
-    rows: dict[tuple[str, str], list[tuple[float, int, int]]] = {}
-    print(f"{plan.name or args.plan}, {len(plan.holes)} holes; mean e in cm, within tolerance")
+    rows: dict[tuple[str, str], list[tuple[float, int, int, float]]] = {}
+    floors: dict[str, list[float]] = {}
+    print(
+        f"{plan.name or args.plan}, {len(plan.holes)} holes; mean e in cm (across the planned"
+        " axis), within tolerance; the rock's floor"
+    )
     for s in range(1, args.seeds + 1):
         cal = calibrated(nominal, plan, s, s)
         line = [f"seed {s}:"]
         for face in ("smooth", "rough"):
+            floors.setdefault(face, []).append(rock_floor_m(plan, face, s, p))
             for mode, rig in (("paper-faithful", nominal), ("calibrated", cal)):
-                r = run(rig, plan, face, s, s, p)
+                r = run(rig, plan, face, s, s, p, scan=mode == "calibrated")
                 rows.setdefault((face, mode), []).append(r)
-                line.append(f"{face} {mode} {r[0] * 100:.2f} ({r[1]}/{r[2]})")
-        print("  " + "; ".join(line[1:]), f"[{line[0]}]")
+                line.append(f"{face} {mode} {r[0] * 100:.2f} ({r[3] * 100:.2f}) {r[1]}/{r[2]}")
+            line.append(f"{face} floor {floors[face][-1] * 100:.2f}")
+        print("  " + "; ".join(line[1:]), f"[{line[0]}]", flush=True)
     print("over the seeds:")
     for face in ("smooth", "rough"):
         base = np.array([r[0] for r in rows[(face, "paper-faithful")]])
@@ -75,10 +113,14 @@ def main() -> int:
         within = sum(r[1] for r in rows[(face, "calibrated")])
         planned = sum(r[2] for r in rows[(face, "calibrated")])
         within_b = sum(r[1] for r in rows[(face, "paper-faithful")])
+        across_b = np.mean([r[3] for r in rows[(face, "paper-faithful")]])
+        across = np.mean([r[3] for r in rows[(face, "calibrated")]])
         print(
-            f"  {face:6s} paper-faithful (baseline) mean e {base.mean() * 100:5.2f} cm, "
-            f"within {within_b}/{planned}; calibrated {new.mean() * 100:5.2f} cm, within "
-            f"{within}/{planned} ({100 * within / planned:.0f} %); ratio {base.mean() / new.mean():.1f}x"
+            f"  {face:6s} paper-faithful (baseline) mean e {base.mean() * 100:5.2f} cm "
+            f"(across {across_b * 100:.2f}), within {within_b}/{planned}; calibrated "
+            f"{new.mean() * 100:5.2f} cm (across {across * 100:.2f}), within {within}/{planned} "
+            f"({100 * within / planned:.0f} %); ratio {base.mean() / new.mean():.1f}x; the rock's "
+            f"floor {np.mean(floors[face]) * 100:.2f} cm"
         )
 
     print(

@@ -42,6 +42,7 @@ from controller.report_render import ReportFormat
 from controller.rig_model import RigModel, load_rig
 from controller.sequencing import describe, sequence_plan
 from controller.survey import Registration, load_survey, plan_to_rig, register
+from controller.tolerance import DEFAULT_TOLERANCES_M, cannot_hold
 
 
 def registration(survey_path: str, rig: RigModel, rms_tol: float | None = None) -> Registration:
@@ -65,7 +66,12 @@ def print_registration(reg: Registration, out: TextIO) -> None:
 
 
 def _print_check_table(
-    plan_path: str, rig: RigModel, results: list[HoleReach], sigma_m: np.ndarray | None, out: TextIO
+    plan_path: str,
+    rig: RigModel,
+    results: list[HoleReach],
+    sigma_m: np.ndarray | None,
+    held: list[str | None],
+    out: TextIO,
 ) -> None:
     n_ok = sum(r.reachable for r in results)
     out.write(
@@ -100,7 +106,12 @@ def _print_check_table(
         out.write(row + (f"{sigma_m[i] * 1e3:>12.1f}" if sigma_m is not None else "") + "\n")
         if not r.reachable:
             out.write(f"        └ {r.reason}\n")
+        if held[i]:
+            out.write(f"        └ cannot be held within its tolerance: {held[i]}\n")
     out.write(f"{n_ok} of {len(results)} holes reachable.\n")
+    if sigma_m is not None:
+        n_held = sum(w is None for w in held)
+        out.write(f"{n_held} of {len(results)} holes holdable within their type's tolerance.\n")
 
 
 def cmd_plan_check(args: argparse.Namespace, out: TextIO) -> int:
@@ -121,20 +132,32 @@ def cmd_plan_check(args: argparse.Namespace, out: TextIO) -> int:
             f"{args.plan}: the plan is in the plan (site) frame; give --survey SURVEY to place the rig in it"
         )
     results = check_holes(rig, [h.id for h in plan.holes], plan.collars_m(), plan.toes_m())
+    tol = [DEFAULT_TOLERANCES_M[h.type] for h in plan.holes]
+    held: list[str | None] = (
+        [None] * len(tol)
+        if sigma is None
+        else [cannot_hold(t, float(s)) for t, s in zip(tol, sigma, strict=True)]
+    )
     seq = sequence_plan(rig, plan, args.sequence, precedence(args))
     if args.json:
         holes = []
         for i, r in enumerate(results):
             d: dict[str, Any] = asdict(r) | {"joints": list(r.joints)}
+            d["tolerance_m"] = tol[i]
             if sigma is not None:
                 d["registration_sigma_m"] = float(sigma[i])
+                d["cannot_hold"] = held[i]
             holes.append(d)
         doc: dict[str, Any] = {
             "plan": str(args.plan),
             "rig": rig.name,
             "joint_names": list(rig.joint_names),
             "holes": holes,
-            "summary": {"holes": len(results), "reachable": sum(r.reachable for r in results)},
+            "summary": {
+                "holes": len(results),
+                "reachable": sum(r.reachable for r in results),
+                "cannot_hold": [h.id for h, w in zip(plan.holes, held, strict=True) if w],
+            },
             "sequence": {
                 "method": seq.method,
                 "order": seq.ids,
@@ -148,7 +171,7 @@ def cmd_plan_check(args: argparse.Namespace, out: TextIO) -> int:
     else:
         if reg is not None:
             print_registration(reg, out)
-        _print_check_table(str(args.plan), rig, results, sigma, out)
+        _print_check_table(str(args.plan), rig, results, sigma, held, out)
         out.write(describe(seq) + "\n")
     return EXIT_OK if all(r.reachable for r in results) else EXIT_UNREACHABLE
 

@@ -47,9 +47,39 @@ def load_scan(path: Path) -> np.ndarray:
         loaded = trimesh.load(str(path))
     except (OSError, ValueError, KeyError, IndexError, TypeError) as exc:
         raise JumboError(f"{path}: not a point cloud trimesh can read ({exc})") from None
+    return _points(loaded, str(path))
+
+
+MAX_SCAN_BYTES = 32 * 1024 * 1024
+"""An uploaded scan's limit: 32 MiB, 2.8 million points as binary PLY (a face at 2.5 cm spacing
+is some 50 000)."""
+
+
+def parse_scan(raw: bytes, source: str) -> np.ndarray:
+    """The points of a PLY file's bytes (an upload); :class:`JumboError` naming ``source`` for
+    anything else: a file that is not PLY, or holds no finite points, whatever is in it."""
+    import io
+
+    import trimesh
+
+    if not raw.startswith(b"ply"):
+        raise JumboError(f"{source}: not a PLY file (a PLY file begins with 'ply')")
+    try:
+        loaded = trimesh.load(io.BytesIO(raw), file_type="ply")
+    except Exception as exc:  # hostile bytes: any failure of the reader is a refusal
+        raise JumboError(f"{source}: not a point cloud trimesh can read ({exc})") from None
+    return _points(loaded, source)
+
+
+def _points(loaded: object, source: str) -> np.ndarray:
     points = np.asarray(getattr(loaded, "vertices", ()), dtype=np.float64).reshape(-1, 3)
-    if len(points) == 0 or not np.isfinite(points).all():
-        raise JumboError(f"{path}: a face scan needs finite x, y, z points; it has none usable")
+    if len(points) == 0:
+        raise JumboError(f"{source}: a face scan needs x, y, z points; it has none")
+    bad = int((~np.isfinite(points).all(axis=1)).sum())
+    if bad:
+        raise JumboError(
+            f"{source}: a face scan needs finite x, y, z points; {bad} of its {len(points)} are not"
+        )
     return points
 
 

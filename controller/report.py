@@ -4,6 +4,12 @@ Per hole, with the paper's sign (planned minus drilled, Table 4)::
 
     (dx, dy, dz) = (x1, y1, z1) − (x, y, z),     e = √(dx² + dy² + dz²)     (eq. 19)
 
+split along the planned hole's unit axis â (collar to toe) into what the boom's aim decides and
+what the rock decides::
+
+    e_along = d · â                  (the rock's standoff from the plan's face, + nearer the rig)
+    e_across = ‖d − e_along â‖       (the collar off the planned axis; e² = e_across² + e_along²)
+
 and, where the drilled toe is known, the angle between planned and drilled hole axes and the depth
 deviation (drilled length − planned length). A drilled toe is ``measured`` or ``nominal``; a
 nominal toe is computed, not surveyed, and the report labels it so.
@@ -23,19 +29,7 @@ import numpy as np
 from controller.errors import JumboError
 from controller.plans.asdrilled import AsDrilled
 from controller.plans.model import HoleType, Plan
-
-DEFAULT_TOLERANCES_M: dict[HoleType, float] = {
-    HoleType.CONTOUR: 0.03,
-    HoleType.LIFTER: 0.03,
-    HoleType.CUT: 0.05,
-    HoleType.RELIEF: 0.05,
-    HoleType.STOPING: 0.10,
-    HoleType.UNDEFINED: 0.05,
-}
-"""Collar tolerance (e, m) per hole type. The paper: 4.6 cm "is acceptable for many holes … but is
-insufficient for holes near the tunnel floor and periphery", so contour and lifter holes get 3 cm;
-cut and relief holes keep the cut's geometry within 5 cm; stoping holes between them tolerate 10 cm;
-an untyped hole is held to 5 cm."""
+from controller.tolerance import DEFAULT_TOLERANCES_M
 
 
 @dataclass(frozen=True)
@@ -55,6 +49,10 @@ class HoleDeviation:
     within_tolerance: bool | None
     angle_deviation_deg: float | None
     depth_deviation_m: float | None
+    e_across: float | None = None
+    """The collar's distance from the planned hole axis, m: where the boom aimed."""
+    e_along: float | None = None
+    """The collar's offset along the planned axis, m (+ towards the rig): where the rock was."""
 
     def to_json(self) -> dict[str, Any]:
         d = dict(self.__dict__)
@@ -73,6 +71,8 @@ class Summary:
     std_e: float | None
     within_tolerance: int
     by_type: dict[str, dict[str, Any]] = field(default_factory=dict)
+    mean_e_across: float | None = None
+    max_e_across: float | None = None
 
 
 @dataclass(frozen=True)
@@ -105,6 +105,8 @@ class Report:
                 "max_e": s.max_e,
                 "std_e": s.std_e,
                 "within_tolerance": s.within_tolerance,
+                "mean_e_across": s.mean_e_across,
+                "max_e_across": s.max_e_across,
                 "by_type": s.by_type,
             },
             "timings": self.timings,
@@ -160,6 +162,10 @@ def build_report(
             continue
         delta = np.array(h.collar) - np.array(d.collar)
         e = float(np.linalg.norm(delta))
+        axis = np.array(h.toe) - np.array(h.collar)
+        axis /= np.linalg.norm(axis)
+        along = float(delta @ axis)
+        across = float(np.linalg.norm(delta - along * axis))
         angle = depth = None
         if d.toe is not None:
             ap = np.array(h.toe) - np.array(h.collar)
@@ -183,10 +189,13 @@ def build_report(
                 e <= t,
                 angle,
                 depth,
+                across,
+                along,
             )
         )
     drilled_e = [h.e for h in holes if h.e is not None]
     mean, mx, std = _stats(drilled_e)
+    across_mean, across_max, _ = _stats([h.e_across for h in holes if h.e_across is not None])
     by_type: dict[str, dict[str, Any]] = {}
     for kind in HoleType:
         es = [h.e for h in holes if h.type == kind and h.e is not None]
@@ -212,5 +221,7 @@ def build_report(
         std_e=std,
         within_tolerance=sum(bool(h.within_tolerance) for h in holes),
         by_type=by_type,
+        mean_e_across=across_mean,
+        max_e_across=across_max,
     )
     return Report(plan.name, drilled.name, plan.frame, tol, tuple(holes), summary)

@@ -43,6 +43,8 @@ CSV_COLUMNS = (
     "dy",
     "dz",
     "e",
+    "e_across",
+    "e_along",
     "tolerance_m",
     "within_tolerance",
     "angle_deviation_deg",
@@ -57,7 +59,7 @@ def report_csv(r: Report) -> str:
     out.write(f"# plan: {r.plan_name}\n# as-drilled: {r.as_drilled_name}\n# frame: {r.frame}\n")
     out.write("# sign: planned minus drilled (paper eq. 19)\n")
     out.write(
-        f"# drilled: {s.drilled} of {s.planned}; mean_e: {_f(s.mean_e, 4)}; max_e: {_f(s.max_e, 4)}; std_e: {_f(s.std_e, 4)}; within tolerance: {s.within_tolerance}\n"
+        f"# drilled: {s.drilled} of {s.planned}; mean_e: {_f(s.mean_e, 4)}; max_e: {_f(s.max_e, 4)}; std_e: {_f(s.std_e, 4)}; mean_e_across: {_f(s.mean_e_across, 4)}; within tolerance: {s.within_tolerance}\n"
     )
     w = csv.writer(out, lineterminator="\n")
     w.writerow(CSV_COLUMNS)
@@ -73,6 +75,8 @@ def report_csv(r: Report) -> str:
                 _f(h.dy, 4),
                 _f(h.dz, 4),
                 _f(h.e, 4),
+                _f(h.e_across, 4),
+                _f(h.e_along, 4),
                 _f(h.tolerance_m, 3),
                 "" if h.within_tolerance is None else ("yes" if h.within_tolerance else "no"),
                 _f(h.angle_deviation_deg, 2),
@@ -236,6 +240,8 @@ def _row(h: HoleDeviation) -> str:
         _f(h.dy),
         _f(h.dz),
         _f(h.e),
+        _f(h.e_across),
+        _f(h.e_along),
         _f(h.tolerance_m, 2),
         within,
         _f(h.angle_deviation_deg, 2),
@@ -262,7 +268,9 @@ def report_html(r: Report) -> str:
     nominal = any(h.toe_source == "nominal" for h in r.holes)
     notes = [
         "dx, dy, dz = planned − drilled collar (paper Table 4); e = √(dx² + dy² + dz²) (eq. 19); metres, "
-        f"in the {html.escape(r.frame)} frame."
+        f"in the {html.escape(r.frame)} frame. e across = the drilled collar's distance from the planned "
+        "hole axis (where the boom aimed); e along = its offset along that axis, + towards the rig "
+        "(where the rock stood off the plan's face: no boom can change it); e² = e across² + e along²."
     ]
     if nominal:
         notes.append(
@@ -290,6 +298,8 @@ def report_html(r: Report) -> str:
                 "dy",
                 "dz",
                 "e",
+                "e across",
+                "e along",
                 "tol.",
                 "within",
                 "angle °",
@@ -304,8 +314,8 @@ def report_html(r: Report) -> str:
 <h1>{title}</h1>
 <div class="note">As-drilled survey: {html.escape(r.as_drilled_name or "")}</div>
 <h2>Summary</h2>
-<table><tr><th class="l">holes</th><th>planned</th><th>drilled</th><th>mean e</th><th>max e</th><th>std e</th><th>within tolerance</th></tr>
-<tr><td class="l">all</td><td>{s.planned}</td><td>{s.drilled}</td><td>{_f(s.mean_e)}</td><td>{_f(s.max_e)}</td><td>{_f(s.std_e)}</td><td>{s.within_tolerance} of {s.drilled}</td></tr></table>
+<table><tr><th class="l">holes</th><th>planned</th><th>drilled</th><th>mean e</th><th>max e</th><th>std e</th><th>mean e across</th><th>max e across</th><th>within tolerance</th></tr>
+<tr><td class="l">all</td><td>{s.planned}</td><td>{s.drilled}</td><td>{_f(s.mean_e)}</td><td>{_f(s.max_e)}</td><td>{_f(s.std_e)}</td><td>{_f(s.mean_e_across)}</td><td>{_f(s.max_e_across)}</td><td>{s.within_tolerance} of {s.drilled}</td></tr></table>
 <h2>By hole type</h2>
 <table><tr><th class="l">type</th><th>planned</th><th>drilled</th><th>mean e</th><th>max e</th><th>tolerance</th><th>within</th></tr>{summary_rows}</table>
 <div class="figs"><div><h2>Face view</h2>{face_view_svg(r)}</div><div><h2>Collar deviation e</h2>{histogram_svg(r)}</div></div>

@@ -43,6 +43,11 @@ class HoleIn(BaseModel):
     slope_deg: Annotated[float | None, Field(ge=0.0, le=90.0, allow_inf_nan=False)] = None
     """The scanned rock's slope there: the angle between the hole's axis and the rock's normal.
     On a steep facet the feed touches the rock at the contact creep (the rig file's)."""
+    tolerance_m: Annotated[float | None, Field(gt=0.0, le=1.0, allow_inf_nan=False)] = None
+    """The hole type's collar tolerance (``controller/tolerance.py``): the controller's verdict
+    on the collar at contact is held against it. It sets no motion, so no signature covers it."""
+    registration_sigma_m: Annotated[float | None, Field(ge=0.0, le=1.0, allow_inf_nan=False)] = None
+    """The registration's 1σ collar error at this hole (m), counted into that verdict."""
 
 
 class Empty(Msg):
@@ -234,6 +239,15 @@ class HoleCollared(EventData):
     e_m: float
     """``|deviation_m|``: the controller's own estimate of the collar error, not the scanner's."""
     feeder_telescope_m: float
+    e_along_m: float | None = None
+    """The part of ``deviation_m`` along the planned axis (+ towards the rig): the rock's."""
+    e_across_m: float | None = None
+    """Its distance from the planned axis: the boom's aim."""
+    tolerance_m: float | None = None
+    verdict: Literal["within", "at risk", "out"] | None = None
+    """The live tolerance check (``controller/tolerance.py``), when the hole came with its
+    tolerance."""
+    reason: str = ""
 
 
 class HoleDrilled(EventData):

@@ -42,6 +42,7 @@ from controller.rig_model import RigModel, load_rig
 from controller.sequencing import describe, in_order, sequence_plan
 from controller.survey import plan_to_rig
 from controller.timing import hole_phase_s, round_time
+from controller.tolerance import tolerance_fields
 from controller.wire import EventKind
 from server import cli as server_cli
 from sim import cli as sim_cli
@@ -62,7 +63,9 @@ RoundOutcome = tuple[
 ]
 
 
-def _round_in_process(args: argparse.Namespace, rig: RigModel, plan: Plan) -> RoundOutcome:
+def _round_in_process(
+    args: argparse.Namespace, rig: RigModel, plan: Plan, sigma_m: dict[str, float]
+) -> RoundOutcome:
     import tempfile
 
     from jumbo.faults import Injection, parse_spec
@@ -82,6 +85,7 @@ def _round_in_process(args: argparse.Namespace, rig: RigModel, plan: Plan) -> Ro
         true_rig_seed=true_rig_seed(args),
         scan_file=scan,
         paper_faithful=args.paper_faithful,
+        registration_sigma_m=sigma_m,
     )
     n = len(plan.holes)
 
@@ -128,7 +132,9 @@ def _scanned(path: Path, plan: Plan, timeout_s: float = 30.0) -> dict[str, dict[
     return scan_fields(load_scan(path), [(h.id, h.collar, h.toe) for h in plan.holes])
 
 
-def _round_processes(args: argparse.Namespace, plan: Plan) -> RoundOutcome:
+def _round_processes(
+    args: argparse.Namespace, plan: Plan, sigma_m: dict[str, float]
+) -> RoundOutcome:
     """Hub, simulated rig and controller as child processes; the round driven over Zenoh."""
     import tempfile
     import time
@@ -190,9 +196,12 @@ def _round_processes(args: argparse.Namespace, plan: Plan) -> RoundOutcome:
                 raise JumboError(f"the simulated rig is not ready ({why}); see {workdir}")
             time.sleep(0.1)
         scanned = _scanned(rp.face_scan_file, plan) if args.face_scan else {}
+        held = tolerance_fields(
+            [h.type for h in plan.holes], [sigma_m.get(h.id) for h in plan.holes]
+        )
         holes = [
-            {"id": h.id, "collar": h.collar, "toe": h.toe, **scanned.get(h.id, {})}
-            for h in plan.holes
+            {"id": h.id, "collar": h.collar, "toe": h.toe, **scanned.get(h.id, {}), **tol}
+            for h, tol in zip(plan.holes, held, strict=True)
         ]
         round_id = f"round-{int(time.time())}"
         approval = sign(
@@ -279,8 +288,12 @@ def cmd_round(args: argparse.Namespace, out: TextIO) -> int:
         rig = load_rig(None)  # the paper's model: the drawing, no calibration or compensation
         args.rig = None  # and so for the controller process too
     plan = load_plan(args.plan)
+    sigma_m: dict[str, float] = {}  # the registration's 1σ at each collar, with a survey
     if args.survey:
-        plan = plan_to_rig(plan, registration(args.survey, rig))
+        reg = registration(args.survey, rig)
+        ids = [h.id for h in plan.holes]
+        sigma_m = dict(zip(ids, map(float, reg.point_sigma_m(plan.collars_m())), strict=True))
+        plan = plan_to_rig(plan, reg)
     elif plan.frame != "rig":
         raise JumboError(f"{args.plan}: the plan is in the plan (site) frame; give --survey SURVEY")
     if args.paper_faithful:
@@ -300,11 +313,11 @@ def cmd_round(args: argparse.Namespace, out: TextIO) -> int:
     try:
         if args.in_process:
             status, drilled_ids, skipped, survey_doc, events, sim_s, wall_s, fault = (
-                _round_in_process(args, rig, plan)
+                _round_in_process(args, rig, plan, sigma_m)
             )
         else:
             status, drilled_ids, skipped, survey_doc, events, sim_s, wall_s, fault = (
-                _round_processes(args, plan)
+                _round_processes(args, plan, sigma_m)
             )
     except KeyboardInterrupt:
         sys.stderr.write("\njumbo round: interrupted; every process stopped\n")
@@ -328,7 +341,9 @@ def cmd_round(args: argparse.Namespace, out: TextIO) -> int:
         fmt_ad = {".csv": "csv", ".xml": "iredes"}.get(Path(args.as_drilled).suffix.lower(), "json")
         Path(args.as_drilled).write_text(dump_as_drilled(drilled, fmt_ad), encoding="utf-8")
     live = [
-        {"id": e["hole"], "e_m": e["e_m"]} for e in events if e["kind"] == EventKind.HOLE_COLLARED
+        {"id": e["hole"], "e_m": e["e_m"], "verdict": e.get("verdict"), "reason": e.get("reason")}
+        for e in events
+        if e["kind"] == EventKind.HOLE_COLLARED
     ]
     timing = round_time(events, len(drilled_ids))
     predicted = next(
@@ -342,7 +357,11 @@ def cmd_round(args: argparse.Namespace, out: TextIO) -> int:
         "skipped": skipped,
         "mean_e": mean_e,
         "max_e": max_e,
-        "holes": [{"id": h.id, "e": h.e, "dx": h.dx, "dy": h.dy, "dz": h.dz} for h in report.holes]
+        "mean_e_across": report.summary.mean_e_across if report else None,
+        "holes": [
+            {"id": h.id, "e": h.e, "dx": h.dx, "dy": h.dy, "dz": h.dz, "e_across": h.e_across}
+            for h in report.holes
+        ]
         if report
         else [],
         "live_deviation": live,

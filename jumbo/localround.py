@@ -25,6 +25,7 @@ from controller.facescan import load_scan, scan_fields
 from controller.plans import Plan
 from controller.rig_model import RigModel
 from controller.sequencer import ACTIVE, HoleTarget, Phase, Sequencer
+from controller.tolerance import tolerance_fields
 from controller.wire import EventKind
 from sim.boom import load_boom
 from sim.canio import SimCanNode, open_bus
@@ -81,6 +82,9 @@ class LocalRound:
     (``controller/facescan.py``), as a console would from a real scan."""
     paper_faithful: bool = False
     """The controller runs the paper's strictly sequential Algorithm 1 (no overlapped phases)."""
+    registration_sigma_m: dict[str, float] = field(default_factory=dict)
+    """The registration's 1σ at each hole's collar, for the verdict at contact (a plan brought
+    into the rig frame by a survey; none for a rig-frame plan)."""
 
     def __post_init__(self) -> None:
         if self.plan.frame != "rig":
@@ -151,7 +155,13 @@ class LocalRound:
         plan = self.plan.holes
         axes = [(h.id, h.collar, h.toe) for h in plan]
         scanned = scan_fields(load_scan(self.scan_file), axes) if self.scan_file else {}
-        planned = [HoleTarget(h.id, h.collar, h.toe, **scanned.get(h.id, {})) for h in plan]
+        held = tolerance_fields(
+            [h.type for h in plan], [self.registration_sigma_m.get(h.id) for h in plan]
+        )
+        planned = [
+            HoleTarget(h.id, h.collar, h.toe, **scanned.get(h.id, {}), **tol)
+            for h, tol in zip(plan, held, strict=True)
+        ]
         self.loop.seq.start(round_id, planned if holes is None else holes)
 
     def close(self) -> None:

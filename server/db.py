@@ -142,6 +142,9 @@ class RoundRow(Base):
     created_by: Mapped[str] = mapped_column(String(64))
     created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
     last_state: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
+    drill_order: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
+    """The drilling order of the last approval: ``ids``, ``method``, ``move_s``,
+    ``plan_order_move_s``, ``text`` (``controller.sequencing``); the start sends it."""
     tag: Mapped[str | None] = mapped_column(
         String(16), nullable=True, default=lambda: secrets.token_hex(4)
     )
@@ -153,6 +156,25 @@ class RoundRow(Base):
         """The id the controller knows this round by, ``R<id>-<tag>``: another console's (or an
         earlier database's) round ``R<id>`` is not it. (``R<id>`` for a round without a tag.)"""
         return f"R{self.id}-{self.tag}" if self.tag else f"R{self.id}"
+
+
+class FaceScanRow(Base):
+    """A face scan uploaded for a round, kept as it came; the newest is the round's."""
+
+    __tablename__ = "face_scans"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    round_id: Mapped[int] = mapped_column(ForeignKey("rounds.id"), index=True)
+    filename: Mapped[str] = mapped_column(String(200))
+    frame: Mapped[str] = mapped_column(String(16))
+    """``rig`` (the points are in the rig frame) or ``scanner`` (the survey scanner's own frame,
+    brought into the rig's by the round's survey: ``T_rig_scan``)."""
+    n_points: Mapped[int] = mapped_column(Integer)
+    holes: Mapped[dict[str, Any]] = mapped_column(JSON)
+    """Per hole id, what the scan says on its axis: ``rock_along_m``, ``slope_deg`` (or null)."""
+    source: Mapped[bytes] = mapped_column(LargeBinary)
+    sha256: Mapped[str] = mapped_column(String(64))
+    created_by: Mapped[str] = mapped_column(String(64))
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
 
 
 class EventRow(Base):

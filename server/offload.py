@@ -22,7 +22,10 @@ from concurrent.futures import TimeoutError as FuturesTimeout
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any, TypeVar
 
-from controller.errors import InputError, Problem
+import numpy as np
+
+from controller.errors import InputError, JumboError, Problem
+from controller.facescan import HoleAxis, parse_scan, scan_fields
 from controller.plans import Plan, dump_plan, parse_plan
 from controller.plans.asdrilled import (
     AsDrilled,
@@ -122,6 +125,23 @@ def survey_upload(raw: bytes, rig: RigModel) -> tuple[Survey, dict[str, Any]]:
     """In a worker: the validated survey and its registration (as JSON)."""
     survey = parse_survey(raw, "survey")
     return survey, register(survey, rig, "survey").to_json()
+
+
+def face_scan_upload(
+    raw: bytes, name: str, T_rig_scan: list[list[float]] | None, holes: list[HoleAxis]
+) -> tuple[int, dict[str, dict[str, float | None]]]:
+    """In a worker: a face scan's points (brought into the rig frame by ``T_rig_scan`` when it is
+    in the scanner's) and what they say on each hole's axis; ``InputError`` naming the file."""
+    try:
+        points = parse_scan(raw, name)
+    except JumboError as exc:
+        raise InputError(
+            name, [Problem(None, "(file)", str(exc).removeprefix(f"{name}: "))]
+        ) from None
+    if T_rig_scan is not None:
+        T = np.asarray(T_rig_scan, dtype=np.float64)
+        points = points @ T[:3, :3].T + T[:3, 3]
+    return len(points), scan_fields(points, holes)
 
 
 def as_drilled_upload(raw: bytes, name: str) -> AsDrilled:

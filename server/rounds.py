@@ -31,7 +31,7 @@ from controller.rig_model import RigModel
 from controller.survey import Registration, Survey, plan_to_rig, register
 from controller.timing import hole_phase_s
 from controller.wire import CheckReply, EventKind
-from server.db import AuditRow, EventRow, PlanRow, RoundRow, SurveyRow, utcnow
+from server.db import AuditRow, EventRow, FaceScanRow, PlanRow, RoundRow, SurveyRow, utcnow
 
 
 class RoundStatus(StrEnum):
@@ -86,12 +86,32 @@ def registration_of(rig: RigModel, survey: SurveyRow) -> Registration:
 def plan_in_rig(rig: RigModel, plan_row: PlanRow, survey: SurveyRow | None) -> Plan:
     """The plan's holes in the rig frame: as they are for a rig-frame plan, through the survey's
     ``T_rig_plan`` for a plan-frame (site) plan."""
+    return placed(rig, plan_row, survey)[0]
+
+
+def placed(
+    rig: RigModel, plan_row: PlanRow, survey: SurveyRow | None
+) -> tuple[Plan, dict[str, float]]:
+    """:func:`plan_in_rig`, and the registration's 1σ collar error at each hole (m; none for a
+    rig-frame plan)."""
     plan = plan_of(plan_row)
     if plan.frame == "rig":
-        return plan
+        return plan, {}
     if survey is None:
         raise ConflictError(f"plan {plan_row.id} is in the site frame: the round needs a survey")
-    return plan_to_rig(plan, registration_of(rig, survey))
+    reg = registration_of(rig, survey)
+    sigma = reg.point_sigma_m(plan.collars_m())
+    return plan_to_rig(plan, reg), {h.id: float(s) for h, s in zip(plan.holes, sigma, strict=True)}
+
+
+def latest_face_scan(db: Session, round_id: int) -> FaceScanRow | None:
+    """The round's face scan: the newest uploaded (earlier ones are kept, never used again)."""
+    return db.scalars(
+        select(FaceScanRow)
+        .where(FaceScanRow.round_id == round_id)
+        .order_by(FaceScanRow.id.desc())
+        .limit(1)
+    ).first()
 
 
 ESTOP_RECORD_ATTEMPTS = 40

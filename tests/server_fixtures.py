@@ -5,6 +5,7 @@ from __future__ import annotations
 import re
 import signal
 import subprocess
+import threading
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -13,6 +14,7 @@ from typing import Any
 from fastapi import FastAPI
 from fastapi.testclient import TestClient
 
+from controller import wire
 from jumbo.launch import launch_up
 from server.app import bootstrap, create_app
 from server.auth import add_user
@@ -134,3 +136,50 @@ def listeners_of(pid: int, descendants: bool = True) -> list[str]:
         if pids & tree:
             out.append(line.split()[3])
     return out
+
+
+class ReadyRig:
+    """Online, machine ready, supervised; every hole reachable; the start's holes kept."""
+
+    def __init__(self) -> None:
+        self.started: list[str] = []
+        self.start_holes: list[dict[str, Any]] = []
+
+    def online(self, rig_id: str) -> bool:
+        return True
+
+    def state(self, rig_id: str, max_age_s: float = 2.0) -> wire.State:
+        return wire.State(
+            rig_id=rig_id, t_s=0.0, phase="IDLE", round_id=None, hole=None, joints=(0.0,) * 6,
+            q7_m=0.0, rock_drill_m=0.0, valves=(0,) * 8, faults=(), drilled=(), skipped=(),
+            supervised=True, machine_ok=True,
+        )  # fmt: skip
+
+    def wait_supervised(self, rig_id: str, timeout_s: float = 2.0) -> bool:
+        return True
+
+    def command(self, rig_id: str, verb: str, payload: Any = None, timeout_s: float = 5.0) -> Any:
+        if verb == "check":
+            holes = [
+                wire.HoleCheck(
+                    id=h["id"],
+                    reachable=True,
+                    reason="",
+                    joints=(0.0,) * 7,
+                    feeder_telescope_m=0.3,
+                    move_s=1.0,
+                )
+                for h in payload["holes"]
+            ]
+            data = wire.CheckReply(holes=tuple(holes), move_total_s=float(len(holes)))
+            return wire.Reply(ok=True, data=data.model_dump(mode="json"))
+        if verb == "start":
+            self.started = [h["id"] for h in payload["holes"]]
+            self.start_holes = payload["holes"]
+        return wire.Reply(ok=True)
+
+    def defer(self, job: Any) -> None:
+        threading.Thread(target=job).start()
+
+    def close(self) -> None:
+        pass

@@ -16,7 +16,15 @@ from controller.pid import VALVE_MAX, with_deadband
 from controller.reach import check_holes
 from controller.sequencer.moves import plan_moves
 from controller.sequencer.state import RoundState
-from controller.sequencer.types import ACTIVE, RUN_OUT_CLEARANCE_M, Feedback, Outputs, Phase
+from controller.sequencer.types import (
+    ACTIVE,
+    RUN_OUT_CLEARANCE_M,
+    Feedback,
+    HoleTarget,
+    Outputs,
+    Phase,
+)
+from controller.tolerance import Verdict, verdict_at_contact
 from controller.trajectory import TrajectoryError
 from controller.workspace import retracting_clearance
 
@@ -42,6 +50,34 @@ until they have (on Trælen the joints reach 0.5 mrad 0.25-0.47 s after Ruckig's
 
 FEED_SLACK_M = 0.01
 """How far behind that the feed may be before the boom stops: a centimetre (100 counts)."""
+
+
+def collared(hole: HoleTarget, front_m: np.ndarray, q7_m: float) -> wire.HoleCollared:
+    """The hole's collar as the controller measured it (the feeder front on the rock), split
+    along and across the planned axis â, with the live tolerance verdict where the hole has a
+    tolerance::
+
+        d = planned − front,   e_along = d · â,   e_across = ‖d − e_along â‖"""
+    d = np.array(hole.collar_m) - front_m
+    axis = np.array(hole.toe_m) - np.array(hole.collar_m)
+    axis /= np.linalg.norm(axis)
+    e, along = float(np.linalg.norm(d)), float(d @ axis)
+    verdict: Verdict | None = None
+    why = ""
+    if hole.tolerance_m is not None:
+        verdict, why = verdict_at_contact(e, along, hole.tolerance_m, hole.registration_sigma_m)
+    return wire.HoleCollared(
+        hole=hole.id,
+        collar_rig_m=wire.vec3(front_m),
+        deviation_m=wire.vec3(d),
+        e_m=e,
+        feeder_telescope_m=q7_m,
+        e_along_m=along,
+        e_across_m=float(np.linalg.norm(d - along * axis)),
+        tolerance_m=hole.tolerance_m,
+        verdict=verdict,
+        reason=why,
+    )
 
 
 class Phases(RoundState):
@@ -302,16 +338,7 @@ class Phases(RoundState):
                 return
         if fb.contact and fb.feed_pressure_bar >= self.c.contact_pressure_bar:
             front = self.rig.feeder_front_m(fb.q, fb.q7_m)
-            d = np.array(hole.collar_m) - front
-            self._event(
-                wire.HoleCollared(
-                    hole=hole.id,
-                    collar_rig_m=wire.vec3(front),
-                    deviation_m=wire.vec3(d),
-                    e_m=float(np.linalg.norm(d)),
-                    feeder_telescope_m=fb.q7_m,
-                )
-            )
+            self._event(collared(hole, front, fb.q7_m))
             self._drill_r0 = fb.rock_drill_m
             self._q7_contact = fb.q7_m
             self._collar_rig_m = front

@@ -93,10 +93,22 @@ class HoleTarget:
     ``None`` without a face scan (``controller/facescan.py``)."""
     slope_deg: float | None = None
     """The scanned rock's slope there (angle between the axis and the rock's normal)."""
+    tolerance_m: float | None = None
+    """The hole type's collar tolerance, for the verdict at contact (``controller/tolerance.py``)."""
+    registration_sigma_m: float | None = None
+    """The registration's 1σ collar error at the hole."""
 
     @classmethod
     def of(cls, h: wire.HoleIn) -> HoleTarget:
-        return cls(h.id, h.collar, h.toe, h.rock_along_m, h.slope_deg)
+        return cls(
+            h.id,
+            h.collar,
+            h.toe,
+            h.rock_along_m,
+            h.slope_deg,
+            h.tolerance_m,
+            h.registration_sigma_m,
+        )
 
     def to_wire(self) -> wire.HoleIn:
         return wire.HoleIn(
@@ -105,6 +117,8 @@ class HoleTarget:
             toe=self.toe_m,
             rock_along_m=self.rock_along_m,
             slope_deg=self.slope_deg,
+            tolerance_m=self.tolerance_m,
+            registration_sigma_m=self.registration_sigma_m,
         )
 
     @property

@@ -3,6 +3,7 @@ start, pause, resume, abort, e-stop; events; the as-drilled survey and the repor
 
 from __future__ import annotations
 
+import hashlib
 from datetime import datetime
 from typing import Annotated, Any, Literal
 
@@ -14,15 +15,16 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from controller.approval import holes_digest
-from controller.errors import InputError, JumboError
-from controller.facescan import load_scan, scan_fields
+from controller.errors import InputError, JumboError, Problem
+from controller.facescan import MAX_SCAN_BYTES, MIN_POINTS, load_scan, scan_fields
 from controller.plans.model import MAX_FILE_BYTES
 from controller.report_render import render_report
-from controller.sequencing import describe, sequence_holes
+from controller.sequencing import PlannedSequence, describe, sequence_holes
+from controller.tolerance import DEFAULT_TOLERANCES_M, cannot_hold
 from controller.wire import CheckReply, EventKind
 from server import offload
 from server.api.plans import problems_response
-from server.db import EventRow, PlanRow, RoundRow, SurveyRow, utcnow
+from server.db import EventRow, FaceScanRow, PlanRow, RoundRow, SurveyRow, utcnow
 from server.deps import (
     MAX_ID,
     AppContext,
@@ -43,9 +45,12 @@ from server.rounds import (
     audit,
     checklist,
     holes_for_controller,
+    latest_face_scan,
     pinned_digest,
+    placed,
     plan_in_rig,
     record_estop,
+    registration_of,
     report_for,
 )
 from server.rounds import RoundStatus as S
@@ -97,6 +102,39 @@ class HoleOut(BaseModel):
     """planned | excluded | unreachable | drilling | drilled | skipped"""
     e_m: float | None
     """Collar deviation the controller measured at contact."""
+    tolerance_m: float
+    """The hole type's collar tolerance (``controller/tolerance.py``)."""
+    registration_sigma_m: float | None
+    """The registration's 1σ collar error at the hole (none for a rig-frame plan)."""
+    cannot_hold: str | None
+    """Why the registration alone cannot hold the hole within its tolerance, or none."""
+    verdict: str | None
+    """The controller's tolerance verdict at contact: within, at risk or out."""
+
+
+class FaceScanOut(BaseModel):
+    id: int
+    filename: str
+    frame: str
+    n_points: int
+    holes_on_scan: int
+    created_by: str
+    created_at: datetime
+
+
+def _scan_out(row: FaceScanRow | None) -> FaceScanOut | None:
+    if row is None:
+        return None
+    on = sum(f.get("rock_along_m") is not None for f in row.holes.values())
+    return FaceScanOut(
+        id=row.id,
+        filename=row.filename,
+        frame=row.frame,
+        n_points=row.n_points,
+        holes_on_scan=on,
+        created_by=row.created_by,
+        created_at=row.created_at,
+    )
 
 
 class RoundDetail(RoundOut):
@@ -107,6 +145,11 @@ class RoundDetail(RoundOut):
     state: dict[str, Any] | None
     rig_online: bool
     as_drilled_source: str | None
+    face_scan: FaceScanOut | None
+    """The face scan uploaded for the round (the newest), if any."""
+    drill_order: dict[str, Any] | None
+    """The order approved (``ids``, ``method``, ``move_s``, ``plan_order_move_s``, ``text``),
+    once the round is approved; the start sends it."""
 
 
 class EventOut(BaseModel):
@@ -143,7 +186,7 @@ def detail(db: DbDep, ctx: AppContext, rnd: RoundRow) -> RoundDetail:
     plan_row = db.get(PlanRow, rnd.plan_id)
     survey = db.get(SurveyRow, rnd.survey_id) if rnd.survey_id else None
     assert plan_row is not None
-    plan = plan_in_rig(ctx.rig, plan_row, survey)
+    plan, sigma_m = placed(ctx.rig, plan_row, survey)
     online, machine_ok, state = _rig_status(ctx, rnd.rig_id)
     items = checklist(db, ctx.rig, rnd, online, machine_ok)
     checked = CheckReply.model_validate(rnd.check) if rnd.check is not None else None
@@ -156,6 +199,7 @@ def detail(db: DbDep, ctx: AppContext, rnd: RoundRow) -> RoundDetail:
     ).all()
     status: dict[str, str] = {}
     e_m: dict[str, float] = {}
+    verdict: dict[str, str] = {}
     for ev in events:
         hid = str(ev.data.get("hole"))
         status[hid] = {
@@ -166,6 +210,8 @@ def detail(db: DbDep, ctx: AppContext, rnd: RoundRow) -> RoundDetail:
         }[ev.kind]
         if ev.kind == EventKind.HOLE_COLLARED:
             e_m[hid] = float(ev.data.get("e_m", 0.0))
+            if isinstance(ev.data.get("verdict"), str):
+                verdict[hid] = ev.data["verdict"]
     excluded = set(rnd.excluded)
     holes = []
     for h in plan.holes:
@@ -191,6 +237,10 @@ def detail(db: DbDep, ctx: AppContext, rnd: RoundRow) -> RoundDetail:
                 excluded=h.id in excluded,
                 status=st,
                 e_m=e_m.get(h.id),
+                tolerance_m=DEFAULT_TOLERANCES_M[h.type],
+                registration_sigma_m=sigma_m.get(h.id),
+                cannot_hold=cannot_hold(DEFAULT_TOLERANCES_M[h.type], sigma_m.get(h.id)),
+                verdict=verdict.get(h.id),
             )
         )
     live = state if state and state.get("round_id") == rnd.rig_round else None
@@ -203,6 +253,8 @@ def detail(db: DbDep, ctx: AppContext, rnd: RoundRow) -> RoundDetail:
         state=live or rnd.last_state,
         rig_online=online,
         as_drilled_source=rnd.as_drilled_source,
+        face_scan=_scan_out(latest_face_scan(db, rnd.id)),
+        drill_order=rnd.drill_order if rnd.approved_by else None,
     )
 
 
@@ -315,11 +367,34 @@ def _refuse_unless_ready(d: RoundDetail, what: str) -> None:
 def approve_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> RoundDetail:
     rnd = _round(db, round_id)
     _not_started(rnd, "approve")
-    _refuse_unless_ready(detail(db, ctx, rnd), "approve")
+    d = detail(db, ctx, rnd)
+    _refuse_unless_ready(d, "approve")
+    order = _drilling_order(ctx, [h for h in d.holes if not h.excluded])
+    rnd.drill_order = {
+        "ids": order.ids,
+        "method": order.method,
+        "move_s": order.move_s,
+        "plan_order_move_s": order.plan_order_move_s,
+        "text": describe(order),
+    }
     rnd.status = S.APPROVED
     rnd.approved_by, rnd.approved_at = caller.name, utcnow()
-    audit(db, caller.name, "approve", rnd.id)
+    audit(db, caller.name, "approve", rnd.id, describe(order))
     return detail(db, ctx, rnd)
+
+
+def _drilling_order(ctx: AppContext, kept: list[HoleOut]) -> PlannedSequence:
+    """The order of the holes to drill: least boom move time under the precedences, or the
+    plan's (the server's ``sequence`` setting; ``controller/sequencing.py``)."""
+    return sequence_holes(
+        ctx.rig,
+        [h.id for h in kept],
+        np.array([h.collar_rig_m for h in kept]),
+        np.array([h.toe_rig_m for h in kept]),
+        [h.type for h in kept],
+        ctx.settings.sequence,
+        ctx.settings.ranks(),
+    )
 
 
 @router.post("/{round_id}/start", response_model=RoundDetail)
@@ -330,21 +405,24 @@ def start_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> R
     d = detail(db, ctx, rnd)
     _refuse_unless_ready(d, "start")
     kept = [h for h in d.holes if not h.excluded]
-    order = sequence_holes(
-        ctx.rig,
-        [h.id for h in kept],
-        np.array([h.collar_rig_m for h in kept]),
-        np.array([h.toe_rig_m for h in kept]),
-        [h.type for h in kept],
-        ctx.settings.sequence,
-        ctx.settings.ranks(),
-    )
+    approved = rnd.drill_order or {}
+    if sorted(approved.get("ids", [])) == sorted(h.id for h in kept):
+        ids, note = list(approved["ids"]), str(approved["text"])  # the order approved
+    else:  # approved before the order was kept with the approval
+        order = _drilling_order(ctx, kept)
+        ids, note = order.ids, describe(order)
     by_id = {h.id: h for h in kept}
     holes = [
-        {"id": i, "collar": list(by_id[i].collar_rig_m), "toe": list(by_id[i].toe_rig_m)}
-        for i in order.ids
+        {
+            "id": i,
+            "collar": list(by_id[i].collar_rig_m),
+            "toe": list(by_id[i].toe_rig_m),
+            "tolerance_m": by_id[i].tolerance_m,
+            "registration_sigma_m": by_id[i].registration_sigma_m,
+        }
+        for i in ids
     ]
-    scanned = _with_face_scan(ctx, rnd.rig_id, holes)
+    scanned = _with_face_scan(db, ctx, rnd, holes)
     crid = rnd.rig_round
     ctx.hub.wait_supervised(rnd.rig_id)
     approval = ctx.approval(
@@ -356,15 +434,24 @@ def start_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> R
     if not reply.ok:
         raise HTTPException(409, f"rig {rnd.rig_id} refused the start: {reply.reason}")
     rnd.status = S.RUNNING
-    audit(db, caller.name, "start", rnd.id, f"{len(holes)} holes{scanned}; {describe(order)}")
+    audit(db, caller.name, "start", rnd.id, f"{len(holes)} holes{scanned}; {note}")
     return detail(db, ctx, rnd)
 
 
-def _with_face_scan(ctx: AppContext, rig_id: str, holes: list[dict[str, Any]]) -> str:
-    """Each hole given the scanned rock on its axis and its slope (``controller/facescan.py``),
-    when the rig's face was scanned (``jumbo up``: the simulated scanner's file); the signature
-    covers them, and the controller bounds them. Returns the audit's note."""
-    path = ctx.settings.sim_face_scan.get(rig_id)
+def _with_face_scan(
+    db: Session, ctx: AppContext, rnd: RoundRow, holes: list[dict[str, Any]]
+) -> str:
+    """Each hole given the scanned rock on its axis and its slope (``controller/facescan.py``):
+    from the scan uploaded for the round, if one was, else when the rig's face was scanned by
+    ``jumbo up``'s simulated scanner; the signature covers them, and the controller bounds them.
+    Returns the audit's note."""
+    row = latest_face_scan(db, rnd.id)
+    if row is not None:
+        for h in holes:
+            h.update(row.holes.get(h["id"], {"rock_along_m": None, "slope_deg": None}))
+        on = sum(h["rock_along_m"] is not None for h in holes)
+        return f", face scanned ({on} on the scan {row.filename[:60]}, upload {row.id})"
+    path = ctx.settings.sim_face_scan.get(rnd.rig_id)
     if path is None or not path.exists():
         return ""
     try:
@@ -474,6 +561,71 @@ def round_events(
         .limit(min(max(limit, 1), 5000))
     ).all()
     return [EventOut.model_validate(r, from_attributes=True) for r in rows]
+
+
+@router.post("/{round_id}/face-scan", response_model=RoundDetail, responses={422: {}})
+def upload_face_scan(
+    round_id: PathId,
+    file: UploadFile,
+    caller: Operator,
+    db: DbDep,
+    ctx: CtxDep,
+    frame: Annotated[Literal["rig", "scanner"], Query()] = "rig",
+) -> Any:
+    """The survey scanner's scan of the face for this round (binary or ASCII PLY), in the rig
+    frame or in the scanner's own (``frame=scanner``: brought into the rig's by the round's
+    survey, whose rig targets the same scanner measured). Read in a worker process; what it says
+    on each hole's axis is kept with the file, and the start sends it with the holes. Voids an
+    approval. Refused, naming the file, when it is no point cloud or covers none of the holes."""
+    rnd = _round(db, round_id)
+    _not_started(rnd, "give a face scan to")
+    raw = file.file.read(MAX_SCAN_BYTES + 1)
+    name = (file.filename or "face-scan.ply")[:200]
+    if len(raw) > MAX_SCAN_BYTES:
+        raise HTTPException(413, f"{name}: larger than {MAX_SCAN_BYTES // (1024 * 1024)} MiB")
+    plan_row = db.get(PlanRow, rnd.plan_id)
+    survey = db.get(SurveyRow, rnd.survey_id) if rnd.survey_id else None
+    assert plan_row is not None
+    T_rig_scan = None
+    if frame == "scanner":
+        if survey is None:
+            raise HTTPException(
+                409,
+                f"{name}: a scan in the scanner's frame needs the round's survey (its rig "
+                "targets place the scanner); this round has none: upload it with frame=rig",
+            )
+        T_rig_scan = registration_of(ctx.rig, survey).rig_fit.T.tolist()
+    plan = plan_in_rig(ctx.rig, plan_row, survey)
+    axes = [(h.id, list(h.collar), list(h.toe)) for h in plan.holes]
+    try:
+        n, fields = offload.run(offload.face_scan_upload, raw, name, T_rig_scan, axes, source=name)
+    except InputError as exc:
+        return problems_response(exc)
+    on = sum(f["rock_along_m"] is not None for f in fields.values())
+    if on == 0:
+        why = (
+            f"none of the round's {len(axes)} holes has {MIN_POINTS} scanned points within 5 cm "
+            f"of its axis near its collar: is it this face, and in the {frame} frame?"
+        )
+        return problems_response(InputError(name, [Problem(None, "(file)", why)]))
+    db.add(
+        FaceScanRow(
+            round_id=rnd.id,
+            filename=name,
+            frame=frame,
+            n_points=n,
+            holes=fields,
+            source=raw,
+            sha256=hashlib.sha256(raw).hexdigest(),
+            created_by=caller.name,
+        )
+    )
+    if rnd.status == S.APPROVED:  # the approach changes with the scan: approve it again
+        rnd.status = S.CHECKED
+        rnd.approved_by, rnd.approved_at = None, None
+    audit(db, caller.name, "face-scan", rnd.id, f"{name}: {n} points, {on} of {len(axes)} holes")
+    db.flush()
+    return detail(db, ctx, rnd)
 
 
 @router.post("/{round_id}/as-drilled", response_model=RoundDetail, responses={422: {}})

@@ -14,7 +14,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from controller import wire
-from controller.errors import InputError
+from controller.errors import InputError, JumboError
+from controller.facescan import parse_scan
 from controller.plans import parse_plan
 from controller.plans.asdrilled import (
     parse_as_drilled_csv,
@@ -137,6 +138,36 @@ def test_only_the_schema_error_escapes_a_rig_message(raw: bytes, verb: str) -> N
     for model in (wire.COMMANDS[verb], wire.State, wire.Event, wire.Heartbeat):
         with contextlib.suppress(wire.SchemaError):
             wire.parse(model, raw)
+
+
+PLY_TYPES = ["float", "double", "uchar", "int", "float32", "list uchar int", "bogus", ""]
+ply_documents = st.builds(
+    lambda fmt, count, props, body: (
+        (
+            f"ply\nformat {fmt} 1.0\nelement vertex {count}\n"
+            + "".join(f"property {t} {n}\n" for t, n in props)
+            + "end_header\n"
+        ).encode()
+        + body
+    ),
+    st.sampled_from(["ascii", "binary_little_endian", "binary_big_endian", "bogus"]),
+    st.sampled_from(EDGE_NUMBERS) | st.integers(-5, 10**12).map(str),
+    st.lists(
+        st.tuples(st.sampled_from(PLY_TYPES), st.sampled_from(["x", "y", "z", "w"])), max_size=5
+    ),
+    st.binary(max_size=300) | st.lists(number, max_size=12).map(lambda n: " ".join(n).encode()),
+)
+
+
+@given(ply_documents | st.binary(max_size=400).map(lambda b: b"ply\n" + b))
+def test_only_the_input_error_escapes_the_face_scan_decoder(raw: bytes) -> None:
+    """A face scan's upload, shaped like PLY or not: a refusal naming the file, or finite points."""
+    try:
+        points = parse_scan(raw, "scan.ply")
+    except JumboError as exc:
+        assert str(exc).startswith("scan.ply: ")
+        return
+    assert points.ndim == 2 and points.shape[1] == 3 and math.isfinite(float(points.sum()))
 
 
 def test_a_5000_digit_integer_is_a_clear_error_in_every_json_decoder() -> None:

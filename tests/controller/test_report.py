@@ -7,7 +7,10 @@ import re
 from html.parser import HTMLParser
 from pathlib import Path
 
+import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from controller.errors import JumboError, PlanError
 from controller.plans import HoleType, load_plan
@@ -17,9 +20,12 @@ from controller.plans.asdrilled import (
     parse_as_drilled_csv,
     parse_as_drilled_iredes,
     parse_as_drilled_json,
+    validate_as_drilled,
 )
-from controller.report import DEFAULT_TOLERANCES_M, build_report
+from controller.plans.model import validate_plan_data
+from controller.report import build_report
 from controller.report_render import render_report, report_iredes
+from controller.tolerance import DEFAULT_TOLERANCES_M
 from tests.conftest import PLANS
 
 TABLE5_TRAELEN = [0.076, 0.300, 0.124, 0.269, 0.188, 0.191, 0.190]
@@ -62,6 +68,61 @@ def test_json_has_holes_and_summary() -> None:
     assert set(doc["holes"][0]) >= {"id", "dx", "dy", "dz", "e"}
     assert round(doc["summary"]["mean_e"], 3) == 0.191
     assert doc["summary"]["within_tolerance"] == 0
+
+
+_unit = st.tuples(*[st.floats(-1, 1)] * 3).filter(lambda v: 0.3 < float(np.linalg.norm(v)) < 1)
+_metres = st.floats(-0.5, 0.5)
+
+
+@settings(max_examples=200, deadline=None)
+@given(axis=_unit, along=_metres, across=_metres, turn=st.floats(0, 6.3))
+def test_e_splits_into_across_and_along_the_planned_axis(
+    axis: tuple[float, float, float], along: float, across: float, turn: float
+) -> None:
+    """A drilled collar ``along`` metres towards the rig on the planned axis and ``across`` metres
+    off it, in any direction square to it: the report gives back both, and e² = across² + along²."""
+    a = np.array(axis) / np.linalg.norm(axis)
+    if a[0] < 0.3:
+        a[0] = 0.3  # the plan refuses holes drilled back towards the rig
+        a /= np.linalg.norm(a)
+    u = np.cross(a, [0.0, 0.0, 1.0] if abs(a[2]) < 0.9 else [0.0, 1.0, 0.0])
+    u /= np.linalg.norm(u)
+    w = np.cross(a, u)
+    collar = np.array([10.0, 0.5, 2.0])
+    drilled = collar - along * a + across * (np.cos(turn) * u + np.sin(turn) * w)
+    plan = validate_plan_data(
+        {
+            "frame": "rig",
+            "holes": [{"id": "1", "collar": collar.tolist(), "toe": (collar + 4 * a).tolist()}],
+        },
+        "p.json",
+    )
+    r = build_report(
+        plan,
+        validate_as_drilled(
+            {"frame": "rig", "holes": [{"id": "1", "collar": drilled.tolist()}]}, "d.json"
+        ),
+    )
+    [h] = r.holes
+    assert h.e_along == pytest.approx(along, abs=1e-9)
+    assert h.e_across == pytest.approx(abs(across), abs=1e-9)
+    assert h.e**2 == pytest.approx(h.e_across**2 + h.e_along**2, abs=1e-12)
+    assert r.summary.mean_e_across == pytest.approx(abs(across), abs=1e-9)
+
+
+def test_traelen_e_is_mostly_where_the_rock_stood() -> None:
+    """The paper's Trælen holes: hole 2's 30 cm is 28 cm along the planned axis (the rock 28 cm
+    nearer the rig than the plan's face) and 10.6 cm across it; over the round the boom's aim
+    accounts for a mean 14.6 cm of the 19.1."""
+    r = _traelen()
+    h2 = r.holes[1]
+    assert h2.e_along == pytest.approx(0.280, abs=0.001)
+    assert h2.e_across == pytest.approx(0.106, abs=0.001)
+    assert r.summary.mean_e_across == pytest.approx(0.146, abs=0.001)
+    doc = json.loads(render_report(r, "json"))
+    assert doc["summary"]["mean_e_across"] == pytest.approx(r.summary.mean_e_across)
+    assert "e_across" in render_report(r, "csv").splitlines()[5]
+    assert "e across" in render_report(r, "html")
 
 
 def test_toes_angle_and_depth_with_source() -> None:

@@ -49,7 +49,8 @@ def test_plan_check_json(name: str) -> None:
         assert len(h["joints"]) == 6 and all(isinstance(v, float) for v in h["joints"])
         assert h["feeder_telescope_m"] == pytest.approx(0.30)
         assert h["collar_error_m"] < 1e-4
-    assert doc["summary"] == {"holes": len(doc["holes"]), "reachable": len(doc["holes"])}
+    n = len(doc["holes"])  # a rig-frame plan: no registration, so nothing it cannot hold
+    assert doc["summary"] == {"holes": n, "reachable": n, "cannot_hold": []}
 
 
 def test_unreachable_hole_exit_1_with_reason(tmp_path: Path) -> None:
@@ -146,6 +147,13 @@ def test_plan_check_with_survey_in_every_format() -> None:
         assert 60 <= len(doc["holes"]) <= 120 and all(h["reachable"] for h in doc["holes"])
         sig = [h["registration_sigma_m"] for h in doc["holes"]]
         assert min(sig) > 0.003 and max(sig) < 0.05
+        # live tolerance, before the round: 2σ of the registration beyond the type's tolerance
+        flagged = [h["id"] for h in doc["holes"] if h["cannot_hold"]]
+        assert flagged == doc["summary"]["cannot_hold"] and len(flagged) == 21
+        assert all(
+            (h["cannot_hold"] is not None) == (2 * h["registration_sigma_m"] > h["tolerance_m"])
+            for h in doc["holes"]
+        )
 
 
 def test_plan_check_table_with_survey_shows_registration() -> None:
@@ -159,6 +167,8 @@ def test_plan_check_table_with_survey_shows_registration() -> None:
     assert r.returncode == 0, r.stderr
     assert r.stdout.startswith("registration: RMS ")
     assert "reg 1σ mm" in r.stdout and "74 of 74 holes reachable." in r.stdout
+    assert "53 of 74 holes holdable within their type's tolerance." in r.stdout
+    assert r.stdout.count("└ cannot be held within its tolerance: the registration's") == 21
 
 
 def test_plan_frame_plan_needs_a_survey() -> None:

@@ -238,3 +238,26 @@ def test_a_scan_that_puts_the_rock_too_far_is_distrusted_after_its_first_touch()
     first, second = lr.sim.contact_speeds_m_s
     assert first > 2 * c.approach_slow_m_s and second <= 1.5 * c.approach_slow_m_s, (first, second)
     assert lr.loop.seq._scan_trusted is False
+
+
+def test_the_rig_judges_each_collar_against_its_tolerance_as_it_meets_the_rock() -> None:
+    """Live tolerance: on the rough face of seed 1 the rock stands 6.7 cm beyond the plan's face
+    at hole 1 and 0.7 cm off at hole 2 (the simulator's truth). At contact the controller reads
+    where its front met the rock, within a centimetre of that truth along the axis (the droop it
+    does not model tilts the feed a little), and calls hole 1 out of its 5 cm tolerance, naming
+    the rock, and hole 2 within."""
+    plan = short_plan(2)
+    lr = LocalRound(RIG, plan, "rough", 1, true_rig_seed=None)
+    try:
+        res = lr.run()
+    finally:
+        lr.close()
+    assert res.status == "done"
+    truth = {h.id: h for h in build_report(plan, validate_as_drilled(res.as_drilled, "sim")).holes}
+    live = {e["hole"]: e for e in res.events if e["kind"] == "hole_collared"}
+    assert truth["1"].e_along == pytest.approx(-0.067, abs=0.002)
+    for hid, ev in live.items():
+        assert ev["tolerance_m"] == 0.05  # an untyped hole's
+        assert ev["e_along_m"] == pytest.approx(truth[hid].e_along, abs=0.01)
+    assert live["1"]["verdict"] == "out" and "beyond the plan's face" in live["1"]["reason"]
+    assert live["2"]["verdict"] == "within"

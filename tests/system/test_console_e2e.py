@@ -67,7 +67,8 @@ def test_operator_journey_in_chromium(
         errors: list[str] = []
         page.on("pageerror", lambda e: errors.append(str(e)))
         try:
-            _journey(page, url, one_time, expect)
+            scan = next((tmp_path / "data").glob("rigs/*/face-scan.ply"))  # the simulated scanner's
+            _journey(page, url, one_time, expect, scan)
             # one Ctrl-C with the round page open, its live socket and 3D view connected
             t0 = time.monotonic()
             proc.send_signal(signal.SIGINT)
@@ -87,7 +88,7 @@ def test_operator_journey_in_chromium(
     assert "Traceback" not in log and "Exception in ASGI" not in log, log[-3000:]
 
 
-def _journey(page, url: str, one_time: str, expect) -> None:  # type: ignore[no-untyped-def]
+def _journey(page, url: str, one_time: str, expect, scan: Path) -> None:  # type: ignore[no-untyped-def]
     # log in with the one-time password, then choose a real one
     page.goto(url)
     page.fill("input[name=username]", "admin")
@@ -129,6 +130,11 @@ def _journey(page, url: str, one_time: str, expect) -> None:  # type: ignore[no-
     expect(page.locator("h1")).to_contain_text("Round 1")
     # the 3D view's start-up (software WebGL here) can hold the page's main thread for seconds
     expect(page.frame_locator("#viewer3d").locator("canvas").first).to_be_visible(timeout=90_000)
+    # the face scan, as the survey scanner exported it (here the simulated one's, rig frame)
+    page.set_input_files("#face-scan-file", str(scan))
+    page.select_option("#face-scan-frame", "rig")
+    page.click("#face-scan button[type=submit]")
+    expect(page.locator("#face-scan-info")).to_contain_text("7 of 7 holes on it")
     page.click("#btn-check")
     expect(page.locator("#checklist li[data-key=reachable]")).to_have_class("ok")
     expect(page.locator("#checklist li[data-key=machine]")).to_have_class("ok", timeout=30_000)

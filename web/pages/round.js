@@ -95,6 +95,7 @@ export async function roundPage(id, session) {
     return h("section", { class: "card" }, h("h2", {}, "Approval"),
       h("ul", { class: "checklist", id: "checklist" }, rnd.checklist.map((i) => h("li", { class: i.ok ? "ok" : "bad", "data-key": i.key }, i.text))),
       rnd.approved_by ? h("p", {}, `approved by ${rnd.approved_by} at ${new Date(rnd.approved_at).toLocaleString()}`) : null,
+      rnd.drill_order ? h("p", { id: "drill-order" }, `${rnd.drill_order.text}; the start sends this order`) : null,
       rnd.move_total_s ? h("p", { class: "muted" }, `estimated boom travel ${rnd.move_total_s.toFixed(0)} s (moves only)`) : null,
       canAct ? h("div", { class: "actions" },
         h("button", { id: "btn-check", disabled: !pre, onclick: act("check", { done: "checked" }) }, "Check reachability"),
@@ -103,7 +104,29 @@ export async function roundPage(id, session) {
         h("button", { id: "btn-pause", disabled: s !== S.RUNNING, onclick: act("pause") }, "Pause"),
         h("button", { id: "btn-reset", disabled: !STOPPED.includes(s) && !(state && LATCHED_PHASES.includes(state.phase)), onclick: async () => { if (await resetRigs([rnd.rig_id])) await refresh(); } }, "Reset e-stop"),
         h("button", { id: "btn-resume", disabled: ![S.PAUSED, S.FAULT].includes(s), onclick: act("resume") }, "Resume"),
-        h("button", { id: "btn-abort", disabled: ![S.RUNNING, S.PAUSED, S.FAULT, S.ESTOP].includes(s), onclick: () => confirm("Abort the round? Drilled holes stay drilled.") && act("abort")() }, "Abort")) : null);
+        h("button", { id: "btn-abort", disabled: ![S.RUNNING, S.PAUSED, S.FAULT, S.ESTOP].includes(s), onclick: () => confirm("Abort the round? Drilled holes stay drilled.") && act("abort")() }, "Abort")) : null,
+      faceScan(pre));
+  }
+
+  // The survey scanner's scan of the face (PLY), before the start: where the rock is on each
+  // hole's axis, so the feed runs fast to just before it. A new scan voids the approval.
+  function faceScan(pre) {
+    const fs = rnd.face_scan;
+    const info = fs
+      ? h("p", { id: "face-scan-info" }, `face scan ${fs.filename} (${fs.frame} frame): ${fs.n_points} points, ${fs.holes_on_scan} of ${rnd.holes.length} holes on it · by ${fs.created_by}`)
+      : h("p", { id: "face-scan-info", class: "muted" }, "no face scan uploaded: the feed creeps the last 15 cm before each planned collar (a simulated rig's own scan is used if it has one)");
+    if (!canAct || !pre) return h("div", {}, info);
+    const f = h("input", { type: "file", accept: ".ply", id: "face-scan-file" });
+    const frame = h("select", { id: "face-scan-frame" },
+      h("option", { value: rnd.survey_id ? "scanner" : "rig" }, rnd.survey_id ? "the scanner's frame (placed by the round's survey)" : "the rig frame"),
+      h("option", { value: rnd.survey_id ? "rig" : "scanner" }, rnd.survey_id ? "the rig frame" : "the scanner's frame (needs a survey)"));
+    const err = h("div");
+    return h("form", { id: "face-scan", onsubmit: async (e) => {
+      e.preventDefault(); err.replaceChildren();
+      if (!f.files[0]) return;
+      const fd = new FormData(); fd.append("file", f.files[0]);
+      try { rnd = await write("POST", `/api/rounds/${id}/face-scan?frame=${frame.value}`, fd); flash("face scan attached"); draw(); } catch (x) { err.replaceChildren(problemList(x)); }
+    } }, info, h("label", {}, "Face scan (PLY) ", f), h("label", {}, " in ", frame), err, h("button", { type: "submit" }, "Attach scan"));
   }
 
   function face() {
@@ -117,14 +140,22 @@ export async function roundPage(id, session) {
     return h("section", { class: "card face", id: "face" }, h("h2", {}, "Face (seen from the rig)"), legend(STATUS_COLOURS), faceSvg(pts));
   }
 
+  // Before contact: whether the registration alone can hold the hole; after: the rig's verdict.
+  function holdCell(x) {
+    if (x.verdict) return h("td", { class: x.verdict === "within" ? "" : "bad", "data-verdict": x.verdict }, x.verdict);
+    if (x.cannot_hold) return h("td", { class: "bad", title: x.cannot_hold }, `cannot be held: registration 2σ ${cm(2 * x.registration_sigma_m)} cm`);
+    return h("td", { class: "muted" }, x.registration_sigma_m === null ? "" : `registration 2σ ${cm(2 * x.registration_sigma_m)} cm`);
+  }
+
   function holes() {
     const pre = !STARTED.includes(rnd.status);
     return h("section", { class: "card" }, h("h2", {}, "Holes"), h("table", { id: "holes" },
-      h("thead", {}, h("tr", {}, ["hole", "type", "reachable", "move (s)", "status", "e (cm)", "exclude"].map((t) => h("th", {}, t)))),
+      h("thead", {}, h("tr", {}, ["hole", "type", "reachable", "move (s)", "status", "e at contact, rig-measured (cm)", "tolerance (cm)", "tolerance check", "exclude"].map((t) => h("th", {}, t)))),
       h("tbody", {}, rnd.holes.map((x) => h("tr", { "data-hole": x.id },
         h("td", {}, x.id), h("td", {}, x.type),
         h("td", { class: x.reachable === false ? "bad" : "" }, x.reachable === null ? "not checked" : x.reachable ? "yes" : `no: ${x.reason}`),
-        h("td", { class: "num" }, x.move_s ? x.move_s.toFixed(1) : ""), h("td", {}, x.status), h("td", { class: "num" }, cm(x.e_m)),
+        h("td", { class: "num" }, x.move_s ? x.move_s.toFixed(1) : ""), h("td", {}, x.status),
+        h("td", { class: "num" }, cm(x.e_m)), h("td", { class: "num" }, cm(x.tolerance_m)), holdCell(x),
         h("td", {}, h("input", { type: "checkbox", checked: x.excluded, disabled: !pre || !canAct, onchange: (e) => setExcluded(x.id, e.target.checked) })))))));
   }
 
@@ -158,16 +189,16 @@ export async function roundPage(id, session) {
       const f = h("input", { type: "file", accept: ".json,.csv,.xml" });
       reportBox.replaceChildren(h("h2", {}, "Hole accuracy report"),
         h("p", {}, `as-drilled from: ${rnd.as_drilled_source || "the controller (encoders and model, not a scanner survey)"}`),
-        h("p", {}, `mean e ${cm(s.mean_e)} cm · max ${cm(s.max_e)} cm · ${r.holes.filter((x) => x.e !== null).length} of ${r.holes.length} holes measured`),
+        h("p", {}, `mean e ${cm(s.mean_e)} cm (across the planned axis ${cm(s.mean_e_across)} cm: the boom's aim; the rest is where the rock stood) · max ${cm(s.max_e)} cm · ${r.holes.filter((x) => x.e !== null).length} of ${r.holes.length} holes measured`),
         h("div", { class: "actions" },
           h("a", { href: `/api/rounds/${id}/report?format=html`, target: "_blank", id: "report-html" }, "Open the report (plots, printable)"),
           h("a", { href: `/api/rounds/${id}/report?format=csv&download=true`, id: "report-csv", download: `round-${id}-report.csv` }, "CSV"),
           h("a", { href: `/api/rounds/${id}/report?format=json&download=true` }, "JSON"),
           h("a", { href: `/api/rounds/${id}/report?format=iredes&download=true` }, "IREDES")),
-        h("table", {}, h("thead", {}, h("tr", {}, h("th", {}, "hole"), ["dx (cm)", "dy (cm)", "dz (cm)", "e (cm)"].map((t) => h("th", { class: "num" }, t)))),
+        h("table", {}, h("thead", {}, h("tr", {}, h("th", {}, "hole"), ["dx (cm)", "dy (cm)", "dz (cm)", "e (cm)", "e across (cm)", "e along (cm)"].map((t) => h("th", { class: "num" }, t)))),
           h("tbody", {}, r.holes.map((x) => (x.e === null
-            ? h("tr", {}, h("td", {}, x.id), h("td", { class: "muted", colspan: 4 }, "not drilled"))
-            : h("tr", {}, h("td", {}, x.id), h("td", { class: "num" }, cm(x.dx)), h("td", { class: "num" }, cm(x.dy)), h("td", { class: "num" }, cm(x.dz)), h("td", { class: "num" }, cm(x.e))))))),
+            ? h("tr", {}, h("td", {}, x.id), h("td", { class: "muted", colspan: 6 }, "not drilled"))
+            : h("tr", {}, h("td", {}, x.id), h("td", { class: "num" }, cm(x.dx)), h("td", { class: "num" }, cm(x.dy)), h("td", { class: "num" }, cm(x.dz)), h("td", { class: "num" }, cm(x.e)), h("td", { class: "num" }, cm(x.e_across)), h("td", { class: "num" }, cm(x.e_along))))))),
         canAct ? h("form", { onsubmit: async (e) => {
           e.preventDefault(); upErr.replaceChildren();
           const fd = new FormData(); fd.append("file", f.files[0]);
