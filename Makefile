@@ -4,6 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 
 .PHONY: run round test test-deploy bench lint clean
+.DELETE_ON_ERROR:  # a rig file half written by a failed calibration is not kept as made
 
 $(VENV)/.main: pyproject.toml
 	$(PY) -m venv $(VENV)

@@ -6,7 +6,8 @@ on the same simulated machines as built, seeds, faces and plans. One run; prints
 Per seed ``s``: the simulated machine as built with true-rig seed ``s`` (sim/truth.py), calibrated
 in process by ``jumbo calibrate``'s procedure (24 poses, total station σ 1 mm); then the plan's
 round on a smooth and on a rough face (round seed ``s``) with the rig file's drawing (the
-paper-faithful baseline: nominal model, no compensation) and with the calibrated rig file. Mean e
+paper-faithful baseline: nominal model, no compensation, no face scan; the controller's phases
+as in the other mode) and with the calibrated rig file. Mean e
 (the simulator's as-drilled truth) and the holes within their type's tolerance; the ratio is
 baseline / calibrated, in this process. The calibrated rounds have the face scanned (``jumbo
 round --face-scan``); the baseline has no scan. Beside mean e, the mean e across the planned axis
@@ -45,12 +46,13 @@ def run(
     scan: bool = False,
 ) -> tuple[float, int, int, float]:
     """Mean e (m), holes within tolerance, holes planned, mean e across the planned axis (m)."""
-    scan_file = Path(tempfile.mkdtemp()) / "scan.ply" if scan else None
-    lr = LocalRound(rig, plan, face, seed, params, true_rig_seed=true_rig, scan_file=scan_file)  # type: ignore[arg-type]
-    try:
-        res = lr.run()
-    finally:
-        lr.close()
+    with tempfile.TemporaryDirectory() as tmp:
+        scan_file = Path(tmp) / "scan.ply" if scan else None
+        lr = LocalRound(rig, plan, face, seed, params, true_rig_seed=true_rig, scan_file=scan_file)  # type: ignore[arg-type]
+        try:
+            res = lr.run()
+        finally:
+            lr.close()
     rep = build_report(plan, validate_as_drilled(res.as_drilled, "sim"))
     s = rep.summary
     return (
@@ -71,7 +73,7 @@ def rock_floor_m(plan: Plan, face: str, seed: int, params: SimParams) -> float:
         a = (t - c) / np.linalg.norm(t - c)
         hit = rock.hit(c - 0.5 * a, a)
         out.append(abs(hit[0] - 0.5) if hit else np.nan)
-    return float(np.mean(out))
+    return float(np.nanmean(out))
 
 
 def calibrated(nominal: RigModel, plan: Plan, true_rig: int | None, seed: int) -> RigModel:
@@ -100,8 +102,8 @@ def main() -> int:
         line = [f"seed {s}:"]
         for face in ("smooth", "rough"):
             floors.setdefault(face, []).append(rock_floor_m(plan, face, s, p))
-            for mode, rig in (("paper-faithful", nominal), ("calibrated", cal)):
-                r = run(rig, plan, face, s, s, p, scan=mode == "calibrated")
+            for mode, rig in (("paper-faithful", nominal), ("calibrated+scan", cal)):
+                r = run(rig, plan, face, s, s, p, scan=mode == "calibrated+scan")
                 rows.setdefault((face, mode), []).append(r)
                 line.append(f"{face} {mode} {r[0] * 100:.2f} ({r[3] * 100:.2f}) {r[1]}/{r[2]}")
             line.append(f"{face} floor {floors[face][-1] * 100:.2f}")
@@ -109,15 +111,15 @@ def main() -> int:
     print("over the seeds:")
     for face in ("smooth", "rough"):
         base = np.array([r[0] for r in rows[(face, "paper-faithful")]])
-        new = np.array([r[0] for r in rows[(face, "calibrated")]])
-        within = sum(r[1] for r in rows[(face, "calibrated")])
-        planned = sum(r[2] for r in rows[(face, "calibrated")])
+        new = np.array([r[0] for r in rows[(face, "calibrated+scan")]])
+        within = sum(r[1] for r in rows[(face, "calibrated+scan")])
+        planned = sum(r[2] for r in rows[(face, "calibrated+scan")])
         within_b = sum(r[1] for r in rows[(face, "paper-faithful")])
         across_b = np.mean([r[3] for r in rows[(face, "paper-faithful")]])
-        across = np.mean([r[3] for r in rows[(face, "calibrated")]])
+        across = np.mean([r[3] for r in rows[(face, "calibrated+scan")]])
         print(
             f"  {face:6s} paper-faithful (baseline) mean e {base.mean() * 100:5.2f} cm "
-            f"(across {across_b * 100:.2f}), within {within_b}/{planned}; calibrated "
+            f"(across {across_b * 100:.2f}), within {within_b}/{planned}; calibrated, face scanned "
             f"{new.mean() * 100:5.2f} cm (across {across * 100:.2f}), within {within}/{planned} "
             f"({100 * within / planned:.0f} %); ratio {base.mean() / new.mean():.1f}x; the rock's "
             f"floor {np.mean(floors[face]) * 100:.2f} cm"

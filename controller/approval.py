@@ -39,16 +39,21 @@ KEY_BYTES = 32
 
 
 def holes_digest(holes: Sequence[Any], order: Sequence[str] | None = None) -> str:
-    """SHA-256 over the holes (id, collar, toe, as floats, and the scanned rock's place on the
-    axis and its slope where given: they set how fast the feed nears and touches the face) in
-    drilling order."""
+    """SHA-256 over the holes (id, collar, toe, as floats; the scanned rock's place on the axis
+    and its slope where given: they set how fast the feed nears and touches the face; the
+    tolerance and the registration's σ where given: the rig's verdict on each collar is judged
+    by them) in drilling order. A hole without the optional values digests as it always did."""
+
+    def opt(d: dict[str, Any], *keys: str) -> list[float | None]:
+        return [None if d.get(k) is None else float(d[k]) for k in keys]
 
     def row(h: Any) -> list[Any]:
         d: dict[str, Any] = h if isinstance(h, dict) else h.model_dump()
         out = [d["id"], [float(v) for v in d["collar"]], [float(v) for v in d["toe"]]]
-        scanned = [
-            None if v is None else float(v) for v in (d.get("rock_along_m"), d.get("slope_deg"))
-        ]
+        scanned = opt(d, "rock_along_m", "slope_deg")
+        held = opt(d, "tolerance_m", "registration_sigma_m")
+        if held != [None, None]:
+            return [*out, scanned, held]
         return out if scanned == [None, None] else [*out, scanned]
 
     rows = [row(h) for h in holes]

@@ -50,9 +50,9 @@ def load_scan(path: Path) -> np.ndarray:
     return _points(loaded, str(path))
 
 
-MAX_SCAN_BYTES = 32 * 1024 * 1024
-"""An uploaded scan's limit: 32 MiB, 2.8 million points as binary PLY (a face at 2.5 cm spacing
-is some 50 000)."""
+MAX_SCAN_BYTES = 15 * 1024 * 1024
+"""An uploaded scan's limit: 15 MiB (the server takes no request over 16 MiB), 1.3 million points
+as binary PLY of float32 (a face at 2.5 cm spacing is some 50 000)."""
 
 
 def parse_scan(raw: bytes, source: str) -> np.ndarray:
@@ -115,9 +115,22 @@ HoleAxis = tuple[str, Sequence[float], Sequence[float]]
 """A hole as the scan needs it: id, collar and toe in the scan's frame (the rig's)."""
 
 
+NEAR_COLLAR_M = 1.01
+"""Every point :func:`rock_at_hole` can use lies within this of the collar (``|s|`` ≤ 2 windows
+for the slope's patch, ρ ≤ its radius: √(1.0² + 0.1²) m): the scan is cut to those balls first
+(a k-d tree), so a scan of millions of points costs per hole what its neighbourhood holds."""
+
+
 def scanned_rock(points_m: np.ndarray, holes: Iterable[HoleAxis]) -> dict[str, RockAtHole | None]:
     """Each hole's rock from the scan (``None`` where it has too few points)."""
-    return {i: rock_at_hole(points_m, np.array(c), np.array(t)) for i, c, t in holes}
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(points_m)
+    out: dict[str, RockAtHole | None] = {}
+    for i, c, t in holes:
+        near = tree.query_ball_point(np.asarray(c, dtype=np.float64), NEAR_COLLAR_M)
+        out[i] = rock_at_hole(points_m[np.asarray(near, dtype=np.intp)], np.array(c), np.array(t))
+    return out
 
 
 def scanned_fields(at: RockAtHole | None) -> dict[str, float | None]:
@@ -134,3 +147,23 @@ def scan_fields(
 ) -> dict[str, dict[str, float | None]]:
     """Every hole's start-command fields from the scan: what a console sends with the holes."""
     return {i: scanned_fields(at) for i, at in scanned_rock(points_m, holes).items()}
+
+
+def scan_refusal(
+    rock_along_m: float | None, slope_deg: float | None, clearance_m: float, creep_zone_m: float
+) -> str | None:
+    """Why a controller refuses a hole's scanned values, or ``None``: a rock nearer than the
+    approach clearance (the move would not clear it), or farther beyond the collar than the creep
+    zone without a scan (the feed would run fast where it would have crept), or a slope not in
+    0-90°. The controller's own check (``Sequencer.start``), and the console's at upload."""
+    if rock_along_m is None and slope_deg is None:
+        return None
+    if rock_along_m is None or not -clearance_m <= rock_along_m <= creep_zone_m:
+        return (
+            f"the scanned rock is {rock_along_m} m from the planned collar along the hole's "
+            f"axis; from -{clearance_m:.2f} m (the approach clearance) to +{creep_zone_m:.2f} m "
+            "(the creep zone without a scan) expected: the scan or the plan is wrong"
+        )
+    if slope_deg is not None and not 0.0 <= slope_deg <= 90.0:
+        return f"scanned slope {slope_deg}°; 0 to 90° expected"
+    return None

@@ -18,11 +18,13 @@ model), so the collar it will drill, ``e_rig = ‖planned − front‖``, and
 
 The verdict goes out with the hole's ``hole_collared`` event, with the reason: the part of
 ``e_rig`` along the planned axis is where the rock stood off the plan's face, which no boom can
-change; the part across it is the boom's aim.
+change; the part across it is the boom's aim. An ``out`` is named the rock's when the aim alone
+is within the tolerance, else the aim's.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Literal
 
@@ -69,11 +71,12 @@ def verdict_at_contact(
     band = HOLD_SIGMAS * (sigma_m or 0.0)
     tol_mm, e_mm = tolerance_m * 1e3, e_rig_m * 1e3
     if e_rig_m > tolerance_m:
+        across_m = math.sqrt(max(0.0, e_rig_m**2 - e_along_m**2))
         where = (
             f"the rock stands {abs(e_along_m) * 1e3:.0f} mm "
             f"{'nearer than' if e_along_m > 0 else 'beyond'} the plan's face here"
-            if abs(e_along_m) * 2 >= e_rig_m
-            else "the boom's aim is off the planned axis"
+            if across_m <= tolerance_m  # the aim alone is within: the rock decides it
+            else f"the boom's aim is {across_m * 1e3:.0f} mm off the planned axis"
         )
         return "out", f"collar {e_mm:.0f} mm off its plan, tolerance {tol_mm:.0f} mm: {where}"
     if e_rig_m + band > tolerance_m:

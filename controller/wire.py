@@ -45,8 +45,11 @@ class HoleIn(BaseModel):
     On a steep facet the feed touches the rock at the contact creep (the rig file's)."""
     tolerance_m: Annotated[float | None, Field(gt=0.0, le=1.0, allow_inf_nan=False)] = None
     """The hole type's collar tolerance (``controller/tolerance.py``): the controller's verdict
-    on the collar at contact is held against it. It sets no motion, so no signature covers it."""
-    registration_sigma_m: Annotated[float | None, Field(ge=0.0, le=1.0, allow_inf_nan=False)] = None
+    on the collar at contact is held against it. It sets no motion, but the signature covers it
+    (``holes_digest``): the verdict is the round's quality record."""
+    registration_sigma_m: Annotated[float | None, Field(ge=0.0, le=100.0, allow_inf_nan=False)] = (
+        None
+    )
     """The registration's 1σ collar error at this hole (m), counted into that verdict."""
 
 

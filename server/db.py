@@ -171,7 +171,8 @@ class FaceScanRow(Base):
     n_points: Mapped[int] = mapped_column(Integer)
     holes: Mapped[dict[str, Any]] = mapped_column(JSON)
     """Per hole id, what the scan says on its axis: ``rock_along_m``, ``slope_deg`` (or null)."""
-    source: Mapped[bytes] = mapped_column(LargeBinary)
+    source: Mapped[bytes] = mapped_column(LargeBinary, deferred=True)
+    """The file as it came (up to 15 MiB): loaded only when asked for, never by a round's view."""
     sha256: Mapped[str] = mapped_column(String(64))
     created_by: Mapped[str] = mapped_column(String(64))
     created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)

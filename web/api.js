@@ -10,8 +10,8 @@ export class ApiError extends Error {
   }
 }
 
-export async function api(method, path, body, { raw = false } = {}) {
-  const opts = { method, headers: {}, credentials: "same-origin" };
+export async function api(method, path, body, { raw = false, signal = undefined } = {}) {
+  const opts = { method, headers: {}, credentials: "same-origin", signal };
   if (method !== "GET" && csrf) opts.headers["X-CSRF-Token"] = csrf;
   if (body instanceof FormData) opts.body = body;
   else if (typeof body === "string") { opts.body = body; opts.headers["Content-Type"] = "application/json"; }

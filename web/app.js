@@ -70,15 +70,76 @@ function latchedRigs() {
   return session.rigs.filter((r) => r.state && LATCHED_PHASES.includes(r.state.phase));
 }
 
+// State at a glance: every POLL_S the rigs' states; an answer later than POLL_TIMEOUT_S (or
+// none) is a lost connection, shown in the alarm banner at once (within 2 s of the loss), and
+// the console tries again with a backoff (1, 2, 4, 8 s) and redraws the page when it is back.
+const POLL_S = 0.75, POLL_TIMEOUT_S = 1.0, BACKOFF_MAX_S = 8;
+const connection = { lostAt: null, failures: 0, retryS: 0 };
+
+function rigAlarm(r) {
+  if (!r.online) return { level: "bad", text: `rig ${r.rig_id} OFFLINE: no word from its controller` };
+  const st = r.state;
+  if (!st) return null;
+  const why = st.faults && st.faults.length ? `: ${st.faults.join("; ")}` : "";
+  if (st.phase === "ESTOP") return { level: "bad", text: `rig ${r.rig_id} E-STOP${why}` };
+  if (st.phase === "FAULT") return { level: "bad", text: `rig ${r.rig_id} FAULT${why}` };
+  if (!st.machine_ok) return { level: "bad", text: `rig ${r.rig_id} machine not ready (e-stop pressed, manual mode or no CAN feedback)${why}` };
+  if (st.phase === "PAUSED") return { level: "warn", text: `rig ${r.rig_id} PAUSED${why}` };
+  return null;
+}
+
+function drawAlarm() {
+  const banner = document.getElementById("alarm");
+  const items = [];
+  if (connection.lostAt) {
+    items.push({ level: "bad", text: `connection to the server LOST since ${connection.lostAt.toLocaleTimeString()}: what you see may be stale; retrying${connection.retryS ? ` every ${connection.retryS} s` : ""}` });
+  }
+  if (session.me) for (const r of session.rigs) { const a = rigAlarm(r); if (a) items.push(a); }
+  banner.hidden = !items.length;
+  banner.className = items.some((i) => i.level === "bad") ? "bad" : "warn";
+  banner.replaceChildren(...items.map((i) => h("div", { class: `alarm-item ${i.level}` }, i.text)));
+}
+
+function drawRigs() {
+  document.getElementById("reset-all").hidden = !(session.me && session.me.role !== "viewer" && latchedRigs().length);
+  const stale = connection.lostAt !== null;  // what the server said last: not now
+  document.getElementById("rigs").replaceChildren(...session.rigs.map((r) => {
+    const phase = r.online ? (r.state ? r.state.phase : "no state") : "offline";
+    if (stale) return h("span", { class: "rig stale", title: "the connection to the server is lost" }, `rig ${r.rig_id} unknown (last: ${phase})`);
+    return h("span", { class: `rig ${r.online ? "on" : "off"} phase-${phase.replace(" ", "-")}`, title: `rig ${r.rig_id}: ${phase}` }, `rig ${r.rig_id} ${phase}`);
+  }));
+}
+
 async function pollRigs() {
   if (!session.me || session.me.must_change_password) return;
+  const abort = new AbortController();
+  const timer = setTimeout(() => abort.abort(), POLL_TIMEOUT_S * 1000);
   try {
-    session.rigs = await api("GET", "/api/rigs");
-    document.getElementById("reset-all").hidden = !(session.me.role !== "viewer" && latchedRigs().length);
-    document.getElementById("rigs").replaceChildren(...session.rigs.map((r) =>
-      h("span", { class: `rig ${r.online ? "on" : "off"}`, title: r.online ? "online" : "offline" }, `rig ${r.rig_id}${r.online ? "" : " offline"}`)));
-  } catch { /* shown on the next page load */ }
+    session.rigs = await api("GET", "/api/rigs", undefined, { signal: abort.signal });
+    const back = connection.lostAt !== null;
+    connection.lostAt = null; connection.failures = 0; connection.retryS = 0;
+    drawRigs(); drawAlarm();
+    if (back) { await whoami(); render(); }  // the page as it is now, not as it was when lost
+  } catch (e) {
+    if (e.status === 401) { session.me = null; await whoami(); go("#/login"); return; }
+    connection.failures += 1;
+    if (!connection.lostAt) connection.lostAt = new Date();
+    connection.retryS = Math.min(BACKOFF_MAX_S, 2 ** (connection.failures - 1));
+    drawRigs(); drawAlarm();
+  } finally { clearTimeout(timer); }
 }
+
+async function pollLoop() {
+  await pollRigs();
+  setTimeout(pollLoop, connection.lostAt ? connection.retryS * 1000 : POLL_S * 1000);
+}
+
+// The e-stop's keyboard shortcut: Escape, on every page, whatever has the focus (a stop is
+// never wrong; the operator's hand may be on the keyboard, not on the mouse).
+document.addEventListener("keydown", (e) => {
+  const btn = document.getElementById("estop-all");
+  if (e.key === "Escape" && !btn.hidden) { e.preventDefault(); btn.click(); }
+});
 
 document.getElementById("estop-all").addEventListener("click", async () => {
   const rigs = session.rigs.length ? session.rigs : [{ rig_id: "r1" }];
@@ -86,12 +147,11 @@ document.getElementById("estop-all").addEventListener("click", async () => {
   const failed = results.filter((r) => r.status === "rejected");
   if (failed.length) flash(`E-stop NOT confirmed by ${failed.length} rig(s): ${failed[0].reason.message}`, true);
   else flash("E-stop sent and confirmed by every rig");
-  render();
+  await pollRigs();  // the header and the banner now; the page is never redrawn (blanked) for it
 });
 
 document.getElementById("reset-all").addEventListener("click", async () => {
   if (await resetRigs(latchedRigs().map((r) => r.rig_id))) await pollRigs();
-  render();
 });
 
 export async function refreshSession() { await whoami(); await pollRigs(); }
@@ -99,5 +159,5 @@ export async function refreshSession() { await whoami(); await pollRigs(); }
 window.addEventListener("hashchange", render);
 await whoami();
 await pollRigs();
-setInterval(pollRigs, 2000);
 render();
+setTimeout(pollLoop, POLL_S * 1000);

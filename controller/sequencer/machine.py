@@ -6,6 +6,7 @@ import numpy as np
 
 from controller import wire
 from controller.errors import RoundError
+from controller.facescan import scan_refusal
 from controller.sequencer.moves import plan_moves
 from controller.sequencer.phases import Phases
 from controller.sequencer.state import face_of
@@ -54,19 +55,14 @@ class Sequencer(Phases):
         """A scanned rock nearer than the approach clearance: the move would not clear it. One
         farther than the unscanned creep zone (0.15 m) beyond the collar: the feed would run
         fast where, without the scan, it would creep; a scan that wrong is refused, not used."""
-        along, slope = h.rock_along_m, h.slope_deg
-        if along is None and slope is None:
-            return
-        near = self.rig.feeder.approach_clearance_m
-        far = self.rig.control.approach_slow_zone_m
-        if along is None or not -near <= along <= far:
-            raise RoundError(
-                f"hole {h.id}: the scanned rock is {along} m from the planned collar along the "
-                f"hole's axis; from -{near:.2f} m (the approach clearance) to +{far:.2f} m (the "
-                "creep zone without a scan) expected: the scan or the plan is wrong"
-            )
-        if slope is not None and not 0.0 <= slope <= 90.0:
-            raise RoundError(f"hole {h.id}: scanned slope {slope}°; 0 to 90° expected")
+        why = scan_refusal(
+            h.rock_along_m,
+            h.slope_deg,
+            self.rig.feeder.approach_clearance_m,
+            self.rig.control.approach_slow_zone_m,
+        )
+        if why:
+            raise RoundError(f"hole {h.id}: {why}")
 
     def restore(
         self,

@@ -16,7 +16,7 @@ from sqlalchemy.orm import Session
 
 from controller.approval import holes_digest
 from controller.errors import InputError, JumboError, Problem
-from controller.facescan import MAX_SCAN_BYTES, MIN_POINTS, load_scan, scan_fields
+from controller.facescan import MAX_SCAN_BYTES, MIN_POINTS, load_scan, scan_fields, scan_refusal
 from controller.plans.model import MAX_FILE_BYTES
 from controller.report_render import render_report
 from controller.sequencing import PlannedSequence, describe, sequence_holes
@@ -330,7 +330,7 @@ def check_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> R
     rnd.check = answer.model_dump(mode="json")
     rnd.check_digest = pinned_digest(plan_row, survey)
     rnd.status = S.CHECKED
-    rnd.approved_by, rnd.approved_at = None, None
+    rnd.approved_by, rnd.approved_at, rnd.drill_order = None, None, None
     return detail(db, ctx, rnd)
 
 
@@ -352,7 +352,7 @@ def set_excluded(
     rnd.excluded = sorted(set(body.holes))
     if rnd.status == S.APPROVED:
         rnd.status = S.CHECKED
-        rnd.approved_by, rnd.approved_at = None, None
+        rnd.approved_by, rnd.approved_at, rnd.drill_order = None, None, None
     audit(db, caller.name, "exclude", rnd.id, ", ".join(rnd.excluded) or "(none)")
     return detail(db, ctx, rnd)
 
@@ -406,11 +406,13 @@ def start_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> R
     _refuse_unless_ready(d, "start")
     kept = [h for h in d.holes if not h.excluded]
     approved = rnd.drill_order or {}
-    if sorted(approved.get("ids", [])) == sorted(h.id for h in kept):
-        ids, note = list(approved["ids"]), str(approved["text"])  # the order approved
-    else:  # approved before the order was kept with the approval
-        order = _drilling_order(ctx, kept)
-        ids, note = order.ids, describe(order)
+    if sorted(approved.get("ids", [])) != sorted(h.id for h in kept):
+        raise HTTPException(
+            409,
+            f"round {rnd.id} was approved without the drilling order it would be drilled in "
+            "(before the approval kept it): approve it again",
+        )
+    ids, note = list(approved["ids"]), str(approved["text"])  # the order approved
     by_id = {h.id: h for h in kept}
     holes = [
         {
@@ -601,6 +603,20 @@ def upload_face_scan(
         n, fields = offload.run(offload.face_scan_upload, raw, name, T_rig_scan, axes, source=name)
     except InputError as exc:
         return problems_response(exc)
+    refused = [
+        Problem(hid, "rock_along_m", why)
+        for hid, f in fields.items()
+        if (
+            why := scan_refusal(
+                f["rock_along_m"],
+                f["slope_deg"],
+                ctx.rig.feeder.approach_clearance_m,
+                ctx.rig.control.approach_slow_zone_m,
+            )
+        )
+    ]
+    if refused:  # the rig would refuse the start for these: say so now, naming the holes
+        return problems_response(InputError(name, refused))
     on = sum(f["rock_along_m"] is not None for f in fields.values())
     if on == 0:
         why = (
@@ -622,7 +638,7 @@ def upload_face_scan(
     )
     if rnd.status == S.APPROVED:  # the approach changes with the scan: approve it again
         rnd.status = S.CHECKED
-        rnd.approved_by, rnd.approved_at = None, None
+        rnd.approved_by, rnd.approved_at, rnd.drill_order = None, None, None
     audit(db, caller.name, "face-scan", rnd.id, f"{name}: {n} points, {on} of {len(axes)} holes")
     db.flush()
     return detail(db, ctx, rnd)

@@ -5,6 +5,8 @@ real controller process over Zenoh."""
 
 from __future__ import annotations
 
+import hashlib
+import json
 import os
 import subprocess
 import sys
@@ -317,3 +319,23 @@ def test_the_signature_covers_the_scanned_rock_and_the_controller_bounds_it() ->
         "start", wire.StartCmd(round_id="R1", holes=near, approval=signed_near), _fb(), 0.0
     )
     assert r.ok and h.seq.holes[0].rock_along_m == pytest.approx(0.03)
+
+
+def test_the_signature_covers_the_tolerance_the_rig_judges_each_collar_by() -> None:
+    """A start whose holes carry another tolerance or registration σ than was signed is refused
+    (the verdict at contact would read "within" for what was approved as at risk); holes with
+    neither digest as before."""
+    held = tuple(
+        h.model_copy(update={"tolerance_m": 0.03, "registration_sigma_m": 0.016}) for h in HOLES
+    )
+    loose = (held[0].model_copy(update={"tolerance_m": 0.5}), *held[1:])
+    assert len({holes_digest(HOLES), holes_digest(held), holes_digest(loose)}) == 3
+    rows = [[h.id, [float(v) for v in h.collar], [float(v) for v in h.toe]] for h in HOLES]
+    before = json.dumps({"holes": rows, "order": []}, separators=(",", ":"))
+    assert holes_digest(HOLES) == hashlib.sha256(before.encode()).hexdigest()  # as it always was
+    signed = sign(KEY, "start", "r1", "R1", "olga", NOW, holes_digest(held))
+    h = _handler()
+    r = h.handle("start", wire.StartCmd(round_id="R1", holes=loose, approval=signed), _fb(), 0.0)
+    assert not r.ok and "holes" in r.reason and h.seq.round_id is None
+    r = h.handle("start", wire.StartCmd(round_id="R1", holes=held, approval=signed), _fb(), 0.0)
+    assert r.ok and h.seq.holes[0].tolerance_m == 0.03

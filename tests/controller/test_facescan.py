@@ -73,9 +73,9 @@ def test_a_hole_outside_the_scan_has_no_estimate() -> None:
     [
         (b"not a scan at all", "not a point cloud"),
         (b"ply\nformat ascii 1.0\nelement vertex 0\nproperty float x\nproperty float y\n"
-         b"property float z\nend_header\n", "none usable"),
+         b"property float z\nend_header\n", "it has none"),
         (b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\n"
-         b"property float z\nend_header\nnan 1 2\n", "none usable"),
+         b"property float z\nend_header\nnan 1 2\n", "1 of its 1 are not"),
     ],
 )  # fmt: skip
 def test_a_bad_scan_file_is_refused_with_its_name(
@@ -132,3 +132,32 @@ def test_the_controller_refuses_a_scan_it_cannot_trust_and_takes_nothing(
     assert seq.round_id is None and seq.events == []
     seq.start("R1", [HoleTarget("1", (11.0, 1.0, 2.0), (15.0, 1.0, 2.0), 0.15, 3.0)])
     assert seq.round_id == "R1"
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    seed=st.integers(0, 10_000),
+    offset=st.floats(-0.5, 0.5),
+    spread=st.floats(0.05, 3.0),
+)
+def test_the_cut_to_each_collars_neighbourhood_changes_no_estimate(
+    seed: int, offset: float, spread: float
+) -> None:
+    """The k-d tree cut of the scan (a speed-up for scans of millions of points) gives every
+    hole exactly what the whole cloud gives: no point it leaves out could have counted."""
+    rng = np.random.default_rng(seed)
+    pts = rng.normal(0.0, spread, (4000, 3)) + [11.0 + offset, 0.0, 2.0]
+    holes = [
+        (str(k), (11.0, float(y), 2.0), (15.0, float(y) + 0.2, 2.1))
+        for k, y in enumerate(rng.uniform(-1.5, 1.5, 6))
+    ]
+    cut = scanned_rock(pts, holes)
+    for hid, c, t in holes:
+        whole = rock_at_hole(pts, np.array(c), np.array(t))
+        if whole is None:
+            assert cut[hid] is None
+        else:
+            got = cut[hid]
+            assert got is not None and got.points == whole.points
+            assert got.rock_along_m == pytest.approx(whole.rock_along_m, abs=1e-12)
+            assert got.slope_deg == pytest.approx(whole.slope_deg, abs=1e-9, nan_ok=True)

@@ -110,7 +110,7 @@ def test_e_splits_into_across_and_along_the_planned_axis(
     assert r.summary.mean_e_across == pytest.approx(abs(across), abs=1e-9)
 
 
-def test_traelen_e_is_mostly_where_the_rock_stood() -> None:
+def test_traelen_e_splits_into_the_booms_aim_and_the_rocks_standoff() -> None:
     """The paper's Trælen holes: hole 2's 30 cm is 28 cm along the planned axis (the rock 28 cm
     nearer the rig than the plan's face) and 10.6 cm across it; over the round the boom's aim
     accounts for a mean 14.6 cm of the 19.1."""

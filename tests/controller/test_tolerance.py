@@ -35,7 +35,10 @@ def test_the_verdict_at_contact_follows_the_inequalities(
     band = HOLD_SIGMAS * (sigma or 0.0)
     if e > tol:
         assert verdict == "out"
-        assert ("rock stands" in why) == (abs(along) * 2 >= e)
+        # the rock is blamed only where the aim, the part across the axis, is within the tolerance
+        across = (e**2 - along**2) ** 0.5
+        assert ("rock stands" in why) == (across <= tol), (across, tol, why)
+        assert ("the boom's aim is" in why) == (across > tol)
     elif e + band > tol:
         assert verdict == "at risk"
     else:
@@ -74,6 +77,9 @@ def test_a_rock_standing_off_the_face_is_out_and_named_so() -> None:
         hollow.verdict == "out" and "the rock stands 60 mm beyond the plan's face" in hollow.reason
     )
     aim = collared(_hole(a), np.array(_hole(a).collar_m) + [0.0, 0.05, 0.0], 1.0)
-    assert aim.verdict == "out" and "the boom's aim is off the planned axis" in aim.reason
+    assert aim.verdict == "out" and "the boom's aim is 50 mm off the planned axis" in aim.reason
+    # 40 mm off: 20 along, 34.6 across a 30 mm tolerance: the aim's, though the rock stood off too
+    both = collared(_hole(a), np.array(_hole(a).collar_m) + [-0.02, 0.0346, 0.0], 1.0)
+    assert both.verdict == "out" and "the boom's aim is 35 mm off" in both.reason
     untold = collared(_hole(a, tol=None), np.array(_hole(a).collar_m), 1.0)
     assert untold.verdict is None and untold.reason == ""

@@ -10,7 +10,7 @@ import pytest
 from pydantic import ValidationError
 from sqlalchemy import select
 
-from server.db import AuditRow
+from server.db import AuditRow, RoundRow
 from server.settings import Settings
 from tests.server_fixtures import ReadyRig, Served, serve
 
@@ -107,3 +107,13 @@ def test_the_start_sends_the_order_the_round_was_approved_with(tmp_path: Path) -
         assert d["status"] == "checked" and d["drill_order"] is None
         again = c.post(f"/api/rounds/{rid2}/approve", headers=h).json()["drill_order"]
         assert again["ids"] == [i for i in SHUFFLED if i != "4"]  # the setting is now the plan's
+        c.post(f"/api/rounds/{rid2}/check", headers=h).raise_for_status()  # a new check voids it
+        assert c.get(f"/api/rounds/{rid2}").json()["drill_order"] is None
+        # a round approved before approvals kept their order (an older server): approve again
+        c.post(f"/api/rounds/{rid2}/approve", headers=h).raise_for_status()
+        with srv.ctx.db.session() as s:
+            row = s.get(RoundRow, rid2)
+            assert row is not None and row.drill_order is not None
+            row.drill_order = None
+        r = c.post(f"/api/rounds/{rid2}/start", headers=h)
+        assert r.status_code == 409 and "approve it again" in r.text, r.text

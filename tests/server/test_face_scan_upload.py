@@ -45,6 +45,12 @@ def _ply(points: np.ndarray) -> bytes:
     return out.getvalue()
 
 
+def _wall(x_m: float) -> np.ndarray:
+    """A flat rock face at ``x = x_m`` (rig frame), a point every 2 cm."""
+    ys, zs = np.meshgrid(np.arange(-3.0, 3.0, 0.02), np.arange(0.0, 5.0, 0.02))
+    return np.column_stack([np.full(ys.size, x_m), ys.ravel(), zs.ravel()])
+
+
 def _scans(srv: Served) -> int:
     with srv.ctx.db.session() as s:
         return int(s.scalar(select(func.count(FaceScanRow.id))) or 0)
@@ -73,6 +79,7 @@ def test_a_rig_frame_scan_reaches_the_rig_with_the_holes_and_voids_the_approval(
         assert r.status_code == 200, r.text
         d = r.json()
         assert d["status"] == "checked" and d["approved_by"] is None  # approve it again
+        assert d["drill_order"] is None  # and the order with it
         fs = d["face_scan"]
         assert fs["holes_on_scan"] == 7 and fs["n_points"] == len(points) and fs["frame"] == "rig"
         c.post(f"/api/rounds/{rid}/approve", headers=h).raise_for_status()
@@ -141,6 +148,8 @@ def test_a_scan_in_the_scanners_frame_is_placed_by_the_rounds_survey(tmp_path: P
             "1 of its 1 are not",
         ),
         ("far.ply", _ply(np.array([[50.0, 50.0, 50.0]] * 10)), "none of the round's 7 holes"),
+        # a flat rock 0.2-0.5 m beyond Trælen's collars: the rig would refuse to start on it
+        ("hollow.ply", _ply(_wall(11.5)), "the scanned rock is 0."),
     ],
 )
 def test_a_bad_scan_is_refused_naming_the_file_and_nothing_changes(
@@ -158,6 +167,10 @@ def test_a_bad_scan_is_refused_naming_the_file_and_nothing_changes(
         body = r.json()
         assert body["source"] == name and says in json.dumps(body, ensure_ascii=False), body
         assert c.get(f"/api/rounds/{rid}").json() == before and _scans(srv) == 0
+        if name == "hollow.ply":  # every refused hole named, with the rig's bounds
+            holes = {p["hole"] for p in body["problems"]}
+            assert holes and holes <= {"1", "2", "3", "4", "5", "6", "7"}
+            assert all("+0.15 m (the creep zone" in p["message"] for p in body["problems"])
         r = c.post(
             f"/api/rounds/{rid}/face-scan?frame=scanner", files={"file": (name, raw)}, headers=h
         )

@@ -88,8 +88,8 @@ def test_operator_journey_in_chromium(
     assert "Traceback" not in log and "Exception in ASGI" not in log, log[-3000:]
 
 
-def _journey(page, url: str, one_time: str, expect, scan: Path) -> None:  # type: ignore[no-untyped-def]
-    # log in with the one-time password, then choose a real one
+def _login(page, url: str, one_time: str, expect) -> None:  # type: ignore[no-untyped-def]
+    """Log in with the one-time password, then choose a real one."""
     page.goto(url)
     page.fill("input[name=username]", "admin")
     page.fill("input[name=password]", one_time)
@@ -99,6 +99,10 @@ def _journey(page, url: str, one_time: str, expect, scan: Path) -> None:  # type
     page.fill("input[name=new_password]", NEW_PASSWORD)
     page.click("button[type=submit]")
     expect(page.locator("h1")).to_have_text("Rounds")
+
+
+def _journey(page, url: str, one_time: str, expect, scan: Path) -> None:  # type: ignore[no-untyped-def]
+    _login(page, url, one_time, expect)
 
     # a bad plan: the server's errors beside the file, nothing stored
     page.click("nav >> text=Plans")
@@ -192,6 +196,10 @@ def _journey(page, url: str, one_time: str, expect, scan: Path) -> None:  # type
     page.once("dialog", lambda d: d.accept())
     page.click("#btn-reset")
     expect(page.locator("#round-status")).to_have_text("paused", timeout=10_000)
+    page.click("#btn-resume")  # the confirmation dismissed: nothing is sent, nothing moves
+    page.wait_for_timeout(1_500)
+    expect(page.locator("#round-status")).to_have_text("paused")
+    page.once("dialog", lambda d: d.accept())
     page.click("#btn-resume")
     expect(page.locator("#round-status")).to_have_text("running")
 
@@ -211,6 +219,58 @@ def _journey(page, url: str, one_time: str, expect, scan: Path) -> None:  # type
     report = new.value
     expect(report.locator("svg").first).to_be_visible()
     _shot(report, "7-report")
+
+
+@REALTIME
+def test_the_alarm_banner_on_every_page_and_when_the_server_is_lost(
+    up: tuple[str, str, subprocess.Popen[str]],
+) -> None:
+    """State at a glance: the header's e-stop latches the rig, and a full-width banner says so
+    on every page until the confirmed reset; the connection to the server lost shows in the
+    banner (measured: printed), and the console comes back by itself when it returns."""
+    from playwright.sync_api import expect, sync_playwright
+
+    url, one_time, _ = up
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_FLAGS)
+        page = browser.new_page(viewport={"width": 1280, "height": 900})
+        page.set_default_timeout(30_000)
+        expect.set_options(timeout=30_000)
+        errors: list[str] = []
+        page.on("pageerror", lambda e: errors.append(str(e)))
+        try:
+            _login(page, url, one_time, expect)
+            banner = page.locator("#alarm")
+            expect(banner).to_be_hidden()  # the simulated rig ready and idle: nothing to say
+            expect(page.locator("#rigs")).to_contain_text("rig r1 IDLE")
+            page.keyboard.press("Escape")  # the e-stop's shortcut
+            expect(banner).to_contain_text("rig r1 E-STOP")
+            expect(banner).to_have_class("bad")
+            expect(page.locator("#rigs .phase-ESTOP")).to_have_count(1)
+            for nav, title in (("Plans", "Plans"), ("Surveys", "Surveys"), ("Rounds", "Rounds")):
+                page.click(f"nav >> text={nav}")
+                expect(page.locator("h1")).to_contain_text(title)
+                expect(banner).to_contain_text("rig r1 E-STOP")
+            _shot(page, "banner-estop")
+            page.once("dialog", lambda d: d.accept())
+            page.click("#reset-all")
+            expect(banner).to_be_hidden()
+
+            t0 = time.monotonic()
+            page.context.set_offline(True)
+            expect(banner).to_contain_text("connection to the server LOST")
+            expect(page.locator("#rigs")).to_contain_text("rig r1 unknown (last: IDLE)")
+            print(f"connection loss shown {time.monotonic() - t0:.2f} s after it (target 2 s)")
+            _shot(page, "banner-offline")
+            page.context.set_offline(False)
+            expect(banner).to_be_hidden()
+            expect(page.locator("h1")).to_have_text("Rounds")  # the page drawn again, live
+        except BaseException:
+            _shot(page, "failure-banner")
+            raise
+        finally:
+            browser.close()
+    assert errors == [], errors
 
 
 @REALTIME

@@ -103,7 +103,7 @@ export async function roundPage(id, session) {
         h("button", { id: "btn-start", class: "primary", disabled: s !== S.APPROVED, onclick: act("start", { done: "round started" }) }, "Start"),
         h("button", { id: "btn-pause", disabled: s !== S.RUNNING, onclick: act("pause") }, "Pause"),
         h("button", { id: "btn-reset", disabled: !STOPPED.includes(s) && !(state && LATCHED_PHASES.includes(state.phase)), onclick: async () => { if (await resetRigs([rnd.rig_id])) await refresh(); } }, "Reset e-stop"),
-        h("button", { id: "btn-resume", disabled: ![S.PAUSED, S.FAULT].includes(s), onclick: act("resume") }, "Resume"),
+        h("button", { id: "btn-resume", disabled: ![S.PAUSED, S.FAULT].includes(s), onclick: () => confirm(`Resume round ${rnd.id}? The boom moves again at once.`) && act("resume")() }, "Resume"),
         h("button", { id: "btn-abort", disabled: ![S.RUNNING, S.PAUSED, S.FAULT, S.ESTOP].includes(s), onclick: () => confirm("Abort the round? Drilled holes stay drilled.") && act("abort")() }, "Abort")) : null,
       faceScan(pre));
   }
