@@ -162,7 +162,10 @@ def checklist(
     rnd: RoundRow,
     online: bool,
     machine_ok: bool | None,
+    latched: str | None = None,
 ) -> list[Item]:
+    """What approve and start need, each item with what it says now. ``latched``: the rig's
+    phase when it holds a latched stop (ESTOP, FAULT): nothing starts until it is reset."""
     plan_row = db.get(PlanRow, rnd.plan_id)
     assert plan_row is not None
     survey = db.get(SurveyRow, rnd.survey_id) if rnd.survey_id else None
@@ -213,15 +216,17 @@ def checklist(
             "online", online, f"rig {rnd.rig_id} online" if online else f"rig {rnd.rig_id} offline"
         )
     )
-    items.append(
-        Item(
-            "machine",
-            bool(machine_ok),
-            "machine ready: e-stop released, auto mode, CAN feedback fresh"
-            if machine_ok
-            else "machine not ready: e-stop pressed, manual mode, or no CAN feedback",
+    if latched:
+        machine = Item("machine", False, f"rig {rnd.rig_id} latched in {latched}: reset it first")
+    elif machine_ok:
+        machine = Item(
+            "machine", True, "machine ready: e-stop released, auto mode, CAN feedback fresh"
         )
-    )
+    else:
+        machine = Item(
+            "machine", False, "machine not ready: e-stop pressed, manual mode, or no CAN feedback"
+        )
+    items.append(machine)
     return items
 
 

@@ -73,7 +73,7 @@ function latchedRigs() {
 // State at a glance: every POLL_S the rigs' states; an answer later than POLL_TIMEOUT_S (or
 // none) is a lost connection, shown in the alarm banner at once (within 2 s of the loss), and
 // the console tries again with a backoff (1, 2, 4, 8 s) and redraws the page when it is back.
-const POLL_S = 0.75, POLL_TIMEOUT_S = 1.0, BACKOFF_MAX_S = 8;
+const POLL_S = 0.75, POLL_TIMEOUT_S = 1.0, BACKOFF_MAX_S = 8, REDRAW_AFTER_S = 3;
 const connection = { lostAt: null, failures: 0, retryS: 0 };
 
 function rigAlarm(r) {
@@ -116,10 +116,12 @@ async function pollRigs() {
   const timer = setTimeout(() => abort.abort(), POLL_TIMEOUT_S * 1000);
   try {
     session.rigs = await api("GET", "/api/rigs", undefined, { signal: abort.signal });
-    const back = connection.lostAt !== null;
+    const lostMs = connection.lostAt === null ? 0 : Date.now() - connection.lostAt.getTime();
     connection.lostAt = null; connection.failures = 0; connection.retryS = 0;
     drawRigs(); drawAlarm();
-    if (back) { await whoami(); render(); }  // the page as it is now, not as it was when lost
+    // Back after a real outage: the page as it is now, not as it was when lost. (A slow answer
+    // or two only clears the banner: redrawing would reload the 3D view for nothing.)
+    if (lostMs > REDRAW_AFTER_S * 1000) { await whoami(); render(); }
   } catch (e) {
     if (e.status === 401) { session.me = null; await whoami(); go("#/login"); return; }
     connection.failures += 1;

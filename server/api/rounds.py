@@ -19,6 +19,7 @@ from controller.errors import InputError, JumboError, Problem
 from controller.facescan import MAX_SCAN_BYTES, MIN_POINTS, load_scan, scan_fields, scan_refusal
 from controller.plans.model import MAX_FILE_BYTES
 from controller.report_render import render_report
+from controller.sequencer import Phase
 from controller.sequencing import PlannedSequence, describe, sequence_holes
 from controller.tolerance import DEFAULT_TOLERANCES_M, cannot_hold
 from controller.wire import CheckReply, EventKind
@@ -56,6 +57,9 @@ from server.rounds import (
 from server.rounds import RoundStatus as S
 
 router = APIRouter(prefix="/api/rounds", tags=["rounds"])
+
+LATCHED_PHASES = (Phase.ESTOP.name, Phase.FAULT.name)
+"""The rig's phases that hold a latched stop: the checklist says so until the reset."""
 
 
 class RoundIn(BaseModel):
@@ -188,7 +192,9 @@ def detail(db: DbDep, ctx: AppContext, rnd: RoundRow) -> RoundDetail:
     assert plan_row is not None
     plan, sigma_m = placed(ctx.rig, plan_row, survey)
     online, machine_ok, state = _rig_status(ctx, rnd.rig_id)
-    items = checklist(db, ctx.rig, rnd, online, machine_ok)
+    phase = state.get("phase") if state else None
+    latched = phase if online and phase in LATCHED_PHASES else None
+    items = checklist(db, ctx.rig, rnd, online, machine_ok, latched)
     checked = CheckReply.model_validate(rnd.check) if rnd.check is not None else None
     check = {h.id: h for h in checked.holes} if checked else {}
     events = db.scalars(
