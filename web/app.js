@@ -106,7 +106,8 @@ function drawRigs() {
   document.getElementById("rigs").replaceChildren(...session.rigs.map((r) => {
     const phase = r.online ? (r.state ? r.state.phase : "no state") : "offline";
     if (stale) return h("span", { class: "rig stale", title: "the connection to the server is lost" }, `rig ${r.rig_id} unknown (last: ${phase})`);
-    return h("span", { class: `rig ${r.online ? "on" : "off"} phase-${phase.replace(" ", "-")}`, title: `rig ${r.rig_id}: ${phase}` }, `rig ${r.rig_id} ${phase}`);
+    // the phase by colour, and its name drawn by the style sheet (data-phase), the text as before
+    return h("span", { class: `rig ${r.online ? "on" : "off"} phase-${phase.replace(" ", "-")}`, "data-phase": r.online ? phase : null, title: `rig ${r.rig_id}: ${phase}` }, `rig ${r.rig_id}${r.online ? "" : " offline"}`);
   }));
 }
 

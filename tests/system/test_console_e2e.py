@@ -242,11 +242,11 @@ def test_the_alarm_banner_on_every_page_and_when_the_server_is_lost(
             _login(page, url, one_time, expect)
             banner = page.locator("#alarm")
             expect(banner).to_be_hidden()  # the simulated rig ready and idle: nothing to say
-            expect(page.locator("#rigs")).to_contain_text("rig r1 IDLE")
+            expect(page.locator("#rigs .rig.on")).to_have_attribute("data-phase", "IDLE")
             page.keyboard.press("Escape")  # the e-stop's shortcut
             expect(banner).to_contain_text("rig r1 E-STOP")
             expect(banner).to_have_class("bad")
-            expect(page.locator("#rigs .phase-ESTOP")).to_have_count(1)
+            expect(page.locator("#rigs .phase-ESTOP")).to_have_attribute("data-phase", "ESTOP")
             for nav, title in (("Plans", "Plans"), ("Surveys", "Surveys"), ("Rounds", "Rounds")):
                 page.click(f"nav >> text={nav}")
                 expect(page.locator("h1")).to_contain_text(title)
