@@ -165,7 +165,8 @@ def checklist(
     latched: str | None = None,
 ) -> list[Item]:
     """What approve and start need, each item with what it says now. ``latched``: the rig's
-    phase when it holds a latched stop (ESTOP, FAULT): nothing starts until it is reset."""
+    phase when it holds a latched stop (ESTOP, FAULT): the item says so (a round may still be
+    approved meanwhile; the rig itself refuses the start until the reset)."""
     plan_row = db.get(PlanRow, rnd.plan_id)
     assert plan_row is not None
     survey = db.get(SurveyRow, rnd.survey_id) if rnd.survey_id else None
@@ -216,8 +217,13 @@ def checklist(
             "online", online, f"rig {rnd.rig_id} online" if online else f"rig {rnd.rig_id} offline"
         )
     )
-    if latched:
-        machine = Item("machine", False, f"rig {rnd.rig_id} latched in {latched}: reset it first")
+    if latched and machine_ok:  # approvable; the rig refuses the start until the reset
+        machine = Item(
+            "machine",
+            True,
+            f"machine ready, but rig {rnd.rig_id} holds a latched {latched}: "
+            "reset it before the start",
+        )
     elif machine_ok:
         machine = Item(
             "machine", True, "machine ready: e-stop released, auto mode, CAN feedback fresh"

@@ -73,7 +73,7 @@ function latchedRigs() {
 // State at a glance: every POLL_S the rigs' states; an answer later than POLL_TIMEOUT_S (or
 // none) is a lost connection, shown in the alarm banner at once (within 2 s of the loss), and
 // the console tries again with a backoff (1, 2, 4, 8 s) and redraws the page when it is back.
-const POLL_S = 0.75, POLL_TIMEOUT_S = 1.0, BACKOFF_MAX_S = 8, REDRAW_AFTER_S = 3;
+const POLL_S = 1.0, POLL_TIMEOUT_S = 1.0, BACKOFF_MAX_S = 8, REDRAW_AFTER_S = 3;
 const connection = { lostAt: null, failures: 0, retryS: 0 };
 
 function rigAlarm(r) {

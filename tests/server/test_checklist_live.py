@@ -1,5 +1,6 @@
-"""The round's checklist says what is true now: a rig latched in e-stop or fault is not "ready",
-and approve and start are refused naming it until the reset."""
+"""The round's checklist says what is true now: a rig latched in e-stop or fault is named so (not
+"e-stop released"), until the reset. (Approving meanwhile is allowed; the rig refuses the
+start until the reset: tests/system/test_server_rig.py.)"""
 
 from __future__ import annotations
 
@@ -34,15 +35,14 @@ def test_a_latched_rig_is_not_ready_until_its_reset(tmp_path: Path) -> None:
         rid = c.post("/api/rounds", json={"plan_id": pid}, headers=h).json()["id"]
         d = c.post(f"/api/rounds/{rid}/check", headers=h).json()
         machine = next(i for i in d["checklist"] if i["key"] == "machine")
-        assert not machine["ok"] and machine["text"] == "rig r1 latched in ESTOP: reset it first"
-        r = c.post(f"/api/rounds/{rid}/approve", headers=h)
-        assert r.status_code == 409 and "latched in ESTOP: reset it first" in r.text
+        assert machine["text"] == (
+            "machine ready, but rig r1 holds a latched ESTOP: reset it before the start"
+        )
         rig.phase = "FAULT"
         d = c.get(f"/api/rounds/{rid}").json()
-        assert "latched in FAULT" in next(
-            i["text"] for i in d["checklist"] if i["key"] == "machine"
-        )
+        text = next(i["text"] for i in d["checklist"] if i["key"] == "machine")
+        assert "holds a latched FAULT" in text and "e-stop released" not in text
         rig.phase = "IDLE"  # reset
         d = c.get(f"/api/rounds/{rid}").json()
-        assert next(i for i in d["checklist"] if i["key"] == "machine")["ok"]
-        assert c.post(f"/api/rounds/{rid}/approve", headers=h).json()["status"] == "approved"
+        text = next(i["text"] for i in d["checklist"] if i["key"] == "machine")
+        assert text == "machine ready: e-stop released, auto mode, CAN feedback fresh"
