@@ -29,7 +29,7 @@ import numpy as np
 from controller.errors import JumboError
 from controller.plans.asdrilled import AsDrilled
 from controller.plans.model import HoleType, Plan
-from controller.tolerance import DEFAULT_TOLERANCES_M
+from controller.tolerance import DEFAULT_TOLERANCES_M, along_across
 
 
 @dataclass(frozen=True)
@@ -162,10 +162,7 @@ def build_report(
             continue
         delta = np.array(h.collar) - np.array(d.collar)
         e = float(np.linalg.norm(delta))
-        axis = np.array(h.toe) - np.array(h.collar)
-        axis /= np.linalg.norm(axis)
-        along = float(delta @ axis)
-        across = float(np.linalg.norm(delta - along * axis))
+        along, across = along_across(delta, h.collar, h.toe)
         angle = depth = None
         if d.toe is not None:
             ap = np.array(h.toe) - np.array(h.collar)

@@ -28,6 +28,8 @@ import math
 from collections.abc import Sequence
 from typing import Literal
 
+import numpy as np
+
 from controller.plans.model import HoleType
 
 DEFAULT_TOLERANCES_M: dict[HoleType, float] = {
@@ -57,6 +59,20 @@ def cannot_hold(tolerance_m: float, sigma_m: float | None) -> str | None:
         f"{HOLD_SIGMAS:g}σ = {HOLD_SIGMAS * sigma_m * 1e3:.1f} mm exceeds the tolerance "
         f"{tolerance_m * 1e3:.0f} mm (more targets, or targets nearer the face, shrink it)"
     )
+
+
+def along_across(
+    d_m: Sequence[float], collar_m: Sequence[float], toe_m: Sequence[float]
+) -> tuple[float, float]:
+    """A collar deviation ``d`` split along the planned hole's unit axis â (collar to toe)::
+
+    e_along = d · â        (+ towards the rig when d = planned − drilled)
+    e_across = ‖d − e_along â‖"""
+    d = np.asarray(d_m, dtype=np.float64)
+    axis = np.asarray(toe_m, dtype=np.float64) - np.asarray(collar_m, dtype=np.float64)
+    axis /= np.linalg.norm(axis)
+    along = float(d @ axis)
+    return along, float(np.linalg.norm(d - along * axis))
 
 
 Verdict = Literal["within", "at risk", "out"]

@@ -24,7 +24,7 @@ from controller.sequencer.types import (
     Outputs,
     Phase,
 )
-from controller.tolerance import Verdict, verdict_at_contact
+from controller.tolerance import Verdict, along_across, verdict_at_contact
 from controller.trajectory import TrajectoryError
 from controller.workspace import retracting_clearance
 
@@ -59,9 +59,8 @@ def collared(hole: HoleTarget, front_m: np.ndarray, q7_m: float) -> wire.HoleCol
 
         d = planned − front,   e_along = d · â,   e_across = ‖d − e_along â‖"""
     d = np.array(hole.collar_m) - front_m
-    axis = np.array(hole.toe_m) - np.array(hole.collar_m)
-    axis /= np.linalg.norm(axis)
-    e, along = float(np.linalg.norm(d)), float(d @ axis)
+    e = float(np.linalg.norm(d))
+    along, across = along_across(d, hole.collar_m, hole.toe_m)
     verdict: Verdict | None = None
     why = ""
     if hole.tolerance_m is not None:
@@ -73,7 +72,7 @@ def collared(hole: HoleTarget, front_m: np.ndarray, q7_m: float) -> wire.HoleCol
         e_m=e,
         feeder_telescope_m=q7_m,
         e_along_m=along,
-        e_across_m=float(np.linalg.norm(d - along * axis)),
+        e_across_m=across,
         tolerance_m=hole.tolerance_m,
         verdict=verdict,
         reason=why,

@@ -335,8 +335,7 @@ def check_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> R
         raise HTTPException(502, f"rig {rnd.rig_id} answered the check for other holes")
     rnd.check = answer.model_dump(mode="json")
     rnd.check_digest = pinned_digest(plan_row, survey)
-    rnd.status = S.CHECKED
-    rnd.approved_by, rnd.approved_at, rnd.drill_order = None, None, None
+    _void_approval(rnd)
     return detail(db, ctx, rnd)
 
 
@@ -357,10 +356,15 @@ def set_excluded(
         raise HTTPException(422, "every hole excluded: nothing left to drill")
     rnd.excluded = sorted(set(body.holes))
     if rnd.status == S.APPROVED:
-        rnd.status = S.CHECKED
-        rnd.approved_by, rnd.approved_at, rnd.drill_order = None, None, None
+        _void_approval(rnd)
     audit(db, caller.name, "exclude", rnd.id, ", ".join(rnd.excluded) or "(none)")
     return detail(db, ctx, rnd)
+
+
+def _void_approval(rnd: RoundRow) -> None:
+    """Back to checked: the approval, who gave it and the drilling order it fixed are gone."""
+    rnd.status = S.CHECKED
+    rnd.approved_by, rnd.approved_at, rnd.drill_order = None, None, None
 
 
 def _refuse_unless_ready(d: RoundDetail, what: str) -> None:
@@ -643,8 +647,7 @@ def upload_face_scan(
         )
     )
     if rnd.status == S.APPROVED:  # the approach changes with the scan: approve it again
-        rnd.status = S.CHECKED
-        rnd.approved_by, rnd.approved_at, rnd.drill_order = None, None, None
+        _void_approval(rnd)
     audit(db, caller.name, "face-scan", rnd.id, f"{name}: {n} points, {on} of {len(axes)} holes")
     db.flush()
     return detail(db, ctx, rnd)
