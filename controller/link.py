@@ -24,6 +24,29 @@ from controller import wire
 from controller.msgauth import reply_context, tag
 from controller.wire import Reply, SchemaError
 
+HEARTBEAT_LATE_S = 0.25
+"""A gap between heartbeats worth a line in the log (half the rig's usual 0.5 s timeout)."""
+
+
+def heartbeat_gap(prev_rx_s: float | None, prev_seq: int, rx_s: float, seq: int) -> str | None:
+    """Why a heartbeat came ``rx_s − prev_rx_s`` after the last one, when that is over
+    ``HEARTBEAT_LATE_S``: beats missed (``seq − prev_seq − 1 > 0``: the supervisor stopped
+    sending, or the link dropped them) or none missed (they were sent and came late: this
+    process or the link was slow). ``None`` for a gap within it, or the first beat."""
+    if prev_rx_s is None or rx_s - prev_rx_s <= HEARTBEAT_LATE_S:
+        return None
+    gap_s, missed = rx_s - prev_rx_s, seq - prev_seq - 1
+    if missed > 0:
+        why = f"{missed} missed: the supervisor stopped sending or the link dropped them"
+    elif missed == 0:
+        why = (
+            "none missed: sent late (the supervisor's log says 'heartbeat … late') or came late"
+            " (this process or the link was slow)"
+        )
+    else:
+        why = "a new supervisor (its count restarted)"
+    return f"supervisor heartbeat {gap_s:.2f} s after the last (seq {prev_seq} to {seq}): {why}"
+
 
 @dataclass(frozen=True)
 class ZenohConfig:
@@ -137,6 +160,7 @@ class RigLink:
         self._commands: queue.Queue[Command] = queue.Queue()
         self._describe, self._check = describe, check
         self.last_heartbeat_s: float | None = None
+        self._last_seq = -1
         self._state_pub = self.session.declare_publisher(rig_key(rig_id, "state"))
         self._event_pub = self.session.declare_publisher(
             rig_key(rig_id, "event"),
@@ -154,10 +178,14 @@ class RigLink:
 
     def _on_heartbeat(self, sample: zenoh.Sample) -> None:
         try:
-            wire.parse(wire.Heartbeat, sample.payload.to_bytes())
+            beat = wire.parse(wire.Heartbeat, sample.payload.to_bytes())
         except SchemaError:
             return
-        self.last_heartbeat_s = time.monotonic()
+        now = time.monotonic()
+        note = heartbeat_gap(self.last_heartbeat_s, self._last_seq, now, beat.seq)
+        self.last_heartbeat_s, self._last_seq = now, beat.seq
+        if note:
+            print(f"jumbo controller {self.rig_id}: {note}", file=sys.stderr, flush=True)
 
     def _handler(self, verb: str):  # type: ignore[no-untyped-def]
         model = wire.COMMANDS[verb]

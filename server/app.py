@@ -126,6 +126,10 @@ def create_app(ctx: AppContext, connect_rigs: bool = True) -> FastAPI:
 
                 creds = read_credentials(s.zenoh_credentials_file)
                 user, password = creds.user, creds.password
+            if s.viewer:  # first: its start (viser, trimesh) holds this process for a while,
+                from server.viewer import start_viewers  # and no heartbeat must wait on it
+
+                start_viewers(ctx)
             ctx.hub = RigHub(
                 s.rig_ids,
                 ZenohConfig(
@@ -143,10 +147,6 @@ def create_app(ctx: AppContext, connect_rigs: bool = True) -> FastAPI:
                 on_offline=ingest.rig_offline,
                 command_key=ctx.command_key,
             )
-            if s.viewer:
-                from server.viewer import start_viewers
-
-                start_viewers(ctx)
         try:
             yield
         finally:
@@ -238,6 +238,10 @@ def create_app(ctx: AppContext, connect_rigs: bool = True) -> FastAPI:
     @app.get("/", include_in_schema=False)
     def index() -> FileResponse:
         return FileResponse(WEB / "index.html")
+
+    @app.get("/favicon.ico", include_in_schema=False)
+    def favicon() -> FileResponse:  # what a browser (or a bookmark) asks for without the page
+        return FileResponse(WEB / "favicon.svg", media_type="image/svg+xml")
 
     app.mount("/web", StaticFiles(directory=WEB), name="web")
     return app

@@ -10,7 +10,9 @@
   session of the user (one opened with a one-time password included: it is never promoted).
 - CSRF: every state-changing request carries the session's CSRF token in ``X-CSRF-Token``
   (a cross-site page can neither read it nor set the header without CORS, which we never allow).
-- Roles: viewer < operator < admin.
+- Roles: viewer < operator < admin. An admin changes roles, disables a user (no login, every
+  session ended) and resets a password to a one-time one (changed at the next login); the last
+  enabled admin can be neither demoted nor disabled.
 """
 
 from __future__ import annotations
@@ -105,7 +107,7 @@ def ensure_first_admin(db: Session) -> str | None:
     caller prints it) and to be changed at first login. ``None`` when users exist."""
     if db.scalar(select(User).limit(1)) is not None:
         return None
-    password = secrets.token_urlsafe(12)
+    password = one_time_password()
     add_user(db, "admin", password, "admin", must_change=True)
     return password
 
@@ -115,7 +117,8 @@ def authenticate(db: Session, username: str, password: str) -> User | None:
     if user is None:
         verify_password(_DUMMY_HASH, password)
         return None
-    return user if verify_password(user.password_hash, password) else None
+    ok = verify_password(user.password_hash, password)  # a disabled user costs the same time
+    return user if ok and not user.disabled else None
 
 
 def _token_hash(secret: str, token: str) -> str:
@@ -152,7 +155,7 @@ def find_session(
             db.delete(row)
         return None
     user = db.get(User, row.user_id)
-    if user is None:
+    if user is None or user.disabled:
         return None
     if touch:
         row.last_seen = now
@@ -168,3 +171,14 @@ def close_all_sessions(db: Session, user_id: int) -> list[int]:
     ids = list(db.scalars(select(LoginSession.id).where(LoginSession.user_id == user_id)))
     db.execute(delete(LoginSession).where(LoginSession.user_id == user_id))
     return ids
+
+
+def one_time_password() -> str:
+    """What an admin hands over: 16 URL-safe characters, to be changed at first login."""
+    return secrets.token_urlsafe(12)
+
+
+def enabled_admins(db: Session) -> int:
+    return len(
+        list(db.scalars(select(User.id).where(User.role == "admin", User.disabled.is_(False))))
+    )

@@ -8,20 +8,25 @@ a local process or a page that rebinds its DNS name to 127.0.0.1, gets 403
 (:func:`_guarded_serve`). Scene, in the rig frame (metres):
 
 - the face: the plane fitted through the round's collars (``controller.workspace.fit_face``),
-  as a translucent quad a little larger than the holes;
-- the boom: a polyline through the base, the joint frames and the feeder slew frame
-  (``link_poses``, eq. 1 per link), then the feeder out to its front (``slew_to_front_m + q7``);
-- planned holes: collar → toe, grey; drilled holes coloured by the collar deviation the
-  controller measured (green < 5 cm, amber < 10 cm, red beyond); the current target: a sphere.
+  as a translucent slab 5 cm thick, a little larger than the holes (a trimesh box);
+- the boom: a trimesh cylinder from joint to joint (base, the joint frames and the feeder slew
+  frame: ``link_poses``, eq. 1 per link) and the feeder as a beam from behind the slew frame out
+  to its front (``slew_to_front_m + q7``), with the bit ahead of it;
+- holes, collar → toe: grey planned, blue drilling, then green within the type's tolerance,
+  amber at risk, red out (``hole_colour``: the face view's own rule); the current target: a
+  sphere. The camera starts framed on the boom and the face; viser's panel starts minimised.
 
-A thread redraws the boom at 10 Hz from the latest state and the holes every second.
+A thread redraws the boom at most at 10 Hz, and only when it moved (a still rig costs nothing),
+and the holes every second when they changed.
 """
 
 from __future__ import annotations
 
 import contextlib
+import functools
 import hmac
 import http
+import itertools
 import secrets
 import threading
 from collections.abc import Iterator
@@ -73,14 +78,31 @@ def _guarded_serve(token: str) -> Iterator[None]:
             setattr(wss, "serve", real)  # noqa: B010
 
 
-def deviation_colour(e_m: float | None) -> tuple[int, int, int]:
-    if e_m is None:
-        return GREY
-    if e_m < 0.05:
-        return (26, 160, 60)
-    if e_m < 0.10:
-        return (220, 160, 0)
-    return (210, 40, 40)
+COLOURS = {
+    "planned": GREY,
+    "drilling": (9, 105, 218),
+    "within": (26, 160, 60),
+    "at risk": (212, 167, 44),
+    "out": (207, 34, 46),
+    "skipped": (191, 135, 0),
+    "excluded": (220, 220, 220),
+    "unreachable": (36, 41, 47),
+}
+BOOM_RADIUS_M = 0.11
+FEEDER_SECTION_M = (0.22, 0.26)
+FEEDER_BEHIND_M = 1.6
+"""The feed beam reaches this far behind the slew frame (a drawing, not a collision model)."""
+
+
+def hole_colour(
+    status: str, e_m: float | None, tolerance_m: float, verdict: str | None
+) -> tuple[int, int, int]:
+    """The hole's colour by its one e against its type's tolerance, else by its status."""
+    if e_m is not None:
+        if e_m > tolerance_m:
+            return COLOURS["out"]
+        return COLOURS["at risk" if verdict == "at risk" else "within"]
+    return COLOURS.get(status, GREY)
 
 
 def boom_points(ctx: AppContext, q: np.ndarray, q7_m: float) -> np.ndarray:
@@ -93,13 +115,80 @@ def boom_points(ctx: AppContext, q: np.ndarray, q7_m: float) -> np.ndarray:
     return np.array(pts)
 
 
-def face_quad(collars: np.ndarray, toes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+@functools.cache
+def _unit(shape: str) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices and faces of a unit part along z, centred (trimesh, made once): a cylinder of
+    radius 1 and length 1, or a 1 m box."""
+    import trimesh
+
+    m = (
+        trimesh.creation.cylinder(1.0, 1.0, sections=12)
+        if shape == "cylinder"
+        else trimesh.creation.box((1.0, 1.0, 1.0))
+    )
+    return np.asarray(m.vertices), np.asarray(m.faces)
+
+
+def _part(
+    shape: str, a: np.ndarray, b: np.ndarray, section_m: tuple[float, float]
+) -> tuple[np.ndarray, np.ndarray]:
+    """The unit part stretched from ``a`` to ``b`` (its z), ``section_m`` across (x, y)."""
+    v, f = _unit(shape)
+    length = float(np.linalg.norm(b - a))
+    R = _frame_from_x((b - a) / max(length, 1e-9))[:, [1, 2, 0]]  # its z along the segment
+    return (v * [section_m[0], section_m[1], length]) @ R.T + (a + b) / 2, f
+
+
+def boom_mesh(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The boom with volume, vertices and faces in the rig frame: a cylinder per link between
+    consecutive points, the feeder (the last segment, slew frame → front) as a beam reaching
+    ``FEEDER_BEHIND_M`` behind the slew frame, and a bit 0.4 m ahead of the front."""
+    parts = [
+        _part("cylinder", a, b, (BOOM_RADIUS_M, BOOM_RADIUS_M))
+        for a, b in itertools.pairwise(points[:-1])
+        if np.linalg.norm(b - a) > 1e-3
+    ]
+    slew, front = points[-2], points[-1]
+    axis = (front - slew) / max(float(np.linalg.norm(front - slew)), 1e-9)
+    parts.append(_part("box", slew - FEEDER_BEHIND_M * axis, front, FEEDER_SECTION_M))
+    parts.append(_part("cylinder", front, front + 0.4 * axis, (0.024, 0.024)))
+    offsets = np.cumsum([0] + [len(v) for v, _ in parts[:-1]])
+    verts = np.vstack([v for v, _ in parts]).astype(np.float32)
+    faces = np.vstack([f + o for (_, f), o in zip(parts, offsets, strict=True)]).astype(np.uint32)
+    return verts, faces
+
+
+def _frame_from_x(x: np.ndarray) -> np.ndarray:
+    """A rotation whose first column is the unit vector ``x`` (z kept as near up as it can)."""
+    up = np.array([0.0, 0.0, 1.0]) if abs(x[2]) < 0.95 else np.array([0.0, 1.0, 0.0])
+    y = np.cross(up, x)
+    y /= np.linalg.norm(y)
+    return np.column_stack([x, y, np.cross(x, y)])
+
+
+def framing(collars: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The camera's start: looking at the midpoint of the rig's base and the face's centre, from
+    behind the rig, to its right and above, close enough that the boom fills the view."""
+    centre = collars.mean(axis=0)
+    look = np.array([centre[0] * 0.55, centre[1] * 0.5, max(1.5, centre[2] * 0.8)])
+    reach = max(float(np.linalg.norm(centre[:2])), 4.0)
+    return look + np.array([-0.62 * reach, -0.42 * reach, 0.32 * reach]), look
+
+
+def face_slab(collars: np.ndarray, toes: np.ndarray) -> Any:
+    """The fitted face as a slab 5 cm thick, 1 m beyond the outermost collars (trimesh)."""
+    import trimesh
+
     face = fit_face(collars, toes)
     uv = face.collars_uv
     lo, hi = uv.min(axis=0) - 1.0, uv.max(axis=0) + 1.0
-    corners = [(lo[0], lo[1]), (hi[0], lo[1]), (hi[0], hi[1]), (lo[0], hi[1])]
-    verts = np.array([face.centre + u * face.basis[0] + v * face.basis[1] for u, v in corners])
-    return verts.astype(np.float32), np.array([[0, 1, 2], [0, 2, 3]], dtype=np.uint32)
+    slab = trimesh.creation.box((float(hi[0] - lo[0]), float(hi[1] - lo[1]), 0.05))
+    u, v = face.basis[0], face.basis[1]
+    T = np.eye(4)
+    T[:3, :3] = np.column_stack([u, v, np.cross(u, v)])
+    T[:3, 3] = face.centre + ((lo + hi) / 2)[0] * u + ((lo + hi) / 2)[1] * v
+    slab.apply_transform(T)
+    return slab
 
 
 class RigViewer:
@@ -115,10 +204,13 @@ class RigViewer:
             )
         self.port = self.server.get_port()
         self.server.scene.set_up_direction("+z")
-        # behind and above the rig, looking at the face ~11 m ahead
-        self.server.initial_camera.position = (-7.0, -9.0, 7.0)
-        self.server.initial_camera.look_at = (8.0, 0.0, 2.0)
+        # the view, not viser's developer panel (minimised: one click brings it back)
+        self.server.gui.configure_theme(show_logo=False, show_share_button=False)
+        self.server.gui.main_panel.minimize()
+        self._frame_camera(np.array([[11.0, 0.0, 2.0]]))  # until a round's face is known
         self._holes_key: Any = None
+        self._boom_key: Any = None
+        _unit("cylinder"), _unit("box")  # trimesh imported now, not at the first draw
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name=f"viewer-{rig_id}", daemon=True)
         self._thread.start()
@@ -141,12 +233,19 @@ class RigViewer:
         st = hub.state(self.rig_id) if hub is not None else None
         if st is None:
             return
-        pts = boom_points(self.ctx, np.array(st.joints), st.q7_m)
-        segs = np.stack([pts[:-1], pts[1:]], axis=1).astype(np.float32)
-        colours = np.zeros_like(segs, dtype=np.uint8)
-        colours[:] = (255, 170, 0)
-        colours[-1] = (40, 40, 40)  # the feeder
-        self.server.scene.add_line_segments("/boom", segs, colours, thickness=0.12)
+        key = (tuple(np.round(st.joints, 3)), round(st.q7_m, 3))  # 1 mrad, 1 mm: a still rig
+        if key == self._boom_key:
+            return
+        self._boom_key = key
+        verts, faces = boom_mesh(boom_points(self.ctx, np.array(st.joints), st.q7_m))
+        self.server.scene.add_mesh_simple(
+            "/boom", verts, faces, color=(235, 160, 20), cast_shadow=False, receive_shadow=False
+        )
+
+    def _frame_camera(self, collars: np.ndarray) -> None:
+        position, look_at = framing(collars)
+        self.server.initial_camera.position = tuple(position)
+        self.server.initial_camera.look_at = tuple(look_at)
 
     def _draw_holes(self) -> None:
         from sqlalchemy import select
@@ -162,23 +261,33 @@ class RigViewer:
                 return
             d = detail(db, self.ctx, rnd)
         current = d.state.get("hole") if d.state else None
-        key = (d.id, tuple((h.id, h.status, h.e_m) for h in d.holes), current)
+        key = (d.id, tuple((h.id, h.status, h.e_m, h.verdict) for h in d.holes), current)
         if key == self._holes_key:
             return
+        new_round = self._holes_key is None or self._holes_key[0] != d.id
         self._holes_key = key
         collars = np.array([h.collar_rig_m for h in d.holes])
         toes = np.array([h.toe_rig_m for h in d.holes])
-        verts, faces = face_quad(collars, toes)
         scene = self.server.scene
-        scene.add_mesh_simple(
-            "/face", verts, faces, color=(120, 110, 100), opacity=0.45, side="double"
-        )
+        if new_round:
+            self._frame_camera(collars)
+            slab = face_slab(collars, toes)
+            scene.add_mesh_simple(
+                "/face",
+                np.asarray(slab.vertices, dtype=np.float32),
+                np.asarray(slab.faces, dtype=np.uint32),
+                color=(190, 180, 165),
+                opacity=0.5,
+                side="double",
+                cast_shadow=False,
+                receive_shadow=False,
+            )
         segs = np.stack([collars, toes], axis=1).astype(np.float32)
         colours = np.array(
-            [[deviation_colour(h.e_m) if h.status == "drilled" else GREY] * 2 for h in d.holes],
+            [[hole_colour(h.status, h.e_m, h.tolerance_m, h.verdict)] * 2 for h in d.holes],
             dtype=np.uint8,
         )
-        scene.add_line_segments("/holes", segs, colours, thickness=0.04)
+        scene.add_line_segments("/holes", segs, colours, thickness=0.06)
         target = next((h for h in d.holes if h.id == current), None)
         if target is not None:
             scene.add_icosphere(

@@ -5,6 +5,7 @@ import { plansPage, planPage } from "./pages/plans.js";
 import { surveysPage } from "./pages/surveys.js";
 import { roundsPage } from "./pages/rounds.js";
 import { roundPage } from "./pages/round.js";
+import { usersPage } from "./pages/users.js";
 import { resetRigs } from "./reset.js";
 import { LATCHED_PHASES } from "./wire.js";
 
@@ -14,11 +15,12 @@ let cleanup = null;
 const routes = [
   [/^#\/login$/, () => loginPage(go)],
   [/^#\/password$/, () => passwordPage(go)],
-  [/^#\/plans$/, () => plansPage()],
+  [/^#\/plans$/, () => plansPage(session)],
   [/^#\/plans\/(\d+)$/, (m) => planPage(Number(m[1]))],
-  [/^#\/surveys$/, () => surveysPage()],
-  [/^#\/rounds$/, () => roundsPage()],
+  [/^#\/surveys$/, () => surveysPage(session)],
+  [/^#\/rounds$/, () => roundsPage(session)],
   [/^#\/rounds\/(\d+)$/, (m) => roundPage(Number(m[1]), session)],
+  [/^#\/users$/, () => usersPage(session)],
 ];
 
 export function go(hash) {
@@ -34,6 +36,7 @@ async function whoami() {
   const nav = document.getElementById("nav");
   who.replaceChildren();
   nav.hidden = !session.me;
+  document.getElementById("nav-users").hidden = !(session.me && session.me.role === "admin");
   document.getElementById("estop-all").hidden = !(session.me && session.me.role !== "viewer");
   if (session.me) {
     who.append(`${session.me.username} (${session.me.role})`,
@@ -41,7 +44,11 @@ async function whoami() {
   }
 }
 
+// One page at a time: a render that a newer one overtook (a quick hash change while its page
+// was loading) throws its page away, and closes what it opened (its live socket), unseen.
+let rendering = 0;
 async function render() {
+  const mine = ++rendering;
   if (cleanup) { cleanup(); cleanup = null; }
   const main = document.getElementById("main");
   if (!session.me && location.hash !== "#/login") { go("#/login"); return; }
@@ -53,9 +60,11 @@ async function render() {
       main.replaceChildren(h("p", { class: "muted" }, "Loading…"));
       try {
         const out = await page(m);
+        if (mine !== rendering) { if (out.cleanup) out.cleanup(); return; }
         main.replaceChildren(out.el || out);
         cleanup = out.cleanup || null;
       } catch (e) {
+        if (mine !== rendering) return;
         if (e.status === 401) { session.me = null; await whoami(); go("#/login"); return; }
         main.replaceChildren(h("div", { class: "errors" }, e.message));
       }
@@ -64,7 +73,6 @@ async function render() {
   }
   go("#/rounds");
 }
-
 
 function latchedRigs() {
   return session.rigs.filter((r) => r.state && LATCHED_PHASES.includes(r.state.phase));

@@ -1,5 +1,6 @@
-"""Log in and out, who am I, change my password, add users (admin, who gives a one-time
-password: the new user chooses their own at first login)."""
+"""Log in and out, who am I, change my password; users, for an admin: list, add (with a
+one-time password: the new user chooses their own at first login), change a role, disable or
+enable, reset a password (a new one-time password, every session of the user ended)."""
 
 from __future__ import annotations
 
@@ -7,6 +8,8 @@ from typing import Literal
 
 from fastapi import APIRouter, HTTPException, Request, Response
 from pydantic import BaseModel, Field
+from sqlalchemy import select
+from sqlalchemy.orm import Session
 
 from server import auth
 from server.db import User
@@ -34,15 +37,40 @@ class PasswordIn(BaseModel):
     new_password: str = Field(min_length=10, max_length=256)
 
 
+Role = Literal["viewer", "operator", "admin"]
+
+
 class UserIn(BaseModel):
     username: str = Field(min_length=1, max_length=64)
-    password: str = Field(min_length=10, max_length=256)
-    role: Literal["viewer", "operator", "admin"]
+    password: str | None = Field(default=None, min_length=10, max_length=256)
+    """The one-time password the admin hands over; none: the server makes one (in the answer)."""
+    role: Role
+
+
+class UserChange(BaseModel):
+    role: Role | None = None
+    disabled: bool | None = None
 
 
 class UserOut(BaseModel):
     username: str
     role: str
+    disabled: bool = False
+    must_change_password: bool = False
+    created_at: str | None = None
+    one_time_password: str | None = None
+    """Only in the answer that made it (add without a password, reset): shown once."""
+
+
+def _user_out(u: User, one_time: str | None = None) -> UserOut:
+    return UserOut(
+        username=u.username,
+        role=u.role,
+        disabled=u.disabled,
+        must_change_password=u.must_change_password,
+        created_at=u.created_at.isoformat() if u.created_at else None,
+        one_time_password=one_time,
+    )
 
 
 def _set_cookie(response: Response, token: str, secure: bool, ttl_s: int) -> None:
@@ -138,11 +166,64 @@ def change_password(
     return _me(user, new.csrf)
 
 
+@router.get("/users", response_model=list[UserOut])
+def list_users(caller: Admin, db: DbDep) -> list[UserOut]:
+    return [_user_out(u) for u in db.scalars(select(User).order_by(User.username))]
+
+
 @router.post("/users", response_model=UserOut, status_code=201)
 def add_user(body: UserIn, caller: Admin, db: DbDep) -> UserOut:
+    one_time = body.password or auth.one_time_password()
     try:
         # the admin knows this password: the user chooses their own at first login
-        u = auth.add_user(db, body.username, body.password, body.role, must_change=True)
+        u = auth.add_user(db, body.username, one_time, body.role, must_change=True)
     except auth.AuthError as exc:
         raise HTTPException(409 if "exists" in str(exc) else 422, str(exc)) from None
-    return UserOut(username=u.username, role=u.role)
+    return _user_out(u, None if body.password else one_time)
+
+
+def _user(db: Session, username: str) -> User:
+    u = db.scalar(select(User).where(User.username == username))
+    if u is None:
+        raise HTTPException(404, f"no user {username!r}")
+    return u
+
+
+def _end_sessions(db: Session, ctx: AppContext, u: User) -> None:
+    ended = auth.close_all_sessions(db, u.id)
+    if ctx.live is not None:
+        ctx.live.end_sessions(set(ended))
+
+
+@router.patch("/users/{username}", response_model=UserOut)
+def change_user(username: str, body: UserChange, caller: Admin, db: DbDep, ctx: CtxDep) -> UserOut:
+    """A new role or disabled/enabled. Refused (409, nothing changed) when it would leave no
+    enabled admin. Disabling, or a role change, ends every session of the user: what they may
+    do is decided again at their next login."""
+    u = _user(db, username)
+    role = body.role if body.role is not None else u.role
+    disabled = body.disabled if body.disabled is not None else u.disabled
+    if (role, disabled) == (u.role, u.disabled):
+        return _user_out(u)
+    was_admin = u.role == "admin" and not u.disabled
+    if was_admin and (role != "admin" or disabled) and auth.enabled_admins(db) <= 1:
+        raise HTTPException(
+            409, f"{username!r} is the last enabled admin: make another admin first"
+        )
+    u.role, u.disabled = role, disabled
+    db.add(u)
+    _end_sessions(db, ctx, u)
+    return _user_out(u)
+
+
+@router.post("/users/{username}/reset-password", response_model=UserOut)
+def reset_password(username: str, caller: Admin, db: DbDep, ctx: CtxDep) -> UserOut:
+    """A new one-time password (in the answer, once), to be changed at the next login; every
+    session of the user ends, so whoever knew the old password is out at once."""
+    u = _user(db, username)
+    one_time = auth.one_time_password()
+    u.password_hash = auth.hash_password(one_time)
+    u.must_change_password = True
+    db.add(u)
+    _end_sessions(db, ctx, u)
+    return _user_out(u, one_time)

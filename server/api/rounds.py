@@ -105,7 +105,11 @@ class HoleOut(BaseModel):
     status: str
     """planned | excluded | unreachable | drilling | drilled | skipped"""
     e_m: float | None
-    """Collar deviation the controller measured at contact."""
+    """The hole's one collar deviation e: the scanner's (``e_source`` surveyed) once an
+    as-drilled survey is attached, else the controller's at contact (rig-measured)."""
+    e_source: Literal["rig-measured", "surveyed"] | None = None
+    collar_drilled_rig_m: tuple[float, float, float] | None = None
+    """Where the hole was collared, by the same source as ``e_m``."""
     tolerance_m: float
     """The hole type's collar tolerance (``controller/tolerance.py``)."""
     registration_sigma_m: float | None
@@ -206,6 +210,7 @@ def detail(db: DbDep, ctx: AppContext, rnd: RoundRow) -> RoundDetail:
     status: dict[str, str] = {}
     e_m: dict[str, float] = {}
     verdict: dict[str, str] = {}
+    collar_at: dict[str, tuple[float, float, float]] = {}
     for ev in events:
         hid = str(ev.data.get("hole"))
         status[hid] = {
@@ -216,8 +221,18 @@ def detail(db: DbDep, ctx: AppContext, rnd: RoundRow) -> RoundDetail:
         }[ev.kind]
         if ev.kind == EventKind.HOLE_COLLARED:
             e_m[hid] = float(ev.data.get("e_m", 0.0))
+            if isinstance(ev.data.get("collar_rig_m"), list):
+                x, y, z = ev.data["collar_rig_m"]
+                collar_at[hid] = (float(x), float(y), float(z))
             if isinstance(ev.data.get("verdict"), str):
                 verdict[hid] = ev.data["verdict"]
+    e_source: Literal["rig-measured", "surveyed"] = "rig-measured"
+    if rnd.as_drilled is not None:  # one e per hole: the scanner's, once there is one
+        got = report_for(db, ctx.rig, rnd)
+        if got is not None:
+            e_source = "surveyed"
+            e_m = {d.id: d.e for d in got[0].holes if d.e is not None}
+            collar_at = {d.id: d.drilled_collar for d in got[0].holes if d.drilled_collar}
     excluded = set(rnd.excluded)
     holes = []
     for h in plan.holes:
@@ -243,6 +258,8 @@ def detail(db: DbDep, ctx: AppContext, rnd: RoundRow) -> RoundDetail:
                 excluded=h.id in excluded,
                 status=st,
                 e_m=e_m.get(h.id),
+                e_source=e_source if h.id in e_m else None,
+                collar_drilled_rig_m=collar_at.get(h.id),
                 tolerance_m=DEFAULT_TOLERANCES_M[h.type],
                 registration_sigma_m=sigma_m.get(h.id),
                 cannot_hold=cannot_hold(DEFAULT_TOLERANCES_M[h.type], sigma_m.get(h.id)),

@@ -516,7 +516,12 @@ def _routes(srv: Served) -> list[tuple[str, str]]:
 
 PUBLIC = {("POST", "/api/auth/login")}
 ANY_USER = {("GET", "/api/auth/me"), ("POST", "/api/auth/logout"), ("POST", "/api/auth/password")}
-ADMIN = {("POST", "/api/auth/users")}
+ADMIN = {
+    ("GET", "/api/auth/users"),
+    ("POST", "/api/auth/users"),
+    ("PATCH", "/api/auth/users/1"),
+    ("POST", "/api/auth/users/1/reset-password"),
+}
 
 
 def test_role_matrix_over_every_route(srv: Served) -> None:
@@ -539,8 +544,11 @@ def test_role_matrix_over_every_route(srv: Served) -> None:
     for method, path in sorted(ADMIN):
         assert oc.request(method, path, headers=oh).status_code == 403
     for method, path in routes:  # a viewer reads everything it may without a server error
-        if method == "GET":
+        if (method, path) in ADMIN:
+            assert vc.request(method, path, headers=vh).status_code == 403, path
+        elif method == "GET":
             assert vc.get(path).status_code in (200, 404, 409, 422), path
+    assert {r for r in routes if r[1].startswith("/api/auth/users")} == ADMIN
 
 
 def test_security_headers_on_pages_and_api(srv: Served) -> None:

@@ -19,35 +19,26 @@ from pathlib import Path
 import pytest
 
 from tests.server_fixtures import CHROMIUM, CHROMIUM_FLAGS, listeners_of, start_jumbo_up
+from tests.system.console import console_up, log_in, shot
 
 REALTIME = pytest.mark.realtime  # a whole rig as processes: one at a time (tests/conftest.py)
 
 ROOT = Path(__file__).resolve().parents[2]
-ARTIFACTS = Path(os.environ.get("JUMBO_TEST_ARTIFACTS", ROOT / "var" / "test-artifacts"))
 NEW_PASSWORD = "tunnel face 2026"
 
 
 @pytest.fixture
-def up(tmp_path: Path) -> Iterator[tuple[str, str, subprocess.Popen[str]]]:
-    proc, url, password = start_jumbo_up(tmp_path / "data", "--penetration", "0.5")
-    url += "/"
-    try:
-        yield url, password, proc
-    finally:
-        # shown only when the test fails: every stop the controller made, and why
-        for log in sorted((tmp_path / "data" / "rigs").glob("*/controller.log")):
-            print(f"--- {log}", *log.read_text(errors="replace").splitlines()[-40:], sep="\n")
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-            try:
-                proc.wait(30)
-            except subprocess.TimeoutExpired:
-                proc.kill()
+def up(tmp_path: Path) -> Iterator[tuple[str, str, subprocess.Popen[bytes]]]:
+    with console_up(tmp_path / "data") as got:
+        try:
+            yield got
+        finally:
+            # shown only when the test fails: every stop the controller made, and why
+            for log in sorted((tmp_path / "data" / "rigs").glob("*/controller.log")):
+                print(f"--- {log}", *log.read_text(errors="replace").splitlines()[-40:], sep="\n")
 
 
-def _shot(page, name: str) -> None:  # type: ignore[no-untyped-def]
-    ARTIFACTS.mkdir(parents=True, exist_ok=True)
-    page.screenshot(path=str(ARTIFACTS / f"{name}.png"), full_page=True)
+_shot = shot
 
 
 @REALTIME
@@ -90,15 +81,7 @@ def test_operator_journey_in_chromium(
 
 def _login(page, url: str, one_time: str, expect) -> None:  # type: ignore[no-untyped-def]
     """Log in with the one-time password, then choose a real one."""
-    page.goto(url)
-    page.fill("input[name=username]", "admin")
-    page.fill("input[name=password]", one_time)
-    page.click("button[type=submit]")
-    page.wait_for_url("**#/password")
-    page.fill("input[name=old_password]", one_time)
-    page.fill("input[name=new_password]", NEW_PASSWORD)
-    page.click("button[type=submit]")
-    expect(page.locator("h1")).to_have_text("Rounds")
+    log_in(page, url, "admin", one_time, NEW_PASSWORD, expect)
 
 
 def _journey(page, url: str, one_time: str, expect, scan: Path) -> None:  # type: ignore[no-untyped-def]

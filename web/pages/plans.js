@@ -1,7 +1,8 @@
 import { api, flash, h, problemList } from "../api.js";
-import { faceSvg, legend, TYPE_COLOURS } from "../face.js";
+import { faceCoords, faceSvg, typeLegend, TYPE_COLOURS } from "../face.js";
 
-export async function plansPage() {
+export async function plansPage(session) {
+  const canUpload = session.me && session.me.role !== "viewer";  // a viewer sees only what they can use
   const plans = await api("GET", "/api/plans");
   const err = h("div", { id: "upload-errors" });
   const file = h("input", { type: "file", name: "file", accept: ".json,.csv,.txt,.xml", required: true });
@@ -24,22 +25,22 @@ export async function plansPage() {
     h("td", {}, p.format), h("td", {}, p.frame), h("td", { class: "num" }, p.n_holes), h("td", {}, p.created_by),
     h("td", {}, new Date(p.created_at).toLocaleString())));
   return h("div", {}, h("h1", {}, "Plans"),
-    h("section", { class: "card" }, h("h2", {}, "Upload a plan"), form),
+    canUpload ? h("section", { class: "card" }, h("h2", {}, "Upload a plan"), form) : null,
     h("section", { class: "card" }, h("h2", {}, "Plans"),
       plans.length ? h("table", {}, h("thead", {}, h("tr", {}, ["#", "name", "file", "format", "frame", "holes", "by", "uploaded"].map((t) => h("th", {}, t)))), h("tbody", {}, rows))
-        : h("p", { class: "muted" }, "No plan yet: upload one above (plans/traelen.json is the paper's Trælen round).")));
+        : h("p", { class: "muted" }, canUpload ? "No plan yet: upload one above (plans/traelen.json is the paper's Trælen round)." : "No plan yet.")));
 }
 
 export async function planPage(id) {
   const p = await api("GET", `/api/plans/${id}`);
   const holes = p.plan.holes;
-  const pts = holes.map((x) => ({ id: x.id, x: -x.collar[1], y: x.collar[2], colour: TYPE_COLOURS[x.type || "undefined"], label: x.id, title: `${x.id} (${x.type || "undefined"})` }));
-  const frameNote = p.frame === "rig" ? "rig frame: seen from the rig" : "site frame: east to the right, elevation up";
-  if (p.frame !== "rig") for (const [i, x] of holes.entries()) { pts[i].x = x.collar[0]; pts[i].y = x.collar[2]; }
+  const at = faceCoords(holes);
+  const pts = holes.map((x, i) => ({ id: x.id, ...at[i], type: x.type || "undefined", fill: TYPE_COLOURS[x.type || "undefined"], title: `hole ${x.id} (${x.type || "undefined"})` }));
+  const frameNote = p.frame === "rig" ? "rig frame: seen from the rig" : "site frame: seen along the holes, elevation up";
   return h("div", {}, h("h1", {}, `Plan ${p.id}: ${p.name}`),
     h("p", {}, `${p.n_holes} holes · ${p.format} · ${frameNote} · uploaded by ${p.created_by} · `,
       h("a", { href: `/api/plans/${p.id}/source` }, "download the file as uploaded")),
-    h("section", { class: "card face" }, h("h2", {}, "Face view by hole type"), legend(TYPE_COLOURS), faceSvg(pts)),
+    h("section", { class: "card face" }, h("h2", {}, "Face view by hole type"), typeLegend(), faceSvg(pts)),
     h("section", { class: "card" }, h("h2", {}, "Holes"), h("table", {},
       h("thead", {}, h("tr", {}, ["id", "type", "collar x, y, z (m)", "toe x, y, z (m)"].map((t) => h("th", {}, t)))),
       h("tbody", {}, holes.map((x) => h("tr", {}, h("td", {}, x.id), h("td", {}, x.type || ""),

@@ -1,6 +1,6 @@
 // One round: checklist and approval, start and control, live progress, face view, 3D view, report.
 import { api, cm, flash, h, problemList } from "../api.js";
-import { faceSvg, legend, STATUS_COLOURS } from "../face.js";
+import { faceSvg, fillLegend, fillOf, typeLegend } from "../face.js";
 import { resetRigs } from "../reset.js";
 import { EVENT_KIND as EV, LATCHED_PHASES, ROUND_STATUS as S, STARTED, STOPPED, TERMINAL } from "../wire.js";
 
@@ -129,15 +129,24 @@ export async function roundPage(id, session) {
     } }, info, h("label", {}, "Face scan (PLY) ", f), h("label", {}, " in ", frame), err, h("button", { type: "submit" }, "Attach scan"));
   }
 
+  // One e per hole, named by its source: the rig's at contact while drilling, the scanner's
+  // once an as-drilled survey is attached (the server decides which: HoleOut.e_source).
+  const eText = (x) => (x.e_m === null ? "" : `e ${cm(x.e_m)} cm (${x.e_source}), tolerance ${cm(x.tolerance_m)} cm`);
+
   function face() {
     const current = state && state.round_id === rnd.rig_round ? state.hole : null;
+    const order = rnd.drill_order ? rnd.drill_order.ids : [];
+    const left = order.filter((i) => { const x = rnd.holes.find((y) => y.id === i); return x && ["planned", "drilling"].includes(x.status) && i !== current; });
+    const next = STARTED.includes(rnd.status) || rnd.status === S.APPROVED ? left.slice(0, 3) : [];
     const pts = rnd.holes.map((x) => ({
-      id: x.id, x: -x.collar_rig_m[1], y: x.collar_rig_m[2], current: x.id === current,
-      colour: STATUS_COLOURS[x.status] || "#8c959f",
-      label: x.e_m !== null ? `${x.id} ${cm(x.e_m)} cm` : x.id,
-      title: `hole ${x.id}: ${x.status}${x.e_m !== null ? `, collar deviation ${cm(x.e_m)} cm` : ""}${x.reason ? ` (${x.reason})` : ""}`,
+      id: x.id, type: x.type, x: -x.collar_rig_m[1], y: x.collar_rig_m[2], current: x.id === current,
+      next: next.includes(x.id) ? next.indexOf(x.id) + 1 : null, fill: fillOf(x),
+      drilled: x.collar_drilled_rig_m ? { x: -x.collar_drilled_rig_m[1], y: x.collar_drilled_rig_m[2] } : null,
+      title: `hole ${x.id} (${x.type}): ${x.status}${x.e_m !== null ? `, ${eText(x)}` : ""}${x.verdict ? `, ${x.verdict}` : ""}${x.reason ? ` (${x.reason})` : ""}`,
     }));
-    return h("section", { class: "card face", id: "face" }, h("h2", {}, "Face (seen from the rig)"), legend(STATUS_COLOURS), faceSvg(pts));
+    const note = current ? `current hole ${current}${next.length ? `, next ${next.join(", ")}` : ""}` : next.length ? `first holes ${next.join(", ")}` : "";
+    return h("section", { class: "card face", id: "face" }, h("h2", {}, "Face (seen from the rig)"),
+      typeLegend(), fillLegend(), note ? h("p", { class: "muted", id: "face-sequence" }, note) : null, faceSvg(pts));
   }
 
   // Before contact: whether the registration alone can hold the hole; after: the rig's verdict.
@@ -150,12 +159,13 @@ export async function roundPage(id, session) {
   function holes() {
     const pre = !STARTED.includes(rnd.status);
     return h("section", { class: "card" }, h("h2", {}, "Holes"), h("table", { id: "holes" },
-      h("thead", {}, h("tr", {}, ["hole", "type", "reachable", "move (s)", "status", "e at contact, rig-measured (cm)", "tolerance (cm)", "tolerance check", "exclude"].map((t) => h("th", {}, t)))),
+      h("thead", {}, h("tr", {}, ["hole", "type", "reachable", "move (s)", "status", "e (cm)", "e from", "tolerance (cm)", "tolerance check", "exclude"].map((t) => h("th", {}, t)))),
       h("tbody", {}, rnd.holes.map((x) => h("tr", { "data-hole": x.id },
         h("td", {}, x.id), h("td", {}, x.type),
         h("td", { class: x.reachable === false ? "bad" : "" }, x.reachable === null ? "not checked" : x.reachable ? "yes" : `no: ${x.reason}`),
         h("td", { class: "num" }, x.move_s ? x.move_s.toFixed(1) : ""), h("td", {}, x.status),
-        h("td", { class: "num" }, cm(x.e_m)), h("td", { class: "num" }, cm(x.tolerance_m)), holdCell(x),
+        h("td", { class: `num ${x.e_m !== null && x.e_m > x.tolerance_m ? "bad" : ""}` }, cm(x.e_m)), h("td", { class: "muted" }, x.e_source || ""),
+        h("td", { class: "num" }, cm(x.tolerance_m)), holdCell(x),
         h("td", {}, h("input", { type: "checkbox", checked: x.excluded, disabled: !pre || !canAct, onchange: (e) => setExcluded(x.id, e.target.checked) })))))));
   }
 
@@ -178,6 +188,13 @@ export async function roundPage(id, session) {
       h("div", { class: "events", id: "events" }, h("table", {}, h("tbody", {}, rows))));
   }
 
+  // A hole's time in the round, all phases, and each phase on hover (the report's timings).
+  function timeCell(t) {
+    if (!t) return h("td", { class: "num muted" }, "");
+    const total = Object.values(t).reduce((a, b) => a + b, 0);
+    return h("td", { class: "num", title: Object.entries(t).map(([k, v]) => `${k} ${v.toFixed(1)} s`).join(" · ") }, total.toFixed(1));
+  }
+
   const reportBox = h("section", { class: "card", id: "report" });
   async function report() {
     const any = rnd.holes.some((x) => x.status === "drilled");
@@ -188,17 +205,17 @@ export async function roundPage(id, session) {
       const upErr = h("div");
       const f = h("input", { type: "file", accept: ".json,.csv,.xml" });
       reportBox.replaceChildren(h("h2", {}, "Hole accuracy report"),
-        h("p", {}, `as-drilled from: ${rnd.as_drilled_source || "the controller (encoders and model, not a scanner survey)"}`),
+        h("p", {}, `e here, and in the holes table and the face view: ${rnd.as_drilled_source ? `surveyed (${rnd.as_drilled_source})` : "rig-measured (the controller's encoders and model, not a scanner survey)"}`),
         h("p", {}, `mean e ${cm(s.mean_e)} cm (across the planned axis ${cm(s.mean_e_across)} cm: the boom's aim; the rest is where the rock stood) · max ${cm(s.max_e)} cm · ${r.holes.filter((x) => x.e !== null).length} of ${r.holes.length} holes measured`),
         h("div", { class: "actions" },
           h("a", { href: `/api/rounds/${id}/report?format=html`, target: "_blank", id: "report-html" }, "Open the report (plots, printable)"),
           h("a", { href: `/api/rounds/${id}/report?format=csv&download=true`, id: "report-csv", download: `round-${id}-report.csv` }, "CSV"),
           h("a", { href: `/api/rounds/${id}/report?format=json&download=true` }, "JSON"),
           h("a", { href: `/api/rounds/${id}/report?format=iredes&download=true` }, "IREDES")),
-        h("table", {}, h("thead", {}, h("tr", {}, h("th", {}, "hole"), ["dx (cm)", "dy (cm)", "dz (cm)", "e (cm)", "e across (cm)", "e along (cm)"].map((t) => h("th", { class: "num" }, t)))),
+        h("table", { id: "report-holes" }, h("thead", {}, h("tr", {}, h("th", {}, "hole"), ["dx (cm)", "dy (cm)", "dz (cm)", "e (cm)", "e across (cm)", "e along (cm)", "time (s)"].map((t) => h("th", { class: "num" }, t)))),
           h("tbody", {}, r.holes.map((x) => (x.e === null
-            ? h("tr", {}, h("td", {}, x.id), h("td", { class: "muted", colspan: 6 }, "not drilled"))
-            : h("tr", {}, h("td", {}, x.id), h("td", { class: "num" }, cm(x.dx)), h("td", { class: "num" }, cm(x.dy)), h("td", { class: "num" }, cm(x.dz)), h("td", { class: "num" }, cm(x.e)), h("td", { class: "num" }, cm(x.e_across)), h("td", { class: "num" }, cm(x.e_along))))))),
+            ? h("tr", {}, h("td", {}, x.id), h("td", { class: "muted", colspan: 7 }, "not drilled"))
+            : h("tr", { "data-hole": x.id }, h("td", {}, x.id), h("td", { class: "num" }, cm(x.dx)), h("td", { class: "num" }, cm(x.dy)), h("td", { class: "num" }, cm(x.dz)), h("td", { class: "num" }, cm(x.e)), h("td", { class: "num" }, cm(x.e_across)), h("td", { class: "num" }, cm(x.e_along)), timeCell(r.timings && r.timings[x.id])))))),
         canAct ? h("form", { onsubmit: async (e) => {
           e.preventDefault(); upErr.replaceChildren();
           const fd = new FormData(); fd.append("file", f.files[0]);
@@ -208,15 +225,30 @@ export async function roundPage(id, session) {
   }
 
   // Fixed boxes: a redraw replaces their contents, never the 3D view's iframe (moving it reloads it).
+  // While the round runs the 3D view comes first, under the header (by the style's order: moving
+  // the iframe in the page would reload it); before and after, the approval and the face do.
   const boxes = { header: h("div"), controls: h("div"), face: h("div"), holes: h("div"), log: h("div") };
-  el.append(boxes.header, h("div", { class: "row" }, boxes.controls, boxes.face), viewer(), boxes.holes, reportBox, boxes.log);
+  const view3d = viewer();
+  el.append(boxes.header, h("div", { class: "row" }, boxes.controls, boxes.face), view3d, boxes.holes, reportBox, boxes.log);
+  [...el.children].forEach((c, i) => { c.style.order = String(2 * i); });
+  // A live update redraws only the boxes whose data changed (a click in the holes table keeps
+  // its focus, the report is fetched again only when a hole or the survey changed).
+  const drawn = {};
+  function put(name, key, build) {
+    if (drawn[name] === key) return;
+    drawn[name] = key;
+    if (name === "report") build(); else boxes[name].replaceChildren(build());
+  }
   function draw() {
-    boxes.header.replaceChildren(header());
-    boxes.controls.replaceChildren(controls());
-    boxes.face.replaceChildren(face());
-    boxes.holes.replaceChildren(holes());
-    boxes.log.replaceChildren(log());
-    report();
+    view3d.style.order = STARTED.includes(rnd.status) && !TERMINAL.includes(rnd.status) ? "1" : "4";
+    const round = JSON.stringify(rnd);
+    const st = state ? JSON.stringify([state.phase, state.hole, state.faults, state.round_id]) : "";
+    put("header", `${round}|${st}|${events.length}`, header);
+    put("controls", `${round}|${st}`, controls);
+    put("face", `${round}|${st}`, face);
+    put("holes", round, holes);
+    put("log", String(events.length), log);
+    put("report", JSON.stringify([rnd.holes.map((x) => [x.status, x.e_m]), rnd.as_drilled_source]), report);
   }
 
   // live: snapshot, then state and events
@@ -233,6 +265,7 @@ export async function roundPage(id, session) {
         if (p) p.replaceWith(fresh.querySelector("#progress-text"));
         const t = document.getElementById("time-left");
         if (t) t.replaceWith(fresh.querySelector("#time-left"));
+        draw();  // the boxes a new phase or hole changes (keyed: the rest stays as it is)
       } else if (msg.type === "event" || msg.type === "status") {
         if (msg.type === "event") events.push(msg);
         clearTimeout(refetch);

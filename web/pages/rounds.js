@@ -1,6 +1,7 @@
 import { api, h, problemList } from "../api.js";
 
-export async function roundsPage() {
+export async function roundsPage(session) {
+  const canCreate = session.me && session.me.role !== "viewer";
   const [rounds, plans, surveys, rigs] = await Promise.all([api("GET", "/api/rounds"), api("GET", "/api/plans"), api("GET", "/api/surveys"), api("GET", "/api/rigs")]);
   const err = h("div");
   const plan = h("select", { name: "plan_id", required: true }, plans.map((p) => h("option", { value: p.id }, `${p.id}: ${p.name} (${p.n_holes} holes, ${p.frame} frame)`)));
@@ -22,6 +23,6 @@ export async function roundsPage() {
     h("td", {}, h("span", { class: `badge ${r.status}` }, r.status)), h("td", {}, `plan ${r.plan_id}`), h("td", {}, r.survey_id ? `survey ${r.survey_id}` : ""),
     h("td", {}, r.rig_id), h("td", {}, r.approved_by ? `approved by ${r.approved_by}` : ""), h("td", {}, new Date(r.created_at).toLocaleString())));
   return h("div", {}, h("h1", {}, "Rounds"),
-    h("section", { class: "card" }, h("h2", {}, "New round"), plans.length ? form : h("p", {}, "Upload a plan first: ", h("a", { href: "#/plans" }, "Plans"))),
+    canCreate ? h("section", { class: "card" }, h("h2", {}, "New round"), plans.length ? form : h("p", {}, "Upload a plan first: ", h("a", { href: "#/plans" }, "Plans"))) : null,
     h("section", { class: "card" }, h("h2", {}, "Rounds"), rounds.length ? h("table", {}, h("tbody", {}, rows)) : h("p", { class: "muted" }, "No round yet.")));
 }

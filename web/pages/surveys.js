@@ -42,7 +42,8 @@ async function uncertaintyView(survey, plans) {
   return h("div", {}, h("label", {}, "Per-hole registration uncertainty for plan ", sel), out);
 }
 
-export async function surveysPage() {
+export async function surveysPage(session) {
+  const canEnter = session.me && session.me.role !== "viewer";
   const [surveys, plans] = await Promise.all([api("GET", "/api/surveys"), api("GET", "/api/plans")]);
   const err = h("div", { id: "survey-errors" });
   const text = h("textarea", { name: "survey", rows: 16 }, JSON.stringify(TEMPLATE, null, 2));
@@ -65,5 +66,7 @@ export async function surveysPage() {
       h("p", { class: "muted" }, `by ${s.created_by}, ${new Date(s.created_at).toLocaleString()}`),
       h("div", { class: "row" }, registrationView(s), await uncertaintyView(s, plans))));
   }
-  return h("div", {}, h("h1", {}, "Surveys and registration"), h("section", { class: "card" }, h("h2", {}, "Enter a survey"), form), ...list);
+  return h("div", {}, h("h1", {}, "Surveys and registration"),
+    canEnter ? h("section", { class: "card" }, h("h2", {}, "Enter a survey"), form) : null,
+    ...(list.length ? list : [h("p", { class: "muted" }, "No survey yet.")]));
 }

@@ -1,0 +1,215 @@
+"""The console's pages in real Chromium against `jumbo up`: the admin's users page, what a
+viewer sees (only what they can use), the face view of a full face (outline, types by symbol,
+labels that never collide), quick navigation without races, the favicon, and the 3D view's
+frame rate (measured and printed: a timing never fails a test). Screenshots go to
+``var/test-artifacts/``; the README's are copied from there (``make screenshots``)."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from tests.server_fixtures import CHROMIUM, CHROMIUM_FLAGS
+from tests.system.console import ROOT, console_up, log_in, shot
+
+REALTIME = pytest.mark.realtime
+ADMIN_PASSWORD = "tunnel face 2026"
+FACE = ROOT / "plans" / "face-demo.json"
+
+# every label's box, and whether any two overlap or one leaves the drawing
+LABEL_BOXES = """(svg) => {
+  const vb = svg.viewBox.baseVal, out = [];
+  for (const t of svg.querySelectorAll("text.label")) {
+    const b = t.getBBox();
+    out.push({ id: t.parentNode.dataset.hole, x0: b.x, y0: b.y, x1: b.x + b.width, y1: b.y + b.height });
+  }
+  const clash = [];
+  for (let i = 0; i < out.length; i++) for (let j = i + 1; j < out.length; j++) {
+    const a = out[i], b = out[j];
+    if (a.x0 < b.x1 && b.x0 < a.x1 && a.y0 < b.y1 && b.y0 < a.y1) clash.push([a.id, b.id]);
+  }
+  const outside = out.filter((b) => b.x0 < 0 || b.y0 < 0 || b.x1 > vb.width || b.y1 > vb.height).map((b) => b.id);
+  return { n: out.length, clash, outside, holes: svg.querySelectorAll("g.hole").length };
+}"""
+
+FRAME_RATE = """() => new Promise((done) => {
+  let n = 0; const t0 = performance.now();
+  const tick = () => { n++; if (performance.now() - t0 < 3000) requestAnimationFrame(tick); else done(n / ((performance.now() - t0) / 1000)); };
+  requestAnimationFrame(tick);
+})"""
+
+
+@pytest.fixture
+def up(tmp_path: Path) -> Iterator[tuple[str, str]]:
+    with console_up(tmp_path / "data") as (url, password, _):
+        yield url, password
+
+
+_shot = shot
+
+
+_log_in = log_in
+
+
+@REALTIME
+def test_users_the_viewers_console_the_face_view_navigation_and_the_3d_view(
+    up: tuple[str, str],
+) -> None:
+    from playwright.sync_api import expect, sync_playwright
+
+    url, one_time = up
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_FLAGS)
+        admin = browser.new_page(viewport={"width": 1280, "height": 900})
+        admin.set_default_timeout(30_000)
+        expect.set_options(timeout=30_000)
+        errors: list[str] = []
+        admin.on("pageerror", lambda e: errors.append(str(e)))
+        pages = [admin]
+        try:
+            _log_in(admin, url, "admin", one_time, ADMIN_PASSWORD, expect)
+            # the favicon, from the page and where a browser asks without it
+            icon = admin.locator("link[rel=icon]").get_attribute("href")
+            for path in (icon, "/favicon.ico"):
+                r = admin.request.get(url.rstrip("/") + path)
+                assert r.status == 200 and r.headers["content-type"].startswith("image/svg"), path
+
+            # ---- the users page: add, role, disable, reset -----------------------------
+            admin.click("#nav-users")
+            expect(admin.locator("h1")).to_have_text("Users")
+            expect(admin.locator("#users tr[data-user=admin]")).to_contain_text("(you)")
+            ones: dict[str, str] = {}
+            for name, role in (("vera", "viewer"), ("olga", "operator")):
+                admin.fill("input[name=new-username]", name)
+                admin.select_option("select[name=new-role]", role)
+                admin.click("#add-user button[type=submit]")
+                expect(admin.locator("#one-time-password")).to_be_visible()
+                expect(admin.locator("#one-time")).to_contain_text(f"for {name}")
+                ones[name] = admin.locator("#one-time-password").inner_text()
+                expect(admin.locator(f"#users tr[data-user={name}] select")).to_have_value(role)
+            olga = admin.locator("#users tr[data-user=olga]")
+            olga.locator("select").select_option("viewer")
+            expect(admin.locator("#flash")).to_contain_text("olga: role viewer")
+            expect(olga.locator("select")).to_have_value("viewer")
+            admin.once("dialog", lambda d: d.accept())
+            olga.locator("button.toggle").click()
+            expect(olga.locator("td").nth(2)).to_have_text("disabled")
+            expect(olga.locator("button.toggle")).to_have_text("Enable")
+            admin.once("dialog", lambda d: d.accept())
+            admin.locator("#users tr[data-user=vera] button.reset-password").click()
+            expect(admin.locator("#one-time")).to_contain_text("for vera")
+            reset = admin.locator("#one-time-password").inner_text()
+            assert reset != ones["vera"]
+            expect(admin.locator("#users tr[data-user=vera] td").nth(3)).to_have_text(
+                "at next login"
+            )
+            _shot(admin, "users")
+
+            # the disabled user cannot log in; the old one-time password of vera is gone
+            other = browser.new_page()
+            pages.append(other)
+            for user, password in (("olga", ones["olga"]), ("vera", ones["vera"])):
+                other.goto(url)
+                other.fill("input[name=username]", user)
+                other.fill("input[name=password]", password)
+                other.click("button[type=submit]")
+                expect(other.locator("#main")).to_contain_text("wrong user name or password")
+
+            # ---- a full face, uploaded by the admin ------------------------------------
+            admin.click("nav >> text=Plans")
+            admin.set_input_files("input[type=file]", str(FACE))
+            admin.click("button[type=submit]")
+            expect(admin.locator("h1")).to_contain_text("Plan 1")
+            svg = admin.locator("#main .face svg.face-view")
+            expect(svg.locator("polygon.outline")).to_have_count(1)
+            types = [h.get("type") for h in json.loads(FACE.read_text())["holes"]]
+            for kind, shape in (
+                ("contour", "rect"),
+                ("lifter", "polygon"),
+                ("cut", "polygon"),
+                ("stoping", "circle"),
+            ):
+                n = types.count(kind)
+                assert n, kind
+                expect(svg.locator(f"g[data-type={kind}] {shape}.symbol")).to_have_count(n)
+            labels = svg.evaluate(LABEL_BOXES)
+            print(
+                f"face view: {labels['n']} of {labels['holes']} holes labelled, no label collides"
+            )
+            assert labels["holes"] == len(types)
+            assert labels["clash"] == [] and labels["outside"] == [], labels
+            assert labels["n"] >= 0.8 * len(types), labels  # the rest: hover and the table
+            _shot(admin, "face-plan")
+
+            # a round of it: the face view by state, the hole table's one e named by source
+            admin.click("nav >> text=Surveys")
+            admin.fill(
+                "textarea[name=survey]", (ROOT / "plans" / "face-demo-survey.json").read_text()
+            )
+            admin.click("button[type=submit]")
+            expect(admin.locator("#flash")).to_contain_text("registered")
+            admin.click("nav >> text=Rounds")
+            admin.click("button[type=submit]")  # the plan, its survey (the newest), rig r1
+            expect(admin.locator("#round-status")).to_have_text("created")
+            round_url = admin.url
+            face = admin.locator("#face svg.face-view")
+            expect(face.locator("g.hole")).to_have_count(len(types))
+            expect(face.locator("g.hole[data-fill=planned]")).to_have_count(len(types))
+            expect(admin.locator("#holes thead")).to_contain_text("e from")
+
+            # ---- quick navigation: the last page wins, no live socket is left open ------
+            sockets: list = []  # type: ignore[type-arg]
+            admin.on("websocket", lambda ws: sockets.append(ws) if "/live" in ws.url else None)
+            admin.evaluate(
+                """(round) => { for (const h of ["#/plans", round, "#/surveys", round, "#/plans/1", round, "#/rounds"]) location.hash = h; }""",
+                "#" + round_url.split("#", 1)[1],
+            )
+            expect(admin.locator("h1")).to_have_text("Rounds")
+            admin.wait_for_timeout(2_000)  # whatever the overtaken pages opened has closed
+            expect(admin.locator("h1")).to_have_text("Rounds")
+            assert all(ws.is_closed() for ws in sockets), [ws.url for ws in sockets]
+
+            # ---- the viewer: only what they can use --------------------------------------
+            vera = browser.new_page(viewport={"width": 1280, "height": 900})
+            pages.append(vera)
+            vera.on("pageerror", lambda e: errors.append(str(e)))
+            _log_in(vera, url, "vera", reset, "vera's own words", expect)
+            expect(vera.locator("#estop-all")).to_be_hidden()
+            expect(vera.locator("#nav-users")).to_be_hidden()
+            expect(vera.locator("#main form")).to_have_count(0)  # no new round
+            for nav, title in (("Plans", "Plans"), ("Surveys", "Surveys")):
+                vera.click(f"nav >> text={nav}")
+                expect(vera.locator("h1")).to_contain_text(title)
+                expect(vera.locator("#main form")).to_have_count(0)
+                expect(vera.locator("#main input[type=file]")).to_have_count(0)
+            vera.goto(round_url)
+            expect(vera.locator("#round-status")).to_have_text("created")
+            expect(vera.locator("#main button")).to_have_count(0)
+            expect(vera.locator("#holes input[type=checkbox]:enabled")).to_have_count(0)
+            r = vera.request.get(url + "api/auth/users")
+            assert r.status == 403
+            _shot(vera, "viewer-round")
+
+            # ---- the 3D view: framed, the panel minimised, its frame rate measured ------
+            admin.goto(round_url)
+            viewer = admin.frame_locator("#viewer3d")
+            expect(viewer.locator("canvas").first).to_be_visible(timeout=45_000)
+            admin.locator(
+                "#viewer3d"
+            ).scroll_into_view_if_needed()  # offscreen frames are throttled
+            admin.wait_for_timeout(4_000)  # its scene loaded (the first seconds build it)
+            frame = next(f for f in admin.frames if "/viewer/" in f.url)
+            fps = frame.evaluate(FRAME_RATE)
+            print(f"3D view: {fps:.1f} frames/s in headless Chromium (software WebGL)")
+            assert fps > 0
+            _shot(admin, "round-created")
+        except BaseException:
+            for i, p in enumerate(pages):
+                _shot(p, f"failure-pages-{i}")
+            raise
+        finally:
+            browser.close()
+    assert errors == [], errors
