@@ -24,16 +24,16 @@ from controller import wire
 from controller.msgauth import reply_context, tag
 from controller.wire import Reply, SchemaError
 
-HEARTBEAT_LATE_S = 0.25
+HEARTBEAT_GAP_LOGGED_S = 0.25
 """A gap between heartbeats worth a line in the log (half the rig's usual 0.5 s timeout)."""
 
 
 def heartbeat_gap(prev_rx_s: float | None, prev_seq: int, rx_s: float, seq: int) -> str | None:
     """Why a heartbeat came ``rx_s − prev_rx_s`` after the last one, when that is over
-    ``HEARTBEAT_LATE_S``: beats missed (``seq − prev_seq − 1 > 0``: the supervisor stopped
+    ``HEARTBEAT_GAP_LOGGED_S``: beats missed (``seq − prev_seq − 1 > 0``: the supervisor stopped
     sending, or the link dropped them) or none missed (they were sent and came late: this
     process or the link was slow). ``None`` for a gap within it, or the first beat."""
-    if prev_rx_s is None or rx_s - prev_rx_s <= HEARTBEAT_LATE_S:
+    if prev_rx_s is None or rx_s - prev_rx_s <= HEARTBEAT_GAP_LOGGED_S:
         return None
     gap_s, missed = rx_s - prev_rx_s, seq - prev_seq - 1
     if missed > 0:

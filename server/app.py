@@ -109,6 +109,12 @@ def bootstrap(settings: Settings) -> tuple[AppContext, str | None]:
     return AppContext(settings=settings, db=db, rig=load_rig(None), command_key=key), password
 
 
+def _close_viewers(ctx: AppContext) -> None:
+    for v in ctx.viewers.values():
+        v.close()
+    ctx.viewers.clear()
+
+
 def create_app(ctx: AppContext, connect_rigs: bool = True) -> FastAPI:
     users = [0]  # lifespans running: tests enter one app from several clients
 
@@ -130,31 +136,33 @@ def create_app(ctx: AppContext, connect_rigs: bool = True) -> FastAPI:
                 from server.viewer import start_viewers  # and no heartbeat must wait on it
 
                 start_viewers(ctx)
-            ctx.hub = RigHub(
-                s.rig_ids,
-                ZenohConfig(
-                    mode=s.zenoh_mode,
-                    connect=s.zenoh_connect,
-                    listen=s.zenoh_listen,
-                    user=user,
-                    password=password,
-                    tls_ca=str(s.zenoh_tls_ca) if s.zenoh_tls_ca else None,
-                ),
-                ingest.on_event,
-                ingest.on_state,
-                s.supervision_period_s,
-                on_online=ingest.catch_up,
-                on_offline=ingest.rig_offline,
-                command_key=ctx.command_key,
-            )
+            try:
+                ctx.hub = RigHub(
+                    s.rig_ids,
+                    ZenohConfig(
+                        mode=s.zenoh_mode,
+                        connect=s.zenoh_connect,
+                        listen=s.zenoh_listen,
+                        user=user,
+                        password=password,
+                        tls_ca=str(s.zenoh_tls_ca) if s.zenoh_tls_ca else None,
+                    ),
+                    ingest.on_event,
+                    ingest.on_state,
+                    s.supervision_period_s,
+                    on_online=ingest.catch_up,
+                    on_offline=ingest.rig_offline,
+                    command_key=ctx.command_key,
+                )
+            except BaseException:  # the viewers' servers and threads do not outlive a failed start
+                _close_viewers(ctx)
+                raise
         try:
             yield
         finally:
             users[0] -= 1
             if users[0] == 0:
-                for v in ctx.viewers.values():
-                    v.close()
-                ctx.viewers.clear()
+                _close_viewers(ctx)
                 if ctx.hub is not None:
                     ctx.hub.close()
                     ctx.hub = None

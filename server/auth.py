@@ -21,6 +21,7 @@ import contextlib
 import hashlib
 import hmac
 import os
+import re
 import secrets
 import threading
 from concurrent.futures import ThreadPoolExecutor
@@ -29,12 +30,14 @@ from datetime import timedelta
 
 from argon2 import PasswordHasher
 from argon2.exceptions import InvalidHashError, VerificationError
-from sqlalchemy import delete, select
+from sqlalchemy import delete, func, select, update
 from sqlalchemy.orm import Session
 
 from server.db import LoginSession, User, utcnow
 
 ROLES = ("viewer", "operator", "admin")
+USERNAME = re.compile(r"[A-Za-z0-9_-]{1,64}")
+"""ASCII only: no look-alike of another name (a Cyrillic а in "аdmin", full-width letters)."""
 COOKIE = "jumbo_session"
 CSRF_HEADER = "X-CSRF-Token"
 MAX_SESSION_AGE = timedelta(hours=24)
@@ -83,13 +86,10 @@ def add_user(
 ) -> User:
     if role not in ROLES:
         raise AuthError(f"role must be one of {', '.join(ROLES)}, not {role!r}")
-    if (
-        not username
-        or len(username) > 64
-        or not username.replace("-", "").replace("_", "").isalnum()
-    ):
-        raise AuthError("a user name is 1-64 letters, digits, '-' or '_'")
-    if db.scalar(select(User).where(User.username == username)):
+    if not USERNAME.fullmatch(username):
+        raise AuthError("a user name is 1-64 ASCII letters, digits, '-' or '_'")
+    # one name per person, whatever its case: "Admin" is not a second "admin" in an audit
+    if db.scalar(select(User).where(func.lower(User.username) == username.lower())):
         raise AuthError(f"user {username!r} exists")
     user = User(
         username=username,
@@ -152,13 +152,22 @@ def find_session(
     now = utcnow()
     if now - row.last_seen > timedelta(seconds=ttl_s) or now - row.created_at > MAX_SESSION_AGE:
         if touch:
-            db.delete(row)
+            db.execute(delete(LoginSession).where(LoginSession.id == row.id))
         return None
     user = db.get(User, row.user_id)
     if user is None or user.disabled:
         return None
     if touch:
-        row.last_seen = now
+        # a statement, not the row's flush: a session another request ended meanwhile (a
+        # logout, a disable, a role change) is gone here (0 rows), not an error at commit
+        done = db.execute(
+            update(LoginSession)
+            .where(LoginSession.id == row.id)
+            .values(last_seen=now)
+            .execution_options(synchronize_session=False)
+        )
+        if done.rowcount == 0:  # type: ignore[attr-defined]
+            return None
     return row, user
 
 
@@ -179,6 +188,9 @@ def one_time_password() -> str:
 
 
 def enabled_admins(db: Session) -> int:
-    return len(
-        list(db.scalars(select(User.id).where(User.role == "admin", User.disabled.is_(False))))
+    """Counted with the admins' rows locked (``FOR UPDATE``; SQLite has one writer anyway), so two
+    admins demoting themselves at once cannot both see the other and leave none."""
+    rows = db.scalars(
+        select(User.id).where(User.role == "admin", User.disabled.is_(False)).with_for_update()
     )
+    return len(list(rows))

@@ -34,8 +34,8 @@ from controller.wire import Reply
 
 log = logging.getLogger("jumbo.server")
 
-HEARTBEAT_LATE_S = 0.2
-"""A heartbeat this late is logged: the rigs pause at 0.5 s."""
+HEARTBEAT_SEND_LATE_S = 0.2
+"""A heartbeat sent this late is logged (the rigs pause at 0.5 s without one)."""
 HEARTBEAT_PRIORITY = 40
 """SCHED_FIFO priority of the heartbeat thread (below the rig-side loops' 50,
 :mod:`controller.rt_priority`); refused without CAP_SYS_NICE, it then runs at normal priority."""
@@ -191,7 +191,7 @@ class RigHub:
         while not self._stop.wait(max(0.0, due - time.monotonic())):
             now = time.monotonic()
             late_s, due = now - due, max(due, now) + period_s
-            if late_s > HEARTBEAT_LATE_S:  # held past its time: the CPU or the GIL, in the log
+            if late_s > HEARTBEAT_SEND_LATE_S:  # held past its time: the CPU or the GIL, in the log
                 log.warning("supervision heartbeat %.2f s late (this process was held)", late_s)
             if not self._supervising.is_set():
                 continue

@@ -335,24 +335,36 @@ def controller_as_drilled(db: Session, rnd: RoundRow) -> AsDrilled | None:
     )
 
 
-def report_for(db: Session, rig: RigModel, rnd: RoundRow) -> tuple[Report, str] | None:
+def _rig_plan(db: Session, rig: RigModel, rnd: RoundRow) -> Plan:
     plan_row = db.get(PlanRow, rnd.plan_id)
     assert plan_row is not None
     survey = db.get(SurveyRow, rnd.survey_id) if rnd.survey_id else None
-    plan = plan_in_rig(rig, plan_row, survey)
-    if rnd.as_drilled is not None:
+    return plan_in_rig(rig, plan_row, survey).model_copy(update={"frame": "rig"})
+
+
+def surveyed(db: Session, rig: RigModel, rnd: RoundRow, drilled: AsDrilled | None = None) -> Report:
+    """The round's plan against a scanner's as-drilled survey (``drilled``, or the round's own):
+    no timings (they need every phase event; the round page asks for this on every view).
+    Raises :class:`JumboError` when the survey cannot be compared with the plan."""
+    if drilled is None:
+        assert rnd.as_drilled is not None
         drilled = validate_as_drilled(rnd.as_drilled, f"round {rnd.id} as-drilled survey")
-        source = rnd.as_drilled_source or "survey"
+    return build_report(_rig_plan(db, rig, rnd), drilled)
+
+
+def report_for(db: Session, rig: RigModel, rnd: RoundRow) -> tuple[Report, str] | None:
+    if rnd.as_drilled is not None:
+        report, source = surveyed(db, rig, rnd), rnd.as_drilled_source or "survey"
     else:
         got = controller_as_drilled(db, rnd)
         if got is None:
             return None
-        drilled, source = got, "controller (encoders and model, not a scanner survey)"
-    rig_plan = plan.model_copy(update={"frame": "rig"})
+        report = build_report(_rig_plan(db, rig, rnd), got)
+        source = "controller (encoders and model, not a scanner survey)"
     phases = db.scalars(
         select(EventRow)
         .where(EventRow.round_id == rnd.id, EventRow.kind == EventKind.PHASE)
         .order_by(EventRow.id)
     ).all()
     timings = hole_phase_s([{"kind": "phase", "t_s": r.t_s, **r.data} for r in phases])
-    return dataclasses.replace(build_report(rig_plan, drilled), timings=timings), source
+    return dataclasses.replace(report, timings=timings), source

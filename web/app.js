@@ -125,6 +125,7 @@ async function pollRigs() {
   const timer = setTimeout(() => abort.abort(), POLL_TIMEOUT_S * 1000);
   try {
     session.rigs = await api("GET", "/api/rigs", undefined, { signal: abort.signal });
+    window.dispatchEvent(new CustomEvent("jumbo-rigs", { detail: session.rigs }));  // pages that follow a rig
     const lostMs = connection.lostAt === null ? 0 : Date.now() - connection.lostAt.getTime();
     connection.lostAt = null; connection.failures = 0; connection.retryS = 0;
     drawRigs(); drawAlarm();

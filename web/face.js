@@ -7,16 +7,16 @@
 // - ids as labels placed where they collide with no other label or symbol (a hole whose label
 //   finds no room keeps its id on hover and in the table);
 // - the current hole drawn large and outlined black, the next ones of the sequence numbered and
-//   joined to it by a dashed line.
+//   joined to it by a dotted line.
 import { h } from "./api.js";
 
 export const TYPE_COLOURS = { cut: "#cf222e", relief: "#57606a", stoping: "#0969da", contour: "#8250df", lifter: "#9a6700", undefined: "#57606a" };
 export const TYPE_SYMBOLS = { cut: "diamond", relief: "ring", stoping: "circle", contour: "square", lifter: "triangle", undefined: "circle" };
 export const FILLS = {
-  planned: "#d8dee4", drilling: "#0969da", within: "#1a7f37", "at risk": "#d4a72c", out: "#cf222e",
-  skipped: "#bf8700", excluded: "#ffffff", unreachable: "#24292f",
+  planned: "#d8dee4", drilling: "#0969da", drilled: "#6e7781", within: "#1a7f37", "at risk": "#d4a72c",
+  out: "#cf222e", skipped: "#bf8700", excluded: "#ffffff", unreachable: "#24292f",
 };
-export const STATUS_COLOURS = FILLS;  // (the name older pages import)
+// (drilled: a hole drilled with no e measured, by neither the rig nor the scanner)
 export const ARROW_SCALE = 10;
 const CURRENT_R = 9;
 

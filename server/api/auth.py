@@ -7,14 +7,15 @@ from __future__ import annotations
 from typing import Literal
 
 from fastapi import APIRouter, HTTPException, Request, Response
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, Field, StrictBool
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from server import auth
 from server.db import User
-from server.deps import Admin, AnyUser, AppContext, CtxDep, DbDep
+from server.deps import Admin, AnyUser, AppContext, Caller, CtxDep, DbDep
 from server.lanes import in_lane
+from server.rounds import audit
 from server.throttle import login_keys
 
 router = APIRouter(prefix="/api/auth", tags=["auth"])
@@ -49,7 +50,8 @@ class UserIn(BaseModel):
 
 class UserChange(BaseModel):
     role: Role | None = None
-    disabled: bool | None = None
+    disabled: StrictBool | None = None
+    """true or false, nothing that looks like one ("yes", 1)."""
 
 
 class UserOut(BaseModel):
@@ -179,14 +181,21 @@ def add_user(body: UserIn, caller: Admin, db: DbDep) -> UserOut:
         u = auth.add_user(db, body.username, one_time, body.role, must_change=True)
     except auth.AuthError as exc:
         raise HTTPException(409 if "exists" in str(exc) else 422, str(exc)) from None
+    audit(db, caller.name, "user add", None, f"{u.username} ({u.role})")
     return _user_out(u, None if body.password else one_time)
 
 
 def _user(db: Session, username: str) -> User:
     u = db.scalar(select(User).where(User.username == username))
     if u is None:
-        raise HTTPException(404, f"no user {username!r}")
+        raise HTTPException(404, f"no user {username[:64]!r}")
     return u
+
+
+def _not_yourself(caller: Caller, u: User, what: str) -> None:
+    """An admin does not lock themself out: another admin does it (or the password page)."""
+    if u.id == caller.user.id:
+        raise HTTPException(409, f"you cannot {what} yourself: another admin can")
 
 
 def _end_sessions(db: Session, ctx: AppContext, u: User) -> None:
@@ -205,14 +214,21 @@ def change_user(username: str, body: UserChange, caller: Admin, db: DbDep, ctx: 
     disabled = body.disabled if body.disabled is not None else u.disabled
     if (role, disabled) == (u.role, u.disabled):
         return _user_out(u)
+    if disabled and not u.disabled:
+        _not_yourself(caller, u, "disable")
     was_admin = u.role == "admin" and not u.disabled
     if was_admin and (role != "admin" or disabled) and auth.enabled_admins(db) <= 1:
         raise HTTPException(
             409, f"{username!r} is the last enabled admin: make another admin first"
         )
+    what = ", ".join(
+        [f"role {u.role} to {role}"] * (role != u.role)
+        + [("disabled" if disabled else "enabled")] * (disabled != u.disabled)
+    )
     u.role, u.disabled = role, disabled
     db.add(u)
     _end_sessions(db, ctx, u)
+    audit(db, caller.name, "user change", None, f"{u.username}: {what}")
     return _user_out(u)
 
 
@@ -221,9 +237,11 @@ def reset_password(username: str, caller: Admin, db: DbDep, ctx: CtxDep) -> User
     """A new one-time password (in the answer, once), to be changed at the next login; every
     session of the user ends, so whoever knew the old password is out at once."""
     u = _user(db, username)
+    _not_yourself(caller, u, "reset the password of")
     one_time = auth.one_time_password()
     u.password_hash = auth.hash_password(one_time)
     u.must_change_password = True
     db.add(u)
     _end_sessions(db, ctx, u)
+    audit(db, caller.name, "password reset", None, u.username)
     return _user_out(u, one_time)

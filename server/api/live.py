@@ -60,12 +60,12 @@ async def round_live(ws: WebSocket, round_id: int) -> None:
         return
     await ws.accept()
     sub = ctx.live.subscribe(round_id, login[1])
-    if await run_in_threadpool(websocket_login, ws) is None:  # logged out since the check
-        ctx.live.unsubscribe(round_id, sub)
-        await ws.close(code=4401, reason="logged out")
-        return
-    gone = asyncio.ensure_future(_until_gone(ws))
+    gone: asyncio.Future[None] | None = None
     try:
+        if await run_in_threadpool(websocket_login, ws) is None:  # logged out since the check
+            await ws.close(code=4401, reason="logged out")
+            return
+        gone = asyncio.ensure_future(_until_gone(ws))
         await ws.send_json(snap)
         while True:
             get = asyncio.ensure_future(sub.queue.get())
@@ -82,8 +82,9 @@ async def round_live(ws: WebSocket, round_id: int) -> None:
             await ws.send_json(msg)
     except (WebSocketDisconnect, RuntimeError, OSError, asyncio.CancelledError):
         pass  # the browser went away (uvicorn's ClientDisconnected is an OSError)
-    finally:
-        gone.cancel()
+    finally:  # whatever ended it (an error in the second login check too): no subscriber left
+        if gone is not None:
+            gone.cancel()
         ctx.live.unsubscribe(round_id, sub)
         with contextlib.suppress(RuntimeError, WebSocketDisconnect, OSError):
             await ws.close()  # the browser may be gone already: that is the normal end

@@ -53,6 +53,7 @@ from server.rounds import (
     record_estop,
     registration_of,
     report_for,
+    surveyed,
 )
 from server.rounds import RoundStatus as S
 
@@ -226,13 +227,17 @@ def detail(db: DbDep, ctx: AppContext, rnd: RoundRow) -> RoundDetail:
                 collar_at[hid] = (float(x), float(y), float(z))
             if isinstance(ev.data.get("verdict"), str):
                 verdict[hid] = ev.data["verdict"]
-    e_source: Literal["rig-measured", "surveyed"] = "rig-measured"
-    if rnd.as_drilled is not None:  # one e per hole: the scanner's, once there is one
-        got = report_for(db, ctx.rig, rnd)
-        if got is not None:
-            e_source = "surveyed"
-            e_m = {d.id: d.e for d in got[0].holes if d.e is not None}
-            collar_at = {d.id: d.drilled_collar for d in got[0].holes if d.drilled_collar}
+    # One e per hole: the scanner's for a drilled hole its survey measured, else the rig's.
+    e_source: dict[str, Literal["rig-measured", "surveyed"]] = dict.fromkeys(e_m, "rig-measured")
+    if rnd.as_drilled is not None:
+        try:
+            by_scanner = surveyed(db, ctx.rig, rnd).holes
+        except JumboError:  # refused at upload since; an older row: the rig's values stand
+            by_scanner = ()
+        for d in by_scanner:
+            if d.e is not None and d.drilled_collar and status.get(d.id) == "drilled":
+                e_m[d.id], collar_at[d.id], e_source[d.id] = d.e, d.drilled_collar, "surveyed"
+                verdict.pop(d.id, None)  # the rig's verdict was on its own e, not this one
     excluded = set(rnd.excluded)
     holes = []
     for h in plan.holes:
@@ -258,7 +263,7 @@ def detail(db: DbDep, ctx: AppContext, rnd: RoundRow) -> RoundDetail:
                 excluded=h.id in excluded,
                 status=st,
                 e_m=e_m.get(h.id),
-                e_source=e_source if h.id in e_m else None,
+                e_source=e_source.get(h.id),
                 collar_drilled_rig_m=collar_at.get(h.id),
                 tolerance_m=DEFAULT_TOLERANCES_M[h.type],
                 registration_sigma_m=sigma_m.get(h.id),
@@ -683,8 +688,11 @@ def upload_as_drilled(
         raise HTTPException(413, f"{name}: larger than {MAX_FILE_BYTES // (1024 * 1024)} MiB")
     try:
         doc = offload.run(offload.as_drilled_upload, raw, name, source=name)  # in a worker process
+        surveyed(db, ctx.rig, rnd, doc)  # comparable with the round's plan (its frame), or 422
     except InputError as exc:
         return problems_response(exc)
+    except JumboError as exc:
+        raise HTTPException(422, f"{name}: {exc}") from None
     rnd.as_drilled = doc.model_dump(mode="json", exclude_none=True)
     rnd.as_drilled_source = f"survey upload {name[:40]} by {caller.name}"
     audit(db, caller.name, "as-drilled", rnd.id, name[:200])

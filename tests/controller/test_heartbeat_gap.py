@@ -3,7 +3,7 @@
 from hypothesis import given
 from hypothesis import strategies as st
 
-from controller.link import HEARTBEAT_LATE_S, heartbeat_gap
+from controller.link import HEARTBEAT_GAP_LOGGED_S, heartbeat_gap
 
 
 @given(
@@ -17,7 +17,7 @@ def test_a_gap_is_named_only_past_the_limit_and_says_how_many_beats_were_lost(
 ) -> None:
     seq = max(0, prev_seq + step)
     note = heartbeat_gap(prev_rx, prev_seq, prev_rx + gap, seq)
-    if (prev_rx + gap) - prev_rx <= HEARTBEAT_LATE_S:
+    if (prev_rx + gap) - prev_rx <= HEARTBEAT_GAP_LOGGED_S:
         assert note is None
         return
     assert note is not None and f"seq {prev_seq} to {seq}" in note

@@ -3,6 +3,7 @@ surveys, rounds and their checklist, events into reports, the role matrix over e
 
 from __future__ import annotations
 
+import json
 import re
 from collections.abc import Iterator
 from pathlib import Path
@@ -311,6 +312,25 @@ def test_events_become_hole_status_and_a_report(srv: Served) -> None:
     assert r.status_code == 200, r.text
     rep = c.get(f"/api/rounds/{rnd['id']}/report?format=json").json()
     assert rep["summary"]["mean_e"] == pytest.approx(0.191, abs=0.001)  # the paper's Table 5
+    # one e per hole: the scanner's for the drilled holes it measured, none for the others
+    scanner = {x["id"]: x["e"] for x in rep["holes"]}
+    d = c.get(f"/api/rounds/{rnd['id']}").json()
+    for x in d["holes"]:
+        if x["status"] == "drilled":
+            assert (x["e_source"], x["e_m"]) == ("surveyed", pytest.approx(scanner[x["id"]]))
+            assert x["collar_drilled_rig_m"] is not None and x["verdict"] is None
+        else:
+            assert (x["e_source"], x["e_m"], x["collar_drilled_rig_m"]) == (None, None, None)
+    # a survey the plan cannot be compared with (another frame) is refused, nothing changed
+    other = json.loads(ad) | {"frame": "plan"}
+    r = c.post(
+        f"/api/rounds/{rnd['id']}/as-drilled",
+        files={"file": ("site.json", json.dumps(other).encode())},
+        headers=h,
+    )
+    assert r.status_code == 422 and "site.json" in r.json()["detail"], r.text
+    assert "frame" in r.json()["detail"]
+    assert c.get(f"/api/rounds/{rnd['id']}").json() == d
     r = c.post(
         f"/api/rounds/{rnd['id']}/as-drilled", files={"file": ("x.csv", b"id,x\n1,2\n")}, headers=h
     )

@@ -3,13 +3,23 @@ password. Every change ends the user's sessions, and the last enabled admin is k
 
 from __future__ import annotations
 
+import re
+import threading
 from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
 from fastapi.testclient import TestClient
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from sqlalchemy import select
+from starlette.websockets import WebSocketDisconnect
 
-from tests.server_fixtures import PASSWORD, Served, login, serve
+from server.api import live as live_api
+from server.auth import USERNAME, add_user
+from server.db import AuditRow, User
+from tests.server_fixtures import PASSWORD, ROOT, Served, login, serve
 
 
 @pytest.fixture
@@ -91,10 +101,15 @@ def test_the_last_enabled_admin_is_kept_and_a_refusal_changes_nothing(srv: Serve
     c, h = srv.as_("admin")  # adam; the first admin "admin" is the other
     assert c.patch("/api/auth/users/admin", json={"disabled": True}, headers=h).status_code == 200
     before = _users(srv)
-    for change in ({"disabled": True}, {"role": "operator"}, {"role": "viewer", "disabled": True}):
+    for change, why in (
+        ({"role": "operator"}, "last enabled admin"),
+        ({"role": "viewer"}, "last enabled admin"),
+        ({"disabled": True}, "yourself"),  # only the last admin could: themself
+        ({"role": "viewer", "disabled": True}, "yourself"),
+    ):
         r = c.patch("/api/auth/users/adam", json=change, headers=h)
         assert r.status_code == 409, r.text
-        assert "last enabled admin" in r.json()["detail"]
+        assert why in r.json()["detail"]
     assert _users(srv) == before
     assert c.get("/api/auth/me").status_code == 200  # and adam is still logged in
 
@@ -107,3 +122,135 @@ def test_unknown_users_and_bad_changes_are_refused_by_name(srv: Served) -> None:
     r = c.patch("/api/auth/users/olga", json={"role": "superuser"}, headers=h)
     assert r.status_code == 422 and "role" in r.text
     assert _users(srv)["olga"]["role"] == "operator"
+
+
+def test_an_admin_neither_disables_nor_resets_themself(srv: Served) -> None:
+    c, h = srv.as_("admin")
+    for r in (
+        c.patch("/api/auth/users/adam", json={"disabled": True}, headers=h),
+        c.post("/api/auth/users/adam/reset-password", headers=h),
+    ):
+        assert r.status_code == 409 and "yourself" in r.json()["detail"], r.text
+    assert c.get("/api/auth/me").status_code == 200
+
+
+@pytest.mark.parametrize("loose", ["yes", "true", 1, 0, None, [True]])
+def test_disabled_takes_a_json_boolean_only(srv: Served, loose: object) -> None:
+    c, h = srv.as_("admin")
+    r = c.patch("/api/auth/users/olga", json={"disabled": loose}, headers=h)
+    if loose is None:  # null: no change asked
+        assert r.status_code == 200
+    else:
+        assert r.status_code == 422, r.text
+    assert _users(srv)["olga"]["disabled"] is False
+
+
+@given(name=st.one_of(st.text(max_size=70), st.from_regex(r"[A-Za-z0-9_-]{1,64}", fullmatch=True)))
+@settings(
+    max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+def test_a_user_name_is_ascii_and_unique_whatever_its_case(srv: Served, name: str) -> None:
+    before = {n.lower() for n in _users(srv)}
+    c, h = srv.as_("admin")
+    r = c.post("/api/auth/users", json={"username": name, "role": "viewer"}, headers=h)
+    if re.fullmatch(r"[A-Za-z0-9_-]{1,64}", name) is None:
+        assert r.status_code == 422, (name, r.text)
+    elif name.lower() in before:
+        assert r.status_code == 409 and "exists" in r.json()["detail"], (name, r.text)
+    else:
+        assert r.status_code == 201, (name, r.text)
+    assert len(_users(srv)) == len(before) + (r.status_code == 201)
+
+
+def test_look_alikes_of_a_name_are_refused() -> None:
+    for name in ("аdmin", "ａｄｍｉｎ", "admin²", "Ⅻ", "٣٤"):
+        assert USERNAME.fullmatch(name) is None, name
+
+
+def test_user_changes_are_in_the_audit(srv: Served) -> None:
+    c, h = srv.as_("admin")
+    c.post("/api/auth/users", json={"username": "nina", "role": "viewer"}, headers=h)
+    c.patch("/api/auth/users/nina", json={"role": "operator", "disabled": True}, headers=h)
+    c.post("/api/auth/users/nina/reset-password", headers=h)
+    with srv.ctx.db.session() as db:
+        rows = [(a.username, a.action, a.detail) for a in db.scalars(select(AuditRow))]
+    assert ("adam", "user add", "nina (viewer)") in rows
+    assert ("adam", "user change", "nina: role viewer to operator, disabled") in rows
+    assert ("adam", "password reset", "nina") in rows
+
+
+def _race(requests: list[tuple[TestClient, str, dict[str, str]]]) -> list[int]:
+    """The PATCHes (demote to viewer) at the same moment, each from its own thread."""
+    gate = threading.Barrier(len(requests))
+
+    def one(req: tuple[TestClient, str, dict[str, str]]) -> int:
+        client, user, headers = req
+        gate.wait()
+        r = client.patch(f"/api/auth/users/{user}", json={"role": "viewer"}, headers=headers)
+        return r.status_code
+
+    with ThreadPoolExecutor(len(requests)) as pool:
+        return list(pool.map(one, requests))
+
+
+def _enabled_admins(srv: Served) -> list[str]:
+    with srv.ctx.db.session() as db:
+        return [
+            u.username for u in db.scalars(select(User)) if u.role == "admin" and not u.disabled
+        ]
+
+
+@pytest.mark.parametrize("shape", ["each other", "themselves"])
+def test_two_admins_at_once_never_leave_none_and_never_fail_with_500(
+    srv: Served, shape: str
+) -> None:
+    """The last-admin rule under a race: with exactly two enabled admins, both demote at the
+    same moment (each other, or each themself). One wins; the other is refused (its session
+    ended: 401; or the rule: 409). Never 500, never no admin. 10 times, on both databases."""
+    with srv.ctx.db.session() as db:
+        add_user(db, "bea", PASSWORD, "admin")
+        db.scalars(select(User).where(User.username == "admin")).one().disabled = True
+    for _ in range(10):
+        with srv.ctx.db.session() as db:  # two enabled admins again
+            for u in db.scalars(select(User).where(User.username.in_(("adam", "bea")))):
+                u.role = "admin"
+        with TestClient(srv.app) as a, TestClient(srv.app) as b:
+            ah = {"X-CSRF-Token": login(a, "adam", PASSWORD)}
+            bh = {"X-CSRF-Token": login(b, "bea", PASSWORD)}
+            targets = ("bea", "adam") if shape == "each other" else ("adam", "bea")
+            codes = _race([(a, targets[0], ah), (b, targets[1], bh)])
+        assert 500 not in codes, codes
+        # the loser: its session ended (401), the rule (409), or PostgreSQL's deadlock
+        # refusal, rolled back (503, "the database is unavailable … nothing was stored")
+        assert sorted(codes)[0] == 200 and sorted(codes)[1] in (401, 409, 503), codes
+        assert len(_enabled_admins(srv)) == 1, codes
+
+
+def test_a_live_socket_refused_at_its_second_check_leaves_no_subscriber(
+    srv: Served, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The socket's login is checked again once subscribed (a disable may come between): a
+    refusal there, or an error, must not leave the subscriber behind."""
+    c, h = srv.as_("operator")
+    plan = ROOT / "plans" / "traelen.json"
+    with plan.open("rb") as f:
+        pid = c.post("/api/plans", files={"file": ("t.json", f)}, headers=h).json()["id"]
+    rid = c.post(
+        "/api/rounds", json={"plan_id": pid, "survey_id": None, "rig_id": "r1"}, headers=h
+    ).json()["id"]
+    live = srv.ctx.live
+    assert live is not None
+    calls = {"n": 0}
+    real = live_api.websocket_login
+
+    def second_fails(ws):  # type: ignore[no-untyped-def]
+        calls["n"] += 1
+        if calls["n"] == 2:
+            raise RuntimeError("the database went away between the checks")
+        return real(ws)
+
+    monkeypatch.setattr(live_api, "websocket_login", second_fails)
+    with pytest.raises(WebSocketDisconnect), c.websocket_connect(f"/api/rounds/{rid}/live") as ws:
+        ws.receive_json()
+    assert calls["n"] == 2
+    assert live.watchers() == 0

@@ -158,6 +158,11 @@ def _journey(page, url: str, one_time: str, expect, scan: Path) -> None:  # type
     expect(page.locator("#time-left")).to_contain_text("predicted round time", timeout=10_000)
     expect(page.locator("#time-left")).to_contain_text("time remaining")
     expect(page.locator("#time-left")).to_contain_text("finish about")
+    expect(page.locator("#face-sequence")).to_contain_text(f"current hole {first}")
+    # the current hole's depth as it is drilled (the rock drill's travel since collaring began)
+    expect(page.locator("#progress-text")).to_contain_text(
+        re.compile(r"drilled \d+\.\d\d of 5\.\d\d m"), timeout=60_000
+    )
 
     # a hole completes: the table, the face view (green) and the 3D view is drawing
     expect(page.locator(f"#holes tr[data-hole='{first}'] td").nth(4)).to_have_text(
@@ -166,6 +171,10 @@ def _journey(page, url: str, one_time: str, expect, scan: Path) -> None:  # type
     expect(page.locator(f"#face g[data-hole='{first}'] circle")).to_have_attribute(
         "fill", "#1a7f37"
     )
+    # within its tolerance by the rig's own e, its drilled collar drawn, the source named
+    expect(page.locator(f"#face g[data-hole='{first}']")).to_have_attribute("data-fill", "within")
+    expect(page.locator(f"#face g[data-hole='{first}'] path.drilled")).to_have_count(1)
+    expect(page.locator(f"#holes tr[data-hole='{first}'] td").nth(6)).to_have_text("rig-measured")
     expect(page.frame_locator("#viewer3d").locator("canvas").first).to_be_visible(timeout=30_000)
     _shot(page, "4-first-hole")
 
@@ -191,6 +200,9 @@ def _journey(page, url: str, one_time: str, expect, scan: Path) -> None:  # type
     for hole in ("1", "2"):
         expect(page.locator(f"#holes tr[data-hole='{hole}'] td").nth(4)).to_have_text("drilled")
     expect(page.locator("#report")).to_contain_text("mean e")
+    # the simulated scanner's survey came with the end: from now on the e is the scanner's
+    expect(page.locator("#holes tr[data-hole='1'] td").nth(6)).to_have_text("surveyed")
+    expect(page.locator("#report")).to_contain_text("e here, and in the holes table")
     _shot(page, "6-finished")
     with page.expect_download() as dl:
         page.click("#report-csv")

@@ -2,7 +2,7 @@
 viewer sees (only what they can use), the face view of a full face (outline, types by symbol,
 labels that never collide), quick navigation without races, the favicon, and the 3D view's
 frame rate (measured and printed: a timing never fails a test). Screenshots go to
-``var/test-artifacts/``; the README's are copied from there (``make screenshots``)."""
+``var/test-artifacts/``; the README's (``web/screenshots/``) were cut from them."""
 
 from __future__ import annotations
 
@@ -164,13 +164,24 @@ def test_users_the_viewers_console_the_face_view_navigation_and_the_3d_view(
             sockets: list = []  # type: ignore[type-arg]
             admin.on("websocket", lambda ws: sockets.append(ws) if "/live" in ws.url else None)
             admin.evaluate(
-                """(round) => { for (const h of ["#/plans", round, "#/surveys", round, "#/plans/1", round, "#/rounds"]) location.hash = h; }""",
+                """(round) => new Promise((done) => {
+                  const hashes = ["#/plans", round, "#/surveys", round, "#/plans/1", round, "#/rounds"];
+                  const next = () => { location.hash = hashes.shift(); if (hashes.length) setTimeout(next, 25); else done(); };
+                  next();  // 25 ms apart: each page still loading when the next is asked for
+                })""",
                 "#" + round_url.split("#", 1)[1],
             )
             expect(admin.locator("h1")).to_have_text("Rounds")
             admin.wait_for_timeout(2_000)  # whatever the overtaken pages opened has closed
             expect(admin.locator("h1")).to_have_text("Rounds")
-            assert all(ws.is_closed() for ws in sockets), [ws.url for ws in sockets]
+            assert sockets and all(ws.is_closed() for ws in sockets), [ws.url for ws in sockets]
+            print(f"quick navigation: {len(sockets)} live sockets of overtaken pages, all closed")
+            admin.goto(round_url)  # and the page shown keeps its own open
+            expect(admin.locator("#round-status")).to_have_text("created")
+            admin.wait_for_timeout(1_000)
+            assert (
+                not sockets[-1].is_closed() and round_url.split("#/rounds/")[1] in sockets[-1].url
+            )
 
             # ---- the viewer: only what they can use --------------------------------------
             vera = browser.new_page(viewport={"width": 1280, "height": 900})

@@ -34,7 +34,9 @@ export async function plansPage(session) {
 export async function planPage(id) {
   const p = await api("GET", `/api/plans/${id}`);
   const holes = p.plan.holes;
-  const at = faceCoords(holes);
+  // a rig-frame plan as the round page draws it (seen from the rig: right = −y); a site plan
+  // looking along its holes
+  const at = p.frame === "rig" ? holes.map((x) => ({ x: -x.collar[1], y: x.collar[2] })) : faceCoords(holes);
   const pts = holes.map((x, i) => ({ id: x.id, ...at[i], type: x.type || "undefined", fill: TYPE_COLOURS[x.type || "undefined"], title: `hole ${x.id} (${x.type || "undefined"})` }));
   const frameNote = p.frame === "rig" ? "rig frame: seen from the rig" : "site frame: seen along the holes, elevation up";
   return h("div", {}, h("h1", {}, `Plan ${p.id}: ${p.name}`),

@@ -62,10 +62,25 @@ export async function roundPage(id, session) {
         h("span", { class: "muted" }, `plan ${rnd.plan_id} · ${rnd.survey_id ? `survey ${rnd.survey_id} · ` : ""}rig ${rnd.rig_id} ${rnd.rig_online ? "online" : "OFFLINE"}`),
         canAct ? h("button", { class: "estop big", id: "estop", style: "margin-left:auto", onclick: act("estop", { done: "E-stop confirmed by the rig" }) }, "E-STOP") : null),
       h("p", { id: "progress-text" }, `${drilled} of ${planned} holes drilled`,
-        state ? ` · phase ${state.phase}${state.hole ? ` · hole ${state.hole}` : ""} · t ${state.t_s.toFixed(1)} s` : "",
+        state ? ` · phase ${state.phase}${state.hole ? ` · hole ${state.hole}` : ""}${depthText()} · t ${state.t_s.toFixed(1)} s` : "",
         state && state.faults && state.faults.length ? h("strong", { class: "bad" }, ` · ${state.faults.join("; ")}`) : ""),
       h("p", { id: "time-left", class: "muted" }, timeLeft()),
       h("div", { class: "progress" }, h("div", { style: `width:${pct}%` })));
+  }
+
+  // The current hole's depth: the rock drill's travel since collaring began (the controller's own
+  // measure, controller/sequencer/phases.py: rock_drill_m − its value at the start of COLLAR),
+  // from the first COLLAR state this page saw for the hole (within a state period, 50 ms).
+  let drillFrom = null;
+  function noteDrill() {
+    if (state && state.phase === "COLLAR" && (!drillFrom || drillFrom.hole !== state.hole)) drillFrom = { hole: state.hole, r0: state.rock_drill_m };
+  }
+  function depthText() {
+    if (!state || !["COLLAR", "DRILL"].includes(state.phase) || !drillFrom || drillFrom.hole !== state.hole) return "";
+    const x = rnd.holes.find((y) => y.id === state.hole);
+    const length = x ? Math.hypot(...x.toe_rig_m.map((v, i) => v - x.collar_rig_m[i])) : null;
+    const depth = Math.max(0, state.rock_drill_m - drillFrom.r0);
+    return ` · drilled ${depth.toFixed(2)}${length ? ` of ${length.toFixed(2)}` : ""} m`;
   }
 
   // The controller's prediction (controller/predict.py): the round's time at its start, and at
@@ -196,11 +211,14 @@ export async function roundPage(id, session) {
   }
 
   const reportBox = h("section", { class: "card", id: "report" });
+  let reportAsked = 0;
   async function report() {
+    const mine = ++reportAsked;  // an older answer arriving last must not win
     const any = rnd.holes.some((x) => x.status === "drilled");
     if (!any) { reportBox.replaceChildren(h("h2", {}, "Report"), h("p", { class: "muted" }, "The accuracy report appears when the first hole is drilled.")); return; }
     try {
       const r = await api("GET", `/api/rounds/${id}/report?format=json`);
+      if (mine !== reportAsked) return;
       const s = r.summary;
       const upErr = h("div");
       const f = h("input", { type: "file", accept: ".json,.csv,.xml" });
@@ -221,7 +239,11 @@ export async function roundPage(id, session) {
           const fd = new FormData(); fd.append("file", f.files[0]);
           try { rnd = await write("POST", `/api/rounds/${id}/as-drilled`, fd); flash("as-drilled survey attached"); draw(); } catch (x) { upErr.replaceChildren(problemList(x)); }
         } }, h("label", {}, "Scanner's as-drilled survey (JSON, CSV or IREDES DRPQual) ", f), upErr, h("button", { type: "submit" }, "Attach")) : null);
-    } catch (x) { reportBox.replaceChildren(h("h2", {}, "Report"), h("p", { class: "bad" }, x.message)); }
+    } catch (x) {
+      if (mine !== reportAsked) return;
+      drawn.report = null;  // fetched again at the next draw
+      reportBox.replaceChildren(h("h2", {}, "Report"), h("p", { class: "bad" }, x.message));
+    }
   }
 
   // Fixed boxes: a redraw replaces their contents, never the 3D view's iframe (moving it reloads it).
@@ -251,15 +273,18 @@ export async function roundPage(id, session) {
     put("report", JSON.stringify([rnd.holes.map((x) => [x.status, x.e_m]), rnd.as_drilled_source]), report);
   }
 
-  // live: snapshot, then state and events
-  let ws = null, closed = false, refetch = null;
+  // live: snapshot, then state and events; a lost socket is opened again after 1 s, unless the
+  // page is gone or the login ended (4401: the console's poll takes the user to the login)
+  let ws = null, closed = false, refetch = null, reconnect = null;
   function connect() {
+    if (closed) return;
     ws = new WebSocket(`${location.protocol === "https:" ? "wss" : "ws"}://${location.host}/api/rounds/${id}/live`);
     ws.onmessage = (m) => {
       const msg = JSON.parse(m.data);
       if (msg.type === "snapshot") { rnd = msg.round; events.splice(0, events.length, ...msg.events); draw(); }
       else if (msg.type === "state") {
         state = msg.state;
+        noteDrill();
         const p = document.getElementById("progress-text");
         const fresh = header();
         if (p) p.replaceWith(fresh.querySelector("#progress-text"));
@@ -272,9 +297,23 @@ export async function roundPage(id, session) {
         refetch = setTimeout(refresh, 150);
       }
     };
-    ws.onclose = () => { if (!closed) setTimeout(connect, 1000); };
+    ws.onclose = (e) => { if (!closed && e.code !== 4401) reconnect = setTimeout(connect, 1000); };
   }
+
+  // The rig's machine state and phase change without an event of this round (an e-stop pressed
+  // on the machine, a round not yet started): the checklist is fetched again when they do.
+  let rigSeen = null;
+  function onRigs(e) {
+    const r = e.detail.find((x) => x.rig_id === rnd.rig_id);
+    const now = r ? JSON.stringify([r.online, r.state && r.state.phase, r.state && r.state.machine_ok]) : "gone";
+    if (rigSeen !== null && now !== rigSeen) { clearTimeout(refetch); refetch = setTimeout(refresh, 150); }
+    rigSeen = now;
+  }
+  window.addEventListener("jumbo-rigs", onRigs);
   draw();
   connect();
-  return { el, cleanup: () => { closed = true; if (ws) ws.close(); clearTimeout(refetch); } };
+  return { el, cleanup: () => {
+    closed = true; if (ws) ws.close(); clearTimeout(refetch); clearTimeout(reconnect);
+    window.removeEventListener("jumbo-rigs", onRigs);
+  } };
 }

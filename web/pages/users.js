@@ -17,7 +17,7 @@ export async function usersPage(session) {
   async function draw() {
     const users = await api("GET", "/api/auth/users");
     const err = h("div");
-    const name = h("input", { name: "new-username", required: true, maxlength: 64, pattern: "[A-Za-z0-9_-]+", title: "letters, digits, '-' or '_'" });
+    const name = h("input", { name: "new-username", required: true, maxlength: 64, pattern: "[A-Za-z0-9_\\-]+", title: "letters, digits, '-' or '_'" });
     const role = h("select", { name: "new-role" }, ROLES.map((r) => h("option", { value: r, selected: r === "operator" }, r)));
     const form = h("form", { id: "add-user", onsubmit: async (e) => {
       e.preventDefault(); err.replaceChildren();
@@ -46,7 +46,8 @@ export async function usersPage(session) {
         h("td", { class: u.disabled ? "bad" : "" }, u.disabled ? "disabled" : "enabled"),
         h("td", {}, u.must_change_password ? "at next login" : ""),
         h("td", {}, u.created_at ? new Date(u.created_at).toLocaleString() : ""),
-        h("td", { class: "actions" },
+        // yourself: neither disabled nor reset here (you would be locked out): another admin can
+        me ? h("td", {}, h("a", { href: "#/password" }, "change your password")) : h("td", { class: "actions" },
           h("button", { class: "toggle", onclick: () => confirm(`${u.disabled ? "Enable" : "Disable"} ${u.username}?${u.disabled ? "" : " Every session of theirs ends now."}`) && change(u, { disabled: !u.disabled }, u.disabled ? "enabled" : "disabled")() }, u.disabled ? "Enable" : "Disable"),
           h("button", { class: "reset-password", onclick: async () => {
             if (!confirm(`Reset the password of ${u.username}? Their sessions end; they log in with a one-time password you hand over.`)) return;
