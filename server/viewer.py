@@ -13,7 +13,7 @@ a local process or a page that rebinds its DNS name to 127.0.0.1, gets 403
   frame: ``link_poses``, eq. 1 per link) and the feeder as a beam from behind the slew frame out
   to its front (``slew_to_front_m + q7``), with the bit ahead of it;
 - holes, collar → toe: grey planned, blue drilling, then green within the type's tolerance,
-  amber at risk, red out (``hole_colour``: the face view's own rule); the current target: a
+  amber at risk, red out (``server.colours``: the face view's own rule); the current target: a
   sphere. The camera starts framed on the boom and the face; viser's panel starts minimised.
 
 A thread redraws the boom at most at 10 Hz, and only when it moved (a still rig costs nothing),
@@ -37,6 +37,7 @@ import numpy as np
 from controller.kinematics.chain import link_poses
 from controller.localhost import free_port
 from controller.workspace import fit_face
+from server.colours import HOLE_FILLS, hole_shown, rgb
 from server.deps import AppContext
 
 GREY = (150, 150, 150)
@@ -78,16 +79,6 @@ def _guarded_serve(token: str) -> Iterator[None]:
             setattr(wss, "serve", real)  # noqa: B010
 
 
-COLOURS = {
-    "planned": GREY,
-    "drilling": (9, 105, 218),
-    "within": (26, 160, 60),
-    "at risk": (212, 167, 44),
-    "out": (207, 34, 46),
-    "skipped": (191, 135, 0),
-    "excluded": (220, 220, 220),
-    "unreachable": (36, 41, 47),
-}
 BOOM_RADIUS_M = 0.11
 FEEDER_SECTION_M = (0.22, 0.26)
 FEEDER_BEHIND_M = 1.6
@@ -97,12 +88,8 @@ FEEDER_BEHIND_M = 1.6
 def hole_colour(
     status: str, e_m: float | None, tolerance_m: float, verdict: str | None
 ) -> tuple[int, int, int]:
-    """The hole's colour by its one e against its type's tolerance, else by its status."""
-    if e_m is not None:
-        if e_m > tolerance_m:
-            return COLOURS["out"]
-        return COLOURS["at risk" if verdict == "at risk" else "within"]
-    return COLOURS.get(status, GREY)
+    """The hole's colour: the face view's own (:mod:`server.colours`)."""
+    return rgb(HOLE_FILLS[hole_shown(status, e_m, tolerance_m, verdict)])
 
 
 def boom_points(ctx: AppContext, q: np.ndarray, q7_m: float) -> np.ndarray:

@@ -1,5 +1,6 @@
 """``web/wire.js``: the names the console shares with the wire and the API, generated from
-their one definition each (``RoundStatus``, the controller's ``Phase``, ``EventKind``), so the
+their one definition each (``RoundStatus``, the controller's ``Phase``, ``EventKind``, the holes'
+palette), so the
 browser never spells a status by hand. ``tests/server/test_webwire.py`` fails when the file is stale;
 write it again with ``python -m server.webwire > web/wire.js``."""
 
@@ -10,6 +11,7 @@ from enum import Enum
 
 from controller.sequencer import Phase
 from controller.wire import EventKind
+from server.colours import HOLE_FILLS
 from server.rounds import STOPPED, TERMINAL, RoundStatus
 
 
@@ -39,6 +41,7 @@ def wire_js() -> str:
         + f"export const STOPPED = Object.freeze({json.dumps([str(s) for s in STOPPED])});\n"
         + f"export const TERMINAL = Object.freeze({json.dumps([str(s) for s in TERMINAL])});\n"
         + "export const LATCHED_PHASES = Object.freeze([PHASE.ESTOP, PHASE.FAULT]);\n"
+        + _frozen("HOLE_FILLS", HOLE_FILLS, "how a hole is shown (server.colours)")
     )
 
 

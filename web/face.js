@@ -9,14 +9,11 @@
 // - the current hole drawn large and outlined black, the next ones of the sequence numbered and
 //   joined to it by a dotted line.
 import { h } from "./api.js";
+import { HOLE_FILLS } from "./wire.js";
 
 export const TYPE_COLOURS = { cut: "#cf222e", relief: "#57606a", stoping: "#0969da", contour: "#8250df", lifter: "#9a6700", undefined: "#57606a" };
 export const TYPE_SYMBOLS = { cut: "diamond", relief: "ring", stoping: "circle", contour: "square", lifter: "triangle", undefined: "circle" };
-export const FILLS = {
-  planned: "#d8dee4", drilling: "#0969da", drilled: "#6e7781", within: "#1a7f37", "at risk": "#d4a72c",
-  out: "#cf222e", skipped: "#bf8700", excluded: "#ffffff", unreachable: "#24292f",
-};
-// (drilled: a hole drilled with no e measured, by neither the rig nor the scanner)
+export const FILLS = HOLE_FILLS;  // one palette with the 3D view (server/colours.py)
 export const ARROW_SCALE = 10;
 const CURRENT_R = 9;
 
@@ -28,13 +25,10 @@ function s(tag, attrs, text) {
   return el;
 }
 
-// The hole's state as one fill: its deviation against its type's tolerance once it has one.
+// The hole's state as one fill: the server's (HoleOut.shown: its e against its type's tolerance
+// once it has one, else its status), the 3D view's too.
 export function fillOf(hole) {
-  if (hole.e_m !== null && hole.e_m !== undefined) {
-    if (hole.e_m > hole.tolerance_m) return "out";
-    return hole.verdict === "at risk" ? "at risk" : "within";
-  }
-  return FILLS[hole.status] ? hole.status : "planned";
+  return FILLS[hole.shown] ? hole.shown : "planned";
 }
 
 function symbol(kind, x, y, r, attrs) {

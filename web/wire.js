@@ -48,3 +48,15 @@ export const STARTED = Object.freeze(["running", "paused", "fault", "estop", "fi
 export const STOPPED = Object.freeze(["fault", "estop"]);
 export const TERMINAL = Object.freeze(["finished", "aborted"]);
 export const LATCHED_PHASES = Object.freeze([PHASE.ESTOP, PHASE.FAULT]);
+// how a hole is shown (server.colours)
+export const HOLE_FILLS = Object.freeze({
+  "planned": "#d8dee4",
+  "drilling": "#0969da",
+  "drilled": "#6e7781",
+  "within": "#1a7f37",
+  "at risk": "#d4a72c",
+  "out": "#cf222e",
+  "skipped": "#bf8700",
+  "excluded": "#ffffff",
+  "unreachable": "#24292f"
+});

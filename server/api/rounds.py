@@ -25,6 +25,7 @@ from controller.tolerance import DEFAULT_TOLERANCES_M, cannot_hold
 from controller.wire import CheckReply, EventKind
 from server import offload
 from server.api.plans import problems_response
+from server.colours import hole_shown
 from server.db import EventRow, FaceScanRow, PlanRow, RoundRow, SurveyRow, utcnow
 from server.deps import (
     MAX_ID,
@@ -119,6 +120,9 @@ class HoleOut(BaseModel):
     """Why the registration alone cannot hold the hole within its tolerance, or none."""
     verdict: str | None
     """The controller's tolerance verdict at contact: within, at risk or out."""
+    shown: str = "planned"
+    """How the face and 3D views show it (``server.colours.hole_shown``): its status, or once
+    it has an e, within / at risk / out of its type's tolerance."""
 
 
 class FaceScanOut(BaseModel):
@@ -269,6 +273,9 @@ def detail(db: DbDep, ctx: AppContext, rnd: RoundRow) -> RoundDetail:
                 registration_sigma_m=sigma_m.get(h.id),
                 cannot_hold=cannot_hold(DEFAULT_TOLERANCES_M[h.type], sigma_m.get(h.id)),
                 verdict=verdict.get(h.id),
+                shown=hole_shown(
+                    st, e_m.get(h.id), DEFAULT_TOLERANCES_M[h.type], verdict.get(h.id)
+                ),
             )
         )
     live = state if state and state.get("round_id") == rnd.rig_round else None

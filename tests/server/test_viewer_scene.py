@@ -12,7 +12,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from controller.rig_model import parse_rig
-from server.viewer import COLOURS, boom_mesh, boom_points, face_slab, framing, hole_colour
+from server.colours import HOLE_FILLS, hole_shown, rgb
+from server.viewer import boom_mesh, boom_points, face_slab, framing, hole_colour
 
 RIG = parse_rig(
     (Path(__file__).resolve().parents[2] / "controller" / "rigs" / "zeta_x.toml").read_text()
@@ -49,9 +50,29 @@ def test_the_face_slab_holds_every_collar_and_the_camera_sees_boom_and_face() ->
     assert np.linalg.norm(position - look) < 12  # close: the boom is not a thin stick
 
 
-def test_holes_are_coloured_by_their_e_against_the_tolerance() -> None:
-    assert hole_colour("planned", None, 0.03, None) == COLOURS["planned"]
-    assert hole_colour("drilling", None, 0.03, None) == COLOURS["drilling"]
-    assert hole_colour("drilled", 0.029, 0.03, "within") == COLOURS["within"]
-    assert hole_colour("drilled", 0.02, 0.03, "at risk") == COLOURS["at risk"]
-    assert hole_colour("drilled", 0.12, 0.03, "within") == COLOURS["out"]  # drilled is not green
+@given(
+    status=st.sampled_from(
+        ["planned", "drilling", "drilled", "skipped", "excluded", "unreachable"]
+    ),
+    e_m=st.none() | st.floats(0, 0.5),
+    tolerance_m=st.floats(0.005, 0.2),
+    verdict=st.sampled_from([None, "within", "at risk", "out"]),
+)
+def test_a_hole_is_shown_by_its_e_against_its_tolerance_else_by_its_status(
+    status: str, e_m: float | None, tolerance_m: float, verdict: str | None
+) -> None:
+    shown = hole_shown(status, e_m, tolerance_m, verdict)
+    if e_m is None:
+        assert shown == status  # drilled with no e: its own grey, never green
+    elif e_m > tolerance_m:
+        assert shown == "out"  # a drilled hole at 12 cm is red, whatever was said at contact
+    else:
+        assert shown == ("at risk" if verdict == "at risk" else "within")
+    assert hole_colour(status, e_m, tolerance_m, verdict) == rgb(HOLE_FILLS[shown])
+
+
+def test_the_console_has_the_same_palette() -> None:
+    wire = (Path(__file__).resolve().parents[2] / "web" / "wire.js").read_text()
+    for name, hex_colour in HOLE_FILLS.items():
+        assert f'"{name}": "{hex_colour}"' in wire
+    assert rgb("#1a7f37") == (26, 127, 55)

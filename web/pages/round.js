@@ -2,7 +2,7 @@
 import { api, cm, flash, h, problemList } from "../api.js";
 import { faceSvg, fillLegend, fillOf, typeLegend } from "../face.js";
 import { resetRigs } from "../reset.js";
-import { EVENT_KIND as EV, LATCHED_PHASES, ROUND_STATUS as S, STARTED, STOPPED, TERMINAL } from "../wire.js";
+import { EVENT_KIND as EV, LATCHED_PHASES, PHASE, ROUND_STATUS as S, STARTED, STOPPED, TERMINAL } from "../wire.js";
 
 export async function roundPage(id, session) {
   let rnd = await api("GET", `/api/rounds/${id}`);
@@ -73,10 +73,10 @@ export async function roundPage(id, session) {
   // from the first COLLAR state this page saw for the hole (within a state period, 50 ms).
   let drillFrom = null;
   function noteDrill() {
-    if (state && state.phase === "COLLAR" && (!drillFrom || drillFrom.hole !== state.hole)) drillFrom = { hole: state.hole, r0: state.rock_drill_m };
+    if (state && state.phase === PHASE.COLLAR && (!drillFrom || drillFrom.hole !== state.hole)) drillFrom = { hole: state.hole, r0: state.rock_drill_m };
   }
   function depthText() {
-    if (!state || !["COLLAR", "DRILL"].includes(state.phase) || !drillFrom || drillFrom.hole !== state.hole) return "";
+    if (!state || ![PHASE.COLLAR, PHASE.DRILL].includes(state.phase) || !drillFrom || drillFrom.hole !== state.hole) return "";
     const x = rnd.holes.find((y) => y.id === state.hole);
     const length = x ? Math.hypot(...x.toe_rig_m.map((v, i) => v - x.collar_rig_m[i])) : null;
     const depth = Math.max(0, state.rock_drill_m - drillFrom.r0);
