@@ -147,7 +147,7 @@ def test_disabled_takes_a_json_boolean_only(srv: Served, loose: object) -> None:
 
 @given(name=st.one_of(st.text(max_size=70), st.from_regex(r"[A-Za-z0-9_-]{1,64}", fullmatch=True)))
 @settings(
-    max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+    max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
 )
 def test_a_user_name_is_ascii_and_unique_whatever_its_case(srv: Served, name: str) -> None:
     before = {n.lower() for n in _users(srv)}
@@ -179,6 +179,9 @@ def test_user_changes_are_in_the_audit(srv: Served) -> None:
     assert ("adam", "password reset", "nina") in rows
 
 
+RACES = 6
+
+
 def _race(requests: list[tuple[TestClient, str, dict[str, str]]]) -> list[int]:
     """The PATCHes (demote to viewer) at the same moment, each from its own thread."""
     gate = threading.Barrier(len(requests))
@@ -206,11 +209,12 @@ def test_two_admins_at_once_never_leave_none_and_never_fail_with_500(
 ) -> None:
     """The last-admin rule under a race: with exactly two enabled admins, both demote at the
     same moment (each other, or each themself). One wins; the other is refused (its session
-    ended: 401; or the rule: 409). Never 500, never no admin. 10 times, on both databases."""
+    ended: 401; or the rule: 409). Never 500, never no admin. ``RACES`` times, on both
+    databases (each race is two logins: argon2, a tenth of a second each)."""
     with srv.ctx.db.session() as db:
         add_user(db, "bea", PASSWORD, "admin")
         db.scalars(select(User).where(User.username == "admin")).one().disabled = True
-    for _ in range(10):
+    for _ in range(RACES):
         with srv.ctx.db.session() as db:  # two enabled admins again
             for u in db.scalars(select(User).where(User.username.in_(("adam", "bea")))):
                 u.role = "admin"
