@@ -16,11 +16,10 @@ import sys
 PARENT_ENV = "JUMBO_PARENT_PID"
 
 
-def die_with_parent(parent_pid: int | None = None) -> None:
+def die_with_parent() -> None:
     """Ask the kernel for SIGTERM when the parent dies, and leave at once if it already has (it
-    died between fork and this call). The parent: ``parent_pid``, else ``JUMBO_PARENT_PID``;
-    with neither, nothing is done."""
-    parent = str(parent_pid) if parent_pid is not None else os.environ.get(PARENT_ENV)
+    died between fork and this call). Does nothing when no parent set ``JUMBO_PARENT_PID``."""
+    parent = os.environ.get(PARENT_ENV)
     if not parent or not sys.platform.startswith("linux"):
         return
     import ctypes

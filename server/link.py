@@ -9,26 +9,15 @@
 - A rig that comes online (the server started, the controller restarted, a link came back) is
   handed to ``on_online`` on the worker: the server asks it for the events it missed.
 - The supervision heartbeat goes to every configured rig every ``supervision_period_s``: while
-  this server lives, its rigs are supervised; if it dies they hold after their timeout. It is
-  sent by a process of its own (:func:`_heartbeat_process`, with its own Zenoh session and its
-  own GIL), not by a thread of the server's: a thread of this process was measured held 0.25-0.31
-  s at a time mid-round on a loaded machine (the GIL's holder descheduled), twice long enough
-  for a rig's 0.5 s timeout to pause a round. The server's thread tells the process every period
-  that it still supervises; the process beats while it heard so within ``PULSE_TOLERANCE_S``,
-  stops at once when told to or when this process ends (its pipe closes, a SIGKILL included).
+  this server lives, its rigs are supervised; if it dies they hold after their timeout.
 """
 
 from __future__ import annotations
 
-import contextlib
 import logging
 import math
-import multiprocessing
-import os
 import queue
 import secrets
-import signal
-import sys
 import threading
 import time
 from collections.abc import Callable
@@ -38,7 +27,6 @@ import zenoh
 
 from controller import wire
 from controller.approval import derive_rig_key
-from controller.child import die_with_parent
 from controller.link import ZenohConfig, open_session, rig_key
 from controller.msgauth import genuine, reply_context
 from controller.rt_priority import request_realtime
@@ -48,10 +36,6 @@ log = logging.getLogger("jumbo.server")
 
 HEARTBEAT_SEND_LATE_S = 0.2
 """A heartbeat sent this late is logged (the rigs pause at 0.5 s without one)."""
-PULSE_TOLERANCE_S = 2.0
-"""The heartbeat process goes on beating this long after the server last said it supervises: a
-server held longer than that (wedged, not just slow) lets its rigs pause; a server that ends
-stops the beat at once (the pipe closes)."""
 HEARTBEAT_PRIORITY = 40
 """SCHED_FIFO priority of the heartbeat thread (below the rig-side loops' 50,
 :mod:`controller.rt_priority`); refused without CAP_SYS_NICE, it then runs at normal priority."""
@@ -112,8 +96,7 @@ class RigHub:
                 ),
             )
         ]
-        self._pulse_lock = threading.Lock()
-        self._pulse, self._beater = _start_heartbeat_process(rig_ids, config, supervision_period_s)
+        self._hb = {r: self.session.declare_publisher(rig_key(r, "supervisor")) for r in rig_ids}
         self._threads = [
             threading.Thread(target=self._worker, name="rig-events", daemon=True),
             threading.Thread(
@@ -122,7 +105,6 @@ class RigHub:
         ]
         for t in self._threads:
             t.start()
-        self._send_pulse()  # supervised from now, not from the first period
 
     # ----- Zenoh callbacks: parse and hand over, nothing else ---------------------------------
     def _from_controller(self, sample: zenoh.Sample, what: str) -> bytes | None:
@@ -201,33 +183,30 @@ class RigHub:
                 logging.getLogger("jumbo.server").exception("rig event job failed")
 
     def _beat(self, period_s: float) -> None:
-        """Every period, tell the heartbeat process whether this server supervises (a pulse)."""
-        log.info("supervision pulse: %s", request_realtime(HEARTBEAT_PRIORITY))
+        # the heartbeat is what keeps the rigs supervised: a busy server (uploads, hashing, a
+        # test run beside it) must not hold it past their 0.5 s timeout, or they pause
+        log.info("supervision heartbeat: %s", request_realtime(HEARTBEAT_PRIORITY))
+        seq = 0
         due = time.monotonic() + period_s
         while not self._stop.wait(max(0.0, due - time.monotonic())):
             now = time.monotonic()
             late_s, due = now - due, max(due, now) + period_s
             if late_s > HEARTBEAT_SEND_LATE_S:  # held past its time: the CPU or the GIL, in the log
-                log.warning(
-                    "supervision pulse %.2f s late (this process was held; the heartbeat process "
-                    "beats on for up to %.0f s)",
-                    late_s,
-                    PULSE_TOLERANCE_S,
-                )
-            self._send_pulse()
-
-    def _send_pulse(self) -> None:
-        with self._pulse_lock, contextlib.suppress(OSError, ValueError):  # closed: we are ending
-            self._pulse.send_bytes(b"on" if self._supervising.is_set() else b"off")
+                log.warning("supervision heartbeat %.2f s late (this process was held)", late_s)
+            if not self._supervising.is_set():
+                continue
+            seq += 1
+            body = wire.dump(wire.Heartbeat(seq=seq))
+            for pub in self._hb.values():
+                pub.put(body)
 
     def supervise(self, on: bool) -> None:
-        """Send the supervision heartbeat (``True``) or stop it at once: the rigs then hold
-        after their supervision timeout, as when this process dies."""
+        """Send the supervision heartbeat (``True``) or stop it: the rigs then hold after their
+        supervision timeout, as when this process dies."""
         if on:
             self._supervising.set()
         else:
             self._supervising.clear()
-        self._send_pulse()
 
     # ----- the API the server uses --------------------------------------------------------------
     def online(self, rig_id: str) -> bool:
@@ -301,12 +280,6 @@ class RigHub:
         self._work.put(None)
         for t in self._threads:
             t.join(timeout_s)
-        with self._pulse_lock:
-            self._pulse.close()  # the heartbeat process sees its pipe close and ends
-        self._beater.join(timeout_s)
-        if self._beater.is_alive():
-            self._beater.kill()
-            self._beater.join(timeout_s)
         closer = threading.Thread(target=self.session.close, name="zenoh-close", daemon=True)
         closer.start()
         closer.join(timeout_s)
@@ -378,68 +351,3 @@ class RigClient:
 
     def close(self, timeout_s: float = 2.0) -> None:
         self.hub.close(timeout_s)
-
-
-def _start_heartbeat_process(
-    rig_ids: tuple[str, ...], config: ZenohConfig, period_s: float
-) -> tuple[Any, Any]:
-    """The heartbeat process (spawned: the server has Zenoh's threads), once its publishers are
-    declared: the pipe to tell it, and the process."""
-    ctx = multiprocessing.get_context("spawn")
-    mine, theirs = ctx.Pipe()
-    proc = ctx.Process(
-        target=_heartbeat_process,
-        args=(theirs, rig_ids, config, period_s, os.getpid()),
-        name="jumbo-heartbeat",
-        daemon=True,
-    )
-    proc.start()
-    theirs.close()
-    end = time.monotonic() + 30.0
-    while not mine.poll(0.05):
-        if not proc.is_alive() or time.monotonic() > end:
-            proc.kill()
-            raise RuntimeError(
-                f"the supervision heartbeat process did not start (exit code {proc.exitcode})"
-            )
-    if mine.recv_bytes() != b"ready":
-        proc.kill()
-        raise RuntimeError("the supervision heartbeat process said something else than ready")
-    return mine, proc
-
-
-def _heartbeat_process(
-    pulse: Any, rig_ids: tuple[str, ...], config: ZenohConfig, period_s: float, server_pid: int
-) -> None:
-    """In the heartbeat process: every ``period_s`` one heartbeat to each rig while the server's
-    last word was "on" and came within ``PULSE_TOLERANCE_S``; "off" stops it at the next period;
-    a closed pipe (the server ended) ends this process, and so does the server's death (the
-    kernel's SIGTERM, :func:`controller.child.die_with_parent`)."""
-    die_with_parent(server_pid)
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is for the server: it closes the pipe
-    realtime = request_realtime(HEARTBEAT_PRIORITY)
-    session = open_session(config, "server heartbeat")
-    pubs = [session.declare_publisher(rig_key(r, "supervisor")) for r in rig_ids]
-    pulse.send_bytes(b"ready")
-    on, heard_s, seq = False, -math.inf, 0
-    due = time.monotonic() + period_s
-    late_logged = 0
-    try:
-        while True:
-            if pulse.poll(max(0.0, due - time.monotonic())):
-                on, heard_s = pulse.recv_bytes() == b"on", time.monotonic()
-                continue
-            now = time.monotonic()
-            if now - due > HEARTBEAT_SEND_LATE_S and late_logged < 100:
-                late_logged += 1
-                print(f"jumbo heartbeat: {now - due:.2f} s late ({realtime})", file=sys.stderr)
-            due = max(due, now) + period_s
-            if on and now - heard_s <= PULSE_TOLERANCE_S:
-                seq += 1
-                body = wire.dump(wire.Heartbeat(seq=seq))
-                for pub in pubs:
-                    pub.put(body)
-    except (EOFError, OSError):
-        pass  # the server ended: so does its heartbeat
-    finally:
-        session.close()

@@ -48,18 +48,9 @@ PARSER_NICE = 10
 
 
 def _niced() -> None:
-    """A worker parses at nice ``PARSER_NICE``: the e-stop and the rig get the CPU first. It ends
-    when the server does (a server killed with SIGKILL left its idle workers behind, 170 MB each,
-    for good): a thread looks for a new parent every second."""
+    """A worker parses at nice ``PARSER_NICE``: the e-stop and the rig get the CPU first."""
     with contextlib.suppress(OSError):
         os.nice(PARSER_NICE)
-    threading.Thread(target=_exit_when_orphaned, args=(os.getppid(),), daemon=True).start()
-
-
-def _exit_when_orphaned(parent_pid: int) -> None:
-    while os.getppid() == parent_pid:
-        time.sleep(1.0)
-    os._exit(0)
 
 
 def _fresh_pool(broken: ProcessPoolExecutor | None = None) -> ProcessPoolExecutor:

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import json
 import os
-import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -183,37 +182,6 @@ def test_lost_supervision_pauses_until_an_explicit_resume(
     assert _phase(client) == "PAUSED"
     assert client.command("resume", {"round_id": "R1"}).ok
     _wait(lambda: _phase(client) in ("MOVE", "APPROACH"), 5, "the resumed round", rp)
-    assert client.command("abort", {"round_id": "R1"}).ok
-    _wait(lambda: _phase(client) == "ABORTED", 5, "the abort", rp)
-
-
-def _hold_the_gil(seconds: float) -> None:
-    """This process held as a loaded machine holds a server: one thread keeps the GIL (the
-    switch interval longer than the hold, so no other thread of this process runs)."""
-    interval = sys.getswitchinterval()
-    sys.setswitchinterval(seconds + 5)
-    try:
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            pass
-    finally:
-        sys.setswitchinterval(interval)
-
-
-def test_a_supervisor_held_for_a_second_does_not_pause_the_round(
-    rig: tuple[RigProcesses, RigClient],
-) -> None:
-    """The heartbeat comes from a process of its own (server/link.py): the supervisor's process
-    held 1.2 s (its GIL kept by one thread: the mid-round stall seen under load, four times
-    longer) and the round goes on. Held beyond ``PULSE_TOLERANCE_S`` it would pause (the test
-    above: a supervisor that stops)."""
-    rp, client = rig
-    assert client.command("start", {"round_id": "R1", "holes": HOLES}).ok
-    _wait(lambda: _phase(client) == "MOVE", 30, "the move", rp)
-    _hold_the_gil(1.2)
-    time.sleep(1.0)  # the rig's states and events of the held second arrive
-    assert client.events_of("supervision_lost") == [], (rp.workdir / "controller.log").read_text()
-    assert _phase(client) not in ("PAUSED", "FAULT", "ESTOP"), client.state
     assert client.command("abort", {"round_id": "R1"}).ok
     _wait(lambda: _phase(client) == "ABORTED", 5, "the abort", rp)
 
