@@ -38,9 +38,6 @@ def up(tmp_path: Path) -> Iterator[tuple[str, str, subprocess.Popen[bytes]]]:
                 print(f"--- {log}", *log.read_text(errors="replace").splitlines()[-40:], sep="\n")
 
 
-_shot = shot
-
-
 @REALTIME
 def test_operator_journey_in_chromium(
     up: tuple[str, str, subprocess.Popen[str]], tmp_path: Path
@@ -67,7 +64,7 @@ def test_operator_journey_in_chromium(
             print(f"jumbo up stopped {time.monotonic() - t0:.1f} s after one Ctrl-C, a tab open")
             assert rc == 0
         except BaseException:
-            _shot(page, "failure")
+            shot(page, "failure")
             for sel in ("#progress-text", "#events"):  # what the operator saw, in the CI log
                 if page.locator(sel).count():
                     print(f"{sel}:", page.locator(sel).inner_text(timeout=5_000))
@@ -101,7 +98,7 @@ def _journey(page, url: str, one_time: str, expect, scan: Path) -> None:  # type
     page.click("button[type=submit]")
     expect(page.locator("h1")).to_contain_text("Plan 1")
     expect(page.locator(".face svg g.hole")).to_have_count(7)
-    _shot(page, "1-plan")
+    shot(page, "1-plan")
 
     # the survey, entered as the scanner gave it
     page.click("nav >> text=Surveys")
@@ -109,7 +106,7 @@ def _journey(page, url: str, one_time: str, expect, scan: Path) -> None:  # type
     page.click("button[type=submit]")
     expect(page.locator("text=Survey 1:")).to_be_visible()
     expect(page.locator("strong.ok")).to_contain_text("mm")
-    _shot(page, "2-survey")
+    shot(page, "2-survey")
 
     # the round: check, leave five holes out, approve, start
     page.click("nav >> text=Rounds")
@@ -131,7 +128,7 @@ def _journey(page, url: str, one_time: str, expect, scan: Path) -> None:  # type
     expect(page.locator("#checklist li.bad")).to_have_count(0)
     page.click("#btn-approve")
     expect(page.locator("#round-status")).to_have_text("approved")
-    _shot(page, "3-approved")
+    shot(page, "3-approved")
     # an e-stop while idle latches: the start is refused until a confirmed reset
     page.click("#estop-all")
     expect(page.locator("#reset-all")).to_be_visible(timeout=10_000)
@@ -176,7 +173,7 @@ def _journey(page, url: str, one_time: str, expect, scan: Path) -> None:  # type
     expect(page.locator(f"#face g[data-hole='{first}'] path.drilled")).to_have_count(1)
     expect(page.locator(f"#holes tr[data-hole='{first}'] td").nth(6)).to_have_text("rig-measured")
     expect(page.frame_locator("#viewer3d").locator("canvas").first).to_be_visible(timeout=30_000)
-    _shot(page, "4-first-hole")
+    shot(page, "4-first-hole")
 
     # e-stop with one click; resume waits for a confirmed reset, which moves nothing
     page.click("#estop")
@@ -184,7 +181,7 @@ def _journey(page, url: str, one_time: str, expect, scan: Path) -> None:  # type
     expect(page.locator("#progress-text")).to_contain_text("phase ESTOP", timeout=10_000)
     expect(page.locator("#btn-resume")).to_be_disabled()
     expect(page.locator("#btn-pause")).to_be_disabled()  # a pause lifts no stop: none offered
-    _shot(page, "5-estop")
+    shot(page, "5-estop")
     page.once("dialog", lambda d: d.accept())
     page.click("#btn-reset")
     expect(page.locator("#round-status")).to_have_text("paused", timeout=10_000)
@@ -203,7 +200,7 @@ def _journey(page, url: str, one_time: str, expect, scan: Path) -> None:  # type
     # the simulated scanner's survey came with the end: from now on the e is the scanner's
     expect(page.locator("#holes tr[data-hole='1'] td").nth(6)).to_have_text("surveyed")
     expect(page.locator("#report")).to_contain_text("e here, and in the holes table")
-    _shot(page, "6-finished")
+    shot(page, "6-finished")
     with page.expect_download() as dl:
         page.click("#report-csv")
     csv = Path(dl.value.path()).read_text()
@@ -213,7 +210,7 @@ def _journey(page, url: str, one_time: str, expect, scan: Path) -> None:  # type
         page.click("#report-html")
     report = new.value
     expect(report.locator("svg").first).to_be_visible()
-    _shot(report, "7-report")
+    shot(report, "7-report")
 
 
 @REALTIME
@@ -246,7 +243,7 @@ def test_the_alarm_banner_on_every_page_and_when_the_server_is_lost(
                 page.click(f"nav >> text={nav}")
                 expect(page.locator("h1")).to_contain_text(title)
                 expect(banner).to_contain_text("rig r1 E-STOP")
-            _shot(page, "banner-estop")
+            shot(page, "banner-estop")
             page.once("dialog", lambda d: d.accept())
             page.click("#reset-all")
             expect(banner).to_be_hidden()
@@ -256,12 +253,12 @@ def test_the_alarm_banner_on_every_page_and_when_the_server_is_lost(
             expect(banner).to_contain_text("connection to the server LOST")
             expect(page.locator("#rigs")).to_contain_text("rig r1 unknown (last: IDLE)")
             print(f"connection loss shown {time.monotonic() - t0:.2f} s after it (target 2 s)")
-            _shot(page, "banner-offline")
+            shot(page, "banner-offline")
             page.context.set_offline(False)
             expect(banner).to_be_hidden()
             expect(page.locator("h1")).to_have_text("Rounds")  # the page drawn again, live
         except BaseException:
-            _shot(page, "failure-banner")
+            shot(page, "failure-banner")
             raise
         finally:
             browser.close()

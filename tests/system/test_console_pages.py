@@ -48,12 +48,6 @@ def up(tmp_path: Path) -> Iterator[tuple[str, str]]:
         yield url, password
 
 
-_shot = shot
-
-
-_log_in = log_in
-
-
 @REALTIME
 def test_users_the_viewers_console_the_face_view_navigation_and_the_3d_view(
     up: tuple[str, str],
@@ -70,7 +64,7 @@ def test_users_the_viewers_console_the_face_view_navigation_and_the_3d_view(
         admin.on("pageerror", lambda e: errors.append(str(e)))
         pages = [admin]
         try:
-            _log_in(admin, url, "admin", one_time, ADMIN_PASSWORD, expect)
+            log_in(admin, url, "admin", one_time, ADMIN_PASSWORD, expect)
             # the favicon, from the page and where a browser asks without it
             icon = admin.locator("link[rel=icon]").get_attribute("href")
             for path in (icon, "/favicon.ico"):
@@ -106,7 +100,7 @@ def test_users_the_viewers_console_the_face_view_navigation_and_the_3d_view(
             expect(admin.locator("#users tr[data-user=vera] td").nth(3)).to_have_text(
                 "at next login"
             )
-            _shot(admin, "users")
+            shot(admin, "users")
 
             # the disabled user cannot log in; the old one-time password of vera is gone
             other = browser.new_page()
@@ -142,7 +136,7 @@ def test_users_the_viewers_console_the_face_view_navigation_and_the_3d_view(
             assert labels["holes"] == len(types)
             assert labels["clash"] == [] and labels["outside"] == [], labels
             assert labels["n"] >= 0.8 * len(types), labels  # the rest: hover and the table
-            _shot(admin, "face-plan")
+            shot(admin, "face-plan")
 
             # a round of it: the face view by state, the hole table's one e named by source
             admin.click("nav >> text=Surveys")
@@ -187,7 +181,7 @@ def test_users_the_viewers_console_the_face_view_navigation_and_the_3d_view(
             vera = browser.new_page(viewport={"width": 1280, "height": 900})
             pages.append(vera)
             vera.on("pageerror", lambda e: errors.append(str(e)))
-            _log_in(vera, url, "vera", reset, "vera's own words", expect)
+            log_in(vera, url, "vera", reset, "vera's own words", expect)
             expect(vera.locator("#estop-all")).to_be_hidden()
             expect(vera.locator("#nav-users")).to_be_hidden()
             expect(vera.locator("#main form")).to_have_count(0)  # no new round
@@ -202,7 +196,7 @@ def test_users_the_viewers_console_the_face_view_navigation_and_the_3d_view(
             expect(vera.locator("#holes input[type=checkbox]:enabled")).to_have_count(0)
             r = vera.request.get(url + "api/auth/users")
             assert r.status == 403
-            _shot(vera, "viewer-round")
+            shot(vera, "viewer-round")
 
             # ---- the 3D view: framed, the panel minimised, its frame rate measured ------
             admin.goto(round_url)
@@ -216,10 +210,10 @@ def test_users_the_viewers_console_the_face_view_navigation_and_the_3d_view(
             fps = frame.evaluate(FRAME_RATE)
             print(f"3D view: {fps:.1f} frames/s in headless Chromium (software WebGL)")
             assert fps > 0
-            _shot(admin, "round-created")
+            shot(admin, "round-created")
         except BaseException:
             for i, p in enumerate(pages):
-                _shot(p, f"failure-pages-{i}")
+                shot(p, f"failure-pages-{i}")
             raise
         finally:
             browser.close()
