@@ -33,7 +33,7 @@ from argon2.exceptions import InvalidHashError, VerificationError
 from sqlalchemy import delete, func, select, update
 from sqlalchemy.orm import Session
 
-from server.db import LoginSession, User, utcnow
+from server.db import LoginSession, User, lock_for_change, utcnow
 
 ROLES = ("viewer", "operator", "admin")
 USERNAME = re.compile(r"[A-Za-z0-9_-]{1,64}")
@@ -41,6 +41,8 @@ USERNAME = re.compile(r"[A-Za-z0-9_-]{1,64}")
 COOKIE = "jumbo_session"
 CSRF_HEADER = "X-CSRF-Token"
 MAX_SESSION_AGE = timedelta(hours=24)
+TOUCH_EVERY = timedelta(seconds=60)
+"""A session's ``last_seen`` is written at most this often (one write lock a minute per user)."""
 HASH_SLOTS = 2
 HASH_NICE = 10
 _hasher = PasswordHasher()
@@ -88,12 +90,14 @@ def add_user(
         raise AuthError(f"role must be one of {', '.join(ROLES)}, not {role!r}")
     if not USERNAME.fullmatch(username):
         raise AuthError("a user name is 1-64 ASCII letters, digits, '-' or '_'")
+    password_hash = hash_password(password)  # slow: before the lock, not under it
+    lock_for_change(db, "users")  # two at once ("Bob" and "bob") cannot both find the name free
     # one name per person, whatever its case: "Admin" is not a second "admin" in an audit
     if db.scalar(select(User).where(func.lower(User.username) == username.lower())):
         raise AuthError(f"user {username!r} exists")
     user = User(
         username=username,
-        password_hash=hash_password(password),
+        password_hash=password_hash,
         role=role,
         must_change_password=must_change,
     )
@@ -141,9 +145,14 @@ def open_session(db: Session, secret: str, user: User) -> NewSession:
 def find_session(
     db: Session, secret: str, token: str, ttl_s: int, touch: bool = True
 ) -> tuple[LoginSession, User] | None:
-    """The live session for ``token`` (its idle clock restarted), or ``None``; an expired
-    session is deleted. ``touch=False`` only reads (the e-stop's check: no write lock to wait
-    for before the rig is commanded)."""
+    """The live session for ``token``, or ``None``; an expired session is deleted.
+
+    Its idle clock is restarted at most every :data:`TOUCH_EVERY` (so a session ends between
+    ``ttl_s`` − 60 s and ``ttl_s`` after its last use), and that write is committed at once:
+    SQLite's one write lock is then held for a statement, not for the whole request (a 4 MiB
+    upload's parse, say), which made concurrent logins wait past the busy timeout (503). Call
+    it first in a unit of work. ``touch=False`` only reads (the e-stop's check: no write lock
+    to wait for before the rig is commanded)."""
     row = db.scalar(
         select(LoginSession).where(LoginSession.token_hash == _token_hash(secret, token))
     )
@@ -157,7 +166,7 @@ def find_session(
     user = db.get(User, row.user_id)
     if user is None or user.disabled:
         return None
-    if touch:
+    if touch and now - row.last_seen >= TOUCH_EVERY:
         # a statement, not the row's flush: a session another request ended meanwhile (a
         # logout, a disable, a role change) is gone here (0 rows), not an error at commit
         done = db.execute(
@@ -168,6 +177,7 @@ def find_session(
         )
         if done.rowcount == 0:  # type: ignore[attr-defined]
             return None
+        db.commit()
     return row, user
 
 
@@ -188,8 +198,10 @@ def one_time_password() -> str:
 
 
 def enabled_admins(db: Session) -> int:
-    """Counted with the admins' rows locked (``FOR UPDATE``; SQLite has one writer anyway), so two
-    admins demoting themselves at once cannot both see the other and leave none."""
+    """Counted under :func:`~server.db.lock_for_change`, so two admins demoting themselves (or each
+    other) at once cannot both see the other and leave none. Call it before the users it
+    judges are read."""
+    lock_for_change(db, "users")
     rows = db.scalars(
         select(User.id).where(User.role == "admin", User.disabled.is_(False)).with_for_update()
     )

@@ -29,6 +29,7 @@ from sqlalchemy import (
     create_engine,
     event,
     false,
+    text,
 )
 from sqlalchemy.engine import Engine
 from sqlalchemy.exc import OperationalError
@@ -244,6 +245,23 @@ class Database:
                     raise
                 time.sleep(min(0.05 * 2**i, 1.0))
         raise AssertionError("unreachable")
+
+
+CHANGE_LOCKS = {"users": 7_201, "rounds": 7_202}
+"""PostgreSQL's advisory lock key per kind of record :func:`lock_for_change` guards."""
+
+
+def lock_for_change(db: Session, what: str) -> None:
+    """Make this unit of work the only one changing ``what`` ("users", "rounds") until it
+    commits. Take it before reading what a check needs (the last admin, a name taken, a round's
+    state and exclusions), or two requests at once both pass the check, or the later one's
+    write undoes the earlier one's. SQLite reads in autocommit until a write, so ``FOR UPDATE``
+    means nothing there: an empty ``UPDATE`` takes its one write lock (other writers wait, up
+    to :data:`BUSY_TIMEOUT_S`). PostgreSQL: a transaction-scoped advisory lock per ``what``."""
+    if db.get_bind().dialect.name == "sqlite":
+        db.execute(text("UPDATE users SET id = id WHERE 0"))
+    else:
+        db.execute(text("SELECT pg_advisory_xact_lock(:k)"), {"k": CHANGE_LOCKS[what]})
 
 
 def _sqlite_pragmas(dbapi_conn: Any, _record: Any) -> None:

@@ -12,7 +12,7 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from server import auth
-from server.db import User
+from server.db import User, lock_for_change
 from server.deps import Admin, AnyUser, AppContext, Caller, CtxDep, DbDep
 from server.lanes import in_lane
 from server.rounds import audit
@@ -186,7 +186,12 @@ def add_user(body: UserIn, caller: Admin, db: DbDep) -> UserOut:
 
 
 def _user(db: Session, username: str) -> User:
-    u = db.scalar(select(User).where(User.username == username))
+    """The user, read under the users' lock (as of now: a change another admin made while
+    this request was on its way is seen, not overwritten)."""
+    lock_for_change(db, "users")
+    u = db.scalar(
+        select(User).where(User.username == username).execution_options(populate_existing=True)
+    )
     if u is None:
         raise HTTPException(404, f"no user {username[:64]!r}")
     return u
@@ -236,10 +241,11 @@ def change_user(username: str, body: UserChange, caller: Admin, db: DbDep, ctx: 
 def reset_password(username: str, caller: Admin, db: DbDep, ctx: CtxDep) -> UserOut:
     """A new one-time password (in the answer, once), to be changed at the next login; every
     session of the user ends, so whoever knew the old password is out at once."""
+    one_time = auth.one_time_password()
+    password_hash = auth.hash_password(one_time)  # slow: before the users' lock
     u = _user(db, username)
     _not_yourself(caller, u, "reset the password of")
-    one_time = auth.one_time_password()
-    u.password_hash = auth.hash_password(one_time)
+    u.password_hash = password_hash
     u.must_change_password = True
     db.add(u)
     _end_sessions(db, ctx, u)

@@ -26,7 +26,15 @@ from controller.wire import CheckReply, EventKind
 from server import offload
 from server.api.plans import problems_response
 from server.colours import hole_shown
-from server.db import EventRow, FaceScanRow, PlanRow, RoundRow, SurveyRow, utcnow
+from server.db import (
+    EventRow,
+    FaceScanRow,
+    PlanRow,
+    RoundRow,
+    SurveyRow,
+    lock_for_change,
+    utcnow,
+)
 from server.deps import (
     MAX_ID,
     AppContext,
@@ -173,8 +181,12 @@ class EventOut(BaseModel):
     received_at: datetime
 
 
-def _round(db: DbDep, round_id: int) -> RoundRow:
-    rnd = db.get(RoundRow, round_id)
+def _round(db: DbDep, round_id: int, change: bool = False) -> RoundRow:
+    """The round; with ``change``, read under the rounds' lock, as of now (a request changing
+    it waits for another's commit, so neither undoes the other nor skips its check)."""
+    if change:
+        lock_for_change(db, "rounds")
+    rnd = db.get(RoundRow, round_id, populate_existing=change)
     if rnd is None:
         raise HTTPException(404, f"no round {round_id}")
     return rnd
@@ -342,7 +354,7 @@ def _not_started(rnd: RoundRow, what: str) -> None:
 def check_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> RoundDetail:
     """Every hole through the rig's inverse kinematics (the controller answers): reachable or
     why not, joints, feeder telescope, estimated boom move times. Voids an approval."""
-    rnd = _round(db, round_id)
+    rnd = _round(db, round_id, change=True)
     _not_started(rnd, "check")
     if ctx.hub is None or not ctx.hub.online(rnd.rig_id):
         raise HTTPException(409, f"rig {rnd.rig_id} is offline: the check needs its controller")
@@ -373,7 +385,7 @@ def set_excluded(
     round_id: PathId, body: ExcludedIn, caller: Operator, db: DbDep, ctx: CtxDep
 ) -> RoundDetail:
     """The holes the operator leaves out of this round. Voids an approval."""
-    rnd = _round(db, round_id)
+    rnd = _round(db, round_id, change=True)
     _not_started(rnd, "change the exclusions of")
     plan_row = db.get(PlanRow, rnd.plan_id)
     assert plan_row is not None
@@ -404,7 +416,7 @@ def _refuse_unless_ready(d: RoundDetail, what: str) -> None:
 
 @router.post("/{round_id}/approve", response_model=RoundDetail)
 def approve_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> RoundDetail:
-    rnd = _round(db, round_id)
+    rnd = _round(db, round_id, change=True)
     _not_started(rnd, "approve")
     d = detail(db, ctx, rnd)
     _refuse_unless_ready(d, "approve")
@@ -438,7 +450,7 @@ def _drilling_order(ctx: AppContext, kept: list[HoleOut]) -> PlannedSequence:
 
 @router.post("/{round_id}/start", response_model=RoundDetail)
 def start_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> RoundDetail:
-    rnd = _round(db, round_id)
+    rnd = _round(db, round_id, change=True)
     if rnd.status != S.APPROVED:
         raise HTTPException(409, f"round {rnd.id} is {rnd.status}: approve it first")
     d = detail(db, ctx, rnd)
@@ -512,7 +524,7 @@ def _command(
     db: DbDep,
     ctx: AppContext,
 ) -> RoundDetail:
-    rnd = _round(db, round_id)
+    rnd = _round(db, round_id, change=True)
     if rnd.status not in (S.RUNNING, S.PAUSED, S.FAULT, S.ESTOP):
         raise HTTPException(409, f"round {rnd.id} is {rnd.status}: nothing to {verb}")
     if ctx.hub is None:

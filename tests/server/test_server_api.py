@@ -118,6 +118,35 @@ def test_an_idle_session_expires(tmp_path: Path) -> None:
         assert c.get("/api/plans").status_code == 401
 
 
+def test_a_used_session_restarts_its_idle_clock_at_most_once_a_minute(srv: Served) -> None:
+    """Each request would otherwise write (SQLite's one write lock, taken at every request);
+    the clock is restarted once it is a minute old, and then the session lives on."""
+    from datetime import timedelta
+
+    from server.db import LoginSession, User, utcnow
+
+    c, _ = srv.as_("viewer")
+    with srv.ctx.db.session() as db:  # vera's, the viewer's
+        mine = db.scalars(select(LoginSession.id).join(User).where(User.username == "vera")).one()
+
+    def seen_ago_s(set_s: float | None = None) -> float:
+        with srv.ctx.db.session() as db:
+            row = db.get_one(LoginSession, mine)
+            if set_s is not None:
+                row.last_seen = utcnow() - timedelta(seconds=set_s)
+            return (utcnow() - row.last_seen).total_seconds()
+
+    seen_ago_s(30)
+    assert c.get("/api/plans").status_code == 200
+    assert seen_ago_s() >= 30  # not written: younger than a minute
+    seen_ago_s(61)
+    assert c.get("/api/plans").status_code == 200
+    assert seen_ago_s() < 5  # written: restarted
+    seen_ago_s(srv.ctx.settings.session_ttl_s - 1.0)
+    assert c.get("/api/plans").status_code == 200  # used just in time: it lives on
+    assert seen_ago_s() < 5
+
+
 def test_admin_adds_users_and_only_an_admin_may(srv: Served) -> None:
     body = {"username": "nina", "password": PASSWORD, "role": "operator"}
     c, h = srv.as_("operator")

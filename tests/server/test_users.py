@@ -209,7 +209,7 @@ def test_two_admins_at_once_never_leave_none_and_never_fail_with_500(
 ) -> None:
     """The last-admin rule under a race: with exactly two enabled admins, both demote at the
     same moment (each other, or each themself). One wins; the other is refused (its session
-    ended: 401; or the rule: 409). Never 500, never no admin. ``RACES`` times, on both
+    ended: 401; its role gone: 403; or the rule: 409). Never 500, never no admin. ``RACES`` times, on both
     databases (each race is two logins: argon2, a tenth of a second each)."""
     with srv.ctx.db.session() as db:
         add_user(db, "bea", PASSWORD, "admin")
@@ -224,10 +224,38 @@ def test_two_admins_at_once_never_leave_none_and_never_fail_with_500(
             targets = ("bea", "adam") if shape == "each other" else ("adam", "bea")
             codes = _race([(a, targets[0], ah), (b, targets[1], bh)])
         assert 500 not in codes, codes
-        # the loser: its session ended (401), the rule (409), or PostgreSQL's deadlock
-        # refusal, rolled back (503, "the database is unavailable … nothing was stored")
-        assert sorted(codes)[0] == 200 and sorted(codes)[1] in (401, 409, 503), codes
+        # the loser: its session ended (401), its admin role already gone when it was read
+        # (403), the rule (409), or PostgreSQL's deadlock refusal, rolled back (503, "the
+        # database is unavailable … nothing was stored")
+        assert sorted(codes)[0] == 200 and sorted(codes)[1] in (401, 403, 409, 503), codes
         assert len(_enabled_admins(srv)) == 1, codes
+
+
+def test_one_name_whatever_its_case_also_when_two_admins_add_it_at_once(srv: Served) -> None:
+    """ "Nina" and "nina" added at the same moment by two admins: one is added (201), the other
+    refused (409, or 503 when it waited out the lock); never both, never a 500."""
+    with srv.ctx.db.session() as db:
+        add_user(db, "bea", PASSWORD, "admin")
+    with TestClient(srv.app) as a, TestClient(srv.app) as b:
+        heads = [{"X-CSRF-Token": login(c, n, PASSWORD)} for c, n in ((a, "adam"), (b, "bea"))]
+        for i in range(RACES):
+            gate = threading.Barrier(2)
+
+            def one(
+                c: TestClient, h: dict[str, str], name: str, gate: threading.Barrier = gate
+            ) -> int:
+                gate.wait()
+                body = {"username": name, "role": "viewer"}
+                return c.post("/api/auth/users", json=body, headers=h).status_code
+
+            with ThreadPoolExecutor(2) as pool:
+                codes = sorted(pool.map(one, (a, b), heads, (f"Nina{i}", f"nina{i}")))
+            assert codes[0] == 201 and codes[1] in (409, 503), codes
+            with srv.ctx.db.session() as db:
+                names = [
+                    u.username for u in db.scalars(select(User)) if u.username.lower() == f"nina{i}"
+                ]
+            assert len(names) == 1, names
 
 
 def test_a_live_socket_refused_at_its_second_check_leaves_no_subscriber(
