@@ -153,6 +153,8 @@ def create_app(ctx: AppContext, connect_rigs: bool = True) -> FastAPI:
                     on_online=ingest.catch_up,
                     on_offline=ingest.rig_offline,
                     command_key=ctx.command_key,
+                    # its own process (its own GIL) where it can share the router
+                    heartbeat_process=bool(s.zenoh_connect) and not s.zenoh_listen,
                 )
             except BaseException:  # the viewers' servers and threads do not outlive a failed start
                 _close_viewers(ctx)

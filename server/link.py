@@ -1,5 +1,5 @@
-"""The server's Zenoh side, its only zenoh module: one session for every rig it supervises
-(:class:`RigHub`), and :class:`RigClient`, one rig seen through a hub of its own.
+"""The server's Zenoh side, its only module importing zenoh: one session for every rig it
+supervises (:class:`RigHub`), and :class:`RigClient`, one rig seen through a hub of its own.
 
 - Liveliness (``jumbo/rig/<id>/alive``, with history) says which rigs are online.
 - State (``jumbo/rig/<id>/state``) is kept latest-wins per rig with its arrival time.
@@ -9,7 +9,10 @@
 - A rig that comes online (the server started, the controller restarted, a link came back) is
   handed to ``on_online`` on the worker: the server asks it for the events it missed.
 - The supervision heartbeat goes to every configured rig every ``supervision_period_s``: while
-  this server lives, its rigs are supervised; if it dies they hold after their timeout.
+  this server lives, its rigs are supervised; if it dies they hold after their timeout. The
+  server's hub sends it from a process of its own (:mod:`server.heartbeat`, its own GIL), which
+  the hub's thread tells every period that it still supervises; ``jumbo round`` and the tests'
+  hubs send it from that thread.
 """
 
 from __future__ import annotations
@@ -31,14 +34,9 @@ from controller.link import ZenohConfig, open_session, rig_key
 from controller.msgauth import genuine, reply_context
 from controller.rt_priority import request_realtime
 from controller.wire import Reply
+from server.heartbeat import HEARTBEAT_PRIORITY, HEARTBEAT_SEND_LATE_S, Heartbeat
 
 log = logging.getLogger("jumbo.server")
-
-HEARTBEAT_SEND_LATE_S = 0.2
-"""A heartbeat sent this late is logged (the rigs pause at 0.5 s without one)."""
-HEARTBEAT_PRIORITY = 40
-"""SCHED_FIFO priority of the heartbeat thread (below the rig-side loops' 50,
-:mod:`controller.rt_priority`); refused without CAP_SYS_NICE, it then runs at normal priority."""
 
 
 def _attached(sample: zenoh.Sample) -> bytes | None:
@@ -62,7 +60,11 @@ class RigHub:
         on_offline: Callable[[str], None] | None = None,
         command_key: bytes | None = None,
         supervise: bool = True,
+        heartbeat_process: bool = False,
     ) -> None:
+        """``heartbeat_process``: the heartbeat from :mod:`server.heartbeat` (the server's), not
+        from this process's thread; it needs ``connect`` endpoints (a router) and no ``listen``
+        (the process opens a session of its own beside this one)."""
         self.rig_ids = rig_ids
         self._keys = (
             None if command_key is None else {r: derive_rig_key(command_key, r) for r in rig_ids}
@@ -96,7 +98,17 @@ class RigHub:
                 ),
             )
         ]
-        self._hb = {r: self.session.declare_publisher(rig_key(r, "supervisor")) for r in rig_ids}
+        self._heartbeat: Heartbeat | None = None
+        self._hb: dict[str, Any] = {}
+        if heartbeat_process:
+            if config.listen or not config.connect:
+                raise ValueError("a heartbeat process needs connect endpoints and no listen ones")
+            self._heartbeat = Heartbeat(rig_ids, config, supervision_period_s)
+            self._heartbeat.pulse(self._supervising.is_set())
+        else:
+            self._hb = {
+                r: self.session.declare_publisher(rig_key(r, "supervisor")) for r in rig_ids
+            }
         self._threads = [
             threading.Thread(target=self._worker, name="rig-events", daemon=True),
             threading.Thread(
@@ -193,6 +205,9 @@ class RigHub:
             late_s, due = now - due, max(due, now) + period_s
             if late_s > HEARTBEAT_SEND_LATE_S:  # held past its time: the CPU or the GIL, in the log
                 log.warning("supervision heartbeat %.2f s late (this process was held)", late_s)
+            if self._heartbeat is not None:  # the process beats; it only needs to hear from us
+                self._heartbeat.pulse(self._supervising.is_set())
+                continue
             if not self._supervising.is_set():
                 continue
             seq += 1
@@ -207,6 +222,8 @@ class RigHub:
             self._supervising.set()
         else:
             self._supervising.clear()
+        if self._heartbeat is not None:
+            self._heartbeat.pulse(on)  # at once, not at the next period
 
     # ----- the API the server uses --------------------------------------------------------------
     def online(self, rig_id: str) -> bool:
@@ -280,6 +297,8 @@ class RigHub:
         self._work.put(None)
         for t in self._threads:
             t.join(timeout_s)
+        if self._heartbeat is not None:
+            self._heartbeat.close(timeout_s)
         closer = threading.Thread(target=self.session.close, name="zenoh-close", daemon=True)
         closer.start()
         closer.join(timeout_s)
@@ -296,8 +315,10 @@ class RigClient:
         config: ZenohConfig,
         command_key: bytes | None = None,
         supervision_period_s: float = 0.1,
+        heartbeat_process: bool = False,
     ) -> None:
-        """``command_key``: the master key (the rig's own is derived from it)."""
+        """``command_key``: the master key (the rig's own is derived from it);
+        ``heartbeat_process``: as the server's hub does (:class:`RigHub`)."""
         self.rig_id = rig_id
         self.events: list[wire.Event] = []
         self._lock = threading.Lock()
@@ -308,6 +329,7 @@ class RigClient:
             supervision_period_s=supervision_period_s,
             command_key=command_key,
             supervise=False,
+            heartbeat_process=heartbeat_process,
         )
 
     @property

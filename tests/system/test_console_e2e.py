@@ -352,7 +352,12 @@ def test_jumbo_up_without_the_simulator_waits_for_a_machine(tmp_path: Path) -> N
             ["ps", "-eww", "-o", "ppid=,args="], capture_output=True, text=True
         ).stdout
         kids = [ln for ln in ps.splitlines() if ln.split()[0] == str(proc.pid)]
-        assert len(kids) == 1 and "-m controller controller" in kids[0]
+        # the rig's controller, and the server's heartbeat (server/heartbeat.py): nothing else
+        assert sorted(k.split(" -m ")[1].split()[0] for k in kids) == [
+            "controller",
+            "server.heartbeat",
+        ]
+        kids = [k for k in kids if "-m controller controller" in k]
         log = (tmp_path / "d" / "rigs" / "r1" / "controller.log").read_text()
         assert "CAN feedback timeout 100 ms" in log  # a real bus: the rig file's, not the hub's
         assert "--feedback-timeout" not in kids[0]

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -26,12 +27,18 @@ HOLES = [{"id": h.id, "collar": h.collar, "toe": h.toe} for h in PLAN.holes]
 
 
 @pytest.fixture
-def rig(tmp_path: Path) -> Iterator[tuple[RigProcesses, RigClient]]:
+def rig(tmp_path: Path, request: pytest.FixtureRequest) -> Iterator[tuple[RigProcesses, RigClient]]:
+    """The rig's processes and a supervisor; its heartbeat from its thread, or with the
+    parameter ``"process"`` from a process of its own, as the server's (server/heartbeat.py)."""
     (tmp_path / "plan.json").write_text(dump_plan(PLAN, "json"))
     # unsigned commands and no identities: this file tests the rig side, not the command plane
     rp = RigProcesses(tmp_path / "plan.json", tmp_path, insecure=True)
     rp.start_all()
-    client = RigClient("r1", ZenohConfig(connect=(rp.zenoh_endpoint,)))
+    client = RigClient(
+        "r1",
+        ZenohConfig(connect=(rp.zenoh_endpoint,)),
+        heartbeat_process=getattr(request, "param", "thread") == "process",
+    )
     try:
         assert client.wait_online(30), (tmp_path / "controller.log").read_text()
         client.start_heartbeat()
@@ -163,6 +170,7 @@ def test_kill_9_mid_hole_restart_never_drills_a_finished_hole_again(
     assert all(h["toe"] for h in survey["holes"])
 
 
+@pytest.mark.parametrize("rig", ["thread", "process"], indirect=True)
 def test_lost_supervision_pauses_until_an_explicit_resume(
     rig: tuple[RigProcesses, RigClient],
 ) -> None:
@@ -182,6 +190,39 @@ def test_lost_supervision_pauses_until_an_explicit_resume(
     assert _phase(client) == "PAUSED"
     assert client.command("resume", {"round_id": "R1"}).ok
     _wait(lambda: _phase(client) in ("MOVE", "APPROACH"), 5, "the resumed round", rp)
+    assert client.command("abort", {"round_id": "R1"}).ok
+    _wait(lambda: _phase(client) == "ABORTED", 5, "the abort", rp)
+
+
+def _hold_the_gil(seconds: float) -> None:
+    """This process held as a loaded machine holds a server: one thread keeps the GIL (the
+    switch interval longer than the hold, so no other thread of this process runs)."""
+    interval = sys.getswitchinterval()
+    sys.setswitchinterval(seconds + 5)
+    try:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            pass
+    finally:
+        sys.setswitchinterval(interval)
+
+
+@pytest.mark.parametrize("rig", ["process"], indirect=True)
+def test_a_supervisor_held_for_a_second_does_not_pause_the_round(
+    rig: tuple[RigProcesses, RigClient],
+) -> None:
+    """The server's heartbeat comes from a process of its own (server/heartbeat.py): the
+    supervisor's process held 1.2 s (its GIL kept by one thread: the mid-round stall seen under
+    load, four times longer) and the round goes on. (With the heartbeat from the held process's
+    thread the same hold reports ``supervision_lost``; held beyond ``PULSE_TOLERANCE_S`` it
+    pauses: the test above, a supervisor that stops.)"""
+    rp, client = rig
+    assert client.command("start", {"round_id": "R1", "holes": HOLES}).ok
+    _wait(lambda: _phase(client) == "MOVE", 30, "the move", rp)
+    _hold_the_gil(1.2)
+    time.sleep(1.0)  # the rig's states and events of the held second arrive
+    assert client.events_of("supervision_lost") == [], (rp.workdir / "controller.log").read_text()
+    assert _phase(client) not in ("PAUSED", "FAULT", "ESTOP"), client.state
     assert client.command("abort", {"round_id": "R1"}).ok
     _wait(lambda: _phase(client) == "ABORTED", 5, "the abort", rp)
 
