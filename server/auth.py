@@ -177,6 +177,9 @@ def find_session(
         )
         if done.rowcount == 0:  # type: ignore[attr-defined]
             return None
+        assert not (db.new or db.dirty or db.deleted), (
+            "find_session comes first in its unit of work"
+        )
         db.commit()
     return row, user
 

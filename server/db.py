@@ -38,6 +38,9 @@ from sqlalchemy.orm import DeclarativeBase, Mapped, Session, mapped_column, sess
 T = TypeVar("T")
 BUSY_TIMEOUT_S = 2.0
 """SQLite: how long a writer waits for another writer's lock before the database says locked."""
+LOCK_TIMEOUT_S = 10.0
+"""PostgreSQL: how long a change waits for another change of the same record (a round's check or
+start holds it while the rig answers, a few seconds at most)."""
 
 
 def utcnow() -> datetime:
@@ -248,20 +251,25 @@ class Database:
 
 
 CHANGE_LOCKS = {"users": 7_201, "rounds": 7_202}
-"""PostgreSQL's advisory lock key per kind of record :func:`lock_for_change` guards."""
+"""PostgreSQL's advisory lock class per kind of record :func:`lock_for_change` guards."""
 
 
-def lock_for_change(db: Session, what: str) -> None:
-    """Make this unit of work the only one changing ``what`` ("users", "rounds") until it
-    commits. Take it before reading what a check needs (the last admin, a name taken, a round's
-    state and exclusions), or two requests at once both pass the check, or the later one's
-    write undoes the earlier one's. SQLite reads in autocommit until a write, so ``FOR UPDATE``
-    means nothing there: an empty ``UPDATE`` takes its one write lock (other writers wait, up
-    to :data:`BUSY_TIMEOUT_S`). PostgreSQL: a transaction-scoped advisory lock per ``what``."""
+def lock_for_change(db: Session, what: str, key: int = 0) -> None:
+    """Make this unit of work the only one changing ``what`` ("users"; "rounds" with the round's
+    id as ``key``) until it commits. Take it before reading what a check needs (the last admin,
+    a name taken, a round's state and exclusions), or two requests at once both pass the check,
+    or the later one's write undoes the earlier one's. SQLite reads in autocommit until a write,
+    so ``FOR UPDATE`` means nothing there: an empty ``UPDATE`` takes its one write lock (other
+    writers wait, up to :data:`BUSY_TIMEOUT_S`). PostgreSQL: a transaction-scoped advisory lock
+    per ``what`` and ``key`` (another round's changes do not wait), waited for at most
+    :data:`LOCK_TIMEOUT_S` (then an error: the request's 503, nothing changed)."""
     if db.get_bind().dialect.name == "sqlite":
         db.execute(text("UPDATE users SET id = id WHERE 0"))
     else:
-        db.execute(text("SELECT pg_advisory_xact_lock(:k)"), {"k": CHANGE_LOCKS[what]})
+        db.execute(text(f"SET LOCAL lock_timeout = '{int(LOCK_TIMEOUT_S * 1000)}ms'"))
+        db.execute(
+            text("SELECT pg_advisory_xact_lock(:k, :n)"), {"k": CHANGE_LOCKS[what], "n": key}
+        )
 
 
 def _sqlite_pragmas(dbapi_conn: Any, _record: Any) -> None:

@@ -31,7 +31,7 @@ import subprocess
 import sys
 import threading
 import time
-from typing import IO, Any
+from typing import Any
 
 from controller import wire
 from controller.link import ZenohConfig, open_session, rig_key
@@ -47,62 +47,112 @@ HEARTBEAT_PRIORITY = 40
 """SCHED_FIFO priority asked for (below the rig-side loops' 50, :mod:`controller.rt_priority`);
 refused without CAP_SYS_NICE, it then runs at normal priority."""
 START_TIMEOUT_S = 30.0
+RESTART_EVERY_S = 5.0
 
 
 class Heartbeat:
     """The server's end: the process started with its publishers declared, then :meth:`pulse`
-    every period (from the server's thread) and :meth:`close`."""
+    every period (from the server's thread) and :meth:`close`. Each pulse says what
+    ``supervising`` says at that moment (read under the lock that orders the pulses, so a "1"
+    read before a stop is never written after its "0"). A pulse the pipe cannot take at once (a
+    process that stopped reading) is dropped, never waited for. A process that ended on its own
+    (killed, out of memory) is started again at the next pulse, at most every
+    :data:`RESTART_EVERY_S`; meanwhile the rigs pause, as without a supervisor."""
 
-    def __init__(self, rig_ids: tuple[str, ...], config: ZenohConfig, period_s: float) -> None:
+    def __init__(
+        self,
+        rig_ids: tuple[str, ...],
+        config: ZenohConfig,
+        period_s: float,
+        supervising: threading.Event,
+    ) -> None:
         self._lock = threading.Lock()
-        self.proc = subprocess.Popen(
+        self._supervising = supervising
+        self._spec = json.dumps(
+            {"rig_ids": list(rig_ids), "period_s": period_s, "config": dataclasses.asdict(config)}
+        ).encode()
+        self._closed = False
+        self._tried_s = time.monotonic()
+        self.restarts = 0
+        self.proc = self._start()
+
+    def _start(self) -> subprocess.Popen[bytes]:
+        # none of the server's own settings (its secret key, a database URL with a password):
+        # the process gets its Zenoh credentials, and only those, on its stdin
+        env = {k: v for k, v in os.environ.items() if not k.startswith("JUMBO_")}
+        proc = subprocess.Popen(
             [sys.executable, "-m", "server.heartbeat"],
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
+            env=env,
             start_new_session=True,  # a Ctrl-C is for the server, which then closes the pipe
         )
-        assert self.proc.stdin is not None and self.proc.stdout is not None
-        self._pipe: IO[bytes] = self.proc.stdin
-        spec = {
-            "rig_ids": list(rig_ids),
-            "period_s": period_s,
-            "config": dataclasses.asdict(config),
-        }
-        self._pipe.write(json.dumps(spec).encode() + b"\n")
-        self._pipe.flush()
-        ready, _, _ = select.select([self.proc.stdout], [], [], START_TIMEOUT_S)
-        said = self.proc.stdout.readline() if ready else b""
+        assert proc.stdin is not None and proc.stdout is not None
+        said = b""
+        try:
+            proc.stdin.write(self._spec + b"\n")
+            proc.stdin.flush()
+            ready, _, _ = select.select([proc.stdout], [], [], START_TIMEOUT_S)
+            said = proc.stdout.readline() if ready else b""
+        except OSError:
+            pass
+        finally:
+            proc.stdout.close()  # nothing more comes on it
         if said.strip() != b"ready":
-            self.proc.kill()
-            self.proc.wait(5)
+            proc.kill()
+            proc.wait(5)
+            proc.stdin.close()
             raise RuntimeError(
                 f"the supervision heartbeat process did not start (said {said!r}, exit code "
-                f"{self.proc.returncode})"
+                f"{proc.returncode})"
             )
+        os.set_blocking(proc.stdin.fileno(), False)
+        return proc
 
-    def pulse(self, supervising: bool) -> None:
+    def pulse(self) -> None:
         with self._lock:
-            if self._pipe.closed:
+            if self._closed:
                 return
-            try:
-                self._pipe.write(b"1" if supervising else b"0")
-                self._pipe.flush()
-            except (BrokenPipeError, ValueError):  # it ended: the rigs then pause, as they must
-                log.error("the supervision heartbeat process ended (exit %s)", self.proc.poll())
+            if self.proc.poll() is not None and not self._restart():
+                return
+            assert self.proc.stdin is not None
+            word = b"1" if self._supervising.is_set() else b"0"
+            # full (it stopped reading) or gone (it ended): this pulse is dropped
+            with contextlib.suppress(BlockingIOError, BrokenPipeError, OSError):
+                os.write(self.proc.stdin.fileno(), word)
+
+    def _restart(self) -> bool:
+        now = time.monotonic()
+        if now - self._tried_s < RESTART_EVERY_S:
+            return False
+        self._tried_s = now
+        log.error(
+            "the supervision heartbeat process ended (exit %s): starting it again",
+            self.proc.returncode,
+        )
+        if self.proc.stdin is not None:
+            with contextlib.suppress(OSError):
+                self.proc.stdin.close()
+        try:
+            self.proc = self._start()
+        except (OSError, RuntimeError) as exc:
+            log.error("%s", exc)
+            return False
+        self.restarts += 1
+        return True
 
     def close(self, timeout_s: float = 5.0) -> None:
         """The pipe closed (the process sees the end of file and ends), then waited for."""
+        self._closed = True  # no restart from here on, even by a pulse already under way
         with self._lock:
-            if not self._pipe.closed:
-                with contextlib.suppress(BrokenPipeError):
-                    self._pipe.close()
+            if self.proc.stdin is not None:
+                with contextlib.suppress(OSError):
+                    self.proc.stdin.close()
         try:
             self.proc.wait(timeout_s)
         except subprocess.TimeoutExpired:
             self.proc.kill()
             self.proc.wait(timeout_s)
-        if self.proc.stdout is not None:
-            self.proc.stdout.close()
 
 
 def _read_spec() -> tuple[tuple[str, ...], float, ZenohConfig]:

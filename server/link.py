@@ -103,8 +103,8 @@ class RigHub:
         if heartbeat_process:
             if config.listen or not config.connect:
                 raise ValueError("a heartbeat process needs connect endpoints and no listen ones")
-            self._heartbeat = Heartbeat(rig_ids, config, supervision_period_s)
-            self._heartbeat.pulse(self._supervising.is_set())
+            self._heartbeat = Heartbeat(rig_ids, config, supervision_period_s, self._supervising)
+            self._heartbeat.pulse()
         else:
             self._hb = {
                 r: self.session.declare_publisher(rig_key(r, "supervisor")) for r in rig_ids
@@ -206,7 +206,7 @@ class RigHub:
             if late_s > HEARTBEAT_SEND_LATE_S:  # held past its time: the CPU or the GIL, in the log
                 log.warning("supervision heartbeat %.2f s late (this process was held)", late_s)
             if self._heartbeat is not None:  # the process beats; it only needs to hear from us
-                self._heartbeat.pulse(self._supervising.is_set())
+                self._heartbeat.pulse()
                 continue
             if not self._supervising.is_set():
                 continue
@@ -223,7 +223,7 @@ class RigHub:
         else:
             self._supervising.clear()
         if self._heartbeat is not None:
-            self._heartbeat.pulse(on)  # at once, not at the next period
+            self._heartbeat.pulse()  # at once, not at the next period
 
     # ----- the API the server uses --------------------------------------------------------------
     def online(self, rig_id: str) -> bool:

@@ -47,10 +47,22 @@ _lock = threading.Lock()
 PARSER_NICE = 10
 
 
-def _niced() -> None:
-    """A worker parses at nice ``PARSER_NICE``: the e-stop and the rig get the CPU first."""
+def _niced(server_pid: int) -> None:
+    """A worker parses at nice ``PARSER_NICE``: the e-stop and the rig get the CPU first. It
+    ends when the server does: a worker holds both ends of its task queue, so a server killed
+    with SIGKILL left its idle workers waiting for good (and multiprocessing's resource tracker
+    with them, 170 MB in all). A thread looks for a new parent every second."""
     with contextlib.suppress(OSError):
         os.nice(PARSER_NICE)
+    threading.Thread(
+        target=_exit_when_orphaned, args=(server_pid,), name="orphan-watch", daemon=True
+    ).start()
+
+
+def _exit_when_orphaned(server_pid: int) -> None:
+    while os.getppid() == server_pid:
+        time.sleep(1.0)
+    os._exit(0)
 
 
 def _fresh_pool(broken: ProcessPoolExecutor | None = None) -> ProcessPoolExecutor:
@@ -61,7 +73,10 @@ def _fresh_pool(broken: ProcessPoolExecutor | None = None) -> ProcessPoolExecuto
             if broken is not None:
                 broken.shutdown(wait=False, cancel_futures=True)
             _pool = ProcessPoolExecutor(
-                WORKERS, mp_context=multiprocessing.get_context("spawn"), initializer=_niced
+                WORKERS,
+                mp_context=multiprocessing.get_context("spawn"),
+                initializer=_niced,
+                initargs=(os.getpid(),),  # not the worker's getppid(): it may be init already
             )
         return _pool
 

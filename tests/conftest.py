@@ -170,6 +170,30 @@ def ready_feedback(**kw: object):  # type: ignore[no-untyped-def]
     return Feedback(**(base | kw))  # type: ignore[arg-type]
 
 
+def children_of(parent_pid: int) -> list[tuple[int, str]]:
+    """Live (not zombie) processes whose parent is ``parent_pid``: (pid, command line)."""
+    import subprocess
+
+    ps = subprocess.run(
+        ["ps", "-eww", "-o", "pid=,ppid=,stat=,args="], capture_output=True, text=True
+    ).stdout
+    out = []
+    for line in ps.splitlines():
+        pid, ppid, stat, args = line.split(None, 3)
+        if int(ppid) == parent_pid and not stat.startswith("Z"):
+            out.append((int(pid), args))
+    return out
+
+
+def alive(pid: int) -> bool:
+    """Running: a zombie (ended, not yet reaped) counts as ended."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except (FileNotFoundError, ProcessLookupError):
+        return False
+
+
 def short_plan(n_holes: int = 2, length_m: float = 0.8):  # type: ignore[no-untyped-def]
     """The first Flekkefjord holes, shortened so a system test drills them in seconds."""
     from controller.plans import load_plan

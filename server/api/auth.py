@@ -12,7 +12,7 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from server import auth
-from server.db import User, lock_for_change
+from server.db import LoginSession, User, lock_for_change
 from server.deps import Admin, AnyUser, AppContext, Caller, CtxDep, DbDep
 from server.lanes import in_lane
 from server.rounds import audit
@@ -155,9 +155,11 @@ def change_password(
     if body.new_password == body.old_password:
         raise HTTPException(422, "the new password must differ from the old one")
     try:
-        user.password_hash = auth.hash_password(body.new_password)
+        new_hash = auth.hash_password(body.new_password)
     except auth.AuthError as exc:
         raise HTTPException(422, str(exc)) from None
+    _still(db, caller)  # an admin's reset while we hashed ended this session: it wins
+    user.password_hash = new_hash
     user.must_change_password = False
     db.add(user)
     ended = auth.close_all_sessions(db, user.id)
@@ -181,8 +183,22 @@ def add_user(body: UserIn, caller: Admin, db: DbDep) -> UserOut:
         u = auth.add_user(db, body.username, one_time, body.role, must_change=True)
     except auth.AuthError as exc:
         raise HTTPException(409 if "exists" in str(exc) else 422, str(exc)) from None
+    _still(db, caller, "admin")
     audit(db, caller.name, "user add", None, f"{u.username} ({u.role})")
     return _user_out(u, None if body.password else one_time)
+
+
+def _still(db: Session, caller: Caller, role: str | None = None) -> None:
+    """The caller's login checked again under the users' lock, as it is now: a session another
+    request ended meanwhile (a reset, a disable, a role change: 401), or a role taken away
+    meanwhile (403), does not finish the change it began."""
+    lock_for_change(db, "users")
+    sess = db.get(LoginSession, caller.session.id, populate_existing=True)
+    user = db.get(User, caller.user.id, populate_existing=True)
+    if sess is None or user is None or user.disabled:
+        raise HTTPException(401, "your session ended meanwhile: log in again")
+    if role is not None and not auth.role_at_least(user.role, role):
+        raise HTTPException(403, f"this needs the {role} role; you are {user.role} now")
 
 
 def _user(db: Session, username: str) -> User:
@@ -215,6 +231,7 @@ def change_user(username: str, body: UserChange, caller: Admin, db: DbDep, ctx: 
     enabled admin. Disabling, or a role change, ends every session of the user: what they may
     do is decided again at their next login."""
     u = _user(db, username)
+    _still(db, caller, "admin")
     role = body.role if body.role is not None else u.role
     disabled = body.disabled if body.disabled is not None else u.disabled
     if (role, disabled) == (u.role, u.disabled):
@@ -244,6 +261,7 @@ def reset_password(username: str, caller: Admin, db: DbDep, ctx: CtxDep) -> User
     one_time = auth.one_time_password()
     password_hash = auth.hash_password(one_time)  # slow: before the users' lock
     u = _user(db, username)
+    _still(db, caller, "admin")
     _not_yourself(caller, u, "reset the password of")
     u.password_hash = password_hash
     u.must_change_password = True

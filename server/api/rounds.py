@@ -185,7 +185,7 @@ def _round(db: DbDep, round_id: int, change: bool = False) -> RoundRow:
     """The round; with ``change``, read under the rounds' lock, as of now (a request changing
     it waits for another's commit, so neither undoes the other nor skips its check)."""
     if change:
-        lock_for_change(db, "rounds")
+        lock_for_change(db, "rounds", round_id)
     rnd = db.get(RoundRow, round_id, populate_existing=change)
     if rnd is None:
         raise HTTPException(404, f"no round {round_id}")
@@ -524,7 +524,9 @@ def _command(
     db: DbDep,
     ctx: AppContext,
 ) -> RoundDetail:
-    rnd = _round(db, round_id, change=True)
+    # a resume moves the machine: decided under the round's lock; a pause or an abort stops
+    # it: sent at once, waiting for no other change of the round, and recorded under the lock
+    rnd = _round(db, round_id, change=verb == "resume")
     if rnd.status not in (S.RUNNING, S.PAUSED, S.FAULT, S.ESTOP):
         raise HTTPException(409, f"round {rnd.id} is {rnd.status}: nothing to {verb}")
     if ctx.hub is None:
@@ -537,6 +539,8 @@ def _command(
     reply = ctx.hub.command(rnd.rig_id, verb, payload)
     if not reply.ok:
         raise HTTPException(409, f"rig {rnd.rig_id} refused {verb}: {reply.reason}")
+    if verb != "resume":
+        rnd = _round(db, round_id, change=True)  # as it is now, to record what the rig did
     if not (verb == "pause" and rnd.status in STOPPED):  # a pause lifts no stop
         rnd.status = {"pause": S.PAUSED, "resume": S.RUNNING, "abort": S.ABORTED}[verb]
     audit(db, caller.name, verb, rnd.id)
@@ -675,6 +679,10 @@ def upload_face_scan(
             f"of its axis near its collar: is it this face, and in the {frame} frame?"
         )
         return problems_response(InputError(name, [Problem(None, "(file)", why)]))
+    # the parse took a while: the round as it is now, under its lock (approved or started
+    # meanwhile: refused, or its approval voided below, never a stale copy written back)
+    rnd = _round(db, round_id, change=True)
+    _not_started(rnd, "give a face scan to")
     db.add(
         FaceScanRow(
             round_id=rnd.id,
@@ -712,6 +720,7 @@ def upload_as_drilled(
         return problems_response(exc)
     except JumboError as exc:
         raise HTTPException(422, f"{name}: {exc}") from None
+    rnd = _round(db, round_id, change=True)  # as it is now: the parse took a while
     rnd.as_drilled = doc.model_dump(mode="json", exclude_none=True)
     rnd.as_drilled_source = f"survey upload {name[:40]} by {caller.name}"
     audit(db, caller.name, "as-drilled", rnd.id, name[:200])

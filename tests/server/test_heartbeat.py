@@ -18,7 +18,8 @@ import zenoh
 from controller import wire
 from controller.link import ZenohConfig
 from controller.localhost import free_port
-from server.heartbeat import PULSE_TOLERANCE_S, Heartbeat
+from server.heartbeat import PULSE_TOLERANCE_S, RESTART_EVERY_S, START_TIMEOUT_S, Heartbeat
+from tests.conftest import alive
 
 
 class Rig:
@@ -52,17 +53,20 @@ def rig() -> Iterator[Rig]:
 
 
 def test_it_beats_while_told_and_stops_at_once_when_told_not_to(rig: Rig) -> None:
-    hb = Heartbeat(("r1",), ZenohConfig(connect=(rig.endpoint,)), 0.1)
+    on = threading.Event()
+    hb = Heartbeat(("r1",), ZenohConfig(connect=(rig.endpoint,)), 0.1, on)
     try:
         time.sleep(1.0)
         assert rig.since(0.0) == [], "no beat before the server says it supervises"
-        hb.pulse(True)
+        on.set()
+        hb.pulse()
         t0 = time.monotonic()
         time.sleep(1.05)
         beats = rig.since(t0)
         assert 7 <= len(beats) <= 12, beats  # every 0.1 s
         assert beats == list(range(beats[0], beats[0] + len(beats))), beats  # none missed
-        hb.pulse(False)
+        on.clear()
+        hb.pulse()
         time.sleep(0.15)  # the beat under way may still arrive
         t1 = time.monotonic()
         time.sleep(0.6)
@@ -75,9 +79,11 @@ def test_it_beats_while_told_and_stops_at_once_when_told_not_to(rig: Rig) -> Non
 def test_it_beats_on_through_a_held_server_but_not_past_its_tolerance(rig: Rig) -> None:
     """The server's last pulse (no more come: a server held, or wedged): beats go on for
     ``PULSE_TOLERANCE_S``, then stop, so a wedged server's rigs pause."""
-    hb = Heartbeat(("r1",), ZenohConfig(connect=(rig.endpoint,)), 0.1)
+    on = threading.Event()
+    hb = Heartbeat(("r1",), ZenohConfig(connect=(rig.endpoint,)), 0.1, on)
     try:
-        hb.pulse(True)
+        on.set()
+        hb.pulse()
         t0 = time.monotonic()
         time.sleep(1.2)
         held = rig.since(t0)
@@ -90,15 +96,52 @@ def test_it_beats_on_through_a_held_server_but_not_past_its_tolerance(rig: Rig) 
         hb.close()
 
 
+def test_a_heartbeat_process_that_died_is_started_again(rig: Rig) -> None:
+    """Killed (the OOM killer, say): the beats stop, so the rigs pause; the server's next pulse
+    after ``RESTART_EVERY_S`` starts it again, and the beats come back."""
+    on = threading.Event()
+    hb = Heartbeat(("r1",), ZenohConfig(connect=(rig.endpoint,)), 0.1, on)
+    stop = threading.Event()
+
+    def pulses() -> None:
+        while not stop.is_set():
+            on.set()
+            hb.pulse()
+            time.sleep(0.1)
+
+    t = threading.Thread(target=pulses)
+    t.start()
+    try:
+        time.sleep(0.5)
+        first = hb.proc
+        first.kill()
+        first.wait(5)
+        time.sleep(0.3)
+        t_dead = time.monotonic()
+        time.sleep(1.0)
+        assert rig.since(t_dead) == [], "beats from a killed process"
+        end = time.monotonic() + RESTART_EVERY_S + START_TIMEOUT_S
+        while not rig.since(time.monotonic() - 0.3):
+            assert time.monotonic() < end, "the heartbeat did not come back"
+            time.sleep(0.1)
+        assert hb.proc is not first and hb.restarts == 1
+    finally:
+        stop.set()
+        t.join()
+        hb.close()
+
+
 PARENT = textwrap.dedent(
     """
-    import sys, time
+    import sys, threading, time
     from controller.link import ZenohConfig
     from server.heartbeat import Heartbeat
-    hb = Heartbeat(("r1",), ZenohConfig(connect=(sys.argv[1],)), 0.1)
+    on = threading.Event()
+    on.set()
+    hb = Heartbeat(("r1",), ZenohConfig(connect=(sys.argv[1],)), 0.1, on)
     print(hb.proc.pid, flush=True)
     while True:
-        hb.pulse(True)
+        hb.pulse()
         time.sleep(0.1)
     """
 )
@@ -122,19 +165,10 @@ def test_a_killed_server_takes_its_heartbeat_with_it(rig: Rig) -> None:
     parent.send_signal(signal.SIGKILL)
     parent.wait(10)
     end = time.monotonic() + 5
-    while _alive(beater):
+    while alive(beater):
         assert time.monotonic() < end, "the heartbeat process outlived its killed server"
         time.sleep(0.05)
     t1 = time.monotonic()
     time.sleep(0.4)
     assert rig.since(t1) == []
     parent.stdout.close()
-
-
-def _alive(pid: int) -> bool:
-    """Running (a zombie, ended and not yet reaped by init, counts as ended)."""
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
-    except FileNotFoundError:
-        return False

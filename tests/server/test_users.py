@@ -17,7 +17,7 @@ from sqlalchemy import select
 from starlette.websockets import WebSocketDisconnect
 
 from server.api import live as live_api
-from server.auth import USERNAME, add_user
+from server.auth import USERNAME, add_user, hash_password
 from server.db import AuditRow, User
 from tests.server_fixtures import PASSWORD, ROOT, Served, login, serve
 
@@ -224,16 +224,15 @@ def test_two_admins_at_once_never_leave_none_and_never_fail_with_500(
             targets = ("bea", "adam") if shape == "each other" else ("adam", "bea")
             codes = _race([(a, targets[0], ah), (b, targets[1], bh)])
         assert 500 not in codes, codes
-        # the loser: its session ended (401), its admin role already gone when it was read
-        # (403), the rule (409), or PostgreSQL's deadlock refusal, rolled back (503, "the
-        # database is unavailable … nothing was stored")
-        assert sorted(codes)[0] == 200 and sorted(codes)[1] in (401, 403, 409, 503), codes
+        # the loser: its session ended (401), its admin role already gone (403), or the rule
+        # (409); the users' lock orders them, so no deadlock, no 503
+        assert sorted(codes)[0] == 200 and sorted(codes)[1] in (401, 403, 409), codes
         assert len(_enabled_admins(srv)) == 1, codes
 
 
 def test_one_name_whatever_its_case_also_when_two_admins_add_it_at_once(srv: Served) -> None:
     """ "Nina" and "nina" added at the same moment by two admins: one is added (201), the other
-    refused (409, or 503 when it waited out the lock); never both, never a 500."""
+    refused (409); never both, never a 500."""
     with srv.ctx.db.session() as db:
         add_user(db, "bea", PASSWORD, "admin")
     with TestClient(srv.app) as a, TestClient(srv.app) as b:
@@ -250,12 +249,49 @@ def test_one_name_whatever_its_case_also_when_two_admins_add_it_at_once(srv: Ser
 
             with ThreadPoolExecutor(2) as pool:
                 codes = sorted(pool.map(one, (a, b), heads, (f"Nina{i}", f"nina{i}")))
-            assert codes[0] == 201 and codes[1] in (409, 503), codes
+            assert codes[0] == 201 and codes[1] == 409, codes
             with srv.ctx.db.session() as db:
                 names = [
                     u.username for u in db.scalars(select(User)) if u.username.lower() == f"nina{i}"
                 ]
             assert len(names) == 1, names
+
+
+def test_a_reset_at_the_moment_of_a_password_change_always_wins(srv: Served) -> None:
+    """An admin resets olga's password while she changes it (her argon2 hashes take a while):
+    whichever comes first, the reset holds. She must change the one-time password, and no
+    session of hers is left: a change that began before the reset is refused (401), never
+    written over it with a session of its own."""
+    from server.db import LoginSession
+
+    admin, ah = srv.as_("admin")
+    for _ in range(RACES):
+        with TestClient(srv.app) as o:
+            oh = {"X-CSRF-Token": login(o, "olga", PASSWORD)}
+            gate = threading.Barrier(2)
+
+            def change(
+                o: TestClient = o, oh: dict[str, str] = oh, gate: threading.Barrier = gate
+            ) -> int:
+                gate.wait()
+                body = {"old_password": PASSWORD, "new_password": "olga's own words"}
+                return o.post("/api/auth/password", json=body, headers=oh).status_code
+
+            def reset(gate: threading.Barrier = gate) -> int:
+                gate.wait()
+                return admin.post("/api/auth/users/olga/reset-password", headers=ah).status_code
+
+            with ThreadPoolExecutor(2) as pool:
+                changed, was_reset = pool.submit(change), pool.submit(reset)
+                codes = (changed.result(), was_reset.result())
+        assert codes[1] == 200 and codes[0] in (200, 401), codes
+        with srv.ctx.db.session() as db:
+            olga = db.scalars(select(User).where(User.username == "olga")).one()
+            assert olga.must_change_password, codes
+            left = db.scalars(select(LoginSession).where(LoginSession.user_id == olga.id)).all()
+            assert left == [], codes
+            olga.password_hash = hash_password(PASSWORD)  # for the next race
+            olga.must_change_password = False
 
 
 def test_a_live_socket_refused_at_its_second_check_leaves_no_subscriber(

@@ -22,6 +22,7 @@ from controller.localhost import free_port, wait_port
 from controller.plans import dump_plan, load_plan
 from jumbo.processes import RigProcesses
 from server.link import RigClient
+from tests.conftest import alive, children_of
 from tests.server_fixtures import PASSWORD, ROOT, api_session, start_jumbo_up, stop
 
 # a whole rig as real-time processes: one such test at a time (tests/conftest.py)
@@ -197,6 +198,9 @@ def test_server_killed_mid_round_loses_no_event(tmp_path: Path) -> None:
         rid = _ready_round(c, h)
         c.post(f"/api/rounds/{rid}/start", headers=h).raise_for_status()
         _drive(c, h, rid, lambda: _phase(c, rid) == "DRILL", 90, "drilling")
+        kids = children_of(srv.pid)
+        assert "-m server.heartbeat" in " ".join(a for _, a in kids), kids
+        assert "multiprocessing" in " ".join(a for _, a in kids), kids  # the plan's parser
         srv.kill()
         srv.wait(10)
         t0 = time.monotonic()
@@ -205,6 +209,12 @@ def test_server_killed_mid_round_loses_no_event(tmp_path: Path) -> None:
         assert watcher.state is not None
         assert watcher.state.faults[0].startswith("lost supervision")
         assert all(v == 0 for v in watcher.state.valves)
+        # nothing of the killed server lives on: its heartbeat, its parser workers (server/
+        # offload.py: they look for a new parent every second), multiprocessing's tracker
+        end = time.monotonic() + 5
+        while [pid for pid, _ in kids if alive(pid)] and time.monotonic() < end:
+            time.sleep(0.1)
+        assert [a for pid, a in kids if alive(pid)] == []
         time.sleep(1.0)
         srv, url = serve()
         import httpx

@@ -17,7 +17,7 @@ from controller.link import ZenohConfig
 from controller.plans import dump_plan
 from jumbo.processes import RigProcesses
 from server.link import RigClient
-from tests.conftest import short_plan
+from tests.conftest import alive, children_of, short_plan
 
 # a whole rig as real-time processes: one such test at a time (tests/conftest.py)
 pytestmark = pytest.mark.realtime
@@ -207,22 +207,27 @@ def _hold_the_gil(seconds: float) -> None:
         sys.setswitchinterval(interval)
 
 
-@pytest.mark.parametrize("rig", ["process"], indirect=True)
+@pytest.mark.parametrize("rig", ["process", "thread"], indirect=True)
 def test_a_supervisor_held_for_a_second_does_not_pause_the_round(
-    rig: tuple[RigProcesses, RigClient],
+    rig: tuple[RigProcesses, RigClient], request: pytest.FixtureRequest
 ) -> None:
     """The server's heartbeat comes from a process of its own (server/heartbeat.py): the
     supervisor's process held 1.2 s (its GIL kept by one thread: the mid-round stall seen under
-    load, four times longer) and the round goes on. (With the heartbeat from the held process's
-    thread the same hold reports ``supervision_lost``; held beyond ``PULSE_TOLERANCE_S`` it
-    pauses: the test above, a supervisor that stops.)"""
+    load, four times longer) and the round goes on. With the heartbeat from the held process's
+    own thread (``jumbo round``'s) the same hold pauses it: the hold is real. (Held beyond
+    ``PULSE_TOLERANCE_S`` the process stops too: tests/server/test_heartbeat.py.)"""
     rp, client = rig
     assert client.command("start", {"round_id": "R1", "holes": HOLES}).ok
     _wait(lambda: _phase(client) == "MOVE", 30, "the move", rp)
     _hold_the_gil(1.2)
     time.sleep(1.0)  # the rig's states and events of the held second arrive
-    assert client.events_of("supervision_lost") == [], (rp.workdir / "controller.log").read_text()
-    assert _phase(client) not in ("PAUSED", "FAULT", "ESTOP"), client.state
+    lost = client.events_of("supervision_lost")
+    if request.node.callspec.params["rig"] == "thread":
+        assert lost, "a thread's heartbeat held 1.2 s and the rig did not notice"
+        _wait(lambda: _phase(client) == "PAUSED", 5, "the pause", rp)
+    else:
+        assert lost == [], (rp.workdir / "controller.log").read_text()
+        assert _phase(client) not in ("PAUSED", "FAULT", "ESTOP"), client.state
     assert client.command("abort", {"round_id": "R1"}).ok
     _wait(lambda: _phase(client) == "ABORTED", 5, "the abort", rp)
 
@@ -243,21 +248,6 @@ def test_can_hub_gone_is_a_fault_stop_reported_on_zenoh(
     assert all(v == 0 for v in client.state.valves)
     # the fault event comes on its own key: no order with the state is promised
     _wait(lambda: bool(client.events_of("fault")), 2, "the fault event", rp, client)
-
-
-def _children_of(parent_pid: int) -> list[tuple[int, str]]:
-    """Live (not zombie) processes whose parent is ``parent_pid``."""
-    import subprocess
-
-    ps = subprocess.run(
-        ["ps", "-eww", "-o", "pid=,ppid=,stat=,args="], capture_output=True, text=True
-    ).stdout
-    out = []
-    for line in ps.splitlines():
-        pid, ppid, stat, args = line.split(None, 3)
-        if int(ppid) == parent_pid and not stat.startswith("Z"):
-            out.append((int(pid), args))
-    return out
 
 
 def _jumbo_round(tmp_path: Path):  # type: ignore[no-untyped-def]
@@ -288,7 +278,7 @@ def test_jumbo_round_stops_every_child_on_ctrl_c(tmp_path: Path) -> None:
     import signal
 
     proc, _ = _jumbo_round(tmp_path)
-    kids = _children_of(proc.pid)
+    kids = children_of(proc.pid)
     # each by its own package (a rig's controller needs neither server nor simulator)
     assert sorted(a.split(" -m ")[1].split()[:2] for _, a in kids) == [
         ["controller", "controller"],
@@ -298,7 +288,7 @@ def test_jumbo_round_stops_every_child_on_ctrl_c(tmp_path: Path) -> None:
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=30)
     assert proc.returncode == 130 and "interrupted; every process stopped" in err
-    assert all(not _alive(pid) for pid, _ in kids)
+    assert all(not alive(pid) for pid, _ in kids)
 
 
 def test_jumbo_round_stops_the_others_when_one_dies(tmp_path: Path) -> None:
@@ -306,23 +296,12 @@ def test_jumbo_round_stops_the_others_when_one_dies(tmp_path: Path) -> None:
     import signal
 
     proc, _ = _jumbo_round(tmp_path)
-    kids = _children_of(proc.pid)
+    kids = children_of(proc.pid)
     sim_pid = next(pid for pid, args in kids if "-m sim sim" in args)
     os.kill(sim_pid, signal.SIGKILL)
     _, err = proc.communicate(timeout=30)
     assert proc.returncode == 2 and "sim exited with -9; the other processes were stopped" in err
-    assert all(not _alive(pid) for pid, _ in kids)
-
-
-def _alive(pid: int) -> bool:
-    import os
-
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    with open(f"/proc/{pid}/stat") as f:
-        return f.read().split()[2] != "Z"
+    assert all(not alive(pid) for pid, _ in kids)
 
 
 def test_children_do_not_outlive_a_killed_jumbo_round(tmp_path: Path) -> None:
@@ -330,11 +309,11 @@ def test_children_do_not_outlive_a_killed_jumbo_round(tmp_path: Path) -> None:
     import signal
 
     proc, _ = _jumbo_round(tmp_path)
-    kids = _children_of(proc.pid)
+    kids = children_of(proc.pid)
     assert len(kids) == 3
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait(10)
     end = time.monotonic() + 10
-    while any(_alive(pid) for pid, _ in kids) and time.monotonic() < end:
+    while any(alive(pid) for pid, _ in kids) and time.monotonic() < end:
         time.sleep(0.1)
-    assert [args for pid, args in kids if _alive(pid)] == []
+    assert [args for pid, args in kids if alive(pid)] == []
