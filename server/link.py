@@ -197,7 +197,11 @@ class RigHub:
     def _beat(self, period_s: float) -> None:
         # the heartbeat is what keeps the rigs supervised: a busy server (uploads, hashing, a
         # test run beside it) must not hold it past their 0.5 s timeout, or they pause
-        log.info("supervision heartbeat: %s", request_realtime(HEARTBEAT_PRIORITY))
+        if self._heartbeat is None:
+            log.info("supervision heartbeat: %s", request_realtime(HEARTBEAT_PRIORITY))
+        else:  # no real-time priority: the process has 2 s of patience, and a process this
+            # thread starts again must not inherit it while Python starts
+            log.info("supervision heartbeat: from process %d", self._heartbeat.proc.pid)
         seq = 0
         due = time.monotonic() + period_s
         while not self._stop.wait(max(0.0, due - time.monotonic())):
