@@ -2,6 +2,7 @@
 on the same simulated machines as built, seeds, faces and plans. One run; prints, asserts nothing.
 
     .venv/bin/python bench/bench_accuracy.py [--seeds 5] [--plan plans/traelen.json]
+    .venv/bin/python bench/bench_accuracy.py --slides [--seeds 5]
 
 Per seed ``s``: the simulated machine as built with true-rig seed ``s`` (sim/truth.py), calibrated
 in process by ``jumbo calibrate``'s procedure (24 poses, total station σ 1 mm); then the plan's
@@ -14,6 +15,12 @@ round --face-scan``); the baseline has no scan. Beside mean e, the mean e across
 (what the boom's aim decides) and the rock's floor: the mean e a perfect boom would score, the
 rock's standoff from the plan's face along each planned axis (0 on the smooth face). Then, for
 seed 1, a table per error source, each switched on alone in the simulator, for both modes.
+
+``--slides``: only the slides caught at contact (``controller/slide.py``). Per seed, the machine
+as built and calibrated, the rough face, without and with the face scan: the controller as it is
+(a front that slid beyond its limit collared again) against the same controller blind to slides
+(``slide_travel_m`` 10 m), in this process; mean e, across the axis, within tolerance and the
+holes collared again.
 """
 
 from __future__ import annotations
@@ -82,14 +89,73 @@ def calibrated(nominal: RigModel, plan: Plan, true_rig: int | None, seed: int) -
     return parse_rig(calibrated_rig_text(text, nominal, cal, "bench"))
 
 
+def slides(nominal: RigModel, plan: Plan, seeds: int, p: SimParams) -> None:
+    """The ``--slides`` table (see the module's docstring)."""
+    t0 = time.perf_counter()
+    totals: dict[tuple[bool, str], list[tuple[float, int, int, float, int]]] = {}
+    print("rough face, calibrated; mean e in cm (across), within tolerance, collared again")
+    for s in range(1, seeds + 1):
+        cal = calibrated(nominal, plan, s, s)
+        blind = cal.model_copy(
+            update={"control": cal.control.model_copy(update={"slide_travel_m": 10.0})}
+        )
+        line = []
+        for scan in (False, True):
+            for mode, rig in (("blind", blind), ("caught", cal)):
+                with tempfile.TemporaryDirectory() as tmp:
+                    lr = LocalRound(
+                        rig, plan, "rough", s, p, true_rig_seed=s,
+                        scan_file=Path(tmp) / "scan.ply" if scan else None,
+                    )  # fmt: skip
+                    try:
+                        res = lr.run()
+                    finally:
+                        lr.close()
+                summary = build_report(plan, validate_as_drilled(res.as_drilled, "sim")).summary
+                again = sum(
+                    e["kind"] == "hole_slid" and e["action"] == "recollar" for e in res.events
+                )
+                r = (
+                    float(summary.mean_e or np.nan),
+                    summary.within_tolerance,
+                    summary.planned,
+                    float(summary.mean_e_across or np.nan),
+                    again,
+                )
+                key = "scan" if scan else "no scan"
+                totals.setdefault((scan, mode), []).append(r)
+                line.append(
+                    f"{key} {mode} {r[0] * 100:.2f} ({r[3] * 100:.2f}) {r[1]}/{r[2]}, {r[4]} again"
+                )
+        print(f"  seed {s}: " + "; ".join(line), flush=True)
+    print("over the seeds:")
+    for scan in (False, True):
+        b, c = totals[(scan, "blind")], totals[(scan, "caught")]
+        planned = sum(r[2] for r in c)
+        print(
+            f"  {'scan' if scan else 'no scan':7s} blind to slides (baseline) mean e "
+            f"{np.mean([r[0] for r in b]) * 100:.2f} cm (across "
+            f"{np.mean([r[3] for r in b]) * 100:.2f}), within {sum(r[1] for r in b)}/{planned}; "
+            f"slides caught {np.mean([r[0] for r in c]) * 100:.2f} cm (across "
+            f"{np.mean([r[3] for r in c]) * 100:.2f}), within {sum(r[1] for r in c)}/{planned}, "
+            f"{sum(r[4] for r in c)} collared again; across ratio "
+            f"{np.mean([r[3] for r in b]) / np.mean([r[3] for r in c]):.2f}x"
+        )
+    print(f"({time.perf_counter() - t0:.0f} s)")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seeds", type=int, default=5)
     ap.add_argument("--plan", default="plans/traelen.json")
+    ap.add_argument("--slides", action="store_true", help="only the slides caught at contact")
     args = ap.parse_args()
     nominal = load_rig()
     plan = load_plan(args.plan)
     p = load_params()
+    if args.slides:
+        slides(nominal, plan, args.seeds, p)
+        return 0
     t0 = time.perf_counter()
     rows: dict[tuple[str, str], list[tuple[float, int, int, float]]] = {}
     floors: dict[str, list[float]] = {}

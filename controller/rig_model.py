@@ -193,6 +193,15 @@ class ControlConfig(_Assumed):
     is this close to where the hole's joints put it; the creep waits for the joints to settle."""
     expected_penetration_m_s: float = Field(gt=0)
     """The rock's penetration rate the round time is predicted with (until holes are drilled)."""
+    slide_travel_m: float = Field(default=0.002, gt=0)
+    """A front whose telescope travels on more than this from its first touch of the rock to
+    the feed pressure built has slid (``controller/slide.py``)."""
+    slide_limit_m: float = Field(default=0.02, gt=0)
+    """A slide estimated beyond this (or beyond half the hole's tolerance) is collared again."""
+    recollar_tries: int = Field(default=2, ge=0, le=5)
+    """How many times a hole is collared again before it is skipped with the reason."""
+    recollar_backoff_m: float = Field(default=0.03, gt=0)
+    """How far the feeder telescope backs off the rock before it collars again."""
 
     @model_validator(mode="after")
     def _speeds_slow_down_towards_the_rock(self) -> ControlConfig:

@@ -168,6 +168,9 @@ class EventKind(StrEnum):
     HOLE_STARTED = "hole_started"
     HOLE_COLLARED = "hole_collared"
     """Carries ``e_m``, the controller's own estimate of the collar error."""
+    HOLE_SLID = "hole_slid"
+    """The front slid on touching the rock (``controller/slide.py``): collared again, kept, or
+    the hole skipped."""
     HOLE_DRILLED = "hole_drilled"
     HOLE_SKIPPED = "hole_skipped"
     ROUND_FINISHED = "round_finished"
@@ -253,6 +256,20 @@ class HoleCollared(EventData):
     reason: str = ""
 
 
+class HoleSlid(EventData):
+    kind = EventKind.HOLE_SLID
+    hole: str
+    attempt: int
+    """1 for the hole's first touch, 2 for its first collaring again, …"""
+    travel_m: float
+    """The feeder telescope's travel from the touch to the feed pressure built."""
+    lateral_m: float | None
+    """The slide sideways that means by the scanned slope; ``None``: no slope known."""
+    limit_m: float
+    action: Literal["recollar", "kept", "skip"]
+    """Collared again, slower; within the hole's limit, drilled there; or the tries spent."""
+
+
 class HoleDrilled(EventData):
     kind = EventKind.HOLE_DRILLED
     hole: str
@@ -325,6 +342,7 @@ EVENT_DATA: dict[EventKind, type[EventData]] = {
         RoundRestored,
         HoleStarted,
         HoleCollared,
+        HoleSlid,
         HoleDrilled,
         HoleSkipped,
         RoundFinished,

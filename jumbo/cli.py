@@ -365,6 +365,11 @@ def cmd_round(args: argparse.Namespace, out: TextIO) -> int:
         if report
         else [],
         "live_deviation": live,
+        "slides": [
+            {k: e[k] for k in ("hole", "attempt", "travel_m", "lateral_m", "limit_m", "action")}
+            for e in events
+            if e["kind"] == EventKind.HOLE_SLID
+        ],
         "face": args.face,
         "seed": args.seed,
         "true_rig_seed": true_rig_seed(args),

@@ -8,6 +8,7 @@ Rows that record what happened (plans once used, events, audit) are never update
 from __future__ import annotations
 
 import secrets
+import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -234,6 +235,7 @@ class Database:
             raise
         finally:
             s.close()
+            _release_holds(s)
 
     def run(self, work: Callable[[Session], T], attempts: int = 5) -> T:
         """``work`` as one unit of work, retried on a fresh session while SQLite says the
@@ -253,16 +255,49 @@ class Database:
 CHANGE_LOCKS = {"users": 7_201, "rounds": 7_202}
 """PostgreSQL's advisory lock class per kind of record :func:`lock_for_change` guards."""
 
+_HOLDS: dict[tuple[str, str, int], threading.Lock] = {}
+_HOLDS_GUARD = threading.Lock()
+HELD = "jumbo.held"
+"""``Session.info`` key: the records whose in-process hold the session has, released when it
+closes (:meth:`Database.session`)."""
 
-def lock_for_change(db: Session, what: str, key: int = 0) -> None:
+
+class HeldElsewhereError(OperationalError):
+    """A record another request of this server has kept for :data:`LOCK_TIMEOUT_S` (the request's
+    503, as for a locked database: nothing changed)."""
+
+    def __init__(self, what: str, key: int) -> None:
+        why = f"locked: {what} {key} is being changed by another request of this server"
+        super().__init__(f"hold {what} {key}", None, TimeoutError(why))
+
+
+def lock_for_change(db: Session, what: str, key: int = 0, hold: bool = False) -> None:
     """Make this unit of work the only one changing ``what`` ("users"; "rounds" with the round's
-    id as ``key``) until it commits. Take it before reading what a check needs (the last admin,
+    id as ``key``) until it ends. Take it before reading what a check needs (the last admin,
     a name taken, a round's state and exclusions), or two requests at once both pass the check,
-    or the later one's write undoes the earlier one's. SQLite reads in autocommit until a write,
-    so ``FOR UPDATE`` means nothing there: an empty ``UPDATE`` takes its one write lock (other
-    writers wait, up to :data:`BUSY_TIMEOUT_S`). PostgreSQL: a transaction-scoped advisory lock
-    per ``what`` and ``key`` (another round's changes do not wait), waited for at most
-    :data:`LOCK_TIMEOUT_S` (then an error: the request's 503, nothing changed)."""
+    or the later one's write undoes the earlier one's.
+
+    Two locks, taken in this order:
+
+    - with ``hold``: this process's lock of the record, kept until the session closes, through
+      :func:`away_from_database` too (a request that waits on a rig's answer keeps the round
+      its own meanwhile). Every request that changes a round takes it, before it writes
+      anything: a hold is never waited for with the database's write lock in hand. The
+      rig-event worker does not: it must never wait on a rig's answer.
+    - the database's. SQLite reads in autocommit until a write, so ``FOR UPDATE`` means nothing
+      there: an empty ``UPDATE`` takes its one write lock (other writers wait, up to
+      :data:`BUSY_TIMEOUT_S`). PostgreSQL: a transaction-scoped advisory lock per ``what`` and
+      ``key`` (another round's changes do not wait), waited for at most :data:`LOCK_TIMEOUT_S`
+      (then an error: the request's 503, nothing changed)."""
+    if hold:
+        held: set[tuple[str, str, int]] = db.info.setdefault(HELD, set())
+        record = (str(db.get_bind().engine.url), what, key)
+        if record not in held:
+            with _HOLDS_GUARD:
+                lock = _HOLDS.setdefault(record, threading.Lock())
+            if not lock.acquire(timeout=LOCK_TIMEOUT_S):
+                raise HeldElsewhereError(what, key)
+            held.add(record)
     if db.get_bind().dialect.name == "sqlite":
         db.execute(text("UPDATE users SET id = id WHERE 0"))
     else:
@@ -270,6 +305,37 @@ def lock_for_change(db: Session, what: str, key: int = 0) -> None:
         db.execute(
             text("SELECT pg_advisory_xact_lock(:k, :n)"), {"k": CHANGE_LOCKS[what], "n": key}
         )
+
+
+def away_from_database(db: Session) -> None:
+    """Before a wait on something slow (the rig's answer to a check, a start, a resume) in a
+    unit of work that has written nothing yet. SQLite: commit now, letting other writers (the
+    rig's events, logins) have its one write lock meanwhile; the in-process holds stay, so no
+    other request of this server changes the record. PostgreSQL: nothing, its lock holds only
+    this record. Take :func:`lock_for_change` again after the wait, and read the record again."""
+    assert not (db.new or db.dirty or db.deleted), "away_from_database with changes pending"
+    if db.get_bind().dialect.name == "sqlite":
+        db.commit()
+
+
+def lock_again(db: Session, what: str, key: int, attempts: int = 5) -> None:
+    """:func:`lock_for_change` after :func:`away_from_database`, with :meth:`Database.run`'s
+    patience with a locked SQLite database (the rig has acted by then: what it did must be
+    recorded, not refused with a 503)."""
+    for i in range(attempts):
+        try:
+            lock_for_change(db, what, key, hold=True)
+            return
+        except OperationalError as exc:
+            if i == attempts - 1 or "locked" not in str(exc.orig or exc).lower():
+                raise
+            db.rollback()
+            time.sleep(min(0.05 * 2**i, 1.0))
+
+
+def _release_holds(db: Session) -> None:
+    for record in db.info.pop(HELD, ()):
+        _HOLDS[record].release()
 
 
 def _sqlite_pragmas(dbapi_conn: Any, _record: Any) -> None:

@@ -156,6 +156,9 @@ class Heartbeat:
 
 
 def _read_spec() -> tuple[tuple[str, ...], float, ZenohConfig]:
+    """The spec's one line, read a byte at a time from the file descriptor: a buffered
+    ``sys.stdin`` would swallow the pulses that follow it into a buffer ``beat``'s reads of fd 0
+    never see."""
     line = b""
     while not line.endswith(b"\n"):
         chunk = os.read(0, 1)

@@ -18,7 +18,7 @@ from controller.errors import JumboError
 from controller.plans import load_plan
 from controller.plans.asdrilled import validate_as_drilled
 from controller.wire import EventKind
-from server.db import PlanRow, RoundRow, SurveyRow
+from server.db import PlanRow, RoundRow, SurveyRow, lock_for_change
 from server.deps import AppContext
 from server.rounds import (
     RoundStatus,
@@ -64,7 +64,7 @@ class Ingest:
             if row is None:
                 return None  # seen before (a replayed sample)
             if rid is not None and ev.kind == EventKind.ROUND_FINISHED:
-                rnd = db.get(RoundRow, rid)
+                rnd = _round_to_change(db, rid)
                 if rnd is not None:
                     rnd.status = RoundStatus.FINISHED
                     self._import_sim_survey(db, rnd)
@@ -119,14 +119,17 @@ class Ingest:
         once the controller's CAN heartbeat stops, and a controller that comes back restores its
         round paused, so the round is paused now, as the operator will find it."""
         with self.ctx.db.session() as db:
-            rows = db.scalars(
-                select(RoundRow).where(
+            running = db.scalars(
+                select(RoundRow.id).where(
                     RoundRow.rig_id == rig_id, RoundRow.status == RoundStatus.RUNNING
                 )
             ).all()
-            for rnd in rows:
-                rnd.status = RoundStatus.PAUSED
-            ids = [r.id for r in rows]
+            ids = []
+            for rid in sorted(running):
+                rnd = _round_to_change(db, rid)
+                if rnd is not None and rnd.status == RoundStatus.RUNNING:
+                    rnd.status = RoundStatus.PAUSED
+                    ids.append(rid)
         if self.ctx.live is not None:
             for rid in ids:
                 self.ctx.live.publish(rid, {"type": "status", "status": RoundStatus.PAUSED})
@@ -164,7 +167,8 @@ class Ingest:
 
     def _follow(self, rid: int, st: wire.State, doc: dict[str, object]) -> None:
         with self.ctx.db.session() as db:
-            rnd = db.get(RoundRow, started_here(db, rid, st.rig_id, st.round_id) or 0)
+            sent = started_here(db, rid, st.rig_id, st.round_id)
+            rnd = None if sent is None else _round_to_change(db, sent)
             if rnd is not None and apply_state(rnd, st.phase, doc) and self.ctx.live is not None:
                 self.ctx.live.publish(rid, {"type": "status", "status": rnd.status})
 
@@ -209,3 +213,13 @@ class Ingest:
             rnd.as_drilled_source = "simulated scanner (the simulator's truth)"
         except (OSError, ValueError, JumboError) as exc:
             log.warning("round %s: simulated survey not imported: %s", rnd.id, exc)
+
+
+def _round_to_change(db: Session, round_id: int) -> RoundRow | None:
+    """The round as of now, under its database lock (:func:`~server.db.lock_for_change`, without
+    the requests' in-process hold: the worker never waits on a rig's answer), so an operator's
+    pause recorded at the same moment cannot write over the rig's ``finished``, nor this over
+    theirs. Requests hold the lock only briefly on SQLite; on PostgreSQL a start or resume of
+    the same round holds it while its rig answers."""
+    lock_for_change(db, "rounds", round_id)
+    return db.get(RoundRow, round_id, populate_existing=True)

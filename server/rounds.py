@@ -31,7 +31,16 @@ from controller.rig_model import RigModel
 from controller.survey import Registration, Survey, plan_to_rig, register
 from controller.timing import hole_phase_s
 from controller.wire import CheckReply, EventKind
-from server.db import AuditRow, EventRow, FaceScanRow, PlanRow, RoundRow, SurveyRow, utcnow
+from server.db import (
+    AuditRow,
+    EventRow,
+    FaceScanRow,
+    PlanRow,
+    RoundRow,
+    SurveyRow,
+    lock_for_change,
+    utcnow,
+)
 
 
 class RoundStatus(StrEnum):
@@ -124,8 +133,11 @@ def record_estop(
 ) -> None:
     """After an e-stop's answer: the audit row (stamped with the time of the e-stop) and the
     round's status, unless a later act on the round (a reset, a resume) was recorded first."""
+    rnd = None
+    if round_id:  # as of now, under its database lock (a finish recorded meanwhile stays)
+        lock_for_change(db, "rounds", round_id)
+        rnd = db.get(RoundRow, round_id, populate_existing=True)
     audit(db, user, "estop", round_id, detail, at=at)
-    rnd = db.get(RoundRow, round_id) if round_id else None
     if rnd is None or rnd.status not in (S.RUNNING, S.PAUSED, S.FAULT):
         return
     later = db.scalar(

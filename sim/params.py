@@ -50,6 +50,7 @@ class RockDrill(_M):
     penetration_m_s: float = Field(gt=0)
     contact_pressure_bar: float = Field(gt=0)
     idle_pressure_bar: float = Field(ge=0)
+    seated_m: float = Field(ge=0)
 
 
 class Face(_M):

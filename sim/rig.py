@@ -11,7 +11,8 @@ Per joint, each step ``dt``::
 The feeder telescope stops on the rock: the front's travel along the feed axis is cut by a ray
 cast against the face mesh from the true pose (which includes the boom's droop). On first
 contact the front slides sideways where the rock's slope exceeds the friction angle, more the
-faster it arrived. The rock drill advances in air at its carriage speed and in rock at the
+faster it arrived; down the slope, so the rock is then farther along the axis, and the feed
+pressure builds only once the telescope has followed it there (the front seated on the rock). The rock drill advances in air at its carriage speed and in rock at the
 penetration rate (only with percussion and rotation on). Every hole's true collar (where the bit
 entered) and toe (collar + depth along the true feed axis) are recorded.
 
@@ -110,6 +111,8 @@ class SimRig:
         self._slip = np.zeros(3)
         self.contact_speeds_m_s: list[float] = []
         """The truth kept: the feeder telescope's speed at each contact with the rock."""
+        self.slides_m: list[float] = []
+        """The truth kept: how far the front slid sideways at each contact (0: it bit)."""
         self._pose_q: np.ndarray | None = None
         self._pose = np.eye(4)
         self._hit: tuple[float, np.ndarray] | None = None
@@ -198,10 +201,13 @@ class SimRig:
                 self._r_contact = self.r  # the bit is at the rock now; depth counts from here
                 self.contact_speeds_m_s.append(max(self.v[6], 0.0))
                 self._slip_on_contact(nrm, max(self.v[6], 0.0))
+                self.slides_m.append(float(np.linalg.norm(self._slip)))
                 h, nrm = self._front_hit()
             self.q[6] = min(self.q[6], h)
             self.v[6] = min(self.v[6], 0.0)
-        elif self.contact and self.q[6] < h - 0.02:
+        elif self.contact and self.q[6] < h - 0.02 and (self.v[6] < 0 or not self._slip.any()):
+            # off the rock: pulled back 2 cm from it (a front that slid down a facet stays on
+            # it, however far the rock now stands, until the feed pulls it back)
             self.contact = False
             self._slip[:] = 0.0
             self._hit = None
@@ -283,9 +289,10 @@ class SimRig:
             else:
                 r_meas += offset
         pr = self.p.rock_drill
+        seated = self.contact and self.q[6] >= self._front_hit()[0] - pr.seated_m
         pressure = (
             (pr.contact_pressure_bar if self.valves[6] > 0 else 0.5 * pr.contact_pressure_bar)
-            if self.contact
+            if seated
             else pr.idle_pressure_bar
         )
         s = Sensors(

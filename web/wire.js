@@ -32,6 +32,7 @@ export const EVENT_KIND = Object.freeze({
   "ROUND_RESTORED": "round_restored",
   "HOLE_STARTED": "hole_started",
   "HOLE_COLLARED": "hole_collared",
+  "HOLE_SLID": "hole_slid",
   "HOLE_DRILLED": "hole_drilled",
   "HOLE_SKIPPED": "hole_skipped",
   "ROUND_FINISHED": "round_finished",

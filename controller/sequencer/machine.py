@@ -249,8 +249,9 @@ class Sequencer(Phases):
             self._moves, self._move_k = moves, 0
         if resume_to == Phase.APPROACH:
             # the boom may have been moved while stopped: no collar until it has settled again,
-            # with a fresh settle timeout
+            # with a fresh settle timeout; the touch is read again from where the feed is
             self._settled, self._unsettled_s = False, 0.0
+            self._touched, self._q7_touch, self._backoff_to = False, None, None
         for pid in self._pids:
             pid.reset()
         self.monitor.forget()

@@ -8,6 +8,7 @@ fault stops the boom in the same cycle, and the phase then does nothing more.
 from __future__ import annotations
 
 import math
+from typing import Literal
 
 import numpy as np
 
@@ -24,6 +25,7 @@ from controller.sequencer.types import (
     Outputs,
     Phase,
 )
+from controller.slide import slide_at_contact
 from controller.tolerance import Verdict, along_across, verdict_at_contact
 from controller.trajectory import TrajectoryError
 from controller.workspace import retracting_clearance
@@ -41,6 +43,10 @@ RETRACT_SPEED_FRACTION = 0.5
 """An overlapped move counts on the feed coming back at half the speed it is commanded at (the
 feeder telescope at the approach's fast speed, the rock drill at the rig file's air speed), and
 the move checks it does: an axis behind that stops the boom (:meth:`Phases._feed_behind`)."""
+
+RECOLLAR_CREEP_M = 0.01
+"""Collaring again after a slide, the feed comes back at the approach's slow speed to this far
+before where it first touched, and at the slower touch speed from there."""
 
 SETTLE_FUNNEL_M = 0.005
 """Overlapped, a move hands over to APPROACH at its planned end once the feeder front is within
@@ -155,7 +161,8 @@ class Phases(RoundState):
             # the telescope's extension at contact: the planned collar's, moved to the scanned
             # rock along the axis when a face scan says where it is (feed axis = hole axis here)
             scanned = self._scan_trusted and hole.rock_along_m is not None
-            self._by_scan, self._touched = scanned, False
+            self._by_scan, self._touched, self._q7_touch = scanned, False, None
+            self._touches, self._backoff_to, self._recollar_m_s = 1, None, None
             self._contact_ext = contact_ext + ((hole.rock_along_m or 0.0) if scanned else 0.0)
             self._slow_zone_m = (
                 self.c.approach_slow_zone_scanned_m if scanned else self.c.approach_slow_zone_m
@@ -203,6 +210,8 @@ class Phases(RoundState):
                 # the rock stood out where the scan said it was not: met at the fast speed, as
                 # in the approach, so no later hole of this round is approached by the scan
                 self._scan_trusted = False
+            if not self._touched:
+                self._q7_touch, self._touch_m_s = fb.q7_m, self._feed_speed_m_s
             self._touched = True  # the feed holds on the rock until the boom has settled
         if not self.paper_faithful:
             behind = self._feed_behind(fb)
@@ -307,6 +316,7 @@ class Phases(RoundState):
         # so the telescope does not coast past it into the slow zone
         lag = self.rig.safety.valve_lag_s
         speed = min(self.c.approach_fast_m_s, max(0.0, e_allow - fb.q7_m) / (2.0 * lag))
+        self._feed_speed_m_s = speed
         out.valves[6] = self._q7_velocity_valve(speed)
 
     def _approach(self, fb: Feedback, dt: float, out: Outputs) -> None:
@@ -315,8 +325,17 @@ class Phases(RoundState):
             return  # a PID fault stopped the boom in this cycle
         hole = self.holes[self.index]
         to_rock = self._contact_ext - fb.q7_m
+        if self._backoff_to is not None:
+            if self._t < self._backoff_after:  # the feed comes to rest on the rock first
+                out.valves[6] = 0
+                return
+            if fb.q7_m > self._backoff_to or fb.contact:  # off the rock first
+                out.valves[6] = self._q7_velocity_valve(-self.c.approach_slow_m_s)
+                return
+            self._backoff_to, self._touched, self._q7_touch = None, False, None
         if fb.contact and not self._touched:
             self._touched = True
+            self._q7_touch, self._touch_m_s = fb.q7_m, self._feed_speed_m_s
             if self._by_scan and to_rock > self._slow_zone_m:
                 # the rock was met before the scan said it would be, at the fast speed: the
                 # scan is wrong here, so no later hole of this round is approached by it
@@ -336,6 +355,8 @@ class Phases(RoundState):
                 out.valves[6] = 0  # no nearer the rock, and no collaring, until they have
                 return
         if fb.contact and fb.feed_pressure_bar >= self.c.contact_pressure_bar:
+            if not self.paper_faithful and self._slid(hole, fb):
+                return
             front = self.rig.feeder_front_m(fb.q, fb.q7_m)
             self._event(collared(hole, front, fb.q7_m))
             self._drill_r0 = fb.rock_drill_m
@@ -355,7 +376,63 @@ class Phases(RoundState):
             speed = self.c.contact_creep_m_s  # a steep facet: touch it gently, it slides less
         else:
             speed = self.c.approach_slow_m_s
+        if self._recollar_m_s is not None and fb.q7_m >= self._recollar_from:
+            speed = min(speed, self._recollar_m_s)  # collaring again: the last centimetre slower
+        self._feed_speed_m_s = speed
         out.valves[6] = self._q7_velocity_valve(speed)
+
+    def _slid(self, hole: HoleTarget, fb: Feedback) -> bool:
+        """With the feed pressure built: did the front slide on its touch beyond what the hole
+        allows (``controller/slide.py``)? Then it backs off and collars again, slower, or once
+        the tries are spent the hole is skipped with the reason; ``True`` in both cases."""
+        touch = fb.q7_m if self._q7_touch is None else self._q7_touch
+        c = self.c
+        # the touch's reading may be a frame older than the touch: that much travel is allowed
+        allowed = c.slide_travel_m + self._touch_m_s * c.feedback_period_s
+        slide = slide_at_contact(
+            fb.q7_m - touch, hole.slope_deg, hole.tolerance_m, allowed, c.slide_limit_m
+        )
+        if slide is None:
+            return False
+        spent = self._touches > c.recollar_tries
+        action: Literal["recollar", "kept", "skip"] = (
+            "kept" if not slide.beyond else "skip" if spent else "recollar"
+        )
+        self._event(
+            wire.HoleSlid(
+                hole=hole.id,
+                attempt=self._touches,
+                travel_m=slide.travel_m,
+                lateral_m=slide.lateral_m,
+                limit_m=slide.limit_m,
+                action=action,
+            )
+        )
+        if action == "kept":
+            return False
+        if action == "skip":
+            sideways = (
+                "by an unknown amount (no scanned slope)"
+                if slide.lateral_m is None
+                else f"about {slide.lateral_m * 100:.1f} cm sideways"
+            )
+            touches = "its touch" if self._touches == 1 else f"each of its {self._touches} touches"
+            self._skip(
+                hole,
+                f"the feeder front slid on {touches} of the rock (the last: "
+                f"{slide.travel_m * 1000:.0f} mm of telescope travel, {sideways}; this hole "
+                f"allows {slide.limit_m * 100:.1f} cm)",
+            )
+            self._q7_contact, self._drill_r0 = fb.q7_m, fb.rock_drill_m  # the bit is at the rock
+            self._enter(Phase.RETRACT, self._t)
+            return True
+        self._touches += 1
+        self._backoff_to = touch - c.recollar_backoff_m
+        # two valve lags at rest before it backs off: no valve thrown from forward to reverse
+        self._backoff_after = self._t + 2.0 * self.rig.safety.valve_lag_s
+        self._recollar_from = touch - RECOLLAR_CREEP_M
+        self._recollar_m_s = min(c.contact_creep_m_s, 0.5 * self._touch_m_s)
+        return True
 
     def _drilling_outputs(self, fb: Feedback, dt: float, out: Outputs, feed: float) -> float:
         """The drill's outputs; the depth drilled so far (−inf when a PID fault stopped it)."""

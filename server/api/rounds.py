@@ -32,6 +32,8 @@ from server.db import (
     PlanRow,
     RoundRow,
     SurveyRow,
+    away_from_database,
+    lock_again,
     lock_for_change,
     utcnow,
 )
@@ -51,6 +53,7 @@ from server.lanes import in_lane
 from server.rounds import (
     ESTOP_RECORD_ATTEMPTS,
     STOPPED,
+    TERMINAL,
     ConflictError,
     audit,
     checklist,
@@ -128,6 +131,10 @@ class HoleOut(BaseModel):
     """Why the registration alone cannot hold the hole within its tolerance, or none."""
     verdict: str | None
     """The controller's tolerance verdict at contact: within, at risk or out."""
+    slides: int = 0
+    """Touches of the rock on which the feeder front slid (``hole_slid`` events)."""
+    recollars: int = 0
+    """How many of them it was collared again after (the rest: kept, or the hole skipped)."""
     shown: str = "planned"
     """How the face and 3D views show it (``server.colours.hole_shown``): its status, or once
     it has an e, within / at risk / out of its type's tolerance."""
@@ -182,13 +189,23 @@ class EventOut(BaseModel):
 
 
 def _round(db: DbDep, round_id: int, change: bool = False) -> RoundRow:
-    """The round; with ``change``, read under the rounds' lock, as of now (a request changing
-    it waits for another's commit, so neither undoes the other nor skips its check)."""
+    """The round; with ``change``, read under the round's lock, as of now (a request changing
+    it waits for another's end, so neither undoes the other nor skips its check)."""
     if change:
-        lock_for_change(db, "rounds", round_id)
+        lock_for_change(db, "rounds", round_id, hold=True)
     rnd = db.get(RoundRow, round_id, populate_existing=change)
     if rnd is None:
         raise HTTPException(404, f"no round {round_id}")
+    return rnd
+
+
+def _round_after_rig(db: DbDep, round_id: int) -> RoundRow:
+    """The round read again under its lock once the rig has answered (the request went
+    :func:`~server.db.away_from_database` meanwhile): the rig's events may have moved its status
+    since, and what the rig did is recorded with patience for a busy database."""
+    lock_again(db, "rounds", round_id)
+    rnd = db.get(RoundRow, round_id, populate_existing=True)
+    assert rnd is not None  # rounds are never deleted
     return rnd
 
 
@@ -221,15 +238,23 @@ def detail(db: DbDep, ctx: AppContext, rnd: RoundRow) -> RoundDetail:
     events = db.scalars(
         select(EventRow).where(
             EventRow.round_id == rnd.id,
-            EventRow.kind.in_(("hole_started", "hole_collared", "hole_drilled", "hole_skipped")),
+            EventRow.kind.in_(
+                ("hole_started", "hole_collared", "hole_drilled", "hole_skipped", "hole_slid")
+            ),
         )
     ).all()
+    slides: dict[str, int] = {}
+    recollars: dict[str, int] = {}
     status: dict[str, str] = {}
     e_m: dict[str, float] = {}
     verdict: dict[str, str] = {}
     collar_at: dict[str, tuple[float, float, float]] = {}
     for ev in events:
         hid = str(ev.data.get("hole"))
+        if ev.kind == EventKind.HOLE_SLID:  # the hole's status is what the other events say
+            slides[hid] = slides.get(hid, 0) + 1
+            recollars[hid] = recollars.get(hid, 0) + (ev.data.get("action") == "recollar")
+            continue
         status[hid] = {
             "hole_started": "drilling",
             "hole_collared": "drilling",
@@ -285,6 +310,8 @@ def detail(db: DbDep, ctx: AppContext, rnd: RoundRow) -> RoundDetail:
                 registration_sigma_m=sigma_m.get(h.id),
                 cannot_hold=cannot_hold(DEFAULT_TOLERANCES_M[h.type], sigma_m.get(h.id)),
                 verdict=verdict.get(h.id),
+                slides=slides.get(h.id, 0),
+                recollars=recollars.get(h.id, 0),
                 shown=hole_shown(
                     st, e_m.get(h.id), DEFAULT_TOLERANCES_M[h.type], verdict.get(h.id)
                 ),
@@ -363,7 +390,9 @@ def check_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> R
     assert plan_row is not None
     plan = plan_in_rig(ctx.rig, plan_row, survey)
     asked = holes_for_controller(plan, [])
-    reply = ctx.hub.command(rnd.rig_id, "check", {"holes": asked})
+    rig_id = rnd.rig_id
+    away_from_database(db)  # while the rig answers, other writers (its events, logins) go on
+    reply = ctx.hub.command(rig_id, "check", {"holes": asked})
     if not reply.ok:
         raise HTTPException(409, f"rig {rnd.rig_id} refused the check: {reply.reason}")
     try:
@@ -374,6 +403,8 @@ def check_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> R
         ) from None
     if [h.id for h in answer.holes] != [h["id"] for h in asked]:
         raise HTTPException(502, f"rig {rnd.rig_id} answered the check for other holes")
+    rnd = _round_after_rig(db, round_id)
+    _not_started(rnd, "check")
     rnd.check = answer.model_dump(mode="json")
     rnd.check_digest = pinned_digest(plan_row, survey)
     _void_approval(rnd)
@@ -476,17 +507,18 @@ def start_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> R
         for i in ids
     ]
     scanned = _with_face_scan(db, ctx, rnd, holes)
-    crid = rnd.rig_round
-    ctx.hub.wait_supervised(rnd.rig_id)
-    approval = ctx.approval(
-        "start", rnd.rig_id, crid, rnd.approved_by or caller.name, holes_digest(holes)
-    )
+    crid, rig_id, by = rnd.rig_round, rnd.rig_id, rnd.approved_by or caller.name
+    away_from_database(db)  # while the rig answers, other writers (its events, logins) go on
+    ctx.hub.wait_supervised(rig_id)
+    approval = ctx.approval("start", rig_id, crid, by, holes_digest(holes))
     reply = ctx.hub.command(
-        rnd.rig_id, "start", {"round_id": crid, "holes": holes, "approval": approval}
+        rig_id, "start", {"round_id": crid, "holes": holes, "approval": approval}
     )
     if not reply.ok:
-        raise HTTPException(409, f"rig {rnd.rig_id} refused the start: {reply.reason}")
-    rnd.status = S.RUNNING
+        raise HTTPException(409, f"rig {rig_id} refused the start: {reply.reason}")
+    rnd = _round_after_rig(db, round_id)
+    if rnd.status == S.APPROVED:  # else the rig's own events moved it on already
+        rnd.status = S.RUNNING
     audit(db, caller.name, "start", rnd.id, f"{len(holes)} holes{scanned}; {note}")
     return detail(db, ctx, rnd)
 
@@ -525,24 +557,29 @@ def _command(
     ctx: AppContext,
 ) -> RoundDetail:
     # a resume moves the machine: decided under the round's lock; a pause or an abort stops
-    # it: sent at once, waiting for no other change of the round, and recorded under the lock
+    # it: sent at once, waiting for no other change of the round; each recorded under the lock
     rnd = _round(db, round_id, change=verb == "resume")
     if rnd.status not in (S.RUNNING, S.PAUSED, S.FAULT, S.ESTOP):
         raise HTTPException(409, f"round {rnd.id} is {rnd.status}: nothing to {verb}")
     if ctx.hub is None:
         raise HTTPException(409, "no rig link")
-    crid = rnd.rig_round
+    crid, rig_id, seen = rnd.rig_round, rnd.rig_id, rnd.status
     payload: dict[str, Any] = {"round_id": crid}
     if verb == "resume":  # it moves the machine: signed, once the rig hears this server
-        ctx.hub.wait_supervised(rnd.rig_id)
-        payload["approval"] = ctx.approval("resume", rnd.rig_id, crid, caller.name)
-    reply = ctx.hub.command(rnd.rig_id, verb, payload)
+        away_from_database(db)  # while the rig answers, other writers go on
+        ctx.hub.wait_supervised(rig_id)
+        payload["approval"] = ctx.approval("resume", rig_id, crid, caller.name)
+    reply = ctx.hub.command(rig_id, verb, payload)
     if not reply.ok:
-        raise HTTPException(409, f"rig {rnd.rig_id} refused {verb}: {reply.reason}")
-    if verb != "resume":
-        rnd = _round(db, round_id, change=True)  # as it is now, to record what the rig did
-    if not (verb == "pause" and rnd.status in STOPPED):  # a pause lifts no stop
-        rnd.status = {"pause": S.PAUSED, "resume": S.RUNNING, "abort": S.ABORTED}[verb]
+        raise HTTPException(409, f"rig {rig_id} refused {verb}: {reply.reason}")
+    rnd = _round_after_rig(db, round_id)  # as it is now, to record what the rig did
+    if rnd.status in TERMINAL:
+        pass  # the rig finished or ended it meanwhile: that stays
+    elif verb == "resume":
+        if rnd.status == seen:  # not stopped again meanwhile (an e-stop's record stays)
+            rnd.status = S.RUNNING
+    elif not (verb == "pause" and rnd.status in STOPPED):  # a pause lifts no stop
+        rnd.status = {"pause": S.PAUSED, "abort": S.ABORTED}[verb]
     audit(db, caller.name, verb, rnd.id)
     return detail(db, ctx, rnd)
 

@@ -59,7 +59,10 @@ def test_paper_round_back_to_back(
 def test_unreachable_hole_is_skipped_and_the_round_goes_on() -> None:
     base = short_plan(2)
     holes = [h.model_dump() for h in base.holes]
-    holes.insert(1, {"id": "far", "collar": [17.0, 0.5, 2.0], "toe": [17.8, 0.5, 2.0]})
+    # out of reach 8 m to the side, at the face's own depth: the simulator's face is built
+    # through the plan's collars, and a collar 6 m deeper made it a cliff at hole 1
+    x, y, z = holes[0]["collar"]
+    holes.insert(1, {"id": "far", "collar": [x, y + 8.0, z], "toe": [x + 0.8, y + 8.0, z]})
     plan = validate_plan_data({"frame": "rig", "holes": holes}, "p")
     lr = LocalRound(RIG, plan, "smooth", 1)
     try:
@@ -67,13 +70,8 @@ def test_unreachable_hole_is_skipped_and_the_round_goes_on() -> None:
     finally:
         lr.close()
     assert res.status == "done" and res.drilled == ["1", "2"]
-    assert res.skipped == [
-        {"id": "far", "reason": "not reachable: boom_telescope 5.938 m is above its limit 2.500 m"}
-    ] or (
-        len(res.skipped) == 1
-        and res.skipped[0]["id"] == "far"
-        and "not reachable" in res.skipped[0]["reason"]
-    )
+    assert len(res.skipped) == 1 and res.skipped[0]["id"] == "far"
+    assert res.skipped[0]["reason"].startswith("not reachable: "), res.skipped
 
 
 def test_no_contact_within_the_telescope_is_skipped() -> None:
@@ -241,8 +239,9 @@ def test_a_scan_that_puts_the_rock_too_far_is_distrusted_after_its_first_touch()
 
 
 def test_the_rig_judges_each_collar_against_its_tolerance_as_it_meets_the_rock() -> None:
-    """Live tolerance: on the rough face of seed 1 the rock stands 6.7 cm beyond the plan's face
-    at hole 1 and 0.7 cm off at hole 2 (the simulator's truth). At contact the controller reads
+    """Live tolerance: on the rough face of seed 1 the rock stands 6.1 cm beyond the plan's face
+    where hole 1 is collared (collared again: the front slid 2.3 cm on its first touch) and
+    0.5 cm off at hole 2 (the simulator's truth). At contact the controller reads
     where its front met the rock, within a centimetre of that truth along the axis (the droop it
     does not model tilts the feed a little), and calls hole 1 out of its 5 cm tolerance, naming
     the rock, and hole 2 within."""
@@ -255,9 +254,64 @@ def test_the_rig_judges_each_collar_against_its_tolerance_as_it_meets_the_rock()
     assert res.status == "done"
     truth = {h.id: h for h in build_report(plan, validate_as_drilled(res.as_drilled, "sim")).holes}
     live = {e["hole"]: e for e in res.events if e["kind"] == "hole_collared"}
-    assert truth["1"].e_along == pytest.approx(-0.067, abs=0.002)
+    assert truth["1"].e_along == pytest.approx(-0.0605, abs=0.002)
     for hid, ev in live.items():
         assert ev["tolerance_m"] == 0.05  # an untyped hole's
         assert ev["e_along_m"] == pytest.approx(truth[hid].e_along, abs=0.01)
     assert live["1"]["verdict"] == "out" and "beyond the plan's face" in live["1"]["reason"]
     assert live["2"]["verdict"] == "within"
+
+
+def _slid_round(rig: Any) -> tuple[Any, LocalRound]:
+    """Trælen on the rough face of seed 1, no scan (the front touches at the approach's slow
+    speed, and slides on its steep facets), the rig file's drawing on a machine as drawn."""
+    lr = LocalRound(rig, load_plan(PLANS / "traelen.json"), "rough", 1, true_rig_seed=None)
+    try:
+        return lr.run(), lr
+    finally:
+        lr.close()
+
+
+def test_a_front_that_slides_on_its_touch_is_collared_again_slower_and_slides_less() -> None:
+    res, lr = _slid_round(RIG)
+    ids = [h.id for h in lr.plan.holes]
+    assert res.status == "done" and res.drilled == ids and res.skipped == []
+    slid = [e for e in res.events if e["kind"] == "hole_slid"]
+    again = {e["hole"] for e in slid if e["action"] == "recollar"}
+    assert again, "seed 1's rough face has facets the front slides on: none was caught"
+    # the machine's truth, touch by touch, in drilling order: one touch a hole, one more for
+    # every time it was collared again
+    speeds, slides = list(lr.sim.contact_speeds_m_s), list(lr.sim.slides_m)
+    assert len(speeds) == len(ids) + sum(e["action"] == "recollar" for e in slid)
+    creep = RIG.control.contact_creep_m_s
+    for hole in ids:
+        n = 1 + sum(e["hole"] == hole and e["action"] == "recollar" for e in slid)
+        hole_speeds, hole_slides = speeds[:n], slides[:n]
+        del speeds[:n], slides[:n]
+        if n == 1:
+            continue
+        assert hole_slides[0] > 0.01, f"hole {hole}: collared again for a slide of {hole_slides[0]}"
+        assert hole_speeds[-1] <= 1.5 * creep, f"hole {hole}: touched again at {hole_speeds[-1]}"
+        assert hole_slides[-1] < 0.5 * hole_slides[0], f"hole {hole}: {hole_slides}"
+    assert len(lr.sim.drilled) == len(ids)  # no hole drilled twice, none begun and left
+    # (how much the collars gain, on machines as built and calibrated, over five seeds: in
+    # bench/bench_accuracy.py --slides; here the drawing's own aim is centimetres off)
+
+
+def test_a_hole_that_slides_on_every_touch_is_skipped_with_the_reason() -> None:
+    """No second touch allowed: every hole whose front slid beyond its limit is skipped, named
+    and explained, and the round goes on; nothing is drilled there."""
+    strict = RIG.model_copy(
+        update={"control": RIG.control.model_copy(update={"recollar_tries": 0})}
+    )
+    res, lr = _slid_round(strict)
+    assert res.status == "done"
+    skips = {s["id"]: s["reason"] for s in res.skipped}
+    slid = {e["hole"]: e for e in res.events if e["kind"] == "hole_slid" and e["action"] == "skip"}
+    assert skips and set(skips) == set(slid)
+    for why in skips.values():
+        assert "slid on its touch of the rock" in why and "mm of telescope travel" in why, why
+        assert "unknown amount (no scanned slope)" in why
+    ids = [h.id for h in lr.plan.holes]
+    assert res.drilled == [i for i in ids if i not in skips]
+    assert len(lr.sim.drilled) == len(res.drilled)

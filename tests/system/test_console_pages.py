@@ -153,6 +153,8 @@ def test_users_the_viewers_console_the_face_view_navigation_and_the_3d_view(
             expect(face.locator("g.hole")).to_have_count(len(types))
             expect(face.locator("g.hole[data-fill=planned]")).to_have_count(len(types))
             expect(admin.locator("#holes thead")).to_contain_text("e from")
+            expect(admin.locator("#holes thead")).to_contain_text("slid")  # none yet: empty
+            expect(admin.locator("#holes td[data-slides='0']")).to_have_count(len(types))
 
             # ---- quick navigation: the last page wins, no live socket is left open ------
             sockets: list = []  # type: ignore[type-arg]

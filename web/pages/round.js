@@ -171,16 +171,23 @@ export async function roundPage(id, session) {
     return h("td", { class: "muted" }, x.registration_sigma_m === null ? "" : `registration 2σ ${cm(2 * x.registration_sigma_m)} cm`);
   }
 
+  // Touches on which the front slid on the rock, and how many it was collared again after.
+  function slidCell(x) {
+    if (!x.slides) return h("td", { class: "muted", "data-slides": 0 }, "");
+    const again = x.recollars ? `, collared again ${x.recollars}×` : "";
+    return h("td", { class: x.status === "skipped" ? "bad" : "", "data-slides": x.slides }, `${x.slides}×${again}`);
+  }
+
   function holes() {
     const pre = !STARTED.includes(rnd.status);
     return h("section", { class: "card" }, h("h2", {}, "Holes"), h("table", { id: "holes" },
-      h("thead", {}, h("tr", {}, ["hole", "type", "reachable", "move (s)", "status", "e (cm)", "e from", "tolerance (cm)", "tolerance check", "exclude"].map((t) => h("th", {}, t)))),
+      h("thead", {}, h("tr", {}, ["hole", "type", "reachable", "move (s)", "status", "e (cm)", "e from", "tolerance (cm)", "tolerance check", "slid", "exclude"].map((t) => h("th", {}, t)))),
       h("tbody", {}, rnd.holes.map((x) => h("tr", { "data-hole": x.id },
         h("td", {}, x.id), h("td", {}, x.type),
         h("td", { class: x.reachable === false ? "bad" : "" }, x.reachable === null ? "not checked" : x.reachable ? "yes" : `no: ${x.reason}`),
         h("td", { class: "num" }, x.move_s ? x.move_s.toFixed(1) : ""), h("td", {}, x.status),
         h("td", { class: `num ${x.e_m !== null && x.e_m > x.tolerance_m ? "bad" : ""}` }, cm(x.e_m)), h("td", { class: "muted" }, x.e_source || ""),
-        h("td", { class: "num" }, cm(x.tolerance_m)), holdCell(x),
+        h("td", { class: "num" }, cm(x.tolerance_m)), holdCell(x), slidCell(x),
         h("td", {}, h("input", { type: "checkbox", checked: x.excluded, disabled: !pre || !canAct, onchange: (e) => setExcluded(x.id, e.target.checked) })))))));
   }
 

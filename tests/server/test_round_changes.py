@@ -1,0 +1,247 @@
+"""A round's changes while its rig answers, on both databases.
+
+- A check or a start waits for the rig's answer (up to seconds) without holding SQLite's one
+  write lock: logins and other rounds' changes go on meanwhile, and the rig's events are stored.
+- Another request changing the same round waits for it, and then sees what it recorded.
+- What the rig says last stays: a pause or an e-stop recorded after the rig's ``finished`` (or
+  at the same moment) never writes over it.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+from fastapi.testclient import TestClient
+from sqlalchemy import select
+
+from controller import wire
+from server.db import AuditRow, RoundRow, lock_for_change, utcnow
+from server.ingest import Ingest
+from server.rounds import record_estop
+from tests.server_fixtures import PASSWORD, ReadyRig, Served, login, serve
+
+ROOT = Path(__file__).resolve().parents[2]
+HELD_S = 8.0
+"""How long the slow rig keeps a command unanswered at most (the test lets it go sooner)."""
+
+
+class SlowRig(ReadyRig):
+    """A ready rig that answers ``slow`` verbs only when :attr:`go` is set."""
+
+    def __init__(self, slow: set[str]) -> None:
+        super().__init__()
+        self.slow = slow
+        self.asked = threading.Event()
+        self.go = threading.Event()
+        self.states: dict[str, wire.State] = {}
+        """What the server's hub keeps of the rigs' states: none heard from this one."""
+
+    def command(self, rig_id: str, verb: str, payload: Any = None, timeout_s: float = 5.0) -> Any:
+        if verb in self.slow:
+            self.asked.set()
+            assert self.go.wait(HELD_S), "the test never let the rig answer"
+        return super().command(rig_id, verb, payload, timeout_s)
+
+
+@pytest.fixture
+def srv(tmp_path: Path, database_url: str) -> Iterator[Served]:
+    yield from serve(tmp_path, database_url=database_url)
+
+
+def _round(srv: Served) -> int:
+    c, h = srv.as_("operator")
+    plan = (ROOT / "plans" / "traelen.json").read_text()
+    r = c.post("/api/plans", files={"file": ("t.json", plan)}, headers=h)
+    assert r.status_code == 201, r.text
+    r = c.post("/api/rounds", json={"plan_id": r.json()["id"]}, headers=h)
+    assert r.status_code == 201, r.text
+    return int(r.json()["id"])
+
+
+def _in_thread(work: Any) -> tuple[threading.Thread, list[Any]]:
+    out: list[Any] = []
+    t = threading.Thread(target=lambda: out.append(work()))
+    t.start()
+    return t, out
+
+
+def _status(srv: Served, rid: int) -> str:
+    with srv.ctx.db.session() as s:
+        rnd = s.get(RoundRow, rid)
+        assert rnd is not None
+        return rnd.status
+
+
+@pytest.mark.parametrize("verb", ["check", "start"])
+def test_while_the_rig_answers_logins_other_rounds_and_its_events_go_on(
+    srv: Served, verb: str
+) -> None:
+    rig = SlowRig({verb})
+    srv.ctx.hub = rig  # type: ignore[assignment]
+    c, h = srv.as_("operator")
+    rid, other = _round(srv), _round(srv)
+    if verb == "start":
+        assert c.post(f"/api/rounds/{rid}/check", headers=h).status_code == 200
+        assert c.post(f"/api/rounds/{rid}/approve", headers=h).status_code == 200
+    asking, answer = _in_thread(lambda: c.post(f"/api/rounds/{rid}/{verb}", headers=h))
+    assert rig.asked.wait(10), "the request never reached the rig"
+    try:
+        # a login writes its session: it would wait on a held write lock, then 503
+        with TestClient(srv.app) as fresh:
+            login(fresh, "vera", PASSWORD)
+        r = c.put(f"/api/rounds/{other}/excluded", json={"holes": ["7"]}, headers=h)
+        assert r.status_code == 200, r.text
+        ev = wire.Event(
+            rig_id="r1", boot="b", seq=1, kind=wire.EventKind.PHASE, t_s=1.0,
+            data=wire.PhaseEntered(phase="IDLE", hole=None).model_dump(mode="json"),
+        )  # fmt: skip
+        Ingest(srv.ctx).on_event(ev)  # the rig's event stored, not waited out
+        assert asking.is_alive(), "the rig has not answered yet: all of the above went first"
+    finally:
+        rig.go.set()
+        asking.join(15)
+    assert answer[0].status_code == 200, answer[0].text
+    assert answer[0].json()["status"] == {"check": "checked", "start": "running"}[verb]
+
+
+def test_another_change_of_the_same_round_waits_for_the_rigs_answer_and_sees_it(
+    srv: Served,
+) -> None:
+    rig = SlowRig({"start"})
+    srv.ctx.hub = rig  # type: ignore[assignment]
+    c, h = srv.as_("operator")
+    rid = _round(srv)
+    assert c.post(f"/api/rounds/{rid}/check", headers=h).status_code == 200
+    assert c.post(f"/api/rounds/{rid}/approve", headers=h).status_code == 200
+    starting, started = _in_thread(lambda: c.post(f"/api/rounds/{rid}/start", headers=h))
+    assert rig.asked.wait(10)
+    excluding, excluded = _in_thread(
+        lambda: c.put(f"/api/rounds/{rid}/excluded", json={"holes": ["7"]}, headers=h)
+    )
+    time.sleep(0.5)
+    # had it gone through, the rig would drill holes its round no longer has
+    assert excluding.is_alive(), "the exclusion did not wait for the start"
+    assert _status(srv, rid) == "approved"
+    rig.go.set()
+    starting.join(15)
+    excluding.join(15)
+    assert started[0].status_code == 200, started[0].text
+    assert excluded[0].status_code == 409, excluded[0].text
+    assert "running" in excluded[0].json()["detail"]
+    assert _status(srv, rid) == "running"
+    t0 = time.monotonic()  # the round's hold was released: a later change does not wait
+    r = c.post(f"/api/rounds/{rid}/pause", headers=h)
+    assert r.status_code == 200 and r.json()["status"] == "paused", r.text
+    assert time.monotonic() - t0 < 5.0
+
+
+def _finished(srv: Served, rid: int, seq: int) -> wire.Event:
+    with srv.ctx.db.session() as s:
+        rnd = s.get(RoundRow, rid)
+        assert rnd is not None
+        name = rnd.rig_round
+    return wire.Event(
+        rig_id="r1", boot="b", seq=seq, kind=wire.EventKind.ROUND_FINISHED, t_s=9.0,
+        data=wire.RoundFinished(round=name, drilled=("1",), skipped=()).model_dump(mode="json"),
+    )  # fmt: skip
+
+
+def _running(srv: Served) -> int:
+    c, h = srv.as_("operator")
+    rid = _round(srv)
+    for verb in ("check", "approve", "start"):
+        r = c.post(f"/api/rounds/{rid}/{verb}", headers=h)
+        assert r.status_code == 200, r.text
+    return rid
+
+
+@pytest.mark.parametrize("verb", ["pause", "abort"])
+def test_a_pause_or_abort_answered_after_the_rig_finished_keeps_the_finish(
+    srv: Served, verb: str
+) -> None:
+    srv.ctx.hub = ReadyRig()  # type: ignore[assignment]
+    c, h = srv.as_("operator")
+    rid = _running(srv)
+    rig = SlowRig({verb})
+    srv.ctx.hub = rig  # type: ignore[assignment]
+    asking, answer = _in_thread(lambda: c.post(f"/api/rounds/{rid}/{verb}", headers=h))
+    assert rig.asked.wait(10)
+    Ingest(srv.ctx).on_event(_finished(srv, rid, 1))  # the last hole done, meanwhile
+    assert _status(srv, rid) == "finished"
+    rig.go.set()
+    asking.join(15)
+    assert answer[0].status_code == 200, answer[0].text
+    assert _status(srv, rid) == "finished"
+
+
+def test_the_rigs_finish_waits_for_a_change_in_progress_and_is_not_written_over(
+    srv: Served,
+) -> None:
+    """The rig's event arrives while a request holds the round (as a pause's record does after
+    reading it): the finish is written after that request's commit, not under it."""
+    srv.ctx.hub = ReadyRig()  # type: ignore[assignment]
+    rid = _running(srv)
+    holding, wrote = threading.Event(), threading.Event()
+
+    def pause_record() -> None:
+        with srv.ctx.db.session() as s:
+            lock_for_change(s, "rounds", rid, hold=True)
+            rnd = s.get(RoundRow, rid, populate_existing=True)
+            assert rnd is not None and rnd.status == "running"
+            holding.set()
+            assert wrote.wait(10)
+            rnd.status = "paused"
+
+    recording, _ = _in_thread(pause_record)
+    assert holding.wait(10)
+    storing, _ = _in_thread(lambda: Ingest(srv.ctx).on_event(_finished(srv, rid, 2)))
+    time.sleep(0.5)
+    assert _status(srv, rid) == "running", "the finish did not wait for the change in progress"
+    wrote.set()
+    recording.join(15)
+    storing.join(30)
+    assert not storing.is_alive()
+    assert _status(srv, rid) == "finished"
+
+
+def test_an_estop_recorded_after_the_finish_keeps_the_finish(srv: Served) -> None:
+    srv.ctx.hub = ReadyRig()  # type: ignore[assignment]
+    rid = _running(srv)
+    at = utcnow()
+    Ingest(srv.ctx).on_event(_finished(srv, rid, 3))
+    srv.ctx.db.run(lambda s: record_estop(s, "olga", rid, at))
+    assert _status(srv, rid) == "finished"
+    with srv.ctx.db.session() as s:
+        actions = s.scalars(select(AuditRow.action).where(AuditRow.round_id == rid)).all()
+    assert actions[-1] == "estop"  # the e-stop itself is on the record
+
+
+def test_the_round_shows_each_holes_slides_and_how_often_it_was_collared_again(
+    srv: Served,
+) -> None:
+    """The console's hole table (issue 15): per hole, the touches the front slid on and the
+    collarings again, from the rig's ``hole_slid`` events; a slide is no status of its own."""
+    rig = SlowRig(set())
+    srv.ctx.hub = rig  # type: ignore[assignment]
+    rid = _running(srv)
+    ingest = Ingest(srv.ctx)
+    for seq, (attempt, action) in enumerate([(1, "recollar"), (2, "kept")], start=10):
+        slid = wire.HoleSlid(
+            hole="3", attempt=attempt, travel_m=0.006, lateral_m=None, limit_m=0.02,
+            action=action,  # type: ignore[arg-type]
+        )  # fmt: skip
+        ev = wire.Event(
+            rig_id="r1", boot="b", seq=seq, kind=wire.EventKind.HOLE_SLID, t_s=float(seq),
+            data=slid.model_dump(mode="json"),
+        )  # fmt: skip
+        ingest.on_event(ev)
+    c, h = srv.as_("viewer")
+    holes = {x["id"]: x for x in c.get(f"/api/rounds/{rid}", headers=h).json()["holes"]}
+    assert (holes["3"]["slides"], holes["3"]["recollars"]) == (2, 1)
+    assert holes["3"]["status"] == "planned"  # no hole_started yet: a slide changes no status
+    assert all((x["slides"], x["recollars"]) == (0, 0) for k, x in holes.items() if k != "3")
