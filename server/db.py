@@ -234,8 +234,10 @@ class Database:
             s.rollback()
             raise
         finally:
-            s.close()
-            _release_holds(s)
+            try:
+                s.close()
+            finally:
+                _release_holds(s)
 
     def run(self, work: Callable[[Session], T], attempts: int = 5) -> T:
         """``work`` as one unit of work, retried on a fresh session while SQLite says the
@@ -246,7 +248,7 @@ class Database:
                 with self.session() as s:
                     return work(s)
             except OperationalError as exc:
-                if i == attempts - 1 or "locked" not in str(exc.orig or exc).lower():
+                if i == attempts - 1 or not _busy(exc):
                     raise
                 time.sleep(min(0.05 * 2**i, 1.0))
         raise AssertionError("unreachable")
@@ -327,10 +329,17 @@ def lock_again(db: Session, what: str, key: int, attempts: int = 5) -> None:
             lock_for_change(db, what, key, hold=True)
             return
         except OperationalError as exc:
-            if i == attempts - 1 or "locked" not in str(exc.orig or exc).lower():
+            if i == attempts - 1 or not _busy(exc):
                 raise
             db.rollback()
             time.sleep(min(0.05 * 2**i, 1.0))
+
+
+def _busy(exc: OperationalError) -> bool:
+    """A lock another unit of work holds: SQLite's "database is locked", PostgreSQL's lock
+    timeout (SQLSTATE 55P03: "canceling statement due to lock timeout"), this process's hold."""
+    text = str(exc.orig or exc).lower()
+    return "locked" in text or "lock timeout" in text
 
 
 def _release_holds(db: Session) -> None:

@@ -50,7 +50,7 @@ class RockDrill(_M):
     penetration_m_s: float = Field(gt=0)
     contact_pressure_bar: float = Field(gt=0)
     idle_pressure_bar: float = Field(ge=0)
-    seated_m: float = Field(ge=0)
+    seat_give_m: tuple[float, float]
 
 
 class Face(_M):

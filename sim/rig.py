@@ -111,6 +111,8 @@ class SimRig:
         self._slip = np.zeros(3)
         self.contact_speeds_m_s: list[float] = []
         """The truth kept: the feeder telescope's speed at each contact with the rock."""
+        self._give = 0.0
+        """How far the front's seat gives on this touch before the feed pressure builds."""
         self.slides_m: list[float] = []
         """The truth kept: how far the front slid sideways at each contact (0: it bit)."""
         self._pose_q: np.ndarray | None = None
@@ -202,9 +204,11 @@ class SimRig:
                 self.contact_speeds_m_s.append(max(self.v[6], 0.0))
                 self._slip_on_contact(nrm, max(self.v[6], 0.0))
                 self.slides_m.append(float(np.linalg.norm(self._slip)))
+                self._give = float(self.rng.uniform(*self.p.rock_drill.seat_give_m))
                 h, nrm = self._front_hit()
-            self.q[6] = min(self.q[6], h)
-            self.v[6] = min(self.v[6], 0.0)
+            if self.q[6] >= h + self._give:  # the seat has given all it gives
+                self.q[6] = h + self._give
+                self.v[6] = min(self.v[6], 0.0)
         elif self.contact and self.q[6] < h - 0.02 and (self.v[6] < 0 or not self._slip.any()):
             # off the rock: pulled back 2 cm from it (a front that slid down a facet stays on
             # it, however far the rock now stands, until the feed pulls it back)
@@ -289,7 +293,7 @@ class SimRig:
             else:
                 r_meas += offset
         pr = self.p.rock_drill
-        seated = self.contact and self.q[6] >= self._front_hit()[0] - pr.seated_m
+        seated = self.contact and self.q[6] >= self._front_hit()[0] + self._give - 1e-4
         pressure = (
             (pr.contact_pressure_bar if self.valves[6] > 0 else 0.5 * pr.contact_pressure_bar)
             if seated

@@ -251,7 +251,13 @@ class Sequencer(Phases):
             # the boom may have been moved while stopped: no collar until it has settled again,
             # with a fresh settle timeout; the touch is read again from where the feed is
             self._settled, self._unsettled_s = False, 0.0
-            self._touched, self._q7_touch, self._backoff_to = False, None, None
+            if self._backoff_to is not None:  # backing off a slide: rest, then on with it
+                self._backoff_after = self._t + 2.0 * self.rig.safety.valve_lag_s
+                self._backoff_s = 0.0
+            elif not fb.contact:  # off the rock: the touch is read again when it comes
+                self._touched, self._q7_touch = False, None
+            # (on the rock, the touch stands where it was read: a front that slid is still
+            # caught by the travel since then, not read again at the slid spot)
         for pid in self._pids:
             pid.reset()
         self.monitor.forget()

@@ -163,6 +163,7 @@ class Phases(RoundState):
             scanned = self._scan_trusted and hole.rock_along_m is not None
             self._by_scan, self._touched, self._q7_touch = scanned, False, None
             self._touches, self._backoff_to, self._recollar_m_s = 1, None, None
+            self._feed_speed_m_s = self._touch_m_s = 0.0
             self._contact_ext = contact_ext + ((hole.rock_along_m or 0.0) if scanned else 0.0)
             self._slow_zone_m = (
                 self.c.approach_slow_zone_scanned_m if scanned else self.c.approach_slow_zone_m
@@ -320,6 +321,7 @@ class Phases(RoundState):
         out.valves[6] = self._q7_velocity_valve(speed)
 
     def _approach(self, fb: Feedback, dt: float, out: Outputs) -> None:
+        c_slow = self.c.approach_slow_m_s
         self._hold_boom(fb, dt, out)
         if self.phase not in ACTIVE:
             return  # a PID fault stopped the boom in this cycle
@@ -330,6 +332,14 @@ class Phases(RoundState):
                 out.valves[6] = 0
                 return
             if fb.q7_m > self._backoff_to or fb.contact:  # off the rock first
+                self._backoff_s += dt
+                if self._backoff_s > self.c.settle_timeout_s:
+                    self._stop(
+                        Phase.FAULT,
+                        f"the feeder front did not leave the rock within "
+                        f"{self.c.settle_timeout_s} s of backing off a slide",
+                    )
+                    return
                 out.valves[6] = self._q7_velocity_valve(-self.c.approach_slow_m_s)
                 return
             self._backoff_to, self._touched, self._q7_touch = None, False, None
@@ -376,8 +386,9 @@ class Phases(RoundState):
             speed = self.c.contact_creep_m_s  # a steep facet: touch it gently, it slides less
         else:
             speed = self.c.approach_slow_m_s
-        if self._recollar_m_s is not None and fb.q7_m >= self._recollar_from:
-            speed = min(speed, self._recollar_m_s)  # collaring again: the last centimetre slower
+        if self._recollar_m_s is not None:  # collaring again: slow, the last centimetre slower
+            slow = self._recollar_m_s if fb.q7_m >= self._recollar_from else c_slow
+            speed = min(speed, slow)
         self._feed_speed_m_s = speed
         out.valves[6] = self._q7_velocity_valve(speed)
 
@@ -427,11 +438,14 @@ class Phases(RoundState):
             self._enter(Phase.RETRACT, self._t)
             return True
         self._touches += 1
-        self._backoff_to = touch - c.recollar_backoff_m
+        self._backoff_to = max(touch - c.recollar_backoff_m, c.retract_setpoint_m)
         # two valve lags at rest before it backs off: no valve thrown from forward to reverse
         self._backoff_after = self._t + 2.0 * self.rig.safety.valve_lag_s
+        self._backoff_s = 0.0
         self._recollar_from = touch - RECOLLAR_CREEP_M
-        self._recollar_m_s = min(c.contact_creep_m_s, 0.5 * self._touch_m_s)
+        self._recollar_m_s = min(
+            c.contact_creep_m_s, max(0.5 * self._touch_m_s, 0.25 * c.contact_creep_m_s)
+        )
         return True
 
     def _drilling_outputs(self, fb: Feedback, dt: float, out: Outputs, feed: float) -> float:

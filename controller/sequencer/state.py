@@ -71,17 +71,21 @@ class RoundState:
         self._feed_speed_m_s = 0.0
         """The speed the feeder telescope was last commanded towards the rock."""
         self._touch_m_s = 0.0
-        """That speed at the touch: the speed it met the rock at."""
+        """That speed when the touch was read (commanded the cycle before: about the speed it
+        met the rock at)."""
         self._touches = 1
         """This hole's touches of the rock so far, this one included (collared again: +1)."""
         self._backoff_to: float | None = None
         """Collaring again: the feeder telescope backs off the rock to this extension first."""
         self._backoff_after = 0.0
         """… once this time has come (the feed at rest on the rock)."""
+        self._backoff_s = 0.0
+        """Time backing off so far (bounded: a front that never leaves the rock is a fault)."""
         self._recollar_m_s: float | None = None
-        self._recollar_from = 0.0
         """Collaring again: the speed of the next touch (half the last one's, at most the
-        contact creep)."""
+        contact creep, at least a quarter of it)."""
+        self._recollar_from = 0.0
+        """… from this extension on (1 cm before the first touch); the slow speed before it."""
         self._scan_trusted = True
         """False once a hole met the rock before its scan said (the rest of the round: none)."""
         self._drill_r0 = 0.0

@@ -9,7 +9,7 @@ from pydantic import BaseModel
 from sqlalchemy.orm import Session
 
 from controller import wire
-from server.db import RoundRow, utcnow
+from server.db import RoundRow, lock_again, utcnow
 from server.deps import AppContext, Caller, CtxDep, DbDep, Operator, Viewer, allowed
 from server.lanes import in_lane
 from server.rounds import (
@@ -114,7 +114,10 @@ def reset_rig(rig_id: str, caller: Operator, db: DbDep, ctx: CtxDep) -> dict[str
     st = ctx.hub.state(rig_id)
     named = round_of_controller_id(st.round_id) if st else None
     rid = started_here(db, named, rig_id, st.round_id if st else None)
-    rnd = db.get(RoundRow, rid) if rid else None
+    rnd = None
+    if rid:  # what the rig did, recorded under the round's lock, as the round is now
+        lock_again(db, "rounds", rid)
+        rnd = db.get(RoundRow, rid, populate_existing=True)
     phase = reply.data.get("phase")
     if rnd is not None and rnd.status in STOPPED and phase == "PAUSED":
         rnd.status = RoundStatus.PAUSED

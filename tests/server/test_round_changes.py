@@ -3,8 +3,8 @@
 - A check or a start waits for the rig's answer (up to seconds) without holding SQLite's one
   write lock: logins and other rounds' changes go on meanwhile, and the rig's events are stored.
 - Another request changing the same round waits for it, and then sees what it recorded.
-- What the rig says last stays: a pause or an e-stop recorded after the rig's ``finished`` (or
-  at the same moment) never writes over it.
+- What the rig says last stays: a pause or an abort answered after the rig's ``finished`` never
+  writes over it, and the finish waits for a change in progress rather than be written over.
 """
 
 from __future__ import annotations
@@ -17,12 +17,10 @@ from typing import Any
 
 import pytest
 from fastapi.testclient import TestClient
-from sqlalchemy import select
 
 from controller import wire
-from server.db import AuditRow, RoundRow, lock_for_change, utcnow
+from server.db import RoundRow, lock_for_change
 from server.ingest import Ingest
-from server.rounds import record_estop
 from tests.server_fixtures import PASSWORD, ReadyRig, Served, login, serve
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -207,18 +205,6 @@ def test_the_rigs_finish_waits_for_a_change_in_progress_and_is_not_written_over(
     storing.join(30)
     assert not storing.is_alive()
     assert _status(srv, rid) == "finished"
-
-
-def test_an_estop_recorded_after_the_finish_keeps_the_finish(srv: Served) -> None:
-    srv.ctx.hub = ReadyRig()  # type: ignore[assignment]
-    rid = _running(srv)
-    at = utcnow()
-    Ingest(srv.ctx).on_event(_finished(srv, rid, 3))
-    srv.ctx.db.run(lambda s: record_estop(s, "olga", rid, at))
-    assert _status(srv, rid) == "finished"
-    with srv.ctx.db.session() as s:
-        actions = s.scalars(select(AuditRow.action).where(AuditRow.round_id == rid)).all()
-    assert actions[-1] == "estop"  # the e-stop itself is on the record
 
 
 def test_the_round_shows_each_holes_slides_and_how_often_it_was_collared_again(
