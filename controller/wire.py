@@ -267,7 +267,8 @@ class HoleSlid(EventData):
     """The slide sideways that means by the scanned slope; ``None``: no slope known."""
     limit_m: float
     action: Literal["recollar", "kept", "skip"]
-    """Collared again, slower; within the hole's limit, drilled there; or the tries spent."""
+    """Collared again, slower; drilled there (within the hole's limit, or the tries spent on a
+    slide of unknown size); or the hole skipped (the tries spent on one known beyond it)."""
 
 
 class HoleDrilled(EventData):

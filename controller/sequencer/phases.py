@@ -406,8 +406,14 @@ class Phases(RoundState):
         if slide is None:
             return False
         spent = self._touches > c.recollar_tries
+        # tries spent: a slide known beyond the limit skips the hole; one of unknown size (no
+        # scanned slope) is drilled from this last, slowest touch, and said so in its event
         action: Literal["recollar", "kept", "skip"] = (
-            "kept" if not slide.beyond else "skip" if spent else "recollar"
+            "kept"
+            if not slide.beyond or (spent and slide.lateral_m is None)
+            else "skip"
+            if spent
+            else "recollar"
         )
         self._event(
             wire.HoleSlid(

@@ -298,20 +298,36 @@ def test_a_front_that_slides_on_its_touch_is_collared_again_slower_and_slides_le
     # bench/bench_accuracy.py --slides; here the drawing's own aim is centimetres off)
 
 
-def test_a_hole_that_slides_on_every_touch_is_skipped_with_the_reason() -> None:
-    """No second touch allowed: every hole whose front slid beyond its limit is skipped, named
-    and explained, and the round goes on; nothing is drilled there."""
+def test_a_hole_that_slides_on_every_touch_is_skipped_with_the_reason(tmp_path: Path) -> None:
+    """No second touch allowed, the face scanned, and every hole's slope given as 5° (a = s tan α
+    then makes every millimetre of travel 11 mm sideways): every hole whose front slid beyond its
+    limit is skipped, named and explained, and the round goes on; nothing is drilled there.
+    Without a slope, a slide of unknown size is drilled from the last touch (the first test)."""
+    from controller.facescan import load_scan, scan_fields
+    from controller.sequencer import HoleTarget
+
     strict = RIG.model_copy(
         update={"control": RIG.control.model_copy(update={"recollar_tries": 0})}
     )
-    res, lr = _slid_round(strict)
+    plan = load_plan(PLANS / "traelen.json")
+    scan = tmp_path / "scan.ply"
+    lr = LocalRound(strict, plan, "rough", 1, true_rig_seed=None, scan_file=scan)
+    on = scan_fields(load_scan(scan), [(h.id, h.collar, h.toe) for h in plan.holes])
+    holes = [
+        HoleTarget(h.id, h.collar, h.toe, on[h.id]["rock_along_m"], 5.0, 0.05) for h in plan.holes
+    ]
+    try:
+        res = lr.run(holes=holes)
+    finally:
+        lr.close()
     assert res.status == "done"
     skips = {s["id"]: s["reason"] for s in res.skipped}
     slid = {e["hole"]: e for e in res.events if e["kind"] == "hole_slid" and e["action"] == "skip"}
     assert skips and set(skips) == set(slid)
-    for why in skips.values():
+    for hole, why in skips.items():
         assert "slid on its touch of the rock" in why and "mm of telescope travel" in why, why
-        assert "unknown amount (no scanned slope)" in why
-    ids = [h.id for h in lr.plan.holes]
+        assert "cm sideways; this hole allows 2.0 cm" in why, why
+        assert slid[hole]["lateral_m"] > slid[hole]["limit_m"]
+    ids = [h.id for h in plan.holes]
     assert res.drilled == [i for i in ids if i not in skips]
     assert len(lr.sim.drilled) == len(res.drilled)

@@ -125,22 +125,29 @@ export async function roundPage(id, session) {
 
   // The survey scanner's scan of the face (PLY), before the start: where the rock is on each
   // hole's axis, so the feed runs fast to just before it. A new scan voids the approval.
+  const scanInputs = { file: h("input", { type: "file", accept: ".ply", id: "face-scan-file" }), frame: null, survey: undefined, err: h("div") };
   function faceScan(pre) {
     const fs = rnd.face_scan;
     const info = fs
       ? h("p", { id: "face-scan-info" }, `face scan ${fs.filename} (${fs.frame} frame): ${fs.n_points} points, ${fs.holes_on_scan} of ${rnd.holes.length} holes on it · by ${fs.created_by}`)
       : h("p", { id: "face-scan-info", class: "muted" }, "no face scan uploaded: the feed creeps the last 15 cm before each planned collar (a simulated rig's own scan is used if it has one)");
     if (!canAct || !pre) return h("div", {}, info);
-    const f = h("input", { type: "file", accept: ".ply", id: "face-scan-file" });
-    const frame = h("select", { id: "face-scan-frame" },
-      h("option", { value: rnd.survey_id ? "scanner" : "rig" }, rnd.survey_id ? "the scanner's frame (placed by the round's survey)" : "the rig frame"),
-      h("option", { value: rnd.survey_id ? "rig" : "scanner" }, rnd.survey_id ? "the rig frame" : "the scanner's frame (needs a survey)"));
-    const err = h("div");
+    // The same inputs through every redraw (a live update redraws this box): a file chosen, or
+    // a frame picked, stays chosen until the operator attaches it.
+    const f = scanInputs.file;
+    if (scanInputs.survey !== rnd.survey_id) {
+      scanInputs.survey = rnd.survey_id;
+      scanInputs.frame = h("select", { id: "face-scan-frame" },
+        h("option", { value: rnd.survey_id ? "scanner" : "rig" }, rnd.survey_id ? "the scanner's frame (placed by the round's survey)" : "the rig frame"),
+        h("option", { value: rnd.survey_id ? "rig" : "scanner" }, rnd.survey_id ? "the rig frame" : "the scanner's frame (needs a survey)"));
+    }
+    const frame = scanInputs.frame;
+    const err = scanInputs.err;
     return h("form", { id: "face-scan", onsubmit: async (e) => {
       e.preventDefault(); err.replaceChildren();
-      if (!f.files[0]) return;
+      if (!f.files[0]) { err.replaceChildren(h("p", { class: "bad" }, "choose the scan's PLY file first")); return; }
       const fd = new FormData(); fd.append("file", f.files[0]);
-      try { rnd = await write("POST", `/api/rounds/${id}/face-scan?frame=${frame.value}`, fd); flash("face scan attached"); draw(); } catch (x) { err.replaceChildren(problemList(x)); }
+      try { rnd = await write("POST", `/api/rounds/${id}/face-scan?frame=${frame.value}`, fd); f.value = ""; flash("face scan attached"); draw(); } catch (x) { err.replaceChildren(problemList(x)); }
     } }, info, h("label", {}, "Face scan (PLY) ", f), h("label", {}, " in ", frame), err, h("button", { type: "submit" }, "Attach scan"));
   }
 
