@@ -140,6 +140,10 @@ class RoundRow(Base):
     status: Mapped[str] = mapped_column(PlainText(16), default="created")
     """``server.rounds.RoundStatus``: created → checked → approved → running ⇄ paused →
     finished | aborted | fault | estop."""
+    status_changes: Mapped[int] = mapped_column(Integer, default=0, server_default="0")
+    """How often :attr:`status` has changed (:func:`_count_status_change`): a request that waits
+    on the rig and then records over a status it saw knows whether the status moved meanwhile,
+    also when it moved back (an e-stop, a resume, an e-stop again)."""
     excluded: Mapped[list[Any]] = mapped_column(JSON, default=list)
     check: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
     check_digest: Mapped[str | None] = mapped_column(String(64), nullable=True)
@@ -164,6 +168,13 @@ class RoundRow(Base):
         """The id the controller knows this round by, ``R<id>-<tag>``: another console's (or an
         earlier database's) round ``R<id>`` is not it. (``R<id>`` for a round without a tag.)"""
         return f"R{self.id}-{self.tag}" if self.tag else f"R{self.id}"
+
+
+@event.listens_for(RoundRow.status, "set")
+def _count_status_change(rnd: RoundRow, value: str, old: Any, _initiator: Any) -> None:
+    """Every write of a changed status, by whichever path, counts in ``status_changes``."""
+    if value != old:
+        rnd.status_changes = (rnd.status_changes or 0) + 1
 
 
 class FaceScanRow(Base):

@@ -563,7 +563,7 @@ def _command(
         raise HTTPException(409, f"round {rnd.id} is {rnd.status}: nothing to {verb}")
     if ctx.hub is None:
         raise HTTPException(409, "no rig link")
-    crid, rig_id, seen = rnd.rig_round, rnd.rig_id, rnd.status
+    crid, rig_id, seen = rnd.rig_round, rnd.rig_id, rnd.status_changes
     payload: dict[str, Any] = {"round_id": crid}
     if verb == "resume":  # it moves the machine: signed, once the rig hears this server
         away_from_database(db)  # while the rig answers, other writers go on
@@ -576,8 +576,8 @@ def _command(
     if rnd.status in TERMINAL:
         pass  # the rig finished or ended it meanwhile: that stays
     elif verb == "resume":
-        if rnd.status == seen:  # not stopped again meanwhile (an e-stop's record stays)
-            rnd.status = S.RUNNING
+        if rnd.status_changes == seen:  # no status recorded meanwhile: an e-stop's stays,
+            rnd.status = S.RUNNING  # also one after the rig's running (the same status again)
     elif not (verb == "pause" and rnd.status in STOPPED):  # a pause lifts no stop
         rnd.status = {"pause": S.PAUSED, "abort": S.ABORTED}[verb]
     audit(db, caller.name, verb, rnd.id)

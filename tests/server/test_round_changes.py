@@ -231,3 +231,55 @@ def test_the_round_shows_each_holes_slides_and_how_often_it_was_collared_again(
     assert (holes["3"]["slides"], holes["3"]["recollars"]) == (2, 1)
     assert holes["3"]["status"] == "planned"  # no hole_started yet: a slide changes no status
     assert all((x["slides"], x["recollars"]) == (0, 0) for k, x in holes.items() if k != "3")
+
+
+def _rig_in(srv: Served, ingest: Ingest, rid: int, phase: str, status: str) -> None:
+    """The rig's state in ``phase`` reaches the server, which follows it to ``status``."""
+    with srv.ctx.db.session() as s:
+        rnd = s.get(RoundRow, rid)
+        assert rnd is not None
+        name = rnd.rig_round
+    st = wire.State(
+        rig_id="r1", t_s=0.0, phase=phase, round_id=name, hole="1", joints=(0.0,) * 6,
+        q7_m=0.0, rock_drill_m=0.0, valves=(0,) * 8, faults=(), drilled=(), skipped=(),
+        supervised=True, machine_ok=True,
+    )  # fmt: skip
+    ingest.on_state(st)
+    deadline = time.monotonic() + 10
+    while _status(srv, rid) != status:
+        assert time.monotonic() < deadline, f"the rig's {phase} never became {status}"
+        time.sleep(0.02)
+
+
+@pytest.fixture
+def on_sqlite(tmp_path: Path) -> Iterator[Served]:
+    yield from serve(tmp_path)
+
+
+@pytest.mark.parametrize(("phase", "stopped"), [("ESTOP", "estop"), ("FAULT", "fault")])
+def test_a_resume_answered_after_the_rig_stopped_again_keeps_the_stop(
+    on_sqlite: Served, phase: str, stopped: str
+) -> None:
+    """While the rig answers a resume, it resumes (the server follows it to running) and stops
+    again (back to the status the resume saw): the resume's record must not write ``running``
+    over that stop. (SQLite only: there the rig's events are written while the resume waits on
+    the rig; on PostgreSQL they wait for the round's lock, which the resume holds meanwhile.)"""
+    srv = on_sqlite
+    srv.ctx.hub = ReadyRig()  # type: ignore[assignment]
+    c, h = srv.as_("operator")
+    rid = _running(srv)
+    ingest = Ingest(srv.ctx)
+    _rig_in(srv, ingest, rid, phase, stopped)
+    rig = SlowRig({"resume"})
+    srv.ctx.hub = rig  # type: ignore[assignment]
+    asking, answer = _in_thread(lambda: c.post(f"/api/rounds/{rid}/resume", headers=h))
+    assert rig.asked.wait(10)
+    _rig_in(srv, ingest, rid, "MOVE", "running")
+    _rig_in(srv, ingest, rid, phase, stopped)
+    rig.go.set()
+    asking.join(15)
+    assert answer[0].status_code == 200, answer[0].text
+    assert _status(srv, rid) == stopped
+    # with nothing heard from the rig meanwhile, the resume records that the round runs
+    r = c.post(f"/api/rounds/{rid}/resume", headers=h)
+    assert r.status_code == 200 and r.json()["status"] == "running", r.text
