@@ -23,13 +23,16 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from controller.reach import check_holes
 from controller.rig_model import RigModel
-from controller.sequencer.types import HoleTarget
 from controller.sequencing import move_time_s
+
+if TYPE_CHECKING:  # the sequencer imports this module: its hole type only for the annotations
+    from controller.sequencer.types import HoleTarget
 
 SETTLE_PAPER_S = 2.5
 """The paper's plain feed-forward leaves the boom a valve lag behind its plan, and the integral

@@ -18,8 +18,10 @@ from controller.approval import holes_digest
 from controller.errors import InputError, JumboError, Problem
 from controller.facescan import MAX_SCAN_BYTES, MIN_POINTS, load_scan, scan_fields, scan_refusal
 from controller.plans.model import MAX_FILE_BYTES
+from controller.predict import predict_holes, predicted_s
 from controller.report_render import render_report
 from controller.sequencer import Phase
+from controller.sequencer.types import HoleTarget
 from controller.sequencing import PlannedSequence, describe, sequence_holes
 from controller.tolerance import DEFAULT_TOLERANCES_M, cannot_hold
 from controller.wire import CheckReply, EventKind
@@ -458,11 +460,34 @@ def approve_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) ->
         "move_s": order.move_s,
         "plan_order_move_s": order.plan_order_move_s,
         "text": describe(order),
+        "predicted_s": _predicted_round_s(db, ctx, rnd, d, order.ids),
     }
     rnd.status = S.APPROVED
     rnd.approved_by, rnd.approved_at = caller.name, utcnow()
     audit(db, caller.name, "approve", rnd.id, describe(order))
     return detail(db, ctx, rnd)
+
+
+def _predicted_round_s(
+    db: Session, ctx: AppContext, rnd: RoundRow, d: RoundDetail, ids: list[str]
+) -> float:
+    """The round's time as the controller will predict it at the start
+    (:mod:`controller.predict`), here from the server's rig model: the holes in this order,
+    with the face scan's values the start will send, from where the boom stands now (its last
+    state; the rig's zeros, as the controller's own, without one)."""
+    by_id = {h.id: h for h in d.holes}
+    holes: list[dict[str, Any]] = [
+        {"id": i, "collar": by_id[i].collar_rig_m, "toe": by_id[i].toe_rig_m} for i in ids
+    ]
+    _with_face_scan(db, ctx, rnd, holes)
+    targets = [
+        HoleTarget(h["id"], h["collar"], h["toe"], h.get("rock_along_m"), h.get("slope_deg"))
+        for h in holes
+    ]
+    st = ctx.hub.state(rnd.rig_id, max_age_s=60.0) if ctx.hub is not None else None
+    q = np.zeros(len(ctx.rig.joints)) if st is None else np.array(st.joints)
+    each = predict_holes(ctx.rig, targets, q)
+    return round(predicted_s(ctx.rig, each, ctx.rig.control.expected_penetration_m_s), 1)
 
 
 def _drilling_order(ctx: AppContext, kept: list[HoleOut]) -> PlannedSequence:

@@ -128,6 +128,9 @@ def _journey(page, url: str, one_time: str, expect, scan: Path) -> None:  # type
     expect(page.locator("#checklist li.bad")).to_have_count(0)
     page.click("#btn-approve")
     expect(page.locator("#round-status")).to_have_text("approved")
+    # the round's time predicted before the start, at the approval
+    expect(page.locator("#time-left")).to_contain_text("predicted round time")
+    expect(page.locator("#time-left")).to_contain_text("at the approval")
     shot(page, "3-approved")
     # an e-stop while idle latches: the start is refused until a confirmed reset
     page.click("#estop-all")
@@ -174,6 +177,8 @@ def _journey(page, url: str, one_time: str, expect, scan: Path) -> None:  # type
     expect(page.locator(f"#holes tr[data-hole='{first}'] td").nth(6)).to_have_text("rig-measured")
     expect(page.frame_locator("#viewer3d").locator("canvas").first).to_be_visible(timeout=30_000)
     shot(page, "4-first-hole")
+    # the scanner's as-drilled file chosen now, while the round goes on (attached at the end)
+    page.set_input_files("#as-drilled-file", str(ROOT / "plans" / "traelen-as-drilled.json"))
 
     # e-stop with one click; resume waits for a confirmed reset, which moves nothing
     page.click("#estop")
@@ -201,6 +206,12 @@ def _journey(page, url: str, one_time: str, expect, scan: Path) -> None:  # type
     expect(page.locator("#holes tr[data-hole='1'] td").nth(6)).to_have_text("surveyed")
     expect(page.locator("#report")).to_contain_text("e here, and in the holes table")
     shot(page, "6-finished")
+    # the file chosen during the round is still chosen after every redraw since (a hole drilled,
+    # the e-stop, the end, the simulated survey), and it attaches
+    chosen = "e => e.files.length ? e.files[0].name : ''"
+    assert page.eval_on_selector("#as-drilled-file", chosen) == "traelen-as-drilled.json"
+    page.click("#report button[type=submit]")
+    expect(page.locator("#report")).to_contain_text("survey upload traelen-as-drilled.json")
     with page.expect_download() as dl:
         page.click("#report-csv")
     csv = Path(dl.value.path()).read_text()

@@ -77,6 +77,7 @@ def test_a_round_from_upload_to_report_through_the_real_rig(
     _wait(lambda: c.get(f"/api/rounds/{rid}").json()["ready"], 30, "the checklist (machine ready)")
     d = c.post(f"/api/rounds/{rid}/approve", headers=h).json()
     assert d["status"] == "approved" and d["approved_by"] == "olga"
+    approved_s = d["drill_order"]["predicted_s"]  # the round's time, before the start
     r = c.post(f"/api/rounds/{rid}/start", headers=h)
     assert r.status_code == 200 and r.json()["status"] == "running", r.text
     assert c.post(f"/api/rounds/{rid}/start", headers=h).status_code == 409  # not twice
@@ -134,6 +135,9 @@ def test_a_round_from_upload_to_report_through_the_real_rig(
     order = note.split("): ")[1].split(";")[0].split()
     assert sorted(order) == ["1", "2"] and [h["id"] for h in started["holes"]] == order
     assert started["predicted_s"] > 0
+    # the approval's prediction (the server's, from the drawing, with the scan it will send) is
+    # the rig's own at the start (its model, its scan values, from where the boom stood)
+    assert approved_s == pytest.approx(started["predicted_s"], rel=0.02), (approved_s, started)
     r = c.post("/api/rigs/r1/estop", headers=h)
     assert r.status_code == 200
     _wait(lambda: c.get("/api/rigs").json()[0]["state"]["phase"] == "ESTOP", 5, "the e-stop")

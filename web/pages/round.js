@@ -85,11 +85,15 @@ export async function roundPage(id, session) {
 
   // The controller's prediction (controller/predict.py): the round's time at its start, and at
   // each hole's start the time of the holes left (the rock's penetration as drilled so far).
+  // Before the start, the approval's: the same prediction, made by the server.
   function timeLeft() {
     const started = events.filter((e) => e.kind === EV.ROUND_STARTED && e.data.predicted_s != null).pop();
     const hole = events.filter((e) => e.kind === EV.HOLE_STARTED && e.data.remaining_s != null).pop();
     const parts = [];
     if (started) parts.push(`predicted round time ${minutes(started.data.predicted_s)}`);
+    else if (rnd.drill_order && rnd.drill_order.predicted_s != null) {
+      parts.push(`predicted round time ${minutes(rnd.drill_order.predicted_s)} (at the approval, by the server from the rig's drawing; the rig predicts it again at the start)`);
+    }
     if (hole && STARTED.includes(rnd.status) && !TERMINAL.includes(rnd.status)) {
       const now = state && typeof state.t_s === "number" ? state.t_s : hole.t_s;
       const left = Math.max(0, hole.data.remaining_s - Math.max(0, now - hole.t_s));
@@ -225,6 +229,9 @@ export async function roundPage(id, session) {
   }
 
   const reportBox = h("section", { class: "card", id: "report" });
+  // The same file input and its error through every redraw of the report (each drilled hole
+  // redraws it): a file chosen while the round goes on stays chosen.
+  const drilledInputs = { file: h("input", { type: "file", accept: ".json,.csv,.xml", id: "as-drilled-file" }), err: h("div") };
   let reportAsked = 0;
   async function report() {
     const mine = ++reportAsked;  // an older answer arriving last must not win
@@ -234,8 +241,8 @@ export async function roundPage(id, session) {
       const r = await api("GET", `/api/rounds/${id}/report?format=json`);
       if (mine !== reportAsked) return;
       const s = r.summary;
-      const upErr = h("div");
-      const f = h("input", { type: "file", accept: ".json,.csv,.xml" });
+      const upErr = drilledInputs.err;
+      const f = drilledInputs.file;
       reportBox.replaceChildren(h("h2", {}, "Hole accuracy report"),
         h("p", {}, `e here, and in the holes table and the face view: ${rnd.as_drilled_source ? `surveyed (${rnd.as_drilled_source})` : "rig-measured (the controller's encoders and model, not a scanner survey)"}`),
         h("p", {}, `mean e ${cm(s.mean_e)} cm (across the planned axis ${cm(s.mean_e_across)} cm: the boom's aim; the rest is where the rock stood) · max ${cm(s.max_e)} cm · ${r.holes.filter((x) => x.e !== null).length} of ${r.holes.length} holes measured`),
@@ -250,8 +257,9 @@ export async function roundPage(id, session) {
             : h("tr", { "data-hole": x.id }, h("td", {}, x.id), h("td", { class: "num" }, cm(x.dx)), h("td", { class: "num" }, cm(x.dy)), h("td", { class: "num" }, cm(x.dz)), h("td", { class: "num" }, cm(x.e)), h("td", { class: "num" }, cm(x.e_across)), h("td", { class: "num" }, cm(x.e_along)), timeCell(r.timings && r.timings[x.id])))))),
         canAct ? h("form", { onsubmit: async (e) => {
           e.preventDefault(); upErr.replaceChildren();
+          if (!f.files.length) { upErr.replaceChildren(h("p", { class: "bad" }, "choose the survey's file first")); return; }
           const fd = new FormData(); fd.append("file", f.files[0]);
-          try { rnd = await write("POST", `/api/rounds/${id}/as-drilled`, fd); flash("as-drilled survey attached"); draw(); } catch (x) { upErr.replaceChildren(problemList(x)); }
+          try { rnd = await write("POST", `/api/rounds/${id}/as-drilled`, fd); f.value = ""; flash("as-drilled survey attached"); draw(); } catch (x) { upErr.replaceChildren(problemList(x)); }
         } }, h("label", {}, "Scanner's as-drilled survey (JSON, CSV or IREDES DRPQual) ", f), upErr, h("button", { type: "submit" }, "Attach")) : null);
     } catch (x) {
       if (mine !== reportAsked) return;
