@@ -196,6 +196,9 @@ class ControlConfig(_Assumed):
     slide_travel_m: float = Field(default=0.002, gt=0)
     """A front whose telescope travels on more than this from its first touch of the rock to
     the feed pressure built has slid (``controller/slide.py``)."""
+    seat_give_m: float = Field(default=0.001, ge=0)
+    """The front's seat gives this much on rock it bit before the feed pressure builds: the
+    part of the travel on that is no slide. At most :attr:`slide_travel_m`."""
     slide_limit_m: float = Field(default=0.02, gt=0)
     """A slide estimated beyond this (or beyond half the hole's tolerance) is collared again."""
     recollar_tries: int = Field(default=2, ge=0, le=5)
@@ -216,6 +219,15 @@ class ControlConfig(_Assumed):
             raise ValueError(
                 "contact_creep_zone_m <= approach_slow_zone_scanned_m expected, got "
                 f"{self.contact_creep_zone_m} and {self.approach_slow_zone_scanned_m}"
+            )
+        return self
+
+    @model_validator(mode="after")
+    def _the_give_is_part_of_the_travel_allowed(self) -> ControlConfig:
+        if not self.seat_give_m <= self.slide_travel_m:
+            raise ValueError(
+                "seat_give_m <= slide_travel_m expected (the give is part of the travel "
+                f"allowed), got {self.seat_give_m} and {self.slide_travel_m}"
             )
         return self
 

@@ -3,17 +3,28 @@
 On a facet steeper than the friction angle the front slides down the slope when it meets the
 rock (the paper saw it at Trælen). Down the slope the rock stands farther along the feed axis,
 so the telescope follows it: between the first touch and the feed pressure building, it travels
-on by about
+on by its seat's give ``g`` and
 
     a = s tan α                 (s: the lateral slide; α: the facet's slope from square),
 
-which a front that bit at once does not (its seat compresses by less than
-``[control] slide_travel_m``). With the face scan's slope at the hole the slide is
+where a front that bit at once moves by its seat's give only (less than
+``[control] slide_travel_m``). With the face scan's slope at the hole the slide is about
 
-    s ≈ |a| / tan α ,
+    s ≈ (t − g) / tan α         (t: the telescope's travel on, g: ``[control] seat_give_m``),
 
-and without one (or on a facet the scan calls nearly square) it is unknown: counted beyond any
-limit. The joint encoders never see it (the structure yields, the cylinders are locked).
+and at least
+
+    s_least = (t − t_allowed) / tan(α + δα)
+
+(the seat gave all it can; the scan's slope reads up to ``δα`` = :data:`SLOPE_ERROR_DEG` off the
+rock's, tested in ``tests/controller/test_facescan.py``). Without a slope (no scan, a scan no
+longer trusted, or a facet the scan calls nearly square) the size is unknown. The joint encoders
+never see a slide (the structure yields, the cylinders are locked).
+
+What to do (:attr:`Slide.beyond`, :attr:`Slide.surely_beyond`): a slide estimated beyond the
+hole's limit, or of unknown size, is collared again; once the tries are spent, only a slide that
+is beyond the limit even at its least skips the hole, and any other is drilled from that last,
+slowest touch.
 """
 
 from __future__ import annotations
@@ -23,6 +34,8 @@ from dataclasses import dataclass
 
 MIN_SLOPE_DEG = 2.0
 """Below this the scan's slope (good to a few degrees) says nothing of the slide's size."""
+SLOPE_ERROR_DEG = 4.0
+"""How far the scan's slope at a hole may be from the rock's (the face scan's tested bound)."""
 
 
 @dataclass(frozen=True)
@@ -30,18 +43,21 @@ class Slide:
     travel_m: float
     """The telescope's travel from the first touch to the pressure built."""
     lateral_m: float | None
-    """The slide sideways it means, ``None`` when the slope is unknown."""
+    """The slide sideways it means, ``(t − g) / tan α``; ``None`` when the slope is unknown."""
+    least_m: float | None
+    """The least slide sideways it can mean, ``(t − t_allowed) / tan(α + δα)``."""
     limit_m: float
     """The slide this hole allows: the rig file's, or half its tolerance if less."""
 
     @property
-    def slid(self) -> bool:
-        return self.lateral_m is None or self.lateral_m > 0.0
+    def beyond(self) -> bool:
+        """Collar again, if there are tries left."""
+        return self.lateral_m is None or self.lateral_m > self.limit_m
 
     @property
-    def beyond(self) -> bool:
-        """Collar again (or skip the hole once the tries are spent)."""
-        return self.lateral_m is None or self.lateral_m > self.limit_m
+    def surely_beyond(self) -> bool:
+        """Skip the hole once the tries are spent: beyond the limit even at its least."""
+        return self.least_m is not None and self.least_m > self.limit_m
 
 
 def slide_at_contact(
@@ -50,6 +66,7 @@ def slide_at_contact(
     tolerance_m: float | None,
     travel_allowed_m: float,
     limit_m: float,
+    seat_give_m: float,
 ) -> Slide | None:
     """The slide, or ``None`` when the telescope's travel on since the touch is within
     ``travel_allowed_m`` (the front bit where it touched; a telescope pushed back is no slide
@@ -57,7 +74,9 @@ def slide_at_contact(
     if not travel_m > travel_allowed_m:  # NaN: no slide read off a reading that is none
         return None
     limit = limit_m if tolerance_m is None else min(limit_m, 0.5 * tolerance_m)
-    lateral = None
-    if slope_deg is not None and slope_deg >= MIN_SLOPE_DEG:
-        lateral = travel_m / math.tan(math.radians(slope_deg))
-    return Slide(travel_m, lateral, limit)
+    if slope_deg is None or not slope_deg >= MIN_SLOPE_DEG:
+        return Slide(travel_m, None, None, limit)
+    steepest = math.radians(min(slope_deg + SLOPE_ERROR_DEG, 89.0))
+    lateral = max(travel_m - seat_give_m, 0.0) / math.tan(math.radians(slope_deg))
+    least = (travel_m - travel_allowed_m) / math.tan(steepest)
+    return Slide(travel_m, lateral, least, limit)

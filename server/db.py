@@ -334,13 +334,14 @@ def away_from_database(db: Session) -> None:
 def lock_again(db: Session, what: str, key: int, attempts: int = 5) -> None:
     """:func:`lock_for_change` after :func:`away_from_database`, with :meth:`Database.run`'s
     patience with a locked SQLite database (the rig has acted by then: what it did must be
-    recorded, not refused with a 503)."""
+    recorded, not refused with a 503). Another request's hold is waited for once
+    (:data:`LOCK_TIMEOUT_S`), not again on each attempt."""
     for i in range(attempts):
         try:
             lock_for_change(db, what, key, hold=True)
             return
         except OperationalError as exc:
-            if i == attempts - 1 or not _busy(exc):
+            if i == attempts - 1 or not _busy(exc) or isinstance(exc, HeldElsewhereError):
                 raise
             db.rollback()
             time.sleep(min(0.05 * 2**i, 1.0))

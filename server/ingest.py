@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -26,6 +27,7 @@ from server.rounds import (
     plan_in_rig,
     round_of_controller_id,
     started_here,
+    status_disagrees,
     store_event,
 )
 
@@ -35,10 +37,19 @@ if TYPE_CHECKING:
 log = logging.getLogger("jumbo.server")
 
 
+FOLLOW_AGAIN_S = 1.0
+"""A round's status is checked against its rig's phase at least this often, not only when the
+phase changes: a command's record written out of the rig's order (a pause that reached the rig
+before a resume, recorded after it), or a follow the database refused while busy, is set right
+within a second of the rig's next state."""
+
+
 class Ingest:
     def __init__(self, ctx: AppContext) -> None:
         self.ctx = ctx
         self._phase: dict[str, tuple[str | None, str]] = {}
+        self._followed: dict[str, float] = {}
+        """rig → the monotonic time of its last follow (:data:`FOLLOW_AGAIN_S`)."""
         self._sent: dict[tuple[str, str], bool | float] = {}
         """(the controller's round id, rig) → ``True`` once this server is known to have sent that round to that
         rig, else the monotonic time to ask the database again."""
@@ -151,9 +162,12 @@ class Ingest:
         if sent is True and self.ctx.live is not None:
             self.ctx.live.publish(rid, {"type": "state", "state": doc})
         key = (st.round_id, st.phase)
-        if self._phase.get(st.rig_id) != key and self.ctx.hub is not None:
-            self._phase[st.rig_id] = key
-            self.ctx.hub.defer(lambda: self._follow(rid, st, doc))
+        now = time.monotonic()
+        changed = self._phase.get(st.rig_id) != key
+        due = now - self._followed.get(st.rig_id, -math.inf) >= FOLLOW_AGAIN_S
+        if (changed or due) and self.ctx.hub is not None:
+            self._phase[st.rig_id], self._followed[st.rig_id] = key, now
+            self.ctx.hub.defer(lambda: self._follow(rid, st, doc, changed))
 
     def _learn_sent(self, rid: int, st: wire.State) -> None:
         """On the worker: whether round ``rid`` was sent to ``st``'s rig; if so, ``st`` goes out
@@ -165,10 +179,19 @@ class Ingest:
                 self.ctx.live.publish(rid, {"type": "state", "state": st.model_dump(mode="json")})
             self._sent[(str(st.round_id), st.rig_id)] = True
 
-    def _follow(self, rid: int, st: wire.State, doc: dict[str, object]) -> None:
+    def _follow(self, rid: int, st: wire.State, doc: dict[str, object], changed: bool) -> None:
+        """The round's status from the rig's phase: on a new phase, and again every
+        :data:`FOLLOW_AGAIN_S` if the status disagrees with it (read first: a round that
+        agrees, a finished one, is not written every second)."""
         with self.ctx.db.session() as db:
             sent = started_here(db, rid, st.rig_id, st.round_id)
-            rnd = None if sent is None else _round_to_change(db, sent)
+            if sent is None:
+                return
+            if not changed:
+                seen = db.get(RoundRow, sent)
+                if seen is None or not status_disagrees(seen, st.phase):
+                    return
+            rnd = _round_to_change(db, sent)
             if rnd is not None and apply_state(rnd, st.phase, doc) and self.ctx.live is not None:
                 self.ctx.live.publish(rid, {"type": "status", "status": rnd.status})
 

@@ -287,14 +287,21 @@ def started_here(db: Session, rid: int | None, rig_id: str, name: str | None) ->
     return rid
 
 
+def _status_of(rnd: RoundRow, phase: str) -> str:
+    """The round's status the controller's phase says (IDLE says nothing)."""
+    return PHASE_STATUS.get(phase, S.RUNNING if phase not in ("IDLE",) else rnd.status)
+
+
+def status_disagrees(rnd: RoundRow, phase: str) -> bool:
+    """Whether :func:`apply_state` would change the round's status."""
+    return rnd.status in FOLLOWS_RIG and _status_of(rnd, phase) != rnd.status
+
+
 def apply_state(rnd: RoundRow, phase: str, state_doc: dict[str, Any]) -> bool:
     """Follow the controller's phase; ``True`` when the status changed."""
     rnd.last_state = state_doc
-    if rnd.status in TERMINAL:
-        return False
-    new = PHASE_STATUS.get(phase, S.RUNNING if phase not in ("IDLE",) else rnd.status)
-    if new != rnd.status and rnd.status in FOLLOWS_RIG:
-        rnd.status = new
+    if status_disagrees(rnd, phase):
+        rnd.status = _status_of(rnd, phase)
         return True
     return False
 

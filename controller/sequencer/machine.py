@@ -249,7 +249,7 @@ class Sequencer(Phases):
             self._moves, self._move_k = moves, 0
         if resume_to == Phase.APPROACH:
             # the boom may have been moved while stopped: no collar until it has settled again,
-            # with a fresh settle timeout; the touch is read again from where the feed is
+            # with a fresh settle timeout; off the rock, the touch is read again when it comes
             self._settled, self._unsettled_s = False, 0.0
             if self._backoff_to is not None:  # backing off a slide: rest, then on with it
                 self._backoff_after = self._t + 2.0 * self.rig.safety.valve_lag_s

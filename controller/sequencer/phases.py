@@ -400,17 +400,19 @@ class Phases(RoundState):
         c = self.c
         # the touch's reading may be a frame older than the touch: that much travel is allowed
         allowed = c.slide_travel_m + self._touch_m_s * c.feedback_period_s
+        slope = hole.slope_deg if self._scan_trusted else None  # a scan found wrong: unknown
         slide = slide_at_contact(
-            fb.q7_m - touch, hole.slope_deg, hole.tolerance_m, allowed, c.slide_limit_m
+            fb.q7_m - touch, slope, hole.tolerance_m, allowed, c.slide_limit_m, c.seat_give_m
         )
         if slide is None:
             return False
         spent = self._touches > c.recollar_tries
-        # tries spent: a slide known beyond the limit skips the hole; one of unknown size (no
-        # scanned slope) is drilled from this last, slowest touch, and said so in its event
+        # tries spent: a slide beyond the limit even at its least skips the hole; any other
+        # (of unknown size, or perhaps within) is drilled from this last, slowest touch, and
+        # its event says so
         action: Literal["recollar", "kept", "skip"] = (
             "kept"
-            if not slide.beyond or (spent and slide.lateral_m is None)
+            if not slide.beyond or (spent and not slide.surely_beyond)
             else "skip"
             if spent
             else "recollar"
@@ -428,10 +430,10 @@ class Phases(RoundState):
         if action == "kept":
             return False
         if action == "skip":
+            assert slide.lateral_m is not None and slide.least_m is not None  # surely beyond
             sideways = (
-                "by an unknown amount (no scanned slope)"
-                if slide.lateral_m is None
-                else f"about {slide.lateral_m * 100:.1f} cm sideways"
+                f"about {slide.lateral_m * 100:.1f} cm sideways, "
+                f"at least {slide.least_m * 100:.1f} cm"
             )
             touches = "its touch" if self._touches == 1 else f"each of its {self._touches} touches"
             self._skip(

@@ -85,7 +85,7 @@ class RoundState:
         """Collaring again: the speed of the next touch (half the last one's, at most the
         contact creep, at least a quarter of it)."""
         self._recollar_from = 0.0
-        """… from this extension on (1 cm before the first touch); the slow speed before it."""
+        """… from this extension on (1 cm before the last touch); the slow speed before it."""
         self._scan_trusted = True
         """False once a hole met the rock before its scan said (the rest of the round: none)."""
         self._drill_r0 = 0.0

@@ -202,9 +202,10 @@ def _round(db: DbDep, round_id: int, change: bool = False) -> RoundRow:
 
 
 def _round_after_rig(db: DbDep, round_id: int) -> RoundRow:
-    """The round read again under its lock once the rig has answered (the request went
-    :func:`~server.db.away_from_database` meanwhile): the rig's events may have moved its status
-    since, and what the rig did is recorded with patience for a busy database."""
+    """The round read again under its lock once the rig has answered, or a slow computation
+    (the approval's order) is done: the request went :func:`~server.db.away_from_database`
+    meanwhile, and the rig's events may have moved its status since; what the rig did is
+    recorded with patience for a busy database."""
     lock_again(db, "rounds", round_id)
     rnd = db.get(RoundRow, round_id, populate_existing=True)
     assert rnd is not None  # rounds are never deleted
@@ -453,14 +454,20 @@ def approve_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) ->
     _not_started(rnd, "approve")
     d = detail(db, ctx, rnd)
     _refuse_unless_ready(d, "approve")
+    # the order and its prediction take up to a second or two: other writers go on meanwhile,
+    # and no other request changes this round (the hold)
+    away_from_database(db)
     order = _drilling_order(ctx, [h for h in d.holes if not h.excluded])
+    predicted = _predicted_round_s(db, ctx, rnd, d, order.ids)
+    rnd = _round_after_rig(db, round_id)
+    _not_started(rnd, "approve")  # (nothing else changes a round not yet started)
     rnd.drill_order = {
         "ids": order.ids,
         "method": order.method,
         "move_s": order.move_s,
         "plan_order_move_s": order.plan_order_move_s,
         "text": describe(order),
-        "predicted_s": _predicted_round_s(db, ctx, rnd, d, order.ids),
+        "predicted_s": predicted,
     }
     rnd.status = S.APPROVED
     rnd.approved_by, rnd.approved_at = caller.name, utcnow()
@@ -531,9 +538,9 @@ def start_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> R
         }
         for i in ids
     ]
-    scanned = _with_face_scan(db, ctx, rnd, holes)
     crid, rig_id, by = rnd.rig_round, rnd.rig_id, rnd.approved_by or caller.name
-    away_from_database(db)  # while the rig answers, other writers (its events, logins) go on
+    away_from_database(db)  # while the scan is read and the rig answers, other writers go on
+    scanned = _with_face_scan(db, ctx, rnd, holes)
     ctx.hub.wait_supervised(rig_id)
     approval = ctx.approval("start", rig_id, crid, by, holes_digest(holes))
     reply = ctx.hub.command(

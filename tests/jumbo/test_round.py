@@ -299,15 +299,21 @@ def test_a_front_that_slides_on_its_touch_is_collared_again_slower_and_slides_le
 
 
 def test_a_hole_that_slides_on_every_touch_is_skipped_with_the_reason(tmp_path: Path) -> None:
-    """No second touch allowed, the face scanned, and every hole's slope given as 5° (a = s tan α
-    then makes every millimetre of travel 11 mm sideways): every hole whose front slid beyond its
-    limit is skipped, named and explained, and the round goes on; nothing is drilled there.
-    Without a slope, a slide of unknown size is drilled from the last touch (the first test)."""
+    """No second touch allowed, the face scanned, every contact at the approach's slow speed
+    (none at the contact creep), and every hole's slope given as 5° (a = s tan α then makes every
+    millimetre of travel beyond the give 11 mm sideways, and at least 6 mm): every hole whose
+    front slid beyond its limit even at the least is skipped, named and explained, and the
+    round goes on; nothing is drilled there. A slide that may be within is drilled from the
+    last touch, and so is one of unknown size (the first test)."""
     from controller.facescan import load_scan, scan_fields
     from controller.sequencer import HoleTarget
 
     strict = RIG.model_copy(
-        update={"control": RIG.control.model_copy(update={"recollar_tries": 0})}
+        update={
+            "control": RIG.control.model_copy(
+                update={"recollar_tries": 0, "contact_creep_slope_deg": 90.0}
+            )
+        }
     )
     plan = load_plan(PLANS / "traelen.json")
     scan = tmp_path / "scan.ply"
@@ -322,11 +328,13 @@ def test_a_hole_that_slides_on_every_touch_is_skipped_with_the_reason(tmp_path: 
         lr.close()
     assert res.status == "done"
     skips = {s["id"]: s["reason"] for s in res.skipped}
-    slid = {e["hole"]: e for e in res.events if e["kind"] == "hole_slid" and e["action"] == "skip"}
+    every = [e for e in res.events if e["kind"] == "hole_slid"]
+    assert {e["hole"] for e in every if e["action"] == "kept"} <= set(res.drilled)
+    slid = {e["hole"]: e for e in every if e["action"] == "skip"}
     assert skips and set(skips) == set(slid)
     for hole, why in skips.items():
         assert "slid on its touch of the rock" in why and "mm of telescope travel" in why, why
-        assert "cm sideways; this hole allows 2.0 cm" in why, why
+        assert "cm sideways, at least " in why and "cm; this hole allows 2.0 cm" in why, why
         assert slid[hole]["lateral_m"] > slid[hole]["limit_m"]
     ids = [h.id for h in plan.holes]
     assert res.drilled == [i for i in ids if i not in skips]

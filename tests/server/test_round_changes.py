@@ -17,10 +17,11 @@ from typing import Any
 
 import pytest
 from fastapi.testclient import TestClient
+from sqlalchemy import select
 
 from controller import wire
-from server.db import RoundRow, lock_for_change
-from server.ingest import Ingest
+from server.db import EventRow, RoundRow, lock_for_change
+from server.ingest import FOLLOW_AGAIN_S, Ingest
 from tests.server_fixtures import PASSWORD, ReadyRig, Served, login, serve
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -99,6 +100,9 @@ def test_while_the_rig_answers_logins_other_rounds_and_its_events_go_on(
             data=wire.PhaseEntered(phase="IDLE", hole=None).model_dump(mode="json"),
         )  # fmt: skip
         Ingest(srv.ctx).on_event(ev)  # the rig's event stored, not waited out
+        with srv.ctx.db.session() as s:
+            stored = s.scalars(select(EventRow.seq).where(EventRow.rig_id == "r1")).all()
+        assert stored == [1]
         assert asking.is_alive(), "the rig has not answered yet: all of the above went first"
     finally:
         rig.go.set()
@@ -234,7 +238,8 @@ def test_the_round_shows_each_holes_slides_and_how_often_it_was_collared_again(
 
 
 def _rig_in(srv: Served, ingest: Ingest, rid: int, phase: str, status: str) -> None:
-    """The rig's state in ``phase`` reaches the server, which follows it to ``status``."""
+    """The rig's states in ``phase`` reach the server (every 0.1 s, as a rig's do) until it
+    has followed them to ``status``."""
     with srv.ctx.db.session() as s:
         rnd = s.get(RoundRow, rid)
         assert rnd is not None
@@ -244,11 +249,13 @@ def _rig_in(srv: Served, ingest: Ingest, rid: int, phase: str, status: str) -> N
         q7_m=0.0, rock_drill_m=0.0, valves=(0,) * 8, faults=(), drilled=(), skipped=(),
         supervised=True, machine_ok=True,
     )  # fmt: skip
-    ingest.on_state(st)
     deadline = time.monotonic() + 10
-    while _status(srv, rid) != status:
+    while True:
+        ingest.on_state(st)
+        time.sleep(0.1)
+        if _status(srv, rid) == status:
+            return
         assert time.monotonic() < deadline, f"the rig's {phase} never became {status}"
-        time.sleep(0.02)
 
 
 @pytest.fixture
@@ -283,3 +290,24 @@ def test_a_resume_answered_after_the_rig_stopped_again_keeps_the_stop(
     # with nothing heard from the rig meanwhile, the resume records that the round runs
     r = c.post(f"/api/rounds/{rid}/resume", headers=h)
     assert r.status_code == 200 and r.json()["status"] == "running", r.text
+
+
+def test_a_status_written_out_of_the_rigs_order_is_set_right_by_its_next_state(
+    on_sqlite: Served,
+) -> None:
+    """A pause that reached the rig before a resume, but was recorded after it: the round says
+    paused while the rig runs, and no new phase comes to correct it. The rig's states check
+    the status again every FOLLOW_AGAIN_S, so it is set right within a second."""
+    srv = on_sqlite
+    srv.ctx.hub = ReadyRig()  # type: ignore[assignment]
+    rid = _running(srv)
+    ingest = Ingest(srv.ctx)
+    _rig_in(srv, ingest, rid, "MOVE", "running")
+    with srv.ctx.db.session() as s:  # the pause's record, after the rig ran again
+        lock_for_change(s, "rounds", rid, hold=True)
+        rnd = s.get(RoundRow, rid, populate_existing=True)
+        assert rnd is not None
+        rnd.status = "paused"
+    t0 = time.monotonic()
+    _rig_in(srv, ingest, rid, "MOVE", "running")  # the same phase: at its next check
+    assert time.monotonic() - t0 < FOLLOW_AGAIN_S + 2.0
