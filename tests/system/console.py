@@ -17,10 +17,11 @@ ARTIFACTS = Path(os.environ.get("JUMBO_TEST_ARTIFACTS", ROOT / "var" / "test-art
 
 
 @contextmanager
-def console_up(data: Path) -> Iterator[tuple[str, str, subprocess.Popen[bytes]]]:
-    """`jumbo up` on soft simulated rock (``--penetration 0.5``: a 5 m hole in 10 s): its URL
-    (with the trailing slash), the one-time password and the process; stopped by one Ctrl-C."""
-    proc, url, password = start_jumbo_up(data, "--penetration", "0.5")
+def console_up(data: Path, *extra: str) -> Iterator[tuple[str, str, subprocess.Popen[bytes]]]:
+    """`jumbo up` on soft simulated rock (``--penetration 0.5``: a 5 m hole in 10 s), with
+    ``extra`` arguments: its URL (with the trailing slash), the one-time password and the
+    process; stopped by one Ctrl-C."""
+    proc, url, password = start_jumbo_up(data, "--penetration", "0.5", *extra)
     try:
         yield url + "/", password, proc
     finally:

@@ -7,6 +7,7 @@ frame rate (measured and printed: a timing never fails a test). Screenshots go t
 from __future__ import annotations
 
 import json
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -220,3 +221,67 @@ def test_users_the_viewers_console_the_face_view_navigation_and_the_3d_view(
         finally:
             browser.close()
     assert errors == [], errors
+
+
+@REALTIME
+def test_the_hole_table_shows_each_holes_slides_as_the_rig_reported_them(tmp_path: Path) -> None:
+    """The "slid" column in Chromium, on a round drilled by the real controller and simulated
+    rig: a rig file that counts any travel on past 0.1 mm as a slide (every touch's seat gives
+    0.5-1.5 mm in the simulator), so each drilled hole slid at least once. The column shows
+    per hole what the server has from the rig's ``hole_slid`` events, touches and collarings
+    again, none where there were none."""
+    from playwright.sync_api import expect, sync_playwright
+
+    from tests.server_fixtures import PASSWORD, api_session
+
+    rig = (ROOT / "controller" / "rigs" / "zeta_x.toml").read_text()
+    touchy = tmp_path / "touchy.toml"
+    touchy.write_text(
+        rig.replace("slide_travel_m = 0.002\n", "slide_travel_m = 0.0001\n").replace(
+            "seat_give_m = 0.001\n", "seat_give_m = 0.0001\n"
+        )
+    )
+    assert touchy.read_text() != rig
+    with console_up(tmp_path / "data", "--rig", str(touchy)) as (url, one_time, _):
+        c, h = api_session(url, one_time)
+        plan = (ROOT / "plans" / "traelen.json").read_bytes()
+        r = c.post("/api/plans", files={"file": ("traelen.json", plan)}, headers=h)
+        assert r.status_code == 201, r.text
+        rid = c.post("/api/rounds", json={"plan_id": r.json()["id"]}, headers=h).json()["id"]
+        r = c.put(
+            f"/api/rounds/{rid}/excluded", json={"holes": ["3", "4", "5", "6", "7"]}, headers=h
+        )
+        assert r.status_code == 200, r.text
+        assert c.post(f"/api/rounds/{rid}/check", headers=h).status_code == 200
+        for verb, wait_s in (("approve", 30), ("start", 10)):
+            deadline = time.monotonic() + wait_s  # the machine ready: the checklist follows it
+            while (r := c.post(f"/api/rounds/{rid}/{verb}", headers=h)).status_code != 200:
+                assert time.monotonic() < deadline, r.text
+                time.sleep(0.5)
+        deadline = time.monotonic() + 240
+        while (d := c.get(f"/api/rounds/{rid}").json())["status"] != "finished":
+            assert d["status"] == "running" and time.monotonic() < deadline, d["status"]
+            time.sleep(1.0)
+        slid = {x["id"]: (x["slides"], x["recollars"]) for x in d["holes"]}
+        assert all(slid[i][0] >= 1 for i in ("1", "2")), slid  # every touch counted: it slid
+        with sync_playwright() as pw:
+            browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_FLAGS)
+            page = browser.new_page(viewport={"width": 1280, "height": 900})
+            page.set_default_timeout(30_000)
+            expect.set_options(timeout=30_000)
+            try:
+                page.goto(url)
+                page.fill("input[name=username]", "admin")
+                page.fill("input[name=password]", PASSWORD)
+                page.click("button[type=submit]")
+                expect(page.locator("h1")).to_have_text("Rounds")
+                page.goto(f"{url}#/rounds/{rid}")
+                expect(page.locator("#round-status")).to_have_text("finished")
+                for hole, (n, again) in slid.items():
+                    cell = page.locator(f"#holes tr[data-hole='{hole}'] td[data-slides]")
+                    expect(cell).to_have_attribute("data-slides", str(n))
+                    text = (f"{n}×" + (f", collared again {again}×" if again else "")) if n else ""
+                    expect(cell).to_have_text(text)
+                shot(page, "slides")
+            finally:
+                browser.close()
