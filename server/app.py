@@ -25,7 +25,7 @@ from controller.link import ZenohConfig
 from controller.rig_model import load_rig
 from server.api import auth as auth_api
 from server.api import live as live_api
-from server.api import plans, rigs, rounds, surveys
+from server.api import plans, rigs, round_files, rounds, surveys
 from server.auth import ensure_first_admin
 from server.db import open_database
 from server.deps import AppContext
@@ -237,7 +237,14 @@ def create_app(ctx: AppContext, connect_rigs: bool = True) -> FastAPI:
 
     app.openapi = openapi  # type: ignore[method-assign]
 
-    for r in (auth_api.router, plans.router, surveys.router, rounds.router, rigs.router):
+    for r in (
+        auth_api.router,
+        plans.router,
+        surveys.router,
+        rounds.router,
+        round_files.router,
+        rigs.router,
+    ):
         app.include_router(r)
     app.include_router(live_api.router)
     if ctx.settings.viewer:

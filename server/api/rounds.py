@@ -1,32 +1,27 @@
 """Rounds: create from plan + survey + rig, check through the controller, exclude holes, approve,
-start, pause, resume, abort, e-stop; events; the as-drilled survey and the report."""
+start, pause, resume, abort, e-stop; events. (A round's files, its face scan, as-drilled survey
+and report: ``server/api/round_files.py``.)"""
 
 from __future__ import annotations
 
-import hashlib
 from datetime import datetime
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from fastapi import APIRouter, HTTPException, Query, Request, UploadFile
-from fastapi.responses import Response
+from fastapi import APIRouter, HTTPException, Query, Request
 from pydantic import BaseModel, Field, ValidationError
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from controller.approval import holes_digest
-from controller.errors import InputError, JumboError, Problem
-from controller.facescan import MAX_SCAN_BYTES, MIN_POINTS, load_scan, scan_fields, scan_refusal
-from controller.plans.model import MAX_FILE_BYTES
+from controller.errors import JumboError
+from controller.facescan import load_scan, scan_fields
 from controller.predict import predict_holes, predicted_s
-from controller.report_render import render_report
 from controller.sequencer import Phase
 from controller.sequencer.types import HoleTarget
 from controller.sequencing import PlannedSequence, describe, sequence_holes
 from controller.tolerance import DEFAULT_TOLERANCES_M, cannot_hold
 from controller.wire import CheckReply, EventKind
-from server import offload
-from server.api.plans import problems_response
 from server.colours import hole_shown
 from server.db import (
     EventRow,
@@ -50,7 +45,6 @@ from server.deps import (
     Viewer,
     allowed,
 )
-from server.download import attachment
 from server.lanes import in_lane
 from server.rounds import (
     ESTOP_RECORD_ATTEMPTS,
@@ -65,8 +59,6 @@ from server.rounds import (
     placed,
     plan_in_rig,
     record_estop,
-    registration_of,
-    report_for,
     surveyed,
 )
 from server.rounds import RoundStatus as S
@@ -190,7 +182,7 @@ class EventOut(BaseModel):
     received_at: datetime
 
 
-def _round(db: DbDep, round_id: int, change: bool = False) -> RoundRow:
+def round_row(db: DbDep, round_id: int, change: bool = False) -> RoundRow:
     """The round; with ``change``, read under the round's lock, as of now (a request changing
     it waits for another's end, so neither undoes the other nor skips its check)."""
     if change:
@@ -372,10 +364,10 @@ def list_rounds(caller: Viewer, db: DbDep) -> list[RoundOut]:
 
 @router.get("/{round_id}", response_model=RoundDetail)
 def get_round(round_id: PathId, caller: Viewer, db: DbDep, ctx: CtxDep) -> RoundDetail:
-    return detail(db, ctx, _round(db, round_id))
+    return detail(db, ctx, round_row(db, round_id))
 
 
-def _not_started(rnd: RoundRow, what: str) -> None:
+def refuse_if_started(rnd: RoundRow, what: str) -> None:
     if rnd.status not in (S.CREATED, S.CHECKED, S.APPROVED):
         raise HTTPException(409, f"round {rnd.id} is {rnd.status}: cannot {what} it now")
 
@@ -384,8 +376,8 @@ def _not_started(rnd: RoundRow, what: str) -> None:
 def check_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> RoundDetail:
     """Every hole through the rig's inverse kinematics (the controller answers): reachable or
     why not, joints, feeder telescope, estimated boom move times. Voids an approval."""
-    rnd = _round(db, round_id, change=True)
-    _not_started(rnd, "check")
+    rnd = round_row(db, round_id, change=True)
+    refuse_if_started(rnd, "check")
     if ctx.hub is None or not ctx.hub.online(rnd.rig_id):
         raise HTTPException(409, f"rig {rnd.rig_id} is offline: the check needs its controller")
     plan_row = db.get(PlanRow, rnd.plan_id)
@@ -407,10 +399,10 @@ def check_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> R
     if [h.id for h in answer.holes] != [h["id"] for h in asked]:
         raise HTTPException(502, f"rig {rnd.rig_id} answered the check for other holes")
     rnd = _round_after_rig(db, round_id)
-    _not_started(rnd, "check")
+    refuse_if_started(rnd, "check")
     rnd.check = answer.model_dump(mode="json")
     rnd.check_digest = pinned_digest(plan_row, survey)
-    _void_approval(rnd)
+    void_approval(rnd)
     return detail(db, ctx, rnd)
 
 
@@ -419,8 +411,8 @@ def set_excluded(
     round_id: PathId, body: ExcludedIn, caller: Operator, db: DbDep, ctx: CtxDep
 ) -> RoundDetail:
     """The holes the operator leaves out of this round. Voids an approval."""
-    rnd = _round(db, round_id, change=True)
-    _not_started(rnd, "change the exclusions of")
+    rnd = round_row(db, round_id, change=True)
+    refuse_if_started(rnd, "change the exclusions of")
     plan_row = db.get(PlanRow, rnd.plan_id)
     assert plan_row is not None
     ids = {h["id"] for h in plan_row.doc["holes"]}
@@ -431,12 +423,12 @@ def set_excluded(
         raise HTTPException(422, "every hole excluded: nothing left to drill")
     rnd.excluded = sorted(set(body.holes))
     if rnd.status == S.APPROVED:
-        _void_approval(rnd)
+        void_approval(rnd)
     audit(db, caller.name, "exclude", rnd.id, ", ".join(rnd.excluded) or "(none)")
     return detail(db, ctx, rnd)
 
 
-def _void_approval(rnd: RoundRow) -> None:
+def void_approval(rnd: RoundRow) -> None:
     """Back to checked: the approval, who gave it and the drilling order it fixed are gone."""
     rnd.status = S.CHECKED
     rnd.approved_by, rnd.approved_at, rnd.drill_order = None, None, None
@@ -450,8 +442,8 @@ def _refuse_unless_ready(d: RoundDetail, what: str) -> None:
 
 @router.post("/{round_id}/approve", response_model=RoundDetail)
 def approve_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> RoundDetail:
-    rnd = _round(db, round_id, change=True)
-    _not_started(rnd, "approve")
+    rnd = round_row(db, round_id, change=True)
+    refuse_if_started(rnd, "approve")
     d = detail(db, ctx, rnd)
     _refuse_unless_ready(d, "approve")
     # the order and its prediction take up to a second or two: other writers go on meanwhile,
@@ -460,7 +452,7 @@ def approve_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) ->
     order = _drilling_order(ctx, [h for h in d.holes if not h.excluded])
     predicted = _predicted_round_s(db, ctx, rnd, d, order.ids)
     rnd = _round_after_rig(db, round_id)
-    _not_started(rnd, "approve")  # (nothing else changes a round not yet started)
+    refuse_if_started(rnd, "approve")  # (nothing else changes a round not yet started)
     rnd.drill_order = {
         "ids": order.ids,
         "method": order.method,
@@ -513,7 +505,7 @@ def _drilling_order(ctx: AppContext, kept: list[HoleOut]) -> PlannedSequence:
 
 @router.post("/{round_id}/start", response_model=RoundDetail)
 def start_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> RoundDetail:
-    rnd = _round(db, round_id, change=True)
+    rnd = round_row(db, round_id, change=True)
     if rnd.status != S.APPROVED:
         raise HTTPException(409, f"round {rnd.id} is {rnd.status}: approve it first")
     d = detail(db, ctx, rnd)
@@ -590,7 +582,7 @@ def _command(
 ) -> RoundDetail:
     # a resume moves the machine: decided under the round's lock; a pause or an abort stops
     # it: sent at once, waiting for no other change of the round; each recorded under the lock
-    rnd = _round(db, round_id, change=verb == "resume")
+    rnd = round_row(db, round_id, change=verb == "resume")
     if rnd.status not in (S.RUNNING, S.PAUSED, S.FAULT, S.ESTOP):
         raise HTTPException(409, f"round {rnd.id} is {rnd.status}: nothing to {verb}")
     if ctx.hub is None:
@@ -635,13 +627,13 @@ def _estop_caller_and_rig(ctx: AppContext, request: Request, round_id: int) -> t
     """The operator (checked by reading only) and the round's rig."""
     with ctx.db.session() as db:
         caller = allowed(request, db, "operator", touch=False)
-        return caller, _round(db, round_id).rig_id
+        return caller, round_row(db, round_id).rig_id
 
 
 def _estop_answer(ctx: AppContext, round_id: int) -> RoundDetail:
     """The round as it is after an e-stop, by reading only (its record is written after)."""
     with ctx.db.session() as db:
-        d = detail(db, ctx, _round(db, round_id))
+        d = detail(db, ctx, round_row(db, round_id))
     if d.status in (S.RUNNING, S.PAUSED, S.FAULT):
         d.status = S.ESTOP
     return d
@@ -679,7 +671,7 @@ def round_events(
     after: Annotated[int, Query(ge=0, le=2**63 - 1)] = 0,
     limit: Annotated[int, Query(ge=1, le=5000)] = 1000,
 ) -> list[EventOut]:
-    _round(db, round_id)
+    round_row(db, round_id)
     rows = db.scalars(
         select(EventRow)
         .where(EventRow.round_id == round_id, EventRow.id > after)
@@ -687,141 +679,3 @@ def round_events(
         .limit(min(max(limit, 1), 5000))
     ).all()
     return [EventOut.model_validate(r, from_attributes=True) for r in rows]
-
-
-@router.post("/{round_id}/face-scan", response_model=RoundDetail, responses={422: {}})
-def upload_face_scan(
-    round_id: PathId,
-    file: UploadFile,
-    caller: Operator,
-    db: DbDep,
-    ctx: CtxDep,
-    frame: Annotated[Literal["rig", "scanner"], Query()] = "rig",
-) -> Any:
-    """The survey scanner's scan of the face for this round (binary or ASCII PLY), in the rig
-    frame or in the scanner's own (``frame=scanner``: brought into the rig's by the round's
-    survey, whose rig targets the same scanner measured). Read in a worker process; what it says
-    on each hole's axis is kept with the file, and the start sends it with the holes. Voids an
-    approval. Refused, naming the file, when it is no point cloud or covers none of the holes."""
-    rnd = _round(db, round_id)
-    _not_started(rnd, "give a face scan to")
-    raw = file.file.read(MAX_SCAN_BYTES + 1)
-    name = (file.filename or "face-scan.ply")[:200]
-    if len(raw) > MAX_SCAN_BYTES:
-        raise HTTPException(413, f"{name}: larger than {MAX_SCAN_BYTES // (1024 * 1024)} MiB")
-    plan_row = db.get(PlanRow, rnd.plan_id)
-    survey = db.get(SurveyRow, rnd.survey_id) if rnd.survey_id else None
-    assert plan_row is not None
-    T_rig_scan = None
-    if frame == "scanner":
-        if survey is None:
-            raise HTTPException(
-                409,
-                f"{name}: a scan in the scanner's frame needs the round's survey (its rig "
-                "targets place the scanner); this round has none: upload it with frame=rig",
-            )
-        T_rig_scan = registration_of(ctx.rig, survey).rig_fit.T.tolist()
-    plan = plan_in_rig(ctx.rig, plan_row, survey)
-    axes = [(h.id, list(h.collar), list(h.toe)) for h in plan.holes]
-    try:
-        n, fields = offload.run(offload.face_scan_upload, raw, name, T_rig_scan, axes, source=name)
-    except InputError as exc:
-        return problems_response(exc)
-    refused = [
-        Problem(hid, "rock_along_m", why)
-        for hid, f in fields.items()
-        if (
-            why := scan_refusal(
-                f["rock_along_m"],
-                f["slope_deg"],
-                ctx.rig.feeder.approach_clearance_m,
-                ctx.rig.control.approach_slow_zone_m,
-            )
-        )
-    ]
-    if refused:  # the rig would refuse the start for these: say so now, naming the holes
-        return problems_response(InputError(name, refused))
-    on = sum(f["rock_along_m"] is not None for f in fields.values())
-    if on == 0:
-        why = (
-            f"none of the round's {len(axes)} holes has {MIN_POINTS} scanned points within 5 cm "
-            f"of its axis near its collar: is it this face, and in the {frame} frame?"
-        )
-        return problems_response(InputError(name, [Problem(None, "(file)", why)]))
-    # the parse took a while: the round as it is now, under its lock (approved or started
-    # meanwhile: refused, or its approval voided below, never a stale copy written back)
-    rnd = _round(db, round_id, change=True)
-    _not_started(rnd, "give a face scan to")
-    db.add(
-        FaceScanRow(
-            round_id=rnd.id,
-            filename=name,
-            frame=frame,
-            n_points=n,
-            holes=fields,
-            source=raw,
-            sha256=hashlib.sha256(raw).hexdigest(),
-            created_by=caller.name,
-        )
-    )
-    if rnd.status == S.APPROVED:  # the approach changes with the scan: approve it again
-        _void_approval(rnd)
-    audit(db, caller.name, "face-scan", rnd.id, f"{name}: {n} points, {on} of {len(axes)} holes")
-    db.flush()
-    return detail(db, ctx, rnd)
-
-
-@router.post("/{round_id}/as-drilled", response_model=RoundDetail, responses={422: {}})
-def upload_as_drilled(
-    round_id: PathId, file: UploadFile, caller: Operator, db: DbDep, ctx: CtxDep
-) -> Any:
-    """The scanner's as-drilled survey of the round (JSON, CSV or IREDES DRPQual, rig frame);
-    the report uses it instead of the controller's own estimate. (On a worker thread.)"""
-    rnd = _round(db, round_id)
-    raw = file.file.read(MAX_FILE_BYTES + 1)
-    name = file.filename or "as-drilled"
-    if len(raw) > MAX_FILE_BYTES:
-        raise HTTPException(413, f"{name}: larger than {MAX_FILE_BYTES // (1024 * 1024)} MiB")
-    try:
-        doc = offload.run(offload.as_drilled_upload, raw, name, source=name)  # in a worker process
-        surveyed(db, ctx.rig, rnd, doc)  # comparable with the round's plan (its frame), or 422
-    except InputError as exc:
-        return problems_response(exc)
-    except JumboError as exc:
-        raise HTTPException(422, f"{name}: {exc}") from None
-    rnd = _round(db, round_id, change=True)  # as it is now: the parse took a while
-    rnd.as_drilled = doc.model_dump(mode="json", exclude_none=True)
-    rnd.as_drilled_source = f"survey upload {name[:40]} by {caller.name}"
-    audit(db, caller.name, "as-drilled", rnd.id, name[:200])
-    return detail(db, ctx, rnd)
-
-
-_MEDIA = {
-    "json": "application/json",
-    "csv": "text/csv",
-    "html": "text/html",
-    "iredes": "application/xml",
-}
-
-
-@router.get("/{round_id}/report")
-def round_report(
-    round_id: PathId,
-    caller: Viewer,
-    db: DbDep,
-    ctx: CtxDep,
-    format: Literal["json", "csv", "html", "iredes"] = "json",
-    download: bool = False,
-) -> Response:
-    """The hole accuracy report: per hole dx, dy, dz, e (paper eq. 19), summary, plots (HTML)."""
-    rnd = _round(db, round_id)
-    got = report_for(db, ctx.rig, rnd)
-    if got is None:
-        raise HTTPException(409, f"round {round_id} has no drilled hole yet")
-    report, source = got
-    body = render_report(report, format)
-    headers = {"X-Jumbo-As-Drilled-Source": source.encode("ascii", "replace").decode()}
-    if download:
-        ext = {"iredes": "xml"}.get(format, format)
-        headers["Content-Disposition"] = attachment(f"round-{round_id}-report.{ext}")
-    return Response(body, media_type=_MEDIA[format], headers=headers)
