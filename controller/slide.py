@@ -18,7 +18,8 @@ and at least
 
 (the seat gave all it can; the scan's slope reads up to ``δα`` = :data:`SLOPE_ERROR_DEG` off the
 rock's, tested in ``tests/controller/test_facescan.py``). Without a slope (no scan, a scan no
-longer trusted, or a facet the scan calls nearly square) the size is unknown. The joint encoders
+longer trusted, a facet the scan calls nearly square or nearly along the feed) the size is
+unknown. The joint encoders
 never see a slide (the structure yields, the cylinders are locked).
 
 What to do (:attr:`Slide.beyond`, :attr:`Slide.surely_beyond`): a slide estimated beyond the
@@ -36,6 +37,9 @@ MIN_SLOPE_DEG = 2.0
 """Below this the scan's slope (good to a few degrees) says nothing of the slide's size."""
 SLOPE_ERROR_DEG = 4.0
 """How far the scan's slope at a hole may be from the rock's (the face scan's tested bound)."""
+MAX_SLOPE_DEG = 80.0
+"""Above this the facet lies nearly along the feed: within the scan's error ``tan α`` runs off
+towards infinity, so neither the slide's size nor its least is known."""
 
 
 @dataclass(frozen=True)
@@ -74,9 +78,9 @@ def slide_at_contact(
     if not travel_m > travel_allowed_m:  # NaN: no slide read off a reading that is none
         return None
     limit = limit_m if tolerance_m is None else min(limit_m, 0.5 * tolerance_m)
-    if slope_deg is None or not slope_deg >= MIN_SLOPE_DEG:
+    if slope_deg is None or not MIN_SLOPE_DEG <= slope_deg <= MAX_SLOPE_DEG:
         return Slide(travel_m, None, None, limit)
-    steepest = math.radians(min(slope_deg + SLOPE_ERROR_DEG, 89.0))
+    steepest = math.radians(slope_deg + SLOPE_ERROR_DEG)
     lateral = max(travel_m - seat_give_m, 0.0) / math.tan(math.radians(slope_deg))
     least = (travel_m - travel_allowed_m) / math.tan(steepest)
     return Slide(travel_m, lateral, least, limit)

@@ -182,7 +182,17 @@ class Ingest:
     def _follow(self, rid: int, st: wire.State, doc: dict[str, object], changed: bool) -> None:
         """The round's status from the rig's phase: on a new phase, and again every
         :data:`FOLLOW_AGAIN_S` if the status disagrees with it (read first: a round that
-        agrees, a finished one, is not written every second)."""
+        agrees, a finished one, is not written every second). Dropped if the rig has since
+        gone on to another phase of the round (IDLE says nothing): that state's own follow is
+        queued after this one, and this one, run after an operator's record of the newer phase
+        (a pause), would write over it."""
+        latest = self.ctx.hub.states.get(st.rig_id) if self.ctx.hub is not None else None
+        if (
+            latest is not None
+            and latest.round_id == st.round_id
+            and latest.phase not in (st.phase, "IDLE")
+        ):
+            return
         with self.ctx.db.session() as db:
             sent = started_here(db, rid, st.rig_id, st.round_id)
             if sent is None:

@@ -20,6 +20,7 @@ from enum import StrEnum
 from typing import Any
 
 from sqlalchemy import select
+from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import Session
 
 from controller.errors import JumboError
@@ -33,11 +34,13 @@ from controller.timing import hole_phase_s
 from controller.wire import CheckReply, EventKind
 from server.db import (
     AuditRow,
+    Database,
     EventRow,
     FaceScanRow,
     PlanRow,
     RoundRow,
     SurveyRow,
+    lock_again,
     lock_for_change,
     utcnow,
 )
@@ -159,6 +162,34 @@ def audit(
     db.add(
         AuditRow(username=user, action=action, round_id=round_id, detail=detail, at=at or utcnow())
     )
+
+
+def round_to_record(db: Session, round_id: int) -> RoundRow | None:
+    """The round read again under its lock, to record what its rig has just done (a start, a
+    pause, an abort, a resume, a reset), with :func:`~server.db.lock_again`'s patience.
+
+    ``None`` if another request of this server keeps the round, or the database stays locked,
+    past that patience. The rig has acted all the same, so the request is not refused with
+    "nothing changed": the caller audits it on its own (:func:`audit_apart`) and leaves the
+    round's status to the rig's phase, which the event worker follows within a second
+    (``server/ingest.py``)."""
+    try:
+        lock_again(db, "rounds", round_id)
+    except OperationalError:
+        db.rollback()
+        return None
+    rnd = db.get(RoundRow, round_id, populate_existing=True)
+    assert rnd is not None  # rounds are never deleted
+    return rnd
+
+
+def audit_apart(
+    database: Database, user: str, action: str, round_id: int | None, detail: str
+) -> None:
+    """The audit of what a rig did, in a unit of work of its own: when the round could not be
+    had to record it with (:func:`round_to_record`)."""
+    note = f"{detail}; the round's status left to the rig's phase (the round was busy)"
+    database.run(lambda s: audit(s, user, action, round_id, note.lstrip("; ")))
 
 
 @dataclass(frozen=True)

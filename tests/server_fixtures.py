@@ -144,6 +144,8 @@ class ReadyRig:
     def __init__(self) -> None:
         self.started: list[str] = []
         self.start_holes: list[dict[str, Any]] = []
+        self.states: dict[str, wire.State] = {}
+        """The rigs' last states, as the server's hub keeps them: none heard from yet."""
 
     def online(self, rig_id: str) -> bool:
         return True

@@ -9,7 +9,7 @@ from pydantic import BaseModel
 from sqlalchemy.orm import Session
 
 from controller import wire
-from server.db import RoundRow, lock_again, utcnow
+from server.db import utcnow
 from server.deps import AppContext, Caller, CtxDep, DbDep, Operator, Viewer, allowed
 from server.lanes import in_lane
 from server.rounds import (
@@ -17,8 +17,10 @@ from server.rounds import (
     STOPPED,
     RoundStatus,
     audit,
+    audit_apart,
     record_estop,
     round_of_controller_id,
+    round_to_record,
     started_here,
 )
 
@@ -114,12 +116,19 @@ def reset_rig(rig_id: str, caller: Operator, db: DbDep, ctx: CtxDep) -> dict[str
     st = ctx.hub.state(rig_id)
     named = round_of_controller_id(st.round_id) if st else None
     rid = started_here(db, named, rig_id, st.round_id if st else None)
-    rnd = None
-    if rid:  # what the rig did, recorded under the round's lock, as the round is now
-        lock_again(db, "rounds", rid)
-        rnd = db.get(RoundRow, rid, populate_existing=True)
+    rnd = round_to_record(db, rid) if rid else None  # to record what the rig did, as it is now
     phase = reply.data.get("phase")
+    what = f"rig {rig_id}: {reply.reason or phase}"
+    if rid and rnd is None:  # the rig has reset: said, not refused
+        audit_apart(ctx.db, caller.name, "reset", rid, what)
+        return {
+            "ok": True,
+            "rig_id": rig_id,
+            "round_id": rid,
+            "phase": phase,
+            "reason": reply.reason,
+        }
     if rnd is not None and rnd.status in STOPPED and phase == "PAUSED":
         rnd.status = RoundStatus.PAUSED
-    audit(db, caller.name, "reset", rid, f"rig {rig_id}: {reply.reason or phase}")
+    audit(db, caller.name, "reset", rid, what)
     return {"ok": True, "rig_id": rig_id, "round_id": rid, "phase": phase, "reason": reply.reason}

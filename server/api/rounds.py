@@ -52,6 +52,7 @@ from server.rounds import (
     TERMINAL,
     ConflictError,
     audit,
+    audit_apart,
     checklist,
     holes_for_controller,
     latest_face_scan,
@@ -59,6 +60,7 @@ from server.rounds import (
     placed,
     plan_in_rig,
     record_estop,
+    round_to_record,
     surveyed,
 )
 from server.rounds import RoundStatus as S
@@ -195,7 +197,9 @@ def round_row(db: DbDep, round_id: int, change: bool = False) -> RoundRow:
 
 def _round_after_rig(db: DbDep, round_id: int) -> RoundRow:
     """The round read again under its lock once the rig has answered, or a slow computation
-    (the approval's order) is done: the request went :func:`~server.db.away_from_database`
+    (the approval's order) is done, for what moves nothing (a check, an approval: refused
+    with a 503 when the round stays busy; what the rig did goes by
+    :func:`~server.rounds.round_to_record`): the request went :func:`~server.db.away_from_database`
     meanwhile, and the rig's events may have moved its status since; what the rig did is
     recorded with patience for a busy database."""
     lock_again(db, "rounds", round_id)
@@ -540,11 +544,15 @@ def start_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> R
     )
     if not reply.ok:
         raise HTTPException(409, f"rig {rig_id} refused the start: {reply.reason}")
-    rnd = _round_after_rig(db, round_id)
-    if rnd.status == S.APPROVED:  # else the rig's own events moved it on already
-        rnd.status = S.RUNNING
-    audit(db, caller.name, "start", rnd.id, f"{len(holes)} holes{scanned}; {note}")
-    return detail(db, ctx, rnd)
+    note = f"{len(holes)} holes{scanned}; {note}"
+    now = round_to_record(db, round_id)
+    if now is None:  # the rig drills it: said, not refused
+        audit_apart(ctx.db, caller.name, "start", round_id, note)
+        return detail(db, ctx, round_row(db, round_id))
+    if now.status == S.APPROVED:  # else the rig's own events moved it on already
+        now.status = S.RUNNING
+    audit(db, caller.name, "start", now.id, note)
+    return detail(db, ctx, now)
 
 
 def _with_face_scan(
@@ -596,16 +604,19 @@ def _command(
     reply = ctx.hub.command(rig_id, verb, payload)
     if not reply.ok:
         raise HTTPException(409, f"rig {rig_id} refused {verb}: {reply.reason}")
-    rnd = _round_after_rig(db, round_id)  # as it is now, to record what the rig did
-    if rnd.status in TERMINAL:
+    now = round_to_record(db, round_id)  # as it is now, to record what the rig did
+    if now is None:  # the rig did it: said, not refused
+        audit_apart(ctx.db, caller.name, verb, round_id, "")
+        return detail(db, ctx, round_row(db, round_id))
+    if now.status in TERMINAL:
         pass  # the rig finished or ended it meanwhile: that stays
     elif verb == "resume":
-        if rnd.status_changes == seen:  # no status recorded meanwhile: an e-stop's stays,
-            rnd.status = S.RUNNING  # also one after the rig's running (the same status again)
-    elif not (verb == "pause" and rnd.status in STOPPED):  # a pause lifts no stop
-        rnd.status = {"pause": S.PAUSED, "abort": S.ABORTED}[verb]
-    audit(db, caller.name, verb, rnd.id)
-    return detail(db, ctx, rnd)
+        if now.status_changes == seen:  # no status recorded meanwhile: an e-stop's stays,
+            now.status = S.RUNNING  # also one after the rig's running (the same status again)
+    elif not (verb == "pause" and now.status in STOPPED):  # a pause lifts no stop
+        now.status = {"pause": S.PAUSED, "abort": S.ABORTED}[verb]
+    audit(db, caller.name, verb, now.id)
+    return detail(db, ctx, now)
 
 
 @router.post("/{round_id}/pause", response_model=RoundDetail)

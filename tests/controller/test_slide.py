@@ -8,10 +8,10 @@ import math
 from hypothesis import given
 from hypothesis import strategies as st
 
-from controller.slide import MIN_SLOPE_DEG, SLOPE_ERROR_DEG, slide_at_contact
+from controller.slide import MAX_SLOPE_DEG, MIN_SLOPE_DEG, SLOPE_ERROR_DEG, slide_at_contact
 
 travel = st.floats(-0.2, 0.2, allow_nan=False)
-slope = st.one_of(st.none(), st.floats(0.0, 89.0))
+slope = st.one_of(st.none(), st.floats(0.0, 90.0))  # the wire allows 0-90 degrees
 tolerance = st.one_of(st.none(), st.floats(0.005, 0.2))
 allowed = st.floats(0.0005, 0.01)
 limit = st.floats(0.005, 0.1)
@@ -27,7 +27,8 @@ def test_a_slide_is_read_exactly_when_the_travel_exceeds_the_seats_give(
     if slide is None:
         return
     assert slide.limit_m == (lim if tol is None else min(lim, tol / 2))
-    if alpha is None or alpha < MIN_SLOPE_DEG:  # unknown: never taken as small, never skipped
+    if alpha is None or not MIN_SLOPE_DEG <= alpha <= MAX_SLOPE_DEG:
+        # unknown (nearly square, or nearly along the feed): never taken as small, never skipped
         assert slide.lateral_m is None and slide.least_m is None
         assert slide.beyond and not slide.surely_beyond
         return
@@ -35,7 +36,7 @@ def test_a_slide_is_read_exactly_when_the_travel_exceeds_the_seats_give(
     # a = s tan(alpha) beyond the seat's give, back again
     assert math.isclose(slide.lateral_m * math.tan(math.radians(alpha)), t - g, rel_tol=1e-9)
     # the least: all the allowance given, the facet as steep as the scan's error allows
-    steepest = math.radians(min(alpha + SLOPE_ERROR_DEG, 89.0))
+    steepest = math.radians(alpha + SLOPE_ERROR_DEG)
     assert math.isclose(slide.least_m * math.tan(steepest), t - ok, rel_tol=1e-9)
     assert 0.0 < slide.least_m <= slide.lateral_m
     assert slide.beyond == (slide.lateral_m > slide.limit_m)

@@ -19,8 +19,9 @@ import pytest
 from fastapi.testclient import TestClient
 from sqlalchemy import select
 
+import server.db
 from controller import wire
-from server.db import EventRow, RoundRow, lock_for_change
+from server.db import AuditRow, EventRow, RoundRow, away_from_database, lock_for_change
 from server.ingest import FOLLOW_AGAIN_S, Ingest
 from tests.server_fixtures import PASSWORD, ReadyRig, Served, login, serve
 
@@ -37,8 +38,6 @@ class SlowRig(ReadyRig):
         self.slow = slow
         self.asked = threading.Event()
         self.go = threading.Event()
-        self.states: dict[str, wire.State] = {}
-        """What the server's hub keeps of the rigs' states: none heard from this one."""
 
     def command(self, rig_id: str, verb: str, payload: Any = None, timeout_s: float = 5.0) -> Any:
         if verb in self.slow:
@@ -237,18 +236,136 @@ def test_the_round_shows_each_holes_slides_and_how_often_it_was_collared_again(
     assert all((x["slides"], x["recollars"]) == (0, 0) for k, x in holes.items() if k != "3")
 
 
-def _rig_in(srv: Served, ingest: Ingest, rid: int, phase: str, status: str) -> None:
-    """The rig's states in ``phase`` reach the server (every 0.1 s, as a rig's do) until it
-    has followed them to ``status``."""
+class LatchedRig(ReadyRig):
+    """A rig in e-stop on round ``name``, which its reset leaves paused."""
+
+    def __init__(self, srv: Served, rid: int) -> None:
+        super().__init__()
+        self.now = _state(srv, rid, "ESTOP")
+
+    def state(self, rig_id: str, max_age_s: float = 2.0) -> wire.State:
+        return self.now
+
+    def command(self, rig_id: str, verb: str, payload: Any = None, timeout_s: float = 5.0) -> Any:
+        if verb == "reset":
+            return wire.Reply(ok=True, data={"phase": "PAUSED"})
+        return super().command(rig_id, verb, payload, timeout_s)
+
+
+@pytest.mark.parametrize(
+    ("verb", "phase"), [("pause", "PAUSED"), ("abort", "ABORTED"), ("reset", "PAUSED")]
+)
+def test_what_the_rig_did_while_another_request_kept_the_round_is_answered_and_audited(
+    srv: Served, verb: str, phase: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A pause, an abort or a rig's reset the rig obeyed, while another request keeps the round
+    past the lock's patience (a start or a resume waiting on a slow rig): the rig has acted, so
+    the answer is no 503 "nothing changed" and the act is audited; the status follows the rig's
+    phase."""
+    srv.ctx.hub = ReadyRig()  # type: ignore[assignment]
+    c, h = srv.as_("operator")
+    rid = _running(srv)
+    path = f"/api/rounds/{rid}/{verb}"
+    if verb == "reset":
+        _rig_in(srv, Ingest(srv.ctx), rid, "ESTOP", "estop")
+        srv.ctx.hub = LatchedRig(srv, rid)  # type: ignore[assignment]
+        path = "/api/rigs/r1/reset"
+    monkeypatch.setattr(server.db, "LOCK_TIMEOUT_S", 0.5)  # the patience, shortened
+    holding, release = threading.Event(), threading.Event()
+
+    def keep() -> None:
+        with srv.ctx.db.session() as s:
+            lock_for_change(s, "rounds", rid, hold=True)
+            away_from_database(s)  # as a request waiting on its rig
+            holding.set()
+            release.wait(30)
+
+    keeper, _ = _in_thread(keep)
+    assert holding.wait(10)
+    try:
+        r = c.post(path, headers=h)
+    finally:
+        release.set()
+        keeper.join(15)
+    assert r.status_code == 200, r.text
+    with srv.ctx.db.session() as s:
+        rows = s.scalars(
+            select(AuditRow).where(AuditRow.round_id == rid, AuditRow.action == verb)
+        ).all()
+        assert [x.username for x in rows] == ["olga"]
+        assert "left to the rig's phase" in rows[0].detail
+    _rig_in(srv, Ingest(srv.ctx), rid, phase, phase.lower())
+
+
+class QueuedRig(ReadyRig):
+    """A ready rig whose hub queues the event worker's jobs until the test runs them."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.jobs: list[Any] = []
+
+    def defer(self, job: Any) -> None:
+        self.jobs.append(job)
+
+    def heard(self, ingest: Ingest, st: wire.State) -> None:
+        """As the hub does with a state: kept as the rig's last, then handed to the ingest."""
+        self.states[st.rig_id] = st
+        ingest.on_state(st)
+
+    def run_jobs(self) -> None:
+        jobs, self.jobs = self.jobs, []
+        for job in jobs:
+            job()
+
+
+def test_a_state_queued_before_the_rig_paused_does_not_write_over_the_pauses_record(
+    srv: Served,
+) -> None:
+    """The worker is behind: the rig's drilling state waits in its queue while the rig pauses
+    and the operator's pause is recorded. Run after that record, the drilling state's follow
+    would write ``running`` over it (until the paused state's own follow came); the rig's last
+    state is paused, so the stale follow is dropped and the round stays paused throughout."""
+    srv.ctx.hub = ReadyRig()  # type: ignore[assignment]
+    rid = _running(srv)
+    rig = QueuedRig()
+    srv.ctx.hub = rig  # type: ignore[assignment]
+    ingest = Ingest(srv.ctx)
+    rig.heard(ingest, _state(srv, rid, "MOVE"))
+    rig.run_jobs()
+    rig.heard(ingest, _state(srv, rid, "DRILL"))  # a drilling state, still queued when ...
+    rig.states["r1"] = _state(srv, rid, "PAUSED")  # ... the rig pauses
+    with srv.ctx.db.session() as s:  # and the operator's pause is recorded
+        lock_for_change(s, "rounds", rid, hold=True)
+        rnd = s.get(RoundRow, rid, populate_existing=True)
+        assert rnd is not None
+        rnd.status = "paused"
+    rig.run_jobs()
+    assert _status(srv, rid) == "paused"
+    rig.heard(ingest, _state(srv, rid, "PAUSED"))
+    rig.run_jobs()
+    assert _status(srv, rid) == "paused"
+    rig.heard(ingest, _state(srv, rid, "DRILL"))  # resumed: followed as ever
+    rig.run_jobs()
+    assert _status(srv, rid) == "running"
+
+
+def _state(srv: Served, rid: int, phase: str) -> wire.State:
+    """A state of the rig drilling round ``rid``, in ``phase``."""
     with srv.ctx.db.session() as s:
         rnd = s.get(RoundRow, rid)
         assert rnd is not None
         name = rnd.rig_round
-    st = wire.State(
+    return wire.State(
         rig_id="r1", t_s=0.0, phase=phase, round_id=name, hole="1", joints=(0.0,) * 6,
         q7_m=0.0, rock_drill_m=0.0, valves=(0,) * 8, faults=(), drilled=(), skipped=(),
         supervised=True, machine_ok=True,
     )  # fmt: skip
+
+
+def _rig_in(srv: Served, ingest: Ingest, rid: int, phase: str, status: str) -> None:
+    """The rig's states in ``phase`` reach the server (every 0.1 s, as a rig's do) until it
+    has followed them to ``status``."""
+    st = _state(srv, rid, phase)
     deadline = time.monotonic() + 10
     while True:
         ingest.on_state(st)

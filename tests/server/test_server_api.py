@@ -456,6 +456,9 @@ def test_the_live_view_shows_a_rigs_state_only_under_a_round_sent_to_it(srv: Ser
     server sent that round to that rig; another rig's state naming it never does."""
 
     class Now:
+        def __init__(self) -> None:
+            self.states: dict[str, wire.State] = {}  # the hub's last states: none kept
+
         def defer(self, job: Any) -> None:
             job()
 
