@@ -259,7 +259,7 @@ class Database:
                 with self.session() as s:
                     return work(s)
             except OperationalError as exc:
-                if i == attempts - 1 or not _busy(exc):
+                if i == attempts - 1 or not lock_busy(exc):
                     raise
                 time.sleep(min(0.05 * 2**i, 1.0))
         raise AssertionError("unreachable")
@@ -284,7 +284,9 @@ class HeldElsewhereError(OperationalError):
         super().__init__(f"hold {what} {key}", None, TimeoutError(why))
 
 
-def lock_for_change(db: Session, what: str, key: int = 0, hold: bool = False) -> None:
+def lock_for_change(
+    db: Session, what: str, key: int = 0, hold: bool = False, timeout_s: float = LOCK_TIMEOUT_S
+) -> None:
     """Make this unit of work the only one changing ``what`` ("users"; "rounds" with the round's
     id as ``key``) until it ends. Take it before reading what a check needs (the last admin,
     a name taken, a round's state and exclusions), or two requests at once both pass the check,
@@ -300,8 +302,8 @@ def lock_for_change(db: Session, what: str, key: int = 0, hold: bool = False) ->
     - the database's. SQLite reads in autocommit until a write, so ``FOR UPDATE`` means nothing
       there: an empty ``UPDATE`` takes its one write lock (other writers wait, up to
       :data:`BUSY_TIMEOUT_S`). PostgreSQL: a transaction-scoped advisory lock per ``what`` and
-      ``key`` (another round's changes do not wait), waited for at most :data:`LOCK_TIMEOUT_S`
-      (then an error: the request's 503, nothing changed)."""
+      ``key`` (another round's changes do not wait), waited for at most ``timeout_s``
+      (:data:`LOCK_TIMEOUT_S`; then an error: the request's 503, nothing changed)."""
     if hold:
         held: set[tuple[str, str, int]] = db.info.setdefault(HELD, set())
         record = (str(db.get_bind().engine.url), what, key)
@@ -314,7 +316,7 @@ def lock_for_change(db: Session, what: str, key: int = 0, hold: bool = False) ->
     if db.get_bind().dialect.name == "sqlite":
         db.execute(text("UPDATE users SET id = id WHERE 0"))
     else:
-        db.execute(text(f"SET LOCAL lock_timeout = '{int(LOCK_TIMEOUT_S * 1000)}ms'"))
+        db.execute(text(f"SET LOCAL lock_timeout = '{max(int(timeout_s * 1000), 1)}ms'"))
         db.execute(
             text("SELECT pg_advisory_xact_lock(:k, :n)"), {"k": CHANGE_LOCKS[what], "n": key}
         )
@@ -341,13 +343,13 @@ def lock_again(db: Session, what: str, key: int, attempts: int = 5) -> None:
             lock_for_change(db, what, key, hold=True)
             return
         except OperationalError as exc:
-            if i == attempts - 1 or not _busy(exc) or isinstance(exc, HeldElsewhereError):
+            if i == attempts - 1 or not lock_busy(exc) or isinstance(exc, HeldElsewhereError):
                 raise
             db.rollback()
             time.sleep(min(0.05 * 2**i, 1.0))
 
 
-def _busy(exc: OperationalError) -> bool:
+def lock_busy(exc: OperationalError) -> bool:
     """A lock another unit of work holds: SQLite's "database is locked", PostgreSQL's lock
     timeout (SQLSTATE 55P03: "canceling statement due to lock timeout"), this process's hold."""
     text = str(exc.orig or exc).lower()

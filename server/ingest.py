@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from sqlalchemy import select
+from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import Session
 
 from controller import wire
@@ -19,7 +20,7 @@ from controller.errors import JumboError
 from controller.plans import load_plan
 from controller.plans.asdrilled import validate_as_drilled
 from controller.wire import EventKind
-from server.db import PlanRow, RoundRow, SurveyRow, lock_for_change
+from server.db import LOCK_TIMEOUT_S, PlanRow, RoundRow, SurveyRow, lock_busy, lock_for_change
 from server.deps import AppContext
 from server.rounds import (
     RoundStatus,
@@ -42,6 +43,14 @@ FOLLOW_AGAIN_S = 1.0
 phase changes: a command's record written out of the rig's order (a pause that reached the rig
 before a resume, recorded after it), or a follow the database refused while busy, is set right
 within a second of the rig's next state."""
+
+
+FOLLOW_LOCK_TIMEOUT_S = 0.5
+"""How long a follow waits for its round's lock. On PostgreSQL a start or a resume keeps it while
+its rig answers (up to about 7 s), and the one event worker serves every rig: a follow that
+waited that long held back every rig's events. It gives up instead; the next state follows
+within :data:`FOLLOW_AGAIN_S`. (A finish and an e-stop's record wait, with :meth:`Database.run`'s
+patience: they must be written.)"""
 
 
 class Ingest:
@@ -201,7 +210,13 @@ class Ingest:
                 seen = db.get(RoundRow, sent)
                 if seen is None or not status_disagrees(seen, st.phase):
                     return
-            rnd = _round_to_change(db, sent)
+            try:
+                rnd = _round_to_change(db, sent, FOLLOW_LOCK_TIMEOUT_S)
+            except OperationalError as exc:
+                if not lock_busy(exc):
+                    raise
+                db.rollback()  # the round is being changed: followed at the rig's next state
+                return
             if rnd is not None and apply_state(rnd, st.phase, doc) and self.ctx.live is not None:
                 self.ctx.live.publish(rid, {"type": "status", "status": rnd.status})
 
@@ -248,11 +263,13 @@ class Ingest:
             log.warning("round %s: simulated survey not imported: %s", rnd.id, exc)
 
 
-def _round_to_change(db: Session, round_id: int) -> RoundRow | None:
+def _round_to_change(
+    db: Session, round_id: int, timeout_s: float = LOCK_TIMEOUT_S
+) -> RoundRow | None:
     """The round as of now, under its database lock (:func:`~server.db.lock_for_change`, without
     the requests' in-process hold: the worker never waits on a rig's answer), so an operator's
     pause recorded at the same moment cannot write over the rig's ``finished``, nor this over
     theirs. Requests hold the lock only briefly on SQLite; on PostgreSQL a start or resume of
     the same round holds it while its rig answers."""
-    lock_for_change(db, "rounds", round_id)
+    lock_for_change(db, "rounds", round_id, timeout_s=timeout_s)
     return db.get(RoundRow, round_id, populate_existing=True)

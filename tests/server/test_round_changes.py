@@ -22,7 +22,7 @@ from sqlalchemy import select
 import server.db
 from controller import wire
 from server.db import AuditRow, EventRow, RoundRow, away_from_database, lock_for_change
-from server.ingest import FOLLOW_AGAIN_S, Ingest
+from server.ingest import FOLLOW_AGAIN_S, FOLLOW_LOCK_TIMEOUT_S, Ingest
 from tests.server_fixtures import PASSWORD, ReadyRig, Served, login, serve
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -347,6 +347,46 @@ def test_a_state_queued_before_the_rig_paused_does_not_write_over_the_pauses_rec
     rig.heard(ingest, _state(srv, rid, "DRILL"))  # resumed: followed as ever
     rig.run_jobs()
     assert _status(srv, rid) == "running"
+
+
+def test_a_follow_gives_up_on_a_round_a_change_keeps_and_follows_it_after(
+    srv: Served, database_url: str
+) -> None:
+    """A start or a resume keeps its round while its rig answers; on PostgreSQL its lock too.
+    The event worker's follow of that round gives up within FOLLOW_LOCK_TIMEOUT_S rather than
+    hold back every rig's events for the seconds the rig takes (SQLite: the change committed
+    away, the follow is written at once), and the rig's next state follows it once it is done."""
+    srv.ctx.hub = ReadyRig()  # type: ignore[assignment]
+    rid = _running(srv)
+    rig = QueuedRig()
+    srv.ctx.hub = rig  # type: ignore[assignment]
+    ingest = Ingest(srv.ctx)
+    holding, release = threading.Event(), threading.Event()
+
+    def keep() -> None:
+        with srv.ctx.db.session() as s:
+            lock_for_change(s, "rounds", rid, hold=True)
+            away_from_database(s)  # as a start waiting on its rig
+            holding.set()
+            release.wait(30)
+
+    keeper, _ = _in_thread(keep)
+    assert holding.wait(10)
+    try:
+        rig.heard(ingest, _state(srv, rid, "PAUSED"))
+        t0 = time.monotonic()
+        rig.run_jobs()
+        took = time.monotonic() - t0
+        meanwhile = _status(srv, rid)
+    finally:
+        release.set()
+        keeper.join(15)
+    assert took < FOLLOW_LOCK_TIMEOUT_S + 1.0, f"the follow waited {took:.1f} s"
+    assert meanwhile == ("paused" if database_url.startswith("sqlite") else "running")
+    time.sleep(FOLLOW_AGAIN_S)
+    rig.heard(ingest, _state(srv, rid, "PAUSED"))  # the same phase, its next check
+    rig.run_jobs()
+    assert _status(srv, rid) == "paused"
 
 
 def _state(srv: Served, rid: int, phase: str) -> wire.State:
