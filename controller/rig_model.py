@@ -202,7 +202,9 @@ class ControlConfig(_Assumed):
     slide_limit_m: float = Field(default=0.02, gt=0)
     """A slide estimated beyond this (or beyond half the hole's tolerance) is collared again."""
     recollar_tries: int = Field(default=2, ge=0, le=5)
-    """How many times a hole is collared again before it is skipped with the reason."""
+    """How many times a hole is collared again after a slide beyond its limit. Then a slide
+    beyond it even at its least skips the hole with the reason; any other is drilled from that
+    last, slowest touch (``controller/slide.py``)."""
     recollar_backoff_m: float = Field(default=0.03, gt=0)
     """How far the feeder telescope backs off the rock before it collars again."""
 

@@ -18,9 +18,10 @@ and at least
 
 (the seat gave all it can; the scan's slope reads up to ``δα`` = :data:`SLOPE_ERROR_DEG` off the
 rock's, tested in ``tests/controller/test_facescan.py``). Without a slope (no scan, a scan no
-longer trusted, a facet the scan calls nearly square or nearly along the feed) the size is
-unknown. The joint encoders
-never see a slide (the structure yields, the cylinders are locked).
+longer trusted, a facet the scan calls nearly along the feed) neither is known; on a facet the
+scan calls nearly square the size is unknown (``tan α`` within the scan's error is as good as
+0) but its least is not. The joint encoders never see a slide (the structure yields, the
+cylinders are locked).
 
 What to do (:attr:`Slide.beyond`, :attr:`Slide.surely_beyond`): a slide estimated beyond the
 hole's limit, or of unknown size, is collared again; once the tries are spent, only a slide that
@@ -34,7 +35,8 @@ import math
 from dataclasses import dataclass
 
 MIN_SLOPE_DEG = 2.0
-"""Below this the scan's slope (good to a few degrees) says nothing of the slide's size."""
+"""Below this the scan's slope (good to a few degrees) says nothing of the slide's size; its
+least, with the facet as steep as the scan's error allows, still holds."""
 SLOPE_ERROR_DEG = 4.0
 """How far the scan's slope at a hole may be from the rock's (the face scan's tested bound)."""
 MAX_SLOPE_DEG = 80.0
@@ -78,9 +80,10 @@ def slide_at_contact(
     if not travel_m > travel_allowed_m:  # NaN: no slide read off a reading that is none
         return None
     limit = limit_m if tolerance_m is None else min(limit_m, 0.5 * tolerance_m)
-    if slope_deg is None or not MIN_SLOPE_DEG <= slope_deg <= MAX_SLOPE_DEG:
+    if slope_deg is None or not 0.0 <= slope_deg <= MAX_SLOPE_DEG:  # NaN too
         return Slide(travel_m, None, None, limit)
-    steepest = math.radians(slope_deg + SLOPE_ERROR_DEG)
+    least = (travel_m - travel_allowed_m) / math.tan(math.radians(slope_deg + SLOPE_ERROR_DEG))
+    if slope_deg < MIN_SLOPE_DEG:
+        return Slide(travel_m, None, least, limit)
     lateral = max(travel_m - seat_give_m, 0.0) / math.tan(math.radians(slope_deg))
-    least = (travel_m - travel_allowed_m) / math.tan(steepest)
     return Slide(travel_m, lateral, least, limit)

@@ -31,6 +31,7 @@ from typing import Literal
 import numpy as np
 
 from controller.plans.model import HoleType
+from controller.slide import Slide
 
 DEFAULT_TOLERANCES_M: dict[HoleType, float] = {
     HoleType.CONTOUR: 0.03,
@@ -103,6 +104,31 @@ def verdict_at_contact(
     return (
         "within",
         f"collar {e_mm:.0f} mm off its plan (+ {band * 1e3:.0f} mm), tolerance {tol_mm:.0f} mm",
+    )
+
+
+def kept_slide_verdict(
+    e_rig_m: float, tolerance_m: float, sigma_m: float | None, slide: Slide
+) -> tuple[Verdict, str]:
+    """A collar :func:`verdict_at_contact` calls ``within``, on a touch whose front slid and was
+    drilled all the same (``controller/slide.py``): the front may stand the slide's size ``s``
+    off where the encoders put it, in a direction they cannot see::
+
+        within    e_rig + 2 σ_reg + s ≤ tol
+        at risk   otherwise, and always when s is unknown"""
+    band = HOLD_SIGMAS * (sigma_m or 0.0)
+    tol_mm, e_mm = tolerance_m * 1e3, e_rig_m * 1e3
+    s = slide.lateral_m
+    if s is not None and e_rig_m + band + s <= tolerance_m:
+        return "within", (
+            f"collar {e_mm:.0f} mm off its plan (+ {band * 1e3:.0f} mm, + a slide of about "
+            f"{s * 1e3:.0f} mm), tolerance {tol_mm:.0f} mm"
+        )
+    size = "of a size the scan cannot tell" if s is None else f"about {s * 1e3:.0f} mm"
+    least = "" if slide.least_m is None else f", at least {slide.least_m * 1e3:.0f} mm"
+    return "at risk", (
+        f"collar {e_mm:.0f} mm off its plan by the encoders, but the front slid on its touch "
+        f"({size}{least}) in a direction they cannot see; tolerance {tol_mm:.0f} mm"
     )
 
 

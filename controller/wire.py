@@ -268,7 +268,8 @@ class HoleSlid(EventData):
     limit_m: float
     action: Literal["recollar", "kept", "skip"]
     """Collared again, slower; drilled there (within the hole's limit, or the tries spent on a
-    slide of unknown size); or the hole skipped (the tries spent on one known beyond it)."""
+    slide not beyond it for sure: of unknown size, or beyond it only by the estimate); or the
+    hole skipped (the tries spent on one beyond it even at its least)."""
 
 
 class HoleDrilled(EventData):

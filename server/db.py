@@ -303,7 +303,10 @@ def lock_for_change(
       there: an empty ``UPDATE`` takes its one write lock (other writers wait, up to
       :data:`BUSY_TIMEOUT_S`). PostgreSQL: a transaction-scoped advisory lock per ``what`` and
       ``key`` (another round's changes do not wait), waited for at most ``timeout_s``
-      (:data:`LOCK_TIMEOUT_S`; then an error: the request's 503, nothing changed)."""
+      (:data:`LOCK_TIMEOUT_S`; then an error: the request's 503, nothing changed). The hold is
+      waited for :data:`LOCK_TIMEOUT_S`, SQLite's write lock :data:`BUSY_TIMEOUT_S`, whatever
+      ``timeout_s`` says: requests keep SQLite's lock only briefly (they commit it away while
+      their rig answers)."""
     if hold:
         held: set[tuple[str, str, int]] = db.info.setdefault(HELD, set())
         record = (str(db.get_bind().engine.url), what, key)

@@ -42,6 +42,12 @@ class AppContext:
     command_key: bytes | None = None
     """The master key (``settings.command_key_file``): each rig's key, derived from it, signs
     the commands that can move that rig."""
+    stops_not_followed: dict[int, int] = field(default_factory=dict)
+    """Round id → how often its rig stopped (PAUSED, FAULT, ESTOP) while another request kept
+    the round, so that the event worker's follow gave up (``server/ingest.py``). A start or a
+    resume that waited on its rig meanwhile then leaves the status to the rig's phase, as it
+    does when a status was written meanwhile (``rounds.status_changes``). Written by the one
+    event worker only."""
 
     def approval(
         self, verb: str, rig_id: str, round_id: str, by: str, holes: str = ""

@@ -23,6 +23,7 @@ from controller.wire import EventKind
 from server.db import LOCK_TIMEOUT_S, PlanRow, RoundRow, SurveyRow, lock_busy, lock_for_change
 from server.deps import AppContext
 from server.rounds import (
+    STOP_PHASES,
     RoundStatus,
     apply_state,
     plan_in_rig,
@@ -46,11 +47,14 @@ within a second of the rig's next state."""
 
 
 FOLLOW_LOCK_TIMEOUT_S = 0.5
-"""How long a follow waits for its round's lock. On PostgreSQL a start or a resume keeps it while
+"""How long a follow waits for its round's lock on PostgreSQL. A start or a resume keeps it while
 its rig answers (up to about 7 s), and the one event worker serves every rig: a follow that
 waited that long held back every rig's events. It gives up instead; the next state follows
-within :data:`FOLLOW_AGAIN_S`. (A finish and an e-stop's record wait, with :meth:`Database.run`'s
-patience: they must be written.)"""
+within :data:`FOLLOW_AGAIN_S`, and a stop it gave up on is noted for the start or resume
+(``AppContext.stops_not_followed``), which then writes no ``running`` over it. (SQLite: those
+requests commit its lock away while their rig answers; a follow waits at most its busy
+timeout. A finish and an e-stop's record wait, with :meth:`Database.run`'s patience: they must
+be written.)"""
 
 
 class Ingest:
@@ -216,6 +220,9 @@ class Ingest:
                 if not lock_busy(exc):
                     raise
                 db.rollback()  # the round is being changed: followed at the rig's next state
+                if st.phase in STOP_PHASES:  # a start or resume waiting on the rig must know
+                    missed = self.ctx.stops_not_followed
+                    missed[sent] = missed.get(sent, 0) + 1
                 return
             if rnd is not None and apply_state(rnd, st.phase, doc) and self.ctx.live is not None:
                 self.ctx.live.publish(rid, {"type": "status", "status": rnd.status})

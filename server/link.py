@@ -38,6 +38,22 @@ from server.heartbeat import HEARTBEAT_PRIORITY, HEARTBEAT_SEND_LATE_S, Heartbea
 
 log = logging.getLogger("jumbo.server")
 
+NO_REPLY = "no_reply"
+"""In the data of the refusal :meth:`RigHub.command` makes when no reply came (the rig's own
+replies never reach the API with it: they are the rig's)."""
+
+
+def no_reply(rig_id: str, timeout_s: float) -> Reply:
+    """What :meth:`RigHub.command` answers when the rig said nothing within ``timeout_s``: the
+    command may have reached it, and it may have acted (:func:`unanswered`)."""
+    reason = f"no reply from rig {rig_id} within {timeout_s} s"
+    return Reply(ok=False, reason=reason, data={NO_REPLY: True})
+
+
+def unanswered(reply: Reply) -> bool:
+    """Whether ``reply`` is :func:`no_reply`'s: not a refusal by the rig."""
+    return not reply.ok and reply.data.get(NO_REPLY) is True
+
 
 def _attached(sample: zenoh.Sample) -> bytes | None:
     att = sample.attachment
@@ -290,8 +306,12 @@ class RigHub:
             ):
                 self._refuse(key, "reply not signed by the rig's controller")
                 continue
-            return wire.parse(Reply, answer)
-        return Reply(ok=False, reason=f"no reply from rig {rig_id} within {timeout_s} s")
+            reply = wire.parse(Reply, answer)
+            if NO_REPLY in reply.data:  # the rig's answer is an answer, whatever it says
+                data = {k: v for k, v in reply.data.items() if k != NO_REPLY}
+                reply = reply.model_copy(update={"data": data})
+            return reply
+        return no_reply(rig_id, timeout_s)
 
     def close(self, timeout_s: float = 5.0) -> None:
         """Stop the heartbeat and the worker and close the session, waiting at most about

@@ -77,6 +77,8 @@ PHASE_STATUS = {
     "FAULT": S.FAULT,
     "ESTOP": S.ESTOP,
 }
+STOP_PHASES = tuple(p for p, status in PHASE_STATUS.items() if status in (S.PAUSED, *STOPPED))
+"""The rig's phases that stop a round without ending it."""
 
 
 class ConflictError(JumboError):
@@ -184,11 +186,17 @@ def round_to_record(db: Session, round_id: int) -> RoundRow | None:
 
 
 def audit_apart(
-    database: Database, user: str, action: str, round_id: int | None, detail: str
+    database: Database,
+    user: str,
+    action: str,
+    round_id: int | None,
+    detail: str,
+    why: str = "the round was busy",
 ) -> None:
-    """The audit of what a rig did, in a unit of work of its own: when the round could not be
-    had to record it with (:func:`round_to_record`)."""
-    note = f"{detail}; the round's status left to the rig's phase (the round was busy)"
+    """The audit of what a rig did, or may have done, in a unit of work of its own: when the
+    round could not be had to record it with (:func:`round_to_record`), or the rig did not
+    answer (``why``)."""
+    note = f"{detail}; the round's status left to the rig's phase ({why})"
     database.run(lambda s: audit(s, user, action, round_id, note.lstrip("; ")))
 
 

@@ -25,8 +25,8 @@ from controller.sequencer.types import (
     Outputs,
     Phase,
 )
-from controller.slide import slide_at_contact
-from controller.tolerance import Verdict, along_across, verdict_at_contact
+from controller.slide import Slide, slide_at_contact
+from controller.tolerance import Verdict, along_across, kept_slide_verdict, verdict_at_contact
 from controller.trajectory import TrajectoryError
 from controller.workspace import retracting_clearance
 
@@ -58,12 +58,17 @@ FEED_SLACK_M = 0.01
 """How far behind that the feed may be before the boom stops: a centimetre (100 counts)."""
 
 
-def collared(hole: HoleTarget, front_m: np.ndarray, q7_m: float) -> wire.HoleCollared:
+def collared(
+    hole: HoleTarget, front_m: np.ndarray, q7_m: float, slid: Slide | None = None
+) -> wire.HoleCollared:
     """The hole's collar as the controller measured it (the feeder front on the rock), split
     along and across the planned axis â, with the live tolerance verdict where the hole has a
     tolerance::
 
-        d = planned − front,   e_along = d · â,   e_across = ‖d − e_along â‖"""
+        d = planned − front,   e_along = d · â,   e_across = ‖d − e_along â‖
+
+    ``slid``: a slide kept at this touch (``controller/slide.py``). The encoders do not see it,
+    nor its direction: a ``within`` it could take past the tolerance is ``at risk``."""
     d = np.array(hole.collar_m) - front_m
     e = float(np.linalg.norm(d))
     along, across = along_across(d, hole.collar_m, hole.toe_m)
@@ -71,6 +76,8 @@ def collared(hole: HoleTarget, front_m: np.ndarray, q7_m: float) -> wire.HoleCol
     why = ""
     if hole.tolerance_m is not None:
         verdict, why = verdict_at_contact(e, along, hole.tolerance_m, hole.registration_sigma_m)
+        if slid is not None and verdict == "within":
+            verdict, why = kept_slide_verdict(e, hole.tolerance_m, hole.registration_sigma_m, slid)
     return wire.HoleCollared(
         hole=hole.id,
         collar_rig_m=wire.vec3(front_m),
@@ -163,6 +170,7 @@ class Phases(RoundState):
             scanned = self._scan_trusted and hole.rock_along_m is not None
             self._by_scan, self._touched, self._q7_touch = scanned, False, None
             self._touches, self._backoff_to, self._recollar_m_s = 1, None, None
+            self._slide_kept = None
             self._feed_speed_m_s = self._touch_m_s = 0.0
             self._contact_ext = contact_ext + ((hole.rock_along_m or 0.0) if scanned else 0.0)
             self._slow_zone_m = (
@@ -368,7 +376,7 @@ class Phases(RoundState):
             if not self.paper_faithful and self._slid(hole, fb):
                 return
             front = self.rig.feeder_front_m(fb.q, fb.q7_m)
-            self._event(collared(hole, front, fb.q7_m))
+            self._event(collared(hole, front, fb.q7_m, self._slide_kept))
             self._drill_r0 = fb.rock_drill_m
             self._q7_contact = fb.q7_m
             self._collar_rig_m = front
@@ -428,13 +436,16 @@ class Phases(RoundState):
             )
         )
         if action == "kept":
+            self._slide_kept = slide
             return False
         if action == "skip":
-            assert slide.lateral_m is not None and slide.least_m is not None  # surely beyond
-            sideways = (
-                f"about {slide.lateral_m * 100:.1f} cm sideways, "
-                f"at least {slide.least_m * 100:.1f} cm"
+            assert slide.least_m is not None  # surely beyond
+            about = (
+                "of a size the scan's slope cannot tell"
+                if slide.lateral_m is None  # a facet scanned nearly square
+                else f"about {slide.lateral_m * 100:.1f} cm sideways"
             )
+            sideways = f"{about}, at least {slide.least_m * 100:.1f} cm"
             touches = "its touch" if self._touches == 1 else f"each of its {self._touches} touches"
             self._skip(
                 hole,

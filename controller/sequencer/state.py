@@ -16,6 +16,7 @@ from controller.predict import HolePrediction, predict_holes, predicted_s
 from controller.rig_model import RigModel
 from controller.sequencer.safety import SafetyMonitor
 from controller.sequencer.types import STOPPED, Emitted, HoleTarget, Outputs, Phase
+from controller.slide import Slide
 from controller.trajectory import JointMove
 from controller.workspace import FaceModel, fit_face
 
@@ -75,6 +76,8 @@ class RoundState:
         met the rock at)."""
         self._touches = 1
         """This hole's touches of the rock so far, this one included (collared again: +1)."""
+        self._slide_kept: Slide | None = None
+        """A slide this hole is drilled from (its verdict at contact counts it)."""
         self._backoff_to: float | None = None
         """Collaring again: the feeder telescope backs off the rock to this extension first."""
         self._backoff_after = 0.0

@@ -9,6 +9,7 @@ from pydantic import BaseModel
 from sqlalchemy.orm import Session
 
 from controller import wire
+from server.api.rounds import refuse_unanswered, unconfirmed
 from server.db import utcnow
 from server.deps import AppContext, Caller, CtxDep, DbDep, Operator, Viewer, allowed
 from server.lanes import in_lane
@@ -84,11 +85,16 @@ async def estop_rig(rig_id: str, request: Request, ctx: CtxDep) -> dict[str, Any
         raise HTTPException(409, "this server has no link to the rigs (started without one)")
     reason = f"console e-stop by {caller.name}"
     reply = await in_lane("estop", hub.command, rig_id, "estop", {"reason": reason})
-    if not reply.ok:
-        raise HTTPException(409, f"rig {rig_id} did not confirm the e-stop: {reply.reason}")
+    at = utcnow()
     st = hub.state(rig_id)
     named = round_of_controller_id(st.round_id) if st else None
-    at = utcnow()
+    if not reply.ok:
+
+        def on_round(db: Session) -> int | None:
+            return started_here(db, named, rig_id, st.round_id if st else None)
+
+        unconfirmed(ctx, caller.name, on_round, at, f"rig {rig_id}: {reply.reason}")
+        raise HTTPException(409, f"rig {rig_id} did not confirm the e-stop: {reply.reason}")
 
     def record(db: Session) -> None:
         rid = started_here(db, named, rig_id, st.round_id if st else None)
@@ -111,11 +117,12 @@ def reset_rig(rig_id: str, caller: Operator, db: DbDep, ctx: CtxDep) -> dict[str
         raise HTTPException(409, "this server has no link to the rigs (started without one)")
     approval = ctx.approval("reset", rig_id, "", caller.name)
     reply = ctx.hub.command(rig_id, "reset", {"by": caller.name, "approval": approval})
-    if not reply.ok:
-        raise HTTPException(409, f"rig {rig_id} refused the reset: {reply.reason}")
     st = ctx.hub.state(rig_id)
     named = round_of_controller_id(st.round_id) if st else None
     rid = started_here(db, named, rig_id, st.round_id if st else None)
+    refuse_unanswered(ctx.db, caller.name, "reset", rid, rig_id, reply)
+    if not reply.ok:
+        raise HTTPException(409, f"rig {rig_id} refused the reset: {reply.reason}")
     rnd = round_to_record(db, rid) if rid else None  # to record what the rig did, as it is now
     phase = reply.data.get("phase")
     what = f"rig {rig_id}: {reply.reason or phase}"

@@ -4,6 +4,7 @@ and report: ``server/api/round_files.py``.)"""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from datetime import datetime
 from typing import Annotated, Any, Literal
 
@@ -24,6 +25,7 @@ from controller.tolerance import DEFAULT_TOLERANCES_M, cannot_hold
 from controller.wire import CheckReply, EventKind
 from server.colours import hole_shown
 from server.db import (
+    Database,
     EventRow,
     FaceScanRow,
     PlanRow,
@@ -46,6 +48,7 @@ from server.deps import (
     allowed,
 )
 from server.lanes import in_lane
+from server.link import unanswered
 from server.rounds import (
     ESTOP_RECORD_ATTEMPTS,
     STOPPED,
@@ -196,12 +199,11 @@ def round_row(db: DbDep, round_id: int, change: bool = False) -> RoundRow:
 
 
 def _round_after_rig(db: DbDep, round_id: int) -> RoundRow:
-    """The round read again under its lock once the rig has answered, or a slow computation
-    (the approval's order) is done, for what moves nothing (a check, an approval: refused
-    with a 503 when the round stays busy; what the rig did goes by
-    :func:`~server.rounds.round_to_record`): the request went :func:`~server.db.away_from_database`
-    meanwhile, and the rig's events may have moved its status since; what the rig did is
-    recorded with patience for a busy database."""
+    """The round read again under its lock once the rig has answered a check, or the
+    approval's slow computation (its order, its prediction) is done: the request went
+    :func:`~server.db.away_from_database` meanwhile, and the rig's events may have moved the
+    status since. For what moves nothing: refused with a 503 when the round stays busy (what
+    a rig did goes by :func:`~server.rounds.round_to_record`, never refused)."""
     lock_again(db, "rounds", round_id)
     rnd = db.get(RoundRow, round_id, populate_existing=True)
     assert rnd is not None  # rounds are never deleted
@@ -438,6 +440,22 @@ def void_approval(rnd: RoundRow) -> None:
     rnd.approved_by, rnd.approved_at, rnd.drill_order = None, None, None
 
 
+def refuse_unanswered(
+    database: Database, user: str, verb: str, round_id: int | None, rig_id: str, reply: Any
+) -> None:
+    """A command the rig did not answer (:func:`server.link.unanswered`) may have reached it
+    and been obeyed: audited as sent (nothing else is written), then a 504 that says so. A
+    command the rig refused is not audited: it did nothing."""
+    if not unanswered(reply):
+        return
+    audit_apart(database, user, verb, round_id, f"sent to rig {rig_id}", reply.reason)
+    raise HTTPException(
+        504,
+        f"rig {rig_id} did not answer the {verb} ({reply.reason}): it may have acted; "
+        "the round's status follows what the rig says next",
+    )
+
+
 def _refuse_unless_ready(d: RoundDetail, what: str) -> None:
     bad = [i for i in d.checklist if not i.ok]
     if bad:
@@ -456,7 +474,7 @@ def approve_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) ->
     order = _drilling_order(ctx, [h for h in d.holes if not h.excluded])
     predicted = _predicted_round_s(db, ctx, rnd, d, order.ids)
     rnd = _round_after_rig(db, round_id)
-    refuse_if_started(rnd, "approve")  # (nothing else changes a round not yet started)
+    refuse_if_started(rnd, "approve")  # (the hold kept other requests off it: the rig's start)
     rnd.drill_order = {
         "ids": order.ids,
         "method": order.method,
@@ -535,6 +553,7 @@ def start_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> R
         for i in ids
     ]
     crid, rig_id, by = rnd.rig_round, rnd.rig_id, rnd.approved_by or caller.name
+    stops = ctx.stops_not_followed.get(round_id, 0)
     away_from_database(db)  # while the scan is read and the rig answers, other writers go on
     scanned = _with_face_scan(db, ctx, rnd, holes)
     ctx.hub.wait_supervised(rig_id)
@@ -542,6 +561,7 @@ def start_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> R
     reply = ctx.hub.command(
         rig_id, "start", {"round_id": crid, "holes": holes, "approval": approval}
     )
+    refuse_unanswered(ctx.db, caller.name, "start", round_id, rig_id, reply)
     if not reply.ok:
         raise HTTPException(409, f"rig {rig_id} refused the start: {reply.reason}")
     note = f"{len(holes)} holes{scanned}; {note}"
@@ -549,7 +569,9 @@ def start_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> R
     if now is None:  # the rig drills it: said, not refused
         audit_apart(ctx.db, caller.name, "start", round_id, note)
         return detail(db, ctx, round_row(db, round_id))
-    if now.status == S.APPROVED:  # else the rig's own events moved it on already
+    # else the rig's own events moved it on already, or it stopped while we waited and the
+    # event worker could not record it then: that is its next state's to write
+    if now.status == S.APPROVED and ctx.stops_not_followed.get(round_id, 0) == stops:
         now.status = S.RUNNING
     audit(db, caller.name, "start", now.id, note)
     return detail(db, ctx, now)
@@ -596,12 +618,14 @@ def _command(
     if ctx.hub is None:
         raise HTTPException(409, "no rig link")
     crid, rig_id, seen = rnd.rig_round, rnd.rig_id, rnd.status_changes
+    stops = ctx.stops_not_followed.get(round_id, 0)
     payload: dict[str, Any] = {"round_id": crid}
     if verb == "resume":  # it moves the machine: signed, once the rig hears this server
         away_from_database(db)  # while the rig answers, other writers go on
         ctx.hub.wait_supervised(rig_id)
         payload["approval"] = ctx.approval("resume", rig_id, crid, caller.name)
     reply = ctx.hub.command(rig_id, verb, payload)
+    refuse_unanswered(ctx.db, caller.name, verb, round_id, rig_id, reply)
     if not reply.ok:
         raise HTTPException(409, f"rig {rig_id} refused {verb}: {reply.reason}")
     now = round_to_record(db, round_id)  # as it is now, to record what the rig did
@@ -611,8 +635,10 @@ def _command(
     if now.status in TERMINAL:
         pass  # the rig finished or ended it meanwhile: that stays
     elif verb == "resume":
-        if now.status_changes == seen:  # no status recorded meanwhile: an e-stop's stays,
-            now.status = S.RUNNING  # also one after the rig's running (the same status again)
+        # no status recorded meanwhile (an e-stop's stays, also one after the rig's running:
+        # the same status again), nor a stop the event worker could not record while we waited
+        if now.status_changes == seen and ctx.stops_not_followed.get(round_id, 0) == stops:
+            now.status = S.RUNNING
     elif not (verb == "pause" and now.status in STOPPED):  # a pause lifts no stop
         now.status = {"pause": S.PAUSED, "abort": S.ABORTED}[verb]
     audit(db, caller.name, verb, now.id)
@@ -650,6 +676,20 @@ def _estop_answer(ctx: AppContext, round_id: int) -> RoundDetail:
     return d
 
 
+def unconfirmed(
+    ctx: AppContext, user: str, round_of: Callable[[Session], int | None], at: Any, why: str
+) -> None:
+    """An e-stop pressed and not confirmed by the rig: on the record all the same, under the
+    round ``round_of`` finds (after the answer, on the rig-event worker, as a confirmed one's
+    record), the round's status untouched."""
+    note = f"not confirmed: {why}"
+
+    def record(db: Session) -> None:
+        audit(db, user, "estop", round_of(db), note, at=at)
+
+    ctx.hub.defer(lambda: ctx.db.run(record, ESTOP_RECORD_ATTEMPTS))
+
+
 @router.post("/{round_id}/estop", response_model=RoundDetail)
 async def estop_round(round_id: PathId, request: Request, ctx: CtxDep) -> RoundDetail:
     """Emergency stop of the round's rig, in any state of the round. The rig is commanded
@@ -662,10 +702,10 @@ async def estop_round(round_id: PathId, request: Request, ctx: CtxDep) -> RoundD
         raise HTTPException(409, "this server has no link to the rigs (started without one)")
     reason = f"console e-stop by {caller.name}"
     reply = await in_lane("estop", hub.command, rig_id, "estop", {"reason": reason})
-    if not reply.ok:
-        raise HTTPException(409, f"rig {rig_id} did not confirm the e-stop: {reply.reason}")
-
     at = utcnow()
+    if not reply.ok:
+        unconfirmed(ctx, caller.name, lambda _: round_id, at, f"rig {rig_id}: {reply.reason}")
+        raise HTTPException(409, f"rig {rig_id} did not confirm the e-stop: {reply.reason}")
 
     def record(db: Session) -> None:
         record_estop(db, caller.name, round_id, at)

@@ -27,20 +27,24 @@ def test_a_slide_is_read_exactly_when_the_travel_exceeds_the_seats_give(
     if slide is None:
         return
     assert slide.limit_m == (lim if tol is None else min(lim, tol / 2))
-    if alpha is None or not MIN_SLOPE_DEG <= alpha <= MAX_SLOPE_DEG:
-        # unknown (nearly square, or nearly along the feed): never taken as small, never skipped
+    if alpha is None or alpha > MAX_SLOPE_DEG:
+        # unknown, nor its least (no slope, or nearly along the feed): never skipped
         assert slide.lateral_m is None and slide.least_m is None
         assert slide.beyond and not slide.surely_beyond
         return
-    assert slide.lateral_m is not None and slide.least_m is not None
-    # a = s tan(alpha) beyond the seat's give, back again
-    assert math.isclose(slide.lateral_m * math.tan(math.radians(alpha)), t - g, rel_tol=1e-9)
+    assert slide.least_m is not None
     # the least: all the allowance given, the facet as steep as the scan's error allows
     steepest = math.radians(alpha + SLOPE_ERROR_DEG)
     assert math.isclose(slide.least_m * math.tan(steepest), t - ok, rel_tol=1e-9)
-    assert 0.0 < slide.least_m <= slide.lateral_m
-    assert slide.beyond == (slide.lateral_m > slide.limit_m)
+    assert slide.least_m > 0.0
     assert slide.surely_beyond == (slide.least_m > slide.limit_m)
+    if alpha < MIN_SLOPE_DEG:  # nearly square: the size unknown, never taken as small
+        assert slide.lateral_m is None and slide.beyond
+        return
+    assert slide.lateral_m is not None and slide.least_m <= slide.lateral_m
+    # a = s tan(alpha) beyond the seat's give, back again
+    assert math.isclose(slide.lateral_m * math.tan(math.radians(alpha)), t - g, rel_tol=1e-9)
+    assert slide.beyond == (slide.lateral_m > slide.limit_m)
     assert not slide.surely_beyond or slide.beyond  # skipped only what is collared again
 
 
@@ -67,3 +71,8 @@ def test_the_rig_files_numbers() -> None:
     far = slide_at_contact(0.012, 5.0, 0.05, 0.002, 0.02, 0.001)
     assert far is not None and far.surely_beyond
     assert slide_at_contact(-0.003, 17.0, 0.05, 0.002, 0.02, 0.001) is None
+    # the review's case: 10 mm on a facet scanned at 1.9 degrees is at least 7 cm, as at 2.0
+    for alpha in (1.9, 2.0):
+        square = slide_at_contact(0.010, alpha, 0.05, 0.002, 0.02, 0.001)
+        assert square is not None and square.least_m is not None
+        assert 0.070 < square.least_m < 0.080 and square.surely_beyond

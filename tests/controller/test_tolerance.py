@@ -10,7 +10,8 @@ from hypothesis import strategies as st
 
 from controller.sequencer import HoleTarget
 from controller.sequencer.phases import collared
-from controller.tolerance import HOLD_SIGMAS, cannot_hold, verdict_at_contact
+from controller.slide import Slide
+from controller.tolerance import HOLD_SIGMAS, cannot_hold, kept_slide_verdict, verdict_at_contact
 
 _tol = st.floats(0.005, 0.5)
 _sigma = st.one_of(st.none(), st.floats(0.0, 0.1))
@@ -44,6 +45,37 @@ def test_the_verdict_at_contact_follows_the_inequalities(
     else:
         assert verdict == "within"
     assert f"tolerance {tol * 1e3:.0f} mm" in why
+
+
+_slide = st.builds(
+    lambda lateral, least: Slide(0.005, lateral, least, 0.02),
+    st.one_of(st.none(), st.floats(0.0, 0.2)),
+    st.one_of(st.none(), st.floats(0.0, 0.2)),
+)
+
+
+@given(e=st.floats(0.0, 0.5), share=st.floats(-1.0, 1.0), tol=_tol, sigma=_sigma, slide=_slide)
+def test_a_kept_slide_is_within_only_if_its_size_cannot_take_the_collar_out(
+    e: float, share: float, tol: float, sigma: float | None, slide: Slide
+) -> None:
+    """The encoders do not see a slide's direction: a collar they call within stays within
+    only if it would with the slide's whole size added; one of unknown size is at risk; the
+    slide never makes a verdict better, nor an at risk or an out any different."""
+    a = np.array([1.0, 0.0, 0.0])
+    front = np.array(_hole(a).collar_m) - e * np.array([share, (1 - share**2) ** 0.5, 0.0])
+    hole = _hole(a, tol, sigma)
+    plain, kept = collared(hole, front, 1.0), collared(hole, front, 1.0, slide)
+    band = HOLD_SIGMAS * (sigma or 0.0)
+    if plain.verdict != "within":
+        assert (kept.verdict, kept.reason) == (plain.verdict, plain.reason)
+        return
+    s = slide.lateral_m
+    fits = s is not None and kept.e_m + band + s <= tol
+    assert kept.verdict == ("within" if fits else "at risk")
+    assert kept.verdict == kept_slide_verdict(kept.e_m, tol, sigma, slide)[0]
+    assert f"tolerance {tol * 1e3:.0f} mm" in kept.reason
+    if not fits:
+        assert "slid on its touch" in kept.reason
 
 
 def _hole(axis: np.ndarray, tol: float | None = 0.03, sigma: float | None = 0.004) -> HoleTarget:

@@ -339,3 +339,13 @@ def test_a_hole_that_slides_on_every_touch_is_skipped_with_the_reason(tmp_path: 
     ids = [h.id for h in plan.holes]
     assert res.drilled == [i for i in ids if i not in skips]
     assert len(lr.sim.drilled) == len(res.drilled)
+    # a kept slide's collar: within only if the slide's whole size could not take it out
+    kept = {e["hole"]: e for e in every if e["action"] == "kept"}
+    assert kept, "no slide was kept: the verdict of one is not tried"
+    collars = {e["hole"]: e for e in res.events if e["kind"] == "hole_collared"}
+    for hole, ev in kept.items():
+        c = collars[hole]
+        fits = ev["lateral_m"] is not None and c["e_m"] + ev["lateral_m"] <= 0.05
+        assert (c["verdict"] == "within") == fits, (hole, c, ev)
+        if not fits and c["verdict"] == "at risk":
+            assert "slid on its touch" in c["reason"], c

@@ -23,6 +23,7 @@ import server.db
 from controller import wire
 from server.db import AuditRow, EventRow, RoundRow, away_from_database, lock_for_change
 from server.ingest import FOLLOW_AGAIN_S, FOLLOW_LOCK_TIMEOUT_S, Ingest
+from server.link import no_reply
 from tests.server_fixtures import PASSWORD, ReadyRig, Served, login, serve
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -420,15 +421,36 @@ def on_sqlite(tmp_path: Path) -> Iterator[Served]:
     yield from serve(tmp_path)
 
 
+def _rig_stops_while_kept(
+    srv: Served, ingest: Ingest, rid: int, phases: list[str], stopped: str, sqlite: bool
+) -> None:
+    """While a request keeps round ``rid`` waiting on its rig, the rig goes through ``phases``,
+    the last a stop. SQLite: the request committed away, each is followed at once. PostgreSQL:
+    the request keeps the round's lock, so each follow gives up (FOLLOW_LOCK_TIMEOUT_S), the
+    stop's noted as not followed."""
+    if sqlite:
+        for phase in phases[:-1]:
+            _rig_in(srv, ingest, rid, phase, "running")
+        _rig_in(srv, ingest, rid, phases[-1], stopped)
+        return
+    before = srv.ctx.stops_not_followed.get(rid, 0)
+    for phase in phases:
+        ingest.on_state(_state(srv, rid, phase))
+    deadline = time.monotonic() + 10
+    while srv.ctx.stops_not_followed.get(rid, 0) == before:
+        assert time.monotonic() < deadline, "the stop's follow never gave up"
+        time.sleep(0.05)
+
+
 @pytest.mark.parametrize(("phase", "stopped"), [("ESTOP", "estop"), ("FAULT", "fault")])
 def test_a_resume_answered_after_the_rig_stopped_again_keeps_the_stop(
-    on_sqlite: Served, phase: str, stopped: str
+    srv: Served, database_url: str, phase: str, stopped: str
 ) -> None:
-    """While the rig answers a resume, it resumes (the server follows it to running) and stops
-    again (back to the status the resume saw): the resume's record must not write ``running``
-    over that stop. (SQLite only: there the rig's events are written while the resume waits on
-    the rig; on PostgreSQL they wait for the round's lock, which the resume holds meanwhile.)"""
-    srv = on_sqlite
+    """While the rig answers a resume, it resumes and stops again: the resume's record must not
+    write ``running`` over that stop. SQLite: the server follows the rig to running and back
+    to the status the resume saw (``rounds.status_changes`` tells). PostgreSQL: the resume
+    keeps the round's lock, the follows give up, and the stop is noted as not followed."""
+    sqlite = database_url.startswith("sqlite")
     srv.ctx.hub = ReadyRig()  # type: ignore[assignment]
     c, h = srv.as_("operator")
     rid = _running(srv)
@@ -438,15 +460,44 @@ def test_a_resume_answered_after_the_rig_stopped_again_keeps_the_stop(
     srv.ctx.hub = rig  # type: ignore[assignment]
     asking, answer = _in_thread(lambda: c.post(f"/api/rounds/{rid}/resume", headers=h))
     assert rig.asked.wait(10)
-    _rig_in(srv, ingest, rid, "MOVE", "running")
-    _rig_in(srv, ingest, rid, phase, stopped)
-    rig.go.set()
-    asking.join(15)
+    try:
+        _rig_stops_while_kept(srv, ingest, rid, ["MOVE", phase], stopped, sqlite)
+    finally:
+        rig.go.set()
+        asking.join(15)
     assert answer[0].status_code == 200, answer[0].text
     assert _status(srv, rid) == stopped
     # with nothing heard from the rig meanwhile, the resume records that the round runs
     r = c.post(f"/api/rounds/{rid}/resume", headers=h)
     assert r.status_code == 200 and r.json()["status"] == "running", r.text
+
+
+def test_a_start_answered_after_the_rig_stopped_is_not_recorded_running(
+    srv: Served, database_url: str
+) -> None:
+    """The rig starts and faults while the server waits for its answer to the start: the start
+    records no ``running`` over it (SQLite: the fault was followed meanwhile; PostgreSQL: it
+    was not, and the round waits for the rig's next state), and that state follows it."""
+    sqlite = database_url.startswith("sqlite")
+    srv.ctx.hub = ReadyRig()  # type: ignore[assignment]
+    c, h = srv.as_("operator")
+    rid = _round(srv)
+    for verb in ("check", "approve"):
+        assert c.post(f"/api/rounds/{rid}/{verb}", headers=h).status_code == 200
+    rig = SlowRig({"start"})
+    srv.ctx.hub = rig  # type: ignore[assignment]
+    ingest = Ingest(srv.ctx)
+    asking, answer = _in_thread(lambda: c.post(f"/api/rounds/{rid}/start", headers=h))
+    assert rig.asked.wait(10)
+    try:
+        _rig_stops_while_kept(srv, ingest, rid, ["MOVE", "FAULT"], "fault", sqlite)
+    finally:
+        rig.go.set()
+        asking.join(15)
+    assert answer[0].status_code == 200, answer[0].text
+    assert _status(srv, rid) == ("fault" if sqlite else "approved")
+    time.sleep(FOLLOW_AGAIN_S)
+    _rig_in(srv, ingest, rid, "FAULT", "fault")
 
 
 def test_a_status_written_out_of_the_rigs_order_is_set_right_by_its_next_state(
@@ -468,3 +519,91 @@ def test_a_status_written_out_of_the_rigs_order_is_set_right_by_its_next_state(
     t0 = time.monotonic()
     _rig_in(srv, ingest, rid, "MOVE", "running")  # the same phase: at its next check
     assert time.monotonic() - t0 < FOLLOW_AGAIN_S + 2.0
+
+
+class SilentRig(ReadyRig):
+    """A rig that says nothing back to ``silent`` verbs, as the hub reports a timeout."""
+
+    def __init__(self, silent: set[str]) -> None:
+        super().__init__()
+        self.silent = silent
+
+    def command(self, rig_id: str, verb: str, payload: Any = None, timeout_s: float = 5.0) -> Any:
+        if verb in self.silent:
+            return no_reply(rig_id, timeout_s)
+        return super().command(rig_id, verb, payload, timeout_s)
+
+
+def _audits(srv: Served, action: str) -> list[AuditRow]:
+    with srv.ctx.db.session() as s:
+        return list(s.scalars(select(AuditRow).where(AuditRow.action == action)).all())
+
+
+@pytest.mark.parametrize("verb", ["start", "pause", "resume", "abort", "reset"])
+def test_a_command_the_rig_did_not_answer_is_on_the_record_and_said_so(
+    srv: Served, verb: str
+) -> None:
+    """No answer is not a refusal: the rig may have acted on it. The command is audited as sent
+    (a 504 says the rig may have acted), the round's status is left to the rig's phase; a
+    command the rig refused is not audited (it did nothing)."""
+    srv.ctx.hub = ReadyRig()  # type: ignore[assignment]
+    c, h = srv.as_("operator")
+    if verb == "start":
+        rid = _round(srv)
+        for step in ("check", "approve"):
+            assert c.post(f"/api/rounds/{rid}/{step}", headers=h).status_code == 200
+    else:
+        rid = _running(srv)
+    before = _status(srv, rid)
+    srv.ctx.hub = SilentRig({verb})  # type: ignore[assignment]
+    path = f"/api/rigs/r1/{verb}" if verb == "reset" else f"/api/rounds/{rid}/{verb}"
+    if verb == "reset":  # the rig is on the round, as its state says
+        st = _state(srv, rid, "ESTOP")
+        srv.ctx.hub.state = lambda rig_id, max_age_s=2.0: st  # type: ignore[method-assign]
+    r = c.post(path, headers=h)
+    assert r.status_code == 504, r.text
+    assert "did not answer" in r.json()["detail"] and "may have acted" in r.json()["detail"]
+    assert _status(srv, rid) == before
+    rows = _audits(srv, verb)
+    if verb == "start":
+        rows = [x for x in rows if x.round_id == rid]
+    said = [x for x in rows if "no reply from rig r1" in x.detail]
+    assert len(said) == 1, [x.detail for x in rows]
+    assert said[0].username == "olga" and said[0].round_id == rid
+    assert "left to the rig's phase" in said[0].detail
+
+    class Refusing(ReadyRig):
+        def command(self, rig_id: str, v: str, payload: Any = None, timeout_s: float = 5.0) -> Any:
+            return (
+                wire.Reply(ok=False, reason="not now")
+                if v == verb
+                else super().command(rig_id, v, payload, timeout_s)
+            )
+
+    srv.ctx.hub = Refusing()  # type: ignore[assignment]
+    r = c.post(path, headers=h)
+    assert r.status_code == 409 and "not now" in r.text, r.text
+    assert len(_audits(srv, verb)) == len(rows)
+
+
+@pytest.mark.parametrize("where", ["round", "rig"])
+def test_an_estop_the_rig_did_not_confirm_is_on_the_record(srv: Served, where: str) -> None:
+    """Pressed, and the rig said nothing: the console says so loudly (409), and the press is
+    audited all the same, the round's status untouched."""
+    srv.ctx.hub = ReadyRig()  # type: ignore[assignment]
+    c, h = srv.as_("operator")
+    rid = _running(srv)
+    srv.ctx.hub = SilentRig({"estop"})  # type: ignore[assignment]
+    st = _state(srv, rid, "DRILL")  # the rig's last word: drilling the round
+    srv.ctx.hub.state = lambda rig_id, max_age_s=2.0: st  # type: ignore[method-assign]
+    path = f"/api/rounds/{rid}/estop" if where == "round" else "/api/rigs/r1/estop"
+    r = c.post(path, headers=h)
+    assert r.status_code == 409 and "did not confirm the e-stop" in r.text, r.text
+    deadline = time.monotonic() + 10
+    while not (rows := _audits(srv, "estop")):  # written on the event worker, after the answer
+        assert time.monotonic() < deadline, "the unconfirmed e-stop was never audited"
+        time.sleep(0.05)
+    assert len(rows) == 1 and rows[0].username == "olga"
+    assert rows[0].detail.startswith("not confirmed: rig r1: no reply from rig r1")
+    assert rows[0].round_id == rid
+    assert _status(srv, rid) == "running"
