@@ -48,6 +48,10 @@ class AppContext:
     resume that waited on its rig meanwhile then leaves the status to the rig's phase, as it
     does when a status was written meanwhile (``rounds.status_changes``). Written by the one
     event worker only."""
+    answered_at: dict[int, float] = field(default_factory=dict)
+    """Round id → the monotonic time its rig last answered a command whose outcome the server
+    records (a start, pause, resume, abort, reset). A state heard before that knows less than
+    the record: its follow is dropped (``server/ingest.py``), the rig's next state followed."""
 
     def approval(
         self, verb: str, rig_id: str, round_id: str, by: str, holes: str = ""

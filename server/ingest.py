@@ -180,7 +180,7 @@ class Ingest:
         due = now - self._followed.get(st.rig_id, -math.inf) >= FOLLOW_AGAIN_S
         if (changed or due) and self.ctx.hub is not None:
             self._phase[st.rig_id], self._followed[st.rig_id] = key, now
-            self.ctx.hub.defer(lambda: self._follow(rid, st, doc, changed))
+            self.ctx.hub.defer(lambda: self._follow(rid, st, doc, changed, now))
 
     def _learn_sent(self, rid: int, st: wire.State) -> None:
         """On the worker: whether round ``rid`` was sent to ``st``'s rig; if so, ``st`` goes out
@@ -192,19 +192,25 @@ class Ingest:
                 self.ctx.live.publish(rid, {"type": "state", "state": st.model_dump(mode="json")})
             self._sent[(str(st.round_id), st.rig_id)] = True
 
-    def _follow(self, rid: int, st: wire.State, doc: dict[str, object], changed: bool) -> None:
+    def _follow(
+        self, rid: int, st: wire.State, doc: dict[str, object], changed: bool, heard_s: float
+    ) -> None:
         """The round's status from the rig's phase: on a new phase, and again every
         :data:`FOLLOW_AGAIN_S` if the status disagrees with it (read first: a round that
-        agrees, a finished one, is not written every second). Dropped if the rig has since
-        gone on to another phase of the round (IDLE says nothing): that state's own follow is
-        queued after this one, and this one, run after an operator's record of the newer phase
-        (a pause), would write over it."""
+        agrees, a finished one, is not written every second). Dropped when it is stale: if the
+        rig has since gone on to another phase of the round (IDLE says nothing), or the state
+        was heard (``heard_s``, monotonic) before the rig answered a command the server then
+        recorded (``AppContext.answered_at``). Run after an operator's record of a pause or a
+        resume, such a state would write over it; the rig's next state is followed instead."""
         latest = self.ctx.hub.states.get(st.rig_id) if self.ctx.hub is not None else None
         if (
             latest is not None
             and latest.round_id == st.round_id
             and latest.phase not in (st.phase, "IDLE")
         ):
+            return
+        if heard_s < self.ctx.answered_at.get(rid, -math.inf):
+            self._phase.pop(st.rig_id, None)  # the next state is followed as a new phase
             return
         with self.ctx.db.session() as db:
             sent = started_here(db, rid, st.rig_id, st.round_id)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 from fastapi import APIRouter, HTTPException, Request
@@ -123,6 +124,8 @@ def reset_rig(rig_id: str, caller: Operator, db: DbDep, ctx: CtxDep) -> dict[str
     refuse_unanswered(ctx.db, caller.name, "reset", rid, rig_id, reply)
     if not reply.ok:
         raise HTTPException(409, f"rig {rig_id} refused the reset: {reply.reason}")
+    if rid:
+        ctx.answered_at[rid] = time.monotonic()  # the rig's states before it: stale
     rnd = round_to_record(db, rid) if rid else None  # to record what the rig did, as it is now
     phase = reply.data.get("phase")
     what = f"rig {rig_id}: {reply.reason or phase}"

@@ -4,6 +4,7 @@ and report: ``server/api/round_files.py``.)"""
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from datetime import datetime
 from typing import Annotated, Any, Literal
@@ -564,6 +565,7 @@ def start_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> R
     refuse_unanswered(ctx.db, caller.name, "start", round_id, rig_id, reply)
     if not reply.ok:
         raise HTTPException(409, f"rig {rig_id} refused the start: {reply.reason}")
+    ctx.answered_at[round_id] = time.monotonic()  # the rig's states before it: stale
     note = f"{len(holes)} holes{scanned}; {note}"
     now = round_to_record(db, round_id)
     if now is None:  # the rig drills it: said, not refused
@@ -628,6 +630,7 @@ def _command(
     refuse_unanswered(ctx.db, caller.name, verb, round_id, rig_id, reply)
     if not reply.ok:
         raise HTTPException(409, f"rig {rig_id} refused {verb}: {reply.reason}")
+    ctx.answered_at[round_id] = time.monotonic()  # the rig's states before it: stale
     now = round_to_record(db, round_id)  # as it is now, to record what the rig did
     if now is None:  # the rig did it: said, not refused
         audit_apart(ctx.db, caller.name, verb, round_id, "")

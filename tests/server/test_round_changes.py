@@ -350,6 +350,40 @@ def test_a_state_queued_before_the_rig_paused_does_not_write_over_the_pauses_rec
     assert _status(srv, rid) == "running"
 
 
+@pytest.mark.parametrize(
+    ("verb", "heard", "recorded"), [("pause", "DRILL", "paused"), ("resume", "PAUSED", "running")]
+)
+def test_a_state_heard_before_the_rig_answered_a_command_does_not_write_over_its_record(
+    srv: Served, verb: str, heard: str, recorded: str
+) -> None:
+    """The worker is behind: a state heard before the rig answered a pause (or a resume) waits
+    in its queue while the operator's command is recorded, and the rig's newer state has not
+    come yet. Run after that record, its follow would write the old phase over it (running
+    over the pause, paused over the resume); it is stale, so it is dropped, and the rig's next
+    state is followed as a new phase."""
+    srv.ctx.hub = ReadyRig()  # type: ignore[assignment]
+    c, h = srv.as_("operator")
+    rid = _running(srv)
+    if verb == "resume":
+        assert c.post(f"/api/rounds/{rid}/pause", headers=h).status_code == 200
+    rig = QueuedRig()
+    srv.ctx.hub = rig  # type: ignore[assignment]
+    ingest = Ingest(srv.ctx)
+    rig.heard(ingest, _state(srv, rid, heard))  # queued: the worker is behind
+    time.sleep(0.01)  # (the monotonic clock moves on before the rig answers)
+    r = c.post(f"/api/rounds/{rid}/{verb}", headers=h)
+    assert r.status_code == 200 and r.json()["status"] == recorded, r.text
+    rig.run_jobs()
+    assert _status(srv, rid) == recorded
+    phase = {"paused": "PAUSED", "running": "MOVE"}[recorded]
+    rig.heard(ingest, _state(srv, rid, phase))  # the rig's own word on it: followed
+    rig.run_jobs()
+    assert _status(srv, rid) == recorded
+    rig.heard(ingest, _state(srv, rid, "FAULT"))  # and what it does next
+    rig.run_jobs()
+    assert _status(srv, rid) == "fault"
+
+
 def test_a_follow_gives_up_on_a_round_a_change_keeps_and_follows_it_after(
     srv: Served, database_url: str
 ) -> None:
