@@ -4,6 +4,7 @@ and report: ``server/api/round_files.py``.)"""
 
 from __future__ import annotations
 
+import logging
 import time
 from collections.abc import Callable
 from datetime import datetime
@@ -15,10 +16,12 @@ from pydantic import BaseModel, Field, ValidationError
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from controller import wire
 from controller.approval import holes_digest
 from controller.errors import JumboError
 from controller.facescan import load_scan, scan_fields
 from controller.predict import predict_holes, predicted_s
+from controller.rig_model import RigModel
 from controller.sequencer import Phase
 from controller.sequencer.types import HoleTarget
 from controller.sequencing import PlannedSequence, describe, sequence_holes
@@ -68,6 +71,8 @@ from server.rounds import (
     surveyed,
 )
 from server.rounds import RoundStatus as S
+
+log = logging.getLogger("jumbo.server")
 
 router = APIRouter(prefix="/api/rounds", tags=["rounds"])
 
@@ -472,8 +477,9 @@ def approve_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) ->
     # the order and its prediction take up to a second or two: other writers go on meanwhile,
     # and no other request changes this round (the hold)
     away_from_database(db)
-    order = _drilling_order(ctx, [h for h in d.holes if not h.excluded])
-    predicted = _predicted_round_s(db, ctx, rnd, d, order.ids)
+    rig, model = _rig_model(ctx, rnd.rig_id)
+    order = _drilling_order(ctx, rig, [h for h in d.holes if not h.excluded])
+    predicted = _predicted_round_s(db, ctx, rig, rnd, d, order.ids)
     rnd = _round_after_rig(db, round_id)
     refuse_if_started(rnd, "approve")  # (the hold kept other requests off it: the rig's start)
     rnd.drill_order = {
@@ -483,6 +489,7 @@ def approve_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) ->
         "plan_order_move_s": order.plan_order_move_s,
         "text": describe(order),
         "predicted_s": predicted,
+        "model": model,
     }
     rnd.status = S.APPROVED
     rnd.approved_by, rnd.approved_at = caller.name, utcnow()
@@ -490,13 +497,37 @@ def approve_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) ->
     return detail(db, ctx, rnd)
 
 
+def _rig_model(ctx: AppContext, rig_id: str) -> tuple[RigModel, str]:
+    """The rig's model as its controller describes itself (a calibrated rig file's corrections
+    included), for the approval's order and prediction, and what it is; the console's own (the
+    packaged drawing) when the rig cannot say. (The rig checks every move itself at the start,
+    whichever model ordered them.)"""
+    if ctx.hub is not None:
+        reply = ctx.hub.command(rig_id, "describe", timeout_s=DESCRIBE_TIMEOUT_S)
+        if reply.ok:
+            try:
+                said = wire.DescribeReply.model_validate(reply.data)
+                rig = RigModel.model_validate(said.rig)
+            except ValueError as exc:
+                log.warning("rig %s: its description is not a rig's (%s)", rig_id, exc)
+            else:
+                calibrated = " (calibrated)" if rig.calibration is not None else ""
+                return rig, f"the rig's own model{calibrated}"
+    return ctx.rig, "the console's model (the rig file's drawing)"
+
+
+DESCRIBE_TIMEOUT_S = 2.0
+"""How long the approval waits for the rig to describe itself before it uses the console's
+model."""
+
+
 def _predicted_round_s(
-    db: Session, ctx: AppContext, rnd: RoundRow, d: RoundDetail, ids: list[str]
+    db: Session, ctx: AppContext, rig: RigModel, rnd: RoundRow, d: RoundDetail, ids: list[str]
 ) -> float:
     """The round's time as the controller will predict it at the start
-    (:mod:`controller.predict`), here from the server's rig model: the holes in this order,
-    with the face scan's values the start will send, from where the boom stands now (its last
-    state; the rig's zeros, as the controller's own, without one)."""
+    (:mod:`controller.predict`), here by the server, with ``rig`` (:func:`_rig_model`): the
+    holes in this order, with the face scan's values the start will send, from where the boom
+    stands now (its last state; the rig's zeros, as the controller's own, without one)."""
     by_id = {h.id: h for h in d.holes}
     holes: list[dict[str, Any]] = [
         {"id": i, "collar": by_id[i].collar_rig_m, "toe": by_id[i].toe_rig_m} for i in ids
@@ -507,16 +538,16 @@ def _predicted_round_s(
         for h in holes
     ]
     st = ctx.hub.state(rnd.rig_id, max_age_s=60.0) if ctx.hub is not None else None
-    q = np.zeros(len(ctx.rig.joints)) if st is None else np.array(st.joints)
-    each = predict_holes(ctx.rig, targets, q)
-    return round(predicted_s(ctx.rig, each, ctx.rig.control.expected_penetration_m_s), 1)
+    q = np.zeros(len(rig.joints)) if st is None else np.array(st.joints)
+    each = predict_holes(rig, targets, q)
+    return round(predicted_s(rig, each, rig.control.expected_penetration_m_s), 1)
 
 
-def _drilling_order(ctx: AppContext, kept: list[HoleOut]) -> PlannedSequence:
-    """The order of the holes to drill: least boom move time under the precedences, or the
-    plan's (the server's ``sequence`` setting; ``controller/sequencing.py``)."""
+def _drilling_order(ctx: AppContext, rig: RigModel, kept: list[HoleOut]) -> PlannedSequence:
+    """The order of the holes to drill, with ``rig``'s model: least boom move time under the
+    precedences, or the plan's (the server's ``sequence`` setting; ``controller/sequencing.py``)."""
     return sequence_holes(
-        ctx.rig,
+        rig,
         [h.id for h in kept],
         np.array([h.collar_rig_m for h in kept]),
         np.array([h.toe_rig_m for h in kept]),

@@ -5,11 +5,15 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
+import numpy as np
 import pytest
 from pydantic import ValidationError
 from sqlalchemy import select
 
+from controller import wire
+from controller.rig_model import RigModel
 from server.db import AuditRow, RoundRow
 from server.settings import Settings
 from tests.server_fixtures import ReadyRig, Served, serve
@@ -117,3 +121,59 @@ def test_the_start_sends_the_order_the_round_was_approved_with(tmp_path: Path) -
             row.drill_order = None
         r = c.post(f"/api/rounds/{rid2}/start", headers=h)
         assert r.status_code == 409 and "approve it again" in r.text, r.text
+
+
+class DescribingRig(ReadyRig):
+    """A ready rig that describes itself with ``rig``, as a controller running its own rig
+    file (a calibrated one, say) does."""
+
+    def __init__(self, rig: RigModel) -> None:
+        super().__init__()
+        self.rig = rig
+
+    def command(self, rig_id: str, verb: str, payload: Any = None, timeout_s: float = 5.0) -> Any:
+        if verb == "describe":
+            said = wire.DescribeReply(rig_id=rig_id, rig=self.rig.model_dump(mode="json"), urdf="")
+            return wire.Reply(ok=True, data=said.model_dump(mode="json"))
+        return super().command(rig_id, verb, payload, timeout_s)
+
+
+def test_the_approval_orders_and_predicts_with_the_rigs_own_model(tmp_path: Path) -> None:
+    """The approval's order and predicted round time use the model the rig describes itself
+    with, and say so; a rig that cannot describe itself gets the console's model. Here the
+    rig's own expects the rock to drill at half the console's speed: the prediction grows by
+    the drilling's time at the console's speed (about 700 s of Trælen's 800-odd)."""
+    plan = (ROOT / "plans" / "traelen.json").read_text()
+    srv: Served
+    for srv in serve(tmp_path / "d"):
+        c, h = srv.as_("operator")
+        drawing = srv.ctx.rig
+        slow = drawing.model_copy(
+            update={
+                "control": drawing.control.model_copy(
+                    update={
+                        "expected_penetration_m_s": drawing.control.expected_penetration_m_s / 2
+                    }
+                )
+            }
+        )
+        orders = {}
+        for name, rig in (("console", ReadyRig()), ("own", DescribingRig(slow))):
+            srv.ctx.hub = rig  # type: ignore[assignment]
+            r = c.post("/api/plans", files={"file": ("t.json", plan)}, headers=h)
+            rid = c.post("/api/rounds", json={"plan_id": r.json()["id"]}, headers=h).json()["id"]
+            c.post(f"/api/rounds/{rid}/check", headers=h).raise_for_status()
+            r = c.post(f"/api/rounds/{rid}/approve", headers=h)
+            assert r.status_code == 200, r.text
+            orders[name] = r.json()["drill_order"]
+        assert orders["console"]["model"].startswith("the console's model")
+        assert orders["own"]["model"] == "the rig's own model"
+        depth_m = sum(
+            float(np.linalg.norm(np.subtract(x["toe"], x["collar"])))
+            for x in json.loads(plan)["holes"]
+        )
+        drilling_s = depth_m / drawing.control.expected_penetration_m_s
+        grown = orders["own"]["predicted_s"] - orders["console"]["predicted_s"]
+        assert grown == pytest.approx(drilling_s, rel=0.05), (grown, drilling_s)
+        return
+    raise AssertionError("no server")

@@ -24,6 +24,7 @@ from fastapi.testclient import TestClient
 from controller.localhost import free_port, wait_port
 from controller.wire import Reply
 from server.throttle import LoginThrottle
+from tests.conftest import alive
 from tests.server_fixtures import PASSWORD, Served, login, serve
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -326,14 +327,31 @@ def test_a_parse_that_never_ends_is_refused_and_its_worker_killed() -> None:
     assert offload.run(abs, -3) == 3  # the pool up
     pool = offload._pool
     assert pool is not None
-    workers = list(pool._processes.values())  # type: ignore[attr-defined]
+    # every worker the pool has while the parse is stuck (one may be spawned for it), by pid:
+    # Process.is_alive() races the pool's own thread reaping the killed worker (os.waitpid
+    # in both: the loser sees ECHILD, which multiprocessing reads as "still running")
+    pids: set[int] = {p.pid for p in pool._processes.values()}  # type: ignore[attr-defined]
+    refused: list[BaseException] = []
+
+    def stuck() -> None:
+        try:
+            offload.run(_time.sleep, 60, source="stuck.json", timeout_s=1.0)
+        except InputError as exc:
+            refused.append(exc)
+
     t0 = _time.monotonic()
-    with pytest.raises(InputError) as err:
-        offload.run(_time.sleep, 60, source="stuck.json", timeout_s=1.0)
+    asking = threading.Thread(target=stuck)
+    asking.start()
+    while asking.is_alive() and offload._pool is pool and _time.monotonic() - t0 < 0.9:
+        pids |= {p.pid for p in dict(pool._processes or {}).values()}  # type: ignore[attr-defined]
+        _time.sleep(0.01)
+    asking.join(15)
     assert _time.monotonic() - t0 < 10
-    assert "stuck.json" in str(err.value) and "longer than 1 s" in str(err.value)
-    for w in workers:
-        w.join(10)
-        assert not w.is_alive()
+    assert len(refused) == 1, "the stuck parse was not refused"
+    assert "stuck.json" in str(refused[0]) and "longer than 1 s" in str(refused[0])
+    deadline = _time.monotonic() + 10
+    while any(alive(pid) for pid in pids):
+        assert _time.monotonic() < deadline, [pid for pid in pids if alive(pid)]
+        _time.sleep(0.05)
     assert offload._pool is not pool
     assert offload.run(abs, -4) == 4

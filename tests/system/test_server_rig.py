@@ -78,6 +78,7 @@ def test_a_round_from_upload_to_report_through_the_real_rig(
     d = c.post(f"/api/rounds/{rid}/approve", headers=h).json()
     assert d["status"] == "approved" and d["approved_by"] == "olga"
     approved_s = d["drill_order"]["predicted_s"]  # the round's time, before the start
+    assert d["drill_order"]["model"].startswith("the rig's own model")  # as it described itself
     r = c.post(f"/api/rounds/{rid}/start", headers=h)
     assert r.status_code == 200 and r.json()["status"] == "running", r.text
     assert c.post(f"/api/rounds/{rid}/start", headers=h).status_code == 409  # not twice

@@ -92,7 +92,7 @@ export async function roundPage(id, session) {
     const parts = [];
     if (started) parts.push(`predicted round time ${minutes(started.data.predicted_s)}`);
     else if (rnd.drill_order && rnd.drill_order.predicted_s != null) {
-      parts.push(`predicted round time ${minutes(rnd.drill_order.predicted_s)} (at the approval, by the server from the rig's drawing; the rig predicts it again at the start)`);
+      parts.push(`predicted round time ${minutes(rnd.drill_order.predicted_s)} (at the approval, by the server with ${rnd.drill_order.model || "the console's model"}; the rig predicts it again at the start)`);
     }
     if (hole && STARTED.includes(rnd.status) && !TERMINAL.includes(rnd.status)) {
       const now = state && typeof state.t_s === "number" ? state.t_s : hole.t_s;
