@@ -89,17 +89,16 @@ async def estop_rig(rig_id: str, request: Request, ctx: CtxDep) -> dict[str, Any
     at = utcnow()
     st = hub.state(rig_id)
     named = round_of_controller_id(st.round_id) if st else None
+
+    def on_round(db: Session) -> int | None:
+        return started_here(db, named, rig_id, st.round_id if st else None)
+
     if not reply.ok:
-
-        def on_round(db: Session) -> int | None:
-            return started_here(db, named, rig_id, st.round_id if st else None)
-
         unconfirmed(ctx, caller.name, on_round, at, f"rig {rig_id}: {reply.reason}")
         raise HTTPException(409, f"rig {rig_id} did not confirm the e-stop: {reply.reason}")
 
     def record(db: Session) -> None:
-        rid = started_here(db, named, rig_id, st.round_id if st else None)
-        record_estop(db, caller.name, rid, at, f"rig {rig_id}")
+        record_estop(db, caller.name, on_round(db), at, f"rig {rig_id}")
 
     hub.defer(
         lambda: ctx.db.run(record, ESTOP_RECORD_ATTEMPTS)
@@ -131,14 +130,8 @@ def reset_rig(rig_id: str, caller: Operator, db: DbDep, ctx: CtxDep) -> dict[str
     what = f"rig {rig_id}: {reply.reason or phase}"
     if rid and rnd is None:  # the rig has reset: said, not refused
         audit_apart(ctx.db, caller.name, "reset", rid, what)
-        return {
-            "ok": True,
-            "rig_id": rig_id,
-            "round_id": rid,
-            "phase": phase,
-            "reason": reply.reason,
-        }
-    if rnd is not None and rnd.status in STOPPED and phase == "PAUSED":
-        rnd.status = RoundStatus.PAUSED
-    audit(db, caller.name, "reset", rid, what)
+    else:
+        if rnd is not None and rnd.status in STOPPED and phase == "PAUSED":
+            rnd.status = RoundStatus.PAUSED
+        audit(db, caller.name, "reset", rid, what)
     return {"ok": True, "rig_id": rig_id, "round_id": rid, "phase": phase, "reason": reply.reason}

@@ -9,6 +9,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import threading
 import time
 from collections.abc import Iterator
@@ -67,6 +68,28 @@ def _in_thread(work: Any) -> tuple[threading.Thread, list[Any]]:
     t = threading.Thread(target=lambda: out.append(work()))
     t.start()
     return t, out
+
+
+@contextlib.contextmanager
+def _kept_by_another_request(srv: Served, rid: int) -> Iterator[None]:
+    """Round ``rid`` kept, for the ``with`` block, as a start or a resume keeps it while its rig
+    answers: this process's hold and, on PostgreSQL, the round's lock (SQLite's committed away)."""
+    holding, release = threading.Event(), threading.Event()
+
+    def keep() -> None:
+        with srv.ctx.db.session() as s:
+            lock_for_change(s, "rounds", rid, hold=True)
+            away_from_database(s)  # as a request waiting on its rig
+            holding.set()
+            release.wait(30)
+
+    keeper, _ = _in_thread(keep)
+    assert holding.wait(10)
+    try:
+        yield
+    finally:
+        release.set()
+        keeper.join(15)
 
 
 def _status(srv: Served, rid: int) -> str:
@@ -272,22 +295,8 @@ def test_what_the_rig_did_while_another_request_kept_the_round_is_answered_and_a
         srv.ctx.hub = LatchedRig(srv, rid)  # type: ignore[assignment]
         path = "/api/rigs/r1/reset"
     monkeypatch.setattr(server.db, "LOCK_TIMEOUT_S", 0.5)  # the patience, shortened
-    holding, release = threading.Event(), threading.Event()
-
-    def keep() -> None:
-        with srv.ctx.db.session() as s:
-            lock_for_change(s, "rounds", rid, hold=True)
-            away_from_database(s)  # as a request waiting on its rig
-            holding.set()
-            release.wait(30)
-
-    keeper, _ = _in_thread(keep)
-    assert holding.wait(10)
-    try:
+    with _kept_by_another_request(srv, rid):
         r = c.post(path, headers=h)
-    finally:
-        release.set()
-        keeper.join(15)
     assert r.status_code == 200, r.text
     with srv.ctx.db.session() as s:
         rows = s.scalars(
@@ -396,26 +405,12 @@ def test_a_follow_gives_up_on_a_round_a_change_keeps_and_follows_it_after(
     rig = QueuedRig()
     srv.ctx.hub = rig  # type: ignore[assignment]
     ingest = Ingest(srv.ctx)
-    holding, release = threading.Event(), threading.Event()
-
-    def keep() -> None:
-        with srv.ctx.db.session() as s:
-            lock_for_change(s, "rounds", rid, hold=True)
-            away_from_database(s)  # as a start waiting on its rig
-            holding.set()
-            release.wait(30)
-
-    keeper, _ = _in_thread(keep)
-    assert holding.wait(10)
-    try:
+    with _kept_by_another_request(srv, rid):
         rig.heard(ingest, _state(srv, rid, "PAUSED"))
         t0 = time.monotonic()
         rig.run_jobs()
         took = time.monotonic() - t0
         meanwhile = _status(srv, rid)
-    finally:
-        release.set()
-        keeper.join(15)
     assert took < FOLLOW_LOCK_TIMEOUT_S + 1.0, f"the follow waited {took:.1f} s"
     assert meanwhile == ("paused" if database_url.startswith("sqlite") else "running")
     time.sleep(FOLLOW_AGAIN_S)
