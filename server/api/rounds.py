@@ -500,20 +500,31 @@ def approve_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) ->
 def _rig_model(ctx: AppContext, rig_id: str) -> tuple[RigModel, str]:
     """The rig's model as its controller describes itself (a calibrated rig file's corrections
     included), for the approval's order and prediction, and what it is; the console's own (the
-    packaged drawing) when the rig cannot say. (The rig checks every move itself at the start,
-    whichever model ordered them.)"""
-    if ctx.hub is not None:
+    packaged drawing) when the rig cannot say, and why it could not, logged and in the text the
+    round page shows. (The rig checks every move itself at the start, whichever model ordered
+    them.)"""
+    if ctx.hub is None:
+        why = "no rig link"
+    else:
         reply = ctx.hub.command(rig_id, "describe", timeout_s=DESCRIBE_TIMEOUT_S)
-        if reply.ok:
+        if not reply.ok:
+            why = (
+                reply.reason
+                if unanswered(reply)
+                else f"rig {rig_id} did not describe itself: {reply.reason[:200] or 'no reason'}"
+            )
+        else:
             try:
                 said = wire.DescribeReply.model_validate(reply.data)
                 rig = RigModel.model_validate(said.rig)
             except ValueError as exc:
+                why = f"rig {rig_id}'s description is not a rig's ({type(exc).__name__})"
                 log.warning("rig %s: its description is not a rig's (%s)", rig_id, exc)
             else:
                 calibrated = " (calibrated)" if rig.calibration is not None else ""
                 return rig, f"the rig's own model{calibrated}"
-    return ctx.rig, "the console's model (the rig file's drawing)"
+    log.warning("approval with the console's model: %s", why)
+    return ctx.rig, f"the console's model (the rig file's drawing: {why})"
 
 
 DESCRIBE_TIMEOUT_S = 2.0

@@ -4,6 +4,7 @@ time under the precedences, or the plan's own), with a rig that answers as a rea
 from __future__ import annotations
 
 import json
+import logging
 from pathlib import Path
 from typing import Any
 
@@ -14,7 +15,9 @@ from sqlalchemy import select
 
 from controller import wire
 from controller.rig_model import RigModel
+from server.api.rounds import DESCRIBE_TIMEOUT_S
 from server.db import AuditRow, RoundRow
+from server.link import no_reply
 from server.settings import Settings
 from tests.server_fixtures import ReadyRig, Served, serve
 
@@ -136,6 +139,59 @@ class DescribingRig(ReadyRig):
             said = wire.DescribeReply(rig_id=rig_id, rig=self.rig.model_dump(mode="json"), urdf="")
             return wire.Reply(ok=True, data=said.model_dump(mode="json"))
         return super().command(rig_id, verb, payload, timeout_s)
+
+
+class SilentRig(ReadyRig):
+    """A ready rig whose describe gets no answer, as the server's hub says of a command the rig
+    did not answer in time (an older controller, or one too busy)."""
+
+    def command(self, rig_id: str, verb: str, payload: Any = None, timeout_s: float = 5.0) -> Any:
+        if verb == "describe":
+            return no_reply(rig_id, timeout_s)
+        return super().command(rig_id, verb, payload, timeout_s)
+
+
+class RefusingRig(ReadyRig):
+    """A ready rig that refuses to describe itself, as a controller older than describe does."""
+
+    def command(self, rig_id: str, verb: str, payload: Any = None, timeout_s: float = 5.0) -> Any:
+        if verb == "describe":
+            return wire.Reply(ok=False, reason="unknown command 'describe'")
+        return super().command(rig_id, verb, payload, timeout_s)
+
+
+def test_an_approval_the_rig_cannot_describe_itself_for_says_why_and_logs_it(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    """No answer to describe within DESCRIBE_TIMEOUT_S: the approval goes on with the console's
+    model, and the round's drill order, the round page's text and the server's log say so and
+    why; a rig that refuses says its reason."""
+    plan = (ROOT / "plans" / "traelen.json").read_text()
+    srv: Served
+    for srv in serve(tmp_path / "d"):
+        c, h = srv.as_("operator")
+        for rig, why in (
+            (SilentRig(), f"no reply from rig {{}} within {DESCRIBE_TIMEOUT_S} s"),
+            (RefusingRig(), "rig {} did not describe itself: unknown command 'describe'"),
+            (ReadyRig(), "rig {}'s description is not a rig's (ValidationError)"),
+        ):
+            srv.ctx.hub = rig  # type: ignore[assignment]
+            r = c.post("/api/plans", files={"file": ("t.json", plan)}, headers=h)
+            rnd = c.post("/api/rounds", json={"plan_id": r.json()["id"]}, headers=h).json()
+            rid, why = rnd["id"], why.format(rnd["rig_id"])
+            c.post(f"/api/rounds/{rid}/check", headers=h).raise_for_status()
+            caplog.clear()
+            with caplog.at_level(logging.WARNING, logger="jumbo.server"):
+                r = c.post(f"/api/rounds/{rid}/approve", headers=h)
+            assert r.status_code == 200, r.text
+            order = r.json()["drill_order"]
+            assert order["model"] == f"the console's model (the rig file's drawing: {why})"
+            assert order["ids"] == [str(i) for i in range(1, 8)]
+            assert order["predicted_s"] > 0
+            logged = [m.getMessage() for m in caplog.records]
+            assert f"approval with the console's model: {why}" in logged, logged
+        return
+    raise AssertionError("no server")
 
 
 def test_the_approval_orders_and_predicts_with_the_rigs_own_model(tmp_path: Path) -> None:

@@ -393,6 +393,31 @@ def test_a_state_heard_before_the_rig_answered_a_command_does_not_write_over_its
     assert _status(srv, rid) == "fault"
 
 
+def test_after_a_dropped_stale_follow_the_rigs_next_state_of_that_phase_is_followed_at_once(
+    srv: Served,
+) -> None:
+    """A drilling state heard before the rig answered a pause is dropped; if the rig's next
+    word is drilling again (another console resumed it, say), that state is followed at once as
+    a new phase, not a second later as a repeat of the one dropped."""
+    srv.ctx.hub = ReadyRig()  # type: ignore[assignment]
+    c, h = srv.as_("operator")
+    rid = _running(srv)
+    rig = QueuedRig()
+    srv.ctx.hub = rig  # type: ignore[assignment]
+    ingest = Ingest(srv.ctx)
+    rig.heard(ingest, _state(srv, rid, "DRILL"))  # queued: the worker is behind
+    t0 = time.monotonic()
+    time.sleep(0.01)  # (the monotonic clock moves on before the rig answers)
+    assert c.post(f"/api/rounds/{rid}/pause", headers=h).json()["status"] == "paused"
+    rig.run_jobs()
+    assert _status(srv, rid) == "paused"  # the stale follow dropped
+    rig.heard(ingest, _state(srv, rid, "DRILL"))  # the rig drills again
+    rig.run_jobs()
+    took = time.monotonic() - t0
+    assert took < FOLLOW_AGAIN_S, f"too slow to tell a new phase from a repeat ({took:.2f} s)"
+    assert _status(srv, rid) == "running"
+
+
 def test_a_follow_gives_up_on_a_round_a_change_keeps_and_follows_it_after(
     srv: Served, database_url: str
 ) -> None:
