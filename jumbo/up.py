@@ -78,7 +78,11 @@ def secret_key_file(data_dir: Path) -> str:
 
 
 def _port_free(host: str, port: int) -> bool:
+    """Whether the console's server can listen on ``host:port``: bound as uvicorn binds it,
+    with ``SO_REUSEADDR``, so a connection of the last run still in TIME_WAIT (a browser's, the
+    server closed it at Ctrl-C: 60 s on Linux) does not read as in use; a listener does."""
     with socket.socket() as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             s.bind((host, port))
         except OSError:
