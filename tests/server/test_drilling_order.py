@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import logging
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -141,23 +142,23 @@ class DescribingRig(ReadyRig):
         return super().command(rig_id, verb, payload, timeout_s)
 
 
-class SilentRig(ReadyRig):
-    """A ready rig whose describe gets no answer, as the server's hub says of a command the rig
-    did not answer in time (an older controller, or one too busy)."""
+class DescribeAnswered(ReadyRig):
+    """A ready rig whose describe is answered ``answer(rig_id, timeout_s)``: no answer (as the
+    server's hub says of a command the rig did not answer in time), or a refusal (as a
+    controller older than describe gives)."""
+
+    def __init__(self, answer: Callable[[str, float], wire.Reply]) -> None:
+        super().__init__()
+        self.answer = answer
 
     def command(self, rig_id: str, verb: str, payload: Any = None, timeout_s: float = 5.0) -> Any:
         if verb == "describe":
-            return no_reply(rig_id, timeout_s)
+            return self.answer(rig_id, timeout_s)
         return super().command(rig_id, verb, payload, timeout_s)
 
 
-class RefusingRig(ReadyRig):
-    """A ready rig that refuses to describe itself, as a controller older than describe does."""
-
-    def command(self, rig_id: str, verb: str, payload: Any = None, timeout_s: float = 5.0) -> Any:
-        if verb == "describe":
-            return wire.Reply(ok=False, reason="unknown command 'describe'")
-        return super().command(rig_id, verb, payload, timeout_s)
+def _refused(rig_id: str, timeout_s: float) -> wire.Reply:
+    return wire.Reply(ok=False, reason="unknown command 'describe'")
 
 
 def test_an_approval_the_rig_cannot_describe_itself_for_says_why_and_logs_it(
@@ -171,8 +172,11 @@ def test_an_approval_the_rig_cannot_describe_itself_for_says_why_and_logs_it(
     for srv in serve(tmp_path / "d"):
         c, h = srv.as_("operator")
         for rig, why in (
-            (SilentRig(), f"no reply from rig {{}} within {DESCRIBE_TIMEOUT_S} s"),
-            (RefusingRig(), "rig {} did not describe itself: unknown command 'describe'"),
+            (DescribeAnswered(no_reply), f"no reply from rig {{}} within {DESCRIBE_TIMEOUT_S} s"),
+            (
+                DescribeAnswered(_refused),
+                "rig {} did not describe itself: unknown command 'describe'",
+            ),
             (ReadyRig(), "rig {}'s description is not a rig's (ValidationError)"),
         ):
             srv.ctx.hub = rig  # type: ignore[assignment]
