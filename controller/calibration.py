@@ -19,6 +19,11 @@ the residuals in metres). Data whose scaled Jacobian has a condition number over
 ``MAX_CONDITION`` is refused, naming the parameters of the least-determined combination: the
 poses do not tell those apart. M (the feed's mounting) is taken as drawn: its error is that of
 the last joints in another form.
+
+Poses also measured with the feed pressed at its drilling force (:func:`pressing_poses`) give
+the feed's turn under load, ``δ = (a_p h + b_p) û + (a_y l + b_y) ẑ``
+(:meth:`~controller.rig_model.RigModel.feed_tilt_rad`), by linear least squares of the measured
+turns (:func:`identify_feed_tilt`).
 """
 
 from __future__ import annotations
@@ -32,6 +37,7 @@ from scipy.optimize import least_squares
 
 from controller.errors import CalibrationError
 from controller.kinematics import fk
+from controller.reach import check_holes
 from controller.rig_model import RigModel, droop_rad
 
 MAX_CONDITION = 1e6
@@ -48,6 +54,9 @@ class Measurement:
     """``(6,)``."""
     targets_m: np.ndarray
     """``(k, 3)``, in the order of the target points on the feed."""
+    loaded_targets_m: np.ndarray | None = None
+    """``(k, 3)``: the same targets with the feed pressed at its drilling feed force against a
+    block at its front (``None``: not measured at this pose)."""
 
 
 @dataclass(frozen=True)
@@ -61,6 +70,8 @@ class Calibration:
     residual_max_m: float
     poses: int
     condition: float
+    feed_tilt: FeedTilt | None = None
+    """The feed's turn under the feed force, where poses were measured loaded."""
 
     def value(self, name: str) -> float:
         return float(self.values[self.names.index(name)])
@@ -203,9 +214,88 @@ def identify(
     cov_u = np.linalg.inv(J.T @ J) * sigma_m**2
     sigma = np.sqrt(np.diag(cov_u)) * scale
     dist = np.linalg.norm(r.reshape(-1, 3), axis=1)
+    tilt = identify_feed_tilt(rig, geometry(rig, x), data, sigma_m, points_fs)
     return Calibration(
-        names, x, sigma, float(np.sqrt(np.mean(dist**2))), float(dist.max()), len(data), cond
+        names, x, sigma, float(np.sqrt(np.mean(dist**2))), float(dist.max()), len(data), cond, tilt
     )
+
+
+FEED_TILT_NAMES = ("feed_tilt.a_p", "feed_tilt.b_p", "feed_tilt.a_y", "feed_tilt.b_y")
+MIN_LOADED_POSES = 4
+
+
+@dataclass(frozen=True)
+class FeedTilt:
+    """``(a_p, b_p, a_y, b_y)`` of :meth:`~controller.rig_model.RigModel.feed_tilt_rad`, their
+    standard deviations and the fit's rms (rad)."""
+
+    values: np.ndarray
+    sigma: np.ndarray
+    residual_rms_rad: float
+    poses: int
+
+
+def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The rotation vector (rad) of the best rigid fit taking points ``a`` onto ``b`` (Kabsch:
+    the SVD of the centred cross-covariance)."""
+    a0, b0 = a - a.mean(axis=0), b - b.mean(axis=0)
+    u, _, vt = np.linalg.svd(a0.T @ b0)
+    sign = np.sign(np.linalg.det(vt.T @ u.T))
+    R = vt.T @ np.diag([1.0, 1.0, sign]) @ u.T
+    th = math.acos(max(-1.0, min(1.0, (np.trace(R) - 1.0) / 2.0)))
+    axis = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    n = float(np.linalg.norm(axis))
+    return np.zeros(3) if n < 1e-15 else th * axis / n
+
+
+def identify_feed_tilt(
+    rig: RigModel, g: BoomGeometry, data: list[Measurement], sigma_m: float, points_fs: np.ndarray
+) -> FeedTilt | None:
+    """Linear least squares of ``(a_p, b_p, a_y, b_y)`` from the poses measured loaded: at each,
+    the turn ``ρ`` of the targets from unloaded to loaded (:func:`rotation_between`) against the
+    model's ``δ = (a_p h + b_p) û + (a_y l + b_y) ẑ``, with ``x̂``, the front, ``h`` and ``l``
+    from the calibrated model ``g`` at the readings (two equations a pose: the components
+    across the feed). ``None`` with no
+    loaded pose; :class:`CalibrationError` with too few, or with poses that do not vary the
+    front's height and offset enough to tell the terms apart."""
+    loaded = [m for m in data if m.loaded_targets_m is not None]
+    if not loaded:
+        return None
+    if len(loaded) < MIN_LOADED_POSES:
+        raise CalibrationError(
+            f"{len(loaded)} poses measured loaded: the feed's turn under load needs at least "
+            f"{MIN_LOADED_POSES}"
+        )
+    z = np.array([0.0, 0.0, 1.0])
+    rows, rhs = [], []
+    on_axis = np.array([[rig.feeder.slew_to_front_m, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    for m in loaded:
+        front, p = predict(rig, g, m.readings, on_axis)
+        x = (front - p) / np.linalg.norm(front - p)
+        u = np.cross(z, x)
+        u /= np.linalg.norm(u)
+        rel = front - rig.origins_s[1]
+        h, lat = float(rel @ z), float(rel @ u)
+        # the two components across the feed (its roll is neither modelled nor well measured:
+        # the targets sit a few decimetres off its axis)
+        B = np.vstack([u, np.cross(x, u)])
+        rows.append(B @ np.column_stack([h * u, u, lat * z, z]))
+        assert m.loaded_targets_m is not None
+        rhs.append(B @ rotation_between(m.targets_m, m.loaded_targets_m))
+    A, b = np.vstack(rows), np.concatenate(rhs)
+    s = np.linalg.svd(A / np.linalg.norm(A, axis=0), compute_uv=False)
+    if not s[-1] > 0 or s[0] / s[-1] > MAX_CONDITION:
+        raise CalibrationError(
+            "the poses measured loaded do not tell the feed's turn under load apart: vary the "
+            "front's height and its offset across the feed"
+        )
+    x_fit, *_ = np.linalg.lstsq(A, b, rcond=None)
+    res = b - A @ x_fit
+    # the fit's scatter, or at least the turn's own noise (targets 3 m apart, each to sigma_m)
+    var = max(float(res @ res) / max(len(b) - 4, 1), (sigma_m / 3.0) ** 2)
+    cov = np.linalg.inv(A.T @ A) * var
+    rms = float(np.sqrt(np.mean(res**2)))
+    return FeedTilt(x_fit, np.sqrt(np.diag(cov)), rms, len(loaded))
 
 
 def _fmt(values: np.ndarray | tuple[float, ...]) -> str:
@@ -231,15 +321,28 @@ def calibrated_rig_text(text: str, rig: RigModel, cal: Calibration, source: str)
         raise CalibrationError("the rig file's joints are not one screw and origin_m line each")
     body = "\n".join(lines)
     body = re.sub(r"(?ms)^\[calibration\].*?(?=^\[|\Z)", "", body).rstrip() + "\n"
-    sig = ", ".join(f'"{n}" = {s:.3g}' for n, s in zip(cal.names, cal.sigma, strict=True))
+    names, sigmas = list(cal.names), list(cal.sigma)
+    tilt = cal.feed_tilt
+    if tilt is not None:
+        names += FEED_TILT_NAMES
+        sigmas += list(tilt.sigma)
+    sig = ", ".join(f'"{n}" = {s:.3g}' for n, s in zip(names, sigmas, strict=True))
+    tilt_line = (
+        "# feed_tilt: not measured (no pose measured loaded); the feed force's bend is not aimed for\n"
+        if tilt is None
+        else f"feed_tilt = {_fmt(tilt.values)}  # {tilt.poses} poses loaded, rms "
+        f"{tilt.residual_rms_rad * 1000:.2f} mrad\n"
+    )
     return (
         body
         + "\n# What `jumbo calibrate` identified (controller/calibration.py); the screws and origins\n"
-        + "# above are the calibrated ones. theta = (reading - zero) / scale; droop (c1 .. c4).\n"
+        + "# above are the calibrated ones. theta = (reading - zero) / scale; droop (c1 .. c4);\n"
+        + "# feed_tilt (a_p, b_p, a_y, b_y): the feed's turn under the drilling feed force.\n"
         + "[calibration]\n"
         + f"zero = {_fmt(g.zero)}\n"
         + f"scale = {_fmt(g.scale)}\n"
         + f"droop = {_fmt(g.droop)}\n"
+        + tilt_line
         + f"poses = {cal.poses}\n"
         + f"residual_rms_m = {cal.residual_rms_m:.6g}\n"
         + f"source = {_toml_string(source)}\n"
@@ -298,6 +401,29 @@ def design_poses(
         info = info + J.T @ J
         chosen.append(q)
     return chosen
+
+
+def pressing_poses(
+    rig: RigModel, collars_m: np.ndarray, toes_m: np.ndarray, back_m: float, grid: int = 4
+) -> list[np.ndarray]:
+    """Poses like drilling ones for measuring the feed loaded: the feed along the round's mean
+    axis, its front ``back_m`` before points of a ``grid × grid`` over the collars' extent on
+    their mean plane (where a block is pressed against), by IK of the drawing; the points it
+    cannot reach are left out. The feed's turn under load depends on where the front is: it is
+    measured where the round will drill, not at the designed poses."""
+    collars = np.atleast_2d(np.asarray(collars_m, dtype=np.float64))
+    n = (np.atleast_2d(toes_m) - collars).sum(axis=0)
+    n /= np.linalg.norm(n)
+    a = np.cross(n, [0.0, 0.0, 1.0])
+    a /= np.linalg.norm(a)
+    b = np.cross(n, a)
+    c = collars.mean(axis=0)
+    rel = collars - c
+    us = np.linspace((rel @ a).min(), (rel @ a).max(), grid)
+    vs = np.linspace((rel @ b).min(), (rel @ b).max(), grid)
+    pts = np.array([c + u * a + v * b - back_m * n for u in us for v in vs])
+    reach = check_holes(rig, [str(i) for i in range(len(pts))], pts, pts + n)
+    return [np.array(r.joints) for r in reach if r.reachable]
 
 
 def travel_order(rig: RigModel, poses: list[np.ndarray], start: np.ndarray) -> list[np.ndarray]:

@@ -2,7 +2,8 @@
 
 For each hole (rig frame, validated): the level-feed target pose at the nominal standoff
 (:mod:`controller.holes`), Newton–Raphson IK from the analytic seed (falling back to the previous
-hole's solution); on a calibrated rig the joints that droop into that pose
+hole's solution); on a calibrated rig the feed aimed so that the feed force bends it onto the
+hole's axis (:meth:`~controller.rig_model.RigModel.aimed_axis`), and the joints that droop into that pose
 (:meth:`~controller.rig_model.RigModel.unloaded`); then the rig's joint limits. A hole that fails at the nominal standoff is tried
 again further back, up to the feeder telescope's reach: the telescope trades 1:1 with the standoff
 along the hole axis, so a far hole the boom cannot reach may still be drilled with more feed
@@ -69,6 +70,12 @@ def _solve_at(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     k = collars.shape[0]
     standoffs = np.full(k, standoff_m)
+    if rig.calibration is not None and any(rig.calibration.feed_tilt):
+        # aim the feed so that, bent by the feed force about its front at the collar, it drills
+        # along the planned axis
+        lengths = np.linalg.norm(toes - collars, axis=1)
+        aimed = [rig.aimed_axis(t - c, c) for c, t in zip(collars, toes, strict=True)]
+        toes = collars + lengths[:, None] * np.array(aimed)
     T = feeder_poses(collars, toes, standoffs)
     seeds = seed_estimates(rig, T)
     q, it, status, err = solve_ik_many(rig.screws_s, rig.M, T, seeds, standoffs, settings)

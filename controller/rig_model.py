@@ -353,6 +353,9 @@ class CalibrationTable(_Frozen):
     """Per joint: reading per unit of true motion (1 but for a measured prismatic joint)."""
     droop: tuple[float, float, float, float]
     """``(c_1, c_2, c_3, c_4)``: rad/m, rad/m², rad, rad."""
+    feed_tilt: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    """``(a_p, b_p, a_y, b_y)``: rad/m, rad, rad/m, rad: how the feed axis turns under the
+    drilling feed force (:meth:`RigModel.feed_tilt_rad`); all 0 when it was not measured."""
     poses: int = Field(ge=1)
     residual_rms_m: float = Field(ge=0)
     sigma: dict[str, float] = Field(default_factory=dict)
@@ -508,6 +511,44 @@ class RigModel(_Frozen):
         """``T_rig_fs`` at joints ``q``, droop included: eq. 1 at :meth:`loaded` joints."""
         return fk(self.screws_s, self.M, self.loaded(q))
 
+    def feed_tilt_rad(self, x: np.ndarray, front_m: np.ndarray) -> np.ndarray:
+        """The rotation (vector, rad, F_s) that the drilling feed force gives the feed axis ``x``
+        with its front held at ``front_m``, as calibrated (0 without it)::
+
+            δ = (a_p h + b_p) û + (a_y l + b_y) ẑ,   û = ẑ × x̂ / |ẑ × x̂|,
+            h = (front − o)·ẑ,  l = (front − o)·û   (o: the boom lift's pivot at home)
+
+        the force's lever about the lift is the front's height over its pivot, about the slew
+        its offset across the feed."""
+        cal = self.calibration
+        if cal is None or not any(cal.feed_tilt):
+            return np.zeros(3)
+        a_p, b_p, a_y, b_y = cal.feed_tilt
+        z = np.array([0.0, 0.0, 1.0])
+        u = np.cross(z, x)
+        u /= np.linalg.norm(u)
+        rel = np.asarray(front_m, dtype=np.float64) - self.origins_s[1]
+        return (a_p * float(rel @ z) + b_p) * u + (a_y * float(rel @ u) + b_y) * z
+
+    def drilling_axis(self, x: np.ndarray, front_m: np.ndarray) -> np.ndarray:
+        """The axis the hole is drilled along when the unloaded feed axis is ``x``: ``x̂``
+        turned by ``δ`` (:meth:`feed_tilt_rad`), ``x̂' = e^{[δ]} x̂``."""
+        x = np.asarray(x, dtype=np.float64)
+        return _turned(x, self.feed_tilt_rad(x, front_m))
+
+    def aimed_axis(self, d: np.ndarray, collar_m: np.ndarray) -> np.ndarray:
+        """The unloaded feed axis to aim so that the hole is drilled along ``d`` (inverse of
+        :meth:`drilling_axis`, by fixed point, to 1e-13: δ changes little over the correction)."""
+        d = np.asarray(d, dtype=np.float64) / np.linalg.norm(d)
+        x = d.copy()
+        for _ in range(20):
+            x_next = _turned(d, -self.feed_tilt_rad(x, collar_m))
+            done = float(np.abs(x_next - x).max()) < 1e-13
+            x = x_next
+            if done:
+                break
+        return x
+
     def feeder_front_m(self, q: np.ndarray, q7_m: float) -> np.ndarray:
         """The feeder front (centraliser) in F_s: ``p + (slew_to_front_m + θ7) x̂`` of ``T(q)``."""
         T = self.pose(q)
@@ -518,6 +559,15 @@ class RigModel(_Frozen):
         the reasons the rig file must give; tests/controller/test_rig_model.py keeps them equal)."""
         own = {f.name for f in dataclasses.fields(IKSettings)} - {"stop"}
         return IKSettings(stop=stop, **{name: getattr(self.ik, name) for name in own})
+
+
+def _turned(v: np.ndarray, rotvec: np.ndarray) -> np.ndarray:
+    """``v`` turned by the rotation vector ``rotvec`` (Rodrigues)."""
+    th = float(np.linalg.norm(rotvec))
+    if th == 0.0:
+        return np.array(v, dtype=np.float64)
+    k = rotvec / th
+    return v * math.cos(th) + np.cross(k, v) * math.sin(th) + k * float(k @ v) * (1 - math.cos(th))
 
 
 def droop_rad(

@@ -12,7 +12,13 @@ identification is the same (:func:`~controller.calibration.identify`).
 The measurement file (JSON)::
 
     {"targets_on_feed_m": [[x, y, z], ...], "sigma_m": 0.001,
-     "poses": [{"readings": [6 numbers], "targets_m": [[x, y, z], ...]}, ...]}
+     "poses": [{"readings": [6 numbers], "targets_m": [[x, y, z], ...],
+                "loaded_targets_m": [[x, y, z], ...]}, ...]}
+
+``loaded_targets_m`` (optional, per pose): the same targets with the feed pressed at its drilling
+feed force against a block at its front (the tunnel wall, a timber block); from four such poses
+on, the feed's turn under load is identified too (``feed_tilt``), and the controller aims for it.
+In process, the simulator presses its feed at each pose.
 """
 
 from __future__ import annotations
@@ -32,6 +38,7 @@ from controller.calibration import (
     Measurement,
     design_poses,
     identify,
+    pressing_poses,
     travel_order,
 )
 from controller.can.bus import CanConfig, CanPort
@@ -69,6 +76,11 @@ class Survey:
             "sigma_m": self.sigma_m,
             "poses": [
                 {"readings": m.readings.tolist(), "targets_m": m.targets_m.tolist()}
+                | (
+                    {}
+                    if m.loaded_targets_m is None
+                    else {"loaded_targets_m": m.loaded_targets_m.tolist()}
+                )
                 for m in self.poses
             ],
         }
@@ -84,10 +96,13 @@ def read_survey(path: Path) -> Survey:
             Measurement(
                 np.array(p["readings"], dtype=np.float64),
                 np.array(p["targets_m"], dtype=np.float64),
+                None
+                if p.get("loaded_targets_m") is None
+                else np.array(p["loaded_targets_m"], dtype=np.float64),
             )
             for p in doc["poses"]
         ]
-    except (OSError, ValueError, KeyError, TypeError) as exc:
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
         raise CalibrationError(f"{path}: not a calibration measurement file ({exc})") from None
     if pts.ndim != 2 or pts.shape[1] != 3 or not np.all(np.isfinite(pts)):
         raise CalibrationError(f"{path}: targets_on_feed_m: expected [[x, y, z], ...] in metres")
@@ -99,6 +114,11 @@ def read_survey(path: Path) -> Survey:
         if m.targets_m.shape != pts.shape or not np.all(np.isfinite(m.targets_m)):
             raise CalibrationError(
                 f"{path}: pose {n}: targets_m: expected {len(pts)} points [x, y, z]"
+            )
+        loaded = m.loaded_targets_m
+        if loaded is not None and (loaded.shape != pts.shape or not np.all(np.isfinite(loaded))):
+            raise CalibrationError(
+                f"{path}: pose {n}: loaded_targets_m: expected {len(pts)} points [x, y, z]"
             )
     return Survey(pts, sigma, poses)
 
@@ -131,6 +151,12 @@ def survey_in_process(
 
         poses = design_poses(rig, n_poses, seed=seed, keep=clear)
         order = travel_order(rig, poses, np.zeros(len(rig.joints)))
+        # then the feed pressed where the round drills: a block before the face
+        press = [
+            q for q in pressing_poses(rig, plan.collars_m(), plan.toes_m(), CLEARANCE_M) if clear(q)
+        ]
+        order += travel_order(rig, press, order[-1])
+        first_press = len(order) - len(press)
         program = PoseProgram(rig, order, face=model_face)
         rng = np.random.default_rng([0x5CA, seed])
         dt = 1.0 / rig.control.rate_hz
@@ -143,8 +169,14 @@ def survey_in_process(
             node.step(dt)
             loop.exchange(t, functools.partial(_tick, program, t))
             if program.ready is not None:
-                pts = measure_points(sim.boom.pose(sim.q), TARGETS_ON_FEED_M, sigma_m, rng)
-                out.append(Measurement(program.ready, pts))
+                T = sim.boom.pose(sim.q)
+                pts = measure_points(T, TARGETS_ON_FEED_M, sigma_m, rng)
+                pts_loaded = None
+                if program.index >= first_press:  # then pressed at the drilling feed force
+                    front = T[:3, 3] + (sim.boom.slew_to_front_m + sim.q[6]) * T[:3, 0]
+                    loaded = sim.boom.loaded_pose(sim.q, front)
+                    pts_loaded = measure_points(loaded, TARGETS_ON_FEED_M, sigma_m, rng)
+                out.append(Measurement(program.ready, pts, pts_loaded))
                 program.next()
         if program.fault:
             raise CalibrationError(f"the calibration stopped: {program.fault}")

@@ -33,6 +33,9 @@ class Deflection(_M):
     reference_length_m: float = Field(gt=0)
     feed_weight_rad: float = 0.0
     feeder_lift_rad: float = 0.0
+    feed_force_kN: float = Field(default=0.0, ge=0)
+    slew_compliance_rad_per_kNm: float = Field(default=0.0, ge=0)
+    lift_compliance_rad_per_kNm: float = Field(default=0.0, ge=0)
 
 
 class TrueRig(_M):

@@ -14,7 +14,8 @@ contact the front slides sideways where the rock's slope exceeds the friction an
 faster it arrived; down the slope, so the rock is then farther along the axis, and the feed
 pressure builds only once the telescope has followed it there (the front seated on the rock). The rock drill advances in air at its carriage speed and in rock at the
 penetration rate (only with percussion and rotation on). Every hole's true collar (where the bit
-entered) and toe (collar + depth along the true feed axis) are recorded.
+entered) and toe (collar + depth along the true feed axis under the feed force, the front held
+at the collar) are recorded.
 
 Encoders report the joints quantised with noise; they never see the droop or the slip. The
 machine dumps the valves' pilot pressure (every spool centres, a stuck one too, and the
@@ -255,8 +256,9 @@ class SimRig:
                 if again:
                     self.drilled = [d for d in self.drilled if d is not again[0]]
                     self.current = again[0]
-                else:
-                    self.current = DrilledHoleTruth(collar, T[:3, 0].copy())
+                else:  # drilled along the feed as the feed force bends the boom
+                    axis = self.boom.loaded_pose(self.q, collar)[:3, 0]
+                    self.current = DrilledHoleTruth(collar, axis)
             self.current.depth_m = max(self.current.depth_m, self.r - self._r_contact)
         if not self.contact:
             self.finish_hole()

@@ -489,8 +489,9 @@ class Phases(RoundState):
         if not depth >= hole.length_m:  # NaN included: never drilled by a reading that is none
             return
         # The controller's own as-drilled estimate (encoders + model): collar where the feed met
-        # the rock, toe along the feeder axis x_slew = T[:3, 0] at the drilled depth.
-        axis = self.rig.pose(fb.q)[:3, 0]
+        # the rock, toe along the feeder axis x_slew = T[:3, 0] at the drilled depth, as the
+        # calibrated feed force bends it about the collar.
+        axis = self.rig.drilling_axis(self.rig.pose(fb.q)[:3, 0], self._collar_rig_m)
         toe = self._collar_rig_m + depth * axis
         self._event(
             wire.HoleDrilled(

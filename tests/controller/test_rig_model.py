@@ -7,7 +7,10 @@ from pathlib import Path
 import numpy as np
 import pydantic
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
+from controller import rig_model
 from controller.errors import RigFileError
 from controller.rig_model import DEFAULT_RIG_PATH, load_rig, parse_rig
 
@@ -197,3 +200,49 @@ def test_the_feed_must_slow_down_towards_the_rock(old: str, new: str, says: str)
     assert old in text
     with pytest.raises(RigFileError, match=f"x.toml: control: {says}"):
         parse_rig(text.replace(old, new), "x.toml")
+
+
+_TILT = st.floats(-3e-3, 3e-3, allow_nan=False)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    tilt=st.tuples(_TILT, _TILT, _TILT, _TILT),
+    yaw=st.floats(-0.6, 0.6),
+    pitch=st.floats(-0.4, 0.4),
+    collar=st.tuples(st.floats(8.0, 14.0), st.floats(-4.0, 4.0), st.floats(0.0, 6.0)),
+)
+def test_aiming_for_the_feed_forces_turn_drills_the_planned_axis(
+    tilt: tuple[float, float, float, float],
+    yaw: float,
+    pitch: float,
+    collar: tuple[float, float, float],
+) -> None:
+    """Any calibrated turn under load (up to 3 mrad per metre of lever, 3 mrad offsets), any
+    axis within 34° of the tunnel's and 23° of level, any collar: the axis aimed for, bent by
+    the model's turn, is the planned axis; and the model turns the axis by what it says (to
+    first order)."""
+    rig = load_rig()
+    cal = {
+        "zero": [0.0] * 6,
+        "scale": [1.0] * 6,
+        "droop": [0.0] * 4,
+        "poses": 1,
+        "residual_rms_m": 0.0,
+    }
+    rig = rig.model_copy(update={"calibration": rig_model.CalibrationTable(**cal, feed_tilt=tilt)})
+    d = np.array([np.cos(pitch) * np.cos(yaw), np.cos(pitch) * np.sin(yaw), np.sin(pitch)])
+    c = np.array(collar)
+    x = rig.aimed_axis(d, c)
+    assert np.linalg.norm(rig.drilling_axis(x, c) - d) < 1e-9
+    turn = rig.feed_tilt_rad(x, c)
+    # x × x' is the turn across the axis (to first order: the turn is a few mrad)
+    across = turn - (turn @ x) * x
+    assert np.linalg.norm(np.cross(x, rig.drilling_axis(x, c)) - across) <= turn @ turn + 1e-12
+
+
+def test_an_uncalibrated_rig_aims_along_the_plan() -> None:
+    rig = load_rig()
+    d = np.array([0.99, 0.1, 0.05]) / np.linalg.norm([0.99, 0.1, 0.05])
+    assert np.array_equal(rig.aimed_axis(d, np.array([11.0, 0.0, 2.0])), d)
+    assert np.array_equal(rig.drilling_axis(d, np.array([11.0, 0.0, 2.0])), d)

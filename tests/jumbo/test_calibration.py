@@ -40,7 +40,8 @@ def surveyed() -> tuple[object, object]:
 def test_the_identified_zeros_are_the_machines_within_three_sigma(surveyed) -> None:  # type: ignore[no-untyped-def]
     survey, cal = surveyed
     truth = load_boom(P.deflection, true_rig=P.true_rig, true_rig_seed=3).errors
-    assert len(survey.poses) == 22 and cal.condition < 1e4
+    loaded = [m for m in survey.poses if m.loaded_targets_m is not None]
+    assert len(survey.poses) == 22 + len(loaded) and len(loaded) >= 9 and cal.condition < 1e4
     assert cal.residual_rms_m < 2 * np.sqrt(3) * survey.sigma_m  # the model fits to the noise
     for i, j in enumerate(RIG.joints):
         est, sd = cal.value(f"{j.name}.zero"), cal.std(f"{j.name}.zero")
@@ -51,17 +52,80 @@ def test_the_identified_zeros_are_the_machines_within_three_sigma(surveyed) -> N
 
 
 def test_the_calibrated_rig_file_loads_and_reads_the_encoders_through_its_zeros(surveyed) -> None:  # type: ignore[no-untyped-def]
-    _, cal = surveyed
+    survey, cal = surveyed
     text = calibrated_rig_text(DEFAULT_RIG_PATH.read_text(encoding="utf-8"), RIG, cal, "test")
     rig = parse_rig(text)
-    assert rig.calibration is not None and rig.calibration.poses == 22
-    assert "boom_slew.zero" in rig.calibration.sigma
+    assert rig.calibration is not None and rig.calibration.poses == len(survey.poses)
+    assert "boom_slew.zero" in rig.calibration.sigma and "feed_tilt.a_p" in rig.calibration.sigma
+    assert cal.feed_tilt is not None
+    assert np.allclose(rig.calibration.feed_tilt, cal.feed_tilt.values, rtol=1e-8)
     r = np.array([0.1, 0.2, 1.0, 0.0, -0.1, 0.05])
     q = rig.joints_from_readings(r)
     assert np.allclose(q * np.array(rig.calibration.scale) + np.array(rig.calibration.zero), r)
     # commanding what droops into a pose: loaded(unloaded(q)) is q
     assert np.allclose(rig.loaded(rig.unloaded(q)), q, atol=1e-9)
     assert parse_rig(calibrated_rig_text(text, rig, cal, "again")).calibration is not None
+
+
+def _hole_turns(rig, boom) -> tuple[np.ndarray, np.ndarray]:  # type: ignore[no-untyped-def]
+    """At every Trælen hole's pose (the calibrated rig's aim): the machine's own turn of the
+    feed under the feed force, and the calibrated model's (rotation vectors across the feed)."""
+    from controller.reach import check_holes
+
+    plan = load_plan(PLANS / "traelen.json")
+    reach = check_holes(rig, [h.id for h in plan.holes], plan.collars_m(), plan.toes_m())
+    true, model = [], []
+    for r in reach:
+        q = np.array((*r.joints, r.feeder_telescope_m))
+        T = boom.pose(q)
+        front = T[:3, 3] + (boom.slew_to_front_m + q[6]) * T[:3, 0]
+        L = boom.loaded_pose(q, front)
+        true.append(np.cross(T[:3, 0], L[:3, 0]))
+        xm = rig.pose(np.array(r.joints))[:3, 0]
+        model.append(np.cross(xm, rig.drilling_axis(xm, front)))
+    return np.array(true), np.array(model)
+
+
+def test_the_feeds_turn_under_load_is_identified_where_the_round_drills(surveyed) -> None:  # type: ignore[no-untyped-def]
+    """Pressed at the drilling feed force at poses like the round's, the feed's turn is
+    identified: at the Trælen holes the model's turn is the machine's within 2 mrad, against
+    3-6 mrad of turn, and the rest is at most a third of it."""
+    _, cal = surveyed
+    rig = parse_rig(
+        calibrated_rig_text(DEFAULT_RIG_PATH.read_text(encoding="utf-8"), RIG, cal, "test")
+    )
+    boom = load_boom(P.deflection, true_rig=P.true_rig, true_rig_seed=3)
+    true, model = _hole_turns(rig, boom)
+    size = np.linalg.norm(true, axis=1)
+    left = np.linalg.norm(true - model, axis=1)
+    assert size.min() > 0.002, size
+    assert left.max() < 0.002 and left.mean() < size.mean() / 3, (left, size)
+    assert cal.feed_tilt is not None and cal.feed_tilt.residual_rms_rad < 0.002
+
+
+def test_too_few_or_alike_loaded_poses_are_refused() -> None:
+    """Three poses measured loaded, or twelve at one pose: the turn's terms are not told apart."""
+    from controller.calibration import geometry, identify_feed_tilt, parameter_names
+
+    boom = load_boom(P.deflection, true_rig=P.true_rig, true_rig_seed=1)
+    q = np.array([0.1, -0.1, 1.0, 0.0, 0.1, 0.0, 0.0])
+    T = boom.pose(q)
+    front = T[:3, 3] + boom.slew_to_front_m * T[:3, 0]
+    L = boom.loaded_pose(q, front)
+    pts = TARGETS_ON_FEED_M @ T[:3, :3].T + T[:3, 3]
+    pts_l = TARGETS_ON_FEED_M @ L[:3, :3].T + L[:3, 3]
+    same = [Measurement(boom.readings(q[:6]), pts, pts_l) for _ in range(12)]
+    g = geometry(RIG, np.zeros(len(parameter_names(RIG))))
+    with pytest.raises(CalibrationError, match="needs at least 4"):
+        identify_feed_tilt(RIG, g, same[:3], 0.001, TARGETS_ON_FEED_M)
+    with pytest.raises(CalibrationError, match="do not tell the feed's turn under load apart"):
+        identify_feed_tilt(RIG, g, same, 0.001, TARGETS_ON_FEED_M)
+    assert (
+        identify_feed_tilt(
+            RIG, g, [Measurement(m.readings, m.targets_m) for m in same], 0.001, TARGETS_ON_FEED_M
+        )
+        is None
+    )
 
 
 def test_poses_that_cannot_tell_the_parameters_apart_are_refused() -> None:
@@ -118,6 +182,24 @@ def test_the_designed_poses_keep_what_they_are_told_to(tmp_path: Path) -> None:
             },
             "pose 1: targets_m",
         ),
+        (
+            {
+                "targets_on_feed_m": [[0, 0, 0]],
+                "sigma_m": 0.001,
+                "poses": [
+                    {
+                        "readings": [0] * 6,
+                        "targets_m": [[0, 0, 0]],
+                        "loaded_targets_m": [[0, 0, 0], [1, 1, 1]],
+                    }
+                ],
+            },
+            "pose 1: loaded_targets_m",
+        ),
+        (
+            {"targets_on_feed_m": [[0, 0, 0]], "sigma_m": 0.001, "poses": [[0] * 6]},
+            "not a calibration measurement file",
+        ),
     ],
 )
 def test_a_bad_measurement_file_names_the_file_and_the_field(
@@ -132,7 +214,8 @@ def test_a_bad_measurement_file_names_the_file_and_the_field(
 
 def test_the_calibrated_rig_drills_the_round_at_least_twice_as_well(surveyed) -> None:  # type: ignore[no-untyped-def]
     """The Trælen round on a smooth face, on the same machine as built and seed: the rig file's
-    drawing (the paper-faithful baseline) against the calibrated rig file."""
+    drawing (the paper-faithful baseline) against the calibrated rig file, and the calibrated
+    rig file without its feed's turn under load."""
     from controller.plans.asdrilled import validate_as_drilled
     from controller.report import build_report
     from jumbo.localround import LocalRound
@@ -141,14 +224,23 @@ def test_the_calibrated_rig_drills_the_round_at_least_twice_as_well(surveyed) ->
     calibrated = parse_rig(
         calibrated_rig_text(DEFAULT_RIG_PATH.read_text(encoding="utf-8"), RIG, cal, "test")
     )
+    assert calibrated.calibration is not None
+    unturned = calibrated.model_copy(
+        update={"calibration": calibrated.calibration.model_copy(update={"feed_tilt": (0.0,) * 4})}
+    )
     plan = load_plan(PLANS / "traelen.json")
-    e = {}
-    for name, rig in (("drawing", RIG), ("calibrated", calibrated)):
+    e, angle = {}, {}
+    for name, rig in (("drawing", RIG), ("calibrated", calibrated), ("no turn", unturned)):
         lr = LocalRound(rig, plan, "smooth", 1, true_rig_seed=3)
         try:
             res = lr.run()
         finally:
             lr.close()
         assert res.status == "done" and res.skipped == []
-        e[name] = build_report(plan, validate_as_drilled(res.as_drilled, "sim")).summary.mean_e
+        rep = build_report(plan, validate_as_drilled(res.as_drilled, "sim"))
+        e[name] = rep.summary.mean_e
+        angle[name] = np.mean([h.angle_deviation_deg for h in rep.holes])
     assert e["calibrated"] < 0.01 and e["drawing"] > 2 * e["calibrated"], e
+    # aimed for the feed's turn under load, the holes point where planned: the same collars,
+    # a third of the angle or less
+    assert e["no turn"] < 0.01 and angle["calibrated"] < angle["no turn"] / 3, angle
