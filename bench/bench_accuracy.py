@@ -195,8 +195,15 @@ def main() -> int:
         "\nerror sources, seed 1, each alone in the simulator (mean e, cm); the calibration is"
         " machine 1's with all its droop, so where a source is off it over-compensates:"
     )
+    # the boom's yield under the feed force turns holes, it does not move collars: it is off
+    # here with the droop, and measured on its own by bench/bench_feed_load.py
     off_droop = p.deflection.model_copy(
-        update={"boom_rad_at_7m": 0.0, "feed_weight_rad": 0.0, "feeder_lift_rad": 0.0}
+        update={
+            "boom_rad_at_7m": 0.0,
+            "feed_weight_rad": 0.0,
+            "feeder_lift_rad": 0.0,
+            "feed_force_kN": 0.0,
+        }
     )
     no_droop = p.model_copy(update={"deflection": off_droop})
     no_slip = p.face.model_copy(update={"slip_gain_m": 0.0})

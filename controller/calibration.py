@@ -222,6 +222,9 @@ def identify(
 
 FEED_TILT_NAMES = ("feed_tilt.a_p", "feed_tilt.b_p", "feed_tilt.a_y", "feed_tilt.b_y")
 MIN_LOADED_POSES = 4
+MAX_TILT_CONDITION = 1e3
+"""Of the turn's four columns, each scaled to unit length: a fit worse than this is refused
+(poses all at one height, say, leave ``a_p`` and ``b_p`` apart by noise only)."""
 
 
 @dataclass(frozen=True)
@@ -261,6 +264,12 @@ def identify_feed_tilt(
     loaded = [m for m in data if m.loaded_targets_m is not None]
     if not loaded:
         return None
+    centred = points_fs - points_fs.mean(axis=0)
+    if len(points_fs) < 3 or np.linalg.svd(centred, compute_uv=False)[1] < 0.05:
+        raise CalibrationError(
+            "the feed's turn under load needs at least three targets on the feed beam, not on "
+            "one line (two fix no roll about the line between them)"
+        )
     if len(loaded) < MIN_LOADED_POSES:
         raise CalibrationError(
             f"{len(loaded)} poses measured loaded: the feed's turn under load needs at least "
@@ -273,8 +282,10 @@ def identify_feed_tilt(
         front, p = predict(rig, g, m.readings, on_axis)
         x = (front - p) / np.linalg.norm(front - p)
         u = np.cross(z, x)
+        if np.linalg.norm(u) < 0.1:  # a feed within 6° of vertical: no "across" to speak of
+            continue
         u /= np.linalg.norm(u)
-        rel = front - rig.origins_s[1]
+        rel = front - g.origins[1]  # the lift's pivot as calibrated, as the rig file will have it
         h, lat = float(rel @ z), float(rel @ u)
         # the two components across the feed (its roll is neither modelled nor well measured:
         # the targets sit a few decimetres off its axis)
@@ -284,15 +295,17 @@ def identify_feed_tilt(
         rhs.append(B @ rotation_between(m.targets_m, m.loaded_targets_m))
     A, b = np.vstack(rows), np.concatenate(rhs)
     s = np.linalg.svd(A / np.linalg.norm(A, axis=0), compute_uv=False)
-    if not s[-1] > 0 or s[0] / s[-1] > MAX_CONDITION:
+    if not s[-1] > 0 or s[0] / s[-1] > MAX_TILT_CONDITION:
         raise CalibrationError(
-            "the poses measured loaded do not tell the feed's turn under load apart: vary the "
-            "front's height and its offset across the feed"
+            "the poses measured loaded do not tell the feed's turn under load apart (condition "
+            f"{s[0] / s[-1] if s[-1] > 0 else math.inf:.3g} > {MAX_TILT_CONDITION:.0e}): vary "
+            "the front's height and its offset across the feed"
         )
     x_fit, *_ = np.linalg.lstsq(A, b, rcond=None)
     res = b - A @ x_fit
-    # the fit's scatter, or at least the turn's own noise (targets 3 m apart, each to sigma_m)
-    var = max(float(res @ res) / max(len(b) - 4, 1), (sigma_m / 3.0) ** 2)
+    # the fit's scatter, or at least the turn's own noise: two measurements (free and loaded)
+    # of targets 3 m apart, each point to sigma_m
+    var = max(float(res @ res) / max(len(b) - 4, 1), 2.0 * (sigma_m / 3.0) ** 2)
     cov = np.linalg.inv(A.T @ A) * var
     rms = float(np.sqrt(np.mean(res**2)))
     return FeedTilt(x_fit, np.sqrt(np.diag(cov)), rms, len(loaded))
@@ -407,10 +420,11 @@ def pressing_poses(
     rig: RigModel, collars_m: np.ndarray, toes_m: np.ndarray, back_m: float, grid: int = 4
 ) -> list[np.ndarray]:
     """Poses like drilling ones for measuring the feed loaded: the feed along the round's mean
-    axis, its front ``back_m`` before points of a ``grid × grid`` over the collars' extent on
-    their mean plane (where a block is pressed against), by IK of the drawing; the points it
-    cannot reach are left out. The feed's turn under load depends on where the front is: it is
-    measured where the round will drill, not at the designed poses."""
+    axis at the approach's standoff from points of a ``grid × grid`` over the collars' extent
+    on their mean plane, moved ``back_m`` back along it (0: the boom where it stands before a
+    hole there), by IK of the drawing; the points it cannot reach are left out. The feed's turn
+    under load depends on where the front is: it is measured where the round will drill, not at
+    the designed poses."""
     collars = np.atleast_2d(np.asarray(collars_m, dtype=np.float64))
     n = (np.atleast_2d(toes_m) - collars).sum(axis=0)
     n /= np.linalg.norm(n)

@@ -13,7 +13,7 @@ import functools
 import math
 import tomllib
 from pathlib import Path
-from typing import ClassVar, Literal
+from typing import Annotated, ClassVar, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
@@ -339,6 +339,9 @@ class IKConfig(_Assumed):
     )
 
 
+FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
+
+
 class CalibrationTable(_Frozen):
     """``[calibration]``: what ``jumbo calibrate`` identified (:mod:`controller.calibration`).
 
@@ -347,13 +350,13 @@ class CalibrationTable(_Frozen):
     ``θ_2' = θ_2 + (c_1 L + c_2 L²) cos θ_2 + c_3 cos(θ_2 + θ_5)`` and
     ``θ_5' = θ_5 + c_4 cos(θ_2 + θ_5)`` (L the boom length, m)."""
 
-    zero: tuple[float, ...]
+    zero: tuple[FiniteFloat, ...]
     """Per joint of the chain: reading − true value at zero, rad or m."""
     scale: tuple[float, ...]
     """Per joint: reading per unit of true motion (1 but for a measured prismatic joint)."""
-    droop: tuple[float, float, float, float]
+    droop: tuple[FiniteFloat, FiniteFloat, FiniteFloat, FiniteFloat]
     """``(c_1, c_2, c_3, c_4)``: rad/m, rad/m², rad, rad."""
-    feed_tilt: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    feed_tilt: tuple[FiniteFloat, FiniteFloat, FiniteFloat, FiniteFloat] = (0.0, 0.0, 0.0, 0.0)
     """``(a_p, b_p, a_y, b_y)``: rad/m, rad, rad/m, rad: how the feed axis turns under the
     drilling feed force (:meth:`RigModel.feed_tilt_rad`); all 0 when it was not measured."""
     poses: int = Field(ge=1)
@@ -526,6 +529,8 @@ class RigModel(_Frozen):
         a_p, b_p, a_y, b_y = cal.feed_tilt
         z = np.array([0.0, 0.0, 1.0])
         u = np.cross(z, x)
+        if np.linalg.norm(u) < 1e-6:  # a vertical feed: no "across" (never a face hole)
+            return np.zeros(3)
         u /= np.linalg.norm(u)
         rel = np.asarray(front_m, dtype=np.float64) - self.origins_s[1]
         return (a_p * float(rel @ z) + b_p) * u + (a_y * float(rel @ u) + b_y) * z

@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from controller.calibration import (
+    MIN_LOADED_POSES,
     TARGETS_ON_FEED_M,
     Calibration,
     Measurement,
@@ -86,40 +87,56 @@ class Survey:
         }
 
 
+def _numbers(
+    path: Path, where: str, value: object, shape: tuple[int, ...], what: str
+) -> np.ndarray:
+    """``value`` as an array of finite numbers of ``shape`` (booleans are not numbers), or
+    :class:`CalibrationError` naming the file, ``where`` and what was expected."""
+
+    def flat(v: object) -> list[object]:
+        return [x for item in v for x in flat(item)] if isinstance(v, list) else [v]
+
+    try:
+        ok = all(isinstance(x, int | float) and not isinstance(x, bool) for x in flat(value))
+        arr = np.array(value, dtype=np.float64) if ok else None
+    except (ValueError, TypeError):
+        arr = None
+    if arr is None or arr.shape != shape or not np.all(np.isfinite(arr)):
+        raise CalibrationError(f"{path}: {where}: expected {what}")
+    return arr
+
+
 def read_survey(path: Path) -> Survey:
     """A measurement file; :class:`CalibrationError` naming the file and what is wrong."""
     try:
         doc = json.loads(path.read_text(encoding="utf-8"))
-        pts = np.array(doc["targets_on_feed_m"], dtype=np.float64)
-        sigma = float(doc["sigma_m"])
-        poses = [
-            Measurement(
-                np.array(p["readings"], dtype=np.float64),
-                np.array(p["targets_m"], dtype=np.float64),
-                None
-                if p.get("loaded_targets_m") is None
-                else np.array(p["loaded_targets_m"], dtype=np.float64),
-            )
-            for p in doc["poses"]
-        ]
-    except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
+        raw_pts, raw_sigma, raw_poses = doc["targets_on_feed_m"], doc["sigma_m"], doc["poses"]
+    except (OSError, ValueError, KeyError, TypeError) as exc:
         raise CalibrationError(f"{path}: not a calibration measurement file ({exc})") from None
-    if pts.ndim != 2 or pts.shape[1] != 3 or not np.all(np.isfinite(pts)):
-        raise CalibrationError(f"{path}: targets_on_feed_m: expected [[x, y, z], ...] in metres")
+    k = len(raw_pts) if isinstance(raw_pts, list) else -1
+    pts = _numbers(path, "targets_on_feed_m", raw_pts, (max(k, 1), 3), "[[x, y, z], ...] in metres")
+    if isinstance(raw_sigma, bool) or not isinstance(raw_sigma, int | float):
+        raise CalibrationError(f"{path}: sigma_m: expected a positive number of metres")
+    sigma = float(raw_sigma)
     if not (sigma > 0 and np.isfinite(sigma)):
         raise CalibrationError(f"{path}: sigma_m: expected a positive number of metres")
-    for n, m in enumerate(poses, start=1):
-        if m.readings.shape != (6,) or not np.all(np.isfinite(m.readings)):
-            raise CalibrationError(f"{path}: pose {n}: readings: expected 6 finite numbers")
-        if m.targets_m.shape != pts.shape or not np.all(np.isfinite(m.targets_m)):
+    if not isinstance(raw_poses, list):
+        raise CalibrationError(f"{path}: poses: expected a list of poses")
+    poses = []
+    points = f"{len(pts)} points [x, y, z]"
+    for n, p in enumerate(raw_poses, start=1):
+        if not isinstance(p, dict):
             raise CalibrationError(
-                f"{path}: pose {n}: targets_m: expected {len(pts)} points [x, y, z]"
+                f"{path}: pose {n}: expected an object with readings and targets_m"
             )
-        loaded = m.loaded_targets_m
-        if loaded is not None and (loaded.shape != pts.shape or not np.all(np.isfinite(loaded))):
-            raise CalibrationError(
-                f"{path}: pose {n}: loaded_targets_m: expected {len(pts)} points [x, y, z]"
-            )
+        readings = _numbers(
+            path, f"pose {n}: readings", p.get("readings"), (6,), "6 finite numbers"
+        )
+        targets = _numbers(path, f"pose {n}: targets_m", p.get("targets_m"), pts.shape, points)
+        loaded = p.get("loaded_targets_m")
+        if loaded is not None:
+            loaded = _numbers(path, f"pose {n}: loaded_targets_m", loaded, pts.shape, points)
+        poses.append(Measurement(readings, targets, loaded))
     return Survey(pts, sigma, poses)
 
 
@@ -149,19 +166,31 @@ def survey_in_process(
         def clear(q: np.ndarray) -> bool:
             return bool(model_face.clearance_m(feed_points(rig, q, 0.0)).min() >= CLEARANCE_M)
 
+        def approachable(q: np.ndarray) -> bool:  # as the round's own moves are checked
+            margin = rig.control.workspace_margin_m
+            return bool(model_face.clearance_m(feed_points(rig, q, 0.0)).min() >= margin)
+
         poses = design_poses(rig, n_poses, seed=seed, keep=clear)
         order = travel_order(rig, poses, np.zeros(len(rig.joints)))
-        # then the feed pressed where the round drills: a block before the face
+        # then the feed pressed where the round drills: the boom where it stands before each
+        # hole, a block between the front and the rock
         press = [
-            q for q in pressing_poses(rig, plan.collars_m(), plan.toes_m(), CLEARANCE_M) if clear(q)
+            q for q in pressing_poses(rig, plan.collars_m(), plan.toes_m(), 0.0) if approachable(q)
         ]
+        left_press = []
+        if len(press) < MIN_LOADED_POSES:
+            left_press = [
+                f"the feed pressed: only {len(press)} of the pressing poses are clear of the "
+                f"rock, {MIN_LOADED_POSES} needed; the feed's turn under load is not measured"
+            ]
+            press = []
         order += travel_order(rig, press, order[-1])
         first_press = len(order) - len(press)
         program = PoseProgram(rig, order, face=model_face)
         rng = np.random.default_rng([0x5CA, seed])
         dt = 1.0 / rig.control.rate_hz
         out: list[Measurement] = []
-        limit = 120.0 * n_poses
+        limit = 120.0 * len(order)
         for k in range(1, round(limit / dt) + 1):
             if program.done:
                 break
@@ -182,7 +211,7 @@ def survey_in_process(
             raise CalibrationError(f"the calibration stopped: {program.fault}")
         if not program.done:
             raise CalibrationError(f"the poses were not all reached in {limit:.0f} s")
-        left = [f"pose {i + 1}: {why}" for i, why in program.skipped]
+        left = [f"pose {i + 1}: {why}" for i, why in program.skipped] + left_press
         return Survey(TARGETS_ON_FEED_M.copy(), sigma_m, out, left)
     finally:
         port.close()

@@ -447,7 +447,7 @@ def _fault_line(f: dict[str, Any]) -> str:
 
 def cmd_calibrate(args: argparse.Namespace, out: TextIO) -> int:
     """Measure (in process, or from a file), identify, write the calibrated rig file."""
-    from controller.calibration import calibrated_rig_text
+    from controller.calibration import FEED_TILT_NAMES, calibrated_rig_text
     from controller.errors import CalibrationError
     from controller.rig_model import DEFAULT_RIG_PATH
     from jumbo.calibrate import calibrate, read_survey, survey_in_process
@@ -489,15 +489,36 @@ def cmd_calibrate(args: argparse.Namespace, out: TextIO) -> int:
             n: {"value": float(v), "sigma": float(s)}
             for n, v, s in zip(cal.names, cal.values, cal.sigma, strict=True)
         },
+        "feed_tilt": None
+        if cal.feed_tilt is None
+        else {
+            "poses": cal.feed_tilt.poses,
+            "residual_rms_rad": cal.feed_tilt.residual_rms_rad,
+            "parameters": {
+                n: {"value": float(v), "sigma": float(s)}
+                for n, v, s in zip(
+                    FEED_TILT_NAMES, cal.feed_tilt.values, cal.feed_tilt.sigma, strict=True
+                )
+            },
+        },
     }
     if args.json:
         out.write(json.dumps(summary, indent=2) + "\n")
     else:
         out.write(
             f"{args.out}: calibrated from {cal.poses} poses"
-            f"{f' ({len(survey.left_out)} left out: no move clear of the rock)' if survey.left_out else ''}; residual rms "
+            f"{f' ({len(survey.left_out)} left out)' if survey.left_out else ''}; residual rms "
             f"{cal.residual_rms_m * 1000:.2f} mm (max {cal.residual_max_m * 1000:.2f} mm), "
             f"condition {cal.condition:.3g}\n"
+        )
+        for why in survey.left_out:
+            out.write(f"  left out: {why}\n")
+        tilt = cal.feed_tilt
+        out.write(
+            "  the feed's turn under load: not measured (no pose measured pressed)\n"
+            if tilt is None
+            else f"  the feed's turn under load: from {tilt.poses} poses pressed, fit rms "
+            f"{tilt.residual_rms_rad * 1000:.2f} mrad\n"
         )
         for n, v, s in zip(cal.names, cal.values, cal.sigma, strict=True):
             if n.endswith(".zero"):

@@ -246,3 +246,18 @@ def test_an_uncalibrated_rig_aims_along_the_plan() -> None:
     d = np.array([0.99, 0.1, 0.05]) / np.linalg.norm([0.99, 0.1, 0.05])
     assert np.array_equal(rig.aimed_axis(d, np.array([11.0, 0.0, 2.0])), d)
     assert np.array_equal(rig.drilling_axis(d, np.array([11.0, 0.0, 2.0])), d)
+
+
+@pytest.mark.parametrize("field", ["feed_tilt", "droop"])
+def test_a_calibration_that_is_not_a_number_is_refused_naming_the_field(field: str) -> None:
+    table = {"feed_tilt": "[0.001, 0.0, 0.0, 0.0]", "droop": "[0.0, 0.0, 0.0, 0.0]"}
+    table[field] = "[nan, 0.0, 0.0, 0.0]"
+    text = (
+        DEFAULT_RIG_PATH.read_text(encoding="utf-8")
+        + "\n[calibration]\nzero = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]\n"
+        + "scale = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]\n"
+        + "".join(f"{k} = {v}\n" for k, v in table.items())
+        + "poses = 20\nresidual_rms_m = 0.001\n"
+    )
+    with pytest.raises(RigFileError, match=f"calibration.{field}"):
+        parse_rig(text, "cal.toml")

@@ -10,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from controller.calibration import (
     TARGETS_ON_FEED_M,
@@ -104,7 +106,8 @@ def test_the_feeds_turn_under_load_is_identified_where_the_round_drills(surveyed
 
 
 def test_too_few_or_alike_loaded_poses_are_refused() -> None:
-    """Three poses measured loaded, or twelve at one pose: the turn's terms are not told apart."""
+    """Three poses measured loaded, twelve at one pose, eight at one height, or two targets:
+    the turn's terms are not told apart, each refused with the reason."""
     from controller.calibration import geometry, identify_feed_tilt, parameter_names
 
     boom = load_boom(P.deflection, true_rig=P.true_rig, true_rig_seed=1)
@@ -120,6 +123,26 @@ def test_too_few_or_alike_loaded_poses_are_refused() -> None:
         identify_feed_tilt(RIG, g, same[:3], 0.001, TARGETS_ON_FEED_M)
     with pytest.raises(CalibrationError, match="do not tell the feed's turn under load apart"):
         identify_feed_tilt(RIG, g, same, 0.001, TARGETS_ON_FEED_M)
+    # only the slew varied: the front at one height, a_p and b_p not told apart
+    slewed = []
+    for th1 in np.linspace(-0.4, 0.4, 8):
+        qs = q.copy()
+        qs[0] = th1
+        Ts = boom.pose(qs)
+        Ls = boom.loaded_pose(qs, Ts[:3, 3] + boom.slew_to_front_m * Ts[:3, 0])
+        slewed.append(
+            Measurement(
+                boom.readings(qs[:6]),
+                TARGETS_ON_FEED_M @ Ts[:3, :3].T + Ts[:3, 3],
+                TARGETS_ON_FEED_M @ Ls[:3, :3].T + Ls[:3, 3],
+            )
+        )
+    with pytest.raises(CalibrationError, match="do not tell the feed's turn under load apart"):
+        identify_feed_tilt(RIG, g, slewed, 0.001, TARGETS_ON_FEED_M)
+    # two targets fix no roll about the line between them
+    two = [Measurement(m.readings, m.targets_m[:2], m.loaded_targets_m[:2]) for m in slewed]  # type: ignore[index]
+    with pytest.raises(CalibrationError, match="at least three targets"):
+        identify_feed_tilt(RIG, g, two, 0.001, TARGETS_ON_FEED_M[:2])
     assert (
         identify_feed_tilt(
             RIG, g, [Measurement(m.readings, m.targets_m) for m in same], 0.001, TARGETS_ON_FEED_M
@@ -172,7 +195,7 @@ def test_the_designed_poses_keep_what_they_are_told_to(tmp_path: Path) -> None:
                 "sigma_m": 0.001,
                 "poses": [{"readings": [0] * 6, "targets_m": [[0, 0, "x"]]}],
             },
-            "not a calibration measurement file",
+            "pose 1: targets_m",
         ),
         (
             {
@@ -198,7 +221,25 @@ def test_the_designed_poses_keep_what_they_are_told_to(tmp_path: Path) -> None:
         ),
         (
             {"targets_on_feed_m": [[0, 0, 0]], "sigma_m": 0.001, "poses": [[0] * 6]},
-            "not a calibration measurement file",
+            "pose 1: expected an object",
+        ),
+        (
+            {
+                "targets_on_feed_m": [[0, 0, 0]],
+                "sigma_m": 0.001,
+                "poses": [{"readings": [0] * 6, "targets_m": [[0, 0, True]]}],
+            },
+            "pose 1: targets_m",
+        ),
+        (
+            {
+                "targets_on_feed_m": [[0, 0, 0]],
+                "sigma_m": 0.001,
+                "poses": [
+                    {"readings": [0] * 6, "targets_m": [[0, 0, 0]], "loaded_targets_m": [[0, 0]]}
+                ],
+            },
+            "pose 1: loaded_targets_m",
         ),
     ],
 )
@@ -244,3 +285,102 @@ def test_the_calibrated_rig_drills_the_round_at_least_twice_as_well(surveyed) ->
     # aimed for the feed's turn under load, the holes point where planned: the same collars,
     # a third of the angle or less
     assert e["no turn"] < 0.01 and angle["calibrated"] < angle["no turn"] / 3, angle
+
+
+_JSON = st.recursive(
+    st.none() | st.booleans() | st.floats() | st.integers() | st.text(max_size=5),
+    lambda kids: (
+        st.lists(kids, max_size=4) | st.dictionaries(st.text(max_size=5), kids, max_size=4)
+    ),
+    max_leaves=12,
+)
+_VALID = {
+    "targets_on_feed_m": [[0.5, 0.25, 0.15], [2.0, 0.0, 0.35], [3.5, -0.25, 0.15]],
+    "sigma_m": 0.001,
+    "poses": [
+        {
+            "readings": [0.1, 0.2, 1.0, 0.0, -0.1, 0.05],
+            "targets_m": [[10.0, 1.0, 2.0], [11.0, 1.0, 2.0], [12.0, 1.0, 2.0]],
+            "loaded_targets_m": [[10.0, 1.0, 2.0], [11.0, 1.0, 2.0], [12.0, 1.0, 2.0]],
+        }
+    ],
+}
+
+
+def _paths(doc: object, at: tuple[object, ...] = ()) -> list[tuple[object, ...]]:
+    out = [at]
+    if isinstance(doc, dict):
+        for k, v in doc.items():
+            out += _paths(v, (*at, k))
+    elif isinstance(doc, list):
+        for i, v in enumerate(doc):
+            out += _paths(v, (*at, i))
+    return out
+
+
+@settings(
+    max_examples=300, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(data=st.data())
+def test_any_measurement_file_is_read_or_refused_naming_the_file(tmp_path: Path, data) -> None:  # type: ignore[no-untyped-def]
+    """A valid measurement file with any one value (any place, the whole file included)
+    replaced by any JSON: it is read, or refused with a CalibrationError naming the file;
+    never another exception. Read, every array is finite numbers of the expected shape."""
+    import copy
+
+    doc = copy.deepcopy(_VALID)
+    where = data.draw(st.sampled_from(_paths(doc)))
+    value = data.draw(_JSON)
+    if where == ():
+        doc = value
+    else:
+        node = doc
+        for k in where[:-1]:
+            node = node[k]  # type: ignore[index]
+        node[where[-1]] = value  # type: ignore[index]
+    path = tmp_path / "m.json"
+    path.write_text(json.dumps(doc), encoding="utf-8")
+    try:
+        survey = read_survey(path)
+    except CalibrationError as e:
+        assert str(path) in str(e)
+        return
+    k = len(survey.targets_on_feed_m)
+    assert survey.targets_on_feed_m.shape == (k, 3) and survey.sigma_m > 0
+    for m in survey.poses:
+        assert m.readings.shape == (6,) and np.all(np.isfinite(m.readings))
+        assert m.targets_m.shape == (k, 3) and np.all(np.isfinite(m.targets_m))
+        if m.loaded_targets_m is not None:
+            assert m.loaded_targets_m.shape == (k, 3)
+            assert np.all(np.isfinite(m.loaded_targets_m))
+
+
+def test_a_survey_with_pressed_poses_survives_its_file_and_one_without_calibrates_as_before(
+    surveyed, tmp_path: Path
+) -> None:  # type: ignore[no-untyped-def]
+    """Saved and read again, the pressed measurements are the same; the same survey without
+    them identifies the same joints, and its rig file says the turn was not measured and aims
+    along the plan."""
+    import dataclasses
+
+    survey, cal = surveyed
+    path = tmp_path / "m.json"
+    path.write_text(json.dumps(survey.to_json()), encoding="utf-8")
+    again = read_survey(path)
+    loaded = [m for m in again.poses if m.loaded_targets_m is not None]
+    assert len(loaded) == sum(m.loaded_targets_m is not None for m in survey.poses) >= 4
+    for a, b in zip(again.poses, survey.poses, strict=True):
+        assert np.array_equal(a.targets_m, b.targets_m)
+        assert (a.loaded_targets_m is None) == (b.loaded_targets_m is None)
+        if a.loaded_targets_m is not None:
+            assert np.array_equal(a.loaded_targets_m, b.loaded_targets_m)
+    free = [dataclasses.replace(m, loaded_targets_m=None) for m in survey.poses]
+    plain = identify(RIG, free, survey.targets_on_feed_m, survey.sigma_m)
+    assert plain.feed_tilt is None
+    assert np.allclose(plain.values, cal.values)
+    text = calibrated_rig_text(DEFAULT_RIG_PATH.read_text(encoding="utf-8"), RIG, plain, "test")
+    assert "feed_tilt: not measured" in text
+    rig = parse_rig(text)
+    assert rig.calibration is not None and rig.calibration.feed_tilt == (0.0, 0.0, 0.0, 0.0)
+    d = np.array([0.99, 0.05, 0.05]) / np.linalg.norm([0.99, 0.05, 0.05])
+    assert np.array_equal(rig.aimed_axis(d, np.array([11.0, 1.0, 2.0])), d)
