@@ -38,7 +38,8 @@ from scipy.optimize import least_squares
 from controller.errors import CalibrationError
 from controller.kinematics import fk
 from controller.reach import check_holes
-from controller.rig_model import RigModel, droop_rad
+from controller.rig_model import RigModel, droop_rad, turned
+from controller.workspace import fit_face
 
 MAX_CONDITION = 1e6
 """Of the Jacobian with each column scaled by its parameter's prior size."""
@@ -108,14 +109,6 @@ def perpendiculars(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return a, np.cross(w, a)
 
 
-def _rotate(v: np.ndarray, rotvec: np.ndarray) -> np.ndarray:
-    th = float(np.linalg.norm(rotvec))
-    if th < 1e-15:
-        return v.copy()
-    k = rotvec / th
-    return v * math.cos(th) + np.cross(k, v) * math.sin(th) + k * (k @ v) * (1 - math.cos(th))
-
-
 @dataclass(frozen=True)
 class BoomGeometry:
     """The kinematic model a parameter vector gives: screws, encoder model, droop."""
@@ -140,7 +133,7 @@ def geometry(rig: RigModel, x: np.ndarray) -> BoomGeometry:
         if j.type == "revolute":
             w = screws[i, :3]
             a, b = perpendiculars(w)
-            w2 = _rotate(w, ta * a + tb * b)
+            w2 = turned(w, ta * a + tb * b)
             w2 /= np.linalg.norm(w2)
             p = origins[i] + x[k] * a + x[k + 1] * b
             p -= (p - origins[i]) @ w2 * w2  # stay ⊥ to the new axis: a shift, not a slide
@@ -150,7 +143,7 @@ def geometry(rig: RigModel, x: np.ndarray) -> BoomGeometry:
         else:
             v = screws[i, 3:]
             a, b = perpendiculars(v)
-            v2 = _rotate(v, ta * a + tb * b)
+            v2 = turned(v, ta * a + tb * b)
             screws[i] = np.concatenate([np.zeros(3), v2 / np.linalg.norm(v2)])
             scale[i] = 1.0 + x[k]
             k += 1
@@ -425,16 +418,10 @@ def pressing_poses(
     hole there), by IK of the drawing; the points it cannot reach are left out. The feed's turn
     under load depends on where the front is: it is measured where the round will drill, not at
     the designed poses."""
-    collars = np.atleast_2d(np.asarray(collars_m, dtype=np.float64))
-    n = (np.atleast_2d(toes_m) - collars).sum(axis=0)
-    n /= np.linalg.norm(n)
-    a = np.cross(n, [0.0, 0.0, 1.0])
-    a /= np.linalg.norm(a)
-    b = np.cross(n, a)
-    c = collars.mean(axis=0)
-    rel = collars - c
-    us = np.linspace((rel @ a).min(), (rel @ a).max(), grid)
-    vs = np.linspace((rel @ b).min(), (rel @ b).max(), grid)
+    face = fit_face(collars_m, toes_m)
+    (a, b), n, c = face.basis, face.normal, face.centre
+    us = np.linspace(face.collars_uv[:, 0].min(), face.collars_uv[:, 0].max(), grid)
+    vs = np.linspace(face.collars_uv[:, 1].min(), face.collars_uv[:, 1].max(), grid)
     pts = np.array([c + u * a + v * b - back_m * n for u in us for v in vs])
     reach = check_holes(rig, [str(i) for i in range(len(pts))], pts, pts + n)
     return [np.array(r.joints) for r in reach if r.reachable]

@@ -539,7 +539,7 @@ class RigModel(_Frozen):
         """The axis the hole is drilled along when the unloaded feed axis is ``x``: ``x̂``
         turned by ``δ`` (:meth:`feed_tilt_rad`), ``x̂' = e^{[δ]} x̂``."""
         x = np.asarray(x, dtype=np.float64)
-        return _turned(x, self.feed_tilt_rad(x, front_m))
+        return turned(x, self.feed_tilt_rad(x, front_m))
 
     def aimed_axis(self, d: np.ndarray, collar_m: np.ndarray) -> np.ndarray:
         """The unloaded feed axis to aim so that the hole is drilled along ``d`` (inverse of
@@ -547,7 +547,7 @@ class RigModel(_Frozen):
         d = np.asarray(d, dtype=np.float64) / np.linalg.norm(d)
         x = d.copy()
         for _ in range(20):
-            x_next = _turned(d, -self.feed_tilt_rad(x, collar_m))
+            x_next = turned(d, -self.feed_tilt_rad(x, collar_m))
             done = float(np.abs(x_next - x).max()) < 1e-13
             x = x_next
             if done:
@@ -566,10 +566,10 @@ class RigModel(_Frozen):
         return IKSettings(stop=stop, **{name: getattr(self.ik, name) for name in own})
 
 
-def _turned(v: np.ndarray, rotvec: np.ndarray) -> np.ndarray:
+def turned(v: np.ndarray, rotvec: np.ndarray) -> np.ndarray:
     """``v`` turned by the rotation vector ``rotvec`` (Rodrigues)."""
     th = float(np.linalg.norm(rotvec))
-    if th == 0.0:
+    if th < 1e-15:
         return np.array(v, dtype=np.float64)
     k = rotvec / th
     return v * math.cos(th) + np.cross(k, v) * math.sin(th) + k * float(k @ v) * (1 - math.cos(th))
