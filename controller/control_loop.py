@@ -40,6 +40,8 @@ class ControlLoop:
         self._sample_t: float | None = None
         self._sample_machine_t = 0.0
         self._sample_x: np.ndarray | None = None
+        self._contact_closed = False
+        self._q7_at_contact: float | None = None
         self.last_outputs = Outputs()
         self.t_s = 0.0
 
@@ -52,6 +54,7 @@ class ControlLoop:
         new._count, new._pos_count, new._sample_t = self._count, self._pos_count, self._sample_t
         new._offset, new._offset_unset = self._offset, self._offset_unset
         new._sample_machine_t, new._sample_x = self._sample_machine_t, self._sample_x
+        new._contact_closed, new._q7_at_contact = self._contact_closed, self._q7_at_contact
         new.last_outputs, new.t_s = self.last_outputs, self.t_s
         return new
 
@@ -81,6 +84,7 @@ class ControlLoop:
             sample_t_s=self._sample_t,
             machine_t_s=self._sample_machine_t if self._sample_t is not None else None,
             sample_x=self._sample_x,
+            q7_at_contact_m=self._q7_at_contact,
         )
 
     def _receive(self, t_s: float) -> None:
@@ -99,6 +103,16 @@ class ControlLoop:
                     if self._alive is not None:
                         self._count += (alive - self._alive) % 256
                     self._alive, self._alive_t = alive, t_s
+            elif name == "FeedStatus":
+                # The touch where it happened: the telescope's reading of the machine cycle
+                # whose FeedStatus first said contact (its JointPosFeed came just before), not
+                # of the cycle this loop first looked at (a stalled cycle drains several).
+                closed = bool(sig["feeder_contact"])
+                if closed and not self._contact_closed:
+                    self._q7_at_contact = self.signals.get("pos_feeder_telescope", np.nan)
+                elif not closed:
+                    self._q7_at_contact = None
+                self._contact_closed = closed
             elif name == "JointPosBoom":
                 self._pos_count = self._count + 1
             elif name == "JointPosFeed" and self._count + 1 == self._pos_count:

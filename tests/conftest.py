@@ -194,6 +194,25 @@ def alive(pid: int) -> bool:
         return False
 
 
+def touchy_rig_file(path: Path) -> Path:
+    """The rig file at ``path`` with every touch counted as a slide: travel on past 0.1 mm
+    (and a seat's give of 0.1 mm) is one, and the front touches at 10 mm/s. The simulated
+    seat gives 0.5-1.5 mm on every touch; the front's reading at its first frame on the rock
+    is at most one feedback period (0.1 mm at 10 mm/s) past the touch and each reading is
+    within 0.1 mm (the DBC), so the travel read is at least 0.3 mm against the 0.2 mm allowed
+    (0.1 mm and a period's travel at the touch's speed): every hole slides, always."""
+    text = (ROOT / "controller" / "rigs" / "zeta_x.toml").read_text()
+    for old, new in (
+        ("slide_travel_m = 0.002\n", "slide_travel_m = 0.0001\n"),
+        ("seat_give_m = 0.001\n", "seat_give_m = 0.0001\n"),
+        ("approach_slow_m_s = 0.03\n", "approach_slow_m_s = 0.01\n"),
+    ):
+        assert text.count(old) == 1, old
+        text = text.replace(old, new)
+    path.write_text(text)
+    return path
+
+
 def short_plan(n_holes: int = 2, length_m: float = 0.8):  # type: ignore[no-untyped-def]
     """The first Flekkefjord holes, shortened so a system test drills them in seconds."""
     from controller.plans import load_plan

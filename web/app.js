@@ -11,6 +11,9 @@ import { LATCHED_PHASES } from "./wire.js";
 
 export const session = { me: null, rigs: [] };
 let cleanup = null;
+// The page's own refresh of its data in place, when it has one (the round page: redrawing it
+// would reload its 3D view).
+let refreshPage = null;
 
 const routes = [
   [/^#\/login$/, () => loginPage(go)],
@@ -50,6 +53,7 @@ let rendering = 0;
 async function render() {
   const mine = ++rendering;
   if (cleanup) { cleanup(); cleanup = null; }
+  refreshPage = null;
   const main = document.getElementById("main");
   if (!session.me && location.hash !== "#/login") { go("#/login"); return; }
   if (session.me && session.me.must_change_password && location.hash !== "#/password") { go("#/password"); return; }
@@ -63,6 +67,7 @@ async function render() {
         if (mine !== rendering) { if (out.cleanup) out.cleanup(); return; }
         main.replaceChildren(out.el || out);
         cleanup = out.cleanup || null;
+        refreshPage = out.refresh || null;
       } catch (e) {
         if (mine !== rendering) return;
         if (e.status === 401) { session.me = null; await whoami(); go("#/login"); return; }
@@ -130,8 +135,14 @@ async function pollRigs() {
     connection.lostAt = null; connection.failures = 0; connection.retryS = 0;
     drawRigs(); drawAlarm();
     // Back after a real outage: the page as it is now, not as it was when lost. (A slow answer
-    // or two only clears the banner: redrawing would reload the 3D view for nothing.)
-    if (lostMs > REDRAW_AFTER_S * 1000) { await whoami(); render(); }
+    // or two only clears the banner.) The same user on a page that refreshes itself gets its
+    // data again in place: a server slow for a few seconds does not reload the 3D view.
+    if (lostMs > REDRAW_AFTER_S * 1000) {
+      const was = session.me ? `${session.me.username}|${session.me.role}` : null;
+      await whoami();
+      const same = session.me !== null && `${session.me.username}|${session.me.role}` === was;
+      if (same && refreshPage) refreshPage(); else render();
+    }
   } catch (e) {
     if (e.status === 401) { session.me = null; await whoami(); go("#/login"); return; }
     connection.failures += 1;

@@ -92,6 +92,15 @@ def collared(
     )
 
 
+def touched_at_m(fb: Feedback) -> float:
+    """The telescope's reading where the front touched: of the machine cycle whose contact
+    switch first closed, when the CAN adapter has it, else the reading now. A controller
+    cycle that came late (the machine's frames of several cycles drained at once) still
+    measures the travel on since the touch from the touch."""
+    at = fb.q7_at_contact_m
+    return fb.q7_m if at is None or not math.isfinite(at) else at
+
+
 class Phases(RoundState):
     """RETRACT, (plan), MOVE, APPROACH, COLLAR, DRILL, RETRACT_DRILL."""
 
@@ -220,7 +229,7 @@ class Phases(RoundState):
                 # in the approach, so no later hole of this round is approached by the scan
                 self._scan_trusted = False
             if not self._touched:
-                self._q7_touch, self._touch_m_s = fb.q7_m, self._feed_speed_m_s
+                self._q7_touch, self._touch_m_s = touched_at_m(fb), self._feed_speed_m_s
             self._touched = True  # the feed holds on the rock until the boom has settled
         if not self.paper_faithful:
             behind = self._feed_behind(fb)
@@ -353,7 +362,7 @@ class Phases(RoundState):
             self._backoff_to, self._touched, self._q7_touch = None, False, None
         if fb.contact and not self._touched:
             self._touched = True
-            self._q7_touch, self._touch_m_s = fb.q7_m, self._feed_speed_m_s
+            self._q7_touch, self._touch_m_s = touched_at_m(fb), self._feed_speed_m_s
             if self._by_scan and to_rock > self._slow_zone_m:
                 # the rock was met before the scan said it would be, at the fast speed: the
                 # scan is wrong here, so no later hole of this round is approached by it

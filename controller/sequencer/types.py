@@ -65,6 +65,9 @@ class Feedback:
     sample_x: np.ndarray | None = None
     """That sample's 8 axes (joints 1–7, rock drill) from one machine cycle's frames, for the
     safety monitor's rates (``None``: the fields above)."""
+    q7_at_contact_m: float | None = None
+    """While the contact switch is closed: the telescope's reading in the machine cycle that
+    first said so (``None``: open, or not known; then :attr:`q7_m` when contact is seen)."""
 
 
 @dataclass

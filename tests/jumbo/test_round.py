@@ -17,7 +17,7 @@ from controller.plans.model import validate_plan_data
 from controller.report import build_report
 from controller.rig_model import load_rig
 from jumbo.localround import LocalRound
-from tests.conftest import PLANS, ROOT, short_plan
+from tests.conftest import PLANS, ROOT, short_plan, touchy_rig_file
 
 RIG = load_rig()
 
@@ -349,3 +349,46 @@ def test_a_hole_that_slides_on_every_touch_is_skipped_with_the_reason(tmp_path: 
         assert (c["verdict"] == "within") == fits, (hole, c, ev)
         if not fits and c["verdict"] == "at risk":
             assert "slid on its touch" in c["reason"], c
+
+
+class _StalledAtTouch(LocalRound):
+    """The controller's process held for ``stall_s`` when the feeder front touches the rock
+    (the machine goes on; the controller then drains its frames of those cycles at once)."""
+
+    stall_s = 0.3
+
+    def step(self) -> None:
+        self.t_s += self.dt
+        self.node.step(self.dt)
+        self.supervisor_heartbeat_s = self.t_s
+        if self.sim.contact and not getattr(self, "_was", False):
+            self._held = round(self.stall_s / self.dt)
+        self._was = self.sim.contact
+        if getattr(self, "_held", 0) > 0:
+            self._held -= 1
+        else:
+            self.loop.tick(self.t_s, 0.0)
+        self.cycles += 1
+
+
+def test_a_touch_the_controller_sees_late_is_measured_from_where_it_happened(
+    tmp_path: Path,
+) -> None:
+    """A rig file on which every touch slides (``touchy_rig_file``): every hole slides,
+    whether the controller saw its touch at once or 0.3 s late, the pressure already built.
+    (CI, under load: the touch was taken where the controller first looked, and the travel on
+    read was none; this test, before the CAN adapter kept the touch's own reading, saw no
+    slide on a stalled touch.)"""
+    rig = load_rig(touchy_rig_file(tmp_path / "touchy.toml"))
+    plan = short_plan(2)
+    slid = {}
+    for kind in (LocalRound, _StalledAtTouch):
+        lr = kind(rig, plan, "smooth", 1, true_rig_seed=None)
+        try:
+            res = lr.run()
+        finally:
+            lr.close()
+        firsts = {e["hole"] for e in res.events if e["kind"] == "hole_slid" and e["attempt"] == 1}
+        slid[kind.__name__] = firsts
+    ids = {h.id for h in plan.holes}
+    assert slid == {"LocalRound": ids, "_StalledAtTouch": ids}, slid

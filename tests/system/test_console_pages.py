@@ -214,6 +214,29 @@ def test_users_the_viewers_console_the_face_view_navigation_and_the_3d_view(
             print(f"3D view: {fps:.1f} frames/s in headless Chromium (software WebGL)")
             assert fps > 0
             shot(admin, "round-created")
+
+            # ---- the server lost for seconds: the round fetched again, the 3D view kept ----
+            # (CI, under load: polls slower than 1 s for 3 s redrew the whole page and reloaded
+            # the 3D view in the middle of this test's frame-rate measurement)
+            admin.evaluate("() => { window.viewerBefore = document.getElementById('viewer3d'); }")
+            rid = round_url.split("#/rounds/")[1]
+            fetched: list[str] = []
+            admin.on("requestfinished", lambda r: fetched.append(r.url))
+            admin.context.set_offline(True)
+            expect(admin.locator("#alarm")).to_contain_text("connection to the server LOST")
+            admin.wait_for_timeout(4_000)  # past the 3 s after which the console redraws
+            before = len(fetched)
+            admin.context.set_offline(False)
+            expect(admin.locator("#alarm")).not_to_contain_text("LOST", timeout=20_000)
+            deadline = time.monotonic() + 10
+            while not any(u.endswith(f"/api/rounds/{rid}") for u in fetched[before:]):
+                assert time.monotonic() < deadline, fetched[before:]
+                admin.wait_for_timeout(200)
+            expect(admin.locator("#round-status")).to_have_text("created")
+            assert admin.evaluate(
+                "() => window.viewerBefore.isConnected"
+                " && window.viewerBefore === document.getElementById('viewer3d')"
+            )
         except BaseException:
             for i, p in enumerate(pages):
                 shot(p, f"failure-pages-{i}")
@@ -226,22 +249,15 @@ def test_users_the_viewers_console_the_face_view_navigation_and_the_3d_view(
 @REALTIME
 def test_the_hole_table_shows_each_holes_slides_as_the_rig_reported_them(tmp_path: Path) -> None:
     """The "slid" column in Chromium, on a round drilled by the real controller and simulated
-    rig: a rig file that counts any travel on past 0.1 mm as a slide (every touch's seat gives
-    0.5-1.5 mm in the simulator), so each drilled hole slid at least once. The column shows
-    per hole what the server has from the rig's ``hole_slid`` events, touches and collarings
-    again, none where there were none."""
+    rig: a rig file on which every touch slides (``touchy_rig_file``), so each drilled hole
+    slid at least once. The column shows per hole what the server has from the rig's
+    ``hole_slid`` events, touches and collarings again, none where there were none."""
     from playwright.sync_api import expect, sync_playwright
 
+    from tests.conftest import touchy_rig_file
     from tests.server_fixtures import PASSWORD, api_session
 
-    rig = (ROOT / "controller" / "rigs" / "zeta_x.toml").read_text()
-    touchy = tmp_path / "touchy.toml"
-    touchy.write_text(
-        rig.replace("slide_travel_m = 0.002\n", "slide_travel_m = 0.0001\n").replace(
-            "seat_give_m = 0.001\n", "seat_give_m = 0.0001\n"
-        )
-    )
-    assert touchy.read_text() != rig
+    touchy = touchy_rig_file(tmp_path / "touchy.toml")
     with console_up(tmp_path / "data", "--rig", str(touchy)) as (url, one_time, _):
         c, h = api_session(url, one_time)
         plan = (ROOT / "plans" / "traelen.json").read_bytes()

@@ -334,7 +334,9 @@ export async function roundPage(id, session) {
   window.addEventListener("jumbo-rigs", onRigs);
   draw();
   connect();
-  return { el, cleanup: () => {
+  // refresh: after a lost connection, the round fetched again in place (the live socket opens
+  // again by itself and its snapshot redraws too); the 3D view's iframe stays as it is
+  return { el, refresh, cleanup: () => {
     closed = true; if (ws) ws.close(); clearTimeout(refetch); clearTimeout(reconnect);
     window.removeEventListener("jumbo-rigs", onRigs);
   } };
