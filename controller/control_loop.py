@@ -42,6 +42,8 @@ class ControlLoop:
         self._sample_x: np.ndarray | None = None
         self._contact_closed = False
         self._q7_at_contact: float | None = None
+        self._feed_pos_count = -1
+        """The machine cycle (as :attr:`_pos_count`) of the last JointPosFeed."""
         self.last_outputs = Outputs()
         self.t_s = 0.0
 
@@ -55,6 +57,7 @@ class ControlLoop:
         new._offset, new._offset_unset = self._offset, self._offset_unset
         new._sample_machine_t, new._sample_x = self._sample_machine_t, self._sample_x
         new._contact_closed, new._q7_at_contact = self._contact_closed, self._q7_at_contact
+        new._feed_pos_count = self._feed_pos_count
         new.last_outputs, new.t_s = self.last_outputs, self.t_s
         return new
 
@@ -106,29 +109,35 @@ class ControlLoop:
             elif name == "FeedStatus":
                 # The touch where it happened: the telescope's reading of the machine cycle
                 # whose FeedStatus first said contact (its JointPosFeed came just before), not
-                # of the cycle this loop first looked at (a stalled cycle drains several).
+                # of the cycle this loop first looked at (a stalled cycle drains several). That
+                # cycle's JointPosFeed lost: not known (NaN), never an older reading.
                 closed = bool(sig["feeder_contact"])
                 if closed and not self._contact_closed:
-                    self._q7_at_contact = self.signals.get("pos_feeder_telescope", np.nan)
+                    fresh = self._feed_pos_count == self._count + 1
+                    self._q7_at_contact = (
+                        float(self.signals["pos_feeder_telescope"]) if fresh else np.nan
+                    )
                 elif not closed:
                     self._q7_at_contact = None
                 self._contact_closed = closed
             elif name == "JointPosBoom":
                 self._pos_count = self._count + 1
-            elif name == "JointPosFeed" and self._count + 1 == self._pos_count:
-                # Both position frames of one machine cycle: a whole, consistent sample.
-                machine_t = self._pos_count * period
-                late = t_s - (self._offset + machine_t)
-                # Re-anchor only when a sample would be stamped after it arrived, or when the
-                # machine has fallen behind by more than the feedback timeout: between those,
-                # sample times advance exactly with the machine's own cycle count.
-                if self._offset_unset or late < 0 or late > self.rig.control.feedback_timeout_s:
-                    self._offset, self._offset_unset = t_s - machine_t, False
-                self._sample_t = self._offset + machine_t
-                self._sample_machine_t = machine_t
-                x = np.array([self.signals[n] for n in JOINT_POSITIONS])
-                x[:6] = self.rig.joints_from_readings(x[:6])
-                self._sample_x = x
+            elif name == "JointPosFeed":
+                self._feed_pos_count = self._count + 1
+                if self._count + 1 == self._pos_count:
+                    # Both position frames of one machine cycle: a whole, consistent sample.
+                    machine_t = self._pos_count * period
+                    late = t_s - (self._offset + machine_t)
+                    # Re-anchor only when a sample would be stamped after it arrived, or when the
+                    # machine has fallen behind by more than the feedback timeout: between those,
+                    # sample times advance exactly with the machine's own cycle count.
+                    if self._offset_unset or late < 0 or late > self.rig.control.feedback_timeout_s:
+                        self._offset, self._offset_unset = t_s - machine_t, False
+                    self._sample_t = self._offset + machine_t
+                    self._sample_machine_t = machine_t
+                    x = np.array([self.signals[n] for n in JOINT_POSITIONS])
+                    x[:6] = self.rig.joints_from_readings(x[:6])
+                    self._sample_x = x
 
     def tick(self, t_s: float, supervision_age_s: float | None) -> Outputs:
         """One cycle at ``t_s``; ``supervision_age_s`` since the supervisor's last heartbeat."""

@@ -195,12 +195,14 @@ def alive(pid: int) -> bool:
 
 
 def touchy_rig_file(path: Path) -> Path:
-    """The rig file at ``path`` with every touch counted as a slide: travel on past 0.1 mm
-    (and a seat's give of 0.1 mm) is one, and the front touches at 10 mm/s. The simulated
-    seat gives 0.5-1.5 mm on every touch; the front's reading at its first frame on the rock
-    is at most one feedback period (0.1 mm at 10 mm/s) past the touch and each reading is
-    within 0.1 mm (the DBC), so the travel read is at least 0.3 mm against the 0.2 mm allowed
-    (0.1 mm and a period's travel at the touch's speed): every hole slides, always."""
+    """The rig file at ``path`` with nearly every touch counted as a slide: travel on past
+    0.1 mm (and a seat's give of 0.1 mm) is one, and the front touches at 10 mm/s. The
+    simulated seat gives 0.5-1.5 mm on every touch, and the pressure that ends the travel
+    builds in its last 0.1 mm; the reading at the touch is at most a feedback period (about
+    0.1 mm at 10 mm/s) past it. The travel read is then about 0.2-1.3 mm against the 0.2 mm
+    allowed (0.1 mm and a period's travel at the touch's speed). Not every touch: the low end
+    meets the allowance within the encoders' noise (0.05 mm), and a rock standing out of the
+    face before the slow zone is met at the fast speed, the seat given within a frame."""
     text = (ROOT / "controller" / "rigs" / "zeta_x.toml").read_text()
     for old, new in (
         ("slide_travel_m = 0.002\n", "slide_travel_m = 0.0001\n"),

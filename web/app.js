@@ -141,7 +141,9 @@ async function pollRigs() {
       const was = session.me ? `${session.me.username}|${session.me.role}` : null;
       await whoami();
       const same = session.me !== null && `${session.me.username}|${session.me.role}` === was;
-      if (same && refreshPage) refreshPage(); else render();
+      if (same && refreshPage) {
+        try { await refreshPage(); } catch { render(); }
+      } else render();
     }
   } catch (e) {
     if (e.status === 401) { session.me = null; await whoami(); go("#/login"); return; }

@@ -67,7 +67,8 @@ class Feedback:
     safety monitor's rates (``None``: the fields above)."""
     q7_at_contact_m: float | None = None
     """While the contact switch is closed: the telescope's reading in the machine cycle that
-    first said so (``None``: open, or not known; then :attr:`q7_m` when contact is seen)."""
+    first said so (``None``: open; NaN: that cycle's JointPosFeed was lost; either way the
+    sequencer takes :attr:`q7_m` when it sees the contact)."""
 
 
 @dataclass

@@ -1,5 +1,6 @@
 """The control loop's view of the machine when its cycles come late: the frames of several
-machine cycles drained at once still place the feeder front's touch where it happened.
+machine cycles drained at once still place the feeder front's touch where it happened, and a
+touch whose cycle lost its JointPosFeed is not known rather than placed at an older reading.
 
 The machine here is a second CAN port on the same virtual bus sending the rig's own frames, in
 the DBC's order per cycle (positions, FeedStatus, then MachineStatus)."""
@@ -20,14 +21,17 @@ from controller.rig_model import load_rig
 RIG = load_rig()
 
 cycles = st.lists(
-    st.tuples(st.floats(0.0, 3.0, allow_nan=False), st.booleans()), min_size=1, max_size=30
+    st.tuples(st.floats(0.0, 3.0, allow_nan=False), st.booleans(), st.booleans()),
+    min_size=1,
+    max_size=30,
 )
+"""Per machine cycle: the telescope's reading, the contact switch, its JointPosFeed lost."""
 
 
 @settings(max_examples=60, deadline=None)
 @given(cycles=cycles, chunks=st.lists(st.integers(1, 12), min_size=1, max_size=30))
 def test_the_touch_is_the_reading_of_the_cycle_whose_switch_closed_however_late_it_is_read(
-    cycles: list[tuple[float, bool]], chunks: list[int]
+    cycles: list[tuple[float, bool, bool]], chunks: list[int]
 ) -> None:
     channel = f"loop-{uuid.uuid4().hex[:8]}"
     machine, port = CanPort(CanConfig("virtual", channel)), CanPort(CanConfig("virtual", channel))
@@ -37,10 +41,11 @@ def test_the_touch_is_the_reading_of_the_cycle_whose_switch_closed_however_late_
         closed = False
         k, t_s, alive = 0, 0.0, 0
         for n in chunks:
-            for q7_m, contact in cycles[k : k + n]:  # the cycles sent since the loop last looked
+            for q7_m, contact, lost in cycles[k : k + n]:  # sent since the loop last looked
                 q = dict.fromkeys(JOINT_POSITIONS, 0.0) | {"pos_feeder_telescope": q7_m}
                 machine.send("JointPosBoom", {s: q[s] for s in JOINT_POSITIONS[:4]})
-                machine.send("JointPosFeed", {s: q[s] for s in JOINT_POSITIONS[4:]})
+                if not lost:
+                    machine.send("JointPosFeed", {s: q[s] for s in JOINT_POSITIONS[4:]})
                 machine.send("FeedStatus", {"feed_pressure": 0.0, "feeder_contact": int(contact)})
                 alive = (alive + 1) % 256
                 machine.send(
@@ -48,7 +53,7 @@ def test_the_touch_is_the_reading_of_the_cycle_whose_switch_closed_however_late_
                     {"estop": 0, "hydraulics_on": 1, "auto_mode": 1, "rig_alive": alive},
                 )
                 if contact and not closed:
-                    touch = q7_m
+                    touch = np.nan if lost else q7_m  # lost: not known, never an older one
                 elif not contact:
                     touch = None
                 closed = contact
@@ -61,7 +66,7 @@ def test_the_touch_is_the_reading_of_the_cycle_whose_switch_closed_however_late_
                 assert fb.q7_at_contact_m is None
             else:
                 assert fb.q7_at_contact_m is not None
-                assert np.isclose(fb.q7_at_contact_m, touch, atol=1e-4)  # the DBC's 0.1 mm
+                assert np.isclose(fb.q7_at_contact_m, touch, atol=1e-4, equal_nan=True)
             if k >= len(cycles):
                 break
     finally:

@@ -355,7 +355,7 @@ class _StalledAtTouch(LocalRound):
     """The controller's process held for ``stall_s`` when the feeder front touches the rock
     (the machine goes on; the controller then drains its frames of those cycles at once)."""
 
-    stall_s = 0.3
+    stall_s = 0.25  # under the machine's 0.3 s watchdog on the controller's heartbeat
 
     def step(self) -> None:
         self.t_s += self.dt
@@ -374,8 +374,9 @@ class _StalledAtTouch(LocalRound):
 def test_a_touch_the_controller_sees_late_is_measured_from_where_it_happened(
     tmp_path: Path,
 ) -> None:
-    """A rig file on which every touch slides (``touchy_rig_file``): every hole slides,
-    whether the controller saw its touch at once or 0.3 s late, the pressure already built.
+    """A rig file on which nearly every touch slides (``touchy_rig_file``): on the smooth face
+    of seed 1 each hole's first touch does when the controller sees it at once, and the same
+    when it sees it 0.25 s late, the pressure already built.
     (CI, under load: the touch was taken where the controller first looked, and the travel on
     read was none; this test, before the CAN adapter kept the touch's own reading, saw no
     slide on a stalled touch.)"""

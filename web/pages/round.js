@@ -334,9 +334,20 @@ export async function roundPage(id, session) {
   window.addEventListener("jumbo-rigs", onRigs);
   draw();
   connect();
-  // refresh: after a lost connection, the round fetched again in place (the live socket opens
-  // again by itself and its snapshot redraws too); the 3D view's iframe stays as it is
-  return { el, refresh, cleanup: () => {
+  // After a lost connection: the round fetched again in place and the live socket opened anew
+  // (a socket the outage left open may have missed states and events: its snapshot and the
+  // states after it replace them); the 3D view's iframe stays as it is. A failed fetch
+  // rejects, and the console redraws the whole page (its error shown).
+  async function reopen() {
+    const w = writes;
+    const r = await api("GET", `/api/rounds/${id}`);
+    if (closed) return;
+    if (w === writes) { rnd = r; draw(); }
+    clearTimeout(reconnect);
+    if (ws) { ws.onclose = null; ws.close(); }
+    connect();
+  }
+  return { el, refresh: reopen, cleanup: () => {
     closed = true; if (ws) ws.close(); clearTimeout(refetch); clearTimeout(reconnect);
     window.removeEventListener("jumbo-rigs", onRigs);
   } };
