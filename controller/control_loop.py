@@ -42,8 +42,8 @@ class ControlLoop:
         self._sample_x: np.ndarray | None = None
         self._contact_closed = False
         self._q7_at_contact: float | None = None
-        self._feed_pos_count = -1
-        """The machine cycle (as :attr:`_pos_count`) of the last JointPosFeed."""
+        self._feed_pos_in_cycle = False
+        """A JointPosFeed came since the last MachineStatus (this machine cycle's)."""
         self.last_outputs = Outputs()
         self.t_s = 0.0
 
@@ -57,7 +57,7 @@ class ControlLoop:
         new._offset, new._offset_unset = self._offset, self._offset_unset
         new._sample_machine_t, new._sample_x = self._sample_machine_t, self._sample_x
         new._contact_closed, new._q7_at_contact = self._contact_closed, self._q7_at_contact
-        new._feed_pos_count = self._feed_pos_count
+        new._feed_pos_in_cycle = self._feed_pos_in_cycle
         new.last_outputs, new.t_s = self.last_outputs, self.t_s
         return new
 
@@ -101,6 +101,7 @@ class ControlLoop:
             self.signals.update(sig)
             self.rx_t[name] = t_s
             if name == "MachineStatus":
+                self._feed_pos_in_cycle = False  # the cycle ends with it
                 alive = int(sig["rig_alive"])
                 if alive != self._alive:
                     if self._alive is not None:
@@ -113,9 +114,10 @@ class ControlLoop:
                 # cycle's JointPosFeed lost: not known (NaN), never an older reading.
                 closed = bool(sig["feeder_contact"])
                 if closed and not self._contact_closed:
-                    fresh = self._feed_pos_count == self._count + 1
                     self._q7_at_contact = (
-                        float(self.signals["pos_feeder_telescope"]) if fresh else np.nan
+                        float(self.signals["pos_feeder_telescope"])
+                        if self._feed_pos_in_cycle
+                        else np.nan
                     )
                 elif not closed:
                     self._q7_at_contact = None
@@ -123,7 +125,7 @@ class ControlLoop:
             elif name == "JointPosBoom":
                 self._pos_count = self._count + 1
             elif name == "JointPosFeed":
-                self._feed_pos_count = self._count + 1
+                self._feed_pos_in_cycle = True
                 if self._count + 1 == self._pos_count:
                     # Both position frames of one machine cycle: a whole, consistent sample.
                     machine_t = self._pos_count * period

@@ -10,7 +10,7 @@ from __future__ import annotations
 import uuid
 
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from controller.can.bus import CanConfig, CanPort
@@ -28,8 +28,12 @@ cycles = st.lists(
 """Per machine cycle: the telescope's reading, the contact switch, its JointPosFeed lost."""
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=200, deadline=None)
 @given(cycles=cycles, chunks=st.lists(st.integers(1, 12), min_size=1, max_size=30))
+# CI found it: the machine's first two cycles count alike (the first MachineStatus starts the
+# count), so a lost JointPosFeed in the second took the first's reading
+@example(cycles=[(0.0, False, False), (1.0, True, True)], chunks=[2])
+@example(cycles=[(0.0, False, False), (1.0, True, True)], chunks=[1, 1])
 def test_the_touch_is_the_reading_of_the_cycle_whose_switch_closed_however_late_it_is_read(
     cycles: list[tuple[float, bool, bool]], chunks: list[int]
 ) -> None:

@@ -286,8 +286,9 @@ def test_jumbo_round_stops_every_child_on_ctrl_c(tmp_path: Path) -> None:
         ["sim", "sim"],
     ]
     proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=30)
-    assert proc.returncode == 130 and "interrupted; every process stopped" in err
+    _, err = proc.communicate(timeout=30)  # within: the stop's own last resort fires at 25 s
+    # an orderly stop, not the last resort (whose message and thread stacks then show here)
+    assert proc.returncode == 130 and "interrupted; every process stopped" in err, err[-6000:]
     assert all(not alive(pid) for pid, _ in kids)
 
 
