@@ -140,7 +140,7 @@ def _round_processes(
     import time
 
     from controller.link import ZenohConfig
-    from jumbo.processes import STOP_WITHIN_S, RigProcesses, exit_unless_stopped_within
+    from jumbo.processes import RigProcesses
     from server.link import RigClient
 
     workdir = Path(args.workdir) if args.workdir else Path(tempfile.mkdtemp(prefix="jumbo-round-"))
@@ -256,10 +256,6 @@ def _round_processes(
             None,
         )
     except KeyboardInterrupt:
-        # the e-stop, the client and the children each wait a bounded time; all of them
-        # together never more than this (CI, under load: a Ctrl-C once left this process
-        # running past 30 s, its children stopped)
-        exit_unless_stopped_within(STOP_WITHIN_S, 130, "jumbo round", rp.kill_all)
         if client is not None:
             client.command("estop", {"reason": "Ctrl-C"}, timeout_s=1.0)
         raise

@@ -12,49 +12,17 @@ lives as long as they should.)
 from __future__ import annotations
 
 import contextlib
-import faulthandler
 import os
 import signal
 import subprocess
 import sys
-import threading
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from controller.child import PARENT_ENV
 from controller.localhost import free_port, wait_port
 from controller.zenoh_access import Install, rig_user
-
-STOP_WITHIN_S = 25.0
-"""The whole orderly stop after Ctrl-C: the e-stop's 1 s, the client's close (about 2 s for each
-of its threads and its session) and the children's 5 s to exit and 5 s more once killed."""
-
-
-def exit_unless_stopped_within(
-    seconds: float, status: int, what: str, kill: Callable[[], None]
-) -> threading.Timer:
-    """The last resort of an orderly stop: if this process is still here ``seconds`` from now
-    (a call that does not return, a thread that will not end), every thread's stack goes to
-    stderr (where it hung, for the log), ``kill`` kills the children, and the process exits
-    with ``status``. A daemon timer: a stop that ends in time exits as it would have."""
-
-    def fire() -> None:
-        faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
-        with contextlib.suppress(BaseException):
-            kill()
-        sys.stderr.write(
-            f"\n{what}: the orderly stop took over {seconds:g} s: every process killed\n"
-        )
-        sys.stderr.flush()
-        os._exit(status)
-
-    timer = threading.Timer(seconds, fire)
-    timer.daemon = True
-    timer.start()
-    return timer
-
 
 PACKAGE_OF = {"controller": "controller", "sim": "sim", "hub": "sim", "router": "server"}
 """The package whose ``python -m`` runs each rig-side command: a rig's controller needs no
@@ -273,13 +241,6 @@ class RigProcesses:
             if name == "hub":
                 wait_port(self.can_port, 10)
         return [n for n in ("hub", "sim", "controller") if n in dead]
-
-    def kill_all(self) -> None:
-        """SIGKILL to every live child's process group, waiting for none."""
-        for p in self.children.values():
-            if p.poll() is None:
-                with contextlib.suppress(ProcessLookupError):
-                    os.killpg(p.pid, signal.SIGKILL)
 
     def kill(self, name: str, sig: int = signal.SIGKILL) -> None:
         p = self.children[name]

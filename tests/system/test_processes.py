@@ -251,6 +251,7 @@ def test_can_hub_gone_is_a_fault_stop_reported_on_zenoh(
 
 
 def _jumbo_round(tmp_path: Path):  # type: ignore[no-untyped-def]
+    import signal
     import subprocess
     import sys
 
@@ -263,6 +264,10 @@ def _jumbo_round(tmp_path: Path):  # type: ignore[no-untyped-def]
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        # Ctrl-C as from a terminal: a test run started in the background of a shell without
+        # job control inherits SIGINT ignored, and so would this process (then, as under
+        # nohup, it rightly goes on)
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     journal = work / "r1.journal"
     end = time.monotonic() + 60
@@ -286,8 +291,7 @@ def test_jumbo_round_stops_every_child_on_ctrl_c(tmp_path: Path) -> None:
         ["sim", "sim"],
     ]
     proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=30)  # within: the stop's own last resort fires at 25 s
-    # an orderly stop, not the last resort (whose message and thread stacks then show here)
+    _, err = proc.communicate(timeout=30)
     assert proc.returncode == 130 and "interrupted; every process stopped" in err, err[-6000:]
     assert all(not alive(pid) for pid, _ in kids)
 
