@@ -14,12 +14,13 @@ export async function roundPage(id, session) {
   // A GET that was under way while this page wrote must not draw the state from before the write
   // (the operator's click would seem to bounce back): every write bumps `writes`, before and after.
   let writes = 0;
-  async function refresh() {
+  async function fetchRound() {  // rejects when the GET fails
     const w = writes;
-    try {
-      const r = await api("GET", `/api/rounds/${id}`);
-      if (w === writes) { rnd = r; draw(); }
-    } catch { /* the next event refreshes */ }
+    const r = await api("GET", `/api/rounds/${id}`);
+    if (w === writes) { rnd = r; draw(); }
+  }
+  async function refresh() {
+    try { await fetchRound(); } catch { /* the next event refreshes */ }
   }
   async function write(method, path, body) {
     writes++;
@@ -339,10 +340,8 @@ export async function roundPage(id, session) {
   // states after it replace them); the 3D view's iframe stays as it is. A failed fetch
   // rejects, and the console redraws the whole page (its error shown).
   async function reopen() {
-    const w = writes;
-    const r = await api("GET", `/api/rounds/${id}`);
+    await fetchRound();
     if (closed) return;
-    if (w === writes) { rnd = r; draw(); }
     clearTimeout(reconnect);
     if (ws) { ws.onclose = null; ws.close(); }
     connect();
