@@ -35,7 +35,7 @@ $(VENV)/.bench: $(VENV)/.test
 run: var/calibrated-rig.toml
 	$(BIN)/jumbo up --data var/up --rig var/calibrated-rig.toml
 
-var/calibrated-rig.toml: $(VENV)/.main
+var/calibrated-rig.toml: $(VENV)/.main controller/rigs/zeta_x.toml
 	mkdir -p var
 	$(BIN)/jumbo calibrate --in-process --out $@
 

@@ -168,6 +168,9 @@ class ControlConfig(_Assumed):
     settle_timeout_s: float = Field(gt=0)
     valve_deadband: float = Field(ge=0, lt=0.5)
     approach_fast_m_s: float = Field(gt=0)
+    approach_scanned_m_s: float | None = Field(default=None, gt=0)
+    """The feeder telescope's speed on to its slow zone where a trusted face scan says where the
+    rock is (``None``: :attr:`approach_fast_m_s`): at most the telescope's ``velocity_max``."""
     approach_slow_m_s: float = Field(gt=0)
     approach_slow_zone_m: float = Field(ge=0)
     approach_slow_zone_scanned_m: float = Field(ge=0)
@@ -216,6 +219,12 @@ class ControlConfig(_Assumed):
             raise ValueError(
                 "contact_creep_m_s <= approach_slow_m_s <= approach_fast_m_s expected, got "
                 f"{self.contact_creep_m_s}, {self.approach_slow_m_s}, {self.approach_fast_m_s}"
+            )
+        scanned = self.approach_scanned_m_s
+        if scanned is not None and scanned < self.approach_fast_m_s:
+            raise ValueError(
+                "approach_fast_m_s <= approach_scanned_m_s expected (a scan makes the approach "
+                f"no slower), got {self.approach_fast_m_s} and {scanned}"
             )
         if not self.contact_creep_zone_m <= self.approach_slow_zone_scanned_m:
             raise ValueError(
@@ -420,6 +429,12 @@ class RigModel(_Frozen):
         targets = [t.name for t in self.targets]
         if len(set(targets)) != len(targets):
             raise ValueError("targets: names must be unique")
+        scanned = self.control.approach_scanned_m_s
+        if scanned is not None and scanned > self.feeder_telescope.velocity_max:
+            raise ValueError(
+                f"control.approach_scanned_m_s: {scanned} m/s is faster than the feeder "
+                f"telescope's velocity_max ({self.feeder_telescope.velocity_max} m/s)"
+            )
         if self.feeder.approach_clearance_m > self.feeder_telescope.max:
             raise ValueError(
                 "feeder.approach_clearance_m: larger than feeder_telescope.max, so the feed could "

@@ -307,9 +307,9 @@ class Phases(RoundState):
     def _overlap_feed(self, fb: Feedback, out: Outputs) -> None:
         """The feed during an overlapped move. It finishes coming back at the move's start. In
         the last leg, once the rock drill is back, the feeder telescope runs out at the fast
-        speed inside a cone about the hole (not the telescope's faster rapid speed: a rock
-        standing out unseen is met at the approach's fast speed at most): with the feeder front
-        ``off`` from its place at the hole, it may be out by at most
+        speed (the scan's, :meth:`_fast_m_s`, where a trusted scan says where the rock is: a rock
+        standing out unseen is met at that speed at most) inside a cone about the hole: with the
+        feeder front ``off`` from its place at the hole, it may be out by at most
 
             e_allow = e_fast − APPROACH_CONE (off − approach_funnel_m),
 
@@ -333,7 +333,7 @@ class Phases(RoundState):
         # towards e_allow at a speed that falls with the distance left (two valve lags to go),
         # so the telescope does not coast past it into the slow zone
         lag = self.rig.safety.valve_lag_s
-        speed = min(self.c.approach_fast_m_s, max(0.0, e_allow - fb.q7_m) / (2.0 * lag))
+        speed = min(self._fast_m_s(), max(0.0, e_allow - fb.q7_m) / (2.0 * lag))
         self._feed_speed_m_s = speed
         out.valves[6] = self._q7_velocity_valve(speed)
 
@@ -397,6 +397,8 @@ class Phases(RoundState):
             return
         if fb.contact:  # touching, the pressure not yet built: on at the creep, never faster
             speed = self.c.contact_creep_m_s if self._creep_contact else self.c.approach_slow_m_s
+        elif to_rock > self._slow_zone_m + self._brake_m():
+            speed = self._fast_m_s()
         elif to_rock > self._slow_zone_m:
             speed = self.c.approach_fast_m_s
         elif self._creep_contact and to_rock <= self.c.contact_creep_zone_m:
@@ -408,6 +410,24 @@ class Phases(RoundState):
             speed = min(speed, slow)
         self._feed_speed_m_s = speed
         out.valves[6] = self._q7_velocity_valve(speed)
+
+    def _fast_m_s(self) -> float:
+        """The feeder telescope's speed on to its slow zone: the scan's (``approach_scanned_m_s``)
+        where a trusted face scan says where the rock is, else the approach's fast speed."""
+        scanned = self.c.approach_scanned_m_s
+        if scanned is None or self.paper_faithful or not (self._by_scan and self._scan_trusted):
+            return self.c.approach_fast_m_s
+        return scanned
+
+    def _brake_m(self) -> float:
+        """How far before its slow zone the feed steps down from the scan's speed to the fast
+        one: two valve lags' travel at the fast speed, ``2 τ v_fast`` (none without the scan's
+        speed). Through a first-order lag the speed's excess decays as ``e^(−t/τ)``, so the feed
+        enters the zone within 14 % of the step of the fast speed (1 mm more coast into it; a true
+        lag 1.5× the model's: 26 %, 2 mm)."""
+        if self._fast_m_s() <= self.c.approach_fast_m_s:
+            return 0.0
+        return 2.0 * self.rig.safety.valve_lag_s * self.c.approach_fast_m_s
 
     def _slid(self, hole: HoleTarget, fb: Feedback) -> bool:
         """With the feed pressure built: did the front slide on its touch beyond what the hole

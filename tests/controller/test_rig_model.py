@@ -193,6 +193,12 @@ def test_a_rig_file_made_before_a_field_existed_says_where_to_get_it() -> None:
             "contact_creep_zone_m = 0.08\n",
             "contact_creep_zone_m <=",
         ),
+        (
+            "approach_scanned_m_s = 0.20\n",
+            "approach_scanned_m_s = 0.10\n",
+            "approach_fast_m_s <= approach_scanned_m_s expected \\(a scan makes the approach no "
+            "slower\\), got 0.15 and 0.1",
+        ),
     ],
 )
 def test_the_feed_must_slow_down_towards_the_rock(old: str, new: str, says: str) -> None:
@@ -200,6 +206,24 @@ def test_the_feed_must_slow_down_towards_the_rock(old: str, new: str, says: str)
     assert old in text
     with pytest.raises(RigFileError, match=f"x.toml: control: {says}"):
         parse_rig(text.replace(old, new), "x.toml")
+
+
+def test_the_scans_approach_is_no_faster_than_the_feeder_telescope_can_run() -> None:
+    text = DEFAULT_RIG_PATH.read_text(encoding="utf-8")
+    fast = text.replace("approach_scanned_m_s = 0.20\n", "approach_scanned_m_s = 0.25\n")
+    with pytest.raises(RigFileError) as err:
+        parse_rig(fast, "x.toml")
+    assert str(err.value) == (
+        "x.toml: control.approach_scanned_m_s: 0.25 m/s is faster than the feeder telescope's "
+        "velocity_max (0.2 m/s)"
+    )
+    # a rig file without it approaches at its fast speed, scan or not
+    assert (
+        parse_rig(
+            text.replace("approach_scanned_m_s = 0.20\n", ""), "x.toml"
+        ).control.approach_scanned_m_s
+        is None
+    )
 
 
 _TILT = st.floats(-3e-3, 3e-3, allow_nan=False)

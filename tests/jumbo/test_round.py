@@ -16,6 +16,7 @@ from controller.plans.asdrilled import validate_as_drilled
 from controller.plans.model import validate_plan_data
 from controller.report import build_report
 from controller.rig_model import load_rig
+from controller.sequencer.types import Phase
 from jumbo.localround import LocalRound
 from tests.conftest import PLANS, ROOT, short_plan, touchy_rig_file
 
@@ -177,12 +178,30 @@ def test_jumbo_round_with_a_site_plan_and_survey_needs_the_survey() -> None:
     assert r.returncode == 2 and "give --survey SURVEY" in r.stderr
 
 
+class _FeedWatch:
+    """The feeder telescope's speed, the machine's truth, every cycle of a round: its fastest,
+    and as it first comes within the slow zone of each hole's rock (the controller's estimate)."""
+
+    def __init__(self) -> None:
+        self.fastest_m_s = 0.0
+        self.into_zone_m_s: dict[int, float] = {}
+
+    def __call__(self, r: LocalRound) -> None:
+        s, v = r.loop.seq, float(r.sim.v[6])
+        self.fastest_m_s = max(self.fastest_m_s, v)
+        near = s.phase in (Phase.MOVE, Phase.APPROACH) and s.index not in self.into_zone_m_s
+        if near and s._contact_ext - r.sim.q[6] <= s._slow_zone_m:
+            self.into_zone_m_s[s.index] = v
+
+
 def test_with_the_face_scanned_the_feed_creeps_only_near_the_rock(tmp_path: Path) -> None:
     """The same machine, rock and holes, with and without the scan. With it each approach runs
-    fast to 5 cm before the scanned rock instead of 15 cm before the planned collar, so it is
+    fast to 3 cm before the scanned rock instead of 15 cm before the planned collar, so it is
     shorter, and every hole is still drilled, touching the rock at the creep speed. Where the
     scan shows a facet steeper than the rig file's threshold (here: every one, threshold 0°)
-    the front touches at the slower contact creep."""
+    the front touches at the slower contact creep. With the scan the telescope runs out at the
+    scan's speed (the machine's truth: faster than the approach's fast speed ever goes without
+    it), and steps down before the slow zone, so that it touches no faster for it."""
     from controller.timing import round_time
 
     plan = short_plan(3, 0.3)
@@ -200,13 +219,15 @@ def test_with_the_face_scanned_the_feed_creeps_only_near_the_rock(tmp_path: Path
         "scan": (with_creep_from(90.0), tmp_path / "a.ply"),
         "scan, every facet steep": (with_creep_from(0.0), tmp_path / "b.ply"),
     }
-    approach, contact = {}, {}
+    approach, contact, fastest, into_zone = {}, {}, {}, {}
     for name, (model, scan) in runs.items():
         lr = LocalRound(model, plan, "rough", 3, scan_file=scan)
+        watch = _FeedWatch()
         try:
-            res = lr.run()
+            res = lr.run(progress=watch, progress_every_s=0)
         finally:
             lr.close()
+        fastest[name], into_zone[name] = watch.fastest_m_s, watch.into_zone_m_s
         assert res.status == "done" and res.skipped == [], (name, res.skipped)
         approach[name] = round_time(res.events, len(res.drilled)).phase_s["APPROACH"]
         contact[name] = lr.sim.contact_speeds_m_s  # the machine's truth at each touch
@@ -215,6 +236,14 @@ def test_with_the_face_scanned_the_feed_creeps_only_near_the_rock(tmp_path: Path
     assert approach["scan"] < 0.7 * approach["no scan"], approach
     assert max(contact["no scan"] + contact["scan"]) <= 1.5 * c.approach_slow_m_s, contact
     assert max(contact["scan, every facet steep"]) <= 1.5 * c.contact_creep_m_s, contact
+    # the machine's valves run 4 % fast (sim/params.toml): 10 % either way is the rig file's
+    assert c.approach_scanned_m_s is not None
+    assert fastest["no scan"] <= 1.1 * c.approach_fast_m_s, fastest
+    assert 1.1 * c.approach_fast_m_s < fastest["scan"] <= 1.1 * c.approach_scanned_m_s, fastest
+    # stepped down before the slow zone: into it no faster than from the fast speed
+    for name in runs:
+        assert len(into_zone[name]) == 3, (name, into_zone)
+        assert max(into_zone[name].values()) <= 1.15 * c.approach_fast_m_s, (name, into_zone)
 
 
 def test_a_scan_that_puts_the_rock_too_far_is_distrusted_after_its_first_touch() -> None:
@@ -235,6 +264,7 @@ def test_a_scan_that_puts_the_rock_too_far_is_distrusted_after_its_first_touch()
     assert res.status == "done" and res.skipped == [], res.skipped
     first, second = lr.sim.contact_speeds_m_s
     assert first > 2 * c.approach_slow_m_s and second <= 1.5 * c.approach_slow_m_s, (first, second)
+    assert c.approach_scanned_m_s is not None and first <= 1.1 * c.approach_scanned_m_s, first
     assert lr.loop.seq._scan_trusted is False
 
 
