@@ -59,6 +59,8 @@ class _Assumed(_Frozen):
             if key not in type(self).model_fields or key == "assumptions":
                 raise ValueError(f"assumptions.{key}: no such field to explain")
         for name in self.assumed_fields:
+            if getattr(self, name, None) is None:
+                continue  # an optional number left out: nothing to explain
             reason = self.assumptions.get(name, "").strip()
             if not reason:
                 raise ValueError(
@@ -251,6 +253,7 @@ class ControlConfig(_Assumed):
         "settle_timeout_s",
         "valve_deadband",
         "approach_fast_m_s",
+        "approach_scanned_m_s",
         "approach_slow_m_s",
         "approach_slow_zone_m",
         "approach_slow_zone_scanned_m",

@@ -215,6 +215,11 @@ class Phases(RoundState):
         move = self._moves[self._move_k]
         if fb.contact:
             off_m = self._front_off_m(fb)
+            if not self._touched and self._by_scan:
+                # the rock stood out where the scan said it was not: met at the fast speed, as
+                # in the approach, so no later hole of this round is approached by the scan (nor
+                # this one, resumed after the faults below)
+                self._scan_trusted = False
             if not (self._feeding_out or self._touched):
                 self._stop(Phase.FAULT, "feeder front touched the rock during a move")
                 return
@@ -224,10 +229,6 @@ class Phases(RoundState):
                     f"feeder front met the rock {off_m:.3f} m off its hole during the move's end",
                 )
                 return
-            if not self._touched and self._by_scan:
-                # the rock stood out where the scan said it was not: met at the fast speed, as
-                # in the approach, so no later hole of this round is approached by the scan
-                self._scan_trusted = False
             if not self._touched:
                 self._q7_touch, self._touch_m_s = touched_at_m(fb), self._feed_speed_m_s
             self._touched = True  # the feed holds on the rock until the boom has settled
@@ -330,8 +331,10 @@ class Phases(RoundState):
         if e_allow <= 0.0:
             return
         self._feeding_out = self._ran_out = True
-        # towards e_allow at a speed that falls with the distance left (two valve lags to go),
-        # so the telescope does not coast past it into the slow zone
+        # towards e_allow at a speed that falls with the distance left (two valve lags to go).
+        # Through the lag it coasts a little past (from the scan's 0.20 m/s: 2 mm at the
+        # simulator's 0.15 s, 8 mm at the model's 0.2 s, 25 mm at 0.3 s), always less than the
+        # approach itself coasts into the slow zone from its fast speed (18, 24, 36 mm)
         lag = self.rig.safety.valve_lag_s
         speed = min(self._fast_m_s(), max(0.0, e_allow - fb.q7_m) / (2.0 * lag))
         self._feed_speed_m_s = speed
@@ -397,7 +400,7 @@ class Phases(RoundState):
             return
         if fb.contact:  # touching, the pressure not yet built: on at the creep, never faster
             speed = self.c.contact_creep_m_s if self._creep_contact else self.c.approach_slow_m_s
-        elif to_rock > self._slow_zone_m + self._brake_m():
+        elif to_rock > self._slow_zone_m + self._brake_m() and self._in_place(fb):
             speed = self._fast_m_s()
         elif to_rock > self._slow_zone_m:
             speed = self.c.approach_fast_m_s
@@ -421,13 +424,19 @@ class Phases(RoundState):
 
     def _brake_m(self) -> float:
         """How far before its slow zone the feed steps down from the scan's speed to the fast
-        one: two valve lags' travel at the fast speed, ``2 τ v_fast`` (none without the scan's
-        speed). Through a first-order lag the speed's excess decays as ``e^(−t/τ)``, so the feed
-        enters the zone within 14 % of the step of the fast speed (1 mm more coast into it; a true
-        lag 1.5× the model's: 26 %, 2 mm)."""
+        one: three valve lags' travel at the fast speed, ``3 τ v_fast`` (none without the scan's
+        speed). Through a first-order lag the speed's excess decays as ``e^(−t/τ)``; over 9 cm
+        from 0.20 to 0.15 m/s the feed enters the zone within 7 % of the step at the model's
+        lag (0.7 mm more coast into the zone), 18 % at 1.5× it (2.7 mm), 3 % at the simulator's."""
         if self._fast_m_s() <= self.c.approach_fast_m_s:
             return 0.0
-        return 2.0 * self.rig.safety.valve_lag_s * self.c.approach_fast_m_s
+        return 3.0 * self.rig.safety.valve_lag_s * self.c.approach_fast_m_s
+
+    def _in_place(self, fb: Feedback) -> bool:
+        """The joints settled, or the feeder front within :data:`SETTLE_FUNNEL_M` of its place
+        at the hole (as a move hands over): the scan's speed is for the hole's own axis, not for
+        a boom still off it (a resume after the boom was moved)."""
+        return self._settled or self._front_off_m(fb) <= SETTLE_FUNNEL_M
 
     def _slid(self, hole: HoleTarget, fb: Feedback) -> bool:
         """With the feed pressure built: did the front slide on its touch beyond what the hole

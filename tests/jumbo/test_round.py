@@ -180,7 +180,8 @@ def test_jumbo_round_with_a_site_plan_and_survey_needs_the_survey() -> None:
 
 class _FeedWatch:
     """The feeder telescope's speed, the machine's truth, every cycle of a round: its fastest,
-    and as it first comes within the slow zone of each hole's rock (the controller's estimate)."""
+    and as it first comes within the slow zone of each hole's rock (the controller's estimate)
+    running out (not while it still comes back from the hole before)."""
 
     def __init__(self) -> None:
         self.fastest_m_s = 0.0
@@ -190,7 +191,7 @@ class _FeedWatch:
         s, v = r.loop.seq, float(r.sim.v[6])
         self.fastest_m_s = max(self.fastest_m_s, v)
         near = s.phase in (Phase.MOVE, Phase.APPROACH) and s.index not in self.into_zone_m_s
-        if near and s._contact_ext - r.sim.q[6] <= s._slow_zone_m:
+        if near and v > 0 and s._contact_ext - r.sim.q[6] <= s._slow_zone_m:
             self.into_zone_m_s[s.index] = v
 
 
@@ -243,14 +244,14 @@ def test_with_the_face_scanned_the_feed_creeps_only_near_the_rock(tmp_path: Path
     # stepped down before the slow zone: into it no faster than from the fast speed
     for name in runs:
         assert len(into_zone[name]) == 3, (name, into_zone)
-        assert max(into_zone[name].values()) <= 1.15 * c.approach_fast_m_s, (name, into_zone)
+        assert max(into_zone[name].values()) <= 1.1 * c.approach_fast_m_s, (name, into_zone)
 
 
 def test_a_scan_that_puts_the_rock_too_far_is_distrusted_after_its_first_touch() -> None:
     """A scan wrong by the most the controller takes (the rock 0.15 m farther than it is): the
-    first hole meets the rock at the fast speed, as it would with any rock standing out that
-    far unseen; from then on no hole of the round is approached by the scan, so the next one
-    touches at the creep speed."""
+    first hole meets the rock at the scan's speed at most, as it would any rock standing out
+    that far unseen; from then on no hole of the round is approached by the scan, so the next
+    one touches at the creep speed."""
     from controller.sequencer import HoleTarget
 
     plan = short_plan(2, 0.3)
@@ -264,7 +265,8 @@ def test_a_scan_that_puts_the_rock_too_far_is_distrusted_after_its_first_touch()
     assert res.status == "done" and res.skipped == [], res.skipped
     first, second = lr.sim.contact_speeds_m_s
     assert first > 2 * c.approach_slow_m_s and second <= 1.5 * c.approach_slow_m_s, (first, second)
-    assert c.approach_scanned_m_s is not None and first <= 1.1 * c.approach_scanned_m_s, first
+    assert c.approach_scanned_m_s is not None
+    assert 1.1 * c.approach_fast_m_s < first <= 1.1 * c.approach_scanned_m_s, first
     assert lr.loop.seq._scan_trusted is False
 
 

@@ -1,0 +1,59 @@
+"""A face scan the rock proves wrong is trusted no more in the round: not for later holes, and
+not for the hole it failed on once the fault is acknowledged (controller/sequencer/phases.py)."""
+
+from __future__ import annotations
+
+from controller.rig_model import load_rig
+from controller.sequencer import HoleTarget, Phase, Sequencer
+from tests.conftest import ready_feedback, short_plan
+
+RIG = load_rig()
+
+
+def test_a_rock_touched_during_a_move_distrusts_the_scan_before_the_boom_stops() -> None:
+    seq = Sequencer(RIG)
+    holes = [HoleTarget(h.id, h.collar, h.toe, 0.0, 0.0) for h in short_plan(2).holes]
+    seq.start("R1", holes)
+    seq.tick(0.01, ready_feedback(), 0.0)  # the feed is back: the first move starts
+    assert seq.phase == Phase.MOVE and seq._by_scan
+    assert seq._fast_m_s() == RIG.control.approach_scanned_m_s  # the scan's speed, trusted
+    seq.tick(0.02, ready_feedback(contact=True), 0.0)  # the front on rock the scan did not see
+    assert seq.phase == Phase.FAULT, seq.fault_reason
+    assert "touched the rock during a move" in seq.fault_reason
+    assert seq._scan_trusted is False
+    assert seq._fast_m_s() == RIG.control.approach_fast_m_s  # resumed, it runs at the fast speed
+
+
+def _approach_valve(q_off_rad: float) -> tuple[int, Sequencer]:
+    """The feeder telescope's valve in the first cycle of an approach whose joints are not
+    settled, the boom slewed ``q_off_rad`` off the hole's joints (a resume after the boom was
+    moved while stopped), with the scan trusted and the rock well ahead."""
+    import numpy as np
+
+    from controller.reach import check_holes
+
+    hole = short_plan(1).holes[0]
+    [reach] = check_holes(RIG, [hole.id], np.array([hole.collar]), np.array([hole.toe]))
+    q = np.array(reach.joints) + np.array([q_off_rad, 0, 0, 0, 0, 0])
+    seq = Sequencer(RIG)
+    seq.start("R1", [HoleTarget(hole.id, hole.collar, hole.toe, 0.0, 0.0)])
+    seq.tick(0.01, ready_feedback(q=q), 0.0)
+    assert seq.phase == Phase.MOVE
+    seq.phase, seq._q_hold = Phase.APPROACH, seq._q_target
+    seq._settled, seq._unsettled_s = False, 0.0
+    out = seq.tick(0.02, ready_feedback(q=q), 0.0)
+    assert seq.phase == Phase.APPROACH, seq.fault_reason
+    return out.valves[6], seq
+
+
+def test_the_scans_speed_waits_for_the_boom_to_be_over_its_hole() -> None:
+    """Unsettled, the feed runs out (towards its slow zone) at the scan's speed only with the
+    feeder front within 5 mm of its place at the hole, as a move hands over; a boom 1 mrad off
+    (about 1 cm at the front, inside the 1.5 cm hold envelope) gets the fast speed until it is
+    back."""
+    c = RIG.control
+    assert c.approach_scanned_m_s is not None
+    valve, seq = _approach_valve(0.0)
+    assert valve == seq._q7_velocity_valve(c.approach_scanned_m_s)
+    valve, seq = _approach_valve(0.001)
+    assert valve == seq._q7_velocity_valve(c.approach_fast_m_s)
