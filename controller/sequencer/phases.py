@@ -216,9 +216,9 @@ class Phases(RoundState):
         if fb.contact:
             off_m = self._front_off_m(fb)
             if not self._touched and self._by_scan:
-                # the rock stood out where the scan said it was not: met at the fast speed, as
-                # in the approach, so no later hole of this round is approached by the scan (nor
-                # this one, resumed after the faults below)
+                # the rock stood out where the scan said it was not: met at the scan's speed at
+                # most, as in the approach, so no later hole of this round is approached by the
+                # scan (nor this one, resumed after the faults below)
                 self._scan_trusted = False
             if not (self._feeding_out or self._touched):
                 self._stop(Phase.FAULT, "feeder front touched the rock during a move")
