@@ -400,10 +400,9 @@ class Phases(RoundState):
             return
         if fb.contact:  # touching, the pressure not yet built: on at the creep, never faster
             speed = self.c.contact_creep_m_s if self._creep_contact else self.c.approach_slow_m_s
-        elif to_rock > self._slow_zone_m + self._brake_m() and self._in_place(fb):
-            speed = self._fast_m_s()
         elif to_rock > self._slow_zone_m:
-            speed = self.c.approach_fast_m_s
+            scan_run = to_rock > self._slow_zone_m + self._brake_m() and self._in_place(fb)
+            speed = self._fast_m_s() if scan_run else self.c.approach_fast_m_s
         elif self._creep_contact and to_rock <= self.c.contact_creep_zone_m:
             speed = self.c.contact_creep_m_s  # a steep facet: touch it gently, it slides less
         else:

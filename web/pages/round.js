@@ -14,10 +14,10 @@ export async function roundPage(id, session) {
   // A GET that was under way while this page wrote must not draw the state from before the write
   // (the operator's click would seem to bounce back): every write bumps `writes`, before and after.
   let writes = 0;
-  async function fetchRound() {  // rejects when the GET fails
+  async function fetchRound() {  // rejects when the GET fails; draws nothing once closed
     const w = writes;
     const r = await api("GET", `/api/rounds/${id}`);
-    if (w === writes) { rnd = r; draw(); }
+    if (w === writes && !closed) { rnd = r; draw(); }
   }
   async function refresh() {
     try { await fetchRound(); } catch { /* the next event refreshes */ }
