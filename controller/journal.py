@@ -22,6 +22,7 @@ JOURNALED = (
     EventKind.HOLE_COLLARED,
     EventKind.HOLE_DRILLED,
     EventKind.HOLE_SKIPPED,
+    EventKind.SCAN_DISTRUSTED,
     EventKind.ROUND_FINISHED,
     EventKind.ROUND_ABORTED,
 )
@@ -37,6 +38,9 @@ class JournalState:
     skipped: list[dict[str, str]] = field(default_factory=list)
     in_progress: str | None = None
     finished: bool = True
+    scan_trusted: bool = True
+    """False once the round's face scan was found wrong (``scan_distrusted``): a restarted
+    controller approaches none of its holes by it."""
     approvals_used: dict[str, float] = field(default_factory=dict)
     """Every approval nonce the controller accepted, with its expiry (``approval_used``
     records), in every round: a restart must still refuse their replay."""
@@ -94,6 +98,8 @@ class Journal:
             elif kind == EventKind.HOLE_SKIPPED:
                 st.skipped.append({"id": rec["hole"], "reason": rec["reason"]})
                 st.in_progress = None
+            elif kind == EventKind.SCAN_DISTRUSTED:
+                st.scan_trusted = False
             elif kind in (EventKind.ROUND_FINISHED, EventKind.ROUND_ABORTED):
                 st.finished = True
         return st

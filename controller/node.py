@@ -158,7 +158,7 @@ class ControllerNode:
         if not st.active:
             return
         holes = [HoleTarget.of(wire.HoleIn.model_validate(h)) for h in st.holes]
-        self.loop.seq.restore(st.round_id or "", holes, st.drilled, st.skipped)
+        self.loop.seq.restore(st.round_id or "", holes, st.drilled, st.skipped, st.scan_trusted)
 
     # ----- queries answered in the Zenoh thread ----------------------------------------------
     def _describe(self) -> dict[str, Any]:

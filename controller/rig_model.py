@@ -402,6 +402,11 @@ class Home(_Frozen):
         return self
 
 
+SCAN_NEAR_M = 0.004
+"""How much nearer than the face scan says the rock can stand on a hole's axis
+(``tests/controller/test_facescan.py``: never more than 4 mm on any plane)."""
+
+
 class RigModel(_Frozen):
     """The whole rig, validated and immutable; arrays are read-only views for the kinematics."""
 
@@ -438,12 +443,53 @@ class RigModel(_Frozen):
                 f"control.approach_scanned_m_s: {scanned} m/s is faster than the feeder "
                 f"telescope's velocity_max ({self.feeder_telescope.velocity_max} m/s)"
             )
+        self._zones_hold_the_coast()
         if self.feeder.approach_clearance_m > self.feeder_telescope.max:
             raise ValueError(
                 "feeder.approach_clearance_m: larger than feeder_telescope.max, so the feed could "
                 "never reach the face"
             )
         return self
+
+    def _zones_hold_the_coast(self) -> None:
+        """Each zone of the approach is longer than the feed coasts into it, with the scan's
+        error on top. Slowed from ``v_in`` to ``v_zone`` at its edge, a feed that follows its
+        valve through a first-order lag τ (``safety.valve_lag_s``) runs on
+        ``(v_in − v_zone) τ`` before it is at the zone's speed; a rock up to
+        :data:`SCAN_NEAR_M` nearer than the scan says is met at the zone's speed only if
+
+            zone ≥ (v_in − v_zone) τ + SCAN_NEAR_M.
+
+        A valve lag measured slower at commissioning needs longer zones (or faster valves)."""
+        c, lag = self.control, self.safety.valve_lag_s
+        for name, zone, v_in, v_zone in (
+            (
+                "approach_slow_zone_m",
+                c.approach_slow_zone_m,
+                c.approach_fast_m_s,
+                c.approach_slow_m_s,
+            ),
+            (
+                "approach_slow_zone_scanned_m",
+                c.approach_slow_zone_scanned_m,
+                c.approach_fast_m_s,
+                c.approach_slow_m_s,
+            ),
+            (
+                "contact_creep_zone_m",
+                c.contact_creep_zone_m,
+                c.approach_slow_m_s,
+                c.contact_creep_m_s,
+            ),
+        ):
+            coast_m = max(0.0, v_in - v_zone) * lag
+            if zone < coast_m + SCAN_NEAR_M:
+                raise ValueError(
+                    f"control.{name}: {zone} m is shorter than the feed coasts into it through "
+                    f"the valves' lag, ({v_in} - {v_zone}) m/s x safety.valve_lag_s {lag} s = "
+                    f"{coast_m:.4f} m, plus the scan's {SCAN_NEAR_M * 1000:.0f} mm: at least "
+                    f"{coast_m + SCAN_NEAR_M:.4f} m expected (or a shorter valve lag)"
+                )
 
     @functools.cached_property
     def screws_s(self) -> np.ndarray:

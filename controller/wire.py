@@ -171,6 +171,9 @@ class EventKind(StrEnum):
     HOLE_SLID = "hole_slid"
     """The front slid on touching the rock (``controller/slide.py``): collared again, kept, or
     the hole skipped."""
+    SCAN_DISTRUSTED = "scan_distrusted"
+    """The rock was met where the face scan said it was not: no later hole of the round (a
+    restart included) is approached by the scan."""
     HOLE_DRILLED = "hole_drilled"
     HOLE_SKIPPED = "hole_skipped"
     ROUND_FINISHED = "round_finished"
@@ -272,6 +275,15 @@ class HoleSlid(EventData):
     hole skipped (the tries spent on one beyond it even at its least)."""
 
 
+class ScanDistrusted(EventData):
+    kind = EventKind.SCAN_DISTRUSTED
+    hole: str
+    """The hole whose rock the scan had wrong."""
+    rock_off_m: float
+    """Where the rock was met against the scan's place along the hole's axis: negative, nearer
+    than the scan said."""
+
+
 class HoleDrilled(EventData):
     kind = EventKind.HOLE_DRILLED
     hole: str
@@ -345,6 +357,7 @@ EVENT_DATA: dict[EventKind, type[EventData]] = {
         HoleStarted,
         HoleCollared,
         HoleSlid,
+        ScanDistrusted,
         HoleDrilled,
         HoleSkipped,
         RoundFinished,

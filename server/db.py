@@ -157,6 +157,10 @@ class RoundRow(Base):
     drill_order: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
     """The drilling order of the last approval: ``ids``, ``method``, ``move_s``,
     ``plan_order_move_s``, ``text`` (``controller.sequencing``); the start sends it."""
+    check_order: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
+    """The drilling order the last check found for the holes it left to drill (the keys of
+    :attr:`drill_order`, with the model and settings it was solved with), shown before the
+    approval, which fixes it unless something it was solved with has changed."""
     tag: Mapped[str | None] = mapped_column(
         String(16), nullable=True, default=lambda: secrets.token_hex(4)
     )

@@ -10,6 +10,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, settings
 
@@ -208,6 +209,8 @@ def touchy_rig_file(path: Path) -> Path:
         ("slide_travel_m = 0.002\n", "slide_travel_m = 0.0001\n"),
         ("seat_give_m = 0.001\n", "seat_give_m = 0.0001\n"),
         ("approach_slow_m_s = 0.03\n", "approach_slow_m_s = 0.01\n"),
+        # slowed to 0.01 from 0.15 m/s the feed coasts 2.8 cm through the 0.2 s valve lag
+        ("approach_slow_zone_scanned_m = 0.03\n", "approach_slow_zone_scanned_m = 0.035\n"),
     ):
         assert text.count(old) == 1, old
         text = text.replace(old, new)
@@ -231,6 +234,19 @@ def short_plan(n_holes: int = 2, length_m: float = 0.8):  # type: ignore[no-unty
             }
         )
     return validate_plan_data({"name": "short", "frame": "rig", "holes": holes}, "short")
+
+
+def shortened(plan, length_m: float):  # type: ignore[no-untyped-def]
+    """``plan`` with every hole cut to ``length_m``: the same collars, directions and types (a
+    hole's accuracy is set at its collar and by its feed's pose, not by its depth), drilled in
+    a fraction of the time."""
+    from controller.plans.model import validate_plan_data
+
+    doc = plan.model_dump(mode="json")
+    for h in doc["holes"]:
+        collar, toe = np.array(h["collar"]), np.array(h["toe"])
+        h["toe"] = (collar + (toe - collar) * (length_m / np.linalg.norm(toe - collar))).tolist()
+    return validate_plan_data(doc, f"{plan.name}, {length_m} m holes")
 
 
 @pytest.fixture(scope="session")

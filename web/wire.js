@@ -33,6 +33,7 @@ export const EVENT_KIND = Object.freeze({
   "HOLE_STARTED": "hole_started",
   "HOLE_COLLARED": "hole_collared",
   "HOLE_SLID": "hole_slid",
+  "SCAN_DISTRUSTED": "scan_distrusted",
   "HOLE_DRILLED": "hole_drilled",
   "HOLE_SKIPPED": "hole_skipped",
   "ROUND_FINISHED": "round_finished",

@@ -70,12 +70,14 @@ class Sequencer(Phases):
         holes: list[HoleTarget],
         drilled: list[str],
         skipped: list[dict[str, str]],
+        scan_trusted: bool = True,
     ) -> None:
         """Come back from a journal: the round paused, its finished holes never drilled again.
 
         Holes already drilled or skipped are dropped; a hole that was in progress when the
         controller stopped is drilled again from its start (it was not finished). ``resume``
-        retracts the feed and goes on with the next undrilled hole.
+        retracts the feed and goes on with the next undrilled hole. A face scan the round found
+        wrong (``scan_trusted`` false) stays distrusted.
         """
         done = set(drilled) | {s["id"] for s in skipped}
         self.round_id = round_id
@@ -83,6 +85,7 @@ class Sequencer(Phases):
         self.holes = [h for h in holes if h.id not in done]
         self.index = 0
         self.drilled, self.skipped = list(drilled), list(skipped)
+        self._scan_trusted = scan_trusted
         self._face = face_of(holes)
         self._predict()
         self._resume_phase = Phase.RETRACT if self.holes else Phase.DONE

@@ -219,7 +219,7 @@ class Phases(RoundState):
                 # the rock stood out where the scan said it was not: met at the scan's speed at
                 # most, as in the approach, so no later hole of this round is approached by the
                 # scan (nor this one, resumed after the faults below)
-                self._scan_trusted = False
+                self._distrust_scan(fb.q7_m - self._contact_ext)
             if not (self._feeding_out or self._touched):
                 self._stop(Phase.FAULT, "feeder front touched the rock during a move")
                 return
@@ -369,7 +369,7 @@ class Phases(RoundState):
             if self._by_scan and to_rock > self._slow_zone_m:
                 # the rock was met before the scan said it would be, at the fast speed: the
                 # scan is wrong here, so no later hole of this round is approached by it
-                self._scan_trusted = False
+                self._distrust_scan(-to_rock)
         if not self._settled:
             assert self._q_hold is not None
             self._settled = bool(np.all(np.abs(self._q_hold - fb.q) <= self.rig.joint_tolerance))

@@ -169,6 +169,15 @@ class RoundState:
         pen = pen if pen > 0 else self.c.expected_penetration_m_s
         return predicted_s(self.rig, [h for h in self._predicted if h.id not in done], pen)
 
+    def _distrust_scan(self, rock_off_m: float) -> None:
+        """The rock met ``rock_off_m`` beyond the scan's place on this hole's axis (negative:
+        nearer): the scan is wrong here, so no later hole of the round is approached by it. Said
+        once, and journaled, so that a restarted controller does not trust it again."""
+        if self._scan_trusted:
+            self._scan_trusted = False
+            hole = self.holes[self.index].id
+            self._event(wire.ScanDistrusted(hole=hole, rock_off_m=round(rock_off_m, 4)))
+
     def _event(self, data: wire.EventData) -> None:
         self.events.append(Emitted(self._t, data))
 

@@ -26,7 +26,7 @@ from controller.sequencer import Phase
 from controller.sequencer.types import HoleTarget
 from controller.sequencing import PlannedSequence, describe, sequence_holes
 from controller.tolerance import DEFAULT_TOLERANCES_M, cannot_hold
-from controller.wire import CheckReply, EventKind
+from controller.wire import CheckReply, EventKind, Vec3
 from server.colours import hole_shown
 from server.db import (
     Database,
@@ -183,6 +183,9 @@ class RoundDetail(RoundOut):
     drill_order: dict[str, Any] | None
     """The order approved (``ids``, ``method``, ``move_s``, ``plan_order_move_s``, ``text``),
     once the round is approved; the start sends it."""
+    check_order: dict[str, Any] | None = None
+    """The order the last check found for the holes then kept (the same keys): the approval
+    fixes it, unless the exclusions, the rig's model or the order settings changed since."""
 
 
 class EventOut(BaseModel):
@@ -336,6 +339,7 @@ def detail(db: DbDep, ctx: AppContext, rnd: RoundRow) -> RoundDetail:
         as_drilled_source=rnd.as_drilled_source,
         face_scan=_scan_out(latest_face_scan(db, rnd.id)),
         drill_order=rnd.drill_order if rnd.approved_by else None,
+        check_order=rnd.check_order if rnd.check is not None else None,
     )
 
 
@@ -397,7 +401,7 @@ def check_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> R
     assert plan_row is not None
     plan = plan_in_rig(ctx.rig, plan_row, survey)
     asked = holes_for_controller(plan, [])
-    rig_id = rnd.rig_id
+    rig_id, excluded = rnd.rig_id, set(rnd.excluded)
     away_from_database(db)  # while the rig answers, other writers (its events, logins) go on
     reply = ctx.hub.command(rig_id, "check", {"holes": asked})
     if not reply.ok:
@@ -410,12 +414,51 @@ def check_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> R
         ) from None
     if [h.id for h in answer.holes] != [h["id"] for h in asked]:
         raise HTTPException(502, f"rig {rnd.rig_id} answered the check for other holes")
+    # the order the approval would fix, for the operator to see before approving: the holes
+    # reachable and not left out (the hold keeps the exclusions as they are meanwhile)
+    reachable = {c.id for c in answer.holes if c.reachable}
+    kept = [
+        (h.id, str(h.type), h.collar, h.toe)
+        for h in plan.holes
+        if h.id in reachable and h.id not in excluded
+    ]
+    proposed = _proposed_order(ctx, rig_id, kept) if kept else None
     rnd = _round_after_rig(db, round_id)
     refuse_if_started(rnd, "check")
     rnd.check = answer.model_dump(mode="json")
     rnd.check_digest = pinned_digest(plan_row, survey)
+    rnd.check_order = proposed
     void_approval(rnd)
     return detail(db, ctx, rnd)
+
+
+def _proposed_order(
+    ctx: AppContext, rig_id: str, kept: list[tuple[str, str, Vec3, Vec3]]
+) -> dict[str, Any]:
+    """The drilling order of ``kept`` (id, type, collar, toe; rig frame) by the rig's model,
+    as the check shows it and the approval fixes it (:func:`_order_record`)."""
+    rig, model = _rig_model(ctx, rig_id)
+    return _order_record(ctx, _drilling_order(ctx, rig, kept), model)
+
+
+def _order_record(ctx: AppContext, order: PlannedSequence, model: str) -> dict[str, Any]:
+    """An order as the round keeps it: its ids, how it was found, its boom move time against
+    the plan's order, its line for a person, and what it was solved with (the server's
+    ``sequence`` and ``precedence`` settings, the rig's model): the approval takes the check's
+    order only if all of these still hold."""
+    return {
+        "ids": order.ids,
+        "method": order.method,
+        "move_s": order.move_s,
+        "plan_order_move_s": order.plan_order_move_s,
+        "text": describe(order),
+        "model": model,
+        "settings": _order_settings(ctx),
+    }
+
+
+def _order_settings(ctx: AppContext) -> str:
+    return f"sequence={ctx.settings.sequence}; precedence={ctx.settings.precedence}"
 
 
 @router.put("/{round_id}/excluded", response_model=RoundDetail)
@@ -478,22 +521,23 @@ def approve_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) ->
     # and no other request changes this round (the hold)
     away_from_database(db)
     rig, model = _rig_model(ctx, rnd.rig_id)
-    order = _drilling_order(ctx, rig, [h for h in d.holes if not h.excluded])
-    predicted = _predicted_round_s(db, ctx, rig, rnd, d, order.ids)
+    kept = [h for h in d.holes if not h.excluded]
+    shown = rnd.check_order
+    if not (
+        shown
+        and sorted(shown["ids"]) == sorted(h.id for h in kept)
+        and shown.get("model") == model
+        and shown.get("settings") == _order_settings(ctx)
+    ):  # the holes left out, the rig's model or the settings changed since the check
+        kept_holes = [(h.id, h.type, h.collar_rig_m, h.toe_rig_m) for h in kept]
+        shown = _order_record(ctx, _drilling_order(ctx, rig, kept_holes), model)
+    predicted = _predicted_round_s(db, ctx, rig, rnd, d, shown["ids"])
     rnd = _round_after_rig(db, round_id)
     refuse_if_started(rnd, "approve")  # (the hold kept other requests off it: the rig's start)
-    rnd.drill_order = {
-        "ids": order.ids,
-        "method": order.method,
-        "move_s": order.move_s,
-        "plan_order_move_s": order.plan_order_move_s,
-        "text": describe(order),
-        "predicted_s": predicted,
-        "model": model,
-    }
+    rnd.drill_order = {**shown, "predicted_s": predicted}
     rnd.status = S.APPROVED
     rnd.approved_by, rnd.approved_at = caller.name, utcnow()
-    audit(db, caller.name, "approve", rnd.id, describe(order))
+    audit(db, caller.name, "approve", rnd.id, shown["text"])
     return detail(db, ctx, rnd)
 
 
@@ -554,15 +598,18 @@ def _predicted_round_s(
     return round(predicted_s(rig, each, rig.control.expected_penetration_m_s), 1)
 
 
-def _drilling_order(ctx: AppContext, rig: RigModel, kept: list[HoleOut]) -> PlannedSequence:
-    """The order of the holes to drill, with ``rig``'s model: least boom move time under the
-    precedences, or the plan's (the server's ``sequence`` setting; ``controller/sequencing.py``)."""
+def _drilling_order(
+    ctx: AppContext, rig: RigModel, kept: list[tuple[str, str, Vec3, Vec3]]
+) -> PlannedSequence:
+    """The order of the holes to drill (id, type, collar, toe; rig frame), with ``rig``'s
+    model: least boom move time under the precedences, or the plan's (the server's
+    ``sequence`` setting; ``controller/sequencing.py``)."""
     return sequence_holes(
         rig,
-        [h.id for h in kept],
-        np.array([h.collar_rig_m for h in kept]),
-        np.array([h.toe_rig_m for h in kept]),
-        [h.type for h in kept],
+        [i for i, _, _, _ in kept],
+        np.array([c for _, _, c, _ in kept]),
+        np.array([t for _, _, _, t in kept]),
+        [k for _, k, _, _ in kept],
         ctx.settings.sequence,
         ctx.settings.ranks(),
     )

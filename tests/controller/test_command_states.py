@@ -13,7 +13,8 @@ import copy
 import itertools
 from dataclasses import replace
 from pathlib import Path
-from tempfile import mkdtemp
+from shutil import rmtree
+from tempfile import TemporaryDirectory, mkdtemp
 from typing import Any
 
 import numpy as np
@@ -143,7 +144,7 @@ class Rig:
         self.seq = Sequencer(RIG)
         if st.active:
             holes = [HoleTarget(h["id"], tuple(h["collar"]), tuple(h["toe"])) for h in st.holes]
-            self.seq.restore(st.round_id or "", holes, st.drilled, st.skipped)
+            self.seq.restore(st.round_id or "", holes, st.drilled, st.skipped, st.scan_trusted)
         self.commands = CommandHandler(self.seq, "r1")
         self.out = Outputs()  # a new process has sent nothing yet
         self.phase_at_tick = self.seq.phase
@@ -157,13 +158,15 @@ class Rig:
             id(self.journal): None,
         }
         other = copy.deepcopy(self, shared)
-        other.journal_path = Path(mkdtemp(prefix="jumbo-fork-")) / "journal"
+        other.journal_path = Path(mkdtemp(prefix="fork-", dir=_TMP.name)) / "journal"
         other.journal_path.write_bytes(self.journal_path.read_bytes())
         other.journal = Journal(other.journal_path)
         return other
 
     def close(self) -> None:
+        """Its journal closed and its folder gone (a fork per Hypothesis step: thousands)."""
         self.journal.close()
+        rmtree(self.journal_path.parent, ignore_errors=True)
 
 
 def _way_out(rig: Rig) -> None:
@@ -187,12 +190,14 @@ def _way_out(rig: Rig) -> None:
 
 
 _PROTOTYPE: list[Rig] = []
+_TMP = TemporaryDirectory(prefix="jumbo-states-")
+"""Every journal of this module's rigs, removed with it when the process ends."""
 
 
 def _new_rig() -> Rig:
     """A fresh rig per example: a fork of one built once (the rock face takes a while)."""
     if not _PROTOTYPE:
-        _PROTOTYPE.append(Rig(Path(mkdtemp(prefix="jumbo-states-")) / "journal"))
+        _PROTOTYPE.append(Rig(Path(mkdtemp(prefix="prototype-", dir=_TMP.name)) / "journal"))
     return _PROTOTYPE[0].fork()
 
 

@@ -57,3 +57,41 @@ def test_the_scans_speed_waits_for_the_boom_to_be_over_its_hole() -> None:
     assert valve == seq._q7_velocity_valve(c.approach_scanned_m_s)
     valve, seq = _approach_valve(0.001)
     assert valve == seq._q7_velocity_valve(c.approach_fast_m_s)
+
+
+def test_a_scan_found_wrong_stays_distrusted_after_a_restart(tmp_path) -> None:
+    """The distrust is an event, said once and journaled: the controller restarted from its
+    journal approaches the round's remaining holes without the scan (a controller that forgot
+    would run them out at the scan's speed onto rock the scan has wrong)."""
+    from controller.journal import JOURNALED, Journal
+    from controller.wire import EventKind
+
+    seq = Sequencer(RIG)
+    holes = [HoleTarget(h.id, h.collar, h.toe, 0.0, 0.0) for h in short_plan(3).holes]
+    seq.start("R1", holes)
+    seq.tick(0.01, ready_feedback(), 0.0)
+    seq.tick(0.02, ready_feedback(contact=True), 0.0)  # the rock met where the scan said none
+    seq.tick(0.03, ready_feedback(contact=True), 0.0)
+    said = [e for e in seq.events if e.data.kind == EventKind.SCAN_DISTRUSTED]
+    assert len(said) == 1 and said[0].data.hole == holes[0].id
+    assert said[0].data.rock_off_m < 0  # met nearer than the scan's place
+    journal = Journal(tmp_path / "journal")
+    for e in seq.events:
+        if e.data.kind in JOURNALED:
+            journal.append(e.record())
+    journal.close()
+    st = Journal.replay(tmp_path / "journal")
+    assert st.active and st.scan_trusted is False
+
+    def first_move(scan_trusted: bool) -> Sequencer:
+        again = Sequencer(RIG)
+        again.restore(st.round_id or "", holes, st.drilled, st.skipped, scan_trusted)
+        again.resume()
+        for k in range(1, 50):
+            again.tick(0.01 * k, ready_feedback(), 0.0)
+            if again.phase == Phase.MOVE:
+                return again
+        raise AssertionError(f"no move after the resume: {again.phase} {again.fault_reason}")
+
+    assert not first_move(st.scan_trusted)._by_scan
+    assert first_move(True)._by_scan  # (a restore that forgot would approach by it)

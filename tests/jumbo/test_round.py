@@ -18,7 +18,7 @@ from controller.report import build_report
 from controller.rig_model import load_rig
 from controller.sequencer.types import Phase
 from jumbo.localround import LocalRound
-from tests.conftest import PLANS, ROOT, short_plan, touchy_rig_file
+from tests.conftest import PLANS, ROOT, short_plan, shortened, touchy_rig_file
 
 RIG = load_rig()
 
@@ -296,8 +296,10 @@ def test_the_rig_judges_each_collar_against_its_tolerance_as_it_meets_the_rock()
 
 def _slid_round(rig: Any) -> tuple[Any, LocalRound]:
     """Trælen on the rough face of seed 1, no scan (the front touches at the approach's slow
-    speed, and slides on its steep facets), the rig file's drawing on a machine as drawn."""
-    lr = LocalRound(rig, load_plan(PLANS / "traelen.json"), "rough", 1, true_rig_seed=None)
+    speed, and slides on its steep facets), the rig file's drawing on a machine as drawn; its
+    holes drilled 1 m deep (a slide happens at the touch)."""
+    plan = shortened(load_plan(PLANS / "traelen.json"), 1.0)
+    lr = LocalRound(rig, plan, "rough", 1, true_rig_seed=None)
     try:
         return lr.run(), lr
     finally:
@@ -347,7 +349,7 @@ def test_a_hole_that_slides_on_every_touch_is_skipped_with_the_reason(tmp_path: 
             )
         }
     )
-    plan = load_plan(PLANS / "traelen.json")
+    plan = shortened(load_plan(PLANS / "traelen.json"), 1.0)  # slides happen at the touch
     scan = tmp_path / "scan.ply"
     lr = LocalRound(strict, plan, "rough", 1, true_rig_seed=None, scan_file=scan)
     on = scan_fields(load_scan(scan), [(h.id, h.collar, h.toe) for h in plan.holes])

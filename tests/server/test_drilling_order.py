@@ -237,3 +237,55 @@ def test_the_approval_orders_and_predicts_with_the_rigs_own_model(tmp_path: Path
         assert grown == pytest.approx(drilling_s, rel=0.05), (grown, drilling_s)
         return
     raise AssertionError("no server")
+
+
+def test_the_check_shows_the_order_and_the_approval_fixes_that_order(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The operator sees the drilling order and its boom move time at the check, before
+    approving; the approval fixes what was shown (not a second solve, which for a big face
+    need not find the same order), unless the holes left out have changed since."""
+    import server.api.rounds as rounds_api
+
+    solves: list[list[str]] = []
+    solve = rounds_api.sequence_holes
+
+    def counted(rig: RigModel, ids: list[str], *a: Any, **k: Any) -> Any:
+        solves.append(list(ids))
+        return solve(rig, ids, *a, **k)
+
+    monkeypatch.setattr(rounds_api, "sequence_holes", counted)
+    doc = json.loads((ROOT / "plans" / "traelen.json").read_text())
+    by_id = {h["id"]: h for h in doc["holes"]}
+    doc["holes"] = [by_id[i] for i in SHUFFLED]
+    srv: Served
+    for srv in serve(tmp_path / "d"):
+        srv.ctx.hub = ReadyRig()  # type: ignore[assignment]
+        c, h = srv.as_("operator")
+        pid = c.post("/api/plans", files={"file": ("t.json", json.dumps(doc))}, headers=h).json()
+        rid = c.post("/api/rounds", json={"plan_id": pid["id"]}, headers=h).json()["id"]
+        assert c.get(f"/api/rounds/{rid}").json()["check_order"] is None  # not checked yet
+        d = c.post(f"/api/rounds/{rid}/check", headers=h).json()
+        shown = d["check_order"]
+        assert shown["ids"] == ["1", "2", "3", "4", "5", "6", "7"] and len(solves) == 1
+        assert "drilling order (least move time" in shown["text"]
+        assert shown["move_s"] <= shown["plan_order_move_s"]
+        approved = c.post(f"/api/rounds/{rid}/approve", headers=h).json()["drill_order"]
+        assert len(solves) == 1  # the order shown is the order approved
+        assert {k: approved[k] for k in shown} == shown
+        assert approved["predicted_s"] > 0
+        # a hole left out after the check: the approval orders what is left
+        c.put(f"/api/rounds/{rid}/excluded", json={"holes": ["4"]}, headers=h).raise_for_status()
+        again = c.post(f"/api/rounds/{rid}/approve", headers=h).json()["drill_order"]
+        assert len(solves) == 2 and "4" not in again["ids"] and len(again["ids"]) == 6
+        # the order settings changed since the check (a restarted server): solved again
+        c.put(f"/api/rounds/{rid}/excluded", json={"holes": []}, headers=h).raise_for_status()
+        srv.ctx.settings = srv.ctx.settings.model_copy(update={"sequence": "plan"})
+        kept = c.post(f"/api/rounds/{rid}/approve", headers=h).json()["drill_order"]
+        assert len(solves) == 3 and kept["ids"] == SHUFFLED
+        # a check with holes left out orders only the others
+        d = c.post(f"/api/rounds/{rid}/check", headers=h).json()
+        assert d["drill_order"] is None and d["check_order"]["ids"] == SHUFFLED
+        c.put(f"/api/rounds/{rid}/excluded", json={"holes": ["2", "5"]}, headers=h)
+        d = c.post(f"/api/rounds/{rid}/check", headers=h).json()
+        assert d["check_order"]["ids"] == [i for i in SHUFFLED if i not in ("2", "5")]

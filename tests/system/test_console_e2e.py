@@ -122,10 +122,14 @@ def _journey(page, url: str, one_time: str, expect, scan: Path) -> None:  # type
     page.click("#btn-check")
     expect(page.locator("#checklist li[data-key=reachable]")).to_have_class("ok")
     expect(page.locator("#checklist li[data-key=machine]")).to_have_class("ok", timeout=30_000)
+    # the drilling order and its boom move time, before the approval fixes it
+    expect(page.locator("#check-order")).to_contain_text("drilling order (least move time")
+    expect(page.locator("#check-order")).to_contain_text("the approval fixes this order")
     for hole in ("3", "4", "5", "6", "7"):
         page.locator(f"#holes tr[data-hole='{hole}'] input[type=checkbox]").check()
         expect(page.locator(f"#holes tr[data-hole='{hole}'] td").nth(4)).to_have_text("excluded")
     expect(page.locator("#checklist li.bad")).to_have_count(0)
+    expect(page.locator("#check-order")).to_contain_text("the approval orders the holes it")
     page.click("#btn-approve")
     expect(page.locator("#round-status")).to_have_text("approved")
     # the round's time predicted before the start, at the approval

@@ -256,13 +256,17 @@ def test_the_hole_table_shows_each_holes_slides_as_the_rig_reported_them(tmp_pat
     ``hole_slid`` events, touches and collarings again, none where there were none."""
     from playwright.sync_api import expect, sync_playwright
 
-    from tests.conftest import touchy_rig_file
+    from controller.plans import load_plan
+    from tests.conftest import shortened, touchy_rig_file
     from tests.server_fixtures import PASSWORD, api_session
 
     touchy = touchy_rig_file(tmp_path / "touchy.toml")
     with console_up(tmp_path / "data", "--rig", str(touchy)) as (url, one_time, _):
         c, h = api_session(url, one_time)
-        plan = (ROOT / "plans" / "traelen.json").read_bytes()
+        # Trælen's first two holes, drilled 1 m deep (slides happen at the touch)
+        plan = json.dumps(
+            shortened(load_plan(ROOT / "plans" / "traelen.json"), 1.0).model_dump(mode="json")
+        )
         r = c.post("/api/plans", files={"file": ("traelen.json", plan)}, headers=h)
         assert r.status_code == 201, r.text
         rid = c.post("/api/rounds", json={"plan_id": r.json()["id"]}, headers=h).json()["id"]
@@ -270,7 +274,8 @@ def test_the_hole_table_shows_each_holes_slides_as_the_rig_reported_them(tmp_pat
             f"/api/rounds/{rid}/excluded", json={"holes": ["3", "4", "5", "6", "7"]}, headers=h
         )
         assert r.status_code == 200, r.text
-        assert c.post(f"/api/rounds/{rid}/check", headers=h).status_code == 200
+        r = c.post(f"/api/rounds/{rid}/check", headers=h)
+        assert r.status_code == 200, r.text
         for verb, wait_s in (("approve", 30), ("start", 10)):
             deadline = time.monotonic() + wait_s  # the machine ready: the checklist follows it
             while (r := c.post(f"/api/rounds/{rid}/{verb}", headers=h)).status_code != 200:

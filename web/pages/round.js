@@ -104,6 +104,16 @@ export async function roundPage(id, session) {
     return parts.join(" · ");
   }
 
+  // The order the check found (the approval fixes it): said to be stale once the holes left
+  // out differ from those it ordered, as the approval then orders them again.
+  function checkOrder() {
+    const ordered = [...rnd.check_order.ids].sort().join(" ");
+    const kept = rnd.holes.filter((x) => !x.excluded && x.reachable).map((x) => x.id).sort().join(" ");
+    return ordered === kept
+      ? `at the check: ${rnd.check_order.text}; the approval fixes this order`
+      : `at the check, before holes were left out or taken back: ${rnd.check_order.text}; the approval orders the holes it approves again`;
+  }
+
   function minutes(s) {
     const m = Math.floor(s / 60);
     return m ? `${m} min ${Math.round(s - 60 * m)} s` : `${Math.round(s)} s`;
@@ -116,6 +126,7 @@ export async function roundPage(id, session) {
       h("ul", { class: "checklist", id: "checklist" }, rnd.checklist.map((i) => h("li", { class: i.ok ? "ok" : "bad", "data-key": i.key }, i.text))),
       rnd.approved_by ? h("p", {}, `approved by ${rnd.approved_by} at ${new Date(rnd.approved_at).toLocaleString()}`) : null,
       rnd.drill_order ? h("p", { id: "drill-order" }, `${rnd.drill_order.text}; the start sends this order`) : null,
+      !rnd.drill_order && rnd.check_order ? h("p", { id: "check-order" }, checkOrder()) : null,
       rnd.move_total_s ? h("p", { class: "muted" }, `estimated boom travel ${rnd.move_total_s.toFixed(0)} s (moves only)`) : null,
       canAct ? h("div", { class: "actions" },
         h("button", { id: "btn-check", disabled: !pre, onclick: act("check", { done: "checked" }) }, "Check reachability"),
