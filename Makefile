@@ -59,7 +59,7 @@ lint: $(VENV)/.test
 # not make them miss their timeouts; those system tests (marked realtime) take turns, one at a
 # time (tests/conftest.py).
 test: lint $(VENV)/.system
-	$(BIN)/python -m pytest -n 2 --durations=15
+	$(BIN)/python -m pytest -n 2 --durations=30
 
 # Outside CI (minutes, and it needs podman): the images built, the compose stack run with TLS and
 # access control, checked as an attacker would, e-stops timed, stopped (docker/deploy.py).

@@ -452,43 +452,34 @@ class RigModel(_Frozen):
         return self
 
     def _zones_hold_the_coast(self) -> None:
-        """Each zone of the approach is longer than the feed coasts into it, with the scan's
-        error on top. Slowed from ``v_in`` to ``v_zone`` at its edge, a feed that follows its
-        valve through a first-order lag τ (``safety.valve_lag_s``) runs on
-        ``(v_in − v_zone) τ`` before it is at the zone's speed; a rock up to
-        :data:`SCAN_NEAR_M` nearer than the scan says is met at the zone's speed only if
+        """Each slow zone of the approach holds the feed's coast through the valves' lag. Slowed
+        from ``v_in`` to ``v_zone`` at the zone's edge, a feed that follows its valve through a
+        first-order lag τ (``safety.valve_lag_s``) runs ``Δ τ`` (``Δ = v_in − v_zone``) farther
+        than one that slowed at once. A scanned zone also holds the scan's error (the rock up to
+        :data:`SCAN_NEAR_M` nearer than it says):
 
-            zone ≥ (v_in − v_zone) τ + SCAN_NEAR_M.
+            zone ≥ Δ τ (+ SCAN_NEAR_M with the scan).
 
-        A valve lag measured slower at commissioning needs longer zones (or faster valves)."""
+        At that limit the rock is met, ``s = t/τ`` after the edge, where ``v_zone s = Δ e^(−s)``,
+        at ``v_zone (1 + s)``: a multiple of the zone's speed that depends on ``Δ / v_zone``
+        only, not on τ (2.2× for 0.15 → 0.03 m/s). So a rig whose valve lag is measured slower
+        at commissioning keeps, with zones this long, the worst touch the zones were sized for
+        in the simulator, not a harder one. (The creep zone inside the scanned one is entered at
+        what speed is left of that slowing, not at ``v_zone``: not checked so.)"""
         c, lag = self.control, self.safety.valve_lag_s
-        for name, zone, v_in, v_zone in (
-            (
-                "approach_slow_zone_m",
-                c.approach_slow_zone_m,
-                c.approach_fast_m_s,
-                c.approach_slow_m_s,
-            ),
-            (
-                "approach_slow_zone_scanned_m",
-                c.approach_slow_zone_scanned_m,
-                c.approach_fast_m_s,
-                c.approach_slow_m_s,
-            ),
-            (
-                "contact_creep_zone_m",
-                c.contact_creep_zone_m,
-                c.approach_slow_m_s,
-                c.contact_creep_m_s,
-            ),
+        for name, zone, margin_m in (
+            ("approach_slow_zone_m", c.approach_slow_zone_m, 0.0),
+            ("approach_slow_zone_scanned_m", c.approach_slow_zone_scanned_m, SCAN_NEAR_M),
         ):
+            v_in, v_zone = c.approach_fast_m_s, c.approach_slow_m_s
             coast_m = max(0.0, v_in - v_zone) * lag
-            if zone < coast_m + SCAN_NEAR_M:
+            if zone < coast_m + margin_m:
+                plus = f", plus the scan's {margin_m * 1000:.0f} mm" if margin_m else ""
                 raise ValueError(
-                    f"control.{name}: {zone} m is shorter than the feed coasts into it through "
-                    f"the valves' lag, ({v_in} - {v_zone}) m/s x safety.valve_lag_s {lag} s = "
-                    f"{coast_m:.4f} m, plus the scan's {SCAN_NEAR_M * 1000:.0f} mm: at least "
-                    f"{coast_m + SCAN_NEAR_M:.4f} m expected (or a shorter valve lag)"
+                    f"control.{name}: {zone} m is shorter than the feed's coast through the "
+                    f"valves' lag, ({v_in} - {v_zone}) m/s x safety.valve_lag_s {lag} s = "
+                    f"{coast_m:.4f} m{plus}: at least {coast_m + margin_m:.4f} m expected (or a "
+                    "shorter valve lag)"
                 )
 
     @functools.cached_property

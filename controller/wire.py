@@ -280,8 +280,9 @@ class ScanDistrusted(EventData):
     hole: str
     """The hole whose rock the scan had wrong."""
     rock_off_m: float
-    """Where the rock was met against the scan's place along the hole's axis: negative, nearer
-    than the scan said."""
+    """The feeder telescope where the rock was met, less where the scan put it (m): negative,
+    nearer than the scan said (along the feed: met during a move's end, the boom may not be
+    on the hole's axis yet)."""
 
 
 class HoleDrilled(EventData):

@@ -237,7 +237,7 @@ def short_plan(n_holes: int = 2, length_m: float = 0.8):  # type: ignore[no-unty
 
 
 def shortened(plan, length_m: float):  # type: ignore[no-untyped-def]
-    """``plan`` with every hole cut to ``length_m``: the same collars, directions and types (a
+    """``plan`` with every hole made ``length_m`` long: the same collars, directions and types (a
     hole's accuracy is set at its collar and by its feed's pose, not by its depth), drilled in
     a fraction of the time."""
     from controller.plans.model import validate_plan_data

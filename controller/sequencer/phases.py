@@ -175,8 +175,11 @@ class Phases(RoundState):
             self._planned = None
             self._q_target, self._moves, self._move_k = q_target, moves, 0
             # the telescope's extension at contact: the planned collar's, moved to the scanned
-            # rock along the axis when a face scan says where it is (feed axis = hole axis here)
-            scanned = self._scan_trusted and hole.rock_along_m is not None
+            # rock along the axis when a face scan says where it is (feed axis = hole axis here);
+            # the paper's Algorithm 1 knew nothing of the rock before contact
+            scanned = (
+                self._scan_trusted and hole.rock_along_m is not None and not self.paper_faithful
+            )
             self._by_scan, self._touched, self._q7_touch = scanned, False, None
             self._touches, self._backoff_to, self._recollar_m_s = 1, None, None
             self._slide_kept = None

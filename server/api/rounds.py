@@ -4,6 +4,7 @@ and report: ``server/api/round_files.py``.)"""
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import time
 from collections.abc import Callable
@@ -427,25 +428,33 @@ def check_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> R
     refuse_if_started(rnd, "check")
     rnd.check = answer.model_dump(mode="json")
     rnd.check_digest = pinned_digest(plan_row, survey)
-    rnd.check_order = proposed
+    # (holes left out meanwhile, by another server on the same database: none shown)
+    rnd.check_order = proposed if set(rnd.excluded) == excluded else None
     void_approval(rnd)
     return detail(db, ctx, rnd)
 
 
 def _proposed_order(
     ctx: AppContext, rig_id: str, kept: list[tuple[str, str, Vec3, Vec3]]
-) -> dict[str, Any]:
+) -> dict[str, Any] | None:
     """The drilling order of ``kept`` (id, type, collar, toe; rig frame) by the rig's model,
-    as the check shows it and the approval fixes it (:func:`_order_record`)."""
-    rig, model = _rig_model(ctx, rig_id)
-    return _order_record(ctx, _drilling_order(ctx, rig, kept), model)
+    as the check shows it and the approval fixes it (:func:`_order_record`). An order that
+    cannot be had is logged and none is shown: the check stands, and the approval solves."""
+    rig, model = _rig_model(ctx, rig_id, "the check")
+    try:
+        return _order_record(ctx, _drilling_order(ctx, rig, kept), rig, model)
+    except Exception:  # the reachability answer is kept whatever the solver did
+        log.exception("rig %s: no drilling order at the check", rig_id)
+        return None
 
 
-def _order_record(ctx: AppContext, order: PlannedSequence, model: str) -> dict[str, Any]:
+def _order_record(
+    ctx: AppContext, order: PlannedSequence, rig: RigModel, model: str
+) -> dict[str, Any]:
     """An order as the round keeps it: its ids, how it was found, its boom move time against
     the plan's order, its line for a person, and what it was solved with (the server's
-    ``sequence`` and ``precedence`` settings, the rig's model): the approval takes the check's
-    order only if all of these still hold."""
+    ``sequence`` and ``precedence`` settings, the rig's model and its digest): the approval
+    takes the check's order only if all of these still hold."""
     return {
         "ids": order.ids,
         "method": order.method,
@@ -453,8 +462,15 @@ def _order_record(ctx: AppContext, order: PlannedSequence, model: str) -> dict[s
         "plan_order_move_s": order.plan_order_move_s,
         "text": describe(order),
         "model": model,
+        "model_digest": _model_digest(rig),
         "settings": _order_settings(ctx),
     }
+
+
+def _model_digest(rig: RigModel) -> str:
+    """What identifies the rig's model: a controller restarted with another (calibrated again)
+    rig file describes itself with the same words and another digest."""
+    return hashlib.sha256(rig.model_dump_json().encode()).hexdigest()
 
 
 def _order_settings(ctx: AppContext) -> str:
@@ -520,17 +536,18 @@ def approve_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) ->
     # the order and its prediction take up to a second or two: other writers go on meanwhile,
     # and no other request changes this round (the hold)
     away_from_database(db)
-    rig, model = _rig_model(ctx, rnd.rig_id)
+    rig, model = _rig_model(ctx, rnd.rig_id, "the approval")
     kept = [h for h in d.holes if not h.excluded]
     shown = rnd.check_order
     if not (
         shown
         and sorted(shown["ids"]) == sorted(h.id for h in kept)
-        and shown.get("model") == model
+        and shown.get("model_digest") == _model_digest(rig)
         and shown.get("settings") == _order_settings(ctx)
     ):  # the holes left out, the rig's model or the settings changed since the check
         kept_holes = [(h.id, h.type, h.collar_rig_m, h.toe_rig_m) for h in kept]
-        shown = _order_record(ctx, _drilling_order(ctx, rig, kept_holes), model)
+        shown = _order_record(ctx, _drilling_order(ctx, rig, kept_holes), rig, model)
+    shown = {**shown, "model": model}  # (how it was had this time: the words may differ)
     predicted = _predicted_round_s(db, ctx, rig, rnd, d, shown["ids"])
     rnd = _round_after_rig(db, round_id)
     refuse_if_started(rnd, "approve")  # (the hold kept other requests off it: the rig's start)
@@ -541,9 +558,10 @@ def approve_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) ->
     return detail(db, ctx, rnd)
 
 
-def _rig_model(ctx: AppContext, rig_id: str) -> tuple[RigModel, str]:
+def _rig_model(ctx: AppContext, rig_id: str, what: str) -> tuple[RigModel, str]:
     """The rig's model as its controller describes itself (a calibrated rig file's corrections
-    included), for the approval's order and prediction, and what it is; the console's own (the
+    included), for ``what`` (the check's order, the approval's order and prediction), and what
+    it is; the console's own (the
     packaged drawing) when the rig cannot say, and why it could not, logged and in the text the
     round page shows. (The rig checks every move itself at the start, whichever model ordered
     them.)"""
@@ -567,7 +585,7 @@ def _rig_model(ctx: AppContext, rig_id: str) -> tuple[RigModel, str]:
             else:
                 calibrated = " (calibrated)" if rig.calibration is not None else ""
                 return rig, f"the rig's own model{calibrated}"
-    log.warning("approval with the console's model: %s", why)
+    log.warning("%s with the console's model: %s", what, why)
     return ctx.rig, f"the console's model (the rig file's drawing: {why})"
 
 

@@ -229,15 +229,15 @@ def test_the_scans_approach_is_no_faster_than_the_feeder_telescope_can_run() -> 
 @settings(max_examples=150, deadline=None)
 @given(
     lag_s=st.floats(0.02, 0.6),
-    zone_m=st.floats(0.005, 0.15),
+    zone_m=st.floats(0.015, 0.15),
     fast_m_s=st.floats(0.05, 0.2),
 )
 def test_a_slow_zone_shorter_than_the_feed_coasts_into_it_is_refused(
     lag_s: float, zone_m: float, fast_m_s: float
 ) -> None:
     """Through a first-order valve lag τ a feed slowed from v to the zone's speed at the zone's
-    edge runs on (v − v_zone) τ: the scanned zone must hold that and the scan's 4 mm, whatever
-    the valve lag measured at commissioning (a 0.3 s valve needs 4 cm, not the drawing's 3)."""
+    edge runs (v − v_zone) τ farther: the scanned zone must hold that and the scan's 4 mm, the
+    unscanned one that, whatever the valve lag measured at commissioning."""
     text = (
         DEFAULT_RIG_PATH.read_text(encoding="utf-8")
         .replace("valve_lag_s = 0.2\n", f"valve_lag_s = {lag_s!r}\n")
@@ -245,26 +245,47 @@ def test_a_slow_zone_shorter_than_the_feed_coasts_into_it_is_refused(
             "approach_slow_zone_scanned_m = 0.03\n", f"approach_slow_zone_scanned_m = {zone_m!r}\n"
         )
         .replace("approach_fast_m_s = 0.15\n", f"approach_fast_m_s = {fast_m_s!r}\n")
-        .replace("contact_creep_zone_m = 0.015\n", "contact_creep_zone_m = 0.005\n")
         .replace("approach_scanned_m_s = 0.20\n", "")
     )
-    slow, creep = 0.03, 0.006
-    need = {
-        "approach_slow_zone_m": (fast_m_s - slow) * lag_s + 0.004 - 0.15,
-        "approach_slow_zone_scanned_m": (fast_m_s - slow) * lag_s + 0.004 - zone_m,
-        "contact_creep_zone_m": (slow - creep) * lag_s + 0.004 - 0.005,
-    }
-    short = [name for name, over in need.items() if over > 1e-12]
-    if zone_m < 0.005 or fast_m_s < slow:
-        return  # refused for another reason (the zones' order, the speeds' order)
+    coast_m = (fast_m_s - 0.03) * lag_s
+    short = [
+        name
+        for name, zone, margin in (
+            ("approach_slow_zone_m", 0.15, 0.0),
+            ("approach_slow_zone_scanned_m", zone_m, 0.004),
+        )
+        if zone < coast_m + margin
+    ]
     if not short:
-        rig = parse_rig(text, "x.toml")
-        assert rig.control.approach_slow_zone_scanned_m == zone_m
+        assert parse_rig(text, "x.toml").control.approach_slow_zone_scanned_m == zone_m
         return
     with pytest.raises(RigFileError) as err:
         parse_rig(text, "x.toml")
     assert f"x.toml: control.{short[0]}: " in str(err.value)
     assert "at least" in str(err.value) and "valve_lag_s" in str(err.value)
+
+
+def test_at_the_zones_least_length_the_worst_touch_is_the_same_at_any_valve_lag() -> None:
+    """What the rule buys, integrated through the lag (1 µs steps): with the scanned zone at its
+    least length, a rock 4 mm nearer than the scan says is met at the same multiple of the slow
+    speed at every lag (2.2× for 0.15 → 0.03 m/s), where the drawing's 3 cm, kept at a slower
+    valve, would be met harder."""
+    c = load_rig().control
+
+    def touch_m_s(lag_s: float, zone_m: float) -> float:
+        v, x, dt = c.approach_fast_m_s, 0.0, 1e-6
+        while x < zone_m - 0.004:
+            v += (c.approach_slow_m_s - v) * dt / lag_s
+            x += v * dt
+        return v
+
+    least = {
+        lag: touch_m_s(lag, (c.approach_fast_m_s - c.approach_slow_m_s) * lag + 0.004)
+        for lag in (0.1, 0.2, 0.3, 0.4)
+    }
+    for v in least.values():
+        assert v / c.approach_slow_m_s == pytest.approx(2.202, abs=0.01)
+    assert touch_m_s(0.3, 0.03) > 1.2 * least[0.3]  # 3 cm at a 0.3 s valve: met harder
 
 
 def test_the_drawings_zones_hold_the_coast_of_its_valve_lag_and_a_slower_valve_is_refused() -> None:
@@ -274,9 +295,9 @@ def test_the_drawings_zones_hold_the_coast_of_its_valve_lag_and_a_slower_valve_i
     with pytest.raises(RigFileError) as err:
         parse_rig(slower, "x.toml")
     assert str(err.value) == (
-        "x.toml: control.approach_slow_zone_scanned_m: 0.03 m is shorter than the feed coasts "
-        "into it through the valves' lag, (0.15 - 0.03) m/s x safety.valve_lag_s 0.3 s = "
-        "0.0360 m, plus the scan's 4 mm: at least 0.0400 m expected (or a shorter valve lag)"
+        "x.toml: control.approach_slow_zone_scanned_m: 0.03 m is shorter than the feed's coast "
+        "through the valves' lag, (0.15 - 0.03) m/s x safety.valve_lag_s 0.3 s = 0.0360 m, plus "
+        "the scan's 4 mm: at least 0.0400 m expected (or a shorter valve lag)"
     )
     longer = slower.replace(
         "approach_slow_zone_scanned_m = 0.03\n", "approach_slow_zone_scanned_m = 0.04\n"

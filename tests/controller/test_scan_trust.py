@@ -71,7 +71,7 @@ def test_a_scan_found_wrong_stays_distrusted_after_a_restart(tmp_path) -> None:
     seq.start("R1", holes)
     seq.tick(0.01, ready_feedback(), 0.0)
     seq.tick(0.02, ready_feedback(contact=True), 0.0)  # the rock met where the scan said none
-    seq.tick(0.03, ready_feedback(contact=True), 0.0)
+    seq._distrust_scan(-0.01)  # found wrong again (another touch): said once in the round
     said = [e for e in seq.events if e.data.kind == EventKind.SCAN_DISTRUSTED]
     assert len(said) == 1 and said[0].data.hole == holes[0].id
     assert said[0].data.rock_off_m < 0  # met nearer than the scan's place
@@ -95,3 +95,23 @@ def test_a_scan_found_wrong_stays_distrusted_after_a_restart(tmp_path) -> None:
 
     assert not first_move(st.scan_trusted)._by_scan
     assert first_move(True)._by_scan  # (a restore that forgot would approach by it)
+
+
+def test_the_paper_faithful_controller_approaches_as_if_no_scan_were_given() -> None:
+    """``--paper-faithful`` is the paper's Algorithm 1, which knew nothing of the rock before
+    contact: holes sent with the scan's values (a console with a scan uploaded) are approached
+    as without them, as its prediction (controller/predict.py) already assumes."""
+    holes = [HoleTarget(h.id, h.collar, h.toe, 0.05, 10.0) for h in short_plan(2).holes]
+    moves = {}
+    for paper in (False, True):
+        seq = Sequencer(RIG, paper_faithful=paper)
+        seq.start("R1", holes)
+        seq.tick(0.01, ready_feedback(), 0.0)
+        assert seq.phase == Phase.MOVE, seq.fault_reason
+        moves[paper] = seq
+    scanned, paper = moves[False], moves[True]
+    assert scanned._by_scan and scanned._creep_contact
+    assert not paper._by_scan and not paper._creep_contact
+    assert paper._slow_zone_m == RIG.control.approach_slow_zone_m
+    assert paper._contact_ext == scanned._contact_ext - 0.05  # not moved to the scanned rock
+    assert paper._fast_m_s() == RIG.control.approach_fast_m_s

@@ -193,7 +193,7 @@ def test_an_approval_the_rig_cannot_describe_itself_for_says_why_and_logs_it(
             assert order["ids"] == [str(i) for i in range(1, 8)]
             assert order["predicted_s"] > 0
             logged = [m.getMessage() for m in caplog.records]
-            assert f"approval with the console's model: {why}" in logged, logged
+            assert f"the approval with the console's model: {why}" in logged, logged
         return
     raise AssertionError("no server")
 
@@ -237,6 +237,10 @@ def test_the_approval_orders_and_predicts_with_the_rigs_own_model(tmp_path: Path
         assert grown == pytest.approx(drilling_s, rel=0.05), (grown, drilling_s)
         return
     raise AssertionError("no server")
+
+
+def _broken(*args: Any, **kwargs: Any) -> Any:
+    raise RuntimeError("the solver fell over")
 
 
 def test_the_check_shows_the_order_and_the_approval_fixes_that_order(
@@ -283,6 +287,35 @@ def test_the_check_shows_the_order_and_the_approval_fixes_that_order(
         srv.ctx.settings = srv.ctx.settings.model_copy(update={"sequence": "plan"})
         kept = c.post(f"/api/rounds/{rid}/approve", headers=h).json()["drill_order"]
         assert len(solves) == 3 and kept["ids"] == SHUFFLED
+        # the precedence changed since the check: solved again
+        srv.ctx.settings = srv.ctx.settings.model_copy(
+            update={
+                "sequence": "optimal",
+                "precedence": "cut,relief,stoping;contour,lifter,undefined",
+            }
+        )
+        c.post(f"/api/rounds/{rid}/check", headers=h).raise_for_status()
+        assert len(solves) == 4
+        srv.ctx.settings = srv.ctx.settings.model_copy(update={"precedence": ""})
+        c.post(f"/api/rounds/{rid}/approve", headers=h).raise_for_status()
+        assert len(solves) == 5
+        # the rig restarted with another model (calibrated again) since the check: solved again
+        c.post(f"/api/rounds/{rid}/check", headers=h).raise_for_status()
+        assert len(solves) == 6
+        other = srv.ctx.rig.model_copy(
+            update={"control": srv.ctx.rig.control.model_copy(update={"approach_fast_m_s": 0.14})}
+        )
+        srv.ctx.hub = DescribingRig(other)  # type: ignore[assignment]
+        c.post(f"/api/rounds/{rid}/approve", headers=h).raise_for_status()
+        assert len(solves) == 7
+        # a solver that fails at the check: the check stands, the approval solves
+        monkeypatch.setattr(rounds_api, "sequence_holes", _broken)
+        d = c.post(f"/api/rounds/{rid}/check", headers=h).json()
+        assert d["status"] == "checked" and d["check_order"] is None and d["holes"][0]["reachable"]
+        monkeypatch.setattr(rounds_api, "sequence_holes", counted)
+        c.post(f"/api/rounds/{rid}/approve", headers=h).raise_for_status()
+        assert len(solves) == 8
+        srv.ctx.settings = srv.ctx.settings.model_copy(update={"sequence": "plan"})
         # a check with holes left out orders only the others
         d = c.post(f"/api/rounds/{rid}/check", headers=h).json()
         assert d["drill_order"] is None and d["check_order"]["ids"] == SHUFFLED
