@@ -40,7 +40,7 @@ from controller.link import Command, RigLink, ZenohConfig
 from controller.reach import check_holes
 from controller.rig_model import RigModel, load_rig
 from controller.rt_priority import enter_realtime
-from controller.sequencer import STOPPED, HoleTarget, Sequencer
+from controller.sequencer import STOPPED, Sequencer
 from controller.urdf import to_urdf
 from controller.wire import EventKind
 
@@ -157,8 +157,7 @@ class ControllerNode:
         st = self.journal_state
         if not st.active:
             return
-        holes = [HoleTarget.of(wire.HoleIn.model_validate(h)) for h in st.holes]
-        self.loop.seq.restore(st.round_id or "", holes, st.drilled, st.skipped, st.scan_trusted)
+        self.loop.seq.restore_journal(st)
 
     # ----- queries answered in the Zenoh thread ----------------------------------------------
     def _describe(self) -> dict[str, Any]:

@@ -7,6 +7,7 @@ import numpy as np
 from controller import wire
 from controller.errors import RoundError
 from controller.facescan import scan_refusal
+from controller.journal import JournalState
 from controller.sequencer.moves import plan_moves
 from controller.sequencer.phases import Phases
 from controller.sequencer.state import face_of
@@ -99,6 +100,12 @@ class Sequencer(Phases):
                 remaining=tuple(h.id for h in self.holes),
             )
         )
+
+    def restore_journal(self, st: JournalState) -> None:
+        """:meth:`restore` from what the journal's replay says (an active round): its holes as
+        started (the scan's values with them), finished holes, and the scan's trust."""
+        holes = [HoleTarget.of(wire.HoleIn.model_validate(h)) for h in st.holes]
+        self.restore(st.round_id or "", holes, st.drilled, st.skipped, st.scan_trusted)
 
     @property
     def can_start(self) -> bool:

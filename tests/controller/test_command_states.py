@@ -31,7 +31,6 @@ from controller.sequencer import (
     ACTIVE,
     STOPPED,
     Feedback,
-    HoleTarget,
     Outputs,
     Phase,
     Sequencer,
@@ -143,8 +142,7 @@ class Rig:
         st = Journal.replay(self.journal_path)
         self.seq = Sequencer(RIG)
         if st.active:
-            holes = [HoleTarget(h["id"], tuple(h["collar"]), tuple(h["toe"])) for h in st.holes]
-            self.seq.restore(st.round_id or "", holes, st.drilled, st.skipped, st.scan_trusted)
+            self.seq.restore_journal(st)  # as the controller's node does
         self.commands = CommandHandler(self.seq, "r1")
         self.out = Outputs()  # a new process has sent nothing yet
         self.phase_at_tick = self.seq.phase

@@ -3,6 +3,8 @@ not for the hole it failed on once the fault is acknowledged (controller/sequenc
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 from controller.rig_model import load_rig
 from controller.sequencer import HoleTarget, Phase, Sequencer
 from tests.conftest import ready_feedback, short_plan
@@ -85,7 +87,7 @@ def test_a_scan_found_wrong_stays_distrusted_after_a_restart(tmp_path) -> None:
 
     def first_move(scan_trusted: bool) -> Sequencer:
         again = Sequencer(RIG)
-        again.restore(st.round_id or "", holes, st.drilled, st.skipped, scan_trusted)
+        again.restore_journal(replace(st, scan_trusted=scan_trusted))  # as the node does
         again.resume()
         for k in range(1, 50):
             again.tick(0.01 * k, ready_feedback(), 0.0)
