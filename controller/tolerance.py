@@ -103,8 +103,13 @@ def verdict_at_contact(
         )
     return (
         "within",
-        f"collar {e_mm:.0f} mm off its plan (+ {band * 1e3:.0f} mm), tolerance {tol_mm:.0f} mm",
+        f"collar {e_mm:.0f} mm off its plan{_band_text(band)}, tolerance {tol_mm:.0f} mm",
     )
+
+
+def _band_text(band_m: float) -> str:
+    """The registration's 2σ band, named (none without a registration: a rig-frame plan)."""
+    return f" (+ the registration's {HOLD_SIGMAS:g}σ {band_m * 1e3:.0f} mm)" if band_m else ""
 
 
 def kept_slide_verdict(
@@ -121,8 +126,8 @@ def kept_slide_verdict(
     s = slide.lateral_m
     if s is not None and e_rig_m + band + s <= tolerance_m:
         return "within", (
-            f"collar {e_mm:.0f} mm off its plan (+ {band * 1e3:.0f} mm, + a slide of about "
-            f"{s * 1e3:.0f} mm), tolerance {tol_mm:.0f} mm"
+            f"collar {e_mm:.0f} mm off its plan{_band_text(band)}, + a slide of about "
+            f"{s * 1e3:.0f} mm, tolerance {tol_mm:.0f} mm"
         )
     size = "of a size the scan cannot tell" if s is None else f"about {s * 1e3:.0f} mm"
     least = "" if slide.least_m is None else f", at least {slide.least_m * 1e3:.0f} mm"

@@ -14,6 +14,7 @@ import contextlib
 import json
 import multiprocessing
 import os
+import signal
 import threading
 import time
 from collections.abc import Callable
@@ -51,7 +52,10 @@ def _niced(server_pid: int) -> None:
     """A worker parses at nice ``PARSER_NICE``: the e-stop and the rig get the CPU first. It
     ends when the server does: a worker holds both ends of its task queue, so a server killed
     with SIGKILL left its idle workers waiting for good (and multiprocessing's resource tracker
-    with them, 170 MB in all). A thread looks for a new parent every second."""
+    with them, 170 MB in all). A thread looks for a new parent every second. A Ctrl-C is the
+    server's to handle (it shuts the pool down): the worker ignores it, as the heartbeat does,
+    instead of printing a KeyboardInterrupt traceback on its way out."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     with contextlib.suppress(OSError):
         os.nice(PARSER_NICE)
     threading.Thread(

@@ -3,6 +3,12 @@
 Each takes the cycle's feedback, its ``dt`` and the outputs to fill. Every boom joint is held by
 its PID (paper eq. 17) on the planned trajectory in MOVE and on the held pose otherwise; a PID
 fault stops the boom in the same cycle, and the phase then does nothing more.
+
+``self.c`` is the rig file's ``[control]`` (:class:`~controller.rig_model.ControlConfig`). The
+feed's places (``_contact_ext``, ``to_rock``, the zones) are feeder-telescope extensions in
+metres along the feed (θ7), not distances in space; the boom's are joint values (rad, m). The
+round's state the phases share (what each flag means) is listed in
+:class:`~controller.sequencer.state.RoundState`.
 """
 
 from __future__ import annotations
@@ -105,6 +111,8 @@ class Phases(RoundState):
     """RETRACT, (plan), MOVE, APPROACH, COLLAR, DRILL, RETRACT_DRILL."""
 
     def _retract(self, fb: Feedback, dt: float, out: Outputs) -> None:
+        """RETRACT: the boom held, the feed back to its setpoints; then the next hole is planned
+        (overlapped: as soon as the bit is :attr:`bit_clear_m` out, the feed still coming back)."""
         self._hold_boom(fb, dt, out)
         if self.phase not in ACTIVE:
             return  # a PID fault stopped the boom in this cycle
@@ -215,6 +223,11 @@ class Phases(RoundState):
         )
 
     def _move(self, fb: Feedback, dt: float, out: Outputs) -> None:
+        """MOVE: each leg of the planned trajectory tracked by the PIDs; overlapped, the feed
+        comes back during its start and runs out towards the rock during its end
+        (:meth:`_overlap_feed`). A touch of the rock stops the boom, unless it is the run-out's
+        within the funnel. Hands over to APPROACH at the last leg's end (overlapped: once the
+        front is within :data:`SETTLE_FUNNEL_M` of its place)."""
         move = self._moves[self._move_k]
         if fb.contact:
             off_m = self._front_off_m(fb)
@@ -344,6 +357,10 @@ class Phases(RoundState):
         out.valves[6] = self._q7_velocity_valve(speed)
 
     def _approach(self, fb: Feedback, dt: float, out: Outputs) -> None:
+        """APPROACH (Algorithm 1's 'extend the feeder telescope until contact'): the boom held,
+        the telescope out fast to its slow zone, slow in it (creeping on a steep scanned facet),
+        until the front touches and the feed pressure builds; a slide on the touch backs off
+        and collars again, slower (:mod:`controller.slide`). Then COLLAR."""
         c_slow = self.c.approach_slow_m_s
         self._hold_boom(fb, dt, out)
         if self.phase not in ACTIVE:
@@ -518,11 +535,14 @@ class Phases(RoundState):
         return fb.rock_drill_m - self._drill_r0
 
     def _collar(self, fb: Feedback, dt: float, out: Outputs) -> None:
+        """COLLAR: percussion and rotation on, the rock drill fed at ``collar_feed`` of its
+        speed for the first ``collar_depth_m``; then DRILL."""
         self._rock_s += dt
         if self._drilling_outputs(fb, dt, out, self.c.collar_feed) >= self.c.collar_depth_m:
             self._enter(Phase.DRILL, self._t)
 
     def _drill(self, fb: Feedback, dt: float, out: Outputs) -> None:
+        """DRILL: the rock drill fed at full speed to the hole's depth; then RETRACT_DRILL."""
         hole = self.holes[self.index]
         self._rock_s += dt
         depth = self._drilling_outputs(fb, dt, out, 1.0)
@@ -546,6 +566,8 @@ class Phases(RoundState):
         self._enter(Phase.RETRACT_DRILL, self._t)
 
     def _retract_drill(self, fb: Feedback, dt: float, out: Outputs) -> None:
+        """RETRACT_DRILL: the rock drill back to its setpoint (overlapped: with the telescope,
+        only until the bit is out of the hole); then the next hole's RETRACT."""
         self._hold_boom(fb, dt, out)
         if self.phase not in ACTIVE:
             return  # a PID fault stopped the boom in this cycle

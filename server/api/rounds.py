@@ -474,7 +474,13 @@ def _model_digest(rig: RigModel) -> str:
 
 
 def _order_settings(ctx: AppContext) -> str:
-    return f"sequence={ctx.settings.sequence}; precedence={ctx.settings.precedence}"
+    """The settings an order is solved with, as they take effect (the ranks, the default's
+    included: an empty ``precedence`` is the default's, not none)."""
+    ranks = ctx.settings.ranks()
+    by_rank = ";".join(
+        ",".join(sorted(t for t, r in ranks.items() if r == k)) for k in sorted(set(ranks.values()))
+    )
+    return f"sequence={ctx.settings.sequence}; precedence={by_rank}"
 
 
 @router.put("/{round_id}/excluded", response_model=RoundDetail)
@@ -529,6 +535,9 @@ def _refuse_unless_ready(d: RoundDetail, what: str) -> None:
 
 @router.post("/{round_id}/approve", response_model=RoundDetail)
 def approve_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> RoundDetail:
+    """The operator approves the round as checked (every checklist item ok): it fixes the
+    drilling order (the check's, unless something it was solved with changed) and the
+    round's predicted time, both by the rig's own model. Audited."""
     rnd = round_row(db, round_id, change=True)
     refuse_if_started(rnd, "approve")
     d = detail(db, ctx, rnd)
@@ -635,6 +644,9 @@ def _drilling_order(
 
 @router.post("/{round_id}/start", response_model=RoundDetail)
 def start_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> RoundDetail:
+    """The approved round sent to its rig: its holes in the approved order (rig frame, each
+    with its tolerance, registration σ and the face scan's values), signed for the rig
+    (:mod:`controller.approval`); the rig checks them itself. Audited."""
     rnd = round_row(db, round_id, change=True)
     if rnd.status != S.APPROVED:
         raise HTTPException(409, f"round {rnd.id} is {rnd.status}: approve it first")
