@@ -26,6 +26,7 @@ import contextlib
 import functools
 import hmac
 import http
+import io
 import itertools
 import secrets
 import threading
@@ -185,7 +186,9 @@ class RigViewer:
         self.ctx, self.rig_id = ctx, rig_id
         self.token = secrets.token_urlsafe(24)
         """What the proxy shows viser's port (``TOKEN_HEADER``); nobody else knows it."""
-        with _guarded_serve(self.token):
+        # viser prints its own port's URL whatever ``verbose`` says; that port answers only the
+        # console's proxy, so the URL would only invite a 403: it goes unprinted
+        with _guarded_serve(self.token), contextlib.redirect_stdout(io.StringIO()):
             self.server = viser.ViserServer(
                 host="127.0.0.1", port=free_port(), label=f"rig {rig_id}", verbose=False
             )
