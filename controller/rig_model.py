@@ -407,6 +407,27 @@ SCAN_NEAR_M = 0.004
 (``tests/controller/test_facescan.py``: never more than 4 mm on any plane)."""
 
 
+SCAN_STEP_DOWN_LAGS = 3.0
+"""The scan's speed steps down to the fast speed this many valve lags (at the fast speed) before
+the scanned slow zone (``controller/sequencer/phases.py``)."""
+
+
+def scan_speed_at_zone_m_s(v_scan_m_s: float, v_fast_m_s: float) -> float:
+    """What is left of the scan's speed at the slow zone's edge: stepped down to ``v_fast``
+    ``L = SCAN_STEP_DOWN_LAGS · τ · v_fast`` before it, through a first-order lag τ it has run
+    ``x(u) = v_fast τ u + (v_scan − v_fast) τ (1 − e^(−u))`` after ``u = t/τ``; ``x = L`` solved
+    for ``u`` (Newton), the speed is then ``v_fast + (v_scan − v_fast) e^(−u)`` (τ drops out:
+    7 % of the step for 0.20 → 0.15 m/s)."""
+    step = v_scan_m_s - v_fast_m_s
+    if step <= 0:
+        return v_fast_m_s
+    u = SCAN_STEP_DOWN_LAGS
+    for _ in range(30):
+        f = v_fast_m_s * u + step * (1.0 - math.exp(-u)) - SCAN_STEP_DOWN_LAGS * v_fast_m_s
+        u -= f / (v_fast_m_s + step * math.exp(-u))
+    return v_fast_m_s + step * math.exp(-u)
+
+
 class RigModel(_Frozen):
     """The whole rig, validated and immutable; arrays are read-only views for the kinematics."""
 
@@ -460,24 +481,34 @@ class RigModel(_Frozen):
 
             zone ≥ Δ τ (+ SCAN_NEAR_M with the scan).
 
-        At that limit the rock is met, ``s = t/τ`` after the edge, where ``v_zone s = Δ e^(−s)``,
-        at ``v_zone (1 + s)``: a multiple of the zone's speed that depends on ``Δ / v_zone``
-        only, not on τ (2.2× for 0.15 → 0.03 m/s). So a rig whose valve lag is measured slower
-        at commissioning keeps, with zones this long, the worst touch the zones were sized for
-        in the simulator, not a harder one. (The creep zone inside the scanned one is entered at
-        what speed is left of that slowing, not at ``v_zone``: not checked so.)"""
+        ``v_in`` is the fast speed, or with the scan's speed what is left of it at the zone's
+        edge after its step down (:func:`scan_speed_at_zone_m_s`). At that limit the rock is
+        met, ``s = t/τ`` after the edge, where ``v_zone s = Δ e^(−s)``, at ``v_zone (1 + s)``: a
+        multiple of the zone's speed that depends on ``Δ / v_zone`` only, not on τ (2.2× for
+        0.15 → 0.03 m/s). So a rig whose valve lag is measured slower at commissioning keeps,
+        with zones this long, the worst touch the zones were sized for in the simulator, not a
+        harder one. (The creep zone inside the scanned one is entered at what speed is left of
+        that slowing, not at ``v_zone``: not checked so.)"""
         c, lag = self.control, self.safety.valve_lag_s
-        for name, zone, margin_m in (
-            ("approach_slow_zone_m", c.approach_slow_zone_m, 0.0),
-            ("approach_slow_zone_scanned_m", c.approach_slow_zone_scanned_m, SCAN_NEAR_M),
+        scanned_in = c.approach_fast_m_s
+        if c.approach_scanned_m_s is not None:
+            scanned_in = scan_speed_at_zone_m_s(c.approach_scanned_m_s, c.approach_fast_m_s)
+        for name, zone, margin_m, v_in in (
+            ("approach_slow_zone_m", c.approach_slow_zone_m, 0.0, c.approach_fast_m_s),
+            (
+                "approach_slow_zone_scanned_m",
+                c.approach_slow_zone_scanned_m,
+                SCAN_NEAR_M,
+                scanned_in,
+            ),
         ):
-            v_in, v_zone = c.approach_fast_m_s, c.approach_slow_m_s
+            v_zone = c.approach_slow_m_s
             coast_m = max(0.0, v_in - v_zone) * lag
             if zone < coast_m + margin_m:
                 plus = f", plus the scan's {margin_m * 1000:.0f} mm" if margin_m else ""
                 raise ValueError(
                     f"control.{name}: {zone} m is shorter than the feed's coast through the "
-                    f"valves' lag, ({v_in} - {v_zone}) m/s x safety.valve_lag_s {lag} s = "
+                    f"valves' lag, ({v_in:.4g} - {v_zone}) m/s x safety.valve_lag_s {lag} s = "
                     f"{coast_m:.4f} m{plus}: at least {coast_m + margin_m:.4f} m expected (or a "
                     "shorter valve lag)"
                 )

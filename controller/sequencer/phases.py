@@ -21,6 +21,7 @@ import numpy as np
 from controller import wire
 from controller.pid import VALVE_MAX, with_deadband
 from controller.reach import check_holes
+from controller.rig_model import SCAN_STEP_DOWN_LAGS
 from controller.sequencer.moves import plan_moves
 from controller.sequencer.state import RoundState
 from controller.sequencer.types import (
@@ -446,10 +447,12 @@ class Phases(RoundState):
         one: three valve lags' travel at the fast speed, ``3 τ v_fast`` (none without the scan's
         speed). Through a first-order lag the speed's excess decays as ``e^(−t/τ)``; over 9 cm
         from 0.20 to 0.15 m/s the feed enters the zone within 7 % of the step at the model's
-        lag (0.7 mm more coast into the zone), 18 % at 1.5× it (2.7 mm), 3 % at the simulator's."""
+        lag (0.7 mm more coast into the zone), 18 % at 1.5× it (2.7 mm), 3 % at the simulator's
+        (:func:`~controller.rig_model.scan_speed_at_zone_m_s`, which the rig file's zones are
+        checked with)."""
         if self._fast_m_s() <= self.c.approach_fast_m_s:
             return 0.0
-        return 3.0 * self.rig.safety.valve_lag_s * self.c.approach_fast_m_s
+        return SCAN_STEP_DOWN_LAGS * self.rig.safety.valve_lag_s * self.c.approach_fast_m_s
 
     def _in_place(self, fb: Feedback) -> bool:
         """The joints settled, or the feeder front within :data:`SETTLE_FUNNEL_M` of its place

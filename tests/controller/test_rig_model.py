@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -231,61 +232,106 @@ def test_the_scans_approach_is_no_faster_than_the_feeder_telescope_can_run() -> 
     lag_s=st.floats(0.02, 0.6),
     zone_m=st.floats(0.015, 0.15),
     fast_m_s=st.floats(0.05, 0.2),
+    unscanned_m=st.floats(0.15, 0.3),
+    with_scan_speed=st.booleans(),
 )
 def test_a_slow_zone_shorter_than_the_feed_coasts_into_it_is_refused(
-    lag_s: float, zone_m: float, fast_m_s: float
+    lag_s: float, zone_m: float, fast_m_s: float, unscanned_m: float, with_scan_speed: bool
 ) -> None:
     """Through a first-order valve lag τ a feed slowed from v to the zone's speed at the zone's
-    edge runs (v − v_zone) τ farther: the scanned zone must hold that and the scan's 4 mm, the
-    unscanned one that, whatever the valve lag measured at commissioning."""
+    edge runs (v − v_zone) τ farther: the scanned zone must hold that and the scan's 4 mm (v
+    what is left of the scan's speed after its step down, where it has one), the unscanned one
+    that, whatever the valve lag measured at commissioning."""
     text = (
         DEFAULT_RIG_PATH.read_text(encoding="utf-8")
         .replace("valve_lag_s = 0.2\n", f"valve_lag_s = {lag_s!r}\n")
         .replace(
             "approach_slow_zone_scanned_m = 0.03\n", f"approach_slow_zone_scanned_m = {zone_m!r}\n"
         )
+        .replace("approach_slow_zone_m = 0.15\n", f"approach_slow_zone_m = {unscanned_m!r}\n")
         .replace("approach_fast_m_s = 0.15\n", f"approach_fast_m_s = {fast_m_s!r}\n")
-        .replace("approach_scanned_m_s = 0.20\n", "")
     )
-    coast_m = (fast_m_s - 0.03) * lag_s
+    if not with_scan_speed:
+        text = text.replace("approach_scanned_m_s = 0.20\n", "")
+    v_in = rig_model.scan_speed_at_zone_m_s(0.2, fast_m_s) if with_scan_speed else fast_m_s
     short = [
         name
-        for name, zone, margin in (
-            ("approach_slow_zone_m", 0.15, 0.0),
-            ("approach_slow_zone_scanned_m", zone_m, 0.004),
+        for name, zone, v, margin in (
+            ("approach_slow_zone_m", unscanned_m, fast_m_s, 0.0),
+            ("approach_slow_zone_scanned_m", zone_m, v_in, 0.004),
         )
-        if zone < coast_m + margin
+        if zone < (v - 0.03) * lag_s + margin
     ]
     if not short:
         assert parse_rig(text, "x.toml").control.approach_slow_zone_scanned_m == zone_m
         return
     with pytest.raises(RigFileError) as err:
         parse_rig(text, "x.toml")
-    assert f"x.toml: control.{short[0]}: " in str(err.value)
-    assert "at least" in str(err.value) and "valve_lag_s" in str(err.value)
+    said = str(err.value)
+    assert said.startswith(f"x.toml: control.{short[0]}: ") and "valve_lag_s" in said, said
+    assert ("plus the scan's 4 mm" in said) == (short[0] == "approach_slow_zone_scanned_m")
+
+
+def test_what_is_left_of_the_scans_speed_at_the_zone_is_the_lags_own() -> None:
+    """The scan's speed stepped down three valve lags (at the fast speed) before the zone: what
+    is left of it at the zone's edge, by the closed form, against the lag integrated (1e-5 s
+    steps), at several lags (τ drops out: 7 % of the step for 0.20 → 0.15 m/s)."""
+    for lag in (0.1, 0.2, 0.3):
+        v, x, dt = 0.2, 0.0, 1e-5
+        while x < 3 * lag * 0.15:
+            v += (0.15 - v) * dt / lag
+            x += v * dt
+        assert rig_model.scan_speed_at_zone_m_s(0.2, 0.15) == pytest.approx(v, abs=2e-5)
+    left = (rig_model.scan_speed_at_zone_m_s(0.2, 0.15) - 0.15) / 0.05
+    assert left == pytest.approx(0.068, abs=0.001)
+    assert rig_model.scan_speed_at_zone_m_s(0.15, 0.15) == 0.15  # no step: the fast speed
 
 
 def test_at_the_zones_least_length_the_worst_touch_is_the_same_at_any_valve_lag() -> None:
-    """What the rule buys, integrated through the lag (1 µs steps): with the scanned zone at its
-    least length, a rock 4 mm nearer than the scan says is met at the same multiple of the slow
-    speed at every lag (2.2× for 0.15 → 0.03 m/s), where the drawing's 3 cm, kept at a slower
-    valve, would be met harder."""
+    """What the rule buys, integrated through the lag (1e-5 s steps): for each lag the least
+    scanned zone the rig file check takes, and 1 mm less refused; with the least, a rock 4 mm
+    nearer than the scan says is met at the same multiple of the slow speed at every lag (the
+    closed form: v_zone s = Δ e^(−s), met at v_zone (1 + s); 2.2× for 0.1534 → 0.03 m/s), and
+    the drawing's 3 cm kept at a slower valve is met harder."""
+    text = DEFAULT_RIG_PATH.read_text(encoding="utf-8")
     c = load_rig().control
+    assert c.approach_scanned_m_s is not None
+    v_in = rig_model.scan_speed_at_zone_m_s(c.approach_scanned_m_s, c.approach_fast_m_s)
+    slow = c.approach_slow_m_s
 
     def touch_m_s(lag_s: float, zone_m: float) -> float:
-        v, x, dt = c.approach_fast_m_s, 0.0, 1e-6
+        v, x, dt = v_in, 0.0, 1e-5
         while x < zone_m - 0.004:
-            v += (c.approach_slow_m_s - v) * dt / lag_s
+            v += (slow - v) * dt / lag_s
             x += v * dt
         return v
 
-    least = {
-        lag: touch_m_s(lag, (c.approach_fast_m_s - c.approach_slow_m_s) * lag + 0.004)
-        for lag in (0.1, 0.2, 0.3, 0.4)
-    }
-    for v in least.values():
-        assert v / c.approach_slow_m_s == pytest.approx(2.202, abs=0.01)
-    assert touch_m_s(0.3, 0.03) > 1.2 * least[0.3]  # 3 cm at a 0.3 s valve: met harder
+    def least_zone_m(lag_s: float) -> float:
+        at = text.replace("valve_lag_s = 0.2\n", f"valve_lag_s = {lag_s}\n")
+        for mm in range(15, 80):  # the least whole millimetre the check takes
+            try:
+                parse_rig(
+                    at.replace(
+                        "approach_slow_zone_scanned_m = 0.03\n",
+                        f"approach_slow_zone_scanned_m = {mm / 1000}\n",
+                    ),
+                    "x",
+                )
+            except RigFileError:
+                continue
+            exact = (v_in - slow) * lag_s + 0.004
+            assert (mm - 1) / 1000 < exact <= mm / 1000, (lag_s, mm, exact)  # 1 mm less: refused
+            return exact
+        raise AssertionError(f"no zone up to 8 cm taken at a {lag_s} s lag")
+
+    s = 1.0
+    for _ in range(30):  # Newton on s e^s = Δ / v_zone
+        s -= (s * math.exp(s) - (v_in - slow) / slow) / ((1 + s) * math.exp(s))
+    for lag in (0.1, 0.2, 0.3, 0.4):
+        touch = touch_m_s(lag, least_zone_m(lag))
+        assert touch / slow == pytest.approx(1 + s, abs=0.01)
+        assert 2.1 < 1 + s < 2.3
+    assert touch_m_s(0.3, 0.03) > 1.2 * touch_m_s(0.3, least_zone_m(0.3))
 
 
 def test_the_drawings_zones_hold_the_coast_of_its_valve_lag_and_a_slower_valve_is_refused() -> None:
@@ -296,13 +342,25 @@ def test_the_drawings_zones_hold_the_coast_of_its_valve_lag_and_a_slower_valve_i
         parse_rig(slower, "x.toml")
     assert str(err.value) == (
         "x.toml: control.approach_slow_zone_scanned_m: 0.03 m is shorter than the feed's coast "
-        "through the valves' lag, (0.15 - 0.03) m/s x safety.valve_lag_s 0.3 s = 0.0360 m, plus "
-        "the scan's 4 mm: at least 0.0400 m expected (or a shorter valve lag)"
+        "through the valves' lag, (0.1534 - 0.03) m/s x safety.valve_lag_s 0.3 s = 0.0370 m, "
+        "plus the scan's 4 mm: at least 0.0410 m expected (or a shorter valve lag)"
     )
     longer = slower.replace(
-        "approach_slow_zone_scanned_m = 0.03\n", "approach_slow_zone_scanned_m = 0.04\n"
+        "approach_slow_zone_scanned_m = 0.03\n", "approach_slow_zone_scanned_m = 0.042\n"
     )
     assert parse_rig(longer, "x.toml").safety.valve_lag_s == 0.3
+    # without a scan the slow zone must hold the coast alone (no scan's error: no scan)
+    unscanned = text.replace("approach_slow_zone_m = 0.15\n", "approach_slow_zone_m = 0.02\n")
+    unscanned = unscanned.replace(
+        "approach_slow_zone_scanned_m = 0.03\n", "approach_slow_zone_scanned_m = 0.02\n"
+    )
+    with pytest.raises(RigFileError) as err:
+        parse_rig(unscanned, "x.toml")
+    assert str(err.value) == (
+        "x.toml: control.approach_slow_zone_m: 0.02 m is shorter than the feed's coast through "
+        "the valves' lag, (0.15 - 0.03) m/s x safety.valve_lag_s 0.2 s = 0.0240 m: at least "
+        "0.0240 m expected (or a shorter valve lag)"
+    )
 
 
 _TILT = st.floats(-3e-3, 3e-3, allow_nan=False)

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from dataclasses import replace
 
+import pytest
+
 from controller.rig_model import load_rig
 from controller.sequencer import HoleTarget, Phase, Sequencer
 from tests.conftest import ready_feedback, short_plan
@@ -115,5 +117,5 @@ def test_the_paper_faithful_controller_approaches_as_if_no_scan_were_given() -> 
     assert scanned._by_scan and scanned._creep_contact
     assert not paper._by_scan and not paper._creep_contact
     assert paper._slow_zone_m == RIG.control.approach_slow_zone_m
-    assert paper._contact_ext == scanned._contact_ext - 0.05  # not moved to the scanned rock
+    assert paper._contact_ext == pytest.approx(scanned._contact_ext - 0.05)  # not moved to it
     assert paper._fast_m_s() == RIG.control.approach_fast_m_s

@@ -299,22 +299,30 @@ def test_the_check_shows_the_order_and_the_approval_fixes_that_order(
         srv.ctx.settings = srv.ctx.settings.model_copy(update={"precedence": ""})
         c.post(f"/api/rounds/{rid}/approve", headers=h).raise_for_status()
         assert len(solves) == 5
-        # the rig restarted with another model (calibrated again) since the check: solved again
+        # the default's ranks written out are the default: the check's order is kept
         c.post(f"/api/rounds/{rid}/check", headers=h).raise_for_status()
         assert len(solves) == 6
+        srv.ctx.settings = srv.ctx.settings.model_copy(
+            update={"precedence": "cut,relief;stoping,undefined;contour,lifter"}
+        )
+        c.post(f"/api/rounds/{rid}/approve", headers=h).raise_for_status()
+        assert len(solves) == 6
+        # the rig restarted with another model (calibrated again) since the check: solved again
+        c.post(f"/api/rounds/{rid}/check", headers=h).raise_for_status()
+        assert len(solves) == 7
         other = srv.ctx.rig.model_copy(
             update={"control": srv.ctx.rig.control.model_copy(update={"approach_fast_m_s": 0.14})}
         )
         srv.ctx.hub = DescribingRig(other)  # type: ignore[assignment]
         c.post(f"/api/rounds/{rid}/approve", headers=h).raise_for_status()
-        assert len(solves) == 7
+        assert len(solves) == 8
         # a solver that fails at the check: the check stands, the approval solves
         monkeypatch.setattr(rounds_api, "sequence_holes", _broken)
         d = c.post(f"/api/rounds/{rid}/check", headers=h).json()
         assert d["status"] == "checked" and d["check_order"] is None and d["holes"][0]["reachable"]
         monkeypatch.setattr(rounds_api, "sequence_holes", counted)
         c.post(f"/api/rounds/{rid}/approve", headers=h).raise_for_status()
-        assert len(solves) == 8
+        assert len(solves) == 9
         srv.ctx.settings = srv.ctx.settings.model_copy(update={"sequence": "plan"})
         # a check with holes left out orders only the others
         d = c.post(f"/api/rounds/{rid}/check", headers=h).json()

@@ -110,7 +110,7 @@ export async function roundPage(id, session) {
     const ordered = [...rnd.check_order.ids].sort().join(" ");
     const kept = rnd.holes.filter((x) => !x.excluded && x.reachable).map((x) => x.id).sort().join(" ");
     return ordered === kept
-      ? `at the check: ${rnd.check_order.text}; the approval fixes this order`
+      ? `at the check: ${rnd.check_order.text}; the approval fixes this order (unless the rig's model or the order settings change first)`
       : `at the check, before holes were left out or taken back: ${rnd.check_order.text}; the approval orders the holes it approves again`;
   }
 
