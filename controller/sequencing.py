@@ -73,6 +73,14 @@ REPRICE_ROUNDS = 3
 solutions are cheap; the routing solver's budget is shared between its rounds)."""
 
 
+def format_ranks(ranks: Mapping[str, int]) -> str:
+    """Ranks as :func:`parse_ranks` reads them: the types of each rank, first rank first
+    (``cut,relief;stoping,undefined;contour,lifter`` for :data:`DEFAULT_RANKS`)."""
+    return ";".join(
+        ",".join(sorted(t for t, r in ranks.items() if r == k)) for k in sorted(set(ranks.values()))
+    )
+
+
 def parse_ranks(text: str) -> dict[str, int]:
     """``"cut,relief;stoping,undefined;contour,lifter"`` → rank per type (``;`` between ranks)."""
     ranks: dict[str, int] = {}

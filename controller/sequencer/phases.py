@@ -438,7 +438,7 @@ class Phases(RoundState):
         """The feeder telescope's speed on to its slow zone: the scan's (``approach_scanned_m_s``)
         where a trusted face scan says where the rock is, else the approach's fast speed."""
         scanned = self.c.approach_scanned_m_s
-        if scanned is None or self.paper_faithful or not (self._by_scan and self._scan_trusted):
+        if scanned is None or not (self._by_scan and self._scan_trusted):  # (paper: never by scan)
             return self.c.approach_fast_m_s
         return scanned
 

@@ -25,7 +25,7 @@ from controller.predict import predict_holes, predicted_s
 from controller.rig_model import RigModel
 from controller.sequencer import Phase
 from controller.sequencer.types import HoleTarget
-from controller.sequencing import PlannedSequence, describe, sequence_holes
+from controller.sequencing import PlannedSequence, describe, format_ranks, sequence_holes
 from controller.tolerance import DEFAULT_TOLERANCES_M, cannot_hold
 from controller.wire import CheckReply, EventKind, Vec3
 from server.colours import hole_shown
@@ -476,11 +476,7 @@ def _model_digest(rig: RigModel) -> str:
 def _order_settings(ctx: AppContext) -> str:
     """The settings an order is solved with, as they take effect (the ranks, the default's
     included: an empty ``precedence`` is the default's, not none)."""
-    ranks = ctx.settings.ranks()
-    by_rank = ";".join(
-        ",".join(sorted(t for t, r in ranks.items() if r == k)) for k in sorted(set(ranks.values()))
-    )
-    return f"sequence={ctx.settings.sequence}; precedence={by_rank}"
+    return f"sequence={ctx.settings.sequence}; precedence={format_ranks(ctx.settings.ranks())}"
 
 
 @router.put("/{round_id}/excluded", response_model=RoundDetail)
