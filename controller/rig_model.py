@@ -13,7 +13,7 @@ import functools
 import math
 import tomllib
 from pathlib import Path
-from typing import Annotated, ClassVar, Literal
+from typing import Annotated, Any, ClassVar, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
@@ -574,17 +574,19 @@ class RigModel(_Frozen):
             return r
         return (r - np.asarray(cal.zero)) / np.asarray(cal.scale)
 
-    def droop_rad(self, q: np.ndarray) -> tuple[float, float]:
-        """The boom lift's and the feeder lift's droop at joints ``q`` (0 uncalibrated)."""
+    def droop_rad(self, q: np.ndarray) -> tuple[Any, Any]:
+        """The boom lift's and the feeder lift's droop at joints ``q`` (0 uncalibrated); ``q``
+        one joint vector or rows of them."""
         cal = self.calibration
         return (0.0, 0.0) if cal is None else droop_rad(self.boom_length_m, cal.droop, q)
 
     def loaded(self, q: np.ndarray) -> np.ndarray:
-        """The joints the boom's geometry takes at joints ``q``: the lifts plus their droop."""
+        """The joints the boom's geometry takes at joints ``q`` (one vector or rows of them):
+        the lifts plus their droop."""
         out = np.array(q, dtype=np.float64)
         d2, d5 = self.droop_rad(out)
-        out[1] += d2
-        out[4] += d5
+        out[..., 1] += d2
+        out[..., 4] += d5
         return out
 
     def unloaded(self, q_pose: np.ndarray) -> np.ndarray:
@@ -663,15 +665,17 @@ def turned(v: np.ndarray, rotvec: np.ndarray) -> np.ndarray:
 
 def droop_rad(
     boom_length_m: float, c: tuple[float, float, float, float], q: np.ndarray
-) -> tuple[float, float]:
-    """The boom lift's and the feeder lift's droop at joints ``q``, with ``L`` the boom length
-    (``boom_length_m`` at home plus θ3)::
+) -> tuple[Any, Any]:
+    """The boom lift's and the feeder lift's droop at joints ``q`` (one vector, or rows of
+    them: then one droop per row), with ``L`` the boom length (``boom_length_m`` at home plus
+    θ3)::
 
         δθ2 = (c1 L + c2 L²) cos θ2 + c3 cos(θ2 + θ5),   δθ5 = c4 cos(θ2 + θ5)
     """
-    L = boom_length_m + float(q[2])
-    level = math.cos(float(q[1]) + float(q[4]))
-    return (c[0] * L + c[1] * L * L) * math.cos(float(q[1])) + c[2] * level, c[3] * level
+    q = np.asarray(q, dtype=np.float64)
+    L = boom_length_m + q[..., 2]
+    level = np.cos(q[..., 1] + q[..., 4])
+    return (c[0] * L + c[1] * L * L) * np.cos(q[..., 1]) + c[2] * level, c[3] * level
 
 
 def _loc(loc: tuple[int | str, ...], data: object) -> str:

@@ -38,21 +38,29 @@ class JointMove:
 
     def sample(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
         """``(θ_d, θ̇_d)`` at time ``t_s`` since the start (held at the end after ``duration_s``)."""
-        t = min(max(t_s, 0.0), self.duration_s)
-        pos, vel, _ = self.trajectory.at_time(t)
-        q = np.asarray(pos)
-        v = np.asarray(vel)
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):
-            raise TrajectoryError(f"non-finite trajectory sample at t = {t:.3f} s")
-        bad = np.flatnonzero(
+        q, v = self.samples(np.array([t_s]))
+        return q[0], v[0]
+
+    def samples(self, ts_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(θ_d, θ̇_d)`` at each time of ``ts_s`` (rows), each checked as :meth:`sample`."""
+        t = np.clip(np.asarray(ts_s, dtype=np.float64), 0.0, self.duration_s)
+        at = [self.trajectory.at_time(float(x)) for x in t]
+        q = np.array([a[0] for a in at], dtype=np.float64).reshape(len(t), -1)
+        v = np.array([a[1] for a in at], dtype=np.float64).reshape(len(t), -1)
+        finite = np.isfinite(q).all(axis=1) & np.isfinite(v).all(axis=1)
+        if not finite.all():
+            k = int(np.flatnonzero(~finite)[0])
+            raise TrajectoryError(f"non-finite trajectory sample at t = {t[k]:.3f} s")
+        bad = (
             (q < self.q_min - _SLACK)
             | (q > self.q_max + _SLACK)
             | (np.abs(v) > self.v_max * (1 + 1e-6) + _SLACK)
         )
-        if bad.size:
-            i = int(bad[0])
+        if bad.any():
+            k, i = (int(x) for x in np.argwhere(bad)[0])
             raise TrajectoryError(
-                f"trajectory sample at t = {t:.3f} s breaks joint {i + 1}'s limits (q {q[i]:.4f}, v {v[i]:.4f})"
+                f"trajectory sample at t = {t[k]:.3f} s breaks joint {i + 1}'s limits "
+                f"(q {q[k, i]:.4f}, v {v[k, i]:.4f})"
             )
         return q, v
 

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controller.kinematics import fk, link_poses
+from controller.kinematics import link_poses_many
 from controller.rig_model import RigModel
 from controller.trajectory import JointMove
 
@@ -65,25 +65,38 @@ def fit_face(collars_m: np.ndarray, toes_m: np.ndarray) -> FaceModel:
 
 def feed_points(rig: RigModel, q: np.ndarray, q7_m: float) -> np.ndarray:
     """Points that must stay clear of the rock: feeder front, F_fs origin, boom tip (joint 5)."""
-    q = rig.loaded(q)  # the drooped boom's joints, as the feeder front's (a calibrated rig)
-    T = fk(rig.screws_s, rig.M, q)
-    front = T[:3, 3] + (rig.feeder.slew_to_front_m + q7_m) * T[:3, 0]
-    tip = link_poses(rig.screws_s, rig.M, q, rig.origins_s)[5][:3, 3]
-    return np.stack([front, T[:3, 3], tip])
+    return feed_points_many(rig, np.asarray(q, dtype=np.float64)[None, :], np.array([q7_m]))[0]
+
+
+def feed_points_many(rig: RigModel, q: np.ndarray, q7_m: np.ndarray) -> np.ndarray:
+    """:func:`feed_points` at each row of ``q`` (N×n) with its telescope extension ``q7_m[k]``:
+    an (N, 3, 3) array, the drooped boom's (a calibrated rig), as the feeder front's."""
+    poses = link_poses_many(rig.screws_s, rig.M, rig.loaded(q), rig.origins_s)
+    T = poses[:, -1]
+    front = T[:, :3, 3] + (rig.feeder.slew_to_front_m + np.asarray(q7_m))[:, None] * T[:, :3, 0]
+    return np.stack([front, T[:, :3, 3], poses[:, 5, :3, 3]], axis=1)
+
+
+def sample_times(duration_s: float, step_s: float) -> np.ndarray:
+    """Every ``step_s`` from 0, and the end."""
+    return np.append(np.arange(0.0, duration_s, step_s), duration_s)
+
+
+def _clearances(rig: RigModel, face: FaceModel, q: np.ndarray, q7_m: np.ndarray) -> np.ndarray:
+    """The least clearance of the feed points at each row of ``q``."""
+    points = feed_points_many(rig, q, q7_m)
+    return face.clearance_m(points.reshape(-1, 3)).reshape(len(q), -1).min(axis=1)
 
 
 def move_clearance(
     rig: RigModel, face: FaceModel, move: JointMove, q7_m: float, step_s: float = 0.05
 ) -> tuple[float, float]:
     """Smallest clearance (m) of the feed points over the move, and when (s)."""
-    ts = np.append(np.arange(0.0, move.duration_s, step_s), move.duration_s)
-    worst, when = np.inf, 0.0
-    for t in ts:
-        q, _ = move.sample(float(t))
-        c = float(face.clearance_m(feed_points(rig, q, q7_m)).min())
-        if c < worst:
-            worst, when = c, float(t)
-    return worst, when
+    ts = sample_times(move.duration_s, step_s)
+    q, _ = move.samples(ts)
+    clear = _clearances(rig, face, q, np.full(len(ts), q7_m))
+    k = int(np.argmin(clear))
+    return float(clear[k]), float(ts[k])
 
 
 def retracting_clearance(
@@ -109,12 +122,17 @@ def retracting_clearance(
     worst, t0 = np.inf, 0.0
     t_out = max(q7_m / q7_m_s, rock_drill_m / rock_drill_m_s)
     for move in moves:
-        for t in np.append(np.arange(0.0, move.duration_s, step_s), move.duration_s):
-            tt = t0 + float(t)
-            if tt > t_out:
-                return float(worst)
-            q, _ = move.sample(float(t))
-            out_m = max(0.0, q7_m - q7_m_s * tt) + max(0.0, rock_drill_m - rock_drill_m_s * tt)
-            worst = min(worst, float(face.clearance_m(feed_points(rig, q, out_m)).min()))
+        ts = sample_times(move.duration_s, step_s)
+        tt = t0 + ts
+        out = tt <= t_out
+        if out.any():
+            q, _ = move.samples(ts[out])
+            tt = tt[out]
+            out_m = np.maximum(0.0, q7_m - q7_m_s * tt) + np.maximum(
+                0.0, rock_drill_m - rock_drill_m_s * tt
+            )
+            worst = min(worst, float(_clearances(rig, face, q, out_m).min()))
+        if not out.all():
+            return float(worst)
         t0 += move.duration_s
     return float(worst)

@@ -90,3 +90,14 @@ def link_poses(
     mul_se3_into(acc, M, tmp)
     out[n + 1] = tmp
     return out
+
+
+@njit(cache=True)
+def link_poses_many(
+    screws_s: np.ndarray, M: np.ndarray, q: np.ndarray, origins_s: np.ndarray
+) -> np.ndarray:
+    """:func:`link_poses` at each row of ``q`` (N×n): an ``(N, n + 2, 4, 4)`` array."""
+    out = np.empty((q.shape[0], screws_s.shape[0] + 2, 4, 4))
+    for k in range(q.shape[0]):
+        out[k] = link_poses(screws_s, M, np.ascontiguousarray(q[k]), origins_s)
+    return out

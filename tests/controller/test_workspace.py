@@ -2,15 +2,22 @@
 
 from __future__ import annotations
 
-import numpy as np
+from dataclasses import replace
 
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from controller.errors import TrajectoryError
+from controller.kinematics import fk, link_poses
 from controller.plans import load_plan
 from controller.reach import check_holes
-from controller.rig_model import load_rig
+from controller.rig_model import CalibrationTable, RigModel, load_rig
 from controller.sequencer import Sequencer
 from controller.sequencer.moves import plan_moves
 from controller.trajectory import plan_move
-from controller.workspace import feed_points, fit_face, move_clearance
+from controller.workspace import feed_points, fit_face, move_clearance, retracting_clearance
 from tests.conftest import PLANS
 
 RIG = load_rig()
@@ -58,3 +65,108 @@ def test_a_move_into_the_rock_is_caught_and_routed_through_a_pulled_back_boom() 
     seq._face = fit_face(plan.collars_m() - 0.25 * n, plan.toes_m() - 0.25 * n)
     moves, why = plan_moves(RIG, seq._face, q1, q4)
     assert moves is None and why.startswith("no move keeps 0.10 m from the face (closest -0.18")
+
+
+DROOPING = RIG.model_copy(
+    update={
+        "calibration": CalibrationTable(
+            zero=[0.0] * 6,
+            scale=[1.0] * 6,
+            droop=(2e-4, 1e-5, 1e-3, 5e-4),
+            poses=1,
+            residual_rms_m=0.0,
+        )
+    }
+)
+"""A calibrated rig whose boom droops (about 4 mrad at 10 m): the feed points are the drooped
+boom's."""
+
+
+def _one_at_a_time(rig: RigModel, q: np.ndarray, q7_m: float) -> np.ndarray:
+    """The feed points at one joint vector, by eq. 1 at the drooped joints, pose by pose."""
+    ql = np.array(q, dtype=np.float64)
+    d2, d5 = rig.droop_rad(ql)
+    ql[1] += d2
+    ql[4] += d5
+    T = fk(rig.screws_s, rig.M, ql)
+    tip = link_poses(rig.screws_s, rig.M, ql, rig.origins_s)[5][:3, 3]
+    return np.stack([T[:3, 3] + (rig.feeder.slew_to_front_m + q7_m) * T[:3, 0], T[:3, 3], tip])
+
+
+_FACE_PLAN = load_plan(PLANS / "flekkefjord.json")
+_JOINTS = [
+    np.array(r.joints)
+    for r in check_holes(
+        RIG, [h.id for h in _FACE_PLAN.holes], _FACE_PLAN.collars_m(), _FACE_PLAN.toes_m()
+    )
+]
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    a=st.integers(0, len(_JOINTS) - 1),
+    b=st.integers(0, len(_JOINTS) - 1),
+    nearer_m=st.floats(0.0, 0.3),
+    q7_m=st.floats(0.0, 0.5),
+    r_m=st.floats(0.0, 4.0),
+    step_s=st.sampled_from([0.05, 0.25]),
+    drooping=st.booleans(),
+)
+def test_the_clearance_over_a_move_is_each_samples_clearance(
+    a: int, b: int, nearer_m: float, q7_m: float, r_m: float, step_s: float, drooping: bool
+) -> None:
+    """The move's clearance, taken over all its samples at once, is the least of the feed
+    points' clearances taken sample by sample (eq. 1, the droop, the face model), and when; the
+    retracting check the same over the time the feed is out."""
+    rig = DROOPING if drooping else RIG
+    n = fit_face(_FACE_PLAN.collars_m(), _FACE_PLAN.toes_m()).normal
+    face = fit_face(_FACE_PLAN.collars_m() - nearer_m * n, _FACE_PLAN.toes_m() - nearer_m * n)
+    move = plan_move(rig, _JOINTS[a], _JOINTS[b])
+    ts = np.append(np.arange(0.0, move.duration_s, step_s), move.duration_s)
+    each = [
+        float(face.clearance_m(_one_at_a_time(rig, move.sample(float(t))[0], q7_m)).min())
+        for t in ts
+    ]
+    clear, when = move_clearance(rig, face, move, q7_m, step_s)
+    assert clear == pytest.approx(min(each), abs=1e-9)
+    assert when == ts[int(np.argmin(each))]
+    assert np.allclose(feed_points(rig, _JOINTS[a], q7_m), _one_at_a_time(rig, _JOINTS[a], q7_m))
+    # retracting at 0.3 and 0.5 m/s: out while e(t) > 0, then the moves' own check holds
+    t_out = max(q7_m / 0.3, r_m / 0.5)
+    legs = [move, plan_move(rig, _JOINTS[b], _JOINTS[a])]
+    worst, t0 = np.inf, 0.0
+    for leg in legs:
+        for t in np.append(np.arange(0.0, leg.duration_s, step_s), leg.duration_s):
+            if t0 + t > t_out:
+                break
+            e = max(0.0, q7_m - 0.3 * (t0 + t)) + max(0.0, r_m - 0.5 * (t0 + t))
+            worst = min(
+                worst, float(face.clearance_m(_one_at_a_time(rig, leg.sample(t)[0], e)).min())
+            )
+        else:
+            t0 += leg.duration_s
+            continue
+        break
+    got = retracting_clearance(rig, face, legs, q7_m, r_m, 0.3, 0.5, step_s)
+    assert got == pytest.approx(worst, abs=1e-9) if np.isfinite(worst) else got == np.inf
+
+
+def test_a_sample_out_of_the_joints_range_is_refused_as_it_was_one_at_a_time() -> None:
+    """Taken together, the samples are refused with the message the first bad one alone gets."""
+    move = plan_move(RIG, _JOINTS[0], _JOINTS[-1])
+    narrow = replace(move, q_max=move.q_max.copy())
+    narrow.q_max[0] = max(_JOINTS[0][0], _JOINTS[-1][0]) - 1e-3  # the slew's range cut short
+    ts = np.linspace(0.0, move.duration_s, 7)
+    alone = []
+    for t in ts:
+        try:
+            narrow.sample(float(t))
+        except TrajectoryError as exc:
+            alone.append(str(exc))
+    assert alone and all("breaks joint 1's limits" in m for m in alone)
+    with pytest.raises(TrajectoryError) as together:
+        narrow.samples(ts)
+    assert str(together.value) == alone[0]
+    q, v = move.samples(ts)  # the move itself: every sample as one at a time
+    assert np.array_equal(q, np.array([move.sample(float(t))[0] for t in ts]))
+    assert np.array_equal(v, np.array([move.sample(float(t))[1] for t in ts]))
