@@ -155,7 +155,7 @@ def _watch(
 def run_up(cfg: UpConfig, out: TextIO) -> int:
     import uvicorn
 
-    from server.app import bootstrap, create_app
+    from server.app import GRACEFUL_SHUTDOWN_S, bootstrap, create_app
     from server.settings import Settings
 
     if not _port_free(cfg.host, cfg.port):
@@ -253,6 +253,9 @@ def run_up(cfg: UpConfig, out: TextIO) -> int:
             port=cfg.port,
             log_level="warning",
             http="httptools",  # C parser: h11 parsing 4 MiB uploads held the loop from e-stops
+            # a request still running then is cut off, so that the lifespan's end stops the
+            # parser workers (a hostile file parses up to 60 s) instead of waiting for it
+            timeout_graceful_shutdown=GRACEFUL_SHUTDOWN_S,
             ws="websockets-sansio",
             proxy_headers=False,  # no proxy in front of `jumbo up`: X-Forwarded-For is ignored
         )

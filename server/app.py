@@ -23,6 +23,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from controller.approval import load_key
 from controller.link import ZenohConfig
 from controller.rig_model import load_rig
+from server import offload
 from server.api import auth as auth_api
 from server.api import live as live_api
 from server.api import plans, rigs, round_files, rounds, surveys
@@ -109,6 +110,12 @@ def bootstrap(settings: Settings) -> tuple[AppContext, str | None]:
     return AppContext(settings=settings, db=db, rig=load_rig(None), command_key=key), password
 
 
+GRACEFUL_SHUTDOWN_S = 3
+"""At a stop (Ctrl-C), requests still running after this long are cut off; the lifespan's end
+then kills the parser workers, so an upload still parsing is refused (nothing stored) instead of
+holding the exit for up to the parse's 60 s timeout."""
+
+
 def _close_viewers(ctx: AppContext) -> None:
     for v in ctx.viewers.values():
         v.close()
@@ -164,6 +171,7 @@ def create_app(ctx: AppContext, connect_rigs: bool = True) -> FastAPI:
         finally:
             users[0] -= 1
             if users[0] == 0:
+                offload.close()  # a parse still running (a hostile file) holds no exit
                 _close_viewers(ctx)
                 if ctx.hub is not None:
                     ctx.hub.close()

@@ -24,7 +24,7 @@ def cmd_serve(args: argparse.Namespace, out: TextIO) -> int:
     import uvicorn
     from pydantic import ValidationError
 
-    from server.app import bootstrap, create_app
+    from server.app import GRACEFUL_SHUTDOWN_S, bootstrap, create_app
     from server.settings import Settings
 
     try:
@@ -41,6 +41,9 @@ def cmd_serve(args: argparse.Namespace, out: TextIO) -> int:
         port=settings.port,
         log_level="warning",
         http="httptools",  # C parser: h11 parsing 4 MiB uploads held the loop from e-stops
+        # a request still running then is cut off, so that the lifespan's end stops the
+        # parser workers (a hostile file parses up to 60 s) instead of waiting for it
+        timeout_graceful_shutdown=GRACEFUL_SHUTDOWN_S,
         proxy_headers=bool(settings.trusted_proxies),
         forwarded_allow_ips=list(settings.trusted_proxies) or None,
     )

@@ -18,7 +18,7 @@ import signal
 import threading
 import time
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import CancelledError, ProcessPoolExecutor
 from concurrent.futures import TimeoutError as FuturesTimeout
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any, TypeVar
@@ -39,10 +39,13 @@ from controller.rig_model import RigModel
 from controller.survey import Survey, parse_survey, register
 
 T = TypeVar("T")
+STOPPING = "the server is stopping: refused, nothing was stored; send it again once it is back"
 WORKERS = 2
 
 _pool: ProcessPoolExecutor | None = None
 _lock = threading.Lock()
+_generation = 0
+"""Counts :func:`close`: a parse begun before the last one is refused, never tried again."""
 
 
 PARSER_NICE = 10
@@ -85,6 +88,19 @@ def _fresh_pool(broken: ProcessPoolExecutor | None = None) -> ProcessPoolExecuto
         return _pool
 
 
+def close() -> None:
+    """The server is stopping: every worker is killed now, a parse still running among them
+    (a hostile file can take up to :data:`PARSE_TIMEOUT_S`), and the uploads begun before are
+    refused, nothing stored, instead of holding the server's exit until they end."""
+    global _generation, _pool
+    with _lock:
+        _generation += 1
+        pool, _pool = _pool, None
+    if pool is not None:
+        _kill_workers(pool)
+        pool.shutdown(wait=False, cancel_futures=True)
+
+
 PARSE_TIMEOUT_S = 60.0
 """A parse that takes longer is refused and its worker killed: the biggest accepted file (8 MiB)
 parses in a few seconds here, so only a decoder stuck on a hostile file gets near it."""
@@ -109,19 +125,27 @@ def run(
     (time queued behind other uploads does not count) is refused, and the workers are killed
     and made again (other parses running then fail once and are retried, as after a death)."""
     limit = PARSE_TIMEOUT_S if timeout_s is None else timeout_s
+    stopping = InputError(source, [Problem(None, "(file)", STOPPING)])
+    begun = _generation
     for attempt in (1, 2):
+        if _generation != begun:
+            raise stopping
         pool = _fresh_pool()
         try:
             future = pool.submit(fn, *args)
             while not (future.running() or future.done()):  # queued behind others: not yet timed
                 time.sleep(0.01)
             return future.result(timeout=limit)
+        except CancelledError:  # still queued when the server stopped
+            raise stopping from None
         except FuturesTimeout:
             _kill_workers(pool)
             _fresh_pool(pool)
             why = f"parsing took longer than {limit:g} s: refused, nothing was stored"
             raise InputError(source, [Problem(None, "(file)", why)]) from None
         except BrokenProcessPool:
+            if _generation != begun:  # its workers killed by close()
+                raise stopping from None
             _fresh_pool(pool)
             if attempt == 2:
                 why = (
@@ -129,6 +153,10 @@ def run(
                     "killed with a stuck parse beside it): nothing was stored; try again"
                 )
                 raise InputError(source, [Problem(None, "(file)", why)]) from None
+        except RuntimeError:  # submitted to a pool close() shut down meanwhile, or the parse's
+            if _generation != begun:
+                raise stopping from None
+            raise
     raise AssertionError("unreachable")
 
 

@@ -24,6 +24,7 @@ from controller.facescan import load_scan, scan_fields
 from controller.predict import predict_holes, predicted_s
 from controller.rig_model import RigModel
 from controller.sequencer import Phase
+from controller.sequencer.state import face_of
 from controller.sequencer.types import HoleTarget
 from controller.sequencing import PlannedSequence, describe, format_ranks, sequence_holes
 from controller.tolerance import DEFAULT_TOLERANCES_M, cannot_hold
@@ -605,7 +606,9 @@ def _predicted_round_s(
     """The round's time as the controller will predict it at the start
     (:mod:`controller.predict`), here by the server, with ``rig`` (:func:`_rig_model`): the
     holes in this order, with the face scan's values the start will send, from where the boom
-    stands now (its last state; the rig's zeros, as the controller's own, without one)."""
+    stands now (its last state; the rig's zeros, as the controller's own, without one), every
+    move as it will be planned round the face (about a millisecond a hole, in this request's
+    thread)."""
     by_id = {h.id: h for h in d.holes}
     holes: list[dict[str, Any]] = [
         {"id": i, "collar": by_id[i].collar_rig_m, "toe": by_id[i].toe_rig_m} for i in ids
@@ -617,7 +620,7 @@ def _predicted_round_s(
     ]
     st = ctx.hub.state(rnd.rig_id, max_age_s=60.0) if ctx.hub is not None else None
     q = np.zeros(len(rig.joints)) if st is None else np.array(st.joints)
-    each = predict_holes(rig, targets, q)
+    each = predict_holes(rig, targets, q, face=face_of(targets))  # its moves as planned
     return round(predicted_s(rig, each, rig.control.expected_penetration_m_s), 1)
 
 

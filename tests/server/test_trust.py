@@ -355,3 +355,51 @@ def test_a_parse_that_never_ends_is_refused_and_its_worker_killed() -> None:
         _time.sleep(0.05)
     assert offload._pool is not pool
     assert offload.run(abs, -4) == 4
+
+
+def test_a_server_stopping_refuses_the_parses_still_running_or_queued_at_once() -> None:
+    """At the server's stop (its lifespan's end: ``offload.close``) a decoder stuck on a hostile
+    file, and an upload queued behind it, are refused at once with the input error that says
+    so, their workers killed, instead of holding the exit for the parse's 60 s. A parse begun
+    after it runs on a fresh pool (a server started again in the same process)."""
+    import time as _time
+
+    from controller.errors import InputError
+    from server import offload
+
+    assert offload.run(abs, -3) == 3  # the pool up
+    pool = offload._pool
+    assert pool is not None
+    refused: dict[str, BaseException] = {}
+
+    def upload(name: str) -> None:
+        try:
+            offload.run(_time.sleep, 60, source=name)
+        except InputError as exc:
+            refused[name] = exc
+
+    askers = [
+        threading.Thread(target=upload, args=(f"{k}.json",)) for k in range(offload.WORKERS + 1)
+    ]
+    for a in askers:
+        a.start()
+    deadline = _time.monotonic() + 20  # the workers spawned, every parse running or queued
+    while sum(1 for p in dict(pool._processes or {}).values()) < offload.WORKERS:  # type: ignore[attr-defined]
+        assert _time.monotonic() < deadline
+        _time.sleep(0.05)
+    _time.sleep(0.5)
+    pids = {p.pid for p in dict(pool._processes or {}).values()}  # type: ignore[attr-defined]
+    t0 = _time.monotonic()
+    offload.close()
+    for a in askers:
+        a.join(15)
+    assert _time.monotonic() - t0 < 5
+    assert sorted(refused) == [f"{k}.json" for k in range(offload.WORKERS + 1)]
+    for name, exc in refused.items():
+        assert name in str(exc) and "the server is stopping" in str(exc), exc
+    deadline = _time.monotonic() + 10
+    while any(alive(pid) for pid in pids):
+        assert _time.monotonic() < deadline, [pid for pid in pids if alive(pid)]
+        _time.sleep(0.05)
+    assert offload._pool is None
+    assert offload.run(abs, -4) == 4
