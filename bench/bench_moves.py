@@ -62,11 +62,15 @@ def main() -> int:
     pairs = list(zip([np.zeros(len(rig.joints)), *targets[:-1]], targets, strict=True))
     plan_moves(rig, face, pairs[0][0], pairs[0][1], STEP_S)  # compiled code loaded
 
-    ours, base, legs_seen = [], [], 0
+    ours, base, legs_seen, longest = [], [], 0, np.inf
     for _ in range(args.repeats):
-        t0 = time.perf_counter()
-        planned = [plan_moves(rig, face, a, b, STEP_S)[0] for a, b in pairs]
-        ours.append((time.perf_counter() - t0) / len(pairs))
+        planned, each = [], []
+        for a, b in pairs:
+            t0 = time.perf_counter()
+            planned.append(plan_moves(rig, face, a, b, STEP_S)[0])
+            each.append(time.perf_counter() - t0)
+        ours.append(sum(each) / len(pairs))
+        longest = min(longest, max(each))
         legs = [leg for moves in planned if moves for leg in moves]
         legs_seen = len(legs)
         direct = [plan_move(rig, a, b) for a, b in pairs]
@@ -90,7 +94,8 @@ def main() -> int:
         f"face demo, {len(pairs)} moves in the plan's order ({detours} detours, {legs_seen} legs)"
     )
     print(
-        f"  plan_moves, every 0.05 s at once:   {min(ours) * 1e3:6.2f} ms a hole (best of {args.repeats})"
+        f"  plan_moves, every 0.05 s at once: {min(ours) * 1e3:6.2f} ms a hole, the longest "
+        f"{longest * 1e3:.2f} ms (best of {args.repeats})"
     )
     print(f"  baseline, sample by sample (check only): {min(base) * 1e3:6.2f} ms a hole")
     print(f"  ratio: {min(base) / min(ours):.1f}x; clearances differ by at most {worst:.1e} m")

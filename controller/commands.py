@@ -21,6 +21,7 @@ from collections.abc import Callable
 from controller import wire
 from controller.approval import Verifier, holes_digest
 from controller.errors import RoundError
+from controller.predict import HolePrediction
 from controller.sequencer import Feedback, HoleTarget, Phase, Sequencer
 from controller.wire import Reply
 
@@ -71,8 +72,16 @@ class CommandHandler:
         return why
 
     def handle(
-        self, verb: str, msg: wire.Msg, fb: Feedback, supervision_age_s: float | None
+        self,
+        verb: str,
+        msg: wire.Msg,
+        fb: Feedback,
+        supervision_age_s: float | None,
+        priced: list[HolePrediction] | None = None,
     ) -> Reply:
+        """The command's answer, acted on; ``priced``: a start's holes as
+        :meth:`~controller.sequencer.Sequencer.price_round` priced them off the control loop's
+        thread (:meth:`price_start`)."""
         seq = self.seq
         why = self.unapproved(verb, msg)
         if why:
@@ -93,7 +102,7 @@ class CommandHandler:
             return Reply(ok=True, data=wire.ResetReply(phase=seq.phase.name).model_dump())
         if verb == "start":
             assert isinstance(msg, wire.StartCmd)
-            return self._start(msg, fb, supervision_age_s)
+            return self._start(msg, fb, supervision_age_s, priced)
         assert isinstance(msg, wire.RoundCmd)
         if seq.round_id != msg.round_id:
             return Reply(
@@ -119,7 +128,24 @@ class CommandHandler:
         seq.resume()
         return Reply(ok=True)
 
-    def _start(self, msg: wire.StartCmd, fb: Feedback, supervision_age_s: float | None) -> Reply:
+    def price_start(self, verb: str, msg: wire.Msg) -> list[HolePrediction] | None:
+        """A start's holes, in its order, priced with every move as it will be planned (about a
+        millisecond a hole): for the Zenoh thread, before the start is queued. ``None`` for
+        another verb or holes the start itself will refuse."""
+        if verb != "start" or not isinstance(msg, wire.StartCmd):
+            return None
+        try:
+            return self.seq.price_round(_holes_in_order(msg))
+        except Exception:  # the start refuses them, with its reason
+            return None
+
+    def _start(
+        self,
+        msg: wire.StartCmd,
+        fb: Feedback,
+        supervision_age_s: float | None,
+        priced: list[HolePrediction] | None,
+    ) -> Reply:
         seq = self.seq
         if seq.round_id == msg.round_id and (seq.round_open or seq.phase == Phase.DONE):
             return Reply(ok=True, reason="already started", data=_started(msg.round_id))
@@ -130,15 +156,21 @@ class CommandHandler:
         why = machine_not_ready(fb) or not_supervised(supervision_age_s, self.timeout_s)
         if why:
             return Reply(ok=False, reason=why)
-        by_id = {h.id: h for h in msg.holes}
         order = list(msg.order) if msg.order else [h.id for h in msg.holes]
-        if sorted(order) != sorted(by_id) or len(set(order)) != len(order):
+        if sorted(order) != sorted(h.id for h in msg.holes) or len(set(order)) != len(order):
             return Reply(ok=False, reason="order must list every hole id exactly once")
         try:
-            seq.start(msg.round_id, [HoleTarget.of(by_id[i]) for i in order])
+            seq.start(msg.round_id, _holes_in_order(msg), priced)
         except RoundError as exc:
             return Reply(ok=False, reason=str(exc))
         return Reply(ok=True, data=_started(msg.round_id))
+
+
+def _holes_in_order(msg: wire.StartCmd) -> list[HoleTarget]:
+    """The start's holes in its order (the file's when it gives none)."""
+    by_id = {h.id: h for h in msg.holes}
+    order = list(msg.order) if msg.order else [h.id for h in msg.holes]
+    return [HoleTarget.of(by_id[i]) for i in order]
 
 
 def _started(round_id: str) -> dict[str, str]:

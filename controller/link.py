@@ -127,6 +127,9 @@ def rig_key(rig_id: str, leaf: str) -> str:
 class Command:
     verb: str
     msg: Any
+    prepared: Any = None
+    """What the node worked out for it before it was queued (``prepare``: in the Zenoh thread,
+    not the control loop's), or ``None``."""
     done: threading.Event = field(default_factory=threading.Event)
     reply: Reply | None = None
 
@@ -150,6 +153,7 @@ class RigLink:
         describe: Any,
         check: Any,
         signing_key: bytes | None = None,
+        prepare: Any = None,
     ) -> None:
         self.rig_id = rig_id
         self._key = signing_key
@@ -159,6 +163,9 @@ class RigLink:
         self.session = open_session(config, f"controller {rig_id}")
         self._commands: queue.Queue[Command] = queue.Queue()
         self._describe, self._check = describe, check
+        self._prepare = prepare
+        """``prepare(verb, msg)``: work a command needs that must not hold up a cycle, done here,
+        in the Zenoh thread, before it is queued (``None``: none)."""
         self.last_heartbeat_s: float | None = None
         self._last_seq = -1
         self._state_pub = self.session.declare_publisher(rig_key(rig_id, "state"))
@@ -201,7 +208,7 @@ class RigLink:
                 elif verb == "events":
                     reply = Reply(ok=True, data=self._events_since(msg))
                 else:
-                    cmd = Command(verb, msg)
+                    cmd = Command(verb, msg, self._prepare(verb, msg) if self._prepare else None)
                     self._commands.put(cmd)
                     if cmd.done.wait(self.REPLY_TIMEOUT_S) and cmd.reply is not None:
                         reply = cmd.reply

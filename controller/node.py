@@ -132,7 +132,12 @@ class ControllerNode:
         # Online (liveliness declared) only once warm: a check asked of a cold controller would
         # wait for numba's compile, and its asker gives up after 5 s.
         self.link = RigLink(
-            config.rig_id, config.zenoh, self._describe, self._check, self._command_key
+            config.rig_id,
+            config.zenoh,
+            self._describe,
+            self._check,
+            self._command_key,
+            prepare=self.commands.price_start,  # a start's prediction, not in a cycle
         )
 
     def _warm_up(self) -> None:
@@ -202,7 +207,7 @@ class ControllerNode:
 
     def _handle(self, cmd: Command) -> None:
         fb = self.loop.feedback(self.loop.t_s)
-        reply = self.commands.handle(cmd.verb, cmd.msg, fb, self._supervision_age_s())
+        reply = self.commands.handle(cmd.verb, cmd.msg, fb, self._supervision_age_s(), cmd.prepared)
         if not reply.ok:  # a forged or replayed command among them: the field engineer's record
             print(f"jumbo controller: refused {cmd.verb}: {reply.reason}", file=sys.stderr)
         cmd.answer(reply)

@@ -2,8 +2,12 @@
 
 Per hole, in drilling order, from the boom's pose when the round starts (seconds):
 
-    move      T_move = max_k τ_k(|Δq_k|)            the Ruckig rest-to-rest time (sequencing.py)
-              + settle                              2 valve lags (overlapped: the feed-forward
+    move      T_move = max_k τ_k(|Δq_k|)            the Ruckig rest-to-rest time (sequencing.py);
+                                                    given the face model, the legs' times of
+                                                    the move as planned (plan_moves: round via
+                                                    the pulled-back boom where the direct one
+                                                    comes too near the face)
+              + settle per leg                      2 valve lags (overlapped: the feed-forward
                                                     leads the plan by one lag; the PID takes up
                                                     the rest in about two), else settle_paper
     approach  paper:   (e_c − z)/v_fast + z/v_slow  e_c the telescope's extension at contact,
@@ -29,7 +33,8 @@ import numpy as np
 
 from controller.reach import check_holes
 from controller.rig_model import RigModel
-from controller.sequencing import move_time_s
+from controller.sequencing import PRICING_STEP_S, move_time_s
+from controller.workspace import FaceModel
 
 if TYPE_CHECKING:  # the sequencer imports this module: its hole type only for the annotations
     from controller.sequencer.types import HoleTarget
@@ -50,9 +55,16 @@ class HolePrediction:
 
 
 def predict_holes(
-    rig: RigModel, holes: Sequence[HoleTarget], q_start: np.ndarray, paper_faithful: bool = False
+    rig: RigModel,
+    holes: Sequence[HoleTarget],
+    q_start: np.ndarray,
+    paper_faithful: bool = False,
+    face: FaceModel | None = None,
 ) -> list[HolePrediction]:
-    """Each reachable hole's predicted time around the drilling (module docstring)."""
+    """Each reachable hole's predicted time around the drilling (module docstring). Without
+    ``face`` every move is priced direct (microseconds a hole: fit for the control loop's
+    thread); with it, as planned round the face (about a millisecond a hole: for a caller off
+    that thread, which hands the prediction to the start)."""
     if not holes:
         return []
     c = rig.control
@@ -70,7 +82,8 @@ def predict_holes(
         if not r.reachable:
             continue
         q_to = np.array(r.joints)
-        t = float(move_time_s(rig, q_from, q_to)) + settle
+        legs_s = _legs_s(rig, face, q_from, q_to)
+        t = sum(legs_s) + settle * len(legs_s)  # each leg settles before the next begins
         q_from = q_to
         scanned = not paper_faithful and hole.rock_along_m is not None
         e_c = r.feeder_telescope_m + ((hole.rock_along_m or 0.0) if scanned else 0.0)
@@ -85,6 +98,21 @@ def predict_holes(
             t += max(hole.length_m + c.bit_clear_m - e_c, 0.0) / v_air
         out.append(HolePrediction(hole.id, t, hole.length_m))
     return out
+
+
+def _legs_s(
+    rig: RigModel, face: FaceModel | None, q_from: np.ndarray, q_to: np.ndarray
+) -> list[float]:
+    """The move's legs' times: one direct, or the legs as planned round the face (a move no
+    path makes is priced direct: the controller will skip that hole, and the prediction is then
+    long)."""
+    if face is not None:
+        from controller.sequencer.moves import plan_moves  # the sequencer imports this module
+
+        legs, _ = plan_moves(rig, face, q_from, q_to, PRICING_STEP_S)
+        if legs:
+            return [m.duration_s for m in legs]
+    return [float(move_time_s(rig, q_from, q_to))]
 
 
 def predicted_s(rig: RigModel, holes: Sequence[HolePrediction], penetration_m_s: float) -> float:

@@ -26,6 +26,7 @@ from __future__ import annotations
 import functools
 import json
 import uuid
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -148,8 +149,10 @@ def survey_in_process(
     true_rig_seed: int | None = 1,
     n_poses: int = 24,
     sigma_m: float = 0.001,
+    progress: Callable[[int, int, float], None] | None = None,
 ) -> Survey:
-    """Drive the simulated machine through the designed poses and measure each."""
+    """Drive the simulated machine through the designed poses and measure each;
+    ``progress(measured, poses, t_s)`` after each (``t_s`` the simulated time so far)."""
     _drawing(rig)
     params = load_params()
     boom = load_boom(params.deflection, true_rig=params.true_rig, true_rig_seed=true_rig_seed)
@@ -207,6 +210,8 @@ def survey_in_process(
                     pts_loaded = measure_points(loaded, TARGETS_ON_FEED_M, sigma_m, rng)
                 out.append(Measurement(program.ready, pts, pts_loaded))
                 program.next()
+                if progress is not None:
+                    progress(len(out), len(order), t)
         if program.fault:
             raise CalibrationError(f"the calibration stopped: {program.fault}")
         if not program.done:

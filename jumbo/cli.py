@@ -461,8 +461,12 @@ def cmd_calibrate(args: argparse.Namespace, out: TextIO) -> int:
         plan = load_plan(args.plan)
         if plan.frame != "rig":
             raise JumboError(f"{args.plan}: jumbo calibrate needs a plan in the rig frame")
+
+        def measured(k: int, n: int, t_s: float) -> None:  # about 90 s in all: say how far
+            sys.stderr.write(f"jumbo calibrate: pose {k} of {n} measured ({t_s:.0f} s simulated)\n")
+
         survey = survey_in_process(
-            rig, plan, args.face, args.seed, true_rig_seed(args), args.poses, args.sigma
+            rig, plan, args.face, args.seed, true_rig_seed(args), args.poses, args.sigma, measured
         )
         where = f"the simulated rig (true rig {true_rig_seed(args)}), in process"
     else:

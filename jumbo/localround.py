@@ -162,7 +162,9 @@ class LocalRound:
             HoleTarget(h.id, h.collar, h.toe, **scanned.get(h.id, {}), **tol)
             for h, tol in zip(plan, held, strict=True)
         ]
-        self.loop.seq.start(round_id, planned if holes is None else holes)
+        holes = planned if holes is None else holes
+        # priced as the node prices a start off its loop: every move round the face as planned
+        self.loop.seq.start(round_id, holes, self.loop.seq.price_round(holes))
 
     def close(self) -> None:
         self.port.close()

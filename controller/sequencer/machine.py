@@ -8,6 +8,7 @@ from controller import wire
 from controller.errors import RoundError
 from controller.facescan import scan_refusal
 from controller.journal import JournalState
+from controller.predict import HolePrediction
 from controller.sequencer.moves import plan_moves
 from controller.sequencer.phases import Phases
 from controller.sequencer.state import face_of
@@ -31,7 +32,12 @@ class Sequencer(Phases):
     """
 
     # ----- operator commands ----------------------------------------------------------------
-    def start(self, round_id: str, holes: list[HoleTarget]) -> None:
+    def start(
+        self, round_id: str, holes: list[HoleTarget], priced: list[HolePrediction] | None = None
+    ) -> None:
+        """Start the round's holes, in this order. ``priced``: their prediction as
+        :meth:`price_round` made it off the control loop's thread (else every move is priced
+        direct here)."""
         if not self.can_start:
             raise RoundError(f"a round ({self.round_id}) is already running")
         if not holes:
@@ -48,7 +54,7 @@ class Sequencer(Phases):
         self._q_hold = self._q_target = self._planned = self._q7_contact = None
         self._face = face_of(holes)
         self.monitor.forget()
-        predicted = self._predict()
+        predicted = self._predict(priced)
         self._enter(Phase.RETRACT, self._t)
         self._event(wire.RoundStarted(round=round_id, holes=wired, predicted_s=predicted))
 
@@ -88,7 +94,7 @@ class Sequencer(Phases):
         self.drilled, self.skipped = list(drilled), list(skipped)
         self._scan_trusted = scan_trusted
         self._face = face_of(holes)
-        self._predict()
+        self._predict(self.price_round(self.holes, self._face))  # at the node's start: no cycle
         self._resume_phase = Phase.RETRACT if self.holes else Phase.DONE
         self.phase = Phase.PAUSED
         self.fault_reason = "restarted from the journal: resume to continue"

@@ -155,10 +155,26 @@ class RoundState:
         self.monitor.commanded(t_s, out.valves)
         return out
 
-    def _predict(self) -> float:
-        """Predict the round's holes from where the boom is; the whole round's seconds."""
-        q = np.zeros(len(self.rig.joints)) if self._q_seen is None else self._q_seen
-        self._predicted = predict_holes(self.rig, self.holes, q, self.paper_faithful)
+    def price_round(
+        self, holes: list[HoleTarget], face: FaceModel | None = None
+    ) -> list[HolePrediction]:
+        """The holes' predicted times from where the boom is, every move priced as it will be
+        planned, round the face where it must (:func:`~controller.predict.predict_holes` with
+        the face): about a millisecond a hole, so for a caller off the control loop's thread,
+        which hands it to :meth:`start`. ``face``: the face model (default: the holes')."""
+        q = np.zeros(len(self.rig.joints)) if self._q_seen is None else np.array(self._q_seen)
+        face = face_of(holes) if face is None else face
+        return predict_holes(self.rig, holes, q, self.paper_faithful, face)
+
+    def _predict(self, priced: list[HolePrediction] | None = None) -> float:
+        """The round's holes predicted: as :meth:`price_round` priced them (``priced``, when it
+        was for these holes), else from where the boom is with every move priced direct (cheap
+        enough for the control loop's thread); the whole round's seconds."""
+        if priced is not None and _in_order_of(priced, self.holes):
+            self._predicted = list(priced)
+        else:
+            q = np.zeros(len(self.rig.joints)) if self._q_seen is None else self._q_seen
+            self._predicted = predict_holes(self.rig, self.holes, q, self.paper_faithful)
         self._rock_s = self._rock_m = 0.0
         return predicted_s(self.rig, self._predicted, self.c.expected_penetration_m_s)
 
@@ -180,6 +196,13 @@ class RoundState:
 
     def _event(self, data: wire.EventData) -> None:
         self.events.append(Emitted(self._t, data))
+
+
+def _in_order_of(priced: list[HolePrediction], holes: list[HoleTarget]) -> bool:
+    """The priced holes are some of ``holes`` (the reachable ones), in their order."""
+    ids = [h.id for h in holes]
+    priced_ids = [p.id for p in priced]
+    return priced_ids == [i for i in ids if i in set(priced_ids)]
 
 
 def face_of(holes: list[HoleTarget]) -> FaceModel:

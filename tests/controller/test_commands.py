@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pytest
+
 from controller import wire
 from controller.commands import CommandHandler
 from controller.journal import JOURNALED, Journal
@@ -86,3 +88,32 @@ def test_estop_latches_in_idle_and_done_and_reset_returns_there() -> None:
     assert h.handle("reset", wire.ResetCmd(), _fb(), 0.0).ok and seq.phase == Phase.IDLE
     r = h.handle("reset", wire.ResetCmd(), _fb(), 0.0)
     assert r.ok and r.reason == "nothing to reset (IDLE)"
+
+
+def test_a_start_priced_off_the_loop_is_predicted_as_priced_and_only_for_its_own_holes() -> None:
+    """The node prices a start's moves in the Zenoh thread (``price_start``) and the start
+    takes that prediction; priced for other holes, or not at all, the start prices every move
+    direct itself. Other verbs are not priced."""
+    from controller.predict import HolePrediction, predicted_s
+
+    msg = wire.StartCmd(round_id="R1", holes=HOLES, order=(HOLES[1].id, HOLES[0].id))
+    seq = Sequencer(RIG)
+    h = CommandHandler(seq, "r1")
+    priced = h.price_start("start", msg)
+    assert priced is not None and [p.id for p in priced] == [HOLES[1].id, HOLES[0].id]
+    assert h.price_start("estop", wire.EstopCmd()) is None
+    longer = [HolePrediction(p.id, p.around_s + 100.0, p.length_m) for p in priced]
+    pen = RIG.control.expected_penetration_m_s
+
+    def started_s(given: list[HolePrediction] | None) -> float:
+        s = CommandHandler(Sequencer(RIG), "r1")
+        assert s.handle("start", msg, _fb(), 0.0, given).ok
+        [ev] = [e.data for e in s.seq.events if isinstance(e.data, wire.RoundStarted)]
+        assert ev.predicted_s is not None
+        return ev.predicted_s
+
+    assert started_s(longer) == pytest.approx(predicted_s(RIG, longer, pen))
+    direct = started_s(None)
+    assert direct == pytest.approx(predicted_s(RIG, priced, pen))  # no move here goes round
+    assert started_s(longer[::-1]) == pytest.approx(direct)  # the other order's: not these
+    assert started_s([*longer, HolePrediction("x", 1.0, 1.0)]) == pytest.approx(direct)

@@ -32,11 +32,33 @@ RIG = load_rig()
 P = load_params()
 
 
+PROGRESS: list[tuple[int, int, float]] = []
+"""What the in-process survey said after each pose (``jumbo calibrate`` prints it)."""
+
+
 @pytest.fixture(scope="module")
 def surveyed() -> tuple[object, object]:
     plan = load_plan(PLANS / "traelen.json")
-    survey = survey_in_process(RIG, plan, "smooth", seed=1, true_rig_seed=3, n_poses=22)
+    survey = survey_in_process(
+        RIG,
+        plan,
+        "smooth",
+        seed=1,
+        true_rig_seed=3,
+        n_poses=22,
+        progress=lambda k, n, t: PROGRESS.append((k, n, t)),
+    )
     return survey, identify(RIG, survey.poses, survey.targets_on_feed_m, survey.sigma_m)
+
+
+def test_the_survey_says_how_far_it_is_after_each_pose(surveyed) -> None:  # type: ignore[no-untyped-def]
+    survey, _ = surveyed
+    # of the poses it drove to: those measured, and those no move reached (left out)
+    driven = len(survey.poses) + sum(w.startswith("pose ") for w in survey.left_out)
+    assert [k for k, _, _ in PROGRESS] == list(range(1, len(survey.poses) + 1))
+    assert {m for _, m, _ in PROGRESS} == {driven}
+    times = [t for _, _, t in PROGRESS]
+    assert times == sorted(times) and times[0] > 0
 
 
 def test_the_identified_zeros_are_the_machines_within_three_sigma(surveyed) -> None:  # type: ignore[no-untyped-def]

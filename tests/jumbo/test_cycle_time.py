@@ -7,17 +7,19 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 from controller.plans import load_plan
 from controller.plans.asdrilled import validate_as_drilled
+from controller.plans.model import validate_plan_data
 from controller.report import build_report
 from controller.rig_model import load_rig
 from controller.sequencer import Phase
 from controller.timing import round_time
 from controller.wire import EventKind
 from jumbo.localround import LocalRound
-from tests.conftest import PLANS, short_plan
+from tests.conftest import PLANS, short_plan, shortened
 
 RIG = load_rig()
 SETPOINT_M = RIG.control.retract_setpoint_m
@@ -186,3 +188,36 @@ def test_a_pause_in_an_overlapped_move_with_the_feed_out_resumes_through_the_ret
     assert sum(timing.phase_s.values()) - timing.phase_s["PAUSED"] == pytest.approx(
         timing.round_s, abs=0.05
     )
+
+
+def test_a_round_whose_moves_go_round_the_face_is_predicted_with_them() -> None:
+    """Six contour holes of the face demo in the plan's order, 0.3 m deep: five of the boom's
+    moves between them come too near the face and go round via the pulled-back telescope. The
+    start's prediction prices each move as it will be planned: within 5 % of the simulated
+    round. Priced direct, as it was, it is more than 10 % short, so this can fail."""
+    from controller.cli import registration
+    from controller.predict import predict_holes, predicted_s
+    from controller.survey import plan_to_rig
+
+    demo = plan_to_rig(
+        load_plan(PLANS / "face-demo.json"), registration(PLANS / "face-demo-survey.json", RIG)
+    )
+    doc = shortened(demo, 0.3).model_dump(mode="json")
+    doc["holes"] = doc["holes"][58:64]
+    plan = validate_plan_data(doc, "six contour holes of the face demo")
+    lr = LocalRound(RIG, plan, "smooth", 1, paper_faithful=True)
+    try:
+        res = lr.run()
+    finally:
+        lr.close()
+    assert res.status == "done" and res.skipped == [], res.status
+    timing = round_time(res.events, len(res.drilled))
+    started = next(e for e in res.events if e["kind"] == EventKind.ROUND_STARTED)
+    assert started["predicted_s"] == pytest.approx(timing.round_s, rel=0.05)
+    holes = lr.loop.seq.holes
+    direct = predicted_s(
+        RIG,
+        predict_holes(RIG, holes, np.zeros(len(RIG.joints)), paper_faithful=True),
+        RIG.control.expected_penetration_m_s,
+    )
+    assert direct < 0.9 * timing.round_s, (direct, timing.round_s)

@@ -1,0 +1,67 @@
+"""The controller's side of the rig link over real Zenoh on loopback (controller/link.py)."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+from controller import wire
+from controller.link import Command, RigLink, ZenohConfig
+from controller.localhost import free_port, wait_port
+from server.link import RigClient
+from tests.conftest import short_plan
+
+HOLES = [
+    wire.HoleIn(id=h.id, collar=tuple(h.collar), toe=tuple(h.toe)).model_dump()  # type: ignore[arg-type]
+    for h in short_plan(2).holes
+]
+
+
+def test_a_command_is_prepared_in_the_zenoh_thread_before_the_loop_takes_it() -> None:
+    """What ``prepare`` works out for a command (a start's prediction) comes with it to the
+    control loop's thread, worked out before it was queued, not by that thread."""
+    port = free_port()
+    prepared_in: list[tuple[str, str]] = []
+
+    def prepare(verb: str, msg: wire.Msg) -> str:
+        prepared_in.append((verb, threading.current_thread().name))
+        return f"prepared {verb}"
+
+    link = RigLink(
+        "r1",
+        ZenohConfig(listen=(f"tcp/127.0.0.1:{port}",)),
+        lambda: {},
+        lambda msg: {},
+        prepare=prepare,
+    )
+    taken: list[Command] = []
+    stop = threading.Event()
+
+    def control_loop() -> None:  # as the node's: take the queued commands, answer them
+        while not stop.is_set():
+            for cmd in link.take_commands():
+                taken.append(cmd)
+                cmd.answer(wire.Reply(ok=True))
+            time.sleep(0.01)
+
+    loop = threading.Thread(target=control_loop, name="control-loop")
+    loop.start()
+    client = None
+    try:
+        assert wait_port(port, 10)
+        client = RigClient("r1", ZenohConfig(connect=(f"tcp/127.0.0.1:{port}",)))
+        assert client.wait_online(10)
+        assert client.command("start", {"round_id": "R1", "holes": HOLES}).ok
+        assert client.command("estop", {}).ok
+    finally:
+        stop.set()
+        loop.join(5)
+        if client is not None:
+            client.close()
+        link.close()
+    assert [(c.verb, c.prepared) for c in taken] == [
+        ("start", "prepared start"),
+        ("estop", "prepared estop"),
+    ]
+    assert [v for v, _ in prepared_in] == ["start", "estop"]
+    assert all(name != "control-loop" for _, name in prepared_in)
