@@ -107,25 +107,11 @@ class Verifier:
         now_unix_s: float,
         holes: str = "",
     ) -> tuple[str, str]:
-        """``("", approver)`` when the token approves this command, else ``(why, "")``."""
-        if not token:
-            return f"{verb} refused: no signed approval from the server", ""
-        if not token.isascii():  # a token is base64 and hex; compare_digest takes no other str
-            return f"{verb} refused: the approval does not parse", ""
-        body, _, mac = token.partition(".")
-        if not hmac.compare_digest(_mac(self.key, body.encode()), mac):
-            return f"{verb} refused: the approval's signature is wrong (forged or another key)", ""
-        try:
-            claims = json.loads(base64.urlsafe_b64decode(body.encode()))
-            want = {"verb": verb, "rig": rig_id, "round": round_id, "holes": holes}
-            wrong = [k for k, v in want.items() if claims[k] != v]
-            exp, nonce, by = float(claims["exp"]), str(claims["nonce"]), str(claims["by"])
-        except (ValueError, KeyError, TypeError):
-            return f"{verb} refused: the approval does not parse", ""
-        if wrong:
-            return f"{verb} refused: the approval is for another {', '.join(wrong)}", ""
-        if not now_unix_s <= exp <= now_unix_s + MAX_VALIDITY_S:
-            return f"{verb} refused: the approval expired or is not yet valid", ""
+        """``("", approver)`` when the token approves this command, else ``(why, "")``; an
+        accepted token is used up (journaled, then refused as a replay)."""
+        why, nonce, exp, by = self._claims(token, verb, rig_id, round_id, now_unix_s, holes)
+        if why:
+            return why, ""
         for n, e in list(self.seen.items()):
             if e < now_unix_s:
                 del self.seen[n]
@@ -138,6 +124,54 @@ class Verifier:
                 return f"{verb} refused: the approval could not be journaled ({exc})", ""
         self.seen[nonce] = exp
         return "", by
+
+    def signed(
+        self,
+        token: str | None,
+        verb: str,
+        rig_id: str,
+        round_id: str,
+        now_unix_s: float,
+        holes: str = "",
+    ) -> bool:
+        """The token is the server's, for this command, unexpired, and not used before; nothing
+        is used up (:meth:`check` does that when the command acts)."""
+        why, nonce, _, _ = self._claims(token, verb, rig_id, round_id, now_unix_s, holes)
+        return not why and nonce not in self.seen
+
+    def _claims(
+        self,
+        token: str | None,
+        verb: str,
+        rig_id: str,
+        round_id: str,
+        now_unix_s: float,
+        holes: str,
+    ) -> tuple[str, str, float, str]:
+        """``(why refused or "", nonce, exp, approver)`` from the token's signature and claims."""
+
+        def no(why: str) -> tuple[str, str, float, str]:
+            return why, "", 0.0, ""
+
+        if not token:
+            return no(f"{verb} refused: no signed approval from the server")
+        if not token.isascii():  # a token is base64 and hex; compare_digest takes no other str
+            return no(f"{verb} refused: the approval does not parse")
+        body, _, mac = token.partition(".")
+        if not hmac.compare_digest(_mac(self.key, body.encode()), mac):
+            return no(f"{verb} refused: the approval's signature is wrong (forged or another key)")
+        try:
+            claims = json.loads(base64.urlsafe_b64decode(body.encode()))
+            want = {"verb": verb, "rig": rig_id, "round": round_id, "holes": holes}
+            wrong = [k for k, v in want.items() if claims[k] != v]
+            exp, nonce, by = float(claims["exp"]), str(claims["nonce"]), str(claims["by"])
+        except (ValueError, KeyError, TypeError):
+            return no(f"{verb} refused: the approval does not parse")
+        if wrong:
+            return no(f"{verb} refused: the approval is for another {', '.join(wrong)}")
+        if not now_unix_s <= exp <= now_unix_s + MAX_VALIDITY_S:
+            return no(f"{verb} refused: the approval expired or is not yet valid")
+        return "", nonce, exp, by
 
 
 def load_key(path: str | Path) -> bytes:

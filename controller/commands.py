@@ -45,6 +45,12 @@ def not_supervised(age_s: float | None, timeout_s: float) -> str:
     return ""
 
 
+PRICING_BUDGET_S = 0.5
+"""A start's pricing (:meth:`CommandHandler.price_start`) gives up after this long: about 400
+holes here, against the 74 of a full face. The start waits for it, and the asker's timeout
+(5 s) with it."""
+
+
 class CommandHandler:
     def __init__(
         self,
@@ -130,13 +136,24 @@ class CommandHandler:
 
     def price_start(self, verb: str, msg: wire.Msg) -> list[HolePrediction] | None:
         """A start's holes, in its order, priced with every move as it will be planned (about a
-        millisecond a hole): for the Zenoh thread, before the start is queued. ``None`` for
-        another verb or holes the start itself will refuse."""
-        if verb != "start" or not isinstance(msg, wire.StartCmd):
+        millisecond a hole, at most :data:`PRICING_BUDGET_S`): for the Zenoh thread, before the
+        start is queued. ``None`` (the start then prices every move direct) for another verb,
+        a start the rig would refuse now (a round running, or without the server's signature:
+        a forged start costs no pricing), holes it will refuse, or a budget spent."""
+        if verb != "start" or not isinstance(msg, wire.StartCmd) or not self.seq.can_start:
+            return None
+        if self.verifier is not None and not self.verifier.signed(
+            msg.approval,
+            "start",
+            self.rig_id,
+            msg.round_id,
+            self.clock(),
+            holes_digest(msg.holes, msg.order),
+        ):
             return None
         try:
-            return self.seq.price_round(_holes_in_order(msg))
-        except Exception:  # the start refuses them, with its reason
+            return self.seq.price_round(_holes_in_order(msg), budget_s=PRICING_BUDGET_S)
+        except Exception:  # the start refuses them, with its reason; or the budget was spent
             return None
 
     def _start(

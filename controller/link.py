@@ -164,6 +164,7 @@ class RigLink:
         self._commands: queue.Queue[Command] = queue.Queue()
         self._describe, self._check = describe, check
         self._prepare = prepare
+        self._preparing = threading.Lock()
         """``prepare(verb, msg)``: work a command needs that must not hold up a cycle, done here,
         in the Zenoh thread, before it is queued (``None``: none)."""
         self.last_heartbeat_s: float | None = None
@@ -208,8 +209,7 @@ class RigLink:
                 elif verb == "events":
                     reply = Reply(ok=True, data=self._events_since(msg))
                 else:
-                    cmd = Command(verb, msg, self._prepare(verb, msg) if self._prepare else None)
-                    self._commands.put(cmd)
+                    cmd = self._queue(verb, msg)
                     if cmd.done.wait(self.REPLY_TIMEOUT_S) and cmd.reply is not None:
                         reply = cmd.reply
                     else:
@@ -228,6 +228,19 @@ class RigLink:
             query.reply(key, body, attachment=signed)
 
         return on_query
+
+    def _queue(self, verb: str, msg: Any) -> Command:
+        """The command, prepared (``prepare``), queued for the control loop. One at a time, so
+        that an abort or a pause sent after a start is not taken before it while the start is
+        priced; the e-stop alone waits for no other."""
+        if verb == "estop":
+            cmd = Command(verb, msg)
+            self._commands.put(cmd)
+            return cmd
+        with self._preparing:
+            cmd = Command(verb, msg, self._prepare(verb, msg) if self._prepare else None)
+            self._commands.put(cmd)
+        return cmd
 
     def take_commands(self) -> list[Command]:
         out = []

@@ -25,6 +25,7 @@ number: the rock decides it, not the machine) or, once holes are drilled, what t
 
 from __future__ import annotations
 
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -60,13 +61,16 @@ def predict_holes(
     q_start: np.ndarray,
     paper_faithful: bool = False,
     face: FaceModel | None = None,
+    budget_s: float | None = None,
 ) -> list[HolePrediction]:
     """Each reachable hole's predicted time around the drilling (module docstring). Without
     ``face`` every move is priced direct (microseconds a hole: fit for the control loop's
     thread); with it, as planned round the face (about a millisecond a hole: for a caller off
-    that thread, which hands the prediction to the start)."""
+    that thread, which hands the prediction to the start; it lets other threads have the GIL
+    between holes). :class:`TimeoutError` once ``budget_s`` of pricing is spent."""
     if not holes:
         return []
+    give_up = None if budget_s is None else time.monotonic() + budget_s
     c = rig.control
     v_air = c.rock_drill_feed_m_s
     reach = check_holes(
@@ -81,6 +85,10 @@ def predict_holes(
     for hole, r in zip(holes, reach, strict=True):
         if not r.reachable:
             continue
+        if face is not None:
+            time.sleep(0)  # the control loop's thread, if it waits for the GIL, goes first
+            if give_up is not None and time.monotonic() > give_up:
+                raise TimeoutError(f"the pricing of {len(holes)} holes took over {budget_s} s")
         q_to = np.array(r.joints)
         legs_s = _legs_s(rig, face, q_from, q_to)
         t = sum(legs_s) + settle * len(legs_s)  # each leg settles before the next begins

@@ -45,19 +45,22 @@ class JointMove:
         """``(θ_d, θ̇_d)`` at each time of ``ts_s`` (rows), each checked as :meth:`sample`."""
         t = np.clip(np.asarray(ts_s, dtype=np.float64), 0.0, self.duration_s)
         at = [self.trajectory.at_time(float(x)) for x in t]
-        q = np.array([a[0] for a in at], dtype=np.float64).reshape(len(t), -1)
-        v = np.array([a[1] for a in at], dtype=np.float64).reshape(len(t), -1)
+        n = len(self.q_target)
+        q = np.array([a[0] for a in at], dtype=np.float64).reshape(len(t), n)
+        v = np.array([a[1] for a in at], dtype=np.float64).reshape(len(t), n)
         finite = np.isfinite(q).all(axis=1) & np.isfinite(v).all(axis=1)
-        if not finite.all():
-            k = int(np.flatnonzero(~finite)[0])
-            raise TrajectoryError(f"non-finite trajectory sample at t = {t[k]:.3f} s")
-        bad = (
-            (q < self.q_min - _SLACK)
-            | (q > self.q_max + _SLACK)
-            | (np.abs(v) > self.v_max * (1 + 1e-6) + _SLACK)
-        )
-        if bad.any():
-            k, i = (int(x) for x in np.argwhere(bad)[0])
+        with np.errstate(invalid="ignore"):  # NaN compares false: those rows are caught above
+            bad = (
+                (q < self.q_min - _SLACK)
+                | (q > self.q_max + _SLACK)
+                | (np.abs(v) > self.v_max * (1 + 1e-6) + _SLACK)
+            )
+        wrong = ~finite | bad.any(axis=1)
+        if wrong.any():  # the first wrong sample, as one at a time would find it
+            k = int(np.flatnonzero(wrong)[0])
+            if not bool(np.asarray(finite)[k]):
+                raise TrajectoryError(f"non-finite trajectory sample at t = {t[k]:.3f} s")
+            i = int(np.flatnonzero(bad[k])[0])
             raise TrajectoryError(
                 f"trajectory sample at t = {t[k]:.3f} s breaks joint {i + 1}'s limits "
                 f"(q {q[k, i]:.4f}, v {v[k, i]:.4f})"

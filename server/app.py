@@ -128,6 +128,7 @@ def create_app(ctx: AppContext, connect_rigs: bool = True) -> FastAPI:
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         users[0] += 1
+        offload.opened()
         if connect_rigs and users[0] == 1:
             from server.link import RigHub
 
@@ -170,8 +171,8 @@ def create_app(ctx: AppContext, connect_rigs: bool = True) -> FastAPI:
             yield
         finally:
             users[0] -= 1
+            offload.closed()  # the last: a parse still running (a hostile file) holds no exit
             if users[0] == 0:
-                offload.close()  # a parse still running (a hostile file) holds no exit
                 _close_viewers(ctx)
                 if ctx.hub is not None:
                     ctx.hub.close()

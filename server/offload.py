@@ -46,6 +46,8 @@ _pool: ProcessPoolExecutor | None = None
 _lock = threading.Lock()
 _generation = 0
 """Counts :func:`close`: a parse begun before the last one is refused, never tried again."""
+_servers = 0
+"""Servers (app lifespans) running in this process (:func:`opened`, :func:`closed`)."""
 
 
 PARSER_NICE = 10
@@ -72,10 +74,18 @@ def _exit_when_orphaned(server_pid: int) -> None:
     os._exit(0)
 
 
-def _fresh_pool(broken: ProcessPoolExecutor | None = None) -> ProcessPoolExecutor:
-    """The pool, made on first use, and made again if ``broken`` is still the current one."""
+class _Stopped(Exception):  # noqa: N818 (not an error: the server's stop)
+    """:func:`close` came after the parse began."""
+
+
+def _fresh_pool(begun: int, broken: ProcessPoolExecutor | None = None) -> ProcessPoolExecutor:
+    """The pool, made on first use, and made again if ``broken`` is still the current one;
+    :class:`_Stopped` if :func:`close` came since the generation ``begun`` (no pool is made
+    after the stop)."""
     global _pool
     with _lock:
+        if _generation != begun:
+            raise _Stopped
         if _pool is None or _pool is broken:
             if broken is not None:
                 broken.shutdown(wait=False, cancel_futures=True)
@@ -86,6 +96,24 @@ def _fresh_pool(broken: ProcessPoolExecutor | None = None) -> ProcessPoolExecuto
                 initargs=(os.getpid(),),  # not the worker's getppid(): it may be init already
             )
         return _pool
+
+
+def opened() -> None:
+    """A server (an app's lifespan) begins: :func:`closed` stops the workers only once every
+    server of this process has ended (the tests run several)."""
+    global _servers
+    with _lock:
+        _servers += 1
+
+
+def closed() -> None:
+    """A server ends; the last one stops the workers (:func:`close`)."""
+    global _servers
+    with _lock:
+        _servers = max(_servers - 1, 0)
+        last = _servers == 0
+    if last:
+        close()
 
 
 def close() -> None:
@@ -109,7 +137,7 @@ parses in a few seconds here, so only a decoder stuck on a hostile file gets nea
 def _kill_workers(pool: ProcessPoolExecutor) -> None:
     """SIGKILL every worker of ``pool`` (a stuck parse never returns; Python 3.11's pool has no
     public way to end a running task), so it breaks and is made again."""
-    for proc in list(getattr(pool, "_processes", {}).values()):
+    for proc in list((getattr(pool, "_processes", None) or {}).values()):  # None: shut down
         with contextlib.suppress(OSError, ValueError):
             proc.kill()
 
@@ -128,25 +156,32 @@ def run(
     stopping = InputError(source, [Problem(None, "(file)", STOPPING)])
     begun = _generation
     for attempt in (1, 2):
-        if _generation != begun:
-            raise stopping
-        pool = _fresh_pool()
+        try:
+            pool = _fresh_pool(begun)
+        except _Stopped:
+            raise stopping from None
         try:
             future = pool.submit(fn, *args)
             while not (future.running() or future.done()):  # queued behind others: not yet timed
                 time.sleep(0.01)
             return future.result(timeout=limit)
-        except CancelledError:  # still queued when the server stopped
-            raise stopping from None
+        except CancelledError:  # queued in a pool replaced (another parse's timeout) or stopped
+            if _generation != begun:
+                raise stopping from None
+            again = "cancelled twice (its pool replaced twice): nothing was stored; try again"
+            if attempt == 2:
+                raise InputError(source, [Problem(None, "(file)", again)]) from None
         except FuturesTimeout:
             _kill_workers(pool)
-            _fresh_pool(pool)
+            with contextlib.suppress(_Stopped):
+                _fresh_pool(begun, pool)
             why = f"parsing took longer than {limit:g} s: refused, nothing was stored"
             raise InputError(source, [Problem(None, "(file)", why)]) from None
         except BrokenProcessPool:
             if _generation != begun:  # its workers killed by close()
                 raise stopping from None
-            _fresh_pool(pool)
+            with contextlib.suppress(_Stopped):
+                _fresh_pool(begun, pool)
             if attempt == 2:
                 why = (
                     "the parser's process died twice while parsing this file (out of memory, or "

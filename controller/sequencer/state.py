@@ -156,15 +156,16 @@ class RoundState:
         return out
 
     def price_round(
-        self, holes: list[HoleTarget], face: FaceModel | None = None
+        self, holes: list[HoleTarget], face: FaceModel | None = None, budget_s: float | None = None
     ) -> list[HolePrediction]:
         """The holes' predicted times from where the boom is, every move priced as it will be
         planned, round the face where it must (:func:`~controller.predict.predict_holes` with
         the face): about a millisecond a hole, so for a caller off the control loop's thread,
-        which hands it to :meth:`start`. ``face``: the face model (default: the holes')."""
+        which hands it to :meth:`start`. ``face``: the face model (default: the holes');
+        :class:`TimeoutError` once ``budget_s`` of pricing is spent."""
         q = np.zeros(len(self.rig.joints)) if self._q_seen is None else np.array(self._q_seen)
         face = face_of(holes) if face is None else face
-        return predict_holes(self.rig, holes, q, self.paper_faithful, face)
+        return predict_holes(self.rig, holes, q, self.paper_faithful, face, budget_s)
 
     def _predict(self, priced: list[HolePrediction] | None = None) -> float:
         """The round's holes predicted: as :meth:`price_round` priced them (``priced``, when it
@@ -199,10 +200,12 @@ class RoundState:
 
 
 def _in_order_of(priced: list[HolePrediction], holes: list[HoleTarget]) -> bool:
-    """The priced holes are some of ``holes`` (the reachable ones), in their order."""
-    ids = [h.id for h in holes]
+    """The priced holes are some of ``holes`` (the reachable ones: the prediction leaves the
+    others out), in their order. Which of them are reachable is not judged again here: the
+    prediction was made from the same command's holes (:meth:`CommandHandler.price_start`)."""
     priced_ids = [p.id for p in priced]
-    return priced_ids == [i for i in ids if i in set(priced_ids)]
+    kept = set(priced_ids)
+    return priced_ids == [h.id for h in holes if h.id in kept]
 
 
 def face_of(holes: list[HoleTarget]) -> FaceModel:

@@ -117,3 +117,35 @@ def test_a_start_priced_off_the_loop_is_predicted_as_priced_and_only_for_its_own
     assert direct == pytest.approx(predicted_s(RIG, priced, pen))  # no move here goes round
     assert started_s(longer[::-1]) == pytest.approx(direct)  # the other order's: not these
     assert started_s([*longer, HolePrediction("x", 1.0, 1.0)]) == pytest.approx(direct)
+
+
+def test_a_start_is_priced_only_if_the_rig_could_take_it_and_only_within_its_budget() -> None:
+    """No pricing for a start without the server's signature (a forged one costs an HMAC, not
+    the pricing), for a start while a round runs, or past the budget: ``None``, and the start
+    then prices every move direct in its cycle."""
+    import time
+
+    from controller import commands
+    from controller.approval import Verifier, holes_digest, sign
+
+    key = bytes(range(32))
+    msg = wire.StartCmd(round_id="R1", holes=HOLES)
+    h = CommandHandler(Sequencer(RIG), "r1", Verifier(key))
+    assert h.price_start("start", msg) is None  # unsigned
+    forged = sign(b"x" * 32, "start", "r1", "R1", "m", time.time(), holes_digest(HOLES))
+    assert h.price_start("start", msg.model_copy(update={"approval": forged})) is None
+    good = sign(key, "start", "r1", "R1", "olga", time.time(), holes_digest(HOLES))
+    signed = msg.model_copy(update={"approval": good})
+    priced = h.price_start("start", signed)
+    assert priced is not None and len(priced) == 2
+    assert h.price_start("start", signed) is not None  # pricing uses the approval up: no
+    assert h.handle("start", signed, _fb(), 0.0, priced).ok  # the start itself does
+    assert h.price_start("start", signed) is None  # a round runs: refused anyway
+    budget = commands.PRICING_BUDGET_S
+    try:
+        commands.PRICING_BUDGET_S = 0.0
+        free = CommandHandler(Sequencer(RIG), "r1")
+        assert free.price_start("start", msg) is None  # spent before the first hole
+    finally:
+        commands.PRICING_BUDGET_S = budget
+    assert CommandHandler(Sequencer(RIG), "r1").price_start("start", msg) is not None

@@ -19,7 +19,8 @@ HOLES = [
 
 def test_a_command_is_prepared_in_the_zenoh_thread_before_the_loop_takes_it() -> None:
     """What ``prepare`` works out for a command (a start's prediction) comes with it to the
-    control loop's thread, worked out before it was queued, not by that thread."""
+    control loop's thread, worked out before it was queued, not by that thread. The e-stop is
+    not prepared."""
     port = free_port()
     prepared_in: list[tuple[str, str]] = []
 
@@ -61,7 +62,64 @@ def test_a_command_is_prepared_in_the_zenoh_thread_before_the_loop_takes_it() ->
         link.close()
     assert [(c.verb, c.prepared) for c in taken] == [
         ("start", "prepared start"),
-        ("estop", "prepared estop"),
+        ("estop", None),  # the e-stop is queued as it comes: nothing to work out, no wait
     ]
-    assert [v for v, _ in prepared_in] == ["start", "estop"]
+    assert [v for v, _ in prepared_in] == ["start"]
     assert all(name != "control-loop" for _, name in prepared_in)
+
+
+def test_a_command_after_a_start_being_priced_waits_behind_it_but_the_estop_does_not() -> None:
+    """A start priced for 0.6 s; a pause sent 0.2 s after it is queued after the start (the
+    round it pauses is then known), while an e-stop sent then is queued at once."""
+    port = free_port()
+
+    def prepare(verb: str, msg: wire.Msg) -> None:
+        if verb == "start":
+            time.sleep(0.6)
+
+    link = RigLink(
+        "r1",
+        ZenohConfig(listen=(f"tcp/127.0.0.1:{port}",)),
+        lambda: {},
+        lambda m: {},
+        prepare=prepare,
+    )
+    taken: list[str] = []
+    stop = threading.Event()
+
+    def control_loop() -> None:
+        while not stop.is_set():
+            for cmd in link.take_commands():
+                taken.append(cmd.verb)
+                cmd.answer(wire.Reply(ok=True))
+            time.sleep(0.005)
+
+    loop = threading.Thread(target=control_loop)
+    loop.start()
+    client = None
+    try:
+        assert wait_port(port, 10)
+        client = RigClient("r1", ZenohConfig(connect=(f"tcp/127.0.0.1:{port}",)))
+        assert client.wait_online(10)
+        c = client
+        starting = threading.Thread(
+            target=lambda: c.command("start", {"round_id": "R1", "holes": HOLES})
+        )
+        starting.start()
+        time.sleep(0.2)
+        pausing = threading.Thread(target=lambda: c.command("pause", {"round_id": "R1"}))
+        pausing.start()
+        time.sleep(0.1)
+        t0 = time.monotonic()
+        assert c.command("estop", {}).ok
+        estop_s = time.monotonic() - t0
+        starting.join(10)
+        pausing.join(10)
+    finally:
+        stop.set()
+        loop.join(5)
+        if client is not None:
+            client.close()
+        link.close()
+    assert taken == ["estop", "start", "pause"], taken
+    assert estop_s < 0.2, estop_s  # answered while the start was still being priced

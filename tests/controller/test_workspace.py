@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 
 import numpy as np
@@ -16,7 +17,7 @@ from controller.reach import check_holes
 from controller.rig_model import CalibrationTable, RigModel, load_rig
 from controller.sequencer import Sequencer
 from controller.sequencer.moves import plan_moves
-from controller.trajectory import plan_move
+from controller.trajectory import JointMove, plan_move
 from controller.workspace import feed_points, fit_face, move_clearance, retracting_clearance
 from tests.conftest import PLANS
 
@@ -85,12 +86,20 @@ boom's."""
 def _one_at_a_time(rig: RigModel, q: np.ndarray, q7_m: float) -> np.ndarray:
     """The feed points at one joint vector, by eq. 1 at the drooped joints, pose by pose."""
     ql = np.array(q, dtype=np.float64)
-    d2, d5 = rig.droop_rad(ql)
-    ql[1] += d2
-    ql[4] += d5
+    if rig.calibration is not None:  # the droop's equation, written out (CalibrationTable)
+        c1, c2, c3, c4 = rig.calibration.droop
+        length = rig.boom_length_m + ql[2]
+        level = math.cos(ql[1] + ql[4])
+        ql[1] += (c1 * length + c2 * length**2) * math.cos(ql[1]) + c3 * level
+        ql[4] += c4 * level
     T = fk(rig.screws_s, rig.M, ql)
     tip = link_poses(rig.screws_s, rig.M, ql, rig.origins_s)[5][:3, 3]
     return np.stack([T[:3, 3] + (rig.feeder.slew_to_front_m + q7_m) * T[:3, 0], T[:3, 3], tip])
+
+
+def _at(move: JointMove, t_s: float) -> np.ndarray:
+    """Ruckig's own sample of the move's joints at ``t_s`` (clamped to the move)."""
+    return np.array(move.trajectory.at_time(min(max(float(t_s), 0.0), move.duration_s))[0])
 
 
 _FACE_PLAN = load_plan(PLANS / "flekkefjord.json")
@@ -123,10 +132,7 @@ def test_the_clearance_over_a_move_is_each_samples_clearance(
     face = fit_face(_FACE_PLAN.collars_m() - nearer_m * n, _FACE_PLAN.toes_m() - nearer_m * n)
     move = plan_move(rig, _JOINTS[a], _JOINTS[b])
     ts = np.append(np.arange(0.0, move.duration_s, step_s), move.duration_s)
-    each = [
-        float(face.clearance_m(_one_at_a_time(rig, move.sample(float(t))[0], q7_m)).min())
-        for t in ts
-    ]
+    each = [float(face.clearance_m(_one_at_a_time(rig, _at(move, t), q7_m)).min()) for t in ts]
     clear, when = move_clearance(rig, face, move, q7_m, step_s)
     assert clear == pytest.approx(min(each), abs=1e-9)
     assert when == ts[int(np.argmin(each))]
@@ -140,9 +146,7 @@ def test_the_clearance_over_a_move_is_each_samples_clearance(
             if t0 + t > t_out:
                 break
             e = max(0.0, q7_m - 0.3 * (t0 + t)) + max(0.0, r_m - 0.5 * (t0 + t))
-            worst = min(
-                worst, float(face.clearance_m(_one_at_a_time(rig, leg.sample(t)[0], e)).min())
-            )
+            worst = min(worst, float(face.clearance_m(_one_at_a_time(rig, _at(leg, t), e)).min()))
         else:
             t0 += leg.duration_s
             continue
@@ -151,22 +155,48 @@ def test_the_clearance_over_a_move_is_each_samples_clearance(
     assert got == pytest.approx(worst, abs=1e-9) if np.isfinite(worst) else got == np.inf
 
 
-def test_a_sample_out_of_the_joints_range_is_refused_as_it_was_one_at_a_time() -> None:
-    """Taken together, the samples are refused with the message the first bad one alone gets."""
+class _NaNAfter:
+    """A trajectory whose samples are not finite from ``t_s`` on (the rest as ``inner``'s)."""
+
+    def __init__(self, inner: object, t_s: float) -> None:
+        self.inner, self.t_s = inner, t_s
+
+    def at_time(self, t: float) -> tuple[list[float], list[float], list[float]]:
+        pos, vel, acc = self.inner.at_time(t)  # type: ignore[attr-defined]
+        return ([float("nan")] * len(pos), vel, acc) if t >= self.t_s else (pos, vel, acc)
+
+
+@pytest.mark.parametrize("nan_from", [None, 0.0, 0.3, 0.9])
+def test_a_bad_sample_among_many_is_refused_as_the_first_one_alone_would_be(
+    nan_from: float | None,
+) -> None:
+    """Taken together, the samples are refused with the message the first bad one gets when
+    the samples are taken one at a time in order: out of a joint's range (the slew's cut
+    short, so that the move's second half breaks it), or not finite (from a fraction of the
+    move on), whichever comes first."""
     move = plan_move(RIG, _JOINTS[0], _JOINTS[-1])
-    narrow = replace(move, q_max=move.q_max.copy())
-    narrow.q_max[0] = max(_JOINTS[0][0], _JOINTS[-1][0]) - 1e-3  # the slew's range cut short
-    ts = np.linspace(0.0, move.duration_s, 7)
+    lo, hi = sorted((_JOINTS[0][0], _JOINTS[-1][0]))
+    bad = replace(move, q_max=move.q_max.copy(), q_min=move.q_min.copy())
+    if _JOINTS[-1][0] > _JOINTS[0][0]:
+        bad.q_max[0] = 0.5 * (lo + hi)
+    else:
+        bad.q_min[0] = 0.5 * (lo + hi)
+    if nan_from is not None:
+        bad = replace(bad, trajectory=_NaNAfter(move.trajectory, nan_from * move.duration_s))
+    ts = np.linspace(0.0, move.duration_s, 25)
     alone = []
     for t in ts:
         try:
-            narrow.sample(float(t))
+            bad.sample(float(t))
         except TrajectoryError as exc:
             alone.append(str(exc))
-    assert alone and all("breaks joint 1's limits" in m for m in alone)
+    assert len(alone) >= 5  # several bad samples: which one is reported matters
     with pytest.raises(TrajectoryError) as together:
-        narrow.samples(ts)
+        bad.samples(ts)
     assert str(together.value) == alone[0]
+    first_kind = "non-finite" if nan_from in (0.0, 0.3) else "breaks joint 1's limits"
+    assert first_kind in alone[0], alone[0]
     q, v = move.samples(ts)  # the move itself: every sample as one at a time
     assert np.array_equal(q, np.array([move.sample(float(t))[0] for t in ts]))
     assert np.array_equal(v, np.array([move.sample(float(t))[1] for t in ts]))
+    assert move.samples(np.array([]))[0].shape == (0, len(RIG.joints))

@@ -403,3 +403,67 @@ def test_a_server_stopping_refuses_the_parses_still_running_or_queued_at_once() 
         _time.sleep(0.05)
     assert offload._pool is None
     assert offload.run(abs, -4) == 4
+
+
+def test_an_upload_queued_behind_a_parse_that_timed_out_is_served_on_the_fresh_pool() -> None:
+    """Two parses that never end take both workers; a third upload waits behind them. Their
+    timeout replaces the pool, which cancels what was queued in it: the third is sent again to
+    the fresh pool and served, not refused."""
+    import time as _time
+
+    from controller.errors import InputError
+    from server import offload
+
+    assert offload.run(abs, -3) == 3
+    results: dict[str, object] = {}
+
+    def upload(name: str, fn: object, arg: object, timeout_s: float | None) -> None:
+        try:
+            results[name] = offload.run(fn, arg, source=name, timeout_s=timeout_s)  # type: ignore[arg-type]
+        except InputError as exc:
+            results[name] = exc
+
+    stuck = [
+        threading.Thread(target=upload, args=(f"stuck{k}.json", _time.sleep, 60, 2.0))
+        for k in range(offload.WORKERS)
+    ]
+    for a in stuck:
+        a.start()
+    _time.sleep(0.5)  # both running: the next one queues
+    queued = threading.Thread(target=upload, args=("queued.json", abs, -7, None))
+    queued.start()
+    for a in [*stuck, queued]:
+        a.join(30)
+    for k in range(offload.WORKERS):
+        assert "longer than 2 s" in str(results[f"stuck{k}.json"])
+    assert results["queued.json"] == 7, results["queued.json"]
+
+
+def test_the_workers_stop_when_the_last_server_of_the_process_ends() -> None:
+    """Two servers in one process (the tests run several apps): the first one's end leaves the
+    other's parse running; the last one's end refuses it."""
+    import time as _time
+
+    from controller.errors import InputError
+    from server import offload
+
+    refused: list[BaseException] = []
+
+    def upload() -> None:
+        try:
+            offload.run(_time.sleep, 60, source="long.json")
+        except InputError as exc:
+            refused.append(exc)
+
+    offload.opened()
+    offload.opened()
+    asking = threading.Thread(target=upload)
+    asking.start()
+    _time.sleep(1.0)
+    offload.closed()
+    asking.join(2.0)
+    assert asking.is_alive() and not refused  # still parsing: another server runs
+    offload.closed()
+    asking.join(10)
+    assert not asking.is_alive() and "the server is stopping" in str(refused[0])
+    assert offload.run(abs, -2) == 2
