@@ -116,7 +116,8 @@ def main() -> int:
             each.append(time.perf_counter() - t0)
         whole.append(sum(each) / len(pairs))
         longest = min(longest, max(each))
-    differ = max(abs(x - y) for x, y in zip(new, old, strict=True))
+    same = all(x == y or abs(x - y) <= 1e-12 for x, y in zip(new, old, strict=True))  # inf too
+    differ = max((abs(x - y) for x, y in zip(new, old, strict=True) if x != y), default=0.0)
     detours = sum(1 for moves in planned if moves and len(moves) > 1)
     print(f"{rig.name}, face demo: {len(pairs)} moves in the plan's order ({detours} detours round")
     print(f"  the face), {len(checked)} moves checked (best of {args.repeats}, per hole):")
@@ -127,7 +128,7 @@ def main() -> int:
         f"  a hole's whole plan_moves (Ruckig and the checks): {min(whole) * 1e3:.2f} ms, the "
         f"longest {longest * 1e3:.2f} ms"
     )
-    if differ > 1e-12:
+    if not same:
         print("  the clearances differ: the check is not the baseline's")
         return 1
     return 0

@@ -153,7 +153,10 @@ class CommandHandler:
             return None
         try:
             return self.seq.price_round(_holes_in_order(msg), budget_s=PRICING_BUDGET_S)
-        except Exception:  # the start refuses them, with its reason; or the budget was spent
+        except TimeoutError as exc:  # the field engineer's record: this start priced direct
+            print(f"jumbo controller: round {msg.round_id}: {exc}: every move priced direct")
+            return None
+        except Exception:  # the start refuses them, with its reason
             return None
 
     def _start(

@@ -86,7 +86,7 @@ def predict_holes(
         if not r.reachable:
             continue
         if face is not None:
-            time.sleep(0)  # the control loop's thread, if it waits for the GIL, goes first
+            time.sleep(0)  # the GIL let go: the control loop's thread may take it
             if give_up is not None and time.monotonic() > give_up:
                 raise TimeoutError(f"the pricing of {len(holes)} holes took over {budget_s} s")
         q_to = np.array(r.joints)

@@ -128,7 +128,6 @@ def create_app(ctx: AppContext, connect_rigs: bool = True) -> FastAPI:
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         users[0] += 1
-        offload.opened()
         if connect_rigs and users[0] == 1:
             from server.link import RigHub
 
@@ -167,6 +166,7 @@ def create_app(ctx: AppContext, connect_rigs: bool = True) -> FastAPI:
             except BaseException:  # the viewers' servers and threads do not outlive a failed start
                 _close_viewers(ctx)
                 raise
+        offload.opened()  # once started: a failed start has no end to count
         try:
             yield
         finally:

@@ -40,6 +40,7 @@ from controller.survey import Survey, parse_survey, register
 
 T = TypeVar("T")
 STOPPING = "the server is stopping: refused, nothing was stored; send it again once it is back"
+AGAIN = "the parsers were made again twice while this file waited (other files' faults): nothing was stored; try again"
 WORKERS = 2
 
 _pool: ProcessPoolExecutor | None = None
@@ -107,23 +108,33 @@ def opened() -> None:
 
 
 def closed() -> None:
-    """A server ends; the last one stops the workers (:func:`close`)."""
+    """A server ends; the last one stops the workers (:func:`close`), in the same step as it
+    counts itself out (a server opened meanwhile keeps its parses)."""
     global _servers
     with _lock:
         _servers = max(_servers - 1, 0)
-        last = _servers == 0
-    if last:
-        close()
+        pool = _stop_locked() if _servers == 0 else None
+    _end(pool)
 
 
 def close() -> None:
     """The server is stopping: every worker is killed now, a parse still running among them
     (a hostile file can take up to :data:`PARSE_TIMEOUT_S`), and the uploads begun before are
     refused, nothing stored, instead of holding the server's exit until they end."""
-    global _generation, _pool
     with _lock:
-        _generation += 1
-        pool, _pool = _pool, None
+        pool = _stop_locked()
+    _end(pool)
+
+
+def _stop_locked() -> ProcessPoolExecutor | None:
+    """Under ``_lock``: a new generation, and the pool taken away (returned)."""
+    global _generation, _pool
+    _generation += 1
+    pool, _pool = _pool, None
+    return pool
+
+
+def _end(pool: ProcessPoolExecutor | None) -> None:
     if pool is not None:
         _kill_workers(pool)
         pool.shutdown(wait=False, cancel_futures=True)
@@ -162,15 +173,23 @@ def run(
             raise stopping from None
         try:
             future = pool.submit(fn, *args)
+        except RuntimeError:  # broken (BrokenProcessPool), or shut down since: close(), or
+            if _generation != begun:  # replaced by another parse's timeout
+                raise stopping from None
+            with contextlib.suppress(_Stopped):
+                _fresh_pool(begun, pool)
+            if attempt == 2:
+                raise InputError(source, [Problem(None, "(file)", AGAIN)]) from None
+            continue
+        try:
             while not (future.running() or future.done()):  # queued behind others: not yet timed
                 time.sleep(0.01)
             return future.result(timeout=limit)
         except CancelledError:  # queued in a pool replaced (another parse's timeout) or stopped
             if _generation != begun:
                 raise stopping from None
-            again = "cancelled twice (its pool replaced twice): nothing was stored; try again"
             if attempt == 2:
-                raise InputError(source, [Problem(None, "(file)", again)]) from None
+                raise InputError(source, [Problem(None, "(file)", AGAIN)]) from None
         except FuturesTimeout:
             _kill_workers(pool)
             with contextlib.suppress(_Stopped):
@@ -188,10 +207,6 @@ def run(
                     "killed with a stuck parse beside it): nothing was stored; try again"
                 )
                 raise InputError(source, [Problem(None, "(file)", why)]) from None
-        except RuntimeError:  # submitted to a pool close() shut down meanwhile, or the parse's
-            if _generation != begun:
-                raise stopping from None
-            raise
     raise AssertionError("unreachable")
 
 

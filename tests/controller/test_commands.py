@@ -139,8 +139,20 @@ def test_a_start_is_priced_only_if_the_rig_could_take_it_and_only_within_its_bud
     priced = h.price_start("start", signed)
     assert priced is not None and len(priced) == 2
     assert h.price_start("start", signed) is not None  # pricing uses the approval up: no
-    assert h.handle("start", signed, _fb(), 0.0, priced).ok  # the start itself does
-    assert h.price_start("start", signed) is None  # a round runs: refused anyway
+    # the start itself does, even when it is then refused (the machine not ready): no round
+    # runs, yet its approval is spent, so it is priced no more
+    assert not h.handle("start", signed, _fb(fresh=False, stale_reason="x"), 0.0, priced).ok
+    assert h.seq.can_start and h.price_start("start", signed) is None
+    again = sign(key, "start", "r1", "R1", "olga", time.time(), holes_digest(HOLES))
+    signed = msg.model_copy(update={"approval": again})
+    assert h.handle("start", signed, _fb(), 0.0, h.price_start("start", signed)).ok
+    other = wire.StartCmd(round_id="R2", holes=HOLES)  # signed, unused, for another round
+    other = other.model_copy(
+        update={
+            "approval": sign(key, "start", "r1", "R2", "olga", time.time(), holes_digest(HOLES))
+        }
+    )
+    assert h.price_start("start", other) is None  # a round runs: refused anyway
     budget = commands.PRICING_BUDGET_S
     try:
         commands.PRICING_BUDGET_S = 0.0

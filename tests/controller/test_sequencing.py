@@ -46,10 +46,11 @@ def test_move_time_is_ruckigs_synchronised_duration(
     span = RIG.q_max - RIG.q_min
     q_a = RIG.q_min + np.array(a) * span
     q_b = q_a + (RIG.q_min + np.array(b) * span - q_a) * s**3  # s³: micro-moves too
-    # to 10 µs: a move of 1e-17 rad (s³ of a tiny s: float noise) is no move to Ruckig, while
-    # the closed form's jerk-limited time for it is 5 µs (4 ∛(d / 2j))
+    # a move of under 1e-12 rad (s³ of a tiny s: float noise) is no move to Ruckig, while the
+    # closed form's jerk-limited time for it is microseconds (4 ∛(d / 2j)): 10 µs allowed there
+    noise = float(np.abs(q_b - q_a).max()) < 1e-12
     assert float(move_time_s(RIG, q_a, q_b)) == pytest.approx(
-        plan_move(RIG, q_a, q_b).duration_s, abs=1e-5
+        plan_move(RIG, q_a, q_b).duration_s, abs=1e-5 if noise else 1e-6
     )
 
 

@@ -155,15 +155,17 @@ def test_the_clearance_over_a_move_is_each_samples_clearance(
     assert got == pytest.approx(worst, abs=1e-9) if np.isfinite(worst) else got == np.inf
 
 
-class _NaNAfter:
-    """A trajectory whose samples are not finite from ``t_s`` on (the rest as ``inner``'s)."""
+class _NaNWithin:
+    """A trajectory whose velocities are not finite within ``[t0, t1]`` (else ``inner``'s)."""
 
-    def __init__(self, inner: object, t_s: float) -> None:
-        self.inner, self.t_s = inner, t_s
+    def __init__(self, inner: object, t0_s: float, t1_s: float) -> None:
+        self.inner, self.t0_s, self.t1_s = inner, t0_s, t1_s
 
     def at_time(self, t: float) -> tuple[list[float], list[float], list[float]]:
         pos, vel, acc = self.inner.at_time(t)  # type: ignore[attr-defined]
-        return ([float("nan")] * len(pos), vel, acc) if t >= self.t_s else (pos, vel, acc)
+        if self.t0_s <= t <= self.t1_s:
+            vel = [float("nan")] * len(vel)
+        return pos, vel, acc
 
 
 @pytest.mark.parametrize("nan_from", [None, 0.0, 0.3, 0.9])
@@ -172,8 +174,8 @@ def test_a_bad_sample_among_many_is_refused_as_the_first_one_alone_would_be(
 ) -> None:
     """Taken together, the samples are refused with the message the first bad one gets when
     the samples are taken one at a time in order: out of a joint's range (the slew's cut
-    short, so that the move's second half breaks it), or not finite (from a fraction of the
-    move on), whichever comes first."""
+    short, so that the move's second half breaks it), or not finite (over a tenth of the move
+    from a fraction of it on: before the limit's break, or after it), whichever comes first."""
     move = plan_move(RIG, _JOINTS[0], _JOINTS[-1])
     lo, hi = sorted((_JOINTS[0][0], _JOINTS[-1][0]))
     bad = replace(move, q_max=move.q_max.copy(), q_min=move.q_min.copy())
@@ -182,7 +184,8 @@ def test_a_bad_sample_among_many_is_refused_as_the_first_one_alone_would_be(
     else:
         bad.q_min[0] = 0.5 * (lo + hi)
     if nan_from is not None:
-        bad = replace(bad, trajectory=_NaNAfter(move.trajectory, nan_from * move.duration_s))
+        t0 = nan_from * move.duration_s
+        bad = replace(bad, trajectory=_NaNWithin(move.trajectory, t0, t0 + 0.1 * move.duration_s))
     ts = np.linspace(0.0, move.duration_s, 25)
     alone = []
     for t in ts:

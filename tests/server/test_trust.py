@@ -407,8 +407,8 @@ def test_a_server_stopping_refuses_the_parses_still_running_or_queued_at_once() 
 
 def test_an_upload_queued_behind_a_parse_that_timed_out_is_served_on_the_fresh_pool() -> None:
     """Two parses that never end take both workers; a third upload waits behind them. Their
-    timeout replaces the pool, which cancels what was queued in it: the third is sent again to
-    the fresh pool and served, not refused."""
+    timeout replaces the pool, which breaks or cancels what waited in it: the third is sent
+    again to the fresh pool and served, not refused."""
     import time as _time
 
     from controller.errors import InputError
@@ -429,14 +429,47 @@ def test_an_upload_queued_behind_a_parse_that_timed_out_is_served_on_the_fresh_p
     ]
     for a in stuck:
         a.start()
-    _time.sleep(0.5)  # both running: the next one queues
-    queued = threading.Thread(target=upload, args=("queued.json", abs, -7, None))
-    queued.start()
-    for a in [*stuck, queued]:
+    _time.sleep(0.5)  # both running: the next ones wait
+    queued = [
+        threading.Thread(target=upload, args=(f"queued{k}.json", abs, -k, None)) for k in range(4)
+    ]
+    for a in queued:
+        a.start()
+    for a in [*stuck, *queued]:
         a.join(30)
     for k in range(offload.WORKERS):
         assert "longer than 2 s" in str(results[f"stuck{k}.json"])
-    assert results["queued.json"] == 7, results["queued.json"]
+    assert [results[f"queued{k}.json"] for k in range(4)] == [0, 1, 2, 3], results
+
+
+def test_an_upload_cancelled_in_a_pool_replaced_under_it_is_sent_again() -> None:
+    """An upload still waiting (not yet handed to a worker) when another parse's timeout
+    replaces the pool is cancelled there: it goes to the fresh pool and is served."""
+    import time as _time
+
+    from server import offload
+
+    begun = offload._generation
+    pool = offload._fresh_pool(begun)
+    # the workers busy, and the pool's call queue full behind them (it holds WORKERS + 1)
+    busy = [pool.submit(_time.sleep, 3.0) for _ in range(2 * offload.WORKERS + 1)]
+    got: list[int] = []
+    asking = threading.Thread(target=lambda: got.append(offload.run(abs, -9, source="w.json")))
+    asking.start()
+    deadline = _time.monotonic() + 20
+    while len(pool._pending_work_items) < len(busy) + 1:  # type: ignore[attr-defined]
+        assert _time.monotonic() < deadline
+        _time.sleep(0.01)
+    waiting = [f for f in pool._pending_work_items.values() if f.future not in busy]  # type: ignore[attr-defined]
+    assert len(waiting) == 1 and not waiting[0].future.running()
+    offload._fresh_pool(
+        begun, pool
+    )  # as a timeout does: the old pool shut down, its queue cancelled
+    asking.join(20)
+    assert waiting[0].future.cancelled() and got == [9]
+    for f in busy:  # those still queued were cancelled with it; the rest end
+        if not f.cancelled():
+            f.result(10)
 
 
 def test_the_workers_stop_when_the_last_server_of_the_process_ends() -> None:
