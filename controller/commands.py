@@ -15,6 +15,7 @@ which ``start`` is accepted once the machine is ready and supervised.
 
 from __future__ import annotations
 
+import sys
 import time
 from collections.abc import Callable
 
@@ -154,7 +155,10 @@ class CommandHandler:
         try:
             return self.seq.price_round(_holes_in_order(msg), budget_s=PRICING_BUDGET_S)
         except TimeoutError as exc:  # the field engineer's record: this start priced direct
-            print(f"jumbo controller: round {msg.round_id}: {exc}: every move priced direct")
+            print(
+                f"jumbo controller: round {msg.round_id}: {exc}: every move priced direct",
+                file=sys.stderr,
+            )
             return None
         except Exception:  # the start refuses them, with its reason
             return None
