@@ -180,7 +180,7 @@ class CommandHandler:
         why = machine_not_ready(fb) or not_supervised(supervision_age_s, self.timeout_s)
         if why:
             return Reply(ok=False, reason=why)
-        order = list(msg.order) if msg.order else [h.id for h in msg.holes]
+        order = _order(msg)
         if sorted(order) != sorted(h.id for h in msg.holes) or len(set(order)) != len(order):
             return Reply(ok=False, reason="order must list every hole id exactly once")
         try:
@@ -190,11 +190,15 @@ class CommandHandler:
         return Reply(ok=True, data=_started(msg.round_id))
 
 
+def _order(msg: wire.StartCmd) -> list[str]:
+    """The start's hole ids in its order (the file's when it gives none)."""
+    return list(msg.order) if msg.order else [h.id for h in msg.holes]
+
+
 def _holes_in_order(msg: wire.StartCmd) -> list[HoleTarget]:
-    """The start's holes in its order (the file's when it gives none)."""
+    """The start's holes in its order."""
     by_id = {h.id: h for h in msg.holes}
-    order = list(msg.order) if msg.order else [h.id for h in msg.holes]
-    return [HoleTarget.of(by_id[i]) for i in order]
+    return [HoleTarget.of(by_id[i]) for i in _order(msg)]
 
 
 def _started(round_id: str) -> dict[str, str]:
