@@ -184,7 +184,7 @@ def solve_kernel(
     return q, iterations, status, errors
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)  # long for a big batch: threads beside it (the loop) run meanwhile
 def solve_many_kernel(
     screws_s: np.ndarray,
     M: np.ndarray,

@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 import math
+import threading
+import time
 
 import modern_robotics as mr
 import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from controller.holes import seed_estimates
+from controller.holes import feeder_poses, seed_estimates
 from controller.kinematics import IKSettings, StopRule, fk, solve_ik, solve_ik_many
 from controller.rig_model import RigModel, load_rig
 
@@ -122,3 +124,39 @@ def test_failed_seed_falls_back_to_previous_solution(rig: RigModel) -> None:
     bad_seed = np.array([np.zeros(6), np.full(6, np.nan)])
     _, _, status, _ = solve_ik_many(S, M, T, bad_seed, np.zeros(2), rig.ik_settings())
     assert list(status) == [0, 0]
+
+
+def test_a_big_batch_lets_the_other_threads_run_while_it_solves(rig: RigModel) -> None:
+    """The batch kernel lets go of the GIL while it runs. A ``check`` of 2000 holes next to the
+    rig (none reachable, most of them to the iteration limit) runs in the controller's Zenoh
+    thread; holding the GIL, its kernel kept the control loop's thread waiting 23 ms at a
+    stretch. A thread ticking beside one such call ticks during it."""
+    rng = np.random.default_rng(5)
+    k = 2000
+    collars = np.column_stack(
+        [rng.uniform(2.9, 3.1, k), rng.uniform(-3, 3, k), rng.uniform(0.5, 5, k)]
+    )
+    toes = collars + np.array([4.5, 0.0, 0.2])
+    standoffs = np.full(k, rig.standoff_m)
+    T = feeder_poses(collars, toes, standoffs)
+    seeds = seed_estimates(rig, T)
+    solve_ik_many(rig.screws_s, rig.M, T[:2], seeds[:2], standoffs[:2], rig.ik_settings())  # warm
+    ticks: list[float] = []
+    done = threading.Event()
+
+    def tick() -> None:
+        while not done.is_set():
+            ticks.append(time.perf_counter())
+            time.sleep(0.0005)
+
+    ticker = threading.Thread(target=tick)
+    ticker.start()
+    time.sleep(0.02)
+    t0 = time.perf_counter()
+    solve_ik_many(rig.screws_s, rig.M, T, seeds, standoffs, rig.ik_settings())
+    t1 = time.perf_counter()
+    done.set()
+    ticker.join()
+    assert t1 - t0 > 0.01, "too short a call to tell"
+    during = [t for t in ticks if t0 < t < t1]
+    assert len(during) >= 3, f"{len(during)} ticks in the {(t1 - t0) * 1000:.0f} ms call"
