@@ -138,9 +138,11 @@ class CommandHandler:
     def price_start(self, verb: str, msg: wire.Msg) -> list[HolePrediction] | None:
         """A start's holes, in its order, priced with every move as it will be planned (about a
         millisecond a hole, at most :data:`PRICING_BUDGET_S`): for the Zenoh thread, before the
-        start is queued. ``None`` (the start then prices every move direct) for another verb,
-        a start the rig would refuse now (a round running, or without the server's signature:
-        a forged start costs no pricing), holes it will refuse, or a budget spent."""
+        start is queued; past the budget, every move priced direct, here too (the holes' IK
+        alone takes about 0.1 s for 2000 holes, too long for a cycle). ``None`` (the start then
+        prices every move direct, in its cycle) for another verb, a start the rig would refuse
+        now (a round running, or without the server's signature: a forged start costs no
+        pricing), or holes it will refuse."""
         if verb != "start" or not isinstance(msg, wire.StartCmd) or not self.seq.can_start:
             return None
         if self.verifier is not None and not self.verifier.signed(
@@ -152,14 +154,15 @@ class CommandHandler:
             holes_digest(msg.holes, msg.order),
         ):
             return None
+        holes = _holes_in_order(msg)
         try:
-            return self.seq.price_round(_holes_in_order(msg), budget_s=PRICING_BUDGET_S)
+            return self.seq.price_round(holes, budget_s=PRICING_BUDGET_S)
         except TimeoutError as exc:  # the field engineer's record: this start priced direct
             print(
                 f"jumbo controller: round {msg.round_id}: {exc}: every move priced direct",
                 file=sys.stderr,
             )
-            return None
+            return self.seq.price_round(holes, direct=True)
         except Exception:  # the start refuses them, with its reason
             return None
 

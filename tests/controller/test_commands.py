@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from controller import wire
 from controller.commands import CommandHandler
 from controller.journal import JOURNALED, Journal
+from controller.predict import predict_holes
 from controller.rig_model import load_rig
 from controller.sequencer import Feedback, Phase, Sequencer
 from tests.conftest import ready_feedback, short_plan
@@ -121,8 +123,9 @@ def test_a_start_priced_off_the_loop_is_predicted_as_priced_and_only_for_its_own
 
 def test_a_start_is_priced_only_if_the_rig_could_take_it_and_only_within_its_budget() -> None:
     """No pricing for a start without the server's signature (a forged one costs an HMAC, not
-    the pricing), for a start while a round runs, or past the budget: ``None``, and the start
-    then prices every move direct in its cycle."""
+    the pricing), or for a start while a round runs: ``None``, and the start then prices every
+    move direct in its cycle. Past the budget, every move is priced direct before the start is
+    queued, not in its cycle."""
     import time
 
     from controller import commands
@@ -157,7 +160,11 @@ def test_a_start_is_priced_only_if_the_rig_could_take_it_and_only_within_its_bud
     try:
         commands.PRICING_BUDGET_S = 0.0
         free = CommandHandler(Sequencer(RIG), "r1")
-        assert free.price_start("start", msg) is None  # spent before the first hole
+        direct = free.price_start("start", msg)  # spent before the first hole
+        assert direct == predict_holes(RIG, commands._holes_in_order(msg), np.zeros(6))
+        assert free.handle("start", msg, _fb(), 0.0, direct).ok
+        taken = free.seq._predicted  # taken, not priced again in the cycle
+        assert direct and all(a is b for a, b in zip(taken, direct, strict=True))
     finally:
         commands.PRICING_BUDGET_S = budget
     assert CommandHandler(Sequencer(RIG), "r1").price_start("start", msg) is not None
