@@ -122,50 +122,60 @@ def _close_viewers(ctx: AppContext) -> None:
     ctx.viewers.clear()
 
 
+def _connect_rigs(ctx: AppContext) -> None:
+    """The rigs' hub (Zenoh) and, first, the 3-D viewers; the viewers closed again if the hub
+    cannot start."""
+    from server.link import RigHub
+
+    ingest = Ingest(ctx)
+    s = ctx.settings
+    user, password = s.zenoh_user, s.zenoh_password
+    if s.zenoh_credentials_file is not None:
+        from controller.zenoh_access import read_credentials
+
+        creds = read_credentials(s.zenoh_credentials_file)
+        user, password = creds.user, creds.password
+    if s.viewer:  # first: its start (viser, trimesh) holds this process for a while,
+        from server.viewer import start_viewers  # and no heartbeat must wait on it
+
+        start_viewers(ctx)
+    try:
+        ctx.hub = RigHub(
+            s.rig_ids,
+            ZenohConfig(
+                mode=s.zenoh_mode,
+                connect=s.zenoh_connect,
+                listen=s.zenoh_listen,
+                user=user,
+                password=password,
+                tls_ca=str(s.zenoh_tls_ca) if s.zenoh_tls_ca else None,
+            ),
+            ingest.on_event,
+            ingest.on_state,
+            s.supervision_period_s,
+            on_online=ingest.catch_up,
+            on_offline=ingest.rig_offline,
+            command_key=ctx.command_key,
+            # its own process (its own GIL) where it can share the router
+            heartbeat_process=bool(s.zenoh_connect) and not s.zenoh_listen,
+        )
+    except BaseException:  # the viewers' servers and threads do not outlive a failed start
+        _close_viewers(ctx)
+        raise
+
+
 def create_app(ctx: AppContext, connect_rigs: bool = True) -> FastAPI:
     users = [0]  # lifespans running: tests enter one app from several clients
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         users[0] += 1
-        if connect_rigs and users[0] == 1:
-            from server.link import RigHub
-
-            ingest = Ingest(ctx)
-            s = ctx.settings
-            user, password = s.zenoh_user, s.zenoh_password
-            if s.zenoh_credentials_file is not None:
-                from controller.zenoh_access import read_credentials
-
-                creds = read_credentials(s.zenoh_credentials_file)
-                user, password = creds.user, creds.password
-            if s.viewer:  # first: its start (viser, trimesh) holds this process for a while,
-                from server.viewer import start_viewers  # and no heartbeat must wait on it
-
-                start_viewers(ctx)
-            try:
-                ctx.hub = RigHub(
-                    s.rig_ids,
-                    ZenohConfig(
-                        mode=s.zenoh_mode,
-                        connect=s.zenoh_connect,
-                        listen=s.zenoh_listen,
-                        user=user,
-                        password=password,
-                        tls_ca=str(s.zenoh_tls_ca) if s.zenoh_tls_ca else None,
-                    ),
-                    ingest.on_event,
-                    ingest.on_state,
-                    s.supervision_period_s,
-                    on_online=ingest.catch_up,
-                    on_offline=ingest.rig_offline,
-                    command_key=ctx.command_key,
-                    # its own process (its own GIL) where it can share the router
-                    heartbeat_process=bool(s.zenoh_connect) and not s.zenoh_listen,
-                )
-            except BaseException:  # the viewers' servers and threads do not outlive a failed start
-                _close_viewers(ctx)
-                raise
+        try:
+            if connect_rigs and users[0] == 1:
+                _connect_rigs(ctx)
+        except BaseException:  # not started: the next start connects them
+            users[0] -= 1
+            raise
         offload.opened()  # once started: a failed start has no end to count
         try:
             yield

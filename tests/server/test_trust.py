@@ -500,3 +500,22 @@ def test_the_workers_stop_when_the_last_server_of_the_process_ends() -> None:
     asking.join(10)
     assert not asking.is_alive() and "the server is stopping" in str(refused[0])
     assert offload.run(abs, -2) == 2
+
+
+def test_a_start_that_failed_leaves_the_next_start_to_connect_the_rigs(tmp_path: Path) -> None:
+    """A server whose start failed (here, its Zenoh credentials file missing) counts no
+    server: the next start of the same app connects the rigs again, and fails the same way,
+    instead of starting with no rigs, as the count left at one made it."""
+    from controller.errors import JumboError
+    from server.app import bootstrap, create_app
+    from server.settings import Settings
+
+    missing = tmp_path / "no-such-credentials"
+    ctx, _ = bootstrap(
+        Settings(data_dir=tmp_path, dev_mode=True, viewer=False, zenoh_credentials_file=missing)
+    )
+    app = create_app(ctx, connect_rigs=True)
+    for _ in range(2):
+        with pytest.raises(JumboError, match="no-such-credentials"), TestClient(app):
+            pass
+    assert ctx.hub is None
