@@ -54,22 +54,11 @@ lint: $(VENV)/.test
 	$(BIN)/lint-imports
 	$(BIN)/hadolint docker/Dockerfile
 
-# Every test: lint, type check, then pytest as two sessions side by side. The tests marked realtime
-# (a whole rig as processes, at real time) run one at a time in the first; every other test runs
-# on two workers in the second, at niceness 10, so the rigs' threads that are not SCHED_FIFO
-# (controller/rt_priority.py) get the CPU they need. Neither waits for the other (one session
-# with a lock left a worker idle while the other held it). The realtime session's output is
-# printed at the end (var/test-realtime.log); the command fails if either session fails.
+# Every test: lint, type check, then pytest as two sessions side by side (tests/run.py): the
+# tests marked realtime (a whole rig as processes, at real time) one at a time in one, every
+# other test on two workers at niceness 10 in the other; it fails if either fails.
 test: lint $(VENV)/.system
-	@mkdir -p var
-	@$(BIN)/python -m pytest -m realtime -p no:cacheprovider --durations=10 \
-	  > var/test-realtime.log 2>&1 & realtime=$$!; \
-	nice -n 10 $(BIN)/python -m pytest -n 2 -m "not realtime" --durations=30; others=$$?; \
-	wait $$realtime; rt=$$?; \
-	echo "===== the realtime tests, one at a time beside the others (var/test-realtime.log)"; \
-	cat var/test-realtime.log; \
-	echo "===== pytest exit status: $$others for the others, $$rt for the realtime tests"; \
-	[ $$others -eq 0 ] && [ $$rt -eq 0 ]
+	$(BIN)/python tests/run.py
 
 # Outside CI (minutes, and it needs podman): the images built, the compose stack run with TLS and
 # access control, checked as an attacker would, e-stops timed, stopped (docker/deploy.py).

@@ -138,7 +138,7 @@ class CommandHandler:
     def price_start(self, verb: str, msg: wire.Msg) -> list[HolePrediction] | None:
         """A start's holes, in its order, priced with every move as it will be planned (about a
         millisecond a hole, at most :data:`PRICING_BUDGET_S`): for the Zenoh thread, before the
-        start is queued; past the budget, every move priced direct, here too (the holes' IK
+        start is queued; past the budget, the moves left priced direct, here too (the holes' IK
         alone takes about 0.1 s for 2000 holes, too long for a cycle). ``None`` (the start then
         prices every move direct, in its cycle) for another verb, a start the rig would refuse
         now (a round running, or without the server's signature: a forged start costs no
@@ -154,17 +154,18 @@ class CommandHandler:
             holes_digest(msg.holes, msg.order),
         ):
             return None
-        holes = _holes_in_order(msg)
+        t0 = time.monotonic()
         try:
-            return self.seq.price_round(holes, budget_s=PRICING_BUDGET_S)
-        except TimeoutError as exc:  # the field engineer's record: this start priced direct
+            priced = self.seq.price_round(_holes_in_order(msg), budget_s=PRICING_BUDGET_S)
+        except Exception:  # the start refuses them (an order naming no hole...), with its reason
+            return None
+        if time.monotonic() - t0 > PRICING_BUDGET_S:  # the field engineer's record
             print(
-                f"jumbo controller: round {msg.round_id}: {exc}: every move priced direct",
+                f"jumbo controller: round {msg.round_id}: the pricing of {len(msg.holes)} holes "
+                f"took over {PRICING_BUDGET_S} s: the moves after it priced direct",
                 file=sys.stderr,
             )
-            return self.seq.price_round(holes, direct=True)
-        except Exception:  # the start refuses them, with its reason
-            return None
+        return priced
 
     def _start(
         self,

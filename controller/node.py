@@ -36,6 +36,7 @@ from controller.commandline import SignalStop, stop_on_signals
 from controller.commands import CommandHandler
 from controller.control_loop import ControlLoop
 from controller.journal import JOURNALED, Journal
+from controller.kinematics.ik import NOGIL_BATCH
 from controller.link import Command, RigLink, ZenohConfig
 from controller.reach import check_holes
 from controller.rig_model import RigModel, load_rig
@@ -146,6 +147,8 @@ class ControllerNode:
         and inside a check's reply would outlast the asker's timeout."""
         collar = np.array([[11.0, 0.5, 2.0]])
         [r] = check_holes(self.rig, ["warm-up"], collar, collar + [4.0, 0.0, 0.0])
+        many = np.repeat(collar, NOGIL_BATCH, axis=0)  # a check's batch: the other kernel
+        check_holes(self.rig, ["warm-up"] * NOGIL_BATCH, many, many + [4.0, 0.0, 0.0])
         from controller.trajectory import plan_move
         from controller.workspace import fit_face, move_clearance
 

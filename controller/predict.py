@@ -26,7 +26,7 @@ number: the rock decides it, not the machine) or, once holes are drilled, what t
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -62,15 +62,16 @@ def predict_holes(
     paper_faithful: bool = False,
     face: FaceModel | None = None,
     budget_s: float | None = None,
+    clock: Callable[[], float] = time.monotonic,
 ) -> list[HolePrediction]:
     """Each reachable hole's predicted time around the drilling (module docstring). Without
     ``face`` every move is priced direct (microseconds a hole: fit for the control loop's
     thread); with it, as planned round the face (about a millisecond a hole: for a caller off
     that thread, which hands the prediction to the start; it lets other threads have the GIL
-    between holes). :class:`TimeoutError` once ``budget_s`` of pricing is spent."""
+    between holes). Once ``budget_s`` of pricing is spent, the moves left are priced direct."""
     if not holes:
         return []
-    give_up = None if budget_s is None else time.monotonic() + budget_s
+    give_up = None if budget_s is None else clock() + budget_s
     c = rig.control
     v_air = c.rock_drill_feed_m_s
     reach = check_holes(
@@ -82,13 +83,14 @@ def predict_holes(
     settle = SETTLE_PAPER_S if paper_faithful else 2.0 * rig.safety.valve_lag_s
     out: list[HolePrediction] = []
     q_from = np.clip(np.asarray(q_start, dtype=float), rig.q_min, rig.q_max)
+    off_loop = face is not None
     for hole, r in zip(holes, reach, strict=True):
         if not r.reachable:
             continue
-        if face is not None:
+        if off_loop:
             time.sleep(0)  # the GIL let go: the control loop's thread may take it
-            if give_up is not None and time.monotonic() > give_up:
-                raise TimeoutError(f"the pricing of {len(holes)} holes took over {budget_s} s")
+            if give_up is not None and clock() > give_up:
+                face = None  # the budget spent: the moves left priced direct
         q_to = np.array(r.joints)
         legs_s = _legs_s(rig, face, q_from, q_to)
         t = sum(legs_s) + settle * len(legs_s)  # each leg settles before the next begins

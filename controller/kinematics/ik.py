@@ -184,7 +184,7 @@ def solve_kernel(
     return q, iterations, status, errors
 
 
-@njit(cache=True, nogil=True)  # long for a big batch: threads beside it (the loop) run meanwhile
+@njit(cache=True)
 def solve_many_kernel(
     screws_s: np.ndarray,
     M: np.ndarray,
@@ -305,6 +305,49 @@ def solve_ik(
     )
 
 
+NOGIL_BATCH = 32
+"""Targets from which :func:`solve_ik_many` lets go of the GIL while it solves (a ``check`` or a
+start's pricing, in the controller's Zenoh thread: 2000 holes next to the rig held it 23–28 ms
+at a stretch, and the control loop's thread waited). A smaller batch keeps it: the loop's own
+one-hole IK, letting go, would have to win the GIL back from a thread busy in Python, up to its
+5 ms switch interval."""
+
+
+@njit(cache=True, nogil=True)
+def solve_many_kernel_nogil(
+    screws_s: np.ndarray,
+    M: np.ndarray,
+    T_targets: np.ndarray,
+    seeds: np.ndarray,
+    standoffs_m: np.ndarray,
+    damping: float,
+    max_iterations: int,
+    stop: int,
+    collar_tol_m: float,
+    axis_tol_rad: float,
+    roll_tol_rad: float,
+    eps_omega: float,
+    eps_v: float,
+) -> tuple:
+    """:func:`solve_many_kernel`, the GIL let go while it runs (a function of its own: two
+    dispatchers of one function would share numba's cache file)."""
+    return solve_many_kernel(
+        screws_s,
+        M,
+        T_targets,
+        seeds,
+        standoffs_m,
+        damping,
+        max_iterations,
+        stop,
+        collar_tol_m,
+        axis_tol_rad,
+        roll_tol_rad,
+        eps_omega,
+        eps_v,
+    )
+
+
 def solve_ik_many(
     screws_s: np.ndarray,
     M: np.ndarray,
@@ -313,9 +356,12 @@ def solve_ik_many(
     standoffs_m: np.ndarray,
     settings: IKSettings | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Vectorised :func:`solve_ik`: arrays ``(q, iterations, status, errors)`` for ``k`` targets."""
+    """Vectorised :func:`solve_ik`: arrays ``(q, iterations, status, errors)`` for ``k`` targets
+    (from :data:`NOGIL_BATCH` targets, the GIL let go while it solves)."""
     s = settings or IKSettings()
-    out: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] = solve_many_kernel(
+    big = len(T_targets) >= NOGIL_BATCH
+    kernel = solve_many_kernel_nogil if big else solve_many_kernel
+    out: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] = kernel(
         np.ascontiguousarray(screws_s, dtype=np.float64),
         np.ascontiguousarray(M, dtype=np.float64),
         np.ascontiguousarray(T_targets, dtype=np.float64),

@@ -160,18 +160,13 @@ class RoundState:
         holes: list[HoleTarget],
         face: FaceModel | None = None,
         budget_s: float | None = None,
-        direct: bool = False,
     ) -> list[HolePrediction]:
         """The holes' predicted times from where the boom is, every move priced as it will be
         planned, round the face where it must (:func:`~controller.predict.predict_holes` with
         the face): about a millisecond a hole, so for a caller off the control loop's thread,
-        which hands it to :meth:`start`. ``face``: the face model (default: the holes');
-        :class:`TimeoutError` once ``budget_s`` of pricing is spent. ``direct``: every move
-        priced direct, as :meth:`start` does given no prediction (the holes' IK still takes
-        tens of milliseconds for a thousand holes: off the loop's thread too)."""
+        which hands it to :meth:`start`. ``face``: the face model (default: the holes'); once
+        ``budget_s`` of pricing is spent, the moves left are priced direct."""
         q = np.zeros(len(self.rig.joints)) if self._q_seen is None else np.array(self._q_seen)
-        if direct:
-            return predict_holes(self.rig, holes, q, self.paper_faithful)
         face = face_of(holes) if face is None else face
         return predict_holes(self.rig, holes, q, self.paper_faithful, face, budget_s)
 

@@ -167,4 +167,10 @@ def test_a_start_is_priced_only_if_the_rig_could_take_it_and_only_within_its_bud
         assert direct and all(a is b for a, b in zip(taken, direct, strict=True))
     finally:
         commands.PRICING_BUDGET_S = budget
-    assert CommandHandler(Sequencer(RIG), "r1").price_start("start", msg) is not None
+    free = CommandHandler(Sequencer(RIG), "r1")
+    assert free.price_start("start", msg) is not None
+    # an order naming a hole the start does not have: not priced, and nothing raised (the
+    # start refuses it with its own reason)
+    bad = msg.model_copy(update={"order": (HOLES[0].id, "nope")})
+    assert free.price_start("start", bad) is None
+    assert "exactly once" in free.handle("start", bad, _fb(), 0.0, None).reason

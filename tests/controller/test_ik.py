@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 
 from controller.holes import feeder_poses, seed_estimates
 from controller.kinematics import IKSettings, StopRule, fk, solve_ik, solve_ik_many
+from controller.kinematics.ik import NOGIL_BATCH
 from controller.rig_model import RigModel, load_rig
 
 RIG = load_rig()
@@ -127,20 +128,23 @@ def test_failed_seed_falls_back_to_previous_solution(rig: RigModel) -> None:
 
 
 def test_a_big_batch_lets_the_other_threads_run_while_it_solves(rig: RigModel) -> None:
-    """The batch kernel lets go of the GIL while it runs. A ``check`` of 2000 holes next to the
-    rig (none reachable, most of them to the iteration limit) runs in the controller's Zenoh
-    thread; holding the GIL, its kernel kept the control loop's thread waiting 23 ms at a
-    stretch. A thread ticking beside one such call ticks during it."""
+    """From :data:`NOGIL_BATCH` targets the kernel lets go of the GIL while it runs. A ``check``
+    of 2000 holes next to the rig (none reachable, most of them to the iteration limit) runs in
+    the controller's Zenoh thread; holding the GIL, its kernel kept the control loop's thread
+    waiting 23 ms at a stretch. A thread ticking beside one such call ticks during it (the
+    batch doubled until the call lasts 20 ms, on a faster machine)."""
     rng = np.random.default_rng(5)
-    k = 2000
-    collars = np.column_stack(
-        [rng.uniform(2.9, 3.1, k), rng.uniform(-3, 3, k), rng.uniform(0.5, 5, k)]
-    )
-    toes = collars + np.array([4.5, 0.0, 0.2])
-    standoffs = np.full(k, rig.standoff_m)
-    T = feeder_poses(collars, toes, standoffs)
-    seeds = seed_estimates(rig, T)
-    solve_ik_many(rig.screws_s, rig.M, T[:2], seeds[:2], standoffs[:2], rig.ik_settings())  # warm
+    settings = rig.ik_settings()
+
+    def batch(k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        collars = np.column_stack(
+            [rng.uniform(2.9, 3.1, k), rng.uniform(-3, 3, k), rng.uniform(0.5, 5, k)]
+        )
+        standoffs = np.full(k, rig.standoff_m)
+        T = feeder_poses(collars, collars + np.array([4.5, 0.0, 0.2]), standoffs)
+        return T, seed_estimates(rig, T), standoffs
+
+    solve_ik_many(rig.screws_s, rig.M, *batch(NOGIL_BATCH), settings)  # loaded, not compiled
     ticks: list[float] = []
     done = threading.Event()
 
@@ -151,12 +155,17 @@ def test_a_big_batch_lets_the_other_threads_run_while_it_solves(rig: RigModel) -
 
     ticker = threading.Thread(target=tick)
     ticker.start()
-    time.sleep(0.02)
-    t0 = time.perf_counter()
-    solve_ik_many(rig.screws_s, rig.M, T, seeds, standoffs, rig.ik_settings())
-    t1 = time.perf_counter()
-    done.set()
-    ticker.join()
-    assert t1 - t0 > 0.01, "too short a call to tell"
+    try:
+        for k in (2000, 4000, 8000, 16000, 32000):
+            T, seeds, standoffs = batch(k)
+            time.sleep(0.02)
+            t0 = time.perf_counter()
+            solve_ik_many(rig.screws_s, rig.M, T, seeds, standoffs, settings)
+            t1 = time.perf_counter()
+            if t1 - t0 > 0.02:
+                break
+    finally:
+        done.set()
+        ticker.join()
     during = [t for t in ticks if t0 < t < t1]
-    assert len(during) >= 3, f"{len(during)} ticks in the {(t1 - t0) * 1000:.0f} ms call"
+    assert len(during) >= 3, f"{len(during)} ticks in the {(t1 - t0) * 1000:.0f} ms call of {k}"

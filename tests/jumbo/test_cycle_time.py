@@ -3,6 +3,7 @@ same simulated machine, face and seed; the bit never dragged, the round time pre
 
 from __future__ import annotations
 
+import itertools
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -15,7 +16,7 @@ from controller.plans.asdrilled import validate_as_drilled
 from controller.plans.model import validate_plan_data
 from controller.report import build_report
 from controller.rig_model import load_rig
-from controller.sequencer import Phase
+from controller.sequencer import HoleTarget, Phase
 from controller.timing import round_time
 from controller.wire import EventKind
 from jumbo.localround import LocalRound
@@ -221,3 +222,38 @@ def test_a_round_whose_moves_go_round_the_face_is_predicted_with_them() -> None:
         RIG.control.expected_penetration_m_s,
     )
     assert direct < 0.9 * timing.round_s, (direct, timing.round_s)
+
+
+def test_past_its_budget_the_pricing_keeps_what_it_priced_and_prices_the_rest_direct(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The six contour holes above, priced round the face with a budget that runs out after
+    the third hole (a clock that moves 1 s each time it is read): the first three as planned
+    round the face, the other three direct, with no IK done twice and nothing raised."""
+    from controller import predict
+    from controller.cli import registration
+    from controller.sequencer.state import face_of
+    from controller.survey import plan_to_rig
+
+    demo = plan_to_rig(
+        load_plan(PLANS / "face-demo.json"), registration(PLANS / "face-demo-survey.json", RIG)
+    )
+    doc = demo.model_dump(mode="json")
+    doc["holes"] = doc["holes"][58:64]
+    holes = validate_plan_data(doc, "six contour holes").holes
+    targets = [HoleTarget(h.id, h.collar, h.toe) for h in holes]
+    q0, face = np.zeros(len(RIG.joints)), face_of(targets)
+    planned = predict.predict_holes(RIG, targets, q0, True, face)
+    direct = predict.predict_holes(RIG, targets, q0, True)
+    assert planned[3:] != direct[3:]  # the moves round the face price otherwise
+    clock = itertools.count()
+    calls: list[int] = []
+    check = predict.check_holes
+    monkeypatch.setattr(
+        predict, "check_holes", lambda *a, **k: calls.append(len(a[1])) or check(*a, **k)
+    )
+    priced = predict.predict_holes(
+        RIG, targets, q0, True, face, budget_s=3.5, clock=lambda: float(next(clock))
+    )
+    assert priced == planned[:3] + direct[3:]
+    assert calls == [6]
