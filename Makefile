@@ -35,16 +35,14 @@ $(VENV)/.bench: $(VENV)/.test
 run: var/calibrated-rig.toml
 	$(BIN)/jumbo up --data var/up --rig var/calibrated-rig.toml
 
-var/calibrated-rig.toml: $(VENV)/.main controller/rigs/zeta_x.toml
+var/calibrated-rig.toml: $(VENV)/.main controller/rigs/zeta_x.toml sim/params.toml
 	mkdir -p var
 	$(BIN)/jumbo calibrate --in-process --out $@
 
 # Headless: the simulated machine calibrated, then the paper's Trælen round checked, drilled in
 # simulated time with the calibrated rig file and the face scanned first, reported.
-round: $(VENV)/.main
+round: var/calibrated-rig.toml
 	$(BIN)/jumbo plan check plans/traelen.json
-	mkdir -p var
-	$(BIN)/jumbo calibrate --in-process --out var/calibrated-rig.toml
 	$(BIN)/jumbo round plans/traelen.json --face rough --in-process --face-scan --rig var/calibrated-rig.toml --report var/traelen-report.html
 
 lint: $(VENV)/.test
