@@ -52,11 +52,12 @@ lint: $(VENV)/.test
 	$(BIN)/lint-imports
 	$(BIN)/hadolint docker/Dockerfile
 
-# Every test: lint, type check, then pytest as two sessions side by side (tests/run.py): the
-# tests marked realtime (a whole rig as processes, at real time) one at a time in one, every
-# other test on two workers at niceness 10 in the other; it fails if either fails.
+# Every test: lint, type check, then pytest on two workers; the rig-side loops of the real-time
+# system tests run at SCHED_FIFO (controller/rt_priority.py), so the CPU-bound tests beside them do
+# not make them miss their timeouts; those system tests (marked realtime) take turns, one at a
+# time (tests/conftest.py).
 test: lint $(VENV)/.system
-	$(BIN)/python tests/run.py
+	$(BIN)/python -m pytest -n 2 --durations=30
 
 # Outside CI (minutes, and it needs podman): the images built, the compose stack run with TLS and
 # access control, checked as an attacker would, e-stops timed, stopped (docker/deploy.py).

@@ -36,11 +36,9 @@ def _one_rig_at_a_time(
     heartbeat and the browser, and the rig holds, as it should: that would measure the machine,
     not the code. The other worker runs CPU-bound tests meanwhile, which the SCHED_FIFO loops
     pre-empt. (A lock, not ``--dist loadgroup``: on pytest 9.2 that groups nothing, silently.)
-    ``make test`` runs the realtime tests in a session of their own instead, beside the others
-    (``tests/run.py``), so that no worker waits idle for the lock; the lock is for ``pytest -n
-    2`` by hand. Outside xdist the lock's folder is ``/tmp/pytest-of-$USER`` itself, so every
-    pytest session of the user takes its turn with it: two checkouts' system tests at once
-    would starve each other the same way."""
+    Outside xdist the lock's folder is ``/tmp/pytest-of-$USER`` itself, so every pytest
+    session of the user takes its turn with it: two checkouts' system tests at once would
+    starve each other the same way."""
     if request.node.get_closest_marker("realtime") is None:
         _nice(BESIDE_NICE if os.geteuid() == 0 else 0)  # only where it can be undone
         yield
