@@ -6,6 +6,7 @@ import contextlib
 import fcntl
 import os
 import time
+import warnings
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -15,6 +16,7 @@ import pytest
 from hypothesis import HealthCheck, settings
 
 from controller.rig_model import RigModel, load_rig
+from sim.params import SimParams, load_params
 
 ROOT = Path(__file__).resolve().parent.parent
 PLANS = ROOT / "plans"
@@ -35,19 +37,37 @@ def _one_rig_at_a_time(
     tests run one at a time. Two rigs on a two-core machine starve the server's supervision
     heartbeat and the browser, and the rig holds, as it should: that would measure the machine,
     not the code. The other worker runs CPU-bound tests meanwhile, which the SCHED_FIFO loops
-    pre-empt. (A lock, not ``--dist loadgroup``: on pytest 9.2 that groups nothing, silently.)
-    Outside xdist the lock's folder is ``/tmp/pytest-of-$USER`` itself, so every pytest
-    session of the user takes its turn with it: two checkouts' system tests at once would
-    starve each other the same way."""
+    pre-empt. ``make test`` (``--dist loadgroup``) sends every realtime test to one worker
+    (:func:`pytest_collection_modifyitems`), so no worker sits waiting here for the other's;
+    a wait of over a second warns that they were split. Outside xdist the lock's folder is
+    ``/tmp/pytest-of-$USER`` itself, so every pytest session of the user takes its turn with
+    it: two checkouts' system tests at once would starve each other the same way."""
     if request.node.get_closest_marker("realtime") is None:
         _nice(BESIDE_NICE if os.geteuid() == 0 else 0)  # only where it can be undone
         yield
         return
     lock = tmp_path_factory.getbasetemp().parent / "realtime.lock"  # the workers' common parent
     with lock.open("w") as f:
+        t0 = time.monotonic()
         fcntl.flock(f, fcntl.LOCK_EX)
+        waited_s = time.monotonic() - t0
+        if waited_s > 1.0:
+            warnings.warn(
+                f"{request.node.nodeid} waited {waited_s:.0f} s for another realtime test: "
+                "run them as one group (pytest -n 2 --dist loadgroup, as make test does)",
+                stacklevel=1,
+            )
         _nice(0)
         yield
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Every ``realtime`` test in one xdist group: under ``--dist loadgroup`` they run one after
+    the other on one worker, and the other worker runs the rest (before xdist reads the groups)."""
+    for item in items:
+        if item.get_closest_marker("realtime") is not None:
+            item.add_marker(pytest.mark.xdist_group("realtime"))
 
 
 BESIDE_NICE = 10
@@ -219,6 +239,24 @@ def touchy_rig_file(path: Path) -> Path:
         text = text.replace(old, new)
     path.write_text(text)
     return path
+
+
+SOFT_ROCK_M_S = 0.5
+"""A soft rock's penetration: ten times the simulator's 3 m/min (``sim/params.toml``)."""
+
+
+def soft_rock(rig: RigModel) -> tuple[RigModel, SimParams]:
+    """``rig`` and the simulator's parameters for a rock drilled at :data:`SOFT_ROCK_M_S`, the
+    controller told so as a site tells it its rock (``expected_penetration_m_s``): the plan's
+    own holes, at their depth, with the same time around the drilling (moves, approach, the
+    feed's retract), and a tenth of the drilling. For a round whose drilling is not what it
+    tests; the prediction's error is then a larger share of the round, not a smaller one."""
+    params = load_params()
+    drill = params.rock_drill.model_copy(update={"penetration_m_s": SOFT_ROCK_M_S})
+    control = rig.control.model_copy(update={"expected_penetration_m_s": SOFT_ROCK_M_S})
+    return rig.model_copy(update={"control": control}), params.model_copy(
+        update={"rock_drill": drill}
+    )
 
 
 def short_plan(n_holes: int = 2, length_m: float = 0.8):  # type: ignore[no-untyped-def]

@@ -26,7 +26,7 @@ from controller.rig_model import DEFAULT_RIG_PATH, load_rig, parse_rig
 from jumbo.calibrate import read_survey, survey_in_process
 from sim.boom import load_boom
 from sim.params import load_params
-from tests.conftest import PLANS, shortened
+from tests.conftest import PLANS, shortened, soft_rock
 
 RIG = load_rig()
 P = load_params()
@@ -278,8 +278,9 @@ def test_a_bad_measurement_file_names_the_file_and_the_field(
 def test_the_calibrated_rig_drills_the_round_at_least_twice_as_well(surveyed) -> None:  # type: ignore[no-untyped-def]
     """The Trælen round on a smooth face, on the same machine as built and seed: the rig file's
     drawing (the paper-faithful baseline) against the calibrated rig file, and the calibrated
-    rig file without its feed's turn under load. Its holes are drilled 1 m deep, not 5: the
-    collar and the direction are set at the collar and by the feed's pose under load."""
+    rig file without its feed's turn under load. Its holes are drilled 1 m deep, not 5, in a soft
+    rock (:func:`soft_rock`): the collar and the direction are set at the collar and by the
+    feed's pose under load."""
     from controller.plans.asdrilled import validate_as_drilled
     from controller.report import build_report
     from jumbo.localround import LocalRound
@@ -295,7 +296,8 @@ def test_the_calibrated_rig_drills_the_round_at_least_twice_as_well(surveyed) ->
     plan = shortened(load_plan(PLANS / "traelen.json"), 1.0)
     e, angle = {}, {}
     for name, rig in (("drawing", RIG), ("calibrated", calibrated), ("no turn", unturned)):
-        lr = LocalRound(rig, plan, "smooth", 1, true_rig_seed=3)
+        in_soft_rock, params = soft_rock(rig)
+        lr = LocalRound(in_soft_rock, plan, "smooth", 1, params, true_rig_seed=3)
         try:
             res = lr.run()
         finally:

@@ -20,17 +20,20 @@ from controller.sequencer import HoleTarget, Phase
 from controller.timing import round_time
 from controller.wire import EventKind
 from jumbo.localround import LocalRound
-from tests.conftest import PLANS, short_plan, shortened
+from tests.conftest import PLANS, short_plan, shortened, soft_rock
 
 RIG = load_rig()
+SOFT_RIG, SOFT = soft_rock(RIG)
+"""The two rounds' drawing and simulator: a soft rock, so that they drill in minutes."""
 SETPOINT_M = RIG.control.retract_setpoint_m
 
 
 def _round(paper_faithful: bool) -> dict[str, Any]:
-    """Trælen on a rough face, seed 1; every cycle of a move watched on the simulator's truth."""
+    """Trælen on a rough face of soft rock, seed 1; every cycle of a move watched on the
+    simulator's truth."""
     plan = load_plan(PLANS / "traelen.json")
     scan = None if paper_faithful else Path(tempfile.mkdtemp()) / "scan.ply"
-    lr = LocalRound(RIG, plan, "rough", 1, scan_file=scan, paper_faithful=paper_faithful)
+    lr = LocalRound(SOFT_RIG, plan, "rough", 1, SOFT, scan_file=scan, paper_faithful=paper_faithful)
     seen: dict[str, Any] = {"move_cycles": 0, "bit_in_rock": 0, "feed_out": 0, "out_max": 0.0}
     seen |= {"settling_approach": 0, "collared_unsettled": 0, "phase": None}
 
@@ -119,7 +122,7 @@ def test_overlapped_phases_cut_the_time_around_drilling_at_no_cost_in_accuracy(
 ) -> None:
     paper, over = rounds["paper"], rounds["overlapped"]
     ratio = over["timing"].non_drilling_s_per_hole / paper["timing"].non_drilling_s_per_hole
-    # the drawing (uncalibrated): ×0.656 measured; calibrated (make round) ×0.63, README
+    # the drawing (uncalibrated), soft rock: ×0.652 measured; calibrated (bench_cycle) ×0.63, README
     assert ratio < 0.70
     assert over["mean_e"] <= paper["mean_e"]
     # drilling is the rock's: the same in both

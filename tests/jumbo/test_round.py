@@ -18,7 +18,7 @@ from controller.report import build_report
 from controller.rig_model import load_rig
 from controller.sequencer.types import Phase
 from jumbo.localround import LocalRound
-from tests.conftest import PLANS, ROOT, short_plan, shortened, touchy_rig_file
+from tests.conftest import PLANS, ROOT, short_plan, shortened, soft_rock, touchy_rig_file
 
 RIG = load_rig()
 
@@ -30,8 +30,11 @@ RIG = load_rig()
 def test_paper_round_back_to_back(
     name: str, face: str, bound_m: float, live_bound_m: float
 ) -> None:
+    """Every hole of the plan at its full depth, in a soft rock (:func:`soft_rock`: the drilling
+    a tenth of the time, the rest as in the plan's rock)."""
     plan = load_plan(PLANS / f"{name}.json")
-    lr = LocalRound(RIG, plan, face, 1)  # type: ignore[arg-type]
+    rig, params = soft_rock(RIG)
+    lr = LocalRound(rig, plan, face, 1, params)  # type: ignore[arg-type]
     try:
         res = lr.run()
     finally:
