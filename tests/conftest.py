@@ -18,6 +18,8 @@ from hypothesis import HealthCheck, settings
 from controller.rig_model import RigModel, load_rig
 from sim.params import SimParams, load_params
 
+pytest_plugins = ["tests.scheduling"]
+
 ROOT = Path(__file__).resolve().parent.parent
 PLANS = ROOT / "plans"
 
@@ -38,8 +40,8 @@ def _one_rig_at_a_time(
     heartbeat and the browser, and the rig holds, as it should: that would measure the machine,
     not the code. The other worker runs CPU-bound tests meanwhile, which the SCHED_FIFO loops
     pre-empt. ``make test`` (``--dist loadgroup``) sends every realtime test to one worker
-    (:func:`pytest_collection_modifyitems`), so no worker sits waiting here for the other's;
-    a wait of over a second warns that they were split. Outside xdist the lock's folder is
+    (``tests/scheduling.py``), so no worker sits waiting here for the other's; a wait of over
+    a second warns that they were split. Outside xdist the lock's folder is
     ``/tmp/pytest-of-$USER`` itself, so every pytest session of the user takes its turn with
     it: two checkouts' system tests at once would starve each other the same way."""
     if request.node.get_closest_marker("realtime") is None:
@@ -59,15 +61,6 @@ def _one_rig_at_a_time(
             )
         _nice(0)
         yield
-
-
-@pytest.hookimpl(tryfirst=True)
-def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
-    """Every ``realtime`` test in one xdist group: under ``--dist loadgroup`` they run one after
-    the other on one worker, and the other worker runs the rest (before xdist reads the groups)."""
-    for item in items:
-        if item.get_closest_marker("realtime") is not None:
-            item.add_marker(pytest.mark.xdist_group("realtime"))
 
 
 BESIDE_NICE = 10

@@ -8,9 +8,10 @@ from __future__ import annotations
 import tempfile
 from pathlib import Path
 
+import pytest
 import schemathesis
 from fastapi.testclient import TestClient
-from hypothesis import HealthCheck, settings
+from hypothesis import HealthCheck, given, settings
 from schemathesis.checks import not_a_server_error
 from schemathesis.specs.openapi.checks import response_schema_conformance
 
@@ -40,12 +41,30 @@ schema = schemathesis.openapi.from_asgi("/openapi.json", APP)
 CHECKS = [not_a_server_error, response_schema_conformance]
 
 
-@schema.parametrize()
-@settings(max_examples=15, deadline=None, suppress_health_check=list(HealthCheck))
-def test_no_server_error_and_responses_match_the_schema(case) -> None:  # type: ignore[no-untyped-def]
-    case.call_and_validate(checks=CHECKS)  # anonymous: 401 everywhere but login
-    if (case.method, case.path) == ("POST", "/api/auth/logout"):
-        return  # would end the session the other operations are tried with
-    response = case.call_and_validate(checks=CHECKS, headers=_headers, cookies=_cookies)
-    if case.path != "/api/auth/login":
-        assert response.status_code != 401, "the operator's session must stay valid"
+OPERATIONS = [result.ok() for result in schema.get_all_operations()]
+"""Every operation of the schema, a test of its own by its label (``GET /api/rounds``): not
+schemathesis' own parametrize, whose items all share one test id under pytest 9.2, so that
+``--dist loadgroup`` ran one of 35 (``tests/scheduling.py``)."""
+
+
+@pytest.mark.parametrize("operation", OPERATIONS, ids=lambda op: op.label)
+def test_no_server_error_and_responses_match_the_schema(operation) -> None:  # type: ignore[no-untyped-def]
+    @given(case=operation.as_strategy())
+    @settings(max_examples=15, deadline=None, suppress_health_check=list(HealthCheck))
+    def check(case) -> None:  # type: ignore[no-untyped-def]
+        case.call_and_validate(checks=CHECKS)  # anonymous: 401 everywhere but login
+        if (case.method, case.path) == ("POST", "/api/auth/logout"):
+            return  # would end the session the other operations are tried with
+        response = case.call_and_validate(checks=CHECKS, headers=_headers, cookies=_cookies)
+        if case.path != "/api/auth/login":
+            assert response.status_code != 401, "the operator's session must stay valid"
+
+    check()
+
+
+def test_every_operation_is_tried() -> None:
+    """The tests above are the operations of the app's OpenAPI document, each once."""
+    paths = APP.openapi()["paths"]
+    operations = [f"{m.upper()} {path}" for path, item in paths.items() for m in item]
+    labels = [op.label for op in OPERATIONS]
+    assert sorted(labels) == sorted(operations) and len(set(labels)) == len(labels) >= 30
