@@ -42,7 +42,8 @@ def holes_digest(holes: Sequence[Any], order: Sequence[str] | None = None) -> st
     """SHA-256 over the holes (id, collar, toe, as floats; the scanned rock's place on the axis
     and its slope where given: they set how fast the feed nears and touches the face; the
     tolerance and the registration's σ where given: the rig's verdict on each collar is judged
-    by them) in drilling order. A hole without the optional values digests as it always did."""
+    by them; the scanned facet's way down where given: the rig's collar estimate counts it) in
+    drilling order. A hole without the optional values digests as it always did."""
 
     def opt(d: dict[str, Any], *keys: str) -> list[float | None]:
         return [None if d.get(k) is None else float(d[k]) for k in keys]
@@ -52,6 +53,8 @@ def holes_digest(holes: Sequence[Any], order: Sequence[str] | None = None) -> st
         out = [d["id"], [float(v) for v in d["collar"]], [float(v) for v in d["toe"]]]
         scanned = opt(d, "rock_along_m", "slope_deg")
         held = opt(d, "tolerance_m", "registration_sigma_m")
+        if d.get("downslope") is not None:
+            return [*out, scanned, held, [float(v) for v in d["downslope"]]]
         if held != [None, None]:
             return [*out, scanned, held]
         return out if scanned == [None, None] else [*out, scanned]

@@ -8,7 +8,12 @@ of their ``s`` is where it meets it (``rock_along_m``: + beyond the planned coll
 rock). A low percentile, not the median: a knob under part of the front is met first, and an
 estimate too near only makes the feed creep sooner. The local slope is the angle
 between the axis and the normal of the plane fitted (least squares, SVD) to the points within
-``slope_radius_m``. Too few points (a hole outside the scan, a shadow): no estimate, and the
+``slope_radius_m``; its way down, across the axis, is where a front that slides on its touch
+goes (the rock pushes it along its normal ``n``, turned towards the rig)::
+
+    downslope = (n − (n·a) a) / ‖n − (n·a) a‖        (none on a facet under 2° from square)
+
+Too few points (a hole outside the scan, a shadow): no estimate, and the
 hole is approached as without a scan.
 """
 
@@ -18,10 +23,12 @@ import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from controller.errors import JumboError
+from controller.slide import MIN_SLOPE_DEG
 
 MIN_POINTS = 6
 """Fewer scanned points than this near a hole's axis give it no estimate."""
@@ -36,6 +43,9 @@ class RockAtHole:
     slope_deg: float
     """Angle between the hole's axis and the rock's normal there (0: the face square to the hole)."""
     points: int
+    downslope: tuple[float, float, float] | None = None
+    """The rig-frame unit vector, across the axis, down the facet (equation above), or ``None``
+    on a facet too square to tell (under :data:`~controller.slide.MIN_SLOPE_DEG`)."""
 
 
 def load_scan(path: Path) -> np.ndarray:
@@ -104,11 +114,22 @@ def rock_at_hole(
     along = float(np.percentile(s[near], NEAR_PERCENTILE))
     patch = points_m[(rho <= slope_radius_m) & (np.abs(s - along) <= window_m)]
     slope = math.nan
+    down: tuple[float, float, float] | None = None
     if len(patch) >= MIN_POINTS:
         centred = patch - patch.mean(axis=0)
         normal = np.linalg.svd(centred, full_matrices=False)[2][-1]
+        normal = -normal if normal @ a > 0 else normal  # out of the rock, towards the rig
         slope = math.degrees(math.acos(min(1.0, abs(float(normal @ a)))))
-    return RockAtHole(rock_along_m=along, slope_deg=slope, points=int(near.sum()))
+        across = normal - float(normal @ a) * a
+        if slope >= MIN_SLOPE_DEG:
+            x, y, z = (float(v) for v in across / np.linalg.norm(across))
+            down = (x, y, z)
+    return RockAtHole(
+        rock_along_m=along,
+        slope_deg=slope,
+        points=int(near.sum()),
+        downslope=down,
+    )
 
 
 HoleAxis = tuple[str, Sequence[float], Sequence[float]]
@@ -133,18 +154,19 @@ def scanned_rock(points_m: np.ndarray, holes: Iterable[HoleAxis]) -> dict[str, R
     return out
 
 
-def scanned_fields(at: RockAtHole | None) -> dict[str, float | None]:
+def scanned_fields(at: RockAtHole | None) -> dict[str, Any]:
     """The start command's fields of one hole (``wire.HoleIn``): both ``None`` without an
-    estimate; a slope the plane fit could not give is ``None``."""
+    estimate; a slope the plane fit could not give is ``None``; ``downslope`` where there is one."""
     if at is None:
         return {"rock_along_m": None, "slope_deg": None}
     slope = None if math.isnan(at.slope_deg) else round(at.slope_deg, 2)
-    return {"rock_along_m": round(at.rock_along_m, 4), "slope_deg": slope}
+    fields: dict[str, Any] = {"rock_along_m": round(at.rock_along_m, 4), "slope_deg": slope}
+    if at.downslope is not None:
+        fields["downslope"] = [round(v, 4) for v in at.downslope]
+    return fields
 
 
-def scan_fields(
-    points_m: np.ndarray, holes: Iterable[HoleAxis]
-) -> dict[str, dict[str, float | None]]:
+def scan_fields(points_m: np.ndarray, holes: Iterable[HoleAxis]) -> dict[str, dict[str, Any]]:
     """Every hole's start-command fields from the scan: what a console sends with the holes."""
     return {i: scanned_fields(at) for i, at in scanned_rock(points_m, holes).items()}
 

@@ -10,11 +10,12 @@ token ``alive``. A message of another version or shape is refused with a reason
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Iterable
 from enum import StrEnum
 from typing import Annotated, Any, ClassVar, Literal, TypeVar
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from controller.errors import SchemaError
 
@@ -43,6 +44,10 @@ class HoleIn(BaseModel):
     slope_deg: Annotated[float | None, Field(ge=0.0, le=90.0, allow_inf_nan=False)] = None
     """The scanned rock's slope there: the angle between the hole's axis and the rock's normal.
     On a steep facet the feed touches the rock at the contact creep (the rig file's)."""
+    downslope: Point3 | None = None
+    """The scanned facet's way down across the axis, a rig-frame unit vector
+    (``controller/facescan.py``): where a front that slides on its touch goes. It sets no motion;
+    the controller's collar estimate of a slide it kept counts it (``hole_collared.slide_m``)."""
     tolerance_m: Annotated[float | None, Field(gt=0.0, le=1.0, allow_inf_nan=False)] = None
     """The hole type's collar tolerance (``controller/tolerance.py``): the controller's verdict
     on the collar at contact is held against it. It sets no motion, but the signature covers it
@@ -51,6 +56,13 @@ class HoleIn(BaseModel):
         None
     )
     """The registration's 1σ collar error at this hole (m), counted into that verdict."""
+
+    @field_validator("downslope")
+    @classmethod
+    def _unit(cls, v: Point3 | None) -> Point3 | None:
+        if v is not None and not abs(math.hypot(*v) - 1.0) <= 0.01:
+            raise ValueError(f"downslope must be a unit vector; its length is {math.hypot(*v):.4g}")
+        return v
 
 
 class Empty(Msg):
@@ -252,6 +264,12 @@ class HoleCollared(EventData):
     """The part of ``deviation_m`` along the planned axis (+ towards the rig): the rock's."""
     e_across_m: float | None = None
     """Its distance from the planned axis: the boom's aim."""
+    slide_m: Vec3 | None = None
+    """A slide kept at this touch, as a rig-frame vector: its size from the telescope's travel,
+    its way from the scan's ``downslope`` (``None``: no slide kept, or its size or way not
+    known). The encoders never see it; ``collar_rig_m`` and the deviations above leave it out."""
+    e_slid_m: float | None = None
+    """``|planned − (collar_rig_m + slide_m)|``: the collar error with the slide counted."""
     tolerance_m: float | None = None
     verdict: Literal["within", "at risk", "out"] | None = None
     """The live tolerance check (``controller/tolerance.py``), when the hole came with its

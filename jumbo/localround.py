@@ -19,6 +19,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from controller import wire
 from controller.can.bus import CanConfig, CanPort
 from controller.control_loop import ControlLoop
 from controller.facescan import load_scan, scan_fields
@@ -158,8 +159,12 @@ class LocalRound:
         held = tolerance_fields(
             [h.type for h in plan], [self.registration_sigma_m.get(h.id) for h in plan]
         )
-        planned = [
-            HoleTarget(h.id, h.collar, h.toe, **scanned.get(h.id, {}), **tol)
+        planned = [  # as a console's start sends them, through the message's own checks
+            HoleTarget.of(
+                wire.HoleIn.model_validate(
+                    {"id": h.id, "collar": h.collar, "toe": h.toe, **scanned.get(h.id, {}), **tol}
+                )
+            )
             for h, tol in zip(plan, held, strict=True)
         ]
         holes = planned if holes is None else holes

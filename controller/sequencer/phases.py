@@ -74,10 +74,16 @@ def collared(
 
         d = planned − front,   e_along = d · â,   e_across = ‖d − e_along â‖
 
-    ``slid``: a slide kept at this touch (``controller/slide.py``). The encoders do not see it,
-    nor its direction: a ``within`` it could take past the tolerance is ``at risk``."""
+    ``slid``: a slide kept at this touch (``controller/slide.py``). The encoders do not see it:
+    a ``within`` it could take past the tolerance is ``at risk``. With its size and the scan's
+    way down the facet ``û`` it is the vector ``s û`` (``slide_m``), and the collar error with it
+    ``e_slid = ‖planned − (front + s û)‖``; the verdict does not lean on that estimate."""
     d = np.array(hole.collar_m) - front_m
     e = float(np.linalg.norm(d))
+    slide = e_slid = None
+    if slid is not None and slid.lateral_m is not None and hole.downslope is not None:
+        slide = slid.lateral_m * np.asarray(hole.downslope, dtype=np.float64)
+        e_slid = float(np.linalg.norm(d - slide))
     along, across = along_across(d, hole.collar_m, hole.toe_m)
     verdict: Verdict | None = None
     why = ""
@@ -85,6 +91,8 @@ def collared(
         verdict, why = verdict_at_contact(e, along, hole.tolerance_m, hole.registration_sigma_m)
         if slid is not None and verdict == "within":
             verdict, why = kept_slide_verdict(e, hole.tolerance_m, hole.registration_sigma_m, slid)
+        if e_slid is not None:
+            why += f"; with the slide placed down the scanned facet, about {e_slid * 1e3:.0f} mm"
     return wire.HoleCollared(
         hole=hole.id,
         collar_rig_m=wire.vec3(front_m),
@@ -93,6 +101,8 @@ def collared(
         feeder_telescope_m=q7_m,
         e_along_m=along,
         e_across_m=across,
+        slide_m=None if slide is None else wire.vec3(slide),
+        e_slid_m=e_slid,
         tolerance_m=hole.tolerance_m,
         verdict=verdict,
         reason=why,

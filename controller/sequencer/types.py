@@ -101,6 +101,8 @@ class HoleTarget:
     """The hole type's collar tolerance, for the verdict at contact (``controller/tolerance.py``)."""
     registration_sigma_m: float | None = None
     """The registration's 1σ collar error at the hole."""
+    downslope: tuple[float, float, float] | None = None
+    """The scanned facet's way down across the axis (rig frame, unit), or ``None``."""
 
     @classmethod
     def of(cls, h: wire.HoleIn) -> HoleTarget:
@@ -112,6 +114,7 @@ class HoleTarget:
             h.slope_deg,
             h.tolerance_m,
             h.registration_sigma_m,
+            h.downslope,
         )
 
     def to_wire(self) -> wire.HoleIn:
@@ -123,6 +126,7 @@ class HoleTarget:
             slope_deg=self.slope_deg,
             tolerance_m=self.tolerance_m,
             registration_sigma_m=self.registration_sigma_m,
+            downslope=self.downslope,
         )
 
     @property

@@ -339,3 +339,22 @@ def test_the_signature_covers_the_tolerance_the_rig_judges_each_collar_by() -> N
     assert not r.ok and "holes" in r.reason and h.seq.round_id is None
     r = h.handle("start", wire.StartCmd(round_id="R1", holes=held, approval=signed), _fb(), 0.0)
     assert r.ok and h.seq.holes[0].tolerance_m == 0.03
+
+
+def test_the_signature_covers_the_facets_way_down_and_the_rig_takes_only_a_unit_vector() -> None:
+    """The scanned facet's way down sets the rig's estimate of a kept slide's collar: another
+    one than was signed is refused; holes without it digest as before; a vector that is not a
+    unit one is refused by the message itself, naming the field."""
+    down = tuple(h.model_copy(update={"downslope": (0.0, 0.6, -0.8)}) for h in HOLES)
+    other = (down[0].model_copy(update={"downslope": (0.0, -0.6, -0.8)}), *down[1:])
+    assert len({holes_digest(HOLES), holes_digest(down), holes_digest(other)}) == 3
+    as_lists = [{**h.model_dump(), "downslope": [0, 0.6, -0.8]} for h in HOLES]  # as JSON has it
+    assert holes_digest(as_lists) == holes_digest(down)
+    signed = sign(KEY, "start", "r1", "R1", "olga", NOW, holes_digest(down))
+    h = _handler()
+    r = h.handle("start", wire.StartCmd(round_id="R1", holes=other, approval=signed), _fb(), 0.0)
+    assert not r.ok and "holes" in r.reason and h.seq.round_id is None
+    r = h.handle("start", wire.StartCmd(round_id="R1", holes=down, approval=signed), _fb(), 0.0)
+    assert r.ok and h.seq.holes[0].downslope == (0.0, 0.6, -0.8)
+    with pytest.raises(ValueError, match="downslope must be a unit vector; its length is 2"):
+        HOLES[0].model_validate({**HOLES[0].model_dump(), "downslope": [0.0, 2.0, 0.0]})

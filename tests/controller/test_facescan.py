@@ -63,6 +63,30 @@ def test_the_rock_on_the_axis_and_its_slope_are_found_on_any_plane(
     assert abs(at.slope_deg - tilt) < 4.0
 
 
+@settings(max_examples=60, deadline=None)
+@given(
+    tilt=st.floats(8.0, 40.0),
+    azimuth=st.floats(0.0, 360.0),
+    seed=st.integers(0, 2**16),
+)
+def test_the_way_down_the_facet_is_found_on_any_tilted_plane(
+    tilt: float, azimuth: float, seed: int
+) -> None:
+    """Across the axis, down the plane: where a front that slides on it goes. Its error is the
+    normal's (under the 4° of the slope) seen across the axis: at most asin(sin 4° / sin tilt)."""
+    pts = _plane_points(0.0, tilt, azimuth, 0.005, seed)
+    at = rock_at_hole(pts, COLLAR, COLLAR + 4.0 * AXIS)
+    assert at is not None and at.downslope is not None
+    a = math.radians(azimuth)
+    down = -np.array([0.0, math.cos(a), math.sin(a)])  # the plane's normal out of the rock, across
+    got = np.array(at.downslope)
+    assert abs(np.linalg.norm(got) - 1.0) < 1e-9 and abs(got @ AXIS) < 1e-9
+    bound = math.degrees(
+        math.asin(min(1.0, math.sin(math.radians(4.0)) / math.sin(math.radians(tilt))))
+    )
+    assert math.degrees(math.acos(min(1.0, float(got @ down)))) <= bound
+
+
 def test_a_hole_outside_the_scan_has_no_estimate() -> None:
     pts = _plane_points(0.0, 0.0, 0.0, 0.005, 1) + np.array([0.0, 5.0, 0.0])  # 5 m aside
     assert rock_at_hole(pts, COLLAR, COLLAR + 4.0 * AXIS) is None

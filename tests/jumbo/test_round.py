@@ -430,3 +430,45 @@ def test_a_touch_the_controller_sees_late_is_measured_from_where_it_happened(
         slid[kind.__name__] = firsts
     ids = {h.id for h in plan.holes}
     assert slid == {"LocalRound": ids, "_StalledAtTouch": ids}, slid
+
+
+def test_a_kept_slide_is_placed_by_the_scans_way_down_the_facet(tmp_path: Path) -> None:
+    """A slide the rig keeps (drills from where the front slid to) is a vector in its
+    ``hole_collared``: its size from the telescope's travel, its way from the scan's facet.
+    Against the simulator's truth (the slide it gave at that touch), on Trælen's rough face of
+    seed 2 (the machine as drawn, 1 m holes, soft rock), the three kept slides of 6.8-13.0 mm are
+    placed within 0.9-5.7 mm; leaving them out, as the encoders do, misses by the whole slide.
+    Not always so: on seed 3 the scan's 10 cm plane spans two facets and the estimate of an
+    8.2 mm slide is 12.5 mm off, which is why the verdict does not lean on it (README)."""
+    rig, params = soft_rock(RIG)
+    plan = shortened(load_plan(PLANS / "traelen.json"), 1.0)
+    lr = LocalRound(rig, plan, "rough", 2, params, true_rig_seed=None, scan_file=tmp_path / "s.ply")
+    slides: list[np.ndarray] = []  # the truth: the slide at each touch, in order
+    give = lr.sim._slip_on_contact
+
+    def kept_truth(nrm: np.ndarray, v: float) -> None:
+        give(nrm, v)
+        slides.append(lr.sim._slip.copy())
+
+    lr.sim._slip_on_contact = kept_truth  # type: ignore[method-assign]
+    try:
+        res = lr.run()
+    finally:
+        lr.close()
+    assert res.status == "done" and res.skipped == []
+    truth, placed = [], []
+    touch = 0
+    for e in res.events:
+        if e["kind"] == "hole_slid" and e["action"] == "recollar":
+            touch += 1  # that touch is not the one drilled from
+        elif e["kind"] == "hole_collared":
+            if e["slide_m"] is not None:
+                truth.append(slides[touch])
+                placed.append(np.array(e["slide_m"]))
+                d = np.array(e["deviation_m"]) - placed[-1]
+                assert e["e_slid_m"] == pytest.approx(float(np.linalg.norm(d)))
+                assert "with the slide placed down the scanned facet, about" in e["reason"]
+            touch += 1
+    assert len(truth) >= 2 and touch == len(slides)
+    missed = sum(float(np.linalg.norm(t - p)) for t, p in zip(truth, placed, strict=True))
+    assert missed < 0.5 * sum(float(np.linalg.norm(t)) for t in truth), (truth, placed)
