@@ -55,8 +55,9 @@ def _one_rig_at_a_time(
         waited_s = time.monotonic() - t0
         if waited_s > 1.0:
             warnings.warn(
-                f"{request.node.nodeid} waited {waited_s:.0f} s for another realtime test: "
-                "run them as one group (pytest -n 2 --dist loadgroup, as make test does)",
+                f"{request.node.nodeid} waited {waited_s:.0f} s for another realtime test: of "
+                "this session's other worker (run them as one group: pytest -n 2 --dist "
+                "loadgroup, as make test does), or of another session run without xdist",
                 stacklevel=1,
             )
         _nice(0)
@@ -234,15 +235,17 @@ def touchy_rig_file(path: Path) -> Path:
     return path
 
 
-SOFT_ROCK_M_S = 0.5
-"""A soft rock's penetration: ten times the simulator's 3 m/min (``sim/params.toml``)."""
+SOFT_ROCK_M_S = 0.25
+"""A soft rock's penetration: five times the simulator's 3 m/min (``sim/params.toml``), and half
+the carriage's 0.5 m/s in air, so that the rock, not the carriage, still sets the drilling
+speed (at 0.5 m/s it would be air: the depth then overshot by 7.5 mm, a cycle's travel)."""
 
 
 def soft_rock(rig: RigModel) -> tuple[RigModel, SimParams]:
     """``rig`` and the simulator's parameters for a rock drilled at :data:`SOFT_ROCK_M_S`, the
     controller told so as a site tells it its rock (``expected_penetration_m_s``): the plan's
     own holes, at their depth, with the same time around the drilling (moves, approach, the
-    feed's retract), and a tenth of the drilling. For a round whose drilling is not what it
+    feed's retract), and a fifth of the drilling. For a round whose drilling is not what it
     tests; the prediction's error is then a larger share of the round, not a smaller one."""
     params = load_params()
     drill = params.rock_drill.model_copy(update={"penetration_m_s": SOFT_ROCK_M_S})

@@ -122,7 +122,7 @@ def test_overlapped_phases_cut_the_time_around_drilling_at_no_cost_in_accuracy(
 ) -> None:
     paper, over = rounds["paper"], rounds["overlapped"]
     ratio = over["timing"].non_drilling_s_per_hole / paper["timing"].non_drilling_s_per_hole
-    # the drawing (uncalibrated), soft rock: ×0.652 measured; calibrated (bench_cycle) ×0.63, README
+    # the drawing (uncalibrated), soft rock: ×0.653 measured; calibrated (bench_cycle) ×0.63, README
     assert ratio < 0.70
     assert over["mean_e"] <= paper["mean_e"]
     # drilling is the rock's: the same in both

@@ -12,6 +12,8 @@ import numpy as np
 import pytest
 from sqlalchemy import func, select
 
+from controller import wire
+from controller.approval import holes_digest
 from controller.facescan import load_scan, scan_fields
 from controller.plans import load_plan
 from controller.rig_model import load_rig
@@ -88,6 +90,11 @@ def test_a_rig_frame_scan_reaches_the_rig_with_the_holes_and_voids_the_approval(
         for sent in rig.start_holes:
             assert sent["rock_along_m"] == expected[sent["id"]]["rock_along_m"]
             assert sent["slope_deg"] == expected[sent["id"]]["slope_deg"]
+            assert sent.get("downslope") == expected[sent["id"]].get("downslope")
+        assert any(sent.get("downslope") for sent in rig.start_holes)
+        # the rig digests the holes as its messages, the server digested them as it stored them
+        as_read = [wire.HoleIn.model_validate(sent) for sent in rig.start_holes]
+        assert holes_digest(as_read) == holes_digest(rig.start_holes)
         # once the round has started, its scan is what it was
         r = c.post(f"/api/rounds/{rid}/face-scan", files=files, headers=h)
         assert r.status_code == 409 and _scans(srv) == 1

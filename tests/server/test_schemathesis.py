@@ -12,6 +12,8 @@ import pytest
 import schemathesis
 from fastapi.testclient import TestClient
 from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from schemathesis import GenerationMode
 from schemathesis.checks import not_a_server_error
 from schemathesis.specs.openapi.checks import response_schema_conformance
 
@@ -49,8 +51,21 @@ schemathesis' own parametrize, whose items all share one test id under pytest 9.
 
 @pytest.mark.parametrize("operation", OPERATIONS, ids=lambda op: op.label)
 def test_no_server_error_and_responses_match_the_schema(operation) -> None:  # type: ignore[no-untyped-def]
-    @given(case=operation.as_strategy())
-    @settings(max_examples=15, deadline=None, suppress_health_check=list(HealthCheck))
+    """Requests that fit the schema and, as schemathesis' own parametrize drew them too,
+    requests that do not: malformed bodies, wrong types, values out of their bounds (none for
+    an operation that takes no input: those draws are rejected, the fitting ones stay)."""
+    cases = st.one_of(
+        operation.as_strategy(generation_mode=GenerationMode.POSITIVE),
+        operation.as_strategy(generation_mode=GenerationMode.NEGATIVE),
+    )
+
+    @given(case=cases)
+    @settings(
+        max_examples=15,
+        deadline=None,
+        suppress_health_check=list(HealthCheck),
+        database=None,  # one inner function for every operation: no replay across them
+    )
     def check(case) -> None:  # type: ignore[no-untyped-def]
         case.call_and_validate(checks=CHECKS)  # anonymous: 401 everywhere but login
         if (case.method, case.path) == ("POST", "/api/auth/logout"):
