@@ -55,7 +55,7 @@ lint: $(VENV)/.test
 # Every test: lint, type check, then pytest on two workers; the rig-side loops of the real-time
 # system tests run at SCHED_FIFO (controller/rt_priority.py), so the CPU-bound tests beside them do
 # not make them miss their timeouts; those system tests (marked realtime) run one at a time, all
-# on one worker (--dist loadgroup; tests/conftest.py), the other worker running the rest.
+# on one worker (--dist loadgroup; tests/scheduling.py), the other worker running the rest.
 test: lint $(VENV)/.system
 	$(BIN)/python -m pytest -n 2 --dist loadgroup --durations=30
 

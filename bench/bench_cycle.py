@@ -122,10 +122,7 @@ def main() -> int:
         face = plan_to_rig(
             load_plan("plans/face-demo.json"), registration("plans/face-demo-survey.json", rig)
         )
-        p = load_params()
-        soft = p.rock_drill.model_copy(update={"penetration_m_s": 0.5})
-        soft_rock = p.model_copy(update={"rock_drill": soft})
-        plans.append(("face-demo (soft rock)", face, soft_rock, "rough"))
+        plans.append(("face-demo (soft rock)", face, load_params().in_rock(0.5), "rough"))
     print(f"rig: {rig.name}{' calibrated' if rig.calibration else ' (drawing)'}")
     for name, plan, params, surface in plans:
         print(f"{name}, {len(plan.holes)} holes, {surface} face")

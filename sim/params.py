@@ -89,6 +89,12 @@ class SimParams(_M):
     survey: Survey
     safety: Safety
 
+    def in_rock(self, penetration_m_s: float) -> SimParams:
+        """The same machine in another rock: the rock drill's penetration set (soft rock for
+        demos, browser tests and the rounds whose test is not the drilling)."""
+        drill = self.rock_drill.model_copy(update={"penetration_m_s": penetration_m_s})
+        return self.model_copy(update={"rock_drill": drill})
+
 
 def load_params(path: str | Path | None = None) -> SimParams:
     return SimParams.model_validate(

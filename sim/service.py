@@ -67,8 +67,7 @@ def run(
 ) -> None:
     params = load_params()
     if cfg.penetration_m_s is not None:
-        drill = params.rock_drill.model_copy(update={"penetration_m_s": cfg.penetration_m_s})
-        params = params.model_copy(update={"rock_drill": drill})
+        params = params.in_rock(cfg.penetration_m_s)
     ids, collars, toes = _plan_points(cfg.plan)
     rock = build_face(collars, toes, cfg.face, params.face, cfg.seed)
     rig = SimRig(

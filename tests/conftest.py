@@ -41,8 +41,8 @@ def _one_rig_at_a_time(
     not the code. The other worker runs CPU-bound tests meanwhile, which the SCHED_FIFO loops
     pre-empt. ``make test`` (``--dist loadgroup``) sends every realtime test to one worker
     (``tests/scheduling.py``), so no worker sits waiting here for the other's; a wait of over
-    a second warns that they were split. Outside xdist the lock's folder is
-    ``/tmp/pytest-of-$USER`` itself, so every pytest session of the user takes its turn with
+    a second warns. Under xdist the lock's folder is the session's own; outside xdist it is
+    ``/tmp/pytest-of-$USER`` itself, so every such pytest session of the user takes its turn with
     it: two checkouts' system tests at once would starve each other the same way."""
     if request.node.get_closest_marker("realtime") is None:
         _nice(BESIDE_NICE if os.geteuid() == 0 else 0)  # only where it can be undone
@@ -247,12 +247,8 @@ def soft_rock(rig: RigModel) -> tuple[RigModel, SimParams]:
     own holes, at their depth, with the same time around the drilling (moves, approach, the
     feed's retract), and a fifth of the drilling. For a round whose drilling is not what it
     tests; the prediction's error is then a larger share of the round, not a smaller one."""
-    params = load_params()
-    drill = params.rock_drill.model_copy(update={"penetration_m_s": SOFT_ROCK_M_S})
     control = rig.control.model_copy(update={"expected_penetration_m_s": SOFT_ROCK_M_S})
-    return rig.model_copy(update={"control": control}), params.model_copy(
-        update={"rock_drill": drill}
-    )
+    return rig.model_copy(update={"control": control}), load_params().in_rock(SOFT_ROCK_M_S)
 
 
 def short_plan(n_holes: int = 2, length_m: float = 0.8):  # type: ignore[no-untyped-def]

@@ -57,11 +57,7 @@ class Rig:
     machine steps and reports, the sequencer ticks, the valves go back to the machine."""
 
     def __init__(self, journal: Path) -> None:
-        params = load_params()
-        # Soft rock, so a few seconds of run_on reach collaring and drilling.
-        params = params.model_copy(
-            update={"rock_drill": params.rock_drill.model_copy(update={"penetration_m_s": 0.4})}
-        )
+        params = load_params().in_rock(0.4)  # soft: a few seconds of run_on collar and drill
         collars, toes = PLAN.collars_m(), PLAN.toes_m()
         [reach] = check_holes(RIG, ["1"], collars[:1], toes[:1])
         q0 = np.array([*(np.array(reach.joints) - 0.01), 0.0])  # parked near the first hole

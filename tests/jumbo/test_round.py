@@ -31,7 +31,7 @@ def test_paper_round_back_to_back(
     name: str, face: str, bound_m: float, live_bound_m: float
 ) -> None:
     """Every hole of the plan at its full depth, in a soft rock (:func:`soft_rock`: the drilling
-    a tenth of the time, the rest as in the plan's rock)."""
+    a fifth of the time, the rest as in the plan's rock)."""
     plan = load_plan(PLANS / f"{name}.json")
     rig, params = soft_rock(RIG)
     lr = LocalRound(rig, plan, face, 1, params)  # type: ignore[arg-type]
