@@ -2,11 +2,15 @@
 
 For a hole from collar ``c`` to toe ``t``, axis ``a = (t − c)/|t − c|``, each scanned point
 ``p`` has an along-axis coordinate ``s = (p − c)·a`` and a distance from the axis
-``ρ = |(p − c) − s a|``. The points within ``radius_m`` of the axis (the feeder front's
-footprint) and ``window_m`` of the collar are the rock the front will meet; the 20th percentile
-of their ``s`` is where it meets it (``rock_along_m``: + beyond the planned collar, into the
-rock). A low percentile, not the median: a knob under part of the front is met first, and an
-estimate too near only makes the feed creep sooner. The local slope is the angle
+``ρ = |(p − c) − s a|``. The points within ``radius_m`` of the axis and ``window_m`` of the
+collar are the rock about the axis. The front meets the rock on the axis (its spike), so the
+plane fitted to those points (centroid ``m``, normal ``n``) is taken where the axis crosses it,
+less a margin (``rock_along_m``: + beyond the planned collar, into the rock)::
+
+    rock_along = clip((m − c)·n / (a·n), min s, max s) − NEAR_MARGIN_M
+
+(the points' median where the plane is within 11.5° of the axis). The margin leans the estimate
+near, as an estimate too near only makes the feed creep sooner. The local slope is the angle
 between the axis and the normal of the plane fitted (least squares, SVD) to the points within
 ``slope_radius_m``; its way down, across the axis, is where a front that slides on its touch
 goes (the rock pushes it along its normal ``n``, turned towards the rig)::
@@ -32,8 +36,16 @@ from controller.slide import MIN_SLOPE_DEG
 
 MIN_POINTS = 6
 """Fewer scanned points than this near a hole's axis give it no estimate."""
-NEAR_PERCENTILE = 20.0
-"""Which of the points on the axis is taken as the rock: the nearest fifth, not the middle."""
+NEAR_MARGIN_M = 0.003
+"""How much nearer than the plane on the axis the rock is taken. Against the simulator's rock
+(Trælen rough, seeds 1-40, 280 holes) the plane on the axis is 0.0 mm off on the mean, 2.5 mm
+1σ, and up to 11.6 mm beyond the rock; less 3 mm, 1 % of the steep holes' rock is more than
+4 mm nearer than it says and the worst 8.6 mm, as with the 20th percentile of the same points
+taken before (which leaned 6.4 mm near on the mean where this leans 3: the feed crept 3 mm
+more on every steep facet)."""
+PARALLEL_COS = 0.2
+"""A plane within 11.5° of the axis (``|n·a| < 0.2``) crosses it too far off to tell; the
+points' median stands in."""
 
 
 @dataclass(frozen=True)
@@ -111,7 +123,7 @@ def rock_at_hole(
     near = (rho <= radius_m) & (np.abs(s) <= window_m)
     if int(near.sum()) < MIN_POINTS:
         return None
-    along = float(np.percentile(s[near], NEAR_PERCENTILE))
+    along = _on_axis(points_m[near], s[near], c, a) - NEAR_MARGIN_M
     patch = points_m[(rho <= slope_radius_m) & (np.abs(s - along) <= window_m)]
     slope = math.nan
     down: tuple[float, float, float] | None = None
@@ -130,6 +142,17 @@ def rock_at_hole(
         points=int(near.sum()),
         downslope=down,
     )
+
+
+def _on_axis(points_m: np.ndarray, s: np.ndarray, c: np.ndarray, a: np.ndarray) -> float:
+    """Where the plane fitted to ``points_m`` crosses the axis ``c + s a``, within the points'
+    ``s`` (equation above); their median where the plane is nearly along the axis."""
+    m = points_m.mean(axis=0)
+    n = np.linalg.svd(points_m - m, full_matrices=False)[2][-1]
+    across = float(n @ a)
+    if abs(across) < PARALLEL_COS:
+        return float(np.median(s))
+    return float(np.clip(float(n @ (m - c)) / across, s.min(), s.max()))
 
 
 HoleAxis = tuple[str, Sequence[float], Sequence[float]]

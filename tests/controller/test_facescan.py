@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from controller.errors import JumboError, RoundError
-from controller.facescan import load_scan, rock_at_hole, scanned_rock
+from controller.facescan import NEAR_MARGIN_M, load_scan, rock_at_hole, scanned_rock
 from controller.plans import load_plan
 from controller.rig_model import load_rig
 from controller.sequencer import HoleTarget, Sequencer
@@ -57,9 +57,9 @@ def test_the_rock_on_the_axis_and_its_slope_are_found_on_any_plane(
     at = rock_at_hole(pts, COLLAR, COLLAR + 4.0 * AXIS)
     assert at is not None and at.points >= 6
     # never farther than the rock beyond the noise (the feed would run fast into it); nearer by
-    # at most the footprint's spread on a tilted plane, 5 cm·tan(tilt), and twice the noise
+    # the margin and at most 8 mm more, whatever the tilt (3000 planes: -8.2 to +3.5 mm)
     assert at.rock_along_m <= offset + 0.004
-    assert at.rock_along_m >= offset - 0.010 - 0.05 * math.tan(math.radians(tilt))
+    assert at.rock_along_m >= offset - NEAR_MARGIN_M - 0.008
     assert abs(at.slope_deg - tilt) < 4.0
 
 
@@ -85,6 +85,33 @@ def test_the_way_down_the_facet_is_found_on_any_tilted_plane(
         math.asin(min(1.0, math.sin(math.radians(4.0)) / math.sin(math.radians(tilt))))
     )
     assert math.degrees(math.acos(min(1.0, float(got @ down)))) <= bound
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    points=st.lists(
+        st.tuples(*[st.floats(-0.06, 0.06, allow_subnormal=False)] * 3), min_size=6, max_size=40
+    ),
+    flat=st.sampled_from([None, 0, 1, 2]),
+)
+def test_any_points_about_the_axis_give_a_rock_among_them(
+    points: list[tuple[float, float, float]], flat: int | None
+) -> None:
+    """Whatever the points near the axis (coincident, on a line, in a plane along the axis, or
+    scattered), the rock is a number among their places along the axis, less the margin."""
+    rel = np.array(points)
+    if flat is not None:
+        rel[:, flat] = 0.0  # every point in one plane through the axis, or square to it
+    pts = COLLAR + rel
+    at = rock_at_hole(pts, COLLAR, COLLAR + 4.0 * AXIS)
+    seen = pts - COLLAR  # as the estimate sees them, rounded by the frame's offset
+    near = np.linalg.norm(seen[:, 1:], axis=1) <= 0.05
+    if near.sum() < 6:
+        assert at is None
+        return
+    assert at is not None and math.isfinite(at.rock_along_m)
+    s = seen[near, 0]
+    assert s.min() - NEAR_MARGIN_M - 1e-12 <= at.rock_along_m <= s.max() - NEAR_MARGIN_M + 1e-12
 
 
 def test_a_hole_outside_the_scan_has_no_estimate() -> None:
@@ -113,29 +140,37 @@ def test_a_bad_scan_file_is_refused_with_its_name(
 
 
 def test_the_simulated_scan_puts_the_rock_where_the_simulators_rock_is(tmp_path: Path) -> None:
-    """Through the file only: the controller's estimate of every Trælen hole on the rough face
-    against the simulator's own rock (a ray along each hole's axis)."""
+    """Through the file only: the controller's estimate of every Trælen hole on the rough face,
+    seeds 1-5, against the simulator's own rock (a ray along each hole's axis). Each within 1 cm
+    nearer and 5 mm farther (the 20th percentile of the same points, the estimate before, was
+    up to 16.7 mm nearer), and on the mean nearer by about the margin (measured 2.8 mm; the
+    percentile's 4.5)."""
     plan = load_plan(ROOT / "plans" / "traelen.json")
     p = load_params()
-    rock = build_face(plan.collars_m(), plan.toes_m(), "rough", p.face, 1)
-    path = write_scan(
-        tmp_path / "scan.ply",
-        face_scan(rock, p.survey.scan_spacing_m, p.survey.scan_noise_sigma_m, 1),
-    )
-    along = scanned_rock(load_scan(path), [(h.id, h.collar, h.toe) for h in plan.holes])
-    for h in plan.holes:
-        c, t = np.array(h.collar), np.array(h.toe)
-        a = (t - c) / np.linalg.norm(t - c)
-        hit = rock.hit(c - a, a)
-        assert hit is not None
-        true_along = hit[0] - 1.0
-        at = along[h.id]
-        assert at is not None and -0.02 < at.rock_along_m - true_along < 0.005, (
-            h.id,
-            at,
-            true_along,
+    leans = []
+    for seed in range(1, 6):
+        rock = build_face(plan.collars_m(), plan.toes_m(), "rough", p.face, seed)
+        path = write_scan(
+            tmp_path / f"scan-{seed}.ply",
+            face_scan(rock, p.survey.scan_spacing_m, p.survey.scan_noise_sigma_m, seed),
         )
-        assert 0.0 <= at.slope_deg < 60.0
+        along = scanned_rock(load_scan(path), [(h.id, h.collar, h.toe) for h in plan.holes])
+        for h in plan.holes:
+            c, t = np.array(h.collar), np.array(h.toe)
+            a = (t - c) / np.linalg.norm(t - c)
+            hit = rock.hit(c - a, a)
+            assert hit is not None
+            true_along = hit[0] - 1.0
+            at = along[h.id]
+            assert at is not None and -0.01 < at.rock_along_m - true_along < 0.005, (
+                seed,
+                h.id,
+                at,
+                true_along,
+            )
+            assert 0.0 <= at.slope_deg < 60.0
+            leans.append(at.rock_along_m - true_along)
+    assert -0.004 < float(np.mean(leans)) < -0.001, np.mean(leans)
 
 
 @pytest.mark.parametrize(
