@@ -4,13 +4,16 @@ For a hole from collar ``c`` to toe ``t``, axis ``a = (t − c)/|t − c|``, eac
 ``p`` has an along-axis coordinate ``s = (p − c)·a`` and a distance from the axis
 ``ρ = |(p − c) − s a|``. The points within ``radius_m`` of the axis and ``window_m`` of the
 collar are the rock about the axis. The front meets the rock on the axis (its spike), so the
-plane fitted to those points (centroid ``m``, normal ``n``) is taken where the axis crosses it,
-less a margin (``rock_along_m``: + beyond the planned collar, into the rock)::
+rock there is the plane fitted to those points along the axis, where it crosses it, less a
+margin (``rock_along_m``: + beyond the planned collar, into the rock)::
 
-    rock_along = clip((m − c)·n / (a·n), min s, max s) − NEAR_MARGIN_M
+    s = s0 + g·w          least squares, w = (p − c) − s a (each point's place across the axis)
+    rock_along = min(clip(s0, min s, max s), median s + MEDIAN_CAP_M) − NEAR_MARGIN_M
 
-(the points' median where the plane is within 11.5° of the axis). The margin leans the estimate
-near, as an estimate too near only makes the feed creep sooner. The local slope is the angle
+fitted again after each trim of the points beyond it by more than three robust σ (returns from
+a crack or a socket; points in front, dust or a knob, are kept, as they only bring it nearer),
+and the points' median where they span no plane. The margin leans the estimate near, as an
+estimate too near only makes the feed creep sooner. The local slope is the angle
 between the axis and the normal of the plane fitted (least squares, SVD) to the points within
 ``slope_radius_m``; its way down, across the axis, is where a front that slides on its touch
 goes (the rock pushes it along its normal ``n``, turned towards the rig)::
@@ -38,14 +41,24 @@ MIN_POINTS = 6
 """Fewer scanned points than this near a hole's axis give it no estimate."""
 NEAR_MARGIN_M = 0.003
 """How much nearer than the plane on the axis the rock is taken. Against the simulator's rock
-(Trælen rough, seeds 1-40, 280 holes) the plane on the axis is 0.0 mm off on the mean, 2.5 mm
-1σ, and up to 11.6 mm beyond the rock; less 3 mm, 1 % of the steep holes' rock is more than
-4 mm nearer than it says and the worst 8.6 mm, as with the 20th percentile of the same points
-taken before (which leaned 6.4 mm near on the mean where this leans 3: the feed crept 3 mm
-more on every steep facet)."""
-PARALLEL_COS = 0.2
-"""A plane within 11.5° of the axis (``|n·a| < 0.2``) crosses it too far off to tell; the
-points' median stands in."""
+(Trælen rough, seeds 1-40, 278 holes with an estimate) the estimate is 3.3 mm near on the
+mean and 2 holes' rock (0.7 %) is more than 4 mm nearer than it says, the worst 8.7 mm. The
+20th percentile of the same points, the estimate before, had the same tail (2 holes, 8.6 mm)
+but leaned 5.6 mm near on the mean (6.4 mm on the steep facets, where the feed creeps): its
+footprint's near side, not the axis. With one or two stray returns 10 cm beyond the rock at
+every hole the tail is the same; with three, 5 cm beyond, 11 holes more than 4 mm and the
+worst 14.9 mm (the percentile: 5, 8.6 mm)."""
+TRIM_PASSES = 3
+"""Fits of the plane, each after trimming the points beyond the last one."""
+TRIM_SIGMAS = 3.0
+"""A point beyond the plane by more than this many robust σ (``MAD_TO_SIGMA`` × the median
+absolute residual, at least ``TRIM_FLOOR_M``) is left out: a return from a crack or a socket.
+Points in front of it (dust, a knob) are kept, as they only bring the estimate nearer."""
+MAD_TO_SIGMA = 1.4826
+TRIM_FLOOR_M = 0.003
+MEDIAN_CAP_M = 0.003
+"""Never beyond the points' median by more than this: where the trimming keeps bad points, the
+median still holds while fewer than half of them are bad."""
 
 
 @dataclass(frozen=True)
@@ -97,12 +110,24 @@ def _points(loaded: object, source: str) -> np.ndarray:
     points = np.asarray(getattr(loaded, "vertices", ()), dtype=np.float64).reshape(-1, 3)
     if len(points) == 0:
         raise JumboError(f"{source}: a face scan needs x, y, z points; it has none")
-    bad = int((~np.isfinite(points).all(axis=1)).sum())
+    return within_reach(points, source)
+
+
+MAX_COORDINATE_M = 1.0e5
+"""A scan's coordinates are metres of a site: beyond 100 km from its origin a point is no
+face's (and squared, as distances are, it would overflow a float)."""
+
+
+def within_reach(points_m: np.ndarray, source: str) -> np.ndarray:
+    """``points_m`` when every point is finite and within :data:`MAX_COORDINATE_M` of the
+    origin in each coordinate; :class:`JumboError` naming ``source`` and how many are not."""
+    bad = int((~(np.abs(points_m) <= MAX_COORDINATE_M).all(axis=1)).sum())
     if bad:
         raise JumboError(
-            f"{source}: a face scan needs finite x, y, z points; {bad} of its {len(points)} are not"
+            f"{source}: a face scan needs finite x, y, z points within "
+            f"{MAX_COORDINATE_M:.0f} m of its origin; {bad} of its {len(points_m)} are not"
         )
-    return points
+    return points_m
 
 
 def rock_at_hole(
@@ -145,14 +170,28 @@ def rock_at_hole(
 
 
 def _on_axis(points_m: np.ndarray, s: np.ndarray, c: np.ndarray, a: np.ndarray) -> float:
-    """Where the plane fitted to ``points_m`` crosses the axis ``c + s a``, within the points'
-    ``s`` (equation above); their median where the plane is nearly along the axis."""
-    m = points_m.mean(axis=0)
-    n = np.linalg.svd(points_m - m, full_matrices=False)[2][-1]
-    across = float(n @ a)
-    if abs(across) < PARALLEL_COS:
-        return float(np.median(s))
-    return float(np.clip(float(n @ (m - c)) / across, s.min(), s.max()))
+    """The rock's place on the axis (equation above): ``s0`` of the plane ``s = s0 + g·w``
+    fitted along the axis to the points left after those beyond it are trimmed, within their
+    ``s``, and never beyond the median of all of them by more than ``MEDIAN_CAP_M``."""
+    w = (points_m - c) - s[:, None] * a  # each point's place across the axis
+    basis = np.linalg.svd(w - w.mean(axis=0), full_matrices=False)[2][:2]
+    X = np.column_stack([np.ones(len(s)), w @ basis.T])
+    median = float(np.median(s))
+    on_axis, r, keep = median, s - median, np.ones(len(s), dtype=bool)  # from the median, level
+    for _ in range(TRIM_PASSES):
+        r0 = float(np.median(r[keep]))
+        sigma = max(MAD_TO_SIGMA * float(np.median(np.abs(r[keep] - r0))), TRIM_FLOOR_M)
+        kept = r <= r0 + TRIM_SIGMAS * sigma  # only beyond: a crack's or a socket's return
+        if int(kept.sum()) < MIN_POINTS:
+            break
+        keep = kept
+        coef, _res, rank, _sv = np.linalg.lstsq(X[keep], s[keep], rcond=None)
+        if rank < 3:  # the points on a line across the axis, or on one spot: no plane
+            on_axis = float(np.median(s[keep]))
+            break
+        on_axis = float(np.clip(coef[0], s[keep].min(), s[keep].max()))
+        r = s - X @ coef
+    return min(on_axis, median + MEDIAN_CAP_M)
 
 
 HoleAxis = tuple[str, Sequence[float], Sequence[float]]

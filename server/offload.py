@@ -26,7 +26,7 @@ from typing import Any, TypeVar
 import numpy as np
 
 from controller.errors import InputError, JumboError, Problem
-from controller.facescan import HoleAxis, parse_scan, scan_fields
+from controller.facescan import HoleAxis, parse_scan, scan_fields, within_reach
 from controller.plans import Plan, dump_plan, parse_plan
 from controller.plans.asdrilled import (
     AsDrilled,
@@ -231,13 +231,14 @@ def face_scan_upload(
     in the scanner's) and what they say on each hole's axis; ``InputError`` naming the file."""
     try:
         points = parse_scan(raw, name)
+        if T_rig_scan is not None:  # and still within reach in the rig's frame
+            T = np.asarray(T_rig_scan, dtype=np.float64)
+            with np.errstate(over="ignore", invalid="ignore"):
+                points = within_reach(points @ T[:3, :3].T + T[:3, 3], name)
     except JumboError as exc:
         raise InputError(
             name, [Problem(None, "(file)", str(exc).removeprefix(f"{name}: "))]
         ) from None
-    if T_rig_scan is not None:
-        T = np.asarray(T_rig_scan, dtype=np.float64)
-        points = points @ T[:3, :3].T + T[:3, 3]
     return len(points), scan_fields(points, holes)
 
 

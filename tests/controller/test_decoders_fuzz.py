@@ -7,15 +7,17 @@ from __future__ import annotations
 
 import contextlib
 import math
+import struct
 from collections.abc import Callable
 from typing import Any
 
+import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
 from controller import wire
 from controller.errors import InputError, JumboError
-from controller.facescan import parse_scan
+from controller.facescan import MAX_COORDINATE_M, parse_scan
 from controller.plans import parse_plan
 from controller.plans.asdrilled import (
     parse_as_drilled_csv,
@@ -24,6 +26,7 @@ from controller.plans.asdrilled import (
 )
 from controller.plans.iredes import crc32_of
 from controller.survey import parse_survey
+from server.offload import face_scan_upload
 
 EDGE_NUMBERS = [
     "1" * 4301,  # past int()'s digit limit
@@ -159,15 +162,46 @@ ply_documents = st.builds(
 )
 
 
-@given(ply_documents | st.binary(max_size=400).map(lambda b: b"ply\n" + b))
+HOLE_AXES = [("1", (0.0, 0.0, 0.0), (4.0, 0.0, 0.0)), ("2", (1e5, -1e5, 1.0), (1e5, -1e5, 5.0))]
+"""Two holes for the upload's estimate: one at the scan's origin, one at the edge of reach."""
+SCANNER_TO_RIG = [[0.0, -1.0, 0.0, 11.0], [1.0, 0.0, 0.0, 0.5], [0.0, 0.0, 1.0, 2.0], [0, 0, 0, 1]]
+
+
+def _a_binary_ply(values: list[float]) -> bytes:
+    head = f"ply\nformat binary_little_endian 1.0\nelement vertex {len(values) // 3}\n"
+    head += "property double x\nproperty double y\nproperty double z\nend_header\n"
+    return head.encode() + struct.pack(f"<{len(values) // 3 * 3}d", *values[: len(values) // 3 * 3])
+
+
+binary_plys = st.lists(
+    st.floats(allow_nan=False, allow_infinity=False)
+    | st.sampled_from([1e308, -1e308, 1.7976931348623157e308, 1e5, 99999.9, 1e-300]),
+    min_size=3,
+    max_size=60,
+).map(_a_binary_ply)
+
+
+@given(ply_documents | binary_plys | st.binary(max_size=400).map(lambda b: b"ply\n" + b))
 def test_only_the_input_error_escapes_the_face_scan_decoder(raw: bytes) -> None:
-    """A face scan's upload, shaped like PLY or not: a refusal naming the file, or finite points."""
+    """A face scan's upload, shaped like PLY or not, its doubles anywhere (1e308 included): a
+    refusal naming the file, or finite points within reach, and the whole upload (the estimate
+    at each hole, in the rig's frame or the scanner's) refuses or answers, never fails."""
     try:
         points = parse_scan(raw, "scan.ply")
     except JumboError as exc:
         assert str(exc).startswith("scan.ply: ")
         return
     assert points.ndim == 2 and points.shape[1] == 3 and math.isfinite(float(points.sum()))
+    assert float(np.abs(points).max()) <= MAX_COORDINATE_M
+    for frame in (None, SCANNER_TO_RIG):
+        try:
+            n, fields = face_scan_upload(raw, "scan.ply", frame, HOLE_AXES)
+        except InputError as exc:
+            assert "scan.ply" in str(exc)
+            continue
+        assert n == len(points) and set(fields) == {"1", "2"}
+        for f in fields.values():
+            assert f["rock_along_m"] is None or math.isfinite(f["rock_along_m"])
 
 
 def test_a_5000_digit_integer_is_a_clear_error_in_every_json_decoder() -> None:
