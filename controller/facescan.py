@@ -2,17 +2,10 @@
 
 For a hole from collar ``c`` to toe ``t``, axis ``a = (t − c)/|t − c|``, each scanned point
 ``p`` has an along-axis coordinate ``s = (p − c)·a`` and a distance from the axis
-``ρ = |(p − c) − s a|``. The points within ``radius_m`` of the axis and ``window_m`` of the
-collar are the rock about the axis. The front meets the rock on the axis (its spike), so the
-rock there is the plane fitted to those points along the axis, where it crosses it, less a
-margin (``rock_along_m``: + beyond the planned collar, into the rock)::
-
-    s = s0 + g·w          least squares, w = (p − c) − s a (each point's place across the axis)
-    rock_along = min(clip(s0, min s, max s), median s + MEDIAN_CAP_M) − NEAR_MARGIN_M
-
-fitted again after each trim of the points beyond it by more than three robust σ (returns from
-a crack or a socket; points in front, dust or a knob, are kept, as they only bring it nearer),
-and the points' median where they span no plane. The margin leans the estimate near, as an
+``ρ = |(p − c) − s a|``. The points within ``radius_m`` of the axis (the feeder front's
+footprint) and ``window_m`` of the collar are the rock the front will meet; the 20th percentile
+of their ``s`` is where it meets it (``rock_along_m``: + beyond the planned collar, into the
+rock). A low percentile, not the median: a knob under part of the front is met first, and an
 estimate too near only makes the feed creep sooner. The local slope is the angle
 between the axis and the normal of the plane fitted (least squares, SVD) to the points within
 ``slope_radius_m``; its way down, across the axis, is where a front that slides on its touch
@@ -39,26 +32,8 @@ from controller.slide import MIN_SLOPE_DEG
 
 MIN_POINTS = 6
 """Fewer scanned points than this near a hole's axis give it no estimate."""
-NEAR_MARGIN_M = 0.003
-"""How much nearer than the plane on the axis the rock is taken. Against the simulator's rock
-(Trælen rough, seeds 1-40, 278 holes with an estimate) the estimate is 3.3 mm near on the
-mean and 2 holes' rock (0.7 %) is more than 4 mm nearer than it says, the worst 8.7 mm. The
-20th percentile of the same points, the estimate before, had the same tail (2 holes, 8.6 mm)
-but leaned 5.6 mm near on the mean (6.4 mm on the steep facets, where the feed creeps): its
-footprint's near side, not the axis. With one or two stray returns 10 cm beyond the rock at
-every hole the tail is the same; with three, 5 cm beyond, 11 holes more than 4 mm and the
-worst 14.9 mm (the percentile: 5, 8.6 mm)."""
-TRIM_PASSES = 3
-"""Fits of the plane, each after trimming the points beyond the last one."""
-TRIM_SIGMAS = 3.0
-"""A point beyond the plane by more than this many robust σ (``MAD_TO_SIGMA`` × the median
-absolute residual, at least ``TRIM_FLOOR_M``) is left out: a return from a crack or a socket.
-Points in front of it (dust, a knob) are kept, as they only bring the estimate nearer."""
-MAD_TO_SIGMA = 1.4826
-TRIM_FLOOR_M = 0.003
-MEDIAN_CAP_M = 0.003
-"""Never beyond the points' median by more than this: where the trimming keeps bad points, the
-median still holds while fewer than half of them are bad."""
+NEAR_PERCENTILE = 20.0
+"""Which of the points on the axis is taken as the rock: the nearest fifth, not the middle."""
 
 
 @dataclass(frozen=True)
@@ -113,9 +88,10 @@ def _points(loaded: object, source: str) -> np.ndarray:
     return within_reach(points, source)
 
 
-MAX_COORDINATE_M = 1.0e5
-"""A scan's coordinates are metres of a site: beyond 100 km from its origin a point is no
-face's (and squared, as distances are, it would overflow a float)."""
+MAX_COORDINATE_M = 1.0e7
+"""A scan's coordinates are metres: a site's own frame, or a map's (UTM: eastings of some
+500 km, northings up to 10 000 km). Beyond 10 000 km of its origin a point is no face's; near
+1e154 its square overflows a float, and the k-d tree with it."""
 
 
 def within_reach(points_m: np.ndarray, source: str) -> np.ndarray:
@@ -125,7 +101,7 @@ def within_reach(points_m: np.ndarray, source: str) -> np.ndarray:
     if bad:
         raise JumboError(
             f"{source}: a face scan needs finite x, y, z points within "
-            f"{MAX_COORDINATE_M:.0f} m of its origin; {bad} of its {len(points_m)} are not"
+            f"{MAX_COORDINATE_M:.0f} m of its frame's origin; {bad} of its {len(points_m)} are not"
         )
     return points_m
 
@@ -148,7 +124,7 @@ def rock_at_hole(
     near = (rho <= radius_m) & (np.abs(s) <= window_m)
     if int(near.sum()) < MIN_POINTS:
         return None
-    along = _on_axis(points_m[near], s[near], c, a) - NEAR_MARGIN_M
+    along = float(np.percentile(s[near], NEAR_PERCENTILE))
     patch = points_m[(rho <= slope_radius_m) & (np.abs(s - along) <= window_m)]
     slope = math.nan
     down: tuple[float, float, float] | None = None
@@ -169,31 +145,6 @@ def rock_at_hole(
     )
 
 
-def _on_axis(points_m: np.ndarray, s: np.ndarray, c: np.ndarray, a: np.ndarray) -> float:
-    """The rock's place on the axis (equation above): ``s0`` of the plane ``s = s0 + g·w``
-    fitted along the axis to the points left after those beyond it are trimmed, within their
-    ``s``, and never beyond the median of all of them by more than ``MEDIAN_CAP_M``."""
-    w = (points_m - c) - s[:, None] * a  # each point's place across the axis
-    basis = np.linalg.svd(w - w.mean(axis=0), full_matrices=False)[2][:2]
-    X = np.column_stack([np.ones(len(s)), w @ basis.T])
-    median = float(np.median(s))
-    on_axis, r, keep = median, s - median, np.ones(len(s), dtype=bool)  # from the median, level
-    for _ in range(TRIM_PASSES):
-        r0 = float(np.median(r[keep]))
-        sigma = max(MAD_TO_SIGMA * float(np.median(np.abs(r[keep] - r0))), TRIM_FLOOR_M)
-        kept = r <= r0 + TRIM_SIGMAS * sigma  # only beyond: a crack's or a socket's return
-        if int(kept.sum()) < MIN_POINTS:
-            break
-        keep = kept
-        coef, _res, rank, _sv = np.linalg.lstsq(X[keep], s[keep], rcond=None)
-        if rank < 3:  # the points on a line across the axis, or on one spot: no plane
-            on_axis = float(np.median(s[keep]))
-            break
-        on_axis = float(np.clip(coef[0], s[keep].min(), s[keep].max()))
-        r = s - X @ coef
-    return min(on_axis, median + MEDIAN_CAP_M)
-
-
 HoleAxis = tuple[str, Sequence[float], Sequence[float]]
 """A hole as the scan needs it: id, collar and toe in the scan's frame (the rig's)."""
 
@@ -211,8 +162,12 @@ def scanned_rock(points_m: np.ndarray, holes: Iterable[HoleAxis]) -> dict[str, R
     tree = cKDTree(points_m)
     out: dict[str, RockAtHole | None] = {}
     for i, c, t in holes:
-        near = tree.query_ball_point(np.asarray(c, dtype=np.float64), NEAR_COLLAR_M)
-        out[i] = rock_at_hole(points_m[np.asarray(near, dtype=np.intp)], np.array(c), np.array(t))
+        collar, toe = np.asarray(c, dtype=np.float64), np.asarray(t, dtype=np.float64)
+        if not (np.abs(np.concatenate([collar, toe])) <= MAX_COORDINATE_M).all():
+            out[i] = None  # a hole no scan can reach (and no k-d tree can query)
+            continue
+        near = tree.query_ball_point(collar, NEAR_COLLAR_M)
+        out[i] = rock_at_hole(points_m[np.asarray(near, dtype=np.intp)], collar, toe)
     return out
 
 

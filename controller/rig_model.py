@@ -403,10 +403,8 @@ class Home(_Frozen):
 
 
 SCAN_NEAR_M = 0.004
-"""How much nearer than the face scan says the rock can stand on a hole's axis: never more than
-4 mm on any plane (``tests/controller/test_facescan.py``). On the simulated rough face 0.7 % of
-the holes' rock stands nearer than that, the worst 8.7 mm (:data:`controller.facescan.NEAR_MARGIN_M`):
-those few are met faster than the zones were sized for, their slide caught as any."""
+"""How much nearer than the face scan says the rock can stand on a hole's axis
+(``tests/controller/test_facescan.py``: never more than 4 mm on any plane)."""
 
 
 SCAN_STEP_DOWN_LAGS = 3.0

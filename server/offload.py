@@ -234,7 +234,7 @@ def face_scan_upload(
         if T_rig_scan is not None:  # and still within reach in the rig's frame
             T = np.asarray(T_rig_scan, dtype=np.float64)
             with np.errstate(over="ignore", invalid="ignore"):
-                points = within_reach(points @ T[:3, :3].T + T[:3, 3], name)
+                points = within_reach(points @ T[:3, :3].T + T[:3, 3], f"{name} in the rig's frame")
     except JumboError as exc:
         raise InputError(
             name, [Problem(None, "(file)", str(exc).removeprefix(f"{name}: "))]

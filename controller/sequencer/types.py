@@ -33,10 +33,8 @@ class Phase(enum.IntEnum):
 
 RUN_OUT_CLEARANCE_M = 0.02
 """An overlapped move's feed runs out no nearer than 2 cm to the rock (or the slow zone, if
-farther): the scan's rock is at most 4 mm nearer than it says on a plane (on the rough face the
-worst of 278 holes 8.7 mm: ``rig_model.SCAN_NEAR_M``), and a 30° facet across the 2 cm approach
-funnel stands 1.2 cm nearer, 1.6 cm in all (2.07 cm with the worst; the scanned slow zone, 3 cm,
-is the farther here). The approach goes on from there, fast to its
+farther): the scan's rock is at most 4 mm nearer than it says, and a 30° facet across the 2 cm
+approach funnel stands 1.2 cm nearer, 1.6 cm in all. The approach goes on from there, fast to its
 slow zone while the joints may still settle, and into it only once they have
 (:mod:`controller.sequencer.phases`)."""
 

@@ -162,8 +162,13 @@ ply_documents = st.builds(
 )
 
 
-HOLE_AXES = [("1", (0.0, 0.0, 0.0), (4.0, 0.0, 0.0)), ("2", (1e5, -1e5, 1.0), (1e5, -1e5, 5.0))]
-"""Two holes for the upload's estimate: one at the scan's origin, one at the edge of reach."""
+HOLE_AXES = [
+    ("1", (0.0, 0.0, 0.0), (4.0, 0.0, 0.0)),
+    ("2", (1e7, -1e7, 1.0), (1e7, -1e7, 5.0)),
+    ("3", (1e300, 0.0, 0.0), (1e300, 0.0, 4.0)),
+]
+"""Holes for the upload's estimate: at the scan's origin, at the edge of reach, beyond it (a
+plan in a site's frame may hold any finite number; no scan answers there)."""
 SCANNER_TO_RIG = [[0.0, -1.0, 0.0, 11.0], [1.0, 0.0, 0.0, 0.5], [0.0, 0.0, 1.0, 2.0], [0, 0, 0, 1]]
 
 
@@ -175,7 +180,7 @@ def _a_binary_ply(values: list[float]) -> bytes:
 
 binary_plys = st.lists(
     st.floats(allow_nan=False, allow_infinity=False)
-    | st.sampled_from([1e308, -1e308, 1.7976931348623157e308, 1e5, 99999.9, 1e-300]),
+    | st.sampled_from([1e308, -1e308, 1.7976931348623157e308, 1e154, 1e7, 9999999.9, 1e-300]),
     min_size=3,
     max_size=60,
 ).map(_a_binary_ply)
@@ -185,7 +190,8 @@ binary_plys = st.lists(
 def test_only_the_input_error_escapes_the_face_scan_decoder(raw: bytes) -> None:
     """A face scan's upload, shaped like PLY or not, its doubles anywhere (1e308 included): a
     refusal naming the file, or finite points within reach, and the whole upload (the estimate
-    at each hole, in the rig's frame or the scanner's) refuses or answers, never fails."""
+    at each hole, in the rig's frame or the scanner's; a hole beyond reach has none) refuses or
+    answers, never fails."""
     try:
         points = parse_scan(raw, "scan.ply")
     except JumboError as exc:
@@ -199,7 +205,8 @@ def test_only_the_input_error_escapes_the_face_scan_decoder(raw: bytes) -> None:
         except InputError as exc:
             assert "scan.ply" in str(exc)
             continue
-        assert n == len(points) and set(fields) == {"1", "2"}
+        assert n == len(points) and set(fields) == {"1", "2", "3"}
+        assert fields["3"]["rock_along_m"] is None
         for f in fields.values():
             assert f["rock_along_m"] is None or math.isfinite(f["rock_along_m"])
 
@@ -213,3 +220,31 @@ def test_a_5000_digit_integer_is_a_clear_error_in_every_json_decoder() -> None:
             assert "number" in str(exc), (name, str(exc))
         else:
             raise AssertionError(f"{name} accepted a 5000-digit integer")
+
+
+def _scan_bytes(points: np.ndarray) -> bytes:
+    return _a_binary_ply([float(v) for v in points.ravel()])
+
+
+def test_a_scan_in_a_map_frame_is_taken_and_one_the_transform_carries_off_is_refused() -> None:
+    """A scanner that exports in a map's frame (UTM: 500 km east, 6600 km north) is within reach
+    and brought to the rig's frame; a transform that puts the points beyond reach is refused
+    naming the file and the frame, not failed."""
+    g = np.arange(-0.6, 0.6, 0.025)
+    yy, zz = np.meshgrid(g, g)
+    face_rig = np.column_stack([np.full(yy.size, 11.0), 0.5 + yy.ravel(), 2.0 + zz.ravel()])
+    utm = np.array([500_000.0, 6_600_000.0, 100.0])
+    raw = _scan_bytes(face_rig + utm)  # the scanner's frame: the rig's, shifted onto the map
+    to_rig = [[1.0, 0, 0, -utm[0]], [0, 1.0, 0, -utm[1]], [0, 0, 1.0, -utm[2]], [0, 0, 0, 1]]
+    n, fields = face_scan_upload(
+        raw, "scan.ply", to_rig, [("1", (10.9, 0.5, 2.0), (15.0, 0.5, 2.0))]
+    )
+    assert n == len(face_rig)
+    assert fields["1"]["rock_along_m"] is not None and abs(fields["1"]["rock_along_m"] - 0.1) < 0.01
+    off = [[1.0, 0, 0, 2e7], [0, 1.0, 0, 0], [0, 0, 1.0, 0], [0, 0, 0, 1]]
+    try:
+        face_scan_upload(raw, "scan.ply", off, [("1", (10.9, 0.5, 2.0), (15.0, 0.5, 2.0))])
+    except InputError as exc:
+        assert "scan.ply in the rig's frame" in str(exc), str(exc)
+    else:
+        raise AssertionError("a scan carried beyond reach by its transform was taken")

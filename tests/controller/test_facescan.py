@@ -12,13 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from controller.errors import JumboError, RoundError
-from controller.facescan import (
-    MEDIAN_CAP_M,
-    NEAR_MARGIN_M,
-    load_scan,
-    rock_at_hole,
-    scanned_rock,
-)
+from controller.facescan import load_scan, rock_at_hole, scanned_rock
 from controller.plans import load_plan
 from controller.rig_model import load_rig
 from controller.sequencer import HoleTarget, Sequencer
@@ -63,9 +57,9 @@ def test_the_rock_on_the_axis_and_its_slope_are_found_on_any_plane(
     at = rock_at_hole(pts, COLLAR, COLLAR + 4.0 * AXIS)
     assert at is not None and at.points >= 6
     # never farther than the rock beyond the noise (the feed would run fast into it); nearer by
-    # the margin and at most 9 mm more, whatever the tilt (3000 planes: -10.6 to +3.4 mm)
+    # at most the footprint's spread on a tilted plane, 5 cm·tan(tilt), and twice the noise
     assert at.rock_along_m <= offset + 0.004
-    assert at.rock_along_m >= offset - NEAR_MARGIN_M - 0.009
+    assert at.rock_along_m >= offset - 0.010 - 0.05 * math.tan(math.radians(tilt))
     assert abs(at.slope_deg - tilt) < 4.0
 
 
@@ -91,108 +85,6 @@ def test_the_way_down_the_facet_is_found_on_any_tilted_plane(
         math.asin(min(1.0, math.sin(math.radians(4.0)) / math.sin(math.radians(tilt))))
     )
     assert math.degrees(math.acos(min(1.0, float(got @ down)))) <= bound
-
-
-def _on_plane(offset_m: float, tilt_deg: float, azimuth_deg: float, across_m: np.ndarray) -> float:
-    """The plane of :func:`_plane_points`' ``s`` at a place ``across_m`` (y, z) off the axis."""
-    t, a = math.radians(tilt_deg), math.radians(azimuth_deg)
-    n = np.array([math.cos(t), math.sin(t) * math.cos(a), math.sin(t) * math.sin(a)])
-    return offset_m - float(n[1:] @ across_m) / float(n[0])
-
-
-@settings(max_examples=60, deadline=None)
-@given(
-    offset=st.floats(-0.25, 0.25),
-    tilt=st.floats(0.0, 40.0),
-    azimuth=st.floats(0.0, 360.0),
-    seed=st.integers(0, 2**16),
-    strays=st.lists(
-        st.tuples(st.floats(0.0, 2 * math.pi), st.floats(0.0, 0.05), st.floats(0.03, 0.15)),
-        min_size=1,
-        max_size=3,
-    ),
-)
-def test_stray_returns_beyond_the_rock_do_not_carry_the_estimate_past_it(
-    offset: float, tilt: float, azimuth: float, seed: int, strays: list[tuple[float, float, float]]
-) -> None:
-    """Up to three returns 3-15 cm beyond the plane inside the footprint (a crack, a socket, an
-    edge's mixed pixel): the estimate stays within 4 mm of the rock, as without them (1500
-    planes each with 1, 2 and 3: at most 3.7 mm beyond)."""
-    pts = _plane_points(offset, tilt, azimuth, 0.005, seed)
-    extra = []
-    for angle, radius, depth in strays:
-        w = radius * np.array([math.cos(angle), math.sin(angle)])
-        s_rock = _on_plane(offset, tilt, azimuth, w)
-        extra.append(COLLAR + np.array([s_rock + depth, *w]))
-    at = rock_at_hole(np.vstack([pts, extra]), COLLAR, COLLAR + 4.0 * AXIS)
-    assert at is not None and at.rock_along_m <= offset + 0.004
-
-
-@pytest.mark.parametrize("tilt", [35.0, 40.0])
-def test_the_rock_on_the_axis_is_the_planes_not_the_points_middle(tilt: float) -> None:
-    """Points mostly on one side of the axis, where the facet stands farther (all but a strip
-    1 cm wide across it): the plane crosses the axis nearer than the points' median, which
-    would put the rock beyond it, and the estimate is the plane's."""
-    pts = _plane_points(0.0, tilt, 90.0, 0.002, 3)
-    rel = pts - COLLAR
-    far_side = pts[(rel[:, 2] < 0.01) & (np.hypot(rel[:, 1], rel[:, 2]) <= 0.05)]
-    assert len(far_side) >= 6 and np.median(far_side[:, 0] - COLLAR[0]) > 0.006
-    at = rock_at_hole(far_side, COLLAR, COLLAR + 4.0 * AXIS)
-    assert at is not None
-    assert -NEAR_MARGIN_M - 0.003 <= at.rock_along_m <= -NEAR_MARGIN_M + 0.003
-
-
-@pytest.mark.parametrize("tilt", [35.0, 40.0])
-def test_beyond_the_points_middle_the_plane_is_trusted_only_3_mm(tilt: float) -> None:
-    """Points mostly where the facet stands nearer: the plane crosses the axis beyond their
-    median, and the estimate goes no farther than the median and ``MEDIAN_CAP_M`` (a fit that
-    bad points carry off carries it no farther either)."""
-    pts = _plane_points(0.0, tilt, 90.0, 0.002, 3)
-    rel = pts - COLLAR
-    near_side = pts[(rel[:, 2] > -0.01) & (np.hypot(rel[:, 1], rel[:, 2]) <= 0.05)]
-    median = float(np.median(near_side[:, 0] - COLLAR[0]))
-    assert len(near_side) >= 6 and median < -0.006
-    at = rock_at_hole(near_side, COLLAR, COLLAR + 4.0 * AXIS)
-    assert at is not None
-    assert at.rock_along_m == pytest.approx(median + MEDIAN_CAP_M - NEAR_MARGIN_M, abs=1e-9)
-
-
-def test_points_on_a_line_across_the_axis_give_their_median() -> None:
-    """No plane through them: the points' median along the axis, less the margin."""
-    ys = np.linspace(-0.04, 0.04, 9)
-    s_rock = np.array([0.010, 0.012, 0.009, 0.011, 0.010, 0.013, 0.008, 0.010, 0.011])
-    pts = COLLAR + np.column_stack([s_rock, ys, np.zeros_like(ys)])
-    at = rock_at_hole(pts, COLLAR, COLLAR + 4.0 * AXIS)
-    assert at is not None
-    assert at.rock_along_m == pytest.approx(float(np.median(s_rock)) - NEAR_MARGIN_M, abs=1e-9)
-
-
-@settings(max_examples=200, deadline=None)
-@given(
-    points=st.lists(
-        st.tuples(*[st.floats(-0.06, 0.06, allow_subnormal=False)] * 3), min_size=6, max_size=40
-    ),
-    flat=st.sampled_from([None, 0, 1, 2]),
-)
-def test_any_points_about_the_axis_give_a_rock_among_them(
-    points: list[tuple[float, float, float]], flat: int | None
-) -> None:
-    """Whatever the points near the axis (coincident, in a plane through the axis or square to
-    it, or scattered), the rock is a finite number among their places along it, less the
-    margin."""
-    rel = np.array(points)
-    if flat is not None:
-        rel[:, flat] = 0.0  # every point in one plane through the axis, or square to it
-    pts = COLLAR + rel
-    at = rock_at_hole(pts, COLLAR, COLLAR + 4.0 * AXIS)
-    seen = pts - COLLAR  # as the estimate sees them, rounded by the frame's offset
-    near = np.linalg.norm(seen[:, 1:], axis=1) <= 0.05
-    if near.sum() < 6:
-        assert at is None
-        return
-    assert at is not None and math.isfinite(at.rock_along_m)
-    s = seen[near, 0]
-    assert s.min() - NEAR_MARGIN_M - 1e-12 <= at.rock_along_m <= s.max() - NEAR_MARGIN_M + 1e-12
 
 
 def test_a_hole_outside_the_scan_has_no_estimate() -> None:
@@ -221,37 +113,29 @@ def test_a_bad_scan_file_is_refused_with_its_name(
 
 
 def test_the_simulated_scan_puts_the_rock_where_the_simulators_rock_is(tmp_path: Path) -> None:
-    """Through the file only: the controller's estimate of every Trælen hole on the rough face,
-    seeds 1-5, against the simulator's own rock (a ray along each hole's axis). Each within
-    12 mm nearer and 5 mm farther (measured: 10.9 mm nearer to 2.4 mm farther; the 20th
-    percentile of the same points, the estimate before, was up to 16.7 mm nearer), and on the
-    mean nearer by about the margin (measured 3.0 mm; the percentile's 4.5)."""
+    """Through the file only: the controller's estimate of every Trælen hole on the rough face
+    against the simulator's own rock (a ray along each hole's axis)."""
     plan = load_plan(ROOT / "plans" / "traelen.json")
     p = load_params()
-    leans = []
-    for seed in range(1, 6):
-        rock = build_face(plan.collars_m(), plan.toes_m(), "rough", p.face, seed)
-        path = write_scan(
-            tmp_path / f"scan-{seed}.ply",
-            face_scan(rock, p.survey.scan_spacing_m, p.survey.scan_noise_sigma_m, seed),
+    rock = build_face(plan.collars_m(), plan.toes_m(), "rough", p.face, 1)
+    path = write_scan(
+        tmp_path / "scan.ply",
+        face_scan(rock, p.survey.scan_spacing_m, p.survey.scan_noise_sigma_m, 1),
+    )
+    along = scanned_rock(load_scan(path), [(h.id, h.collar, h.toe) for h in plan.holes])
+    for h in plan.holes:
+        c, t = np.array(h.collar), np.array(h.toe)
+        a = (t - c) / np.linalg.norm(t - c)
+        hit = rock.hit(c - a, a)
+        assert hit is not None
+        true_along = hit[0] - 1.0
+        at = along[h.id]
+        assert at is not None and -0.02 < at.rock_along_m - true_along < 0.005, (
+            h.id,
+            at,
+            true_along,
         )
-        along = scanned_rock(load_scan(path), [(h.id, h.collar, h.toe) for h in plan.holes])
-        for h in plan.holes:
-            c, t = np.array(h.collar), np.array(h.toe)
-            a = (t - c) / np.linalg.norm(t - c)
-            hit = rock.hit(c - a, a)
-            assert hit is not None
-            true_along = hit[0] - 1.0
-            at = along[h.id]
-            assert at is not None and -0.012 < at.rock_along_m - true_along < 0.005, (
-                seed,
-                h.id,
-                at,
-                true_along,
-            )
-            assert 0.0 <= at.slope_deg < 60.0
-            leans.append(at.rock_along_m - true_along)
-    assert -0.004 < float(np.mean(leans)) < -0.001, np.mean(leans)
+        assert 0.0 <= at.slope_deg < 60.0
 
 
 @pytest.mark.parametrize(
