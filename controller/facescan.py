@@ -94,10 +94,15 @@ MAX_COORDINATE_M = 1.0e7
 1e154 its square overflows a float, and the k-d tree with it."""
 
 
+def _reachable(points_m: np.ndarray) -> np.ndarray:
+    """Per point: finite and within :data:`MAX_COORDINATE_M` of the origin in each coordinate."""
+    return (np.abs(points_m) <= MAX_COORDINATE_M).all(axis=-1)
+
+
 def within_reach(points_m: np.ndarray, source: str) -> np.ndarray:
-    """``points_m`` when every point is finite and within :data:`MAX_COORDINATE_M` of the
-    origin in each coordinate; :class:`JumboError` naming ``source`` and how many are not."""
-    bad = int((~(np.abs(points_m) <= MAX_COORDINATE_M).all(axis=1)).sum())
+    """``points_m`` when every point is :func:`_reachable`; :class:`JumboError` naming
+    ``source`` and how many are not."""
+    bad = int((~_reachable(points_m)).sum())
     if bad:
         raise JumboError(
             f"{source}: a face scan needs finite x, y, z points within "
@@ -163,7 +168,7 @@ def scanned_rock(points_m: np.ndarray, holes: Iterable[HoleAxis]) -> dict[str, R
     out: dict[str, RockAtHole | None] = {}
     for i, c, t in holes:
         collar, toe = np.asarray(c, dtype=np.float64), np.asarray(t, dtype=np.float64)
-        if not (np.abs(np.concatenate([collar, toe])) <= MAX_COORDINATE_M).all():
+        if not _reachable(np.stack([collar, toe])).all():
             out[i] = None  # a hole no scan can reach (and no k-d tree can query)
             continue
         near = tree.query_ball_point(collar, NEAR_COLLAR_M)
