@@ -3,6 +3,7 @@ on the same simulated machines as built, seeds, faces and plans. One run; prints
 
     .venv/bin/python bench/bench_accuracy.py [--seeds 5] [--plan plans/traelen.json]
     .venv/bin/python bench/bench_accuracy.py --slides [--seeds 5]
+    .venv/bin/python bench/bench_accuracy.py --floor [--seeds 5] [--plan plans/face-demo.json]
 
 Per seed ``s``: the simulated machine as built with true-rig seed ``s`` (sim/truth.py), calibrated
 in process by ``jumbo calibrate``'s procedure (24 poses, total station σ 1 mm); then the plan's
@@ -21,6 +22,9 @@ as built and calibrated, the rough face, without and with the face scan: the con
 (a front that slid beyond its limit collared again) against the same controller blind to slides
 (``slide_travel_m`` 10 m), in this process; mean e, across the axis, within tolerance and the
 holes collared again.
+
+``--floor``: only the rock's floor on the rough face, per seed: a perfect boom's mean e and the
+holes it puts within their type's tolerance (no rounds; a second or so).
 """
 
 from __future__ import annotations
@@ -37,6 +41,7 @@ from controller.plans import Plan, load_plan
 from controller.plans.asdrilled import validate_as_drilled
 from controller.report import build_report
 from controller.rig_model import DEFAULT_RIG_PATH, RigModel, load_rig, parse_rig
+from controller.tolerance import DEFAULT_TOLERANCES_M
 from jumbo.calibrate import calibrate, survey_in_process
 from jumbo.localround import LocalRound
 from sim.face import build_face
@@ -70,17 +75,21 @@ def run(
     )
 
 
-def rock_floor_m(plan: Plan, face: str, seed: int, params: SimParams) -> float:
-    """The mean e of a perfect boom on this face: the distance, along each planned hole's axis,
-    from its planned collar to the simulator's rock (the face's relief; 0 on the smooth face)."""
+def rock_floor(plan: Plan, face: str, seed: int, params: SimParams) -> tuple[float, int]:
+    """A perfect boom on this face: its mean e, and how many holes it puts within their type's
+    tolerance (the report's, ``DEFAULT_TOLERANCES_M``). Its e is the distance, along each
+    planned hole's axis, from the planned collar to the simulator's rock (the face's relief; 0
+    on the smooth face)."""
     collars, toes = plan.collars_m(), plan.toes_m()
     rock = build_face(collars, toes, face, params.face, seed)  # type: ignore[arg-type]
-    out = []
-    for c, t in zip(collars, toes, strict=True):
+    out, within = [], 0
+    for h, c, t in zip(plan.holes, collars, toes, strict=True):
         a = (t - c) / np.linalg.norm(t - c)
         hit = rock.hit(c - 0.5 * a, a)
-        out.append(abs(hit[0] - 0.5) if hit else np.nan)
-    return float(np.nanmean(out))
+        e = abs(hit[0] - 0.5) if hit else np.nan
+        out.append(e)
+        within += bool(e <= DEFAULT_TOLERANCES_M[h.type])
+    return float(np.nanmean(out)), within
 
 
 def calibrated(nominal: RigModel, plan: Plan, true_rig: int | None, seed: int) -> RigModel:
@@ -149,6 +158,9 @@ def main() -> int:
     ap.add_argument("--seeds", type=int, default=5)
     ap.add_argument("--plan", default="plans/traelen.json")
     ap.add_argument("--slides", action="store_true", help="only the slides caught at contact")
+    ap.add_argument(
+        "--floor", action="store_true", help="only the rock's floor on the rough face (no rounds)"
+    )
     args = ap.parse_args()
     nominal = load_rig()
     plan = load_plan(args.plan)
@@ -156,9 +168,22 @@ def main() -> int:
     if args.slides:
         slides(nominal, plan, args.seeds, p)
         return 0
+    if args.floor:
+        per_seed = [rock_floor(plan, "rough", s, p) for s in range(1, args.seeds + 1)]
+        for s, (e, n) in enumerate(per_seed, start=1):
+            print(
+                f"  seed {s}: a perfect boom, rough face: mean e {e * 100:.2f} cm, within {n}/{len(plan.holes)}"
+            )
+        n_all = sum(n for _, n in per_seed)
+        print(
+            f"{plan.name or args.plan}, rough face, seeds 1-{args.seeds}: a perfect boom scores mean e "
+            f"{np.mean([e for e, _ in per_seed]) * 100:.2f} cm, within {n_all}/"
+            f"{len(plan.holes) * args.seeds} ({100 * n_all / (len(plan.holes) * args.seeds):.0f} %)"
+        )
+        return 0
     t0 = time.perf_counter()
     rows: dict[tuple[str, str], list[tuple[float, int, int, float]]] = {}
-    floors: dict[str, list[float]] = {}
+    floors: dict[str, list[tuple[float, int]]] = {}
     print(
         f"{plan.name or args.plan}, {len(plan.holes)} holes; mean e in cm (across the planned"
         " axis), within tolerance; the rock's floor"
@@ -167,12 +192,13 @@ def main() -> int:
         cal = calibrated(nominal, plan, s, s)
         line = [f"seed {s}:"]
         for face in ("smooth", "rough"):
-            floors.setdefault(face, []).append(rock_floor_m(plan, face, s, p))
+            floors.setdefault(face, []).append(rock_floor(plan, face, s, p))
             for mode, rig in (("paper-faithful", nominal), ("calibrated+scan", cal)):
                 r = run(rig, plan, face, s, s, p, scan=mode == "calibrated+scan")
                 rows.setdefault((face, mode), []).append(r)
                 line.append(f"{face} {mode} {r[0] * 100:.2f} ({r[3] * 100:.2f}) {r[1]}/{r[2]}")
-            line.append(f"{face} floor {floors[face][-1] * 100:.2f}")
+            e_floor, in_floor = floors[face][-1]
+            line.append(f"{face} floor {e_floor * 100:.2f} {in_floor}/{len(plan.holes)}")
         print("  " + "; ".join(line[1:]), f"[{line[0]}]", flush=True)
     print("over the seeds:")
     for face in ("smooth", "rough"):
@@ -188,7 +214,8 @@ def main() -> int:
             f"(across {across_b * 100:.2f}), within {within_b}/{planned}; calibrated, face scanned "
             f"{new.mean() * 100:5.2f} cm (across {across * 100:.2f}), within {within}/{planned} "
             f"({100 * within / planned:.0f} %); ratio {base.mean() / new.mean():.1f}x; the rock's "
-            f"floor {np.mean(floors[face]) * 100:.2f} cm"
+            f"floor {np.mean([f[0] for f in floors[face]]) * 100:.2f} cm, within "
+            f"{sum(f[1] for f in floors[face])}/{planned}"
         )
 
     print(
