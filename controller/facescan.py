@@ -8,8 +8,9 @@ of their ``s`` is where it meets it (``rock_along_m``: + beyond the planned coll
 rock). A low percentile, not the median: a knob under part of the front is met first, and an
 estimate too near only makes the feed creep sooner. The local slope is the angle
 between the axis and the normal of the plane fitted (least squares, SVD) to the points within
-``slope_radius_m``; its way down, across the axis, is where a front that slides on its touch
-goes (the rock pushes it along its normal ``n``, turned towards the rig)::
+``slope_radius_m``, where they make a plane (:data:`PLANE_SPREAD_M`; else no slope, and the
+feed creeps onto the rock as on a steep facet); its way down, across the axis, is where a front
+that slides on its touch goes (the rock pushes it along its normal ``n``, turned towards the rig)::
 
     downslope = (n − (n·a) a) / ‖n − (n·a) a‖        (none on a facet under 2° from square)
 
@@ -32,6 +33,10 @@ from controller.slide import MIN_SLOPE_DEG
 
 MIN_POINTS = 6
 """Fewer scanned points than this near a hole's axis give it no estimate."""
+PLANE_SPREAD_M = 0.01
+"""A slope needs a plane: the slope's patch spread (RMS) at least 1 cm along two directions
+and half as much, or less, along the third (a patch 10 cm in radius spreads 5 cm; a scanner's
+single line, a cut edge or a cloud of dust gives no normal, and so no slope)."""
 NEAR_PERCENTILE = 20.0
 """Which of the points on the axis is taken as the rock: the nearest fifth, not the middle."""
 
@@ -134,14 +139,16 @@ def rock_at_hole(
     slope = math.nan
     down: tuple[float, float, float] | None = None
     if len(patch) >= MIN_POINTS:
-        centred = patch - patch.mean(axis=0)
-        normal = np.linalg.svd(centred, full_matrices=False)[2][-1]
-        normal = -normal if normal @ a > 0 else normal  # out of the rock, towards the rig
-        slope = math.degrees(math.acos(min(1.0, abs(float(normal @ a)))))
-        across = normal - float(normal @ a) * a
-        if slope >= MIN_SLOPE_DEG:
-            x, y, z = (float(v) for v in across / np.linalg.norm(across))
-            down = (x, y, z)
+        _, singular, directions = np.linalg.svd(patch - patch.mean(axis=0), full_matrices=False)
+        rms_m = singular / math.sqrt(len(patch))  # the spread along each principal direction
+        if rms_m[1] >= PLANE_SPREAD_M and rms_m[2] <= rms_m[1] / 2:  # a plane
+            normal = directions[-1]
+            normal = -normal if normal @ a > 0 else normal  # out of the rock, towards the rig
+            slope = math.degrees(math.acos(min(1.0, abs(float(normal @ a)))))
+            across = normal - float(normal @ a) * a
+            if slope >= MIN_SLOPE_DEG:
+                x, y, z = (float(v) for v in across / np.linalg.norm(across))
+                down = (x, y, z)
     return RockAtHole(
         rock_along_m=along,
         slope_deg=slope,

@@ -98,7 +98,8 @@ def predict_holes(
         scanned = not paper_faithful and hole.rock_along_m is not None
         e_c = r.feeder_telescope_m + ((hole.rock_along_m or 0.0) if scanned else 0.0)
         zone = c.approach_slow_zone_scanned_m if scanned else c.approach_slow_zone_m
-        steep = scanned and (hole.slope_deg or 0.0) >= c.contact_creep_slope_deg
+        slope = hole.slope_deg
+        steep = scanned and (slope is None or slope >= c.contact_creep_slope_deg)
         creep = c.contact_creep_zone_m if steep else 0.0
         slow = (zone - creep) / c.approach_slow_m_s + creep / c.contact_creep_m_s
         t += slow if not paper_faithful else (e_c - zone) / c.approach_fast_m_s + slow

@@ -207,9 +207,9 @@ class Phases(RoundState):
             self._slow_zone_m = (
                 self.c.approach_slow_zone_scanned_m if scanned else self.c.approach_slow_zone_m
             )
-            slope = hole.slope_deg
-            self._creep_contact = (
-                scanned and slope is not None and slope >= self.c.contact_creep_slope_deg
+            slope = hole.slope_deg  # unknown (a scan that gave no plane there): maybe steep
+            self._creep_contact = scanned and (
+                slope is None or slope >= self.c.contact_creep_slope_deg
             )
             move_s = sum(m.duration_s for m in moves)
             self._event(

@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from controller.errors import JumboError, RoundError
-from controller.facescan import load_scan, rock_at_hole, scanned_rock
+from controller.facescan import load_scan, rock_at_hole, scanned_fields, scanned_rock
 from controller.plans import load_plan
 from controller.rig_model import load_rig
 from controller.sequencer import HoleTarget, Sequencer
@@ -185,3 +185,34 @@ def test_the_cut_to_each_collars_neighbourhood_changes_no_estimate(
             assert got is not None and got.points == whole.points
             assert got.rock_along_m == pytest.approx(whole.rock_along_m, abs=1e-12)
             assert got.slope_deg == pytest.approx(whole.slope_deg, abs=1e-9, nan_ok=True)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    offset=st.floats(-0.25, 0.25),
+    tilt=st.floats(0.0, 40.0),
+    heading=st.floats(0.0, 180.0),
+    seed=st.integers(0, 2**16),
+)
+def test_a_scanners_single_line_or_a_cloud_of_dust_gives_the_rock_but_no_slope(
+    offset: float, tilt: float, heading: float, seed: int
+) -> None:
+    """Points that make no plane have no normal: a single line of a scanner across the hole
+    (any heading, on a plane of any tilt), or dust spread as much along the axis as across.
+    The rock's place still comes from them; the slope is unknown and there is no way down (the
+    feed then creeps onto the rock, as on a steep facet; tests/controller/test_scan_trust.py)."""
+    rng = np.random.default_rng(seed)
+    h = math.radians(heading)
+    line = np.array([0.0, math.cos(h), math.sin(h)])
+    t = math.radians(tilt)
+    rise = math.tan(t) * line[1]  # the plane z-tilted about the axis: s rises along the line
+    u = np.arange(-0.3, 0.3, 0.01)[:, None]
+    pts = COLLAR + (offset + rise * u) * AXIS + u * line + rng.normal(0.0, 0.002, (len(u), 3))
+    at = rock_at_hole(pts, COLLAR, COLLAR + 4.0 * AXIS)
+    assert at is not None
+    assert abs(at.rock_along_m - offset) <= 0.004 + 0.05 * math.tan(t)
+    assert math.isnan(at.slope_deg) and at.downslope is None
+    assert scanned_fields(at)["slope_deg"] is None and "downslope" not in scanned_fields(at)
+    dust = COLLAR + offset * AXIS + rng.normal(0.0, 0.04, (400, 3))
+    cloud = rock_at_hole(dust, COLLAR, COLLAR + 4.0 * AXIS)
+    assert cloud is not None and math.isnan(cloud.slope_deg) and cloud.downslope is None

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 
+import numpy as np
 import pytest
 
 from controller.rig_model import load_rig
@@ -119,3 +120,29 @@ def test_the_paper_faithful_controller_approaches_as_if_no_scan_were_given() -> 
     assert paper._slow_zone_m == RIG.control.approach_slow_zone_m
     assert paper._contact_ext == pytest.approx(scanned._contact_ext - 0.05)  # not moved to it
     assert paper._fast_m_s() == RIG.control.approach_fast_m_s
+
+
+@pytest.mark.parametrize(
+    "slope_deg, creeps", [(None, True), (0.0, False), (4.9, False), (5.0, True), (30.0, True)]
+)
+def test_a_scanned_hole_whose_slope_is_unknown_is_crept_onto_as_a_steep_one(
+    slope_deg: float | None, creeps: bool
+) -> None:
+    """Where the scan gave the rock's place but no plane (controller/facescan.py), the facet
+    may be steep: the feed creeps the last of its approach, and the prediction counts it."""
+    from controller.predict import predict_holes
+
+    holes = [HoleTarget(h.id, h.collar, h.toe, 0.05, slope_deg) for h in short_plan(1).holes]
+    seq = Sequencer(RIG)
+    seq.start("R1", holes)
+    seq.tick(0.01, ready_feedback(), 0.0)
+    assert seq.phase == Phase.MOVE, seq.fault_reason
+    assert seq._creep_contact is creeps
+    q0 = np.zeros(len(RIG.joints))
+    [priced] = predict_holes(RIG, holes, q0)
+    [flat] = predict_holes(RIG, [replace(holes[0], slope_deg=0.0)], q0)
+    c = RIG.control
+    crept = (
+        c.contact_creep_zone_m / c.contact_creep_m_s - c.contact_creep_zone_m / c.approach_slow_m_s
+    )
+    assert priced.around_s - flat.around_s == pytest.approx(crept if creeps else 0.0, abs=1e-6)
