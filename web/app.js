@@ -86,8 +86,18 @@ function latchedRigs() {
 // State at a glance: every POLL_S the rigs' states; an answer later than POLL_TIMEOUT_S (or
 // none) is a lost connection, shown in the alarm banner at once (within 2 s of the loss), and
 // the console tries again with a backoff (1, 2, 4, 8 s) and redraws the page when it is back.
+// A server that answers, but later than POLL_TIMEOUT_S (a slow link, a loaded machine), is not
+// lost for ever: each retry waits as long as its backoff, and once back the polls wait twice
+// the last answer's time, both at most SLOW_TIMEOUT_MAX_S, while the banner says how old what
+// you see may be. (Waiting 1 s each time, a link slower than that never came back.)
 const POLL_S = 1.0, POLL_TIMEOUT_S = 1.0, BACKOFF_MAX_S = 8, REDRAW_AFTER_S = 3;
-const connection = { lostAt: null, failures: 0, retryS: 0 };
+const SLOW_TIMEOUT_MAX_S = 4;
+const connection = { lostAt: null, failures: 0, retryS: 0, answerS: 0 };
+
+function pollTimeoutS() {
+  const wanted = connection.lostAt ? connection.retryS : 2 * connection.answerS;
+  return Math.min(SLOW_TIMEOUT_MAX_S, Math.max(POLL_TIMEOUT_S, wanted));
+}
 
 function rigAlarm(r) {
   if (!r.online) return { level: "bad", text: `rig ${r.rig_id} OFFLINE: no word from its controller` };
@@ -106,6 +116,8 @@ function drawAlarm() {
   const items = [];
   if (connection.lostAt) {
     items.push({ level: "bad", text: `connection to the server LOST since ${connection.lostAt.toLocaleTimeString()}: what you see may be stale; retrying${connection.retryS ? ` every ${connection.retryS} s` : ""}` });
+  } else if (connection.answerS > POLL_TIMEOUT_S) {
+    items.push({ level: "warn", text: `the server is slow to answer (${connection.answerS.toFixed(1)} s): what you see may be that old` });
   }
   if (session.me) for (const r of session.rigs) { const a = rigAlarm(r); if (a) items.push(a); }
   banner.hidden = !items.length;
@@ -127,9 +139,11 @@ function drawRigs() {
 async function pollRigs() {
   if (!session.me || session.me.must_change_password) return;
   const abort = new AbortController();
-  const timer = setTimeout(() => abort.abort(), POLL_TIMEOUT_S * 1000);
+  const timer = setTimeout(() => abort.abort(), pollTimeoutS() * 1000);
+  const asked = performance.now();
   try {
     session.rigs = await api("GET", "/api/rigs", undefined, { signal: abort.signal });
+    connection.answerS = (performance.now() - asked) / 1000;
     window.dispatchEvent(new CustomEvent("jumbo-rigs", { detail: session.rigs }));  // pages that follow a rig
     const lostMs = connection.lostAt === null ? 0 : Date.now() - connection.lostAt.getTime();
     connection.lostAt = null; connection.failures = 0; connection.retryS = 0;

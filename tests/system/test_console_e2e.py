@@ -272,6 +272,24 @@ def test_the_alarm_banner_on_every_page_and_when_the_server_is_lost(
             page.context.set_offline(False)
             expect(banner).to_be_hidden()
             expect(page.locator("h1")).to_have_text("Rounds")  # the page drawn again, live
+
+            # a server that answers, but in 1.5 s (a slow link, a loaded machine): lost at
+            # first, then back and said to be slow, and it stays back (waiting 1 s each time,
+            # the console stayed lost for ever)
+            def slow(route) -> None:  # type: ignore[no-untyped-def]
+                time.sleep(1.5)
+                route.continue_()
+
+            page.route("**/api/rigs", slow)
+            expect(banner).to_contain_text("connection to the server LOST")
+            expect(banner).to_contain_text("the server is slow to answer", timeout=20_000)
+            for _ in range(6):  # about 6 s: polls waiting twice the last answer stay answered
+                page.wait_for_timeout(1_000)
+                expect(banner).not_to_contain_text("LOST", timeout=1)
+            expect(banner).to_have_class("warn")
+            shot(page, "banner-slow")
+            page.unroute("**/api/rigs")
+            expect(banner).to_be_hidden()
         except BaseException:
             shot(page, "failure-banner")
             raise
