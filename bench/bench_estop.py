@@ -15,7 +15,8 @@ Baseline: the same e-stops on the idle system (no other client). Load, from anot
 (the operator's client does not share a GIL with 44 load threads): 4 clients uploading 4 MiB
 plans without pause, 20 clients logging in with the right password without pause (argon2,
 64 MiB each), each from its own loopback address as 20 hosts would (so the throttle lets them
-through), and 20 watchers of the live socket. Targets (issue 11): API p99 ≤ 100 ms, rig in ESTOP ≤ 150 ms.
+through), and 20 watchers of the live socket. Then 6 clients with no login sending JSON bodies
+(:func:`anonymous_load`). Targets (issue 11): API p99 ≤ 100 ms, rig in ESTOP ≤ 150 ms.
 """
 
 from __future__ import annotations
@@ -178,6 +179,33 @@ def load(url: str, rid: int, cookie: str, stop: Any, counts: Any) -> None:
         w.stop = True
 
 
+def anonymous_load(url: str, stop: Any, counts: Any) -> None:
+    """Clients with no login, in a process of their own: 2 sending 13 MiB of JSON to
+    ``/api/rounds`` and 4 sending just under 64 KiB, each without pause (answered 413 and 401:
+    JSON bodies were decoded on the event loop before the login was checked)."""
+    huge = b"[" + b"0," * (13 * 512 * 1024) + b"0]"
+    small = b"[" + b"0," * (30 * 1024) + b"0]"
+
+    def post(body: bytes) -> None:
+        with httpx.Client(base_url=url, timeout=120) as ac:
+            while not stop.is_set():
+                try:
+                    r = ac.post(
+                        "/api/rounds", content=body, headers={"content-type": "application/json"}
+                    )
+                    kind = {413: 0, 401: 1}.get(r.status_code, 3)
+                except httpx.TransportError:  # refused on its header, the rest not read
+                    kind = 2
+                with counts.get_lock():
+                    counts[kind] += 1
+
+    threads = [threading.Thread(target=post, args=(huge,), daemon=True) for _ in range(2)]
+    threads += [threading.Thread(target=post, args=(small,), daemon=True) for _ in range(4)]
+    for t in threads:
+        t.start()
+    stop.wait()
+
+
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--n", type=int, default=30)
@@ -224,6 +252,26 @@ def main() -> int:
         )
         if counts[3]:
             print(f"{counts[3]} logins got neither 200 nor 429: the load was not what it says")
+            return 1
+
+        watcher = RigEstops(m.group(1), data / "zenoh")
+        stop, counts = ctx.Event(), ctx.Array("i", 4)  # 413s, 401s, cut off, anything else
+        loader = ctx.Process(target=anonymous_load, args=(url, stop, counts), daemon=True)
+        loader.start()
+        time.sleep(2.0)
+        t0 = time.monotonic()
+        loaded = estops(c, h, watcher, args.n)
+        took = time.monotonic() - t0
+        stop.set()
+        loader.join(30)
+        watcher.close()
+        show("6 clients with no login", *loaded, (a99, r99))
+        print(
+            f"load meanwhile: {(counts[0] + counts[2]) / took:.1f}/s of 13 MiB refused (413, or "
+            f"cut off: {counts[2]}), {counts[1] / took:.1f}/s of 60 KiB refused (401)"
+        )
+        if counts[3] or not (counts[0] + counts[2]) or not counts[1]:
+            print(f"{counts[3]} answers neither 413 nor 401: the load was not what it says")
             return 1
     finally:
         try:

@@ -1,23 +1,43 @@
-"""Request body limit, before anything parses the body: a declared ``Content-Length`` over the
+"""Request body limits, before anything parses the body: a declared ``Content-Length`` over the
 limit is refused at once (413), and a body streamed without one is cut off when it passes the
-limit. So a 300 MB upload never reaches the multipart parser or the disk."""
+limit. So a 300 MB upload never reaches the multipart parser or the disk.
+
+Only the upload routes (:data:`UPLOAD_PATHS`: a plan, a survey, a round's face scan and
+as-drilled survey) take up to :data:`MAX_BODY_BYTES`; every other request at most
+:data:`MAX_SMALL_BODY_BYTES`. The routes with a JSON body (a login, a round, its excluded holes)
+have it decoded on the event loop before the login is checked, as FastAPI does: 13 MiB of JSON
+sent with no login held every other request, an e-stop's included, for 0.3–0.8 s."""
 
 from __future__ import annotations
 
+import json
+import re
 from typing import Any
 
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 MAX_BODY_BYTES = 16 * 1024 * 1024
 """Twice the largest plan file (8 MiB) plus multipart overhead."""
+MAX_SMALL_BODY_BYTES = 64 * 1024
+"""Any other request's body: a round's 150 excluded hole ids are some 3 KiB; 64 KiB of JSON
+decode in about a millisecond."""
+UPLOAD_PATHS = re.compile(r"/api/(plans|surveys|rounds/[^/]+/(face-scan|as-drilled))/?")
 
 
 class BodyTooLargeError(Exception):
     pass
 
 
-async def _refuse(send: Send, limit: int) -> None:
-    body = f'{{"detail":"request body larger than {limit // (1024 * 1024)} MiB"}}'.encode()
+def _size(n_bytes: int) -> str:
+    mib = 1024 * 1024
+    return f"{n_bytes // mib} MiB" if n_bytes >= mib else f"{n_bytes // 1024} KiB"
+
+
+async def _refuse(send: Send, limit: int, path: str) -> None:
+    upload = UPLOAD_PATHS.fullmatch(path)
+    where = "an upload's limit" if upload else "the limit of any request but an upload"
+    text = f"request body larger than {_size(limit)} ({where})"
+    body = json.dumps({"detail": text}).encode()
     await send(
         {
             "type": "http.response.start",
@@ -33,22 +53,29 @@ async def _refuse(send: Send, limit: int) -> None:
 
 
 class BodyLimit:
-    def __init__(self, app: ASGIApp, max_bytes: int = MAX_BODY_BYTES) -> None:
-        self.app, self.max_bytes = app, max_bytes
+    def __init__(
+        self,
+        app: ASGIApp,
+        max_bytes: int = MAX_BODY_BYTES,
+        max_small_bytes: int = MAX_SMALL_BODY_BYTES,
+    ) -> None:
+        self.app, self.max_bytes, self.max_small_bytes = app, max_bytes, max_small_bytes
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
+        path = str(scope.get("path", ""))
+        limit = self.max_bytes if UPLOAD_PATHS.fullmatch(path) else self.max_small_bytes
         headers = dict(scope.get("headers") or [])
         declared = headers.get(b"content-length")
         if declared is not None:
             try:
-                too_big = int(declared) > self.max_bytes
+                too_big = int(declared) > limit
             except ValueError:
                 too_big = True
             if too_big:
-                await _refuse(send, self.max_bytes)
+                await _refuse(send, limit, path)
                 return
         seen = 0
         started = False
@@ -58,7 +85,7 @@ class BodyLimit:
             msg = await receive()
             if msg["type"] == "http.request":
                 seen += len(msg.get("body", b""))
-                if seen > self.max_bytes:
+                if seen > limit:
                     raise BodyTooLargeError
             return msg
 
@@ -72,4 +99,4 @@ class BodyLimit:
             await self.app(scope, limited_receive, tracking_send)
         except BodyTooLargeError:
             if not started:
-                await _refuse(send, self.max_bytes)
+                await _refuse(send, limit, path)

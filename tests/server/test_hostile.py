@@ -160,6 +160,56 @@ def test_hundreds_of_megabytes_are_refused_before_they_are_read(srv: Served) -> 
     _still_serving(srv)
 
 
+@pytest.mark.parametrize(
+    "method, path",
+    [
+        ("POST", "/api/auth/login"),
+        ("POST", "/api/auth/password"),
+        ("POST", "/api/auth/users"),
+        ("PATCH", "/api/auth/users/admin"),
+        ("POST", "/api/rounds"),
+        ("PUT", "/api/rounds/1/excluded"),
+        ("POST", "/api/rigs/r1/estop"),
+    ],
+)
+def test_a_json_body_over_64_kib_is_refused_before_it_is_decoded(
+    srv: Served, method: str, path: str
+) -> None:
+    """FastAPI decodes a JSON body on the event loop before the login is checked: 13 MiB from a
+    client with no login held an e-stop 0.3-1.2 s (bench/bench_estop.py). Only the upload routes
+    take big bodies; any other request's is refused over 64 KiB, logged in or not, declared or
+    streamed, and nothing changes."""
+    from fastapi.testclient import TestClient
+
+    before = _counts(srv)
+    big = b"[" + b"0," * (40 * 1024) + b"0]"  # 80 KiB
+    c, h = srv.as_("operator")
+    with TestClient(srv.app) as anon:
+        for client, headers in ((anon, {}), (c, h)):
+            r = client.request(
+                method, path, content=big, headers=headers | {"content-type": "application/json"}
+            )
+            assert r.status_code == 413, (r.status_code, r.text)
+            assert "larger than 64 KiB" in r.json()["detail"]
+            streamed = client.request(
+                method,
+                path,
+                content=iter([big[:50_000], big[50_000:]]),  # no Content-Length
+                headers=headers | {"content-type": "application/json"},
+            )
+            # cut off at 64 KiB where the route reads a body; the e-stop's reads none
+            if "estop" in path:
+                assert streamed.status_code not in (400, 413), streamed.text
+            else:
+                assert streamed.status_code in (400, 413), streamed.text
+        small = anon.request(
+            method, path, content=b"[0]", headers={"content-type": "application/json"}
+        )
+        assert small.status_code != 413  # under the limit: refused for what it is
+    assert _counts(srv) == before
+    _still_serving(srv)
+
+
 def test_a_million_holes_are_refused(srv: Served) -> None:
     c, h = srv.as_("operator")
     before = _counts(srv)
