@@ -17,30 +17,15 @@ from controller.commandline import EXIT_OK, Subparsers, add_rt_priority
 
 
 def cmd_hub(args: argparse.Namespace, out: TextIO) -> int:
-    """The CAN hub for a simulator in another process: python-can-remote over a virtual channel."""
-    import runpy
-
+    """The CAN hub for a simulator in another process (sim/hub.py)."""
     from controller.child import die_with_parent
 
     die_with_parent()
-    import can_remote.server  # noqa: F401  (imported before the loop turns real-time)
-
     from controller.rt_priority import enter_realtime
+    from sim.hub import serve  # python-can-remote imported before the loop turns real-time
 
     enter_realtime("hub", args.rt_priority)  # its client threads, started later, inherit it
-
-    sys.argv = [
-        "can_remote",
-        "-i",
-        "virtual",
-        "-c",
-        args.channel,
-        "-H",
-        args.host,
-        "-p",
-        str(args.port),
-    ]
-    runpy.run_module("can_remote", run_name="__main__")
+    serve(args.host, args.port, args.channel)
     return EXIT_OK
 
 
