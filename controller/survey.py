@@ -19,7 +19,8 @@ targets nearly on one line (their RMS distance from the best-fit line below 0.10
 frame; the rotation about that line would be undetermined), and an RMS residual above the
 tolerance. The default tolerance is 10 mm: a terrestrial laser scanner of the VZ-400i class
 measures a target centre to a few millimetres, so an RMS over 10 mm means a target was misread,
-swapped or has moved, not noise. It is configurable per survey (``rms_tolerance_m``) and per call.
+swapped or has moved, not noise. It is configurable per survey (``rms_tolerance_m``, at most
+5 cm: :data:`MAX_RMS_TOLERANCE_M`) and per call.
 """
 
 from __future__ import annotations
@@ -46,7 +47,15 @@ MAX_SURVEY_BYTES = 1024 * 1024
 
 Finite = Annotated[float, Field(strict=True, allow_inf_nan=False)]
 Point3 = tuple[Finite, Finite, Finite]
-Sigma = Annotated[float, Field(strict=True, gt=0, lt=1.0, allow_inf_nan=False)]
+MIN_SIGMA_M = 1e-6
+"""No scanner measures a target's centre better than a micrometre; below 1e-160 m the fit's
+weights 1/σ² overflow (the SVD then fails: a review's 500)."""
+MAX_RMS_TOLERANCE_M = 0.05
+"""A survey may loosen its RMS tolerance to 5 cm at most, the cut's and the relief's collar
+tolerance: beyond it the registration alone would misplace the holes, and the checklist that
+shows it would pass a survey with two targets swapped (a review's 1.88 m RMS, passed with a
+tolerance of 1e9 m)."""
+Sigma = Annotated[float, Field(strict=True, ge=MIN_SIGMA_M, lt=1.0, allow_inf_nan=False)]
 
 
 class _Frozen(BaseModel):
@@ -71,7 +80,10 @@ class Survey(_Frozen):
     version: Literal[1] = 1
     name: str = Field(default="", max_length=200)
     sigma_m: Sigma = DEFAULT_SIGMA_M
-    rms_tolerance_m: Annotated[float, Field(strict=True, gt=0, allow_inf_nan=False)] | None = None
+    rms_tolerance_m: (
+        Annotated[float, Field(strict=True, gt=0, le=MAX_RMS_TOLERANCE_M, allow_inf_nan=False)]
+        | None
+    ) = None
     rig_targets: tuple[RigTargetMeasurement, ...] = Field(max_length=100)
     face_targets: tuple[FaceTargetMeasurement, ...] = Field(default=(), max_length=100)
 

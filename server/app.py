@@ -14,10 +14,11 @@ from typing import Any
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.openapi.utils import get_openapi
-from fastapi.responses import FileResponse, JSONResponse
+from fastapi.responses import FileResponse
 from fastapi.staticfiles import StaticFiles
 from sqlalchemy.exc import OperationalError
 from starlette.datastructures import MutableHeaders
+from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from controller.approval import load_key
@@ -33,6 +34,7 @@ from server.deps import AppContext
 from server.ingest import Ingest
 from server.limits import BodyLimit
 from server.live import LiveHub
+from server.responses import SafeJSONResponse, http_error
 from server.settings import Settings
 
 WEB = Path(__file__).resolve().parent.parent / "web"
@@ -197,7 +199,9 @@ def create_app(ctx: AppContext, connect_rigs: bool = True) -> FastAPI:
         version="0.1.0",
         lifespan=lifespan,
         description="Drill plans, surveys, rounds and reports for autonomous drill jumbos.",
+        default_response_class=SafeJSONResponse,
     )
+    app.add_exception_handler(StarletteHTTPException, http_error)
     app.state.ctx = ctx
     app.add_middleware(BodyLimit)
 
@@ -206,24 +210,24 @@ def create_app(ctx: AppContext, connect_rigs: bool = True) -> FastAPI:
     app.build_middleware_stack = lambda: SecurityHeaders(build())  # type: ignore[method-assign]
 
     @app.exception_handler(OperationalError)
-    async def database_error(request: Request, exc: OperationalError) -> JSONResponse:
+    async def database_error(request: Request, exc: OperationalError) -> SafeJSONResponse:
         """The database refused a write (disk full, locked, gone): the transaction was rolled
         back, nothing of the request is stored; say so rather than a bare 500."""
         text = str(exc.orig) if exc.orig is not None else str(exc)
         if "full" in text.lower():
-            return JSONResponse(
+            return SafeJSONResponse(
                 {
                     "detail": "the database is full (disk or quota): nothing was stored; free space and retry"
                 },
                 status_code=507,
             )
-        return JSONResponse(
+        return SafeJSONResponse(
             {"detail": f"the database is unavailable ({text[:200]}): nothing was stored"},
             status_code=503,
         )
 
     @app.exception_handler(RequestValidationError)
-    async def request_invalid(request: Request, exc: RequestValidationError) -> JSONResponse:
+    async def request_invalid(request: Request, exc: RequestValidationError) -> SafeJSONResponse:
         """Every 4xx body has one shape, ``{"detail": str, "problems": [...]}``: the same as a
         refused plan's, so the console shows both the same way."""
         problems = [
@@ -235,7 +239,7 @@ def create_app(ctx: AppContext, connect_rigs: bool = True) -> FastAPI:
             for e in exc.errors()
         ]
         first = problems[0] if problems else {"field": "(request)", "message": "invalid"}
-        return JSONResponse(
+        return SafeJSONResponse(
             {
                 "detail": f"request refused: {first['field']}: {first['message']}",
                 "problems": problems,

@@ -137,7 +137,8 @@ AnyUser = Annotated[Caller, Depends(any_user)]
 def websocket_login(ws: WebSocket) -> tuple[User, int] | None:
     """The logged-in user of a WebSocket and its login session's id (cookie sent by the browser
     on the upgrade), checked against the Origin so another site's page cannot open it with the
-    operator's cookie. Blocking (the database): call it on a worker thread."""
+    operator's cookie; as every viewer's route, none before the one-time password is changed.
+    Blocking (the database): call it on a worker thread."""
     ctx: AppContext = ws.app.state.ctx
     origin = ws.headers.get("origin")
     host = ws.headers.get("host")
@@ -148,4 +149,6 @@ def websocket_login(ws: WebSocket) -> tuple[User, int] | None:
         return None
     with ctx.db.session() as db:
         found = find_session(db, ctx.settings.secret_key, token, ctx.settings.session_ttl_s)
-        return (found[1], found[0].id) if found else None
+        if found is None or found[1].must_change_password:
+            return None
+        return found[1], found[0].id

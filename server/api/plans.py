@@ -8,7 +8,7 @@ from datetime import datetime
 from typing import Any
 
 from fastapi import APIRouter, HTTPException, UploadFile
-from fastapi.responses import JSONResponse, Response
+from fastapi.responses import Response
 from pydantic import BaseModel
 from sqlalchemy import select
 
@@ -18,6 +18,7 @@ from server import offload
 from server.db import PlanRow
 from server.deps import DbDep, Operator, PathId, Viewer
 from server.download import attachment
+from server.responses import SafeJSONResponse
 
 router = APIRouter(prefix="/api/plans", tags=["plans"])
 
@@ -38,9 +39,9 @@ class PlanDetail(PlanOut):
     plan: dict[str, Any]
 
 
-def problems_response(exc: InputError) -> JSONResponse:
+def problems_response(exc: InputError) -> SafeJSONResponse:
     """422 with every problem: where (hole), which field, what is wrong."""
-    return JSONResponse(
+    return SafeJSONResponse(
         status_code=422,
         content={
             "detail": str(exc).splitlines()[0],

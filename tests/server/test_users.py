@@ -53,6 +53,15 @@ def test_an_added_user_gets_a_one_time_password_shown_once(srv: Served) -> None:
     with TestClient(srv.app) as n:
         login(n, "nina", one_time)
         assert n.get("/api/auth/me").json()["must_change_password"] is True
+        # as every viewer's route, the round's live socket and the 3D view's wait for her own
+        # password (a review opened both with the one-time one)
+        plan = (ROOT / "plans" / "traelen.json").read_bytes()
+        pid = c.post("/api/plans", files={"file": ("t.json", plan)}, headers=h).json()["id"]
+        rid = c.post("/api/rounds", json={"plan_id": pid}, headers=h).json()["id"]
+        assert n.get(f"/api/rounds/{rid}").status_code == 403
+        for path in (f"/api/rounds/{rid}/live", "/viewer/r1/"):
+            with pytest.raises(WebSocketDisconnect), n.websocket_connect(path) as ws:
+                ws.receive_json()
 
 
 def test_disabling_ends_the_session_and_refuses_the_login_until_enabled(srv: Served) -> None:
