@@ -174,6 +174,13 @@ def parse_as_drilled_csv(raw: bytes, source: str) -> AsDrilled:
 
 def parse_as_drilled_iredes(raw: bytes, source: str) -> AsDrilled:
     root = iredes.parse_xml(raw, source, "DRPQual")
+    try:
+        return _as_drilled_from(root, source)
+    except iredes.RepeatedElementError as exc:
+        raise PlanError(source, [exc.problem()]) from None
+
+
+def _as_drilled_from(root: Any, source: str) -> AsDrilled:
     qd = iredes.child(root, "HoleQualityData")
     if qd is None:
         raise PlanError(source, [Problem(None, "HoleQualityData", "missing")])

@@ -21,7 +21,13 @@ import re
 from typing import Any
 
 from controller.errors import PlanError, Problem
-from controller.plans.model import MAX_FILE_BYTES, MAX_HOLES, Plan, validate_plan_data
+from controller.plans.model import (
+    MAX_FILE_BYTES,
+    MAX_HOLES,
+    Plan,
+    decimal_number,
+    validate_plan_data,
+)
 
 COLUMNS = ("id", "name", "type", "x1", "y1", "z1", "x2", "y2", "z2", "diameter_mm")
 _NUMERIC = ("x1", "y1", "z1", "x2", "y2", "z2", "diameter_mm")
@@ -90,8 +96,9 @@ def decode_text(raw: bytes | str, source: str) -> str:
         ) from None
 
 
-def split_meta(text: str) -> tuple[dict[str, str], list[str]]:
-    """``# key: value`` lines before the header, and the remaining lines."""
+def split_meta(text: str, source: str = "<csv>") -> tuple[dict[str, str], list[str]]:
+    """``# key: value`` lines before the header, and the remaining lines; a key given twice
+    (two ``# frame:`` lines: which was meant?) is a :class:`PlanError`."""
     meta: dict[str, str] = {}
     lines = text.splitlines()
     i = 0
@@ -100,7 +107,13 @@ def split_meta(text: str) -> tuple[dict[str, str], list[str]]:
     ):
         if lines[i].strip():
             key, _, value = lines[i][1:].partition(":")
-            meta[key.strip().lower()] = value.strip()
+            key = key.strip().lower()
+            if key in meta:
+                raise PlanError(
+                    source,
+                    [Problem(None, f"# {key}", f"given twice (line {i + 1}); once expected")],
+                )
+            meta[key] = value.strip()
         i += 1
     return meta, lines[i:]
 
@@ -114,17 +127,14 @@ def parse_number(cell: str, decimal_comma: bool) -> float | None:
     s = cell.strip()
     if decimal_comma:
         s = s.replace(",", ".")
-    try:
-        return float(s)
-    except ValueError:
-        return None
+    return decimal_number(s)
 
 
 def read_table(
     text: str, source: str, example: str = "id,x1,y1,z1,x2,y2,z2"
 ) -> tuple[dict[str, str], list[str], list[list[str]], str]:
     """Metadata, header cells, data rows and delimiter of a CSV text."""
-    meta, lines = split_meta(text)
+    meta, lines = split_meta(text, source)
     if not lines or not lines[0].strip():
         raise PlanError(
             source, [Problem(None, "(file)", f"no header row; expected a line such as {example}")]

@@ -29,7 +29,14 @@ import numpy as np
 from defusedxml import DefusedXmlException
 
 from controller.errors import PlanError, Problem
-from controller.plans.model import MAX_FILE_BYTES, MAX_HOLES, HoleType, Plan, validate_plan_data
+from controller.plans.model import (
+    MAX_FILE_BYTES,
+    MAX_HOLES,
+    HoleType,
+    Plan,
+    decimal_number,
+    validate_plan_data,
+)
 
 IR_NS = "http://www.iredes.org/xml"
 DR_NS = "http://www.iredes.org/xml/DrillRig"
@@ -161,12 +168,28 @@ def local(tag: str) -> str:
     return tag.rsplit("}", 1)[-1]
 
 
+class RepeatedElementError(ValueError):
+    """An element the format has once, given twice: which one was meant is not known."""
+
+    def __init__(self, parent: str, name: str) -> None:
+        super().__init__(f"{parent}/{name}")
+        self.parent, self.name = parent, name
+
+    def problem(self, hole: str | None = None) -> Problem:
+        return Problem(
+            hole,
+            f"{self.parent}/{self.name}",
+            "given twice; once expected (which one was meant is not known)",
+        )
+
+
 def child(el: ET.Element, name: str) -> ET.Element | None:
-    """First child with local name ``name`` (vendors differ in namespaces)."""
-    for c in el:
-        if local(c.tag) == name:
-            return c
-    return None
+    """The child with local name ``name`` (vendors differ in namespaces), or ``None``;
+    :class:`RepeatedElementError` when there are two."""
+    found = [c for c in el if local(c.tag) == name]
+    if len(found) > 1:
+        raise RepeatedElementError(local(el.tag), name)
+    return found[0] if found else None
 
 
 def children(el: ET.Element, name: str) -> list[ET.Element]:
@@ -182,10 +205,8 @@ def number_or_text(s: str | None) -> float | str | None:
     """A float if ``s`` parses as one, else the text (the model then reports it)."""
     if s is None:
         return None
-    try:
-        return float(s)
-    except ValueError:
-        return s
+    number = decimal_number(s)
+    return s if number is None else number
 
 
 def read_point(el: ET.Element | None, T: np.ndarray | None = None) -> list[Any] | None:
@@ -237,19 +258,39 @@ def _coordsystem(root: ET.Element) -> ET.Element | None:
     return el
 
 
-def _tmatrix(cs: ET.Element | None) -> np.ndarray | None:
-    """The ``IR:TMatrix`` (column-major) if it is a finite non-identity 4×4, else ``None``."""
+RIGID_TOLERANCE = 1e-5
+"""How far a TMatrix's rotation may be from orthonormal (RᵀR = I, det R = +1) and its last row
+from (0, 0, 0, 1): a rotation written to 6 decimals is within it."""
+
+
+def _tmatrix(cs: ET.Element | None) -> tuple[np.ndarray | None, Problem | None]:
+    """The ``IR:TMatrix`` (column-major), ``None`` without one or for the identity; or the
+    problem: not four ``IR:Col`` of finite ``IR:x, y, z, w``, or not a rigid transform (a
+    mirror or a scale would move every hole, and ignored, its translation would be lost)."""
     tm = child(cs, "TMatrix") if cs is not None else None
     if tm is None:
-        return None
+        return None, None
     cols = children(tm, "Col")
-    try:
-        T = np.array([[float(text_of(c, a) or "nan") for a in "xyzw"] for c in cols]).T
-    except ValueError:
-        return None
-    if T.shape != (4, 4) or not np.all(np.isfinite(T)) or np.allclose(T, np.eye(4)):
-        return None
-    return T
+    numbers = [[decimal_number(text_of(c, a) or "") for a in "xyzw"] for c in cols]
+    T = np.array(numbers, dtype=np.float64).T  # a number not written as one: NaN
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+        return None, Problem(
+            None, "IR:TMatrix", "four IR:Col of finite IR:x, IR:y, IR:z and IR:w expected"
+        )
+    R = T[:3, :3]
+    rigid = (
+        np.allclose(R.T @ R, np.eye(3), atol=RIGID_TOLERANCE)
+        and np.linalg.det(R) > 0
+        and np.allclose(T[3], [0.0, 0.0, 0.0, 1.0], atol=RIGID_TOLERANCE)
+    )
+    if not rigid:
+        return None, Problem(
+            None,
+            "IR:TMatrix",
+            "not a rigid transform (a rotation, det +1, and a translation; last row 0 0 0 1): "
+            "a mirror or a scale would move every hole",
+        )
+    return (None if np.allclose(T, np.eye(4)) else T), None
 
 
 def parse_plan_iredes(raw: bytes | str, source: str = "<plan.xml>") -> Plan:
@@ -264,6 +305,15 @@ def parse_plan_iredes(raw: bytes | str, source: str = "<plan.xml>") -> Plan:
             source,
             [Problem(None, "holes", f"too many holes ({len(hole_els)}; at most {MAX_HOLES})")],
         )
+    try:
+        return _plan_from(root, plan_el, hole_els, source)
+    except RepeatedElementError as exc:
+        raise PlanError(source, [exc.problem()]) from None
+
+
+def _plan_from(
+    root: ET.Element, plan_el: ET.Element, hole_els: list[ET.Element], source: str
+) -> Plan:
     problems = []
     declared = text_of(plan_el, "NumberOfHoles")
     if declared is not None and declared != str(len(hole_els)):
@@ -275,29 +325,50 @@ def parse_plan_iredes(raw: bytes | str, source: str = "<plan.xml>") -> Plan:
             )
         )
     cs = _coordsystem(root)
-    T = _tmatrix(cs)
+    T, bad_T = _tmatrix(cs)
+    if bad_T is not None:
+        problems.append(bad_T)
     holes = []
-    for h in hole_els:
-        d: dict[str, Any] = {
-            "id": text_of(h, "HoleId"),
-            "collar": read_point(child(h, "StartPoint"), T),
-            "toe": read_point(child(h, "EndPoint"), T),
-        }
-        name = text_of(h, "HoleName")
-        if name:
-            d["name"] = name
-        kind = text_of(h, "TypeOfHole")
-        if kind:
-            d["type"] = _TYPE_FROM_IREDES.get(kind.lower(), HoleType.UNDEFINED).value
-        dia = text_of(h, "DrillBitDia")
-        if dia:
-            d["diameter_mm"] = number_or_text(dia)
+    for n, h in enumerate(hole_els, start=1):
+        try:
+            d, kind = _hole(h, T), text_of(h, "TypeOfHole")
+        except RepeatedElementError as exc:
+            problems.append(exc.problem(_hole_id(h, n)))
+            continue
+        if kind and kind.lower() not in _TYPE_FROM_IREDES:
+            known = ", ".join(sorted(_TYPE_FROM_IREDES))
+            problems.append(
+                Problem(_hole_id(h, n), "TypeOfHole", f"{kind!r} is no hole type; one of {known}")
+            )
+        elif kind:
+            d["type"] = _TYPE_FROM_IREDES[kind.lower()].value
         holes.append({k: v for k, v in d.items() if v is not None})
     if problems:
         raise PlanError(source, problems)
     frame = "rig" if text_of(cs, "CoordSysName") == "rig" else "plan"
     data = {"name": text_of(root, "PlanName") or "", "frame": frame, "holes": holes}
     return validate_plan_data(data, source)
+
+
+def _hole(h: ET.Element, T: np.ndarray | None) -> dict[str, Any]:
+    d: dict[str, Any] = {
+        "id": text_of(h, "HoleId"),
+        "collar": read_point(child(h, "StartPoint"), T),
+        "toe": read_point(child(h, "EndPoint"), T),
+    }
+    name = text_of(h, "HoleName")
+    if name:
+        d["name"] = name
+    dia = text_of(h, "DrillBitDia")
+    if dia:
+        d["diameter_mm"] = number_or_text(dia)
+    return d
+
+
+def _hole_id(h: ET.Element, n: int) -> str:
+    """The hole's id where it has one it gives once, else its place in the file."""
+    ids = [c for c in h if local(c.tag) == "HoleId"]
+    return (ids[0].text or "").strip() if len(ids) == 1 and ids[0].text else f"#{n}"
 
 
 def dump_plan_iredes(plan: Plan, plan_id: str | None = None) -> str:

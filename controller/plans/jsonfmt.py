@@ -9,13 +9,28 @@ from controller.errors import InputError, PlanError, Problem
 from controller.plans.model import MAX_FILE_BYTES, Plan, validate_plan_data
 
 
+class _RepeatedKeyError(ValueError):
+    pass
+
+
+def _one_of_each(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    """A JSON object whose keys are each given once (``json``'s own keeps the last of two)."""
+    out: dict[str, Any] = {}
+    for key, value in pairs:
+        if key in out:
+            raise _RepeatedKeyError(key)
+        out[key] = value
+    return out
+
+
 def decode_json(
     raw: bytes | str,
     source: str,
     max_bytes: int = MAX_FILE_BYTES,
     error: type[InputError] = PlanError,
 ) -> Any:
-    """Size-checked, UTF-8, JSON-decoded document; ``error`` names ``source`` and what was wrong."""
+    """Size-checked, UTF-8, JSON-decoded document; ``error`` names ``source`` and what was wrong:
+    also a key given twice in one object (two ``"holes"``, two ``"collar"``: which was meant?)."""
     size = len(raw.encode("utf-8") if isinstance(raw, str) else raw)
     if size > max_bytes:
         raise error(
@@ -28,7 +43,13 @@ def decode_json(
             source, [Problem(None, "(file)", f"not UTF-8 text (byte {exc.start})")]
         ) from None
     try:
-        return json.loads(text)
+        return json.loads(text, object_pairs_hook=_one_of_each)
+    except _RepeatedKeyError as exc:
+        msg = (
+            f"the key {json.dumps(exc.args[0])} is given twice in one object; once expected "
+            "(JSON readers keep one of the two, and which one was meant is not known)"
+        )
+        raise error(source, [Problem(None, "(file)", msg)]) from None
     except json.JSONDecodeError as exc:
         msg = f"not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}"
         raise error(source, [Problem(None, "(file)", msg)]) from None

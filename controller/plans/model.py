@@ -12,6 +12,7 @@ the hole id and field; a plan with any problem is refused whole (:class:`PlanErr
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Callable
 from enum import StrEnum
 from typing import Annotated, Any, Literal, TypeVar
@@ -98,6 +99,18 @@ class Plan(BaseModel):
 
 
 _AXIS_NAMES = ("x", "y", "z")
+
+
+DECIMAL = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
+"""A number as a text format (CSV, IREDES) writes one: ASCII digits, a point, an exponent.
+Python's ``float`` also reads ``1_0``, other scripts' digits, ``nan`` and ``infinity``,
+which JSON refuses and no plan means."""
+
+
+def decimal_number(text: str) -> float | None:
+    """``text`` (stripped) as a number if it is written as one (:data:`DECIMAL`), else ``None``."""
+    s = text.strip()
+    return float(s) if DECIMAL.fullmatch(s) else None
 
 
 def _field_name(loc: tuple[Any, ...]) -> str:

@@ -210,7 +210,8 @@ def test_a_scanners_single_line_or_a_cloud_of_dust_gives_the_rock_but_no_slope(
     pts = COLLAR + (offset + rise * u) * AXIS + u * line + rng.normal(0.0, 0.002, (len(u), 3))
     at = rock_at_hole(pts, COLLAR, COLLAR + 4.0 * AXIS)
     assert at is not None
-    assert abs(at.rock_along_m - offset) <= 0.004 + 0.05 * math.tan(t)
+    # as on any plane: never more than 4 mm beyond the rock, nearer by the spread and noise
+    assert offset - 0.010 - 0.05 * math.tan(t) <= at.rock_along_m <= offset + 0.004
     assert math.isnan(at.slope_deg) and at.downslope is None
     assert scanned_fields(at)["slope_deg"] is None and "downslope" not in scanned_fields(at)
     dust = COLLAR + offset * AXIS + rng.normal(0.0, 0.04, (400, 3))

@@ -24,6 +24,7 @@ from controller.plans import (
 )
 from controller.plans.csvfmt import parse_plan_csv
 from controller.plans.iredes import checksum_readings, crc32_of, parse_plan_iredes
+from controller.plans.jsonfmt import parse_plan_json
 from tests.conftest import PLANS, ROOT
 
 EXT = {"json": "p.json", "csv": "p.csv", "iredes": "p.xml"}
@@ -110,7 +111,15 @@ def test_csv_with_derived_columns_and_bom() -> None:
         ),
         (
             "id,x1,y1,z1,x2,y2,z2\n7,11,nan,2,15,0.5,2\n",
-            "hole 7: collar.y: Input should be a finite number",
+            "hole 7: y1: not a number: 'nan' (row 2)",
+        ),
+        (  # Python's float reads these; no plan means them
+            "id,x1,y1,z1,x2,y2,z2\n7,1_1,\u0661,2,15,0.5,2\n",
+            "hole 7: x1: not a number: '1_1' (row 2)",
+        ),
+        (
+            "# frame: rig\n# frame: plan\nid,x1,y1,z1,x2,y2,z2\n7,11,0,2,15,0.5,2\n",
+            "# frame: given twice (line 2); once expected",
         ),
         (
             "id,x1,y1,z1,x2,y2,z2\n7,11000,500,2000,15000,500,2000\n",
@@ -291,3 +300,109 @@ def test_iredes_reader_on_damaged_real_files(at: int, byte: bytes) -> None:
     raw = _xml()
     with contextlib.suppress(PlanError):
         parse_plan_iredes(raw[:at] + byte + raw[at + 1 :], "f.xml")
+
+
+def _resigned(raw: str) -> bytes:
+    return _signed(re.sub(r"<IR:ChkSum>\d+</IR:ChkSum>", "<IR:ChkSum>0</IR:ChkSum>", raw))
+
+
+def _first_hole(raw: str) -> tuple[int, int]:
+    return raw.index("<Hole>"), raw.index("</Hole>")
+
+
+@pytest.mark.parametrize("element", ["HoleId", "StartPoint", "EndPoint", "TypeOfHole"])
+def test_an_iredes_hole_element_given_twice_is_refused_naming_the_hole(element: str) -> None:
+    """Two of what a hole has once: which one was meant is not known (the reader took the
+    first). Any of them, and a point's coordinate given twice."""
+    raw = _xml().decode()
+    a, b = _first_hole(raw)
+    hole = raw[a:b]
+    m = re.search(rf"<{element}>.*?</{element}>", hole, flags=re.S)
+    assert m
+    twice = hole[: m.end()] + m.group(0) + hole[m.end() :]
+    problems = _problems(parse_plan_iredes, _resigned(raw[:a] + twice + raw[b:]))
+    who = "#1" if element == "HoleId" else "1"
+    assert problems == [
+        f"hole {who}: Hole/{element}: given twice; once expected (which one was meant is not known)"
+    ]
+    point = hole.replace(
+        "<IR:PointX>1.963</IR:PointX>", "<IR:PointX>1.963</IR:PointX><IR:PointX>9</IR:PointX>", 1
+    )
+    assert point != hole
+    [p] = _problems(parse_plan_iredes, _resigned(raw[:a] + point + raw[b:]))
+    assert p.startswith("hole 1: StartPoint/PointX: given twice")
+
+
+def test_an_iredes_plan_element_given_twice_is_refused() -> None:
+    raw = _xml().decode()
+    start = raw.index("<DrillPosPlan")
+    end = raw.index("</DrillPosPlan>") + len("</DrillPosPlan>")
+    raw = raw[:end] + raw[start:end] + raw[end:]
+    assert _problems(parse_plan_iredes, _resigned(raw)) == [
+        "DRPPlan/DrillPosPlan: given twice; once expected (which one was meant is not known)"
+    ]
+
+
+TMATRIX = re.compile(r"<IR:TMatrix>.*</IR:TMatrix>", flags=re.S)
+
+
+def _with_tmatrix(columns: list[list[str]]) -> bytes:
+    cols = "".join(
+        "<IR:Col>"
+        + "".join(f"<IR:{a}>{v}</IR:{a}>" for a, v in zip("xyzw", c, strict=True))
+        + "</IR:Col>"
+        for c in columns
+    )
+    return _resigned(TMATRIX.sub(f"<IR:TMatrix>{cols}</IR:TMatrix>", _xml().decode()))
+
+
+I4 = [["1", "0", "0", "0"], ["0", "1", "0", "0"], ["0", "0", "1", "0"], ["0.5", "0", "0", "1"]]
+
+
+@pytest.mark.parametrize(
+    "columns, says",
+    [
+        (I4[:3], "four IR:Col of finite"),  # three columns: was ignored, the identity used
+        ([I4[0], ["0", "nan", "0", "0"], I4[2], I4[3]], "four IR:Col of finite"),
+        ([I4[0], ["0", "1_0", "0", "0"], I4[2], I4[3]], "four IR:Col of finite"),
+        ([I4[0], ["0", "-1", "0", "0"], I4[2], I4[3]], "not a rigid transform"),  # a mirror
+        ([["3", "0", "0", "0"], ["0", "3", "0", "0"], ["0", "0", "3", "0"], I4[3]], "not a rigid"),
+        ([I4[0], I4[1], I4[2], ["0.5", "0", "0", "2"]], "not a rigid transform"),
+    ],
+)
+def test_an_iredes_tmatrix_is_a_rigid_4x4_or_refused(columns: list[list[str]], says: str) -> None:
+    """Ignored, a broken TMatrix dropped its translation (the holes 0.5 m off); applied, a
+    mirror or a scale moved every hole."""
+    [p] = _problems(parse_plan_iredes, _with_tmatrix(columns))
+    assert p.startswith("IR:TMatrix: ") and says in p, p
+    turned = [["0.6", "0.8", "0", "0"], ["-0.8", "0.6", "0", "0"], I4[2], I4[3]]
+    plan = parse_plan_iredes(_with_tmatrix(turned), "x")  # a turn (53°) and a shift: taken
+    n, e = 1.963, 10.695  # the first collar's northing and easting; ours is (x, y) = (e, n)
+    assert plan.holes[0].collar == pytest.approx(
+        (0.8 * n + 0.6 * e, 0.6 * n - 0.8 * e + 0.5, 3.158)
+    )
+
+
+def test_an_unknown_iredes_hole_type_is_refused_naming_the_known_ones() -> None:
+    raw = (
+        _xml()
+        .decode()
+        .replace("<TypeOfHole>Undefined</TypeOfHole>", "<TypeOfHole>Cutt</TypeOfHole>", 1)
+    )
+    [p] = _problems(parse_plan_iredes, _resigned(raw))
+    assert p.startswith("hole 1: TypeOfHole: 'Cutt' is no hole type; one of ") and "cut" in p
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        '{"frame": "rig", "holes": [{"id": "1", "collar": [10, 0, 2], "toe": [14, 0, 2]}],'
+        ' "holes": [{"id": "2", "collar": [10, 1, 2], "toe": [14, 1, 2]}]}',
+        '{"frame": "rig", "holes": [{"id": "1", "collar": [10, 0, 2], "collar": [10, 5, 2],'
+        ' "toe": [14, 0, 2]}]}',
+    ],
+)
+def test_a_json_key_given_twice_is_refused(text: str) -> None:
+    """JSON readers keep the last of two (a plan of 7 holes, then 1, was stored with 1)."""
+    [p] = _problems(parse_plan_json, text)
+    assert "is given twice in one object; once expected" in p

@@ -183,7 +183,14 @@ def test_tolerance_is_configurable() -> None:
             {"rig_targets": [{"name": "R1", "scan": [1, 2, float("nan")]}]},
             "rig_targets[0] (R1).scan.2: Input should be a finite number",
         ),
-        ({"rig_targets": [], "sigma_m": -1}, "sigma_m: Input should be greater than 0"),
+        (
+            {"rig_targets": [], "sigma_m": -1},
+            "sigma_m: Input should be greater than or equal to 0.000001",
+        ),
+        (
+            {"rig_targets": [], "rms_tolerance_m": 1e9},  # a survey loosening its own check
+            "rms_tolerance_m: Input should be less than or equal to 0.05",
+        ),
         ({"face_targets": []}, "rig_targets: Field required"),
         (
             {"rig_targets": [{"name": "R1", "scan": [1, 2, 3], "colour": "red"}]},
