@@ -35,7 +35,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from controller.errors import Problem, SurveyError
 from controller.plans.jsonfmt import decode_json
-from controller.plans.model import Plan
+from controller.plans.model import Plan, Version
 from controller.registration import RigidFit, fit_rigid, line_spread_m, transform_points
 from controller.rig_model import RigModel
 
@@ -77,7 +77,7 @@ class FaceTargetMeasurement(_Frozen):
 
 
 class Survey(_Frozen):
-    version: Literal[1] = 1
+    version: Version = 1
     name: str = Field(default="", max_length=200)
     sigma_m: Sigma = DEFAULT_SIGMA_M
     rms_tolerance_m: (

@@ -6,12 +6,14 @@ Routes declare what they need with the ``Annotated`` aliases below (``DbDep``, `
 
 from __future__ import annotations
 
+import re
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Annotated, Any
 
 from fastapi import Depends, HTTPException, Path, Query, Request, WebSocket
+from pydantic import BaseModel, BeforeValidator, ConfigDict
 from sqlalchemy.orm import Session
 
 from controller.approval import derive_rig_key, sign
@@ -24,8 +26,26 @@ from server.throttle import LoginThrottle
 SAFE_METHODS = ("GET", "HEAD", "OPTIONS")
 MAX_ID = 2**31 - 1
 """Row ids fit a 32-bit integer in every database; a larger one is refused (422), not sent on."""
-PathId = Annotated[int, Path(ge=1, le=MAX_ID)]
-QueryId = Annotated[int, Query(ge=1, le=MAX_ID)]
+_ID = re.compile(r"[1-9][0-9]{0,9}")
+
+
+def _canonical_id(raw: object) -> object:
+    """An id in a URL as the server writes one: digits without a sign, a space, a leading zero
+    or an ``_`` (``int`` also reads ``2_0`` as 20 and ``+2``, `` 2``, ``02`` as 2)."""
+    if isinstance(raw, str) and not _ID.fullmatch(raw):
+        raise ValueError("an id is digits, 1 to 2147483647, written without sign, space or zeros")
+    return raw
+
+
+PathId = Annotated[int, Path(ge=1, le=MAX_ID), BeforeValidator(_canonical_id)]
+QueryId = Annotated[int, Query(ge=1, le=MAX_ID), BeforeValidator(_canonical_id)]
+
+
+class ApiIn(BaseModel):
+    """A request body: every field of its type as JSON gives it (no ``"1"`` or ``true`` for an
+    id), and no field the route does not know."""
+
+    model_config = ConfigDict(extra="forbid", strict=True)
 
 
 @dataclass

@@ -24,6 +24,7 @@ from controller.plans.jsonfmt import decode_json
 from controller.plans.model import (
     MAX_HOLES,
     Point3,
+    Version,
     duplicate_id_problems,
     far_from_rig_problems,
     validate_holes_document,
@@ -66,7 +67,7 @@ class DrilledHole(BaseModel):
 class AsDrilled(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
 
-    version: Literal[1] = 1
+    version: Version = 1
     kind: Literal["as-drilled"] = "as-drilled"
     name: str = Field(default="", max_length=200)
     frame: Literal["rig", "plan"] = "rig"

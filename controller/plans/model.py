@@ -18,7 +18,14 @@ from enum import StrEnum
 from typing import Annotated, Any, Literal, TypeVar
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+)
 
 from controller.errors import PlanError, Problem
 
@@ -33,6 +40,16 @@ MM_LENGTH_M = 100.0
 """A 'hole' 100 m or longer is almost surely a plan written in millimetres."""
 RIG_FRAME_LIMIT_M = 500.0
 """No point a boom can reach lies this far from the rig origin; beyond it, suspect millimetres."""
+
+
+def _format_version(v: object) -> object:
+    if type(v) is not int:  # true and 1.0 are equal to 1, and no file means them as a version
+        raise ValueError("the format's version is the integer 1")
+    return v
+
+
+Version = Annotated[Literal[1], BeforeValidator(_format_version)]
+"""A file's ``"version"``: 1, written as the integer."""
 
 Finite = Annotated[float, Field(strict=True, allow_inf_nan=False)]
 Point3 = tuple[Finite, Finite, Finite]
@@ -86,7 +103,7 @@ class Plan(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid", str_strip_whitespace=True)
 
-    version: Literal[1] = 1
+    version: Version = 1
     name: str = Field(default="", max_length=200, pattern=r"^[^\x00-\x1f\x7f]*$")
     frame: Literal["rig", "plan"] = "rig"
     holes: tuple[Hole, ...] = Field(min_length=1, max_length=MAX_HOLES)

@@ -13,7 +13,7 @@ from sqlalchemy.orm import Session
 
 from server import auth
 from server.db import LoginSession, User, lock_for_change
-from server.deps import Admin, AnyUser, AppContext, Caller, CtxDep, DbDep
+from server.deps import Admin, AnyUser, ApiIn, AppContext, Caller, CtxDep, DbDep
 from server.lanes import in_lane
 from server.rounds import audit
 from server.throttle import login_keys
@@ -21,7 +21,7 @@ from server.throttle import login_keys
 router = APIRouter(prefix="/api/auth", tags=["auth"])
 
 
-class LoginIn(BaseModel):
+class LoginIn(ApiIn):
     username: str = Field(min_length=1, max_length=64)
     password: str = Field(min_length=1, max_length=256)
 
@@ -33,7 +33,7 @@ class Me(BaseModel):
     must_change_password: bool
 
 
-class PasswordIn(BaseModel):
+class PasswordIn(ApiIn):
     old_password: str = Field(min_length=1, max_length=256)
     new_password: str = Field(min_length=10, max_length=256)
 
@@ -41,14 +41,14 @@ class PasswordIn(BaseModel):
 Role = Literal["viewer", "operator", "admin"]
 
 
-class UserIn(BaseModel):
+class UserIn(ApiIn):
     username: str = Field(min_length=1, max_length=64)
     password: str | None = Field(default=None, min_length=10, max_length=256)
     """The one-time password the admin hands over; none: the server makes one (in the answer)."""
     role: Role
 
 
-class UserChange(BaseModel):
+class UserChange(ApiIn):
     role: Role | None = None
     disabled: StrictBool | None = None
     """true or false, nothing that looks like one ("yes", 1)."""

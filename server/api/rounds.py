@@ -44,6 +44,7 @@ from server.db import (
 )
 from server.deps import (
     MAX_ID,
+    ApiIn,
     AppContext,
     Caller,
     CtxDep,
@@ -82,13 +83,13 @@ LATCHED_PHASES = (Phase.ESTOP.name, Phase.FAULT.name)
 """The rig's phases that hold a latched stop: the checklist says so until the reset."""
 
 
-class RoundIn(BaseModel):
+class RoundIn(ApiIn):
     plan_id: int = Field(ge=1, le=MAX_ID)
     survey_id: int | None = Field(default=None, ge=1, le=MAX_ID)
     rig_id: str = Field(default="r1", min_length=1, max_length=64)
 
 
-class ExcludedIn(BaseModel):
+class ExcludedIn(ApiIn):
     holes: list[str] = Field(max_length=5000)
 
 

@@ -406,3 +406,20 @@ def test_a_json_key_given_twice_is_refused(text: str) -> None:
     """JSON readers keep the last of two (a plan of 7 holes, then 1, was stored with 1)."""
     [p] = _problems(parse_plan_json, text)
     assert "is given twice in one object; once expected" in p
+
+
+@pytest.mark.parametrize("version", ["true", "1.0"])
+def test_a_files_version_is_the_integer_1(version: str) -> None:
+    """``true`` and ``1.0`` are equal to 1 and were taken as the version."""
+    from controller.errors import SurveyError
+    from controller.survey import parse_survey
+
+    text = (
+        f'{{"version": {version}, "frame": "rig",'
+        ' "holes": [{"id": "1", "collar": [10, 0, 2], "toe": [14, 0, 2]}]}'
+    )
+    assert _problems(parse_plan_json, text) == [
+        "version: Value error, the format's version is the integer 1"
+    ]
+    with pytest.raises(SurveyError, match="the format's version is the integer 1"):
+        parse_survey(f'{{"version": {version}, "rig_targets": []}}', "s.json")

@@ -108,6 +108,19 @@ BAD_REQUESTS = [
         "admin",
     ),
     ("POST", "/api/plans", None, 422, "file"),
+    # a field as JSON gives its type, and no field a route does not know
+    ("POST", "/api/rounds", {"plan_id": True}, 422, "plan_id"),
+    ("POST", "/api/rounds", {"plan_id": "1"}, 422, "plan_id"),
+    ("POST", "/api/rounds", {"plan_id": 1.0}, 422, "plan_id"),
+    ("POST", "/api/rounds", {"plan_id": 1, "colour": "red"}, 422, "colour"),
+    ("PUT", "/api/rounds/1/excluded", {"holes": [1]}, 422, "holes"),
+    ("PUT", "/api/rounds/1/excluded", {"holes": [], "all": True}, 422, "all"),
+    # an id in a URL as the server writes one (int() read 1_0 as 10, +1, 01 and " 1" as 1)
+    ("GET", "/api/rounds/1_0", None, 422, "an id is digits"),
+    ("GET", "/api/rounds/+1", None, 422, "an id is digits"),
+    ("GET", "/api/rounds/01", None, 422, "an id is digits"),
+    ("GET", "/api/rounds/%201", None, 422, "an id is digits"),
+    ("GET", "/api/plans/\u0661", None, 422, "an id is digits"),
 ]
 
 
