@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import shutil
 import sys
 from pathlib import Path
 from typing import Any, TextIO
@@ -105,6 +106,8 @@ def _round_in_process(
         if injection is not None:
             injection.close()
         local.close()
+        if scan is not None:
+            shutil.rmtree(scan.parent, ignore_errors=True)  # the scan was read at the start
     return (
         res.status,
         res.drilled,

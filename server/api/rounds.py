@@ -249,12 +249,14 @@ def detail(db: DbDep, ctx: AppContext, rnd: RoundRow) -> RoundDetail:
     checked = CheckReply.model_validate(rnd.check) if rnd.check is not None else None
     check = {h.id: h for h in checked.holes} if checked else {}
     events = db.scalars(
-        select(EventRow).where(
+        select(EventRow)
+        .where(
             EventRow.round_id == rnd.id,
             EventRow.kind.in_(
                 ("hole_started", "hole_collared", "hole_drilled", "hole_skipped", "hole_slid")
             ),
         )
+        .order_by(EventRow.id)  # the last event of a hole sets its state: in the rig's order
     ).all()
     slides: dict[str, int] = {}
     recollars: dict[str, int] = {}

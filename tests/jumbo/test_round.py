@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -116,6 +117,8 @@ def test_jumbo_round_cli_json(tmp_path: Path, mode: str) -> None:
     plan = tmp_path / "short.json"
     plan.write_text(dump_plan(short_plan(2, 0.5), "json"))
     report = tmp_path / "report.html"
+    tmp = tmp_path / "tmp"  # the round's own temporary files, all gone after it
+    tmp.mkdir()
     r = subprocess.run(
         [
             sys.executable,
@@ -130,16 +133,14 @@ def test_jumbo_round_cli_json(tmp_path: Path, mode: str) -> None:
             str(report),
             "--as-drilled",
             str(tmp_path / "ad.json"),
-            *(
-                [mode]
-                if mode == "--in-process"
-                else ["--workdir", str(tmp_path / "var"), "--face-scan"]
-            ),
+            "--face-scan",
+            *([mode] if mode == "--in-process" else ["--workdir", str(tmp_path / "var")]),
         ],
         cwd=ROOT,
         capture_output=True,
         text=True,
         timeout=300,
+        env=os.environ | {"TMPDIR": str(tmp)},
     )
     assert r.returncode == 0, r.stderr + r.stdout[-3000:]
     doc = json.loads(r.stdout)
@@ -158,7 +159,8 @@ def test_jumbo_round_cli_json(tmp_path: Path, mode: str) -> None:
     assert 0 < doc["mean_e"] < 0.08  # the machine as built, the rig file's drawing: centimetres
     assert doc["sim_time_s"] > 0 and doc["wall_time_s"] > 0  # speed: bench/bench_round.py
     assert doc["non_drilling_s_per_hole"] > 0 and doc["phase_s"]["DRILL"] > 0
-    assert doc["face_scan"] is (mode == "--processes")
+    assert doc["face_scan"] is True
+    assert list(tmp.iterdir()) == []  # in process, the scan's folder was left behind
     if mode == "--processes":
         assert (tmp_path / "var" / "r1.journal").exists()
         assert (tmp_path / "var" / "face-scan.ply").stat().st_size > 0
