@@ -65,7 +65,10 @@ def cmd_user_add(args: argparse.Namespace, out: TextIO) -> int:
             add_user(s, args.name, password, args.role)
     except AuthError as exc:
         raise JumboError(f"user {args.name}: {exc}") from None
-    out.write(f"user {args.name} added ({args.role})\n")
+    from sqlalchemy.engine import make_url
+
+    where = make_url(url).render_as_string(hide_password=True)
+    out.write(f"user {args.name} added ({args.role}) to {where}\n")
     return EXIT_OK
 
 
@@ -142,7 +145,11 @@ def add_commands(sub: Subparsers) -> None:
     uadd = usub.add_parser("add", help="add a user; the password is read from stdin")
     uadd.add_argument("name")
     uadd.add_argument("--role", choices=("viewer", "operator", "admin"), required=True)
-    uadd.add_argument("--data", help="data directory (default: JUMBO_DATA_DIR or var/up)")
+    uadd.add_argument(
+        "--data",
+        help="data directory (default: JUMBO_DATA_DIR or var/up, jumbo up's; jumbo serve's is "
+        "var/data); JUMBO_DATABASE_URL overrides it",
+    )
     uadd.set_defaults(func=cmd_user_add)
 
 

@@ -408,7 +408,10 @@ def test_jumbo_user_add(tmp_path: Path) -> None:
         capture_output=True,
         text=True,
     )
-    assert r.returncode == 0 and "user olga added (operator)" in r.stdout, r.stderr
+    assert r.returncode == 0, r.stderr
+    assert (
+        f"user olga added (operator) to sqlite:///{(tmp_path / 'jumbo.db').resolve()}" in r.stdout
+    )
     again = subprocess.run(
         [sys.executable, "-m", "jumbo", "user", "add", "olga", "--role", "viewer"]
         + ["--data", str(tmp_path)],
