@@ -32,6 +32,7 @@ from controller.commandline import (
     Subparsers,
     add_rt_priority,
     add_sequence_options,
+    penetration_m_s,
     positive_seconds,
     precedence,
 )
@@ -340,6 +341,7 @@ def cmd_controller(args: argparse.Namespace, out: TextIO) -> int:
             link_jitter_s=args.link_jitter,
             follow_persist_s=args.follow_persist,
             paper_faithful=args.paper_faithful,
+            expected_penetration_m_s=args.expected_penetration,
             command_key=Path(args.command_key) if args.command_key else None,
         )
     )
@@ -469,6 +471,12 @@ def add_commands(sub: Subparsers) -> None:
         help="simulated time per real second (simulator only)",
     )
     ctl.add_argument("--rig", help=RIG_HELP)
+    ctl.add_argument(
+        "--expected-penetration",
+        type=penetration_m_s,
+        help="the rock's penetration rate (m/s) the round time is predicted with until holes "
+        "are drilled, instead of the rig file's expected_penetration_m_s: the site's rock",
+    )
     ctl.add_argument(
         "--feedback-timeout",
         type=positive_seconds,

@@ -9,6 +9,7 @@ all; ``python -m controller`` (a rig install) has only the controller's.
 from __future__ import annotations
 
 import argparse
+import math
 import signal
 import sys
 from collections.abc import Callable, Sequence
@@ -72,6 +73,17 @@ def positive_seconds(text: str) -> float:
     v = float(text)
     if not 0 < v <= 5:
         raise argparse.ArgumentTypeError(f"{text}: expected seconds in (0, 5]")
+    return v
+
+
+def penetration_m_s(text: str) -> float:
+    """A rock drill's penetration rate: m/s, above 0 and at most 2 (a 5 m hole in 2.5 s)."""
+    try:
+        v = float(text)
+    except ValueError:
+        v = math.nan
+    if not 0 < v <= 2:  # NaN too
+        raise argparse.ArgumentTypeError(f"{text}: expected a penetration rate in m/s, (0, 2]")
     return v
 
 

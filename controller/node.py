@@ -71,6 +71,9 @@ class NodeConfig:
     """Instead of the rig file's ``[safety] follow_persist_s`` (for a simulated link only)."""
     paper_faithful: bool = False
     """The paper's strictly sequential Algorithm 1 (``--paper-faithful``): a baseline."""
+    expected_penetration_m_s: float | None = None
+    """Instead of the rig file's ``[control] expected_penetration_m_s``: the site's rock (the
+    round time is predicted with it until holes are drilled)."""
     command_key: Path | None = None
     """The key the server signs start, resume and reset with (:mod:`controller.approval`);
     without one, those commands are taken unsigned (the command line allows that only with
@@ -81,10 +84,16 @@ class ControllerNode:
     def __init__(self, config: NodeConfig, rig: RigModel | None = None) -> None:
         self.cfg = config
         self.rig = rig or load_rig(config.rig_file)
-        if config.feedback_timeout_s is not None:
-            control = self.rig.control.model_copy(
-                update={"feedback_timeout_s": config.feedback_timeout_s}
+        control_update = {
+            k: v
+            for k, v in (
+                ("feedback_timeout_s", config.feedback_timeout_s),
+                ("expected_penetration_m_s", config.expected_penetration_m_s),
             )
+            if v is not None
+        }
+        if control_update:
+            control = self.rig.control.model_copy(update=control_update)
             self.rig = self.rig.model_copy(update={"control": control})
         safety_update = {
             k: v

@@ -32,6 +32,7 @@ from controller.commandline import (
     RIG_HELP,
     Subparsers,
     add_sequence_options,
+    penetration_m_s,
     precedence,
     run,
 )
@@ -766,8 +767,9 @@ def add_commands(sub: Subparsers) -> None:
     )
     up.add_argument(
         "--penetration",
-        type=float,
-        help="simulated penetration rate m/s (default 0.05, hard gneiss; 0.5 drills a 5 m hole in 10 s)",
+        type=penetration_m_s,
+        help="the simulated rock's penetration rate m/s (default 0.05, hard gneiss; 0.5 drills "
+        "a 5 m hole in 10 s); the controllers predict the round with it, as a site knows its rock",
     )
     up.set_defaults(func=cmd_up)
     secrets_p = sub.add_parser(

@@ -193,6 +193,12 @@ class RigProcesses:
                 ),
                 *(["--command-key", str(self.command_key)] if self.command_key else []),
                 *(["--rig", str(self.rig_file)] if self.rig_file else []),
+                # the simulated rock, as a site knows its own rock: the round time predicted so
+                *(
+                    ["--expected-penetration", str(self.penetration_m_s)]
+                    if self.penetration_m_s
+                    else []
+                ),
                 *(
                     ["--supervision-timeout", str(self.supervision_timeout_s)]
                     if self.supervision_timeout_s

@@ -322,3 +322,23 @@ def test_children_do_not_outlive_a_killed_jumbo_round(tmp_path: Path) -> None:
     while any(alive(pid) for pid, _ in kids) and time.monotonic() < end:
         time.sleep(0.1)
     assert [args for pid, args in kids if alive(pid)] == []
+
+
+def test_the_simulated_rocks_penetration_is_the_rate_the_controller_predicts_with(
+    tmp_path: Path,
+) -> None:
+    """``jumbo up --penetration 0.5`` (soft rock, a demo): the controller predicts the round
+    with the rock's rate, as a site knows its own rock, and says so in its description (the
+    server's prediction at approval uses that); it predicted hard rock's, some 4x too long."""
+    (tmp_path / "plan.json").write_text(dump_plan(PLAN, "json"))
+    rp = RigProcesses(tmp_path / "plan.json", tmp_path, insecure=True, penetration_m_s=0.5)
+    rp.start_all()
+    client = RigClient("r1", ZenohConfig(connect=(rp.zenoh_endpoint,)))
+    try:
+        assert client.wait_online(30), (tmp_path / "controller.log").read_text()
+        desc = client.command("describe")
+        assert desc.ok, desc.reason
+        assert desc.data["rig"]["control"]["expected_penetration_m_s"] == 0.5
+    finally:
+        client.close()
+        rp.stop()
