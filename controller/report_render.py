@@ -19,7 +19,6 @@ from controller.plans.asdrilled import quality_log_iredes
 from controller.report import HoleDeviation, Report
 
 ReportFormat = Literal["json", "csv", "html", "iredes"]
-REPORT_FORMATS: tuple[ReportFormat, ...] = ("json", "csv", "html", "iredes")
 
 
 def _f(v: float | None, digits: int = 3) -> str:

@@ -23,7 +23,6 @@ from controller.kinematics.chain import fk
 from controller.kinematics.ik import IKSettings, StopRule
 
 DEFAULT_RIG_PATH = Path(__file__).with_name("rigs") / "zeta_x.toml"
-SCHEMA_VERSION = 1
 
 _LIMIT_FIELDS = (
     "min",

@@ -17,8 +17,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
-import numpy as np
-
 from controller import wire
 from controller.can.bus import CanConfig, CanPort
 from controller.control_loop import ControlLoop
@@ -27,7 +25,6 @@ from controller.plans import Plan
 from controller.rig_model import RigModel
 from controller.sequencer import ACTIVE, HoleTarget, Phase, Sequencer
 from controller.tolerance import tolerance_fields
-from controller.wire import EventKind
 from sim.boom import load_boom
 from sim.canio import SimCanNode, open_bus
 from sim.face import FaceKind, build_face
@@ -244,12 +241,3 @@ class LocalRound:
             self.cycles,
             cycle_wall,
         )
-
-
-def measured_collars(events: list[dict[str, Any]]) -> dict[str, np.ndarray]:
-    """The rig's own collar measurement per hole (FK at contact), from the events."""
-    return {
-        e["hole"]: np.array(e["collar_rig_m"])
-        for e in events
-        if e["kind"] == EventKind.HOLE_COLLARED
-    }

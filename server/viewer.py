@@ -41,8 +41,6 @@ from controller.workspace import fit_face
 from server.colours import HOLE_FILLS, hole_shown, rgb
 from server.deps import AppContext
 
-GREY = (150, 150, 150)
-
 TOKEN_HEADER = "X-Jumbo-Viewer"
 _SERVE_LOCK = threading.Lock()
 

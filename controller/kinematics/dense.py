@@ -38,13 +38,3 @@ def cholesky_solve_into(A: np.ndarray, b: np.ndarray, L: np.ndarray, x: np.ndarr
             acc -= L[r, i] * x[r]
         x[i] = acc / L[i, i]
     return True
-
-
-@njit(cache=True)
-def cholesky_solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``x`` with ``A x = b`` for SPD ``A``; NaNs if ``A`` is not positive definite."""
-    n = A.shape[0]
-    x = np.empty(n)
-    if not cholesky_solve_into(A, b, np.zeros((n, n)), x):
-        x[:] = np.nan
-    return x
