@@ -24,6 +24,14 @@ from controller.kinematics.ik import IKSettings, StopRule
 
 DEFAULT_RIG_PATH = Path(__file__).with_name("rigs") / "zeta_x.toml"
 
+
+def front_of(T: np.ndarray, slew_to_front_m: float, q7_m: float | np.ndarray) -> np.ndarray:
+    """The feeder front (centraliser) of the feed's pose ``T`` (4×4, or a stack of them, each
+    with its telescope extension ``q7_m``): ``p + (slew_to_front_m + θ7) x̂``."""
+    reach = slew_to_front_m + np.asarray(q7_m, dtype=np.float64)
+    return T[..., :3, 3] + reach[..., None] * T[..., :3, 0]
+
+
 _LIMIT_FIELDS = (
     "min",
     "max",
@@ -642,9 +650,8 @@ class RigModel(_Frozen):
         return x
 
     def feeder_front_m(self, q: np.ndarray, q7_m: float) -> np.ndarray:
-        """The feeder front (centraliser) in F_s: ``p + (slew_to_front_m + θ7) x̂`` of ``T(q)``."""
-        T = self.pose(q)
-        return T[:3, 3] + (self.feeder.slew_to_front_m + q7_m) * T[:3, 0]
+        """The feeder front (centraliser) in F_s of the drooped pose ``T(q)`` (:func:`front_of`)."""
+        return front_of(self.pose(q), self.feeder.slew_to_front_m, q7_m)
 
     def ik_settings(self, stop: StopRule = StopRule.COLLAR) -> IKSettings:
         """The solver's settings from ``[ik]``: the same fields (``IKConfig`` adds the checks and

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from controller.kinematics import link_poses_many
-from controller.rig_model import RigModel
+from controller.rig_model import RigModel, front_of
 from controller.trajectory import JointMove
 
 
@@ -73,7 +73,7 @@ def feed_points_many(rig: RigModel, q: np.ndarray, q7_m: np.ndarray) -> np.ndarr
     an (N, 3, 3) array, the drooped boom's (a calibrated rig), as the feeder front's."""
     poses = link_poses_many(rig.screws_s, rig.M, rig.loaded(q), rig.origins_s)
     T = poses[:, -1]
-    front = T[:, :3, 3] + (rig.feeder.slew_to_front_m + np.asarray(q7_m))[:, None] * T[:, :3, 0]
+    front = front_of(T, rig.feeder.slew_to_front_m, q7_m)
     return np.stack([front, T[:, :3, 3], poses[:, 5, :3, 3]], axis=1)
 
 

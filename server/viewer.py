@@ -37,6 +37,7 @@ import numpy as np
 
 from controller.kinematics.chain import link_poses
 from controller.localhost import free_port
+from controller.rig_model import front_of
 from controller.workspace import fit_face
 from server.colours import HOLE_FILLS, hole_shown, rgb
 from server.deps import AppContext
@@ -97,7 +98,7 @@ def boom_points(ctx: AppContext, q: np.ndarray, q7_m: float) -> np.ndarray:
     poses = link_poses(rig.screws_s, rig.M, q, rig.origins_s)
     pts = [p[:3, 3] for p in poses]
     T = poses[-1]
-    pts.append(T[:3, 3] + (rig.feeder.slew_to_front_m + q7_m) * T[:3, 0])
+    pts.append(front_of(T, rig.feeder.slew_to_front_m, q7_m))
     return np.array(pts)
 
 
