@@ -46,6 +46,7 @@ from controller.calibration import (
 from controller.can.bus import CanConfig, CanPort
 from controller.control_loop import ControlLoop
 from controller.errors import CalibrationError
+from controller.plans.jsonfmt import RepeatedKeyError, one_of_each
 from controller.plans.model import Plan
 from controller.posedrive import PoseProgram
 from controller.rig_model import RigModel
@@ -110,8 +111,12 @@ def _numbers(
 def read_survey(path: Path) -> Survey:
     """A measurement file; :class:`CalibrationError` naming the file and what is wrong."""
     try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
+        doc = json.loads(path.read_text(encoding="utf-8"), object_pairs_hook=one_of_each)
         raw_pts, raw_sigma, raw_poses = doc["targets_on_feed_m"], doc["sigma_m"], doc["poses"]
+    except RepeatedKeyError as exc:
+        raise CalibrationError(
+            f"{path}: the key {json.dumps(exc.args[0])} is given twice in one object"
+        ) from None
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise CalibrationError(f"{path}: not a calibration measurement file ({exc})") from None
     k = len(raw_pts) if isinstance(raw_pts, list) else -1

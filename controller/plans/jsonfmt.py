@@ -9,16 +9,16 @@ from controller.errors import InputError, PlanError, Problem
 from controller.plans.model import MAX_FILE_BYTES, Plan, validate_plan_data
 
 
-class _RepeatedKeyError(ValueError):
-    pass
+class RepeatedKeyError(ValueError):
+    """A JSON object with a key given twice (its ``args[0]``)."""
 
 
-def _one_of_each(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+def one_of_each(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
     """A JSON object whose keys are each given once (``json``'s own keeps the last of two)."""
     out: dict[str, Any] = {}
     for key, value in pairs:
         if key in out:
-            raise _RepeatedKeyError(key)
+            raise RepeatedKeyError(key)
         out[key] = value
     return out
 
@@ -43,8 +43,8 @@ def decode_json(
             source, [Problem(None, "(file)", f"not UTF-8 text (byte {exc.start})")]
         ) from None
     try:
-        return json.loads(text, object_pairs_hook=_one_of_each)
-    except _RepeatedKeyError as exc:
+        return json.loads(text, object_pairs_hook=one_of_each)
+    except RepeatedKeyError as exc:
         msg = (
             f"the key {json.dumps(exc.args[0])} is given twice in one object; once expected "
             "(JSON readers keep one of the two, and which one was meant is not known)"

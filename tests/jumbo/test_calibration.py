@@ -263,6 +263,10 @@ def test_the_designed_poses_keep_what_they_are_told_to(tmp_path: Path) -> None:
             },
             "pose 1: loaded_targets_m",
         ),
+        (  # two readings of the total station's noise: which was meant?
+            '{"targets_on_feed_m": [[0, 0, 0]], "sigma_m": 0.001, "sigma_m": 0.01, "poses": []}',
+            'the key "sigma_m" is given twice in one object',
+        ),
     ],
 )
 def test_a_bad_measurement_file_names_the_file_and_the_field(
