@@ -10,10 +10,11 @@ import re
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
-from typing import Annotated, Any
+from typing import Annotated, Any, TypeVar
 
 from fastapi import Depends, HTTPException, Path, Query, Request, WebSocket
-from pydantic import BaseModel, BeforeValidator, ConfigDict
+from fastapi.exceptions import RequestValidationError
+from pydantic import BaseModel, BeforeValidator, ConfigDict, ValidationError
 from sqlalchemy.orm import Session
 
 from controller.approval import derive_rig_key, sign
@@ -39,6 +40,23 @@ def _canonical_id(raw: object) -> object:
 
 PathId = Annotated[int, Path(ge=1, le=MAX_ID), BeforeValidator(_canonical_id)]
 QueryId = Annotated[int, Query(ge=1, le=MAX_ID), BeforeValidator(_canonical_id)]
+
+
+async def raw_body(request: Request) -> bytes:
+    """A body's bytes, read (not decoded) on the event loop; the route, a plain ``def`` on a
+    worker thread, decodes it there: a big body's JSON decoding holds no other request."""
+    return await request.body()
+
+
+RawBody = Annotated[bytes, Depends(raw_body)]
+
+
+def parsed(model: type[ApiInT], raw: bytes) -> ApiInT:
+    """``raw`` as ``model``; its problems as the app's 422 (a :class:`RequestValidationError`)."""
+    try:
+        return model.model_validate_json(raw)
+    except ValidationError as exc:
+        raise RequestValidationError(exc.errors(include_url=False)) from None
 
 
 class ApiIn(BaseModel):
@@ -172,3 +190,6 @@ def websocket_login(ws: WebSocket) -> tuple[User, int] | None:
         if found is None or found[1].must_change_password:
             return None
         return found[1], found[0].id
+
+
+ApiInT = TypeVar("ApiInT", bound=ApiIn)

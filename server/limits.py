@@ -3,10 +3,11 @@ limit is refused at once (413), and a body streamed without one is cut off when 
 limit. So a 300 MB upload never reaches the multipart parser or the disk.
 
 Only the upload routes (:data:`UPLOAD_PATHS`: a plan, a survey, a round's face scan and
-as-drilled survey) take up to :data:`MAX_BODY_BYTES`; every other request at most
+as-drilled survey) take up to :data:`MAX_BODY_BYTES`, and a round's excluded holes up to
+:data:`MAX_EXCLUDED_BODY_BYTES` (each decoded off the event loop); every other request at most
 :data:`MAX_SMALL_BODY_BYTES`. The routes with a JSON body (a login, a round, its excluded holes)
 have it decoded on the event loop before the login is checked, as FastAPI does: 13 MiB of JSON
-sent with no login held every other request, an e-stop's included, for 0.3–0.8 s."""
+sent with no login held every other request, an e-stop's included, for 0.3–1.2 s."""
 
 from __future__ import annotations
 
@@ -22,6 +23,10 @@ MAX_SMALL_BODY_BYTES = 64 * 1024
 """Any other request's body: a round's 150 excluded hole ids are some 3 KiB; 64 KiB of JSON
 decode in about a millisecond."""
 UPLOAD_PATHS = re.compile(r"/api/(plans|surveys|rounds/[^/]+/(face-scan|as-drilled))/?")
+MAX_EXCLUDED_BODY_BYTES = 1024 * 1024
+"""A round's excluded holes: up to a plan's 2000 ids of 64 characters, 4 bytes each in UTF-8,
+some 520 kB (decoded on a worker thread, not on the event loop: server/api/rounds.py)."""
+EXCLUDED_PATH = re.compile(r"/api/rounds/[^/]+/excluded/?")
 
 
 class BodyTooLargeError(Exception):
@@ -34,8 +39,13 @@ def _size(n_bytes: int) -> str:
 
 
 async def _refuse(send: Send, limit: int, path: str) -> None:
-    upload = UPLOAD_PATHS.fullmatch(path)
-    where = "an upload's limit" if upload else "the limit of any request but an upload"
+    where = (
+        "an upload's limit"
+        if UPLOAD_PATHS.fullmatch(path)
+        else "a round's excluded holes' limit"
+        if EXCLUDED_PATH.fullmatch(path)
+        else "the limit of any request but an upload"
+    )
     text = f"request body larger than {_size(limit)} ({where})"
     body = json.dumps({"detail": text}).encode()
     await send(
@@ -66,7 +76,13 @@ class BodyLimit:
             await self.app(scope, receive, send)
             return
         path = str(scope.get("path", ""))
-        limit = self.max_bytes if UPLOAD_PATHS.fullmatch(path) else self.max_small_bytes
+        limit = (
+            self.max_bytes
+            if UPLOAD_PATHS.fullmatch(path)
+            else MAX_EXCLUDED_BODY_BYTES
+            if EXCLUDED_PATH.fullmatch(path)
+            else self.max_small_bytes
+        )
         headers = dict(scope.get("headers") or [])
         declared = headers.get(b"content-length")
         if declared is not None:

@@ -84,8 +84,8 @@ function latchedRigs() {
 }
 
 // State at a glance: every POLL_S the rigs' states; an answer later than POLL_TIMEOUT_S (or
-// none) is a lost connection, shown in the alarm banner at once (within 2 s of the loss, or 5 s
-// once answers are slow and the banner says so), and
+// none) is a lost connection, shown in the alarm banner at once (within 2 s of the loss while
+// answers come within 0.5 s; within 5 s at most, once they are slower), and
 // the console tries again with a backoff (1, 2, 4, 8 s) and redraws the page when it is back.
 // A server that answers, but later than POLL_TIMEOUT_S (a slow link, a loaded machine), is not
 // lost for ever: each retry waits as long as its backoff, and once back the polls wait twice

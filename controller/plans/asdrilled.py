@@ -185,16 +185,22 @@ def _as_drilled_from(root: Any, source: str) -> AsDrilled:
     qd = iredes.child(root, "HoleQualityData")
     if qd is None:
         raise PlanError(source, [Problem(None, "HoleQualityData", "missing")])
-    holes = []
-    for h in iredes.children(qd, "Hole"):
-        d: dict[str, Any] = {
-            "id": iredes.text_of(h, "HoleId"),
-            "collar": iredes.read_point(iredes.child(h, "StartPoint")),
-        }
-        toe = iredes.read_point(iredes.child(h, "EndPoint"))
+    holes, problems = [], []
+    for n, h in enumerate(iredes.children(qd, "Hole"), start=1):
+        try:
+            d: dict[str, Any] = {
+                "id": iredes.text_of(h, "HoleId"),
+                "collar": iredes.read_point(iredes.child(h, "StartPoint")),
+            }
+            toe = iredes.read_point(iredes.child(h, "EndPoint"))
+        except iredes.RepeatedElementError as exc:
+            problems.append(exc.problem(iredes.hole_id(h, n)))
+            continue
         if toe is not None:
             d["toe"] = toe
         holes.append({k: v for k, v in d.items() if v is not None})
+    if problems:
+        raise PlanError(source, problems)
     frame = (
         "rig"
         if iredes.text_of(iredes.child(root, "Coordsystem"), "CoordSysName") == "rig"

@@ -96,9 +96,14 @@ def decode_text(raw: bytes | str, source: str) -> str:
         ) from None
 
 
+META_KEYS = ("name", "frame")
+"""The ``# key: value`` lines a plan or an as-drilled survey is read with."""
+
+
 def split_meta(text: str, source: str = "<csv>") -> tuple[dict[str, str], list[str]]:
-    """``# key: value`` lines before the header, and the remaining lines; a key given twice
-    (two ``# frame:`` lines: which was meant?) is a :class:`PlanError`."""
+    """``# key: value`` lines before the header, and the remaining lines; a key the readers
+    use (:data:`META_KEYS`) given twice (two ``# frame:`` lines: which was meant?) is a
+    :class:`PlanError`; other keys (``# note:``, ``# exported:``) may repeat."""
     meta: dict[str, str] = {}
     lines = text.splitlines()
     i = 0
@@ -108,7 +113,7 @@ def split_meta(text: str, source: str = "<csv>") -> tuple[dict[str, str], list[s
         if lines[i].strip():
             key, _, value = lines[i][1:].partition(":")
             key = key.strip().lower()
-            if key in meta:
+            if key in meta and key in META_KEYS:
                 raise PlanError(
                     source,
                     [Problem(None, f"# {key}", f"given twice (line {i + 1}); once expected")],

@@ -172,8 +172,11 @@ class RepeatedElementError(ValueError):
     """An element the format has once, given twice: which one was meant is not known."""
 
     def __init__(self, parent: str, name: str) -> None:
-        super().__init__(f"{parent}/{name}")
+        super().__init__(parent, name)  # (both in args: it pickles, from a parser's worker too)
         self.parent, self.name = parent, name
+
+    def __str__(self) -> str:
+        return f"{self.parent}/{self.name} given twice"
 
     def problem(self, hole: str | None = None) -> Problem:
         return Problem(
@@ -258,15 +261,20 @@ def _coordsystem(root: ET.Element) -> ET.Element | None:
     return el
 
 
-RIGID_TOLERANCE = 1e-5
-"""How far a TMatrix's rotation may be from orthonormal (RᵀR = I, det R = +1) and its last row
-from (0, 0, 0, 1): a rotation written to 6 decimals is within it."""
+RIGID_MOVE_M = 0.001
+"""A TMatrix is taken as rigid when its 3×3 part, against the nearest rotation (det +1), moves
+no hole's point of the file by more than 1 mm: a rotation written to 4 decimals (5e-5 off
+orthonormal) moves a point 20 m out by 1 mm; the effect on the plan's own points, not the
+matrix's digits, is what matters (site coordinates reach 10⁵–10⁶ m)."""
 
 
-def _tmatrix(cs: ET.Element | None) -> tuple[np.ndarray | None, Problem | None]:
+def _tmatrix(
+    cs: ET.Element | None, points_ne_z: np.ndarray
+) -> tuple[np.ndarray | None, Problem | None]:
     """The ``IR:TMatrix`` (column-major), ``None`` without one or for the identity; or the
-    problem: not four ``IR:Col`` of finite ``IR:x, y, z, w``, or not a rigid transform (a
-    mirror or a scale would move every hole, and ignored, its translation would be lost)."""
+    problem: not four ``IR:Col`` of finite ``IR:x, y, z, w``, or not a rigid transform of the
+    file's points (``points_ne_z``, n×3, as written): a mirror, a scale or a shear would move
+    every hole, and ignored, its translation would be lost."""
     tm = child(cs, "TMatrix") if cs is not None else None
     if tm is None:
         return None, None
@@ -278,24 +286,53 @@ def _tmatrix(cs: ET.Element | None) -> tuple[np.ndarray | None, Problem | None]:
             None, "IR:TMatrix", "four IR:Col of finite IR:x, IR:y, IR:z and IR:w expected"
         )
     R = T[:3, :3]
-    rigid = (
-        np.allclose(R.T @ R, np.eye(3), atol=RIGID_TOLERANCE)
-        and np.linalg.det(R) > 0
-        and np.allclose(T[3], [0.0, 0.0, 0.0, 1.0], atol=RIGID_TOLERANCE)
-    )
-    if not rigid:
+    u, _, vt = np.linalg.svd(R)
+    nearest = u @ vt  # the nearest orthonormal matrix (det ±1)
+    moved_m = float(np.abs(points_ne_z @ (R - nearest).T).max(initial=0.0))
+    last_row_ok = np.allclose(T[3], [0.0, 0.0, 0.0, 1.0], atol=1e-9)
+    if np.linalg.det(nearest) < 0 or not last_row_ok or moved_m > RIGID_MOVE_M:
+        why = (
+            "a mirror (det −1)"
+            if np.linalg.det(nearest) < 0
+            else "its last row is not 0 0 0 1"
+            if not last_row_ok
+            else f"it moves a hole's point {moved_m * 1000:.1f} mm off the nearest rotation's "
+            f"place (a scale or a shear; at most {RIGID_MOVE_M * 1000:.0f} mm taken)"
+        )
         return None, Problem(
             None,
             "IR:TMatrix",
-            "not a rigid transform (a rotation, det +1, and a translation; last row 0 0 0 1): "
-            "a mirror or a scale would move every hole",
+            f"not a rigid transform (a rotation, det +1, and a translation): {why}",
         )
     return (None if np.allclose(T, np.eye(4)) else T), None
+
+
+def _points_as_written(hole_els: list[ET.Element]) -> np.ndarray:
+    """Every start and end point of the holes that is three numbers, as (northing, easting,
+    elevation): what a TMatrix is applied to."""
+    out = []
+    for h in hole_els:
+        for name in ("StartPoint", "EndPoint"):
+            try:
+                p = read_point(child(h, name))
+            except RepeatedElementError:
+                continue  # the hole's own problem, said with it
+            if p is not None and all(isinstance(v, float) for v in p):
+                e, n, z = p
+                out.append((n, e, z))
+    return np.array(out, dtype=np.float64).reshape(-1, 3)
 
 
 def parse_plan_iredes(raw: bytes | str, source: str = "<plan.xml>") -> Plan:
     """Read an IREDES ``DRPPlan``; checksum, shape and geometry errors as :class:`PlanError`."""
     root = parse_xml(raw, source, "DRPPlan")
+    try:
+        return _plan_from(root, source)
+    except RepeatedElementError as exc:  # any element read once, anywhere but in a hole
+        raise PlanError(source, [exc.problem()]) from None
+
+
+def _plan_from(root: ET.Element, source: str) -> Plan:
     plan_el = child(root, "DrillPlan")
     if plan_el is None:
         raise PlanError(source, [Problem(None, "DrillPlan", "missing")])
@@ -305,15 +342,6 @@ def parse_plan_iredes(raw: bytes | str, source: str = "<plan.xml>") -> Plan:
             source,
             [Problem(None, "holes", f"too many holes ({len(hole_els)}; at most {MAX_HOLES})")],
         )
-    try:
-        return _plan_from(root, plan_el, hole_els, source)
-    except RepeatedElementError as exc:
-        raise PlanError(source, [exc.problem()]) from None
-
-
-def _plan_from(
-    root: ET.Element, plan_el: ET.Element, hole_els: list[ET.Element], source: str
-) -> Plan:
     problems = []
     declared = text_of(plan_el, "NumberOfHoles")
     if declared is not None and declared != str(len(hole_els)):
@@ -325,7 +353,7 @@ def _plan_from(
             )
         )
     cs = _coordsystem(root)
-    T, bad_T = _tmatrix(cs)
+    T, bad_T = _tmatrix(cs, _points_as_written(hole_els))
     if bad_T is not None:
         problems.append(bad_T)
     holes = []
@@ -333,12 +361,12 @@ def _plan_from(
         try:
             d, kind = _hole(h, T), text_of(h, "TypeOfHole")
         except RepeatedElementError as exc:
-            problems.append(exc.problem(_hole_id(h, n)))
+            problems.append(exc.problem(hole_id(h, n)))
             continue
         if kind and kind.lower() not in _TYPE_FROM_IREDES:
             known = ", ".join(sorted(_TYPE_FROM_IREDES))
             problems.append(
-                Problem(_hole_id(h, n), "TypeOfHole", f"{kind!r} is no hole type; one of {known}")
+                Problem(hole_id(h, n), "TypeOfHole", f"{kind!r} is no hole type; one of {known}")
             )
         elif kind:
             d["type"] = _TYPE_FROM_IREDES[kind.lower()].value
@@ -365,7 +393,7 @@ def _hole(h: ET.Element, T: np.ndarray | None) -> dict[str, Any]:
     return d
 
 
-def _hole_id(h: ET.Element, n: int) -> str:
+def hole_id(h: ET.Element, n: int) -> str:
     """The hole's id where it has one it gives once, else its place in the file."""
     ids = [c for c in h if local(c.tag) == "HoleId"]
     return (ids[0].text or "").strip() if len(ids) == 1 and ids[0].text else f"#{n}"

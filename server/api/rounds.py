@@ -21,6 +21,7 @@ from controller import wire
 from controller.approval import holes_digest
 from controller.errors import JumboError
 from controller.facescan import load_scan, scan_fields
+from controller.plans.model import MAX_HOLES
 from controller.predict import predict_holes, predicted_s
 from controller.rig_model import RigModel
 from controller.sequencer import Phase
@@ -51,8 +52,10 @@ from server.deps import (
     DbDep,
     Operator,
     PathId,
+    RawBody,
     Viewer,
     allowed,
+    parsed,
 )
 from server.lanes import in_lane
 from server.link import unanswered
@@ -90,7 +93,7 @@ class RoundIn(ApiIn):
 
 
 class ExcludedIn(ApiIn):
-    holes: list[str] = Field(max_length=5000)
+    holes: list[str] = Field(max_length=MAX_HOLES)
 
 
 class ItemOut(BaseModel):
@@ -483,11 +486,22 @@ def _order_settings(ctx: AppContext) -> str:
     return f"sequence={ctx.settings.sequence}; precedence={format_ranks(ctx.settings.ranks())}"
 
 
-@router.put("/{round_id}/excluded", response_model=RoundDetail)
+@router.put(
+    "/{round_id}/excluded",
+    response_model=RoundDetail,
+    openapi_extra={
+        "requestBody": {
+            "required": True,
+            "content": {"application/json": {"schema": ExcludedIn.model_json_schema()}},
+        }
+    },
+)
 def set_excluded(
-    round_id: PathId, body: ExcludedIn, caller: Operator, db: DbDep, ctx: CtxDep
+    round_id: PathId, raw: RawBody, caller: Operator, db: DbDep, ctx: CtxDep
 ) -> RoundDetail:
-    """The holes the operator leaves out of this round. Voids an approval."""
+    """The holes the operator leaves out of this round. Voids an approval. (Up to a plan's
+    2000 ids, some 500 kB: decoded here, on a worker thread.)"""
+    body = parsed(ExcludedIn, raw)
     rnd = round_row(db, round_id, change=True)
     refuse_if_started(rnd, "change the exclusions of")
     plan_row = db.get(PlanRow, rnd.plan_id)

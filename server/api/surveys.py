@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import hashlib
 from datetime import datetime
-from typing import Annotated, Any
+from typing import Any
 
-from fastapi import APIRouter, Depends, HTTPException, Request
+from fastapi import APIRouter, HTTPException
 from pydantic import BaseModel
 from sqlalchemy import select
 
@@ -16,7 +16,7 @@ from controller.survey import MAX_SURVEY_BYTES, Survey, register
 from server import offload
 from server.api.plans import problems_response
 from server.db import PlanRow, SurveyRow
-from server.deps import CtxDep, DbDep, Operator, PathId, QueryId, Viewer
+from server.deps import CtxDep, DbDep, Operator, PathId, QueryId, RawBody, Viewer
 from server.rounds import plan_of
 
 router = APIRouter(prefix="/api/surveys", tags=["surveys"])
@@ -44,10 +44,6 @@ def _out(row: SurveyRow) -> SurveyOut:
     return SurveyOut.model_validate(row, from_attributes=True)
 
 
-async def _body(request: Request) -> bytes:
-    return await request.body()
-
-
 @router.post(
     "",
     response_model=SurveyOut,
@@ -59,9 +55,7 @@ async def _body(request: Request) -> bytes:
         }
     },
 )
-def submit_survey(
-    raw: Annotated[bytes, Depends(_body)], caller: Operator, db: DbDep, ctx: CtxDep
-) -> Any:
+def submit_survey(raw: RawBody, caller: Operator, db: DbDep, ctx: CtxDep) -> Any:
     """The body is a survey document (``plans/face-demo-survey.json`` is one). Refused with
     every reason when the survey cannot give a trustworthy registration. (On a worker thread:
     only reading the body is async.)"""

@@ -121,6 +121,10 @@ def test_csv_with_derived_columns_and_bom() -> None:
             "# frame: rig\n# frame: plan\nid,x1,y1,z1,x2,y2,z2\n7,11,0,2,15,0.5,2\n",
             "# frame: given twice (line 2); once expected",
         ),
+        (  # a key no reader uses may repeat: the file is read (its own error shows that)
+            "# note: a\n# note: b\nid,x1,y1,z1,x2,y2,z2\n7,11,zz,2,15,0.5,2\n",
+            "hole 7: y1: not a number: 'zz' (row 2)",
+        ),
         (
             "id,x1,y1,z1,x2,y2,z2\n7,11000,500,2000,15000,500,2000\n",
             "hole 7: toe: hole is 4000 long: the coordinates look like millimetres",
@@ -333,13 +337,38 @@ def test_an_iredes_hole_element_given_twice_is_refused_naming_the_hole(element: 
     assert p.startswith("hole 1: StartPoint/PointX: given twice")
 
 
-def test_an_iredes_plan_element_given_twice_is_refused() -> None:
+@pytest.mark.parametrize("element", ["DrillPosPlan", "DrillPlan", "PlanName"])
+def test_an_iredes_plan_element_given_twice_is_refused(element: str) -> None:
+    """Also the error itself pickles: it comes back from the server's parser process (two
+    DrillPlan elements broke that pool twice; tests/server/hostile/plan-two-drillplans.xml)."""
+    import pickle
+
+    from controller.plans.iredes import RepeatedElementError
+
     raw = _xml().decode()
-    start = raw.index("<DrillPosPlan")
-    end = raw.index("</DrillPosPlan>") + len("</DrillPosPlan>")
+    start = raw.index(f"<{element}") if element != "PlanName" else raw.index("<IR:PlanName")
+    close = f"</{element}>" if element != "PlanName" else "</IR:PlanName>"
+    end = raw.index(close) + len(close)
     raw = raw[:end] + raw[start:end] + raw[end:]
     assert _problems(parse_plan_iredes, _resigned(raw)) == [
-        "DRPPlan/DrillPosPlan: given twice; once expected (which one was meant is not known)"
+        f"DRPPlan/{element}: given twice; once expected (which one was meant is not known)"
+    ]
+    again = pickle.loads(pickle.dumps(RepeatedElementError("DRPPlan", element)))
+    assert (again.parent, again.name) == ("DRPPlan", element)
+
+
+def test_an_iredes_as_drilled_element_given_twice_is_refused_naming_the_hole() -> None:
+    from controller.plans.asdrilled import parse_as_drilled_iredes, quality_log_iredes
+
+    holes = [(str(i), (10.0, float(i), 2.0), (14.0, float(i), 2.0)) for i in range(1, 5)]
+    raw = quality_log_iredes("p", "p", "rig", holes)
+    assert len(parse_as_drilled_iredes(raw.encode(), "q.xml").holes) == 4
+    fourth = raw.index("<HoleId>4</HoleId>")
+    a = raw.index("<StartPoint>", fourth)
+    b = raw.index("</StartPoint>", fourth) + len("</StartPoint>")
+    twice = raw[:b] + raw[a:b] + raw[b:]
+    assert _problems(parse_as_drilled_iredes, _resigned(twice)) == [
+        "hole 4: Hole/StartPoint: given twice; once expected (which one was meant is not known)"
     ]
 
 
@@ -375,12 +404,35 @@ def test_an_iredes_tmatrix_is_a_rigid_4x4_or_refused(columns: list[list[str]], s
     mirror or a scale moved every hole."""
     [p] = _problems(parse_plan_iredes, _with_tmatrix(columns))
     assert p.startswith("IR:TMatrix: ") and says in p, p
+
+
+def test_an_iredes_tmatrix_of_a_turn_and_a_shift_is_applied_as_written_to_4_decimals() -> None:
+    """Judged by what it does to the file's points: a 30° turn written to 4 decimals (5e-5 off
+    orthonormal) moves Trælen's points (some 11 m out) well under 1 mm from a true rotation's
+    place, and is taken; the same turn scaled by 1.001 moves them 11 mm, and is refused."""
     turned = [["0.6", "0.8", "0", "0"], ["-0.8", "0.6", "0", "0"], I4[2], I4[3]]
     plan = parse_plan_iredes(_with_tmatrix(turned), "x")  # a turn (53°) and a shift: taken
     n, e = 1.963, 10.695  # the first collar's northing and easting; ours is (x, y) = (e, n)
     assert plan.holes[0].collar == pytest.approx(
         (0.8 * n + 0.6 * e, 0.6 * n - 0.8 * e + 0.5, 3.158)
     )
+    c, s_ = "0.8660", "0.5000"
+    four = [[c, s_, "0", "0"], ["-" + s_, c, "0", "0"], I4[2], I4[3]]
+    plan = parse_plan_iredes(_with_tmatrix(four), "x")
+    cos, sin = 0.8660, 0.5
+    assert plan.holes[0].collar == pytest.approx(
+        (sin * n + cos * e, cos * n - sin * e + 0.5, 3.158)
+    )
+    scaled = [
+        [f"{1.001 * 0.866:.6f}", f"{1.001 * 0.5:.6f}", "0", "0"],
+        [f"{-1.001 * 0.5:.6f}", f"{1.001 * 0.866:.6f}", "0", "0"],
+        I4[2],
+        I4[3],
+    ]
+    [p] = _problems(parse_plan_iredes, _with_tmatrix(scaled))
+    assert (
+        p.startswith("IR:TMatrix: not a rigid transform") and "mm off the nearest rotation" in p
+    ), p
 
 
 def test_an_unknown_iredes_hole_type_is_refused_naming_the_known_ones() -> None:

@@ -181,7 +181,6 @@ def test_hundreds_of_megabytes_are_refused_before_they_are_read(srv: Served) -> 
         ("POST", "/api/auth/users"),
         ("PATCH", "/api/auth/users/admin"),
         ("POST", "/api/rounds"),
-        ("PUT", "/api/rounds/1/excluded"),
         ("POST", "/api/rigs/r1/estop"),
     ],
 )
@@ -221,6 +220,47 @@ def test_a_json_body_over_64_kib_is_refused_before_it_is_decoded(
         assert small.status_code != 413  # under the limit: refused for what it is
     assert _counts(srv) == before
     _still_serving(srv)
+
+
+def test_a_rounds_exclusions_are_taken_up_to_a_plans_largest(srv: Served) -> None:
+    """The console sends every excluded id: a plan's 2000 holes, ids of 64 characters, each
+    4 bytes in UTF-8, is some 520 kB. That route takes 1 MiB and decodes it on a worker thread
+    (the 64 KiB limit of the other routes refused 1000 such ids)."""
+    import json
+
+    c, h = srv.as_("operator")
+    ids = [f"{i:04d}" + "\U0001d11e" * 60 for i in range(2000)]  # 𝄞: 4 bytes in UTF-8
+    holes = [
+        {"id": i, "collar": [10, k * 0.003, 2], "toe": [14, k * 0.003, 2]}
+        for k, i in enumerate(ids)
+    ]
+    raw = json.dumps({"frame": "rig", "holes": holes}, ensure_ascii=False).encode()
+    plan = c.post("/api/plans", files={"file": ("big.json", raw)}, headers=h)
+    assert plan.status_code == 201, plan.text[:300]
+    rid = c.post("/api/rounds", json={"plan_id": plan.json()["id"]}, headers=h).json()["id"]
+    body = json.dumps({"holes": ids[:1999]}, ensure_ascii=False, separators=(",", ":")).encode()
+    assert 450_000 < len(body) < 1024 * 1024
+    r = c.put(
+        f"/api/rounds/{rid}/excluded",
+        content=body,
+        headers=h | {"content-type": "application/json"},
+    )
+    assert r.status_code == 200, r.text[:300]
+    assert len(c.get(f"/api/rounds/{rid}").json()["excluded"]) == 1999
+    r = c.put(
+        f"/api/rounds/{rid}/excluded",
+        content=b'{"holes": "1"}',
+        headers=h | {"content-type": "application/json"},
+    )
+    assert r.status_code == 422 and r.json()["detail"].startswith("request refused: holes: ")
+    assert len(c.get(f"/api/rounds/{rid}").json()["excluded"]) == 1999  # nothing changed
+    over = b'{"holes": [' + b'"1",' * 300_000 + b'"1"]}'  # 1.2 MB: over that route's 1 MiB
+    r = c.put(
+        f"/api/rounds/{rid}/excluded",
+        content=over,
+        headers=h | {"content-type": "application/json"},
+    )
+    assert r.status_code == 413 and "excluded holes' limit" in r.json()["detail"]
 
 
 def test_a_million_holes_are_refused(srv: Served) -> None:

@@ -53,15 +53,17 @@ def test_an_added_user_gets_a_one_time_password_shown_once(srv: Served) -> None:
     with TestClient(srv.app) as n:
         login(n, "nina", one_time)
         assert n.get("/api/auth/me").json()["must_change_password"] is True
-        # as every viewer's route, the round's live socket and the 3D view's wait for her own
-        # password (a review opened both with the one-time one)
+        # as every viewer's route, the round's live socket waits for her own password (a review
+        # opened it, and the 3D view's, with the one-time one; the 3D view's socket runs the same
+        # check, server/deps.py websocket_login, and this server has no viewer to reach it by)
         plan = (ROOT / "plans" / "traelen.json").read_bytes()
         pid = c.post("/api/plans", files={"file": ("t.json", plan)}, headers=h).json()["id"]
         rid = c.post("/api/rounds", json={"plan_id": pid}, headers=h).json()["id"]
         assert n.get(f"/api/rounds/{rid}").status_code == 403
-        for path in (f"/api/rounds/{rid}/live", "/viewer/r1/"):
-            with pytest.raises(WebSocketDisconnect), n.websocket_connect(path) as ws:
-                ws.receive_json()
+        path = f"/api/rounds/{rid}/live"
+        with pytest.raises(WebSocketDisconnect) as closed, n.websocket_connect(path) as ws:
+            ws.receive_json()
+        assert closed.value.code == 4401  # the login refused (4404: no such round)
 
 
 def test_disabling_ends_the_session_and_refuses_the_login_until_enabled(srv: Served) -> None:
