@@ -15,7 +15,7 @@ Baseline: the same e-stops on the idle system (no other client). Load, from anot
 (the operator's client does not share a GIL with 44 load threads): 4 clients uploading 4 MiB
 plans without pause, 20 clients logging in with the right password without pause (argon2,
 64 MiB each), each from its own loopback address as 20 hosts would (so the throttle lets them
-through), and 20 watchers of the live socket. Then 6 clients with no login sending JSON bodies
+through), and 20 watchers of the live socket. Then 7 clients with no login
 (:func:`anonymous_load`). Targets (issue 11): API p99 ≤ 100 ms, rig in ESTOP ≤ 150 ms.
 """
 
@@ -180,9 +180,11 @@ def load(url: str, rid: int, cookie: str, stop: Any, counts: Any) -> None:
 
 
 def anonymous_load(url: str, stop: Any, counts: Any) -> None:
-    """Clients with no login, in a process of their own: 2 sending 13 MiB of JSON to
-    ``/api/rounds`` and 4 sending just under 64 KiB, each without pause (answered 413 and 401:
-    JSON bodies were decoded on the event loop before the login was checked)."""
+    """Clients with no login, in a process of their own, each without pause: 2 sending 13 MiB
+    of JSON to ``/api/rounds`` and 2 just under 64 KiB (answered 413 and 401: JSON bodies were
+    decoded on the event loop before the login was checked), 2 uploading a form of 999 empty
+    file parts to ``/api/plans`` (401 before it is read: forms were parsed before the login)
+    and 1 sending 200 headers of 300 bytes (400: uvicorn's callbacks, before any route)."""
     huge = b"[" + b"0," * (13 * 512 * 1024) + b"0]"
     small = b"[" + b"0," * (30 * 1024) + b"0]"
 
@@ -199,8 +201,45 @@ def anonymous_load(url: str, stop: Any, counts: Any) -> None:
                 with counts.get_lock():
                     counts[kind] += 1
 
+    parts = (
+        b"".join(
+            b'--b\r\ncontent-disposition: form-data; name="f%d"; filename="x"\r\n\r\n\r\n' % i
+            for i in range(999)
+        )
+        + b"--b--\r\n"
+    )  # 999 empty file parts: a form is parsed before the route's login
+
+    def upload() -> None:
+        with httpx.Client(base_url=url, timeout=120) as ac:
+            while not stop.is_set():
+                try:
+                    r = ac.post(
+                        "/api/plans",
+                        content=parts,
+                        headers={"content-type": "multipart/form-data; boundary=b"},
+                    )
+                    kind = {401: 1}.get(r.status_code, 3)
+                except httpx.TransportError:
+                    kind = 2
+                with counts.get_lock():
+                    counts[kind] += 1
+
+    def headers() -> None:  # 200 headers a request: uvicorn's callbacks, before any route
+        many = {f"x-h{i}": "v" * 300 for i in range(200)}
+        with httpx.Client(base_url=url, timeout=120) as ac:
+            while not stop.is_set():
+                try:
+                    r = ac.get("/api/rounds", headers=many)
+                    kind = {400: 0}.get(r.status_code, 3)
+                except httpx.TransportError:
+                    kind = 2
+                with counts.get_lock():
+                    counts[kind] += 1
+
     threads = [threading.Thread(target=post, args=(huge,), daemon=True) for _ in range(2)]
-    threads += [threading.Thread(target=post, args=(small,), daemon=True) for _ in range(4)]
+    threads += [threading.Thread(target=post, args=(small,), daemon=True) for _ in range(2)]
+    threads += [threading.Thread(target=upload, daemon=True) for _ in range(2)]
+    threads += [threading.Thread(target=headers, daemon=True)]
     for t in threads:
         t.start()
     stop.wait()
@@ -255,7 +294,7 @@ def main() -> int:
             return 1
 
         watcher = RigEstops(m.group(1), data / "zenoh")
-        stop, counts = ctx.Event(), ctx.Array("i", 4)  # 413s, 401s, cut off, anything else
+        stop, counts = ctx.Event(), ctx.Array("i", 4)  # too large, no login, cut off, other
         loader = ctx.Process(target=anonymous_load, args=(url, stop, counts), daemon=True)
         loader.start()
         time.sleep(2.0)
@@ -265,13 +304,13 @@ def main() -> int:
         stop.set()
         loader.join(30)
         watcher.close()
-        show("6 clients with no login", *loaded, (a99, r99))
+        show("7 clients with no login", *loaded, (a99, r99))
         print(
-            f"load meanwhile: {(counts[0] + counts[2]) / took:.1f}/s of 13 MiB refused (413, or "
-            f"cut off: {counts[2]}), {counts[1] / took:.1f}/s of 60 KiB refused (401)"
+            f"load meanwhile: {(counts[0] + counts[2]) / took:.1f}/s refused as too large (413 "
+            f"or 400, or cut off: {counts[2]}), {counts[1] / took:.1f}/s refused for no login (401)"
         )
         if counts[3] or not (counts[0] + counts[2]) or not counts[1]:
-            print(f"{counts[3]} answers neither 413 nor 401: the load was not what it says")
+            print(f"{counts[3]} answers of another kind: the load was not what it says")
             return 1
     finally:
         try:

@@ -156,6 +156,7 @@ def run_up(cfg: UpConfig, out: TextIO) -> int:
     import uvicorn
 
     from server.app import GRACEFUL_SHUTDOWN_S, bootstrap, create_app
+    from server.httpguard import BoundedHttpToolsProtocol
     from server.settings import Settings
 
     if not _port_free(cfg.host, cfg.port):
@@ -252,7 +253,7 @@ def run_up(cfg: UpConfig, out: TextIO) -> int:
             host=cfg.host,
             port=cfg.port,
             log_level="warning",
-            http="httptools",  # C parser: h11 parsing 4 MiB uploads held the loop from e-stops
+            http=BoundedHttpToolsProtocol,  # httptools (C: h11 held the loop from e-stops), its headers bounded
             # a request still running then is cut off, so that the lifespan's end stops the
             # parser workers (a hostile file parses up to 60 s) instead of waiting for it
             timeout_graceful_shutdown=GRACEFUL_SHUTDOWN_S,

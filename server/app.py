@@ -36,6 +36,7 @@ from server.limits import BodyLimit
 from server.live import LiveHub
 from server.responses import SafeJSONResponse, http_error
 from server.settings import Settings
+from server.uploadgate import UploadGate
 
 WEB = Path(__file__).resolve().parent.parent / "web"
 
@@ -203,6 +204,7 @@ def create_app(ctx: AppContext, connect_rigs: bool = True) -> FastAPI:
     )
     app.add_exception_handler(StarletteHTTPException, http_error)
     app.state.ctx = ctx
+    app.add_middleware(UploadGate)  # inside the body limit: an upload's login before its body
     app.add_middleware(BodyLimit)
 
     # Outside Starlette's own error handler, so its 500s get the headers too.

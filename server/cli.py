@@ -25,6 +25,7 @@ def cmd_serve(args: argparse.Namespace, out: TextIO) -> int:
     from pydantic import ValidationError
 
     from server.app import GRACEFUL_SHUTDOWN_S, bootstrap, create_app
+    from server.httpguard import BoundedHttpToolsProtocol
     from server.settings import Settings
 
     try:
@@ -40,7 +41,7 @@ def cmd_serve(args: argparse.Namespace, out: TextIO) -> int:
         host=settings.host,
         port=settings.port,
         log_level="warning",
-        http="httptools",  # C parser: h11 parsing 4 MiB uploads held the loop from e-stops
+        http=BoundedHttpToolsProtocol,  # httptools (C: h11 held the loop from e-stops), its headers bounded
         # a request still running then is cut off, so that the lifespan's end stops the
         # parser workers (a hostile file parses up to 60 s) instead of waiting for it
         timeout_graceful_shutdown=GRACEFUL_SHUTDOWN_S,

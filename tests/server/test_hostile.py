@@ -336,3 +336,41 @@ def test_a_burst_of_parallel_guesses_is_counted_before_any_is_checked() -> None:
     assert t.attempt(other, now=0.0) == 0.0
     t.succeeded(other)
     assert t.attempt(other, now=0.0) == 0.0  # the address's count got this one back
+
+
+@pytest.mark.parametrize(
+    "route", ["/api/plans", "/api/surveys", "/api/rounds/1/face-scan", "/api/rounds/1/as-drilled"]
+)
+def test_an_uploads_login_is_checked_before_its_body_is_read(srv: Served, route: str) -> None:
+    """A form is parsed on the event loop before the route's login: 999 empty parts held it
+    60-70 ms a request, and an e-stop 0.8 s under four such clients with no login. No login, or
+    a viewer's: refused before one byte of the body is read (server/uploadgate.py)."""
+    from fastapi.testclient import TestClient
+
+    before = _counts(srv)
+    size, sent = 20 * 1024 * 1024, 0
+
+    def body() -> Iterator[bytes]:
+        nonlocal sent
+        part = b'--b\r\ncontent-disposition: form-data; name="f"\r\n\r\n\r\n'
+        chunk = part * (64 * 1024 // len(part))
+        while sent < size:
+            sent += len(chunk)
+            yield chunk
+
+    headers = {"content-type": "multipart/form-data; boundary=b"}
+    viewer, vh = srv.as_("viewer")
+    with TestClient(srv.app) as anon:
+        for client, h, code in ((anon, {}, 401), (viewer, vh, 403)):
+            sent = 0
+            r = client.post(route, content=body(), headers=h | headers)
+            assert r.status_code == code, (r.status_code, r.text[:200])
+            assert sent <= 128 * 1024, sent  # at most what the transport sent ahead
+    c, h = srv.as_("operator")
+    plan = (ROOT / "plans" / "traelen.json").read_bytes()
+    if route == "/api/plans":  # the operator's upload goes on as before
+        r = c.post(route, files={"file": ("t.json", plan)}, headers=h)
+        assert r.status_code == 201, r.text[:200]
+        before = _counts(srv)
+    assert _counts(srv) == before
+    _still_serving(srv)

@@ -519,3 +519,53 @@ def test_a_start_that_failed_leaves_the_next_start_to_connect_the_rigs(tmp_path:
         with pytest.raises(JumboError, match="no-such-credentials"), TestClient(app):
             pass
     assert ctx.hub is None
+
+
+def test_a_header_section_past_its_bound_is_refused_before_the_app(tmp_path: Path) -> None:
+    """``jumbo serve`` (real uvicorn): a million small headers, or one Cookie of 8 MiB, held the
+    event loop 0.7-0.9 s a request in uvicorn's own callbacks, before any route. Past 100
+    headers or 64 KiB of them a request is refused (400) and its connection closed
+    (server/httpguard.py); a browser's 20 headers pass."""
+    import contextlib
+    import os
+    import socket
+    import subprocess
+    import sys
+
+    port = free_port()
+    env = os.environ | {
+        "JUMBO_DATA_DIR": str(tmp_path),
+        "JUMBO_SECRET_KEY": "k" * 40,
+        "JUMBO_SECURE_COOKIES": "false",
+        "JUMBO_VIEWER": "false",
+        "JUMBO_PORT": str(port),
+        "JUMBO_RIG_IDS": "[]",
+    }
+    p = subprocess.Popen(
+        [sys.executable, "-m", "jumbo", "serve"],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+
+    def status(headers: list[tuple[str, str]]) -> str:
+        lines = ["GET /api/rounds HTTP/1.1", f"Host: 127.0.0.1:{port}"]
+        lines += [f"{k}: {v}" for k, v in headers] + ["Connection: close", "", ""]
+        with socket.create_connection(("127.0.0.1", port), timeout=30) as s:
+            with contextlib.suppress(BrokenPipeError, ConnectionResetError):
+                s.sendall("\r\n".join(lines).encode())  # (refused before all was sent)
+            answer = b""
+            while chunk := s.recv(65536):
+                answer += chunk
+        return answer.split(b"\r\n", 1)[0].decode()
+
+    try:
+        assert wait_port(port, 30)
+        assert " 401 " in status([(f"X-H{i}", "v") for i in range(20)])  # to the app: no login
+        assert " 400 " in status([(f"X-H{i}", "v") for i in range(101)])
+        assert " 400 " in status([("Cookie", "a=b; " * 20_000)])  # 100 kB
+        assert " 400 " in status([(f"X-H{i}", "v" * 1000) for i in range(70)])  # 70 kB in all
+    finally:
+        p.terminate()
+        p.wait(15)
