@@ -38,6 +38,22 @@ def _canonical_id(raw: object) -> object:
     return raw
 
 
+def canonical_id(text: str) -> int | None:
+    """``text`` as a row id if it is written as the server writes one (:func:`_canonical_id`)."""
+    return int(text) if _ID.fullmatch(text) and int(text) <= MAX_ID else None
+
+
+_COUNT = re.compile(r"0|[1-9][0-9]{0,18}")
+
+
+def _canonical_count(raw: object) -> object:
+    """A count in a query (an event's sequence number, 0 for none), written as digits."""
+    if isinstance(raw, str) and not _COUNT.fullmatch(raw):
+        raise ValueError("a count is digits, written without sign, space or leading zeros")
+    return raw
+
+
+QueryCount = BeforeValidator(_canonical_count)
 PathId = Annotated[int, Path(ge=1, le=MAX_ID), BeforeValidator(_canonical_id)]
 QueryId = Annotated[int, Query(ge=1, le=MAX_ID), BeforeValidator(_canonical_id)]
 

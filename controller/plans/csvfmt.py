@@ -105,7 +105,9 @@ def split_meta(text: str, source: str = "<csv>") -> tuple[dict[str, str], list[s
     use (:data:`META_KEYS`) given twice (two ``# frame:`` lines: which was meant?) is a
     :class:`PlanError`; other keys (``# note:``, ``# exported:``) may repeat."""
     meta: dict[str, str] = {}
-    lines = text.splitlines()
+    # CSV's line breaks only (str.splitlines also breaks at form feeds, U+001C-1E, NEL and
+    # U+2028: a name line with one in it set the frame, where a CSV reader sees one line)
+    lines = re.split(r"\r\n|\r|\n", text)
     i = 0
     while i < len(lines) and (
         (lines[i].startswith("#") and ":" in lines[i]) or not lines[i].strip()

@@ -169,21 +169,23 @@ def local(tag: str) -> str:
 
 
 class RepeatedElementError(ValueError):
-    """An element the format has once, given twice: which one was meant is not known."""
+    """An element the format has once given twice, or holding elements where its text is
+    expected (``<PointX>1.5<b/>9</PointX>``: 1.5, or 1.59?): what was meant is not known."""
 
-    def __init__(self, parent: str, name: str) -> None:
-        super().__init__(parent, name)  # (both in args: it pickles, from a parser's worker too)
-        self.parent, self.name = parent, name
+    def __init__(self, parent: str, name: str, mixed: bool = False) -> None:
+        super().__init__(parent, name, mixed)  # (all in args: it pickles, from a parser's worker)
+        self.parent, self.name, self.mixed = parent, name, mixed
 
     def __str__(self) -> str:
-        return f"{self.parent}/{self.name} given twice"
+        return f"{self.parent}/{self.name} {'holds elements' if self.mixed else 'given twice'}"
 
     def problem(self, hole: str | None = None) -> Problem:
-        return Problem(
-            hole,
-            f"{self.parent}/{self.name}",
-            "given twice; once expected (which one was meant is not known)",
+        said = (
+            "holds elements where its text is expected (which reading was meant is not known)"
+            if self.mixed
+            else "given twice; once expected (which one was meant is not known)"
         )
+        return Problem(hole, f"{self.parent}/{self.name}", said)
 
 
 def child(el: ET.Element, name: str) -> ET.Element | None:
@@ -200,7 +202,11 @@ def children(el: ET.Element, name: str) -> list[ET.Element]:
 
 
 def text_of(el: ET.Element | None, name: str) -> str | None:
+    """The text of ``el``'s one child ``name`` (stripped), or ``None``;
+    :class:`RepeatedElementError` when that child holds elements of its own."""
     c = child(el, name) if el is not None else None
+    if c is not None and len(c):
+        raise RepeatedElementError(local(el.tag) if el is not None else "", name, mixed=True)
     return c.text.strip() if c is not None and c.text is not None else None
 
 

@@ -13,7 +13,7 @@ from sqlalchemy import select
 
 from server.api.rounds import EventOut, detail
 from server.db import EventRow, RoundRow
-from server.deps import MAX_ID, AppContext, websocket_login
+from server.deps import MAX_ID, AppContext, canonical_id, websocket_login
 
 router = APIRouter(tags=["live"])
 
@@ -45,7 +45,7 @@ async def _until_gone(ws: WebSocket) -> None:
 
 
 @router.websocket("/api/rounds/{round_id}/live")
-async def round_live(ws: WebSocket, round_id: int) -> None:
+async def round_live(ws: WebSocket, round_id: str) -> None:
     """Nothing here touches the database on the event loop: the login check and the snapshot
     run on worker threads. The handler ends when the browser leaves (even with nothing to
     send: a shutdown must not wait for it) and when its login session ends."""
@@ -54,12 +54,13 @@ async def round_live(ws: WebSocket, round_id: int) -> None:
     if login is None:
         await ws.close(code=4401, reason="log in first")
         return
-    snap = await run_in_threadpool(_snapshot, ctx, round_id)
-    if snap is None:
-        await ws.close(code=4404, reason=f"no round {round_id}")
+    rid = canonical_id(round_id)  # as the HTTP routes take it: digits, no sign or zeros
+    snap = None if rid is None else await run_in_threadpool(_snapshot, ctx, rid)
+    if rid is None or snap is None:
+        await ws.close(code=4404, reason=f"no round {round_id[:20]!r}")
         return
     await ws.accept()
-    sub = ctx.live.subscribe(round_id, login[1])
+    sub = ctx.live.subscribe(rid, login[1])
     gone: asyncio.Future[None] | None = None
     try:
         if await run_in_threadpool(websocket_login, ws) is None:  # logged out since the check
@@ -85,6 +86,6 @@ async def round_live(ws: WebSocket, round_id: int) -> None:
     finally:  # whatever ended it (an error in the second login check too): no subscriber left
         if gone is not None:
             gone.cancel()
-        ctx.live.unsubscribe(round_id, sub)
+        ctx.live.unsubscribe(rid, sub)
         with contextlib.suppress(RuntimeError, WebSocketDisconnect, OSError):
             await ws.close()  # the browser may be gone already: that is the normal end

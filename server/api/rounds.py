@@ -52,6 +52,7 @@ from server.deps import (
     DbDep,
     Operator,
     PathId,
+    QueryCount,
     RawBody,
     Viewer,
     allowed,
@@ -857,7 +858,7 @@ def round_events(
     round_id: PathId,
     caller: Viewer,
     db: DbDep,
-    after: Annotated[int, Query(ge=0, le=2**63 - 1)] = 0,
+    after: Annotated[int, Query(ge=0, le=2**63 - 1), QueryCount] = 0,
     limit: Annotated[int, Query(ge=1, le=5000)] = 1000,
 ) -> list[EventOut]:
     round_row(db, round_id)

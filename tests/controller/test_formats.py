@@ -475,3 +475,31 @@ def test_a_files_version_is_the_integer_1(version: str) -> None:
     ]
     with pytest.raises(SurveyError, match="the format's version is the integer 1"):
         parse_survey(f'{{"version": {version}, "rig_targets": []}}', "s.json")
+
+
+def test_an_iredes_element_holding_elements_where_text_is_expected_is_refused() -> None:
+    """Only the text before a child was read: ``<IR:PointX>1.963<IR:b/>9</IR:PointX>`` as
+    1.963, where XPath's string value is 1.9639."""
+    raw = (
+        _xml()
+        .decode()
+        .replace("<IR:PointX>1.963</IR:PointX>", "<IR:PointX>1.963<IR:b/>9</IR:PointX>", 1)
+    )
+    assert _problems(parse_plan_iredes, _resigned(raw)) == [
+        "hole 1: StartPoint/PointX: holds elements where its text is expected (which reading "
+        "was meant is not known)"
+    ]
+
+
+@pytest.mark.parametrize("brk", ["\x1c", "\x0c", "\x85", "\u2028", "\x0b"])
+def test_csv_lines_break_where_a_csv_reader_breaks_them(brk: str) -> None:
+    """``str.splitlines`` broke lines at these too: ``# name: demo<FS># frame: plan`` set the
+    frame, and a row with one in it became two holes."""
+    text = f"# name: demo{brk}# frame: plan\nid,x1,y1,z1,x2,y2,z2\n1,11,0,2,15,0,2\n"
+    try:  # one name line: the frame is not set by it (and a control character is refused)
+        assert parse_plan_csv(text, "p.csv").frame == "rig"
+    except PlanError as exc:
+        assert [p.field for p in exc.problems] == ["name"], exc.problems
+    two = f"id,x1,y1,z1,x2,y2,z2\n1,11,0,2,15,0,2{brk}2,11,1,2,15,1,2\n"
+    with pytest.raises(PlanError):  # one malformed row, not two holes
+        parse_plan_csv(two, "p.csv")

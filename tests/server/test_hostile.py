@@ -121,6 +121,9 @@ BAD_REQUESTS = [
     ("GET", "/api/rounds/01", None, 422, "an id is digits"),
     ("GET", "/api/rounds/%201", None, 422, "an id is digits"),
     ("GET", "/api/plans/\u0661", None, 422, "an id is digits"),
+    ("GET", "/api/rounds/1/events?after=01", None, 422, "a count is digits"),
+    ("GET", "/api/rounds/1/events?after=1_0", None, 422, "a count is digits"),
+    ("GET", "/api/rounds/1/events?after=%2B0", None, 422, "a count is digits"),
 ]
 
 
@@ -374,3 +377,20 @@ def test_an_uploads_login_is_checked_before_its_body_is_read(srv: Served, route:
         before = _counts(srv)
     assert _counts(srv) == before
     _still_serving(srv)
+
+
+@pytest.mark.parametrize("rid", ["01", "+1", "%201", "1%20", "1_0", "99999999999"])
+def test_a_live_socket_takes_a_round_id_as_the_http_routes_do(srv: Served, rid: str) -> None:
+    """The HTTP routes refuse ids not written as the server writes them; the round's live
+    socket took them (``01`` opened round 1's snapshot)."""
+    from starlette.websockets import WebSocketDisconnect
+
+    c, _ = srv.as_("viewer")
+    with c.websocket_connect("/api/rounds/1/live") as ws:
+        assert ws.receive_json()["round"]["id"] == 1  # written as the server writes it
+    with (
+        pytest.raises(WebSocketDisconnect) as closed,
+        c.websocket_connect(f"/api/rounds/{rid}/live") as ws,
+    ):
+        ws.receive_json()
+    assert closed.value.code == 4404
