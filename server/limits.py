@@ -38,14 +38,16 @@ def _size(n_bytes: int) -> str:
     return f"{n_bytes // mib} MiB" if n_bytes >= mib else f"{n_bytes // 1024} KiB"
 
 
-async def _refuse(send: Send, limit: int, path: str) -> None:
-    where = (
-        "an upload's limit"
-        if UPLOAD_PATHS.fullmatch(path)
-        else "a round's excluded holes' limit"
-        if EXCLUDED_PATH.fullmatch(path)
-        else "the limit of any request but an upload"
-    )
+def limit_of(path: str) -> tuple[int, str]:
+    """A request's body limit at ``path``, and what the limit is (for its refusal)."""
+    if UPLOAD_PATHS.fullmatch(path):
+        return MAX_BODY_BYTES, "an upload's limit"
+    if EXCLUDED_PATH.fullmatch(path):
+        return MAX_EXCLUDED_BODY_BYTES, "a round's excluded holes' limit"
+    return MAX_SMALL_BODY_BYTES, "the limit of any request but an upload"
+
+
+async def _refuse(send: Send, limit: int, where: str) -> None:
     text = f"request body larger than {_size(limit)} ({where})"
     body = json.dumps({"detail": text}).encode()
     await send(
@@ -63,26 +65,14 @@ async def _refuse(send: Send, limit: int, path: str) -> None:
 
 
 class BodyLimit:
-    def __init__(
-        self,
-        app: ASGIApp,
-        max_bytes: int = MAX_BODY_BYTES,
-        max_small_bytes: int = MAX_SMALL_BODY_BYTES,
-    ) -> None:
-        self.app, self.max_bytes, self.max_small_bytes = app, max_bytes, max_small_bytes
+    def __init__(self, app: ASGIApp) -> None:
+        self.app = app
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
-        path = str(scope.get("path", ""))
-        limit = (
-            self.max_bytes
-            if UPLOAD_PATHS.fullmatch(path)
-            else MAX_EXCLUDED_BODY_BYTES
-            if EXCLUDED_PATH.fullmatch(path)
-            else self.max_small_bytes
-        )
+        limit, where = limit_of(str(scope.get("path", "")))
         headers = dict(scope.get("headers") or [])
         declared = headers.get(b"content-length")
         if declared is not None:
@@ -91,7 +81,7 @@ class BodyLimit:
             except ValueError:
                 too_big = True
             if too_big:
-                await _refuse(send, limit, path)
+                await _refuse(send, limit, where)
                 return
         seen = 0
         started = False
@@ -115,4 +105,4 @@ class BodyLimit:
             await self.app(scope, limited_receive, tracking_send)
         except BodyTooLargeError:
             if not started:
-                await _refuse(send, limit, path)
+                await _refuse(send, limit, where)

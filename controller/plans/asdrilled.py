@@ -177,7 +177,7 @@ def parse_as_drilled_iredes(raw: bytes, source: str) -> AsDrilled:
     root = iredes.parse_xml(raw, source, "DRPQual")
     try:
         return _as_drilled_from(root, source)
-    except iredes.RepeatedElementError as exc:
+    except iredes.ElementError as exc:
         raise PlanError(source, [exc.problem()]) from None
 
 
@@ -193,7 +193,7 @@ def _as_drilled_from(root: Any, source: str) -> AsDrilled:
                 "collar": iredes.read_point(iredes.child(h, "StartPoint")),
             }
             toe = iredes.read_point(iredes.child(h, "EndPoint"))
-        except iredes.RepeatedElementError as exc:
+        except iredes.ElementError as exc:
             problems.append(exc.problem(iredes.hole_id(h, n)))
             continue
         if toe is not None:

@@ -168,9 +168,9 @@ def local(tag: str) -> str:
     return tag.rsplit("}", 1)[-1]
 
 
-class RepeatedElementError(ValueError):
-    """An element the format has once given twice, or holding elements where its text is
-    expected (``<PointX>1.5<b/>9</PointX>``: 1.5, or 1.59?): what was meant is not known."""
+class ElementError(ValueError):
+    """An element that cannot be read one way: one the format has once given twice, or one
+    holding elements where its text is expected (``<PointX>1.5<b/>9</PointX>``: 1.5, or 1.59?): what was meant is not known."""
 
     def __init__(self, parent: str, name: str, mixed: bool = False) -> None:
         super().__init__(parent, name, mixed)  # (all in args: it pickles, from a parser's worker)
@@ -190,10 +190,10 @@ class RepeatedElementError(ValueError):
 
 def child(el: ET.Element, name: str) -> ET.Element | None:
     """The child with local name ``name`` (vendors differ in namespaces), or ``None``;
-    :class:`RepeatedElementError` when there are two."""
+    :class:`ElementError` when there are two."""
     found = [c for c in el if local(c.tag) == name]
     if len(found) > 1:
-        raise RepeatedElementError(local(el.tag), name)
+        raise ElementError(local(el.tag), name)
     return found[0] if found else None
 
 
@@ -203,10 +203,10 @@ def children(el: ET.Element, name: str) -> list[ET.Element]:
 
 def text_of(el: ET.Element | None, name: str) -> str | None:
     """The text of ``el``'s one child ``name`` (stripped), or ``None``;
-    :class:`RepeatedElementError` when that child holds elements of its own."""
+    :class:`ElementError` when that child holds elements of its own."""
     c = child(el, name) if el is not None else None
     if c is not None and len(c):
-        raise RepeatedElementError(local(el.tag) if el is not None else "", name, mixed=True)
+        raise ElementError(local(el.tag) if el is not None else "", name, mixed=True)
     return c.text.strip() if c is not None and c.text is not None else None
 
 
@@ -321,7 +321,7 @@ def _points_as_written(hole_els: list[ET.Element]) -> np.ndarray:
         for name in ("StartPoint", "EndPoint"):
             try:
                 p = read_point(child(h, name))
-            except RepeatedElementError:
+            except ElementError:
                 continue  # the hole's own problem, said with it
             if p is not None and all(isinstance(v, float) for v in p):
                 e, n, z = p
@@ -334,7 +334,7 @@ def parse_plan_iredes(raw: bytes | str, source: str = "<plan.xml>") -> Plan:
     root = parse_xml(raw, source, "DRPPlan")
     try:
         return _plan_from(root, source)
-    except RepeatedElementError as exc:  # any element read once, anywhere but in a hole
+    except ElementError as exc:  # any element read once, anywhere but in a hole
         raise PlanError(source, [exc.problem()]) from None
 
 
@@ -366,7 +366,7 @@ def _plan_from(root: ET.Element, source: str) -> Plan:
     for n, h in enumerate(hole_els, start=1):
         try:
             d, kind = _hole(h, T), text_of(h, "TypeOfHole")
-        except RepeatedElementError as exc:
+        except ElementError as exc:
             problems.append(exc.problem(hole_id(h, n)))
             continue
         if kind and kind.lower() not in _TYPE_FROM_IREDES:

@@ -343,7 +343,7 @@ def test_an_iredes_plan_element_given_twice_is_refused(element: str) -> None:
     DrillPlan elements broke that pool twice; tests/server/hostile/plan-two-drillplans.xml)."""
     import pickle
 
-    from controller.plans.iredes import RepeatedElementError
+    from controller.plans.iredes import ElementError
 
     raw = _xml().decode()
     start = raw.index(f"<{element}") if element != "PlanName" else raw.index("<IR:PlanName")
@@ -353,7 +353,7 @@ def test_an_iredes_plan_element_given_twice_is_refused(element: str) -> None:
     assert _problems(parse_plan_iredes, _resigned(raw)) == [
         f"DRPPlan/{element}: given twice; once expected (which one was meant is not known)"
     ]
-    again = pickle.loads(pickle.dumps(RepeatedElementError("DRPPlan", element)))
+    again = pickle.loads(pickle.dumps(ElementError("DRPPlan", element)))
     assert (again.parent, again.name) == ("DRPPlan", element)
 
 

@@ -7,6 +7,7 @@ test is the server's own scheduling (the real rig's e-stop latency: ``bench/benc
 
 from __future__ import annotations
 
+import contextlib
 import re
 import statistics
 import threading
@@ -257,9 +258,9 @@ def test_a_hostile_file_name_downloads_safely(srv: Served, name: str) -> None:
     assert utf8 and all(ch.isprintable() for ch in utf8), utf8
 
 
-def test_x_forwarded_for_is_not_believed_by_default(tmp_path: Path) -> None:
-    """``jumbo serve`` (real uvicorn): a guesser changing X-Forwarded-For on every try is still
-    one address to the throttle."""
+@contextlib.contextmanager
+def _jumbo_serve(tmp_path: Path) -> Iterator[int]:
+    """A real ``jumbo serve`` (uvicorn, no rigs, no viewer) on a free loopback port."""
     import os
     import subprocess
     import sys
@@ -282,6 +283,16 @@ def test_x_forwarded_for_is_not_believed_by_default(tmp_path: Path) -> None:
     )
     try:
         assert wait_port(port, 30)
+        yield port
+    finally:
+        p.terminate()
+        p.wait(15)
+
+
+def test_x_forwarded_for_is_not_believed_by_default(tmp_path: Path) -> None:
+    """``jumbo serve`` (real uvicorn): a guesser changing X-Forwarded-For on every try is still
+    one address to the throttle."""
+    with _jumbo_serve(tmp_path) as port:
         with httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=30) as c:
             codes = [
                 c.post(
@@ -292,9 +303,6 @@ def test_x_forwarded_for_is_not_believed_by_default(tmp_path: Path) -> None:
                 for i in range(5)
             ]
         assert codes[:3] == [401] * 3 and 429 in codes[3:], codes
-    finally:
-        p.terminate()
-        p.wait(15)
 
 
 def test_a_killed_parser_process_does_not_stop_later_uploads(srv: Served) -> None:
@@ -526,30 +534,9 @@ def test_a_header_section_past_its_bound_is_refused_before_the_app(tmp_path: Pat
     event loop 0.7-0.9 s a request in uvicorn's own callbacks, before any route. Past 100
     headers or 64 KiB of them a request is refused (400) and its connection closed
     (server/httpguard.py); a browser's 20 headers pass."""
-    import contextlib
-    import os
     import socket
-    import subprocess
-    import sys
 
-    port = free_port()
-    env = os.environ | {
-        "JUMBO_DATA_DIR": str(tmp_path),
-        "JUMBO_SECRET_KEY": "k" * 40,
-        "JUMBO_SECURE_COOKIES": "false",
-        "JUMBO_VIEWER": "false",
-        "JUMBO_PORT": str(port),
-        "JUMBO_RIG_IDS": "[]",
-    }
-    p = subprocess.Popen(
-        [sys.executable, "-m", "jumbo", "serve"],
-        cwd=ROOT,
-        env=env,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-
-    def status(headers: list[tuple[str, str]]) -> str:
+    def status(port: int, headers: list[tuple[str, str]]) -> str:
         lines = ["GET /api/rounds HTTP/1.1", f"Host: 127.0.0.1:{port}"]
         lines += [f"{k}: {v}" for k, v in headers] + ["Connection: close", "", ""]
         with socket.create_connection(("127.0.0.1", port), timeout=30) as s:
@@ -560,12 +547,8 @@ def test_a_header_section_past_its_bound_is_refused_before_the_app(tmp_path: Pat
                 answer += chunk
         return answer.split(b"\r\n", 1)[0].decode()
 
-    try:
-        assert wait_port(port, 30)
-        assert " 401 " in status([(f"X-H{i}", "v") for i in range(20)])  # to the app: no login
-        assert " 400 " in status([(f"X-H{i}", "v") for i in range(101)])
-        assert " 400 " in status([("Cookie", "a=b; " * 20_000)])  # 100 kB
-        assert " 400 " in status([(f"X-H{i}", "v" * 1000) for i in range(70)])  # 70 kB in all
-    finally:
-        p.terminate()
-        p.wait(15)
+    with _jumbo_serve(tmp_path) as port:
+        assert " 401 " in status(port, [(f"X-H{i}", "v") for i in range(20)])  # the app: no login
+        assert " 400 " in status(port, [(f"X-H{i}", "v") for i in range(101)])
+        assert " 400 " in status(port, [("Cookie", "a=b; " * 20_000)])  # 100 kB
+        assert " 400 " in status(port, [(f"X-H{i}", "v" * 1000) for i in range(70)])  # 70 kB

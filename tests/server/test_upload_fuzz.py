@@ -92,7 +92,7 @@ def test_any_plan_is_answered_and_a_refused_one_changes_nothing(
         path, value = ["name"], data.draw(ANY_TEXT)
     else:
         path, value = ["holes", hole, field], data.draw(ANY_TEXT)
-    raw = json.dumps(_mutate(PLAN, path, value)).encode()  # lone surrogates as \\udXXX
+    raw = json.dumps(_mutate(PLAN, path, value)).encode()  # a lone surrogate: its JSON escape
     c, h = srv.as_("operator")
     before = _counts(srv)
     _answered(srv, c.post("/api/plans", files={"file": ("p.json", raw)}, headers=h), before)
