@@ -39,7 +39,7 @@ from sim.params import SimParams, load_params
 def one(
     rig: RigModel, plan: Plan, seed: int, paper: bool, params: SimParams, face: str = "rough"
 ) -> dict[str, Any]:
-    seq = sequence_plan(rig, plan, "plan" if paper else "optimal")
+    seq = sequence_plan(rig, plan, "plan" if paper else "optimal", paper_faithful=paper)
     ordered = in_order(plan, seq.ids)
     scan = None if paper else Path(tempfile.mkdtemp()) / "scan.ply"
     lr = LocalRound(rig, ordered, face, seed, params, scan_file=scan, paper_faithful=paper)

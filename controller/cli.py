@@ -38,7 +38,7 @@ from controller.commandline import (
 )
 from controller.errors import JumboError
 from controller.plans import FORMATS, Format, HoleType, Plan, dump_plan, load_plan, plan_json_schema
-from controller.reach import HoleReach, check_holes
+from controller.reach import HoleReach, check_holes, feed_reserve_m
 from controller.report_render import ReportFormat
 from controller.rig_model import RigModel, load_rig
 from controller.sequencing import describe, sequence_plan
@@ -76,7 +76,8 @@ def _print_check_table(
 ) -> None:
     n_ok = sum(r.reachable for r in results)
     out.write(
-        f"{plan_path}: {len(results)} holes, rig {rig.name}, nominal standoff {rig.standoff_m:.2f} m\n"
+        f"{plan_path}: {len(results)} holes, rig {rig.name}, nominal standoff {rig.standoff_m:.2f} m"
+        f" (drilled from {feed_reserve_m(rig):.2f} m farther back, the feed reserve)\n"
     )
     head = (
         "hole",
@@ -132,7 +133,13 @@ def cmd_plan_check(args: argparse.Namespace, out: TextIO) -> int:
         raise JumboError(
             f"{args.plan}: the plan is in the plan (site) frame; give --survey SURVEY to place the rig in it"
         )
-    results = check_holes(rig, [h.id for h in plan.holes], plan.collars_m(), plan.toes_m())
+    results = check_holes(  # from where the round drills them: the feed reserve's standoff
+        rig,
+        [h.id for h in plan.holes],
+        plan.collars_m(),
+        plan.toes_m(),
+        reserve_m=feed_reserve_m(rig),
+    )
     tol = [DEFAULT_TOLERANCES_M[h.type] for h in plan.holes]
     held: list[str | None] = (
         [None] * len(tol)

@@ -38,7 +38,7 @@ from controller.control_loop import ControlLoop
 from controller.journal import JOURNALED, Journal
 from controller.kinematics.ik import NOGIL_BATCH
 from controller.link import Command, RigLink, ZenohConfig
-from controller.reach import check_holes
+from controller.reach import check_holes, feed_reserve_m
 from controller.rig_model import RigModel, load_rig
 from controller.rt_priority import enter_realtime
 from controller.sequencer import STOPPED, Sequencer
@@ -185,12 +185,15 @@ class ControllerNode:
     def _check(self, msg: wire.CheckCmd) -> dict[str, Any]:
         """Per hole: reachable or why not, joints, feeder telescope, and the estimated boom move
         time (Ruckig, time-optimal) from the previous reachable hole in the given order (the
-        first from the parked pose, all joints 0). Retract, collaring and drilling are not in it."""
+        first from the parked pose, all joints 0). Retract, collaring and drilling are not in it.
+        The joints and the telescope's extension are those the round drills from (with the feed
+        reserve, unless the controller runs the paper's Algorithm 1)."""
         from controller.trajectory import plan_move
 
         collars = np.array([h.collar for h in msg.holes])
         toes = np.array([h.toe for h in msg.holes])
-        res = check_holes(self.rig, [h.id for h in msg.holes], collars, toes)
+        reserve = feed_reserve_m(self.rig, self.cfg.paper_faithful)
+        res = check_holes(self.rig, [h.id for h in msg.holes], collars, toes, reserve_m=reserve)
         out: list[wire.HoleCheck] = []
         q_prev = np.zeros(len(self.rig.joints))
         for r in res:

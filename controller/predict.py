@@ -13,11 +13,19 @@ Per hole, in drilling order, from the boom's pose when the round starts (seconds
     approach  paper:   (e_c − z)/v_fast + z/v_slow  e_c the telescope's extension at contact,
               overlap: z'/v_slow (+ z_c/v_creep)    z the creep zone; overlapped, the fast part
                                                     runs during the move (z' the slow zone less
-                                                    the creep zone z_c on a steep scanned facet)
+                                                    the creep zone z_c on a steep scanned facet);
+                                                    + the feed reserve e_r's run-out beyond the
+                                                    room of the last leg T_l, v_run (T_l +
+                                                    settle − t_back), at v_run (the scan's speed
+                                                    or the fast one), t_back when the rock drill
+                                                    is back
     collar    d_c / min(p, f_c v_air)               collaring depth at the collaring feed
     drill     (L − d_c) / p                         p the rock's expected penetration rate
     retract   paper:   L/v_air + e_c/v_fast         rock drill back, then the feeder telescope
-              overlap: (L + b − e_c)/v_air          both together until the bit is b out
+              overlap: max((L + b)/(v_air + v_fast),  both together until the bit is b out (the
+                           (L + b − e_c)/v_air)     telescope at v_fast until it is all back);
+                                                    after the last hole, on until both are back:
+                                                    max(L/v_air, e_c/v_fast) in all
 
 The rock's penetration rate ``p`` is the rig file's ``expected_penetration_m_s`` (a site's
 number: the rock decides it, not the machine) or, once holes are drilled, what they showed.
@@ -32,7 +40,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from controller.reach import check_holes
+from controller.reach import check_holes, feed_reserve_m
 from controller.rig_model import RigModel
 from controller.sequencing import PRICING_STEP_S, move_time_s
 from controller.workspace import FaceModel
@@ -79,11 +87,15 @@ def predict_holes(
         [h.id for h in holes],
         np.array([h.collar_m for h in holes]),
         np.array([h.toe_m for h in holes]),
+        reserve_m=feed_reserve_m(rig, paper_faithful),
     )
     settle = SETTLE_PAPER_S if paper_faithful else 2.0 * rig.safety.valve_lag_s
     out: list[HolePrediction] = []
     q_from = np.clip(np.asarray(q_start, dtype=float), rig.q_min, rig.q_max)
     off_loop = face is not None
+    back_s = 0.0
+    drill_back_s = 0.0  # into the next move, until the rock drill is back (none before the first)
+    reserve_max = feed_reserve_m(rig, paper_faithful)
     for hole, r in zip(holes, reach, strict=True):
         if not r.reachable:
             continue
@@ -103,11 +115,31 @@ def predict_holes(
         creep = c.contact_creep_zone_m if steep else 0.0
         slow = (zone - creep) / c.approach_slow_m_s + creep / c.contact_creep_m_s
         t += slow if not paper_faithful else (e_c - zone) / c.approach_fast_m_s + slow
+        if not paper_faithful:  # the reserve's run-out, as far as the last leg has no room
+            reserve = min(
+                max(r.feeder_telescope_m - rig.feeder.approach_clearance_m, 0.0), reserve_max
+            )
+            v_run = (
+                c.approach_scanned_m_s
+                if scanned and c.approach_scanned_m_s
+                else c.approach_fast_m_s
+            )
+            room = v_run * max(0.0, legs_s[-1] + settle - drill_back_s)
+            nominal = e_c - reserve - zone  # the run-out without it (counted as run in the move)
+            t += (max(0.0, nominal + reserve - room) - max(0.0, nominal - room)) / v_run
         if paper_faithful:
             t += hole.length_m / v_air + e_c / c.approach_fast_m_s
         else:
-            t += max(hole.length_m + c.bit_clear_m - e_c, 0.0) / v_air
+            out_m = hole.length_m + c.bit_clear_m
+            bit_out_s = max(out_m / (v_air + c.approach_fast_m_s), (out_m - e_c) / v_air)
+            t += bit_out_s
+            # the round ends with the feed all back: after its last hole, the rest of the way
+            back_s = max(hole.length_m / v_air, e_c / c.approach_fast_m_s) - bit_out_s
+            drill_back_s = max(hole.length_m / v_air - bit_out_s, 0.0)
         out.append(HolePrediction(hole.id, t, hole.length_m))
+    if out and not paper_faithful:
+        last = out[-1]
+        out[-1] = HolePrediction(last.id, last.around_s + max(back_s, 0.0), last.length_m)
     return out
 
 

@@ -8,6 +8,10 @@ hole's axis (:meth:`~controller.rig_model.RigModel.aimed_axis`), and the joints 
 again further back, up to the feeder telescope's reach: the telescope trades 1:1 with the standoff
 along the hole axis, so a far hole the boom cannot reach may still be drilled with more feed
 extension. The result names the first reason a hole cannot be drilled.
+
+Overlapped (:func:`feed_reserve_m`), a hole is tried first ``feed_reserve_m`` farther back than
+the nominal standoff, then as above: the feeder telescope's extension at contact is larger by
+that, and so is what it brings the bit back out of the hole with.
 """
 
 from __future__ import annotations
@@ -85,14 +89,22 @@ def _solve_at(
     return q, it, status, err
 
 
+def feed_reserve_m(rig: RigModel, paper_faithful: bool = False) -> float:
+    """How much farther back than the nominal standoff the holes are drilled from: the rig
+    file's ``control.feed_reserve_m`` with overlapped phases, 0 for the paper's Algorithm 1."""
+    return 0.0 if paper_faithful else rig.control.feed_reserve_m or 0.0
+
+
 def check_holes(
     rig: RigModel,
     ids: list[str],
     collars_m: np.ndarray,
     toes_m: np.ndarray,
     settings: IKSettings | None = None,
+    reserve_m: float = 0.0,
 ) -> list[HoleReach]:
-    """Reachability of every hole (rig frame); holes must already be validated."""
+    """Reachability of every hole (rig frame); holes must already be validated. ``reserve_m``
+    (:func:`feed_reserve_m`): each hole tried that much farther back first."""
     settings = settings or rig.ik_settings()
     collars = np.asarray(collars_m, dtype=np.float64).reshape(-1, 3)
     toes = np.asarray(toes_m, dtype=np.float64).reshape(-1, 3)
@@ -100,6 +112,10 @@ def check_holes(
     lengths = np.linalg.norm(toes - collars, axis=1)
     front = rig.feeder.slew_to_front_m
     standoffs = np.linspace(rig.standoff_m, front + rig.feeder_telescope.max, _STANDOFF_STEPS)
+    verdict_try = 0  # the try whose failure is the hole's reason: the nominal standoff's
+    if reserve_m > 0.0:
+        standoffs = np.concatenate([[rig.standoff_m + reserve_m], standoffs])
+        verdict_try = 1
 
     # Per hole: the first standoff that works, else the verdict at the nominal standoff.
     n_joints = len(rig.joints)
@@ -116,7 +132,7 @@ def check_holes(
         converged = status == STATUS_CONVERGED
         outside = np.any((q < rig.q_min - _LIMIT_SLACK) | (q > rig.q_max + _LIMIT_SLACK), axis=1)
         ok = converged & ~outside
-        take = ok | (n_try == 0)
+        take = ok | (n_try == verdict_try)
         idx = todo[take]
         q_out[idx] = q[take]
         it_out[idx] = it[take]
@@ -124,7 +140,7 @@ def check_holes(
         d_out[idx] = d
         for n in np.flatnonzero(ok).tolist():
             why[todo[n]] = ""
-        if n_try == 0:
+        if n_try == verdict_try:
             for n in np.flatnonzero(~ok).tolist():
                 why[todo[n]] = (
                     f"IK {STATUS_REASONS[int(status[n])]}"

@@ -203,6 +203,12 @@ class ControlConfig(_Assumed):
     approach_funnel_m: float = Field(gt=0)
     """Overlapped phases: the feeder telescope runs out towards the rock once the feeder front
     is this close to where the hole's joints put it; the creep waits for the joints to settle."""
+    feed_reserve_m: float | None = Field(default=None, ge=0)
+    """Overlapped phases: the boom stands this much farther back from the collar than the
+    nominal standoff (``None``: 0), so the feeder telescope has this much more to come back
+    with the rock drill and the bit is out of the hole ``feed_reserve_m / rock_drill_feed_m_s``
+    sooner; the telescope runs out by it again during the next move, the front then as far
+    from the rock as at the nominal standoff (:func:`~controller.reach.feed_reserve_m`)."""
     expected_penetration_m_s: float = Field(gt=0)
     """The rock's penetration rate the round time is predicted with (until holes are drilled)."""
     slide_travel_m: float = Field(default=0.002, gt=0)
@@ -276,6 +282,7 @@ class ControlConfig(_Assumed):
         "workspace_margin_m",
         "bit_clear_m",
         "approach_funnel_m",
+        "feed_reserve_m",
         "expected_penetration_m_s",
     )
 
@@ -476,6 +483,14 @@ class RigModel(_Frozen):
             raise ValueError(
                 "feeder.approach_clearance_m: larger than feeder_telescope.max, so the feed could "
                 "never reach the face"
+            )
+        reserve = self.control.feed_reserve_m or 0.0
+        if self.feeder.approach_clearance_m + reserve > self.feeder_telescope.max / 2:
+            raise ValueError(
+                f"control.feed_reserve_m: {reserve} m with the approach clearance "
+                f"({self.feeder.approach_clearance_m} m) takes more than half the feeder "
+                f"telescope's {self.feeder_telescope.max} m, which is left for the rock nearer "
+                "or farther than planned"
             )
         return self
 

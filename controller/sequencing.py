@@ -270,15 +270,19 @@ def sequence_holes(
     method: SequenceMethod = "optimal",
     ranks: Mapping[str, int] = DEFAULT_RANKS,
     q_start: np.ndarray | None = None,
+    paper_faithful: bool = False,
 ) -> PlannedSequence:
-    """The drilling order of a plan's holes (rig frame), and its move time against the plan's."""
-    from controller.reach import check_holes
+    """The drilling order of a plan's holes (rig frame), and its move time against the plan's,
+    between the joints the round drills them from (``paper_faithful``: no feed reserve)."""
+    from controller.reach import check_holes, feed_reserve_m
     from controller.sequencer.moves import plan_moves
     from controller.workspace import fit_face
 
     collars = np.asarray(collars_m, dtype=np.float64).reshape(-1, 3)
     toes = np.asarray(toes_m, dtype=np.float64).reshape(-1, 3)
-    reach = check_holes(rig, list(ids), collars, toes)
+    reach = check_holes(
+        rig, list(ids), collars, toes, reserve_m=feed_reserve_m(rig, paper_faithful)
+    )
     ok = [k for k, r in enumerate(reach) if r.reachable]
     rest = [k for k, r in enumerate(reach) if not r.reachable]
     q = np.array([reach[k].joints for k in ok]).reshape(-1, len(rig.joints))
@@ -339,6 +343,7 @@ def sequence_plan(
     plan: Plan,
     method: SequenceMethod = "optimal",
     ranks: Mapping[str, int] = DEFAULT_RANKS,
+    paper_faithful: bool = False,
 ) -> PlannedSequence:
     """:func:`sequence_holes` for a plan in the rig frame."""
     return sequence_holes(
@@ -349,6 +354,7 @@ def sequence_plan(
         [h.type or "undefined" for h in plan.holes],
         method,
         ranks,
+        paper_faithful=paper_faithful,
     )
 
 

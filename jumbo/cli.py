@@ -302,7 +302,9 @@ def cmd_round(args: argparse.Namespace, out: TextIO) -> int:
         raise JumboError(f"{args.plan}: the plan is in the plan (site) frame; give --survey SURVEY")
     if args.paper_faithful:
         args.sequence = "plan"  # the paper drilled its holes in the plan's order
-    sequence = sequence_plan(rig, plan, args.sequence, precedence(args))
+    sequence = sequence_plan(
+        rig, plan, args.sequence, precedence(args), paper_faithful=args.paper_faithful
+    )
     plan = in_order(plan, sequence.ids)
     n = len(plan.holes)
     if not args.in_process:

@@ -104,6 +104,7 @@ _CSV_COLUMNS = {
     "toe_source": ("toesource", "toe"),
 }
 _CSV_LOOKUP = {alias: col for col, aliases in _CSV_COLUMNS.items() for alias in aliases}
+_CSV_UNITS = {c: "m" for c in ("x", "y", "z", "x2", "y2", "z2")}
 
 
 def parse_as_drilled_csv(raw: bytes, source: str) -> AsDrilled:
@@ -128,8 +129,15 @@ def parse_as_drilled_csv(raw: bytes, source: str) -> AsDrilled:
                     f"unknown header {h.strip()!r}; expected id,x,y,z[,x2,y2,z2,toe_source]",
                 )
             )
+        elif col in where:
+            problems.append(
+                Problem(None, f"column {i + 1}", f"header {h.strip()!r} repeats column {col}")
+            )
         else:
             where[col] = i
+            why = csvfmt.unit_problem(h, col, _CSV_UNITS.get(col))
+            if why:
+                problems.append(Problem(None, f"column {i + 1}", why))
     missing = [c for c in ("id", "x", "y", "z") if c not in where]
     if missing:
         problems.append(Problem(None, "(header)", f"missing column(s) {', '.join(missing)}"))

@@ -73,10 +73,32 @@ _HEADER_TO_COLUMN = {alias: col for col, aliases in ALIASES.items() for alias in
 IGNORED_COLUMNS = frozenset({"dx", "dy", "dz", "e", "length", "lengthm", "depth"})
 
 
+_UNIT_SUFFIX = re.compile(r"[\[(]\s*(m{1,2})\s*[\])]")
+"""A header's unit in brackets: ``[m]``, ``(mm)``."""
+
+
 def header_key(header: str) -> str:
     """``"Collar X [m]"`` → ``"collarx"``: lower case, no spaces, ``_-.``, or unit suffix."""
-    key = re.sub(r"[\[(]\s*m{1,2}\s*[\])]", "", header.strip().lower())
+    key = _UNIT_SUFFIX.sub("", header.strip().lower())
     return re.sub(r"[\s_\-.]", "", key)
+
+
+COLUMN_UNITS = {c: "m" for c in ("x1", "y1", "z1", "x2", "y2", "z2")} | {"diameter_mm": "mm"}
+"""The unit each numeric column is read in (coordinates in metres, the bit in millimetres)."""
+
+
+def unit_problem(header: str, column: str, unit: str | None) -> str | None:
+    """Why a header's unit in brackets is not the one its ``column`` is read in (``unit``;
+    ``None``: a column of no unit, an id or a type), or ``None``. A ``Diameter [m]`` column
+    read as millimetres would make a 45 mm bit 0.045 mm: refused, not guessed."""
+    found = _UNIT_SUFFIX.search(header.lower())
+    if found is None or found.group(1) == unit:
+        return None
+    names = {"m": "metres", "mm": "millimetres"}
+    given = f"header {header.strip()!r} gives its unit as {found.group(1)}"
+    if unit is None:
+        return f"{given}; {column} has no unit"
+    return f"{given}; {column} is read in {names[unit]} ({unit})"
 
 
 def decode_text(raw: bytes | str, source: str) -> str:
@@ -187,6 +209,9 @@ def parse_plan_csv(raw: bytes | str, source: str = "<plan.csv>") -> Plan:
             )
         else:
             where[col] = i
+            why = unit_problem(h, col, COLUMN_UNITS.get(col))
+            if why:
+                problems.append(Problem(None, f"column {i + 1}", why))
     missing = [c for c in _REQUIRED if c not in where]
     if missing:
         problems.append(

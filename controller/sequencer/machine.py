@@ -263,6 +263,8 @@ class Sequencer(Phases):
                 self._stop(Phase.FAULT, f"cannot resume the move: {why}")
                 return
             self._moves, self._move_k = moves, 0
+            # the feed's reserve out only where the new last leg keeps its margin with it
+            self._reserve_out_m = self._reserve_out(moves, self._reserve_out_m)
         if resume_to == Phase.APPROACH:
             # the boom may have been moved while stopped: no collar until it has settled again,
             # with a fresh settle timeout; off the rock, the touch is read again when it comes

@@ -20,7 +20,7 @@ import numpy as np
 
 from controller import wire
 from controller.pid import VALVE_MAX, with_deadband
-from controller.reach import check_holes
+from controller.reach import check_holes, feed_reserve_m
 from controller.rig_model import SCAN_STEP_DOWN_LAGS
 from controller.sequencer.moves import plan_moves
 from controller.sequencer.state import RoundState
@@ -34,8 +34,8 @@ from controller.sequencer.types import (
 )
 from controller.slide import Slide, slide_at_contact
 from controller.tolerance import Verdict, along_across, kept_slide_verdict, verdict_at_contact
-from controller.trajectory import TrajectoryError
-from controller.workspace import retracting_clearance
+from controller.trajectory import JointMove, TrajectoryError
+from controller.workspace import move_clearance, retracting_clearance
 
 APPROACH_CONE = 2.0
 """An overlapped move's feed may run out towards the rock 1 m less for every 0.5 m the feeder
@@ -169,19 +169,12 @@ class Phases(RoundState):
         while self.index < len(self.holes):
             hole = self.holes[self.index]
             if self._planned is None or self._planned[0] != self.index:
-                [reach] = check_holes(
-                    self.rig, [hole.id], np.array([hole.collar_m]), np.array([hole.toe_m])
-                )
-                if not reach.reachable:
-                    self._skip(hole, f"not reachable: {reach.reason}")
+                planned = self._plan_hole(hole, fb.q)
+                if isinstance(planned, str):
+                    self._skip(hole, planned)
                     continue
-                q_target = np.array(reach.joints)
-                moves, why = plan_moves(self.rig, self._face, fb.q, q_target)
-                if moves is None:
-                    self._skip(hole, why)
-                    continue
-                self._planned = (self.index, q_target, moves, reach.feeder_telescope_m)
-            _, q_target, moves, contact_ext = self._planned
+                self._planned = (self.index, *planned)
+            _, q_target, moves, contact_ext, reserve_out = self._planned
             if q7_out_m + drill_out_m > self.c.retract_setpoint_m:
                 v7, vr = self._feed_speeds_m_s()
                 clear = retracting_clearance(
@@ -191,6 +184,7 @@ class Phases(RoundState):
                     return  # not yet: the feed is still too far out for this move
             self._feed_out0 = (q7_out_m, drill_out_m)
             self._ran_out = False
+            self._reserve_out_m = reserve_out
             self._planned = None
             self._q_target, self._moves, self._move_k = q_target, moves, 0
             # the telescope's extension at contact: the planned collar's, moved to the scanned
@@ -232,6 +226,50 @@ class Phases(RoundState):
                 skipped=tuple(wire.SkippedHole(**s) for s in self.skipped),
             )
         )
+
+    def _plan_hole(
+        self, hole: HoleTarget, q_from: np.ndarray
+    ) -> tuple[np.ndarray, list[JointMove], float, float] | str:
+        """The hole's joints, move, telescope extension at contact (on the planned collar) and
+        the reserve the feed runs out by in the move (:meth:`_reserve_out`); or why the hole
+        cannot be drilled. Overlapped, from the feed reserve's standoff where the boom reaches
+        it (:func:`~controller.reach.check_holes`)."""
+        assert self._face is not None
+        reserve = feed_reserve_m(self.rig, self.paper_faithful)
+        [reach] = check_holes(
+            self.rig,
+            [hole.id],
+            np.array([hole.collar_m]),
+            np.array([hole.toe_m]),
+            reserve_m=reserve,
+        )
+        if not reach.reachable:
+            return f"not reachable: {reach.reason}"
+        q_target = np.array(reach.joints)
+        moves, why = plan_moves(self.rig, self._face, q_from, q_target)
+        if moves is None:
+            return why
+        contact_ext = reach.feeder_telescope_m
+        # the reserve, no more: a far hole drilled from farther back still runs out the rest of
+        # its way in the cone about the hole only
+        held = min(max(contact_ext - self.rig.feeder.approach_clearance_m, 0.0), reserve)
+        return q_target, moves, contact_ext, self._reserve_out(moves, held)
+
+    def _reserve_out(self, moves: list[JointMove], reserve_m: float) -> float:
+        """How far the feed may run out anywhere in the move's last leg (overlapped): the
+        hole's feed reserve ``reserve_m``, ``e_r = e_c − clearance`` (``e_c`` the extension at
+        contact on the planned collar), where the front stands the approach clearance before
+        the collar as it would at the nominal standoff; 0 unless the leg keeps the workspace
+        margin over the face model with the feed that far out
+        (:func:`~controller.workspace.move_clearance`)."""
+        if self.paper_faithful or reserve_m <= 0.0:
+            return 0.0
+        assert self._face is not None
+        # looked at with the feed out by as much as it may be while counted as running out:
+        # the reserve, the slack it may be past it by, and the rock drill within its setpoint
+        out_m = reserve_m + FEED_SLACK_M + self.c.retract_setpoint_m
+        clear, _ = move_clearance(self.rig, self._face, moves[-1], out_m)
+        return reserve_m if clear >= self.c.workspace_margin_m else 0.0
 
     def _move(self, fb: Feedback, dt: float, out: Outputs) -> None:
         """MOVE: each leg of the planned trajectory tracked by the PIDs; overlapped, the feed
@@ -339,10 +377,12 @@ class Phases(RoundState):
         standing out unseen is met at that speed at most) inside a cone about the hole: with the
         feeder front ``off`` from its place at the hole, it may be out by at most
 
-            e_allow = e_fast − APPROACH_CONE (off − approach_funnel_m),
+            e_allow = max(e_fast − APPROACH_CONE (off − approach_funnel_m), min(e_fast, e_r)),
 
         ``e_fast`` the extension :data:`RUN_OUT_CLEARANCE_M` (or the slow zone, if farther)
-        before the rock (never nearer: that waits for the joints to settle, in APPROACH)."""
+        before the rock (never nearer: that waits for the joints to settle, in APPROACH), and
+        ``e_r`` the hole's feed reserve where the leg keeps its margin with it out
+        (:meth:`_reserve_out`), anywhere in the leg."""
         self._feeding_out = False
         self._retract_feed(fb, out)  # the feed comes back, unless it runs out below
         last_leg = self._move_k + 1 == len(self._moves)
@@ -355,17 +395,22 @@ class Phases(RoundState):
             return
         e_fast = self._contact_ext - max(self._slow_zone_m, RUN_OUT_CLEARANCE_M)
         e_allow = e_fast - APPROACH_CONE * max(0.0, off_m - self.c.approach_funnel_m)
+        e_allow = max(e_allow, min(e_fast, self._reserve_out_m))
         if e_allow <= 0.0:
             return
-        self._feeding_out = self._ran_out = True
-        # towards e_allow at a speed that falls with the distance left (two valve lags to go).
-        # Through the lag it coasts a little past (from the scan's 0.20 m/s: 2 mm at the
-        # simulator's 0.15 s, 8 mm at the model's 0.2 s, 25 mm at 0.3 s), always less than the
-        # approach itself coasts into the slow zone from its fast speed (18, 24, 36 mm)
+        # towards e_allow at a speed that falls with the distance left (two valve lags to go);
+        # back towards it at the fast speed at most, when still out beyond it. Through the lag
+        # it coasts a little past (from the scan's 0.20 m/s: 2 mm at the simulator's 0.15 s,
+        # 8 mm at the model's 0.2 s, 25 mm at 0.3 s), always less than the approach itself
+        # coasts into the slow zone from its fast speed (18, 24, 36 mm)
         lag = self.rig.safety.valve_lag_s
-        speed = min(self._fast_m_s(), max(0.0, e_allow - fb.q7_m) / (2.0 * lag))
-        self._feed_speed_m_s = speed
+        speed = min(self._fast_m_s(), (e_allow - fb.q7_m) / (2.0 * lag))
+        speed = max(speed, -self.c.approach_fast_m_s)
         out.valves[6] = self._q7_velocity_valve(speed)
+        if fb.q7_m > e_allow + FEED_SLACK_M:
+            return  # still out beyond it, coming back: watched as the move counted on it
+        self._feeding_out = self._ran_out = True
+        self._feed_speed_m_s = max(speed, 0.0)
 
     def _approach(self, fb: Feedback, dt: float, out: Outputs) -> None:
         """APPROACH (Algorithm 1's 'extend the feeder telescope until contact'): the boom held,

@@ -105,6 +105,10 @@ class RoundState:
         """It has run out in this move (its retraction is then no longer watched)."""
         self._feed_out0 = (0.0, 0.0)
         """The feeder telescope and the rock drill out when this move began (overlapped)."""
+        self._reserve_out_m = 0.0
+        """How far the feeder telescope may run out anywhere in this move's last leg: the
+        hole's feed reserve, where that leg keeps the workspace margin with the feed so far out
+        (overlapped; beyond it, only in the cone about the hole)."""
         self._collar_rig_m = np.zeros(3)
         self._predicted: list[HolePrediction] = []
         """The round's holes' predicted times (controller/predict.py), made at the start."""
@@ -113,9 +117,9 @@ class RoundState:
         """Time and depth in rock so far this round: the penetration the rest is predicted by."""
         self._q_seen: np.ndarray | None = None
         """The joints the last feedback gave (where a prediction starts from)."""
-        self._planned: tuple[int, np.ndarray, list[JointMove], float] | None = None
-        """The next hole's index, joints, move and contact extension, planned while the feed still
-        retracts (overlapped phases)."""
+        self._planned: tuple[int, np.ndarray, list[JointMove], float, float] | None = None
+        """The next hole's index, joints, move, contact extension and feed reserve out in the
+        move, planned while the feed still retracts (overlapped phases)."""
 
     # ----- transitions ---------------------------------------------------------------------
     def _enter(self, phase: Phase, t_s: float) -> None:

@@ -17,11 +17,13 @@ from controller.plans import (
     Hole,
     HoleType,
     Plan,
+    csvfmt,
     dump_plan,
     load_plan,
     parse_plan,
     plan_json_schema,
 )
+from controller.plans.asdrilled import parse_as_drilled_csv
 from controller.plans.csvfmt import parse_plan_csv
 from controller.plans.iredes import checksum_readings, crc32_of, parse_plan_iredes
 from controller.plans.jsonfmt import parse_plan_json
@@ -503,3 +505,47 @@ def test_csv_lines_break_where_a_csv_reader_breaks_them(brk: str) -> None:
     two = f"id,x1,y1,z1,x2,y2,z2\n1,11,0,2,15,0,2{brk}2,11,1,2,15,1,2\n"
     with pytest.raises(PlanError):  # one malformed row, not two holes
         parse_plan_csv(two, "p.csv")
+
+
+@pytest.mark.parametrize("column", ["id", *csvfmt.COLUMN_UNITS])
+@pytest.mark.parametrize("unit", ["m", "mm"])
+@pytest.mark.parametrize("style", ["{} [{}]", "{}({})", "{} ( {} )"])
+def test_a_columns_unit_in_its_header_is_the_one_it_is_read_in(
+    column: str, unit: str, style: str
+) -> None:
+    """A ``Diameter [m]`` column was read as millimetres (a 45 mm bit written 0.045 became
+    0.045 mm), and ``x1 [mm]`` as metres: a header's unit in brackets must be its column's
+    (coordinates in metres, the bit in millimetres; an id has none), in plans and as-drilled
+    surveys, else the file is refused naming the column and the unit it is read in."""
+    header = ["id", "x1", "y1", "z1", "x2", "y2", "z2", "diameter_mm"]
+    header[header.index(column)] = style.format(column, unit)
+    text = ",".join(header) + "\n1,10,0,2,14,0,2,45\n"
+    want = csvfmt.COLUMN_UNITS.get(column)
+    if unit == want:
+        plan = parse_plan_csv(text, "p.csv")
+        assert plan.holes[0].diameter_mm == 45.0 and plan.holes[0].collar == (10.0, 0.0, 2.0)
+    else:
+        with pytest.raises(PlanError) as err:
+            parse_plan_csv(text, "p.csv")
+        [problem] = err.value.problems
+        read_in = "has no unit" if want is None else f"is read in {UNIT_NAMES[want]}"
+        assert f"gives its unit as {unit}; {column} {read_in}" in problem.message
+    survey = {"x1": "x", "y1": "y", "z1": "z"}.get(column, column)
+    if survey in ("id", "x", "y", "z", "x2", "y2", "z2"):
+        cells = ["id", "x", "y", "z", "x2", "y2", "z2"]
+        cells[cells.index(survey)] = style.format(survey, unit)
+        raw = (",".join(cells) + "\n1,10,0,2,14,0,2\n").encode()
+        if unit == ("m" if survey != "id" else None):
+            assert parse_as_drilled_csv(raw, "a.csv").holes[0].collar == (10.0, 0.0, 2.0)
+        else:
+            with pytest.raises(PlanError, match=f"gives its unit as {unit}; {survey} "):
+                parse_as_drilled_csv(raw, "a.csv")
+
+
+UNIT_NAMES = {"m": "metres (m)", "mm": "millimetres (mm)"}
+
+
+def test_an_as_drilled_surveys_column_given_twice_is_refused() -> None:
+    """``x`` and ``collar_x`` both: which is the collar? (the last was taken, silently)."""
+    with pytest.raises(PlanError, match="header 'collar_x' repeats column x"):
+        parse_as_drilled_csv(b"id,x,collar_x,y,z\n1,10,11,0,2\n", "a.csv")

@@ -11,7 +11,7 @@ import pytest
 from controller.holes import feeder_poses, seed_estimates
 from controller.kinematics import fk
 from controller.plans import load_plan
-from controller.reach import check_holes
+from controller.reach import check_holes, feed_reserve_m
 from controller.rig_model import DEFAULT_RIG_PATH, RigModel, parse_rig
 from tests.conftest import PLANS
 
@@ -129,3 +129,36 @@ def test_seed_is_exact_for_holes_parallel_to_x(rig: RigModel) -> None:
 def test_check_results_are_json_serialisable(rig: RigModel) -> None:
     _, results = _check(rig, "traelen.json")
     json.dumps([dataclasses.asdict(r) for r in results])
+
+
+NEAR_X_M = 10.0
+"""A collar the boom reaches at the nominal standoff with 9 cm of its telescope out, so not
+from 0.30 m farther back."""
+
+
+def test_the_feed_reserve_stands_the_boom_back_and_else_the_nominal_standoff_holds(
+    rig: RigModel,
+) -> None:
+    """Overlapped, every paper hole is drilled from the reserve farther back, the telescope out
+    by as much more at contact; a hole the boom reaches only at the nominal standoff is drilled
+    from there, and one it cannot reach at all gets the nominal standoff's reason."""
+    reserve = feed_reserve_m(rig)
+    assert reserve == 0.30 and feed_reserve_m(rig, paper_faithful=True) == 0.0
+    plan, nominal = _check(rig, "traelen.json")
+    back = check_holes(
+        rig, [h.id for h in plan.holes], plan.collars_m(), plan.toes_m(), reserve_m=reserve
+    )
+    for n, r in zip(nominal, back, strict=True):
+        assert r.reachable, r
+        assert r.standoff_m == pytest.approx(rig.standoff_m + reserve)
+        assert r.feeder_telescope_m == pytest.approx(n.feeder_telescope_m + reserve)
+    near = np.array([[NEAR_X_M, 0.5, 2.2]])
+    [n] = check_holes(rig, ["near"], near, near + [4.0, 0, 0])
+    [r] = check_holes(rig, ["near"], near, near + [4.0, 0, 0], reserve_m=reserve)
+    assert n.reachable and r.reachable
+    assert r.standoff_m == n.standoff_m == pytest.approx(rig.standoff_m)
+    assert r.joints == pytest.approx(n.joints)
+    too_near = np.array([[9.0, 0.5, 2.2]])
+    [n] = check_holes(rig, ["nearer"], too_near, too_near + [4.0, 0, 0])
+    [r] = check_holes(rig, ["nearer"], too_near, too_near + [4.0, 0, 0], reserve_m=reserve)
+    assert not r.reachable and r.reason == n.reason and "below its limit" in r.reason

@@ -422,3 +422,21 @@ def test_a_calibration_that_is_not_a_number_is_refused_naming_the_field(field: s
     )
     with pytest.raises(RigFileError, match=f"calibration.{field}"):
         parse_rig(text, "cal.toml")
+
+
+def test_the_feed_reserve_leaves_the_telescope_room_for_the_rock_and_needs_its_reason() -> None:
+    text = DEFAULT_RIG_PATH.read_text(encoding="utf-8")
+    assert load_rig().control.feed_reserve_m == 0.30
+    big = text.replace("feed_reserve_m = 0.30\n", "feed_reserve_m = 0.55\n")
+    with pytest.raises(RigFileError) as err:
+        parse_rig(big, "x.toml")
+    assert str(err.value).startswith(
+        "x.toml: control.feed_reserve_m: 0.55 m with the approach clearance (0.3 m) takes more "
+        "than half the feeder telescope's 1.6 m"
+    )
+    reason = next(line for line in text.splitlines() if line.startswith('feed_reserve_m = "'))
+    with pytest.raises(RigFileError, match="feed_reserve_m: the paper does not give this number"):
+        parse_rig(text.replace(reason + "\n", ""), "x.toml")
+    # a rig file without it drills from the nominal standoff
+    without = parse_rig(text.replace("feed_reserve_m = 0.30\n", ""), "x.toml")
+    assert without.control.feed_reserve_m is None

@@ -35,17 +35,15 @@ def _approach_valve(q_off_rad: float) -> tuple[int, Sequencer]:
     moved while stopped), with the scan trusted and the rock well ahead."""
     import numpy as np
 
-    from controller.reach import check_holes
-
     hole = short_plan(1).holes[0]
-    [reach] = check_holes(RIG, [hole.id], np.array([hole.collar]), np.array([hole.toe]))
-    q = np.array(reach.joints) + np.array([q_off_rad, 0, 0, 0, 0, 0])
     seq = Sequencer(RIG)
     seq.start("R1", [HoleTarget(hole.id, hole.collar, hole.toe, 0.0, 0.0)])
-    seq.tick(0.01, ready_feedback(q=q), 0.0)
-    assert seq.phase == Phase.MOVE
+    seq.tick(0.01, ready_feedback(), 0.0)  # the move from the parked boom, as a round's first
+    assert seq.phase == Phase.MOVE and seq._q_target is not None
+    q = seq._q_target + np.array([q_off_rad, 0, 0, 0, 0, 0])  # then the boom at (or off) it
     seq.phase, seq._q_hold = Phase.APPROACH, seq._q_target
     seq._settled, seq._unsettled_s = False, 0.0
+    seq.monitor.forget()  # (its readings jump there: no history of the move)
     out = seq.tick(0.02, ready_feedback(q=q), 0.0)
     assert seq.phase == Phase.APPROACH, seq.fault_reason
     return out.valves[6], seq
@@ -118,7 +116,9 @@ def test_the_paper_faithful_controller_approaches_as_if_no_scan_were_given() -> 
     assert scanned._by_scan and scanned._creep_contact
     assert not paper._by_scan and not paper._creep_contact
     assert paper._slow_zone_m == RIG.control.approach_slow_zone_m
-    assert paper._contact_ext == pytest.approx(scanned._contact_ext - 0.05)  # not moved to it
+    # not moved to the scan's rock (and from the nominal standoff, without the feed reserve)
+    reserve = RIG.control.feed_reserve_m or 0.0
+    assert paper._contact_ext == pytest.approx(scanned._contact_ext - 0.05 - reserve)
     assert paper._fast_m_s() == RIG.control.approach_fast_m_s
 
 

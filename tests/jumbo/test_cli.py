@@ -29,13 +29,14 @@ def test_plan_check_table_for_traelen() -> None:
     lines = r.stdout.splitlines()
     assert "7 holes, rig AMV ZETA X, nominal standoff 4.25 m" in lines[0]
     assert lines[-2] == "7 of 7 holes reachable."
-    # the plan's order is already the least move time there (Held-Karp proves it)
+    # between the joints the round drills them from (the feed reserve's standoff), holes 2 and
+    # 3 swapped move least (Held-Karp proves it)
     assert lines[-1] == (
-        "drilling order (least move time, proven (Held-Karp)): 1 2 3 4 5 6 7; "
-        "boom moves 29.7 s (plan order 29.7 s)"
+        "drilling order (least move time, proven (Held-Karp)): 1 3 2 4 5 6 7; "
+        "boom moves 27.2 s (plan order 28.4 s)"
     )
     row7 = next(ln for ln in lines if ln.startswith("7 "))
-    assert row7.split()[:5] == ["7", "yes", "-0.4067", "0.2624", "1.8453"]
+    assert row7.split()[:5] == ["7", "yes", "-0.4227", "0.2755", "1.5713"]  # 0.30 m farther back
 
 
 @pytest.mark.parametrize("name", ["flekkefjord.json", "traelen.json"])
@@ -47,7 +48,7 @@ def test_plan_check_json(name: str) -> None:
     for h in doc["holes"]:
         assert h["reachable"] is True and h["reason"] == "reachable"
         assert len(h["joints"]) == 6 and all(isinstance(v, float) for v in h["joints"])
-        assert h["feeder_telescope_m"] == pytest.approx(0.30)
+        assert h["feeder_telescope_m"] == pytest.approx(0.60)  # 0.30 m clearance + reserve
         assert h["collar_error_m"] < 1e-4
     n = len(doc["holes"])  # a rig-frame plan: no registration, so nothing it cannot hold
     assert doc["summary"] == {"holes": n, "reachable": n, "cannot_hold": []}

@@ -17,7 +17,7 @@ from controller.plans.model import validate_plan_data
 from controller.report import build_report
 from controller.rig_model import load_rig
 from controller.sequencer import HoleTarget, Phase
-from controller.timing import round_time
+from controller.timing import hole_phase_s, round_time
 from controller.wire import EventKind
 from jumbo.localround import LocalRound
 from tests.conftest import PLANS, short_plan, shortened, soft_rock
@@ -129,6 +129,32 @@ def test_overlapped_phases_cut_the_time_around_drilling_at_no_cost_in_accuracy(
     assert over["timing"].phase_s["DRILL"] == pytest.approx(
         paper["timing"].phase_s["DRILL"], rel=0.02
     )
+
+
+def test_overlapped_the_rock_is_met_from_the_feed_reserve_and_the_bit_comes_out_sooner(
+    rounds: dict[str, dict[str, Any]],
+) -> None:
+    """The same holes, rock and seed: overlapped, the feeder telescope meets the rock the feed
+    reserve farther out than in the paper's round (the boom stood back by it), and each bit is
+    out of its hole when the rock drill has come back the hole, 5 cm, less all the telescope
+    was out at contact: ``(L + b − e_c) / v_air`` (the telescope back at 0.15 m/s the while)."""
+    reserve, c = RIG.control.feed_reserve_m, RIG.control
+    assert reserve is not None and reserve > 0.0
+    at_contact = {
+        mode: {
+            e["hole"]: e["feeder_telescope_m"]
+            for e in r["res"].events
+            if e["kind"] == EventKind.HOLE_COLLARED
+        }
+        for mode, r in rounds.items()
+    }
+    for hole, e_paper in at_contact["paper"].items():
+        assert at_contact["overlapped"][hole] - e_paper == pytest.approx(reserve, abs=0.02), hole
+    length = {h.id: h.length_m for h in load_plan(PLANS / "traelen.json").holes}
+    for hole, phases in hole_phase_s(rounds["overlapped"]["res"].events).items():
+        e_c = at_contact["overlapped"][hole]
+        out_s = (length[hole] + c.bit_clear_m - e_c) / c.rock_drill_feed_m_s
+        assert phases["RETRACT_DRILL"] == pytest.approx(out_s, abs=0.25), hole
 
 
 def test_the_round_time_is_predicted_within_five_percent(

@@ -149,11 +149,14 @@ def test_jumbo_round_cli_json(tmp_path: Path, mode: str) -> None:
     assert doc["drilled"] == doc["sequence"]["order"] and sorted(doc["drilled"]) == ["1", "2"]
     assert doc["sequence"]["method"] == "held-karp"
     assert 0 < doc["sequence"]["move_s"] <= doc["sequence"]["plan_order_move_s"]
-    # two 0.5 m holes: the time is nearly all moves and approach, where the controller's model
-    # of the machine is off by what the simulator's differs (and, over the processes at real
-    # time, by the link's delays): 10 % here; Trælen's rounds are held to 5 %
+    # two 0.5 m holes: the time is nearly all moves, approach and the feed's way back, where
+    # the controller's model of the machine is off by what the simulator's differs (0.3 %
+    # measured in process: 3 % here, which a bit's way out of a short hole counted as if the
+    # telescope were back at once, or the last hole's feed not counted, fails) and, over the
+    # processes at real time, by the link's delays (10 %); Trælen's rounds are held to 5 %
     # (tests/jumbo/test_cycle_time.py)
-    assert doc["predicted_round_s"] == pytest.approx(doc["round_s"], rel=0.10)
+    rel = 0.03 if mode == "--in-process" else 0.10
+    assert doc["predicted_round_s"] == pytest.approx(doc["round_s"], rel=rel)
     assert set(doc["hole_s"]) == {"1", "2"} and doc["hole_s"]["1"]["DRILL"] > 0
     assert doc["paper_faithful"] is False
     assert 0 < doc["mean_e"] < 0.08  # the machine as built, the rig file's drawing: centimetres
@@ -237,7 +240,11 @@ def test_with_the_face_scanned_the_feed_creeps_only_near_the_rock(tmp_path: Path
         assert res.status == "done" and res.skipped == [], (name, res.skipped)
         approach[name] = round_time(res.events, len(res.drilled)).phase_s["APPROACH"]
         contact[name] = lr.sim.contact_speeds_m_s  # the machine's truth at each touch
-        assert len(contact[name]) == 3, (name, contact[name])
+        # a touch per hole, and one more for each slide the controller collared again after
+        # (without the scan, hole 3 slides and is collared again since the boom stands the
+        # feed reserve farther back: its front meets the rough rock a few mm elsewhere)
+        again = [e for e in res.events if e["kind"] == "hole_slid" and e["action"] == "recollar"]
+        assert len(contact[name]) == 3 + len(again), (name, contact[name], again)
     c = rig.control
     assert approach["scan"] < 0.7 * approach["no scan"], approach
     assert max(contact["no scan"] + contact["scan"]) <= 1.5 * c.approach_slow_m_s, contact

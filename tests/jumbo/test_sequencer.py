@@ -25,8 +25,8 @@ def _until(lr: LocalRound, cond, limit_s: float = 200.0) -> None:  # type: ignor
         lr.step()
 
 
-def _to_phase(phase: Phase) -> LocalRound:
-    lr = LocalRound(RIG, short_plan(2), "smooth", 3)
+def _to_phase(phase: Phase, paper_faithful: bool = False) -> LocalRound:
+    lr = LocalRound(RIG, short_plan(2), "smooth", 3, paper_faithful=paper_faithful)
     lr.run_for(0.2)
     lr.start()
     seq = lr.loop.seq
@@ -45,6 +45,16 @@ def _assert_stopped(lr: LocalRound) -> None:
     assert not (out.percussion or out.rotation or out.flushing)
 
 
+def _resumes_in(lr: LocalRound, phase: Phase) -> Phase:
+    """The phase a resume goes on in: the stopped one, but an overlapped move stopped with the
+    feed out (running out by its reserve) comes back through RETRACT, where the move is planned
+    again once the feed is back (controller/sequencer/machine.py ``_do_resume``)."""
+    if phase == Phase.MOVE and not lr.loop.seq.paper_faithful:
+        assert lr.sim.q[6] > RIG.control.retract_setpoint_m  # out when it stopped
+        return Phase.RETRACT
+    return phase
+
+
 def _finish(lr: LocalRound) -> None:
     seq = lr.loop.seq
     _until(lr, lambda: seq.phase in (Phase.DONE, Phase.FAULT, Phase.ABORTED), 400.0)
@@ -54,9 +64,13 @@ def _finish(lr: LocalRound) -> None:
     assert len(lr.sim.drilled) == 2  # no hole drilled twice, none lost
 
 
-@pytest.mark.parametrize("phase", PHASES, ids=lambda p: p.name)
-def test_pause_then_resume(phase: Phase) -> None:
-    lr = _to_phase(phase)
+@pytest.mark.parametrize(
+    "phase, paper_faithful",
+    [(p, False) for p in PHASES] + [(Phase.MOVE, True)],
+    ids=[p.name for p in PHASES] + ["MOVE-paper"],
+)
+def test_pause_then_resume(phase: Phase, paper_faithful: bool) -> None:
+    lr = _to_phase(phase, paper_faithful)
     try:
         lr.loop.seq.pause()
         lr.step()
@@ -66,7 +80,7 @@ def test_pause_then_resume(phase: Phase) -> None:
         _assert_stopped(lr)
         lr.loop.seq.resume()
         lr.step()
-        assert lr.loop.seq.phase == phase
+        assert lr.loop.seq.phase == _resumes_in(lr, phase)
         _finish(lr)
     finally:
         lr.close()
@@ -91,7 +105,7 @@ def test_operator_estop_latches_until_reset_then_resume(phase: Phase) -> None:
         _assert_stopped(lr)
         lr.loop.seq.resume()
         lr.step()
-        assert lr.loop.seq.phase == phase
+        assert lr.loop.seq.phase == _resumes_in(lr, phase)
         _finish(lr)
     finally:
         lr.close()

@@ -24,6 +24,9 @@ from tests.server_fixtures import ReadyRig, Served, serve
 
 ROOT = Path(__file__).resolve().parents[2]
 SHUFFLED = ["4", "1", "7", "2", "6", "3", "5"]
+LEAST = ["1", "3", "2", "4", "5", "6", "7"]
+"""Trælen's proven least move time between the joints the round drills from (the feed
+reserve's standoff; `jumbo plan check plans/traelen.json` gives the same)."""
 """Trælen's holes out of their order: its own order 1-7 is the proven least move time."""
 
 
@@ -56,15 +59,7 @@ def test_the_start_orders_the_holes_by_move_time_unless_told_to_keep_the_plans(
     tmp_path: Path,
 ) -> None:
     optimal, note = _start(tmp_path / "a")
-    assert optimal == [
-        "1",
-        "2",
-        "3",
-        "4",
-        "5",
-        "6",
-        "7",
-    ]  # the proven least, whatever the file's order
+    assert optimal == LEAST  # the proven least, whatever the file's order
     assert "least move time" in note and " ".join(optimal) in note
     kept, note = _start(tmp_path / "b", sequence="plan")
     assert kept == SHUFFLED and "the plan's order" in note
@@ -103,7 +98,7 @@ def test_the_start_sends_the_order_the_round_was_approved_with(tmp_path: Path) -
         d = c.get(f"/api/rounds/{rid}").json()
         assert d["drill_order"] is None  # nothing approved yet
         approved = c.post(f"/api/rounds/{rid}/approve", headers=h).json()["drill_order"]
-        assert approved["ids"] == ["1", "2", "3", "4", "5", "6", "7"]
+        assert approved["ids"] == LEAST
         srv.ctx.settings = srv.ctx.settings.model_copy(update={"sequence": "plan"})
         c.post(f"/api/rounds/{rid}/start", headers=h).raise_for_status()
         assert rig.started == approved["ids"]
@@ -190,7 +185,7 @@ def test_an_approval_the_rig_cannot_describe_itself_for_says_why_and_logs_it(
             assert r.status_code == 200, r.text
             order = r.json()["drill_order"]
             assert order["model"] == f"the console's model (the rig file's drawing: {why})"
-            assert order["ids"] == [str(i) for i in range(1, 8)]
+            assert order["ids"] == LEAST
             assert order["predicted_s"] > 0
             logged = [m.getMessage() for m in caplog.records]
             assert f"the approval with the console's model: {why}" in logged, logged
@@ -271,7 +266,7 @@ def test_the_check_shows_the_order_and_the_approval_fixes_that_order(
         assert c.get(f"/api/rounds/{rid}").json()["check_order"] is None  # not checked yet
         d = c.post(f"/api/rounds/{rid}/check", headers=h).json()
         shown = d["check_order"]
-        assert shown["ids"] == ["1", "2", "3", "4", "5", "6", "7"] and len(solves) == 1
+        assert shown["ids"] == LEAST and len(solves) == 1
         assert "drilling order (least move time" in shown["text"]
         assert shown["move_s"] <= shown["plan_order_move_s"]
         approved = c.post(f"/api/rounds/{rid}/approve", headers=h).json()["drill_order"]
