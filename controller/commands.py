@@ -1,8 +1,8 @@
 """The controller's answer to every operator command, checked by the controller itself.
 
 Whoever sent it, a command that can move the machine (start, resume) is refused unless the
-machine is ready (fresh feedback, auto mode, e-stop released, no latched e-stop) and the
-supervisor's heartbeat is fresh; with a command key (:mod:`controller.approval`) start, resume
+machine is ready (fresh feedback, auto mode, e-stop released, no latched e-stop), the
+supervisor's heartbeat is fresh and the boom has come to rest from any stop before; with a command key (:mod:`controller.approval`) start, resume
 and reset are refused first of all unless they carry the server's signed approval for exactly
 this verb, rig, round (and, for a start, these holes in this order), unexpired and unused. The e-stop is always accepted and latches; ``reset`` clears it
 (only with the machine's button released) and moves nothing; ``abort`` ends the round in every
@@ -24,6 +24,7 @@ from controller.approval import Verifier, holes_digest
 from controller.errors import RoundError
 from controller.predict import HolePrediction
 from controller.sequencer import Feedback, HoleTarget, Phase, Sequencer
+from controller.sequencer.safety import AT_REST
 from controller.wire import Reply
 
 
@@ -36,6 +37,17 @@ def machine_not_ready(fb: Feedback) -> str:
     if not fb.auto_mode:
         return "the machine is in manual"
     return ""
+
+
+def still_moving(seq: Sequencer) -> str:
+    """Why the boom cannot be started now because it still coasts from a stop, or ``""``."""
+    v = seq.monitor.boom_speed()
+    if v <= AT_REST:
+        return ""
+    return (
+        f"the boom is still coming to rest from the stop ({v * 1000:.0f} mrad/s or mm/s); "
+        "try again once it has stopped"
+    )
 
 
 def not_supervised(age_s: float | None, timeout_s: float) -> str:
@@ -129,7 +141,11 @@ class CommandHandler:
             return Reply(ok=False, reason="the e-stop is latched: reset it first")
         if seq.phase not in (Phase.PAUSED, Phase.FAULT):
             return Reply(ok=True, reason=f"nothing to resume ({seq.phase.name})")
-        why = machine_not_ready(fb) or not_supervised(supervision_age_s, self.timeout_s)
+        why = (
+            machine_not_ready(fb)
+            or not_supervised(supervision_age_s, self.timeout_s)
+            or still_moving(seq)
+        )
         if why:
             return Reply(ok=False, reason=why)
         seq.resume()
@@ -181,7 +197,11 @@ class CommandHandler:
             return Reply(ok=False, reason="the e-stop is latched: reset it first")
         if not seq.can_start:
             return Reply(ok=False, reason=f"round {seq.round_id} is running; abort it first")
-        why = machine_not_ready(fb) or not_supervised(supervision_age_s, self.timeout_s)
+        why = (
+            machine_not_ready(fb)
+            or not_supervised(supervision_age_s, self.timeout_s)
+            or still_moving(seq)
+        )
         if why:
             return Reply(ok=False, reason=why)
         order = _order(msg)

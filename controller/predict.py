@@ -124,7 +124,10 @@ def predict_holes(
                 if scanned and c.approach_scanned_m_s
                 else c.approach_fast_m_s
             )
-            room = v_run * max(0.0, legs_s[-1] + settle - drill_back_s)
+            # (round the face, the feed is all back before the last leg: its whole time)
+            room = v_run * max(
+                0.0, legs_s[-1] + settle - (drill_back_s if len(legs_s) == 1 else 0.0)
+            )
             nominal = e_c - reserve - zone  # the run-out without it (counted as run in the move)
             t += (max(0.0, nominal + reserve - room) - max(0.0, nominal - room)) / v_run
         if paper_faithful:

@@ -265,8 +265,9 @@ class Phases(RoundState):
         if self.paper_faithful or reserve_m <= 0.0:
             return 0.0
         assert self._face is not None
-        # looked at with the feed out by as much as it may be while counted as running out:
-        # the reserve, the slack it may be past it by, and the rock drill within its setpoint
+        # looked at with the feed out by the reserve, the slack it may be past it by before it
+        # has first run out (its coast past it through the model's valve lag: 8 mm), and the
+        # rock drill within its setpoint
         out_m = reserve_m + FEED_SLACK_M + self.c.retract_setpoint_m
         clear, _ = move_clearance(self.rig, self._face, moves[-1], out_m)
         return reserve_m if clear >= self.c.workspace_margin_m else 0.0
@@ -398,19 +399,22 @@ class Phases(RoundState):
         e_allow = max(e_allow, min(e_fast, self._reserve_out_m))
         if e_allow <= 0.0:
             return
-        # towards e_allow at a speed that falls with the distance left (two valve lags to go);
-        # back towards it at the fast speed at most, when still out beyond it. Through the lag
-        # it coasts a little past (from the scan's 0.20 m/s: 2 mm at the simulator's 0.15 s,
-        # 8 mm at the model's 0.2 s, 25 mm at 0.3 s), always less than the approach itself
-        # coasts into the slow zone from its fast speed (18, 24, 36 mm)
         lag = self.rig.safety.valve_lag_s
-        speed = min(self._fast_m_s(), (e_allow - fb.q7_m) / (2.0 * lag))
-        speed = max(speed, -self.c.approach_fast_m_s)
-        out.valves[6] = self._q7_velocity_valve(speed)
-        if fb.q7_m > e_allow + FEED_SLACK_M:
-            return  # still out beyond it, coming back: watched as the move counted on it
+        if not self._ran_out and fb.q7_m > e_allow + FEED_SLACK_M:
+            # still out beyond it (a short hole: the bit out before the telescope was back):
+            # back towards it, and watched as the move counted on it coming back
+            back = max((e_allow - fb.q7_m) / (2.0 * lag), -self.c.approach_fast_m_s)
+            out.valves[6] = self._q7_velocity_valve(back)
+            return
         self._feeding_out = self._ran_out = True
-        self._feed_speed_m_s = max(speed, 0.0)
+        # towards e_allow at a speed that falls with the distance left (two valve lags to go);
+        # held, never thrown back, once past it. Through the lag it coasts a little past (from
+        # the scan's 0.20 m/s: 2 mm at the simulator's 0.15 s, 8 mm at the model's 0.2 s, 25 mm
+        # at 0.3 s), always less than the approach itself coasts into the slow zone from its
+        # fast speed (18, 24, 36 mm)
+        speed = min(self._fast_m_s(), max(0.0, e_allow - fb.q7_m) / (2.0 * lag))
+        self._feed_speed_m_s = speed
+        out.valves[6] = self._q7_velocity_valve(speed)
 
     def _approach(self, fb: Feedback, dt: float, out: Outputs) -> None:
         """APPROACH (Algorithm 1's 'extend the feeder telescope until contact'): the boom held,

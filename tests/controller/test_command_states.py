@@ -164,7 +164,8 @@ class Rig:
 
 
 def _way_out(rig: Rig) -> None:
-    """From any state: heal the machine, abort, reset, start a new round; it must move."""
+    """From any state: heal the machine, abort, reset, start a new round (once the boom has come
+    to rest from the stop, within a second); it must move."""
     f = rig.sim.faults
     f.estop = f.manual = f.silent = False
     rig.supervisor_silent = False
@@ -176,6 +177,11 @@ def _way_out(rig: Rig) -> None:
     assert rig.seq.phase in (Phase.IDLE, Phase.DONE, Phase.ABORTED), rig.seq.phase
     new_id = f"way-out-{next(_ids)}"
     reply = rig.command("start", wire.StartCmd(round_id=new_id, holes=tuple(HOLES)))
+    for _ in range(100):  # a boom still coasting from the stop: refused until it rests (1 s)
+        if reply.ok or "coming to rest" not in reply.reason:
+            break
+        rig.tick(1)
+        reply = rig.command("start", wire.StartCmd(round_id=new_id, holes=tuple(HOLES)))
     assert reply.ok, f"start refused from {rig.seq.phase.name}: {reply.reason}"
     rig.tick(5)
     assert rig.seq.phase in ACTIVE and rig.seq.round_id == new_id, (
@@ -278,3 +284,32 @@ class CommandStates(RuleBasedStateMachine):
 
 CommandStates.TestCase.settings = settings(stateful_step_count=10)  # examples: the profile's
 test_no_command_sequence_wedges_the_rig = CommandStates.TestCase
+
+
+def test_a_start_right_after_an_abort_mid_move_waits_for_the_boom_to_rest() -> None:
+    """Hypothesis found it: a round aborted while its boom moved fast, reset and started again
+    in the same instant, held the boom where it then was, and the boom, still coasting, left
+    that hold's envelope (1.9 cm against 1.6): FAULT. The start is now refused, saying why,
+    until the boom has come to rest; then it is taken and the boom moves."""
+    rig = Rig(Path(mkdtemp(prefix="rest-", dir=_TMP.name)) / "journal")
+    try:
+        rig.tick(3)
+        assert rig.command("start", wire.StartCmd(round_id="a", holes=tuple(HOLES))).ok
+        while not (rig.seq.phase == Phase.MOVE and rig.seq.monitor.boom_speed() > 0.05):
+            rig.tick(1)
+            assert rig.t_s < 60.0, rig.seq.phase
+        assert rig.command("abort", wire.RoundCmd(round_id="a")).ok
+        assert rig.command("reset", wire.ResetCmd()).ok
+        early = rig.command("start", wire.StartCmd(round_id="b", holes=tuple(HOLES)))
+        assert not early.ok and "still coming to rest" in early.reason
+        rig.tick(1)  # the abort takes effect: valves closed, the boom coasts to a stop
+        for _ in range(100):
+            if rig.seq.monitor.boom_speed() <= 0.005:
+                break
+            rig.tick(1)
+        later = rig.command("start", wire.StartCmd(round_id="b", holes=tuple(HOLES)))
+        assert later.ok, later.reason
+        rig.tick(5)
+        assert rig.seq.phase in ACTIVE and rig.seq.round_id == "b", rig.seq.fault_reason
+    finally:
+        rig.close()

@@ -81,27 +81,34 @@ def test_a_move_resumed_runs_the_reserve_out_only_if_its_new_leg_keeps_the_margi
     assert len(seq._moves) == 1 and seq._reserve_out_m == 0.0
 
 
-def _move_cycle(seq: Sequencer, q7_m: float) -> Outputs:
+def _move_cycle(
+    seq: Sequencer, q7_m: float, at_end: bool = False, contact: bool = False
+) -> Outputs:
     """The move's next cycle (the phase itself, past the safety monitor), the boom where the
-    move has it and the feeder telescope at ``q7_m``."""
-    seq._t += 0.01
+    move has it (``at_end``: 0.1 s before the move's end, over its hole) and the telescope at
+    ``q7_m``."""
+    end = seq._move_t0 + seq._moves[0].duration_s - 0.1  # before it hands over to APPROACH
+    seq._t = end if at_end else seq._t + 0.01
     q, _ = seq._moves[0].sample(seq._t - seq._move_t0)
     out = Outputs()
-    seq._move(ready_feedback(q=q, q7_m=q7_m), 0.01, out)
+    seq._move(ready_feedback(q=q, q7_m=q7_m, contact=contact), 0.01, out)
     return out
 
 
 def test_off_the_hole_the_feed_runs_out_to_the_reserve_only_and_only_where_it_was_checked() -> None:
-    """At the move's start the front is half a metre off its place, outside the cone: the feed
-    runs out towards the reserve and stops there, and with a margin the leg does not keep with
-    it out it does not run out at all."""
+    """At the move's start the front is half a metre off its place, outside the cone. A feed
+    still out beyond the reserve is driven back to it; then it runs out to the reserve and
+    holds there, and a coast past it is held, not thrown back. With a margin the leg does not
+    keep with the feed out by the reserve it does not run out at all."""
     reserve = RIG.control.feed_reserve_m
     assert reserve
     seq = _first_move(RIG)
     assert seq._front_off_m(ready_feedback()) > 0.4
+    assert _move_cycle(seq, reserve + 0.05).valves[6] < 0  # beyond it: back to it
+    assert not seq._ran_out  # and watched as the move counted on it
     assert _move_cycle(seq, 0.0).valves[6] > 0  # out towards the reserve
     assert _move_cycle(seq, reserve).valves[6] == 0  # there: held
-    assert _move_cycle(seq, reserve + 0.05).valves[6] < 0  # beyond it: back to it
+    assert _move_cycle(seq, reserve + 0.005).valves[6] == 0  # past it: held, not reversed
     assert seq.phase == Phase.MOVE, seq.fault_reason
     [leg] = seq._moves
     assert seq._face is not None
@@ -109,6 +116,20 @@ def test_off_the_hole_the_feed_runs_out_to_the_reserve_only_and_only_where_it_wa
     clear_out, _ = move_clearance(RIG, seq._face, leg, OUT_M)
     tight = _first_move(_with_margin((clear_in + clear_out) / 2))
     assert _move_cycle(tight, 0.0).valves[6] == 0  # not out at all off the hole
+
+
+def test_a_rock_met_in_the_run_outs_coast_over_the_hole_holds_the_feed() -> None:
+    """Run out over its hole, the feed coasts past where it was sent through the valve lag (up
+    to 25 mm at a 0.3 s lag): a rock met there, within the funnel, holds the feed until the
+    boom has settled, as before the reserve (a review found that touch faulted the boom)."""
+    seq = _first_move(RIG)
+    assert _move_cycle(seq, 0.0, at_end=True).valves[6] > 0  # over its hole: out to e_fast
+    assert seq._front_off_m(ready_feedback(q=seq._moves[0].sample(seq._t - seq._move_t0)[0])) < 0.02
+    e_fast = seq._contact_ext - max(seq._slow_zone_m, 0.02)
+    _move_cycle(seq, e_fast + 0.015, at_end=True)  # coasting past it
+    _move_cycle(seq, e_fast + 0.015, at_end=True, contact=True)  # and on the rock
+    assert seq.phase == Phase.MOVE, seq.fault_reason
+    assert seq._touched
 
 
 def test_a_telescope_that_does_not_come_back_to_the_reserve_stops_the_boom() -> None:
