@@ -61,8 +61,8 @@ AT_REST = 0.005
 """rad/s or m/s: a boom joint slower than this is at rest (the simulator's own threshold for a
 boom dragging its bit)."""
 REST_SPAN_S = 0.1
-"""The least span of readings the boom's rest is judged on: over it the encoders' noise gives
-0.9 mrad/s rms (3 mrad/s over the rate check's 30 ms)."""
+"""The span of readings the boom's rest is judged on, the last 0.1 s: over it the encoders'
+noise gives 0.9 mrad/s rms (3 mrad/s over the rate check's 30 ms)."""
 
 FOLLOW_AXES = 7
 """The follow check is for the seven cylinders, whose lag the rig file states; the rock drill's
@@ -99,18 +99,18 @@ class SafetyMonitor:
         self._follow_since.clear()
 
     def boom_speed(self) -> float:
-        """The fastest boom joint's mean speed (rad/s or m/s) over the readings kept (the last
-        ``stall_window_long_s``, 0.3 s: the encoders' noise gives 0.3 mrad/s rms over it); 0
-        over less than :data:`REST_SPAN_S` of them (fresh after a gap: too little to judge).
-        What a start or a resume waits on to be under :data:`AT_REST`, so that the hold it
-        begins with is not taken on a boom still coasting from the stop before (its envelope
-        would trip on the coast)."""
+        """The fastest boom joint's mean speed (rad/s or m/s) over the last :data:`REST_SPAN_S`
+        of readings; 0 over less than that (fresh after a gap: too little to judge). What a
+        start or a resume waits on to be under :data:`AT_REST`, so that the hold it begins
+        with is not taken on a boom still coasting from the stop before (its envelope would
+        trip on the coast)."""
         if len(self._x) < 2:
             return 0.0
-        (t0, x0, _), (t, x, _) = self._x[0], self._x[-1]
-        if t - t0 < REST_SPAN_S:
+        t, x, _ = self._x[-1]
+        old = at_or_before(self._x, t - REST_SPAN_S)
+        if old is None:
             return 0.0
-        return float(np.abs((x[:6] - x0[:6]) / (t - t0)).max())
+        return float(np.abs((x[:6] - old[1][:6]) / (t - old[0])).max())
 
     def commanded(self, t_s: float, valves: Sequence[int]) -> None:
         """Record the valves sent this cycle (after the sequencer; zeros on a stop)."""

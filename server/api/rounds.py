@@ -741,6 +741,11 @@ def _with_face_scan(
     return f", face scanned ({sum(h['rock_along_m'] is not None for h in holes)} on the scan)"
 
 
+REST_WAIT_S = 0.3
+"""A resume the rig refused because its boom still comes to rest from the stop is sent again
+this much later (the rig judges the rest on its last 0.1 s of readings)."""
+
+
 def _command(
     verb: Literal["pause", "resume", "abort"],
     round_id: int,
@@ -763,6 +768,12 @@ def _command(
         ctx.hub.wait_supervised(rig_id)
         payload["approval"] = ctx.approval("resume", rig_id, crid, caller.name)
     reply = ctx.hub.command(rig_id, verb, payload)
+    if verb == "resume" and not reply.ok and "coming to rest" in reply.reason:
+        # paused a moment ago, the boom still coasting: once more when it has stopped (the
+        # rig holds a resume back until then: its hold would trip on the coast)
+        time.sleep(REST_WAIT_S)
+        payload["approval"] = ctx.approval("resume", rig_id, crid, caller.name)
+        reply = ctx.hub.command(rig_id, verb, payload)
     refuse_unanswered(ctx.db, caller.name, verb, round_id, rig_id, reply)
     if not reply.ok:
         raise HTTPException(409, f"rig {rig_id} refused {verb}: {reply.reason}")
