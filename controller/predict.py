@@ -40,7 +40,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from controller.reach import check_holes, feed_reserve_m
+from controller.reach import check_holes, feed_reserve_m, reserve_held_m
 from controller.rig_model import RigModel
 from controller.sequencing import PRICING_STEP_S, move_time_s
 from controller.workspace import FaceModel
@@ -116,9 +116,7 @@ def predict_holes(
         slow = (zone - creep) / c.approach_slow_m_s + creep / c.contact_creep_m_s
         t += slow if not paper_faithful else (e_c - zone) / c.approach_fast_m_s + slow
         if not paper_faithful:  # the reserve's run-out, as far as the last leg has no room
-            reserve = min(
-                max(r.feeder_telescope_m - rig.feeder.approach_clearance_m, 0.0), reserve_max
-            )
+            reserve = reserve_held_m(rig, r, reserve_max)
             v_run = (
                 c.approach_scanned_m_s
                 if scanned and c.approach_scanned_m_s

@@ -95,6 +95,13 @@ def feed_reserve_m(rig: RigModel, paper_faithful: bool = False) -> float:
     return 0.0 if paper_faithful else rig.control.feed_reserve_m or 0.0
 
 
+def reserve_held_m(rig: RigModel, reach: HoleReach, reserve_m: float) -> float:
+    """How much of the feed reserve ``reserve_m`` a hole is drilled with: its telescope's
+    extension at contact beyond the approach clearance, no more than the reserve (a far hole
+    drilled from farther back runs the rest of its way out in the cone about the hole only)."""
+    return min(max(reach.feeder_telescope_m - rig.feeder.approach_clearance_m, 0.0), reserve_m)
+
+
 def check_holes(
     rig: RigModel,
     ids: list[str],

@@ -20,7 +20,7 @@ import numpy as np
 
 from controller import wire
 from controller.pid import VALVE_MAX, with_deadband
-from controller.reach import check_holes, feed_reserve_m
+from controller.reach import check_holes, feed_reserve_m, reserve_held_m
 from controller.rig_model import SCAN_STEP_DOWN_LAGS
 from controller.sequencer.moves import plan_moves
 from controller.sequencer.state import RoundState
@@ -249,11 +249,8 @@ class Phases(RoundState):
         moves, why = plan_moves(self.rig, self._face, q_from, q_target)
         if moves is None:
             return why
-        contact_ext = reach.feeder_telescope_m
-        # the reserve, no more: a far hole drilled from farther back still runs out the rest of
-        # its way in the cone about the hole only
-        held = min(max(contact_ext - self.rig.feeder.approach_clearance_m, 0.0), reserve)
-        return q_target, moves, contact_ext, self._reserve_out(moves, held)
+        held = reserve_held_m(self.rig, reach, reserve)
+        return q_target, moves, reach.feeder_telescope_m, self._reserve_out(moves, held)
 
     def _reserve_out(self, moves: list[JointMove], reserve_m: float) -> float:
         """How far the feed may run out anywhere in the move's last leg (overlapped): the
