@@ -63,7 +63,8 @@ def test_it_beats_while_told_and_stops_at_once_when_told_not_to(rig: Rig) -> Non
         t0 = time.monotonic()
         time.sleep(1.05)
         beats = rig.since(t0)
-        assert 7 <= len(beats) <= 12, beats  # every 0.1 s
+        # every 0.1 s; at least 5, as a loaded machine may hold the process 0.3 s (see below)
+        assert 5 <= len(beats) <= 12, beats
         assert beats == list(range(beats[0], beats[0] + len(beats))), beats  # none missed
         on.clear()
         hb.pulse()
@@ -85,9 +86,14 @@ def test_it_beats_on_through_a_held_server_but_not_past_its_tolerance(rig: Rig) 
         on.set()
         hb.pulse()
         t0 = time.monotonic()
-        time.sleep(1.2)
+        # a held second and more: the beats go on, none missed. Waited for, not counted in a
+        # fixed window: CI's loaded machine once held the process 0.31 s (it logged it), which
+        # is a late beat, not a stopped one
+        while not rig.beats or rig.beats[-1][0] < t0 + 1.0:
+            assert time.monotonic() < t0 + PULSE_TOLERANCE_S - 0.3, rig.since(t0)
+            time.sleep(0.02)
         held = rig.since(t0)
-        assert len(held) >= 9, held  # a held second: the rig heard every beat
+        assert len(held) >= 5 and held == list(range(held[0], held[0] + len(held))), held
         time.sleep(PULSE_TOLERANCE_S)
         t1 = time.monotonic()
         time.sleep(0.5)
