@@ -141,13 +141,12 @@ class CommandHandler:
             return Reply(ok=False, reason="the e-stop is latched: reset it first")
         if seq.phase not in (Phase.PAUSED, Phase.FAULT):
             return Reply(ok=True, reason=f"nothing to resume ({seq.phase.name})")
-        why = (
-            machine_not_ready(fb)
-            or not_supervised(supervision_age_s, self.timeout_s)
-            or still_moving(seq)
-        )
+        why = machine_not_ready(fb) or not_supervised(supervision_age_s, self.timeout_s)
         if why:
             return Reply(ok=False, reason=why)
+        why = still_moving(seq)
+        if why:
+            return Reply(ok=False, reason=why, code=wire.COASTING)
         seq.resume()
         return Reply(ok=True)
 
@@ -197,13 +196,12 @@ class CommandHandler:
             return Reply(ok=False, reason="the e-stop is latched: reset it first")
         if not seq.can_start:
             return Reply(ok=False, reason=f"round {seq.round_id} is running; abort it first")
-        why = (
-            machine_not_ready(fb)
-            or not_supervised(supervision_age_s, self.timeout_s)
-            or still_moving(seq)
-        )
+        why = machine_not_ready(fb) or not_supervised(supervision_age_s, self.timeout_s)
         if why:
             return Reply(ok=False, reason=why)
+        why = still_moving(seq)
+        if why:
+            return Reply(ok=False, reason=why, code=wire.COASTING)
         order = _order(msg)
         if sorted(order) != sorted(h.id for h in msg.holes) or len(set(order)) != len(order):
             return Reply(ok=False, reason="order must list every hole id exactly once")

@@ -179,7 +179,10 @@ class ControllerNode:
     # ----- queries answered in the Zenoh thread ----------------------------------------------
     def _describe(self) -> dict[str, Any]:
         return wire.DescribeReply(
-            rig_id=self.cfg.rig_id, rig=self.rig.model_dump(mode="json"), urdf=to_urdf(self.rig)
+            rig_id=self.cfg.rig_id,
+            rig=self.rig.model_dump(mode="json"),
+            urdf=to_urdf(self.rig),
+            paper_faithful=self.cfg.paper_faithful,
         ).model_dump(mode="json")
 
     def _check(self, msg: wire.CheckCmd) -> dict[str, Any]:

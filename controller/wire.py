@@ -13,11 +13,12 @@ import json
 import math
 from collections.abc import Iterable
 from enum import StrEnum
-from typing import Annotated, Any, ClassVar, Literal, TypeVar
+from typing import Annotated, Any, ClassVar, Final, Literal, TypeVar
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from controller.errors import SchemaError
+from controller.text import CanonicalVisibleId
 
 VERSION = 1
 VERBS = ("describe", "check", "start", "pause", "resume", "abort", "estop", "reset", "events")
@@ -34,7 +35,8 @@ class Msg(BaseModel):
 
 class HoleIn(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
-    id: Annotated[str, Field(min_length=1, max_length=64)]
+    id: Annotated[CanonicalVisibleId, Field(min_length=1, max_length=64)]
+    """Shown to people and matched by eye: canonical, every character visible (``controller/text.py``)."""
     collar: Point3
     toe: Point3
     rock_along_m: Annotated[float | None, Field(ge=-1.0, le=1.0, allow_inf_nan=False)] = None
@@ -115,10 +117,18 @@ class EventsCmd(Msg):
     limit: int = Field(default=5000, ge=1, le=20000)
 
 
+COASTING: Final = "coasting"
+"""A refusal's code: the boom still comes to rest from a stop; the same command a moment later
+is taken (``controller/commands.py`` ``still_moving``)."""
+
+
 class Reply(Msg):
     ok: bool
     reason: str = ""
     data: dict[str, Any] = Field(default_factory=dict)
+    code: Literal["", "coasting"] = ""
+    """What kind of refusal, for a client to act on without reading ``reason`` (for people):
+    :data:`COASTING`, or ``""``."""
 
 
 class HoleCheck(BaseModel):
@@ -441,6 +451,9 @@ class DescribeReply(BaseModel):
     rig_id: str
     rig: dict[str, Any]
     urdf: str
+    paper_faithful: bool = False
+    """The controller runs the paper's strictly sequential Algorithm 1 (``--paper-faithful``):
+    no feed reserve, no overlapped phases; the console orders and predicts its rounds so."""
 
 
 class EventsReply(BaseModel):

@@ -22,6 +22,7 @@ from controller.rig_model import RigModel
 from server.auth import COOKIE, CSRF_HEADER, find_session, role_at_least
 from server.db import Database, LoginSession, User
 from server.settings import Settings
+from server.strictjson import refuse_repeated_keys
 from server.throttle import LoginThrottle
 
 SAFE_METHODS = ("GET", "HEAD", "OPTIONS")
@@ -68,7 +69,9 @@ RawBody = Annotated[bytes, Depends(raw_body)]
 
 
 def parsed(model: type[ApiInT], raw: bytes) -> ApiInT:
-    """``raw`` as ``model``; its problems as the app's 422 (a :class:`RequestValidationError`)."""
+    """``raw`` as ``model``; its problems as the app's 422 (a :class:`RequestValidationError`),
+    a key given twice among them (:mod:`server.strictjson`)."""
+    refuse_repeated_keys(raw)
     try:
         return model.model_validate_json(raw)
     except ValidationError as exc:

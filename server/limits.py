@@ -15,6 +15,7 @@ import json
 import re
 from typing import Any
 
+from starlette.exceptions import HTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 MAX_BODY_BYTES = 16 * 1024 * 1024
@@ -29,13 +30,22 @@ some 520 kB (decoded on a worker thread, not on the event loop: server/api/round
 EXCLUDED_PATH = re.compile(r"/api/rounds/[^/]+/excluded/?")
 
 
-class BodyTooLargeError(Exception):
-    pass
-
-
 def _size(n_bytes: int) -> str:
     mib = 1024 * 1024
     return f"{n_bytes // mib} MiB" if n_bytes >= mib else f"{n_bytes // 1024} KiB"
+
+
+def _too_large(limit: int, where: str) -> str:
+    return f"request body larger than {_size(limit)} ({where})"
+
+
+class BodyTooLargeError(HTTPException):
+    """A body streamed past its limit. An HTTP exception, so that FastAPI, which turns any
+    other error met while it reads a body into a 400 ("error parsing the body"), lets it through
+    as the 413 it is."""
+
+    def __init__(self, limit: int, where: str) -> None:
+        super().__init__(413, _too_large(limit, where))
 
 
 def limit_of(path: str) -> tuple[int, str]:
@@ -48,8 +58,7 @@ def limit_of(path: str) -> tuple[int, str]:
 
 
 async def _refuse(send: Send, limit: int, where: str) -> None:
-    text = f"request body larger than {_size(limit)} ({where})"
-    body = json.dumps({"detail": text}).encode()
+    body = json.dumps({"detail": _too_large(limit, where)}).encode()
     await send(
         {
             "type": "http.response.start",
@@ -92,7 +101,7 @@ class BodyLimit:
             if msg["type"] == "http.request":
                 seen += len(msg.get("body", b""))
                 if seen > limit:
-                    raise BodyTooLargeError
+                    raise BodyTooLargeError(limit, where)
             return msg
 
         async def tracking_send(msg: Any) -> None:

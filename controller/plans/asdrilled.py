@@ -29,6 +29,7 @@ from controller.plans.model import (
     far_from_rig_problems,
     validate_holes_document,
 )
+from controller.text import VisibleId
 
 ToeSource = Literal["measured", "nominal"]
 
@@ -36,7 +37,7 @@ ToeSource = Literal["measured", "nominal"]
 class DrilledHole(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
 
-    id: str = Field(min_length=1, max_length=64, pattern=r"^[^\x00-\x1f\x7f]*$")
+    id: VisibleId = Field(min_length=1, max_length=64)
     collar: Point3
     toe: Point3 | None = None
     toe_source: ToeSource | None = None
@@ -144,6 +145,7 @@ def parse_as_drilled_csv(raw: bytes, source: str) -> AsDrilled:
     if problems:
         raise PlanError(source, problems)
     holes = []
+    marks = csvfmt.DecimalMarks(delim != ",")
     for r, row in enumerate(rows, start=2):
         label = (
             row[where["id"]].strip()
@@ -164,8 +166,11 @@ def parse_as_drilled_csv(raw: bytes, source: str) -> AsDrilled:
             for c in cols:
                 cell = row[where[c]] if c in where else ""
                 v = csvfmt.parse_number(cell, delim != ",")
-                if v is None:
-                    problems.append(Problem(label, c, f"not a number: {cell.strip()!r} (row {r})"))
+                mixed = marks.problem(label, c, cell, r)
+                if v is None or mixed is not None:
+                    problems.append(
+                        mixed or Problem(label, c, f"not a number: {cell.strip()!r} (row {r})")
+                    )
                 vals.append(v)
             pts[name] = vals  # type: ignore[assignment]
         hole: dict[str, Any] = {"id": row[where["id"]].strip(), "collar": pts["collar"]}

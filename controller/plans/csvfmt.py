@@ -159,6 +159,38 @@ def parse_number(cell: str, decimal_comma: bool) -> float | None:
     return decimal_number(s)
 
 
+_MARK_NAME = {",": "comma", ".": "point"}
+
+
+class DecimalMarks:
+    """A ``;``- or tab-separated file writes its decimals with a comma or with a point, not both:
+    in a file that writes ``10,7`` a ``1.234`` may be a thousands separator (1234), and which was
+    meant is not known. Each numeric cell is shown to :meth:`problem` in file order."""
+
+    def __init__(self, decimal_comma: bool) -> None:
+        self.decimal_comma = decimal_comma
+        self.mark: tuple[str, str] | None = None
+        """The file's mark, the first one written, and where."""
+
+    def problem(self, label: str, column: str, cell: str, row: int) -> Problem | None:
+        """A cell written with the other mark than the file's, or ``None``."""
+        s = cell.strip()
+        mark = "," if "," in s else "." if "." in s else None
+        if not self.decimal_comma or mark is None:
+            return None
+        if self.mark is None:
+            self.mark = (mark, f"row {row} ({column})")
+        if mark == self.mark[0]:
+            return None
+        return Problem(
+            label,
+            column,
+            f"{s!r} (row {row}) writes its decimals with a {_MARK_NAME[mark]}, "
+            f"{self.mark[1]} with a {_MARK_NAME[self.mark[0]]}: one decimal mark per file "
+            "expected (a point may be a thousands separator)",
+        )
+
+
 def read_table(
     text: str, source: str, example: str = "id,x1,y1,z1,x2,y2,z2"
 ) -> tuple[dict[str, str], list[str], list[list[str]], str]:
@@ -225,6 +257,7 @@ def parse_plan_csv(raw: bytes | str, source: str = "<plan.csv>") -> Plan:
         raise PlanError(source, problems)
 
     decimal_comma = delim != ","
+    marks = DecimalMarks(decimal_comma)
     holes: list[dict[str, Any]] = []
     for r, row in enumerate(rows, start=2):
         label = (
@@ -251,8 +284,11 @@ def parse_plan_csv(raw: bytes | str, source: str = "<plan.csv>") -> Plan:
                     ok = False
                 continue
             v = parse_number(cell, decimal_comma)
-            if v is None:
-                problems.append(Problem(label, col, f"not a number: {cell.strip()!r} (row {r})"))
+            mixed = marks.problem(label, col, cell, r)
+            if v is None or mixed is not None:
+                problems.append(
+                    mixed or Problem(label, col, f"not a number: {cell.strip()!r} (row {r})")
+                )
                 ok = False
             hole[col] = v
         for col in ("name", "type"):

@@ -7,6 +7,7 @@ from typing import Any
 
 from controller.errors import InputError, PlanError, Problem
 from controller.plans.model import MAX_FILE_BYTES, Plan, validate_plan_data
+from controller.text import escaped
 
 
 class RepeatedKeyError(ValueError):
@@ -21,6 +22,54 @@ def one_of_each(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
             raise RepeatedKeyError(key)
         out[key] = value
     return out
+
+
+class _Noted(dict[str, Any]):
+    """A decoded JSON object that remembers the keys it was given more than once."""
+
+    repeated: list[str]
+
+
+def _noting_repeats(pairs: list[tuple[str, Any]]) -> _Noted:
+    out, out.repeated = _Noted(), []
+    for key, value in pairs:
+        if key in out and key not in out.repeated:
+            out.repeated.append(key)
+        out[key] = value
+    return out
+
+
+def _repeated_key_problems(text: str) -> list[Problem]:
+    """Every key given twice in ``text`` (valid JSON that :func:`one_of_each` refused), each
+    where it is: in hole ``N`` (by its id) for a plan's holes, else by its path."""
+    problems: list[Problem] = []
+
+    def walk(node: Any, path: list[str | int], hole: str | None) -> None:
+        if isinstance(node, list):
+            for i, item in enumerate(node):
+                walk(item, [*path, i], hole)
+            return
+        if not isinstance(node, _Noted):
+            return
+        if len(path) == 2 and path[0] == "holes" and isinstance(path[1], int):
+            hid = node.get("id")
+            ok = isinstance(hid, str | int) and not isinstance(hid, bool) and str(hid).strip()
+            hole = escaped(str(hid).strip()) if ok else f"#{path[1] + 1}"
+        inner = [str(p) for p in (path[2:] if hole is not None else path)]
+        for key in node.repeated:
+            problems.append(
+                Problem(
+                    hole,
+                    ".".join([*inner, key]),
+                    f"the key {json.dumps(key)} is given twice in one object; once expected "
+                    "(JSON readers keep one of the two, and which one was meant is not known)",
+                )
+            )
+        for key, value in node.items():
+            walk(value, [*path, key], hole)
+
+    walk(json.loads(text, object_pairs_hook=_noting_repeats), [], None)
+    return problems
 
 
 def decode_json(
@@ -44,12 +93,8 @@ def decode_json(
         ) from None
     try:
         return json.loads(text, object_pairs_hook=one_of_each)
-    except RepeatedKeyError as exc:
-        msg = (
-            f"the key {json.dumps(exc.args[0])} is given twice in one object; once expected "
-            "(JSON readers keep one of the two, and which one was meant is not known)"
-        )
-        raise error(source, [Problem(None, "(file)", msg)]) from None
+    except RepeatedKeyError:
+        raise error(source, _repeated_key_problems(text)) from None
     except json.JSONDecodeError as exc:
         msg = f"not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}"
         raise error(source, [Problem(None, "(file)", msg)]) from None

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import re
+import unicodedata
 from collections.abc import Callable
 from enum import StrEnum
 from typing import Annotated, Any, Literal, TypeVar
@@ -28,6 +29,7 @@ from pydantic import (
 )
 
 from controller.errors import PlanError, Problem
+from controller.text import NO_CONTROLS, VISIBLE_ID_RULE, VisibleId, VisibleName, escaped
 
 MAX_HOLES = 2000
 """A face round is 40–150 holes; a large-section round with relief holes stays far below this."""
@@ -71,8 +73,15 @@ class Hole(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid", str_strip_whitespace=True)
 
-    id: str = Field(min_length=1, max_length=64, pattern=r"^[^\x00-\x1f\x7f]*$")
-    name: str | None = Field(default=None, max_length=200, pattern=r"^[^\x00-\x1f\x7f]*$")
+    id: VisibleId = Field(
+        min_length=1,
+        max_length=64,
+        description=VISIBLE_ID_RULE,
+        json_schema_extra={"pattern": NO_CONTROLS},  # the validator names the character
+    )
+    name: VisibleName | None = Field(
+        default=None, max_length=200, json_schema_extra={"pattern": NO_CONTROLS}
+    )
     type: HoleType = HoleType.UNDEFINED
     collar: Point3
     toe: Point3
@@ -104,7 +113,9 @@ class Plan(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid", str_strip_whitespace=True)
 
     version: Version = 1
-    name: str = Field(default="", max_length=200, pattern=r"^[^\x00-\x1f\x7f]*$")
+    name: VisibleName = Field(
+        default="", max_length=200, json_schema_extra={"pattern": NO_CONTROLS}
+    )
     frame: Literal["rig", "plan"] = "rig"
     holes: tuple[Hole, ...] = Field(min_length=1, max_length=MAX_HOLES)
 
@@ -141,7 +152,7 @@ def _hole_label(raw: Any, index: int) -> str:
     if isinstance(raw, dict):
         v = raw.get("id")
         if isinstance(v, str) and v.strip():
-            return v
+            return escaped(v)
         if isinstance(v, int) and not isinstance(v, bool):
             return str(v)
     return f"#{index + 1} (no id)"
@@ -175,7 +186,7 @@ def duplicate_id_problems(ids: list[str]) -> list[Problem]:
     seen: dict[str, int] = {}
     for i, hid in enumerate(ids):
         if hid in seen:
-            out.append(Problem(hid, "id", f"duplicate id (also hole #{seen[hid] + 1})"))
+            out.append(Problem(escaped(hid), "id", f"duplicate id (also hole #{seen[hid] + 1})"))
         else:
             seen[hid] = i
     return out
@@ -284,8 +295,10 @@ def validate_holes_document(
         # Duplicate ids are told now too, not after the shape is fixed.
         holes = data.get("holes")
         raw: list[Any] = holes if isinstance(holes, list) else []
-        ids = [
-            str(h["id"]) for h in raw if isinstance(h, dict) and isinstance(h.get("id"), str | int)
+        ids = [  # as the model would read them: stripped, in canonical form
+            unicodedata.normalize("NFC", str(h["id"]).strip())
+            for h in raw
+            if isinstance(h, dict) and isinstance(h.get("id"), str | int)
         ]
         raise PlanError(source, shape_problems(data, exc) + duplicate_id_problems(ids)) from None
     problems = geometry(doc)

@@ -16,9 +16,10 @@ from server.db import LoginSession, User, lock_for_change
 from server.deps import Admin, AnyUser, ApiIn, AppContext, Caller, CtxDep, DbDep
 from server.lanes import in_lane
 from server.rounds import audit
+from server.strictjson import StrictJsonRoute
 from server.throttle import login_keys
 
-router = APIRouter(prefix="/api/auth", tags=["auth"])
+router = APIRouter(route_class=StrictJsonRoute, prefix="/api/auth", tags=["auth"])
 
 
 class LoginIn(ApiIn):

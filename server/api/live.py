@@ -14,8 +14,9 @@ from sqlalchemy import select
 from server.api.rounds import EventOut, detail
 from server.db import EventRow, RoundRow
 from server.deps import MAX_ID, AppContext, canonical_id, websocket_login
+from server.strictjson import StrictJsonRoute
 
-router = APIRouter(tags=["live"])
+router = APIRouter(route_class=StrictJsonRoute, tags=["live"])
 
 
 def _snapshot(ctx: AppContext, round_id: int) -> dict[str, Any] | None:

@@ -17,10 +17,11 @@ from controller.plans.model import MAX_FILE_BYTES
 from server import offload
 from server.db import PlanRow
 from server.deps import DbDep, Operator, PathId, Viewer
-from server.download import attachment
+from server.download import attachment, upload_name
 from server.responses import SafeJSONResponse
+from server.strictjson import StrictJsonRoute
 
-router = APIRouter(prefix="/api/plans", tags=["plans"])
+router = APIRouter(route_class=StrictJsonRoute, prefix="/api/plans", tags=["plans"])
 
 
 class PlanOut(BaseModel):
@@ -63,7 +64,7 @@ def upload_plan(file: UploadFile, caller: Operator, db: DbDep) -> Any:
     loop, and the parsing runs in a worker process (:mod:`server.offload`), so it holds no GIL
     the e-stop needs."""
     raw = file.file.read(MAX_FILE_BYTES + 1)
-    name = file.filename or "upload"
+    name = upload_name(file.filename, "upload")
     if len(raw) > MAX_FILE_BYTES:
         raise HTTPException(413, f"{name}: larger than {MAX_FILE_BYTES // (1024 * 1024)} MiB")
     try:

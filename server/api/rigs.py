@@ -25,8 +25,9 @@ from server.rounds import (
     round_to_record,
     started_here,
 )
+from server.strictjson import StrictJsonRoute
 
-router = APIRouter(prefix="/api/rigs", tags=["rigs"])
+router = APIRouter(route_class=StrictJsonRoute, prefix="/api/rigs", tags=["rigs"])
 
 
 class RigOut(BaseModel):

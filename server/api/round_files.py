@@ -19,11 +19,12 @@ from server.api.plans import problems_response
 from server.api.rounds import RoundDetail, detail, refuse_if_started, round_row, void_approval
 from server.db import FaceScanRow, PlanRow, SurveyRow
 from server.deps import CtxDep, DbDep, Operator, PathId, Viewer
-from server.download import attachment
+from server.download import attachment, upload_name
 from server.rounds import RoundStatus as S
 from server.rounds import audit, plan_in_rig, registration_of, report_for, surveyed
+from server.strictjson import StrictJsonRoute
 
-router = APIRouter(prefix="/api/rounds", tags=["rounds"])
+router = APIRouter(route_class=StrictJsonRoute, prefix="/api/rounds", tags=["rounds"])
 
 
 @router.post("/{round_id}/face-scan", response_model=RoundDetail, responses={422: {}})
@@ -43,7 +44,7 @@ def upload_face_scan(
     rnd = round_row(db, round_id)
     refuse_if_started(rnd, "give a face scan to")
     raw = file.file.read(MAX_SCAN_BYTES + 1)
-    name = (file.filename or "face-scan.ply")[:200]
+    name = upload_name(file.filename, "face-scan.ply")
     if len(raw) > MAX_SCAN_BYTES:
         raise HTTPException(413, f"{name}: larger than {MAX_SCAN_BYTES // (1024 * 1024)} MiB")
     plan_row = db.get(PlanRow, rnd.plan_id)
@@ -116,7 +117,7 @@ def upload_as_drilled(
     the report uses it instead of the controller's own estimate. (On a worker thread.)"""
     rnd = round_row(db, round_id)
     raw = file.file.read(MAX_FILE_BYTES + 1)
-    name = file.filename or "as-drilled"
+    name = upload_name(file.filename, "as-drilled")
     if len(raw) > MAX_FILE_BYTES:
         raise HTTPException(413, f"{name}: larger than {MAX_FILE_BYTES // (1024 * 1024)} MiB")
     try:

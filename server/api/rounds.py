@@ -8,6 +8,7 @@ import hashlib
 import logging
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from datetime import datetime
 from typing import Annotated, Any, Literal
 
@@ -78,10 +79,11 @@ from server.rounds import (
     surveyed,
 )
 from server.rounds import RoundStatus as S
+from server.strictjson import StrictJsonRoute
 
 log = logging.getLogger("jumbo.server")
 
-router = APIRouter(prefix="/api/rounds", tags=["rounds"])
+router = APIRouter(route_class=StrictJsonRoute, prefix="/api/rounds", tags=["rounds"])
 
 LATCHED_PHASES = (Phase.ESTOP.name, Phase.FAULT.name)
 """The rig's phases that hold a latched stop: the checklist says so until the reset."""
@@ -448,17 +450,15 @@ def _proposed_order(
     """The drilling order of ``kept`` (id, type, collar, toe; rig frame) by the rig's model,
     as the check shows it and the approval fixes it (:func:`_order_record`). An order that
     cannot be had is logged and none is shown: the check stands, and the approval solves."""
-    rig, model = _rig_model(ctx, rig_id, "the check")
+    rig = _rig_model(ctx, rig_id, "the check")
     try:
-        return _order_record(ctx, _drilling_order(ctx, rig, kept), rig, model)
+        return _order_record(ctx, _drilling_order(ctx, rig, kept), rig)
     except Exception:  # the reachability answer is kept whatever the solver did
         log.exception("rig %s: no drilling order at the check", rig_id)
         return None
 
 
-def _order_record(
-    ctx: AppContext, order: PlannedSequence, rig: RigModel, model: str
-) -> dict[str, Any]:
+def _order_record(ctx: AppContext, order: PlannedSequence, rig: Described) -> dict[str, Any]:
     """An order as the round keeps it: its ids, how it was found, its boom move time against
     the plan's order, its line for a person, and what it was solved with (the server's
     ``sequence`` and ``precedence`` settings, the rig's model and its digest): the approval
@@ -469,16 +469,17 @@ def _order_record(
         "move_s": order.move_s,
         "plan_order_move_s": order.plan_order_move_s,
         "text": describe(order),
-        "model": model,
+        "model": rig.said,
         "model_digest": _model_digest(rig),
         "settings": _order_settings(ctx),
     }
 
 
-def _model_digest(rig: RigModel) -> str:
+def _model_digest(rig: Described) -> str:
     """What identifies the rig's model: a controller restarted with another (calibrated again)
-    rig file describes itself with the same words and another digest."""
-    return hashlib.sha256(rig.model_dump_json().encode()).hexdigest()
+    rig file, or in the other mode, describes itself with the same words and another digest."""
+    said = rig.model.model_dump_json() + f"; paper_faithful={rig.paper_faithful}"
+    return hashlib.sha256(said.encode()).hexdigest()
 
 
 def _order_settings(ctx: AppContext) -> str:
@@ -560,7 +561,7 @@ def approve_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) ->
     # the order and its prediction take up to a second or two: other writers go on meanwhile,
     # and no other request changes this round (the hold)
     away_from_database(db)
-    rig, model = _rig_model(ctx, rnd.rig_id, "the approval")
+    rig = _rig_model(ctx, rnd.rig_id, "the approval")
     kept = [h for h in d.holes if not h.excluded]
     shown = rnd.check_order
     if not (
@@ -570,8 +571,8 @@ def approve_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) ->
         and shown.get("settings") == _order_settings(ctx)
     ):  # the holes left out, the rig's model or the settings changed since the check
         kept_holes = [(h.id, h.type, h.collar_rig_m, h.toe_rig_m) for h in kept]
-        shown = _order_record(ctx, _drilling_order(ctx, rig, kept_holes), rig, model)
-    shown = {**shown, "model": model}  # (how it was had this time: the words may differ)
+        shown = _order_record(ctx, _drilling_order(ctx, rig, kept_holes), rig)
+    shown = {**shown, "model": rig.said}  # (how it was had this time: the words may differ)
     predicted = _predicted_round_s(db, ctx, rig, rnd, d, shown["ids"])
     rnd = _round_after_rig(db, round_id)
     refuse_if_started(rnd, "approve")  # (the hold kept other requests off it: the rig's start)
@@ -582,7 +583,18 @@ def approve_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) ->
     return detail(db, ctx, rnd)
 
 
-def _rig_model(ctx: AppContext, rig_id: str, what: str) -> tuple[RigModel, str]:
+@dataclass(frozen=True)
+class Described:
+    """A rig's model as the console orders and predicts its rounds with: ``model``, what it is
+    (``said``, for the round page), and whether its controller runs the paper's Algorithm 1
+    (``--paper-faithful``: no feed reserve, no overlapped phases)."""
+
+    model: RigModel
+    said: str
+    paper_faithful: bool = False
+
+
+def _rig_model(ctx: AppContext, rig_id: str, what: str) -> Described:
     """The rig's model as its controller describes itself (a calibrated rig file's corrections
     included), for ``what`` (the check's order, the approval's order and prediction), and what
     it is; the console's own (the
@@ -608,9 +620,12 @@ def _rig_model(ctx: AppContext, rig_id: str, what: str) -> tuple[RigModel, str]:
                 log.warning("rig %s: its description is not a rig's (%s)", rig_id, exc)
             else:
                 calibrated = " (calibrated)" if rig.calibration is not None else ""
-                return rig, f"the rig's own model{calibrated}"
+                paper = ", the paper's Algorithm 1" if said.paper_faithful else ""
+                return Described(
+                    rig, f"the rig's own model{calibrated}{paper}", said.paper_faithful
+                )
     log.warning("%s with the console's model: %s", what, why)
-    return ctx.rig, f"the console's model (the rig file's drawing: {why})"
+    return Described(ctx.rig, f"the console's model (the rig file's drawing: {why})")
 
 
 DESCRIBE_TIMEOUT_S = 2.0
@@ -619,7 +634,7 @@ model."""
 
 
 def _predicted_round_s(
-    db: Session, ctx: AppContext, rig: RigModel, rnd: RoundRow, d: RoundDetail, ids: list[str]
+    db: Session, ctx: AppContext, rig: Described, rnd: RoundRow, d: RoundDetail, ids: list[str]
 ) -> float:
     """The round's time as the controller will predict it at the start
     (:mod:`controller.predict`), here by the server, with ``rig`` (:func:`_rig_model`): the
@@ -637,25 +652,27 @@ def _predicted_round_s(
         for h in holes
     ]
     st = ctx.hub.state(rnd.rig_id, max_age_s=60.0) if ctx.hub is not None else None
-    q = np.zeros(len(rig.joints)) if st is None else np.array(st.joints)
-    each = predict_holes(rig, targets, q, face=face_of(targets))  # its moves as planned
-    return round(predicted_s(rig, each, rig.control.expected_penetration_m_s), 1)
+    m = rig.model
+    q = np.zeros(len(m.joints)) if st is None else np.array(st.joints)
+    each = predict_holes(m, targets, q, rig.paper_faithful, face=face_of(targets))  # as planned
+    return round(predicted_s(m, each, m.control.expected_penetration_m_s), 1)
 
 
 def _drilling_order(
-    ctx: AppContext, rig: RigModel, kept: list[tuple[str, str, Vec3, Vec3]]
+    ctx: AppContext, rig: Described, kept: list[tuple[str, str, Vec3, Vec3]]
 ) -> PlannedSequence:
     """The order of the holes to drill (id, type, collar, toe; rig frame), with ``rig``'s
     model: least boom move time under the precedences, or the plan's (the server's
     ``sequence`` setting; ``controller/sequencing.py``)."""
     return sequence_holes(
-        rig,
+        rig.model,
         [i for i, _, _, _ in kept],
         np.array([c for _, _, c, _ in kept]),
         np.array([t for _, _, _, t in kept]),
         [k for _, k, _, _ in kept],
         ctx.settings.sequence,
         ctx.settings.ranks(),
+        paper_faithful=rig.paper_faithful,
     )
 
 
@@ -768,7 +785,7 @@ def _command(
         ctx.hub.wait_supervised(rig_id)
         payload["approval"] = ctx.approval("resume", rig_id, crid, caller.name)
     reply = ctx.hub.command(rig_id, verb, payload)
-    if verb == "resume" and not reply.ok and "coming to rest" in reply.reason:
+    if verb == "resume" and not reply.ok and reply.code == wire.COASTING:
         # paused a moment ago, the boom still coasting: once more when it has stopped (the
         # rig holds a resume back until then: its hold would trip on the coast)
         time.sleep(REST_WAIT_S)

@@ -18,8 +18,9 @@ from server.api.plans import problems_response
 from server.db import PlanRow, SurveyRow
 from server.deps import CtxDep, DbDep, Operator, PathId, QueryId, RawBody, Viewer
 from server.rounds import plan_of
+from server.strictjson import StrictJsonRoute
 
-router = APIRouter(prefix="/api/surveys", tags=["surveys"])
+router = APIRouter(route_class=StrictJsonRoute, prefix="/api/surveys", tags=["surveys"])
 
 
 class SurveyOut(BaseModel):

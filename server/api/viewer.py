@@ -15,9 +15,10 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import Response
 
 from server.deps import AppContext, CtxDep, Viewer, websocket_login
+from server.strictjson import StrictJsonRoute
 from server.viewer import TOKEN_HEADER
 
-router = APIRouter(tags=["viewer"], include_in_schema=False)
+router = APIRouter(route_class=StrictJsonRoute, tags=["viewer"], include_in_schema=False)
 
 # viser's page is a bundled single-page app: inline styles, blob workers and WebAssembly.
 VIEWER_CSP = (

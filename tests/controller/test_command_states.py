@@ -178,7 +178,7 @@ def _way_out(rig: Rig) -> None:
     new_id = f"way-out-{next(_ids)}"
     reply = rig.command("start", wire.StartCmd(round_id=new_id, holes=tuple(HOLES)))
     for _ in range(100):  # a boom still coasting from the stop: refused until it rests (1 s)
-        if reply.ok or "coming to rest" not in reply.reason:
+        if reply.ok or reply.code != wire.COASTING:
             break
         rig.tick(1)
         reply = rig.command("start", wire.StartCmd(round_id=new_id, holes=tuple(HOLES)))
@@ -302,6 +302,7 @@ def test_a_start_right_after_an_abort_mid_move_waits_for_the_boom_to_rest() -> N
         assert rig.command("reset", wire.ResetCmd()).ok
         early = rig.command("start", wire.StartCmd(round_id="b", holes=tuple(HOLES)))
         assert not early.ok and "still coming to rest" in early.reason
+        assert early.code == wire.COASTING
         rig.tick(1)  # the abort takes effect: valves closed, the boom coasts to a stop
         for _ in range(100):
             if rig.seq.monitor.boom_speed() <= 0.005:

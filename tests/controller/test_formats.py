@@ -448,18 +448,29 @@ def test_an_unknown_iredes_hole_type_is_refused_naming_the_known_ones() -> None:
 
 
 @pytest.mark.parametrize(
-    "text",
+    ("text", "where"),
     [
-        '{"frame": "rig", "holes": [{"id": "1", "collar": [10, 0, 2], "toe": [14, 0, 2]}],'
-        ' "holes": [{"id": "2", "collar": [10, 1, 2], "toe": [14, 1, 2]}]}',
-        '{"frame": "rig", "holes": [{"id": "1", "collar": [10, 0, 2], "collar": [10, 5, 2],'
-        ' "toe": [14, 0, 2]}]}',
+        (
+            '{"frame": "rig", "holes": [{"id": "1", "collar": [10, 0, 2], "toe": [14, 0, 2]}],'
+            ' "holes": [{"id": "2", "collar": [10, 1, 2], "toe": [14, 1, 2]}]}',
+            'holes: the key "holes"',
+        ),
+        (
+            '{"frame": "rig", "holes": [{"id": "1", "collar": [10, 0, 2], "toe": [14, 0, 2]},'
+            ' {"id": "H\u200b2", "collar": [10, 0, 2], "collar": [10, 5, 2], "toe": [14, 0, 2]}]}',
+            'hole H\\u200b2: collar: the key "collar"',
+        ),
+        (
+            '{"frame": "rig", "holes": [{"collar": [10, 0, 2], "toe": [14, 0, 2], "toe": [1, 2, 3]}]}',
+            'hole #1: toe: the key "toe"',
+        ),
     ],
 )
-def test_a_json_key_given_twice_is_refused(text: str) -> None:
-    """JSON readers keep the last of two (a plan of 7 holes, then 1, was stored with 1)."""
+def test_a_json_key_given_twice_is_refused_where_it_is(text: str, where: str) -> None:
+    """JSON readers keep the last of two (a plan of 7 holes, then 1, was stored with 1). The
+    refusal names the hole (by its id, written so that it shows, or its number) and the key."""
     [p] = _problems(parse_plan_json, text)
-    assert "is given twice in one object; once expected" in p
+    assert p.startswith(where) and "is given twice in one object; once expected" in p, p
 
 
 @pytest.mark.parametrize("version", ["true", "1.0"])
@@ -549,3 +560,38 @@ def test_an_as_drilled_surveys_column_given_twice_is_refused() -> None:
     """``x`` and ``collar_x`` both: which is the collar? (the last was taken, silently)."""
     with pytest.raises(PlanError, match="header 'collar_x' repeats column x"):
         parse_as_drilled_csv(b"id,x,collar_x,y,z\n1,10,11,0,2\n", "a.csv")
+
+
+@given(
+    st.lists(st.sampled_from([",", "."]), min_size=12, max_size=12), st.sampled_from([";", "\t"])
+)
+def test_a_semicolon_csv_writes_its_decimals_with_one_mark(marks: list[str], delim: str) -> None:
+    """With ``;`` or tab a decimal comma is read, and so is a point; a file that writes both is
+    refused at the first cell written with the other mark (in ``10,7`` a file's ``1.234`` may be
+    1234), naming the hole, the column and the row; a file of one mark is read as written."""
+    values = ["10.5", "1.25", "3.75", "15.5", "2.25", "3.5"] * 2
+    cells = [v.replace(".", m) for v, m in zip(values, marks, strict=True)]
+    text = delim.join(["id", "x1", "y1", "z1", "x2", "y2", "z2"]) + "\n"
+    text += delim.join(["1", *cells[:6]]) + "\n" + delim.join(["2", *cells[6:]]) + "\n"
+    names = ["x1", "y1", "z1", "x2", "y2", "z2"] * 2
+    if len(set(marks)) == 1:
+        plan = parse_plan_csv(text, "p.csv")
+        assert plan.holes[1].collar == (10.5, 1.25, 3.75) and plan.holes[1].toe == (15.5, 2.25, 3.5)
+        return
+    k = next(i for i, m in enumerate(marks) if m != marks[0])
+    with pytest.raises(PlanError) as exc:
+        parse_plan_csv(text, "p.csv")
+    first = str(exc.value).splitlines()[1]
+    assert f"hole {k // 6 + 1}: {names[k]}: {cells[k]!r} (row {k // 6 + 2})" in first, first
+    assert "one decimal mark per file expected" in first
+
+
+def test_an_as_drilled_csv_writes_its_decimals_with_one_mark() -> None:
+    text = "id;x;y;z\n1;10,5;1,25;3,75\n2;10.5;1,25;3,75\n"
+    with pytest.raises(PlanError) as exc:
+        parse_as_drilled_csv(text, "a.csv")
+    assert (
+        "hole 2: x: '10.5' (row 3) writes its decimals with a point, row 2 (x) with a comma"
+        in str(exc.value)
+    )
+    assert parse_as_drilled_csv(text.replace("10.5", "10,5"), "a.csv").holes[1].collar[0] == 10.5

@@ -15,7 +15,10 @@ from pydantic import ValidationError
 from sqlalchemy import select
 
 from controller import wire
+from controller.predict import predict_holes, predicted_s
 from controller.rig_model import RigModel
+from controller.sequencer import HoleTarget
+from controller.sequencer.state import face_of
 from server.api.rounds import DESCRIBE_TIMEOUT_S
 from server.db import AuditRow, RoundRow
 from server.link import no_reply
@@ -124,15 +127,20 @@ def test_the_start_sends_the_order_the_round_was_approved_with(tmp_path: Path) -
 
 class DescribingRig(ReadyRig):
     """A ready rig that describes itself with ``rig``, as a controller running its own rig
-    file (a calibrated one, say) does."""
+    file (a calibrated one, say) does, and in the paper's mode or not."""
 
-    def __init__(self, rig: RigModel) -> None:
+    def __init__(self, rig: RigModel, paper_faithful: bool = False) -> None:
         super().__init__()
-        self.rig = rig
+        self.rig, self.paper_faithful = rig, paper_faithful
 
     def command(self, rig_id: str, verb: str, payload: Any = None, timeout_s: float = 5.0) -> Any:
         if verb == "describe":
-            said = wire.DescribeReply(rig_id=rig_id, rig=self.rig.model_dump(mode="json"), urdf="")
+            said = wire.DescribeReply(
+                rig_id=rig_id,
+                rig=self.rig.model_dump(mode="json"),
+                urdf="",
+                paper_faithful=self.paper_faithful,
+            )
             return wire.Reply(ok=True, data=said.model_dump(mode="json"))
         return super().command(rig_id, verb, payload, timeout_s)
 
@@ -230,6 +238,42 @@ def test_the_approval_orders_and_predicts_with_the_rigs_own_model(tmp_path: Path
         drilling_s = depth_m / drawing.control.expected_penetration_m_s
         grown = orders["own"]["predicted_s"] - orders["console"]["predicted_s"]
         assert grown == pytest.approx(drilling_s, rel=0.05), (grown, drilling_s)
+        return
+    raise AssertionError("no server")
+
+
+def test_a_rig_in_the_papers_mode_is_ordered_and_predicted_as_it_drills(tmp_path: Path) -> None:
+    """A controller run ``--paper-faithful`` says so when it describes itself: the approval
+    orders its holes from the standoff it drills from (no feed reserve) and predicts its round
+    with the paper's sequential phases (``controller/predict.py``), as the rig itself will at
+    the start; the round page says which. (Before, the console priced such a rig as an
+    overlapped one: some 6 s a hole short on Trælen.)"""
+    plan = (ROOT / "plans" / "traelen.json").read_text()
+    srv: Served
+    for srv in serve(tmp_path / "d"):
+        c, h = srv.as_("operator")
+        rig = srv.ctx.rig
+        orders = {}
+        for paper in (False, True):
+            srv.ctx.hub = DescribingRig(rig, paper_faithful=paper)  # type: ignore[assignment]
+            r = c.post("/api/plans", files={"file": ("t.json", plan)}, headers=h)
+            rid = c.post("/api/rounds", json={"plan_id": r.json()["id"]}, headers=h).json()["id"]
+            c.post(f"/api/rounds/{rid}/check", headers=h).raise_for_status()
+            r = c.post(f"/api/rounds/{rid}/approve", headers=h)
+            assert r.status_code == 200, r.text
+            orders[paper] = r.json()["drill_order"]
+        assert orders[False]["model"] == "the rig's own model"
+        assert orders[True]["model"] == "the rig's own model, the paper's Algorithm 1"
+        holes = {x["id"]: x for x in json.loads(plan)["holes"]}
+        for paper, order in orders.items():
+            targets = [
+                HoleTarget(str(i), holes[i]["collar"], holes[i]["toe"]) for i in order["ids"]
+            ]
+            each = predict_holes(rig, targets, np.zeros(6), paper, face=face_of(targets))
+            want = predicted_s(rig, each, rig.control.expected_penetration_m_s)
+            assert order["predicted_s"] == pytest.approx(want, abs=0.1), (paper, order)
+        longer = orders[True]["predicted_s"] - orders[False]["predicted_s"]
+        assert longer > 5.0 * len(holes), orders  # the paper's phases, one after another
         return
     raise AssertionError("no server")
 

@@ -171,7 +171,7 @@ def test_hundreds_of_megabytes_are_refused_before_they_are_read(srv: Served) -> 
         content=body(),
         headers=h | {"content-type": "multipart/form-data; boundary=b"},
     )
-    assert 400 <= r.status_code < 500
+    assert r.status_code == 413 and "larger than 16 MiB" in r.json()["detail"]
     assert _counts(srv) == before
     _still_serving(srv)
 
@@ -212,17 +212,77 @@ def test_a_json_body_over_64_kib_is_refused_before_it_is_decoded(
                 content=iter([big[:50_000], big[50_000:]]),  # no Content-Length
                 headers=headers | {"content-type": "application/json"},
             )
-            # cut off at 64 KiB where the route reads a body; the e-stop's reads none
+            # cut off at 64 KiB where the route reads a body, as the 413 it is (FastAPI made
+            # any error met reading a body a 400); the e-stop's reads none
             if "estop" in path:
                 assert streamed.status_code not in (400, 413), streamed.text
             else:
-                assert streamed.status_code in (400, 413), streamed.text
+                assert streamed.status_code == 413, streamed.text
+                assert "larger than 64 KiB" in streamed.json()["detail"]
         small = anon.request(
             method, path, content=b"[0]", headers={"content-type": "application/json"}
         )
         assert small.status_code != 413  # under the limit: refused for what it is
     assert _counts(srv) == before
     _still_serving(srv)
+
+
+REPEATED_KEYS = [
+    (
+        "POST",
+        "/api/auth/login",
+        b'{"username": "admin", "username": "x", "password": "y"}',
+        "username",
+    ),
+    ("POST", "/api/rounds", b'{"plan_id": 1, "plan_id": 2}', "plan_id"),
+    ("POST", "/api/rounds", b'{"plan_id": 1, "rig_id": "r1", "rig_id": "r2"}', "rig_id"),
+    ("PUT", "/api/rounds/1/excluded", b'{"holes": ["1"], "holes": ["2"]}', "holes"),
+    (
+        "POST",
+        "/api/auth/users",
+        b'{"username": "u1", "role": "viewer", "role": "admin"}',
+        "role",
+    ),
+    ("POST", "/api/surveys", b'{"targets": [{"name": "a", "name": "b"}]}', "name"),
+]
+
+
+@pytest.mark.parametrize(
+    ("method", "path", "raw", "key"),
+    REPEATED_KEYS,
+    ids=[f"{m} {p} {k}" for m, p, _, k in REPEATED_KEYS],
+)
+def test_a_key_given_twice_in_a_json_body_is_refused_naming_it(
+    srv: Served, method: str, path: str, raw: bytes, key: str
+) -> None:
+    """Python's ``json`` keeps the last of two: ``{"role": "viewer", "role": "admin"}`` would be
+    an admin. Every route refuses it (422, naming the key), nested or not, before anything acts,
+    and nothing changes."""
+    c, h = srv.as_("admin" if "users" in path else "operator")
+    before = _counts(srv)
+    r = c.request(method, path, content=raw, headers=h | {"content-type": "application/json"})
+    assert r.status_code == 422, (r.status_code, r.text)
+    # in the detail, or (a survey, read by its own parser) in its problems
+    assert f'the key \\"{key}\\" is given twice in one object' in r.text, r.text
+    assert _counts(srv) == before
+    _still_serving(srv)
+
+
+def test_an_uploads_file_name_is_kept_as_it_can_be_shown(srv: Served) -> None:
+    """A right-to-left override makes ``plan\u202enosj.exe`` read ``planexe.json``; control
+    characters, a zero-width space and 1000 characters of name are not a name either. The
+    plan is taken, its file name without them, at most 200 characters; nothing else changes."""
+    c, h = srv.as_("operator")
+    plan = (ROOT / "plans" / "traelen.json").read_bytes()
+    for given, kept in (
+        ("round 7\u202enosj.plan.json", "round 7nosj.plan.json"),
+        ("t\x1b[31m\u200b.json", "t[31m.json"),
+        ("\u200b\u2066", "upload"),
+        ("x" * 1000 + ".json", "x" * 200),
+    ):
+        r = c.post("/api/plans", files={"file": (given, plan)}, headers=h)
+        assert r.status_code == 201, r.text
+        assert r.json()["filename"] == kept, (given, r.json()["filename"])
 
 
 def test_a_rounds_exclusions_are_taken_up_to_a_plans_largest(srv: Served) -> None:

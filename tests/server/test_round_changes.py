@@ -661,3 +661,48 @@ def test_an_estop_the_rig_did_not_confirm_is_on_the_record(srv: Served, where: s
     assert rows[0].detail.startswith("not confirmed: rig r1: no reply from rig r1")
     assert rows[0].round_id == rid
     assert _status(srv, rid) == "running"
+
+
+class CoastingRig(ReadyRig):
+    """A rig that refuses ``refusals`` resumes first, each with ``code``, then takes it."""
+
+    def __init__(self, refusals: int, code: str) -> None:
+        super().__init__()
+        self.refusals, self.code, self.asked = refusals, code, 0
+
+    def command(self, rig_id: str, verb: str, payload: Any = None, timeout_s: float = 5.0) -> Any:
+        if verb == "resume":
+            self.asked += 1
+            if self.asked <= self.refusals:
+                reason = "the boom is still coming to rest from the stop (9 mrad/s or mm/s)"
+                return wire.Reply(ok=False, reason=reason, code=self.code)  # type: ignore[arg-type]
+        return super().command(rig_id, verb, payload, timeout_s)
+
+
+@pytest.mark.parametrize(
+    ("refusals", "code", "status", "asked"),
+    [
+        (1, wire.COASTING, 200, 2),  # coasting a moment ago: sent again once it has stopped
+        (2, wire.COASTING, 409, 2),  # still coasting: once more only, then the rig's reason
+        (1, "", 409, 1),  # the same words without the code: another refusal, sent once
+    ],
+)
+def test_a_resume_refused_while_the_boom_coasts_is_sent_again_once(
+    srv: Served, refusals: int, code: str, status: int, asked: int
+) -> None:
+    """The console's resume right after a stop, the boom still coasting: the rig refuses it with
+    the code ``coasting``, and the server sends it once more ``REST_WAIT_S`` later, by the code,
+    not by the words of the reason."""
+    srv.ctx.hub = ReadyRig()  # type: ignore[assignment]
+    c, h = srv.as_("operator")
+    rid = _running(srv)
+    ingest = Ingest(srv.ctx)
+    _rig_in(srv, ingest, rid, "PAUSED", "paused")
+    rig = CoastingRig(refusals, code)
+    srv.ctx.hub = rig  # type: ignore[assignment]
+    r = c.post(f"/api/rounds/{rid}/resume", headers=h)
+    assert r.status_code == status, r.text
+    assert rig.asked == asked
+    if status == 409:
+        assert "still coming to rest" in r.json()["detail"]
+        assert _status(srv, rid) == "paused"

@@ -1,0 +1,69 @@
+"""A JSON request body with a key given twice is refused (422), never read as its last.
+
+``{"round_id": 7, "round_id": 8}`` or two ``"holes"`` lists: Python's ``json`` (and pydantic's
+parser) keep the last of the two, so what the operator's tool meant and what the server did may
+differ, and a proxy that keeps the first would see another request than the server. Plan files
+are read the same way (:func:`controller.plans.jsonfmt.one_of_each`).
+
+:class:`StrictJsonRoute` is every router's route class: before FastAPI decodes a JSON body (at
+most :data:`~server.limits.MAX_SMALL_BODY_BYTES` there, on the event loop: about a millisecond),
+it decodes it once with the repeated keys refused. A route that takes its body raw and decodes
+it on a worker thread (a round's excluded holes, up to 1 MiB) checks it in
+:func:`server.deps.parsed` the same way.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Coroutine
+from typing import Any
+
+from fastapi.exceptions import RequestValidationError
+from fastapi.routing import APIRoute
+from starlette.requests import Request
+from starlette.responses import Response
+
+from controller.plans.jsonfmt import RepeatedKeyError, one_of_each
+from server.limits import MAX_SMALL_BODY_BYTES
+
+
+def refuse_repeated_keys(raw: bytes) -> None:
+    """:class:`RequestValidationError` (422, naming the key) if a JSON object in ``raw`` gives
+    a key twice; anything else wrong with ``raw`` is left for the route's own decoding."""
+    try:
+        json.loads(raw, object_pairs_hook=one_of_each)
+    except RepeatedKeyError as exc:
+        raise RequestValidationError(
+            [
+                {
+                    "loc": ("body",),
+                    "msg": f"the key {json.dumps(exc.args[0])} is given twice in one object",
+                    "type": "repeated_key",
+                }
+            ]
+        ) from None
+    except ValueError:
+        pass  # not JSON: the route says so, as before
+
+
+def _json_body(request: Request) -> bool:
+    kind = request.headers.get("content-type", "").split(";")[0].strip().lower()
+    return kind == "application/json" or (
+        kind.startswith("application/") and kind.endswith("+json")
+    )
+
+
+class StrictJsonRoute(APIRoute):
+    def get_route_handler(self) -> Callable[[Request], Coroutine[Any, Any, Response]]:
+        handler = super().get_route_handler()
+        if self.body_field is None:  # a route that reads no body (an e-stop) never waits for one
+            return handler
+
+        async def strict(request: Request) -> Response:
+            if _json_body(request):
+                raw = await request.body()  # kept by the request: FastAPI reads it from there
+                if 0 < len(raw) <= MAX_SMALL_BODY_BYTES:
+                    refuse_repeated_keys(raw)
+            return await handler(request)
+
+        return strict
