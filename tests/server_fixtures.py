@@ -48,6 +48,22 @@ class Served:
         return client, {"X-CSRF-Token": csrf}
 
 
+def stored(srv: Served, tables: tuple[type[Any], ...]) -> tuple[tuple[tuple[str, ...], ...], ...]:
+    """Every row of ``tables``, every column's value (as text), in id order: what "a refusal
+    changes nothing" compares, not only the rows' counts (a refused request that rewrote a
+    stored round would keep every count)."""
+    from sqlalchemy import select
+
+    with srv.ctx.db.session() as s:
+        return tuple(
+            tuple(
+                tuple(repr(getattr(row, c.key)) for c in t.__table__.columns)
+                for row in s.scalars(select(t).order_by(t.id)).all()
+            )
+            for t in tables
+        )
+
+
 def login(client: TestClient, username: str, password: str) -> str:
     r = client.post("/api/auth/login", json={"username": username, "password": password})
     assert r.status_code == 200, r.text

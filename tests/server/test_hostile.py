@@ -7,12 +7,12 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
-from sqlalchemy import func, select
 
 from server.db import AuditRow, EventRow, PlanRow, RoundRow, SurveyRow
-from tests.server_fixtures import PASSWORD, Served, serve
+from tests.server_fixtures import PASSWORD, Served, serve, stored
 
 ROOT = Path(__file__).resolve().parents[2]
 CORPUS = sorted((Path(__file__).parent / "hostile").iterdir())
@@ -40,9 +40,9 @@ def srv(
         yield s
 
 
-def _counts(srv: Served) -> tuple[int, ...]:
-    with srv.ctx.db.session() as s:
-        return tuple(int(s.scalar(select(func.count(t.id))) or 0) for t in TABLES)
+def _counts(srv: Served) -> tuple[Any, ...]:
+    """Every stored row of every table a request could change (``stored``)."""
+    return stored(srv, TABLES)
 
 
 def _still_serving(srv: Served) -> None:

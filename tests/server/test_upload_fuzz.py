@@ -16,10 +16,9 @@ from typing import Any
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from sqlalchemy import func, select
 
 from server.db import AuditRow, EventRow, PlanRow, RoundRow, SurveyRow
-from tests.server_fixtures import Served, serve
+from tests.server_fixtures import Served, serve, stored
 
 ROOT = Path(__file__).resolve().parents[2]
 TABLES = (PlanRow, SurveyRow, RoundRow, EventRow, AuditRow)
@@ -54,12 +53,12 @@ def srv(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Served]:
         yield s
 
 
-def _counts(srv: Served) -> tuple[int, ...]:
-    with srv.ctx.db.session() as s:
-        return tuple(int(s.scalar(select(func.count(t.id))) or 0) for t in TABLES)
+def _counts(srv: Served) -> tuple[Any, ...]:
+    """Every stored row of every table a request could change (``stored``)."""
+    return stored(srv, TABLES)
 
 
-def _answered(srv: Served, r: Any, before: tuple[int, ...]) -> None:
+def _answered(srv: Served, r: Any, before: tuple[Any, ...]) -> None:
     assert r.status_code < 500, (r.status_code, r.text[:300])
     body = r.json()  # a JSON answer, whatever it names
     if r.status_code >= 400:
