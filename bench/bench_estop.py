@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import json
 import multiprocessing
 import re
 import subprocess
@@ -245,10 +246,53 @@ def anonymous_load(url: str, stop: Any, counts: Any) -> None:
     stop.wait()
 
 
+def biggest_round(c: httpx.Client, h: dict[str, str]) -> tuple[int, int]:
+    """A plan of the most holes a plan may have (2000, rig frame, a 50 × 40 grid 0.12 m apart)
+    and a round of it: what a viewer's reads cost the most."""
+    holes = [
+        {"id": f"H{i}-{j}", "collar": [10.7, -3 + i * 0.12, 0.5 + j * 0.12]}
+        | {"toe": [15.7, -3 + i * 0.12, 0.5 + j * 0.12]}
+        for i in range(50)
+        for j in range(40)
+    ]
+    raw = json.dumps({"name": "2000 holes", "frame": "rig", "holes": holes}).encode()
+    plan = c.post("/api/plans", files={"file": ("big.json", raw)}, headers=h)
+    plan.raise_for_status()
+    rnd = c.post("/api/rounds", json={"plan_id": plan.json()["id"]}, headers=h)
+    rnd.raise_for_status()
+    return int(plan.json()["id"]), int(rnd.json()["id"])
+
+
+def viewer_load(url: str, plan_id: int, round_id: int, stop: Any, counts: Any) -> None:
+    """4 logged-in clients, in a process of their own, each reading the 2000-hole plan and its
+    round without pause (an attack review: a viewer's read of a round that size held the e-stop
+    0.6-0.8 s at p99)."""
+
+    clients = [logged_in(url)[0] for _ in range(4)]  # one after another: the throttle's burst
+
+    def read(vc: httpx.Client) -> None:
+        while not stop.is_set():
+            for path in (f"/api/plans/{plan_id}", f"/api/rounds/{round_id}"):
+                r = vc.get(path)
+                with counts.get_lock():
+                    counts[0 if r.status_code == 200 else 1] += 1
+
+    threads = [threading.Thread(target=read, args=(vc,), daemon=True) for vc in clients]
+    for t in threads:
+        t.start()
+    stop.wait()
+
+
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--n", type=int, default=30)
+    ap.add_argument(
+        "--loads",
+        default="logins,anonymous,viewers",
+        help="which loads, comma-separated: logins (uploads, logins, watchers), anonymous, viewers",
+    )
     args = ap.parse_args()
+    loads = set(args.loads.split(","))
     data = Path(tempfile.mkdtemp(prefix="bench-estop-")) / "up"
     up = launch_up(data, "--penetration", "0.05", "--no-viewer")
     url, one_time = up.url, up.password
@@ -270,6 +314,26 @@ def main() -> int:
         show("baseline: idle", *idle, (a99, r99))
 
         ctx = multiprocessing.get_context("spawn")
+        if "viewers" in loads:
+            big_plan, big_round = biggest_round(c, h)
+            stop, counts = ctx.Event(), ctx.Array("i", 2)  # reads answered 200, other
+            loader = ctx.Process(
+                target=viewer_load, args=(url, big_plan, big_round, stop, counts), daemon=True
+            )
+            loader.start()
+            time.sleep(3.0)
+            t0 = time.monotonic()
+            loaded = estops(c, h, watcher, args.n)
+            took = time.monotonic() - t0
+            stop.set()
+            loader.join(30)
+            show("4 viewers of 2000 holes", *loaded, (a99, r99))
+            print(f"load meanwhile: {counts[0] / took:.1f} reads/s of the plan and its round")
+            if counts[1] or not counts[0]:
+                print(f"{counts[1]} reads not answered 200: the load was not what it says")
+                return 1
+        if "logins" not in loads and "anonymous" not in loads:
+            return 0
         stop = ctx.Event()
         counts = ctx.Array("i", 4)  # uploads; logins answered 200, refused 429, anything else
         loader = ctx.Process(target=load, args=(url, rid, cookie, stop, counts), daemon=True)

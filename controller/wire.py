@@ -365,6 +365,9 @@ class Faulted(EventData):
 class Resumed(EventData):
     kind = EventKind.RESUMED
     phase: str
+    moved_m: float | None = None
+    """How far the feeder front moved while the round was stopped (the boom's sag on its
+    valves' leakage, or a move by hand), m; ``None`` if not known."""
 
 
 class ResetDone(EventData):

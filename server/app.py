@@ -6,6 +6,7 @@ link started and stopped with the app.
 
 from __future__ import annotations
 
+import sys
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from pathlib import Path
@@ -167,7 +168,30 @@ def _connect_rigs(ctx: AppContext) -> None:
         raise
 
 
+def _problem(err: Any) -> dict[str, Any]:
+    """One of a request's problems: the field by its path, and what is wrong. A body that is not
+    JSON at all (FastAPI's ``json_invalid``, whose path ends in the character's offset) is the
+    body's problem, with where and why."""
+    loc = [p for p in err.get("loc", ()) if p != "body"]
+    msg = str(err.get("msg", "invalid"))
+    if err.get("type") == "json_invalid" and loc and isinstance(loc[-1], int):
+        why = (err.get("ctx") or {}).get("error", "")
+        msg, loc = (
+            f"not valid JSON ({why or msg}) at character {loc[-1]}; a JSON object expected",
+            [],
+        )
+    return {"hole": None, "field": ".".join(str(p) for p in loc) or "(body)", "message": msg}
+
+
+GIL_SWITCH_S = 0.0005
+"""Python's switch interval in the server's process (its default is 5 ms). The event loop, which
+answers the e-stop, gives up the GIL at every wait for I/O and then queues for it behind the
+request threads' Python work; at 5 ms a turn, four viewers reading a 2000-hole round without
+pause held an e-stop 0.3 s at p99 (bench/bench_estop.py --loads viewers)."""
+
+
 def create_app(ctx: AppContext, connect_rigs: bool = True) -> FastAPI:
+    sys.setswitchinterval(GIL_SWITCH_S)
     users = [0]  # lifespans running: tests enter one app from several clients
 
     @asynccontextmanager
@@ -232,14 +256,7 @@ def create_app(ctx: AppContext, connect_rigs: bool = True) -> FastAPI:
     async def request_invalid(request: Request, exc: RequestValidationError) -> SafeJSONResponse:
         """Every 4xx body has one shape, ``{"detail": str, "problems": [...]}``: the same as a
         refused plan's, so the console shows both the same way."""
-        problems = [
-            {
-                "hole": None,
-                "field": ".".join(str(p) for p in e.get("loc", ()) if p != "body") or "(body)",
-                "message": str(e.get("msg", "invalid")),
-            }
-            for e in exc.errors()
-        ]
+        problems = [_problem(e) for e in exc.errors()]
         first = problems[0] if problems else {"field": "(request)", "message": "invalid"}
         return SafeJSONResponse(
             {

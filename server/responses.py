@@ -7,6 +7,13 @@ log, the connection reset). :class:`SafeJSONResponse` writes such a code point a
 escape it came as (``\\ud800``: ``backslashreplace`` inside a JSON string is that escape), and
 every other character as before. It is the app's default response class and every exception
 handler's.
+
+:func:`json_in_steps` is for the big answers a viewer may read (a plan of 2000 holes, its round:
+some 0.2 and 0.75 MB). FastAPI serializes a route's answer on the event loop, in single calls
+into C and Rust that hold it 20-30 ms for such a round, and four viewers reading it without
+pause held the e-stop 0.6-0.8 s at p99 (an attack review). Made on the route's worker thread, the
+big list an item at a time, the text comes in short steps between which the event loop gets the
+GIL, and the answer goes out as the bytes it is.
 """
 
 from __future__ import annotations
@@ -17,6 +24,7 @@ from typing import Any
 from fastapi import Request
 from fastapi.responses import JSONResponse, Response
 from fastapi.utils import is_body_allowed_for_status_code
+from pydantic import BaseModel
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 
@@ -26,6 +34,38 @@ class SafeJSONResponse(JSONResponse):
             content, ensure_ascii=False, allow_nan=False, indent=None, separators=(",", ":")
         )
         return text.encode("utf-8", "backslashreplace")
+
+
+def _text(value: Any) -> str:
+    return json.dumps(value, ensure_ascii=False, allow_nan=False, separators=(",", ":"))
+
+
+def _in_steps(value: Any, path: tuple[str, ...]) -> str:
+    """``value`` as JSON text, the list at ``path`` (keys of models or dicts) an item at a time
+    (each model as FastAPI would: ``model_dump(mode="json")``)."""
+    if not path:  # the big list
+        return "[" + ",".join(_text(_plain(item)) for item in value) + "]"
+    key = path[0]
+    if isinstance(value, BaseModel):
+        head, inner = value.model_dump(mode="json", exclude={key}), getattr(value, key)
+    else:
+        head, inner = {k: v for k, v in value.items() if k != key}, value[key]
+    if inner is None or (not path[1:] and not isinstance(inner, list)):
+        return _text(_plain(value))
+    body = _text(head)[:-1]
+    return body + ("," if head else "") + _text(key) + ":" + _in_steps(inner, path[1:]) + "}"
+
+
+def _plain(value: Any) -> Any:
+    return value.model_dump(mode="json") if isinstance(value, BaseModel) else value
+
+
+def json_in_steps(value: BaseModel, *path: str) -> Response:
+    """``value``'s JSON answer, made here (the route's worker thread) with the list at ``path``
+    an item at a time (module docstring); the same text as the app's default answer, its keys
+    in another order (the list's last)."""
+    text = _in_steps(value, path)
+    return Response(text.encode("utf-8", "backslashreplace"), media_type="application/json")
 
 
 async def http_error(request: Request, exc: Exception) -> Response:

@@ -14,6 +14,8 @@ import dataclasses
 import hashlib
 import json
 import re
+import threading
+from collections import OrderedDict
 from dataclasses import dataclass
 from datetime import datetime
 from enum import StrEnum
@@ -89,8 +91,28 @@ def digest(obj: Any) -> str:
     return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()
 
 
+PLANS_KEPT = 32
+"""How many validated plans :func:`plan_of` keeps (a 2000-hole plan is some 2 MB of objects)."""
+_plans: OrderedDict[tuple[int, str], Plan] = OrderedDict()
+_plans_lock = threading.Lock()
+
+
 def plan_of(row: PlanRow) -> Plan:
-    return validate_plan_data(row.doc, row.filename)
+    """The stored plan, validated once: a plan row never changes (it has no update and no
+    delete), so its id and its file's SHA-256 name it. Validated again on every read, a
+    2000-hole plan cost a round's read some 80 ms of the GIL, and four viewers reading it held
+    the e-stop (an attack review)."""
+    key = (row.id, row.sha256)
+    with _plans_lock:
+        if key in _plans:
+            _plans.move_to_end(key)
+            return _plans[key]
+    plan = validate_plan_data(row.doc, row.filename)
+    with _plans_lock:
+        _plans[key] = plan
+        while len(_plans) > PLANS_KEPT:
+            _plans.popitem(last=False)
+    return plan
 
 
 def registration_of(rig: RigModel, survey: SurveyRow) -> Registration:

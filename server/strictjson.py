@@ -30,21 +30,19 @@ from server.limits import MAX_SMALL_BODY_BYTES
 
 
 def decoded_once_each(raw: bytes) -> Any:
-    """``raw`` decoded with every object's keys given once; :class:`RequestValidationError` (422,
-    naming the key) if one is given twice. Anything else wrong with ``raw`` raises as
-    ``json.loads`` does (a ``ValueError``)."""
+    """``raw`` decoded with every object's keys given once; :class:`RequestValidationError` (422)
+    if one is given twice (naming it) or it is nested too deeply for Python's decoder. Anything
+    else wrong with ``raw`` raises as ``json.loads`` does (a ``ValueError``)."""
     try:
         return json.loads(raw, object_pairs_hook=one_of_each)
     except RepeatedKeyError as exc:
-        raise RequestValidationError(
-            [
-                {
-                    "loc": ("body",),
-                    "msg": f"the key {json.dumps(exc.args[0])} is given twice in one object",
-                    "type": "repeated_key",
-                }
-            ]
-        ) from None
+        raise _refused(f"the key {json.dumps(exc.args[0])} is given twice in one object") from None
+    except RecursionError:  # (not a ValueError: it was a 500, and a text one)
+        raise _refused("JSON nested too deeply") from None
+
+
+def _refused(why: str) -> RequestValidationError:
+    return RequestValidationError([{"loc": ("body",), "msg": why, "type": "json_invalid"}])
 
 
 def refuse_repeated_keys(raw: bytes) -> None:

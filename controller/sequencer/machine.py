@@ -246,6 +246,17 @@ class Sequencer(Phases):
             return
         self.fault_reason = ""
         sp = self.c.retract_setpoint_m
+        moved_m = self._front_moved_m(fb, self._q_stopped)
+        off_hold_m = self._front_moved_m(fb, self._q_hold)
+        if off_hold_m is not None and off_hold_m > self.rig.safety.hold_envelope_m / 2:
+            # the boom moved while stopped (sagged on its valves' leakage, or was moved): held
+            # where it stands, not faulted for leaving the held pose (the envelope would stop it
+            # at once, and again after every reset); before its front met the rock (APPROACH)
+            # it goes back to its hole by a move planned from here, once the feed is back
+            self._q_hold = None
+            if resume_to == Phase.APPROACH:
+                resume_to = Phase.RETRACT
+                self._touched, self._backoff_to = False, None
         if (
             resume_to == Phase.MOVE
             and not self.paper_faithful
@@ -282,4 +293,13 @@ class Sequencer(Phases):
         self.phase = resume_to
         if resume_to == Phase.MOVE:
             self._move_t0 = self._t
-        self._event(wire.Resumed(phase=resume_to.name))
+        self._event(wire.Resumed(phase=resume_to.name, moved_m=moved_m))
+
+    def _front_moved_m(self, fb: Feedback, q_then: np.ndarray | None) -> float | None:
+        """How far the feeder front (at the telescope's extension now) is from where ``q_then``
+        put it, m; ``None`` without ``q_then`` or a reading."""
+        if q_then is None or not np.all(np.isfinite(fb.q)):
+            return None
+        q7 = float(np.nan_to_num(fb.q7_m))
+        now, then = self.rig.feeder_front_m(fb.q, q7), self.rig.feeder_front_m(q_then, q7)
+        return round(float(np.linalg.norm(now - then)), 4)

@@ -117,6 +117,8 @@ class RoundState:
         """Time and depth in rock so far this round: the penetration the rest is predicted by."""
         self._q_seen: np.ndarray | None = None
         """The joints the last feedback gave (where a prediction starts from)."""
+        self._q_stopped: np.ndarray | None = None
+        """The joints when the round last stopped (what a resume measures the boom's sag by)."""
         self._planned: tuple[int, np.ndarray, list[JointMove], float, float] | None = None
         """The next hole's index, joints, move, contact extension and feed reserve out in the
         move, planned while the feed still retracts (overlapped phases)."""
@@ -142,6 +144,7 @@ class RoundState:
         self._feeding_out = False
         if self.phase not in STOPPED:
             self._resume_phase = self.phase
+            self._q_stopped = None if self._q_seen is None else self._q_seen.copy()
         self.phase = phase
         self.fault_reason = reason
         self._event(STOP_EVENT[phase](reason=reason))

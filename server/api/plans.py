@@ -18,7 +18,7 @@ from server import offload
 from server.db import PlanRow
 from server.deps import DbDep, Operator, PathId, Viewer
 from server.download import attachment, upload_name
-from server.responses import SafeJSONResponse
+from server.responses import SafeJSONResponse, json_in_steps
 from server.strictjson import StrictJsonRoute
 
 router = APIRouter(route_class=StrictJsonRoute, prefix="/api/plans", tags=["plans"])
@@ -93,11 +93,12 @@ def list_plans(caller: Viewer, db: DbDep) -> list[PlanOut]:
 
 
 @router.get("/{plan_id}", response_model=PlanDetail)
-def get_plan(plan_id: PathId, caller: Viewer, db: DbDep) -> PlanDetail:
+def get_plan(plan_id: PathId, caller: Viewer, db: DbDep) -> Response:
+    """The plan, its JSON made here a hole at a time (:func:`~server.responses.json_in_steps`)."""
     row = db.get(PlanRow, plan_id)
     if row is None:
         raise HTTPException(404, f"no plan {plan_id}")
-    return PlanDetail(**_out(row).model_dump(), plan=row.doc)
+    return json_in_steps(PlanDetail(**_out(row).model_dump(), plan=row.doc), "plan", "holes")
 
 
 @router.get("/{plan_id}/source")

@@ -14,6 +14,7 @@ from typing import Annotated, Any, Literal
 
 import numpy as np
 from fastapi import APIRouter, HTTPException, Query, Request
+from fastapi.responses import Response
 from pydantic import BaseModel, Field, ValidationError
 from sqlalchemy import select
 from sqlalchemy.orm import Session
@@ -61,6 +62,7 @@ from server.deps import (
 )
 from server.lanes import in_lane
 from server.link import unanswered
+from server.responses import json_in_steps
 from server.rounds import (
     ESTOP_RECORD_ATTEMPTS,
     STOPPED,
@@ -390,8 +392,10 @@ def list_rounds(caller: Viewer, db: DbDep) -> list[RoundOut]:
 
 
 @router.get("/{round_id}", response_model=RoundDetail)
-def get_round(round_id: PathId, caller: Viewer, db: DbDep, ctx: CtxDep) -> RoundDetail:
-    return detail(db, ctx, round_row(db, round_id))
+def get_round(round_id: PathId, caller: Viewer, db: DbDep, ctx: CtxDep) -> Response:
+    """The round as the console shows it, its JSON made here a hole at a time
+    (:func:`~server.responses.json_in_steps`: a viewer's read of a big round holds no e-stop)."""
+    return json_in_steps(detail(db, ctx, round_row(db, round_id)), "holes")
 
 
 def refuse_if_started(rnd: RoundRow, what: str) -> None:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import pytest
 
 from controller.rig_model import load_rig
-from controller.sequencer import Phase
+from controller.sequencer import ACTIVE, Phase
 from jumbo.localround import LocalRound
 from tests.conftest import short_plan
 
@@ -81,6 +81,40 @@ def test_pause_then_resume(phase: Phase, paper_faithful: bool) -> None:
         lr.loop.seq.resume()
         lr.step()
         assert lr.loop.seq.phase == _resumes_in(lr, phase)
+        _finish(lr)
+    finally:
+        lr.close()
+
+
+@pytest.mark.parametrize(
+    "phase, paper_faithful",
+    [(p, False) for p in PHASES] + [(Phase.APPROACH, True), (Phase.DRILL, True)],
+    ids=[p.name for p in PHASES] + ["APPROACH-paper", "DRILL-paper"],
+)
+def test_a_long_stop_then_resume_goes_on_from_where_the_boom_stands(
+    phase: Phase, paper_faithful: bool
+) -> None:
+    """A browser journey found it: paused (or e-stopped) for half a minute, the boom sags on
+    its leaking valves (the simulator's 0.3 mrad/s), and the resume faulted at once ("feeder
+    front 14.0 cm from the held pose"), again after every reset: only an abort was left. The
+    round now goes on, every hole drilled once: a boom that moved while stopped is held where
+    it stands, or, before its front met the rock, goes back to its hole by a move planned
+    from there; the resume says how far it had moved."""
+    lr = _to_phase(phase, paper_faithful)
+    try:
+        seq = lr.loop.seq
+        seq.pause()
+        lr.step()
+        q0 = lr.sim.q.copy()
+        lr.run_for(40.0)
+        moved = RIG.feeder_front_m(lr.sim.q[:6], 0.0) - RIG.feeder_front_m(q0[:6], 0.0)
+        assert float(abs(moved).max()) > 0.05  # the sag the resume must cope with
+        lr.loop.drain_events()
+        seq.resume()
+        lr.run_for(1.0)
+        assert seq.phase in ACTIVE, seq.fault_reason
+        [resumed] = [e for e in lr.loop.drain_events() if e.kind == "resumed"]
+        assert resumed.data.moved_m is not None and resumed.data.moved_m > 0.05, resumed
         _finish(lr)
     finally:
         lr.close()

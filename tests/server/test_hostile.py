@@ -268,6 +268,41 @@ def test_a_key_given_twice_in_a_json_body_is_refused_naming_it(
     _still_serving(srv)
 
 
+RAW_BODIES = [
+    ("POST", "/api/auth/login", b"[" * 1000, "JSON nested too deeply"),  # a 500, as text
+    ("POST", "/api/rounds", b'{"plan_id": ' * 5000, "JSON nested too deeply"),
+    ("PUT", "/api/rounds/1/excluded", b"[" * 100_000, "nested too deeply"),  # its own decoding
+    ("POST", "/api/rounds", b'{"plan_id": 1,', "(body): not valid JSON"),  # the field was "13"
+    ("POST", "/api/auth/login", b"\xff\xfe", "(body): not valid JSON"),
+]
+
+
+@pytest.mark.parametrize(
+    ("method", "path", "raw", "says"), RAW_BODIES, ids=[f"{m} {p} {s}" for m, p, _, s in RAW_BODIES]
+)
+def test_a_body_that_is_no_json_is_refused_saying_so(
+    srv: Served, method: str, path: str, raw: bytes, says: str
+) -> None:
+    """A body nested deeper than Python's decoder goes, or not JSON at all: a JSON 422 that
+    says what is wrong with the body, with or without a login, and nothing changes."""
+    from fastapi.testclient import TestClient
+
+    c, h = srv.as_("operator")
+    before = _counts(srv)
+    with TestClient(srv.app) as anon:
+        for client, headers in ((anon, {}), (c, h)):
+            r = client.request(
+                method, path, content=raw, headers=headers | {"content-type": "application/json"}
+            )
+            if client is anon and path != "/api/auth/login":
+                assert r.status_code in (401, 403, 422), (r.status_code, r.text)
+                continue
+            assert r.status_code == 422, (r.status_code, r.text[:300])
+            assert says in r.json()["detail"], r.text[:300]
+    assert _counts(srv) == before
+    _still_serving(srv)
+
+
 def test_an_uploads_file_name_is_kept_as_it_can_be_shown(srv: Served) -> None:
     """A right-to-left override makes ``plan\u202enosj.exe`` read ``planexe.json``; control
     characters, a zero-width space and 1000 characters of name are not a name either. The
