@@ -157,12 +157,14 @@ def _journey(page, url: str, one_time: str, expect, scan: Path) -> None:  # type
     assert found, page.locator("#progress-text").inner_text()
     first = found.group(1)
     # the face view marks the hole the rig is on (the rig names the round R<id>-<tag>)
+    # (both from the same drawing, looked at together: on this soft rock the hole is drilled in
+    # seconds, and CI once saw the rig on the next hole by the time the time-left had been read)
     expect(page.locator(f"#face g[data-hole='{first}'] circle")).to_have_attribute("r", "9")
+    expect(page.locator("#face-sequence")).to_contain_text(f"current hole {first}")
     # the controller's prediction: the round's time, the time left and the finish
     expect(page.locator("#time-left")).to_contain_text("predicted round time", timeout=10_000)
     expect(page.locator("#time-left")).to_contain_text("time remaining")
     expect(page.locator("#time-left")).to_contain_text("finish about")
-    expect(page.locator("#face-sequence")).to_contain_text(f"current hole {first}")
     # the current hole's depth as it is drilled (the rock drill's travel since collaring began)
     expect(page.locator("#progress-text")).to_contain_text(
         re.compile(r"drilled \d+\.\d\d of 5\.\d\d m"), timeout=60_000
