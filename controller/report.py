@@ -86,6 +86,9 @@ class Report:
     timings: dict[str, dict[str, float]] = field(default_factory=dict)
     """Per hole, the seconds of each phase of the round that drilled it
     (:func:`controller.timing.hole_phase_s`); empty when the report has no round's events."""
+    drilled_order: tuple[str, ...] = ()
+    """The hole ids in the order the round drilled them (its events); empty when the report
+    has no round's events (the plan's order is then all there is)."""
 
     def to_json(self) -> dict[str, Any]:
         s = self.summary

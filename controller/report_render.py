@@ -87,9 +87,13 @@ def report_csv(r: Report) -> str:
 
 
 def report_iredes(r: Report) -> str:
+    """An IREDES ``DRPQual`` of the drilled holes, in the order the round drilled them (their
+    ``DrillSeq``), else in the plan's."""
+    rank = {hid: i for i, hid in enumerate(r.drilled_order)}
     drilled = [
         (h.id, h.drilled_collar, h.drilled_toe) for h in r.holes if h.drilled_collar is not None
     ]
+    drilled.sort(key=lambda d: rank.get(d[0], len(rank)))  # (stable: the rest in plan order)
     return quality_log_iredes((r.plan_name or "plan")[:64], r.plan_name, r.frame, drilled)
 
 

@@ -155,7 +155,7 @@ def _watch(
 def run_up(cfg: UpConfig, out: TextIO) -> int:
     import uvicorn
 
-    from server.app import GRACEFUL_SHUTDOWN_S, bootstrap, create_app
+    from server.app import GRACEFUL_SHUTDOWN_S, bootstrap, create_app, for_the_estop
     from server.httpguard import BoundedHttpToolsProtocol
     from server.settings import Settings
 
@@ -248,6 +248,7 @@ def run_up(cfg: UpConfig, out: TextIO) -> int:
             )
         out.write("Ctrl-C stops everything.\n")
         out.flush()
+        for_the_estop()
         uvicorn.run(
             app,
             host=cfg.host,

@@ -190,8 +190,14 @@ request threads' Python work; at 5 ms a turn, four viewers reading a 2000-hole r
 pause held an e-stop 0.3 s at p99 (bench/bench_estop.py --loads viewers)."""
 
 
-def create_app(ctx: AppContext, connect_rigs: bool = True) -> FastAPI:
+def for_the_estop() -> None:
+    """The server's process set for its e-stop (:data:`GIL_SWITCH_S`): called by the process
+    entries (``jumbo serve``, ``jumbo up``) before they serve, not by :func:`create_app`, which
+    tests and tools call inside processes of their own."""
     sys.setswitchinterval(GIL_SWITCH_S)
+
+
+def create_app(ctx: AppContext, connect_rigs: bool = True) -> FastAPI:
     users = [0]  # lifespans running: tests enter one app from several clients
 
     @asynccontextmanager

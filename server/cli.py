@@ -24,7 +24,7 @@ def cmd_serve(args: argparse.Namespace, out: TextIO) -> int:
     import uvicorn
     from pydantic import ValidationError
 
-    from server.app import GRACEFUL_SHUTDOWN_S, bootstrap, create_app
+    from server.app import GRACEFUL_SHUTDOWN_S, bootstrap, create_app, for_the_estop
     from server.httpguard import BoundedHttpToolsProtocol
     from server.settings import Settings
 
@@ -36,6 +36,7 @@ def cmd_serve(args: argparse.Namespace, out: TextIO) -> int:
     if first_password:
         out.write(f"first start: admin's one-time password {first_password}\n")
         out.flush()
+    for_the_estop()
     uvicorn.run(
         create_app(ctx),
         host=settings.host,

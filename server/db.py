@@ -201,6 +201,23 @@ class FaceScanRow(Base):
     created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
 
 
+class AsDrilledRow(Base):
+    """An as-drilled survey uploaded for a round, kept as it came; the newest is the round's
+    (``RoundRow.as_drilled``): a second upload does not lose the first."""
+
+    __tablename__ = "as_drilled_uploads"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    round_id: Mapped[int] = mapped_column(ForeignKey("rounds.id"), index=True)
+    filename: Mapped[str] = mapped_column(String(200))
+    doc: Mapped[dict[str, Any]] = mapped_column(JSON)
+    """The survey as read (``AsDrilled``, JSON)."""
+    source: Mapped[bytes] = mapped_column(LargeBinary, deferred=True)
+    """The file as it came (up to 8 MiB): loaded only when asked for."""
+    sha256: Mapped[str] = mapped_column(String(64))
+    created_by: Mapped[str] = mapped_column(String(64))
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
+
+
 class EventRow(Base):
     __tablename__ = "events"
     __table_args__ = (UniqueConstraint("rig_id", "boot", "seq"),)

@@ -389,6 +389,18 @@ def store_event(db: Session, ev_round: int | None, ev: Any) -> EventRow | None:
     return row
 
 
+def drilled_any(db: Session, round_id: int) -> bool:
+    """Whether the rig has said it drilled a hole of the round (a ``hole_drilled`` event)."""
+    return (
+        db.scalar(
+            select(EventRow.id)
+            .where(EventRow.round_id == round_id, EventRow.kind == EventKind.HOLE_DRILLED)
+            .limit(1)
+        )
+        is not None
+    )
+
+
 def controller_as_drilled(db: Session, rnd: RoundRow) -> AsDrilled | None:
     """The controller's own as-drilled estimate from its ``hole_drilled`` events (encoders and
     the model: it does not see the boom's droop), until a scanner survey replaces it."""
@@ -447,4 +459,10 @@ def report_for(db: Session, rig: RigModel, rnd: RoundRow) -> tuple[Report, str] 
         .order_by(EventRow.id)
     ).all()
     timings = hole_phase_s([{"kind": "phase", "t_s": r.t_s, **r.data} for r in phases])
-    return dataclasses.replace(report, timings=timings), source
+    drilled = db.scalars(
+        select(EventRow.data)
+        .where(EventRow.round_id == rnd.id, EventRow.kind == EventKind.HOLE_DRILLED)
+        .order_by(EventRow.id)
+    ).all()
+    order = tuple(dict.fromkeys(str(d.get("hole")) for d in drilled))
+    return dataclasses.replace(report, timings=timings, drilled_order=order), source

@@ -1,7 +1,9 @@
 """Login throttling by back-off, never by locking an account out.
 
 Failures are counted per key within ``WINDOW_S``; keys are ``pair:<user>|<address>`` (one
-guesser at one account) and ``addr:<address>`` (one guesser spraying names). After ``FREE[kind]``
+guesser at one account) and ``addr:<address>`` (one guesser spraying names); a browser with a
+device cookie for the user (:mod:`server.devicecookie`) has the one key ``device:<nonce>``
+instead, so no guesser elsewhere, nor at its own address, can make it wait. After ``FREE[kind]``
 failures the next attempt for that key waits
 
     wait = min(BASE_S · 2^(n − FREE), MAX_WAIT_S) − (now − t_last)
@@ -18,13 +20,18 @@ import threading
 import time
 from collections import deque
 
-FREE = {"pair": 3, "addr": 20}
+FREE = {"pair": 3, "addr": 20, "device": 3}
 BASE_S = 1.0
 MAX_WAIT_S = 60.0
 WINDOW_S = 900.0
 
 
-def login_keys(username: str, address: str) -> list[str]:
+def login_keys(username: str, address: str, device: str | None = None) -> list[str]:
+    """The keys a login attempt is counted under: its device's alone when it shows a device
+    cookie for ``username`` (``device``, the cookie's nonce), else its user and address pair
+    and its address."""
+    if device is not None:
+        return [f"device:{device}"]
     return [f"pair:{username.lower()}|{address}", f"addr:{address}"]
 
 
@@ -36,7 +43,7 @@ class LoginThrottle:
         max_wait_s: float = MAX_WAIT_S,
         window_s: float = WINDOW_S,
     ) -> None:
-        self.free = free or dict(FREE)
+        self.free = FREE | (free or {})  # (a kind not given keeps its default)
         self.base_s, self.max_wait_s, self.window_s = base_s, max_wait_s, window_s
         self._failures: dict[str, deque[float]] = {}
         self._lock = threading.Lock()
@@ -85,11 +92,11 @@ class LoginThrottle:
             return wait
 
     def succeeded(self, keys: list[str]) -> None:
-        """A login that held: its user and address pair is forgotten, and the address's count
-        loses this attempt."""
+        """A login that held: its user and address pair (or its device) is forgotten, and the
+        address's count loses this attempt."""
         with self._lock:
             for k in keys:
-                if k.startswith("pair:"):
+                if k.startswith(("pair:", "device:")):
                     self._failures.pop(k, None)
                 elif self._failures.get(k):
                     self._failures[k].pop()

@@ -106,13 +106,14 @@ def start_jumbo_up(
 
 
 def api_session(
-    url: str, one_time: str, new_password: str = PASSWORD
+    url: str, one_time: str, new_password: str = PASSWORD, username: str = "admin"
 ) -> tuple[Any, dict[str, str]]:
-    """An httpx client logged in as the first admin, its one-time password changed."""
+    """An httpx client logged in as ``username`` (the first admin), its one-time password
+    changed."""
     import httpx
 
     c = httpx.Client(base_url=url, timeout=30)
-    r = c.post("/api/auth/login", json={"username": "admin", "password": one_time})
+    r = c.post("/api/auth/login", json={"username": username, "password": one_time})
     assert r.status_code == 200, r.text
     h = {"X-CSRF-Token": r.json()["csrf_token"]}
     r = c.post(
@@ -201,3 +202,42 @@ class ReadyRig:
 
     def close(self) -> None:
         pass
+
+
+def drilled(srv: Served, round_id: int, hole_ids: list[str]) -> None:
+    """The round as its rig drilled ``hole_ids`` (on their planned collars and toes): marked
+    running, then the rig's events through the server's ingestion, as Zenoh hands them over."""
+    from server.db import RoundRow
+    from server.ingest import Ingest
+
+    c, _ = srv.as_("viewer")
+    holes = {x["id"]: x for x in c.get(f"/api/rounds/{round_id}").json()["holes"]}
+    with srv.ctx.db.session() as s:
+        row = s.get(RoundRow, round_id)
+        assert row is not None
+        row.status = "running"
+        name = row.rig_round
+    evs: list[wire.EventData] = [wire.RoundStarted(round=name, holes=())]
+    for hid in hole_ids:
+        collar, toe = tuple(holes[hid]["collar_rig_m"]), tuple(holes[hid]["toe_rig_m"])
+        evs += [
+            wire.HoleStarted(hole=hid, joints=(0.0,) * 6, move_s=5.0),
+            wire.HoleCollared(
+                hole=hid, collar_rig_m=collar, deviation_m=(0.0, 0.0, 0.0), e_m=0.0,
+                feeder_telescope_m=1.0,
+            ),
+            wire.HoleDrilled(hole=hid, depth_m=5.0, collar_rig_m=collar, toe_rig_m=toe),
+        ]  # fmt: skip
+    ingest = Ingest(srv.ctx)
+    boot = f"drilled-{round_id}"
+    for seq, data in enumerate(evs, start=1):
+        ingest.on_event(
+            wire.Event(
+                rig_id="r1",
+                boot=boot,
+                seq=seq,
+                kind=data.kind,
+                t_s=float(seq),
+                data=data.model_dump(),
+            )
+        )

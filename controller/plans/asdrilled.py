@@ -212,13 +212,11 @@ def _as_drilled_from(root: Any, source: str) -> AsDrilled:
         if toe is not None:
             d["toe"] = toe
         holes.append({k: v for k, v in d.items() if v is not None})
+    frame, bad_frame = iredes.frame_of(iredes.child(root, "Coordsystem"))
+    if bad_frame is not None:
+        problems.append(bad_frame)
     if problems:
         raise PlanError(source, problems)
-    frame = (
-        "rig"
-        if iredes.text_of(iredes.child(root, "Coordsystem"), "CoordSysName") == "rig"
-        else "plan"
-    )
     return validate_as_drilled(
         {"name": iredes.text_of(root, "PlanName") or "", "frame": frame, "holes": holes}, source
     )

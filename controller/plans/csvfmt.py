@@ -7,7 +7,7 @@
 
 ``x1..z1`` is the collar, ``x2..z2`` the toe, metres. Optional columns: ``name``, ``type``,
 ``diameter_mm``. Leading ``# key: value`` lines carry the plan's ``name`` and ``frame`` (default
-``rig``). Headers are matched case- and punctuation-insensitively with common aliases
+``rig``; a ``# units:`` line other than metres is refused). Headers are matched case- and punctuation-insensitively with common aliases
 (``hole``/``hole_id`` for ``id``, ``collar_x``/``start_x``/``xs`` for ``x1``, ``toe_x``/
 ``end_x``/``xe`` for ``x2``, ``dia``/``bit_diameter`` for ``diameter_mm``, …). Delimiter ``,``,
 ``;`` or tab; with ``;`` or tab a decimal comma is accepted.
@@ -69,8 +69,41 @@ for _axis in "xyz":
     )
 _HEADER_TO_COLUMN = {alias: col for col, aliases in ALIASES.items() for alias in aliases}
 
-# Columns that other tools write and we can recompute; accepted and ignored.
+# Columns that other tools write and we can recompute; accepted and ignored, but a hole's
+# length or depth is checked against its collar and toe (:func:`length_problem`).
 IGNORED_COLUMNS = frozenset({"dx", "dy", "dz", "e", "length", "lengthm", "depth"})
+LENGTH_COLUMNS = frozenset({"length", "lengthm", "depth"})
+LENGTH_TOLERANCE_M, LENGTH_TOLERANCE_REL = 0.05, 0.02
+"""A length or depth column may differ from ``‖toe − collar‖`` by 5 cm + 2 %: rounding, and a
+depth given as the advance along the tunnel where a look-out hole is angled out (10°: 1.5 %)."""
+
+
+def length_problem(
+    label: str,
+    header: str,
+    cell: str,
+    decimal_comma: bool,
+    collar: list[float],
+    toe: list[float],
+    row: int,
+) -> Problem | None:
+    """Why a hole's ``length``/``depth`` cell contradicts its collar and toe, or ``None``
+    (an empty cell says nothing). The toe's coordinates are what is drilled, so a length that
+    is not theirs means one of them is wrong: refused, not dropped."""
+    if not cell.strip():
+        return None
+    said = parse_number(cell, decimal_comma)
+    if said is None:
+        return Problem(label, header.strip(), f"not a number: {cell.strip()!r} (row {row})")
+    length = sum((t - c) ** 2 for c, t in zip(collar, toe, strict=True)) ** 0.5
+    if abs(said - length) <= LENGTH_TOLERANCE_M + LENGTH_TOLERANCE_REL * length:
+        return None
+    return Problem(
+        label,
+        header.strip(),
+        f"{said:g} m, but the collar and toe are {length:.3f} m apart (row {row}): "
+        "the toe's coordinates are drilled; one of them is wrong",
+    )
 
 
 _UNIT_SUFFIX = re.compile(r"[\[(]\s*(m{1,2})\s*[\])]")
@@ -118,8 +151,11 @@ def decode_text(raw: bytes | str, source: str) -> str:
         ) from None
 
 
-META_KEYS = ("name", "frame")
+META_KEYS = ("name", "frame", "units", "unit")
 """The ``# key: value`` lines a plan or an as-drilled survey is read with."""
+
+METRES = frozenset({"m", "metre", "metres", "meter", "meters"})
+"""The ``# units:`` the readers take: coordinates are read in metres, whatever a line says."""
 
 
 def split_meta(text: str, source: str = "<csv>") -> tuple[dict[str, str], list[str]]:
@@ -144,6 +180,10 @@ def split_meta(text: str, source: str = "<csv>") -> tuple[dict[str, str], list[s
                 )
             meta[key] = value.strip()
         i += 1
+    for key in ("units", "unit"):
+        if key in meta and meta[key].lower() not in METRES:
+            why = f"{meta[key]!r}: coordinates are read in metres (m); convert the file to metres"
+            raise PlanError(source, [Problem(None, f"# {key}", why)])
     return meta, lines[i:]
 
 
@@ -223,9 +263,12 @@ def parse_plan_csv(raw: bytes | str, source: str = "<plan.csv>") -> Plan:
         )
     problems: list[Problem] = []
     where: dict[str, int] = {}
+    length_at: list[int] = []
     for i, h in enumerate(header):
         col = _HEADER_TO_COLUMN.get(header_key(h))
         if col is None:
+            if header_key(h) in LENGTH_COLUMNS:
+                length_at.append(i)
             if header_key(h) in IGNORED_COLUMNS:
                 continue
             problems.append(
@@ -296,6 +339,12 @@ def parse_plan_csv(raw: bytes | str, source: str = "<plan.csv>") -> Plan:
                 hole[col] = (
                     row[where[col]].strip().lower() if col == "type" else row[where[col]].strip()
                 )
+        for i in length_at if ok else ():
+            collar = [hole["x1"], hole["y1"], hole["z1"]]
+            toe = [hole["x2"], hole["y2"], hole["z2"]]
+            bad = length_problem(label, header[i], row[i], decimal_comma, collar, toe, r)
+            if bad is not None:
+                problems.append(bad)
         if ok:
             holes.append(
                 {

@@ -11,7 +11,7 @@ bytes with the checksum text set to ``0``, written in decimal (hexadecimal is ac
 Axes: IREDES points are (northing, easting, elevation): public readers take ``PointX`` as northing
 and ``PointY`` as easting. Our frames are right-handed x, y, z (in a site frame: x east, y north),
 so ``PointX ↔ y`` and ``PointY ↔ x``. ``Coordsystem/IR:CoordSysName`` carries our frame (``rig``
-or ``plan``); a non-identity ``TMatrix`` is applied to the points on read.
+in any case; any other name is a site's, :func:`frame_of`); a non-identity ``TMatrix`` is applied to the points on read.
 
 Parsing uses defusedxml: DTDs, entities and external references are refused.
 """
@@ -259,6 +259,26 @@ def _now() -> str:
     return datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%S")
 
 
+_RIG_WORD = re.compile(r"\brig\b", re.IGNORECASE)
+
+
+def frame_of(cs: ET.Element | None) -> tuple[str, Problem | None]:
+    """Our frame from ``Coordsystem/IR:CoordSysName``: ``rig``, in any case, is the rig's frame;
+    a site's own name (``SWEREF99 TM``), or none, a site frame (``plan``). A name that has the
+    word rig in it but is not it (``rig frame``, ``RIG 2``) is a problem: which was meant is
+    not known, and a rig-frame plan read as a site's would be moved by the registration."""
+    try:
+        name = text_of(cs, "CoordSysName")
+    except ElementError as exc:
+        return "plan", exc.problem()
+    if name is not None and name.lower() == "rig":
+        return "rig", None
+    if name is not None and _RIG_WORD.search(name):
+        why = f"{name!r}: 'rig' (the rig's frame) or a site frame's own name expected"
+        return "plan", Problem(None, "Coordsystem/CoordSysName", why)
+    return "plan", None
+
+
 def _coordsystem(root: ET.Element) -> ET.Element | None:
     """``DrillPosPlan/PositionData/Coordsystem``, or ``None``."""
     el: ET.Element | None = root
@@ -362,6 +382,9 @@ def _plan_from(root: ET.Element, source: str) -> Plan:
     T, bad_T = _tmatrix(cs, _points_as_written(hole_els))
     if bad_T is not None:
         problems.append(bad_T)
+    frame, bad_frame = frame_of(cs)
+    if bad_frame is not None:
+        problems.append(bad_frame)
     holes = []
     for n, h in enumerate(hole_els, start=1):
         try:
@@ -379,7 +402,6 @@ def _plan_from(root: ET.Element, source: str) -> Plan:
         holes.append({k: v for k, v in d.items() if v is not None})
     if problems:
         raise PlanError(source, problems)
-    frame = "rig" if text_of(cs, "CoordSysName") == "rig" else "plan"
     data = {"name": text_of(root, "PlanName") or "", "frame": frame, "holes": holes}
     return validate_plan_data(data, source)
 

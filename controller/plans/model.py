@@ -186,7 +186,8 @@ def duplicate_id_problems(ids: list[str]) -> list[Problem]:
     seen: dict[str, int] = {}
     for i, hid in enumerate(ids):
         if hid in seen:
-            out.append(Problem(escaped(hid), "id", f"duplicate id (also hole #{seen[hid] + 1})"))
+            why = f"duplicate id: hole #{i + 1} in the file repeats the id of hole #{seen[hid] + 1}"
+            out.append(Problem(escaped(hid), "id", why))
         else:
             seen[hid] = i
     return out
@@ -209,6 +210,16 @@ def far_from_rig_problems(
     return out
 
 
+MIN_DIAMETER_MM = 10.0
+"""The smallest drill bit taken (mm): blast holes are 33–64 mm, reamed relief holes up to
+~150 mm; a value under 10 is most likely metres in the millimetre field."""
+
+SHARED_DIRECTION = 0.5
+"""In a site-frame plan, the holes' unit axes must add up to at least this much per hole
+(a face's holes drill within ±60° of one way): else no drilling direction is shared, and
+backward holes could not be told."""
+
+
 def _geometry_problems(plan: Plan) -> list[Problem]:
     """Duplicate ids, zero-length, too long, millimetre-looking and backward holes."""
     out = duplicate_id_problems([h.id for h in plan.holes])
@@ -224,6 +235,17 @@ def _geometry_problems(plan: Plan) -> list[Problem]:
         n = float(np.linalg.norm(mean))
         forward = mean / n if n > 0 else np.zeros(3)
         frame_note = "the plan's mean drilling direction"
+        if n < SHARED_DIRECTION * int(ok.sum()):  # no direction to call forward
+            out.append(
+                Problem(
+                    None,
+                    "holes",
+                    f"the holes do not drill one way: their unit axes add up to {n:.2f} for "
+                    f"{int(ok.sum())} holes (at least {SHARED_DIRECTION:g} of a face's holes "
+                    "expected); some holes drill towards the others",
+                )
+            )
+            forward = np.zeros(3)
     for h, a, length in zip(plan.holes, axes, lengths, strict=True):
         if length < MIN_LENGTH_M:
             out.append(
@@ -250,6 +272,15 @@ def _geometry_problems(plan: Plan) -> list[Problem]:
                 )
             )
             continue
+        if h.diameter_mm is not None and h.diameter_mm < MIN_DIAMETER_MM:
+            out.append(
+                Problem(
+                    h.id,
+                    "diameter_mm",
+                    f"{h.diameter_mm:g} mm: a drill bit of {MIN_DIAMETER_MM:g} mm or more expected "
+                    f"(in millimetres: a 45 mm bit is 45, not 0.045)",
+                )
+            )
         if float(a @ forward) <= 0.0 and np.any(forward):
             out.append(
                 Problem(

@@ -11,7 +11,7 @@ from pydantic import BaseModel, Field, StrictBool
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from server import auth
+from server import auth, devicecookie
 from server.db import LoginSession, User, lock_for_change
 from server.deps import Admin, AnyUser, ApiIn, AppContext, Caller, CtxDep, DbDep
 from server.lanes import in_lane
@@ -111,8 +111,14 @@ def _me(user: User, csrf: str) -> Me:
 @router.post("/login", response_model=Me, responses={429: {"description": "too many failures"}})
 async def login(body: LoginIn, request: Request, response: Response, ctx: CtxDep) -> Me:
     """Async, so a burst of logins waits here for the ``login`` lane (:mod:`server.lanes`), not
-    in the thread pool every other request needs."""
-    keys = login_keys(body.username, request.client.host if request.client else "?")
+    in the thread pool every other request needs. Throttled (:mod:`server.throttle`) by the
+    browser's device cookie for this user if it shows one, else by user, address and address;
+    a login that holds gives the browser a new device cookie for its user."""
+    secret = ctx.settings.secret_key
+    device = devicecookie.device_of(
+        secret, request.cookies.get(devicecookie.DEVICE_COOKIE, ""), body.username
+    )
+    keys = login_keys(body.username, request.client.host if request.client else "?", device)
     wait = ctx.throttle.attempt(keys)  # counted now: parallel guesses cannot all get through
     if wait > 0:
         raise HTTPException(
@@ -126,6 +132,15 @@ async def login(body: LoginIn, request: Request, response: Response, ctx: CtxDep
     ctx.throttle.succeeded(keys)
     me, token = got
     _set_cookie(response, token, ctx.settings.secure_cookies, ctx.settings.session_ttl_s)
+    response.set_cookie(
+        devicecookie.DEVICE_COOKIE,
+        devicecookie.issue(secret, body.username),
+        httponly=True,
+        samesite="strict",
+        secure=ctx.settings.secure_cookies,
+        max_age=devicecookie.DEVICE_TTL_S,
+        path=devicecookie.DEVICE_PATH,
+    )
     return me
 
 

@@ -17,11 +17,18 @@ from controller.report_render import render_report
 from server import offload
 from server.api.plans import problems_response
 from server.api.rounds import RoundDetail, detail, refuse_if_started, round_row, void_approval
-from server.db import FaceScanRow, PlanRow, SurveyRow
+from server.db import AsDrilledRow, FaceScanRow, PlanRow, SurveyRow
 from server.deps import CtxDep, DbDep, Operator, PathId, Viewer
 from server.download import attachment, upload_name
 from server.rounds import RoundStatus as S
-from server.rounds import audit, plan_in_rig, registration_of, report_for, surveyed
+from server.rounds import (
+    audit,
+    drilled_any,
+    plan_in_rig,
+    registration_of,
+    report_for,
+    surveyed,
+)
 from server.strictjson import StrictJsonRoute
 
 router = APIRouter(route_class=StrictJsonRoute, prefix="/api/rounds", tags=["rounds"])
@@ -114,7 +121,9 @@ def upload_as_drilled(
     round_id: PathId, file: UploadFile, caller: Operator, db: DbDep, ctx: CtxDep
 ) -> Any:
     """The scanner's as-drilled survey of the round (JSON, CSV or IREDES DRPQual, rig frame);
-    the report uses it instead of the controller's own estimate. (On a worker thread.)"""
+    the report uses it instead of the controller's own estimate. Kept as it came (table
+    ``as_drilled_uploads``): a later upload becomes the round's, the earlier stays. Refused
+    (409) for a round that has drilled no hole. (On a worker thread.)"""
     rnd = round_row(db, round_id)
     raw = file.file.read(MAX_FILE_BYTES + 1)
     name = upload_name(file.filename, "as-drilled")
@@ -128,9 +137,24 @@ def upload_as_drilled(
     except JumboError as exc:
         raise HTTPException(422, f"{name}: {exc}") from None
     rnd = round_row(db, round_id, change=True)  # as it is now: the parse took a while
-    rnd.as_drilled = doc.model_dump(mode="json", exclude_none=True)
+    if not drilled_any(db, rnd.id):
+        raise HTTPException(
+            409,
+            f"{name}: round {rnd.id} ({rnd.status}) has drilled no hole yet: an as-drilled "
+            "survey measures the holes a round drilled; is it this round's?",
+        )
+    kept = doc.model_dump(mode="json", exclude_none=True)
+    digest = hashlib.sha256(raw).hexdigest()
+    db.add(
+        AsDrilledRow(
+            round_id=rnd.id, filename=name, doc=kept, source=raw, sha256=digest,
+            created_by=caller.name,
+        )
+    )  # fmt: skip
+    rnd.as_drilled = kept  # the round's from now on; an earlier upload stays in its table
     rnd.as_drilled_source = f"survey upload {name[:40]} by {caller.name}"
-    audit(db, caller.name, "as-drilled", rnd.id, name[:200])
+    audit(db, caller.name, "as-drilled", rnd.id, f"{name[:200]} (sha256 {digest[:12]})")
+    db.flush()
     return detail(db, ctx, rnd)
 
 

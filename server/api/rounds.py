@@ -15,14 +15,14 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from fastapi import APIRouter, HTTPException, Query, Request
 from fastapi.responses import Response
-from pydantic import BaseModel, Field, ValidationError
+from pydantic import BaseModel, Field, StrictBool, ValidationError
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from controller import wire
 from controller.approval import holes_digest
 from controller.errors import JumboError
-from controller.facescan import load_scan, scan_fields
+from controller.facescan import load_scan, scan_fields, scan_refusal
 from controller.plans.model import MAX_HOLES
 from controller.predict import predict_holes, predicted_s
 from controller.rig_model import RigModel
@@ -34,6 +34,7 @@ from controller.tolerance import DEFAULT_TOLERANCES_M, cannot_hold
 from controller.wire import CheckReply, EventKind, Vec3
 from server.colours import hole_shown
 from server.db import (
+    AsDrilledRow,
     Database,
     EventRow,
     FaceScanRow,
@@ -68,6 +69,7 @@ from server.rounds import (
     STOPPED,
     TERMINAL,
     ConflictError,
+    Item,
     audit,
     audit_apart,
     checklist,
@@ -77,7 +79,9 @@ from server.rounds import (
     placed,
     plan_in_rig,
     record_estop,
+    round_of_controller_id,
     round_to_record,
+    started_here,
     surveyed,
 )
 from server.rounds import RoundStatus as S
@@ -181,6 +185,16 @@ def _scan_out(row: FaceScanRow | None) -> FaceScanOut | None:
     )
 
 
+class AsDrilledOut(BaseModel):
+    """An as-drilled survey uploaded for the round (kept as it came, ``as_drilled_uploads``)."""
+
+    id: int
+    filename: str
+    sha256: str
+    created_by: str
+    created_at: datetime
+
+
 class RoundDetail(RoundOut):
     checklist: list[ItemOut]
     ready: bool
@@ -191,6 +205,9 @@ class RoundDetail(RoundOut):
     as_drilled_source: str | None
     face_scan: FaceScanOut | None
     """The face scan uploaded for the round (the newest), if any."""
+    as_drilled_uploads: list[AsDrilledOut] = []
+    """Every as-drilled survey uploaded for the round, oldest first; the newest is the
+    report's (``as_drilled_source``)."""
     drill_order: dict[str, Any] | None
     """The order approved (``ids``, ``method``, ``move_s``, ``plan_order_move_s``, ``text``),
     once the round is approved; the start sends it."""
@@ -340,6 +357,9 @@ def detail(db: DbDep, ctx: AppContext, rnd: RoundRow) -> RoundDetail:
                 ),
             )
         )
+    unheld = _holdable(holes, rnd)
+    if unheld is not None:
+        items.append(unheld)
     live = state if state and state.get("round_id") == rnd.rig_round else None
     return RoundDetail(
         **_out(rnd).model_dump(),
@@ -351,8 +371,50 @@ def detail(db: DbDep, ctx: AppContext, rnd: RoundRow) -> RoundDetail:
         rig_online=online,
         as_drilled_source=rnd.as_drilled_source,
         face_scan=_scan_out(latest_face_scan(db, rnd.id)),
+        as_drilled_uploads=[
+            AsDrilledOut.model_validate(r, from_attributes=True)
+            for r in db.scalars(
+                select(AsDrilledRow)
+                .where(AsDrilledRow.round_id == rnd.id)
+                .order_by(AsDrilledRow.id)
+            )
+        ],
         drill_order=rnd.drill_order if rnd.approved_by else None,
         check_order=rnd.check_order if rnd.check is not None else None,
+    )
+
+
+HOLDABLE = "holdable"
+"""The checklist item of holes the registration cannot hold within their type's tolerance."""
+
+
+def unheld_ids(holes: list[HoleOut]) -> list[str]:
+    """The holes left in the round that the registration cannot hold within their tolerance
+    (:func:`controller.tolerance.cannot_hold`: 2σ of its collar error beyond it)."""
+    return [h.id for h in holes if h.cannot_hold and not h.excluded]
+
+
+def _holdable(holes: list[HoleOut], rnd: RoundRow) -> Item | None:
+    """The checklist item for :func:`unheld_ids`, when there are any: not ok until an approval
+    accepts them by name (``accept_unheld``; kept in its drilling order until it is voided), so
+    no round is approved with such holes unless the operator said so."""
+    unheld = unheld_ids(holes)
+    if not unheld:
+        return None
+    named = ", ".join(unheld[:10]) + (" …" if len(unheld) > 10 else "")
+    accepted = set((rnd.drill_order or {}).get("accepted_unheld", [])) if rnd.approved_by else set()
+    if set(unheld) <= accepted:
+        return Item(
+            HOLDABLE,
+            True,
+            f"{len(unheld)} hole(s) the registration cannot hold within their tolerance, "
+            f"accepted at the approval: {named}",
+        )
+    return Item(
+        HOLDABLE,
+        False,
+        f"{len(unheld)} hole(s) the registration cannot hold within their tolerance: {named}; "
+        "leave them out, survey again with targets nearer the face, or approve accepting them",
     )
 
 
@@ -417,6 +479,7 @@ def check_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> R
     plan = plan_in_rig(ctx.rig, plan_row, survey)
     asked = holes_for_controller(plan, [])
     rig_id, excluded = rnd.rig_id, set(rnd.excluded)
+    uploaded_scan = latest_face_scan(db, rnd.id) is not None  # bounded at its upload
     away_from_database(db)  # while the rig answers, other writers (its events, logins) go on
     reply = ctx.hub.command(rig_id, "check", {"holes": asked})
     if not reply.ok:
@@ -429,6 +492,8 @@ def check_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> R
         ) from None
     if [h.id for h in answer.holes] != [h["id"] for h in asked]:
         raise HTTPException(502, f"rig {rnd.rig_id} answered the check for other holes")
+    if not uploaded_scan:
+        answer = _bounded_by_sim_scan(ctx, rig_id, answer, asked)
     # the order the approval would fix, for the operator to see before approving: the holes
     # reachable and not left out (the hold keeps the exclusions as they are meanwhile)
     reachable = {c.id for c in answer.holes if c.reachable}
@@ -446,6 +511,34 @@ def check_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> R
     rnd.check_order = proposed if set(rnd.excluded) == excluded else None
     void_approval(rnd)
     return detail(db, ctx, rnd)
+
+
+def _bounded_by_sim_scan(
+    ctx: AppContext, rig_id: str, answer: CheckReply, asked: list[dict[str, Any]]
+) -> CheckReply:
+    """The check as the start will find it on ``jumbo up``'s simulated rock: a hole whose scanned
+    rock the rig would refuse at the start (:func:`~controller.facescan.scan_refusal`: a plan
+    for another face than the one the rig stands at) is not reachable, with the scan's reason,
+    so the checklist says so before the approval instead of the start refusing the round. An
+    uploaded scan was bounded so at its upload."""
+    path = ctx.settings.sim_face_scan.get(rig_id)
+    if path is None or not path.exists():
+        return answer
+    try:
+        points = load_scan(path)
+    except JumboError as exc:
+        raise HTTPException(409, f"the face scan cannot be used: {exc}") from None
+    fields = scan_fields(points, [(h["id"], h["collar"], h["toe"]) for h in asked])
+    clearance_m = ctx.rig.feeder.approach_clearance_m
+    creep_m = ctx.rig.control.approach_slow_zone_m
+    holes = []
+    for c in answer.holes:
+        f = fields[c.id]
+        why = scan_refusal(f["rock_along_m"], f["slope_deg"], clearance_m, creep_m)
+        if c.reachable and why is not None:
+            c = c.model_copy(update={"reachable": False, "reason": f"face scan: {why}"})
+        holes.append(c)
+    return answer.model_copy(update={"holes": tuple(holes)})
 
 
 def _proposed_order(
@@ -547,21 +640,34 @@ def refuse_unanswered(
     )
 
 
-def _refuse_unless_ready(d: RoundDetail, what: str) -> None:
-    bad = [i for i in d.checklist if not i.ok]
+def _refuse_unless_ready(d: RoundDetail, what: str, accepted: frozenset[str] = frozenset()) -> None:
+    """409 naming every checklist item not ok, but those in ``accepted``."""
+    bad = [i for i in d.checklist if not i.ok and i.key not in accepted]
     if bad:
         raise HTTPException(409, f"cannot {what}: " + "; ".join(i.text for i in bad))
 
 
+class ApproveIn(ApiIn):
+    accept_unheld: StrictBool = False
+    """The operator accepts the holes the registration cannot hold within their tolerance (the
+    checklist's ``holdable`` item names them): they are drilled as planned, and may lie out of
+    it. Without it a round with such holes is not approved."""
+
+
 @router.post("/{round_id}/approve", response_model=RoundDetail)
-def approve_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> RoundDetail:
-    """The operator approves the round as checked (every checklist item ok): it fixes the
-    drilling order (the check's, unless something it was solved with changed) and the
-    round's predicted time, both by the rig's own model. Audited."""
+def approve_round(
+    round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep, body: ApproveIn | None = None
+) -> RoundDetail:
+    """The operator approves the round as checked (every checklist item ok, the holes that
+    cannot be held only if ``accept_unheld``): it fixes the drilling order (the check's, unless
+    something it was solved with changed) and the round's predicted time, both by the rig's own
+    model. Audited, with the holes accepted."""
     rnd = round_row(db, round_id, change=True)
     refuse_if_started(rnd, "approve")
     d = detail(db, ctx, rnd)
-    _refuse_unless_ready(d, "approve")
+    accepting = body is not None and body.accept_unheld
+    _refuse_unless_ready(d, "approve", frozenset({HOLDABLE}) if accepting else frozenset())
+    unheld = unheld_ids(d.holes)
     # the order and its prediction take up to a second or two: other writers go on meanwhile,
     # and no other request changes this round (the hold)
     away_from_database(db)
@@ -580,10 +686,11 @@ def approve_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) ->
     predicted = _predicted_round_s(db, ctx, rig, rnd, d, shown["ids"])
     rnd = _round_after_rig(db, round_id)
     refuse_if_started(rnd, "approve")  # (the hold kept other requests off it: the rig's start)
-    rnd.drill_order = {**shown, "predicted_s": predicted}
+    rnd.drill_order = {**shown, "predicted_s": predicted, "accepted_unheld": unheld}
     rnd.status = S.APPROVED
     rnd.approved_by, rnd.approved_at = caller.name, utcnow()
-    audit(db, caller.name, "approve", rnd.id, shown["text"])
+    accepted = f"; accepted {len(unheld)} hole(s) that cannot be held: {', '.join(unheld)}"
+    audit(db, caller.name, "approve", rnd.id, shown["text"] + (accepted if unheld else ""))
     return detail(db, ctx, rnd)
 
 
@@ -847,6 +954,15 @@ def _estop_answer(ctx: AppContext, round_id: int) -> RoundDetail:
     return d
 
 
+def stopped_round(db: Session, rig_id: str, on_rig: str | None, pressed_on: int) -> int | None:
+    """The round an e-stop of ``rig_id`` stopped: the one the rig was on (``on_rig``, its
+    controller's round id), if this server started it; else the round whose page it was
+    pressed on. So an e-stop pressed on a finished round's page while another round drills is
+    recorded under the round it stopped, and stops that round's status too."""
+    running = started_here(db, round_of_controller_id(on_rig), rig_id, on_rig)
+    return running if running is not None else pressed_on
+
+
 def unconfirmed(
     ctx: AppContext, user: str, round_of: Callable[[Session], int | None], at: Any, why: str
 ) -> None:
@@ -874,12 +990,20 @@ async def estop_round(round_id: PathId, request: Request, ctx: CtxDep) -> RoundD
     reason = f"console e-stop by {caller.name}"
     reply = await in_lane("estop", hub.command, rig_id, "estop", {"reason": reason})
     at = utcnow()
+    st = hub.state(rig_id)  # the rig's round, which its latched stop keeps
+    on_rig = st.round_id if st is not None else None
+
+    def stopped(db: Session) -> int | None:
+        return stopped_round(db, rig_id, on_rig, round_id)
+
     if not reply.ok:
-        unconfirmed(ctx, caller.name, lambda _: round_id, at, f"rig {rig_id}: {reply.reason}")
+        unconfirmed(ctx, caller.name, stopped, at, f"rig {rig_id}: {reply.reason}")
         raise HTTPException(409, f"rig {rig_id} did not confirm the e-stop: {reply.reason}")
 
     def record(db: Session) -> None:
-        record_estop(db, caller.name, round_id, at)
+        rid = stopped(db)
+        note = "" if rid == round_id else f"pressed on round {round_id}'s page"
+        record_estop(db, caller.name, rid, at, note)
 
     hub.defer(lambda: ctx.db.run(record, ESTOP_RECORD_ATTEMPTS))
     return await in_lane("estop", _estop_answer, ctx, round_id)

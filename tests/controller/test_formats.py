@@ -133,7 +133,7 @@ def test_csv_with_derived_columns_and_bom() -> None:
         ),
         (
             "id,x1,y1,z1,x2,y2,z2\n7,11,0.5,2,15,0.5,2\n7,11,1.5,2,15,1.5,2\n",
-            "hole 7: id: duplicate id (also hole #1)",
+            "hole 7: id: duplicate id: hole #2 in the file repeats the id of hole #1",
         ),
         ("", "(file): no header row"),
         ('id,x1,y1,z1,x2,y2,z2\n"7,11,0.5\n', "(file): not valid CSV"),
@@ -595,3 +595,101 @@ def test_an_as_drilled_csv_writes_its_decimals_with_one_mark() -> None:
         in str(exc.value)
     )
     assert parse_as_drilled_csv(text.replace("10.5", "10,5"), "a.csv").holes[1].collar[0] == 10.5
+
+
+@pytest.mark.parametrize(
+    ("name", "frame"),
+    [("rig", "rig"), ("Rig", "rig"), ("RIG", "rig"), (" rig ", "rig"), ("SWEREF99 TM", "plan"),
+     ("Trigonometric", "plan"), (None, "plan")],
+)  # fmt: skip
+def test_iredes_coordsysname_rig_in_any_case_is_the_rigs_frame(
+    name: str | None, frame: str
+) -> None:
+    """A plan and an as-drilled survey: ``rig`` in any case is the rig's frame (``RIG`` was read
+    as a site frame, and the registration moved the rig-frame holes); a site's name, or none,
+    is a site frame."""
+    from controller.plans.asdrilled import dump_as_drilled, load_as_drilled, parse_as_drilled_iredes
+
+    said = "" if name is None else f"<IR:CoordSysName>{name}</IR:CoordSysName>"
+    sub = (r"<IR:CoordSysName>[^<]*</IR:CoordSysName>", said)
+    raw = _resigned(re.sub(*sub, _xml().decode()))
+    assert parse_plan_iredes(raw, "x").frame == frame
+    doc = load_as_drilled(PLANS / "traelen-as-drilled.json")
+    raw = _resigned(re.sub(*sub, dump_as_drilled(doc, "iredes")))
+    assert parse_as_drilled_iredes(raw, "d").frame == frame
+
+
+@pytest.mark.parametrize("name", ["rig frame", "RIG 2", "the rig"])
+def test_iredes_coordsysname_that_only_mentions_the_rig_is_refused_naming_it(name: str) -> None:
+    from controller.plans.asdrilled import dump_as_drilled, load_as_drilled, parse_as_drilled_iredes
+
+    sub = (
+        r"<IR:CoordSysName>[^<]*</IR:CoordSysName>",
+        f"<IR:CoordSysName>{name}</IR:CoordSysName>",
+    )
+    expected = f"Coordsystem/CoordSysName: {name!r}: 'rig' (the rig's frame) or a site frame's"
+    [p] = _problems(parse_plan_iredes, _resigned(re.sub(*sub, _xml().decode())))
+    assert p.startswith(expected), p
+    raw = _resigned(
+        re.sub(*sub, dump_as_drilled(load_as_drilled(PLANS / "traelen-as-drilled.json"), "iredes"))
+    )
+    [p] = _problems(parse_as_drilled_iredes, raw)
+    assert p.startswith(expected), p
+
+
+HEAD = "id,x1,y1,z1,x2,y2,z2"
+
+
+@pytest.mark.parametrize("units", ["ft", "mm", "feet", "in"])
+def test_a_csv_in_other_units_than_metres_is_refused_naming_the_line(units: str) -> None:
+    """``# units: ft`` was read as metres (a 5 m hole 5 ft long, 3.3x too far), in plans and
+    as-drilled surveys alike; metres however spelled are taken."""
+    text = f"# units: {units}\n{HEAD}\na,1,0,2,5,0,2\n"
+    expected = f"# units: {units!r}: coordinates are read in metres (m)"
+    assert _problems(parse_plan_csv, text)[0].startswith(expected)
+    drilled = f"# units: {units}\nid,x,y,z\na,1,0,2\n"
+    assert _problems(parse_as_drilled_csv, drilled)[0].startswith(expected)
+    for metres in ("m", "Metres", "meters"):
+        assert parse_plan_csv(f"# units: {metres}\n{HEAD}\na,1,0,2,5,0,2\n").holes[0].id == "a"
+    with pytest.raises(PlanError, match="given twice"):
+        parse_plan_csv(f"# units: m\n# units: ft\n{HEAD}\na,1,0,2,5,0,2\n")
+
+
+def test_a_length_or_depth_column_that_contradicts_the_collar_and_toe_is_refused() -> None:
+    """The hole is 4 m from collar to toe: a depth of 4.0 (or 4.05, or the advance of a hole
+    angled 10° out) is taken; 5.2 is not dropped but refused, naming hole, column and row."""
+    ok = f"{HEAD},depth\na,1,0,2,5,0,2,4.0\nb,1,0,2,5,0.7,2,3.95\nc,1,0,2,5,0,2,\n"
+    assert [h.id for h in parse_plan_csv(ok).holes] == ["a", "b", "c"]
+    bad = f"{HEAD},Length [m]\na,1,0,2,5,0,2,4.0\nb,1,0,2,5,0,2,5.2\n"
+    assert _problems(parse_plan_csv, bad) == [
+        "hole b: Length [m]: 5.2 m, but the collar and toe are 4.000 m apart (row 3): the toe's "
+        "coordinates are drilled; one of them is wrong"
+    ]
+    semi = "id;x1;y1;z1;x2;y2;z2;depth\na;1;0;2;5;0;2;4,0\nb;1;0;2;5;0;2;4,5\n"
+    [p] = _problems(parse_plan_csv, semi)
+    assert p.startswith("hole b: depth: 4.5 m, but the collar and toe are 4.000 m apart"), p
+
+
+def test_a_diameter_in_metres_is_refused_naming_the_hole() -> None:
+    doc = {"frame": "rig", "holes": [
+        {"id": "a", "collar": [10, 0, 2], "toe": [15, 0, 2], "diameter_mm": 45},
+        {"id": "b", "collar": [10, 1, 2], "toe": [15, 1, 2], "diameter_mm": 0.045},
+    ]}  # fmt: skip
+    assert _problems(parse_plan_json, json.dumps(doc)) == [
+        "hole b: diameter_mm: 0.045 mm: a drill bit of 10 mm or more expected (in millimetres: "
+        "a 45 mm bit is 45, not 0.045)"
+    ]
+
+
+def test_a_site_plan_whose_holes_drill_opposite_ways_is_refused() -> None:
+    """Two holes drilling at each other: their mean direction is nothing, and the backward
+    check had nothing to compare with; now the plan is refused for it. A face's holes, splayed
+    up to 60° from their mean, are taken."""
+    doc = {"frame": "plan", "holes": [
+        {"id": "a", "collar": [0, 0, 2], "toe": [0, 5, 2]},
+        {"id": "b", "collar": [1, 5, 2], "toe": [1, 0, 2]},
+    ]}  # fmt: skip
+    [p] = _problems(parse_plan_json, json.dumps(doc))
+    assert p.startswith("holes: the holes do not drill one way: their unit axes add up to 0.00"), p
+    doc["holes"][1] = {"id": "b", "collar": [1, 0, 2], "toe": [1 + 5 * 0.85, 5 * 0.5, 2]}
+    assert len(parse_plan_json(json.dumps(doc)).holes) == 2

@@ -125,7 +125,7 @@ def test_every_problem_is_reported_at_once() -> None:
     # shape errors and duplicate ids together; geometry is judged only on well-formed holes
     assert problems == [
         "hole 1: collar.y: Input should be a finite number",
-        "hole 2: id: duplicate id (also hole #2)",
+        "hole 2: id: duplicate id: hole #3 in the file repeats the id of hole #2",
     ]
     problems = _problems(
         _doc(
@@ -136,7 +136,7 @@ def test_every_problem_is_reported_at_once() -> None:
         )
     )
     assert problems == [
-        "hole 2: id: duplicate id (also hole #1)",
+        "hole 2: id: duplicate id: hole #2 in the file repeats the id of hole #1",
         "hole 3: toe: toe is behind the collar: the hole drills away from the rig frame's +x (towards the face)",
         "hole 4: toe: toe is 0.000 m from the collar: a zero-length hole (at least 0.05 m expected)",
     ]

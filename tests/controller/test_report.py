@@ -224,6 +224,21 @@ def test_iredes_quality_log_reads_back_as_an_as_drilled_survey(tmp_path: Path) -
     assert load_as_drilled(tmp_path / "q.xml").holes[6].collar == (11.246, -2.026, 0.706)
 
 
+def test_the_iredes_quality_logs_drill_sequence_is_the_order_drilled() -> None:
+    """DrillSeq is the order the round drilled the holes (its events), not the plan's; without
+    a round's events the plan's order is all there is."""
+    import dataclasses
+
+    r = _traelen()
+    seq = re.compile(r"<HoleId>([^<]+)</HoleId>.*?<DrillSeq>(\d+)</DrillSeq>", re.S)
+    assert [m[0] for m in seq.findall(report_iredes(r))] == [h.id for h in r.holes]
+    order = ("7", "3", "1", "2", "6", "5", "4")
+    xml = report_iredes(dataclasses.replace(r, drilled_order=order))
+    assert seq.findall(xml) == [(hid, str(i)) for i, hid in enumerate(order, start=1)]
+    xml = report_iredes(dataclasses.replace(r, drilled_order=("5", "2")))  # the rest after
+    assert [m[0] for m in seq.findall(xml)] == ["5", "2", "1", "3", "4", "6", "7"]
+
+
 def test_as_drilled_csv_like_table_4() -> None:
     text = (
         "i,x,y,z,dx,dy,dz\n1,10.635,1.952,3.202,0.060,0.012,-0.044\n"

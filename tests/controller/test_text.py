@@ -99,7 +99,10 @@ def test_escaped_text_shows_every_character(text: str) -> None:
         (("A\u202eB",), "U+202E (RIGHT-TO-LEFT OVERRIDE)"),
         (("1\u00a02",), "U+00A0 (NO-BREAK SPACE)"),
         (("x\ufeff",), "U+FEFF (ZERO WIDTH NO-BREAK SPACE)"),
-        (("Caf\u00e9", "Cafe\u0301"), "duplicate id (also hole #1)"),
+        (
+            ("Caf\u00e9", "Cafe\u0301"),
+            "duplicate id: hole #2 in the file repeats the id of hole #1",
+        ),
     ],
 )
 def test_a_plan_with_ids_that_look_alike_or_hide_characters_is_refused(

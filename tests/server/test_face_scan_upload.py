@@ -182,3 +182,41 @@ def test_a_bad_scan_is_refused_naming_the_file_and_nothing_changes(
             f"/api/rounds/{rid}/face-scan?frame=scanner", files={"file": (name, raw)}, headers=h
         )
         assert r.status_code == 409 and "needs the round's survey" in r.text
+
+
+def test_the_check_names_the_holes_the_simulated_rock_would_refuse_at_the_start(
+    tmp_path: Path,
+) -> None:
+    """Under ``jumbo up`` the rig's rock is the simulator's, scanned by its scanner. Where it
+    stands beyond the creep zone from a plan's collars (a plan for another face, or this one
+    above 1.2 m 0.4 m farther back), the rig refuses the start: the check says so first, hole
+    by hole, so the round is not approved to be refused; with those holes left out it is
+    approved and started, and the rest start with their scanned rock."""
+    _, points = _scan_of(PLANS / "traelen.json", tmp_path)
+    moved = points.copy()
+    moved[moved[:, 2] > 1.2, 0] += 0.4
+    scan = write_scan(tmp_path / "moved.ply", moved)
+    srv: Served
+    for srv in serve(tmp_path / "d", sim_face_scan={"r1": scan}):
+        rig = ReadyRig()
+        srv.ctx.hub = rig  # type: ignore[assignment]
+        c, h = srv.as_("operator")
+        raw = (PLANS / "traelen.json").read_bytes()
+        pid = c.post("/api/plans", files={"file": ("t.json", raw)}, headers=h).json()["id"]
+        rid = c.post("/api/rounds", json={"plan_id": pid}, headers=h).json()["id"]
+        d = c.post(f"/api/rounds/{rid}/check", headers=h).json()
+        refused = {x["id"]: x["reason"] for x in d["holes"] if not x["reachable"]}
+        assert sorted(refused) == ["1", "2", "3"], refused
+        assert all(r.startswith("face scan: the scanned rock is 0.") for r in refused.values())
+        (item,) = [i for i in d["checklist"] if i["key"] == "reachable"]
+        assert not item["ok"] and "3 hole(s) unreachable" in item["text"]
+        assert c.post(f"/api/rounds/{rid}/approve", headers=h).status_code == 409
+        assert rig.started == []
+        r = c.put(f"/api/rounds/{rid}/excluded", json={"holes": ["1", "2", "3"]}, headers=h)
+        assert r.status_code == 200, r.text
+        c.post(f"/api/rounds/{rid}/check", headers=h).raise_for_status()
+        assert c.post(f"/api/rounds/{rid}/approve", headers=h).json()["status"] == "approved"
+        r = c.post(f"/api/rounds/{rid}/start", headers=h)
+        assert r.status_code == 200, r.text
+        assert sorted(rig.started) == ["4", "5", "6", "7"]
+        assert all(abs(x["rock_along_m"]) < 0.15 for x in rig.start_holes)

@@ -11,12 +11,12 @@ from typing import Any
 
 import pytest
 
-from server.db import AuditRow, EventRow, PlanRow, RoundRow, SurveyRow
+from server.db import AsDrilledRow, AuditRow, EventRow, PlanRow, RoundRow, SurveyRow
 from tests.server_fixtures import PASSWORD, Served, serve, stored
 
 ROOT = Path(__file__).resolve().parents[2]
 CORPUS = sorted((Path(__file__).parent / "hostile").iterdir())
-TABLES = (PlanRow, SurveyRow, RoundRow, EventRow, AuditRow)
+TABLES = (PlanRow, SurveyRow, RoundRow, EventRow, AuditRow, AsDrilledRow)
 
 
 @pytest.fixture(scope="module", params=["sqlite", "postgresql"])
@@ -401,6 +401,66 @@ def test_login_backs_off_per_user_and_address_and_never_locks_the_user_out(srv: 
     with TestClient(srv.app, client=("198.51.100.2", 4000)) as adam:
         r = adam.post("/api/auth/login", json={"username": "adam", "password": PASSWORD})
         assert r.status_code == 200
+
+
+def test_a_browser_that_logged_in_before_is_not_kept_out_by_a_guesser_at_its_address(
+    srv: Served,
+) -> None:
+    """A guesser spraying made-up names from a shared address (a control room's PC, a NAT)
+    puts the address in back-off; a browser without a device cookie is refused there even with
+    the right password, but adam's browser, which logged in from there before, gets in. Its
+    device cookie is adam's alone, is refused forged or as vera's, and its own guesses back
+    off too."""
+    from fastapi.testclient import TestClient
+
+    from server.devicecookie import DEVICE_COOKIE
+    from server.throttle import LoginThrottle
+
+    srv.ctx.throttle = LoginThrottle(base_s=30.0)
+    shared = ("203.0.113.9", 4000)
+    login = "/api/auth/login"
+    with TestClient(srv.app, client=shared) as adam, TestClient(srv.app, client=shared) as other:
+        r = adam.post(login, json={"username": "adam", "password": PASSWORD})
+        assert r.status_code == 200 and adam.cookies.get(DEVICE_COOKIE)
+        device = adam.cookies.get(DEVICE_COOKIE)
+        (sent,) = [c for c in r.headers.get_list("set-cookie") if c.startswith(DEVICE_COOKIE)]
+        assert f"path={login}" in sent.lower() and "httponly" in sent.lower(), sent
+        codes = [
+            other.post(login, json={"username": f"nobody{i}", "password": "x"}).status_code
+            for i in range(22)
+        ]
+        assert codes[:20] == [401] * 20 and codes[20:] == [429, 429], codes
+        r = other.post(login, json={"username": "adam", "password": PASSWORD})
+        assert r.status_code == 429, "no device cookie: throttled by its address"
+        r = adam.post(login, json={"username": "adam", "password": PASSWORD})
+        assert r.status_code == 200, r.text
+        for forged in (device[:-2] + "00", device.replace(".", "x", 1), "", "a.b.c.d"):
+            other.cookies.set(DEVICE_COOKIE, forged)
+            r = other.post(login, json={"username": "adam", "password": PASSWORD})
+            assert r.status_code == 429, forged
+        other.cookies.set(DEVICE_COOKIE, adam.cookies.get(DEVICE_COOKIE))
+        r = other.post(login, json={"username": "vera", "password": PASSWORD})
+        assert r.status_code == 429, "adam's device cookie says nothing for vera"
+        codes = [
+            adam.post(login, json={"username": "Adam", "password": f"guess {i}"}).status_code
+            for i in range(5)
+        ]
+        assert codes[:3] == [401] * 3 and codes[3:] == [429, 429], codes
+
+
+def test_a_device_cookie_holds_for_its_user_and_its_time_only() -> None:
+    from server.devicecookie import DEVICE_TTL_S, device_of, issue
+
+    v = issue("s3cret", "Adam", now_s=1_000_000.0)
+    assert device_of("s3cret", v, "adam", now_s=1_000_001.0)
+    assert device_of("s3cret", v, "ADAM", now_s=1_000_000.0 + DEVICE_TTL_S)
+    assert device_of("s3cret", v, "adam", now_s=1_000_001.0 + DEVICE_TTL_S) is None
+    assert device_of("s3cret", v, "adam", now_s=999_999.0) is None  # issued in the future
+    assert device_of("other", v, "adam", now_s=1_000_001.0) is None
+    assert device_of("s3cret", v, "vera", now_s=1_000_001.0) is None
+    name, nonce, issued, mac = v.split(".")
+    assert device_of("s3cret", f"{name}.{nonce}.{int(issued) + 1}.{mac}", "adam") is None
+    assert device_of("s3cret", f"{name}.{nonce}.+{issued}.{mac}", "adam") is None
 
 
 def test_throttle_backoff_doubles_to_its_cap_and_the_window_forgets() -> None:

@@ -8,12 +8,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from sqlalchemy import select
 
 from controller import wire
 from controller.plans import load_plan
 from controller.sequencer import HoleTarget
 from controller.sequencer.phases import collared
 from controller.tolerance import DEFAULT_TOLERANCES_M, HOLD_SIGMAS
+from server.db import AuditRow
 from server.ingest import Ingest
 from tests.server_fixtures import ReadyRig, Served, serve
 
@@ -49,7 +51,25 @@ def test_the_face_demo_survey_cannot_hold_its_outer_contour_and_the_start_says_s
         assert f"{sigma[one['id']] * 1e3:.1f} mm (1σ)" in one["cannot_hold"]
         assert all(x["verdict"] is None for x in d["holes"])
 
-        c.post(f"/api/rounds/{rid}/approve", headers=h).raise_for_status()
+        # not approved with them unless the operator accepts them, by name in the audit
+        (item,) = [i for i in d["checklist"] if i["key"] == "holdable"]
+        assert not item["ok"] and item["text"].startswith("21 hole(s) the registration cannot")
+        assert not d["ready"]
+        for body in (None, {"accept_unheld": False}):
+            r = c.post(f"/api/rounds/{rid}/approve", json=body, headers=h)
+            assert r.status_code == 409 and "cannot hold within their tolerance" in r.text, r.text
+        r = c.post(f"/api/rounds/{rid}/approve", json={"accept_unheld": "yes"}, headers=h)
+        assert r.status_code == 422, r.text
+        assert c.get(f"/api/rounds/{rid}").json()["status"] == "checked"
+        r = c.post(f"/api/rounds/{rid}/approve", json={"accept_unheld": True}, headers=h)
+        assert r.status_code == 200 and r.json()["status"] == "approved", r.text
+        d = r.json()
+        assert d["ready"] and sorted(d["drill_order"]["accepted_unheld"]) == sorted(flagged)
+        (item,) = [i for i in d["checklist"] if i["key"] == "holdable"]
+        assert item["ok"] and "accepted at the approval" in item["text"]
+        with srv.ctx.db.session() as db:
+            said = db.scalars(select(AuditRow.detail).where(AuditRow.action == "approve")).one()
+        assert "accepted 21 hole(s) that cannot be held" in said, said
         r = c.post(f"/api/rounds/{rid}/start", headers=h)
         assert r.status_code == 200, r.text
         assert len(rig.start_holes) == len(plan.holes)

@@ -663,6 +663,40 @@ def test_an_estop_the_rig_did_not_confirm_is_on_the_record(srv: Served, where: s
     assert _status(srv, rid) == "running"
 
 
+@pytest.mark.parametrize("confirmed", [True, False])
+def test_an_estop_pressed_on_another_rounds_page_is_recorded_under_the_round_it_stopped(
+    srv: Served, confirmed: bool
+) -> None:
+    """Round B drills on r1; the e-stop is pressed on round A's page (A created only: every
+    page has the button, and it stops the rig whatever the round). The record is B's, saying
+    where it was pressed, and B's status is the e-stop's; A is untouched."""
+    srv.ctx.hub = ReadyRig()  # type: ignore[assignment]
+    c, h = srv.as_("operator")
+    b = _running(srv)
+    a = _round(srv)
+    if not confirmed:
+        srv.ctx.hub = SilentRig({"estop"})  # type: ignore[assignment]
+    st = _state(srv, b, "DRILL")
+    srv.ctx.hub.state = lambda rig_id, max_age_s=2.0: st  # type: ignore[method-assign]
+    r = c.post(f"/api/rounds/{a}/estop", headers=h)
+    assert r.status_code == (200 if confirmed else 409), r.text
+    deadline = time.monotonic() + 10
+    while not (rows := _audits(srv, "estop")):  # written on the event worker, after the answer
+        assert time.monotonic() < deadline, "the e-stop was never audited"
+        time.sleep(0.05)
+    assert [x.round_id for x in rows] == [b], [(x.round_id, x.detail) for x in rows]
+    if confirmed:
+        assert rows[0].detail == f"pressed on round {a}'s page"
+        deadline = time.monotonic() + 10
+        while _status(srv, b) != "estop":
+            assert time.monotonic() < deadline, _status(srv, b)
+            time.sleep(0.05)
+    else:
+        assert rows[0].detail.startswith("not confirmed: rig r1")
+        assert _status(srv, b) == "running"
+    assert _status(srv, a) == "created"
+
+
 class CoastingRig(ReadyRig):
     """A rig that refuses ``refusals`` resumes first, each with ``code``, then takes it."""
 

@@ -16,7 +16,7 @@ from controller import wire
 from server.auth import COOKIE
 from server.db import AuditRow, EventRow, PlanRow
 from server.ingest import Ingest
-from tests.server_fixtures import PASSWORD, Served, login, serve
+from tests.server_fixtures import PASSWORD, Served, drilled, login, serve, stored
 
 ROOT = Path(__file__).resolve().parents[2]
 PLANS = ROOT / "plans"
@@ -300,7 +300,7 @@ def test_events_become_hole_status_and_a_report(srv: Served) -> None:
     ingest = Ingest(srv.ctx)
     rid = rnd["rig_round"]
     evs: list[wire.EventData] = [wire.RoundStarted(round=rid, holes=())]
-    for x in holes[:2]:
+    for x in reversed(holes[:2]):  # drilled in another order than the plan's
         col = (x["collar_rig_m"][0] + 0.02, x["collar_rig_m"][1], x["collar_rig_m"][2] - 0.01)
         d = (-0.02, 0.0, 0.01)
         evs += [
@@ -335,6 +335,9 @@ def test_events_become_hole_status_and_a_report(srv: Served) -> None:
     assert any(line.startswith("id,") for line in csv.text.splitlines())
     html = c.get(f"/api/rounds/{rnd['id']}/report?format=html").text
     assert "<svg" in html
+    xml = c.get(f"/api/rounds/{rnd['id']}/report?format=iredes").text
+    seq = re.findall(r"<HoleId>([^<]+)</HoleId>.*?<DrillSeq>(\d+)</DrillSeq>", xml, re.S)
+    assert seq == [(holes[1]["id"], "1"), (holes[0]["id"], "2")]  # the order drilled
     # the scanner's survey replaces the controller's estimate
     ad = (PLANS / "traelen-as-drilled.json").read_bytes()
     r = c.post(f"/api/rounds/{rnd['id']}/as-drilled", files={"file": ("ad.json", ad)}, headers=h)
@@ -367,6 +370,43 @@ def test_events_become_hole_status_and_a_report(srv: Served) -> None:
     with srv.ctx.db.session() as s:
         actions = s.scalars(select(AuditRow.action).order_by(AuditRow.id)).all()
     assert actions == ["create", "as-drilled"]
+
+
+def test_an_as_drilled_survey_is_for_a_round_that_drilled_and_none_is_lost(srv: Served) -> None:
+    """Uploaded for a round that drilled nothing (the wrong round, most likely): refused, with
+    nothing stored. Once it drilled: taken, and a second upload becomes the round's (the
+    report's) while the first stays, as it came, in ``as_drilled_uploads``."""
+    from server.db import AsDrilledRow, AuditRow, RoundRow
+
+    c, h = srv.as_("operator")
+    plan = _upload(srv, PLANS / "traelen.json")
+    rid = c.post("/api/rounds", json={"plan_id": plan["id"]}, headers=h).json()["id"]
+    first = (PLANS / "traelen-as-drilled.json").read_bytes()
+    tables = (RoundRow, AuditRow, AsDrilledRow)
+    before = stored(srv, tables)
+    r = c.post(f"/api/rounds/{rid}/as-drilled", files={"file": ("ad.json", first)}, headers=h)
+    assert r.status_code == 409, r.text
+    assert r.json()["detail"].startswith(f"ad.json: round {rid} (created) has drilled no hole")
+    assert stored(srv, tables) == before
+    drilled(srv, rid, ["1", "2"])
+    r = c.post(f"/api/rounds/{rid}/as-drilled", files={"file": ("ad.json", first)}, headers=h)
+    assert r.status_code == 200, r.text
+    doc = json.loads(first)
+    doc["holes"][0]["collar"][0] += 0.5  # a second survey of hole 1, 0.5 m off the first
+    second = json.dumps(doc).encode()
+    r = c.post(f"/api/rounds/{rid}/as-drilled", files={"file": ("again.json", second)}, headers=h)
+    assert r.status_code == 200, r.text
+    assert [u["filename"] for u in r.json()["as_drilled_uploads"]] == ["ad.json", "again.json"]
+    assert "again.json" in r.json()["as_drilled_source"]
+    with srv.ctx.db.session() as db:
+        rows = db.scalars(select(AsDrilledRow).order_by(AsDrilledRow.id)).all()
+        assert [(x.filename, x.source) for x in rows] == [
+            ("ad.json", first),
+            ("again.json", second),
+        ]
+    rep = c.get(f"/api/rounds/{rid}/report?format=json").json()
+    one = next(x for x in rep["holes"] if x["id"] == "1")
+    assert one["drilled_collar"][0] == pytest.approx(doc["holes"][0]["collar"][0])
 
 
 def test_events_are_filed_only_under_rounds_sent_to_that_rig(srv: Served) -> None:

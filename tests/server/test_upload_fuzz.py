@@ -17,11 +17,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from server.db import AuditRow, EventRow, PlanRow, RoundRow, SurveyRow
-from tests.server_fixtures import Served, serve, stored
+from server.db import AsDrilledRow, AuditRow, EventRow, PlanRow, RoundRow, SurveyRow
+from tests.server_fixtures import Served, drilled, serve, stored
 
 ROOT = Path(__file__).resolve().parents[2]
-TABLES = (PlanRow, SurveyRow, RoundRow, EventRow, AuditRow)
+TABLES = (PlanRow, SurveyRow, RoundRow, EventRow, AuditRow, AsDrilledRow)
 PLAN = json.loads((ROOT / "plans" / "traelen.json").read_text(encoding="utf-8"))
 SURVEY = json.loads((ROOT / "plans" / "traelen-survey.json").read_text(encoding="utf-8"))
 AS_DRILLED = json.loads((ROOT / "plans" / "traelen-as-drilled.json").read_text(encoding="utf-8"))
@@ -50,6 +50,7 @@ def srv(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Served]:
         raw = json.dumps(PLAN).encode()
         assert c.post("/api/plans", files={"file": ("t.json", raw)}, headers=h).status_code == 201
         assert c.post("/api/rounds", json={"plan_id": 1}, headers=h).status_code == 201
+        drilled(s, 1, ["1", "2"])  # as-drilled surveys are taken for a round that drilled
         yield s
 
 

@@ -192,6 +192,12 @@ def _journey(page, url: str, one_time: str, expect, scan: Path) -> None:  # type
     expect(page.locator("#progress-text")).to_contain_text("phase ESTOP", timeout=10_000)
     expect(page.locator("#btn-resume")).to_be_disabled()
     expect(page.locator("#btn-pause")).to_be_disabled()  # a pause lifts no stop: none offered
+    # the time left stands while the rig is stopped (it counted down on the rig's clock)
+    left = page.locator("#time-left")
+    expect(left).to_contain_text("held while the rig is stopped")
+    said = left.inner_text().split(" · finish")[0]
+    page.wait_for_timeout(2_500)
+    assert left.inner_text().split(" · finish")[0] == said
     shot(page, "5-estop")
     page.once("dialog", lambda d: d.accept())
     page.click("#btn-reset")

@@ -150,6 +150,12 @@ def test_users_the_viewers_console_the_face_view_navigation_and_the_3d_view(
             admin.click("button[type=submit]")  # the plan, its survey (the newest), rig r1
             expect(admin.locator("#round-status")).to_have_text("created")
             round_url = admin.url
+            # the holes its registration cannot hold: named, approved only if accepted
+            unheld = admin.locator("#checklist li[data-key=holdable]")
+            expect(unheld).to_contain_text("21 hole(s) the registration cannot hold")
+            expect(unheld).to_have_class("bad")
+            expect(admin.locator("#accept-unheld")).not_to_be_checked()
+            expect(admin.locator("#btn-approve")).to_be_disabled()
             face = admin.locator("#face svg.face-view")
             expect(face.locator("g.hole")).to_have_count(len(types))
             expect(face.locator("g.hole[data-fill=planned]")).to_have_count(len(types))
@@ -306,5 +312,27 @@ def test_the_hole_table_shows_each_holes_slides_as_the_rig_reported_them(tmp_pat
                     text = (f"{n}×" + (f", collared again {again}×" if again else "")) if n else ""
                     expect(cell).to_have_text(text)
                 shot(page, "slides")
+                # a viewer sees the report without the upload form, and nothing in its place
+                # (the form's place was written "null")
+                r = c.post(
+                    "/api/auth/users",
+                    json={"username": "vic", "password": "first words 123", "role": "viewer"},
+                    headers=h,
+                )
+                assert r.status_code == 201, r.text
+                api_session(url, "first words 123", username="vic")
+                vic = browser.new_page(viewport={"width": 1280, "height": 900})
+                vic.goto(url)
+                vic.fill("input[name=username]", "vic")
+                vic.fill("input[name=password]", PASSWORD)
+                vic.click("button[type=submit]")
+                expect(vic.locator("h1")).to_have_text("Rounds")
+                vic.goto(f"{url}#/rounds/{rid}")
+                expect(vic.locator("#report")).to_contain_text("mean e")
+                expect(vic.locator("#report form")).to_have_count(0)
+                said = vic.locator("#report").evaluate(
+                    "(el) => [...el.childNodes].filter((n) => n.nodeType === 3).map((n) => n.textContent)"
+                )
+                assert said == [], said
             finally:
                 browser.close()

@@ -29,7 +29,7 @@ export async function roundPage(id, session) {
 
   const act = (verb, opts = {}) => async () => {
     try {
-      rnd = await write("POST", `/api/rounds/${id}/${verb}`);
+      rnd = await write("POST", `/api/rounds/${id}/${verb}`, opts.body);
       flash(opts.done || `${verb}: done`);
     } catch (x) { flash(x.message, true); }
     draw();
@@ -97,9 +97,13 @@ export async function roundPage(id, session) {
     }
     if (hole && STARTED.includes(rnd.status) && !TERMINAL.includes(rnd.status)) {
       const now = state && typeof state.t_s === "number" ? state.t_s : hole.t_s;
-      const left = Math.max(0, hole.data.remaining_s - Math.max(0, now - hole.t_s));
+      const stop = stopped(hole.t_s, now);
+      const left = Math.max(0, hole.data.remaining_s - Math.max(0, now - hole.t_s - stop.s));
       const finish = new Date(Date.now() + left * 1000);
-      parts.push(`time remaining ${minutes(left)} · finish about ${finish.toLocaleTimeString([], { hour: "2-digit", minute: "2-digit" })}`);
+      const at = finish.toLocaleTimeString([], { hour: "2-digit", minute: "2-digit" });
+      parts.push(stop.now
+        ? `time remaining ${minutes(left)}, held while the rig is stopped · finish about ${at} if resumed now`
+        : `time remaining ${minutes(left)} · finish about ${at}`);
     }
     return parts.join(" · ");
   }
@@ -114,23 +118,49 @@ export async function roundPage(id, session) {
       : `at the check, before holes were left out or taken back: ${rnd.check_order.text}; the approval orders the holes it approves again`;
   }
 
+  // The rig's time stopped (paused, e-stop, fault, until resumed) since rig time t0, and whether
+  // it is stopped now: the holes left do not count down while nothing drills.
+  function stopped(t0, now) {
+    let s = 0, from = null;
+    for (const e of events) {
+      if (e.t_s < t0) continue;
+      if ([EV.PAUSED, EV.ESTOP, EV.FAULT].includes(e.kind)) { if (from === null) from = e.t_s; }
+      else if (e.kind === EV.RESUMED && from !== null) { s += e.t_s - from; from = null; }
+    }
+    if (from !== null) s += Math.max(0, now - from);
+    return { s, now: from !== null };
+  }
+
   function minutes(s) {
     const m = Math.floor(s / 60);
     return m ? `${m} min ${Math.round(s - 60 * m)} s` : `${Math.round(s)} s`;
   }
 
+  // Holes the registration cannot hold within tolerance: approved only if the operator ticks
+  // that they accept them (the server refuses the approval otherwise).
+  let acceptUnheld = false;
+  function acceptance(unheld, pre) {
+    if (!unheld || !pre || !canAct) return null;
+    return h("label", { class: "accept" },
+      h("input", { type: "checkbox", id: "accept-unheld", checked: acceptUnheld, onchange: (e) => { acceptUnheld = e.target.checked; draw(); } }),
+      " I accept the holes that cannot be held within their tolerance: they are drilled as planned and may lie out of it");
+  }
+
   function controls() {
     const s = rnd.status;
     const pre = !STARTED.includes(s);
+    const unheld = rnd.checklist.find((i) => i.key === "holdable" && !i.ok);
+    const approvable = rnd.checklist.every((i) => i.ok || i === unheld) && (!unheld || acceptUnheld);
     return h("section", { class: "card" }, h("h2", {}, "Approval"),
       h("ul", { class: "checklist", id: "checklist" }, rnd.checklist.map((i) => h("li", { class: i.ok ? "ok" : "bad", "data-key": i.key }, i.text))),
       rnd.approved_by ? h("p", {}, `approved by ${rnd.approved_by} at ${new Date(rnd.approved_at).toLocaleString()}`) : null,
       rnd.drill_order ? h("p", { id: "drill-order" }, `${rnd.drill_order.text}; the start sends this order`) : null,
       !rnd.drill_order && rnd.check_order ? h("p", { id: "check-order" }, checkOrder()) : null,
       rnd.move_total_s ? h("p", { class: "muted" }, `estimated boom travel ${rnd.move_total_s.toFixed(0)} s (moves only)`) : null,
+      acceptance(unheld, pre),
       canAct ? h("div", { class: "actions" },
         h("button", { id: "btn-check", disabled: !pre, onclick: act("check", { done: "checked" }) }, "Check reachability"),
-        h("button", { id: "btn-approve", disabled: !pre || !rnd.ready || s === S.APPROVED, onclick: act("approve", { done: "approved" }) }, "Approve"),
+        h("button", { id: "btn-approve", disabled: !pre || !approvable || s === S.APPROVED, onclick: act("approve", { done: "approved", body: unheld ? { accept_unheld: true } : undefined }) }, "Approve"),
         h("button", { id: "btn-start", class: "primary", disabled: s !== S.APPROVED, onclick: act("start", { done: "round started" }) }, "Start"),
         h("button", { id: "btn-pause", disabled: s !== S.RUNNING, onclick: act("pause") }, "Pause"),
         h("button", { id: "btn-reset", disabled: !STOPPED.includes(s) && !(state && LATCHED_PHASES.includes(state.phase)), onclick: async () => { if (await resetRigs([rnd.rig_id])) await refresh(); } }, "Reset e-stop"),
@@ -255,7 +285,8 @@ export async function roundPage(id, session) {
       const s = r.summary;
       const upErr = drilledInputs.err;
       const f = drilledInputs.file;
-      reportBox.replaceChildren(h("h2", {}, "Hole accuracy report"),
+      // (replaceChildren writes a null as the text "null": a viewer, who has no upload form, saw it)
+      reportBox.replaceChildren(...[h("h2", {}, "Hole accuracy report"),
         h("p", {}, `e here, and in the holes table and the face view: ${rnd.as_drilled_source ? `surveyed (${rnd.as_drilled_source})` : "rig-measured (the controller's encoders and model, not a scanner survey)"}`),
         h("p", {}, `mean e ${cm(s.mean_e)} cm (across the planned axis ${cm(s.mean_e_across)} cm: the boom's aim; the rest is where the rock stood) · max ${cm(s.max_e)} cm · ${r.holes.filter((x) => x.e !== null).length} of ${r.holes.length} holes measured`),
         h("div", { class: "actions" },
@@ -272,7 +303,7 @@ export async function roundPage(id, session) {
           if (!f.files.length) { upErr.replaceChildren(h("p", { class: "bad" }, "choose the survey's file first")); return; }
           const fd = new FormData(); fd.append("file", f.files[0]);
           try { rnd = await write("POST", `/api/rounds/${id}/as-drilled`, fd); f.value = ""; flash("as-drilled survey attached"); draw(); } catch (x) { upErr.replaceChildren(problemList(x)); }
-        } }, h("label", {}, "Scanner's as-drilled survey (JSON, CSV or IREDES DRPQual) ", f), upErr, h("button", { type: "submit" }, "Attach")) : null);
+        } }, h("label", {}, "Scanner's as-drilled survey (JSON, CSV or IREDES DRPQual) ", f), upErr, h("button", { type: "submit" }, "Attach")) : null].filter(Boolean));
     } catch (x) {
       if (mine !== reportAsked) return;
       drawn.report = null;  // fetched again at the next draw
