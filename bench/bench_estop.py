@@ -313,20 +313,29 @@ def main() -> int:
         a99, r99 = np.percentile(idle[0], 99) * 1e3, np.nanpercentile(idle[1], 99) * 1e3
         show("baseline: idle", *idle, (a99, r99))
 
-        ctx = multiprocessing.get_context("spawn")
-        if "viewers" in loads:
-            big_plan, big_round = biggest_round(c, h)
-            stop, counts = ctx.Event(), ctx.Array("i", 2)  # reads answered 200, other
-            loader = ctx.Process(
-                target=viewer_load, args=(url, big_plan, big_round, stop, counts), daemon=True
-            )
+        def under(
+            target: Any, load_args: tuple[Any, ...], n_counts: int, settle_s: float
+        ) -> tuple[tuple[list[float], list[float]], float, list[int], tuple[bool, int | None]]:
+            """``target(*load_args, stop, counts)`` in a process of its own, ``settle_s`` to get
+            under way, then ``args.n`` e-stops timed under it, then stopped: the e-stop times,
+            the seconds they took, the load's counts, and whether it ran all along."""
+            stop, counts = ctx.Event(), ctx.Array("i", n_counts)
+            loader = ctx.Process(target=target, args=(*load_args, stop, counts), daemon=True)
             loader.start()
-            time.sleep(3.0)
+            time.sleep(settle_s)
             t0 = time.monotonic()
             loaded = estops(c, h, watcher, args.n)
             took = time.monotonic() - t0
+            ran = loader.is_alive()
             stop.set()
             loader.join(30)
+            return loaded, took, [int(v) for v in counts[:]], (ran, loader.exitcode)
+
+        ctx = multiprocessing.get_context("spawn")
+        if "viewers" in loads:
+            big_plan, big_round = biggest_round(c, h)
+            # counts: reads answered 200, other
+            loaded, took, counts, _ = under(viewer_load, (url, big_plan, big_round), 2, 3.0)
             show("4 viewers of 2000 holes", *loaded, (a99, r99))
             print(f"load meanwhile: {counts[0] / took:.1f} reads/s of the plan and its round")
             if counts[1] or not counts[0]:
@@ -334,19 +343,12 @@ def main() -> int:
                 return 1
         if "logins" not in loads and "anonymous" not in loads:
             return 0
-        stop = ctx.Event()
-        counts = ctx.Array("i", 4)  # uploads; logins answered 200, refused 429, anything else
-        loader = ctx.Process(target=load, args=(url, rid, cookie, stop, counts), daemon=True)
-        loader.start()
-        time.sleep(4.0)  # its clients logged in, the flood under way
-        t0 = time.monotonic()
-        loaded = estops(c, h, watcher, args.n)
-        took = time.monotonic() - t0
-        if not loader.is_alive() or min(counts[0], counts[1] + counts[2]) == 0:
-            print(f"the load did not run (exit code {loader.exitcode}): no figure under load")
+        # counts: uploads; logins answered 200, refused 429, anything else (4 s: its clients
+        # logged in, the flood under way)
+        loaded, took, counts, (ran, code) = under(load, (url, rid, cookie), 4, 4.0)
+        if not ran or min(counts[0], counts[1] + counts[2]) == 0:
+            print(f"the load did not run (exit code {code}): no figure under load")
             return 1
-        stop.set()
-        loader.join(30)
         watcher.close()
         show("4 uploads, 20 logins, 20 w.", *loaded, (a99, r99))
         print(
@@ -358,15 +360,8 @@ def main() -> int:
             return 1
 
         watcher = RigEstops(m.group(1), data / "zenoh")
-        stop, counts = ctx.Event(), ctx.Array("i", 4)  # too large, no login, cut off, other
-        loader = ctx.Process(target=anonymous_load, args=(url, stop, counts), daemon=True)
-        loader.start()
-        time.sleep(2.0)
-        t0 = time.monotonic()
-        loaded = estops(c, h, watcher, args.n)
-        took = time.monotonic() - t0
-        stop.set()
-        loader.join(30)
+        # counts: too large, no login, cut off, other
+        loaded, took, counts, _ = under(anonymous_load, (url,), 4, 2.0)
         watcher.close()
         show("7 clients with no login", *loaded, (a99, r99))
         print(

@@ -249,11 +249,18 @@ def checklist(
     elif survey is not None:
         reg = survey.registration
         ok = reg["rms_m"] <= reg["rms_tolerance_m"]
+        unused = (
+            "; the plan is in the rig frame: the survey places none of its holes (only a face "
+            "scan in the scanner's frame)"
+            if plan_row.frame == "rig"
+            else ""
+        )
         items.append(
             Item(
                 "registration",
                 ok,
-                f"registration RMS {reg['rms_m'] * 1000:.1f} mm (tolerance {reg['rms_tolerance_m'] * 1000:.0f} mm)",
+                f"registration RMS {reg['rms_m'] * 1000:.1f} mm (tolerance {reg['rms_tolerance_m'] * 1000:.0f} mm)"
+                + unused,
             )
         )
     else:

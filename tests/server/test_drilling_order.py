@@ -201,6 +201,18 @@ def test_an_approval_the_rig_cannot_describe_itself_for_says_why_and_logs_it(
     raise AssertionError("no server")
 
 
+def _approved_order(srv: Served, plan: str) -> dict[str, Any]:
+    """``plan`` uploaded, a round of it checked and approved on the server's hub as it is:
+    the drilling order the approval fixed."""
+    c, h = srv.as_("operator")
+    r = c.post("/api/plans", files={"file": ("t.json", plan)}, headers=h)
+    rid = c.post("/api/rounds", json={"plan_id": r.json()["id"]}, headers=h).json()["id"]
+    c.post(f"/api/rounds/{rid}/check", headers=h).raise_for_status()
+    r = c.post(f"/api/rounds/{rid}/approve", headers=h)
+    assert r.status_code == 200, r.text
+    return dict(r.json()["drill_order"])
+
+
 def test_the_approval_orders_and_predicts_with_the_rigs_own_model(tmp_path: Path) -> None:
     """The approval's order and predicted round time use the model the rig describes itself
     with, and say so; a rig that cannot describe itself gets the console's model. Here the
@@ -209,7 +221,6 @@ def test_the_approval_orders_and_predicts_with_the_rigs_own_model(tmp_path: Path
     plan = (ROOT / "plans" / "traelen.json").read_text()
     srv: Served
     for srv in serve(tmp_path / "d"):
-        c, h = srv.as_("operator")
         drawing = srv.ctx.rig
         slow = drawing.model_copy(
             update={
@@ -223,12 +234,7 @@ def test_the_approval_orders_and_predicts_with_the_rigs_own_model(tmp_path: Path
         orders = {}
         for name, rig in (("console", ReadyRig()), ("own", DescribingRig(slow))):
             srv.ctx.hub = rig  # type: ignore[assignment]
-            r = c.post("/api/plans", files={"file": ("t.json", plan)}, headers=h)
-            rid = c.post("/api/rounds", json={"plan_id": r.json()["id"]}, headers=h).json()["id"]
-            c.post(f"/api/rounds/{rid}/check", headers=h).raise_for_status()
-            r = c.post(f"/api/rounds/{rid}/approve", headers=h)
-            assert r.status_code == 200, r.text
-            orders[name] = r.json()["drill_order"]
+            orders[name] = _approved_order(srv, plan)
         assert orders["console"]["model"].startswith("the console's model")
         assert orders["own"]["model"] == "the rig's own model"
         depth_m = sum(
@@ -251,17 +257,11 @@ def test_a_rig_in_the_papers_mode_is_ordered_and_predicted_as_it_drills(tmp_path
     plan = (ROOT / "plans" / "traelen.json").read_text()
     srv: Served
     for srv in serve(tmp_path / "d"):
-        c, h = srv.as_("operator")
         rig = srv.ctx.rig
         orders = {}
         for paper in (False, True):
             srv.ctx.hub = DescribingRig(rig, paper_faithful=paper)  # type: ignore[assignment]
-            r = c.post("/api/plans", files={"file": ("t.json", plan)}, headers=h)
-            rid = c.post("/api/rounds", json={"plan_id": r.json()["id"]}, headers=h).json()["id"]
-            c.post(f"/api/rounds/{rid}/check", headers=h).raise_for_status()
-            r = c.post(f"/api/rounds/{rid}/approve", headers=h)
-            assert r.status_code == 200, r.text
-            orders[paper] = r.json()["drill_order"]
+            orders[paper] = _approved_order(srv, plan)
         assert orders[False]["model"] == "the rig's own model"
         assert orders[True]["model"] == "the rig's own model, the paper's Algorithm 1"
         holes = {x["id"]: x for x in json.loads(plan)["holes"]}

@@ -253,6 +253,32 @@ def test_a_survey_registers_or_is_refused_with_every_reason(srv: Served) -> None
 
 
 # ----- rounds without a rig -----------------------------------------------------------------
+def test_a_survey_given_to_a_rig_frame_plans_round_says_it_places_no_hole(srv: Served) -> None:
+    """The README's round pastes Trælen's survey for Trælen's rig-frame plan: taken (a face
+    scan in the scanner's frame needs it), and the checklist says the survey moves no hole,
+    where it said only the registration's RMS, as if the plan stood on it."""
+    c, h = srv.as_("operator")
+    plan = _upload(srv, PLANS / "traelen.json")
+    survey = (PLANS / "traelen-survey.json").read_bytes()
+    sid = c.post(
+        "/api/surveys", content=survey, headers=h | {"content-type": "application/json"}
+    ).json()["id"]
+    rnd = c.post("/api/rounds", json={"plan_id": plan["id"], "survey_id": sid}, headers=h).json()
+    (item,) = [i for i in rnd["checklist"] if i["key"] == "registration"]
+    assert item["text"].startswith("registration RMS ") and item["text"].endswith(
+        "; the plan is in the rig frame: the survey places none of its holes (only a face scan "
+        "in the scanner's frame)"
+    ), item
+    site = _upload(srv, PLANS / "face-demo.json")
+    demo = (PLANS / "face-demo-survey.json").read_bytes()
+    sid = c.post(
+        "/api/surveys", content=demo, headers=h | {"content-type": "application/json"}
+    ).json()["id"]
+    rnd = c.post("/api/rounds", json={"plan_id": site["id"], "survey_id": sid}, headers=h).json()
+    (item,) = [i for i in rnd["checklist"] if i["key"] == "registration"]
+    assert "rig frame" not in item["text"], item
+
+
 def test_a_round_is_not_approvable_until_its_checklist_passes(srv: Served) -> None:
     c, h = srv.as_("operator")
     site = _upload(srv, PLANS / "face-demo.json")

@@ -125,6 +125,8 @@ def _journey(page, url: str, one_time: str, expect, scan: Path) -> None:  # type
     # the drilling order and its boom move time, before the approval fixes it
     expect(page.locator("#check-order")).to_contain_text("drilling order (least move time")
     expect(page.locator("#check-order")).to_contain_text("the approval fixes this order")
+    # the check's own boom move time says which order it is in (it read as the round's)
+    expect(page.locator("#check-travel")).to_contain_text("in the plan's order")
     for hole in ("3", "4", "5", "6", "7"):
         page.locator(f"#holes tr[data-hole='{hole}'] input[type=checkbox]").check()
         expect(page.locator(f"#holes tr[data-hole='{hole}'] td").nth(4)).to_have_text("excluded")

@@ -156,7 +156,7 @@ export async function roundPage(id, session) {
       rnd.approved_by ? h("p", {}, `approved by ${rnd.approved_by} at ${new Date(rnd.approved_at).toLocaleString()}`) : null,
       rnd.drill_order ? h("p", { id: "drill-order" }, `${rnd.drill_order.text}; the start sends this order`) : null,
       !rnd.drill_order && rnd.check_order ? h("p", { id: "check-order" }, checkOrder()) : null,
-      rnd.move_total_s ? h("p", { class: "muted" }, `estimated boom travel ${rnd.move_total_s.toFixed(0)} s (moves only)`) : null,
+      rnd.move_total_s ? h("p", { class: "muted", id: "check-travel" }, `at the check, by the rig: boom moves ${rnd.move_total_s.toFixed(0)} s in the plan's order from the parked boom (moves only; the holes table's move column), not the drilling order's`) : null,
       acceptance(unheld, pre),
       canAct ? h("div", { class: "actions" },
         h("button", { id: "btn-check", disabled: !pre, onclick: act("check", { done: "checked" }) }, "Check reachability"),
