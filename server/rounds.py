@@ -21,11 +21,12 @@ from datetime import datetime
 from enum import StrEnum
 from typing import Any
 
+import numpy as np
 from sqlalchemy import select
 from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import Session
 
-from controller.errors import JumboError
+from controller.errors import JumboError, Problem
 from controller.plans import Plan
 from controller.plans.asdrilled import AsDrilled, validate_as_drilled
 from controller.plans.model import validate_plan_data
@@ -123,6 +124,25 @@ def plan_in_rig(rig: RigModel, plan_row: PlanRow, survey: SurveyRow | None) -> P
     """The plan's holes in the rig frame: as they are for a rig-frame plan, through the survey's
     ``T_rig_plan`` for a plan-frame (site) plan."""
     return placed(rig, plan_row, survey)[0]
+
+
+PLACED_LIMIT_M = 100.0
+"""A site plan's hole placed by a survey farther than this from the rig is not in front of it
+(a boom reaches ~12 m; the face stands within ~20 m): the survey is of another site."""
+
+
+def placed_far(plan: Plan, plan_row: PlanRow, survey: SurveyRow) -> str | None:
+    """Why ``survey`` cannot be the one of ``plan``'s site (its holes, placed by it, lie beyond
+    :data:`PLACED_LIMIT_M` from the rig), or ``None``. The check would blame the boom's reach."""
+    far = np.linalg.norm(plan.collars_m(), axis=1)
+    if not len(far) or float(far.max()) <= PLACED_LIMIT_M:
+        return None
+    worst = plan.holes[int(np.argmax(far))].id
+    return (
+        f"survey {survey.id} places plan {plan_row.id}'s holes up to {float(far.max()):.0f} m "
+        f"from the rig (hole {worst}; within {PLACED_LIMIT_M:.0f} m expected): its plan targets "
+        "are of another site than this plan's"
+    )
 
 
 def placed(
@@ -396,16 +416,50 @@ def store_event(db: Session, ev_round: int | None, ev: Any) -> EventRow | None:
     return row
 
 
-def drilled_any(db: Session, round_id: int) -> bool:
-    """Whether the rig has said it drilled a hole of the round (a ``hole_drilled`` event)."""
-    return (
-        db.scalar(
-            select(EventRow.id)
-            .where(EventRow.round_id == round_id, EventRow.kind == EventKind.HOLE_DRILLED)
-            .limit(1)
+def drilled_ids(db: Session, round_id: int) -> set[str]:
+    """The holes the rig has said it drilled in the round (its ``hole_drilled`` events)."""
+    return {
+        str(d.get("hole"))
+        for d in db.scalars(
+            select(EventRow.data).where(
+                EventRow.round_id == round_id, EventRow.kind == EventKind.HOLE_DRILLED
+            )
         )
-        is not None
-    )
+    }
+
+
+MAX_SURVEYED_E_M = 1.0
+"""A surveyed collar this far from its planned one is not this hole's (the paper's worst,
+Table 4: 0.30 m): the survey is of another plan or frame, or in other units."""
+
+
+def survey_problems(report: Report) -> list[Problem]:
+    """What in an as-drilled survey of a round's plan cannot be its: a collar more than
+    :data:`MAX_SURVEYED_E_M` from its plan's, a toe behind its collar (the hole's axis more
+    than 90° from the plan's)."""
+    out = []
+    for h in report.holes:
+        if h.e is None:
+            continue
+        if h.e > MAX_SURVEYED_E_M:
+            out.append(
+                Problem(
+                    h.id,
+                    "collar",
+                    f"{h.e:.2f} m from its planned collar; at most {MAX_SURVEYED_E_M:g} m expected "
+                    "(is the survey of this plan, in its frame, in metres?)",
+                )
+            )
+        elif h.angle_deviation_deg is not None and h.angle_deviation_deg > 90.0:
+            out.append(
+                Problem(
+                    h.id,
+                    "toe",
+                    f"the drilled hole points {h.angle_deviation_deg:.0f}° from its planned axis: "
+                    "the toe is behind the collar",
+                )
+            )
+    return out
 
 
 def controller_as_drilled(db: Session, rnd: RoundRow) -> AsDrilled | None:
@@ -451,9 +505,22 @@ def surveyed(db: Session, rig: RigModel, rnd: RoundRow, drilled: AsDrilled | Non
     return build_report(_rig_plan(db, rig, rnd), drilled)
 
 
+def drilled_part(doc: AsDrilled, drilled: set[str], plan_ids: set[str]) -> AsDrilled:
+    """A survey as the round's report takes it: of the plan's holes, those the round drilled
+    (a scanner surveys the whole face: holes left out, or not reached, are not the round's);
+    holes not in the plan stay, and the report lists them as unplanned."""
+    kept = tuple(h for h in doc.holes if h.id in drilled or h.id not in plan_ids)
+    return doc.model_copy(update={"holes": kept})
+
+
 def report_for(db: Session, rig: RigModel, rnd: RoundRow) -> tuple[Report, str] | None:
+    """The round's accuracy report: of the holes the round drilled, from the scanner's survey
+    if one was uploaded, else from the controller's own estimate."""
     if rnd.as_drilled is not None:
-        report, source = surveyed(db, rig, rnd), rnd.as_drilled_source or "survey"
+        doc = validate_as_drilled(rnd.as_drilled, f"round {rnd.id} as-drilled survey")
+        plan_ids = {h.id for h in _rig_plan(db, rig, rnd).holes}
+        doc = drilled_part(doc, drilled_ids(db, rnd.id), plan_ids)
+        report, source = surveyed(db, rig, rnd, doc), rnd.as_drilled_source or "survey"
     else:
         got = controller_as_drilled(db, rnd)
         if got is None:

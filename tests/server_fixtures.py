@@ -6,6 +6,7 @@ import re
 import signal
 import subprocess
 import threading
+import uuid
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -229,7 +230,7 @@ def drilled(srv: Served, round_id: int, hole_ids: list[str]) -> None:
             wire.HoleDrilled(hole=hid, depth_m=5.0, collar_rig_m=collar, toe_rig_m=toe),
         ]  # fmt: skip
     ingest = Ingest(srv.ctx)
-    boot = f"drilled-{round_id}"
+    boot = uuid.uuid4().hex[:12]  # (each call a boot of its own: its events are new ones)
     for seq, data in enumerate(evs, start=1):
         ingest.on_event(
             wire.Event(

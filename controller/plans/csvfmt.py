@@ -124,6 +124,9 @@ def unit_problem(header: str, column: str, unit: str | None) -> str | None:
     """Why a header's unit in brackets is not the one its ``column`` is read in (``unit``;
     ``None``: a column of no unit, an id or a type), or ``None``. A ``Diameter [m]`` column
     read as millimetres would make a 45 mm bit 0.045 mm: refused, not guessed."""
+    given_units = _UNIT_SUFFIX.findall(header.lower())
+    if len(given_units) > 1:
+        return f"header {header.strip()!r} gives {len(given_units)} units; one expected"
     found = _UNIT_SUFFIX.search(header.lower())
     if found is None or found.group(1) == unit:
         return None
@@ -154,6 +157,10 @@ def decode_text(raw: bytes | str, source: str) -> str:
 META_KEYS = ("name", "frame", "units", "unit")
 """The ``# key: value`` lines a plan or an as-drilled survey is read with."""
 
+_UNITS_KEY = re.compile(r"\bunit|\buom\b")
+"""A ``# key:`` that gives a unit (``units``, ``length unit``, ``unit(s)``, ``coordinate
+units``, ``uom``): its value must be metres."""
+
 METRES = frozenset({"m", "metre", "metres", "meter", "meters"})
 """The ``# units:`` the readers take: coordinates are read in metres, whatever a line says."""
 
@@ -180,9 +187,9 @@ def split_meta(text: str, source: str = "<csv>") -> tuple[dict[str, str], list[s
                 )
             meta[key] = value.strip()
         i += 1
-    for key in ("units", "unit"):
-        if key in meta and meta[key].lower() not in METRES:
-            why = f"{meta[key]!r}: coordinates are read in metres (m); convert the file to metres"
+    for key, value in meta.items():
+        if _UNITS_KEY.search(key) and value.lower() not in METRES:
+            why = f"{value!r}: coordinates are read in metres (m); convert the file to metres"
             raise PlanError(source, [Problem(None, f"# {key}", why)])
     return meta, lines[i:]
 

@@ -19,6 +19,7 @@ Parsing uses defusedxml: DTDs, entities and external references are refused.
 from __future__ import annotations
 
 import re
+import unicodedata
 import xml.etree.ElementTree as ET
 import zlib
 from datetime import UTC, datetime
@@ -259,21 +260,32 @@ def _now() -> str:
     return datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%S")
 
 
-_RIG_WORD = re.compile(r"\brig\b", re.IGNORECASE)
+_WORDS = re.compile(r"[A-Z]+(?![a-z])|[A-Z]?[a-z]+|[0-9]+")
+"""A name's words: split at anything not a letter or digit, at digits, and at camel case."""
+_RIG_WORDS = frozenset({"rig", "rigframe", "rigcs", "rigcoords", "rigcoordinates", "rigsystem"})
+
+
+def _names_the_rig(name: str) -> bool:
+    """Whether a coordinate system's name has the rig in it as a word (``rig_frame``,
+    ``RigFrame``, ``RIG1``, ``drill rig``, ``rigframe``), not inside another (``Origin``)."""
+    return any(w.lower() in _RIG_WORDS for w in _WORDS.findall(name))
 
 
 def frame_of(cs: ET.Element | None) -> tuple[str, Problem | None]:
-    """Our frame from ``Coordsystem/IR:CoordSysName``: ``rig``, in any case, is the rig's frame;
-    a site's own name (``SWEREF99 TM``), or none, a site frame (``plan``). A name that has the
-    word rig in it but is not it (``rig frame``, ``RIG 2``) is a problem: which was meant is
-    not known, and a rig-frame plan read as a site's would be moved by the registration."""
+    """Our frame from ``Coordsystem/IR:CoordSysName`` (read as NFKC: full-width letters are
+    letters): ``rig``, in any case, is the rig's frame; a site's own name (``SWEREF99 TM``), or
+    none, a site frame (``plan``). A name that has the rig in it but is not it (``rig frame``,
+    ``RIG2``, ``drill_rig``) is a problem: which was meant is not known, and a rig-frame plan
+    read as a site's would be moved by the registration."""
     try:
         name = text_of(cs, "CoordSysName")
     except ElementError as exc:
         return "plan", exc.problem()
+    if name is not None:
+        name = unicodedata.normalize("NFKC", name).strip()
     if name is not None and name.lower() == "rig":
         return "rig", None
-    if name is not None and _RIG_WORD.search(name):
+    if name is not None and _names_the_rig(name):
         why = f"{name!r}: 'rig' (the rig's frame) or a site frame's own name expected"
         return "plan", Problem(None, "Coordsystem/CoordSysName", why)
     return "plan", None

@@ -7,6 +7,7 @@ from __future__ import annotations
 from typing import Literal
 
 from fastapi import APIRouter, HTTPException, Request, Response
+from fastapi.concurrency import run_in_threadpool
 from pydantic import BaseModel, Field, StrictBool
 from sqlalchemy import select
 from sqlalchemy.orm import Session
@@ -88,15 +89,49 @@ def _set_cookie(response: Response, token: str, secure: bool, ttl_s: int) -> Non
     )
 
 
-def _check_login(ctx: AppContext, username: str, password: str) -> tuple[Me, str] | None:
+def _check_login(ctx: AppContext, username: str, password: str) -> tuple[Me, str, str] | None:
     """On a worker thread: the password check (argon2, bounded by ``auth.HASH_SLOTS``) and, if
-    it holds, a new session. Returns its ``Me`` and cookie token."""
+    it holds, a new session. Returns its ``Me``, its cookie token and the password's mark (the
+    device cookie's binding)."""
     with ctx.db.session() as db:
         user = auth.authenticate(db, username, password)
         if user is None:
             return None
         new = auth.open_session(db, ctx.settings.secret_key, user)
-        return _me(user, new.csrf), new.token
+        return _me(user, new.csrf), new.token, devicecookie.password_mark(user.password_hash)
+
+
+def _password_mark(ctx: AppContext, username: str) -> str | None:
+    """On a worker thread: the user's password mark (:mod:`server.devicecookie`), or ``None``
+    for no such user or a disabled one. A read only, and only for a well-formed device cookie."""
+    with ctx.db.session() as db:
+        user = db.scalar(select(User).where(User.username == username))
+        return (
+            None
+            if user is None or user.disabled
+            else devicecookie.password_mark(user.password_hash)
+        )
+
+
+async def _device(ctx: AppContext, request: Request, username: str) -> str | None:
+    """The nonce of the browser's device cookie for ``username``, if it holds."""
+    value = request.cookies.get(devicecookie.cookie_name(username), "")
+    if not devicecookie.well_formed(value, username):
+        return None
+    mark = await run_in_threadpool(_password_mark, ctx, username)
+    return devicecookie.device_of(ctx.settings.secret_key, value, username, mark)
+
+
+def _set_device_cookie(response: Response, ctx: AppContext, username: str, mark: str) -> None:
+    response.set_cookie(
+        devicecookie.cookie_name(username),
+        devicecookie.issue(ctx.settings.secret_key, username, mark),
+        httponly=True,
+        samesite="strict",
+        secure=ctx.settings.secure_cookies,
+        max_age=devicecookie.DEVICE_TTL_S,
+        path=devicecookie.DEVICE_PATH,
+    )
 
 
 def _me(user: User, csrf: str) -> Me:
@@ -112,12 +147,9 @@ def _me(user: User, csrf: str) -> Me:
 async def login(body: LoginIn, request: Request, response: Response, ctx: CtxDep) -> Me:
     """Async, so a burst of logins waits here for the ``login`` lane (:mod:`server.lanes`), not
     in the thread pool every other request needs. Throttled (:mod:`server.throttle`) by the
-    browser's device cookie for this user if it shows one, else by user, address and address;
+    browser's device cookie for this user if it shows one, else by user and address, and by address;
     a login that holds gives the browser a new device cookie for its user."""
-    secret = ctx.settings.secret_key
-    device = devicecookie.device_of(
-        secret, request.cookies.get(devicecookie.DEVICE_COOKIE, ""), body.username
-    )
+    device = await _device(ctx, request, body.username)
     keys = login_keys(body.username, request.client.host if request.client else "?", device)
     wait = ctx.throttle.attempt(keys)  # counted now: parallel guesses cannot all get through
     if wait > 0:
@@ -130,17 +162,9 @@ async def login(body: LoginIn, request: Request, response: Response, ctx: CtxDep
     if got is None:
         raise HTTPException(401, "wrong user name or password")  # the attempt stays counted
     ctx.throttle.succeeded(keys)
-    me, token = got
+    me, token, mark = got
     _set_cookie(response, token, ctx.settings.secure_cookies, ctx.settings.session_ttl_s)
-    response.set_cookie(
-        devicecookie.DEVICE_COOKIE,
-        devicecookie.issue(secret, body.username),
-        httponly=True,
-        samesite="strict",
-        secure=ctx.settings.secure_cookies,
-        max_age=devicecookie.DEVICE_TTL_S,
-        path=devicecookie.DEVICE_PATH,
-    )
+    _set_device_cookie(response, ctx, me.username, mark)
     return me
 
 
@@ -183,6 +207,8 @@ def change_password(
         ctx.live.end_sessions(set(ended))
     new = auth.open_session(db, ctx.settings.secret_key, user)
     _set_cookie(response, new.token, ctx.settings.secure_cookies, ctx.settings.session_ttl_s)
+    # the old password's device cookies hold no more: this browser's, for the new one
+    _set_device_cookie(response, ctx, user.username, devicecookie.password_mark(new_hash))
     return _me(user, new.csrf)
 
 

@@ -23,10 +23,11 @@ from server.download import attachment, upload_name
 from server.rounds import RoundStatus as S
 from server.rounds import (
     audit,
-    drilled_any,
+    drilled_ids,
     plan_in_rig,
     registration_of,
     report_for,
+    survey_problems,
     surveyed,
 )
 from server.strictjson import StrictJsonRoute
@@ -123,7 +124,9 @@ def upload_as_drilled(
     """The scanner's as-drilled survey of the round (JSON, CSV or IREDES DRPQual, rig frame);
     the report uses it instead of the controller's own estimate. Kept as it came (table
     ``as_drilled_uploads``): a later upload becomes the round's, the earlier stays. Refused
-    (409) for a round that has drilled no hole. (On a worker thread.)"""
+    (409) for a round that has drilled no hole, and (422, naming each) with a collar over 1 m
+    from its plan's or a toe behind its collar (:func:`~server.rounds.survey_problems`); the
+    report takes of it the holes the round drilled. (On a worker thread.)"""
     rnd = round_row(db, round_id)
     raw = file.file.read(MAX_FILE_BYTES + 1)
     name = upload_name(file.filename, "as-drilled")
@@ -131,18 +134,21 @@ def upload_as_drilled(
         raise HTTPException(413, f"{name}: larger than {MAX_FILE_BYTES // (1024 * 1024)} MiB")
     try:
         doc = offload.run(offload.as_drilled_upload, raw, name, source=name)  # in a worker process
-        surveyed(db, ctx.rig, rnd, doc)  # comparable with the round's plan (its frame), or 422
+        report = surveyed(db, ctx.rig, rnd, doc)  # comparable with the round's plan, or 422
     except InputError as exc:
         return problems_response(exc)
     except JumboError as exc:
         raise HTTPException(422, f"{name}: {exc}") from None
     rnd = round_row(db, round_id, change=True)  # as it is now: the parse took a while
-    if not drilled_any(db, rnd.id):
+    if not drilled_ids(db, rnd.id):
         raise HTTPException(
             409,
             f"{name}: round {rnd.id} ({rnd.status}) has drilled no hole yet: an as-drilled "
             "survey measures the holes a round drilled; is it this round's?",
         )
+    wrong = survey_problems(report)
+    if wrong:
+        return problems_response(InputError(name, wrong))
     kept = doc.model_dump(mode="json", exclude_none=True)
     digest = hashlib.sha256(raw).hexdigest()
     db.add(

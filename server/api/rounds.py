@@ -77,6 +77,7 @@ from server.rounds import (
     latest_face_scan,
     pinned_digest,
     placed,
+    placed_far,
     plan_in_rig,
     record_estop,
     round_of_controller_id,
@@ -431,9 +432,12 @@ def create_round(body: RoundIn, caller: Operator, db: DbDep, ctx: CtxDep) -> Rou
     if body.survey_id is not None and survey is None:
         raise HTTPException(422, f"no survey {body.survey_id}")
     try:
-        plan_in_rig(ctx.rig, plan_row, survey)
+        in_rig = plan_in_rig(ctx.rig, plan_row, survey)
     except (ConflictError, JumboError) as exc:
         raise HTTPException(422, str(exc)) from None
+    far = placed_far(in_rig, plan_row, survey) if survey and plan_row.frame == "plan" else None
+    if far is not None:
+        raise HTTPException(422, far)
     rnd = RoundRow(
         plan_id=plan_row.id,
         survey_id=survey.id if survey else None,

@@ -599,8 +599,8 @@ def test_an_as_drilled_csv_writes_its_decimals_with_one_mark() -> None:
 
 @pytest.mark.parametrize(
     ("name", "frame"),
-    [("rig", "rig"), ("Rig", "rig"), ("RIG", "rig"), (" rig ", "rig"), ("SWEREF99 TM", "plan"),
-     ("Trigonometric", "plan"), (None, "plan")],
+    [("rig", "rig"), ("Rig", "rig"), ("RIG", "rig"), (" rig ", "rig"), ("\uff52\uff49\uff47", "rig"),
+     ("SWEREF99 TM", "plan"), ("Trigonometric", "plan"), ("Local origin", "plan"), (None, "plan")],
 )  # fmt: skip
 def test_iredes_coordsysname_rig_in_any_case_is_the_rigs_frame(
     name: str | None, frame: str
@@ -619,7 +619,10 @@ def test_iredes_coordsysname_rig_in_any_case_is_the_rigs_frame(
     assert parse_as_drilled_iredes(raw, "d").frame == frame
 
 
-@pytest.mark.parametrize("name", ["rig frame", "RIG 2", "the rig"])
+@pytest.mark.parametrize(
+    "name",
+    ["rig frame", "RIG 2", "the rig", "rig_frame", "RigFrame", "rigframe", "RIG1", "drill_rig"],
+)
 def test_iredes_coordsysname_that_only_mentions_the_rig_is_refused_naming_it(name: str) -> None:
     from controller.plans.asdrilled import dump_as_drilled, load_as_drilled, parse_as_drilled_iredes
 
@@ -653,6 +656,15 @@ def test_a_csv_in_other_units_than_metres_is_refused_naming_the_line(units: str)
         assert parse_plan_csv(f"# units: {metres}\n{HEAD}\na,1,0,2,5,0,2\n").holes[0].id == "a"
     with pytest.raises(PlanError, match="given twice"):
         parse_plan_csv(f"# units: m\n# units: ft\n{HEAD}\na,1,0,2,5,0,2\n")
+    for key in ("length unit", "unit(s)", "uom", "unit of measure", "coordinate units"):
+        [p] = _problems(parse_plan_csv, f"# {key}: ft\n{HEAD}\na,1,0,2,5,0,2\n")
+        assert p.startswith(f"# {key}: 'ft': coordinates are read in metres"), p
+    assert parse_plan_csv(f"# community: Kiruna\n{HEAD}\na,1,0,2,5,0,2\n").holes[0].id == "a"
+
+
+def test_a_header_that_gives_two_units_is_refused() -> None:
+    [p] = _problems(parse_plan_csv, "id,x1 [m] [mm],y1,z1,x2,y2,z2\na,1,0,2,5,0,2\n")
+    assert p == "column 2: header 'x1 [m] [mm]' gives 2 units; one expected", p
 
 
 def test_a_length_or_depth_column_that_contradicts_the_collar_and_toe_is_refused() -> None:

@@ -403,64 +403,112 @@ def test_login_backs_off_per_user_and_address_and_never_locks_the_user_out(srv: 
         assert r.status_code == 200
 
 
+def _spray(client: Any, n: int = 22) -> list[int]:
+    """Made-up names guessed from the client's address: the address's back-off (20 free)."""
+    return [
+        client.post("/api/auth/login", json={"username": f"nobody{i}", "password": "x"}).status_code
+        for i in range(n)
+    ]
+
+
 def test_a_browser_that_logged_in_before_is_not_kept_out_by_a_guesser_at_its_address(
     srv: Served,
 ) -> None:
     """A guesser spraying made-up names from a shared address (a control room's PC, a NAT)
     puts the address in back-off; a browser without a device cookie is refused there even with
-    the right password, but adam's browser, which logged in from there before, gets in. Its
-    device cookie is adam's alone, is refused forged or as vera's, and its own guesses back
-    off too."""
+    the right password, but the shared browser where adam and vera logged in before gets both
+    in (one cookie per user). A device cookie is its user's alone, is refused forged or as
+    another's, and its own guesses back off too."""
     from fastapi.testclient import TestClient
 
-    from server.devicecookie import DEVICE_COOKIE
+    from server.devicecookie import cookie_name
     from server.throttle import LoginThrottle
 
     srv.ctx.throttle = LoginThrottle(base_s=30.0)
     shared = ("203.0.113.9", 4000)
     login = "/api/auth/login"
-    with TestClient(srv.app, client=shared) as adam, TestClient(srv.app, client=shared) as other:
-        r = adam.post(login, json={"username": "adam", "password": PASSWORD})
-        assert r.status_code == 200 and adam.cookies.get(DEVICE_COOKIE)
-        device = adam.cookies.get(DEVICE_COOKIE)
-        (sent,) = [c for c in r.headers.get_list("set-cookie") if c.startswith(DEVICE_COOKIE)]
-        assert f"path={login}" in sent.lower() and "httponly" in sent.lower(), sent
-        codes = [
-            other.post(login, json={"username": f"nobody{i}", "password": "x"}).status_code
-            for i in range(22)
+    with TestClient(srv.app, client=shared) as pc, TestClient(srv.app, client=shared) as other:
+        for user in ("adam", "vera"):
+            r = pc.post(login, json={"username": user, "password": PASSWORD})
+            assert r.status_code == 200 and pc.cookies.get(cookie_name(user)), r.headers
+        (sent,) = [
+            c for c in r.headers.get_list("set-cookie") if c.startswith("jumbo_device_vera=")
         ]
+        assert f"path={login}" in sent.lower() and "httponly" in sent.lower(), sent
+        device = pc.cookies.get(cookie_name("adam"))
+        assert device is not None
+        codes = _spray(other)
         assert codes[:20] == [401] * 20 and codes[20:] == [429, 429], codes
         r = other.post(login, json={"username": "adam", "password": PASSWORD})
         assert r.status_code == 429, "no device cookie: throttled by its address"
-        r = adam.post(login, json={"username": "adam", "password": PASSWORD})
-        assert r.status_code == 200, r.text
+        for user in ("adam", "vera"):
+            r = pc.post(login, json={"username": user, "password": PASSWORD})
+            assert r.status_code == 200, (user, r.text)
         for forged in (device[:-2] + "00", device.replace(".", "x", 1), "", "a.b.c.d"):
-            other.cookies.set(DEVICE_COOKIE, forged)
+            other.cookies.set(cookie_name("adam"), forged)
             r = other.post(login, json={"username": "adam", "password": PASSWORD})
             assert r.status_code == 429, forged
-        other.cookies.set(DEVICE_COOKIE, adam.cookies.get(DEVICE_COOKIE))
-        r = other.post(login, json={"username": "vera", "password": PASSWORD})
-        assert r.status_code == 429, "adam's device cookie says nothing for vera"
+        other.cookies.clear()
+        other.cookies.set(cookie_name("olga"), pc.cookies.get(cookie_name("adam")))
+        r = other.post(login, json={"username": "olga", "password": PASSWORD})
+        assert r.status_code == 429, "adam's device cookie says nothing for olga"
         codes = [
-            adam.post(login, json={"username": "Adam", "password": f"guess {i}"}).status_code
+            pc.post(login, json={"username": "adam", "password": f"guess {i}"}).status_code
             for i in range(5)
         ]
         assert codes[:3] == [401] * 3 and codes[3:] == [429, 429], codes
 
 
-def test_a_device_cookie_holds_for_its_user_and_its_time_only() -> None:
-    from server.devicecookie import DEVICE_TTL_S, device_of, issue
+def test_a_device_cookie_ends_with_the_password_it_was_earned_with(tmp_path: Path) -> None:
+    """A device cookie harvested while someone knew olga's password counts for nothing once
+    she has changed it (or an admin reset it, or disabled her): it is bound to the password's
+    hash. Her own browser gets a new one with the change."""
+    from fastapi.testclient import TestClient
 
-    v = issue("s3cret", "Adam", now_s=1_000_000.0)
-    assert device_of("s3cret", v, "adam", now_s=1_000_001.0)
-    assert device_of("s3cret", v, "ADAM", now_s=1_000_000.0 + DEVICE_TTL_S)
-    assert device_of("s3cret", v, "adam", now_s=1_000_001.0 + DEVICE_TTL_S) is None
-    assert device_of("s3cret", v, "adam", now_s=999_999.0) is None  # issued in the future
-    assert device_of("other", v, "adam", now_s=1_000_001.0) is None
-    assert device_of("s3cret", v, "vera", now_s=1_000_001.0) is None
+    from server.devicecookie import cookie_name
+    from server.throttle import LoginThrottle
+
+    name, login = cookie_name("olga"), "/api/auth/login"
+    for s in serve(tmp_path / "d"):
+        s.ctx.throttle = LoginThrottle(base_s=30.0)
+        at = ("203.0.113.10", 4000)
+        with TestClient(s.app, client=at) as olga, TestClient(s.app, client=at) as thief:
+            r = olga.post(login, json={"username": "olga", "password": PASSWORD})
+            assert r.status_code == 200
+            harvested = olga.cookies.get(name)
+            new = PASSWORD + " and more"
+            r = olga.post(
+                "/api/auth/password",
+                json={"old_password": PASSWORD, "new_password": new},
+                headers={"X-CSRF-Token": r.json()["csrf_token"]},
+            )
+            assert r.status_code == 200, r.text
+            assert olga.cookies.get(name) not in (None, harvested)
+            assert _spray(thief)[20:] == [429, 429]
+            thief.cookies.set(name, harvested)
+            r = thief.post(login, json={"username": "olga", "password": "a guess"})
+            assert r.status_code == 429, "the old password's device cookie still counted"
+            r = olga.post(login, json={"username": "olga", "password": new})
+            assert r.status_code == 200, r.text
+
+
+def test_a_device_cookie_holds_for_its_user_its_password_and_its_time_only() -> None:
+    from server.devicecookie import DEVICE_TTL_S, device_of, issue, password_mark
+
+    mark = password_mark("$argon2id$...one")
+    v = issue("s3cret", "Adam", mark, now_s=1_000_000.0)
+    assert device_of("s3cret", v, "adam", mark, now_s=1_000_001.0)
+    assert device_of("s3cret", v, "ADAM", mark, now_s=1_000_000.0 + DEVICE_TTL_S)
+    assert device_of("s3cret", v, "adam", mark, now_s=1_000_001.0 + DEVICE_TTL_S) is None
+    assert device_of("s3cret", v, "adam", mark, now_s=999_999.0) is None  # issued in the future
+    assert device_of("other", v, "adam", mark, now_s=1_000_001.0) is None
+    assert device_of("s3cret", v, "vera", mark, now_s=1_000_001.0) is None
+    other = password_mark("$argon2id$...two")
+    assert device_of("s3cret", v, "adam", other, now_s=1_000_001.0) is None  # password changed
+    assert device_of("s3cret", v, "adam", None, now_s=1_000_001.0) is None  # no user, disabled
     name, nonce, issued, mac = v.split(".")
-    assert device_of("s3cret", f"{name}.{nonce}.{int(issued) + 1}.{mac}", "adam") is None
-    assert device_of("s3cret", f"{name}.{nonce}.+{issued}.{mac}", "adam") is None
+    assert device_of("s3cret", f"{name}.{nonce}.{int(issued) + 1}.{mac}", "adam", mark) is None
+    assert device_of("s3cret", f"{name}.{nonce}.+{issued}.{mac}", "adam", mark) is None
 
 
 def test_throttle_backoff_doubles_to_its_cap_and_the_window_forgets() -> None:

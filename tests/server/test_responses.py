@@ -8,6 +8,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from pydantic import BaseModel
@@ -55,9 +56,24 @@ def test_an_answer_in_steps_is_the_default_answer(
     holes: list[Item] | None, note: str, extra: dict[str, Any]
 ) -> None:
     model = Outer(id=1, inner=Inner(holes=holes, note=note), extra=extra)
+    try:
+        want = _default(model)
+    except UnicodeEncodeError:  # pydantic cannot dump a lone surrogate as a key inside an Any
+        with pytest.raises(UnicodeEncodeError):  # (no input reaches a model so: text.py)
+            json_in_steps(model, "inner", "holes")
+        return
     stepped = json_in_steps(model, "inner", "holes")
     assert stepped.media_type == "application/json"
-    assert json.loads(stepped.body) == _default(model)
+    assert json.loads(stepped.body) == want
+
+
+def test_a_lone_surrogate_key_fails_in_steps_as_it_fails_by_default() -> None:
+    """The example Hypothesis found in CI's neighbourhood: both ways raise the same."""
+    model = Outer(id=1, inner=Inner(holes=[Item(name="a", value={"\ud800": 1})], note=""), extra={})
+    with pytest.raises(UnicodeEncodeError):
+        _default(model)
+    with pytest.raises(UnicodeEncodeError):
+        json_in_steps(model, "inner", "holes")
 
 
 def test_a_viewer_reads_the_plan_and_the_round_as_before(tmp_path: Path) -> None:

@@ -279,6 +279,30 @@ def test_a_survey_given_to_a_rig_frame_plans_round_says_it_places_no_hole(srv: S
     assert "rig frame" not in item["text"], item
 
 
+def test_a_site_plan_with_another_sites_survey_is_refused_not_blamed_on_the_boom(
+    srv: Served,
+) -> None:
+    """The face demo's plan with Trælen's survey: its holes land far from the rig, and the
+    check said every one was out of the boom's reach ("boom_slew above its limit"). The round
+    is refused, naming the survey, the plan and the distance; nothing is stored."""
+    from server.db import AuditRow, RoundRow
+
+    c, h = srv.as_("operator")
+    site = _upload(srv, PLANS / "face-demo.json")
+    sid = c.post(
+        "/api/surveys",
+        content=(PLANS / "traelen-survey.json").read_bytes(),
+        headers=h | {"content-type": "application/json"},
+    ).json()["id"]
+    before = stored(srv, (RoundRow, AuditRow))
+    r = c.post("/api/rounds", json={"plan_id": site["id"], "survey_id": sid}, headers=h)
+    assert r.status_code == 422, r.text
+    said = r.json()["detail"]
+    assert said.startswith(f"survey {sid} places plan {site['id']}'s holes up to "), said
+    assert "its plan targets are of another site than this plan's" in said
+    assert stored(srv, (RoundRow, AuditRow)) == before
+
+
 def test_a_round_is_not_approvable_until_its_checklist_passes(srv: Served) -> None:
     c, h = srv.as_("operator")
     site = _upload(srv, PLANS / "face-demo.json")
@@ -364,10 +388,15 @@ def test_events_become_hole_status_and_a_report(srv: Served) -> None:
     xml = c.get(f"/api/rounds/{rnd['id']}/report?format=iredes").text
     seq = re.findall(r"<HoleId>([^<]+)</HoleId>.*?<DrillSeq>(\d+)</DrillSeq>", xml, re.S)
     assert seq == [(holes[1]["id"], "1"), (holes[0]["id"], "2")]  # the order drilled
-    # the scanner's survey replaces the controller's estimate
+    # the scanner's survey of the whole face replaces the controller's estimate; the round's
+    # report takes of it the 2 holes the round drilled (it said 7 drilled: the face's)
     ad = (PLANS / "traelen-as-drilled.json").read_bytes()
     r = c.post(f"/api/rounds/{rnd['id']}/as-drilled", files={"file": ("ad.json", ad)}, headers=h)
     assert r.status_code == 200, r.text
+    summary = c.get(f"/api/rounds/{rnd['id']}/report?format=json").json()["summary"]
+    assert summary["drilled"] == 2, summary
+    assert sorted(summary["not_drilled"]) == sorted(x["id"] for x in holes[2:7]), summary
+    drilled(srv, rnd["id"], [x["id"] for x in holes[2:7]])  # and then the rest
     rep = c.get(f"/api/rounds/{rnd['id']}/report?format=json").json()
     assert rep["summary"]["mean_e"] == pytest.approx(0.191, abs=0.001)  # the paper's Table 5
     # one e per hole: the scanner's for the drilled holes it measured, none for the others
@@ -414,9 +443,22 @@ def test_an_as_drilled_survey_is_for_a_round_that_drilled_and_none_is_lost(srv: 
     assert r.status_code == 409, r.text
     assert r.json()["detail"].startswith(f"ad.json: round {rid} (created) has drilled no hole")
     assert stored(srv, tables) == before
-    drilled(srv, rid, ["1", "2"])
+    drilled(srv, rid, [str(i) for i in range(1, 8)])
     r = c.post(f"/api/rounds/{rid}/as-drilled", files={"file": ("ad.json", first)}, headers=h)
     assert r.status_code == 200, r.text
+    # a collar 1.5 m off its plan's, a toe behind its collar: not this round's survey
+    for hole, field, change in (("2", "collar", (1.5, 0, 0)), ("3", "toe", (-12.0, 0, 0))):
+        bad = json.loads(first)
+        at = next(x for x in bad["holes"] if x["id"] == hole)
+        at.setdefault("toe", [c + d for c, d in zip(at["collar"], (5.0, 0.0, 0.0), strict=True)])
+        at[field] = [v + d for v, d in zip(at[field], change, strict=True)]
+        r = c.post(
+            f"/api/rounds/{rid}/as-drilled",
+            files={"file": ("bad.json", json.dumps(bad).encode())},
+            headers=h,
+        )
+        assert r.status_code == 422, r.text
+        assert [(p["hole"], p["field"]) for p in r.json()["problems"]] == [(hole, field)], r.json()
     doc = json.loads(first)
     doc["holes"][0]["collar"][0] += 0.5  # a second survey of hole 1, 0.5 m off the first
     second = json.dumps(doc).encode()

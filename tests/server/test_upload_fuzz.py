@@ -50,7 +50,7 @@ def srv(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Served]:
         raw = json.dumps(PLAN).encode()
         assert c.post("/api/plans", files={"file": ("t.json", raw)}, headers=h).status_code == 201
         assert c.post("/api/rounds", json={"plan_id": 1}, headers=h).status_code == 201
-        drilled(s, 1, ["1", "2"])  # as-drilled surveys are taken for a round that drilled
+        drilled(s, 1, [str(i) for i in range(1, 8)])  # as-drilled: of a round that drilled
         yield s
 
 

@@ -162,6 +162,28 @@ def test_users_the_viewers_console_the_face_view_navigation_and_the_3d_view(
             expect(admin.locator("#holes thead")).to_contain_text("e from")
             expect(admin.locator("#holes thead")).to_contain_text("slid")  # none yet: empty
             expect(admin.locator("#holes td[data-slides='0']")).to_have_count(len(types))
+            # approved accepting those holes: the box ticked enables Approve at once (it
+            # stayed disabled until something else redrew the box)
+            rid = round_url.split("#/rounds/")[1]
+            hdr = {"X-CSRF-Token": admin.request.get(url + "api/auth/me").json()["csrf_token"]}
+            r = admin.request.post(f"{url}api/rounds/{rid}/check", headers=hdr)
+            assert r.ok, r.text()
+            out = [x["id"] for x in r.json()["holes"] if not x["reachable"]]  # this rock's
+            r = admin.request.put(
+                f"{url}api/rounds/{rid}/excluded",
+                data=json.dumps({"holes": out}),
+                headers=hdr | {"content-type": "application/json"},
+            )
+            assert r.ok, r.text()
+            admin.reload()
+            expect(admin.locator("#checklist li[data-key=holdable]")).to_have_class("bad")
+            expect(admin.locator("#checklist li.bad")).to_have_count(1)  # that item alone
+            expect(admin.locator("#btn-approve")).to_be_disabled()
+            admin.check("#accept-unheld")
+            expect(admin.locator("#btn-approve")).to_be_enabled()
+            admin.click("#btn-approve")
+            expect(admin.locator("#round-status")).to_have_text("approved")
+            expect(admin.locator("#checklist li[data-key=holdable]")).to_have_class("ok")
 
             # ---- quick navigation: the last page wins, no live socket is left open ------
             sockets: list = []  # type: ignore[type-arg]
@@ -180,7 +202,7 @@ def test_users_the_viewers_console_the_face_view_navigation_and_the_3d_view(
             assert sockets and all(ws.is_closed() for ws in sockets), [ws.url for ws in sockets]
             print(f"quick navigation: {len(sockets)} live sockets of overtaken pages, all closed")
             admin.goto(round_url)  # and the page shown keeps its own open
-            expect(admin.locator("#round-status")).to_have_text("created")
+            expect(admin.locator("#round-status")).to_have_text("approved")
             admin.wait_for_timeout(1_000)
             assert (
                 not sockets[-1].is_closed() and round_url.split("#/rounds/")[1] in sockets[-1].url
@@ -200,7 +222,7 @@ def test_users_the_viewers_console_the_face_view_navigation_and_the_3d_view(
                 expect(vera.locator("#main form")).to_have_count(0)
                 expect(vera.locator("#main input[type=file]")).to_have_count(0)
             vera.goto(round_url)
-            expect(vera.locator("#round-status")).to_have_text("created")
+            expect(vera.locator("#round-status")).to_have_text("approved")
             expect(vera.locator("#main button")).to_have_count(0)
             expect(vera.locator("#holes input[type=checkbox]:enabled")).to_have_count(0)
             r = vera.request.get(url + "api/auth/users")
@@ -238,7 +260,7 @@ def test_users_the_viewers_console_the_face_view_navigation_and_the_3d_view(
             while not any(u.endswith(f"/api/rounds/{rid}") for u in fetched[before:]):
                 assert time.monotonic() < deadline, fetched[before:]
                 admin.wait_for_timeout(200)
-            expect(admin.locator("#round-status")).to_have_text("created")
+            expect(admin.locator("#round-status")).to_have_text("approved")
             admin.wait_for_timeout(1_000)  # the live socket opened anew, and open
             assert len(sockets) > n_sockets and not sockets[-1].is_closed(), sockets[n_sockets:]
             assert admin.evaluate(

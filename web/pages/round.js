@@ -331,7 +331,7 @@ export async function roundPage(id, session) {
     const round = JSON.stringify(rnd);
     const st = state ? JSON.stringify([state.phase, state.hole, state.faults, state.round_id]) : "";
     put("header", `${round}|${st}|${events.length}`, header);
-    put("controls", `${round}|${st}`, controls);
+    put("controls", `${round}|${st}|${acceptUnheld}`, controls);  // (the box ticked: Approve)
     put("face", `${round}|${st}`, face);
     put("holes", round, holes);
     put("log", String(events.length), log);
