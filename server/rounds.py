@@ -416,16 +416,21 @@ def store_event(db: Session, ev_round: int | None, ev: Any) -> EventRow | None:
     return row
 
 
-def drilled_ids(db: Session, round_id: int) -> set[str]:
-    """The holes the rig has said it drilled in the round (its ``hole_drilled`` events)."""
-    return {
-        str(d.get("hole"))
-        for d in db.scalars(
-            select(EventRow.data).where(
-                EventRow.round_id == round_id, EventRow.kind == EventKind.HOLE_DRILLED
-            )
-        )
-    }
+def drilled_order(db: Session, round_id: int) -> tuple[str, ...]:
+    """The holes the rig has said it drilled in the round, in the order it drilled them (its
+    ``hole_drilled`` events)."""
+    rows = db.scalars(
+        select(EventRow.data)
+        .where(EventRow.round_id == round_id, EventRow.kind == EventKind.HOLE_DRILLED)
+        .order_by(EventRow.id)
+    )
+    return tuple(dict.fromkeys(str(d.get("hole")) for d in rows))
+
+
+def rig_round_here(db: Session, rig_id: str, on_rig: str | None) -> int | None:
+    """The round the rig is on (``on_rig``, its controller's round id), if this server
+    started it there (:func:`started_here`)."""
+    return started_here(db, round_of_controller_id(on_rig), rig_id, on_rig)
 
 
 MAX_SURVEYED_E_M = 1.0
@@ -516,11 +521,12 @@ def drilled_part(doc: AsDrilled, drilled: set[str], plan_ids: set[str]) -> AsDri
 def report_for(db: Session, rig: RigModel, rnd: RoundRow) -> tuple[Report, str] | None:
     """The round's accuracy report: of the holes the round drilled, from the scanner's survey
     if one was uploaded, else from the controller's own estimate."""
+    order = drilled_order(db, rnd.id)
     if rnd.as_drilled is not None:
         doc = validate_as_drilled(rnd.as_drilled, f"round {rnd.id} as-drilled survey")
-        plan_ids = {h.id for h in _rig_plan(db, rig, rnd).holes}
-        doc = drilled_part(doc, drilled_ids(db, rnd.id), plan_ids)
-        report, source = surveyed(db, rig, rnd, doc), rnd.as_drilled_source or "survey"
+        plan = _rig_plan(db, rig, rnd)
+        doc = drilled_part(doc, set(order), {h.id for h in plan.holes})
+        report, source = build_report(plan, doc), rnd.as_drilled_source or "survey"
     else:
         got = controller_as_drilled(db, rnd)
         if got is None:
@@ -533,10 +539,4 @@ def report_for(db: Session, rig: RigModel, rnd: RoundRow) -> tuple[Report, str] 
         .order_by(EventRow.id)
     ).all()
     timings = hole_phase_s([{"kind": "phase", "t_s": r.t_s, **r.data} for r in phases])
-    drilled = db.scalars(
-        select(EventRow.data)
-        .where(EventRow.round_id == rnd.id, EventRow.kind == EventKind.HOLE_DRILLED)
-        .order_by(EventRow.id)
-    ).all()
-    order = tuple(dict.fromkeys(str(d.get("hole")) for d in drilled))
     return dataclasses.replace(report, timings=timings, drilled_order=order), source

@@ -21,9 +21,8 @@ from server.rounds import (
     audit,
     audit_apart,
     record_estop,
-    round_of_controller_id,
+    rig_round_here,
     round_to_record,
-    started_here,
 )
 from server.strictjson import StrictJsonRoute
 
@@ -89,10 +88,9 @@ async def estop_rig(rig_id: str, request: Request, ctx: CtxDep) -> dict[str, Any
     reply = await in_lane("estop", hub.command, rig_id, "estop", {"reason": reason})
     at = utcnow()
     st = hub.state(rig_id)
-    named = round_of_controller_id(st.round_id) if st else None
 
     def on_round(db: Session) -> int | None:
-        return started_here(db, named, rig_id, st.round_id if st else None)
+        return rig_round_here(db, rig_id, st.round_id if st else None)
 
     if not reply.ok:
         unconfirmed(ctx, caller.name, on_round, at, f"rig {rig_id}: {reply.reason}")
@@ -119,8 +117,7 @@ def reset_rig(rig_id: str, caller: Operator, db: DbDep, ctx: CtxDep) -> dict[str
     approval = ctx.approval("reset", rig_id, "", caller.name)
     reply = ctx.hub.command(rig_id, "reset", {"by": caller.name, "approval": approval})
     st = ctx.hub.state(rig_id)
-    named = round_of_controller_id(st.round_id) if st else None
-    rid = started_here(db, named, rig_id, st.round_id if st else None)
+    rid = rig_round_here(db, rig_id, st.round_id if st else None)
     refuse_unanswered(ctx.db, caller.name, "reset", rid, rig_id, reply)
     if not reply.ok:
         raise HTTPException(409, f"rig {rig_id} refused the reset: {reply.reason}")

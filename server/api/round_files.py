@@ -23,7 +23,7 @@ from server.download import attachment, upload_name
 from server.rounds import RoundStatus as S
 from server.rounds import (
     audit,
-    drilled_ids,
+    drilled_order,
     plan_in_rig,
     registration_of,
     report_for,
@@ -140,7 +140,7 @@ def upload_as_drilled(
     except JumboError as exc:
         raise HTTPException(422, f"{name}: {exc}") from None
     rnd = round_row(db, round_id, change=True)  # as it is now: the parse took a while
-    if not drilled_ids(db, rnd.id):
+    if not drilled_order(db, rnd.id):
         raise HTTPException(
             409,
             f"{name}: round {rnd.id} ({rnd.status}) has drilled no hole yet: an as-drilled "

@@ -80,9 +80,8 @@ from server.rounds import (
     placed_far,
     plan_in_rig,
     record_estop,
-    round_of_controller_id,
+    rig_round_here,
     round_to_record,
-    started_here,
     surveyed,
 )
 from server.rounds import RoundStatus as S
@@ -963,7 +962,7 @@ def stopped_round(db: Session, rig_id: str, on_rig: str | None, pressed_on: int)
     controller's round id), if this server started it; else the round whose page it was
     pressed on. So an e-stop pressed on a finished round's page while another round drills is
     recorded under the round it stopped, and stops that round's status too."""
-    running = started_here(db, round_of_controller_id(on_rig), rig_id, on_rig)
+    running = rig_round_here(db, rig_id, on_rig)
     return running if running is not None else pressed_on
 
 

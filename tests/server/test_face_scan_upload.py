@@ -53,6 +53,14 @@ def _wall(x_m: float) -> np.ndarray:
     return np.column_stack([np.full(ys.size, x_m), ys.ravel(), zs.ravel()])
 
 
+def _traelen_round(srv: Served) -> int:
+    """A round of the Trælen plan (rig frame), uploaded as the operator: its id."""
+    c, h = srv.as_("operator")
+    raw = (PLANS / "traelen.json").read_bytes()
+    pid = c.post("/api/plans", files={"file": ("t.json", raw)}, headers=h).json()["id"]
+    return int(c.post("/api/rounds", json={"plan_id": pid}, headers=h).json()["id"])
+
+
 def _scans(srv: Served) -> int:
     with srv.ctx.db.session() as s:
         return int(s.scalar(select(func.count(FaceScanRow.id))) or 0)
@@ -69,9 +77,7 @@ def test_a_rig_frame_scan_reaches_the_rig_with_the_holes_and_voids_the_approval(
         rig = ReadyRig()
         srv.ctx.hub = rig  # type: ignore[assignment]
         c, h = srv.as_("operator")
-        raw = (PLANS / "traelen.json").read_bytes()
-        pid = c.post("/api/plans", files={"file": ("t.json", raw)}, headers=h).json()["id"]
-        rid = c.post("/api/rounds", json={"plan_id": pid}, headers=h).json()["id"]
+        rid = _traelen_round(srv)
         c.post(f"/api/rounds/{rid}/check", headers=h).raise_for_status()
         assert c.post(f"/api/rounds/{rid}/approve", headers=h).json()["status"] == "approved"
         files = {"file": ("face.ply", scan.read_bytes())}
@@ -201,9 +207,7 @@ def test_the_check_names_the_holes_the_simulated_rock_would_refuse_at_the_start(
         rig = ReadyRig()
         srv.ctx.hub = rig  # type: ignore[assignment]
         c, h = srv.as_("operator")
-        raw = (PLANS / "traelen.json").read_bytes()
-        pid = c.post("/api/plans", files={"file": ("t.json", raw)}, headers=h).json()["id"]
-        rid = c.post("/api/rounds", json={"plan_id": pid}, headers=h).json()["id"]
+        rid = _traelen_round(srv)
         d = c.post(f"/api/rounds/{rid}/check", headers=h).json()
         refused = {x["id"]: x["reason"] for x in d["holes"] if not x["reachable"]}
         assert sorted(refused) == ["1", "2", "3"], refused

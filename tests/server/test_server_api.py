@@ -253,16 +253,23 @@ def test_a_survey_registers_or_is_refused_with_every_reason(srv: Served) -> None
 
 
 # ----- rounds without a rig -----------------------------------------------------------------
+def _survey(srv: Served, path: Path) -> int:
+    """The survey file posted (its JSON as the body, as the Surveys page sends it): its id."""
+    c, h = srv.as_("operator")
+    r = c.post(
+        "/api/surveys", content=path.read_bytes(), headers=h | {"content-type": "application/json"}
+    )
+    assert r.status_code == 201, r.text
+    return int(r.json()["id"])
+
+
 def test_a_survey_given_to_a_rig_frame_plans_round_says_it_places_no_hole(srv: Served) -> None:
     """The README's round pastes Trælen's survey for Trælen's rig-frame plan: taken (a face
     scan in the scanner's frame needs it), and the checklist says the survey moves no hole,
     where it said only the registration's RMS, as if the plan stood on it."""
     c, h = srv.as_("operator")
     plan = _upload(srv, PLANS / "traelen.json")
-    survey = (PLANS / "traelen-survey.json").read_bytes()
-    sid = c.post(
-        "/api/surveys", content=survey, headers=h | {"content-type": "application/json"}
-    ).json()["id"]
+    sid = _survey(srv, PLANS / "traelen-survey.json")
     rnd = c.post("/api/rounds", json={"plan_id": plan["id"], "survey_id": sid}, headers=h).json()
     (item,) = [i for i in rnd["checklist"] if i["key"] == "registration"]
     assert item["text"].startswith("registration RMS ") and item["text"].endswith(
@@ -270,10 +277,7 @@ def test_a_survey_given_to_a_rig_frame_plans_round_says_it_places_no_hole(srv: S
         "in the scanner's frame)"
     ), item
     site = _upload(srv, PLANS / "face-demo.json")
-    demo = (PLANS / "face-demo-survey.json").read_bytes()
-    sid = c.post(
-        "/api/surveys", content=demo, headers=h | {"content-type": "application/json"}
-    ).json()["id"]
+    sid = _survey(srv, PLANS / "face-demo-survey.json")
     rnd = c.post("/api/rounds", json={"plan_id": site["id"], "survey_id": sid}, headers=h).json()
     (item,) = [i for i in rnd["checklist"] if i["key"] == "registration"]
     assert "rig frame" not in item["text"], item
@@ -289,11 +293,7 @@ def test_a_site_plan_with_another_sites_survey_is_refused_not_blamed_on_the_boom
 
     c, h = srv.as_("operator")
     site = _upload(srv, PLANS / "face-demo.json")
-    sid = c.post(
-        "/api/surveys",
-        content=(PLANS / "traelen-survey.json").read_bytes(),
-        headers=h | {"content-type": "application/json"},
-    ).json()["id"]
+    sid = _survey(srv, PLANS / "traelen-survey.json")
     before = stored(srv, (RoundRow, AuditRow))
     r = c.post("/api/rounds", json={"plan_id": site["id"], "survey_id": sid}, headers=h)
     assert r.status_code == 422, r.text

@@ -10,6 +10,7 @@ import json
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -276,6 +277,17 @@ def test_users_the_viewers_console_the_face_view_navigation_and_the_3d_view(
     assert errors == [], errors
 
 
+def _logged_in(page: Any, url: str, user: str, password: str) -> None:
+    """``page`` logged in as ``user`` (whose password is set), on the Rounds page."""
+    from playwright.sync_api import expect
+
+    page.goto(url)
+    page.fill("input[name=username]", user)
+    page.fill("input[name=password]", password)
+    page.click("button[type=submit]")
+    expect(page.locator("h1")).to_have_text("Rounds")
+
+
 @REALTIME
 def test_the_hole_table_shows_each_holes_slides_as_the_rig_reported_them(tmp_path: Path) -> None:
     """The "slid" column in Chromium, on a round drilled by the real controller and simulated
@@ -321,11 +333,7 @@ def test_the_hole_table_shows_each_holes_slides_as_the_rig_reported_them(tmp_pat
             page.set_default_timeout(30_000)
             expect.set_options(timeout=30_000)
             try:
-                page.goto(url)
-                page.fill("input[name=username]", "admin")
-                page.fill("input[name=password]", PASSWORD)
-                page.click("button[type=submit]")
-                expect(page.locator("h1")).to_have_text("Rounds")
+                _logged_in(page, url, "admin", PASSWORD)
                 page.goto(f"{url}#/rounds/{rid}")
                 expect(page.locator("#round-status")).to_have_text("finished")
                 for hole, (n, again) in slid.items():
@@ -344,11 +352,7 @@ def test_the_hole_table_shows_each_holes_slides_as_the_rig_reported_them(tmp_pat
                 assert r.status_code == 201, r.text
                 api_session(url, "first words 123", username="vic")
                 vic = browser.new_page(viewport={"width": 1280, "height": 900})
-                vic.goto(url)
-                vic.fill("input[name=username]", "vic")
-                vic.fill("input[name=password]", PASSWORD)
-                vic.click("button[type=submit]")
-                expect(vic.locator("h1")).to_have_text("Rounds")
+                _logged_in(vic, url, "vic", PASSWORD)
                 vic.goto(f"{url}#/rounds/{rid}")
                 expect(vic.locator("#report")).to_contain_text("mean e")
                 expect(vic.locator("#report form")).to_have_count(0)
