@@ -64,6 +64,14 @@ def holes_digest(holes: Sequence[Any], order: Sequence[str] | None = None) -> st
     return hashlib.sha256(doc.encode()).hexdigest()
 
 
+def poses_digest(poses: Sequence[Sequence[float]], face: Sequence[Any]) -> str:
+    """SHA-256 over a calibration's poses (as floats, in order) and the holes whose rock its
+    moves keep clear of (:func:`holes_digest`): the ``holes`` claim of a ``calibrate``."""
+    rows = [[float(v) for v in q] for q in poses]
+    doc = json.dumps({"poses": rows, "face": holes_digest(face)}, separators=(",", ":"))
+    return hashlib.sha256(doc.encode()).hexdigest()
+
+
 def _mac(key: bytes, body: bytes) -> str:
     return hmac.new(key, body, hashlib.sha256).hexdigest()
 

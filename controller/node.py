@@ -10,6 +10,10 @@ goes to e-stop after ~450 ms without its link). Start and resume are refused wit
 (:mod:`controller.commands`); silence during a round → the safety monitor pauses it (every
 valve 0) and it resumes only on an explicit resume.
 
+A calibration's pose program (``cmd/calibrate``, :mod:`controller.posesession`) is ticked
+instead of the sequencer while it runs, behind the same safety monitor; the e-stop ends it in
+the cycle it is taken and latches as in a round.
+
 Start is idempotent by round id: repeating it (a lost reply) answers "already started" and does
 not start a second round. Killed and started again, the controller replays its journal, comes
 back paused with the finished holes reported, and never drills them again.
@@ -17,6 +21,7 @@ back paused with the finished holes reported, and never drills them again.
 
 from __future__ import annotations
 
+import functools
 import json
 import sys
 import threading
@@ -38,17 +43,26 @@ from controller.control_loop import ControlLoop
 from controller.journal import JOURNALED, Journal
 from controller.kinematics.ik import NOGIL_BATCH
 from controller.link import Command, RigLink, ZenohConfig
+from controller.posesession import CALIBRATING, PoseSession
 from controller.reach import check_holes, feed_reserve_m
 from controller.rig_model import RigModel, load_rig
 from controller.rt_priority import enter_realtime
-from controller.sequencer import STOPPED, Sequencer
+from controller.sequencer import STOPPED, Feedback, Outputs, Sequencer
 from controller.urdf import to_urdf
 from controller.wire import EventKind
 
 STATE_PERIOD_S = 0.05
 
 
-LOGGED = frozenset({EventKind.FAULT, EventKind.ESTOP, EventKind.PAUSED, EventKind.SUPERVISION_LOST})
+LOGGED = frozenset(
+    {
+        EventKind.FAULT,
+        EventKind.ESTOP,
+        EventKind.PAUSED,
+        EventKind.SUPERVISION_LOST,
+        EventKind.CALIBRATION_ENDED,
+    }
+)
 
 
 @dataclass(frozen=True)
@@ -129,10 +143,12 @@ class ControllerNode:
                 on_use=self._journal_approval,
             )
             print(
-                f"jumbo controller: start, resume and reset need the server's signature ({config.command_key})",
+                f"jumbo controller: start, resume, reset and a calibration's poses need the server's signature ({config.command_key})",
                 file=sys.stderr,
             )
         self.commands = CommandHandler(self.loop.seq, config.rig_id, verifier)
+        self.poses = PoseSession(self.rig, config.rig_id, verifier)
+        """A commissioning's pose program (``cmd/calibrate``), ticked instead of the sequencer."""
         self._seq_no = 0
         self._boot = uuid.uuid4().hex[:12]
         self._supervised = False
@@ -225,13 +241,41 @@ class ControllerNode:
 
     def _handle(self, cmd: Command) -> None:
         fb = self.loop.feedback(self.loop.t_s)
-        reply = self.commands.handle(cmd.verb, cmd.msg, fb, self._supervision_age_s(), cmd.prepared)
+        age = self._supervision_age_s()
+        reply = self._handle_poses(cmd, fb, age)
+        if reply is None:
+            reply = self.commands.handle(cmd.verb, cmd.msg, fb, age, cmd.prepared)
         if not reply.ok:  # a forged or replayed command among them: the field engineer's record
             print(f"jumbo controller: refused {cmd.verb}: {reply.reason}", file=sys.stderr)
         cmd.answer(reply)
 
+    def _handle_poses(self, cmd: Command, fb: Feedback, age: float | None) -> wire.Reply | None:
+        """The answer to a command of the calibration's pose program, or ``None`` for the
+        round's handler. The e-stop ends a running program (every valve 0 this cycle) and is
+        latched by the round's handler as always; so is an abort or a pause of the session."""
+        poses, seq = self.poses, self.loop.seq
+        if cmd.verb == "calibrate":
+            return poses.calibrate(
+                cmd.msg, fb, age, seq.estop_latched, seq.round_open, seq.monitor.boom_speed()
+            )
+        if cmd.verb == "pose_measured":
+            return poses.measured(cmd.msg, fb, age)
+        if cmd.verb == "estop":
+            poses.stop(f"e-stop: {cmd.msg.reason}")
+            return None
+        if not poses.active:
+            return None
+        if cmd.verb in ("abort", "pause"):  # no round is open while it runs: whichever named
+            poses.stop(f"{'aborted' if cmd.verb == 'abort' else 'paused'} by the supervisor")
+            return wire.Reply(ok=True)
+        if cmd.verb in ("start", "resume"):
+            return wire.Reply(
+                ok=False, reason=f"calibration {poses.session_id} is running; abort it first"
+            )
+        return None
+
     def _publish_events(self) -> None:
-        for ev in self.loop.drain_events():
+        for ev in [*self.loop.drain_events(), *self._drain_pose_events()]:
             if ev.kind in JOURNALED:
                 self.journal.append(ev.record())  # on disk before anyone hears of it
             if ev.kind in LOGGED:  # the field engineer's record of every stop, in the process log
@@ -251,6 +295,16 @@ class ControllerNode:
                 )
             )
 
+    def _pose_tick(self, t_s: float, age: float | None, fb: Feedback) -> Outputs:
+        out = self.poses.tick(t_s, fb, age)
+        if not self.poses.active and self.poses.ended_by_estop:  # latched, as in a round
+            self.loop.seq.estop("machine e-stop")
+        return out
+
+    def _drain_pose_events(self) -> list[Any]:
+        ev, self.poses.events = self.poses.events, []
+        return ev
+
     def state(self) -> wire.State:
         seq = self.loop.seq
         periods = np.diff(np.asarray(self._cycle_starts)) * 1e3
@@ -265,8 +319,10 @@ class ControllerNode:
         return wire.State(
             rig_id=self.cfg.rig_id,
             t_s=self.loop.t_s,
-            phase=seq.phase.name,
-            round_id=seq.round_id,
+            phase=CALIBRATING
+            if self.poses.active
+            else ("ESTOP" if seq.estop_latched else seq.phase.name),
+            round_id=self.poses.session_id if self.poses.active else seq.round_id,
             hole=hole,
             joints=tuple(float(v) for v in np.nan_to_num(fb.q)),
             q7_m=float(np.nan_to_num(fb.q7_m)),
@@ -299,9 +355,11 @@ class ControllerNode:
             age = self._supervision_age_s()
             self._supervised = age is not None and age <= self.rig.safety.supervision_timeout_s
             # Time is the scaled wall clock, not a cycle count: a stalled cycle must look stale.
-            self.loop.tick(
-                max(self.loop.t_s + 1e-6, (time.monotonic() - t0) * self.cfg.time_scale), age
-            )
+            t_s = max(self.loop.t_s + 1e-6, (time.monotonic() - t0) * self.cfg.time_scale)
+            if self.poses.active:
+                self.loop.exchange(t_s, functools.partial(self._pose_tick, t_s, age))
+            else:
+                self.loop.tick(t_s, age)
             self._publish_events()
             now = time.monotonic()
             if now >= next_state:

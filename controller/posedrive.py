@@ -13,7 +13,7 @@ controller's model of the rock) every move is planned as the sequencer plans one
 feed point keeps ``workspace_margin_m`` from it, else via the boom telescope pulled back; a pose
 no such move reaches is left out (:attr:`PoseProgram.skipped`). Rock contact stops the program,
 and so do a safety trip, a PID fault, or a pose not reached within
-``settle_timeout_s`` of its move's end: every valve goes to 0, motion enable off, and the reason
+``settle_timeout_s`` of its move's end (or of a way point's): every valve goes to 0, motion enable off, and the reason
 is in :attr:`PoseProgram.fault`.
 """
 
@@ -25,7 +25,7 @@ from controller.errors import TrajectoryError
 from controller.pid import PID, with_deadband
 from controller.rig_model import RigModel
 from controller.sequencer.moves import plan_moves
-from controller.sequencer.safety import SafetyMonitor
+from controller.sequencer.safety import SafetyMonitor, StopKind
 from controller.sequencer.types import Demand, Emitted, Feedback, Outputs, Phase
 from controller.trajectory import JointMove, plan_move
 from controller.workspace import FaceModel
@@ -73,6 +73,8 @@ class PoseProgram:
         """The averaged readings at the current pose, once held; ``None`` until then."""
         self._move: JointMove | None = None
         self._legs: list[JointMove] = []
+        self.trip_kind: StopKind | None = None
+        """The safety monitor's kind of the trip that stopped the program, if one did."""
         self.skipped: list[tuple[int, str]] = []
         """Poses no move reaches clear of the rock: (index, why); the program goes on."""
         self._t0 = 0.0
@@ -98,17 +100,15 @@ class PoseProgram:
         out = Outputs(phase=Phase.MOVE, send_valves=fb.auto_mode)
         if self.done:
             return self._zero(out, t_s)
-        while self._move is None and not self.done:
+        if self._move is None:  # one pose planned a cycle, at most: a cycle stays short
             legs, why = self._plan(fb.q, self.poses[self.index])
             if legs is None:  # no way there clear of the rock: this pose is left out
                 self.skipped.append((self.index, why))
                 self.next()
-                continue
+                return self._zero(out, t_s)
             self._legs, self._move = legs[1:], legs[0]
             self._t0 = t_s
             self.monitor.forget()
-        if self._move is None:
-            return self._zero(out, t_s)
         if fb.contact:
             self.fault = f"pose {self.index + 1}: the feeder front touched the rock"
             return self._zero(out, t_s)
@@ -120,7 +120,7 @@ class PoseProgram:
             t_s, fb, Demand(active=True, moving=True, q_ref_rad=q_d), supervision_age_s
         )
         if trip is not None:
-            self.fault = f"pose {self.index + 1}: {trip.reason}"
+            self.fault, self.trip_kind = f"pose {self.index + 1}: {trip.reason}", trip.kind
             return self._zero(out, t_s)
         for j, pid in enumerate(self._pids):
             u = pid.update(float(q_d[j]), float(v_d[j]), float(fb.q[j]), dt)
@@ -135,6 +135,9 @@ class PoseProgram:
                 self._move, self._legs, self._t0 = self._legs[0], self._legs[1:], t_s
                 for pid in self._pids:
                     pid.reset()
+            elif t_rel > move.duration_s + self.rig.control.settle_timeout_s:
+                self.fault = f"pose {self.index + 1}: the joints did not settle on its way point"
+                return self._zero(out, t_s)
         elif t_rel >= move.duration_s and self.ready is None:
             self._hold(t_s, fb, move)
         return out

@@ -2,7 +2,8 @@
 
 Key space per rig (``jumbo/rig/<rig_id>/…``): ``state`` (telemetry, latest wins), ``event``
 (round and hole events, reliable), ``cmd/<verb>`` (queryables: describe, check, start, pause,
-resume, abort, estop, reset, events), ``supervisor`` (the supervising client's heartbeat) and the liveliness
+resume, abort, estop, reset, events; calibrate and pose_measured for a commissioning's pose
+program), ``supervisor`` (the supervising client's heartbeat) and the liveliness
 token ``alive``. A message of another version or shape is refused with a reason
 (:class:`SchemaError`), never half-applied.
 """
@@ -21,7 +22,19 @@ from controller.errors import SchemaError
 from controller.text import CanonicalVisibleId
 
 VERSION = 1
-VERBS = ("describe", "check", "start", "pause", "resume", "abort", "estop", "reset", "events")
+VERBS = (
+    "describe",
+    "check",
+    "start",
+    "pause",
+    "resume",
+    "abort",
+    "estop",
+    "reset",
+    "events",
+    "calibrate",
+    "pose_measured",
+)
 
 Finite = Annotated[float, Field(strict=True, allow_inf_nan=False)]
 Point3 = tuple[Finite, Finite, Finite]
@@ -94,6 +107,34 @@ class RoundCmd(Msg):
     round_id: RoundId
     approval: Approval = None
     """Resume only (pause and abort stop motion and need none)."""
+
+
+Joints6 = tuple[Finite, Finite, Finite, Finite, Finite, Finite]
+"""Joints 1–6 (rad, the boom telescope's m), in the rig file's order."""
+
+MAX_CALIBRATION_POSES = 200
+
+
+class CalibrateCmd(Msg):
+    """A commissioning's pose program (``jumbo calibrate``): the controller drives the boom to
+    each pose in turn, clear of the rock the ``face`` holes span, holds it and says so
+    (``pose_held``); it moves on only on ``pose_measured``. It moves the machine: with a command
+    key it needs the signed approval of exactly these poses (:func:`controller.approval.poses_digest`)."""
+
+    session_id: RoundId
+    poses: tuple[Joints6, ...] = Field(min_length=1, max_length=MAX_CALIBRATION_POSES)
+    face: tuple[HoleIn, ...] = Field(min_length=3, max_length=2000)
+    """The plan whose rock every move keeps clear of (the controller's face model of it)."""
+    approval: Approval = None
+
+
+class PoseMeasuredCmd(Msg):
+    """The targets of the held pose ``index`` are measured: go on to the next pose (a move:
+    signed, with the session as the round and the index as the holes' digest)."""
+
+    session_id: RoundId
+    index: int = Field(ge=0, lt=MAX_CALIBRATION_POSES)
+    approval: Approval = None
 
 
 class EstopCmd(Msg):
@@ -207,6 +248,8 @@ class EventKind(StrEnum):
     RESUMED = "resumed"
     RESET = "reset"
     SUPERVISION_LOST = "supervision_lost"
+    POSE_HELD = "pose_held"
+    CALIBRATION_ENDED = "calibration_ended"
 
 
 class EventData(BaseModel):
@@ -381,6 +424,30 @@ class SupervisionLost(EventData):
     timeout_s: float
 
 
+class PoseHeld(EventData):
+    kind = EventKind.POSE_HELD
+    session: str
+    index: int
+    readings: tuple[float, ...]
+    """The encoders' readings (joints 1–6, through the rig file's zeros), averaged over the hold."""
+
+
+class SkippedPose(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+    index: int
+    reason: str
+
+
+class CalibrationEnded(EventData):
+    kind = EventKind.CALIBRATION_ENDED
+    session: str
+    status: Literal["done", "stopped"]
+    reason: str = ""
+    """Why it stopped (an e-stop, lost feedback, lost supervision, rock contact, an abort)."""
+    skipped: tuple[SkippedPose, ...] = ()
+    """Poses no move reached clear of the rock, each with why."""
+
+
 EVENT_DATA: dict[EventKind, type[EventData]] = {
     m.kind: m
     for m in (
@@ -401,6 +468,8 @@ EVENT_DATA: dict[EventKind, type[EventData]] = {
         Resumed,
         ResetDone,
         SupervisionLost,
+        PoseHeld,
+        CalibrationEnded,
     )
 }
 """The payload model of each event kind; every kind has one (tests/controller/test_wire_events.py)."""
@@ -477,6 +546,8 @@ COMMANDS: dict[str, type[Msg]] = {
     "estop": EstopCmd,
     "reset": ResetCmd,
     "events": EventsCmd,
+    "calibrate": CalibrateCmd,
+    "pose_measured": PoseMeasuredCmd,
 }
 """The request model of each ``cmd/<verb>`` queryable."""
 

@@ -21,6 +21,7 @@ import dataclasses
 import json
 import shutil
 import sys
+import tempfile
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -456,7 +457,7 @@ def cmd_calibrate(args: argparse.Namespace, out: TextIO) -> int:
     from controller.calibration import FEED_TILT_NAMES, calibrated_rig_text
     from controller.errors import CalibrationError
     from controller.rig_model import DEFAULT_RIG_PATH
-    from jumbo.calibrate import calibrate, read_survey, survey_in_process
+    from jumbo.calibrate import calibrate, read_survey, survey_in_process, survey_processes
 
     rig_path = Path(args.rig) if args.rig else DEFAULT_RIG_PATH
     rig = load_rig(args.rig)
@@ -475,8 +476,37 @@ def cmd_calibrate(args: argparse.Namespace, out: TextIO) -> int:
             rig, plan, args.face, args.seed, true_rig_seed(args), args.poses, args.sigma, measured
         )
         where = f"the simulated rig (true rig {true_rig_seed(args)}), in process"
+    elif args.processes:
+        plan = load_plan(args.plan)
+        if plan.frame != "rig":
+            raise JumboError(f"{args.plan}: jumbo calibrate needs a plan in the rig frame")
+        workdir = (
+            Path(args.workdir) if args.workdir else Path(tempfile.mkdtemp(prefix="jumbo-cal-"))
+        )
+
+        def held(k: int, n: int, t_s: float) -> None:
+            sys.stderr.write(f"jumbo calibrate: pose {k} of {n} measured (rig time {t_s:.0f} s)\n")
+
+        survey = survey_processes(
+            rig,
+            plan,
+            workdir,
+            Path(args.rig) if args.rig else None,
+            args.face,
+            args.seed,
+            true_rig_seed(args),
+            args.poses,
+            args.sigma,
+            held,
+        )
+        where = (
+            f"the simulated rig (true rig {true_rig_seed(args)}) and its total station, "
+            "over the processes"
+        )
     else:
-        raise CalibrationError("give --in-process (the simulated rig) or --measurements FILE")
+        raise CalibrationError(
+            "give --in-process or --processes (the simulated rig) or --measurements FILE"
+        )
     if args.save_measurements:
         Path(args.save_measurements).write_text(json.dumps(survey.to_json()), encoding="utf-8")
     cal = calibrate(rig, survey)
@@ -706,6 +736,13 @@ def add_commands(sub: Subparsers) -> None:
     cal.add_argument(
         "--in-process", action="store_true", help="against the simulated rig, in this process"
     )
+    cal.add_argument(
+        "--processes",
+        action="store_true",
+        help="against the simulated rig as a real one is calibrated: the hub, the simulator with "
+        "its total station and the controller as processes; the controller drives the poses",
+    )
+    cal.add_argument("--workdir", help="--processes: where the processes' logs go")
     cal.add_argument(
         "--measurements", help="a total-station file of readings and targets (a real rig)"
     )

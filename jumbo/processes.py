@@ -88,6 +88,9 @@ class RigProcesses:
     supervision_timeout_s: float | None = None
     """The controller's supervision timeout, if not the rig file's (0.5 s): for a supervisor
     that shares its process with other work, as a server inside a test run."""
+    total_station_port: int | None = None
+    """The simulator's total station answers on this loopback port (``jumbo calibrate
+    --processes``; :attr:`total_station`)."""
     insecure: bool = False
     """Start the controller with ``--insecure``: without a command key, or listening without the
     identities' dictionary (a test bench on loopback); it refuses to start so otherwise."""
@@ -101,6 +104,13 @@ class RigProcesses:
     def zenoh_endpoint(self) -> str:
         """Where the controller is reached: the router when there is one, else its own port."""
         return self.router or f"tcp/127.0.0.1:{self.zenoh_port}"
+
+    @property
+    def total_station(self) -> str | None:
+        """The simulated total station's Zenoh endpoint, if it has one."""
+        if self.total_station_port is None:
+            return None
+        return f"tcp/127.0.0.1:{self.total_station_port}"
 
     @property
     def as_drilled(self) -> Path:
@@ -155,6 +165,7 @@ class RigProcesses:
                 str(self.sim_faults),
                 *(["--penetration", str(self.penetration_m_s)] if self.penetration_m_s else []),
                 *(["--face-scan", str(self.face_scan_file)] if self.face_scan else []),
+                *(["--total-station", self.total_station] if self.total_station else []),
             ],
         )
 

@@ -51,6 +51,7 @@ def cmd_sim(args: argparse.Namespace, out: TextIO) -> int:
             faults=Path(args.faults) if args.faults else None,
             true_rig_seed=true_rig_seed(args),
             face_scan=Path(args.face_scan) if args.face_scan else None,
+            total_station=args.total_station,
         ),
         lambda: enter_realtime("sim", args.rt_priority),
     )
@@ -101,6 +102,12 @@ def add_commands(sub: Subparsers) -> None:
         "--face-scan",
         metavar="FILE",
         help="the survey scanner's point cloud of the face, written once at start (PLY, rig frame)",
+    )
+    simp.add_argument(
+        "--total-station",
+        metavar="ENDPOINT",
+        help="a simulated total station answering on this loopback Zenoh endpoint "
+        "(tcp/127.0.0.1:PORT), for jumbo calibrate --processes (sim/station.py)",
     )
     simp.add_argument("--time-scale", type=float, default=1.0)
     simp.add_argument(

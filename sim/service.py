@@ -26,7 +26,7 @@ from sim.faultfile import FaultFileWatch
 from sim.params import load_params
 from sim.rig import SimRig
 from sim.scan import face_scan, write_scan
-from sim.survey import as_drilled, dumps
+from sim.survey import as_drilled, dumps, measure_points
 
 
 @dataclass(frozen=True)
@@ -46,6 +46,9 @@ class SimConfig:
     """Which machine as built (``sim/truth.py``); ``None``: the rig file's drawing exactly."""
     face_scan: Path | None = None
     """Where the survey scanner's scan of the face is written once, at start (``sim/scan.py``)."""
+    total_station: str | None = None
+    """The loopback endpoint the simulated total station answers on (``sim/station.py``), for
+    ``jumbo calibrate --processes``; ``None``: no instrument."""
 
 
 def _plan_points(path: Path) -> tuple[list[str], np.ndarray, np.ndarray]:
@@ -83,6 +86,23 @@ def run(
         os.replace(part, cfg.face_scan)
     bus = open_bus(cfg.interface, cfg.channel)
     node = SimCanNode(rig, bus)
+    step_lock = threading.Lock()
+    station = None
+    if cfg.total_station is not None:
+        from sim.station import TotalStation
+
+        rng = np.random.default_rng([0x5CA, cfg.seed])
+
+        def measure(points_fs: np.ndarray, sigma_m: float, loaded: bool) -> np.ndarray:
+            """Where the targets are: the true boom, pressed at its feed force if ``loaded``."""
+            T = rig.boom.pose(rig.q)
+            if loaded:
+                front = T[:3, 3] + (rig.boom.slew_to_front_m + rig.q[6]) * T[:3, 0]
+                T = rig.boom.loaded_pose(rig.q, front)
+            return measure_points(T, points_fs, sigma_m, rng)
+
+        station = TotalStation(cfg.total_station, measure, step_lock)
+        print(f"jumbo sim: total station on {cfg.total_station}", file=sys.stderr, flush=True)
     period = params.dt_s / cfg.time_scale
     watch = FaultFileWatch(cfg.faults) if cfg.faults is not None else None
     if on_loop_start is not None:
@@ -100,7 +120,8 @@ def run(
                         print(f"jumbo sim: faults now {faults}", file=sys.stderr, flush=True)
                 except ValueError as exc:
                     print(f"jumbo sim: {exc}; the switches stay as they were", file=sys.stderr)
-            node.step(params.dt_s)
+            with step_lock:
+                node.step(params.dt_s)
             if cfg.as_drilled is not None and len(rig.drilled) != written:
                 written = len(rig.drilled)
                 tmp = cfg.as_drilled.with_suffix(".tmp")
@@ -115,6 +136,8 @@ def run(
             if delay > 0:
                 time.sleep(delay)
     finally:
+        if station is not None:
+            station.close()
         # python-can-remote's shutdown waits forever for a hub that is gone: bound it.
         closer = threading.Thread(target=bus.shutdown, name="can-shutdown", daemon=True)
         closer.start()

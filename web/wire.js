@@ -44,7 +44,9 @@ export const EVENT_KIND = Object.freeze({
   "FAULT": "fault",
   "RESUMED": "resumed",
   "RESET": "reset",
-  "SUPERVISION_LOST": "supervision_lost"
+  "SUPERVISION_LOST": "supervision_lost",
+  "POSE_HELD": "pose_held",
+  "CALIBRATION_ENDED": "calibration_ended"
 });
 export const STARTED = Object.freeze(["running", "paused", "fault", "estop", "finished", "aborted"]);
 export const STOPPED = Object.freeze(["fault", "estop"]);

@@ -125,6 +125,11 @@ class Sequencer(Phases):
             return self._resume_phase in ACTIVE or self._resume_phase in STOPPED
         return self.phase in ACTIVE or self.phase in STOPPED
 
+    @property
+    def estop_latched(self) -> bool:
+        """The e-stop is latched, or taken and latched at the next tick."""
+        return self.phase == Phase.ESTOP or self._operator_estop
+
     def pause(self, reason: str = "operator pause") -> None:
         self._pause_requested = True
         self._pause_reason = reason
