@@ -242,37 +242,12 @@ class ControllerNode:
     def _handle(self, cmd: Command) -> None:
         fb = self.loop.feedback(self.loop.t_s)
         age = self._supervision_age_s()
-        reply = self._handle_poses(cmd, fb, age)
+        reply = self.poses.route(cmd.verb, cmd.msg, fb, age, self.loop.seq)
         if reply is None:
             reply = self.commands.handle(cmd.verb, cmd.msg, fb, age, cmd.prepared)
         if not reply.ok:  # a forged or replayed command among them: the field engineer's record
             print(f"jumbo controller: refused {cmd.verb}: {reply.reason}", file=sys.stderr)
         cmd.answer(reply)
-
-    def _handle_poses(self, cmd: Command, fb: Feedback, age: float | None) -> wire.Reply | None:
-        """The answer to a command of the calibration's pose program, or ``None`` for the
-        round's handler. The e-stop ends a running program (every valve 0 this cycle) and is
-        latched by the round's handler as always; so is an abort or a pause of the session."""
-        poses, seq = self.poses, self.loop.seq
-        if cmd.verb == "calibrate":
-            return poses.calibrate(
-                cmd.msg, fb, age, seq.estop_latched, seq.round_open, seq.monitor.boom_speed()
-            )
-        if cmd.verb == "pose_measured":
-            return poses.measured(cmd.msg, fb, age)
-        if cmd.verb == "estop":
-            poses.stop(f"e-stop: {cmd.msg.reason}")
-            return None
-        if not poses.active:
-            return None
-        if cmd.verb in ("abort", "pause"):  # no round is open while it runs: whichever named
-            poses.stop(f"{'aborted' if cmd.verb == 'abort' else 'paused'} by the supervisor")
-            return wire.Reply(ok=True)
-        if cmd.verb in ("start", "resume"):
-            return wire.Reply(
-                ok=False, reason=f"calibration {poses.session_id} is running; abort it first"
-            )
-        return None
 
     def _publish_events(self) -> None:
         for ev in [*self.loop.drain_events(), *self._drain_pose_events()]:
@@ -296,10 +271,7 @@ class ControllerNode:
             )
 
     def _pose_tick(self, t_s: float, age: float | None, fb: Feedback) -> Outputs:
-        out = self.poses.tick(t_s, fb, age)
-        if not self.poses.active and self.poses.ended_by_estop:  # latched, as in a round
-            self.loop.seq.estop("machine e-stop")
-        return out
+        return self.poses.tick_with(self.loop.seq, t_s, fb, age)
 
     def _drain_pose_events(self) -> list[Any]:
         ev, self.poses.events = self.poses.events, []

@@ -36,9 +36,9 @@ from controller.approval import Verifier, poses_digest
 from controller.commands import machine_not_ready, not_supervised
 from controller.posedrive import PoseProgram
 from controller.rig_model import RigModel
-from controller.sequencer import Feedback, Outputs
+from controller.sequencer import Feedback, Outputs, Sequencer
 from controller.sequencer.safety import AT_REST, StopKind
-from controller.sequencer.types import Emitted
+from controller.sequencer.types import Demand, Emitted
 from controller.wire import Reply
 from controller.workspace import feed_points, fit_face
 
@@ -183,6 +183,58 @@ class PoseSession:
             )
             self.ended_by_estop = program.trip_kind == StopKind.ESTOP
             self.program = None
+        return out
+
+    def route(
+        self,
+        verb: str,
+        msg: wire.Msg,
+        fb: Feedback,
+        supervision_age_s: float | None,
+        seq: Sequencer,
+    ) -> Reply | None:
+        """The answer to a command that is this session's, or ``None`` for the round's handler
+        (:class:`~controller.commands.CommandHandler`). The e-stop ends a running program (every
+        valve 0 this cycle) and is latched by the round's handler as always; while a program
+        runs any abort or pause ends it (no round is open then), a start or a resume is refused."""
+        if isinstance(msg, wire.CalibrateCmd):
+            return self.calibrate(
+                msg,
+                fb,
+                supervision_age_s,
+                seq.estop_latched,
+                seq.round_open,
+                seq.monitor.boom_speed(),
+            )
+        if isinstance(msg, wire.PoseMeasuredCmd):
+            return self.measured(msg, fb, supervision_age_s)
+        if isinstance(msg, wire.EstopCmd):
+            self.stop(f"e-stop: {msg.reason}")
+            return None
+        if not self.active:
+            return None
+        if verb in ("abort", "pause"):
+            self.stop(f"{'aborted' if verb == 'abort' else 'paused'} by the supervisor")
+            return Reply(ok=True)
+        if verb in ("start", "resume"):
+            return Reply(
+                ok=False, reason=f"calibration {self.session_id} is running; abort it first"
+            )
+        return None
+
+    def tick_with(
+        self, seq: Sequencer, t_s: float, fb: Feedback, supervision_age_s: float | None
+    ) -> Outputs:
+        """:meth:`tick` in the sequencer's place: the sequencer's monitor sees the cycle too (its
+        boom speed is what the next start's "at rest" is judged by), and a stop by the machine's
+        e-stop is latched in the sequencer, as in a round."""
+        seq.monitor.check(
+            t_s, fb, Demand(active=False, moving=False, q_ref_rad=None), supervision_age_s
+        )
+        out = self.tick(t_s, fb, supervision_age_s)
+        seq.monitor.commanded(t_s, out.valves)
+        if not self.active and self.ended_by_estop:
+            seq.estop("machine e-stop")
         return out
 
     def _emit(self, data: wire.EventData) -> None:

@@ -89,6 +89,10 @@ class Report:
     drilled_order: tuple[str, ...] = ()
     """The hole ids in the order the round drilled them (its events); empty when the report
     has no round's events (the plan's order is then all there is)."""
+    record: tuple[tuple[str, str], ...] = ()
+    """What the report is the record of, as (label, value) in order: the round, its rig, who
+    created and approved it and when, the source of the as-drilled collars; empty for a report
+    of a plan and a survey alone."""
 
     def to_json(self) -> dict[str, Any]:
         s = self.summary
@@ -113,6 +117,7 @@ class Report:
                 "by_type": s.by_type,
             },
             "timings": self.timings,
+            "record": dict(self.record),
         }
 
 

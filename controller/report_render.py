@@ -291,19 +291,19 @@ def report_html(r: Report) -> str:
             (
                 "hole",
                 "type",
-                "x1",
-                "y1",
-                "z1",
-                "x",
-                "y",
-                "z",
-                "dx",
-                "dy",
-                "dz",
-                "e",
-                "e across",
-                "e along",
-                "tol.",
+                "x1, m",
+                "y1, m",
+                "z1, m",
+                "x, m",
+                "y, m",
+                "z, m",
+                "dx, m",
+                "dy, m",
+                "dz, m",
+                "e, m",
+                "e across, m",
+                "e along, m",
+                "tol., m",
                 "within",
                 "angle °",
                 "depth Δ m",
@@ -315,12 +315,12 @@ def report_html(r: Report) -> str:
 <html lang="en"><head><meta charset="utf-8"><title>{title}</title><style>{_CSS}</style></head>
 <body>
 <h1>{title}</h1>
-<div class="note">As-drilled survey: {html.escape(r.as_drilled_name or "")}</div>
+{_record_html(r)}<div class="note">As-drilled survey: {html.escape(r.as_drilled_name or "")}</div>
 <h2>Summary</h2>
-<table><tr><th class="l">holes</th><th>planned</th><th>drilled</th><th>mean e</th><th>max e</th><th>std e</th><th>mean e across</th><th>max e across</th><th>within tolerance</th></tr>
+<table><tr><th class="l">holes</th><th>planned</th><th>drilled</th><th>mean e, m</th><th>max e, m</th><th>std e, m</th><th>mean e across, m</th><th>max e across, m</th><th>within tolerance</th></tr>
 <tr><td class="l">all</td><td>{s.planned}</td><td>{s.drilled}</td><td>{_f(s.mean_e)}</td><td>{_f(s.max_e)}</td><td>{_f(s.std_e)}</td><td>{_f(s.mean_e_across)}</td><td>{_f(s.max_e_across)}</td><td>{s.within_tolerance} of {s.drilled}</td></tr></table>
 <h2>By hole type</h2>
-<table><tr><th class="l">type</th><th>planned</th><th>drilled</th><th>mean e</th><th>max e</th><th>tolerance</th><th>within</th></tr>{summary_rows}</table>
+<table><tr><th class="l">type</th><th>planned</th><th>drilled</th><th>mean e, m</th><th>max e, m</th><th>tolerance, m</th><th>within</th></tr>{summary_rows}</table>
 <div class="figs"><div><h2>Face view</h2>{face_view_svg(r)}</div><div><h2>Collar deviation e</h2>{histogram_svg(r)}</div></div>
 <h2>Holes</h2>
 <table><tr>{head}</tr>
@@ -330,6 +330,17 @@ def report_html(r: Report) -> str:
 {_timings_html(r)}
 </body></html>
 """
+
+
+def _record_html(r: Report) -> str:
+    """What the report is the record of (round, rig, who and when), as a small table."""
+    if not r.record:
+        return ""
+    rows = "".join(
+        f"<tr><th class='l'>{html.escape(k)}</th><td class='l'>{html.escape(v)}</td></tr>"
+        for k, v in r.record
+    )
+    return f'<table class="record">{rows}</table>\n'
 
 
 TIMING_PHASES = ("RETRACT", "MOVE", "APPROACH", "COLLAR", "DRILL", "RETRACT_DRILL")

@@ -57,6 +57,10 @@ timeout. A finish and an e-stop's record wait, with :meth:`Database.run`'s patie
 be written.)"""
 
 
+NO_ROUNDS = frozenset({EventKind.POSE_HELD, EventKind.CALIBRATION_ENDED})
+"""A calibration's events (``jumbo calibrate --processes``): of no round, whichever is current."""
+
+
 class Ingest:
     def __init__(self, ctx: AppContext) -> None:
         self.ctx = ctx
@@ -71,7 +75,9 @@ class Ingest:
     def on_event(self, ev: wire.Event) -> None:
         name = ev.data.get("round")
         named = round_of_controller_id(name)
-        if named is None:
+        if ev.kind in NO_ROUNDS:
+            named, name = None, None  # kept as the rig's, under no round
+        elif named is None:
             named, name = self._current_round(ev.rig_id)
 
         def store(db: Session) -> tuple[int, int | None] | None:

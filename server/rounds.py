@@ -17,7 +17,7 @@ import re
 import threading
 from collections import OrderedDict
 from dataclasses import dataclass
-from datetime import datetime
+from datetime import UTC, datetime
 from enum import StrEnum
 from typing import Any
 
@@ -518,15 +518,26 @@ def drilled_part(doc: AsDrilled, drilled: set[str], plan_ids: set[str]) -> AsDri
     return doc.model_copy(update={"holes": kept})
 
 
+TIMED = (EventKind.PHASE, EventKind.PAUSED, EventKind.ESTOP, EventKind.FAULT, EventKind.RESUMED)
+"""The events a round's per-hole times are summed from (:func:`controller.timing.hole_phase_s`):
+the phases, and the stops and resumes, so that a stop's time is no hole's."""
+
+
 def report_for(db: Session, rig: RigModel, rnd: RoundRow) -> tuple[Report, str] | None:
     """The round's accuracy report: of the holes the round drilled, from the scanner's survey
     if one was uploaded, else from the controller's own estimate."""
     order = drilled_order(db, rnd.id)
+    against: tuple[tuple[str, str], ...] = ()
     if rnd.as_drilled is not None:
         doc = validate_as_drilled(rnd.as_drilled, f"round {rnd.id} as-drilled survey")
         plan = _rig_plan(db, rig, rnd)
         doc = drilled_part(doc, set(order), {h.id for h in plan.holes})
         report, source = build_report(plan, doc), rnd.as_drilled_source or "survey"
+        own = controller_as_drilled(db, rnd)
+        if own is not None:
+            against = (
+                ("the rig's own estimate", survey_against_rig(report, build_report(plan, own))),
+            )
     else:
         got = controller_as_drilled(db, rnd)
         if got is None:
@@ -535,8 +546,69 @@ def report_for(db: Session, rig: RigModel, rnd: RoundRow) -> tuple[Report, str] 
         source = "controller (encoders and model, not a scanner survey)"
     phases = db.scalars(
         select(EventRow)
-        .where(EventRow.round_id == rnd.id, EventRow.kind == EventKind.PHASE)
+        .where(EventRow.round_id == rnd.id, EventRow.kind.in_(TIMED))
         .order_by(EventRow.id)
     ).all()
-    timings = hole_phase_s([{"kind": "phase", "t_s": r.t_s, **r.data} for r in phases])
-    return dataclasses.replace(report, timings=timings, drilled_order=order), source
+    timings = hole_phase_s([{**r.data, "kind": r.kind, "t_s": r.t_s} for r in phases])
+    return (
+        dataclasses.replace(
+            report,
+            timings=timings,
+            drilled_order=order,
+            record=round_record(rnd, source) + against,
+        ),
+        source,
+    )
+
+
+SURVEY_DISAGREES_M = 0.05
+"""A survey's collars this far from the rig's own on average: worth a look. The rig measures
+its collars through its encoders and model to a few centimetres (``hole_collared``); a
+survey further from them is of another frame or registration, or the rig's calibration is off."""
+
+
+def survey_against_rig(survey: Report, rig_own: Report) -> str:
+    """How the scanner's survey compares with the rig's own measurement of the same holes: both
+    mean e, and the mean distance between their collars; flagged beyond
+    :data:`SURVEY_DISAGREES_M`."""
+    own = {h.id: h for h in rig_own.holes if h.drilled_collar is not None and h.e is not None}
+    pairs = [
+        (np.array(h.drilled_collar), np.array(own[h.id].drilled_collar), own[h.id].e)
+        for h in survey.holes
+        if h.drilled_collar is not None and h.id in own
+    ]
+    if not pairs:
+        return "no hole of the survey is one the rig measured"
+    apart = float(np.mean([np.linalg.norm(a - b) for a, b, _ in pairs]))
+    mean_e = sum(float(e or 0.0) for _, _, e in pairs) / len(pairs)
+    text = (
+        f"mean e {mean_e * 100:.1f} cm over {len(pairs)} holes; the survey's collars are "
+        f"{apart * 100:.1f} cm from the rig's on average"
+    )
+    if apart > SURVEY_DISAGREES_M:
+        text += (
+            f": more than {SURVEY_DISAGREES_M * 100:.0f} cm, check the survey's frame and "
+            "registration, or the rig's calibration"
+        )
+    return text
+
+
+def round_record(rnd: RoundRow, source: str) -> tuple[tuple[str, str], ...]:
+    """What a round's report is the record of: the round, its rig, its status, who created
+    and approved it and when (UTC), where its as-drilled collars come from."""
+
+    def when(t: datetime | None) -> str:
+        return "" if t is None else f"{t:%Y-%m-%d %H:%M} UTC"
+
+    approved = (
+        f"{when(rnd.approved_at)} by {rnd.approved_by}" if rnd.approved_by else "not approved"
+    )
+    return (
+        ("round", str(rnd.id)),
+        ("rig", rnd.rig_id),
+        ("status", rnd.status),
+        ("created", f"{when(rnd.created_at)} by {rnd.created_by}"),
+        ("approved", approved),
+        ("as-drilled collars", source),
+        ("report made", when(datetime.now(UTC))),
+    )

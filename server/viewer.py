@@ -12,7 +12,7 @@ a local process or a page that rebinds its DNS name to 127.0.0.1, gets 403
 - the boom: a trimesh cylinder from joint to joint (base, the joint frames and the feeder slew
   frame: ``link_poses``, eq. 1 per link) and the feeder as a beam from behind the slew frame out
   to its front (``slew_to_front_m + q7``), with the bit ahead of it;
-- holes, collar → toe: grey planned, blue drilling, then green within the type's tolerance,
+- holes, collar → toe, of the round the rig is on (else its newest, :func:`viewed_round`): grey planned, blue drilling, then green within the type's tolerance,
   amber at risk, red out (``server.colours``: the face view's own rule); the current target: a
   sphere. The camera starts framed on the boom and the face; viser's panel starts minimised.
 
@@ -31,7 +31,7 @@ import itertools
 import secrets
 import threading
 from collections.abc import Iterator
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -41,6 +41,11 @@ from controller.rig_model import front_of
 from controller.workspace import fit_face
 from server.colours import HOLE_FILLS, hole_shown, rgb
 from server.deps import AppContext
+
+if TYPE_CHECKING:
+    from sqlalchemy.orm import Session
+
+    from server.db import RoundRow
 
 TOKEN_HEADER = "X-Jumbo-Viewer"
 _SERVE_LOCK = threading.Lock()
@@ -178,6 +183,22 @@ def face_slab(collars: np.ndarray, toes: np.ndarray) -> Any:
     return slab
 
 
+def viewed_round(db: Session, ctx: AppContext, rig_id: str) -> RoundRow | None:
+    """The round the rig's 3D view shows: the one its controller says it is on, if this server
+    sent it there (:func:`~server.rounds.rig_round_here`), else the rig's newest. So a round
+    drilling while a newer one is planned shows its own holes under the boom."""
+    from sqlalchemy import select
+
+    from server.db import RoundRow
+    from server.rounds import rig_round_here
+
+    st = ctx.hub.state(rig_id) if ctx.hub is not None else None
+    rid = rig_round_here(db, rig_id, st.round_id) if st is not None else None
+    if rid is not None:
+        return db.get(RoundRow, rid)
+    return db.scalar(select(RoundRow).where(RoundRow.rig_id == rig_id).order_by(RoundRow.id.desc()))
+
+
 class RigViewer:
     def __init__(self, ctx: AppContext, rig_id: str) -> None:
         import viser
@@ -237,15 +258,10 @@ class RigViewer:
         self.server.initial_camera.look_at = tuple(look_at)
 
     def _draw_holes(self) -> None:
-        from sqlalchemy import select
-
         from server.api.rounds import detail
-        from server.db import RoundRow
 
         with self.ctx.db.session() as db:
-            rnd = db.scalar(
-                select(RoundRow).where(RoundRow.rig_id == self.rig_id).order_by(RoundRow.id.desc())
-            )
+            rnd = viewed_round(db, self.ctx, self.rig_id)
             if rnd is None:
                 return
             d = detail(db, self.ctx, rnd)

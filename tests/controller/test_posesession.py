@@ -18,10 +18,13 @@ import pytest
 from controller import wire
 from controller.approval import Verifier, poses_digest, sign
 from controller.can.bus import CanConfig, CanPort
+from controller.commands import CommandHandler
 from controller.control_loop import ControlLoop
 from controller.plans import load_plan
 from controller.posesession import PoseSession
 from controller.rig_model import load_rig
+from controller.sequencer import Phase
+from controller.sequencer.safety import AT_REST
 from jumbo.calibrate import designed_poses
 from sim.boom import load_boom
 from sim.canio import SimCanNode, open_bus
@@ -167,11 +170,22 @@ class Bench:
         if step_machine:
             self.node.step(dt)
         if self.session.active:
-            out = self.loop.exchange(self.t, lambda fb: self.session.tick(self.t, fb, self.age))
+            seq = self.loop.seq
+            out = self.loop.exchange(
+                self.t, lambda fb: self.session.tick_with(seq, self.t, fb, self.age)
+            )
         else:
             out = self.loop.tick(self.t, self.age)
         self.out = out
         return None
+
+    def command(self, verb: str, msg: wire.Msg) -> wire.Reply:
+        """As the controller's node answers one, between two cycles."""
+        fb = self.loop.feedback(self.t)
+        reply = self.session.route(verb, msg, fb, self.age, self.loop.seq)
+        if reply is None:
+            reply = CommandHandler(self.loop.seq, "r1").handle(verb, msg, fb, self.age)
+        return reply
 
     def until(self, cond, limit_s: float = 120.0) -> None:  # type: ignore[no-untyped-def]
         for _ in range(round(limit_s * RIG.control.rate_hz)):
@@ -245,11 +259,54 @@ def test_the_poses_are_held_announced_and_measured_in_turn_to_the_end(bench: Ben
 
 def test_the_e_stop_command_stops_every_valve_in_the_cycle_it_is_taken(bench: Bench) -> None:
     b = bench
-    b.session.stop("e-stop: operator")  # as the node does, before this cycle's tick
+    assert b.command("estop", wire.EstopCmd(reason="operator")).ok
     b.cycle()
     _all_stopped(b)
     assert b.ended().status == "stopped" and b.ended().reason == "e-stop: operator"
-    assert not b.session.ended_by_estop  # the operator's: the node latched it as it took it
+    assert not b.session.ended_by_estop  # the operator's: the round's handler latched it
+    assert b.loop.seq.estop_latched
+    b.cycle()
+    assert b.loop.seq.phase == Phase.ESTOP
+    # a calibration is refused until the reset, and so is one taken in the e-stop's own cycle
+    again = _calibrate(session="cal-2")
+    assert b.command("calibrate", again).reason == "the e-stop is latched: reset it first"
+
+
+def test_a_calibrate_taken_in_the_cycle_after_an_e_stop_is_refused(bench: Bench) -> None:
+    b = bench
+    b.command("abort", wire.RoundCmd(round_id="cal-1"))
+    b.cycle()
+    b.until(lambda: b.loop.seq.monitor.boom_speed() <= AT_REST, 10.0)
+    assert b.command("estop", wire.EstopCmd(reason="operator")).ok  # no tick between
+    reply = b.command("calibrate", _calibrate(session="cal-2"))
+    assert reply.reason == "the e-stop is latched: reset it first" and not b.session.active
+
+
+def test_any_pause_or_abort_ends_a_calibration_and_a_start_is_refused_meanwhile(
+    bench: Bench,
+) -> None:
+    b = bench
+    start = wire.StartCmd(round_id="R1", holes=(wire.HoleIn(**FACE[0]),))
+    assert b.command("start", start).reason == "calibration cal-1 is running; abort it first"
+    assert b.command("resume", wire.RoundCmd(round_id="R0")).reason.startswith("calibration cal-1")
+    assert b.command("pause", wire.RoundCmd(round_id="R0")).ok  # names another round
+    b.cycle()
+    _all_stopped(b)
+    assert b.ended().reason == "paused by the supervisor"
+
+
+def test_after_a_stop_mid_move_the_rounds_monitor_knows_the_boom_still_coasts(
+    bench: Bench,
+) -> None:
+    """A start's "at rest" is judged by the sequencer's monitor: it saw the calibration's moves
+    (else it would judge by samples from before it, a boom at rest)."""
+    b = bench
+    for _ in range(100):  # well under way
+        b.cycle()
+    b.command("abort", wire.RoundCmd(round_id="cal-1"))
+    b.cycle()
+    _all_stopped(b)
+    assert b.loop.seq.monitor.boom_speed() > AT_REST
 
 
 def test_the_machines_e_stop_stops_every_valve_in_the_cycle_it_is_seen(bench: Bench) -> None:
@@ -261,6 +318,11 @@ def test_the_machines_e_stop_stops_every_valve_in_the_cycle_it_is_seen(bench: Be
             break
     _all_stopped(b)
     assert b.ended().reason.endswith("machine e-stop") and b.session.ended_by_estop
+    b.sim.faults.estop = False  # released at once: the stop stays latched until a reset
+    for _ in range(20):
+        b.cycle()
+    assert b.loop.seq.phase == Phase.ESTOP
+    assert b.command("reset", wire.ResetCmd()).ok and b.loop.seq.phase == Phase.IDLE
 
 
 def test_lost_supervision_stops_every_valve_in_the_cycle_it_is_seen(bench: Bench) -> None:

@@ -740,3 +740,47 @@ def test_a_resume_refused_while_the_boom_coasts_is_sent_again_once(
     if status == 409:
         assert "still coming to rest" in r.json()["detail"]
         assert _status(srv, rid) == "paused"
+
+
+def test_the_3d_view_shows_the_round_the_rig_is_on_not_a_newer_one(srv: Served) -> None:
+    """A round drilling while the next is planned: its own holes are under the boom; with the
+    rig on no round of this server's, the rig's newest."""
+    from server.viewer import viewed_round
+
+    srv.ctx.hub = ReadyRig()  # type: ignore[assignment]
+    drilling = _running(srv)
+    newer = _round(srv)
+    hub = LatchedRig(srv, drilling)
+    hub.now = _state(srv, drilling, "DRILL")
+    srv.ctx.hub = hub  # type: ignore[assignment]
+    with srv.ctx.db.session() as s:
+        shown = viewed_round(s, srv.ctx, "r1")
+        assert shown is not None and shown.id == drilling
+    hub.now = hub.now.model_copy(update={"round_id": None, "phase": "IDLE"})
+    with srv.ctx.db.session() as s:
+        shown = viewed_round(s, srv.ctx, "r1")
+        assert shown is not None and shown.id == newer
+
+
+def test_a_calibrations_events_are_kept_as_the_rigs_under_no_round(srv: Served) -> None:
+    srv.ctx.hub = ReadyRig()  # type: ignore[assignment]
+    _running(srv)  # the rig's current round, by this server's record
+    ingest = Ingest(srv.ctx)
+    for seq, data in enumerate(
+        [
+            wire.PoseHeld(session="cal-1", index=0, readings=(0.0,) * 6),
+            wire.CalibrationEnded(session="cal-1", status="stopped", reason="e-stop: test"),
+        ],
+        start=1,
+    ):
+        ingest.on_event(
+            wire.Event(
+                rig_id="r1", boot="b", seq=seq, kind=data.kind, t_s=1.0, data=data.model_dump()
+            )
+        )
+    with srv.ctx.db.session() as s:
+        rows = s.scalars(select(EventRow).where(EventRow.boot == "b")).all()
+        assert [(r.kind, r.round_id) for r in rows] == [
+            ("pose_held", None),
+            ("calibration_ended", None),
+        ]

@@ -13,6 +13,7 @@ import pytest
 from sqlalchemy import func, select
 
 from controller import wire
+from controller.plans import load_plan
 from server.auth import COOKIE
 from server.db import AuditRow, EventRow, PlanRow
 from server.ingest import Ingest
@@ -764,3 +765,88 @@ def _full_database(srv: Served) -> None:
     with engine.connect() as conn:
         assert conn.execute(text("PRAGMA integrity_check")).scalar() == "ok"
     assert c.post("/api/plans", files={"file": ("face.xml", big)}, headers=h).status_code == 201
+
+
+def test_the_reports_per_hole_times_leave_a_stop_out(srv: Served) -> None:
+    """A pause of 8 s in hole 1's move: its move took 4 s, not 12 (the report says "stops
+    left out")."""
+    import uuid
+
+    c, h = srv.as_("operator")
+    plan = _upload(srv, PLANS / "traelen.json")
+    rid = c.post("/api/rounds", json={"plan_id": plan["id"]}, headers=h).json()["id"]
+    drilled(srv, rid, ["1"])
+    boot = uuid.uuid4().hex[:12]
+    for seq, (t, data) in enumerate(
+        [
+            (100.0, wire.PhaseEntered(phase="MOVE", hole="1")),
+            (102.0, wire.Paused(reason="operator pause")),
+            (110.0, wire.Resumed(phase="MOVE")),
+            (112.0, wire.PhaseEntered(phase="COLLAR", hole="1")),
+            (113.0, wire.PhaseEntered(phase="DRILL", hole="1")),
+            (120.0, wire.PhaseEntered(phase="RETRACT_DRILL", hole="1")),
+        ],
+        start=1,
+    ):
+        Ingest(srv.ctx).on_event(
+            wire.Event(
+                rig_id="r1", boot=boot, seq=seq, kind=data.kind, t_s=t, data=data.model_dump()
+            )
+        )
+    r = c.get(f"/api/rounds/{rid}/report", headers=h)
+    assert r.status_code == 200, r.text
+    assert r.json()["timings"]["1"] == {
+        "MOVE": 4.0,
+        "COLLAR": 1.0,
+        "DRILL": 7.0,
+        "RETRACT_DRILL": 0.0,
+    }
+
+
+def test_the_report_names_the_round_rig_and_approval_and_gives_its_units(srv: Served) -> None:
+    c, h = srv.as_("operator")
+    plan = _upload(srv, PLANS / "traelen.json")
+    rid = c.post("/api/rounds", json={"plan_id": plan["id"]}, headers=h).json()["id"]
+    drilled(srv, rid, ["1", "2"])
+    record = c.get(f"/api/rounds/{rid}/report", headers=h).json()["record"]
+    assert (record["round"], record["rig"], record["approved"]) == (str(rid), "r1", "not approved")
+    assert record["created"].endswith(" UTC by olga")  # the operator of these tests
+    assert record["as-drilled collars"].startswith("controller (encoders and model")
+    page = c.get(f"/api/rounds/{rid}/report?format=html", headers=h).text
+    assert f"<th class='l'>round</th><td class='l'>{rid}</td>" in page
+    assert "<th>e, m</th>" in page and "<th>mean e, m</th>" in page
+
+
+def test_a_survey_far_from_the_rigs_own_measurement_is_flagged_in_the_report(srv: Served) -> None:
+    """The rig measured its collars on the plan's (e 0); the paper's Table 4 survey puts them
+    centimetres off: the report says so and flags it. A survey that agrees is not flagged."""
+    c, h = srv.as_("operator")
+    plan = _upload(srv, PLANS / "traelen.json")
+    rid = c.post("/api/rounds", json={"plan_id": plan["id"]}, headers=h).json()["id"]
+    drilled(srv, rid, [str(i) for i in range(1, 8)])
+    table4 = (PLANS / "traelen-as-drilled.json").read_bytes()
+    r = c.post(f"/api/rounds/{rid}/as-drilled", files={"file": ("t4.json", table4)}, headers=h)
+    assert r.status_code == 200, r.text
+    said = c.get(f"/api/rounds/{rid}/report", headers=h).json()["record"]["the rig's own estimate"]
+    assert said.startswith("mean e 0.0 cm over 7 holes; the survey's collars are ")
+    assert said.endswith(
+        ": more than 5 cm, check the survey's frame and registration, or the rig's calibration"
+    )
+    agrees = {
+        "frame": "rig",
+        "holes": [
+            {"id": x.id, "collar": [v + 0.01 for v in x.collar], "toe": list(x.toe)}
+            for x in load_plan(PLANS / "traelen.json").holes
+        ],
+    }
+    r = c.post(
+        f"/api/rounds/{rid}/as-drilled",
+        files={"file": ("ok.json", json.dumps(agrees).encode())},
+        headers=h,
+    )
+    assert r.status_code == 200, r.text
+    said = c.get(f"/api/rounds/{rid}/report", headers=h).json()["record"]["the rig's own estimate"]
+    assert (
+        said
+        == "mean e 0.0 cm over 7 holes; the survey's collars are 1.7 cm from the rig's on average"
+    )

@@ -170,12 +170,18 @@ def test_users_the_viewers_console_the_face_view_navigation_and_the_3d_view(
             r = admin.request.post(f"{url}api/rounds/{rid}/check", headers=hdr)
             assert r.ok, r.text()
             out = [x["id"] for x in r.json()["holes"] if not x["reachable"]]  # this rock's
-            r = admin.request.put(
-                f"{url}api/rounds/{rid}/excluded",
-                data=json.dumps({"holes": out}),
-                headers=hdr | {"content-type": "application/json"},
-            )
-            assert r.ok, r.text()
+            admin.reload()  # the check's answer on the page: one click leaves them all out
+            leave = admin.locator("#exclude-unreachable")
+            expect(leave).to_have_text(f"Leave out the {len(out)} unreachable")
+            leave.click()
+            expect(leave).to_have_count(0)
+            expect(admin.locator("#holes input[type=checkbox]:checked")).to_have_count(len(out))
+            for _ in range(100):  # the server has them (the PUT went out in the background)
+                got = admin.request.get(f"{url}api/rounds/{rid}").json()["excluded"]
+                if sorted(got) == sorted(out):
+                    break
+                admin.wait_for_timeout(100)
+            assert sorted(got) == sorted(out), got
             admin.reload()
             expect(admin.locator("#checklist li[data-key=holdable]")).to_have_class("bad")
             expect(admin.locator("#checklist li.bad")).to_have_count(1)  # that item alone

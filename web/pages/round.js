@@ -40,8 +40,11 @@ export async function roundPage(id, session) {
   function setExcluded(holeId, on) {
     const now = new Set(rnd.excluded);
     if (on) now.add(holeId); else now.delete(holeId);
+    excludeSet(now);
+  }
+  function excludeSet(now) {
     const holes = [...now];
-    rnd = { ...rnd, excluded: holes, holes: rnd.holes.map((x) => (x.id === holeId ? { ...x, excluded: on } : x)) };
+    rnd = { ...rnd, excluded: holes, holes: rnd.holes.map((x) => ({ ...x, excluded: now.has(x.id) })) };
     draw();
     queued++;
     excluding = excluding.then(async () => {
@@ -233,7 +236,13 @@ export async function roundPage(id, session) {
 
   function holes() {
     const pre = !STARTED.includes(rnd.status);
-    return h("section", { class: "card" }, h("h2", {}, "Holes"), h("table", { id: "holes" },
+    // the holes the check found unreachable, not yet left out: one click leaves them all out
+    const out = rnd.holes.filter((x) => x.reachable === false && !x.excluded).map((x) => x.id);
+    const leaveOut = pre && canAct && out.length
+      ? h("button", { id: "exclude-unreachable", onclick: () => excludeSet(new Set([...rnd.excluded, ...out])) },
+        `Leave out the ${out.length} unreachable`)
+      : null;
+    return h("section", { class: "card" }, h("h2", {}, "Holes"), leaveOut, h("table", { id: "holes" },
       h("thead", {}, h("tr", {}, ["hole", "type", "reachable", "move (s)", "status", "e (cm)", "e from", "tolerance (cm)", "tolerance check", "slid", "exclude"].map((t) => h("th", {}, t)))),
       h("tbody", {}, rnd.holes.map((x) => h("tr", { "data-hole": x.id },
         h("td", {}, x.id), h("td", {}, x.type),
