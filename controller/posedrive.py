@@ -115,10 +115,16 @@ class PoseProgram:
         move = self._move
         t_rel = t_s - self._t0
         q_d, v_d = move.sample(t_rel)
-        # A move lasts until the joints settle on it, as the sequencer's MOVE does.
-        trip = self.monitor.check(
-            t_s, fb, Demand(active=True, moving=True, q_ref_rad=q_d), supervision_age_s
+        # A move lasts until the joints settle on it, as the sequencer's MOVE does. Once the
+        # pose is held (its readings taken), the boom must stay where it held them: the hold
+        # envelope about them, as a round's holds are judged, however long the measuring takes.
+        held = self.ready
+        demand = (
+            Demand(active=True, moving=True, q_ref_rad=q_d)
+            if held is None
+            else Demand(active=True, moving=False, q_ref_rad=held)
         )
+        trip = self.monitor.check(t_s, fb, demand, supervision_age_s)
         if trip is not None:
             self.fault, self.trip_kind = f"pose {self.index + 1}: {trip.reason}", trip.kind
             return self._zero(out, t_s)

@@ -1,7 +1,8 @@
 """Where a round's time went, from its events (issue 14's figures).
 
 A ``phase`` event starts a phase at its ``t_s``; the phase lasts until the next ``phase`` event,
-the last one until the round's last event. The round lasts from its first ``phase`` event to its
+the last one until the round's end (``round_finished`` or ``round_aborted``), else its last
+event. The round lasts from its first ``phase`` event to its
 last event, less the time stopped (PAUSED, ESTOP, FAULT: an operator's or a fault's, not the
 cycle's) (``round_s``). Per phase, the total seconds::
 
@@ -39,27 +40,37 @@ STOP_KINDS = {"paused": "PAUSED", "estop": "ESTOP", "fault": "FAULT"}
 """A stop's event starts a stopped stretch; ``resumed`` goes back to the phase it stopped."""
 
 
-def _marks(events: Sequence[dict[str, Any]]) -> list[tuple[float, str, Any]]:
-    """(t, phase, hole) whenever the phase changes: phase events, stops, and resumes."""
+ENDS = ("round_finished", "round_aborted")
+"""A round's end: its last phase ends there, and nothing after it is the round's (an e-stop of
+a calibration after an abort, filed under the round the rig still names)."""
+
+
+def _marks(events: Sequence[dict[str, Any]]) -> tuple[list[tuple[float, str, Any]], float]:
+    """(t, phase, hole) whenever the phase changes: phase events, stops, and resumes (into the
+    phase the resume names: a move stopped with the feed out resumes as a retract); and when
+    the last phase ends (the round's end, else its last event)."""
     out: list[tuple[float, str, Any]] = []
     last: tuple[str, Any] | None = None
     for e in events:
         kind = e.get("kind")
+        if kind in ENDS and out:
+            return out, float(e["t_s"])
         if kind == "phase":
             last = (str(e["phase"]), e.get("hole"))
             out.append((float(e["t_s"]), *last))
         elif kind in STOP_KINDS and out:
             out.append((float(e["t_s"]), STOP_KINDS[str(kind)], None))
         elif kind == "resumed" and last is not None:
+            last = (str(e.get("phase") or last[0]), last[1])
             out.append((float(e["t_s"]), *last))
-    return out
+    return out, max((float(e["t_s"]) for e in events), default=0.0)
 
 
 def round_time(events: Sequence[dict[str, Any]], drilled: int) -> RoundTime:
-    starts = [(t, p) for t, p, _ in _marks(events)]
+    marks, end_s = _marks(events)
+    starts = [(t, p) for t, p, _ in marks]
     if not starts:
         return RoundTime(0.0, {}, None)
-    end_s = max(float(e["t_s"]) for e in events)
     phase_s: dict[str, float] = {}
     for (t, phase), (t_next, _) in zip(starts, [*starts[1:], (end_s, "")], strict=True):
         phase_s[phase] = phase_s.get(phase, 0.0) + max(0.0, t_next - t)
@@ -71,10 +82,9 @@ def round_time(events: Sequence[dict[str, Any]], drilled: int) -> RoundTime:
 
 def hole_phase_s(events: Sequence[dict[str, Any]]) -> dict[str, dict[str, float]]:
     """Per hole, the seconds of each phase that named it (stops left out), in drilling order."""
-    marks = _marks(events)
+    marks, end_s = _marks(events)
     if not marks:
         return {}
-    end_s = max(float(e["t_s"]) for e in events)
     out: dict[str, dict[str, float]] = {}
     for (t, phase, hole), (t_next, _, _) in zip(
         marks, [*marks[1:], (end_s, "", None)], strict=True

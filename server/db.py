@@ -100,10 +100,12 @@ class PlanRow(Base):
     format: Mapped[str] = mapped_column(String(16))
     frame: Mapped[str] = mapped_column(String(8))
     n_holes: Mapped[int] = mapped_column(Integer)
-    source: Mapped[bytes] = mapped_column(LargeBinary)
-    """The file as uploaded, byte for byte."""
-    doc: Mapped[dict[str, Any]] = mapped_column(JSON)
-    """The validated plan (JSON plan format)."""
+    source: Mapped[bytes] = mapped_column(LargeBinary, deferred=True)
+    """The file as uploaded, byte for byte (loaded only when read: up to 8 MiB)."""
+    doc: Mapped[dict[str, Any]] = mapped_column(JSON, deferred=True)
+    """The validated plan (JSON plan format). Loaded only when read: a round's every read
+    fetches its plan's row, and decoding a 2000-hole plan's JSON there cost some 10 ms of the
+    GIL (a round's plan comes validated from ``server.rounds.plan_of``'s cache)."""
     sha256: Mapped[str] = mapped_column(String(64))
     created_by: Mapped[str] = mapped_column(String(64))
     created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)

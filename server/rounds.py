@@ -433,6 +433,16 @@ def rig_round_here(db: Session, rig_id: str, on_rig: str | None) -> int | None:
     return started_here(db, round_of_controller_id(on_rig), rig_id, on_rig)
 
 
+def viewed_round(db: Session, rig_id: str, on_rig: str | None) -> RoundRow | None:
+    """The round a rig's 3D view shows: the one its controller says it is on (``on_rig``), if
+    this server sent it there, else the rig's newest. So a round drilling while a newer one is
+    planned shows its own holes under the boom."""
+    rid = rig_round_here(db, rig_id, on_rig)
+    if rid is not None:
+        return db.get(RoundRow, rid)
+    return db.scalar(select(RoundRow).where(RoundRow.rig_id == rig_id).order_by(RoundRow.id.desc()))
+
+
 MAX_SURVEYED_E_M = 1.0
 """A surveyed collar this far from its planned one is not this hole's (the paper's worst,
 Table 4: 0.30 m): the survey is of another plan or frame, or in other units."""
@@ -518,9 +528,17 @@ def drilled_part(doc: AsDrilled, drilled: set[str], plan_ids: set[str]) -> AsDri
     return doc.model_copy(update={"holes": kept})
 
 
-TIMED = (EventKind.PHASE, EventKind.PAUSED, EventKind.ESTOP, EventKind.FAULT, EventKind.RESUMED)
+TIMED = (
+    EventKind.PHASE,
+    EventKind.PAUSED,
+    EventKind.ESTOP,
+    EventKind.FAULT,
+    EventKind.RESUMED,
+    EventKind.ROUND_FINISHED,
+    EventKind.ROUND_ABORTED,
+)
 """The events a round's per-hole times are summed from (:func:`controller.timing.hole_phase_s`):
-the phases, and the stops and resumes, so that a stop's time is no hole's."""
+the phases, the stops and resumes (a stop's time is no hole's), and the round's end."""
 
 
 def report_for(db: Session, rig: RigModel, rnd: RoundRow) -> tuple[Report, str] | None:
@@ -568,8 +586,8 @@ survey further from them is of another frame or registration, or the rig's calib
 
 
 def survey_against_rig(survey: Report, rig_own: Report) -> str:
-    """How the scanner's survey compares with the rig's own measurement of the same holes: both
-    mean e, and the mean distance between their collars; flagged beyond
+    """How the scanner's survey compares with the rig's own measurement of the same holes: the
+    rig's mean e, and the mean distance between their collars; flagged beyond
     :data:`SURVEY_DISAGREES_M`."""
     own = {h.id: h for h in rig_own.holes if h.drilled_collar is not None and h.e is not None}
     pairs = [
@@ -601,7 +619,9 @@ def round_record(rnd: RoundRow, source: str) -> tuple[tuple[str, str], ...]:
         return "" if t is None else f"{t:%Y-%m-%d %H:%M} UTC"
 
     approved = (
-        f"{when(rnd.approved_at)} by {rnd.approved_by}" if rnd.approved_by else "not approved"
+        f"{when(rnd.approved_at) or 'at a time not recorded'} by {rnd.approved_by}"
+        if rnd.approved_by
+        else "not approved"
     )
     return (
         ("round", str(rnd.id)),

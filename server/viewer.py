@@ -12,7 +12,7 @@ a local process or a page that rebinds its DNS name to 127.0.0.1, gets 403
 - the boom: a trimesh cylinder from joint to joint (base, the joint frames and the feeder slew
   frame: ``link_poses``, eq. 1 per link) and the feeder as a beam from behind the slew frame out
   to its front (``slew_to_front_m + q7``), with the bit ahead of it;
-- holes, collar → toe, of the round the rig is on (else its newest, :func:`viewed_round`): grey planned, blue drilling, then green within the type's tolerance,
+- holes, collar → toe, of the round the rig is on (else its newest, :func:`server.rounds.viewed_round`): grey planned, blue drilling, then green within the type's tolerance,
   amber at risk, red out (``server.colours``: the face view's own rule); the current target: a
   sphere. The camera starts framed on the boom and the face; viser's panel starts minimised.
 
@@ -31,7 +31,7 @@ import itertools
 import secrets
 import threading
 from collections.abc import Iterator
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
@@ -41,11 +41,6 @@ from controller.rig_model import front_of
 from controller.workspace import fit_face
 from server.colours import HOLE_FILLS, hole_shown, rgb
 from server.deps import AppContext
-
-if TYPE_CHECKING:
-    from sqlalchemy.orm import Session
-
-    from server.db import RoundRow
 
 TOKEN_HEADER = "X-Jumbo-Viewer"
 _SERVE_LOCK = threading.Lock()
@@ -183,20 +178,13 @@ def face_slab(collars: np.ndarray, toes: np.ndarray) -> Any:
     return slab
 
 
-def viewed_round(db: Session, ctx: AppContext, rig_id: str) -> RoundRow | None:
-    """The round the rig's 3D view shows: the one its controller says it is on, if this server
-    sent it there (:func:`~server.rounds.rig_round_here`), else the rig's newest. So a round
-    drilling while a newer one is planned shows its own holes under the boom."""
-    from sqlalchemy import select
-
-    from server.db import RoundRow
-    from server.rounds import rig_round_here
+def round_shown(db: Any, ctx: AppContext, rig_id: str) -> Any:
+    """The round whose holes the view of ``rig_id`` draws (:func:`server.rounds.viewed_round`
+    of the rig's state as the hub has it now), or ``None``."""
+    from server.rounds import viewed_round
 
     st = ctx.hub.state(rig_id) if ctx.hub is not None else None
-    rid = rig_round_here(db, rig_id, st.round_id) if st is not None else None
-    if rid is not None:
-        return db.get(RoundRow, rid)
-    return db.scalar(select(RoundRow).where(RoundRow.rig_id == rig_id).order_by(RoundRow.id.desc()))
+    return viewed_round(db, rig_id, st.round_id if st is not None else None)
 
 
 class RigViewer:
@@ -261,7 +249,7 @@ class RigViewer:
         from server.api.rounds import detail
 
         with self.ctx.db.session() as db:
-            rnd = viewed_round(db, self.ctx, self.rig_id)
+            rnd = round_shown(db, self.ctx, self.rig_id)
             if rnd is None:
                 return
             d = detail(db, self.ctx, rnd)

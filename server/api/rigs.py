@@ -23,6 +23,7 @@ from server.rounds import (
     record_estop,
     rig_round_here,
     round_to_record,
+    viewed_round,
 )
 from server.strictjson import StrictJsonRoute
 
@@ -33,18 +34,22 @@ class RigOut(BaseModel):
     rig_id: str
     online: bool
     state: dict[str, Any] | None
+    viewer_round: int | None = None
+    """The round whose holes the rig's 3D view shows (:func:`server.rounds.viewed_round`)."""
 
 
 @router.get("", response_model=list[RigOut])
-def list_rigs(caller: Viewer, ctx: CtxDep) -> list[RigOut]:
+def list_rigs(caller: Viewer, ctx: CtxDep, db: DbDep) -> list[RigOut]:
     out = []
     for rig_id in ctx.settings.rig_ids:
         st = ctx.hub.state(rig_id) if ctx.hub else None
+        shown = viewed_round(db, rig_id, st.round_id if st else None)
         out.append(
             RigOut(
                 rig_id=rig_id,
                 online=bool(ctx.hub and ctx.hub.online(rig_id)),
                 state=st.model_dump(mode="json") if st else None,
+                viewer_round=shown.id if shown is not None else None,
             )
         )
     return out

@@ -83,6 +83,7 @@ from server.rounds import (
     rig_round_here,
     round_to_record,
     surveyed,
+    viewed_round,
 )
 from server.rounds import RoundStatus as S
 from server.strictjson import StrictJsonRoute
@@ -211,6 +212,9 @@ class RoundDetail(RoundOut):
     drill_order: dict[str, Any] | None
     """The order approved (``ids``, ``method``, ``move_s``, ``plan_order_move_s``, ``text``),
     once the round is approved; the start sends it."""
+    viewer_round: int | None = None
+    """The round whose holes the rig's 3D view shows (the rig's, not the page's:
+    :func:`server.rounds.viewed_round`)."""
     check_order: dict[str, Any] | None = None
     """The order the last check found for the holes then kept (the same keys): the approval
     fixes it, unless the exclusions, the rig's model or the order settings changed since."""
@@ -381,7 +385,13 @@ def detail(db: DbDep, ctx: AppContext, rnd: RoundRow) -> RoundDetail:
         ],
         drill_order=rnd.drill_order if rnd.approved_by else None,
         check_order=rnd.check_order if rnd.check is not None else None,
+        viewer_round=_viewer_round(db, rnd.rig_id, state),
     )
+
+
+def _viewer_round(db: DbDep, rig_id: str, state: dict[str, Any] | None) -> int | None:
+    shown = viewed_round(db, rig_id, state.get("round_id") if state else None)
+    return shown.id if shown is not None else None
 
 
 HOLDABLE = "holdable"

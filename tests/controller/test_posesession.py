@@ -164,6 +164,9 @@ class Bench:
     t: float = 0.0
     age: float | None = 0.0
 
+    def __post_init__(self) -> None:
+        self.rounds = CommandHandler(self.loop.seq, "r1")  # the round's, as the node has one
+
     def cycle(self, step_machine: bool = True) -> wire.Reply | None:
         dt = 1.0 / RIG.control.rate_hz
         self.t += dt
@@ -184,7 +187,7 @@ class Bench:
         fb = self.loop.feedback(self.t)
         reply = self.session.route(verb, msg, fb, self.age, self.loop.seq)
         if reply is None:
-            reply = CommandHandler(self.loop.seq, "r1").handle(verb, msg, fb, self.age)
+            reply = self.rounds.handle(verb, msg, fb, self.age)
         return reply
 
     def until(self, cond, limit_s: float = 120.0) -> None:  # type: ignore[no-untyped-def]
@@ -307,6 +310,9 @@ def test_after_a_stop_mid_move_the_rounds_monitor_knows_the_boom_still_coasts(
     b.cycle()
     _all_stopped(b)
     assert b.loop.seq.monitor.boom_speed() > AT_REST
+    start = wire.StartCmd(round_id="R1", holes=(wire.HoleIn(**FACE[0]),))
+    reply = b.command("start", start)
+    assert not reply.ok and reply.code == wire.COASTING, reply
 
 
 def test_the_machines_e_stop_stops_every_valve_in_the_cycle_it_is_seen(bench: Bench) -> None:
@@ -344,3 +350,21 @@ def test_lost_can_feedback_stops_every_valve_in_the_cycle_it_is_seen(bench: Benc
             assert any(b.out.valves[:6])  # not stopped before it is seen
     _all_stopped(b)
     assert "lost CAN feedback" in b.ended().reason
+
+
+def test_a_held_pose_that_drifts_is_stopped_within_the_hold_envelope(bench: Bench) -> None:
+    """Held, the boom must stay where it held its readings, as a round's holds are judged:
+    a valve stuck open on the boom lift stops it at the hold envelope (1.5 cm + the link's
+    jitter), not at the moving boom's 8 cm (it stopped at 3.5 cm, by the rate check)."""
+    b = bench
+    b.until(functools.partial(_held, b, 0))
+    held = _held(b, 0)
+    assert held is not None
+    front = RIG.feeder_front_m(np.array(held.readings), 0.0)
+    b.sim.faults.stuck_valves = {1: 900.0}  # 9 % of the stroke, the boom lift's
+    b.until(lambda: not b.session.active, 5.0)
+    _all_stopped(b)
+    assert "from the held pose" in b.ended().reason
+    moved = float(np.linalg.norm(RIG.feeder_front_m(b.loop.feedback(b.t).q, 0.0) - front))
+    limit = RIG.safety.hold_envelope_m + RIG.safety.link_jitter_s * RIG.safety.jitter_envelope_m_s
+    assert moved < limit + 0.005, moved

@@ -745,7 +745,7 @@ def test_a_resume_refused_while_the_boom_coasts_is_sent_again_once(
 def test_the_3d_view_shows_the_round_the_rig_is_on_not_a_newer_one(srv: Served) -> None:
     """A round drilling while the next is planned: its own holes are under the boom; with the
     rig on no round of this server's, the rig's newest."""
-    from server.viewer import viewed_round
+    from server.viewer import round_shown
 
     srv.ctx.hub = ReadyRig()  # type: ignore[assignment]
     drilling = _running(srv)
@@ -753,13 +753,21 @@ def test_the_3d_view_shows_the_round_the_rig_is_on_not_a_newer_one(srv: Served) 
     hub = LatchedRig(srv, drilling)
     hub.now = _state(srv, drilling, "DRILL")
     srv.ctx.hub = hub  # type: ignore[assignment]
-    with srv.ctx.db.session() as s:
-        shown = viewed_round(s, srv.ctx, "r1")
-        assert shown is not None and shown.id == drilling
+    c, h = srv.as_("viewer")
+
+    def drawn() -> int:  # what the 3D view draws
+        with srv.ctx.db.session() as s:
+            return int(round_shown(s, srv.ctx, "r1").id)
+
+    # the viewer draws the round the rig is on; each round's page and the rigs' list name it
+    assert drawn() == drilling
+    assert c.get(f"/api/rounds/{drilling}", headers=h).json()["viewer_round"] == drilling
+    assert c.get(f"/api/rounds/{newer}", headers=h).json()["viewer_round"] == drilling
+    assert c.get("/api/rigs", headers=h).json()[0]["viewer_round"] == drilling
     hub.now = hub.now.model_copy(update={"round_id": None, "phase": "IDLE"})
-    with srv.ctx.db.session() as s:
-        shown = viewed_round(s, srv.ctx, "r1")
-        assert shown is not None and shown.id == newer
+    assert drawn() == newer
+    assert c.get(f"/api/rounds/{drilling}", headers=h).json()["viewer_round"] == newer
+    assert c.get("/api/rigs", headers=h).json()[0]["viewer_round"] == newer
 
 
 def test_a_calibrations_events_are_kept_as_the_rigs_under_no_round(srv: Served) -> None:

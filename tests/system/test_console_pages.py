@@ -191,6 +191,21 @@ def test_users_the_viewers_console_the_face_view_navigation_and_the_3d_view(
             admin.click("#btn-approve")
             expect(admin.locator("#round-status")).to_have_text("approved")
             expect(admin.locator("#checklist li[data-key=holdable]")).to_have_class("ok")
+            expect(admin.locator("#viewer-round")).to_be_hidden()  # the rig's newest: this one
+            # a newer round of the same rig: this page's 3D view now has that one's holes (the
+            # rig is on no round), and says so
+            me = admin.request.get(f"{url}api/rounds/{rid}").json()
+            r = admin.request.post(
+                f"{url}api/rounds",
+                data=json.dumps({"plan_id": me["plan_id"], "survey_id": me["survey_id"]}),
+                headers=hdr | {"content-type": "application/json"},
+            )
+            assert r.ok, r.text()
+            # no reload: the console's poll of the rigs names the round the 3D view shows
+            expect(admin.locator("#viewer-round")).to_have_text(
+                f"The 3D view is of rig r1 as it is now, with the holes of round {r.json()['id']}; "
+                "this round's are in the face view."
+            )
 
             # ---- quick navigation: the last page wins, no live socket is left open ------
             sockets: list = []  # type: ignore[type-arg]

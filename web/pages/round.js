@@ -255,6 +255,7 @@ export async function roundPage(id, session) {
 
   function viewer() {
     return h("section", { class: "card viewer" }, h("h2", {}, "Boom (3D)"),
+      h("p", { id: "viewer-round", class: "muted", hidden: true }),
       h("iframe", { id: "viewer3d", src: `/viewer/${encodeURIComponent(rnd.rig_id)}/`, title: "3D view of the boom and the face", loading: "lazy" }));
   }
 
@@ -337,6 +338,11 @@ export async function roundPage(id, session) {
   }
   function draw() {
     view3d.style.order = STARTED.includes(rnd.status) && !TERMINAL.includes(rnd.status) ? "1" : "4";
+    // the 3D view is of the rig as it is now: say so when its holes are another round's
+    const other = rnd.viewer_round !== null && rnd.viewer_round !== undefined && rnd.viewer_round !== rnd.id;
+    const note = view3d.querySelector("#viewer-round");
+    note.hidden = !other;
+    note.textContent = other ? `The 3D view is of rig ${rnd.rig_id} as it is now, with the holes of round ${rnd.viewer_round}; this round's are in the face view.` : "";
     const round = JSON.stringify(rnd);
     const st = state ? JSON.stringify([state.phase, state.hole, state.faults, state.round_id]) : "";
     put("header", `${round}|${st}|${events.length}`, header);
@@ -379,7 +385,8 @@ export async function roundPage(id, session) {
   let rigSeen = null;
   function onRigs(e) {
     const r = e.detail.find((x) => x.rig_id === rnd.rig_id);
-    const now = r ? JSON.stringify([r.online, r.state && r.state.phase, r.state && r.state.machine_ok]) : "gone";
+    // (and the round the 3D view shows: a newer round of the rig, created elsewhere)
+    const now = r ? JSON.stringify([r.online, r.state && r.state.phase, r.state && r.state.machine_ok, r.viewer_round]) : "gone";
     if (rigSeen !== null && now !== rigSeen) { clearTimeout(refetch); refetch = setTimeout(refresh, 150); }
     rigSeen = now;
   }
