@@ -51,8 +51,7 @@ from controller.calibration import (
 )
 from controller.can.bus import CanConfig, CanPort
 from controller.control_loop import ControlLoop
-from controller.errors import CalibrationError, JumboError
-from controller.link import ZenohConfig
+from controller.errors import CalibrationError
 from controller.localhost import free_port
 from controller.plans import dump_plan
 from controller.plans.jsonfmt import RepeatedKeyError, one_of_each
@@ -62,8 +61,8 @@ from controller.rig_model import RigModel
 from controller.sequencer import Feedback, Outputs
 from controller.wire import EventKind
 from controller.workspace import feed_points, fit_face
-from controller.zenoh_access import CONSOLE_USER, ensure_install
-from jumbo.processes import RigProcesses
+from controller.zenoh_access import ensure_install
+from jumbo.processes import RigProcesses, supervised_console
 from server.link import RigClient
 from sim.boom import load_boom
 from sim.canio import SimCanNode, open_bus
@@ -305,23 +304,7 @@ def calibration_rig(
     surveyor: Surveyor | None = None
     try:
         rp.start_all()
-        console = identities.credentials(CONSOLE_USER)
-        client = RigClient(
-            rig_id,
-            ZenohConfig(connect=(rp.zenoh_endpoint,), user=console.user, password=console.password),
-            command_key=key,
-        )
-        if not client.wait_online(30):
-            raise JumboError(
-                f"the controller did not come online; see {workdir / 'controller.log'}"
-            )
-        client.start_heartbeat()
-        end = time.monotonic() + 30
-        while not (client.state and client.state.machine_ok and client.state.supervised):
-            if time.monotonic() > end or rp.dead():
-                why = rp.dead() or "no feedback, or our heartbeat not seen"
-                raise JumboError(f"the simulated rig is not ready ({why}); see {workdir}")
-            time.sleep(0.1)
+        client = supervised_console(rp, identities, key)
         assert rp.total_station is not None
         surveyor = Surveyor(rp.total_station)
         yield CalibrationRig(rp, client, surveyor, derive_rig_key(key, rig_id))

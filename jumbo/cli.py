@@ -144,8 +144,7 @@ def _round_processes(
     import tempfile
     import time
 
-    from controller.link import ZenohConfig
-    from jumbo.processes import RigProcesses
+    from jumbo.processes import RigProcesses, supervised_console
     from server.link import RigClient
 
     workdir = Path(args.workdir) if args.workdir else Path(tempfile.mkdtemp(prefix="jumbo-round-"))
@@ -153,7 +152,7 @@ def _round_processes(
     plan_file = workdir / "plan-rig.json"
     plan_file.write_text(dump_plan(plan, "json"), encoding="utf-8")
     from controller.approval import derive_rig_key, ensure_key, holes_digest, sign, write_rig_key
-    from controller.zenoh_access import CONSOLE_USER, ensure_install
+    from controller.zenoh_access import ensure_install
 
     key = ensure_key(workdir / "command.key")  # this process signs, as the server would
     rig_id = "r1"
@@ -177,29 +176,7 @@ def _round_processes(
     n = len(plan.holes)
     try:
         rp.start_all()
-        console = identities.credentials(CONSOLE_USER)
-        client = RigClient(
-            rp.rig_id,
-            ZenohConfig(connect=(rp.zenoh_endpoint,), user=console.user, password=console.password),
-            command_key=key,  # the controller's state and replies count only if it signed them
-        )
-        if not client.wait_online(30):
-            raise JumboError(
-                f"the controller did not come online; see {workdir / 'controller.log'}"
-            )
-        client.start_heartbeat()
-        end = time.monotonic() + 30
-        # The controller refuses a start until it has heard this process's heartbeat: wait for
-        # its state to say so, not only for the machine.
-        while not (client.state and client.state.machine_ok and client.state.supervised):
-            if time.monotonic() > end or rp.dead():
-                why = rp.dead() or (
-                    "no feedback"
-                    if not (client.state and client.state.machine_ok)
-                    else "our heartbeat not seen by the controller"
-                )
-                raise JumboError(f"the simulated rig is not ready ({why}); see {workdir}")
-            time.sleep(0.1)
+        client = supervised_console(rp, identities, key)
         scanned = _scanned(rp.face_scan_file, plan) if args.face_scan else {}
         held = tolerance_fields(
             [h.type for h in plan.holes], [sigma_m.get(h.id) for h in plan.holes]

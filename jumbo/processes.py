@@ -19,10 +19,14 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from controller.child import PARENT_ENV
 from controller.localhost import free_port, wait_port
 from controller.zenoh_access import Install, rig_user
+
+if TYPE_CHECKING:
+    from server.link import RigClient
 
 PACKAGE_OF = {"controller": "controller", "sim": "sim", "hub": "sim", "router": "server"}
 """The package whose ``python -m`` runs each rig-side command: a rig's controller needs no
@@ -291,3 +295,45 @@ class RigProcesses:
                 with contextlib.suppress(ProcessLookupError):
                     os.killpg(p.pid, signal.SIGKILL)
                 p.wait(5)
+
+
+def supervised_console(
+    rp: RigProcesses, identities: Install, command_key: bytes, timeout_s: float = 30.0
+) -> RigClient:
+    """A client of ``rp``'s controller logged in as the console, its heartbeat sent and seen,
+    the machine ready: what ``jumbo round`` and ``jumbo calibrate --processes`` drive the rig
+    with. ``command_key``: the master key (the controller's state and replies count only if it
+    signed them). :class:`~controller.errors.JumboError` naming what is missing otherwise."""
+    from controller.errors import JumboError
+    from controller.link import ZenohConfig
+    from controller.zenoh_access import CONSOLE_USER
+    from server.link import RigClient
+
+    console = identities.credentials(CONSOLE_USER)
+    client = RigClient(
+        rp.rig_id,
+        ZenohConfig(connect=(rp.zenoh_endpoint,), user=console.user, password=console.password),
+        command_key=command_key,
+    )
+    try:
+        if not client.wait_online(timeout_s):
+            raise JumboError(
+                f"the controller did not come online; see {rp.workdir / 'controller.log'}"
+            )
+        client.start_heartbeat()
+        end = time.monotonic() + timeout_s
+        # The controller refuses a start until it has heard this process's heartbeat: wait for
+        # its state to say so, not only for the machine.
+        while not (client.state and client.state.machine_ok and client.state.supervised):
+            if time.monotonic() > end or rp.dead():
+                why = rp.dead() or (
+                    "no feedback"
+                    if not (client.state and client.state.machine_ok)
+                    else "our heartbeat not seen by the controller"
+                )
+                raise JumboError(f"the simulated rig is not ready ({why}); see {rp.workdir}")
+            time.sleep(0.1)
+    except BaseException:
+        client.close()
+        raise
+    return client
