@@ -30,6 +30,7 @@ from sqlalchemy import (
     create_engine,
     event,
     false,
+    inspect,
     text,
 )
 from sqlalchemy.engine import Engine
@@ -147,11 +148,19 @@ class RoundRow(Base):
     on the rig and then records over a status it saw knows whether the status moved meanwhile,
     also when it moved back (an e-stop, a resume, an e-stop again)."""
     excluded: Mapped[list[Any]] = mapped_column(JSON, default=list)
-    check: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
+    check: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True, deferred=True)
+    """The controller's answer to the check (``CheckReply``): for 2000 holes some 0.3 MB of JSON,
+    so loaded only when read (decoding it held the GIL 8 ms, on every read of the round)."""
     check_digest: Mapped[str | None] = mapped_column(String(64), nullable=True)
+    """What the check covered (``server.rounds.pinned_digest``), written with it: set exactly
+    when :attr:`check` is, and known without loading it."""
     approved_by: Mapped[str | None] = mapped_column(String(64), nullable=True)
     approved_at: Mapped[datetime | None] = mapped_column(UTCDateTime, nullable=True)
-    as_drilled: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
+    as_drilled: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True, deferred=True)
+    holes_changes: Mapped[int] = mapped_column(Integer, default=0, server_default="0")
+    """How often :attr:`check`, :attr:`excluded` or :attr:`as_drilled` has been written
+    (:func:`_count_holes_change`): a server keeps the round's holes made until it changes
+    (``server/api/rounds.py`` ``shown_holes``)."""
     as_drilled_source: Mapped[str | None] = mapped_column(String(64), nullable=True)
     created_by: Mapped[str] = mapped_column(String(64))
     created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
@@ -181,6 +190,17 @@ def _count_status_change(rnd: RoundRow, value: str, old: Any, _initiator: Any) -
     """Every write of a changed status, by whichever path, counts in ``status_changes``."""
     if value != old:
         rnd.status_changes = (rnd.status_changes or 0) + 1
+
+
+@event.listens_for(RoundRow.check, "set")
+@event.listens_for(RoundRow.excluded, "set")
+@event.listens_for(RoundRow.as_drilled, "set")
+def _count_holes_change(rnd: RoundRow, value: Any, old: Any, _initiator: Any) -> None:
+    """Every write of what a stored round's holes are shown from counts in ``holes_changes``,
+    in SQL (``holes_changes + 1``: two writers never both write the same count), whatever the
+    value (an unloaded column's old value is not known)."""
+    if inspect(rnd).persistent:
+        rnd.holes_changes = RoundRow.holes_changes + 1
 
 
 class FaceScanRow(Base):

@@ -21,6 +21,7 @@ from controller.approval import derive_rig_key, sign
 from controller.rig_model import RigModel
 from server.auth import COOKIE, CSRF_HEADER, find_session, role_at_least
 from server.db import Database, LoginSession, User
+from server.kept import Kept
 from server.settings import Settings
 from server.strictjson import refuse_repeated_keys
 from server.throttle import LoginThrottle
@@ -85,6 +86,15 @@ class ApiIn(BaseModel):
     model_config = ConfigDict(extra="forbid", strict=True)
 
 
+PLAN_ANSWERS_KEPT = 16
+"""How many plans' answers a server keeps made (:attr:`AppContext.kept_plans`; 2000 holes are
+some 0.2 MB of JSON)."""
+
+ROUNDS_KEPT = 16
+"""How many rounds' holes a server keeps made (:attr:`AppContext.kept_holes`; 2000 holes are
+some 0.75 MB of JSON and 2 MB of objects)."""
+
+
 @dataclass
 class AppContext:
     settings: Settings
@@ -109,6 +119,15 @@ class AppContext:
     """Round id → the monotonic time its rig last answered a command whose outcome the server
     records (a start, pause, resume, abort, reset). A state heard before that knows less than
     the record: its follow is dropped (``server/ingest.py``), the rig's next state followed."""
+
+    kept_plans: Kept[tuple[int, str], bytes] = field(
+        default_factory=lambda: Kept(PLAN_ANSWERS_KEPT)
+    )
+    """(plan id, file's SHA-256) → the plan's JSON answer (``server/api/plans.py``): a plan row
+    never changes."""
+    kept_holes: Kept[int, Any] = field(default_factory=lambda: Kept(ROUNDS_KEPT))
+    """Round id → its holes as the console shows them (``server/api/rounds.py``
+    ``shown_holes``), made again only when what they are made from has changed."""
 
     def approval(
         self, verb: str, rig_id: str, round_id: str, by: str, holes: str = ""

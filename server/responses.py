@@ -68,6 +68,20 @@ def json_in_steps(value: BaseModel, *path: str) -> Response:
     return Response(text.encode("utf-8", "backslashreplace"), media_type="application/json")
 
 
+def json_list(items: list[Any]) -> str:
+    """A big list's JSON text, an item at a time (module docstring), each model as FastAPI
+    would write it."""
+    return _in_steps(items, ())
+
+
+def json_with(value: BaseModel, key: str, text: str) -> Response:
+    """``value``'s JSON answer with ``text`` (:func:`json_list`'s, made earlier and kept) as its
+    ``key``: the same text as ``json_in_steps(value, key)`` makes."""
+    head = _text(value.model_dump(mode="json", exclude={key}))[:-1]
+    body = head + ("," if head != "{" else "") + _text(key) + ":" + text + "}"
+    return Response(body.encode("utf-8", "backslashreplace"), media_type="application/json")
+
+
 async def http_error(request: Request, exc: Exception) -> Response:
     """FastAPI's own handler of an HTTP exception (``fastapi.exception_handlers``), with the
     safe response."""

@@ -14,8 +14,6 @@ import dataclasses
 import hashlib
 import json
 import re
-import threading
-from collections import OrderedDict
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from enum import StrEnum
@@ -34,7 +32,7 @@ from controller.report import Report, build_report
 from controller.rig_model import RigModel
 from controller.survey import Registration, Survey, plan_to_rig, register
 from controller.timing import hole_phase_s
-from controller.wire import CheckReply, EventKind
+from controller.wire import EventKind
 from server.db import (
     AuditRow,
     Database,
@@ -47,6 +45,7 @@ from server.db import (
     lock_for_change,
     utcnow,
 )
+from server.kept import Kept
 
 
 class RoundStatus(StrEnum):
@@ -94,8 +93,7 @@ def digest(obj: Any) -> str:
 
 PLANS_KEPT = 32
 """How many validated plans :func:`plan_of` keeps (a 2000-hole plan is some 2 MB of objects)."""
-_plans: OrderedDict[tuple[int, str], Plan] = OrderedDict()
-_plans_lock = threading.Lock()
+_plans: Kept[tuple[int, str], Plan] = Kept(PLANS_KEPT)
 
 
 def plan_of(row: PlanRow) -> Plan:
@@ -104,16 +102,8 @@ def plan_of(row: PlanRow) -> Plan:
     2000-hole plan cost a round's read some 80 ms of the GIL, and four viewers reading it held
     the e-stop (an attack review)."""
     key = (row.id, row.sha256)
-    with _plans_lock:
-        if key in _plans:
-            _plans.move_to_end(key)
-            return _plans[key]
-    plan = validate_plan_data(row.doc, row.filename)
-    with _plans_lock:
-        _plans[key] = plan
-        while len(_plans) > PLANS_KEPT:
-            _plans.popitem(last=False)
-    return plan
+    plan = _plans.get(key)
+    return plan if plan is not None else _plans.put(key, validate_plan_data(row.doc, row.filename))
 
 
 def registration_of(rig: RigModel, survey: SurveyRow) -> Registration:
@@ -251,15 +241,17 @@ class Item:
 
 def checklist(
     db: Session,
-    rig: RigModel,
     rnd: RoundRow,
+    unreachable: list[str] | None,
     online: bool,
     machine_ok: bool | None,
     latched: str | None = None,
 ) -> list[Item]:
-    """What approve and start need, each item with what it says now. ``latched``: the rig's
-    phase when it holds a latched stop (ESTOP, FAULT): the item says so (a round may still be
-    approved meanwhile; the rig itself refuses the start until the reset)."""
+    """What approve and start need, each item with what it says now. ``unreachable``: the holes
+    the round's check found unreachable and that are not excluded, in the plan's order; ``None``
+    before the check. ``latched``: the rig's phase when it holds a latched stop (ESTOP, FAULT):
+    the item says so (a round may still be approved meanwhile; the rig itself refuses the start
+    until the reset)."""
     plan_row = db.get(PlanRow, rnd.plan_id)
     assert plan_row is not None
     survey = db.get(SurveyRow, rnd.survey_id) if rnd.survey_id else None
@@ -285,14 +277,10 @@ def checklist(
         )
     else:
         items.append(Item("registration", True, "the plan is in the rig frame: no registration"))
-    if rnd.check is None:
+    if unreachable is None:
         items.append(Item("reachable", False, "not checked yet: run the check"))
     else:
-        bad = [
-            h.id
-            for h in CheckReply.model_validate(rnd.check).holes
-            if not h.reachable and h.id not in set(rnd.excluded)
-        ]
+        bad = unreachable
         items.append(
             Item(
                 "reachable",

@@ -252,7 +252,7 @@ class RigViewer:
             rnd = round_shown(db, self.ctx, self.rig_id)
             if rnd is None:
                 return
-            d = detail(db, self.ctx, rnd)
+            d = detail(db, self.ctx, rnd, keep=True)
         current = d.state.get("hole") if d.state else None
         key = (d.id, tuple((h.id, h.status, h.e_m, h.verdict) for h in d.holes), current)
         if key == self._holes_key:

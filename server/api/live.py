@@ -33,7 +33,7 @@ def _snapshot(ctx: AppContext, round_id: int) -> dict[str, Any] | None:
         ]
         return {
             "type": "snapshot",
-            "round": detail(db, ctx, rnd).model_dump(mode="json"),
+            "round": detail(db, ctx, rnd, keep=True).model_dump(mode="json"),
             "events": events,
         }
 

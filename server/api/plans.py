@@ -16,7 +16,7 @@ from controller.errors import InputError
 from controller.plans.model import MAX_FILE_BYTES
 from server import offload
 from server.db import PlanRow
-from server.deps import DbDep, Operator, PathId, Viewer
+from server.deps import CtxDep, DbDep, Operator, PathId, Viewer
 from server.download import attachment, upload_name
 from server.responses import SafeJSONResponse, json_in_steps
 from server.strictjson import StrictJsonRoute
@@ -93,12 +93,18 @@ def list_plans(caller: Viewer, db: DbDep) -> list[PlanOut]:
 
 
 @router.get("/{plan_id}", response_model=PlanDetail)
-def get_plan(plan_id: PathId, caller: Viewer, db: DbDep) -> Response:
-    """The plan, its JSON made here a hole at a time (:func:`~server.responses.json_in_steps`)."""
+def get_plan(plan_id: PathId, caller: Viewer, db: DbDep, ctx: CtxDep) -> Response:
+    """The plan, its JSON made here a hole at a time (:func:`~server.responses.json_in_steps`)
+    once, and kept (a plan row never changes: ``AppContext.kept_plans``)."""
     row = db.get(PlanRow, plan_id)
     if row is None:
         raise HTTPException(404, f"no plan {plan_id}")
-    return json_in_steps(PlanDetail(**_out(row).model_dump(), plan=row.doc), "plan", "holes")
+    key = (row.id, row.sha256)
+    body = ctx.kept_plans.get(key)
+    if body is None:
+        answer = json_in_steps(PlanDetail(**_out(row).model_dump(), plan=row.doc), "plan", "holes")
+        body = ctx.kept_plans.put(key, bytes(answer.body))
+    return Response(body, media_type="application/json")
 
 
 @router.get("/{plan_id}/source")

@@ -16,7 +16,7 @@ from controller.plans.model import MAX_FILE_BYTES
 from controller.report_render import render_report
 from server import offload
 from server.api.plans import problems_response
-from server.api.rounds import RoundDetail, detail, refuse_if_started, round_row, void_approval
+from server.api.rounds import RoundDetail, refuse_if_started, round_answer, round_row, void_approval
 from server.db import AsDrilledRow, FaceScanRow, PlanRow, SurveyRow
 from server.deps import CtxDep, DbDep, Operator, PathId, Viewer
 from server.download import attachment, upload_name
@@ -114,7 +114,7 @@ def upload_face_scan(
         void_approval(rnd)
     audit(db, caller.name, "face-scan", rnd.id, f"{name}: {n} points, {on} of {len(axes)} holes")
     db.flush()
-    return detail(db, ctx, rnd)
+    return round_answer(db, ctx, rnd)
 
 
 @router.post("/{round_id}/as-drilled", response_model=RoundDetail, responses={422: {}})
@@ -161,7 +161,7 @@ def upload_as_drilled(
     rnd.as_drilled_source = f"survey upload {name[:40]} by {caller.name}"
     audit(db, caller.name, "as-drilled", rnd.id, f"{name[:200]} (sha256 {digest[:12]})")
     db.flush()
-    return detail(db, ctx, rnd)
+    return round_answer(db, ctx, rnd)
 
 
 _MEDIA = {

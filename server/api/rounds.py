@@ -15,8 +15,8 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from fastapi import APIRouter, HTTPException, Query, Request
 from fastapi.responses import Response
-from pydantic import BaseModel, Field, StrictBool, ValidationError
-from sqlalchemy import select
+from pydantic import BaseModel, ConfigDict, Field, StrictBool, ValidationError
+from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from controller import wire
@@ -63,7 +63,7 @@ from server.deps import (
 )
 from server.lanes import in_lane
 from server.link import unanswered
-from server.responses import json_in_steps
+from server.responses import json_list, json_with
 from server.rounds import (
     ESTOP_RECORD_ATTEMPTS,
     STOPPED,
@@ -128,6 +128,8 @@ class RoundOut(BaseModel):
 
 
 class HoleOut(BaseModel):
+    model_config = ConfigDict(frozen=True)  # kept and shared between reads (``shown_holes``)
+
     id: str
     type: str
     collar_rig_m: tuple[float, float, float]
@@ -266,25 +268,66 @@ def _out(rnd: RoundRow) -> RoundOut:
     return RoundOut.model_validate(rnd, from_attributes=True)
 
 
-def detail(db: DbDep, ctx: AppContext, rnd: RoundRow) -> RoundDetail:
-    plan_row = db.get(PlanRow, rnd.plan_id)
-    survey = db.get(SurveyRow, rnd.survey_id) if rnd.survey_id else None
-    assert plan_row is not None
+HOLE_EVENTS = ("hole_started", "hole_collared", "hole_drilled", "hole_skipped", "hole_slid")
+"""The events that say what became of a round's holes."""
+
+
+@dataclass(frozen=True)
+class ShownHoles:
+    """A round's holes as its page shows them, the check's total move, and their JSON."""
+
+    holes: list[HoleOut]
+    move_total_s: float | None
+    json_text: str
+
+
+def shown_holes(
+    db: Session,
+    ctx: AppContext,
+    rnd: RoundRow,
+    plan_row: PlanRow,
+    survey: SurveyRow | None,
+    keep: bool = False,
+) -> ShownHoles:
+    """The round's holes, made again only when what they are made from has changed
+    (:class:`~server.kept.Kept`): the plan and the survey (immutable rows, named by id and
+    digest), the round's check, exclusions and as-drilled survey (counted by the round's
+    ``holes_changes``: neither the check nor the survey is loaded to know), and its hole events
+    (only ever added: their count and newest id). Each is read before what it names, so what
+    is kept is never older than what it is kept as.
+
+    Made, they are kept only with ``keep``: by a request that reads only. Inside a change they
+    are not, as the change may still be rolled back (a full disk) and its count then be another
+    change's."""
+    db.flush()  # a change this request made is counted (and ``holes_changes`` read back)
+    n_events, newest = db.execute(
+        select(func.count(EventRow.id), func.max(EventRow.id)).where(
+            EventRow.round_id == rnd.id, EventRow.kind.in_(HOLE_EVENTS)
+        )
+    ).one()
+    made_from = (
+        (plan_row.id, plan_row.sha256),
+        (survey.id, survey.sha256) if survey is not None else None,
+        (n_events, newest),
+        rnd.holes_changes,
+    )
+    kept = ctx.kept_holes.get(rnd.id, made_from)
+    if kept is not None:
+        return kept
+    holes, move_total_s = _made_holes(db, ctx, rnd, plan_row, survey)
+    made = ShownHoles(holes, move_total_s, json_list(holes))
+    return ctx.kept_holes.put(rnd.id, made, made_from) if keep else made
+
+
+def _made_holes(
+    db: Session, ctx: AppContext, rnd: RoundRow, plan_row: PlanRow, survey: SurveyRow | None
+) -> tuple[list[HoleOut], float | None]:
     plan, sigma_m = placed(ctx.rig, plan_row, survey)
-    online, machine_ok, state = _rig_status(ctx, rnd.rig_id)
-    phase = state.get("phase") if state else None
-    latched = phase if online and phase in LATCHED_PHASES else None
-    items = checklist(db, ctx.rig, rnd, online, machine_ok, latched)
     checked = CheckReply.model_validate(rnd.check) if rnd.check is not None else None
     check = {h.id: h for h in checked.holes} if checked else {}
     events = db.scalars(
         select(EventRow)
-        .where(
-            EventRow.round_id == rnd.id,
-            EventRow.kind.in_(
-                ("hole_started", "hole_collared", "hole_drilled", "hole_skipped", "hole_slid")
-            ),
-        )
+        .where(EventRow.round_id == rnd.id, EventRow.kind.in_(HOLE_EVENTS))
         .order_by(EventRow.id)  # the last event of a hole sets its state: in the rig's order
     ).all()
     slides: dict[str, int] = {}
@@ -361,16 +404,46 @@ def detail(db: DbDep, ctx: AppContext, rnd: RoundRow) -> RoundDetail:
                 ),
             )
         )
-    unheld = _holdable(holes, rnd)
-    if unheld is not None:
-        items.append(unheld)
+    return holes, checked.move_total_s if checked else None
+
+
+def detail(db: DbDep, ctx: AppContext, rnd: RoundRow, keep: bool = False) -> RoundDetail:
+    """The round as the console shows it (``keep``: :func:`shown_holes`)."""
+    return detail_shown(db, ctx, rnd, keep)[0]
+
+
+def round_answer(db: DbDep, ctx: AppContext, rnd: RoundRow, keep: bool = False) -> Response:
+    """The round as the console shows it, as a route's answer made on the route's thread, its
+    holes' JSON as kept (``keep``: :func:`shown_holes`). (Left to FastAPI, a 2000-hole round's
+    answer was serialized on the event loop, 20-30 ms.)"""
+    d, shown = detail_shown(db, ctx, rnd, keep)
+    return json_with(d, "holes", shown.json_text)
+
+
+def detail_shown(
+    db: DbDep, ctx: AppContext, rnd: RoundRow, keep: bool = False
+) -> tuple[RoundDetail, ShownHoles]:
+    """The round as the console shows it, and its holes with their JSON (``keep``:
+    :func:`shown_holes`)."""
+    plan_row = db.get(PlanRow, rnd.plan_id)
+    survey = db.get(SurveyRow, rnd.survey_id) if rnd.survey_id else None
+    assert plan_row is not None
+    online, machine_ok, state = _rig_status(ctx, rnd.rig_id)
+    phase = state.get("phase") if state else None
+    latched = phase if online and phase in LATCHED_PHASES else None
+    shown = shown_holes(db, ctx, rnd, plan_row, survey, keep)
+    holes = shown.holes
+    unreachable = [h.id for h in holes if h.reachable is False and not h.excluded]
+    checked = unreachable if rnd.check_digest is not None else None
+    items = checklist(db, rnd, checked, online, machine_ok, latched)
+    items += [i for i in (_holdable(holes, rnd), _cut_whole(holes, rnd)) if i is not None]
     live = state if state and state.get("round_id") == rnd.rig_round else None
-    return RoundDetail(
+    d = RoundDetail(
         **_out(rnd).model_dump(),
         checklist=[ItemOut(**i.__dict__) for i in items],
         ready=all(i.ok for i in items),
         holes=holes,
-        move_total_s=checked.move_total_s if checked else None,
+        move_total_s=shown.move_total_s,
         state=live or rnd.last_state,
         rig_online=online,
         as_drilled_source=rnd.as_drilled_source,
@@ -384,9 +457,10 @@ def detail(db: DbDep, ctx: AppContext, rnd: RoundRow) -> RoundDetail:
             )
         ],
         drill_order=rnd.drill_order if rnd.approved_by else None,
-        check_order=rnd.check_order if rnd.check is not None else None,
+        check_order=rnd.check_order if rnd.check_digest is not None else None,
         viewer_round=_viewer_round(db, rnd.rig_id, state),
     )
+    return d, shown
 
 
 def _viewer_round(db: DbDep, rig_id: str, state: dict[str, Any] | None) -> int | None:
@@ -428,8 +502,44 @@ def _holdable(holes: list[HoleOut], rnd: RoundRow) -> Item | None:
     )
 
 
+CUT = "cut"
+"""The checklist item of the cut's holes left out of the round."""
+
+CUT_TYPES = frozenset({"cut", "relief"})
+"""The holes of the cut: charged cut holes and the empty relief holes they break towards. The
+cut opens the void the rest of the round breaks into: a round fired without its whole cut may
+not break out (a "frozen" round, its face to drill again)."""
+
+
+def cut_left_out(holes: list[HoleOut]) -> list[str]:
+    """The cut's holes (:data:`CUT_TYPES`) left out of the round, in the plan's order."""
+    return [h.id for h in holes if h.type in CUT_TYPES and h.excluded]
+
+
+def _cut_whole(holes: list[HoleOut], rnd: RoundRow) -> Item | None:
+    """The checklist item for :func:`cut_left_out`, when there are any: not ok until an
+    approval accepts them by name (``accept_cut_left_out``), as :func:`_holdable`'s."""
+    out = cut_left_out(holes)
+    if not out:
+        return None
+    named = ", ".join(out[:10]) + (" …" if len(out) > 10 else "")
+    accepted = (
+        set((rnd.drill_order or {}).get("accepted_cut_left_out", [])) if rnd.approved_by else set()
+    )
+    if set(out) <= accepted:
+        return Item(
+            CUT, True, f"{len(out)} hole(s) of the cut left out, accepted at the approval: {named}"
+        )
+    return Item(
+        CUT,
+        False,
+        f"{len(out)} hole(s) of the cut left out: {named}; a round fired without its whole cut "
+        "may not break out: drill them (include them again), or approve accepting it",
+    )
+
+
 @router.post("", response_model=RoundDetail, status_code=201)
-def create_round(body: RoundIn, caller: Operator, db: DbDep, ctx: CtxDep) -> RoundDetail:
+def create_round(body: RoundIn, caller: Operator, db: DbDep, ctx: CtxDep) -> Response:
     if body.rig_id not in ctx.settings.rig_ids:
         raise HTTPException(
             422, f"no rig {body.rig_id!r} here (rigs: {', '.join(ctx.settings.rig_ids)})"
@@ -458,7 +568,9 @@ def create_round(body: RoundIn, caller: Operator, db: DbDep, ctx: CtxDep) -> Rou
     db.add(rnd)
     db.flush()
     audit(db, caller.name, "create", rnd.id, f"plan {plan_row.id}, rig {body.rig_id}")
-    return detail(db, ctx, rnd)
+    answer = round_answer(db, ctx, rnd)
+    answer.status_code = 201
+    return answer
 
 
 @router.get("", response_model=list[RoundOut])
@@ -468,9 +580,9 @@ def list_rounds(caller: Viewer, db: DbDep) -> list[RoundOut]:
 
 @router.get("/{round_id}", response_model=RoundDetail)
 def get_round(round_id: PathId, caller: Viewer, db: DbDep, ctx: CtxDep) -> Response:
-    """The round as the console shows it, its JSON made here a hole at a time
-    (:func:`~server.responses.json_in_steps`: a viewer's read of a big round holds no e-stop)."""
-    return json_in_steps(detail(db, ctx, round_row(db, round_id)), "holes")
+    """The round as the console shows it, its holes' JSON as kept (:func:`shown_holes`: a
+    viewer's read of a big round holds no e-stop)."""
+    return round_answer(db, ctx, round_row(db, round_id), keep=True)
 
 
 def refuse_if_started(rnd: RoundRow, what: str) -> None:
@@ -479,7 +591,7 @@ def refuse_if_started(rnd: RoundRow, what: str) -> None:
 
 
 @router.post("/{round_id}/check", response_model=RoundDetail)
-def check_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> RoundDetail:
+def check_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> Response:
     """Every hole through the rig's inverse kinematics (the controller answers): reachable or
     why not, joints, feeder telescope, estimated boom move times. Voids an approval."""
     rnd = round_row(db, round_id, change=True)
@@ -523,7 +635,7 @@ def check_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> R
     # (holes left out meanwhile, by another server on the same database: none shown)
     rnd.check_order = proposed if set(rnd.excluded) == excluded else None
     void_approval(rnd)
-    return detail(db, ctx, rnd)
+    return round_answer(db, ctx, rnd)
 
 
 def _bounded_by_sim_scan(
@@ -610,7 +722,7 @@ def _order_settings(ctx: AppContext) -> str:
 )
 def set_excluded(
     round_id: PathId, raw: RawBody, caller: Operator, db: DbDep, ctx: CtxDep
-) -> RoundDetail:
+) -> Response:
     """The holes the operator leaves out of this round. Voids an approval. (Up to a plan's
     2000 ids, some 500 kB: decoded here, on a worker thread.)"""
     body = parsed(ExcludedIn, raw)
@@ -628,7 +740,7 @@ def set_excluded(
     if rnd.status == S.APPROVED:
         void_approval(rnd)
     audit(db, caller.name, "exclude", rnd.id, ", ".join(rnd.excluded) or "(none)")
-    return detail(db, ctx, rnd)
+    return round_answer(db, ctx, rnd)
 
 
 def void_approval(rnd: RoundRow) -> None:
@@ -665,22 +777,28 @@ class ApproveIn(ApiIn):
     """The operator accepts the holes the registration cannot hold within their tolerance (the
     checklist's ``holdable`` item names them): they are drilled as planned, and may lie out of
     it. Without it a round with such holes is not approved."""
+    accept_cut_left_out: StrictBool = False
+    """The operator accepts that holes of the cut are left out (the checklist's ``cut`` item
+    names them; a hole already drilled by hand, say). Without it such a round is not
+    approved."""
 
 
 @router.post("/{round_id}/approve", response_model=RoundDetail)
 def approve_round(
     round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep, body: ApproveIn | None = None
-) -> RoundDetail:
+) -> Response:
     """The operator approves the round as checked (every checklist item ok, the holes that
-    cannot be held only if ``accept_unheld``): it fixes the drilling order (the check's, unless
+    cannot be held only if ``accept_unheld``, the cut's holes left out only if
+    ``accept_cut_left_out``): it fixes the drilling order (the check's, unless
     something it was solved with changed) and the round's predicted time, both by the rig's own
     model. Audited, with the holes accepted."""
     rnd = round_row(db, round_id, change=True)
     refuse_if_started(rnd, "approve")
     d = detail(db, ctx, rnd)
-    accepting = body is not None and body.accept_unheld
-    _refuse_unless_ready(d, "approve", frozenset({HOLDABLE}) if accepting else frozenset())
-    unheld = unheld_ids(d.holes)
+    accepting = {HOLDABLE} if body is not None and body.accept_unheld else set()
+    accepting |= {CUT} if body is not None and body.accept_cut_left_out else set()
+    _refuse_unless_ready(d, "approve", frozenset(accepting))
+    unheld, cut_out = unheld_ids(d.holes), cut_left_out(d.holes)
     # the order and its prediction take up to a second or two: other writers go on meanwhile,
     # and no other request changes this round (the hold)
     away_from_database(db)
@@ -699,12 +817,24 @@ def approve_round(
     predicted = _predicted_round_s(db, ctx, rig, rnd, d, shown["ids"])
     rnd = _round_after_rig(db, round_id)
     refuse_if_started(rnd, "approve")  # (the hold kept other requests off it: the rig's start)
-    rnd.drill_order = {**shown, "predicted_s": predicted, "accepted_unheld": unheld}
+    rnd.drill_order = {
+        **shown,
+        "predicted_s": predicted,
+        "accepted_unheld": unheld,
+        "accepted_cut_left_out": cut_out,
+    }
     rnd.status = S.APPROVED
     rnd.approved_by, rnd.approved_at = caller.name, utcnow()
     accepted = f"; accepted {len(unheld)} hole(s) that cannot be held: {', '.join(unheld)}"
-    audit(db, caller.name, "approve", rnd.id, shown["text"] + (accepted if unheld else ""))
-    return detail(db, ctx, rnd)
+    cut = f"; accepted {len(cut_out)} hole(s) of the cut left out: {', '.join(cut_out)}"
+    audit(
+        db,
+        caller.name,
+        "approve",
+        rnd.id,
+        shown["text"] + (accepted if unheld else "") + (cut if cut_out else ""),
+    )
+    return round_answer(db, ctx, rnd)
 
 
 @dataclass(frozen=True)
@@ -801,7 +931,7 @@ def _drilling_order(
 
 
 @router.post("/{round_id}/start", response_model=RoundDetail)
-def start_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> RoundDetail:
+def start_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> Response:
     """The approved round sent to its rig: its holes in the approved order (rig frame, each
     with its tolerance, registration σ and the face scan's values), signed for the rig
     (:mod:`controller.approval`); the rig checks them itself. Audited."""
@@ -847,13 +977,13 @@ def start_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> R
     now = round_to_record(db, round_id)
     if now is None:  # the rig drills it: said, not refused
         audit_apart(ctx.db, caller.name, "start", round_id, note)
-        return detail(db, ctx, round_row(db, round_id))
+        return round_answer(db, ctx, round_row(db, round_id))
     # else the rig's own events moved it on already, or it stopped while we waited and the
     # event worker could not record it then: that is its next state's to write
     if now.status == S.APPROVED and ctx.stops_not_followed.get(round_id, 0) == stops:
         now.status = S.RUNNING
     audit(db, caller.name, "start", now.id, note)
-    return detail(db, ctx, now)
+    return round_answer(db, ctx, now)
 
 
 def _with_face_scan(
@@ -893,7 +1023,7 @@ def _command(
     caller: Operator,
     db: DbDep,
     ctx: AppContext,
-) -> RoundDetail:
+) -> Response:
     # a resume moves the machine: decided under the round's lock; a pause or an abort stops
     # it: sent at once, waiting for no other change of the round; each recorded under the lock
     rnd = round_row(db, round_id, change=verb == "resume")
@@ -922,7 +1052,7 @@ def _command(
     now = round_to_record(db, round_id)  # as it is now, to record what the rig did
     if now is None:  # the rig did it: said, not refused
         audit_apart(ctx.db, caller.name, verb, round_id, "")
-        return detail(db, ctx, round_row(db, round_id))
+        return round_answer(db, ctx, round_row(db, round_id))
     if now.status in TERMINAL:
         pass  # the rig finished or ended it meanwhile: that stays
     elif verb == "resume":
@@ -933,21 +1063,21 @@ def _command(
     elif not (verb == "pause" and now.status in STOPPED):  # a pause lifts no stop
         now.status = {"pause": S.PAUSED, "abort": S.ABORTED}[verb]
     audit(db, caller.name, verb, now.id)
-    return detail(db, ctx, now)
+    return round_answer(db, ctx, now)
 
 
 @router.post("/{round_id}/pause", response_model=RoundDetail)
-def pause_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> RoundDetail:
+def pause_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> Response:
     return _command("pause", round_id, caller, db, ctx)
 
 
 @router.post("/{round_id}/resume", response_model=RoundDetail)
-def resume_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> RoundDetail:
+def resume_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> Response:
     return _command("resume", round_id, caller, db, ctx)
 
 
 @router.post("/{round_id}/abort", response_model=RoundDetail)
-def abort_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> RoundDetail:
+def abort_round(round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep) -> Response:
     return _command("abort", round_id, caller, db, ctx)
 
 
@@ -958,13 +1088,13 @@ def _estop_caller_and_rig(ctx: AppContext, request: Request, round_id: int) -> t
         return caller, round_row(db, round_id).rig_id
 
 
-def _estop_answer(ctx: AppContext, round_id: int) -> RoundDetail:
+def _estop_answer(ctx: AppContext, round_id: int) -> Response:
     """The round as it is after an e-stop, by reading only (its record is written after)."""
     with ctx.db.session() as db:
-        d = detail(db, ctx, round_row(db, round_id))
+        d, shown = detail_shown(db, ctx, round_row(db, round_id), keep=True)
     if d.status in (S.RUNNING, S.PAUSED, S.FAULT):
         d.status = S.ESTOP
-    return d
+    return json_with(d, "holes", shown.json_text)
 
 
 def stopped_round(db: Session, rig_id: str, on_rig: str | None, pressed_on: int) -> int | None:
@@ -991,7 +1121,7 @@ def unconfirmed(
 
 
 @router.post("/{round_id}/estop", response_model=RoundDetail)
-async def estop_round(round_id: PathId, request: Request, ctx: CtxDep) -> RoundDetail:
+async def estop_round(round_id: PathId, request: Request, ctx: CtxDep) -> Response:
     """Emergency stop of the round's rig, in any state of the round. The rig is commanded
     first, on the ``estop`` lane (:mod:`server.lanes`); the answer is read, not written; the
     round's status and the audit are written after it, on the rig-event worker (with the

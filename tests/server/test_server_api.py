@@ -335,6 +335,45 @@ def test_a_round_is_not_approvable_until_its_checklist_passes(srv: Served) -> No
     assert c.get("/api/rounds/999").status_code == 404
 
 
+def test_a_round_with_holes_of_its_cut_left_out_is_approved_only_accepting_it(srv: Served) -> None:
+    """The cut opens the void the round breaks into: a round with cut or relief holes left out
+    is refused its approval, naming them, until the operator accepts it (audited, by name);
+    left out again after the approval, it must be accepted again."""
+    from server.db import AuditRow
+    from tests.server_fixtures import ReadyRig
+
+    srv.ctx.hub = ReadyRig()  # type: ignore[assignment]
+    c, h = srv.as_("operator")
+    doc = json.loads((PLANS / "traelen.json").read_text())
+    kinds = ["cut", "cut", "relief", "stoping", "stoping", "lifter", "contour"]
+    for hole, kind in zip(doc["holes"], kinds, strict=True):
+        hole["type"] = kind
+    r = c.post("/api/plans", files={"file": ("typed.json", json.dumps(doc).encode())}, headers=h)
+    assert r.status_code == 201, r.text
+    rid = c.post("/api/rounds", json={"plan_id": r.json()["id"]}, headers=h).json()["id"]
+    assert c.post(f"/api/rounds/{rid}/check", headers=h).status_code == 200
+    r = c.put(f"/api/rounds/{rid}/excluded", json={"holes": ["4"]}, headers=h)
+    assert all(i["key"] != "cut" for i in r.json()["checklist"]), r.json()["checklist"]
+    r = c.put(f"/api/rounds/{rid}/excluded", json={"holes": ["3", "1", "4"]}, headers=h)
+    (item,) = [i for i in r.json()["checklist"] if i["key"] == "cut"]
+    assert not item["ok"] and item["text"].startswith("2 hole(s) of the cut left out: 1, 3;")
+    for body in (None, {"accept_cut_left_out": False}, {"accept_unheld": True}):
+        r = c.post(f"/api/rounds/{rid}/approve", json=body, headers=h)
+        assert r.status_code == 409 and "of the cut left out: 1, 3" in r.text, r.text
+    assert c.get(f"/api/rounds/{rid}").json()["status"] == "checked"
+    r = c.post(f"/api/rounds/{rid}/approve", json={"accept_cut_left_out": True}, headers=h)
+    assert r.status_code == 200 and r.json()["status"] == "approved", r.text
+    (item,) = [i for i in r.json()["checklist"] if i["key"] == "cut"]
+    assert item["ok"] and "accepted at the approval: 1, 3" in item["text"]
+    with srv.ctx.db.session() as db:
+        said = db.scalars(select(AuditRow.detail).where(AuditRow.action == "approve")).one()
+    assert "accepted 2 hole(s) of the cut left out: 1, 3" in said, said
+    r = c.put(f"/api/rounds/{rid}/excluded", json={"holes": ["1", "2", "3"]}, headers=h)
+    assert r.status_code == 200 and r.json()["status"] == "checked"  # the approval voided
+    r = c.post(f"/api/rounds/{rid}/approve", headers=h)
+    assert r.status_code == 409 and "of the cut left out: 1, 2, 3" in r.text, r.text
+
+
 def test_events_become_hole_status_and_a_report(srv: Served) -> None:
     """Controller events through the server's ingestion (as Zenoh hands them over): stored once
     each, mapped to the round, and the report built from the controller's own estimate."""

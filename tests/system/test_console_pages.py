@@ -43,6 +43,28 @@ FRAME_RATE = """() => new Promise((done) => {
   requestAnimationFrame(tick);
 })"""
 
+# the computed look of a primary button enabled and disabled, and of a rig's dot running and paused
+STATE_LOOKS = """() => {
+  const made = [];
+  const make = (html) => {
+    const box = document.createElement("div"); box.innerHTML = html; document.body.append(box);
+    made.push(box); return box.firstElementChild;
+  };
+  const on = make('<button class="primary">Start</button>');
+  const off = make('<button class="primary" disabled>Start</button>');
+  const running = make('<span class="rig on phase-RUNNING" data-phase="RUNNING">rig r1</span>');
+  const paused = make('<span class="rig on phase-PAUSED" data-phase="PAUSED">rig r1</span>');
+  const out = {
+    start_enabled: getComputedStyle(on).backgroundColor,
+    start_disabled: getComputedStyle(off).backgroundColor,
+    start_disabled_opacity: getComputedStyle(off).opacity,
+    running_dot: getComputedStyle(running, "::before").color,
+    paused_dot: getComputedStyle(paused, "::before").color,
+  };
+  made.forEach((b) => b.remove());
+  return out;
+}"""
+
 
 @pytest.fixture
 def up(tmp_path: Path) -> Iterator[tuple[str, str]]:
@@ -72,6 +94,13 @@ def test_users_the_viewers_console_the_face_view_navigation_and_the_3d_view(
             for path in (icon, "/favicon.ico"):
                 r = admin.request.get(url.rstrip("/") + path)
                 assert r.status == 200 and r.headers["content-type"].startswith("image/svg"), path
+
+            # what the stylesheet says of a state: a disabled primary button (a Start not yet
+            # allowed) is no blue invitation, and a paused rig's dot is not the green of all well
+            looks = admin.evaluate(STATE_LOOKS)
+            assert looks["start_disabled"] != looks["start_enabled"], looks
+            assert looks["start_disabled_opacity"] == "1", looks  # readable, its text muted
+            assert looks["paused_dot"] != looks["running_dot"], looks
 
             # ---- the users page: add, role, disable, reset -----------------------------
             admin.click("#nav-users")
@@ -184,13 +213,27 @@ def test_users_the_viewers_console_the_face_view_navigation_and_the_3d_view(
             assert sorted(got) == sorted(out), got
             admin.reload()
             expect(admin.locator("#checklist li[data-key=holdable]")).to_have_class("bad")
-            expect(admin.locator("#checklist li.bad")).to_have_count(1)  # that item alone
+            # this rock leaves holes of the cut out of reach: named, and accepted by a box of
+            # its own (each box alone leaves Approve disabled)
+            cut_out = [
+                x["id"]
+                for x in r.json()["holes"]
+                if not x["reachable"] and x["type"] in ("cut", "relief")
+            ]
+            assert cut_out, "the face demo's rock leaves no hole of its cut out of reach"
+            cut = admin.locator("#checklist li[data-key=cut]")
+            expect(cut).to_contain_text(f"{len(cut_out)} hole(s) of the cut left out")
+            expect(cut).to_have_class("bad")
+            expect(admin.locator("#checklist li.bad")).to_have_count(2)  # those items alone
             expect(admin.locator("#btn-approve")).to_be_disabled()
             admin.check("#accept-unheld")
+            expect(admin.locator("#btn-approve")).to_be_disabled()
+            admin.check("#accept-cut")
             expect(admin.locator("#btn-approve")).to_be_enabled()
             admin.click("#btn-approve")
             expect(admin.locator("#round-status")).to_have_text("approved")
             expect(admin.locator("#checklist li[data-key=holdable]")).to_have_class("ok")
+            expect(cut).to_have_class("ok")
             expect(admin.locator("#viewer-round")).to_be_hidden()  # the rig's newest: this one
             # a newer round of the same rig: this page's 3D view now has that one's holes (the
             # rig is on no round), and says so

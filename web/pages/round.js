@@ -139,31 +139,36 @@ export async function roundPage(id, session) {
     return m ? `${m} min ${Math.round(s - 60 * m)} s` : `${Math.round(s)} s`;
   }
 
-  // Holes the registration cannot hold within tolerance: approved only if the operator ticks
-  // that they accept them (the server refuses the approval otherwise).
-  let acceptUnheld = false;
-  function acceptance(unheld, pre) {
-    if (!unheld || !pre || !canAct) return null;
-    return h("label", { class: "accept" },
-      h("input", { type: "checkbox", id: "accept-unheld", checked: acceptUnheld, onchange: (e) => { acceptUnheld = e.target.checked; draw(); } }),
-      " I accept the holes that cannot be held within their tolerance: they are drilled as planned and may lie out of it");
+  // Checklist items the operator may accept, each by ticking it: holes the registration cannot
+  // hold within tolerance, holes of the cut left out (the server refuses the approval otherwise).
+  const ACCEPTABLE = {
+    holdable: { id: "accept-unheld", field: "accept_unheld", text: " I accept the holes that cannot be held within their tolerance: they are drilled as planned and may lie out of it" },
+    cut: { id: "accept-cut", field: "accept_cut_left_out", text: " I accept that holes of the cut are left out: the round may not break out without them" },
+  };
+  const accepted = {};
+  function acceptance(open, pre) {
+    if (!pre || !canAct) return [];
+    return open.map((i) => h("label", { class: "accept" },
+      h("input", { type: "checkbox", id: ACCEPTABLE[i.key].id, checked: !!accepted[i.key], onchange: (e) => { accepted[i.key] = e.target.checked; draw(); } }),
+      ACCEPTABLE[i.key].text));
   }
 
   function controls() {
     const s = rnd.status;
     const pre = !STARTED.includes(s);
-    const unheld = rnd.checklist.find((i) => i.key === "holdable" && !i.ok);
-    const approvable = rnd.checklist.every((i) => i.ok || i === unheld) && (!unheld || acceptUnheld);
+    const open = rnd.checklist.filter((i) => !i.ok && i.key in ACCEPTABLE);
+    const approvable = rnd.checklist.every((i) => i.ok || open.includes(i)) && open.every((i) => accepted[i.key]);
+    const body = open.length ? Object.fromEntries(open.map((i) => [ACCEPTABLE[i.key].field, true])) : undefined;
     return h("section", { class: "card" }, h("h2", {}, "Approval"),
       h("ul", { class: "checklist", id: "checklist" }, rnd.checklist.map((i) => h("li", { class: i.ok ? "ok" : "bad", "data-key": i.key }, i.text))),
       rnd.approved_by ? h("p", {}, `approved by ${rnd.approved_by} at ${new Date(rnd.approved_at).toLocaleString()}`) : null,
       rnd.drill_order ? h("p", { id: "drill-order" }, `${rnd.drill_order.text}; the start sends this order`) : null,
       !rnd.drill_order && rnd.check_order ? h("p", { id: "check-order" }, checkOrder()) : null,
       rnd.move_total_s ? h("p", { class: "muted", id: "check-travel" }, `at the check, by the rig: boom moves ${rnd.move_total_s.toFixed(0)} s in the plan's order from the parked boom (moves only; the holes table's move column), not the drilling order's`) : null,
-      acceptance(unheld, pre),
+      ...acceptance(open, pre),
       canAct ? h("div", { class: "actions" },
         h("button", { id: "btn-check", disabled: !pre, onclick: act("check", { done: "checked" }) }, "Check reachability"),
-        h("button", { id: "btn-approve", disabled: !pre || !approvable || s === S.APPROVED, onclick: act("approve", { done: "approved", body: unheld ? { accept_unheld: true } : undefined }) }, "Approve"),
+        h("button", { id: "btn-approve", disabled: !pre || !approvable || s === S.APPROVED, onclick: act("approve", { done: "approved", body }) }, "Approve"),
         h("button", { id: "btn-start", class: "primary", disabled: s !== S.APPROVED, onclick: act("start", { done: "round started" }) }, "Start"),
         h("button", { id: "btn-pause", disabled: s !== S.RUNNING, onclick: act("pause") }, "Pause"),
         h("button", { id: "btn-reset", disabled: !STOPPED.includes(s) && !(state && LATCHED_PHASES.includes(state.phase)), onclick: async () => { if (await resetRigs([rnd.rig_id])) await refresh(); } }, "Reset e-stop"),
@@ -346,7 +351,7 @@ export async function roundPage(id, session) {
     const round = JSON.stringify(rnd);
     const st = state ? JSON.stringify([state.phase, state.hole, state.faults, state.round_id]) : "";
     put("header", `${round}|${st}|${events.length}`, header);
-    put("controls", `${round}|${st}|${acceptUnheld}`, controls);  // (the box ticked: Approve)
+    put("controls", `${round}|${st}|${JSON.stringify(accepted)}`, controls);  // (a box ticked: Approve)
     put("face", `${round}|${st}`, face);
     put("holes", round, holes);
     put("log", String(events.length), log);
