@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 from enum import Enum
 
+from controller.posesession import CALIBRATING
 from controller.sequencer import Phase
 from controller.wire import EventKind
 from server.colours import HOLE_FILLS
@@ -35,7 +36,11 @@ def wire_js() -> str:
         + _frozen(
             "ROUND_STATUS", _names(RoundStatus), "a round's status (server.rounds.RoundStatus)"
         )
-        + _frozen("PHASE", _names(Phase), "the controller's phase, as State.phase names it")
+        + _frozen(
+            "PHASE",
+            _names(Phase) | {CALIBRATING: CALIBRATING},
+            "the controller's phase, as State.phase names it (CALIBRATING: a pose program runs)",
+        )
         + _frozen("EVENT_KIND", _names(EventKind), "Event.kind (controller.wire.EventKind)")
         + f"export const STARTED = Object.freeze({json.dumps([str(s) for s in started])});\n"
         + f"export const STOPPED = Object.freeze({json.dumps([str(s) for s in STOPPED])});\n"

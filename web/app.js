@@ -7,7 +7,7 @@ import { roundsPage } from "./pages/rounds.js";
 import { roundPage } from "./pages/round.js";
 import { usersPage } from "./pages/users.js";
 import { resetRigs } from "./reset.js";
-import { LATCHED_PHASES } from "./wire.js";
+import { LATCHED_PHASES, PHASE } from "./wire.js";
 
 export const session = { me: null, rigs: [] };
 let cleanup = null;
@@ -109,6 +109,7 @@ function rigAlarm(r) {
   if (st.phase === "FAULT") return { level: "bad", text: `rig ${r.rig_id} FAULT${why}` };
   if (!st.machine_ok) return { level: "bad", text: `rig ${r.rig_id} machine not ready (e-stop pressed, manual mode or no CAN feedback)${why}` };
   if (st.phase === "PAUSED") return { level: "warn", text: `rig ${r.rig_id} PAUSED${why}` };
+  if (st.phase === PHASE.CALIBRATING) return { level: "warn", text: `rig ${r.rig_id} CALIBRATING: the boom moves through its calibration poses, no round open (its E-STOP stops it)` };
   return null;
 }
 

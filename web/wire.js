@@ -11,7 +11,7 @@ export const ROUND_STATUS = Object.freeze({
   "FINISHED": "finished",
   "ABORTED": "aborted"
 });
-// the controller's phase, as State.phase names it
+// the controller's phase, as State.phase names it (CALIBRATING: a pose program runs)
 export const PHASE = Object.freeze({
   "IDLE": "IDLE",
   "RETRACT": "RETRACT",
@@ -24,7 +24,8 @@ export const PHASE = Object.freeze({
   "ESTOP": "ESTOP",
   "FAULT": "FAULT",
   "DONE": "DONE",
-  "ABORTED": "ABORTED"
+  "ABORTED": "ABORTED",
+  "CALIBRATING": "CALIBRATING"
 });
 // Event.kind (controller.wire.EventKind)
 export const EVENT_KIND = Object.freeze({

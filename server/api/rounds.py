@@ -523,9 +523,15 @@ def _cut_whole(holes: list[HoleOut], rnd: RoundRow) -> Item | None:
     if not out:
         return None
     named = ", ".join(out[:10]) + (" …" if len(out) > 10 else "")
-    accepted = (
-        set((rnd.drill_order or {}).get("accepted_cut_left_out", [])) if rnd.approved_by else set()
-    )
+    order = rnd.drill_order or {}
+    if rnd.approved_by and "accepted_cut_left_out" not in order:  # approved before the item
+        return Item(
+            CUT,
+            True,
+            f"{len(out)} hole(s) of the cut left out, approved before the console checked the "
+            f"cut: {named}",
+        )
+    accepted = set(order.get("accepted_cut_left_out", [])) if rnd.approved_by else set()
     if set(out) <= accepted:
         return Item(
             CUT, True, f"{len(out)} hole(s) of the cut left out, accepted at the approval: {named}"

@@ -339,7 +339,7 @@ def test_a_round_with_holes_of_its_cut_left_out_is_approved_only_accepting_it(sr
     """The cut opens the void the round breaks into: a round with cut or relief holes left out
     is refused its approval, naming them, until the operator accepts it (audited, by name);
     left out again after the approval, it must be accepted again."""
-    from server.db import AuditRow
+    from server.db import AuditRow, RoundRow
     from tests.server_fixtures import ReadyRig
 
     srv.ctx.hub = ReadyRig()  # type: ignore[assignment]
@@ -372,6 +372,19 @@ def test_a_round_with_holes_of_its_cut_left_out_is_approved_only_accepting_it(sr
     assert r.status_code == 200 and r.json()["status"] == "checked"  # the approval voided
     r = c.post(f"/api/rounds/{rid}/approve", headers=h)
     assert r.status_code == 409 and "of the cut left out: 1, 2, 3" in r.text, r.text
+    # approved before the console checked the cut (its drilling order has no such key): as
+    # approved, and its start goes out
+    r = c.post(f"/api/rounds/{rid}/approve", json={"accept_cut_left_out": True}, headers=h)
+    assert r.status_code == 200, r.text
+    with srv.ctx.db.session() as db:
+        row = db.get(RoundRow, rid)
+        assert row is not None and row.drill_order is not None
+        row.drill_order = {k: v for k, v in row.drill_order.items() if k != "accepted_cut_left_out"}
+    d = c.get(f"/api/rounds/{rid}").json()
+    (item,) = [i for i in d["checklist"] if i["key"] == "cut"]
+    assert item["ok"] and "approved before the console checked the cut: 1, 2, 3" in item["text"]
+    r = c.post(f"/api/rounds/{rid}/start", headers=h)
+    assert r.status_code == 200 and r.json()["status"] == "running", r.text
 
 
 def test_events_become_hole_status_and_a_report(srv: Served) -> None:

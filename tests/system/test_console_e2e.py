@@ -300,6 +300,23 @@ def test_the_alarm_banner_on_every_page_and_when_the_server_is_lost(
             shot(page, "banner-slow")
             page.unroute("**/api/rigs")
             expect(banner).to_be_hidden()
+
+            # a rig whose controller runs a calibration (``jumbo calibrate --processes``; not
+            # under ``jumbo up``: the server's answer, its state's phase as such a rig's): the
+            # boom moves with no round open, and the banner says so
+            def calibrating(route) -> None:  # type: ignore[no-untyped-def]
+                answer = route.fetch()
+                rigs = answer.json()
+                for rig in rigs:
+                    rig["state"]["phase"] = "CALIBRATING"
+                route.fulfill(response=answer, json=rigs)
+
+            page.route("**/api/rigs", calibrating)
+            expect(banner).to_contain_text("rig r1 CALIBRATING: the boom moves")
+            expect(banner).to_have_class("warn")
+            expect(page.locator("#rigs .rig.on")).to_have_attribute("data-phase", "CALIBRATING")
+            page.unroute("**/api/rigs")
+            expect(banner).to_be_hidden()
         except BaseException:
             shot(page, "failure-banner")
             raise

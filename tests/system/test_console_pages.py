@@ -230,6 +230,19 @@ def test_users_the_viewers_console_the_face_view_navigation_and_the_3d_view(
             expect(admin.locator("#btn-approve")).to_be_disabled()
             admin.check("#accept-cut")
             expect(admin.locator("#btn-approve")).to_be_enabled()
+            # one more hole of the cut left out after the tick: the item names it, the box is
+            # clear again and Approve disabled until it is ticked for what it now says
+            more = next(
+                h["id"]
+                for h in json.loads(FACE.read_text())["holes"]
+                if h.get("type") == "cut" and h["id"] not in out
+            )
+            admin.locator(f"#holes tr[data-hole='{more}'] input[type=checkbox]").check()
+            expect(cut).to_contain_text(f"{len(cut_out) + 1} hole(s) of the cut left out")
+            expect(admin.locator("#accept-cut")).not_to_be_checked()
+            expect(admin.locator("#btn-approve")).to_be_disabled()
+            admin.check("#accept-cut")
+            expect(admin.locator("#btn-approve")).to_be_enabled()
             admin.click("#btn-approve")
             expect(admin.locator("#round-status")).to_have_text("approved")
             expect(admin.locator("#checklist li[data-key=holdable]")).to_have_class("ok")

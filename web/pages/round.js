@@ -145,11 +145,14 @@ export async function roundPage(id, session) {
     holdable: { id: "accept-unheld", field: "accept_unheld", text: " I accept the holes that cannot be held within their tolerance: they are drilled as planned and may lie out of it" },
     cut: { id: "accept-cut", field: "accept_cut_left_out", text: " I accept that holes of the cut are left out: the round may not break out without them" },
   };
+  // A tick accepts the item as it read when ticked (its text names the holes): once it names
+  // other holes (more left out, say) the box is clear again.
   const accepted = {};
+  const ticked = (i) => accepted[i.key] === i.text;
   function acceptance(open, pre) {
     if (!pre || !canAct) return [];
     return open.map((i) => h("label", { class: "accept" },
-      h("input", { type: "checkbox", id: ACCEPTABLE[i.key].id, checked: !!accepted[i.key], onchange: (e) => { accepted[i.key] = e.target.checked; draw(); } }),
+      h("input", { type: "checkbox", id: ACCEPTABLE[i.key].id, checked: ticked(i), onchange: (e) => { accepted[i.key] = e.target.checked ? i.text : null; draw(); } }),
       ACCEPTABLE[i.key].text));
   }
 
@@ -157,7 +160,7 @@ export async function roundPage(id, session) {
     const s = rnd.status;
     const pre = !STARTED.includes(s);
     const open = rnd.checklist.filter((i) => !i.ok && i.key in ACCEPTABLE);
-    const approvable = rnd.checklist.every((i) => i.ok || open.includes(i)) && open.every((i) => accepted[i.key]);
+    const approvable = rnd.checklist.every((i) => i.ok || open.includes(i)) && open.every(ticked);
     const body = open.length ? Object.fromEntries(open.map((i) => [ACCEPTABLE[i.key].field, true])) : undefined;
     return h("section", { class: "card" }, h("h2", {}, "Approval"),
       h("ul", { class: "checklist", id: "checklist" }, rnd.checklist.map((i) => h("li", { class: i.ok ? "ok" : "bad", "data-key": i.key }, i.text))),
