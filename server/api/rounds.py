@@ -298,7 +298,7 @@ def shown_holes(
 
     Made, they are kept only with ``keep``: by a request that reads only. Inside a change they
     are not, as the change may still be rolled back (a full disk) and its count then be another
-    change's."""
+    change's; within its own unit of work (``db.info``) they are made once."""
     db.flush()  # a change this request made is counted (and ``holes_changes`` read back)
     n_events, newest = db.execute(
         select(func.count(EventRow.id), func.max(EventRow.id)).where(
@@ -314,8 +314,11 @@ def shown_holes(
     kept = ctx.kept_holes.get(rnd.id, made_from)
     if kept is not None:
         return kept
-    holes, move_total_s = _made_holes(db, ctx, rnd, plan_row, survey)
-    made = ShownHoles(holes, move_total_s, json_list(holes))
+    in_this_unit = db.info.setdefault("shown_holes", {})  # a change reads its round twice
+    made = in_this_unit.get((rnd.id, made_from))
+    if made is None:
+        holes, move_total_s = _made_holes(db, ctx, rnd, plan_row, survey)
+        made = in_this_unit[(rnd.id, made_from)] = ShownHoles(holes, move_total_s, json_list(holes))
     return ctx.kept_holes.put(rnd.id, made, made_from) if keep else made
 
 
@@ -478,26 +481,45 @@ def unheld_ids(holes: list[HoleOut]) -> list[str]:
     return [h.id for h in holes if h.cannot_hold and not h.excluded]
 
 
-def _holdable(holes: list[HoleOut], rnd: RoundRow) -> Item | None:
-    """The checklist item for :func:`unheld_ids`, when there are any: not ok until an approval
-    accepts them by name (``accept_unheld``; kept in its drilling order until it is voided), so
-    no round is approved with such holes unless the operator said so."""
-    unheld = unheld_ids(holes)
-    if not unheld:
+def _accepted_item(
+    key: str,
+    ids: list[str],
+    rnd: RoundRow,
+    order_key: str,
+    what: str,
+    advice: str,
+    older: str | None = None,
+) -> Item | None:
+    """A checklist item of holes (``ids``) an approval may accept by name: none without
+    them; not ok until the approval accepted them (kept in its drilling order under
+    ``order_key`` until it is voided). ``what``: the holes' description after "N hole(s)".
+    ``older``: what the console checks, for a round approved before it did (no ``order_key``):
+    approved as it is."""
+    if not ids:
         return None
-    named = ", ".join(unheld[:10]) + (" …" if len(unheld) > 10 else "")
-    accepted = set((rnd.drill_order or {}).get("accepted_unheld", [])) if rnd.approved_by else set()
-    if set(unheld) <= accepted:
+    named = ", ".join(ids[:10]) + (" …" if len(ids) > 10 else "")
+    order = rnd.drill_order or {}
+    if older and rnd.approved_by and order_key not in order:
         return Item(
-            HOLDABLE,
+            key,
             True,
-            f"{len(unheld)} hole(s) the registration cannot hold within their tolerance, "
-            f"accepted at the approval: {named}",
+            f"{len(ids)} hole(s) {what}, approved before the console checked {older}: {named}",
         )
-    return Item(
+    accepted = set(order.get(order_key, [])) if rnd.approved_by else set()
+    if set(ids) <= accepted:
+        return Item(key, True, f"{len(ids)} hole(s) {what}, accepted at the approval: {named}")
+    return Item(key, False, f"{len(ids)} hole(s) {what}: {named}; {advice}")
+
+
+def _holdable(holes: list[HoleOut], rnd: RoundRow) -> Item | None:
+    """The checklist item for :func:`unheld_ids` (``accept_unheld``), so no round is approved
+    with such holes unless the operator said so."""
+    return _accepted_item(
         HOLDABLE,
-        False,
-        f"{len(unheld)} hole(s) the registration cannot hold within their tolerance: {named}; "
+        unheld_ids(holes),
+        rnd,
+        "accepted_unheld",
+        "the registration cannot hold within their tolerance",
         "leave them out, survey again with targets nearer the face, or approve accepting them",
     )
 
@@ -517,30 +539,17 @@ def cut_left_out(holes: list[HoleOut]) -> list[str]:
 
 
 def _cut_whole(holes: list[HoleOut], rnd: RoundRow) -> Item | None:
-    """The checklist item for :func:`cut_left_out`, when there are any: not ok until an
-    approval accepts them by name (``accept_cut_left_out``), as :func:`_holdable`'s."""
-    out = cut_left_out(holes)
-    if not out:
-        return None
-    named = ", ".join(out[:10]) + (" …" if len(out) > 10 else "")
-    order = rnd.drill_order or {}
-    if rnd.approved_by and "accepted_cut_left_out" not in order:  # approved before the item
-        return Item(
-            CUT,
-            True,
-            f"{len(out)} hole(s) of the cut left out, approved before the console checked the "
-            f"cut: {named}",
-        )
-    accepted = set(order.get("accepted_cut_left_out", [])) if rnd.approved_by else set()
-    if set(out) <= accepted:
-        return Item(
-            CUT, True, f"{len(out)} hole(s) of the cut left out, accepted at the approval: {named}"
-        )
-    return Item(
+    """The checklist item for :func:`cut_left_out` (``accept_cut_left_out``), as
+    :func:`_holdable`'s."""
+    return _accepted_item(
         CUT,
-        False,
-        f"{len(out)} hole(s) of the cut left out: {named}; a round fired without its whole cut "
-        "may not break out: drill them (include them again), or approve accepting it",
+        cut_left_out(holes),
+        rnd,
+        "accepted_cut_left_out",
+        "of the cut left out",
+        "a round fired without its whole cut may not break out: drill them (include them "
+        "again), or approve accepting it",
+        older="the cut",
     )
 
 
