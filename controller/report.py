@@ -14,8 +14,9 @@ and, where the drilled toe is known, the angle between planned and drilled hole 
 deviation (drilled length − planned length). A drilled toe is ``measured`` or ``nominal``; a
 nominal toe is computed, not surveyed, and the report labels it so.
 
-Summary: mean, max and sample standard deviation of ``e`` over drilled holes, and how many are
-within their hole type's collar tolerance (:data:`DEFAULT_TOLERANCES_M`).
+Summary: mean, max and sample standard deviation of ``e`` over drilled holes, how many are
+within their hole type's collar tolerance (:data:`DEFAULT_TOLERANCES_M`), and the holes of the
+cut not drilled.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ import numpy as np
 
 from controller.errors import JumboError
 from controller.plans.asdrilled import AsDrilled
-from controller.plans.model import HoleType, Plan
+from controller.plans.model import CUT_TYPES, HoleType, Plan
 from controller.tolerance import DEFAULT_TOLERANCES_M, along_across
 
 
@@ -73,6 +74,10 @@ class Summary:
     by_type: dict[str, dict[str, Any]] = field(default_factory=dict)
     mean_e_across: float | None = None
     max_e_across: float | None = None
+    cut_not_drilled: tuple[str, ...] = ()
+    """The holes of the cut (:data:`~controller.plans.model.CUT_TYPES`) not drilled, for
+    whatever reason (left out, skipped, the round ended): fired so, the round may not break
+    out."""
 
 
 @dataclass(frozen=True)
@@ -107,6 +112,7 @@ class Report:
                 "planned": s.planned,
                 "drilled": s.drilled,
                 "not_drilled": list(s.not_drilled),
+                "cut_not_drilled": list(s.cut_not_drilled),
                 "unplanned": list(s.unplanned),
                 "mean_e": s.mean_e,
                 "max_e": s.max_e,
@@ -228,5 +234,6 @@ def build_report(
         by_type=by_type,
         mean_e_across=across_mean,
         max_e_across=across_max,
+        cut_not_drilled=tuple(h.id for h in holes if h.e is None and h.type in CUT_TYPES),
     )
     return Report(plan.name, drilled.name, plan.frame, tol, tuple(holes), summary)

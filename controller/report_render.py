@@ -58,7 +58,8 @@ def report_csv(r: Report) -> str:
     out.write(f"# plan: {r.plan_name}\n# as-drilled: {r.as_drilled_name}\n# frame: {r.frame}\n")
     out.write("# sign: planned minus drilled (paper eq. 19)\n")
     out.write(
-        f"# drilled: {s.drilled} of {s.planned}; mean_e: {_f(s.mean_e, 4)}; max_e: {_f(s.max_e, 4)}; std_e: {_f(s.std_e, 4)}; mean_e_across: {_f(s.mean_e_across, 4)}; within tolerance: {s.within_tolerance}\n"
+        f"# drilled: {s.drilled} of {s.planned}; mean_e: {_f(s.mean_e, 4)}; max_e: {_f(s.max_e, 4)}; std_e: {_f(s.std_e, 4)}; mean_e_across: {_f(s.mean_e_across, 4)}; within tolerance: {s.within_tolerance}"
+        f"{'; cut not drilled: ' + ' '.join(s.cut_not_drilled) if s.cut_not_drilled else ''}\n"
     )
     w = csv.writer(out, lineterminator="\n")
     w.writerow(CSV_COLUMNS)
@@ -220,7 +221,7 @@ body { font: 13px/1.4 system-ui, sans-serif; margin: 24px; color: #111; }
 h1 { font-size: 20px; margin: 0 0 4px; } h2 { font-size: 15px; margin: 18px 0 6px; }
 table { border-collapse: collapse; } th, td { border: 1px solid #bbb; padding: 2px 6px; text-align: right; }
 th { background: #eee; } td.l, th.l { text-align: left; } .no { color: #c62828; font-weight: 600; } .yes { color: #1a7f37; }
-.note { color: #555; font-size: 12px; } .figs { display: flex; flex-wrap: wrap; gap: 16px; }
+.note { color: #555; font-size: 12px; } .warn { color: #c62828; border-left: 4px solid #c62828; padding: 2px 8px; } .figs { display: flex; flex-wrap: wrap; gap: 16px; }
 @media print { body { margin: 10mm; } .figs { break-inside: avoid; } tr { break-inside: avoid; } }
 """
 
@@ -281,6 +282,13 @@ def report_html(r: Report) -> str:
         )
     if s.not_drilled:
         notes.append(f"Not drilled: {html.escape(', '.join(s.not_drilled))}.")
+    cut = (
+        f'<p class="warn" id="cut-not-drilled"><b>The cut is not whole: {len(s.cut_not_drilled)} '
+        f"hole(s) of the cut not drilled ({html.escape(', '.join(s.cut_not_drilled))}). Fired "
+        "so, the round may not break out: drill them before the round is charged.</b></p>"
+        if s.cut_not_drilled
+        else ""
+    )
     if s.unplanned:
         notes.append(
             f"In the survey but not in the plan (ignored): {html.escape(', '.join(s.unplanned))}."
@@ -317,7 +325,7 @@ def report_html(r: Report) -> str:
 <h1>{title}</h1>
 {_record_html(r)}<div class="note">As-drilled survey: {html.escape(r.as_drilled_name or "")}</div>
 <h2>Summary</h2>
-<table><tr><th class="l">holes</th><th>planned</th><th>drilled</th><th>mean e, m</th><th>max e, m</th><th>std e, m</th><th>mean e across, m</th><th>max e across, m</th><th>within tolerance</th></tr>
+{cut}<table><tr><th class="l">holes</th><th>planned</th><th>drilled</th><th>mean e, m</th><th>max e, m</th><th>std e, m</th><th>mean e across, m</th><th>max e across, m</th><th>within tolerance</th></tr>
 <tr><td class="l">all</td><td>{s.planned}</td><td>{s.drilled}</td><td>{_f(s.mean_e)}</td><td>{_f(s.max_e)}</td><td>{_f(s.std_e)}</td><td>{_f(s.mean_e_across)}</td><td>{_f(s.max_e_across)}</td><td>{s.within_tolerance} of {s.drilled}</td></tr></table>
 <h2>By hole type</h2>
 <table><tr><th class="l">type</th><th>planned</th><th>drilled</th><th>mean e, m</th><th>max e, m</th><th>tolerance, m</th><th>within</th></tr>{summary_rows}</table>

@@ -237,6 +237,9 @@ class Item:
     key: str
     ok: bool
     text: str
+    holes: tuple[str, ...] = ()
+    """The holes the item is about, all of them (its text names at most ten): those an
+    approval accepts by name (``holdable``, ``cut``)."""
 
 
 def checklist(

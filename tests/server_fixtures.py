@@ -209,7 +209,6 @@ def drilled(srv: Served, round_id: int, hole_ids: list[str]) -> None:
     """The round as its rig drilled ``hole_ids`` (on their planned collars and toes): marked
     running, then the rig's events through the server's ingestion, as Zenoh hands them over."""
     from server.db import RoundRow
-    from server.ingest import Ingest
 
     c, _ = srv.as_("viewer")
     holes = {x["id"]: x for x in c.get(f"/api/rounds/{round_id}").json()["holes"]}
@@ -229,8 +228,16 @@ def drilled(srv: Served, round_id: int, hole_ids: list[str]) -> None:
             ),
             wire.HoleDrilled(hole=hid, depth_m=5.0, collar_rig_m=collar, toe_rig_m=toe),
         ]  # fmt: skip
+    rig_events(srv, evs)
+
+
+def rig_events(srv: Served, evs: list[wire.EventData]) -> None:
+    """The rig r1's events ``evs`` through the server's ingestion, as Zenoh hands them over
+    (each call a boot of its own: its events are new ones)."""
+    from server.ingest import Ingest
+
     ingest = Ingest(srv.ctx)
-    boot = uuid.uuid4().hex[:12]  # (each call a boot of its own: its events are new ones)
+    boot = uuid.uuid4().hex[:12]
     for seq, data in enumerate(evs, start=1):
         ingest.on_event(
             wire.Event(

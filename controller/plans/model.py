@@ -68,6 +68,12 @@ class HoleType(StrEnum):
     UNDEFINED = "undefined"
 
 
+CUT_TYPES = frozenset({HoleType.CUT, HoleType.RELIEF})
+"""The holes of the cut: charged cut holes and the empty relief holes they break towards. The
+cut opens the void the rest of the round breaks into: a round fired without its whole cut may
+not break out (a "frozen" round, its face to drill again)."""
+
+
 class Hole(BaseModel):
     """One planned hole, ``collar`` and ``toe`` in metres in the plan's frame."""
 

@@ -15,7 +15,7 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from fastapi import APIRouter, HTTPException, Query, Request
 from fastapi.responses import Response
-from pydantic import BaseModel, ConfigDict, Field, StrictBool, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
@@ -23,7 +23,7 @@ from controller import wire
 from controller.approval import holes_digest
 from controller.errors import JumboError
 from controller.facescan import load_scan, scan_fields, scan_refusal
-from controller.plans.model import MAX_HOLES
+from controller.plans.model import CUT_TYPES, MAX_HOLES
 from controller.predict import predict_holes, predicted_s
 from controller.rig_model import RigModel
 from controller.sequencer import Phase
@@ -110,6 +110,9 @@ class ItemOut(BaseModel):
     key: str
     ok: bool
     text: str
+    holes: list[str] = []
+    """The holes the item is about, all of them: an approval accepts those of ``holdable`` and
+    ``cut`` by naming them (:class:`ApproveIn`)."""
 
 
 class RoundOut(BaseModel):
@@ -220,6 +223,9 @@ class RoundDetail(RoundOut):
     check_order: dict[str, Any] | None = None
     """The order the last check found for the holes then kept (the same keys): the approval
     fixes it, unless the exclusions, the rig's model or the order settings changed since."""
+    cut_not_drilled: list[str] = []
+    """The holes of the round's cut the rig skipped, and once the round ended those it never
+    drilled (:func:`cut_not_drilled`): the round page warns, fired so it may not break out."""
 
 
 class EventOut(BaseModel):
@@ -443,7 +449,8 @@ def detail_shown(
     live = state if state and state.get("round_id") == rnd.rig_round else None
     d = RoundDetail(
         **_out(rnd).model_dump(),
-        checklist=[ItemOut(**i.__dict__) for i in items],
+        checklist=[ItemOut(**{**i.__dict__, "holes": list(i.holes)}) for i in items],
+        cut_not_drilled=cut_not_drilled(holes, rnd.status),
         ready=all(i.ok for i in items),
         holes=holes,
         move_total_s=shown.move_total_s,
@@ -499,16 +506,15 @@ def _accepted_item(
         return None
     named = ", ".join(ids[:10]) + (" …" if len(ids) > 10 else "")
     order = rnd.drill_order or {}
+    holes = tuple(ids)
     if older and rnd.approved_by and order_key not in order:
-        return Item(
-            key,
-            True,
-            f"{len(ids)} hole(s) {what}, approved before the console checked {older}: {named}",
-        )
+        said = f"{len(ids)} hole(s) {what}, approved before the console checked {older}: {named}"
+        return Item(key, True, said, holes)
     accepted = set(order.get(order_key, [])) if rnd.approved_by else set()
     if set(ids) <= accepted:
-        return Item(key, True, f"{len(ids)} hole(s) {what}, accepted at the approval: {named}")
-    return Item(key, False, f"{len(ids)} hole(s) {what}: {named}; {advice}")
+        said = f"{len(ids)} hole(s) {what}, accepted at the approval: {named}"
+        return Item(key, True, said, holes)
+    return Item(key, False, f"{len(ids)} hole(s) {what}: {named}; {advice}", holes)
 
 
 def _holdable(holes: list[HoleOut], rnd: RoundRow) -> Item | None:
@@ -527,15 +533,24 @@ def _holdable(holes: list[HoleOut], rnd: RoundRow) -> Item | None:
 CUT = "cut"
 """The checklist item of the cut's holes left out of the round."""
 
-CUT_TYPES = frozenset({"cut", "relief"})
-"""The holes of the cut: charged cut holes and the empty relief holes they break towards. The
-cut opens the void the rest of the round breaks into: a round fired without its whole cut may
-not break out (a "frozen" round, its face to drill again)."""
-
 
 def cut_left_out(holes: list[HoleOut]) -> list[str]:
     """The cut's holes (:data:`CUT_TYPES`) left out of the round, in the plan's order."""
     return [h.id for h in holes if h.type in CUT_TYPES and h.excluded]
+
+
+def cut_not_drilled(holes: list[HoleOut], status: str) -> list[str]:
+    """The cut's holes (:data:`CUT_TYPES`) of the round that the rig skipped, and once the
+    round ended (``status`` finished or aborted) those it did not drill, in the plan's order.
+    (Those left out before the approval were accepted there, by name.)"""
+    ended = status in TERMINAL
+    return [
+        h.id
+        for h in holes
+        if h.type in CUT_TYPES
+        and not h.excluded
+        and (h.status == "skipped" or (ended and h.status != "drilled"))
+    ]
 
 
 def _cut_whole(holes: list[HoleOut], rnd: RoundRow) -> Item | None:
@@ -788,31 +803,54 @@ def _refuse_unless_ready(d: RoundDetail, what: str, accepted: frozenset[str] = f
 
 
 class ApproveIn(ApiIn):
-    accept_unheld: StrictBool = False
-    """The operator accepts the holes the registration cannot hold within their tolerance (the
-    checklist's ``holdable`` item names them): they are drilled as planned, and may lie out of
-    it. Without it a round with such holes is not approved."""
-    accept_cut_left_out: StrictBool = False
-    """The operator accepts that holes of the cut are left out (the checklist's ``cut`` item
-    names them; a hole already drilled by hand, say). Without it such a round is not
-    approved."""
+    accept_unheld: list[str] | None = Field(default=None, max_length=MAX_HOLES)
+    """The holes the registration cannot hold within their tolerance that the operator accepts,
+    by id: exactly those the checklist's ``holdable`` item names (its ``holes``). They are
+    drilled as planned, and may lie out of it. Without them such a round is not approved."""
+    accept_cut_left_out: list[str] | None = Field(default=None, max_length=MAX_HOLES)
+    """The holes of the cut left out that the operator accepts, by id (a hole already drilled
+    by hand, say): exactly those the checklist's ``cut`` item names. Without them such a round
+    is not approved."""
+
+
+ACCEPTED_BY = {HOLDABLE: "accept_unheld", CUT: "accept_cut_left_out"}
+"""The checklist items an approval accepts by naming their holes, and its field for each."""
+
+
+def _accepting(d: RoundDetail, body: ApproveIn | None) -> frozenset[str]:
+    """The items of :data:`ACCEPTED_BY` the approval accepts: those whose holes it names, all
+    and no other. A 409 when it names others than the item now does: the operator read the
+    round before somebody left more holes out, or let one in (nothing accepted unseen)."""
+    accepting = set()
+    for item in d.checklist:
+        field = ACCEPTED_BY.get(item.key)
+        named = getattr(body, field) if body is not None and field is not None else None
+        if item.ok or named is None:
+            continue
+        if sorted(set(named)) != sorted(item.holes):
+            raise HTTPException(
+                409,
+                f"cannot approve: {field} names {', '.join(named) or 'no hole'}, but the "
+                f"checklist's {item.key!r} item now names {', '.join(item.holes)} (the round "
+                "changed since it was read): read it again, and accept what it names",
+            )
+        accepting.add(item.key)
+    return frozenset(accepting)
 
 
 @router.post("/{round_id}/approve", response_model=RoundDetail)
 def approve_round(
     round_id: PathId, caller: Operator, db: DbDep, ctx: CtxDep, body: ApproveIn | None = None
 ) -> Response:
-    """The operator approves the round as checked (every checklist item ok, the holes that
-    cannot be held only if ``accept_unheld``, the cut's holes left out only if
-    ``accept_cut_left_out``): it fixes the drilling order (the check's, unless
+    """The operator approves the round as checked (every checklist item ok; the holes that
+    cannot be held only if ``accept_unheld`` names them, the cut's holes left out only if
+    ``accept_cut_left_out`` does): it fixes the drilling order (the check's, unless
     something it was solved with changed) and the round's predicted time, both by the rig's own
     model. Audited, with the holes accepted."""
     rnd = round_row(db, round_id, change=True)
     refuse_if_started(rnd, "approve")
     d = detail(db, ctx, rnd)
-    accepting = {HOLDABLE} if body is not None and body.accept_unheld else set()
-    accepting |= {CUT} if body is not None and body.accept_cut_left_out else set()
-    _refuse_unless_ready(d, "approve", frozenset(accepting))
+    _refuse_unless_ready(d, "approve", _accepting(d, body))
     unheld, cut_out = unheld_ids(d.holes), cut_left_out(d.holes)
     # the order and its prediction take up to a second or two: other writers go on meanwhile,
     # and no other request changes this round (the hold)

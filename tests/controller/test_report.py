@@ -307,3 +307,37 @@ def test_as_drilled_written_in_every_format_reads_back(fmt: str) -> None:
         "iredes": parse_as_drilled_iredes,
     }[fmt](text, "x")
     assert back == d
+
+
+@settings(max_examples=60)
+@given(
+    kinds=st.lists(st.sampled_from(list(HoleType)), min_size=7, max_size=7),
+    drilled=st.lists(st.booleans(), min_size=7, max_size=7),
+)
+def test_the_report_names_every_hole_of_the_cut_not_drilled(
+    kinds: list[HoleType], drilled: list[bool]
+) -> None:
+    """Whatever the holes' types and which of them were drilled: the summary's
+    ``cut_not_drilled`` is the cut and relief holes not drilled, in the plan's order, and every
+    rendering says so (HTML in a warning, CSV in its summary line, JSON); none when the cut is
+    whole."""
+    doc = json.loads((PLANS / "traelen.json").read_text())
+    for hole, kind in zip(doc["holes"], kinds, strict=True):
+        hole["type"] = kind.value
+    plan = validate_plan_data(doc, "typed.json")
+    survey = load_as_drilled(PLANS / "traelen-as-drilled.json")
+    kept = tuple(h for h, d in zip(survey.holes, drilled, strict=True) if d)
+    r = build_report(plan, survey.model_copy(update={"holes": kept}))
+    expected = [
+        h.id
+        for h, k, d in zip(plan.holes, kinds, drilled, strict=True)
+        if k in (HoleType.CUT, HoleType.RELIEF) and not d
+    ]
+    assert list(r.summary.cut_not_drilled) == expected
+    assert json.loads(render_report(r, "json"))["summary"]["cut_not_drilled"] == expected
+    html, csv = render_report(r, "html"), render_report(r, "csv")
+    if expected:
+        assert f"{len(expected)} hole(s) of the cut not drilled ({', '.join(expected)})" in html
+        assert f"cut not drilled: {' '.join(expected)}" in csv
+    else:
+        assert "cut-not-drilled" not in html and "cut not drilled" not in csv

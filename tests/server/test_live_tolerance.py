@@ -55,13 +55,18 @@ def test_the_face_demo_survey_cannot_hold_its_outer_contour_and_the_start_says_s
         (item,) = [i for i in d["checklist"] if i["key"] == "holdable"]
         assert not item["ok"] and item["text"].startswith("21 hole(s) the registration cannot")
         assert not d["ready"]
-        for body in (None, {"accept_unheld": False}):
+        assert sorted(item["holes"]) == sorted(flagged)
+        for body in (None, {"accept_unheld": None}):
             r = c.post(f"/api/rounds/{rid}/approve", json=body, headers=h)
             assert r.status_code == 409 and "cannot hold within their tolerance" in r.text, r.text
-        r = c.post(f"/api/rounds/{rid}/approve", json={"accept_unheld": "yes"}, headers=h)
-        assert r.status_code == 422, r.text
+        for bad in ("yes", True):
+            r = c.post(f"/api/rounds/{rid}/approve", json={"accept_unheld": bad}, headers=h)
+            assert r.status_code == 422, r.text
+        some = sorted(flagged)[1:]  # one the operator did not see (another's change meanwhile)
+        r = c.post(f"/api/rounds/{rid}/approve", json={"accept_unheld": some}, headers=h)
+        assert r.status_code == 409 and "'holdable' item now names" in r.text, r.text
         assert c.get(f"/api/rounds/{rid}").json()["status"] == "checked"
-        r = c.post(f"/api/rounds/{rid}/approve", json={"accept_unheld": True}, headers=h)
+        r = c.post(f"/api/rounds/{rid}/approve", json={"accept_unheld": item["holes"]}, headers=h)
         assert r.status_code == 200 and r.json()["status"] == "approved", r.text
         d = r.json()
         assert d["ready"] and sorted(d["drill_order"]["accepted_unheld"]) == sorted(flagged)

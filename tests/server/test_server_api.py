@@ -10,6 +10,8 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from sqlalchemy import func, select
 
 from controller import wire
@@ -335,33 +337,80 @@ def test_a_round_is_not_approvable_until_its_checklist_passes(srv: Served) -> No
     assert c.get("/api/rounds/999").status_code == 404
 
 
-def test_a_round_with_holes_of_its_cut_left_out_is_approved_only_accepting_it(srv: Served) -> None:
-    """The cut opens the void the round breaks into: a round with cut or relief holes left out
-    is refused its approval, naming them, until the operator accepts it (audited, by name);
-    left out again after the approval, it must be accepted again."""
-    from server.db import AuditRow, RoundRow
+CUT_FIRST = ("cut", "cut", "relief", "stoping", "stoping", "lifter", "contour")
+
+
+def _checked_round_with_a_cut(srv: Served, kinds: tuple[str, ...] = CUT_FIRST) -> int:
+    """A checked round of the Trælen plan typed as a face (``kinds``: holes 1, 2 cut, 3
+    relief), on a rig ready to start; its id."""
     from tests.server_fixtures import ReadyRig
 
     srv.ctx.hub = ReadyRig()  # type: ignore[assignment]
     c, h = srv.as_("operator")
     doc = json.loads((PLANS / "traelen.json").read_text())
-    kinds = ["cut", "cut", "relief", "stoping", "stoping", "lifter", "contour"]
     for hole, kind in zip(doc["holes"], kinds, strict=True):
         hole["type"] = kind
     r = c.post("/api/plans", files={"file": ("typed.json", json.dumps(doc).encode())}, headers=h)
     assert r.status_code == 201, r.text
-    rid = c.post("/api/rounds", json={"plan_id": r.json()["id"]}, headers=h).json()["id"]
+    rid: int = c.post("/api/rounds", json={"plan_id": r.json()["id"]}, headers=h).json()["id"]
     assert c.post(f"/api/rounds/{rid}/check", headers=h).status_code == 200
+    return rid
+
+
+@pytest.fixture
+def cut_left_out(srv: Served) -> tuple[Served, int]:
+    """:func:`_checked_round_with_a_cut` with holes 1 and 3 of its cut left out."""
+    rid = _checked_round_with_a_cut(srv)
+    c, h = srv.as_("operator")
+    assert c.put(f"/api/rounds/{rid}/excluded", json={"holes": ["1", "3"]}, headers=h).is_success
+    return srv, rid
+
+
+@settings(
+    max_examples=30, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(named=st.lists(st.sampled_from(["1", "2", "3", "4", "7", "x"]), max_size=5))
+def test_an_approval_accepts_the_cut_left_out_only_naming_exactly_its_holes(
+    cut_left_out: tuple[Served, int], named: list[str]
+) -> None:
+    """Whatever holes an approval names, in any order and repeated: approved only if they are
+    the item's (1, 3), all and no other; else refused, the round unchanged. (One round through
+    every example: an approval is voided after, by leaving one more hole out and letting it in.)"""
+    srv, rid = cut_left_out
+    c, h = srv.as_("operator")
+    r = c.post(f"/api/rounds/{rid}/approve", json={"accept_cut_left_out": named}, headers=h)
+    if set(named) == {"1", "3"}:
+        assert r.status_code == 200 and r.json()["status"] == "approved", r.text
+        for holes in (["1", "3", "4"], ["1", "3"]):
+            assert c.put(f"/api/rounds/{rid}/excluded", json={"holes": holes}, headers=h).is_success
+    else:
+        assert r.status_code == 409 and "'cut' item now names 1, 3 " in r.text, r.text
+    d = c.get(f"/api/rounds/{rid}").json()
+    assert d["status"] == "checked" and d["approved_by"] is None, d["status"]
+
+
+def test_a_round_with_holes_of_its_cut_left_out_is_approved_only_accepting_it(srv: Served) -> None:
+    """The cut opens the void the round breaks into: a round with cut or relief holes left out
+    is refused its approval, naming them, until the operator accepts it (audited, by name);
+    left out again after the approval, it must be accepted again."""
+    from server.db import RoundRow
+
+    c, h = srv.as_("operator")
+    rid = _checked_round_with_a_cut(srv)
     r = c.put(f"/api/rounds/{rid}/excluded", json={"holes": ["4"]}, headers=h)
     assert all(i["key"] != "cut" for i in r.json()["checklist"]), r.json()["checklist"]
     r = c.put(f"/api/rounds/{rid}/excluded", json={"holes": ["3", "1", "4"]}, headers=h)
     (item,) = [i for i in r.json()["checklist"] if i["key"] == "cut"]
     assert not item["ok"] and item["text"].startswith("2 hole(s) of the cut left out: 1, 3;")
-    for body in (None, {"accept_cut_left_out": False}, {"accept_unheld": True}):
+    assert item["holes"] == ["1", "3"]
+    for body in (None, {"accept_cut_left_out": None}, {"accept_unheld": ["1", "3"]}):
         r = c.post(f"/api/rounds/{rid}/approve", json=body, headers=h)
         assert r.status_code == 409 and "of the cut left out: 1, 3" in r.text, r.text
+    for bad in (True, "1, 3", [1, 3]):  # the holes by id, as the item names them: no yes/no
+        r = c.post(f"/api/rounds/{rid}/approve", json={"accept_cut_left_out": bad}, headers=h)
+        assert r.status_code == 422 and "accept_cut_left_out" in r.text, r.text
     assert c.get(f"/api/rounds/{rid}").json()["status"] == "checked"
-    r = c.post(f"/api/rounds/{rid}/approve", json={"accept_cut_left_out": True}, headers=h)
+    r = c.post(f"/api/rounds/{rid}/approve", json={"accept_cut_left_out": ["3", "1"]}, headers=h)
     assert r.status_code == 200 and r.json()["status"] == "approved", r.text
     (item,) = [i for i in r.json()["checklist"] if i["key"] == "cut"]
     assert item["ok"] and "accepted at the approval: 1, 3" in item["text"]
@@ -372,9 +421,19 @@ def test_a_round_with_holes_of_its_cut_left_out_is_approved_only_accepting_it(sr
     assert r.status_code == 200 and r.json()["status"] == "checked"  # the approval voided
     r = c.post(f"/api/rounds/{rid}/approve", headers=h)
     assert r.status_code == 409 and "of the cut left out: 1, 2, 3" in r.text, r.text
+    # the operator read the round before hole 2 was left out too: what he accepted is not
+    # what it now is, so nothing is approved (nor audited)
+    r = c.post(f"/api/rounds/{rid}/approve", json={"accept_cut_left_out": ["1", "3"]}, headers=h)
+    assert r.status_code == 409 and "'cut' item now names 1, 2, 3" in r.text, r.text
+    assert c.get(f"/api/rounds/{rid}").json()["status"] == "checked"
+    with srv.ctx.db.session() as db:
+        n = db.scalar(select(func.count()).where(AuditRow.action == "approve"))
+    assert n == 1
     # approved before the console checked the cut (its drilling order has no such key): as
     # approved, and its start goes out
-    r = c.post(f"/api/rounds/{rid}/approve", json={"accept_cut_left_out": True}, headers=h)
+    r = c.post(
+        f"/api/rounds/{rid}/approve", json={"accept_cut_left_out": ["1", "2", "3"]}, headers=h
+    )
     assert r.status_code == 200, r.text
     with srv.ctx.db.session() as db:
         row = db.get(RoundRow, rid)
@@ -385,6 +444,33 @@ def test_a_round_with_holes_of_its_cut_left_out_is_approved_only_accepting_it(sr
     assert item["ok"] and "approved before the console checked the cut: 1, 2, 3" in item["text"]
     r = c.post(f"/api/rounds/{rid}/start", headers=h)
     assert r.status_code == 200 and r.json()["status"] == "running", r.text
+
+
+def test_a_hole_of_the_cut_the_rig_skips_is_warned_of_and_at_the_end_every_one_not_drilled(
+    srv: Served,
+) -> None:
+    """The round's ``cut_not_drilled``, through the rig's events as ingested: none while the
+    cut goes as planned; a hole of it the rig skips, at once; once the round ended, every hole
+    of it not drilled, but those left out before the approval (accepted there). The report
+    names every one not drilled."""
+    from tests.server_fixtures import rig_events
+
+    c, h = srv.as_("operator")
+    kinds = ("cut", "cut", "relief", "relief", "stoping", "lifter", "contour")
+    rid = _checked_round_with_a_cut(srv, kinds)
+    assert c.put(f"/api/rounds/{rid}/excluded", json={"holes": ["3"]}, headers=h).is_success
+    assert c.get(f"/api/rounds/{rid}").json()["cut_not_drilled"] == []
+    drilled(srv, rid, ["1"])
+    assert c.get(f"/api/rounds/{rid}").json()["cut_not_drilled"] == []  # 2 yet to come
+    skip = wire.HoleSkipped(hole="2", reason="no contact with the face within the reach")
+    rig_events(srv, [wire.HoleStarted(hole="2", joints=(0.0,) * 6, move_s=5.0), skip])
+    d = c.get(f"/api/rounds/{rid}").json()
+    assert d["status"] == "running" and d["cut_not_drilled"] == ["2"], d["cut_not_drilled"]
+    d = c.post(f"/api/rounds/{rid}/abort", headers=h).json()
+    assert d["status"] == "aborted" and d["cut_not_drilled"] == ["2", "4"], d["cut_not_drilled"]
+    report = c.get(f"/api/rounds/{rid}/report?format=json").json()
+    assert report["summary"]["cut_not_drilled"] == ["2", "3", "4"]
+    assert "The cut is not whole" in c.get(f"/api/rounds/{rid}/report?format=html").text
 
 
 def test_events_become_hole_status_and_a_report(srv: Served) -> None:

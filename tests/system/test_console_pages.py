@@ -439,3 +439,74 @@ def test_the_hole_table_shows_each_holes_slides_as_the_rig_reported_them(tmp_pat
                 assert said == [], said
             finally:
                 browser.close()
+
+
+@REALTIME
+def test_a_round_ended_without_its_whole_cut_is_warned_of_on_its_page_and_report(
+    tmp_path: Path,
+) -> None:
+    """A round of two holes of a cut (Trælen's 1 cut, 2 relief; the rest left out), drilled by
+    the real controller and simulated rig and aborted once its first hole is drilled: its page
+    warns, in Chromium, that the cut is not whole, naming the hole not drilled, and so does the
+    report. The same page showed no warning while the cut went as planned."""
+    from playwright.sync_api import expect, sync_playwright
+
+    from tests.server_fixtures import PASSWORD, api_session
+
+    doc = json.loads((ROOT / "plans" / "traelen.json").read_text())
+    for hole, kind in zip(doc["holes"], ["cut", "relief"] + ["stoping"] * 5, strict=True):
+        hole["type"] = kind
+    with console_up(tmp_path / "data") as (url, one_time, _):
+        c, h = api_session(url, one_time)
+        r = c.post("/api/plans", files={"file": ("cut.json", json.dumps(doc))}, headers=h)
+        assert r.status_code == 201, r.text
+        rid = c.post("/api/rounds", json={"plan_id": r.json()["id"]}, headers=h).json()["id"]
+        r = c.put(
+            f"/api/rounds/{rid}/excluded", json={"holes": ["3", "4", "5", "6", "7"]}, headers=h
+        )
+        assert r.status_code == 200, r.text
+        assert c.post(f"/api/rounds/{rid}/check", headers=h).status_code == 200
+        for verb, wait_s in (("approve", 30), ("start", 10)):
+            deadline = time.monotonic() + wait_s  # the machine ready: the checklist follows it
+            while (r := c.post(f"/api/rounds/{rid}/{verb}", headers=h)).status_code != 200:
+                assert time.monotonic() < deadline, r.text
+                time.sleep(0.5)
+        with sync_playwright() as pw:
+            browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_FLAGS)
+            page = browser.new_page(viewport={"width": 1280, "height": 900})
+            page.set_default_timeout(30_000)
+            expect.set_options(timeout=30_000)
+            try:
+                _logged_in(page, url, "admin", PASSWORD)
+                page.goto(f"{url}#/rounds/{rid}")
+                expect(page.locator("#round-status")).to_have_text("running")
+                deadline = time.monotonic() + 120
+                while not (
+                    done := [
+                        x["id"]
+                        for x in c.get(f"/api/rounds/{rid}").json()["holes"]
+                        if x["status"] == "drilled"
+                    ]
+                ):
+                    assert time.monotonic() < deadline, "no hole drilled"
+                    time.sleep(0.2)
+                expect(page.locator(f"#holes tr[data-hole='{done[0]}'] td").nth(4)).to_have_text(
+                    "drilled"
+                )
+                expect(page.locator("#cut-warning")).to_have_count(0)  # the cut as planned
+                d = c.post(f"/api/rounds/{rid}/abort", headers=h).json()
+                (left,) = {"1", "2"} - set(done)
+                assert d["status"] == "aborted" and d["cut_not_drilled"] == [left], d
+                warning = page.locator("#cut-warning")
+                expect(warning).to_contain_text(f"The cut is not whole: hole {left} not drilled.")
+                expect(warning).to_contain_text("the round may not break out")
+                expect(warning).to_have_class("bad")
+                shot(page, "cut-not-whole")
+                with page.context.expect_page() as new:
+                    page.click("#report-html")
+                report = new.value
+                expect(report.locator("#cut-not-drilled")).to_contain_text(
+                    f"1 hole(s) of the cut not drilled ({left})"
+                )
+            finally:
+                browser.close()

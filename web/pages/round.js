@@ -69,7 +69,18 @@ export async function roundPage(id, session) {
         state ? ` · phase ${state.phase}${state.hole ? ` · hole ${state.hole}` : ""}${depthText()} · t ${state.t_s.toFixed(1)} s` : "",
         state && state.faults && state.faults.length ? h("strong", { class: "bad" }, ` · ${state.faults.join("; ")}`) : ""),
       h("p", { id: "time-left", class: "muted" }, timeLeft()),
+      cutWarning(),
       h("div", { class: "progress" }, h("div", { style: `width:${pct}%` })));
+  }
+
+  // The cut's holes the rig skipped (each with the rig's reason), and once the round ended
+  // those it never drilled (the server's list, RoundDetail.cut_not_drilled).
+  function cutWarning() {
+    const ids = rnd.cut_not_drilled || [];
+    if (!ids.length) return null;
+    const why = (hid) => { const e = events.filter((x) => x.kind === EV.HOLE_SKIPPED && x.data.hole === hid).pop(); return e ? `hole ${hid} skipped (${e.data.reason})` : `hole ${hid} not drilled`; };
+    const them = ids.length === 1 ? "it" : "them";
+    return h("p", { class: "bad", id: "cut-warning" }, h("strong", {}, `The cut is not whole: ${ids.map(why).join("; ")}. Fired so, the round may not break out: drill ${them} before the round is charged.`));
   }
 
   // The current hole's depth: the rock drill's travel since collaring began (the controller's own
@@ -145,14 +156,15 @@ export async function roundPage(id, session) {
     holdable: { id: "accept-unheld", field: "accept_unheld", text: " I accept the holes that cannot be held within their tolerance: they are drilled as planned and may lie out of it" },
     cut: { id: "accept-cut", field: "accept_cut_left_out", text: " I accept that holes of the cut are left out: the round may not break out without them" },
   };
-  // A tick accepts the item as it read when ticked (its text names the holes): once it names
-  // other holes (more left out, say) the box is clear again.
+  // A tick accepts the holes the item named when ticked, and the approval names them: once
+  // it names other holes (more left out, say) the box is clear again, and the server refuses
+  // an approval naming others than it does now (another operator's change meanwhile).
   const accepted = {};
-  const ticked = (i) => accepted[i.key] === i.text;
+  const ticked = (i) => accepted[i.key] === JSON.stringify(i.holes);
   function acceptance(open, pre) {
     if (!pre || !canAct) return [];
     return open.map((i) => h("label", { class: "accept" },
-      h("input", { type: "checkbox", id: ACCEPTABLE[i.key].id, checked: ticked(i), onchange: (e) => { accepted[i.key] = e.target.checked ? i.text : null; draw(); } }),
+      h("input", { type: "checkbox", id: ACCEPTABLE[i.key].id, checked: ticked(i), onchange: (e) => { accepted[i.key] = e.target.checked ? JSON.stringify(i.holes) : null; draw(); } }),
       ACCEPTABLE[i.key].text));
   }
 
@@ -161,7 +173,7 @@ export async function roundPage(id, session) {
     const pre = !STARTED.includes(s);
     const open = rnd.checklist.filter((i) => !i.ok && i.key in ACCEPTABLE);
     const approvable = rnd.checklist.every((i) => i.ok || open.includes(i)) && open.every(ticked);
-    const body = open.length ? Object.fromEntries(open.map((i) => [ACCEPTABLE[i.key].field, true])) : undefined;
+    const body = open.length ? Object.fromEntries(open.filter(ticked).map((i) => [ACCEPTABLE[i.key].field, i.holes])) : undefined;
     return h("section", { class: "card" }, h("h2", {}, "Approval"),
       h("ul", { class: "checklist", id: "checklist" }, rnd.checklist.map((i) => h("li", { class: i.ok ? "ok" : "bad", "data-key": i.key }, i.text))),
       rnd.approved_by ? h("p", {}, `approved by ${rnd.approved_by} at ${new Date(rnd.approved_at).toLocaleString()}`) : null,
