@@ -16,7 +16,9 @@ Baseline: the same e-stops on the idle system (no other client). Load, from anot
 plans without pause, 20 clients logging in with the right password without pause (argon2,
 64 MiB each), each from its own loopback address as 20 hosts would (so the throttle lets them
 through), and 20 watchers of the live socket. Then 7 clients with no login
-(:func:`anonymous_load`). Targets (issue 11): API p99 ≤ 100 ms, rig in ESTOP ≤ 150 ms.
+(:func:`anonymous_load`). ``--loads viewers``: 4 clients reading a 2000-hole plan and its
+round (:func:`viewer_load`); ``--loads sockets``: 4 browsers reconnecting to that round's live
+socket (:func:`socket_load`). Targets (issue 11): API p99 ≤ 100 ms, rig in ESTOP ≤ 150 ms.
 """
 
 from __future__ import annotations
@@ -283,13 +285,44 @@ def viewer_load(url: str, plan_id: int, round_id: int, stop: Any, counts: Any) -
     stop.wait()
 
 
+def socket_load(url: str, round_id: int, stop: Any, counts: Any) -> None:
+    """4 logged-in browsers, in a process of their own, each opening the 2000-hole round's live
+    socket, reading its snapshot (some 0.75 MB) and leaving, without pause: a console's page
+    reconnecting, or a viewer's tabs (the snapshot's JSON was made on the event loop)."""
+    clients = [logged_in(url)[0] for _ in range(4)]  # one after another: the throttle's burst
+    host = url.split("://", 1)[1]
+
+    async def reconnect(cookie: str) -> None:
+        while not stop.is_set():
+            try:
+                async with websockets.connect(
+                    url.replace("http://", "ws://") + f"/api/rounds/{round_id}/live",
+                    additional_headers={"Cookie": cookie, "Origin": f"http://{host}"},
+                    max_size=None,
+                ) as ws:
+                    ok = json.loads(await ws.recv())["type"] == "snapshot"
+            except (websockets.ConnectionClosed, OSError):
+                ok = False
+            with counts.get_lock():
+                counts[0 if ok else 1] += 1
+
+    def run(vc: httpx.Client) -> None:
+        asyncio.run(reconnect(f"jumbo_session={vc.cookies['jumbo_session']}"))
+
+    threads = [threading.Thread(target=run, args=(vc,), daemon=True) for vc in clients]
+    for t in threads:
+        t.start()
+    stop.wait()
+
+
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--n", type=int, default=30)
     ap.add_argument(
         "--loads",
         default="logins,anonymous,viewers",
-        help="which loads, comma-separated: logins (uploads, logins, watchers), anonymous, viewers",
+        help="which loads, comma-separated: logins (uploads, logins, watchers), anonymous, "
+        "viewers, sockets",
     )
     args = ap.parse_args()
     loads = set(args.loads.split(","))
@@ -332,8 +365,18 @@ def main() -> int:
             return loaded, took, [int(v) for v in counts[:]], (ran, loader.exitcode)
 
         ctx = multiprocessing.get_context("spawn")
-        if "viewers" in loads:
+        big_plan = big_round = 0
+        if loads & {"viewers", "sockets"}:
             big_plan, big_round = biggest_round(c, h)
+        if "sockets" in loads:
+            # counts: snapshots read, sockets that gave none
+            loaded, took, counts, _ = under(socket_load, (url, big_round), 2, 3.0)
+            show("4 live sockets of 2000 holes", *loaded, (a99, r99))
+            print(f"load meanwhile: {counts[0] / took:.1f} snapshots/s of the round")
+            if counts[1] or not counts[0]:
+                print(f"{counts[1]} sockets gave no snapshot: the load was not what it says")
+                return 1
+        if "viewers" in loads:
             # counts: reads answered 200, other
             loaded, took, counts, _ = under(viewer_load, (url, big_plan, big_round), 2, 3.0)
             show("4 viewers of 2000 holes", *loaded, (a99, r99))

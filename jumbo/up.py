@@ -155,8 +155,7 @@ def _watch(
 def run_up(cfg: UpConfig, out: TextIO) -> int:
     import uvicorn
 
-    from server.app import GRACEFUL_SHUTDOWN_S, bootstrap, create_app, for_the_estop
-    from server.httpguard import BoundedHttpToolsProtocol
+    from server.app import bootstrap, create_app, for_the_estop, uvicorn_options
     from server.settings import Settings
 
     if not _port_free(cfg.host, cfg.port):
@@ -253,13 +252,8 @@ def run_up(cfg: UpConfig, out: TextIO) -> int:
             app,
             host=cfg.host,
             port=cfg.port,
-            log_level="warning",
-            http=BoundedHttpToolsProtocol,  # httptools (C: h11 held the loop from e-stops), its headers bounded
-            # a request still running then is cut off, so that the lifespan's end stops the
-            # parser workers (a hostile file parses up to 60 s) instead of waiting for it
-            timeout_graceful_shutdown=GRACEFUL_SHUTDOWN_S,
-            ws="websockets-sansio",
             proxy_headers=False,  # no proxy in front of `jumbo up`: X-Forwarded-For is ignored
+            **uvicorn_options(),
         )
     finally:
         stopping.set()

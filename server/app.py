@@ -120,6 +120,28 @@ then kills the parser workers, so an upload still parsing is refused (nothing st
 holding the exit for up to the parse's 60 s timeout."""
 
 
+def uvicorn_options() -> dict[str, Any]:
+    """How ``jumbo up`` and ``jumbo server`` run the app under uvicorn, but for where it
+    listens and its proxy headers:
+
+    - httptools, its headers bounded (h11, in Python, held the event loop from e-stops);
+    - a stop cuts off requests after :data:`GRACEFUL_SHUTDOWN_S`;
+    - WebSockets without per-message deflate. uvicorn compresses each frame on the event loop
+      that answers the e-stop: a 2000-hole round's live snapshot (some 0.75 MB) held it for
+      tens of ms, and 4 browsers reconnecting to it put the e-stop's API p99 at 111 ms, 44 ms
+      without (``bench/bench_estop.py --loads sockets``). A round's frames are small but for
+      that snapshot, which a 150-hole round's is some 60 KB of."""
+    from server.httpguard import BoundedHttpToolsProtocol
+
+    return {
+        "log_level": "warning",
+        "http": BoundedHttpToolsProtocol,
+        "timeout_graceful_shutdown": GRACEFUL_SHUTDOWN_S,
+        "ws": "websockets-sansio",
+        "ws_per_message_deflate": False,
+    }
+
+
 def _close_viewers(ctx: AppContext) -> None:
     for v in ctx.viewers.values():
         v.close()

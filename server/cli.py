@@ -24,8 +24,7 @@ def cmd_serve(args: argparse.Namespace, out: TextIO) -> int:
     import uvicorn
     from pydantic import ValidationError
 
-    from server.app import GRACEFUL_SHUTDOWN_S, bootstrap, create_app, for_the_estop
-    from server.httpguard import BoundedHttpToolsProtocol
+    from server.app import bootstrap, create_app, for_the_estop, uvicorn_options
     from server.settings import Settings
 
     try:
@@ -41,13 +40,9 @@ def cmd_serve(args: argparse.Namespace, out: TextIO) -> int:
         create_app(ctx),
         host=settings.host,
         port=settings.port,
-        log_level="warning",
-        http=BoundedHttpToolsProtocol,  # httptools (C: h11 held the loop from e-stops), its headers bounded
-        # a request still running then is cut off, so that the lifespan's end stops the
-        # parser workers (a hostile file parses up to 60 s) instead of waiting for it
-        timeout_graceful_shutdown=GRACEFUL_SHUTDOWN_S,
         proxy_headers=bool(settings.trusted_proxies),
         forwarded_allow_ips=list(settings.trusted_proxies) or None,
+        **uvicorn_options(),
     )
     return EXIT_OK
 

@@ -77,9 +77,21 @@ def json_list(items: list[Any]) -> str:
 def json_with(value: BaseModel, key: str, text: str) -> Response:
     """``value``'s JSON answer with ``text`` (:func:`json_list`'s, made earlier and kept) as its
     ``key``: the same text as ``json_in_steps(value, key)`` makes."""
-    head = _text(value.model_dump(mode="json", exclude={key}))[:-1]
-    body = head + ("," if head != "{" else "") + _text(key) + ":" + text + "}"
+    body = json_text_with(value, key, text)
     return Response(body.encode("utf-8", "backslashreplace"), media_type="application/json")
+
+
+def json_text_with(value: BaseModel, key: str, text: str) -> str:
+    """:func:`json_with`'s text."""
+    head = _text(value.model_dump(mode="json", exclude={key}))[:-1]
+    return head + ("," if head != "{" else "") + _text(key) + ":" + text + "}"
+
+
+def json_message(parts: dict[str, str]) -> str:
+    """A JSON object of ``parts``, each its key's JSON text made earlier (on a worker thread),
+    as a WebSocket's text frame carries it: a lone surrogate written as its escape."""
+    text = "{" + ",".join(_text(k) + ":" + v for k, v in parts.items()) + "}"
+    return text.encode("utf-8", "backslashreplace").decode("utf-8")
 
 
 async def http_error(request: Request, exc: Exception) -> Response:

@@ -5,37 +5,43 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-from typing import Any
 
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 from fastapi.concurrency import run_in_threadpool
 from sqlalchemy import select
 
-from server.api.rounds import EventOut, detail
+from server.api.rounds import EventOut, detail_shown
 from server.db import EventRow, RoundRow
 from server.deps import MAX_ID, AppContext, canonical_id, websocket_login
+from server.responses import json_list, json_message, json_text_with
 from server.strictjson import StrictJsonRoute
 
 router = APIRouter(route_class=StrictJsonRoute, tags=["live"])
 
 
-def _snapshot(ctx: AppContext, round_id: int) -> dict[str, Any] | None:
-    """The round's detail and every event so far (on a worker thread: it reads the database)."""
+def _snapshot(ctx: AppContext, round_id: int) -> str | None:
+    """The round's detail and every event so far, as the socket's first text frame, made on a
+    worker thread: it reads the database, and its JSON (a 2000-hole round's is some 0.75 MB,
+    its holes' kept, :func:`~server.api.rounds.shown_holes`) is no work for the event loop
+    that answers the e-stop."""
     with ctx.db.session() as db:
         rnd = db.get(RoundRow, round_id) if 1 <= round_id <= MAX_ID else None
         if rnd is None:
             return None
         events = [
-            EventOut.model_validate(e, from_attributes=True).model_dump(mode="json")
+            EventOut.model_validate(e, from_attributes=True)
             for e in db.scalars(
                 select(EventRow).where(EventRow.round_id == round_id).order_by(EventRow.id)
             ).all()
         ]
-        return {
-            "type": "snapshot",
-            "round": detail(db, ctx, rnd, keep=True).model_dump(mode="json"),
-            "events": events,
-        }
+        d, shown = detail_shown(db, ctx, rnd, keep=True)
+        return json_message(
+            {
+                "type": '"snapshot"',
+                "round": json_text_with(d, "holes", shown.json_text),
+                "events": json_list(events),
+            }
+        )
 
 
 async def _until_gone(ws: WebSocket) -> None:
@@ -68,7 +74,7 @@ async def round_live(ws: WebSocket, round_id: str) -> None:
             await ws.close(code=4401, reason="logged out")
             return
         gone = asyncio.ensure_future(_until_gone(ws))
-        await ws.send_json(snap)
+        await ws.send_text(snap)
         while True:
             get = asyncio.ensure_future(sub.queue.get())
             await asyncio.wait({get, gone}, return_when=asyncio.FIRST_COMPLETED)

@@ -473,6 +473,28 @@ def test_a_hole_of_the_cut_the_rig_skips_is_warned_of_and_at_the_end_every_one_n
     assert "The cut is not whole" in c.get(f"/api/rounds/{rid}/report?format=html").text
 
 
+def test_the_live_sockets_snapshot_is_the_rounds_answer_and_its_events(srv: Served) -> None:
+    """The snapshot a browser gets first on the live socket, made on a worker thread with the
+    round's kept holes, is the round as its HTTP answer gives it and every event so far; a
+    reason in a rig's event with a lone surrogate is sent as its escape, not dropped."""
+    from tests.server_fixtures import rig_events
+
+    c, _ = srv.as_("operator")
+    rid = _checked_round_with_a_cut(srv)
+    drilled(srv, rid, ["1", "4"])
+    rig_events(srv, [wire.HoleSkipped(hole="2", reason="odd \ud800 rock")])
+    for _ in range(2):  # made, then kept
+        with c.websocket_connect(f"/api/rounds/{rid}/live") as ws:
+            text = ws.receive_text()
+        snap = json.loads(text)
+        assert snap["type"] == "snapshot"
+        assert snap["round"] == c.get(f"/api/rounds/{rid}").json()
+        assert snap["events"] == c.get(f"/api/rounds/{rid}/events").json()
+        assert [e["kind"] for e in snap["events"]][-1] == "hole_skipped"
+        assert "odd \\ud800 rock" in text
+    assert snap["round"]["cut_not_drilled"] == ["2"]
+
+
 def test_events_become_hole_status_and_a_report(srv: Served) -> None:
     """Controller events through the server's ingestion (as Zenoh hands them over): stored once
     each, mapped to the round, and the report built from the controller's own estimate."""

@@ -8,6 +8,7 @@ test is the server's own scheduling (the real rig's e-stop latency: ``bench/benc
 from __future__ import annotations
 
 import contextlib
+import json
 import re
 import statistics
 import threading
@@ -24,6 +25,7 @@ from fastapi.testclient import TestClient
 
 from controller.localhost import free_port, wait_port
 from controller.wire import Reply
+from server.app import uvicorn_options
 from server.throttle import LoginThrottle
 from tests.conftest import alive
 from tests.server_fixtures import PASSWORD, Served, login, serve
@@ -64,8 +66,9 @@ def http(srv: Served) -> Iterator[str]:
     """The same app under a real uvicorn on 127.0.0.1 (threads and sockets as in production)."""
     srv.ctx.hub = RecordingHub()
     port = free_port()
+    options = uvicorn_options()  # as jumbo up and jumbo server run it
     server = uvicorn.Server(
-        uvicorn.Config(srv.app, host="127.0.0.1", port=port, log_level="warning", lifespan="off")
+        uvicorn.Config(srv.app, host="127.0.0.1", port=port, lifespan="off", **options)
     )
     t = threading.Thread(target=server.run, daemon=True)
     t.start()
@@ -179,6 +182,35 @@ def _round_id(srv: Served) -> int:
     )
     plan = r.json()
     return int(c.post("/api/rounds", json={"plan_id": plan["id"]}, headers=h).json()["id"])
+
+
+def test_the_live_socket_is_sent_uncompressed(srv: Served, http: str) -> None:
+    """A browser offers per-message deflate on the live socket; the server, run as jumbo up and
+    jumbo server run it, takes none: it would compress each frame on the event loop that
+    answers the e-stop (a 2000-hole round's snapshot held it tens of ms)."""
+    import asyncio
+
+    import websockets
+
+    rid = _round_id(srv)
+    c, _ = _logged_in(http, "vera")
+
+    async def extensions() -> tuple[str, str, str | None]:
+        async with websockets.connect(
+            http.replace("http://", "ws://") + f"/api/rounds/{rid}/live",
+            additional_headers={"Cookie": f"jumbo_session={c.cookies['jumbo_session']}"}
+            | {"Origin": http},
+            compression="deflate",  # (the client's default too, and every browser's)
+            max_size=None,
+        ) as ws:
+            first = json.loads(await ws.recv())["type"]
+            assert ws.request is not None and ws.response is not None
+            offered = ws.request.headers.get("Sec-WebSocket-Extensions", "")
+            return offered, first, ws.response.headers.get("Sec-WebSocket-Extensions")
+
+    offered, first, taken = asyncio.run(extensions())
+    assert "permessage-deflate" in offered and first == "snapshot"
+    assert taken is None, taken
 
 
 def test_logout_closes_the_sessions_live_sockets(srv: Served) -> None:
