@@ -59,7 +59,7 @@ def report_csv(r: Report) -> str:
     out.write("# sign: planned minus drilled (paper eq. 19)\n")
     out.write(
         f"# drilled: {s.drilled} of {s.planned}; mean_e: {_f(s.mean_e, 4)}; max_e: {_f(s.max_e, 4)}; std_e: {_f(s.std_e, 4)}; mean_e_across: {_f(s.mean_e_across, 4)}; within tolerance: {s.within_tolerance}"
-        f"{'; cut not drilled: ' + ' '.join(s.cut_not_drilled) if s.cut_not_drilled else ''}\n"
+        f"{'; cut not drilled: ' + json.dumps(list(s.cut_not_drilled)) if s.cut_not_drilled else ''}\n"
     )
     w = csv.writer(out, lineterminator="\n")
     w.writerow(CSV_COLUMNS)

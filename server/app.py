@@ -121,7 +121,7 @@ holding the exit for up to the parse's 60 s timeout."""
 
 
 def uvicorn_options() -> dict[str, Any]:
-    """How ``jumbo up`` and ``jumbo server`` run the app under uvicorn, but for where it
+    """How ``jumbo up`` and ``jumbo serve`` run the app under uvicorn, but for where it
     listens and its proxy headers:
 
     - httptools, its headers bounded (h11, in Python, held the event loop from e-stops);

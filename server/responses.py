@@ -89,8 +89,18 @@ def json_text_with(value: BaseModel, key: str, text: str) -> str:
 
 def json_message(parts: dict[str, str]) -> str:
     """A JSON object of ``parts``, each its key's JSON text made earlier (on a worker thread),
-    as a WebSocket's text frame carries it: a lone surrogate written as its escape."""
-    text = "{" + ",".join(_text(k) + ":" + v for k, v in parts.items()) + "}"
+    as a WebSocket's text frame carries it (:func:`json_frame`)."""
+    return _sendable("{" + ",".join(_text(k) + ":" + v for k, v in parts.items()) + "}")
+
+
+def json_frame(value: Any) -> str:
+    """``value`` as a WebSocket's text frame carries it: UTF-8, so a lone surrogate (a rig's
+    event may carry one, as any text a file held) is written as the JSON escape it came as,
+    not an error that closes every round page's socket."""
+    return _sendable(_text(value))
+
+
+def _sendable(text: str) -> str:
     return text.encode("utf-8", "backslashreplace").decode("utf-8")
 
 

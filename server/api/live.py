@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+from dataclasses import dataclass
 
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 from fastapi.concurrency import run_in_threadpool
@@ -13,13 +14,22 @@ from sqlalchemy import select
 from server.api.rounds import EventOut, detail_shown
 from server.db import EventRow, RoundRow
 from server.deps import MAX_ID, AppContext, canonical_id, websocket_login
-from server.responses import json_list, json_message, json_text_with
+from server.responses import json_frame, json_list, json_message, json_text_with
 from server.strictjson import StrictJsonRoute
 
 router = APIRouter(route_class=StrictJsonRoute, tags=["live"])
 
 
-def _snapshot(ctx: AppContext, round_id: int) -> str | None:
+@dataclass(frozen=True)
+class Snapshot:
+    text: str
+    """The socket's first text frame: the round's detail and every event so far."""
+    last_event_id: int
+    """The newest event in it (0: none): an event published meanwhile and queued with an id
+    at most this is in it already, and is not sent again."""
+
+
+def _snapshot(ctx: AppContext, round_id: int) -> Snapshot | None:
     """The round's detail and every event so far, as the socket's first text frame, made on a
     worker thread: it reads the database, and its JSON (a 2000-hole round's is some 0.75 MB,
     its holes' kept, :func:`~server.api.rounds.shown_holes`) is no work for the event loop
@@ -35,13 +45,14 @@ def _snapshot(ctx: AppContext, round_id: int) -> str | None:
             ).all()
         ]
         d, shown = detail_shown(db, ctx, rnd, keep=True)
-        return json_message(
+        text = json_message(
             {
                 "type": '"snapshot"',
                 "round": json_text_with(d, "holes", shown.json_text),
                 "events": json_list(events),
             }
         )
+        return Snapshot(text, events[-1].id if events else 0)
 
 
 async def _until_gone(ws: WebSocket) -> None:
@@ -62,19 +73,24 @@ async def round_live(ws: WebSocket, round_id: str) -> None:
         await ws.close(code=4401, reason="log in first")
         return
     rid = canonical_id(round_id)  # as the HTTP routes take it: digits, no sign or zeros
-    snap = None if rid is None else await run_in_threadpool(_snapshot, ctx, rid)
-    if rid is None or snap is None:
+    if rid is None:
         await ws.close(code=4404, reason=f"no round {round_id[:20]!r}")
         return
-    await ws.accept()
+    # subscribed before the snapshot is read: an event stored meanwhile is in the snapshot or
+    # in the queue (or both: sent once), never in neither
     sub = ctx.live.subscribe(rid, login[1])
     gone: asyncio.Future[None] | None = None
     try:
+        snap = await run_in_threadpool(_snapshot, ctx, rid)
+        if snap is None:
+            await ws.close(code=4404, reason=f"no round {round_id[:20]!r}")
+            return
+        await ws.accept()
         if await run_in_threadpool(websocket_login, ws) is None:  # logged out since the check
             await ws.close(code=4401, reason="logged out")
             return
         gone = asyncio.ensure_future(_until_gone(ws))
-        await ws.send_text(snap)
+        await ws.send_text(snap.text)
         while True:
             get = asyncio.ensure_future(sub.queue.get())
             await asyncio.wait({get, gone}, return_when=asyncio.FIRST_COMPLETED)
@@ -87,7 +103,9 @@ async def round_live(ws: WebSocket, round_id: str) -> None:
                 return
             if msg["type"] == "state":
                 sub.states_queued -= 1
-            await ws.send_json(msg)
+            if msg["type"] == "event" and msg["id"] <= snap.last_event_id:
+                continue  # in the snapshot already
+            await ws.send_text(json_frame(msg))
     except (WebSocketDisconnect, RuntimeError, OSError, asyncio.CancelledError):
         pass  # the browser went away (uvicorn's ClientDisconnected is an OSError)
     finally:  # whatever ended it (an error in the second login check too): no subscriber left

@@ -819,22 +819,34 @@ ACCEPTED_BY = {HOLDABLE: "accept_unheld", CUT: "accept_cut_left_out"}
 
 def _accepting(d: RoundDetail, body: ApproveIn | None) -> frozenset[str]:
     """The items of :data:`ACCEPTED_BY` the approval accepts: those whose holes it names, all
-    and no other. A 409 when it names others than the item now does: the operator read the
-    round before somebody left more holes out, or let one in (nothing accepted unseen)."""
+    and no other. Refused (409) when it names others than the item now does (the operator read
+    the round before somebody left more holes out, or let one in; or holes when the item
+    names none), and when it names none for an item that an earlier approval accepted, or
+    that was approved before the console checked it: each approval accepts only what it names."""
     accepting = set()
-    for item in d.checklist:
-        field = ACCEPTED_BY.get(item.key)
-        named = getattr(body, field) if body is not None and field is not None else None
-        if item.ok or named is None:
-            continue
-        if sorted(set(named)) != sorted(item.holes):
+    items = {i.key: i for i in d.checklist}
+    for key, field in ACCEPTED_BY.items():
+        item = items.get(key)
+        holes = item.holes if item is not None else []
+        named = getattr(body, field) if body is not None else None
+        if named is None:
+            if item is not None and item.ok:
+                raise HTTPException(
+                    409,
+                    f"cannot approve: {item.text}; an approval accepts them again, naming "
+                    f"them ({field})",
+                )
+            continue  # not ok: refused below, by its own text
+        if sorted(set(named)) != sorted(holes):
+            now = ", ".join(holes) or "no hole"
             raise HTTPException(
                 409,
                 f"cannot approve: {field} names {', '.join(named) or 'no hole'}, but the "
-                f"checklist's {item.key!r} item now names {', '.join(item.holes)} (the round "
-                "changed since it was read): read it again, and accept what it names",
+                f"checklist's {key!r} item now names {now} (the round changed since it was "
+                "read): read it again, and accept what it names",
             )
-        accepting.add(item.key)
+        if holes:
+            accepting.add(key)
     return frozenset(accepting)
 
 

@@ -338,6 +338,6 @@ def test_the_report_names_every_hole_of_the_cut_not_drilled(
     html, csv = render_report(r, "html"), render_report(r, "csv")
     if expected:
         assert f"{len(expected)} hole(s) of the cut not drilled ({', '.join(expected)})" in html
-        assert f"cut not drilled: {' '.join(expected)}" in csv
+        assert f"cut not drilled: {json.dumps(expected)}" in csv
     else:
         assert "cut-not-drilled" not in html and "cut not drilled" not in csv

@@ -403,9 +403,11 @@ def test_a_round_with_holes_of_its_cut_left_out_is_approved_only_accepting_it(sr
     (item,) = [i for i in r.json()["checklist"] if i["key"] == "cut"]
     assert not item["ok"] and item["text"].startswith("2 hole(s) of the cut left out: 1, 3;")
     assert item["holes"] == ["1", "3"]
-    for body in (None, {"accept_cut_left_out": None}, {"accept_unheld": ["1", "3"]}):
+    for body in (None, {"accept_cut_left_out": None}, {"accept_unheld": []}):
         r = c.post(f"/api/rounds/{rid}/approve", json=body, headers=h)
         assert r.status_code == 409 and "of the cut left out: 1, 3" in r.text, r.text
+    r = c.post(f"/api/rounds/{rid}/approve", json={"accept_unheld": ["1", "3"]}, headers=h)
+    assert r.status_code == 409 and "'holdable' item now names no hole" in r.text, r.text
     for bad in (True, "1, 3", [1, 3]):  # the holes by id, as the item names them: no yes/no
         r = c.post(f"/api/rounds/{rid}/approve", json={"accept_cut_left_out": bad}, headers=h)
         assert r.status_code == 422 and "accept_cut_left_out" in r.text, r.text
@@ -442,6 +444,16 @@ def test_a_round_with_holes_of_its_cut_left_out_is_approved_only_accepting_it(sr
     d = c.get(f"/api/rounds/{rid}").json()
     (item,) = [i for i in d["checklist"] if i["key"] == "cut"]
     assert item["ok"] and "approved before the console checked the cut: 1, 2, 3" in item["text"]
+    # approved again, it accepts only what it names: not the holes approved before
+    for body in (None, {"accept_unheld": []}):
+        r = c.post(f"/api/rounds/{rid}/approve", json=body, headers=h)
+        assert r.status_code == 409 and "accepts them again, naming them" in r.text, r.text
+    r = c.post(f"/api/rounds/{rid}/approve", json={"accept_unheld": ["5"]}, headers=h)
+    assert r.status_code == 409 and "'holdable' item now names no hole" in r.text, r.text
+    with srv.ctx.db.session() as db:
+        row = db.get(RoundRow, rid)
+        assert row is not None and row.drill_order is not None
+        assert "accepted_cut_left_out" not in row.drill_order  # unchanged by the refusals
     r = c.post(f"/api/rounds/{rid}/start", headers=h)
     assert r.status_code == 200 and r.json()["status"] == "running", r.text
 
@@ -493,6 +505,42 @@ def test_the_live_sockets_snapshot_is_the_rounds_answer_and_its_events(srv: Serv
         assert [e["kind"] for e in snap["events"]][-1] == "hole_skipped"
         assert "odd \\ud800 rock" in text
     assert snap["round"]["cut_not_drilled"] == ["2"]
+
+
+def test_an_event_stored_while_a_socket_opens_is_sent_once_and_any_text_is_sent(
+    srv: Served, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The live socket subscribes before it reads its snapshot: an event stored just before the
+    snapshot is read is in it, and not sent again; one stored just after it is sent. An event
+    published on an open socket with a lone surrogate in its reason comes as its escape, and
+    the socket stays open."""
+    import server.api.live as live
+    from tests.server_fixtures import rig_events
+
+    c, _ = srv.as_("operator")
+    rid = _checked_round_with_a_cut(srv)
+    drilled(srv, rid, ["4"])
+    real = live._snapshot
+
+    def around(ctx: Any, round_id: int) -> Any:
+        rig_events(srv, [wire.HoleStarted(hole="1", joints=(0.0,) * 6, move_s=5.0)])
+        snap = real(ctx, round_id)
+        rig_events(srv, [wire.HoleSkipped(hole="1", reason="before the accept")])
+        return snap
+
+    monkeypatch.setattr(live, "_snapshot", around)
+    with c.websocket_connect(f"/api/rounds/{rid}/live") as ws:
+        snap = json.loads(ws.receive_text())
+        assert [e["kind"] for e in snap["events"]][-1] == "hole_started"
+        late = json.loads(ws.receive_text())
+        assert late["type"] == "event" and late["kind"] == "hole_skipped", late
+        assert late["id"] > snap["events"][-1]["id"]
+        rig_events(srv, [wire.HoleSkipped(hole="2", reason="odd \ud800 rock")])
+        text = ws.receive_text()
+        assert "odd \\ud800 rock" in text  # the escape it came as
+        assert json.loads(text)["data"]["reason"] == "odd \ud800 rock"
+        rig_events(srv, [wire.HoleSkipped(hole="3", reason="still open")])
+        assert json.loads(ws.receive_text())["data"]["reason"] == "still open"
 
 
 def test_events_become_hole_status_and_a_report(srv: Served) -> None:

@@ -66,7 +66,7 @@ def http(srv: Served) -> Iterator[str]:
     """The same app under a real uvicorn on 127.0.0.1 (threads and sockets as in production)."""
     srv.ctx.hub = RecordingHub()
     port = free_port()
-    options = uvicorn_options()  # as jumbo up and jumbo server run it
+    options = uvicorn_options()  # as jumbo up and jumbo serve run it
     server = uvicorn.Server(
         uvicorn.Config(srv.app, host="127.0.0.1", port=port, lifespan="off", **options)
     )
@@ -186,7 +186,7 @@ def _round_id(srv: Served) -> int:
 
 def test_the_live_socket_is_sent_uncompressed(srv: Served, http: str) -> None:
     """A browser offers per-message deflate on the live socket; the server, run as jumbo up and
-    jumbo server run it, takes none: it would compress each frame on the event loop that
+    jumbo serve run it, takes none: it would compress each frame on the event loop that
     answers the e-stop (a 2000-hole round's snapshot held it tens of ms)."""
     import asyncio
 

@@ -160,7 +160,7 @@ export async function roundPage(id, session) {
   // it names other holes (more left out, say) the box is clear again, and the server refuses
   // an approval naming others than it does now (another operator's change meanwhile).
   const accepted = {};
-  const ticked = (i) => accepted[i.key] === JSON.stringify(i.holes);
+  const ticked = (i) => Array.isArray(i.holes) && accepted[i.key] === JSON.stringify(i.holes);
   function acceptance(open, pre) {
     if (!pre || !canAct) return [];
     return open.map((i) => h("label", { class: "accept" },
