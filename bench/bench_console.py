@@ -127,7 +127,9 @@ def main() -> int:
     proc, url, pw = up.proc, up.url, up.password
     try:
         round_id, cookie = prepare_round(url, pw)
-        ctl = subprocess.run(["ps", "-eww", "-o", "args="], capture_output=True, text=True).stdout
+        # this jumbo up's own controller, not another one on the machine
+        ps = subprocess.run(["ps", "-eww", "-o", "ppid=,args="], capture_output=True, text=True)
+        ctl = "\n".join(ln for ln in ps.stdout.splitlines() if ln.split()[0] == str(proc.pid))
         m = re.search(r"-m controller controller .*--listen (tcp/127\.0\.0\.1:\d+)", ctl)
         assert m, "controller's endpoint"
         base = zenoh_baseline(m.group(1), data / "zenoh", 5.0)

@@ -337,8 +337,13 @@ def main() -> int:
             time.sleep(0.3)
         rid = one_round(c, h)
         cookie = f"jumbo_session={c.cookies['jumbo_session']}"
-        ps = subprocess.run(["ps", "-eww", "-o", "args="], capture_output=True, text=True).stdout
-        m = re.search(r"-m controller controller .*--listen (tcp/127\.0\.0\.1:\d+)", ps)
+        # this jumbo up's own controller (another one on the machine, a CI's say, is not it:
+        # a Zenoh session to it, with this data's identity, waited without end)
+        ps = subprocess.run(["ps", "-eww", "-o", "ppid=,args="], capture_output=True, text=True)
+        mine = [ln for ln in ps.stdout.splitlines() if ln.split()[0] == str(up.proc.pid)]
+        m = re.search(
+            r"-m controller controller .*--listen (tcp/127\.0\.0\.1:\d+)", "\n".join(mine)
+        )
         assert m, "the controller's endpoint"
         watcher = RigEstops(m.group(1), data / "zenoh")
         estops(c, h, watcher, 3)  # warm
