@@ -146,11 +146,15 @@ def test_controller_killed_mid_drill_then_the_can_hub_killed(tmp_path: Path) -> 
         _drive(c, h, rid2, lambda: _phase(c, rid2) == "MOVE", 30, "round 2 moving")
         os.kill(_child(proc.pid, "-m sim hub"), signal.SIGKILL)
         _wait(lambda: _round(c, rid2)["status"] in ("fault", "paused"), 3.0, "the fault")
-        kinds = [e["kind"] for e in c.get(f"/api/rounds/{rid2}/events").json()]
         _wait(lambda: c.get("/api/rigs").json()[0]["online"], 60, "the rig back")
         _wait(lambda: _phase(c, rid2) == "PAUSED", 30, "round 2 restored")
-        kinds = [e["kind"] for e in c.get(f"/api/rounds/{rid2}/events").json()]
-        assert "fault" in kinds and "round_restored" in kinds
+
+        def kinds_now() -> list[str]:
+            return [e["kind"] for e in c.get(f"/api/rounds/{rid2}/events").json()]
+
+        # the restored state can come before its event is stored (CI once read it between)
+        _wait(lambda: "round_restored" in kinds_now(), 10, "the round_restored event")
+        assert "fault" in kinds_now()
         fault = next(e for e in c.get(f"/api/rounds/{rid2}/events").json() if e["kind"] == "fault")
         assert fault["data"]["reason"].startswith("lost CAN feedback")
     finally:
