@@ -365,6 +365,16 @@ def _logged_in(page: Any, url: str, user: str, password: str) -> None:
     expect(page.locator("h1")).to_have_text("Rounds")
 
 
+def _approve_and_start(c: Any, h: dict[str, str], rid: int) -> None:
+    """The checked round approved and started, each asked again until the machine is ready
+    (the checklist follows it)."""
+    for verb, wait_s in (("approve", 30), ("start", 10)):
+        deadline = time.monotonic() + wait_s
+        while (r := c.post(f"/api/rounds/{rid}/{verb}", headers=h)).status_code != 200:
+            assert time.monotonic() < deadline, r.text
+            time.sleep(0.5)
+
+
 @REALTIME
 def test_the_hole_table_shows_each_holes_slides_as_the_rig_reported_them(tmp_path: Path) -> None:
     """The "slid" column in Chromium, on a round drilled by the real controller and simulated
@@ -393,11 +403,7 @@ def test_the_hole_table_shows_each_holes_slides_as_the_rig_reported_them(tmp_pat
         assert r.status_code == 200, r.text
         r = c.post(f"/api/rounds/{rid}/check", headers=h)
         assert r.status_code == 200, r.text
-        for verb, wait_s in (("approve", 30), ("start", 10)):
-            deadline = time.monotonic() + wait_s  # the machine ready: the checklist follows it
-            while (r := c.post(f"/api/rounds/{rid}/{verb}", headers=h)).status_code != 200:
-                assert time.monotonic() < deadline, r.text
-                time.sleep(0.5)
+        _approve_and_start(c, h, rid)
         deadline = time.monotonic() + 240
         while (d := c.get(f"/api/rounds/{rid}").json())["status"] != "finished":
             assert d["status"] == "running" and time.monotonic() < deadline, d["status"]
@@ -466,11 +472,7 @@ def test_a_round_ended_without_its_whole_cut_is_warned_of_on_its_page_and_report
         )
         assert r.status_code == 200, r.text
         assert c.post(f"/api/rounds/{rid}/check", headers=h).status_code == 200
-        for verb, wait_s in (("approve", 30), ("start", 10)):
-            deadline = time.monotonic() + wait_s  # the machine ready: the checklist follows it
-            while (r := c.post(f"/api/rounds/{rid}/{verb}", headers=h)).status_code != 200:
-                assert time.monotonic() < deadline, r.text
-                time.sleep(0.5)
+        _approve_and_start(c, h, rid)
         with sync_playwright() as pw:
             browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_FLAGS)
             page = browser.new_page(viewport={"width": 1280, "height": 900})
